@@ -1,0 +1,1 @@
+"""Linearisation and damping-controller design."""

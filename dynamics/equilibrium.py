@@ -1,0 +1,63 @@
+"""Static equilibrium at the start of lowering: q0, y0, phi0 (and the cable pre-stretch Δl0).
+
+In the paper's variant only the chassis rows can balance (the printed cable law leaves an
+unbalanced moment on the span, which the docs report); in the consistent variant the span row
+balances too, which fixes the constant pre-stretch Δl0.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .model import N_FREE, N_STATE, PARAMETER_NAMES, LoweringModel, parameter_vector
+from .parameters import Parameters
+
+
+class EquilibriumError(RuntimeError):
+    """Newton's method found no static equilibrium."""
+
+
+@dataclass(frozen=True)
+class StartState:
+    """The solved start: state vector, parameter vector (with Δl0) and the static residual."""
+
+    state: np.ndarray
+    parameter_vector: np.ndarray
+    prestretch_m: float
+    static_residual: np.ndarray  # generalised static forces on (q, y, phi, omega) at the start
+
+
+def start_state(model: LoweringModel, params: Parameters) -> StartState:
+    """Solve the static equilibrium at omega0 with the drum at phi0 and everything at rest."""
+    z = ca.SX.sym("z", 4)
+    p_sym = model.p_sym
+    consistent = model.cable == "consistent"
+    coords = ca.vertcat(z[0], z[1], z[2], _param(p_sym, "omega0_rad"), _param(p_sym, "phi0"))
+    forces = model.static_force(coords, ca.vertcat(p_sym[:-1], z[3] if consistent else p_sym[-1]))
+    # Newton on forces scaled to O(1): chassis rows by the total weight, the span row by the span's moment
+    weight = _param(p_sym, "m_b") * _param(p_sym, "gravity_m_s2")
+    rows = ca.vertcat(forces[0:3] / weight, forces[3] / (weight * _param(p_sym, "l5")) if consistent else z[3])
+    solver = ca.rootfinder("start", "newton", ca.Function("g", [z, p_sym], [rows]), {"abstol": 1e-13})
+    p_num = parameter_vector(params)
+    guess = [0.0, 0.0, 0.0, 0.05 if consistent else 0.0]
+    try:
+        sol = np.array(solver(guess, p_num)).ravel()
+    except RuntimeError as exc:
+        raise EquilibriumError(f"no static equilibrium found at omega0 = {params.omega0_rad} rad: {exc}") from exc
+    prestretch = float(sol[3]) if consistent else 0.0
+    p_full = parameter_vector(params, prestretch)
+    state = np.zeros(N_STATE)
+    state[0:3] = sol[0:3]
+    state[3] = params.omega0_rad
+    state[8] = params.phi0
+    residual = np.array(model.static_force(np.r_[state[:N_FREE], params.phi0], p_full)).ravel()
+    if np.max(np.abs(residual[:3])) > 1e-6 * params.m_b * params.gravity_m_s2:
+        raise EquilibriumError(f"chassis rows did not balance: residual {residual[:3]} N")
+    return StartState(state, p_full, prestretch, residual)
+
+
+def _param(p_sym: ca.SX, name: str) -> ca.SX:
+    """The named entry of the symbolic parameter vector."""
+    return p_sym[PARAMETER_NAMES.index(name)]

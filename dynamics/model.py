@@ -1,0 +1,191 @@
+"""The 4-DOF span-lowering model posed in CasADi, derived from the paper's energies (2)-(5).
+
+Coordinates (q, y, phi, omega) move freely; the drum angle (drum) is prescribed through its
+acceleration, the model's input. The cable enters as the generalised force -T dΔl/dQ of its
+tension T, which for the bilateral cable is exactly what Lagrange's equations give from
+½ k_c Δl² and ½ b_c Δl̇² (a test derives it that way too).
+
+State x = [q, y, phi, omega, qd, yd, phid, omegad, drum_angle, drum_speed]; input u = drum
+acceleration [rad/s²]; parameters p = Parameters as a vector plus the cable pre-stretch Δl0.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+from types import SimpleNamespace
+from typing import Literal
+
+import casadi as ca
+import numpy as np
+
+from .lagrange import LagrangeTerms, lagrange_terms
+from .parameters import Parameters
+
+CableLaw = Literal["paper", "consistent"]
+CABLE_LAWS: tuple[str, ...] = ("paper", "consistent")
+PARAMETER_NAMES: tuple[str, ...] = tuple(f.name for f in fields(Parameters))
+STATE_NAMES: tuple[str, ...] = (
+    "q_m", "y_m", "phi_rad", "omega_rad",
+    "q_rate_m_s", "y_rate_m_s", "phi_rate_rad_s", "omega_rate_rad_s",
+    "drum_angle_rad", "drum_speed_rad_s",
+)
+N_FREE = 4  # q, y, phi, omega
+N_STATE = len(STATE_NAMES)
+
+
+def parameter_vector(params: Parameters, prestretch_m: float = 0.0) -> np.ndarray:
+    """Numeric parameter vector in the order the CasADi functions take it (Δl0 last)."""
+    return np.array([getattr(params, name) for name in PARAMETER_NAMES] + [prestretch_m], dtype=float)
+
+
+@dataclass(frozen=True)
+class Energies:
+    """Symbolic energies and cable kinematics of one model variant (coordinates Q = q, y, phi, omega, drum)."""
+
+    coords: ca.SX
+    rates: ca.SX
+    kinetic: ca.SX
+    potential_without_cable: ca.SX
+    dissipation_without_cable: ca.SX
+    cable_stretch: ca.SX
+    cable_length: ca.SX
+    cable_lever_arm: ca.SX
+    centroid_angle: ca.SX
+
+
+def energies(p: SimpleNamespace, cable: CableLaw) -> Energies:
+    """T, Π and Φ of eqs. (2)-(4) with the cable stretch Δl of eq. (5) or its consistent form."""
+    if cable not in CABLE_LAWS:
+        raise ValueError(f"cable must be one of {CABLE_LAWS}, got {cable!r}")
+    coords = ca.SX.sym("Q", N_FREE + 1)
+    rates = ca.SX.sym("Qd", N_FREE + 1)
+    q, y, phi, omega, drum = (coords[i] for i in range(5))
+    qd, yd, phid, omegad, drumd = (rates[i] for i in range(5))
+    g = p.gravity_m_s2
+    theta = phi + omega - p.gamma1 - p.gamma5  # span centroid line angle to the horizontal
+
+    kinetic = (
+        0.5 * p.m1 * qd**2 + 0.5 * p.m2 * yd**2 + 0.5 * (p.J2 + p.J3) * phid**2
+        + 0.5 * p.J_b * omegad**2 + 0.5 * p.drum_inertia_kg_m2 * drumd**2
+        + 0.5 * p.m3 * (p.l2**2 * phid**2 + yd**2 + 2 * p.l2 * ca.cos(phi + p.gamma2) * phid * yd)
+        + 0.5 * p.m_b * (
+            p.l1**2 * phid**2 + yd**2 + p.l5**2 * (phid + omegad) ** 2
+            + 2 * p.l1 * p.l5 * ca.cos(omega - p.gamma5) * (phid + omegad) * phid
+            + 2 * p.l1 * ca.cos(phi - p.gamma1) * phid * yd
+            + 2 * p.l5 * ca.cos(theta) * (phid + omegad) * yd
+        )
+    )
+    gravity = (
+        p.m1 * g * q + p.m2 * g * y + p.m3 * g * (y + p.l2 * ca.sin(phi + p.gamma2))
+        + p.m_b * g * (y + p.l1 * ca.sin(phi - p.gamma1) + p.l5 * ca.sin(theta))
+    )  # the constant heights H1, H2 drop out of the equations
+    springs = 0.5 * p.k_fs * (y - q - p.f * phi) ** 2 + 0.5 * p.k_ft * q**2 + 0.5 * p.k_ro * (y + p.e * phi) ** 2
+    dampers = (
+        0.5 * p.b_fs * (yd - qd - p.f * phid) ** 2 + 0.5 * p.b_ft * qd**2 + 0.5 * p.b_ro * (yd + p.e * phid) ** 2
+    )
+
+    beta = omega + p.gamma6
+    length = _cable_length(p, beta)
+    length0 = _cable_length(p, p.omega0_rad + p.gamma6)
+    lever_arm = p.l4 * p.l6 * ca.sin(beta) / length  # cable's lever arm about the hinge F
+    payout = p.R_t * (drum - p.phi0)
+    if cable == "paper":  # eq. (5): static stretch as a function of the current state
+        static_factor = p.m_b * g * p.l5 * ca.cos(theta) / (p.k_c * p.l6 * p.l4 * ca.sin(beta))
+        stretch = length * (1 + static_factor) - payout - length0
+    else:  # constant pre-stretch Δl0 from the static equilibrium at the start
+        stretch = length - length0 - payout + p.prestretch_m
+    return Energies(coords, rates, kinetic, gravity + springs, dampers, stretch, length, lever_arm, theta)
+
+
+def _cable_length(p: SimpleNamespace, beta: ca.SX) -> ca.SX:
+    """Cable length HN, eq. (6)."""
+    return ca.sqrt(p.l6**2 + p.l4**2 + 2 * p.l4 * p.l6 * ca.cos(beta))
+
+
+def symbolic_parameters() -> tuple[ca.SX, SimpleNamespace]:
+    """A symbolic parameter vector and a namespace of its named entries."""
+    vec = ca.SX.sym("p", len(PARAMETER_NAMES) + 1)
+    names = PARAMETER_NAMES + ("prestretch_m",)
+    return vec, SimpleNamespace(**{name: vec[i] for i, name in enumerate(names)})
+
+
+def smooth_positive(value: ca.SX, width: ca.SX) -> ca.SX:
+    """Smooth max(0, value): 0.5 (v + sqrt(v² + w²)); exact away from |v| ≲ w."""
+    return 0.5 * (value + ca.sqrt(value**2 + width**2))
+
+
+class LoweringModel:
+    """One variant of the model as CasADi functions of (x, u, p).
+
+    cable: "paper" (eq. 5 as printed) or "consistent" (constant pre-stretch);
+    unilateral: the cable carries no compression (smooth max(0, T)) instead of a linear spring.
+    """
+
+    def __init__(self, cable: CableLaw = "consistent", unilateral: bool = False) -> None:
+        self.cable = cable
+        self.unilateral = bool(unilateral)
+        p_vec, p = symbolic_parameters()
+        self._p = p
+        en = energies(p, cable)
+        terms = lagrange_terms(en.kinetic, en.potential_without_cable, en.dissipation_without_cable, en.coords, en.rates)
+        self.terms = terms
+        self.energies = en
+        x = ca.SX.sym("x", N_STATE)
+        self.x_sym = x
+        u = ca.SX.sym("u")  # drum acceleration
+        coords = ca.vertcat(x[0:4], x[8])
+        rates = ca.vertcat(x[4:8], x[9])
+        self._coords_of_state = (coords, rates)
+        subs = self._to_state
+
+        stretch_gradient = ca.gradient(en.cable_stretch, en.coords)
+        stretch_rate = ca.dot(stretch_gradient, en.rates)
+        tension_linear = p.k_c * en.cable_stretch + p.b_c * stretch_rate
+        tension = smooth_positive(tension_linear, p.slack_smoothing_N) if unilateral else tension_linear
+        cable_force = -tension * stretch_gradient
+        # M qdd = Q - h - dV/dq - dD/dqd, the drum row solved for the torque the drive must apply.
+        residual = cable_force - terms.velocity_terms - terms.potential_gradient - terms.dissipation_gradient
+        M = terms.mass_matrix
+        free = slice(0, N_FREE)
+        accel = ca.solve(M[free, free], residual[free] - M[free, N_FREE] * u)
+        drum_torque = ca.mtimes(M[N_FREE, free], accel) + M[N_FREE, N_FREE] * u - residual[N_FREE]
+
+        q, y, phi = coords[0], coords[1], coords[2]
+        qd, yd, phid = rates[0], rates[1], rates[2]
+        static_tension = p.m_b * p.gravity_m_s2 * p.l5 * ca.cos(en.centroid_angle) / en.cable_lever_arm
+        xdot = ca.vertcat(x[4:8], subs(accel), x[9], u)
+        self.ode = ca.Function("ode", [x, u, p_vec], [xdot], ["x", "u", "p"], ["xdot"])
+        outputs = {
+            "tension_N": tension,
+            "tension_linear_N": tension_linear,
+            "static_tension_N": static_tension,
+            "cable_stretch_m": en.cable_stretch,
+            "cable_length_m": en.cable_length,
+            "centroid_angle_rad": en.centroid_angle,
+            "front_tyre_force_N": -(p.k_ft * q + p.b_ft * qd),
+            "suspension_force_N": -(p.k_fs * (y - q - p.f * phi) + p.b_fs * (yd - qd - p.f * phid)),
+            "outrigger_force_N": -(p.k_ro * (y + p.e * phi) + p.b_ro * (yd + p.e * phid)),
+            "drum_torque_Nm": drum_torque,
+        }
+        self.output_names = tuple(outputs)
+        self.outputs = ca.Function(
+            "outputs", [x, u, p_vec], [subs(ca.vertcat(*outputs.values()))], ["x", "u", "p"], ["y"]
+        )
+        self.end_function = ca.Function("end", [x, p_vec], [subs(en.centroid_angle) - p.end_centroid_angle_rad])
+        # static generalised forces on (q, y, phi, omega) at rest, drum at rest
+        at_rest = ca.substitute(residual[free], en.rates, ca.DM.zeros(N_FREE + 1))
+        self.static_force = ca.Function("static_force", [en.coords, p_vec], [at_rest])
+        self.p_sym = p_vec
+        self.u_sym = u
+        self.xdot_expr = xdot
+
+    def _to_state(self, expr: ca.SX) -> ca.SX:
+        """Rewrite an expression in (Q, Qd) as one in the state x."""
+        en = self.energies
+        coords, rates = self._coords_of_state
+        return ca.substitute([expr], [en.coords, en.rates], [coords, rates])[0]
+
+    def energy_function(self) -> ca.Function:
+        """Total mechanical energy T + Π (cable included, bilateral form) of state x."""
+        en = self.energies
+        total = en.kinetic + en.potential_without_cable + 0.5 * self._p.k_c * en.cable_stretch**2
+        return ca.Function("energy", [self.x_sym, self.p_sym], [self._to_state(total)])

@@ -1,0 +1,1 @@
+"""Optimal control of the span lowering (minimum-time rpm schedules)."""

@@ -1,0 +1,1 @@
+"""Runnable studies, one script each, and their shared plotting."""
