@@ -165,6 +165,7 @@ class LoweringModel:
             "suspension_force_N": -(p.k_fs * (y - q - p.f * phi) + p.b_fs * (yd - qd - p.f * phid)),
             "outrigger_force_N": -(p.k_ro * (y + p.e * phi) + p.b_ro * (yd + p.e * phid)),
             "drum_torque_Nm": drum_torque,
+            "span_acceleration_rad_s2": accel[3],
         }
         self.output_names = tuple(outputs)
         self.outputs = ca.Function(
@@ -174,6 +175,7 @@ class LoweringModel:
         # static generalised forces on (q, y, phi, omega) at rest, drum at rest
         at_rest = ca.substitute(residual[free], en.rates, ca.DM.zeros(N_FREE + 1))
         self.static_force = ca.Function("static_force", [en.coords, p_vec], [at_rest])
+        self.cable_force = ca.Function("cable_force", [x, p_vec], [subs(cable_force)])
         self.p_sym = p_vec
         self.u_sym = u
         self.xdot_expr = xdot

@@ -88,71 +88,83 @@ class Simulator:
         self.tolerances = tolerances
         self.start = start_state(self.model, params)
 
-    def run(self, drive: SpeedTable | FeedbackLaw, t_max_s: float = 400.0) -> Trajectory:
-        """Simulate from the static start until the span's centroid line is horizontal (or t_max_s)."""
+    def run(self, drive: SpeedTable | FeedbackLaw, t_max_s: float = 400.0,
+            initial_state: np.ndarray | None = None) -> Trajectory:
+        """Simulate until the span's centroid line is horizontal (or t_max_s).
+
+        The start is the static equilibrium unless initial_state (10 entries, STATE_NAMES) is given;
+        the drum speed at t = 0 is always the drive's.
+        """
+        x0 = self.start.state.copy() if initial_state is None else np.array(initial_state, dtype=float)
+        if x0.shape != (N_STATE,) or not np.all(np.isfinite(x0)):
+            raise SimulationError(f"initial_state must be {N_STATE} finite numbers {STATE_NAMES}, got {x0.shape}")
+        x0[9] = drive.initial_speed_rad_s
         if isinstance(drive, FeedbackLaw):
-            return self._run_feedback(drive, t_max_s)
-        return self._run_table(drive, t_max_s)
+            return self._run_feedback(drive, t_max_s, x0)
+        return self._run_table(drive, t_max_s, x0)
 
     # --- internals ---
-    def _run_table(self, drive: SpeedTable, t_max_s: float) -> Trajectory:
-        tol = self.tolerances
-        n_chunk = int(round(tol.chunk_s / tol.output_dt_s))
-        dt = tol.output_dt_s
-        x = self.start.state.copy()
-        x[9] = drive.initial_speed_rad_s
-        times, states, accels = [np.array([0.0])], [x[None, :]], []
-        t0 = 0.0
-        while t0 < t_max_s:
-            grid = t0 + dt * np.arange(n_chunk + 1)
-            # breakpoints inside the chunk are honoured by splitting that chunk's grid there
-            inside = drive.breakpoints_s[(drive.breakpoints_s > grid[0]) & (drive.breakpoints_s < grid[-1])]
-            grid = np.union1d(grid, inside)
-            if grid.size != n_chunk + 1:
-                grid = grid[: n_chunk + 1]
-            u = drive.acceleration(grid[:-1])
-            xs = self._integrate(x, grid, u)
-            end = self._first_crossing(np.vstack([x, xs]))
-            if end is not None:
-                k = end
-                x_end, tau = self._locate_end(np.vstack([x, xs])[k], u[k], grid[k + 1] - grid[k])
-                times.append(grid[1:k + 1]); states.append(xs[:k]); accels.append(u[:k + 1])
-                times.append(np.array([grid[k] + tau])); states.append(x_end[None, :])
-                return self._trajectory(times, states, accels, reached_end=True)
-            times.append(grid[1:]); states.append(xs); accels.append(u)
-            x, t0 = xs[-1], grid[-1]
-        return self._trajectory(times, states, accels, reached_end=False)
+    def _run_table(self, drive: SpeedTable, t_max_s: float, x: np.ndarray) -> Trajectory:
+        chunk = self.tolerances.chunk_s
+        edges = np.union1d(drive.breakpoints_s[drive.breakpoints_s < t_max_s], np.arange(0.0, t_max_s, chunk))
+        edges = np.append(edges, t_max_s)
+        pieces = ((ta, tb, float(drive.acceleration(np.array([ta]))[0])) for ta, tb in zip(edges[:-1], edges[1:]))
+        return self._run_pieces(pieces, x)
 
-    def _run_feedback(self, drive: FeedbackLaw, t_max_s: float) -> Trajectory:
+    def _run_feedback(self, drive: FeedbackLaw, t_max_s: float, x: np.ndarray) -> Trajectory:
         h = drive.sample_time_s
-        x = self.start.state.copy()
-        x[9] = drive.initial_speed_rad_s
+        state = {"x": x}
+
+        def pieces():
+            t = 0.0
+            while t < t_max_s - 1e-12:
+                t_next = min(t + h, t_max_s)
+                yield t, t_next, float(drive.law(t, state["x"].copy()))
+                t = t_next
+
+        return self._run_pieces(pieces(), x, state)
+
+    def _run_pieces(self, pieces, x: np.ndarray, latest: dict | None = None) -> Trajectory:
+        """Integrate pieces (t_start, t_end, drum acceleration) in turn until the end condition is met.
+
+        Each output point carries the drum acceleration of the interval that ends there (the start
+        point that of the first interval); `latest` receives the newest state, for feedback laws.
+        """
+        dt = self.tolerances.output_dt_s
         times, states, accels = [np.array([0.0])], [x[None, :]], []
-        step = self._integrator(1, h)
-        t = 0.0
-        while t < t_max_s:
-            u = float(drive.law(t, x.copy()))
-            x_next = np.array(step(x0=x, p=self.start.parameter_vector, u=u)["xf"]).ravel()
-            if self._first_crossing(np.vstack([x, x_next])) is not None:
-                x_end, tau = self._locate_end(x, u, h)
-                accels.append(np.array([u])); times.append(np.array([t + tau])); states.append(x_end[None, :])
+        for ta, tb, u in pieces:
+            if not accels:  # the start point takes the first piece's acceleration
+                accels.append(np.array([u]))
+            n_full = int(np.floor((tb - ta) / dt + 1e-9))
+            steps = [dt] * n_full
+            if tb - ta - n_full * dt > 1e-9:
+                steps.append(tb - ta - n_full * dt)
+            grid = ta + np.cumsum(steps)
+            xs = self._integrate(x, n_full, dt, steps[n_full:], u)
+            path = np.vstack([x, xs])
+            k = self._first_crossing(path)
+            if k is not None:
+                x_end, tau = self._locate_end(path[k], u, steps[k])
+                times += [grid[:k], np.array([(grid[k - 1] if k else ta) + tau])]
+                states += [xs[:k], x_end[None, :]]
+                accels.append(np.full(k + 1, u))
                 return self._trajectory(times, states, accels, reached_end=True)
-            accels.append(np.array([u])); times.append(np.array([t + h])); states.append(x_next[None, :])
-            x, t = x_next, t + h
+            times.append(grid); states.append(xs); accels.append(np.full(len(steps), u))
+            x = xs[-1]
+            if latest is not None:
+                latest["x"] = x
         return self._trajectory(times, states, accels, reached_end=False)
 
-    def _integrate(self, x0: np.ndarray, grid: np.ndarray, u: np.ndarray) -> np.ndarray:
-        steps = np.diff(grid)
-        if np.allclose(steps, steps[0], rtol=0, atol=1e-12):
-            F = self._integrator(steps.size, float(steps[0]))
-            out = F(x0=x0, p=self.start.parameter_vector, u=u[None, :])["xf"]
-            return np.array(out).T
-        # a breakpoint split this chunk: integrate interval by interval on the irregular grid
-        rows, x = [], x0
-        for h, uk in zip(steps, u):
-            x = np.array(self._integrator(1, float(h))(x0=x, p=self.start.parameter_vector, u=uk)["xf"]).ravel()
-            rows.append(x)
-        return np.array(rows)
+    def _integrate(self, x0: np.ndarray, n_full: int, dt: float, remainder: list[float], u: float) -> np.ndarray:
+        """States after each of n_full steps of dt and then the remainder steps, drum acceleration u."""
+        p = np.r_[self.start.parameter_vector, u]
+        rows = []
+        if n_full:
+            rows.append(np.array(self._integrator(n_full, dt)(x0=x0, p=p)["xf"]).T)
+            x0 = rows[-1][-1]
+        for h in remainder:
+            rows.append(np.array(self._integrator(1, h)(x0=x0, p=p)["xf"]).T)
+        return np.vstack(rows)
 
     def _integrator(self, n_steps: int, h: float) -> ca.Function:
         tol = self.tolerances
@@ -174,7 +186,7 @@ class Simulator:
             rate = x[6] + x[7]  # d/dt of the centroid angle phi + omega - gamma1 - gamma5
             delta = -float(self.model.end_function(x, p)) / rate if rate < 0 else h - tau
             tau = float(np.clip(tau + delta, 0.0, h))
-            x = np.array(step(x0=x_k, p=np.r_[p, tau], u=u_k)["xf"]).ravel()
+            x = np.array(step(x0=x_k, p=np.r_[p, u_k, tau])["xf"]).ravel()
             if abs(delta) < 1e-9:
                 break
         return x, tau
@@ -182,8 +194,7 @@ class Simulator:
     def _trajectory(self, times: list, states: list, accels: list, reached_end: bool) -> Trajectory:
         t = np.concatenate(times)
         xs = np.vstack(states)
-        u = np.concatenate(accels)[: t.size]
-        u = np.append(u, u[-1]) if u.size < t.size else u
+        u = np.concatenate(accels) if accels else np.zeros(1)
         y = np.array(self.model.outputs(xs.T, u[None, :], self.start.parameter_vector))
         outputs = {name: y[i] for i, name in enumerate(self.model.output_names)}
         return Trajectory(t, xs, u, outputs, self.params, self.model.cable, self.model.unilateral,
@@ -197,17 +208,21 @@ def _model(cable: str, unilateral: bool) -> LoweringModel:
 
 @lru_cache(maxsize=64)
 def _integrator(cable: str, unilateral: bool, n_steps: int, h: float, rtol: float, atol: float) -> ca.Function:
-    """CVODES over a uniform grid of n_steps intervals of h, drum acceleration constant on each."""
+    """CVODES over a uniform grid of n_steps intervals of h; p is the parameter vector and the drum acceleration.
+
+    (A drum acceleration that changes on the grid, CasADi's "u", perturbs CVODES at the jumps by ~1e-5;
+    pieces of constant acceleration, each its own call, integrate exactly.)
+    """
     m = _model(cable, unilateral)
-    dae = {"x": m.x_sym, "p": m.p_sym, "u": m.u_sym, "ode": m.xdot_expr}
+    dae = {"x": m.x_sym, "p": ca.vertcat(m.p_sym, m.u_sym), "ode": m.xdot_expr}
     opts = {"abstol": atol, "reltol": rtol, "max_num_steps": 100000}
     return ca.integrator("lowering", "cvodes", dae, 0.0, list(h * np.arange(1, n_steps + 1)), opts)
 
 
 @lru_cache(maxsize=None)
 def _variable_step(cable: str, unilateral: bool, rtol: float, atol: float) -> ca.Function:
-    """CVODES over one step whose duration tau is the last entry of p."""
+    """CVODES over one step whose duration tau is the last entry of p (after the drum acceleration)."""
     m = _model(cable, unilateral)
     tau = ca.SX.sym("tau")
-    dae = {"x": m.x_sym, "p": ca.vertcat(m.p_sym, tau), "u": m.u_sym, "ode": tau * m.xdot_expr}
+    dae = {"x": m.x_sym, "p": ca.vertcat(m.p_sym, m.u_sym, tau), "ode": tau * m.xdot_expr}
     return ca.integrator("end_step", "cvodes", dae, 0.0, 1.0, {"abstol": atol, "reltol": rtol})

@@ -1,0 +1,65 @@
+"""The paper's constant-rpm survey: lowering time and tension figures per engine speed, and the fit (18)."""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from .drive import SpeedTable, drum_speed_from_engine_rpm
+from .parameters import Parameters
+from .simulate import Simulator, Tolerances, Trajectory
+
+PAPER_RPMS: tuple[float, ...] = tuple(float(n) for n in range(900, 1801, 100))
+PAPER_FIT = {"coefficient": 89041.0, "exponent": -0.993}  # eq. (18): t = a n^b
+PAPER_END_TENSION_N = 46000.0  # section 3.3, "approximately 46000 N"
+TENSION_LIMIT_N = 162000.0  # section 2.2.5, the allowable cable tension
+START_TRANSIENT_S = 15.0  # section 3.1, "the damping time of the oscillation is approximately 15 seconds"
+
+
+@dataclass(frozen=True)
+class ConstantRpmCase:
+    """One constant-rpm lowering: its time and the tension figures (minimum over the start transient)."""
+
+    rpm: float
+    lowering_time_s: float
+    peak_tension_N: float
+    min_tension_N: float
+    end_tension_N: float
+    slack_time_s: float  # time the cable would be slack (linear tension < 0)
+
+    def as_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+
+def summarize_case(rpm: float, trajectory: Trajectory) -> ConstantRpmCase:
+    """The survey figures of one simulated lowering."""
+    tension = trajectory.outputs["tension_linear_N"] if not trajectory.unilateral else trajectory.tension_N
+    dt = np.diff(trajectory.t_s, append=trajectory.t_s[-1])
+    return ConstantRpmCase(
+        rpm=float(rpm),
+        lowering_time_s=trajectory.lowering_time_s,
+        peak_tension_N=float(np.max(tension)),
+        min_tension_N=float(np.min(tension)),
+        end_tension_N=float(tension[-1]),
+        slack_time_s=float(np.sum(dt[trajectory.slack])),
+    )
+
+
+def constant_rpm_survey(params: Parameters, rpms: tuple[float, ...] = PAPER_RPMS, cable: str = "paper",
+                        unilateral: bool = False, tolerances: Tolerances = Tolerances()
+                        ) -> tuple[list[ConstantRpmCase], dict[float, Trajectory]]:
+    """Simulate each constant engine speed; the cases and their trajectories keyed by rpm."""
+    sim = Simulator(params, cable, unilateral=unilateral, tolerances=tolerances)
+    trajectories = {rpm: sim.run(SpeedTable.constant(drum_speed_from_engine_rpm(rpm, params))) for rpm in rpms}
+    return [summarize_case(rpm, tr) for rpm, tr in trajectories.items()], trajectories
+
+
+def fit_power_law(rpm: np.ndarray, time_s: np.ndarray) -> dict[str, float]:
+    """Least-squares fit of log t = log a + b log n, the form of the paper's eq. (18)."""
+    exponent, log_coefficient = np.polyfit(np.log(rpm), np.log(time_s), 1)
+    return {"coefficient": float(np.exp(log_coefficient)), "exponent": float(exponent)}
+
+
+def paper_fit_time_s(rpm: float | np.ndarray) -> float | np.ndarray:
+    """Lowering time of the paper's fit (18)."""
+    return PAPER_FIT["coefficient"] * np.asarray(rpm, dtype=float) ** PAPER_FIT["exponent"]

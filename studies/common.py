@@ -1,0 +1,68 @@
+"""What every study shares: command-line options, parameter loading and all-or-nothing result writing."""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Iterator
+
+from dynamics.parameters import DEFAULT, ParameterError, Parameters
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+
+
+def base_parser(study: str, description: str) -> argparse.ArgumentParser:
+    """An argument parser with the options every study takes: --params and --out."""
+    parser = argparse.ArgumentParser(prog=f"studies/{study}.py", description=description)
+    parser.add_argument("--params", type=Path, metavar="FILE.toml",
+                        help="parameter file (TOML, [parameters] table); default: Table 1 and the documented assumptions")
+    parser.add_argument("--out", type=Path, default=REPO_ROOT / "results" / study,
+                        help=f"output folder (default: results/{study})")
+    return parser
+
+
+def load_parameters(path: Path | None) -> Parameters:
+    """The parameters of --params, or the defaults; a bad file ends the study with its message."""
+    if path is None:
+        return DEFAULT
+    try:
+        return Parameters.from_toml(path)
+    except ParameterError as exc:
+        sys.exit(f"error: {exc}")
+
+
+@contextlib.contextmanager
+def results_folder(out: Path) -> Iterator[Path]:
+    """A scratch folder that replaces `out` only when the block finishes: nothing half-written on failure."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    scratch = Path(tempfile.mkdtemp(prefix=f".{out.name}-", dir=out.parent))
+    try:
+        yield scratch
+    except BaseException:
+        shutil.rmtree(scratch, ignore_errors=True)
+        raise
+    if out.exists():
+        shutil.rmtree(out)
+    scratch.rename(out)
+
+
+def write_json(path: Path, data: dict) -> None:
+    """Pretty JSON with a trailing newline."""
+    path.write_text(json.dumps(data, indent=2) + "\n")
+
+
+def progress(message: str) -> None:
+    """One line of progress on stderr, with the wall clock."""
+    print(f"[{time.strftime('%H:%M:%S')}] {message}", file=sys.stderr, flush=True)
+
+
+def markdown_table(header: list[str], rows: list[list[object]]) -> str:
+    """A GitHub markdown table."""
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(str(cell) for cell in row) + " |" for row in rows]
+    return "\n".join(lines)

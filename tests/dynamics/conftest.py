@@ -1,0 +1,18 @@
+"""Shared fixtures: random states spread over the lowering range."""
+import numpy as np
+import pytest
+
+
+@pytest.fixture
+def random_states():
+    """(n, 10) states: small chassis motion, span angle over the whole path, drum anywhere."""
+    rng = np.random.default_rng(20261212)
+    n = 25
+    xs = np.zeros((n, 10))
+    xs[:, 0:3] = rng.uniform(-0.05, 0.05, (n, 3))
+    xs[:, 3] = rng.uniform(0.2, 1.5, n)
+    xs[:, 4:7] = rng.uniform(-0.5, 0.5, (n, 3))
+    xs[:, 7] = rng.uniform(-0.3, 0.3, n)
+    xs[:, 8] = rng.uniform(0.0, 60.0, n)
+    xs[:, 9] = rng.uniform(0.0, 0.2, n)
+    return xs

@@ -1,0 +1,73 @@
+"""Parameter validation and TOML persistence: every bad input names the field, its unit and range."""
+import math
+
+import pytest
+
+from dynamics.parameters import DEFAULT, ParameterError, Parameters
+
+
+def test_defaults_are_table_1():
+    assert (DEFAULT.m_b, DEFAULT.k_c, DEFAULT.gamma6, DEFAULT.R_t) == (5600.0, 2300000.0, 1.6246, 0.12)
+
+
+@pytest.mark.parametrize(
+    "change, words",
+    [
+        ({"m_b": -5600.0}, ["m_b", "[kg]", "(0.0, inf]", "-5600.0"]),
+        ({"k_c": math.nan}, ["k_c", "[N/m]", "not finite"]),
+        ({"gamma6": 4.0}, ["gamma6", "[rad]", "[0.0, 3.14159"]),
+        ({"b_c": -1.0}, ["b_c", "[N*s/m]", "[0.0, inf]"]),
+        ({"end_centroid_angle_rad": 1.0}, ["end_centroid_angle_rad", "[-0.5, 0.5]"]),
+        ({"J_b": "heavy"}, ["J_b", "not a number"]),
+        ({"m1": True}, ["m1", "not a number"]),
+    ],
+)
+def test_bad_value_names_field_unit_and_range(change, words):
+    with pytest.raises(ParameterError) as info:
+        DEFAULT.replace(**change)
+    for word in words:
+        assert word in str(info.value)
+
+
+def test_unknown_key_is_rejected_with_the_known_names():
+    with pytest.raises(ParameterError, match=r"unknown parameter\(s\) \['cable_mass'\]"):
+        DEFAULT.replace(cable_mass=3.0)
+
+
+def test_toml_round_trip(tmp_path):
+    changed = DEFAULT.replace(k_c=2.0e6, m_b=6000.0)
+    changed.to_toml(tmp_path / "p.toml")
+    assert Parameters.from_toml(tmp_path / "p.toml") == changed
+
+
+def test_partial_toml_keeps_defaults(tmp_path):
+    (tmp_path / "p.toml").write_text("[parameters]\nk_c = 2.1e6\n")
+    loaded = Parameters.from_toml(tmp_path / "p.toml")
+    assert loaded == DEFAULT.replace(k_c=2.1e6)
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("[parameters]\nk_c = \n", "not valid TOML"),
+        ("[parameters]\nspan_colour = 3\n", "unknown parameter"),
+        ("[parameters]\nm_b = -1\n", "m_b [kg]"),
+        ("[parameters]\nm_b = 'a lot'\n", "not a number"),
+        ("parameters = 3\n", "expected a [parameters] table"),
+    ],
+)
+def test_bad_toml_file(tmp_path, text, message):
+    (tmp_path / "p.toml").write_text(text)
+    with pytest.raises(ParameterError) as info:
+        Parameters.from_toml(tmp_path / "p.toml")
+    assert message in str(info.value)
+
+
+def test_missing_file_is_a_parameter_error(tmp_path):
+    with pytest.raises(ParameterError, match="cannot read"):
+        Parameters.from_toml(tmp_path / "absent.toml")
+
+
+def test_parameters_are_frozen():
+    with pytest.raises(AttributeError):
+        DEFAULT.m_b = 1.0

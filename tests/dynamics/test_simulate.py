@@ -1,0 +1,79 @@
+"""Simulation: CasADi against an independent scipy integration, drives, slack, and the end condition."""
+import numpy as np
+import pytest
+
+from dynamics.drive import (DriveError, FeedbackLaw, SpeedTable, drum_speed_from_engine_rpm,
+                            engine_rpm_from_drum_speed)
+from dynamics.parameters import DEFAULT
+from dynamics.simulate import TIGHT, SimulationError, Simulator
+from tests import paper_equations as printed
+
+SPEED_1400 = drum_speed_from_engine_rpm(1400.0, DEFAULT)
+
+
+@pytest.fixture(scope="module")
+def paper_1400():
+    return Simulator(DEFAULT, "paper", tolerances=TIGHT).run(SpeedTable.constant(SPEED_1400))
+
+
+def test_scipy_solve_ivp_of_the_printed_equations_agrees(paper_1400):
+    result = printed.simulate_constant_speed(DEFAULT, SPEED_1400, t_end_s=200.0, rtol=1e-8, atol=1e-10)
+    assert result.t_events[0][0] == pytest.approx(paper_1400.lowering_time_s, abs=1e-5)
+    t = paper_1400.t_s[(paper_1400.t_s > 0.5) & (paper_1400.t_s < 60)][::200]
+    for i in range(4):
+        scipy_state = np.interp(t, result.t, result.y[i])
+        np.testing.assert_allclose(np.interp(t, paper_1400.t_s, paper_1400.states[:, i]), scipy_state,
+                                   atol=1e-5 * (1 + np.ptp(result.y[i])))
+    tension = [printed.tension(DEFAULT, x[:4], x[4:8], x[8], SPEED_1400) for x in result.y.T[::50]]
+    casadi_tension = np.interp(result.t[::50], paper_1400.t_s, paper_1400.tension_N)
+    np.testing.assert_allclose(casadi_tension, tension, atol=200.0)  # output grid 0.01 s vs a ~5 Hz ripple
+
+
+def test_end_condition_is_the_horizontal_centroid_line(paper_1400):
+    x = paper_1400.states[-1]
+    assert paper_1400.reached_end
+    assert x[2] + x[3] - DEFAULT.gamma1 - DEFAULT.gamma5 == pytest.approx(0.0, abs=1e-9)
+    assert x[3] == pytest.approx(0.1925, abs=1e-3)  # model notes: ω ≈ 0.19 rad at the end
+
+
+def test_speed_table_is_followed_exactly():
+    table = SpeedTable(np.array([0.0, 3.0, 10.0]), np.array([0.0, SPEED_1400, SPEED_1400 * 0.5]))
+    trajectory = Simulator(DEFAULT, "consistent").run(table)
+    expected = np.interp(trajectory.t_s, table.t_s, table.drum_speed_rad_s)
+    np.testing.assert_allclose(trajectory.drum_speed_rad_s, expected, atol=1e-9)
+    assert trajectory.reached_end
+
+
+def test_feedback_law_is_sampled_and_held():
+    law = FeedbackLaw(lambda t, x: 0.5 if t < 2.0 else 0.0, initial_speed_rad_s=0.0, sample_time_s=0.05)
+    trajectory = Simulator(DEFAULT, "consistent").run(law)
+    assert trajectory.reached_end
+    assert trajectory.drum_speed_rad_s[-1] == pytest.approx(1.0, abs=1e-9)
+
+
+def test_unilateral_cable_never_pushes_bilateral_does():
+    speed = drum_speed_from_engine_rpm(1800.0, DEFAULT)
+    bilateral = Simulator(DEFAULT, "consistent").run(SpeedTable.constant(speed))
+    unilateral = Simulator(DEFAULT, "consistent", unilateral=True).run(SpeedTable.constant(speed))
+    assert bilateral.tension_N.min() < -1000.0 and bilateral.slack.any()
+    assert unilateral.tension_N.min() >= 0.0 and unilateral.slack.any()
+
+
+def test_rpm_and_drum_speed_round_trip():
+    assert engine_rpm_from_drum_speed(drum_speed_from_engine_rpm(1234.0, DEFAULT), DEFAULT) == pytest.approx(1234.0)
+    rpm = np.array([900.0, 1800.0])
+    np.testing.assert_allclose(engine_rpm_from_drum_speed(drum_speed_from_engine_rpm(rpm, DEFAULT), DEFAULT), rpm)
+
+
+@pytest.mark.parametrize("t, w", [([1.0, 2.0], [0.1, 0.1]), ([0.0, 0.0], [0.1, 0.1]), ([0.0, 1.0], [0.1, np.nan]),
+                                  ([0.0, 1.0], [0.1])])
+def test_bad_speed_tables(t, w):
+    with pytest.raises(DriveError):
+        SpeedTable(np.array(t), np.array(w))
+
+
+def test_not_reaching_the_end_is_reported():
+    trajectory = Simulator(DEFAULT, "consistent").run(SpeedTable.constant(0.0), t_max_s=2.0)
+    assert not trajectory.reached_end
+    with pytest.raises(SimulationError, match="did not reach"):
+        trajectory.lowering_time_s
