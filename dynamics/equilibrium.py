@@ -58,6 +58,27 @@ def start_state(model: LoweringModel, params: Parameters) -> StartState:
     return StartState(state, p_full, prestretch, residual)
 
 
+def end_state(model: LoweringModel, start: StartState) -> np.ndarray:
+    """The state at rest with the span at the end condition: chassis settled, drum where the cable balances."""
+    z = ca.SX.sym("z", 4)  # q, y, phi, drum angle
+    p = ca.SX.sym("p", start.parameter_vector.size)
+    omega = _param(p, "end_centroid_angle_rad") + _param(p, "gamma1") + _param(p, "gamma5") - z[2]
+    forces = model.static_force(ca.vertcat(z[0], z[1], z[2], omega, z[3]), p)
+    weight = _param(p, "m_b") * _param(p, "gravity_m_s2")
+    rows = ca.vertcat(forces[0:3] / weight, forces[3] / (weight * _param(p, "l5")))
+    solver = ca.rootfinder("end", "newton", ca.Function("g", [z, p], [rows]), {"abstol": 1e-13})
+    guess = np.r_[start.state[0:3], start.state[8] + 60.0]
+    try:
+        sol = np.array(solver(guess, start.parameter_vector)).ravel()
+    except RuntimeError as exc:
+        raise EquilibriumError(f"no static rest state at the end condition: {exc}") from exc
+    state = np.zeros(N_STATE)
+    state[0:3] = sol[0:3]
+    state[3] = float(ca.substitute(omega, ca.vertcat(z, p), ca.vertcat(sol, start.parameter_vector)))
+    state[8] = sol[3]
+    return state
+
+
 def _param(p_sym: ca.SX, name: str) -> ca.SX:
     """The named entry of the symbolic parameter vector."""
     return p_sym[PARAMETER_NAMES.index(name)]

@@ -160,6 +160,7 @@ class LoweringModel:
             "static_tension_N": static_tension,
             "cable_stretch_m": en.cable_stretch,
             "cable_length_m": en.cable_length,
+            "cable_lever_arm_m": en.cable_lever_arm,
             "centroid_angle_rad": en.centroid_angle,
             "front_tyre_force_N": -(p.k_ft * q + p.b_ft * qd),
             "suspension_force_N": -(p.k_fs * (y - q - p.f * phi) + p.b_fs * (yd - qd - p.f * phid)),

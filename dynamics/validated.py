@@ -1,0 +1,90 @@
+"""Frozen dataclasses of named physical quantities with units and allowed ranges, and their TOML form.
+
+Every field is declared with `quantity(unit, low, high, doc)`; construction checks each value and a
+bad one raises the class's error naming the field, its unit and the allowed range.
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import MISSING, asdict, field, fields
+from dataclasses import replace as _dataclass_replace
+from pathlib import Path
+from typing import Any, ClassVar
+
+import tomli_w
+
+
+class ValidationError(ValueError):
+    """A quantity is unknown, not a number or outside its allowed range."""
+
+
+def quantity(unit: str, low: float, high: float, doc: str, *, low_open: bool = False, default: Any = MISSING) -> Any:
+    """A dataclass field with its unit, allowed range [low, high] ((low, high] if low_open) and reason."""
+    meta = {"unit": unit, "low": low, "high": high, "low_open": low_open, "doc": doc}
+    return field(metadata=meta) if default is MISSING else field(default=default, metadata=meta)
+
+
+class Validated:
+    """Mixin for frozen dataclasses of quantities: validation, replace, TOML load/save."""
+
+    error: ClassVar[type[ValidationError]] = ValidationError
+    toml_table: ClassVar[str] = "values"
+    kind: ClassVar[str] = "quantity"
+
+    def __post_init__(self) -> None:
+        for f_ in fields(self):
+            self._check(f_, getattr(self, f_.name))
+
+    @classmethod
+    def defaults(cls):
+        return cls()
+
+    @classmethod
+    def describe(cls, name: str) -> str:
+        """'name [unit], allowed [low, high]' for messages and docs."""
+        meta = {f_.name: f_ for f_ in fields(cls)}[name].metadata
+        left = "(" if meta["low_open"] else "["
+        return f"{name} [{meta['unit']}], allowed {left}{meta['low']}, {meta['high']}]"
+
+    @classmethod
+    def _check(cls, f_: Any, value: Any) -> None:
+        meta = f_.metadata
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise cls.error(f"{cls.describe(f_.name)}: got {value!r}, which is not a number")
+        if not math.isfinite(value):
+            raise cls.error(f"{cls.describe(f_.name)}: got {value!r}, which is not finite")
+        low_ok = value > meta["low"] if meta["low_open"] else value >= meta["low"]
+        if not (low_ok and value <= meta["high"]):
+            raise cls.error(f"{cls.describe(f_.name)}: got {value!r}, outside the allowed range")
+
+    def to_dict(self) -> dict[str, float]:
+        """All fields as a flat name -> value dict."""
+        return asdict(self)
+
+    def replace(self, **changes: float):
+        """A copy with some fields changed (validated); unknown names raise the class's error."""
+        known = {f_.name for f_ in fields(self)}
+        unknown = sorted(set(changes) - known)
+        if unknown:
+            raise self.error(f"unknown {self.kind}(s) {unknown}; known: {sorted(known)}")
+        return _dataclass_replace(self, **changes)
+
+    @classmethod
+    def from_toml(cls, path: str | Path):
+        """Load from a TOML file ([<toml_table>] table or top level); missing keys keep their defaults."""
+        path = Path(path)
+        try:
+            data = tomllib.loads(path.read_text())
+        except tomllib.TOMLDecodeError as exc:
+            raise cls.error(f"{path}: not valid TOML ({exc})") from exc
+        except OSError as exc:
+            raise cls.error(f"{path}: cannot read {cls.kind} file ({exc.strerror})") from exc
+        values = data.get(cls.toml_table, data)
+        if not isinstance(values, dict):
+            raise cls.error(f"{path}: expected a [{cls.toml_table}] table of name = number")
+        return cls.defaults().replace(**values)
+
+    def to_toml(self, path: str | Path) -> None:
+        """Write all fields to a TOML file as a [<toml_table>] table."""
+        Path(path).write_text(tomli_w.dumps({self.toml_table: self.to_dict()}))

@@ -1,0 +1,114 @@
+"""The named constraints of the lowering problem, as CasADi functions of (state, drum acceleration).
+
+Each constraint is evaluated with the same function on the collocation points (inside IPOPT) and
+on the re-simulated fine grid (verification), so the two can never disagree about what they check.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from dynamics.drive import RPM_TO_RAD_S
+from dynamics.model import LoweringModel
+from dynamics.parameters import Parameters
+
+from .collocation import PathConstraint
+from .limits import Limits
+
+TENSION_SCALE_N = 1e5  # IPOPT sees tensions in units of 100 kN
+
+
+@dataclass(frozen=True)
+class NamedConstraint(PathConstraint):
+    """A path constraint of the lowering that can report on a trajectory; description says what it protects."""
+
+    description: str = ""
+
+    def values(self, states: np.ndarray, drum_acceleration: np.ndarray) -> np.ndarray:
+        """The constrained quantity along (n, 10) states."""
+        return np.array(self.fn(states.T, drum_acceleration[None, :])).ravel()
+
+    def report(self, trajectory) -> dict:
+        """Worst value, bounds, least margin and relative violation along a simulated trajectory."""
+        values = self.values(trajectory.states, trajectory.drum_acceleration_rad_s2)
+        margins = self.margins(values)
+        return {"worst_value": float(values[np.argmin(margins)]), "lower": self.lower, "upper": self.upper,
+                "unit": self.unit, "margin_min": float(np.min(margins)),
+                "relative_violation": self.relative_violation(values)}
+
+    def margins(self, values: np.ndarray) -> np.ndarray:
+        """Distance to the nearest bound, positive when satisfied."""
+        return np.minimum(values - self.lower, self.upper - values)
+
+    def relative_violation(self, values: np.ndarray) -> float:
+        """Worst violation as a fraction of the bound it breaks (0 when satisfied everywhere)."""
+        worst = 0.0
+        for bound, excess in ((self.lower, self.lower - values), (self.upper, values - self.upper)):
+            if math.isfinite(bound):
+                worst = max(worst, float(np.max(excess, initial=0.0)) / max(abs(bound), self.scale * 1e-3))
+        return worst
+
+
+def largest_static_load_torque_Nm(model: LoweringModel, params: Parameters, p_vec: np.ndarray,
+                                  start_state: np.ndarray, end_state: np.ndarray, samples: int = 200) -> float:
+    """max over the path of T_static · R_t, the torque the drum brake must hold at rest."""
+    path = np.linspace(start_state, end_state, samples)
+    y = np.array(model.outputs(path.T, np.zeros((1, samples)), p_vec))
+    return float(np.max(y[model.output_names.index("static_tension_N")]) * params.R_t)
+
+
+def brake_tension_limit_N(limits: Limits, static_load_torque_Nm: float, params: Parameters) -> float:
+    """Cable tension equivalent of the brake's holding torque."""
+    return limits.brake_factor * static_load_torque_Nm / params.R_t
+
+
+def path_constraints(model: LoweringModel, params: Parameters, p_vec: np.ndarray, limits: Limits,
+                     static_load_torque_Nm: float) -> dict[str, NamedConstraint]:
+    """The path constraints by name: tension, slack, overload, braking."""
+    x, u = model.x_sym, model.u_sym
+    y = model.outputs(x, u, p_vec)
+    out = {name: y[i] for i, name in enumerate(model.output_names)}
+    tension, static = out["tension_N"], out["static_tension_N"]
+    span_inertia_about_hinge = params.J_b + params.m_b * params.l5**2
+    # instantaneous drum stop: the span's kinetic energy goes into the cable, ΔT = v sqrt(k_c m_eff)
+    payout_speed = params.R_t * x[9]
+    effective_mass = span_inertia_about_hinge / out["cable_lever_arm_m"] ** 2
+    stop_tension = tension + payout_speed * ca.sqrt(params.k_c * effective_mass)
+    fn = lambda name, expr: ca.Function(name, [x, u], [expr])  # noqa: E731
+    brake_limit = brake_tension_limit_N(limits, static_load_torque_Nm, params)
+    return {
+        "tension": NamedConstraint("tension", fn("tension", tension), -math.inf, limits.tension_max_N,
+                                   TENSION_SCALE_N, "N", "cable tension below the allowable"),
+        "slack": NamedConstraint("slack", fn("slack", tension), limits.slack_threshold_N, math.inf,
+                                 TENSION_SCALE_N, "N", "cable tension above the slack threshold (no snatch)"),
+        "overload": NamedConstraint("overload", fn("overload", tension - static), -limits.overload_max_N,
+                                    limits.overload_max_N, TENSION_SCALE_N, "N",
+                                    "dynamic overload T - T_static within ± the limit (oscillation)"),
+        "braking": NamedConstraint("braking", fn("braking", stop_tension), -math.inf, brake_limit,
+                                   TENSION_SCALE_N, "N",
+                                   "peak tension of an instantaneous drum stop below the brake's holding torque / R_t"),
+    }
+
+
+def residual_sway_rad(model: LoweringModel, params: Parameters, p_vec: np.ndarray) -> ca.Function:
+    """Span-angle amplitude of the free oscillation left when the drum stops at state x.
+
+    Span-cable mode about the hinge: offset δω = (T - T_static) / (k_c · lever), frequency
+    ω_n = lever sqrt(k_c / J_F); amplitude sqrt(δω² + (ω̇ / ω_n)²).
+    """
+    x = model.x_sym
+    y = model.outputs(x, 0.0, p_vec)
+    out = {name: y[i] for i, name in enumerate(model.output_names)}
+    lever = out["cable_lever_arm_m"]
+    offset = (out["tension_N"] - out["static_tension_N"]) / (params.k_c * lever)
+    natural = lever * ca.sqrt(params.k_c / (params.J_b + params.m_b * params.l5**2))
+    return ca.Function("residual_sway", [x], [ca.sqrt(offset**2 + (x[7] / natural) ** 2)])
+
+
+def drum_limits(limits: Limits, params: Parameters) -> tuple[float, float]:
+    """(largest drum speed [rad/s], largest drum acceleration [rad/s²]) from the engine limits."""
+    per_rpm = RPM_TO_RAD_S / params.transmission_ratio
+    return limits.engine_rpm_max * per_rpm, limits.engine_rpm_rate_max * per_rpm

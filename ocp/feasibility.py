@@ -1,0 +1,95 @@
+"""Why a lowering problem has no solution: checks before solving, and a diagnosis when IPOPT fails."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from .collocation import CollocationSolution
+    from .lowering import MinimumTimeLowering
+
+
+@dataclass(frozen=True)
+class Diagnosis:
+    """One constraint that cannot be met: where, by how much, and what to relax."""
+
+    constraint: str
+    reason: str
+    shortfall: float
+    unit: str
+    relax: str
+
+    def __str__(self) -> str:
+        return f"{self.constraint}: {self.reason} (short by {self.shortfall:.4g} {self.unit}); relax: {self.relax}"
+
+
+class InfeasibleLimits(ValueError):
+    """No schedule can meet these limits; `issues` says which and why."""
+
+    def __init__(self, issues: list[Diagnosis]) -> None:
+        self.issues = issues
+        super().__init__("infeasible limits:\n" + "\n".join(f"  - {issue}" for issue in issues))
+
+
+class SolveFailed(RuntimeError):
+    """IPOPT did not converge; `issues` names the constraints violated or active at its last iterate."""
+
+    def __init__(self, issues: list[Diagnosis], status: str = "") -> None:
+        self.issues = issues
+        super().__init__(f"IPOPT failed ({status}):\n" + "\n".join(f"  - {issue}" for issue in issues))
+
+
+def precheck(problem: "MinimumTimeLowering") -> list[Diagnosis]:
+    """Limits violated by the fixed start or end states, which no schedule can change."""
+    model, p = problem.model, problem.p_vec
+    names = model.output_names
+    at = {label: np.array(model.outputs(x, 0.0, p)).ravel() for label, x in (("start", problem.x0),
+                                                                             ("end", problem.x_end))}
+    static = {label: float(y[names.index("static_tension_N")]) for label, y in at.items()}
+    limits, issues = problem.limits, []
+    if "tension" in problem.constraints:
+        if static["start"] > limits.tension_max_N:
+            issues.append(Diagnosis("tension", f"the static tension at the start is {static['start'] / 1e3:.1f} kN, "
+                                    f"above tension_max_N = {limits.tension_max_N / 1e3:.1f} kN: infeasible from t = 0",
+                                    static["start"] - limits.tension_max_N, "N",
+                                    f"raise tension_max_N above {static['start']:.0f} N"))
+    if "slack" in problem.constraints:
+        low = min(static.values())
+        if limits.slack_threshold_N >= low:
+            where = min(static, key=static.get)
+            issues.append(Diagnosis("slack", f"at rest at the {where} the tension is {low / 1e3:.1f} kN, not above "
+                                    f"slack_threshold_N = {limits.slack_threshold_N / 1e3:.1f} kN",
+                                    limits.slack_threshold_N - low, "N",
+                                    f"lower slack_threshold_N below {low:.0f} N"))
+    if "slack" in problem.constraints and "tension" in problem.constraints \
+            and limits.slack_threshold_N >= limits.tension_max_N:
+        issues.append(Diagnosis("slack", "slack_threshold_N is not below tension_max_N",
+                                limits.slack_threshold_N - limits.tension_max_N, "N",
+                                "lower slack_threshold_N or raise tension_max_N"))
+    return issues
+
+
+def diagnose_failure(problem: "MinimumTimeLowering", solution: "CollocationSolution") -> list[Diagnosis]:
+    """The constraints IPOPT's last iterate violates (or sits on), worst first, with what to relax."""
+    relax = {"tension": "raise tension_max_N", "slack": "lower slack_threshold_N",
+             "overload": "raise overload_max_N or lower engine_rpm_rate_max",
+             "braking": "raise brake_factor"}
+    issues = []
+    for name, c in problem.constraints.items():
+        values = solution.path_values.get(name)
+        if values is None:
+            continue
+        margin = float(np.min(c.margins(values)))
+        if margin < 1e-3 * c.scale:
+            state = "violated" if margin < -1e-6 * c.scale else "active"
+            issues.append(Diagnosis(name, f"{state} at IPOPT's last iterate (worst margin {margin:.4g} {c.unit})",
+                                    max(-margin, 0.0), c.unit, relax[name]))
+    issues.sort(key=lambda d: -d.shortfall)
+    if not issues:
+        issues.append(Diagnosis("dynamics/terminal", f"IPOPT status {solution.status}; no path constraint is "
+                                "active, so the terminal rest or the mesh is the obstacle",
+                                solution.constraint_violation, "(scaled)",
+                                "raise residual_sway_max_rad, or try more intervals"))
+    return issues
