@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 export MPLBACKEND := Agg
 
-.PHONY: study test test-all bench clean
+.PHONY: study baseline test test-all bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -14,6 +14,9 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 study: $(STAMP)
+	$(PY) studies/min_time.py
+
+baseline: $(STAMP)
 	$(PY) studies/paper_baseline.py
 
 test: $(STAMP)

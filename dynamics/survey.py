@@ -63,3 +63,34 @@ def fit_power_law(rpm: np.ndarray, time_s: np.ndarray) -> dict[str, float]:
 def paper_fit_time_s(rpm: float | np.ndarray) -> float | np.ndarray:
     """Lowering time of the paper's fit (18)."""
     return PAPER_FIT["coefficient"] * np.asarray(rpm, dtype=float) ** PAPER_FIT["exponent"]
+
+
+def highest_constant_rpm(params: Parameters, tension_max_N: float, slack_threshold_N: float,
+                         cable: str = "consistent", unilateral: bool = True, rpm_range: tuple[float, float] = (600.0, 2100.0),
+                         resolution_rpm: float = 1.0) -> tuple[float, Trajectory] | tuple[None, None]:
+    """The highest constant engine speed whose tension stays within [slack threshold, limit] (bisection).
+
+    Returns (None, None) if even the lowest rpm of the range breaks the limits. Assumes the limits get
+    harder to meet as the rpm rises (true of the start transient; the survey shows it).
+    """
+    sim = Simulator(params, cable, unilateral=unilateral)
+
+    def run(rpm: float) -> tuple[bool, Trajectory]:
+        tr = sim.run(SpeedTable.constant(drum_speed_from_engine_rpm(rpm, params)))
+        return bool(tr.tension_N.max() <= tension_max_N and tr.tension_N.min() >= slack_threshold_N), tr
+
+    low, high = rpm_range
+    ok_high, tr_high = run(high)
+    if ok_high:
+        return high, tr_high
+    ok_low, best = run(low)
+    if not ok_low:
+        return None, None
+    while high - low > resolution_rpm:
+        mid = 0.5 * (low + high)
+        ok, tr = run(mid)
+        if ok:
+            low, best = mid, tr
+        else:
+            high = mid
+    return low, best

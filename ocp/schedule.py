@@ -55,19 +55,21 @@ class RpmSchedule:
         return np.diff(self.engine_rpm) / np.diff(self.t_s)
 
     def below_idle_intervals(self) -> list[tuple[float, float]]:
-        """Time spans where the engine would run below idle while the drum turns (slipping clutch needed)."""
-        t_fine = np.linspace(0.0, self.duration_s, 20 * self.t_s.size)
-        rpm = np.interp(t_fine, self.t_s, self.engine_rpm)
-        below = (rpm < self.limits.engine_idle_rpm) & (rpm > 1e-6)
-        spans, start = [], None
-        for t, flag in zip(t_fine, below):
-            if flag and start is None:
-                start = t
-            elif not flag and start is not None:
-                spans.append((float(start), float(t))); start = None
-        if start is not None:
-            spans.append((float(start), self.duration_s))
-        return spans
+        """Time spans where the engine would have to run below idle (a slipping clutch or a hydraulic drive)."""
+        idle, t, rpm = self.limits.engine_idle_rpm, self.t_s, self.engine_rpm
+        spans: list[list[float]] = []
+        for t0, t1, r0, r1 in zip(t[:-1], t[1:], rpm[:-1], rpm[1:]):
+            if min(r0, r1) >= idle:
+                continue
+            # the part of this linear segment below idle
+            cross = t0 + (idle - r0) / (r1 - r0) * (t1 - t0) if r0 != r1 else None
+            a = t0 if r0 < idle else cross
+            b = t1 if r1 < idle else cross
+            if spans and abs(spans[-1][1] - a) < 1e-9:
+                spans[-1][1] = b
+            else:
+                spans.append([a, b])
+        return [(float(a), float(b)) for a, b in spans]
 
     def engine_limit_violations(self, tolerance: float = 0.01) -> list[str]:
         """Where the schedule leaves the engine's range or ramp (beyond a relative tolerance)."""

@@ -1,0 +1,117 @@
+"""The minimum-time lowering on the default limits: the acceptance figures of the problem, verified."""
+import numpy as np
+import pytest
+
+from dynamics.survey import highest_constant_rpm
+from dynamics.parameters import DEFAULT
+from ocp.feasibility import InfeasibleLimits
+from ocp.limits import LimitError, Limits
+from ocp.lowering import VERIFY_TOLERANCE, MinimumTimeLowering
+from ocp.schedule import CSV_HEADER, RpmSchedule, ScheduleError
+
+
+@pytest.fixture(scope="module")
+def solved_1800():
+    problem = MinimumTimeLowering(DEFAULT, Limits(engine_rpm_max=1800.0))
+    return problem, problem.solve()
+
+
+@pytest.fixture(scope="module")
+def solved_2100():
+    problem = MinimumTimeLowering(DEFAULT, Limits(engine_rpm_max=2100.0))
+    return problem, problem.solve()
+
+
+def test_1800_rpm_optimum_is_within_1_percent_of_the_trapezoid_bound_and_never_slack(solved_1800):
+    problem, solution = solved_1800
+    assert solution.verification.passed
+    assert solution.lowering_time_s == pytest.approx(problem.kinematic_bound_s(), rel=0.01)
+    tension = solution.verification.trajectory.tension_N
+    assert tension.min() >= problem.limits.slack_threshold_N * (1 - VERIFY_TOLERANCE)
+    assert not solution.verification.trajectory.slack.any()
+
+
+def test_2100_rpm_optimum_beats_the_best_constant_rpm_by_15_percent(solved_2100):
+    problem, solution = solved_2100
+    rpm, trajectory = highest_constant_rpm(DEFAULT, problem.limits.tension_max_N, problem.limits.slack_threshold_N)
+    assert 1500 < rpm < 1700  # the paper's range: the start transient drops the tension below 5 kN above it
+    assert solution.lowering_time_s <= 0.85 * trajectory.lowering_time_s
+
+
+def test_resimulated_schedule_meets_every_constraint_within_1_percent(solved_1800):
+    problem, solution = solved_1800
+    for name, worst in solution.verification.worst.items():
+        assert worst["relative_violation"] <= VERIFY_TOLERANCE, name
+    assert set(solution.verification.worst) >= {"tension", "slack", "overload", "braking", "residual_sway",
+                                                "end_reached"}
+    assert not solution.schedule.engine_limit_violations()
+
+
+def test_collocation_and_resimulation_agree(solved_1800):
+    """The collocation states at the nodes match the tight-tolerance re-simulation."""
+    _, solution = solved_1800
+    tr = solution.verification.trajectory
+    nodes = solution.collocation.t_nodes_s
+    omega = np.interp(nodes, tr.t_s, tr.state("omega_rad"))
+    np.testing.assert_allclose(solution.collocation.x_nodes[:, 3], omega, atol=2e-3)
+
+
+def test_schedule_round_trip_reproduces_the_figures(solved_1800, tmp_path):
+    problem, solution = solved_1800
+    solution.schedule.to_json(tmp_path / "s.json")
+    solution.schedule.to_csv(tmp_path / "s.csv")
+    assert (tmp_path / "s.csv").read_text().splitlines()[0] == ",".join(CSV_HEADER)
+    for loaded in (RpmSchedule.from_json(tmp_path / "s.json"),
+                   RpmSchedule.from_csv(tmp_path / "s.csv", DEFAULT, problem.limits)):
+        again = problem.verify(loaded)
+        assert again.lowering_time_s == pytest.approx(solution.lowering_time_s, abs=1e-5)
+        assert again.trajectory.tension_N.min() == pytest.approx(solution.verification.trajectory.tension_N.min(),
+                                                                 rel=1e-4)
+    assert RpmSchedule.from_json(tmp_path / "s.json").limits == problem.limits
+
+
+def test_schedule_marks_the_part_below_idle(solved_1800):
+    _, solution = solved_1800
+    spans = solution.schedule.below_idle_intervals()
+    assert spans[0][0] == 0.0 and 0.5 < spans[0][1] < 2.0  # the ramp from standstill up to idle
+    assert spans[-1][1] == pytest.approx(solution.schedule.duration_s)
+
+
+def test_warm_start_from_the_solution_is_fast(solved_1800):
+    problem, solution = solved_1800
+    again = problem.solve(warm_start=solution, refine=0)
+    assert again.iterations <= solution.iterations
+    assert again.lowering_time_s == pytest.approx(solution.lowering_time_s, rel=1e-6)
+
+
+def test_tension_limit_below_the_start_is_reported_before_solving():
+    problem = MinimumTimeLowering(DEFAULT, Limits(tension_max_N=150e3))
+    with pytest.raises(InfeasibleLimits) as info:
+        problem.solve()
+    (issue,) = info.value.issues
+    assert issue.constraint == "tension" and "infeasible from t = 0" in issue.reason
+    assert issue.shortfall == pytest.approx(6.18e3, rel=0.01) and "tension_max_N" in issue.relax
+
+
+def test_slack_threshold_above_the_end_tension_is_reported():
+    problem = MinimumTimeLowering(DEFAULT, Limits(slack_threshold_N=50e3))
+    issues = problem.precheck()
+    assert [i.constraint for i in issues] == ["slack"] and "end" in issues[0].reason
+
+
+def test_switched_off_constraints_are_not_checked():
+    problem = MinimumTimeLowering(DEFAULT, Limits(tension_max_N=150e3), disabled=("tension",))
+    assert "tension" not in problem.constraints and not problem.precheck()
+
+
+def test_bad_limits_and_switches_name_the_problem():
+    with pytest.raises(LimitError, match=r"engine_rpm_max \[rpm\], allowed \(0.0, 2100.0\]"):
+        Limits(engine_rpm_max=2500.0)
+    with pytest.raises(ValueError, match="unknown constraint"):
+        MinimumTimeLowering(DEFAULT, Limits(), disabled=("wind",))
+
+
+def test_bad_schedule_file(tmp_path):
+    (tmp_path / "x.csv").write_text("time,rpm\n0,1\n")
+    with pytest.raises(ScheduleError, match="header"):
+        RpmSchedule.from_csv(tmp_path / "x.csv", DEFAULT, Limits())
