@@ -64,7 +64,7 @@ class Parameters(Validated):
     phi0: float = quantity("rad", -math.inf, math.inf, doc="Table 1: initial drum angle")
     # --- assumptions (not in the paper; see docs/assumptions.md) ---
     omega0_rad: float = quantity("rad", 0.0, math.pi, doc="initial span angle, paper section 2.2.4")
-    gravity_m_s2: float = quantity("m/s^2", **_POS, doc="standard gravity")
+    gravity_m_s2: float = quantity("m/s^2", **_POS, doc="gravitational acceleration as the paper uses it (9.81)")
     transmission_ratio: float = quantity(
         "-", **_POS, doc="engine to drum speed ratio; calibrated so t(1800 rpm) = 52 s (paper, eq. 18)"
     )
@@ -74,7 +74,7 @@ class Parameters(Validated):
     )
     drum_inertia_kg_m2: float = quantity(
         "kg*m^2", **_NONNEG,
-        doc="drum J_l (not in Table 1): steel drum R 0.12 m with wound cable, ~200 kg -> ~1.5, rounded up",
+        doc="drum J_l (not in Table 1): steel drum R 0.12 m with wound cable, ~200 kg: 1.4 (solid) to 2.9 (shell)",
     )
     slack_smoothing_N: float = quantity(
         "N", **_POS, doc="width of the smooth max(0, T) of the unilateral cable; small against 5 kN slack margin"

@@ -18,7 +18,8 @@ START_TRANSIENT_S = 15.0  # section 3.1, "the damping time of the oscillation is
 
 @dataclass(frozen=True)
 class ConstantRpmCase:
-    """One constant-rpm lowering: its time and the tension figures (minimum over the start transient)."""
+    """One constant-rpm lowering: its time and the tension figures over the whole run (the extremes fall in the
+    start transient)."""
 
     rpm: float
     lowering_time_s: float
