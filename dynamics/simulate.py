@@ -3,9 +3,19 @@
 The integrator runs over chunks of a uniform output grid (drum acceleration piecewise constant
 on it), so a whole constant-rpm lowering is a handful of integrator calls; the end instant is
 then located by Newton's method on the integration time of one short final step.
+
+Speed (bench/README.md has the measurements): CVODES runs Adams-Moulton by default (fewer steps than
+BDF for this lightly damped, non-stiff system, and more accurate at the same tolerances); integrator
+results are written straight into numpy arrays (Function.buffer) instead of going through DM; the
+chunk in which the end is predicted to fall is cut short; Tolerances(jit=True) compiles the model to C.
 """
 from __future__ import annotations
 
+import atexit
+import os
+import shutil
+import subprocess
+import tempfile
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -22,15 +32,28 @@ class SimulationError(RuntimeError):
     """The integrator failed or the span did not reach the end condition in time."""
 
 
+METHODS: tuple[str, ...] = ("bdf", "adams")
+
+
 @dataclass(frozen=True)
 class Tolerances:
     """Integrator tolerances and output grid. The defaults put lowering time within 1e-6 s and tension
-    within 0.02 % of a 1e-11 run; TIGHT is for verifying optimal profiles."""
+    within 0.02 % of a 1e-11 run; TIGHT is for verifying optimal profiles.
+
+    method: CVODES multistep method, "adams" (Adams-Moulton, the default) or "bdf" (the method used
+    before; ~1.3-1.5x slower here and ~10x larger tension error at the same rtol/atol).
+    jit: compile the model's right-hand side, its Jacobian and the outputs to C with $CC, cc, gcc or
+    clang (-O3). The compile (~2 s) is paid once per process and model variant; then a lowering runs
+    ~1.4x faster. Results agree with jit=False to within the integrator tolerance, not bit for bit.
+    Without a C compiler, Simulator raises SimulationError (use jit=False).
+    """
 
     rtol: float = 1e-6
     atol: float = 1e-8
     output_dt_s: float = 0.01
     chunk_s: float = 20.0
+    method: str = "adams"
+    jit: bool = False
 
 
 @dataclass
@@ -77,16 +100,31 @@ class Trajectory:
 
 TIGHT = Tolerances(rtol=1e-8, atol=1e-10)
 
+# A table piece is cut just past the end instant predicted from the previous piece, when that saves
+# at least _MIN_CUT_SAVING_S of integration (the restart costs far less); the margin covers the error
+# of the linear prediction, a miss only costs one more short piece.
+_MIN_CUT_SAVING_S = 2.0
+_CUT_MARGIN_S = 0.5
+_CUT_MARGIN_REL = 0.05
+_CUT_QUANTUM_S = 1.0  # cut pieces are whole seconds long, so that few integrator lengths get built
+_MIN_SECANT_S = 1.0
+
 
 class Simulator:
     """Simulates one model variant for one parameter set; integrators are built once and reused."""
 
     def __init__(self, params: Parameters, cable: str = "consistent", *, unilateral: bool = False,
                  tolerances: Tolerances = Tolerances()) -> None:
+        if tolerances.method not in METHODS:
+            raise ValueError(f"tolerances.method must be one of {METHODS}, got {tolerances.method!r}")
         self.params = params
         self.model = _model(cable, unilateral)
         self.tolerances = tolerances
         self.start = start_state(self.model, params)
+        self._kernels = _kernels(cable, bool(unilateral), bool(tolerances.jit))
+        affine = _end_affine(cable, bool(unilateral))  # the end function as g0 + c.x, if it is affine in x
+        self._end_coefficients = None if affine is None else [np.array(v).ravel() for v in
+                                                             affine(self.start.parameter_vector)]
 
     def run(self, drive: SpeedTable | FeedbackLaw, t_max_s: float = 400.0,
             initial_state: np.ndarray | None = None) -> Trajectory:
@@ -106,10 +144,24 @@ class Simulator:
     # --- internals ---
     def _run_table(self, drive: SpeedTable, t_max_s: float, x: np.ndarray) -> Trajectory:
         chunk = self.tolerances.chunk_s
+        dt = self.tolerances.output_dt_s
         edges = np.union1d(drive.breakpoints_s[drive.breakpoints_s < t_max_s], np.arange(0.0, t_max_s, chunk))
         edges = np.append(edges, t_max_s)
-        pieces = ((ta, tb, float(drive.acceleration(np.array([ta]))[0])) for ta, tb in zip(edges[:-1], edges[1:]))
-        return self._run_pieces(pieces, x)
+        latest: dict = {}
+
+        def pieces():
+            for ta, tb in zip(edges[:-1], edges[1:]):
+                ta, tb = float(ta), float(tb)
+                u = float(drive.acceleration(np.array([ta]))[0])
+                while True:
+                    cut = _cut(ta, tb, dt, latest.get("secant"))
+                    if cut is None:
+                        yield ta, tb, u
+                        break
+                    yield ta, cut, u
+                    ta = cut
+
+        return self._run_pieces(pieces(), x, latest)
 
     def _run_feedback(self, drive: FeedbackLaw, t_max_s: float, x: np.ndarray) -> Trajectory:
         h = drive.sample_time_s
@@ -128,7 +180,8 @@ class Simulator:
         """Integrate pieces (t_start, t_end, drum acceleration) in turn until the end condition is met.
 
         Each output point carries the drum acceleration of the interval that ends there (the start
-        point that of the first interval); `latest` receives the newest state, for feedback laws.
+        point that of the first interval); `latest` receives the newest state, for feedback laws, and
+        the end function at the ends of the last piece.
         """
         dt = self.tolerances.output_dt_s
         times, states, accels = [np.array([0.0])], [x[None, :]], []
@@ -140,10 +193,12 @@ class Simulator:
             if tb - ta - n_full * dt > 1e-9:
                 steps.append(tb - ta - n_full * dt)
             grid = ta + np.cumsum(steps)
-            xs = self._integrate(x, n_full, dt, steps[n_full:], u)
-            path = np.vstack([x, xs])
-            k = self._first_crossing(path)
-            if k is not None:
+            path = self._integrate(x, n_full, dt, steps[n_full:], u)  # row 0 is x
+            xs = path[1:]
+            g = self._end_values(path)
+            hits = np.nonzero((g[:-1] > 0) & (g[1:] <= 0))[0]
+            if hits.size:
+                k = int(hits[0])
                 x_end, tau = self._locate_end(path[k], u, steps[k])
                 times += [grid[:k], np.array([(grid[k - 1] if k else ta) + tau])]
                 states += [xs[:k], x_end[None, :]]
@@ -153,26 +208,35 @@ class Simulator:
             x = xs[-1]
             if latest is not None:
                 latest["x"] = x
+                latest["secant"] = (ta, float(g[0]), float(grid[-1]), float(g[-1]))
         return self._trajectory(times, states, accels, reached_end=False)
 
     def _integrate(self, x0: np.ndarray, n_full: int, dt: float, remainder: list[float], u: float) -> np.ndarray:
-        """States after each of n_full steps of dt and then the remainder steps, drum acceleration u."""
+        """x0 and the states after each of n_full steps of dt and then the remainder steps, drum acceleration u."""
         p = np.r_[self.start.parameter_vector, u]
-        rows = []
+        path = np.empty((1 + n_full + len(remainder), N_STATE))
+        path[0] = x0
         if n_full:
-            rows.append(np.array(self._integrator(n_full, dt)(x0=x0, p=p)["xf"]).T)
-            x0 = rows[-1][-1]
-        for h in remainder:
-            rows.append(np.array(self._integrator(1, h)(x0=x0, p=p)["xf"]).T)
-        return np.vstack(rows)
+            _evaluate(self._integrator(n_full, dt), {"x0": path[0], "p": p}, path[1:n_full + 1])
+        for i, h in enumerate(remainder, start=n_full):
+            _evaluate(self._integrator(1, h), {"x0": path[i], "p": p}, path[i + 1:i + 2])
+        return path
 
     def _integrator(self, n_steps: int, h: float) -> ca.Function:
         tol = self.tolerances
-        return _integrator(self.model.cable, self.model.unilateral, n_steps, round(h, 12), tol.rtol, tol.atol)
+        return _integrator(self.model.cable, self.model.unilateral, n_steps, round(h, 12), tol.rtol, tol.atol,
+                           tol.method, bool(tol.jit))
+
+    def _end_values(self, xs: np.ndarray) -> np.ndarray:
+        """The end function at each row of xs."""
+        if self._end_coefficients is not None:
+            c, g0 = self._end_coefficients
+            return xs @ c + g0[0]
+        return _columns(self.model.end_function, xs, None, self.start.parameter_vector)[:, 0]
 
     def _first_crossing(self, xs: np.ndarray) -> int | None:
         """Index k of the first interval [k, k+1] over which the end function changes sign."""
-        g = np.array(self.model.end_function(xs.T, self.start.parameter_vector)).ravel()
+        g = self._end_values(xs)
         hits = np.nonzero((g[:-1] > 0) & (g[1:] <= 0))[0]
         return int(hits[0]) if hits.size else None
 
@@ -180,13 +244,18 @@ class Simulator:
         """State and time offset in [0, h] where the end function crosses zero (Newton on the step length)."""
         p = self.start.parameter_vector
         tol = self.tolerances
-        step = _variable_step(self.model.cable, self.model.unilateral, tol.rtol, tol.atol)
+        step = _variable_step(self.model.cable, self.model.unilateral, tol.rtol, tol.atol, tol.method, bool(tol.jit))
+        end = self.model.end_function
         tau, x = 0.0, x_k
+        x_k = np.ascontiguousarray(x_k, dtype=float)
+        g = np.empty(1)
         for _ in range(30):
             rate = x[6] + x[7]  # d/dt of the centroid angle phi + omega - gamma1 - gamma5
-            delta = -float(self.model.end_function(x, p)) / rate if rate < 0 else h - tau
+            _evaluate(end, {0: x, 1: p}, g)
+            delta = -float(g[0]) / rate if rate < 0 else h - tau
             tau = float(np.clip(tau + delta, 0.0, h))
-            x = np.array(step(x0=x_k, p=np.r_[p, u_k, tau])["xf"]).ravel()
+            x = np.empty(N_STATE)
+            _evaluate(step, {"x0": x_k, "p": np.r_[p, u_k, tau]}, x)
             if abs(delta) < 1e-9:
                 break
         return x, tau
@@ -195,10 +264,77 @@ class Simulator:
         t = np.concatenate(times)
         xs = np.vstack(states)
         u = np.concatenate(accels) if accels else np.zeros(1)
-        y = np.array(self.model.outputs(xs.T, u[None, :], self.start.parameter_vector))
+        y = _columns(self._kernels["outputs"], xs, u, self.start.parameter_vector).T.copy()
         outputs = {name: y[i] for i, name in enumerate(self.model.output_names)}
         return Trajectory(t, xs, u, outputs, self.params, self.model.cable, self.model.unilateral,
                           reached_end, self.start)
+
+
+def _cut(ta: float, tb: float, dt: float, secant: tuple[float, float, float, float] | None) -> float | None:
+    """Where to end a table piece [ta, tb] early: on the output grid just past the end instant that the
+    end function's secant over the previous piece predicts, or None to integrate the whole piece."""
+    if secant is None:
+        return None
+    t0, g0, t1, g1 = secant
+    if t1 - t0 < _MIN_SECANT_S or not g1 > 0 or not g1 < g0:
+        return None
+    t_end = t1 + g1 * (t1 - t0) / (g0 - g1)
+    target = t_end + _CUT_MARGIN_S + _CUT_MARGIN_REL * max(t_end - ta, 0.0)
+    if target > tb - _MIN_CUT_SAVING_S:
+        return None
+    quantum = max(int(round(_CUT_QUANTUM_S / dt)), 1)
+    n = quantum * max(int(np.ceil((target - ta) / (quantum * dt) - 1e-9)), 1)
+    return ta + n * dt if ta + n * dt < tb - 1e-9 else None
+
+
+def _evaluate(f: ca.Function, args: dict, out: np.ndarray) -> None:
+    """Evaluate f into the first output `out` (C-contiguous float64) without CasADi's DM conversions.
+
+    args maps input names or indices to float64 arrays laid out as CasADi's column-major nonzeros."""
+    buf, call = f.buffer()
+    keep = []  # the buffer only holds pointers: keep converted arrays alive until the call
+    for key, value in args.items():
+        a = np.ascontiguousarray(value, dtype=float)
+        keep.append(a)
+        buf.set_arg(f.index_in(key) if isinstance(key, str) else key, memoryview(a))
+    buf.set_res(0, memoryview(out))
+    call()
+
+
+_BLOCK = 256  # columns per mapped evaluation (maps are built once; building one for all columns costs more)
+
+
+def _columns(f: ca.Function, xs: np.ndarray, u: np.ndarray | None, p: np.ndarray) -> np.ndarray:
+    """f(x, [u,] p) at each row of xs (and entry of u): an (n, n_out) array."""
+    n = xs.shape[0]
+    n_out = f.size1_out(0)
+    blocks = -(-n // _BLOCK)
+    size = blocks * _BLOCK
+    mapped = _mapped(f, _BLOCK)
+    x_pad = np.empty((size, N_STATE))
+    x_pad[:n] = xs
+    x_pad[n:] = xs[-1]
+    p_tile = np.tile(p, (_BLOCK, 1))
+    y = np.empty((size, n_out))
+    if u is not None:
+        u_pad = np.empty(size)
+        u_pad[:n] = u
+        u_pad[n:] = u[-1]
+    for b in range(blocks):
+        rows = slice(b * _BLOCK, (b + 1) * _BLOCK)
+        args = {0: x_pad[rows], 1: u_pad[rows], 2: p_tile} if u is not None else {0: x_pad[rows], 1: p_tile}
+        _evaluate(mapped, args, y[rows])
+    return y[:n]
+
+
+_MAPS: dict = {}
+
+
+def _mapped(f: ca.Function, n: int) -> ca.Function:
+    key = (id(f), n)
+    if key not in _MAPS:
+        _MAPS[key] = (f, f.map(n))  # f kept alive so that its id stays unique
+    return _MAPS[key][1]
 
 
 @lru_cache(maxsize=None)
@@ -206,23 +342,90 @@ def _model(cable: str, unilateral: bool) -> LoweringModel:
     return LoweringModel(cable, unilateral)
 
 
+def _cvodes_options(rtol: float, atol: float, method: str) -> dict:
+    opts = {"abstol": atol, "reltol": rtol}
+    if method == "adams":
+        opts["linear_multistep_method"] = "adams"
+    return opts
+
+
 @lru_cache(maxsize=64)
-def _integrator(cable: str, unilateral: bool, n_steps: int, h: float, rtol: float, atol: float) -> ca.Function:
+def _integrator(cable: str, unilateral: bool, n_steps: int, h: float, rtol: float, atol: float,
+                method: str = "adams", jit: bool = False) -> ca.Function:
     """CVODES over a uniform grid of n_steps intervals of h; p is the parameter vector and the drum acceleration.
 
     (A drum acceleration that changes on the grid, CasADi's "u", perturbs CVODES at the jumps by ~1e-5;
     pieces of constant acceleration, each its own call, integrate exactly.)
     """
     m = _model(cable, unilateral)
-    dae = {"x": m.x_sym, "p": ca.vertcat(m.p_sym, m.u_sym), "ode": m.xdot_expr}
-    opts = {"abstol": atol, "reltol": rtol, "max_num_steps": 100000}
+    if jit:
+        dae = _kernels(cable, unilateral, True)["dae"]
+    else:
+        dae = {"x": m.x_sym, "p": ca.vertcat(m.p_sym, m.u_sym), "ode": m.xdot_expr}
+    opts = dict(_cvodes_options(rtol, atol, method), max_num_steps=100000)
     return ca.integrator("lowering", "cvodes", dae, 0.0, list(h * np.arange(1, n_steps + 1)), opts)
 
 
 @lru_cache(maxsize=None)
-def _variable_step(cable: str, unilateral: bool, rtol: float, atol: float) -> ca.Function:
+def _variable_step(cable: str, unilateral: bool, rtol: float, atol: float, method: str = "adams",
+                   jit: bool = False) -> ca.Function:
     """CVODES over one step whose duration tau is the last entry of p (after the drum acceleration)."""
     m = _model(cable, unilateral)
+    if jit:
+        dae = _kernels(cable, unilateral, True)["step_dae"]
+    else:
+        tau = ca.SX.sym("tau")
+        dae = {"x": m.x_sym, "p": ca.vertcat(m.p_sym, m.u_sym, tau), "ode": tau * m.xdot_expr}
+    return ca.integrator("end_step", "cvodes", dae, 0.0, 1.0, _cvodes_options(rtol, atol, method))
+
+
+@lru_cache(maxsize=None)
+def _end_affine(cable: str, unilateral: bool) -> ca.Function | None:
+    """p -> (c, g0) with end_function(x, p) = g0 + c.x, or None if the end function is not affine in x."""
+    m = _model(cable, unilateral)
+    g = m.end_function(m.x_sym, m.p_sym)
+    c = ca.jacobian(g, m.x_sym)
+    if ca.depends_on(c, m.x_sym):
+        return None
+    return ca.Function("end_affine", [m.p_sym], [c, ca.substitute(g, m.x_sym, ca.DM.zeros(N_STATE))])
+
+
+@lru_cache(maxsize=None)
+def _kernels(cable: str, unilateral: bool, jit: bool) -> dict[str, ca.Function]:
+    """The model functions a simulation evaluates: "outputs" (x, u, p), and when jit also the right-hand
+    sides "dae" and "step_dae" (CasADi's dyn_in/dyn_out signature) with their Jacobians, all compiled
+    from one C file once per process."""
+    m = _model(cable, unilateral)
+    if not jit:
+        return {"outputs": m.outputs}
+    t, empty = ca.SX.sym("t"), ca.SX(0, 1)
     tau = ca.SX.sym("tau")
-    dae = {"x": m.x_sym, "p": ca.vertcat(m.p_sym, m.u_sym, tau), "ode": tau * m.xdot_expr}
-    return ca.integrator("end_step", "cvodes", dae, 0.0, 1.0, {"abstol": atol, "reltol": rtol})
+    prefix = f"tmm3m_{cable}_{'unilateral' if unilateral else 'bilateral'}"
+    dae = ca.Function(f"{prefix}_dae", [t, m.x_sym, empty, ca.vertcat(m.p_sym, m.u_sym), empty],
+                      [m.xdot_expr, empty, empty, empty], ca.dyn_in(), ca.dyn_out())
+    step_dae = ca.Function(f"{prefix}_step_dae", [t, m.x_sym, empty, ca.vertcat(m.p_sym, m.u_sym, tau), empty],
+                           [tau * m.xdot_expr, empty, empty, empty], ca.dyn_in(), ca.dyn_out())
+    outputs = ca.Function(f"{prefix}_outputs", [m.x_sym, m.u_sym, m.p_sym], [m.outputs(m.x_sym, m.u_sym, m.p_sym)])
+    library = _compile(prefix, [dae, dae.jacobian(), step_dae, step_dae.jacobian(), outputs])
+    return {name: ca.external(f.name(), library) for name, f in
+            (("dae", dae), ("step_dae", step_dae), ("outputs", outputs))}
+
+
+def _compile(name: str, functions: list[ca.Function]) -> str:
+    """Generate C code for functions and compile it to a shared library; returns its path."""
+    compiler = next((c for c in (os.environ.get("CC"), "cc", "gcc", "clang") if c and shutil.which(c)), None)
+    if compiler is None:
+        raise SimulationError("Tolerances(jit=True) needs a C compiler, but none of $CC, cc, gcc, clang is on "
+                              "PATH; install one or use jit=False")
+    directory = tempfile.mkdtemp(prefix="tmm3m_jit_")
+    atexit.register(shutil.rmtree, directory, True)
+    gen = ca.CodeGenerator(f"{name}.c")
+    for f in functions:
+        gen.add(f)
+    gen.generate(directory + os.sep)
+    source, library = os.path.join(directory, f"{name}.c"), os.path.join(directory, f"{name}.so")
+    cmd = [compiler, "-O3", "-fPIC", "-shared", source, "-o", library, "-lm"]
+    result = subprocess.run(cmd, capture_output=True, text=True)
+    if result.returncode != 0:
+        raise SimulationError(f"compiling the jit model failed ({' '.join(cmd)}):\n{result.stderr[-2000:]}")
+    return library

@@ -1,0 +1,251 @@
+"""Benchmarks of the toolkit: `make bench` (`.venv/bin/python bench/run.py` from the repo root).
+
+Each benchmark is a function registered with @benchmark("key"); it returns a dict, stored under that
+key in bench/results.json together with a timestamp and the machine it ran on. The file is merged,
+not rewritten: only the keys measured in this run change, so benchmarks added by others (e.g. "ocp")
+survive a run of the others.
+
+    .venv/bin/python bench/run.py                 # every benchmark
+    .venv/bin/python bench/run.py simulation      # just these keys
+    .venv/bin/python bench/run.py --repeats 15    # more warm runs per timing (default 7)
+
+Exit status 1 if a benchmark's own check fails (e.g. CasADi and scipy disagree on the lowering time);
+results.json is then left as it was.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:  # run as a script: make the project and tests/ importable
+    sys.path.insert(0, str(ROOT))
+
+RESULTS = ROOT / "bench" / "results.json"
+
+
+class BenchmarkError(RuntimeError):
+    """A benchmark's own consistency check failed."""
+
+
+Benchmark = Callable[[argparse.Namespace], dict]
+BENCHMARKS: dict[str, Benchmark] = {}
+
+
+def benchmark(key: str) -> Callable[[Benchmark], Benchmark]:
+    """Register a benchmark function; its dict is stored under results[key]."""
+    def register(fn: Benchmark) -> Benchmark:
+        BENCHMARKS[key] = fn
+        return fn
+    return register
+
+
+def machine_info() -> dict:
+    import casadi
+    import numpy
+    import scipy
+    return {
+        "platform": platform.platform(),
+        "machine": platform.machine(),
+        "processor": platform.processor() or None,
+        "cpu_count": os.cpu_count(),
+        "python": platform.python_version(),
+        "casadi": casadi.__version__,
+        "numpy": numpy.__version__,
+        "scipy": scipy.__version__,
+    }
+
+
+def timed(fn: Callable[[], object]) -> tuple[float, object]:
+    """Wall time [s] of one call, and its result."""
+    t0 = time.perf_counter()
+    result = fn()
+    return time.perf_counter() - t0, result
+
+
+def warm_medians(cases: dict[str, Callable[[], object]], repeats: int) -> tuple[dict, dict, dict]:
+    """Median and min wall time [s] of `repeats` warm calls of each case, after one warm-up call each.
+
+    The cases are interleaved round by round, so a slow spell of a shared machine hits them alike."""
+    results = {name: fn() for name, fn in cases.items()}  # warm-up: builds and caches integrators
+    samples: dict[str, list[float]] = {name: [] for name in cases}
+    for _ in range(repeats):
+        for name, fn in cases.items():
+            dt, results[name] = timed(fn)
+            samples[name].append(dt)
+    medians = {name: statistics.median(s) for name, s in samples.items()}
+    minima = {name: min(s) for name, s in samples.items()}
+    return medians, minima, results
+
+
+# --- benchmarks -------------------------------------------------------------------------------------
+
+AGREEMENT_S = 1e-4  # CasADi and scipy lowering times must agree to this
+TARGET_S = 0.025  # design aim for one 1400-rpm lowering at default tolerances
+
+
+@benchmark("simulation")
+def simulation(args: argparse.Namespace) -> dict:
+    """One 1400-rpm constant-speed lowering of the paper's variant: CasADi Simulator against scipy's
+    solve_ivp of the printed equations (tests/paper_equations.py) at the same rtol/atol."""
+    from dynamics.drive import SpeedTable, drum_speed_from_engine_rpm
+    from dynamics.parameters import DEFAULT
+    from dynamics.simulate import TIGHT, SimulationError, Simulator, Tolerances
+    from tests.paper_equations import simulate_constant_speed
+
+    speed = drum_speed_from_engine_rpm(1400.0, DEFAULT)
+    drive = SpeedTable.constant(speed)
+    default = Tolerances()
+    simulators = {
+        "casadi": Simulator(DEFAULT, "paper"),  # what users get: Tolerances() defaults
+        "casadi_bdf": Simulator(DEFAULT, "paper", tolerances=Tolerances(method="bdf")),
+        "casadi_tight": Simulator(DEFAULT, "paper", tolerances=TIGHT),
+    }
+    jit_compile_s, jit_error = None, None
+    try:
+        jit_compile_s, simulators["casadi_jit"] = timed(
+            lambda: Simulator(DEFAULT, "paper", tolerances=Tolerances(jit=True)))
+        simulators["casadi_tight_jit"] = Simulator(
+            DEFAULT, "paper", tolerances=Tolerances(rtol=TIGHT.rtol, atol=TIGHT.atol, jit=True))
+    except SimulationError as exc:  # no C compiler: report the plain figures only
+        jit_error = str(exc)
+    medians, minima, trajectories = warm_medians(
+        {name: (lambda sim=sim: sim.run(drive)) for name, sim in simulators.items()}, args.repeats)
+
+    scipy_s, scipy_t = {}, {}
+    for method in ("LSODA", "BDF", "Radau"):
+        dt, result = timed(lambda method=method: simulate_constant_speed(
+            DEFAULT, speed, t_end_s=200.0, rtol=default.rtol, atol=default.atol, method=method))
+        if result.status != 1 or not len(result.t_events[0]):
+            raise BenchmarkError(f"scipy {method} did not reach the end condition: {result.message}")
+        scipy_s[method], scipy_t[method] = dt, float(result.t_events[0][0])
+    best = min(scipy_s, key=scipy_s.get)
+
+    lowering = {name: tr.lowering_time_s for name, tr in trajectories.items()}
+    lowering.update({f"scipy_{m}": t for m, t in scipy_t.items()})
+    spread = max(abs(t - scipy_t[best]) for t in lowering.values())
+    if spread > AGREEMENT_S:
+        raise BenchmarkError(f"lowering times disagree by {spread:.2e} s > {AGREEMENT_S:g} s: {lowering}")
+
+    return {
+        "case": "Simulator(DEFAULT, 'paper').run(SpeedTable.constant(drum_speed_from_engine_rpm(1400, DEFAULT)))"
+                " vs tests.paper_equations.simulate_constant_speed; static equilibrium to horizontal centroid",
+        "casadi_s": medians["casadi"],
+        "casadi_config": f"headline = the default configuration: Tolerances() (method={default.method!r}, "
+                         f"jit={default.jit})",
+        "casadi_jit_s": medians.get("casadi_jit"),
+        "casadi_bdf_s": medians["casadi_bdf"],
+        "casadi_tight_s": medians["casadi_tight"],
+        "casadi_tight_jit_s": medians.get("casadi_tight_jit"),
+        "casadi_min_s": minima,
+        "jit_compile_s": jit_compile_s,
+        "jit_error": jit_error,
+        "scipy_s": scipy_s[best],
+        "scipy_method": best,
+        "scipy_methods_s": scipy_s,
+        "speedup": scipy_s[best] / medians["casadi"],
+        "speedup_jit": scipy_s[best] / medians["casadi_jit"] if "casadi_jit" in medians else None,
+        "target_s": TARGET_S,
+        "tolerances": {"rtol": default.rtol, "atol": default.atol, "output_dt_s": default.output_dt_s,
+                       "chunk_s": default.chunk_s, "method": default.method,
+                       "tight": {"rtol": TIGHT.rtol, "atol": TIGHT.atol}},
+        "lowering_time_s": lowering,
+        "lowering_time_spread_s": spread,
+        "agreement_required_s": AGREEMENT_S,
+        "statistic": f"CasADi: median (and min) of {args.repeats} warm runs after one warm-up, variants "
+                     "interleaved; scipy: one run of each method (equilibrium solve included), all in this run",
+        "repeats": args.repeats,
+    }
+
+
+def print_simulation(r: dict) -> None:
+    tol = r["tolerances"]
+    print(f"simulation: paper variant, 1400 rpm, rtol {tol['rtol']:g} atol {tol['atol']:g} "
+          f"(TIGHT {tol['tight']['rtol']:g}/{tol['tight']['atol']:g}); CasADi median of {r['repeats']} warm runs")
+    rows = [("CasADi default  (casadi_s)", r["casadi_s"], "casadi"),
+            ("CasADi jit", r["casadi_jit_s"], "casadi_jit"),
+            ("CasADi bdf", r["casadi_bdf_s"], "casadi_bdf"),
+            ("CasADi TIGHT", r["casadi_tight_s"], "casadi_tight"),
+            ("CasADi TIGHT jit", r["casadi_tight_jit_s"], "casadi_tight_jit")]
+    rows += [(f"scipy {m}" + ("  (scipy_s)" if m == r["scipy_method"] else ""), s, f"scipy_{m}")
+             for m, s in r["scipy_methods_s"].items()]
+    for label, seconds, key in rows:
+        if seconds is None:
+            print(f"  {label:28s}      n/a")
+        else:
+            print(f"  {label:28s} {seconds * 1e3:8.1f} ms   lowering {r['lowering_time_s'][key]:.7f} s")
+    jit = f", jit {r['speedup_jit']:.0f}x (compile {r['jit_compile_s']:.1f} s once)" if r["speedup_jit"] else ""
+    print(f"  speedup scipy/CasADi {r['speedup']:.0f}x{jit}; target {r['target_s'] * 1e3:.0f} ms; "
+          f"lowering times agree to {r['lowering_time_spread_s']:.1e} s")
+    if r["jit_error"]:
+        print(f"  jit unavailable: {r['jit_error']}")
+
+
+PRINTERS: dict[str, Callable[[dict], None]] = {"simulation": print_simulation}
+
+
+def print_generic(key: str, r: dict) -> None:
+    print(f"{key}:")
+    for name, value in r.items():
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            print(f"  {name:28s} {value:.6g}")
+
+
+# --- runner -----------------------------------------------------------------------------------------
+
+def load_results(path: Path = RESULTS) -> dict:
+    if not path.exists():
+        return {}
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise SystemExit(f"{path} is not valid JSON ({exc}); fix or remove it, other benchmarks' results are in it")
+    return data if isinstance(data, dict) else {}
+
+
+def save_results(results: dict, path: Path = RESULTS) -> None:
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(results, indent=2) + "\n")
+    os.replace(tmp, path)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("names", nargs="*", help=f"benchmarks to run (default all: {', '.join(BENCHMARKS)})")
+    parser.add_argument("--repeats", type=int, default=7, help="warm runs per timing (median)")
+    args = parser.parse_args(argv)
+    names = args.names or list(BENCHMARKS)
+    unknown = [n for n in names if n not in BENCHMARKS]
+    if unknown:
+        parser.error(f"unknown benchmark(s) {unknown}; known: {list(BENCHMARKS)}")
+
+    load_results()  # fail before measuring if the file is unreadable
+    measured = {}
+    for name in names:
+        try:
+            result = BENCHMARKS[name](args)
+        except BenchmarkError as exc:
+            print(f"bench {name} FAILED: {exc}", file=sys.stderr)
+            return 1
+        result["timestamp"] = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+        result["machine"] = machine_info()
+        measured[name] = result
+        PRINTERS.get(name, lambda r, name=name: print_generic(name, r))(result)
+
+    results = load_results()  # re-read: another benchmark may have written meanwhile
+    results.update(measured)
+    save_results(results)
+    print(f"wrote {', '.join(measured)} to {RESULTS.relative_to(ROOT)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
