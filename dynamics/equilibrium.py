@@ -60,21 +60,32 @@ def start_state(model: LoweringModel, params: Parameters) -> StartState:
 
 def end_state(model: LoweringModel, start: StartState) -> np.ndarray:
     """The state at rest with the span at the end condition: chassis settled, drum where the cable balances."""
-    z = ca.SX.sym("z", 4)  # q, y, phi, drum angle
+    return _rest_state(model, start, lambda z, p: _param(p, "end_centroid_angle_rad") + _param(p, "gamma1")
+                       + _param(p, "gamma5") - z[2])
+
+
+def rest_state_at(model: LoweringModel, start: StartState, omega_rad: float) -> np.ndarray:
+    """The state at rest with the span at omega_rad: chassis settled, drum where the cable balances."""
+    return _rest_state(model, start, lambda z, p: ca.SX(omega_rad))
+
+
+def _rest_state(model: LoweringModel, start: StartState, span_angle) -> np.ndarray:
+    """Static rest with span angle span_angle(z, p): unknowns z = (q, y, phi, drum angle)."""
+    z = ca.SX.sym("z", 4)
     p = ca.SX.sym("p", start.parameter_vector.size)
-    omega = _param(p, "end_centroid_angle_rad") + _param(p, "gamma1") + _param(p, "gamma5") - z[2]
+    omega = span_angle(z, p)
     forces = model.static_force(ca.vertcat(z[0], z[1], z[2], omega, z[3]), p)
     weight = _param(p, "m_b") * _param(p, "gravity_m_s2")
     rows = ca.vertcat(forces[0:3] / weight, forces[3] / (weight * _param(p, "l5")))
-    solver = ca.rootfinder("end", "newton", ca.Function("g", [z, p], [rows]), {"abstol": 1e-13})
-    guess = np.r_[start.state[0:3], start.state[8] + 60.0]
+    solver = ca.rootfinder("rest", "newton", ca.Function("g", [z, p], [rows]), {"abstol": 1e-13})
+    guess = np.r_[start.state[0:3], start.state[8]]
     try:
         sol = np.array(solver(guess, start.parameter_vector)).ravel()
     except RuntimeError as exc:
-        raise EquilibriumError(f"no static rest state at the end condition: {exc}") from exc
+        raise EquilibriumError(f"no static rest state found: {exc}") from exc
     state = np.zeros(N_STATE)
     state[0:3] = sol[0:3]
-    state[3] = float(ca.substitute(omega, ca.vertcat(z, p), ca.vertcat(sol, start.parameter_vector)))
+    state[3] = float(ca.Function("omega", [z, p], [omega])(sol, start.parameter_vector))
     state[8] = sol[3]
     return state
 

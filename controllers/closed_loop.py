@@ -1,0 +1,57 @@
+"""The damping law, an input shaper and an actuator, run as a sampled drive of dynamics' simulator.
+
+Every sample the law reads the cable tension (load pin), the span angle (hinge encoder) and the chassis
+pitch (inclinometer) from the state, forms the dynamic tension, updates its washout filter, adds its correction to the nominal drum-speed command, and the
+actuator turns the command into a drum acceleration (first-order lag, acceleration limit).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from dynamics.drive import FeedbackLaw
+from dynamics.simulate import Simulator
+
+from .actuators import Actuator
+from .damping import GainSchedule
+
+SAMPLE_TIME_S = 0.005  # 200 Hz: 8 samples per period of a 25 Hz phenomenon, 5x the hydraulic lag
+
+
+@dataclass
+class DampedDrive:
+    """Nominal drum-speed command (a function of time), optionally shaped and damped, through an actuator."""
+
+    simulator: Simulator
+    actuator: Actuator
+    nominal_rad_s: Callable[[float], float]
+    schedule: GainSchedule | None = None
+    sample_time_s: float = SAMPLE_TIME_S
+
+    def feedback_law(self) -> FeedbackLaw:
+        """A fresh law (its filter starts at rest) for one simulation."""
+        model, p = self.simulator.model, self.simulator.start.parameter_vector
+        tension_index = model.output_names.index("tension_N")
+        static_index = model.output_names.index("static_tension_N")
+        h = self.sample_time_s
+        tau = self.actuator.time_constant_s
+        a_max = self.actuator.accel_limit_rad_s2(self.simulator.params)
+        v_max = self.actuator.speed_limit_rad_s(self.simulator.params)
+        filt = {"last_tension": None, "high_pass": 0.0}
+
+        def law(t: float, x: np.ndarray) -> float:
+            command = self.nominal_rad_s(t)
+            if self.schedule is not None:
+                y = model.outputs(x, 0.0, p)
+                tension = float(y[tension_index] - y[static_index])  # load pin less the static tension
+                gain, washout = self.schedule.at(x[3])
+                last = tension if filt["last_tension"] is None else filt["last_tension"]
+                filt["high_pass"] = (filt["high_pass"] + tension - last) / (1.0 + washout * h)  # backward Euler
+                filt["last_tension"] = tension
+                command += gain * filt["high_pass"]
+            command = min(max(command, 0.0), v_max)
+            return float(np.clip((command - x[9]) / tau, -a_max, a_max))
+
+        return FeedbackLaw(law, initial_speed_rad_s=0.0, sample_time_s=h)
