@@ -11,7 +11,7 @@ from typing import Callable
 
 import numpy as np
 
-from dynamics.drive import FeedbackLaw
+from dynamics.drive import FeedbackLaw, SpeedTable
 from dynamics.simulate import Simulator
 
 from .actuators import Actuator
@@ -55,3 +55,32 @@ class DampedDrive:
             return float(np.clip((command - x[9]) / tau, -a_max, a_max))
 
         return FeedbackLaw(law, initial_speed_rad_s=0.0, sample_time_s=h)
+
+
+CONTROLLERS = ("none", "zvd", "feedback", "zvd+feedback")
+STEP_RISE_S = 1e-3  # an ideal drive's "step" in a speed table
+
+
+def drive_for(simulator: Simulator, drum_speed_rad_s: float, controller: str, actuator: Actuator | None = None,
+              schedule: GainSchedule | None = None, shaper=None):
+    """The drive of one case: the paper's constant speed, shaped and/or damped, through an actuator.
+
+    actuator None is the paper's ideal drive (the drum at speed at once), which cannot take feedback.
+    """
+    if controller not in CONTROLLERS:
+        raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
+    shaped = "zvd" in controller
+    if shaped and shaper is None:
+        raise ValueError(f"controller {controller!r} needs a shaper")
+    if actuator is None:
+        if "feedback" in controller:
+            raise ValueError("the ideal drive has no actuator to take feedback; give one")
+        if not shaped:
+            return SpeedTable.constant(drum_speed_rad_s)
+        levels = np.cumsum(shaper.amplitudes) * drum_speed_rad_s
+        times = np.concatenate([[0.0], np.repeat(shaper.times_s[1:], 2) + np.tile([0.0, STEP_RISE_S],
+                                                                                    shaper.times_s.size - 1)])
+        speeds = np.ravel(np.column_stack([levels[:-1], levels[1:]]))
+        return SpeedTable(times, np.concatenate([[levels[0]], speeds]))
+    nominal = (lambda t: shaper.step(t, drum_speed_rad_s)) if shaped else (lambda t: drum_speed_rad_s)
+    return DampedDrive(simulator, actuator, nominal, schedule if "feedback" in controller else None).feedback_law()

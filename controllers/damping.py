@@ -68,7 +68,7 @@ def design_point(linearizer: Linearizer, omega_rad: float, drum_speed_rad_s: flo
     open_span = linearizer.mode_of(point, point.system.A, "span/cable")
     washout = WASHOUT_FRACTION * 2 * np.pi * open_span["frequency_hz"]
     reference = 1.0 / (linearizer.simulator.params.k_c * linearizer.simulator.params.R_t)  # [rad/s per N·s]
-    horizon = np.linspace(0.0, max(8.0 / open_span["frequency_hz"], 4.0), 2000)
+    horizon = np.linspace(0.0, max(8.0 / open_span["frequency_hz"], 4.0), 1000)
 
     def cost(log_gain: float) -> float:
         gain = reference * 10**log_gain
@@ -82,9 +82,9 @@ def design_point(linearizer: Linearizer, omega_rad: float, drum_speed_rad_s: flo
         transient = response - response[-1]
         return float(np.trapezoid(transient**2, horizon))
 
-    grid = np.arange(-3.0, 3.01, 0.25)  # the cost is not unimodal: grid first, then refine
+    grid = np.arange(-3.0, 3.01, 0.5)  # the cost is not unimodal: grid first, then refine
     start = grid[int(np.argmin([cost(g) for g in grid]))]
-    best = minimize_scalar(cost, bounds=(start - 0.25, start + 0.25), method="bounded", options={"xatol": 1e-3})
+    best = minimize_scalar(cost, bounds=(start - 0.5, start + 0.5), method="bounded", options={"xatol": 1e-3})
     gain = reference * 10**best.x
     cl = closed_loop(point, actuator, gain, washout)
     loop = -control.tf(plant(point, actuator)) * controller(gain, washout)
