@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 export MPLBACKEND := Agg
 
-.PHONY: study baseline test test-all bench clean
+.PHONY: study baseline damping test test-all bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -18,6 +18,9 @@ study: $(STAMP)
 
 baseline: $(STAMP)
 	$(PY) studies/paper_baseline.py
+
+damping: $(STAMP)
+	$(PY) studies/damping.py
 
 test: $(STAMP)
 	$(PY) -m pytest -q

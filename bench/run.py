@@ -192,6 +192,33 @@ def print_simulation(r: dict) -> None:
 PRINTERS: dict[str, Callable[[dict], None]] = {"simulation": print_simulation}
 
 
+@benchmark("ocp")
+def ocp(args: argparse.Namespace) -> dict:
+    """Minimum-time lowering, default limits (rpm_max 1800): cold solve (NLP build included, cache cleared)
+    and warm re-solve from the solution, both with the re-simulation that verifies them."""
+    from ocp import lowering
+
+    cold = []
+    for _ in range(3):
+        lowering._TRANSCRIPTIONS.clear()
+        t_cold, solution = timed(lambda: lowering.MinimumTimeLowering().solve())
+        cold.append(t_cold)
+    problem = lowering.MinimumTimeLowering()
+    warm_runs = [timed(lambda: problem.solve(warm_start=solution, refine=0)) for _ in range(max(3, args.repeats // 2))]
+    return {
+        "cold_s": statistics.median(cold),
+        "build_s": solution.collocation.build_time_s,
+        "warm_s": statistics.median(t for t, _ in warm_runs),
+        "iterations": solution.iterations,
+        "warm_iterations": warm_runs[-1][1].iterations,
+        "ipopt_cold_s": solution.solve_time_s,
+        "ipopt_warm_s": warm_runs[-1][1].solve_time_s,
+        "lowering_time_s": solution.lowering_time_s,
+        "intervals": int(solution.collocation.fractions.size),
+        "statistic": "median of 3 cold runs and of the warm runs; each includes the re-simulation",
+    }
+
+
 def print_generic(key: str, r: dict) -> None:
     print(f"{key}:")
     for name, value in r.items():
