@@ -17,7 +17,7 @@ from typing import Literal
 import casadi as ca
 import numpy as np
 
-from .lagrange import LagrangeTerms, lagrange_terms
+from .lagrange import lagrange_terms
 from .parameters import Parameters
 
 CableLaw = Literal["paper", "consistent"]

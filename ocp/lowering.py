@@ -121,13 +121,13 @@ class MinimumTimeLowering:
         nx = self.x0.size
         x, u = self.model.x_sym, self.model.u_sym
         f = ca.Function("f", [x, u], [self.model.ode(x, u, self.p_vec)])
+        # scales depend on the parameters only, so that one NLP serves every set of limits
+        speed_scale, accel_scale = drum_limits(SCALING_LIMITS, self.params)
         terminal = [self.model.end_function(x, self.p_vec), x[9], x[7]]
-        lower, upper, scale = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [1e-2, drum_limits(SCALING_LIMITS, self.params)[0], 1e-2]
+        lower, upper, scale = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [1e-2, speed_scale, 1e-2]
         if "residual_sway" not in self.disabled:
             terminal.append(self.residual_sway(x))
             lower.append(0.0); upper.append(self.limits.residual_sway_max_rad); scale.append(1e-3)
-        # scales depend on the parameters only, so that one NLP serves every set of limits
-        speed_scale, accel_scale = drum_limits(SCALING_LIMITS, self.params)
         x_scale = np.array([0.05, 0.05, 0.03, 1.0, 0.1, 0.1, 0.05, 0.1, max(self.x_end[8], 1.0), speed_scale])
         x_lower = np.full(nx, -np.inf); x_upper = np.full(nx, np.inf)
         x_lower[9], x_upper[9] = 0.0, self.drum_speed_max

@@ -12,9 +12,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from dynamics.drive import drum_speed_from_engine_rpm  # noqa: E402
+from dynamics.drive import SpeedTable, drum_speed_from_engine_rpm  # noqa: E402
 from dynamics.stops import abrupt_stop  # noqa: E402
-from dynamics.survey import PAPER_RPMS, constant_rpm_survey, highest_constant_rpm, summarize_case  # noqa: E402
+from dynamics.survey import PAPER_RPMS, constant_rpm_survey, highest_constant_rpm  # noqa: E402
 from ocp.braking_check import braking_check  # noqa: E402
 from ocp.feasibility import InfeasibleLimits, SolveFailed  # noqa: E402
 from ocp.limits import LimitError, Limits  # noqa: E402
@@ -152,8 +152,6 @@ def baseline_cases(params, problem: MinimumTimeLowering) -> list[dict]:
 
 def baseline_trajectories(params, problem, best_rpm):
     """Constant-rpm trajectories to draw beside the optima: 1800 rpm and the highest that meets the limits."""
-    from dynamics.drive import SpeedTable
-
     out = {}
     for label, rpm in (("constant 1800 rpm", 1800.0), (f"constant {best_rpm:.0f} rpm (highest within limits)",
                                                        best_rpm)):
@@ -163,8 +161,9 @@ def baseline_trajectories(params, problem, best_rpm):
 
 
 def optimal_record(limits: Limits, solution, cold_s: float, warm_s: float, warm_iterations: int, best_traj) -> dict:
-    tr = solution.verification.trajectory
-    stop = solution.verification
+    """One optimum's row of summary.json: re-simulated figures, solve statistics, margins."""
+    verification = solution.verification
+    tr = verification.trajectory
     end = tr.t_s <= solution.lowering_time_s + 1e-9
     record = {
         "rpm_max": limits.engine_rpm_max,
@@ -174,7 +173,7 @@ def optimal_record(limits: Limits, solution, cold_s: float, warm_s: float, warm_
         "peak_tension_N": float(tr.tension_N[end].max()),
         "min_tension_N": float(tr.tension_N[end].min()),
         "max_overload_N": float(np.max(np.abs(tr.tension_N[end] - tr.outputs["static_tension_N"][end]))),
-        "residual_sway_rad": stop.residual_sway_rad,
+        "residual_sway_rad": verification.residual_sway_rad,
         "solve_time_s": solution.solve_time_s,
         "iterations": solution.iterations,
         "cold_s": cold_s,
@@ -182,9 +181,9 @@ def optimal_record(limits: Limits, solution, cold_s: float, warm_s: float, warm_
         "warm_iterations": warm_iterations,
         "refinements": solution.refinements,
         "intervals": int(solution.collocation.fractions.size),
-        "max_constraint_violation": stop.max_relative_violation,
-        "verified": stop.passed,
-        "margins": stop.worst,
+        "max_constraint_violation": verification.max_relative_violation,
+        "verified": verification.passed,
+        "margins": verification.worst,
         "below_idle_intervals_s": solution.schedule.below_idle_intervals(),
         "collocation_final_time_s": solution.collocation.final_time_s,
     }

@@ -8,10 +8,10 @@ from dynamics.parameters import DEFAULT
 
 
 def test_pendulum_on_a_cart():
-    """Cart x, pendulum angle a (from the downward vertical): textbook equations."""
+    """Cart position q[0], pendulum angle a = q[1] (from the downward vertical): textbook equations."""
     M, m, l, g = 3.0, 2.0, 0.7, 9.81
     q, qd = ca.SX.sym("q", 2), ca.SX.sym("qd", 2)
-    x, a = q[0], q[1]
+    a = q[1]
     kinetic = 0.5 * (M + m) * qd[0] ** 2 + m * l * ca.cos(a) * qd[0] * qd[1] + 0.5 * m * l**2 * qd[1] ** 2
     potential = -m * g * l * ca.cos(a)
     terms = lagrange_terms(kinetic, potential, 0.5 * 0.1 * qd[0] ** 2, q, qd)
