@@ -219,6 +219,51 @@ def ocp(args: argparse.Namespace) -> dict:
     }
 
 
+@benchmark("sweep")
+def bench_sweep(args: argparse.Namespace) -> dict:
+    """1000 baseline simulations (constant 1400 rpm, consistent unilateral cable, each with its abrupt stop: the
+    sensitivity study's task) over the Monte Carlo ranges: as a batch on the default local Dask cluster
+    (LocalCluster, 2 worker processes) and serially in this process, same items, same chunks."""
+    from dynamics.parameters import DEFAULT
+    from studies.analysis.batch import Runner, run_batch
+    from studies.analysis.cases import BASELINE, CaseTask
+    from studies.analysis.monte_carlo import uniform_samples
+    from studies.analysis.ranges import FACTORS, item_maker
+
+    samples = 1000
+    make = item_maker(FACTORS, DEFAULT)
+    items = [make(row) for row in uniform_samples(FACTORS, samples, seed=1)]
+    task = CaseTask(BASELINE, DEFAULT)
+    t_start = time.perf_counter()
+    with Runner() as runner:
+        cluster_start_s = time.perf_counter() - t_start
+        run_batch(runner, "warm-up", task, items[:8])  # workers import the project and build their integrators
+        dask_s, on_dask = timed(lambda: run_batch(runner, "sweep", task, items))
+        workers, description = runner.worker_count(), runner.describe()
+    task(items[0])  # the same warm-up for this process
+    serial_s, serial = timed(lambda: run_batch(Runner("serial"), "sweep", task, items))
+    failed = len(on_dask.failures) + len(serial.failures)
+    if failed:
+        raise BenchmarkError(f"{failed} simulations failed: {(on_dask.failures + serial.failures)[0].error}")
+    spread = max(abs(a.outputs["lowering_time_s"] - b.outputs["lowering_time_s"])
+                 for a, b in zip(on_dask.records, serial.records))
+    if spread > 1e-9:
+        raise BenchmarkError(f"Dask and serial lowering times differ by {spread:.2e} s")
+    return {
+        "samples": samples,
+        "dask_s": dask_s,
+        "serial_s": serial_s,
+        "dask_sims_per_s": samples / dask_s,
+        "serial_sims_per_s": samples / serial_s,
+        "speedup": serial_s / dask_s,
+        "workers": workers,
+        "cluster": description,
+        "cluster_start_s": cluster_start_s,
+        "chunk_size": runner.chunk_size,
+        "lowering_time_spread_s": spread,
+        "statistic": "one warm run of each (the cluster started and warmed up before timing; cluster_start_s apart)",
+    }
+
 def print_generic(key: str, r: dict) -> None:
     print(f"{key}:")
     for name, value in r.items():

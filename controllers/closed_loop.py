@@ -22,13 +22,19 @@ SAMPLE_TIME_S = 0.005  # 200 Hz: 8 samples per period of a 25 Hz phenomenon, 5x 
 
 @dataclass
 class DampedDrive:
-    """Nominal drum-speed command (a function of time), optionally shaped and damped, through an actuator."""
+    """Nominal drum-speed command (a function of time), optionally shaped and damped, through an actuator.
+
+    With nominal_angle_rad (the nominal drum angle over time) a slow drum-encoder loop makes the payout
+    follow the nominal one, so that what the damping held back at the start is paid back before the
+    schedule stops the drum (a schedule's end must find the span horizontal)."""
 
     simulator: Simulator
     actuator: Actuator
     nominal_rad_s: Callable[[float], float]
     schedule: GainSchedule | None = None
     sample_time_s: float = SAMPLE_TIME_S
+    nominal_angle_rad: Callable[[float], float] | None = None  # drum encoder tracking of the nominal payout
+    position_gain_per_s: float = 0.5  # the tracking loop's bandwidth, far below the 1-6 Hz damping band
 
     def feedback_law(self) -> FeedbackLaw:
         """A fresh law (its filter starts at rest) for one simulation."""
@@ -43,7 +49,7 @@ class DampedDrive:
 
         def law(t: float, x: np.ndarray) -> float:
             command = self.nominal_rad_s(t)
-            if self.schedule is not None:
+            if self.schedule is not None and command > 0.0:  # a parked drum is braked, not modulated
                 y = model.outputs(x, 0.0, p)
                 tension = float(y[tension_index] - y[static_index])  # load pin less the static tension
                 gain, washout = self.schedule.at(x[3])
@@ -51,6 +57,8 @@ class DampedDrive:
                 filt["high_pass"] = (filt["high_pass"] + tension - last) / (1.0 + washout * h)  # backward Euler
                 filt["last_tension"] = tension
                 command += gain * filt["high_pass"]
+                if self.nominal_angle_rad is not None:  # pay back what the damping held back
+                    command += self.position_gain_per_s * (self.nominal_angle_rad(t) - x[8])
             command = min(max(command, 0.0), v_max)
             return float(np.clip((command - x[9]) / tau, -a_max, a_max))
 

@@ -349,7 +349,7 @@ def _cvodes_options(rtol: float, atol: float, method: str) -> dict:
     return opts
 
 
-@lru_cache(maxsize=64)
+@lru_cache(maxsize=1024)  # a 150-interval schedule needs ~300 (steps, length) pairs
 def _integrator(cable: str, unilateral: bool, n_steps: int, h: float, rtol: float, atol: float,
                 method: str = "adams", jit: bool = False) -> ca.Function:
     """CVODES over a uniform grid of n_steps intervals of h; p is the parameter vector and the drum acceleration.

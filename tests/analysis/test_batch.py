@@ -1,0 +1,75 @@
+"""The batch runner: every item ends as a record, failures keep their parameters, checkpoints resume."""
+import json
+
+import pytest
+
+from studies.analysis.batch import Runner, run_batch
+
+CALLS: list[int] = []
+
+
+def square(item: dict) -> dict:
+    CALLS.append(item["i"])
+    if item["i"] == 3:
+        raise ValueError("bad parameter set")
+    return {"y": item["i"] ** 2}
+
+
+def items(n=10):
+    return [{"i": i} for i in range(n)]
+
+
+def test_failed_item_is_reported_with_its_inputs_and_the_others_complete():
+    with Runner("serial", chunk_size=4) as runner:
+        result = run_batch(runner, "squares", square, items())
+    assert [r.index for r in result.records] == list(range(10))
+    assert [r.outputs["y"] for r in result.records if r.ok] == [i * i for i in range(10) if i != 3]
+    (failure,) = result.failure_report()
+    assert failure["inputs"] == {"i": 3} and "ValueError: bad parameter set" in failure["error"]
+    assert failure["sweep"] == "squares" and failure["index"] == 3
+
+
+def test_interrupted_sweep_resumes_from_its_checkpoint(tmp_path):
+    with Runner("serial", chunk_size=2) as runner:
+        run_batch(runner, "squares", square, items(), checkpoint=tmp_path, context="v1")
+        path = tmp_path / "squares.jsonl"
+        lines = path.read_text().splitlines()
+        assert json.loads(lines[0])["items"] == 10 and len(lines) == 11
+        path.write_text("\n".join(lines[:5]) + "\n" + lines[5][:7])  # killed mid-write after 4 records
+        CALLS.clear()
+        result = run_batch(runner, "squares", square, items(), checkpoint=tmp_path, context="v1")
+    assert result.resumed == 3  # records 0-3 were written; 3 had failed, so it runs again
+    assert sorted(CALLS) == [3] + list(range(4, 10))
+    assert [r.outputs["y"] for r in result.records if r.ok] == [i * i for i in range(10) if i != 3]
+    assert len(result.failures) == 1
+
+
+def test_checkpoint_of_other_settings_is_not_reused(tmp_path):
+    with Runner("serial") as runner:
+        run_batch(runner, "squares", square, items(), checkpoint=tmp_path, context="v1")
+        CALLS.clear()
+        result = run_batch(runner, "squares", square, items(), checkpoint=tmp_path, context="v2")
+    assert result.resumed == 0 and sorted(CALLS) == list(range(10))
+
+
+def test_local_cluster_runs_the_batch_in_worker_processes():
+    with Runner(n_workers=2, chunk_size=3) as runner:
+        assert runner.worker_count() == 2
+        result = run_batch(runner, "squares", square, items())
+        pids = run_batch(runner, "pids", _pid, [{}] * 8, chunk_size=1)
+    assert [r.outputs["y"] for r in result.records if r.ok] == [i * i for i in range(10) if i != 3]
+    assert result.failures[0].inputs == {"i": 3}
+    import os
+    assert os.getpid() not in {r.outputs["pid"] for r in pids.records}
+
+
+def _pid(item):
+    import os
+    return {"pid": os.getpid()}
+
+
+def test_runner_must_be_started_and_sizes_positive():
+    with pytest.raises(ValueError):
+        Runner(n_workers=0)
+    with pytest.raises(RuntimeError, match="not started"):
+        list(Runner().run_chunks(square, [[(0, {"i": 1})]]))
