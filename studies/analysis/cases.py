@@ -72,11 +72,11 @@ class Case:
 
 
 CASES: dict[str, Case] = {}
-#: cases the study would run but cannot yet, with the reason (shown in the report)
+#: cases the study would run but does not in this run, with the reason (shown in the report)
 PENDING: dict[str, str] = {
-    "min_time_damping_controller": "not yet available: the damping controller (controllers/) is not finished; "
-                                   "once it is, this case is one `register_case(name, params -> FeedbackLaw, "
-                                   "stops_drum=True, ...)` in `register_schedule_cases`",
+    "min_time_damping_controller": "not run: give --with-controller. The schedule through the hydraulic drive "
+                                   "with the damping controller is a 200 Hz sampled feedback simulation, ≈3 s a "
+                                   "run: ≈15 min with --quick, ≈2 h at the full sample sizes on two cores",
 }
 
 

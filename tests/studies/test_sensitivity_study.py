@@ -42,7 +42,7 @@ def test_interrupted_study_resumes_and_writes_the_contract(tmp_path, monkeypatch
     assert summary["local_agreement"]["comparison"][0]["agree"]
     assert "min_time_damping_controller" in summary["pending_cases"]
     report = (out / "report.md").read_text()
-    assert "not yet available" in report and "## What matters most" in report
+    assert "not run: give --with-controller" in report and "## What matters most" in report
     pngs = sorted(p.name for p in out.glob("*.png"))
     assert len(pngs) == 4 + 2 + 2  # tornado per output, Sobol bars and histograms per case
     for png in pngs:
