@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 export MPLBACKEND := Agg
 
-.PHONY: study baseline damping test test-all bench clean
+.PHONY: study baseline damping sensitivity test test-all bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -21,6 +21,9 @@ baseline: $(STAMP)
 
 damping: $(STAMP)
 	$(PY) studies/damping.py
+
+sensitivity: $(STAMP)
+	$(PY) studies/sensitivity.py
 
 test: $(STAMP)
 	$(PY) -m pytest -q
