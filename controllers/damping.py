@@ -20,6 +20,7 @@ from .linearise import Linearizer, OperatingPoint
 WASHOUT_FRACTION = 0.1 # washout corner as a fraction of the open-loop span/cable frequency
 SCHEDULE_TOP_RAD = 1.4  # design points up to here; above, near dead centre, the gain is held (see docs)
 TENSION_OUTPUT = 3  # the dynamic tension
+REJECTED = 1e30  # the cost of an unstable or under-margined gain (finite: the line search multiplies it)
 MIN_PHASE_MARGIN_DEG = 60.0  # robustness to the ±20 % parameter cases and the sampled implementation
 
 
@@ -74,10 +75,10 @@ def design_point(linearizer: Linearizer, omega_rad: float, drum_speed_rad_s: flo
         gain = reference * 10**log_gain
         cl = closed_loop(point, actuator, gain, washout)
         if not is_stable(cl):
-            return np.inf
+            return REJECTED
         _, pm, _, _ = control.margin(-control.tf(plant(point, actuator)) * controller(gain, washout))
         if np.isfinite(pm) and pm < MIN_PHASE_MARGIN_DEG:
-            return np.inf
+            return REJECTED
         response = control.forced_response(cl, horizon, np.ones_like(horizon)).outputs
         transient = response - response[-1]
         return float(np.trapezoid(transient**2, horizon))

@@ -135,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
                      "local_relative_step": local.RELATIVE_STEP, "sweep_tolerances": repr(Tolerances())},
         "cases": {c.name: {"description": c.description, "nominal": nominal[c.name],
                            "horizon_s": c.horizon_for(c.build_drive(params))} for c in cases},
-        "pending_cases": dict(PENDING),
+        "pending_cases": {name: why for name, why in PENDING.items() if name not in {c.name for c in cases}},
         "overrun_factor": OVERRUN_FACTOR, "tail_s": TAIL_S, "tension_max_N": limits.tension_max_N,
         "limits": limits.to_dict(),
         "ranges": [{"name": f.name, "fields": list(f.fields), "kind": f.kind, "low": f.low, "high": f.high,

@@ -72,7 +72,7 @@ class Case:
 
 
 CASES: dict[str, Case] = {}
-#: cases the study would run but does not in this run, with the reason (shown in the report)
+#: cases a study may leave out, with the reason the report gives when it does
 PENDING: dict[str, str] = {
     "min_time_damping_controller": "not run: give --with-controller. The schedule through the hydraulic drive "
                                    "with the damping controller is a 200 Hz sampled feedback simulation, ≈3 s a "
@@ -85,7 +85,6 @@ def register_case(name: str, build_drive: Callable[[Parameters], Drive], *, desc
     """Register a case: a callable that builds the drive for given parameters (picklable, for Dask)."""
     case = Case(name, build_drive, description, stops_drum, horizon_s)
     CASES[name] = case
-    PENDING.pop(name, None)
     return case
 
 

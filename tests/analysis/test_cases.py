@@ -59,7 +59,7 @@ def test_a_third_case_is_one_registration():
         assert evaluate(case, DEFAULT)["lowering_time_s"] > evaluate(BASELINE, DEFAULT)["lowering_time_s"]
     finally:
         CASES.pop("test_1200rpm")
-    assert "min_time_damping_controller" in PENDING  # left out until controllers/ has it
+    assert "min_time_damping_controller" in PENDING  # opt-in: its reason is on record for the report
 
 
 def test_factors_set_the_documented_fields():
