@@ -107,6 +107,14 @@ def radau_coefficients(degree: int) -> tuple[np.ndarray, np.ndarray]:
     return tau, C
 
 
+def collocation_residuals(C: np.ndarray, X: ca.SX, h: ca.SX, rate, x_scale) -> ca.SX:
+    """The collocation equations of one interval, in units of the state scale: for each Radau point j,
+    Σ_r C[r, j] X_r − h · rate(X_j) (X: the start and the d points, physical units, as columns)."""
+    d = C.shape[0] - 1
+    return ca.vertcat(*[(sum(C[r, j] * X[:, r] for r in range(d + 1)) - h * rate(X[:, j])) / x_scale
+                        for j in range(1, d + 1)])
+
+
 def graded_fractions(intervals: int, end_weight: float = 4.0, end_width: float = 0.06) -> np.ndarray:
     """Interval fractions denser at both ends (where the start and the soft landing happen)."""
     s = (np.arange(intervals) + 0.5) / intervals
@@ -131,11 +139,8 @@ class RadauTranscription:
         xk, xc, uk, h = ca.SX.sym("xk", nx), ca.SX.sym("xc", nx, d), ca.SX.sym("u", nu), ca.SX.sym("h")
         X = ca.horzcat(xk, xc) * ca.repmat(xs, 1, d + 1)
         u = uk * us
-        residual = []
-        for j in range(1, d + 1):
-            slope = sum(C[r, j] * X[:, r] for r in range(d + 1))
-            residual.append((slope - h * problem.dynamics(X[:, j], u)) / xs)
-        interval = ca.Function("interval", [xk, xc, uk, h], [ca.vertcat(*residual)])
+        residual = collocation_residuals(C, X, h, lambda x: problem.dynamics(x, u), xs)
+        interval = ca.Function("interval", [xk, xc, uk, h], [residual])
         path_fns = [ca.Function(f"path_{c.name}", [xk, uk], [c.fn(xk * xs, uk * us) / c.scale]) for c in problem.path]
 
         T = ca.MX.sym("T")

@@ -65,6 +65,26 @@ def brake_tension_limit_N(limits: Limits, static_load_torque_Nm: float, params: 
     return limits.brake_factor * static_load_torque_Nm / params.R_t
 
 
+def stop_tension(out: dict, P, x: ca.SX) -> ca.SX:
+    """Peak tension of an instantaneous drum stop at state x: the span's kinetic energy goes into the cable,
+    ΔT = v sqrt(k_c m_eff), v = R_t ϕ̇, m_eff = (J_b + m_b l5²) / lever². `out`: the model's output
+    expressions by name; P: the parameters by attribute (numbers, or CasADi symbols)."""
+    effective_mass = (P.J_b + P.m_b * P.l5**2) / out["cable_lever_arm_m"] ** 2
+    return out["tension_N"] + P.R_t * x[9] * ca.sqrt(P.k_c * effective_mass)
+
+
+def sway_amplitude(out: dict, P, x: ca.SX) -> ca.SX:
+    """Span-angle amplitude of the free span-cable oscillation left if the drum stops at state x.
+
+    Mode about the hinge: offset δω = (T - T_static) / (k_c · lever), frequency ω_n = lever sqrt(k_c / J_F),
+    J_F = J_b + m_b l5²; amplitude sqrt(δω² + (ω̇ / ω_n)²). Arguments as for stop_tension.
+    """
+    lever = out["cable_lever_arm_m"]
+    offset = (out["tension_N"] - out["static_tension_N"]) / (P.k_c * lever)
+    natural = lever * ca.sqrt(P.k_c / (P.J_b + P.m_b * P.l5**2))
+    return ca.sqrt(offset**2 + (x[7] / natural) ** 2)
+
+
 def path_constraints(model: LoweringModel, params: Parameters, p_vec: np.ndarray, limits: Limits,
                      static_load_torque_Nm: float) -> dict[str, NamedConstraint]:
     """The path constraints by name: tension, slack, overload, braking."""
@@ -72,11 +92,6 @@ def path_constraints(model: LoweringModel, params: Parameters, p_vec: np.ndarray
     y = model.outputs(x, u, p_vec)
     out = {name: y[i] for i, name in enumerate(model.output_names)}
     tension, static = out["tension_N"], out["static_tension_N"]
-    span_inertia_about_hinge = params.J_b + params.m_b * params.l5**2
-    # instantaneous drum stop: the span's kinetic energy goes into the cable, ΔT = v sqrt(k_c m_eff)
-    payout_speed = params.R_t * x[9]
-    effective_mass = span_inertia_about_hinge / out["cable_lever_arm_m"] ** 2
-    stop_tension = tension + payout_speed * ca.sqrt(params.k_c * effective_mass)
     fn = lambda name, expr: ca.Function(name, [x, u], [expr])  # noqa: E731
     brake_limit = brake_tension_limit_N(limits, static_load_torque_Nm, params)
     return {
@@ -87,25 +102,18 @@ def path_constraints(model: LoweringModel, params: Parameters, p_vec: np.ndarray
         "overload": NamedConstraint("overload", fn("overload", tension - static), -limits.overload_max_N,
                                     limits.overload_max_N, TENSION_SCALE_N, "N",
                                     "dynamic overload T - T_static within ± the limit (oscillation)"),
-        "braking": NamedConstraint("braking", fn("braking", stop_tension), -math.inf, brake_limit,
+        "braking": NamedConstraint("braking", fn("braking", stop_tension(out, params, x)), -math.inf, brake_limit,
                                    TENSION_SCALE_N, "N",
                                    "peak tension of an instantaneous drum stop below the brake's holding torque / R_t"),
     }
 
 
 def residual_sway_rad(model: LoweringModel, params: Parameters, p_vec: np.ndarray) -> ca.Function:
-    """Span-angle amplitude of the free oscillation left when the drum stops at state x.
-
-    Span-cable mode about the hinge: offset δω = (T - T_static) / (k_c · lever), frequency
-    ω_n = lever sqrt(k_c / J_F); amplitude sqrt(δω² + (ω̇ / ω_n)²).
-    """
+    """sway_amplitude as a function of the state, at these parameters."""
     x = model.x_sym
     y = model.outputs(x, 0.0, p_vec)
     out = {name: y[i] for i, name in enumerate(model.output_names)}
-    lever = out["cable_lever_arm_m"]
-    offset = (out["tension_N"] - out["static_tension_N"]) / (params.k_c * lever)
-    natural = lever * ca.sqrt(params.k_c / (params.J_b + params.m_b * params.l5**2))
-    return ca.Function("residual_sway", [x], [ca.sqrt(offset**2 + (x[7] / natural) ** 2)])
+    return ca.Function("residual_sway", [x], [sway_amplitude(out, params, x)])
 
 
 def drum_limits(limits: Limits, params: Parameters) -> tuple[float, float]:

@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import casadi as ca
 import numpy as np
@@ -31,8 +32,8 @@ import numpy as np
 from dynamics.drive import RPM_TO_RAD_S
 from dynamics.model import PARAMETER_NAMES, parameter_vector
 from dynamics.parameters import Parameters
-from ocp.collocation import CollocationSolution, radau_coefficients
-from ocp.constraints import TENSION_SCALE_N
+from ocp.collocation import CollocationSolution, collocation_residuals, radau_coefficients
+from ocp.constraints import TENSION_SCALE_N, stop_tension, sway_amplitude
 from ocp.limits import Limits
 from ocp.lowering import SCALING_LIMITS, LoweringSolution, MinimumTimeLowering, Verification
 
@@ -100,8 +101,7 @@ class ParametricLowering:
         out = {name: y[i] for i, name in enumerate(model.output_names)}
         P = {name: pm[i] for i, name in enumerate(PARAMETER_NAMES)}
         tension, static = out["tension_N"], out["static_tension_N"]
-        span_inertia = P["J_b"] + P["m_b"] * P["l5"] ** 2
-        stop_tension = tension + P["R_t"] * x[9] * ca.sqrt(P["k_c"] * span_inertia / out["cable_lever_arm_m"] ** 2)
+        symbols = SimpleNamespace(**P)
         limits = self.limits
         x0s = ca.SX.sym("x0", nx)  # the start state, for the braking limit
         static_at_start = ca.substitute(static, x, x0s)
@@ -109,15 +109,13 @@ class ParametricLowering:
             "tension": (tension, -math.inf, limits.tension_max_N),
             "slack": (tension, limits.slack_threshold_N, math.inf),
             "overload": (tension - static, -limits.overload_max_N, limits.overload_max_N),
-            "braking": (stop_tension - limits.brake_factor * static_at_start, -math.inf, 0.0),
+            "braking": (stop_tension(out, symbols, x) - limits.brake_factor * static_at_start, -math.inf, 0.0),
         }
         path = {name: value for name, value in path.items() if name not in self.disabled}
         self.path_names = tuple(path)
         path_fn = ca.Function("path", [x, u, pm, x0s], [ca.vertcat(*[v[0] for v in path.values()]) / TENSION_SCALE_N])
         self.path_function = ca.Function("path_physical", [x, u, pm, x0s], [ca.vertcat(*[v[0] for v in path.values()])])
-        offset = (tension - static) / (P["k_c"] * out["cable_lever_arm_m"])
-        natural = out["cable_lever_arm_m"] * ca.sqrt(P["k_c"] / span_inertia)
-        sway = ca.substitute(ca.sqrt(offset**2 + (x[7] / natural) ** 2), u, 0.0)
+        sway = ca.substitute(sway_amplitude(out, symbols, x), u, 0.0)
         self.sway_function = ca.Function("sway", [x, pm], [sway])
         terminal = [model.end_function(x, pm), x[9], x[7]]
         t_lower, t_upper = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
@@ -133,11 +131,8 @@ class ParametricLowering:
         xs_k = self._x_scale_fn(pk[:-1])
         X = ca.horzcat(xk, xc) * ca.repmat(xs_k, 1, d + 1)
         uphys = uk * self._u_scale_fn(pk[:-1])
-        residual = []
-        for j in range(1, d + 1):
-            slope = sum(C[r, j] * X[:, r] for r in range(d + 1))
-            residual.append((slope - h * model.ode(X[:, j], uphys, pk)) / xs_k)
-        interval = ca.Function("interval", [xk, xc, uk, h, pk], [ca.vertcat(*residual)])
+        residual = collocation_residuals(C, X, h, lambda xj: model.ode(xj, uphys, pk), xs_k)
+        interval = ca.Function("interval", [xk, xc, uk, h, pk], [residual])
         x0k = ca.SX.sym("x0k", nx)
         path_hat = ca.Function("path_hat", [xk, uk, pk, x0k],
                                [path_fn(xk * xs_k, uk * self._u_scale_fn(pk[:-1]), pk, x0k * xs_k)])
