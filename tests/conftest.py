@@ -1,4 +1,4 @@
-"""Shared fixtures: random states spread over the lowering range."""
+"""Fixtures shared by every test package: random states spread over the lowering range."""
 import numpy as np
 import pytest
 
