@@ -12,6 +12,7 @@ from typing import Callable
 import numpy as np
 
 from dynamics.drive import FeedbackLaw, SpeedTable
+from dynamics.model import state
 from dynamics.simulate import Simulator
 
 from .actuators import Actuator
@@ -39,8 +40,6 @@ class DampedDrive:
     def feedback_law(self) -> FeedbackLaw:
         """A fresh law (its filter starts at rest) for one simulation."""
         model, p = self.simulator.model, self.simulator.start.parameter_vector
-        tension_index = model.output_names.index("tension_N")
-        static_index = model.output_names.index("static_tension_N")
         h = self.sample_time_s
         tau = self.actuator.time_constant_s
         a_max = self.actuator.accel_limit_rad_s2(self.simulator.params)
@@ -50,17 +49,17 @@ class DampedDrive:
         def law(t: float, x: np.ndarray) -> float:
             command = self.nominal_rad_s(t)
             if self.schedule is not None and command > 0.0:  # a parked drum is braked, not modulated
-                y = model.outputs(x, 0.0, p)
-                tension = float(y[tension_index] - y[static_index])  # load pin less the static tension
-                gain, washout = self.schedule.at(x[3])
+                y = model.output_expressions(x, 0.0, p)
+                tension = float(y["tension_N"] - y["static_tension_N"])  # load pin less the static tension
+                gain, washout = self.schedule.at(state(x, "omega_rad"))
                 last = tension if filt["last_tension"] is None else filt["last_tension"]
                 filt["high_pass"] = (filt["high_pass"] + tension - last) / (1.0 + washout * h)  # backward Euler
                 filt["last_tension"] = tension
                 command += gain * filt["high_pass"]
                 if self.nominal_angle_rad is not None:  # pay back what the damping held back
-                    command += self.position_gain_per_s * (self.nominal_angle_rad(t) - x[8])
+                    command += self.position_gain_per_s * (self.nominal_angle_rad(t) - state(x, "drum_angle_rad"))
             command = min(max(command, 0.0), v_max)
-            return float(np.clip((command - x[9]) / tau, -a_max, a_max))
+            return float(np.clip((command - state(x, "drum_speed_rad_s")) / tau, -a_max, a_max))
 
         return FeedbackLaw(law, initial_speed_rad_s=0.0, sample_time_s=h)
 

@@ -13,7 +13,7 @@ import control
 import numpy as np
 
 from dynamics.equilibrium import rest_state_at
-from dynamics.model import STATE_NAMES
+from dynamics.model import DEFAULT_VARIANT, STATE_INDEX, STATE_NAMES, ModelVariant, state
 from dynamics.parameters import Parameters
 from dynamics.simulate import Simulator
 
@@ -37,16 +37,16 @@ class OperatingPoint:
 class Linearizer:
     """Linear models of one model variant and parameter set, at any span angle."""
 
-    def __init__(self, params: Parameters, cable: str = "consistent", unilateral: bool = True) -> None:
-        self.simulator = Simulator(params, cable, unilateral=unilateral)
+    def __init__(self, params: Parameters, variant: ModelVariant = DEFAULT_VARIANT) -> None:
+        self.simulator = Simulator(params, variant)
         model = self.simulator.model
         x, u, p = model.x_sym, model.u_sym, model.p_sym
         xdot = model.xdot_expr
-        y = model.outputs(x, u, p)
-        tension = y[model.output_names.index("tension_N")]
-        static = y[model.output_names.index("static_tension_N")]
-        measured = ca.vertcat(x[3], x[7], tension, tension - static)
-        free, speed = slice(0, 9), 9
+        out = model.output_expressions(x, u, p)
+        tension = out["tension_N"]
+        measured = ca.vertcat(state(x, "omega_rad"), state(x, "omega_rate_rad_s"), tension,
+                              tension - out["static_tension_N"])
+        free, speed = slice(0, STATE_INDEX["drum_speed_rad_s"]), STATE_INDEX["drum_speed_rad_s"]
         self._jacobians = ca.Function("linear_model", [x, u, p], [ca.jacobian(xdot[free], x)[:, free],
                                                       ca.jacobian(xdot[free], x)[:, speed],
                                                       ca.jacobian(measured, x)[:, free],
@@ -56,12 +56,12 @@ class Linearizer:
     def at(self, omega_rad: float, drum_speed_rad_s: float) -> OperatingPoint:
         """The linear model at span angle omega_rad with the drum paying out at drum_speed_rad_s."""
         sim = self.simulator
-        state = rest_state_at(sim.model, sim.start, omega_rad)
-        state[9] = drum_speed_rad_s
-        A, B, C, D = (np.array(m) for m in self._jacobians(state, 0.0, sim.start.parameter_vector))
+        rest = rest_state_at(sim.model, sim.start, omega_rad)
+        rest[STATE_INDEX["drum_speed_rad_s"]] = drum_speed_rad_s
+        A, B, C, D = (np.array(m) for m in self._jacobians(rest, 0.0, sim.start.parameter_vector))
         system = control.ss(A, B, C, D, inputs=["drum_speed_rad_s"], outputs=list(OUTPUTS),
                             states=list(LINEAR_STATES))
-        return OperatingPoint(float(omega_rad), float(drum_speed_rad_s), state, system)
+        return OperatingPoint(float(omega_rad), float(drum_speed_rad_s), rest, system)
 
     def modes(self, point: OperatingPoint, A: np.ndarray | None = None) -> list[dict]:
         """Oscillatory modes of A (default: the point's own; a closed loop whose first 9 states are the

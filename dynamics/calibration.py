@@ -6,6 +6,8 @@ is fitted to that single point; every other rpm is then a prediction tested agai
 from __future__ import annotations
 
 from .drive import SpeedTable, drum_speed_from_engine_rpm
+from .errors import CalibrationError
+from .model import PAPER_VARIANT, ModelVariant
 from .parameters import Parameters
 from .simulate import Simulator, Tolerances
 
@@ -13,10 +15,10 @@ CALIBRATION_RPM = 1800.0
 CALIBRATION_TIME_S = 52.0
 
 
-def lowering_time_s(params: Parameters, engine_rpm: float, cable: str = "paper", unilateral: bool = False,
+def lowering_time_s(params: Parameters, engine_rpm: float, variant: ModelVariant = PAPER_VARIANT,
                     tolerances: Tolerances = Tolerances()) -> float:
-    """Lowering time at a constant engine speed."""
-    sim = Simulator(params, cable, unilateral=unilateral, tolerances=tolerances)
+    """Lowering time at a constant engine speed (default: on the paper's model, which is calibrated)."""
+    sim = Simulator(params, variant, tolerances=tolerances)
     return sim.run(SpeedTable.constant(drum_speed_from_engine_rpm(engine_rpm, params))).lowering_time_s
 
 
@@ -31,7 +33,7 @@ def calibrate_transmission_ratio(params: Parameters, engine_rpm: float = CALIBRA
         errors.append(lowering_time_s(params.replace(transmission_ratio=r_new), engine_rpm) - target_time_s)
         if abs(ratios[-1] - ratios[-2]) < rel_tol * abs(ratios[-1]):
             return r_new
-    raise RuntimeError(f"transmission ratio calibration did not converge: last ratios {ratios[-3:]}")
+    raise CalibrationError(f"transmission ratio calibration did not converge: last ratios {ratios[-3:]}")
 
 
 if __name__ == "__main__":

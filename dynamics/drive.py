@@ -11,6 +11,7 @@ from typing import Callable
 
 import numpy as np
 
+from .errors import DriveError
 from .parameters import Parameters
 
 RPM_TO_RAD_S = 2 * math.pi / 60
@@ -24,10 +25,6 @@ def drum_speed_from_engine_rpm(engine_rpm: float | np.ndarray, params: Parameter
 def engine_rpm_from_drum_speed(drum_speed_rad_s: float | np.ndarray, params: Parameters) -> float | np.ndarray:
     """Engine speed [rpm] for a drum speed [rad/s] through the transmission ratio."""
     return drum_speed_rad_s * params.transmission_ratio / RPM_TO_RAD_S
-
-
-class DriveError(ValueError):
-    """A drum-speed profile is malformed."""
 
 
 @dataclass(frozen=True)
@@ -82,3 +79,14 @@ class FeedbackLaw:
             raise DriveError(f"sample_time_s [s] must be > 0, got {self.sample_time_s}")
         if not math.isfinite(self.initial_speed_rad_s):
             raise DriveError(f"initial_speed_rad_s [rad/s] must be finite, got {self.initial_speed_rad_s}")
+
+
+@dataclass(frozen=True)
+class ConstantRpm:
+    """The paper's drive for any bridge: the engine at constant rpm from t = 0, through the bridge's
+    transmission ratio (a callable params -> SpeedTable, picklable for batches)."""
+
+    engine_rpm: float
+
+    def __call__(self, params: Parameters) -> SpeedTable:
+        return SpeedTable.constant(drum_speed_from_engine_rpm(self.engine_rpm, params))

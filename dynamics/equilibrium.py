@@ -11,12 +11,9 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .model import N_FREE, N_STATE, PARAMETER_NAMES, LoweringModel, parameter_vector
+from .errors import EquilibriumError
+from .model import N_FREE, N_STATE, PARAMETER_NAMES, STATE_INDEX, LoweringModel, parameter_vector
 from .parameters import Parameters
-
-
-class EquilibriumError(RuntimeError):
-    """Newton's method found no static equilibrium."""
 
 
 @dataclass(frozen=True)
@@ -48,10 +45,7 @@ def start_state(model: LoweringModel, params: Parameters) -> StartState:
         raise EquilibriumError(f"no static equilibrium found at omega0 = {params.omega0_rad} rad: {exc}") from exc
     prestretch = float(sol[3]) if consistent else 0.0
     p_full = parameter_vector(params, prestretch)
-    state = np.zeros(N_STATE)
-    state[0:3] = sol[0:3]
-    state[3] = params.omega0_rad
-    state[8] = params.phi0
+    state = _rest(sol[0:3], params.omega0_rad, params.phi0)
     residual = np.array(model.static_force(np.r_[state[:N_FREE], params.phi0], p_full)).ravel()
     if np.max(np.abs(residual[:3])) > 1e-6 * params.m_b * params.gravity_m_s2:
         raise EquilibriumError(f"chassis rows did not balance: residual {residual[:3]} N")
@@ -78,15 +72,20 @@ def _rest_state(model: LoweringModel, start: StartState, span_angle) -> np.ndarr
     weight = _param(p, "m_b") * _param(p, "gravity_m_s2")
     rows = ca.vertcat(forces[0:3] / weight, forces[3] / (weight * _param(p, "l5")))
     solver = ca.rootfinder("rest", "newton", ca.Function("g", [z, p], [rows]), {"abstol": 1e-13})
-    guess = np.r_[start.state[0:3], start.state[8]]
+    guess = np.r_[start.state[0:3], start.state[STATE_INDEX["drum_angle_rad"]]]
     try:
         sol = np.array(solver(guess, start.parameter_vector)).ravel()
     except RuntimeError as exc:
         raise EquilibriumError(f"no static rest state found: {exc}") from exc
+    return _rest(sol[0:3], float(ca.Function("omega", [z, p], [omega])(sol, start.parameter_vector)), sol[3])
+
+
+def _rest(chassis: np.ndarray, omega_rad: float, drum_angle_rad: float) -> np.ndarray:
+    """The state at rest with the chassis at (q, y, phi), the span at omega_rad and the drum at drum_angle_rad."""
     state = np.zeros(N_STATE)
-    state[0:3] = sol[0:3]
-    state[3] = float(ca.Function("omega", [z, p], [omega])(sol, start.parameter_vector))
-    state[8] = sol[3]
+    state[[STATE_INDEX[n] for n in ("q_m", "y_m", "phi_rad")]] = chassis
+    state[STATE_INDEX["omega_rad"]] = omega_rad
+    state[STATE_INDEX["drum_angle_rad"]] = drum_angle_rad
     return state
 
 

@@ -5,8 +5,10 @@ acceleration, the model's input. The cable enters as the generalised force -T d�
 tension T, which for the bilateral cable is exactly what Lagrange's equations give from
 ½ k_c Δl² and ½ b_c Δl̇² (a test derives it that way too).
 
-State x = [q, y, phi, omega, qd, yd, phid, omegad, drum_angle, drum_speed]; input u = drum
-acceleration [rad/s²]; parameters p = Parameters as a vector plus the cable pre-stretch Δl0.
+State x = [q, y, phi, omega, qd, yd, phid, omegad, drum_angle, drum_speed] (read it by name:
+`state(x, "drum_speed_rad_s")`); input u = drum acceleration [rad/s²]; parameters p = Parameters as a
+vector plus the cable pre-stretch Δl0. A `ModelVariant` chooses the cable law and whether the cable
+can push; `DEFAULT_VARIANT` (consistent, unilateral) is the model ocp/ optimises and every API's default.
 """
 from __future__ import annotations
 
@@ -17,6 +19,7 @@ from typing import Literal
 import casadi as ca
 import numpy as np
 
+from .errors import ModelError
 from .lagrange import lagrange_terms
 from .parameters import Parameters
 
@@ -28,8 +31,51 @@ STATE_NAMES: tuple[str, ...] = (
     "q_rate_m_s", "y_rate_m_s", "phi_rate_rad_s", "omega_rate_rad_s",
     "drum_angle_rad", "drum_speed_rad_s",
 )
+STATE_INDEX: dict[str, int] = {name: i for i, name in enumerate(STATE_NAMES)}
 N_FREE = 4  # q, y, phi, omega
 N_STATE = len(STATE_NAMES)
+
+
+def state(x, name: str):
+    """The named entry of a state vector x (numpy or CasADi), or column of an (n, 10) array of states."""
+    i = STATE_INDEX[name]
+    return x[:, i] if isinstance(x, np.ndarray) and x.ndim == 2 else x[i]
+
+
+@dataclass(frozen=True)
+class ModelVariant:
+    """Which model: the cable law ("paper": eq. 5 as printed; "consistent": constant pre-stretch from the
+    static start) and whether the cable is unilateral (carries no compression: a real rope goes slack)."""
+
+    cable: CableLaw = "consistent"
+    unilateral: bool = True
+
+    def __post_init__(self) -> None:
+        if self.cable not in CABLE_LAWS:
+            raise ModelError(f"cable: must be one of {CABLE_LAWS}, got {self.cable!r}")
+        if not isinstance(self.unilateral, (bool, np.bool_)):
+            raise ModelError(f"unilateral: must be true or false, got {self.unilateral!r}")
+        object.__setattr__(self, "unilateral", bool(self.unilateral))
+
+    def as_dict(self) -> dict:
+        """{"cable": ..., "unilateral": ...}, the form schedules and summaries store."""
+        return {"cable": self.cable, "unilateral": self.unilateral}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "ModelVariant":
+        """The variant of `as_dict`'s form; unknown keys or values raise ModelError."""
+        if not isinstance(data, dict) or set(data) - {"cable", "unilateral"}:
+            raise ModelError(f"model: expected {{'cable': ..., 'unilateral': ...}}, got {data!r}")
+        return cls(**data)
+
+    def __str__(self) -> str:
+        return f"{self.cable} cable, {'unilateral' if self.unilateral else 'bilateral'}"
+
+
+#: The model ocp/ optimises and every study but the paper's survey uses: consistent, unilateral.
+DEFAULT_VARIANT = ModelVariant()
+#: The paper's model: eq. (5) as printed, linear (bilateral) cable.
+PAPER_VARIANT = ModelVariant("paper", unilateral=False)
 
 
 def parameter_vector(params: Parameters, prestretch_m: float = 0.0) -> np.ndarray:
@@ -55,7 +101,7 @@ class Energies:
 def energies(p: SimpleNamespace, cable: CableLaw) -> Energies:
     """T, Π and Φ of eqs. (2)-(4) with the cable stretch Δl of eq. (5) or its consistent form."""
     if cable not in CABLE_LAWS:
-        raise ValueError(f"cable must be one of {CABLE_LAWS}, got {cable!r}")
+        raise ModelError(f"cable: must be one of {CABLE_LAWS}, got {cable!r}")
     coords = ca.SX.sym("Q", N_FREE + 1)
     rates = ca.SX.sym("Qd", N_FREE + 1)
     q, y, phi, omega, drum = (coords[i] for i in range(5))
@@ -114,18 +160,15 @@ def smooth_positive(value: ca.SX, width: ca.SX) -> ca.SX:
 
 
 class LoweringModel:
-    """One variant of the model as CasADi functions of (x, u, p).
+    """One variant of the model as CasADi functions of (x, u, p): `ode`, `outputs` (by `output_names`),
+    `end_function` (the span's centroid line above its end angle), `static_force`, `cable_force`."""
 
-    cable: "paper" (eq. 5 as printed) or "consistent" (constant pre-stretch);
-    unilateral: the cable carries no compression (smooth max(0, T)) instead of a linear spring.
-    """
-
-    def __init__(self, cable: CableLaw = "consistent", unilateral: bool = False) -> None:
-        self.cable = cable
-        self.unilateral = bool(unilateral)
+    def __init__(self, variant: ModelVariant = DEFAULT_VARIANT) -> None:
+        self.variant = variant
+        unilateral = variant.unilateral
         p_vec, p = symbolic_parameters()
         self._p = p
-        en = energies(p, cable)
+        en = energies(p, variant.cable)
         terms = lagrange_terms(en.kinetic, en.potential_without_cable, en.dissipation_without_cable, en.coords, en.rates)
         self.terms = terms
         self.energies = en
@@ -180,6 +223,19 @@ class LoweringModel:
         self.p_sym = p_vec
         self.u_sym = u
         self.xdot_expr = xdot
+
+    @property
+    def cable(self) -> str:
+        return self.variant.cable
+
+    @property
+    def unilateral(self) -> bool:
+        return self.variant.unilateral
+
+    def output_expressions(self, x, u, p) -> dict:
+        """The outputs at (x, u, p) (symbols or numbers) by name."""
+        y = self.outputs(x, u, p)
+        return {name: y[i] for i, name in enumerate(self.output_names)}
 
     def _to_state(self, expr: ca.SX) -> ca.SX:
         """Rewrite an expression in (Q, Qd) as one in the state x."""

@@ -10,11 +10,8 @@ import math
 from dataclasses import dataclass
 from typing import ClassVar
 
-from .validated import Validated, ValidationError, quantity
-
-
-class ParameterError(ValidationError):
-    """A parameter is missing, unknown, not a number or outside its allowed range."""
+from .errors import ParameterError, ValidationError
+from .validated import Validated, quantity
 
 
 _POS = dict(low=0.0, high=math.inf, low_open=True)

@@ -12,24 +12,23 @@ chunk in which the end is predicted to fall is cut short; Tolerances(jit=True) c
 from __future__ import annotations
 
 import atexit
+import math
 import os
 import shutil
 import subprocess
 import tempfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import lru_cache
+from typing import Callable, Sequence
 
 import casadi as ca
 import numpy as np
 
 from .drive import FeedbackLaw, SpeedTable, engine_rpm_from_drum_speed
 from .equilibrium import StartState, start_state
-from .model import N_STATE, STATE_NAMES, LoweringModel
+from .errors import SimulationError, ValidationError
+from .model import DEFAULT_VARIANT, N_STATE, STATE_INDEX, STATE_NAMES, LoweringModel, ModelVariant
 from .parameters import Parameters
-
-
-class SimulationError(RuntimeError):
-    """The integrator failed or the span did not reach the end condition in time."""
 
 
 METHODS: tuple[str, ...] = ("bdf", "adams")
@@ -55,24 +54,62 @@ class Tolerances:
     method: str = "adams"
     jit: bool = False
 
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ValidationError(f"method: must be one of {METHODS}, got {self.method!r}")
+        for name, unit in (("rtol", "-"), ("atol", "-"), ("output_dt_s", "s"), ("chunk_s", "s")):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value < math.inf:
+                raise ValidationError(f"{name} [{unit}], allowed (0, inf): got {value!r}")
+
+
+@dataclass(frozen=True)
+class Event:
+    """A terminal event, as scipy's solve_ivp takes them: the run ends where `value(model)` (an expression
+    in the model's `x_sym` and `p_sym`) crosses zero from above. Pass events to `Simulator.run`."""
+
+    name: str
+    value: Callable[[LoweringModel], ca.SX]
+
+
+def _span_above_end(model: LoweringModel) -> ca.SX:
+    return model.end_function(model.x_sym, model.p_sym)
+
+
+#: The end of the lowering: the span's centroid line reaches end_centroid_angle_rad (horizontal).
+SPAN_HORIZONTAL = Event("span_horizontal", _span_above_end)
+
 
 @dataclass
 class Trajectory:
-    """One simulated lowering: time series of states and derived outputs, in SI units."""
+    """One simulated run: time series of the states and derived outputs by name (`trajectory["tension_N"]`),
+    in SI units; `ended_by` names the event that ended it (None: it ran to t_max_s)."""
 
     t_s: np.ndarray
     states: np.ndarray  # (n, 10), columns STATE_NAMES
     drum_acceleration_rad_s2: np.ndarray
     outputs: dict[str, np.ndarray]
     params: Parameters
-    cable: str
-    unilateral: bool
-    reached_end: bool
+    variant: ModelVariant
+    ended_by: str | None
     start: StartState
-    extra: dict = field(default_factory=dict)
 
-    def state(self, name: str) -> np.ndarray:
-        return self.states[:, STATE_NAMES.index(name)]
+    def __getitem__(self, name: str) -> np.ndarray:
+        """A state (STATE_NAMES) or an output (the model's output_names) over time."""
+        if name in STATE_INDEX:
+            return self.states[:, STATE_INDEX[name]]
+        if name in self.outputs:
+            return self.outputs[name]
+        raise KeyError(f"{name!r} is neither a state {STATE_NAMES} nor an output {tuple(self.outputs)}")
+
+    @property
+    def signal_names(self) -> tuple[str, ...]:
+        return STATE_NAMES + tuple(self.outputs)
+
+    @property
+    def reached_end(self) -> bool:
+        """The span reached the end condition (SPAN_HORIZONTAL) within the run."""
+        return self.ended_by == SPAN_HORIZONTAL.name
 
     @property
     def lowering_time_s(self) -> float:
@@ -86,7 +123,7 @@ class Trajectory:
 
     @property
     def drum_speed_rad_s(self) -> np.ndarray:
-        return self.state("drum_speed_rad_s")
+        return self["drum_speed_rad_s"]
 
     @property
     def engine_rpm(self) -> np.ndarray:
@@ -113,36 +150,35 @@ _MIN_SECANT_S = 1.0
 class Simulator:
     """Simulates one model variant for one parameter set; integrators are built once and reused."""
 
-    def __init__(self, params: Parameters, cable: str = "consistent", *, unilateral: bool = False,
+    def __init__(self, params: Parameters, variant: ModelVariant = DEFAULT_VARIANT, *,
                  tolerances: Tolerances = Tolerances()) -> None:
-        if tolerances.method not in METHODS:
-            raise ValueError(f"tolerances.method must be one of {METHODS}, got {tolerances.method!r}")
+        if not isinstance(variant, ModelVariant):
+            raise ValidationError(f"variant: must be a ModelVariant, got {variant!r}")
         self.params = params
-        self.model = _model(cable, unilateral)
+        self.variant = variant
+        self.model = model_for(variant)
         self.tolerances = tolerances
         self.start = start_state(self.model, params)
-        self._kernels = _kernels(cable, bool(unilateral), bool(tolerances.jit))
-        affine = _end_affine(cable, bool(unilateral))  # the end function as g0 + c.x, if it is affine in x
-        self._end_coefficients = None if affine is None else [np.array(v).ravel() for v in
-                                                             affine(self.start.parameter_vector)]
+        self._kernels = _kernels(variant, bool(tolerances.jit))
 
     def run(self, drive: SpeedTable | FeedbackLaw, t_max_s: float = 400.0,
-            initial_state: np.ndarray | None = None) -> Trajectory:
-        """Simulate until the span's centroid line is horizontal (or t_max_s).
+            initial_state: np.ndarray | None = None, events: Sequence[Event] = (SPAN_HORIZONTAL,)) -> Trajectory:
+        """Simulate until the first of the terminal `events` (default: the span horizontal) or t_max_s.
 
         The start is the static equilibrium unless initial_state (10 entries, STATE_NAMES) is given;
-        the drum speed at t = 0 is always the drive's.
+        the drum speed at t = 0 is always the drive's. events=() runs to t_max_s.
         """
         x0 = self.start.state.copy() if initial_state is None else np.array(initial_state, dtype=float)
         if x0.shape != (N_STATE,) or not np.all(np.isfinite(x0)):
             raise SimulationError(f"initial_state must be {N_STATE} finite numbers {STATE_NAMES}, got {x0.shape}")
-        x0[9] = drive.initial_speed_rad_s
+        x0[STATE_INDEX["drum_speed_rad_s"]] = drive.initial_speed_rad_s
+        watch = [_EventWatch(self.variant, event, self.start.parameter_vector) for event in events]
         if isinstance(drive, FeedbackLaw):
-            return self._run_feedback(drive, t_max_s, x0)
-        return self._run_table(drive, t_max_s, x0)
+            return self._run_feedback(drive, t_max_s, x0, watch)
+        return self._run_table(drive, t_max_s, x0, watch)
 
     # --- internals ---
-    def _run_table(self, drive: SpeedTable, t_max_s: float, x: np.ndarray) -> Trajectory:
+    def _run_table(self, drive: SpeedTable, t_max_s: float, x: np.ndarray, watch: list) -> Trajectory:
         chunk = self.tolerances.chunk_s
         dt = self.tolerances.output_dt_s
         edges = np.union1d(drive.breakpoints_s[drive.breakpoints_s < t_max_s], np.arange(0.0, t_max_s, chunk))
@@ -161,9 +197,9 @@ class Simulator:
                     yield ta, cut, u
                     ta = cut
 
-        return self._run_pieces(pieces(), x, latest)
+        return self._run_pieces(pieces(), x, watch, latest)
 
-    def _run_feedback(self, drive: FeedbackLaw, t_max_s: float, x: np.ndarray) -> Trajectory:
+    def _run_feedback(self, drive: FeedbackLaw, t_max_s: float, x: np.ndarray, watch: list) -> Trajectory:
         h = drive.sample_time_s
         state = {"x": x}
 
@@ -174,14 +210,14 @@ class Simulator:
                 yield t, t_next, float(drive.law(t, state["x"].copy()))
                 t = t_next
 
-        return self._run_pieces(pieces(), x, state)
+        return self._run_pieces(pieces(), x, watch, state)
 
-    def _run_pieces(self, pieces, x: np.ndarray, latest: dict | None = None) -> Trajectory:
-        """Integrate pieces (t_start, t_end, drum acceleration) in turn until the end condition is met.
+    def _run_pieces(self, pieces, x: np.ndarray, watch: list, latest: dict) -> Trajectory:
+        """Integrate pieces (t_start, t_end, drum acceleration) in turn until an event fires.
 
         Each output point carries the drum acceleration of the interval that ends there (the start
         point that of the first interval); `latest` receives the newest state, for feedback laws, and
-        the end function at the ends of the last piece.
+        the first event's values at the ends of the last piece (the secant that predicts the end).
         """
         dt = self.tolerances.output_dt_s
         times, states, accels = [np.array([0.0])], [x[None, :]], []
@@ -195,21 +231,25 @@ class Simulator:
             grid = ta + np.cumsum(steps)
             path = self._integrate(x, n_full, dt, steps[n_full:], u)  # row 0 is x
             xs = path[1:]
-            g = self._end_values(path)
-            hits = np.nonzero((g[:-1] > 0) & (g[1:] <= 0))[0]
-            if hits.size:
-                k = int(hits[0])
-                x_end, tau = self._locate_end(path[k], u, steps[k])
+            values = [w.values(path) for w in watch]
+            first = None  # (interval, event) of the earliest crossing
+            for w, g in zip(watch, values):
+                hits = np.nonzero((g[:-1] > 0) & (g[1:] <= 0))[0]
+                if hits.size and (first is None or hits[0] < first[0]):
+                    first = (int(hits[0]), w)
+            if first is not None:
+                k, w = first
+                x_end, tau = self._locate(w, path[k], u, steps[k])
                 times += [grid[:k], np.array([(grid[k - 1] if k else ta) + tau])]
                 states += [xs[:k], x_end[None, :]]
                 accels.append(np.full(k + 1, u))
-                return self._trajectory(times, states, accels, reached_end=True)
+                return self._trajectory(times, states, accels, ended_by=w.event.name)
             times.append(grid); states.append(xs); accels.append(np.full(len(steps), u))
             x = xs[-1]
-            if latest is not None:
-                latest["x"] = x
-                latest["secant"] = (ta, float(g[0]), float(grid[-1]), float(g[-1]))
-        return self._trajectory(times, states, accels, reached_end=False)
+            latest["x"] = x
+            if values:
+                latest["secant"] = (ta, float(values[0][0]), float(grid[-1]), float(values[0][-1]))
+        return self._trajectory(times, states, accels, ended_by=None)
 
     def _integrate(self, x0: np.ndarray, n_full: int, dt: float, remainder: list[float], u: float) -> np.ndarray:
         """x0 and the states after each of n_full steps of dt and then the remainder steps, drum acceleration u."""
@@ -224,35 +264,18 @@ class Simulator:
 
     def _integrator(self, n_steps: int, h: float) -> ca.Function:
         tol = self.tolerances
-        return _integrator(self.model.cable, self.model.unilateral, n_steps, round(h, 12), tol.rtol, tol.atol,
-                           tol.method, bool(tol.jit))
+        return _integrator(self.variant, n_steps, round(h, 12), tol.rtol, tol.atol, tol.method, bool(tol.jit))
 
-    def _end_values(self, xs: np.ndarray) -> np.ndarray:
-        """The end function at each row of xs."""
-        if self._end_coefficients is not None:
-            c, g0 = self._end_coefficients
-            return xs @ c + g0[0]
-        return _columns(self.model.end_function, xs, None, self.start.parameter_vector)[:, 0]
-
-    def _first_crossing(self, xs: np.ndarray) -> int | None:
-        """Index k of the first interval [k, k+1] over which the end function changes sign."""
-        g = self._end_values(xs)
-        hits = np.nonzero((g[:-1] > 0) & (g[1:] <= 0))[0]
-        return int(hits[0]) if hits.size else None
-
-    def _locate_end(self, x_k: np.ndarray, u_k: float, h: float) -> tuple[np.ndarray, float]:
-        """State and time offset in [0, h] where the end function crosses zero (Newton on the step length)."""
+    def _locate(self, watch: "_EventWatch", x_k: np.ndarray, u_k: float, h: float) -> tuple[np.ndarray, float]:
+        """State and time offset in [0, h] where the event crosses zero (Newton on the step length)."""
         p = self.start.parameter_vector
         tol = self.tolerances
-        step = _variable_step(self.model.cable, self.model.unilateral, tol.rtol, tol.atol, tol.method, bool(tol.jit))
-        end = self.model.end_function
+        step = _variable_step(self.variant, tol.rtol, tol.atol, tol.method, bool(tol.jit))
         tau, x = 0.0, x_k
         x_k = np.ascontiguousarray(x_k, dtype=float)
-        g = np.empty(1)
         for _ in range(30):
-            rate = x[6] + x[7]  # d/dt of the centroid angle phi + omega - gamma1 - gamma5
-            _evaluate(end, {0: x, 1: p}, g)
-            delta = -float(g[0]) / rate if rate < 0 else h - tau
+            g, rate = watch.value_and_rate(x, u_k)
+            delta = -g / rate if rate < 0 else h - tau
             tau = float(np.clip(tau + delta, 0.0, h))
             x = np.empty(N_STATE)
             _evaluate(step, {"x0": x_k, "p": np.r_[p, u_k, tau]}, x)
@@ -260,14 +283,35 @@ class Simulator:
                 break
         return x, tau
 
-    def _trajectory(self, times: list, states: list, accels: list, reached_end: bool) -> Trajectory:
+    def _trajectory(self, times: list, states: list, accels: list, ended_by: str | None) -> Trajectory:
         t = np.concatenate(times)
         xs = np.vstack(states)
         u = np.concatenate(accels) if accels else np.zeros(1)
         y = _columns(self._kernels["outputs"], xs, u, self.start.parameter_vector).T.copy()
         outputs = {name: y[i] for i, name in enumerate(self.model.output_names)}
-        return Trajectory(t, xs, u, outputs, self.params, self.model.cable, self.model.unilateral,
-                          reached_end, self.start)
+        return Trajectory(t, xs, u, outputs, self.params, self.variant, ended_by, self.start)
+
+
+class _EventWatch:
+    """One event of a run at its parameters: its value along a path (affine in x: one matrix product) and,
+    at a state, its value and rate of change."""
+
+    def __init__(self, variant: ModelVariant, event: Event, p: np.ndarray) -> None:
+        self.event = event
+        self._p = p
+        self._value, self._rate, affine = _event_functions(variant, event)
+        self._affine = None if affine is None else [np.array(v).ravel() for v in affine(p)]
+
+    def values(self, xs: np.ndarray) -> np.ndarray:
+        if self._affine is not None:
+            c, g0 = self._affine
+            return xs @ c + g0[0]
+        return _columns(self._value, xs, None, self._p)[:, 0]
+
+    def value_and_rate(self, x: np.ndarray, u: float) -> tuple[float, float]:
+        out = np.empty(2)
+        _evaluate(self._rate, {0: x, 1: np.array([u]), 2: self._p}, out)
+        return float(out[0]), float(out[1])
 
 
 def _cut(ta: float, tb: float, dt: float, secant: tuple[float, float, float, float] | None) -> float | None:
@@ -327,19 +371,16 @@ def _columns(f: ca.Function, xs: np.ndarray, u: np.ndarray | None, p: np.ndarray
     return y[:n]
 
 
-_MAPS: dict = {}
-
-
+@lru_cache(maxsize=64)
 def _mapped(f: ca.Function, n: int) -> ca.Function:
-    key = (id(f), n)
-    if key not in _MAPS:
-        _MAPS[key] = (f, f.map(n))  # f kept alive so that its id stays unique
-    return _MAPS[key][1]
+    """f mapped over n columns (built once per function; the cache keeps f alive)."""
+    return f.map(n)
 
 
-@lru_cache(maxsize=None)
-def _model(cable: str, unilateral: bool) -> LoweringModel:
-    return LoweringModel(cable, unilateral)
+@lru_cache(maxsize=8)
+def model_for(variant: ModelVariant) -> LoweringModel:
+    """The model of a variant, derived once per process."""
+    return LoweringModel(variant)
 
 
 def _cvodes_options(rtol: float, atol: float, method: str) -> dict:
@@ -350,57 +391,61 @@ def _cvodes_options(rtol: float, atol: float, method: str) -> dict:
 
 
 @lru_cache(maxsize=1024)  # a 150-interval schedule needs ~300 (steps, length) pairs
-def _integrator(cable: str, unilateral: bool, n_steps: int, h: float, rtol: float, atol: float,
+def _integrator(variant: ModelVariant, n_steps: int, h: float, rtol: float, atol: float,
                 method: str = "adams", jit: bool = False) -> ca.Function:
     """CVODES over a uniform grid of n_steps intervals of h; p is the parameter vector and the drum acceleration.
 
     (A drum acceleration that changes on the grid, CasADi's "u", perturbs CVODES at the jumps by ~1e-5;
     pieces of constant acceleration, each its own call, integrate exactly.)
     """
-    m = _model(cable, unilateral)
+    m = model_for(variant)
     if jit:
-        dae = _kernels(cable, unilateral, True)["dae"]
+        dae = _kernels(variant, True)["dae"]
     else:
         dae = {"x": m.x_sym, "p": ca.vertcat(m.p_sym, m.u_sym), "ode": m.xdot_expr}
     opts = dict(_cvodes_options(rtol, atol, method), max_num_steps=100000)
     return ca.integrator("lowering", "cvodes", dae, 0.0, list(h * np.arange(1, n_steps + 1)), opts)
 
 
-@lru_cache(maxsize=None)
-def _variable_step(cable: str, unilateral: bool, rtol: float, atol: float, method: str = "adams",
+@lru_cache(maxsize=16)
+def _variable_step(variant: ModelVariant, rtol: float, atol: float, method: str = "adams",
                    jit: bool = False) -> ca.Function:
     """CVODES over one step whose duration tau is the last entry of p (after the drum acceleration)."""
-    m = _model(cable, unilateral)
+    m = model_for(variant)
     if jit:
-        dae = _kernels(cable, unilateral, True)["step_dae"]
+        dae = _kernels(variant, True)["step_dae"]
     else:
         tau = ca.SX.sym("tau")
         dae = {"x": m.x_sym, "p": ca.vertcat(m.p_sym, m.u_sym, tau), "ode": tau * m.xdot_expr}
     return ca.integrator("end_step", "cvodes", dae, 0.0, 1.0, _cvodes_options(rtol, atol, method))
 
 
-@lru_cache(maxsize=None)
-def _end_affine(cable: str, unilateral: bool) -> ca.Function | None:
-    """p -> (c, g0) with end_function(x, p) = g0 + c.x, or None if the end function is not affine in x."""
-    m = _model(cable, unilateral)
-    g = m.end_function(m.x_sym, m.p_sym)
+@lru_cache(maxsize=16)
+def _event_functions(variant: ModelVariant, event: Event) -> tuple[ca.Function, ca.Function, ca.Function | None]:
+    """An event's value g(x, p), [g, dg/dt](x, u, p) along the model's motion, and p -> (c, g0) with
+    g = g0 + c.x when g is affine in x (else None)."""
+    m = model_for(variant)
+    g = event.value(m)
+    value = ca.Function(f"{event.name}_value", [m.x_sym, m.p_sym], [g])
     c = ca.jacobian(g, m.x_sym)
+    rate = ca.Function(f"{event.name}_rate", [m.x_sym, m.u_sym, m.p_sym], [ca.vertcat(g, ca.mtimes(c, m.xdot_expr))])
     if ca.depends_on(c, m.x_sym):
-        return None
-    return ca.Function("end_affine", [m.p_sym], [c, ca.substitute(g, m.x_sym, ca.DM.zeros(N_STATE))])
+        return value, rate, None
+    affine = ca.Function(f"{event.name}_affine", [m.p_sym], [c, ca.substitute(g, m.x_sym, ca.DM.zeros(N_STATE))])
+    return value, rate, affine
 
 
-@lru_cache(maxsize=None)
-def _kernels(cable: str, unilateral: bool, jit: bool) -> dict[str, ca.Function]:
+@lru_cache(maxsize=8)
+def _kernels(variant: ModelVariant, jit: bool) -> dict[str, ca.Function]:
     """The model functions a simulation evaluates: "outputs" (x, u, p), and when jit also the right-hand
     sides "dae" and "step_dae" (CasADi's dyn_in/dyn_out signature) with their Jacobians, all compiled
     from one C file once per process."""
-    m = _model(cable, unilateral)
+    m = model_for(variant)
     if not jit:
         return {"outputs": m.outputs}
     t, empty = ca.SX.sym("t"), ca.SX(0, 1)
     tau = ca.SX.sym("tau")
-    prefix = f"tmm3m_{cable}_{'unilateral' if unilateral else 'bilateral'}"
+    prefix = f"tmm3m_{variant.cable}_{'unilateral' if variant.unilateral else 'bilateral'}"
     dae = ca.Function(f"{prefix}_dae", [t, m.x_sym, empty, ca.vertcat(m.p_sym, m.u_sym), empty],
                       [m.xdot_expr, empty, empty, empty], ca.dyn_in(), ca.dyn_out())
     step_dae = ca.Function(f"{prefix}_step_dae", [t, m.x_sym, empty, ca.vertcat(m.p_sym, m.u_sym, tau), empty],

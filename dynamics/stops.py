@@ -20,10 +20,8 @@ class StopResponse:
 
 
 def abrupt_stop(simulator: Simulator, state: np.ndarray, duration_s: float = 3.0) -> StopResponse:
-    """Stop the drum instantly at `state` and hold it for duration_s (the end event switched off)."""
-    held = Simulator(simulator.params.replace(end_centroid_angle_rad=-0.5), simulator.model.cable,
-                     unilateral=simulator.model.unilateral, tolerances=simulator.tolerances)
-    trajectory = held.run(SpeedTable.constant(0.0), t_max_s=duration_s, initial_state=state)
+    """Stop the drum instantly at `state` and hold it for duration_s (no end event)."""
+    trajectory = simulator.run(SpeedTable.constant(0.0), t_max_s=duration_s, initial_state=state, events=())
     tension = trajectory.tension_N
     return StopResponse(float(tension.max()), float(tension.min()),
-                        0.5 * float(np.ptp(trajectory.state("omega_rad"))), trajectory)
+                        0.5 * float(np.ptp(trajectory["omega_rad"])), trajectory)

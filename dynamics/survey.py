@@ -6,6 +6,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from .drive import SpeedTable, drum_speed_from_engine_rpm
+from .model import DEFAULT_VARIANT, ModelVariant
 from .parameters import Parameters
 from .simulate import Simulator, Tolerances, Trajectory
 
@@ -34,7 +35,7 @@ class ConstantRpmCase:
 
 def summarize_case(rpm: float, trajectory: Trajectory) -> ConstantRpmCase:
     """The survey figures of one simulated lowering."""
-    tension = trajectory.outputs["tension_linear_N"] if not trajectory.unilateral else trajectory.tension_N
+    tension = trajectory.tension_N if trajectory.variant.unilateral else trajectory.outputs["tension_linear_N"]
     dt = np.diff(trajectory.t_s, append=trajectory.t_s[-1])
     return ConstantRpmCase(
         rpm=float(rpm),
@@ -46,11 +47,11 @@ def summarize_case(rpm: float, trajectory: Trajectory) -> ConstantRpmCase:
     )
 
 
-def constant_rpm_survey(params: Parameters, rpms: tuple[float, ...] = PAPER_RPMS, cable: str = "paper",
-                        unilateral: bool = False, tolerances: Tolerances = Tolerances()
+def constant_rpm_survey(params: Parameters, rpms: tuple[float, ...] = PAPER_RPMS,
+                        variant: ModelVariant = DEFAULT_VARIANT, tolerances: Tolerances = Tolerances()
                         ) -> tuple[list[ConstantRpmCase], dict[float, Trajectory]]:
     """Simulate each constant engine speed; the cases and their trajectories keyed by rpm."""
-    sim = Simulator(params, cable, unilateral=unilateral, tolerances=tolerances)
+    sim = Simulator(params, variant, tolerances=tolerances)
     trajectories = {rpm: sim.run(SpeedTable.constant(drum_speed_from_engine_rpm(rpm, params))) for rpm in rpms}
     return [summarize_case(rpm, tr) for rpm, tr in trajectories.items()], trajectories
 
@@ -67,14 +68,14 @@ def paper_fit_time_s(rpm: float | np.ndarray) -> float | np.ndarray:
 
 
 def highest_constant_rpm(params: Parameters, tension_max_N: float, slack_threshold_N: float,
-                         cable: str = "consistent", unilateral: bool = True, rpm_range: tuple[float, float] = (600.0, 2100.0),
+                         variant: ModelVariant = DEFAULT_VARIANT, rpm_range: tuple[float, float] = (600.0, 2100.0),
                          resolution_rpm: float = 1.0) -> tuple[float, Trajectory] | tuple[None, None]:
     """The highest constant engine speed whose tension stays within [slack threshold, limit] (bisection).
 
     Returns (None, None) if even the lowest rpm of the range breaks the limits. Assumes the limits get
     harder to meet as the rpm rises (true of the start transient; the survey shows it).
     """
-    sim = Simulator(params, cable, unilateral=unilateral)
+    sim = Simulator(params, variant)
 
     def run(rpm: float) -> tuple[bool, Trajectory]:
         tr = sim.run(SpeedTable.constant(drum_speed_from_engine_rpm(rpm, params)))

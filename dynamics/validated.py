@@ -14,9 +14,7 @@ from typing import Any, ClassVar
 
 import tomli_w
 
-
-class ValidationError(ValueError):
-    """A quantity is unknown, not a number or outside its allowed range."""
+from .errors import ValidationError
 
 
 def quantity(unit: str, low: float, high: float, doc: str, *, low_open: bool = False, default: Any = MISSING) -> Any:

@@ -231,7 +231,7 @@ class MinimumTimeLowering:
                                 "upper": END_ANGLE_TOLERANCE_RAD, "unit": "rad",
                                 "margin_min": END_ANGLE_TOLERANCE_RAD - abs(end_error),
                                 "relative_violation": max(0.0, abs(end_error) / END_ANGLE_TOLERANCE_RAD - 1)}
-        sway = 0.5 * float(np.ptp(trajectory.state("omega_rad")[stop:]))
+        sway = 0.5 * float(np.ptp(trajectory["omega_rad"][stop:]))
         if "residual_sway" not in self.disabled:
             limit = self.limits.residual_sway_max_rad
             worst["residual_sway"] = {"worst_value": sway, "lower": 0.0, "upper": limit, "unit": "rad",

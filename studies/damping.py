@@ -153,7 +153,7 @@ def plot_all(modes, designs, trajectories, out: Path) -> dict[str, str]:
                        ((rpm, "engine", "none"), "engine lag only"),
                        ((rpm, "ideal", "zvd"), "ZVD shaper")):
         tr = trajectories[key]
-        ax[0, 0].plot(tr.t_s, tr.state("omega_rate_rad_s"), linewidth=0.8, label=label)
+        ax[0, 0].plot(tr.t_s, tr["omega_rate_rad_s"], linewidth=0.8, label=label)
         ax[1, 0].plot(tr.t_s, kN(tr.tension_N), linewidth=0.8, label=label)
         ax[2, 0].plot(tr.t_s, kN(dynamic_tension_N(tr)), linewidth=0.8, label=label)
     for a in ax[:, 0]:

@@ -200,13 +200,13 @@ def plot_all(solutions, baselines, limits: Limits, braking_rows, grid, out: Path
         ax[0, 0].plot(sched.t_s, sched.engine_rpm, label=f"optimal, rpm_max {rpm:.0f}")
         ax[1, 0].plot(sched.t_s, sched.drum_speed_rad_s, label=f"optimal, rpm_max {rpm:.0f}")
         tr = sol.verification.trajectory
-        ax[2, 0].plot(tr.t_s, tr.state("omega_rad"), label=f"optimal, rpm_max {rpm:.0f}")
+        ax[2, 0].plot(tr.t_s, tr["omega_rad"], label=f"optimal, rpm_max {rpm:.0f}")
         for a, b in sched.below_idle_intervals():
             ax[0, 0].axvspan(a, b, color="orange", alpha=0.15)
     for label, tr in baselines.items():
         ax[0, 0].plot(tr.t_s, tr.engine_rpm, "--", linewidth=0.9, label=label)
         ax[1, 0].plot(tr.t_s, tr.drum_speed_rad_s, "--", linewidth=0.9, label=label)
-        ax[2, 0].plot(tr.t_s, tr.state("omega_rad"), "--", linewidth=0.9, label=label)
+        ax[2, 0].plot(tr.t_s, tr["omega_rad"], "--", linewidth=0.9, label=label)
     ax[0, 0].axhline(limits.engine_idle_rpm, color="orange", linewidth=0.8, label="engine idle (shaded: below)")
     ax[0, 0].set(ylabel="engine [rpm]", title="Schedules: engine rpm, drum speed, span angle")
     ax[1, 0].set(ylabel="drum speed [rad/s]")

@@ -74,7 +74,7 @@ def plot_all(surveys, out: Path) -> dict[str, str]:
     fig, ax = figure(1, 2, width=11)
     for rpm, tr in trajectories.items():
         for a in ax[0]:
-            a.plot(tr.t_s, tr.state("omega_rad"), color=colours[rpm], label=f"{rpm:.0f} rpm")
+            a.plot(tr.t_s, tr["omega_rad"], color=colours[rpm], label=f"{rpm:.0f} rpm")
     ax[0, 1].set_xlim(0, 20); ax[0, 1].set_ylim(1.0, 1.52)
     for a, title in zip(ax[0], ["(a) whole lowering", "(b) first 20 s"]):
         a.set(xlabel="t [s]", ylabel="span angle ω [rad]", title=title)
@@ -83,7 +83,7 @@ def plot_all(surveys, out: Path) -> dict[str, str]:
 
     tr = trajectories[1400.0]
     fig, ax = figure(2, 1)
-    ax[0, 0].plot(tr.t_s, tr.state("omega_rate_rad_s"))
+    ax[0, 0].plot(tr.t_s, tr["omega_rate_rad_s"])
     ax[0, 0].set(ylabel="ω̇ [rad/s]", title="(a) span angular velocity, 1400 rpm")
     ax[1, 0].plot(tr.t_s, tr.outputs["span_acceleration_rad_s2"])
     ax[1, 0].set(xlabel="t [s]", ylabel="ω̈ [rad/s²]", title="(b) span angular acceleration, 1400 rpm")

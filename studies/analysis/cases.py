@@ -202,7 +202,7 @@ def evaluate(case: Case, params: Parameters, tolerances: Tolerances = Tolerances
     if stop is not None and abs(theta[stop]) <= END_ANGLE_TOLERANCE_RAD:
         candidates.append(t[stop])
     window = slice(0, t.size) if stop is None else slice(0, int(np.searchsorted(t, t[stop] + SWAY_WINDOW_S)) + 1)
-    omega = tr.state("omega_rad")
+    omega = tr["omega_rad"]
     sway = 0.5 * float(np.ptp(omega[stop:window.stop])) if stop is not None else None
     return _figures(min(candidates) if candidates else None, t[window], tr.tension_N[window],
                     tr.outputs["tension_linear_N"][window], sway)

@@ -24,7 +24,7 @@ def test_small_drum_step_linear_matches_nonlinear(linearizer):
     tension_lin = linear[OUTPUTS.index("tension_N")] - linear[OUTPUTS.index("tension_N")][0]
     assert np.ptp(tension_nl) > 200.0  # a real response
     assert np.max(np.abs(tension_nl - tension_lin)) < 0.03 * np.max(np.abs(tension_lin))
-    omega_nl = trajectory.state("omega_rad") - point.state[3]
+    omega_nl = trajectory["omega_rad"] - point.state[3]
     omega_lin = linear[OUTPUTS.index("span_angle_rad")] - linear[OUTPUTS.index("span_angle_rad")][0]
     assert np.max(np.abs(omega_nl - omega_lin)) < 0.03 * np.max(np.abs(omega_lin))
 

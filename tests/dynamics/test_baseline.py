@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 
 from dynamics.calibration import CALIBRATION_RPM, CALIBRATION_TIME_S, calibrate_transmission_ratio, lowering_time_s
+from dynamics.model import PAPER_VARIANT
 from dynamics.parameters import DEFAULT
 from dynamics.survey import (PAPER_END_TENSION_N, PAPER_RPMS, TENSION_LIMIT_N, constant_rpm_survey, fit_power_law,
                              paper_fit_time_s)
@@ -10,7 +11,7 @@ from dynamics.survey import (PAPER_END_TENSION_N, PAPER_RPMS, TENSION_LIMIT_N, c
 
 @pytest.fixture(scope="module")
 def paper_survey():
-    return constant_rpm_survey(DEFAULT, PAPER_RPMS, "paper")
+    return constant_rpm_survey(DEFAULT, PAPER_RPMS, PAPER_VARIANT)
 
 
 def test_all_ten_lowering_times_within_1_percent_of_eq_18(paper_survey):

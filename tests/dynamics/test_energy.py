@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from dynamics.drive import SpeedTable
+from dynamics.model import ModelVariant
 from dynamics.parameters import DEFAULT
 from dynamics.simulate import Simulator, Tolerances
 
@@ -12,7 +13,7 @@ UNDAMPED = DEFAULT.replace(b_ft=0.0, b_fs=0.0, b_ro=0.0, b_c=0.0)
 
 def _released(params, cable, t_s, rtol):
     """The span released 0.02 rad below its start with the chassis heaving, drum held."""
-    sim = Simulator(params, cable, tolerances=Tolerances(rtol=rtol, atol=rtol * 1e-2))
+    sim = Simulator(params, ModelVariant(cable, unilateral=False), tolerances=Tolerances(rtol=rtol, atol=rtol * 1e-2))
     x0 = sim.start.state.copy()
     x0[3] -= 0.02
     x0[5] = 0.05
@@ -30,7 +31,7 @@ def _released(params, cable, t_s, rtol):
 def test_energy_is_conserved_without_damping(cable):
     trajectory, energy, kinetic_J = _released(UNDAMPED, cable, 20.0, rtol=1e-11)
     assert trajectory.t_s[-1] == pytest.approx(20.0) and not trajectory.reached_end
-    assert np.ptp(trajectory.state("omega_rad")) > 0.01  # real motion, not a system at rest
+    assert np.ptp(trajectory["omega_rad"]) > 0.01  # real motion, not a system at rest
     drift = np.max(np.abs(energy - energy[0]))
     assert drift / abs(energy[0]) < 1e-6
     # stricter: against the energy that sloshes between T and Π

@@ -4,13 +4,14 @@ import pytest
 
 from dynamics.equilibrium import start_state
 from dynamics.model import LoweringModel
+from dynamics.model import PAPER_VARIANT, ModelVariant
 from dynamics.parameters import DEFAULT
 from tests import paper_equations as printed
 
 
 @pytest.mark.parametrize("unilateral", [False, True])
 def test_consistent_start_is_a_static_equilibrium(unilateral):
-    start = start_state(LoweringModel("consistent", unilateral), DEFAULT)
+    start = start_state(LoweringModel(ModelVariant("consistent", unilateral)), DEFAULT)
     weight_N = DEFAULT.m_b * DEFAULT.gravity_m_s2
     assert np.max(np.abs(start.static_residual[:3])) < 1e-9 * weight_N
     assert abs(start.static_residual[3]) < 1e-9 * weight_N * DEFAULT.l5
@@ -19,7 +20,7 @@ def test_consistent_start_is_a_static_equilibrium(unilateral):
 
 def test_paper_start_leaves_the_span_unbalanced():
     """Eq. (5)'s state-dependent static stretch: the chassis balances, the span row does not (≈5.6e5 N·m)."""
-    start = start_state(LoweringModel("paper"), DEFAULT)
+    start = start_state(LoweringModel(PAPER_VARIANT), DEFAULT)
     assert np.max(np.abs(start.static_residual[:3])) < 1e-9 * DEFAULT.m_b * DEFAULT.gravity_m_s2
     assert start.static_residual[3] == pytest.approx(-5.649e5, rel=1e-3)
     np.testing.assert_allclose(start.state[:3], printed.static_equilibrium(DEFAULT), rtol=1e-8, atol=1e-12)
@@ -27,7 +28,7 @@ def test_paper_start_leaves_the_span_unbalanced():
 
 def test_front_tyre_lifts_at_the_start():
     """Model notes: with Table 1 the front tyre is in tension at the start (q0 > 0), a lift-off."""
-    model = LoweringModel("consistent")
+    model = LoweringModel(ModelVariant(unilateral=False))
     start = start_state(model, DEFAULT)
     y = np.array(model.outputs(start.state, 0.0, start.parameter_vector)).ravel()
     assert start.state[0] > 0 and y[model.output_names.index("front_tyre_force_N")] < 0

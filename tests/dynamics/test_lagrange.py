@@ -4,6 +4,7 @@ import numpy as np
 
 from dynamics.lagrange import lagrange_terms
 from dynamics.model import LoweringModel, parameter_vector
+from dynamics.model import ModelVariant
 from dynamics.parameters import DEFAULT
 
 
@@ -27,7 +28,7 @@ def test_pendulum_on_a_cart():
 def test_cable_force_equals_lagrange_of_the_cable_energies(random_states):
     """The model's -T dΔl/dQ is what Lagrange gives from ½ k_c Δl² (in Π) and ½ b_c Δl̇² (in Φ)."""
     for cable in ("paper", "consistent"):
-        model = LoweringModel(cable)
+        model = LoweringModel(ModelVariant(cable, unilateral=False))
         en, p = model.energies, model.p_sym
         k_c, b_c = p[_index("k_c")], p[_index("b_c")]
         stretch_rate = ca.dot(ca.gradient(en.cable_stretch, en.coords), en.rates)

@@ -8,13 +8,14 @@ import numpy as np
 import pytest
 
 from dynamics.model import LoweringModel, parameter_vector
+from dynamics.model import PAPER_VARIANT
 from dynamics.parameters import DEFAULT
 from tests import paper_equations as printed
 
 
 @pytest.fixture(scope="module")
 def paper_model():
-    return LoweringModel("paper")
+    return LoweringModel(PAPER_VARIANT)
 
 
 @pytest.fixture(scope="module")

@@ -4,6 +4,7 @@ import pytest
 
 from dynamics.drive import (DriveError, FeedbackLaw, SpeedTable, drum_speed_from_engine_rpm,
                             engine_rpm_from_drum_speed)
+from dynamics.model import PAPER_VARIANT, ModelVariant
 from dynamics.parameters import DEFAULT
 from dynamics.simulate import TIGHT, SimulationError, Simulator
 from tests import paper_equations as printed
@@ -13,7 +14,7 @@ SPEED_1400 = drum_speed_from_engine_rpm(1400.0, DEFAULT)
 
 @pytest.fixture(scope="module")
 def paper_1400():
-    return Simulator(DEFAULT, "paper", tolerances=TIGHT).run(SpeedTable.constant(SPEED_1400))
+    return Simulator(DEFAULT, PAPER_VARIANT, tolerances=TIGHT).run(SpeedTable.constant(SPEED_1400))
 
 
 def test_scipy_solve_ivp_of_the_printed_equations_agrees(paper_1400):
@@ -38,7 +39,7 @@ def test_end_condition_is_the_horizontal_centroid_line(paper_1400):
 
 def test_speed_table_is_followed_exactly():
     table = SpeedTable(np.array([0.0, 3.0, 10.0]), np.array([0.0, SPEED_1400, SPEED_1400 * 0.5]))
-    trajectory = Simulator(DEFAULT, "consistent").run(table)
+    trajectory = Simulator(DEFAULT, ModelVariant(unilateral=False)).run(table)
     expected = np.interp(trajectory.t_s, table.t_s, table.drum_speed_rad_s)
     np.testing.assert_allclose(trajectory.drum_speed_rad_s, expected, atol=1e-9)
     assert trajectory.reached_end
@@ -46,15 +47,15 @@ def test_speed_table_is_followed_exactly():
 
 def test_feedback_law_is_sampled_and_held():
     law = FeedbackLaw(lambda t, x: 0.5 if t < 2.0 else 0.0, initial_speed_rad_s=0.0, sample_time_s=0.05)
-    trajectory = Simulator(DEFAULT, "consistent").run(law)
+    trajectory = Simulator(DEFAULT, ModelVariant(unilateral=False)).run(law)
     assert trajectory.reached_end
     assert trajectory.drum_speed_rad_s[-1] == pytest.approx(1.0, abs=1e-9)
 
 
 def test_unilateral_cable_never_pushes_bilateral_does():
     speed = drum_speed_from_engine_rpm(1800.0, DEFAULT)
-    bilateral = Simulator(DEFAULT, "consistent").run(SpeedTable.constant(speed))
-    unilateral = Simulator(DEFAULT, "consistent", unilateral=True).run(SpeedTable.constant(speed))
+    bilateral = Simulator(DEFAULT, ModelVariant(unilateral=False)).run(SpeedTable.constant(speed))
+    unilateral = Simulator(DEFAULT, ModelVariant(unilateral=True)).run(SpeedTable.constant(speed))
     assert bilateral.tension_N.min() < -1000.0 and bilateral.slack.any()
     assert unilateral.tension_N.min() >= 0.0 and unilateral.slack.any()
 
@@ -73,7 +74,7 @@ def test_bad_speed_tables(t, w):
 
 
 def test_not_reaching_the_end_is_reported():
-    trajectory = Simulator(DEFAULT, "consistent").run(SpeedTable.constant(0.0), t_max_s=2.0)
+    trajectory = Simulator(DEFAULT, ModelVariant(unilateral=False)).run(SpeedTable.constant(0.0), t_max_s=2.0)
     assert not trajectory.reached_end
     with pytest.raises(SimulationError, match="did not reach"):
         trajectory.lowering_time_s

@@ -52,7 +52,7 @@ def test_collocation_and_resimulation_agree(solved_1800):
     _, solution = solved_1800
     tr = solution.verification.trajectory
     nodes = solution.collocation.t_nodes_s
-    omega = np.interp(nodes, tr.t_s, tr.state("omega_rad"))
+    omega = np.interp(nodes, tr.t_s, tr["omega_rad"])
     np.testing.assert_allclose(solution.collocation.x_nodes[:, 3], omega, atol=2e-3)
 
 
