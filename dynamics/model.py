@@ -225,6 +225,11 @@ class LoweringModel:
         self.xdot_expr = xdot
 
     @property
+    def parameters(self) -> SimpleNamespace:
+        """The entries of p_sym by name (Parameters fields and prestretch_m)."""
+        return self._p
+
+    @property
     def cable(self) -> str:
         return self.variant.cable
 
@@ -233,9 +238,9 @@ class LoweringModel:
         return self.variant.unilateral
 
     def output_expressions(self, x, u, p) -> dict:
-        """The outputs at (x, u, p) (symbols or numbers) by name."""
+        """The outputs at (x, u, p) by name: symbols, or numbers (a row each when x has several columns)."""
         y = self.outputs(x, u, p)
-        return {name: y[i] for i, name in enumerate(self.output_names)}
+        return {name: y[i, :] for i, name in enumerate(self.output_names)}
 
     def _to_state(self, expr: ca.SX) -> ca.SX:
         """Rewrite an expression in (Q, Qd) as one in the state x."""

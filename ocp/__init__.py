@@ -1,1 +1,28 @@
-"""Optimal control of the span lowering (minimum-time rpm schedules)."""
+"""Minimum-time lowering schedules: Radau collocation with the parameters symbolic, the named constraints,
+limits, verification by re-simulation, rpm schedules, sweeps over limits, the envelope-theorem sensitivity.
+
+>>> import ocp
+>>> problem = ocp.MinimumTimeLowering(limits=ocp.Limits(engine_rpm_max=2100.0))
+>>> solution = problem.solve()                        # doctest: +SKIP
+>>> solution.schedule.to_csv("schedule.csv")          # doctest: +SKIP
+"""
+from .braking_check import braking_check
+from .collocation import (CollocationSolution, MinimumTimeProblem, Multipliers, NlpData, PathConstraint,
+                          RadauTranscription, envelope_derivative, graded_fractions)
+from .constraints import ConstraintReport, NamedConstraint, stop_tension, sway_amplitude
+from .evaluation import END_ANGLE_TOLERANCE_RAD, SWAY_WINDOW_S, ScheduleRun, run_schedule
+from .feasibility import Diagnosis, InfeasibleLimits, SolveFailed
+from .limits import LimitError, Limits
+from .lowering import (SWITCHABLE, TRANSCRIPTIONS, VERIFY_TOLERANCE, LoweringSolution, MeshRound,
+                       MinimumTimeLowering, Verification)
+from .schedule import CSV_HEADER, RpmSchedule, ScheduleError
+from .sweep import case_record, limit_grid, solve_cases
+
+__all__ = [
+    "CSV_HEADER", "CollocationSolution", "ConstraintReport", "Diagnosis", "END_ANGLE_TOLERANCE_RAD",
+    "InfeasibleLimits", "LimitError", "Limits", "LoweringSolution", "MeshRound", "MinimumTimeLowering",
+    "MinimumTimeProblem", "Multipliers", "NamedConstraint", "NlpData", "PathConstraint", "RadauTranscription",
+    "RpmSchedule", "SWAY_WINDOW_S", "SWITCHABLE", "ScheduleError", "ScheduleRun", "SolveFailed", "TRANSCRIPTIONS",
+    "VERIFY_TOLERANCE", "Verification", "braking_check", "case_record", "envelope_derivative", "graded_fractions",
+    "limit_grid", "run_schedule", "solve_cases", "stop_tension", "sway_amplitude",
+]

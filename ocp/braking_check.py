@@ -12,13 +12,13 @@ from .constraints import NamedConstraint
 def braking_check(braking: NamedConstraint, simulator: Simulator, trajectory: Trajectory,
                   times_s: np.ndarray) -> list[dict]:
     """At each time: the proxy's stop tension and the peak tension of a simulated dead stop of the drum."""
-    rows = []
+    rows, proxies = [], braking.values(trajectory)
     for t in times_s:
         i = int(np.searchsorted(trajectory.t_s, t))
         state = trajectory.states[i]
-        proxy = float(braking.values(state[None, :], trajectory.drum_acceleration_rad_s2[i:i + 1])[0])
+        proxy = float(proxies[i])
         stop = abrupt_stop(simulator, state)
-        rows.append({"t_s": float(trajectory.t_s[i]), "drum_speed_rad_s": float(state[9]),
+        rows.append({"t_s": float(trajectory.t_s[i]), "drum_speed_rad_s": float(trajectory.drum_speed_rad_s[i]),
                      "tension_N": float(trajectory.tension_N[i]), "proxy_stop_tension_N": proxy,
                      "simulated_stop_peak_N": stop.peak_tension_N, "limit_N": braking.upper})
     return rows

@@ -4,22 +4,41 @@ The horizon [0, T] is cut into intervals at fixed fractions of T; on each, the s
 polynomial through the interval start and d Radau points, the control is constant. Variables are
 scaled (x = x_scale * x_hat) so that IPOPT sees O(1) numbers. Path constraints are enforced at
 every collocation point; the terminal constraints at the end.
+
+One NLP serves every parameter value (rockit's `ocp.parameter()`): the model parameters p and the
+variable scales are NLP parameters, the bounds are numbers given at solve time, so a transcription
+is built once per mesh and problem structure. Its multipliers give the derivative of the optimal
+objective with respect to anything the numbers depend on (`envelope_derivative`).
 """
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
+from dynamics.errors import InputError
+
+__all__ = ["PathConstraint", "MinimumTimeProblem", "NlpData", "Multipliers", "CollocationSolution",
+           "RadauTranscription", "radau_coefficients", "collocation_residuals", "graded_fractions",
+           "envelope_derivative", "IPOPT_OPTIONS"]
+
+#: IPOPT's settings for every transcription (quiet; adaptive barrier; 800 iterations at most).
+IPOPT_OPTIONS = {"print_level": 0, "sb": "yes", "tol": 1e-7, "acceptable_tol": 1e-5, "max_iter": 800,
+                 "mu_strategy": "adaptive"}
+
+
+class StructureError(InputError):
+    """A problem does not fit a transcription built for another structure."""
+
 
 @dataclass(frozen=True)
 class PathConstraint:
-    """A named constraint lower <= fn(x, u) <= upper at every collocation point; scale for IPOPT."""
+    """A named constraint lower <= fn(x, u, p) <= upper at every collocation point; scale for IPOPT."""
 
     name: str
-    fn: ca.Function  # (x, u) -> scalar
+    fn: ca.Function  # (x, u, p) -> scalar
     lower: float
     upper: float
     scale: float
@@ -28,12 +47,13 @@ class PathConstraint:
 
 @dataclass(frozen=True)
 class MinimumTimeProblem:
-    """min T + regularisation, s.t. xdot = f(x, u), x(0) = x0, terminal bounds on terminal(x(T)), bounds,
-    path constraints."""
+    """min T + regularisation, s.t. xdot = f(x, u, p), x(0) = x0, terminal(x(T), p) within its bounds,
+    variable bounds, path constraints; p (`parameters`) is numeric here and symbolic in the NLP."""
 
-    dynamics: ca.Function  # (x, u) -> xdot
+    dynamics: ca.Function  # (x, u, p) -> xdot
+    parameters: np.ndarray
     x0: np.ndarray
-    terminal: ca.Function  # x -> vector, kept within [terminal_lower, terminal_upper] (default: = 0)
+    terminal: ca.Function  # (x, p) -> vector, kept within [terminal_lower, terminal_upper] (default: = 0)
     terminal_scale: np.ndarray
     x_scale: np.ndarray
     u_scale: np.ndarray
@@ -46,6 +66,26 @@ class MinimumTimeProblem:
     control_smoothing: float = 1e-4  # weight of Σ (Δu / u_scale)², in seconds
     terminal_lower: np.ndarray | None = None
     terminal_upper: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class NlpData:
+    """The numbers a problem gives its transcription at solve time: NLP parameters and (scaled) bounds."""
+
+    p: np.ndarray
+    lbx: np.ndarray
+    ubx: np.ndarray
+    lbg: np.ndarray
+    ubg: np.ndarray
+
+
+@dataclass(frozen=True)
+class Multipliers:
+    """IPOPT's Lagrange multipliers at the answer (CasADi's signs: positive on an active upper bound)."""
+
+    lam_x: np.ndarray
+    lam_g: np.ndarray
+    lam_p: np.ndarray
 
 
 @dataclass
@@ -64,8 +104,11 @@ class CollocationSolution:
     solve_time_s: float
     build_time_s: float
     constraint_violation: float
-    path_values: dict[str, np.ndarray] = field(default_factory=dict)  # name -> (N, d)
-    raw: dict = field(default_factory=dict)
+    path_values: dict[str, np.ndarray]  # name -> (N, d)
+    objective: float
+    w: np.ndarray  # the scaled variable vector (a warm start on the same transcription)
+    data: NlpData  # the numbers it was solved with
+    multipliers: Multipliers
 
     @property
     def t_nodes_s(self) -> np.ndarray:
@@ -78,7 +121,7 @@ class CollocationSolution:
 
     def sample(self, t_s: np.ndarray) -> np.ndarray:
         """States at times t_s from the collocation polynomials (Lagrange interpolation per interval)."""
-        t_s = np.clip(np.asarray(t_s, dtype=float), 0.0, self.final_time_s)
+        t_s = np.clip(np.atleast_1d(np.asarray(t_s, dtype=float)), 0.0, self.final_time_s)
         nodes = self.t_nodes_s
         k = np.clip(np.searchsorted(nodes, t_s, side="right") - 1, 0, self.fractions.size - 1)
         s = (t_s - nodes[k]) / (nodes[k + 1] - nodes[k])
@@ -90,6 +133,12 @@ class CollocationSolution:
                     basis[:, j] *= (s - points[r]) / (points[j] - points[r])
         values = np.concatenate([self.x_nodes[:-1, None, :], self.x_colloc], axis=1)  # (N, d+1, nx)
         return np.einsum("tj,tjx->tx", basis, values[k])
+
+    def control(self, t_s: np.ndarray) -> np.ndarray:
+        """The piecewise-constant control at times t_s, (n, nu)."""
+        t_s = np.atleast_1d(np.asarray(t_s, dtype=float))
+        k = np.clip(np.searchsorted(self.t_nodes_s, t_s, side="right") - 1, 0, self.u.shape[0] - 1)
+        return self.u[k]
 
 
 def radau_coefficients(degree: int) -> tuple[np.ndarray, np.ndarray]:
@@ -124,125 +173,137 @@ def graded_fractions(intervals: int, end_weight: float = 4.0, end_width: float =
 
 
 class RadauTranscription:
-    """The NLP of one MinimumTimeProblem on one mesh; built once, solved many times with other guesses."""
+    """The NLP of one problem structure (functions, sizes, switches) on one mesh; built once, solved for
+    any parameters, scales, bounds and guesses of problems with that structure."""
 
-    def __init__(self, problem: MinimumTimeProblem, fractions: np.ndarray, degree: int = 3,
-                 ipopt_options: dict | None = None) -> None:
+    def __init__(self, problem: MinimumTimeProblem, fractions: np.ndarray, degree: int = 3) -> None:
         t_build = time.perf_counter()
-        self.problem, self.fractions, self.degree = problem, np.asarray(fractions, dtype=float), degree
+        self.fractions, self.degree = np.asarray(fractions, dtype=float), int(degree)
         self.tau, C = radau_coefficients(degree)
         nx, nu, N, d = problem.x0.size, problem.u_scale.size, self.fractions.size, degree
+        n_p = problem.parameters.size
         self.shape = (nx, nu, N, d)
-        xs, us = ca.DM(problem.x_scale), ca.DM(problem.u_scale)
+        self.path_names = tuple(c.name for c in problem.path)
+        self.path_scales = tuple(float(c.scale) for c in problem.path)
+        self.terminal_scale = np.asarray(problem.terminal_scale, dtype=float)
+        self.n_parameters = n_p
 
         # one interval: residuals of the collocation equations, in units of the state scale
         xk, xc, uk, h = ca.SX.sym("xk", nx), ca.SX.sym("xc", nx, d), ca.SX.sym("u", nu), ca.SX.sym("h")
+        ps, xs, us = ca.SX.sym("p", n_p), ca.SX.sym("xs", nx), ca.SX.sym("us", nu)
         X = ca.horzcat(xk, xc) * ca.repmat(xs, 1, d + 1)
         u = uk * us
-        residual = collocation_residuals(C, X, h, lambda x: problem.dynamics(x, u), xs)
-        interval = ca.Function("interval", [xk, xc, uk, h], [residual])
-        path_fns = [ca.Function(f"path_{c.name}", [xk, uk], [c.fn(xk * xs, uk * us) / c.scale]) for c in problem.path]
+        residual = collocation_residuals(C, X, h, lambda x: problem.dynamics(x, u, ps), xs)
+        interval = ca.Function("interval", [xk, xc, uk, h, ps, xs, us], [residual])
+        path_fns = [ca.Function(f"path_{c.name}", [xk, uk, ps, xs, us], [c.fn(xk * xs, uk * us, ps) / c.scale])
+                    for c in problem.path]
 
         T = ca.MX.sym("T")
         Xn = ca.MX.sym("Xn", nx, N + 1)
         Xc = ca.MX.sym("Xc", nx, d * N)
         U = ca.MX.sym("U", nu, N)
-        self._layout = (T, Xn, Xc, U)
+        P = ca.MX.sym("P", n_p + nx + nu)  # model parameters, state scales, control scales
+        Pm, Xs, Us = P[:n_p], P[n_p:n_p + nx], P[n_p + nx:]
         w = ca.vertcat(T, ca.vec(Xn), ca.vec(Xc), ca.vec(U))
         h_all = ca.DM(self.fractions).T * T
-        g_coll = interval.map(N)(Xn[:, :-1], Xc, U, h_all)
+        g_coll = interval.map(N)(Xn[:, :-1], Xc, U, h_all, Pm, Xs, Us)
         g_cont = Xn[:, 1:] - Xc[:, d - 1::d]  # Radau: the last point is the interval's end
-        U_per_point = ca.repmat(U, d, 1)
-        U_per_point = ca.reshape(U_per_point, nu, d * N)
-        g_path = [fn.map(d * N)(Xc, U_per_point) for fn in path_fns]
-        g_term = problem.terminal(Xn[:, -1] * xs) / ca.DM(problem.terminal_scale)
+        U_per_point = ca.reshape(ca.repmat(U, d, 1), nu, d * N)
+        g_path = [fn.map(d * N)(Xc, U_per_point, Pm, Xs, Us) for fn in path_fns]
+        g_term = problem.terminal(Xn[:, -1] * Xs, Pm) / ca.DM(self.terminal_scale)
         g = ca.vertcat(ca.vec(g_coll), ca.vec(g_cont), *[ca.vec(v) for v in g_path], g_term)
-        dU = U[:, 1:] - U[:, :-1]
-        objective = T + problem.control_smoothing * ca.sumsqr(dU)
+        objective = T + problem.control_smoothing * ca.sumsqr(U[:, 1:] - U[:, :-1])
 
         self._n_eq = nx * d * N + nx * N
         self._n_term = g_term.shape[0]
-        self._path_slices = []
-        offset = self._n_eq
-        for c in problem.path:
-            self._path_slices.append((c, slice(offset, offset + d * N)))
-            offset += d * N
-        options = {"expand": True, "print_time": False,
-                   "ipopt": {"print_level": 0, "sb": "yes", "tol": 1e-7, "acceptable_tol": 1e-5,
-                             "max_iter": 800, "mu_strategy": "adaptive"}}
-        for key, value in (ipopt_options or {}).items():
-            options["ipopt"][key] = value
-        self.solver = ca.nlpsol("min_time", "ipopt", {"x": w, "f": objective, "g": g}, options)
+        self._path_slices = [(name, slice(self._n_eq + k * d * N, self._n_eq + (k + 1) * d * N))
+                             for k, name in enumerate(self.path_names)]
+        options = {"expand": True, "print_time": False, "calc_lam_x": True, "calc_lam_p": True,
+                   "ipopt": dict(IPOPT_OPTIONS)}
+        self.solver = ca.nlpsol("min_time", "ipopt", {"x": w, "p": P, "f": objective, "g": g}, options)
         self.build_time_s = time.perf_counter() - t_build
 
-    def bounds(self, problem: MinimumTimeProblem) -> tuple[np.ndarray, ...]:
-        """(lbx, ubx, lbg, ubg) of a problem with this one's structure (same functions, other bounds)."""
+    def data(self, problem: MinimumTimeProblem) -> NlpData:
+        """The NLP parameters and scaled bounds of a problem with this transcription's structure."""
         nx, nu, N, d = self.shape
-        if len(problem.path) != len(self.problem.path) or problem.x0.size != nx:
-            raise ValueError("a problem of another structure cannot reuse this transcription")
+        if (tuple(c.name for c in problem.path) != self.path_names or problem.x0.size != nx
+                or problem.parameters.size != self.n_parameters):
+            raise StructureError("a problem of another structure (states, parameters or path constraints) cannot "
+                                 "reuse this transcription")
         lbg, ubg = [np.zeros(self._n_eq)], [np.zeros(self._n_eq)]
         for c in problem.path:
             lbg.append(np.full(d * N, c.lower / c.scale))
             ubg.append(np.full(d * N, c.upper / c.scale))
         for bounds, store in ((problem.terminal_lower, lbg), (problem.terminal_upper, ubg)):
-            store.append(np.zeros(self._n_term) if bounds is None else np.asarray(bounds) / problem.terminal_scale)
-        x_lo = problem.x_lower / self.problem.x_scale
-        x_hi = problem.x_upper / self.problem.x_scale
+            store.append(np.zeros(self._n_term) if bounds is None else np.asarray(bounds) / self.terminal_scale)
+        x_lo, x_hi = problem.x_lower / problem.x_scale, problem.x_upper / problem.x_scale
         lbx_n, ubx_n = np.tile(x_lo, (N + 1, 1)), np.tile(x_hi, (N + 1, 1))
-        lbx_n[0] = ubx_n[0] = problem.x0 / self.problem.x_scale
-        u_scale = self.problem.u_scale
+        lbx_n[0] = ubx_n[0] = problem.x0 / problem.x_scale
         lbx = np.concatenate([[problem.time_bounds_s[0]], lbx_n.ravel(), np.tile(x_lo, d * N),
-                              np.tile(problem.u_lower / u_scale, N)])
+                              np.tile(problem.u_lower / problem.u_scale, N)])
         ubx = np.concatenate([[problem.time_bounds_s[1]], ubx_n.ravel(), np.tile(x_hi, d * N),
-                              np.tile(problem.u_upper / u_scale, N)])
-        return lbx, ubx, np.concatenate(lbg), np.concatenate(ubg)
+                              np.tile(problem.u_upper / problem.u_scale, N)])
+        p = np.concatenate([problem.parameters, problem.x_scale, problem.u_scale])
+        return NlpData(p, lbx, ubx, np.concatenate(lbg), np.concatenate(ubg))
 
-    def guess_from(self, final_time_s: float, x_of_t, u_of_t) -> np.ndarray:
+    def guess_from(self, problem: MinimumTimeProblem, final_time_s: float, x_of_t, u_of_t) -> np.ndarray:
         """An initial guess from callables x(t) -> (n, nx) and u(t) -> (n, nu) sampled on this mesh."""
-        nx, nu, N, d = self.shape
-        p = self.problem
         t_nodes = final_time_s * np.concatenate([[0.0], np.cumsum(self.fractions)])
         t_coll = (t_nodes[:-1, None] + final_time_s * self.fractions[:, None] * self.tau[None, :]).ravel()
         t_mid = 0.5 * (t_nodes[:-1] + t_nodes[1:])
-        return np.concatenate([[final_time_s], (x_of_t(t_nodes) / p.x_scale).ravel(),
-                               (x_of_t(t_coll) / p.x_scale).ravel(), (u_of_t(t_mid) / p.u_scale).ravel()])
+        return np.concatenate([[final_time_s], (x_of_t(t_nodes) / problem.x_scale).ravel(),
+                               (x_of_t(t_coll) / problem.x_scale).ravel(), (u_of_t(t_mid) / problem.u_scale).ravel()])
 
-    def guess_from_solution(self, previous: CollocationSolution) -> np.ndarray:
-        """Warm start from a neighbouring solution (any mesh): its polynomials sampled on this mesh."""
-        edges = previous.t_nodes_s
-        controls = previous.u
+    def guess_from_solution(self, problem: MinimumTimeProblem, previous: CollocationSolution) -> np.ndarray:
+        """Warm start from a neighbouring solution: its variables on the same mesh, else its polynomials
+        sampled on this mesh."""
+        same_mesh = previous.fractions.shape == self.fractions.shape and np.array_equal(
+            previous.fractions, self.fractions) and previous.tau.size == self.tau.size
+        if same_mesh:
+            nx = self.shape[0]
+            return np.concatenate([[previous.final_time_s], (previous.x_nodes / problem.x_scale).ravel(),
+                                   (previous.x_colloc.reshape(-1, nx) / problem.x_scale).ravel(),
+                                   (previous.u / problem.u_scale).ravel()])
+        return self.guess_from(problem, previous.final_time_s, previous.sample, previous.control)
 
-        def u_of_t(t):
-            k = np.clip(np.searchsorted(edges, t, side="right") - 1, 0, controls.shape[0] - 1)
-            return controls[k]
-
-        return self.guess_from(previous.final_time_s, previous.sample, u_of_t)
-
-    def solve(self, guess: np.ndarray, problem: MinimumTimeProblem | None = None) -> CollocationSolution:
-        """Run IPOPT from a guess (see guess_from*) with the bounds of `problem` (default: the one built
-        for); the answer whether or not IPOPT converged."""
+    def solve(self, guess: np.ndarray, problem: MinimumTimeProblem) -> CollocationSolution:
+        """Run IPOPT from a guess (see guess_from*) on the numbers of `problem`; the answer whether or not
+        IPOPT converged."""
         nx, nu, N, d = self.shape
-        p = self.problem
-        lbx, ubx, lbg, ubg = self.bounds(problem or self.problem)
-        args = dict(x0=guess, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        data = self.data(problem)
         t0 = time.perf_counter()
-        result = self.solver(**args)
+        result = self.solver(x0=guess, p=data.p, lbx=data.lbx, ubx=data.ubx, lbg=data.lbg, ubg=data.ubg)
         solve_time = time.perf_counter() - t0
         stats = self.solver.stats()
         w = np.array(result["x"]).ravel()
         g = np.array(result["g"]).ravel()
-        T = float(w[0])
         i = 1
-        x_nodes = w[i:i + nx * (N + 1)].reshape(N + 1, nx) * p.x_scale; i += nx * (N + 1)
-        x_colloc = w[i:i + nx * d * N].reshape(N, d, nx) * p.x_scale; i += nx * d * N
-        u = w[i:i + nu * N].reshape(N, nu) * p.u_scale
-        violation = float(max(np.max(lbg - g, initial=0.0), np.max(g - ubg, initial=0.0),
-                              np.max(lbx - w, initial=0.0), np.max(w - ubx, initial=0.0)))
-        path_values = {c.name: g[s].reshape(N, d) * c.scale for c, s in self._path_slices}
+        x_nodes = w[i:i + nx * (N + 1)].reshape(N + 1, nx) * problem.x_scale; i += nx * (N + 1)
+        x_colloc = w[i:i + nx * d * N].reshape(N, d, nx) * problem.x_scale; i += nx * d * N
+        u = w[i:i + nu * N].reshape(N, nu) * problem.u_scale
+        violation = float(max(np.max(data.lbg - g, initial=0.0), np.max(g - data.ubg, initial=0.0),
+                              np.max(data.lbx - w, initial=0.0), np.max(w - data.ubx, initial=0.0)))
+        path_values = {name: g[s].reshape(N, d) * scale for (name, s), scale in zip(self._path_slices, self.path_scales)}
+        multipliers = Multipliers(*(np.array(result[k]).ravel() for k in ("lam_x", "lam_g", "lam_p")))
         return CollocationSolution(
-            final_time_s=T, fractions=self.fractions, tau=self.tau, x_nodes=x_nodes, x_colloc=x_colloc, u=u,
-            success=bool(stats["success"]), status=str(stats["return_status"]), iterations=int(stats["iter_count"]),
-            solve_time_s=solve_time, build_time_s=self.build_time_s, constraint_violation=violation,
-            path_values=path_values,
-            raw={"w": w, "lam_x": np.array(result["lam_x"]).ravel(), "lam_g": np.array(result["lam_g"]).ravel()},
-        )
+            final_time_s=float(w[0]), fractions=self.fractions, tau=self.tau, x_nodes=x_nodes, x_colloc=x_colloc,
+            u=u, success=bool(stats["success"]), status=str(stats["return_status"]),
+            iterations=int(stats["iter_count"]), solve_time_s=solve_time, build_time_s=self.build_time_s,
+            constraint_violation=violation, path_values=path_values, objective=float(result["f"]), w=w,
+            data=data, multipliers=multipliers)
+
+
+def envelope_derivative(solution: CollocationSolution, plus: NlpData, minus: NlpData, step: float) -> float:
+    """dV*/dθ of the optimal objective V* for a quantity θ on which the NLP's numbers depend, by the envelope
+    theorem: V* moves as the Lagrangian does with the NLP parameters and the bounds its multipliers hold,
+    V*' = -λ_p·p' - Σ λ_x·(active bound)' - Σ λ_g·(active bound)'. `plus`/`minus` are the numbers at
+    θ ± step/2 (the numbers are cheap; no NLP is solved)."""
+    lam = solution.multipliers
+    total = -float(np.dot(lam.lam_p, (plus.p - minus.p) / step))
+    for mult, (lo_p, lo_m), (hi_p, hi_m) in ((lam.lam_x, (plus.lbx, minus.lbx), (plus.ubx, minus.ubx)),
+                                             (lam.lam_g, (plus.lbg, minus.lbg), (plus.ubg, minus.ubg))):
+        upper = mult > 0  # CasADi: positive multiplier on an active upper bound, negative on a lower one
+        bound_p, bound_m = np.where(upper, hi_p, lo_p), np.where(upper, hi_m, lo_m)
+        finite = np.isfinite(bound_p) & np.isfinite(bound_m) & (mult != 0)
+        total -= float(np.dot(mult[finite], (bound_p[finite] - bound_m[finite]) / step))
+    return total

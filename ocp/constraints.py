@@ -12,7 +12,7 @@ import casadi as ca
 import numpy as np
 
 from dynamics.drive import RPM_TO_RAD_S
-from dynamics.model import LoweringModel
+from dynamics.model import LoweringModel, state
 from dynamics.parameters import Parameters
 
 from .collocation import PathConstraint
@@ -22,22 +22,40 @@ TENSION_SCALE_N = 1e5  # IPOPT sees tensions in units of 100 kN
 
 
 @dataclass(frozen=True)
+class ConstraintReport:
+    """One constraint along a simulated trajectory: its worst value, bounds, least margin, relative violation."""
+
+    name: str
+    worst_value: float
+    lower: float
+    upper: float
+    unit: str
+    margin_min: float
+    relative_violation: float
+
+    def as_dict(self) -> dict:
+        """summary.json's form (the name is the key it is stored under)."""
+        return {"worst_value": self.worst_value, "lower": self.lower, "upper": self.upper, "unit": self.unit,
+                "margin_min": self.margin_min, "relative_violation": self.relative_violation}
+
+
+@dataclass(frozen=True)
 class NamedConstraint(PathConstraint):
     """A path constraint of the lowering that can report on a trajectory; description says what it protects."""
 
     description: str = ""
 
-    def values(self, states: np.ndarray, drum_acceleration: np.ndarray) -> np.ndarray:
-        """The constrained quantity along (n, 10) states."""
-        return np.array(self.fn(states.T, drum_acceleration[None, :])).ravel()
+    def values(self, trajectory) -> np.ndarray:
+        """The constrained quantity along a simulated trajectory (at its own parameters)."""
+        return np.array(self.fn(trajectory.states.T, trajectory.drum_acceleration_rad_s2[None, :],
+                                trajectory.start.parameter_vector)).ravel()
 
-    def report(self, trajectory) -> dict:
+    def report(self, trajectory) -> ConstraintReport:
         """Worst value, bounds, least margin and relative violation along a simulated trajectory."""
-        values = self.values(trajectory.states, trajectory.drum_acceleration_rad_s2)
+        values = self.values(trajectory)
         margins = self.margins(values)
-        return {"worst_value": float(values[np.argmin(margins)]), "lower": self.lower, "upper": self.upper,
-                "unit": self.unit, "margin_min": float(np.min(margins)),
-                "relative_violation": self.relative_violation(values)}
+        return ConstraintReport(self.name, float(values[np.argmin(margins)]), self.lower, self.upper, self.unit,
+                                float(np.min(margins)), self.relative_violation(values))
 
     def margins(self, values: np.ndarray) -> np.ndarray:
         """Distance to the nearest bound, positive when satisfied."""
@@ -56,8 +74,8 @@ def largest_static_load_torque_Nm(model: LoweringModel, params: Parameters, p_ve
                                   start_state: np.ndarray, end_state: np.ndarray, samples: int = 200) -> float:
     """max over the path of T_static · R_t, the torque the drum brake must hold at rest."""
     path = np.linspace(start_state, end_state, samples)
-    y = np.array(model.outputs(path.T, np.zeros((1, samples)), p_vec))
-    return float(np.max(y[model.output_names.index("static_tension_N")]) * params.R_t)
+    static = model.output_expressions(path.T, np.zeros((1, samples)), p_vec)["static_tension_N"]
+    return float(np.max(np.array(static)) * params.R_t)
 
 
 def brake_tension_limit_N(limits: Limits, static_load_torque_Nm: float, params: Parameters) -> float:
@@ -70,7 +88,7 @@ def stop_tension(out: dict, P, x: ca.SX) -> ca.SX:
     ΔT = v sqrt(k_c m_eff), v = R_t ϕ̇, m_eff = (J_b + m_b l5²) / lever². `out`: the model's output
     expressions by name; P: the parameters by attribute (numbers, or CasADi symbols)."""
     effective_mass = (P.J_b + P.m_b * P.l5**2) / out["cable_lever_arm_m"] ** 2
-    return out["tension_N"] + P.R_t * x[9] * ca.sqrt(P.k_c * effective_mass)
+    return out["tension_N"] + P.R_t * state(x, "drum_speed_rad_s") * ca.sqrt(P.k_c * effective_mass)
 
 
 def sway_amplitude(out: dict, P, x: ca.SX) -> ca.SX:
@@ -82,18 +100,15 @@ def sway_amplitude(out: dict, P, x: ca.SX) -> ca.SX:
     lever = out["cable_lever_arm_m"]
     offset = (out["tension_N"] - out["static_tension_N"]) / (P.k_c * lever)
     natural = lever * ca.sqrt(P.k_c / (P.J_b + P.m_b * P.l5**2))
-    return ca.sqrt(offset**2 + (x[7] / natural) ** 2)
+    return ca.sqrt(offset**2 + (state(x, "omega_rate_rad_s") / natural) ** 2)
 
 
-def path_constraints(model: LoweringModel, params: Parameters, p_vec: np.ndarray, limits: Limits,
-                     static_load_torque_Nm: float) -> dict[str, NamedConstraint]:
-    """The path constraints by name: tension, slack, overload, braking."""
-    x, u = model.x_sym, model.u_sym
-    y = model.outputs(x, u, p_vec)
-    out = {name: y[i] for i, name in enumerate(model.output_names)}
+def path_constraints(model: LoweringModel, limits: Limits, brake_tension_limit_N: float) -> dict[str, NamedConstraint]:
+    """The path constraints by name (tension, slack, overload, braking) as functions of (x, u, p)."""
+    x, u, p = model.x_sym, model.u_sym, model.p_sym
+    out = model.output_expressions(x, u, p)
     tension, static = out["tension_N"], out["static_tension_N"]
-    fn = lambda name, expr: ca.Function(name, [x, u], [expr])  # noqa: E731
-    brake_limit = brake_tension_limit_N(limits, static_load_torque_Nm, params)
+    fn = lambda name, expr: ca.Function(name, [x, u, p], [expr])  # noqa: E731
     return {
         "tension": NamedConstraint("tension", fn("tension", tension), -math.inf, limits.tension_max_N,
                                    TENSION_SCALE_N, "N", "cable tension below the allowable"),
@@ -102,18 +117,17 @@ def path_constraints(model: LoweringModel, params: Parameters, p_vec: np.ndarray
         "overload": NamedConstraint("overload", fn("overload", tension - static), -limits.overload_max_N,
                                     limits.overload_max_N, TENSION_SCALE_N, "N",
                                     "dynamic overload T - T_static within ± the limit (oscillation)"),
-        "braking": NamedConstraint("braking", fn("braking", stop_tension(out, params, x)), -math.inf, brake_limit,
-                                   TENSION_SCALE_N, "N",
+        "braking": NamedConstraint("braking", fn("braking", stop_tension(out, model.parameters, x)), -math.inf,
+                                   brake_tension_limit_N, TENSION_SCALE_N, "N",
                                    "peak tension of an instantaneous drum stop below the brake's holding torque / R_t"),
     }
 
 
-def residual_sway_rad(model: LoweringModel, params: Parameters, p_vec: np.ndarray) -> ca.Function:
-    """sway_amplitude as a function of the state, at these parameters."""
-    x = model.x_sym
-    y = model.outputs(x, 0.0, p_vec)
-    out = {name: y[i] for i, name in enumerate(model.output_names)}
-    return ca.Function("residual_sway", [x], [sway_amplitude(out, params, x)])
+def residual_sway_rad(model: LoweringModel) -> ca.Function:
+    """sway_amplitude as a function of (x, p), the drum held."""
+    x, p = model.x_sym, model.p_sym
+    return ca.Function("residual_sway", [x, p], [sway_amplitude(model.output_expressions(x, 0.0, p),
+                                                                model.parameters, x)])
 
 
 def drum_limits(limits: Limits, params: Parameters) -> tuple[float, float]:

@@ -6,6 +6,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from dynamics.errors import ComputationError, InputError
+
 if TYPE_CHECKING:
     from .collocation import CollocationSolution
     from .lowering import MinimumTimeLowering
@@ -25,7 +27,7 @@ class Diagnosis:
         return f"{self.constraint}: {self.reason} (short by {self.shortfall:.4g} {self.unit}); relax: {self.relax}"
 
 
-class InfeasibleLimits(ValueError):
+class InfeasibleLimits(InputError):
     """No schedule can meet these limits; `issues` says which and why."""
 
     def __init__(self, issues: list[Diagnosis]) -> None:
@@ -33,21 +35,20 @@ class InfeasibleLimits(ValueError):
         super().__init__("infeasible limits:\n" + "\n".join(f"  - {issue}" for issue in issues))
 
 
-class SolveFailed(RuntimeError):
-    """IPOPT did not converge; `issues` names the constraints violated or active at its last iterate."""
+class SolveFailed(ComputationError):
+    """IPOPT did not converge; `status` is IPOPT's return status, `issues` names the constraints violated or
+    active at its last iterate."""
 
-    def __init__(self, issues: list[Diagnosis], status: str = "") -> None:
-        self.issues = issues
+    def __init__(self, issues: list[Diagnosis], status: str) -> None:
+        self.issues, self.status = issues, status
         super().__init__(f"IPOPT failed ({status}):\n" + "\n".join(f"  - {issue}" for issue in issues))
 
 
 def precheck(problem: "MinimumTimeLowering") -> list[Diagnosis]:
     """Limits violated by the fixed start or end states, which no schedule can change."""
     model, p = problem.model, problem.p_vec
-    names = model.output_names
-    at = {label: np.array(model.outputs(x, 0.0, p)).ravel() for label, x in (("start", problem.x0),
-                                                                             ("end", problem.x_end))}
-    static = {label: float(y[names.index("static_tension_N")]) for label, y in at.items()}
+    static = {label: float(model.output_expressions(x, 0.0, p)["static_tension_N"])
+              for label, x in (("start", problem.x0), ("end", problem.x_end))}
     limits, issues = problem.limits, []
     if "tension" in problem.constraints:
         if static["start"] > limits.tension_max_N:

@@ -6,7 +6,8 @@ import math
 from dataclasses import dataclass
 from typing import ClassVar
 
-from dynamics.validated import Validated, ValidationError, quantity
+from dynamics.errors import ValidationError
+from dynamics.validated import Validated, quantity
 
 
 class LimitError(ValidationError):

@@ -1,36 +1,71 @@
 """The minimum-time lowering: the span from omega0 to horizontal, drum stopped, span at rest.
 
-Model: the consistent, unilateral cable by default. Decision: the drum acceleration, piecewise
-constant (so drum speed and engine rpm are piecewise linear: exactly an RpmSchedule). Every
-solution is re-simulated with the tight-tolerance integrator and checked on its fine grid; the
-mesh is refined where the check fails.
+Model: `DEFAULT_VARIANT` (consistent, unilateral cable). Decision: the drum acceleration, piecewise
+constant (so drum speed and engine rpm are piecewise linear: exactly an RpmSchedule). Every solution is
+re-simulated with the tight-tolerance integrator and checked on its fine grid; the mesh is refined where
+the check fails. The NLP has the model parameters symbolic, so one transcription per mesh serves every
+parameter set and set of limits, and the optimum's sensitivity to every parameter comes from its
+multipliers (`time_gradient`, the envelope theorem).
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from collections import OrderedDict
+from dataclasses import dataclass
+from typing import Callable
 
 import casadi as ca
 import numpy as np
 
 from dynamics.drive import SpeedTable
 from dynamics.equilibrium import end_state
+from dynamics.errors import InputError
+from dynamics.model import DEFAULT_VARIANT, PARAMETER_NAMES, STATE_INDEX, STATE_NAMES, ModelVariant, state
 from dynamics.parameters import DEFAULT, Parameters
 from dynamics.simulate import TIGHT, Simulator, Trajectory
 
-from .collocation import CollocationSolution, MinimumTimeProblem, RadauTranscription, graded_fractions
-from .constraints import (NamedConstraint, brake_tension_limit_N, drum_limits, largest_static_load_torque_Nm,
-                          path_constraints, residual_sway_rad)
+from .collocation import (CollocationSolution, MinimumTimeProblem, RadauTranscription, envelope_derivative,
+                          graded_fractions)
+from .constraints import (ConstraintReport, NamedConstraint, brake_tension_limit_N, drum_limits,
+                          largest_static_load_torque_Nm, path_constraints, residual_sway_rad)
+from .evaluation import END_ANGLE_TOLERANCE_RAD, SWAY_WINDOW_S, run_schedule
 from .feasibility import Diagnosis, InfeasibleLimits, SolveFailed, diagnose_failure, precheck
 from .limits import Limits
 from .schedule import RpmSchedule
 
+__all__ = ["SWITCHABLE", "VERIFY_TOLERANCE", "Verification", "MeshRound", "LoweringSolution",
+           "MinimumTimeLowering", "refined_fractions"]
+
 SWITCHABLE = ("tension", "slack", "overload", "braking", "residual_sway")
 SCALING_LIMITS = Limits(engine_rpm_max=2100.0, engine_rpm_rate_max=500.0)  # fixed variable scales for IPOPT
-_TRANSCRIPTIONS: dict[tuple, RadauTranscription] = {}
 VERIFY_TOLERANCE = 0.01  # re-simulated constraints must hold within 1 % of their limit
-END_ANGLE_TOLERANCE_RAD = 1e-3  # the re-simulated span must be horizontal within this when the drum stops
-SWAY_WINDOW_S = 6.0  # the re-simulation runs on this long with the drum held, to measure the residual sway
+#: state scales for IPOPT (the drum angle and speed are scaled by the payout and the engine's top speed)
+STATE_SCALE = {"q_m": 0.05, "y_m": 0.05, "phi_rad": 0.03, "omega_rad": 1.0, "q_rate_m_s": 0.1, "y_rate_m_s": 0.1,
+               "phi_rate_rad_s": 0.05, "omega_rate_rad_s": 0.1}
+_ENVELOPE_STEP = 1e-6  # relative step of the (cheap) numbers the NLP gets, for the envelope theorem
+
+
+class _Transcriptions:
+    """The most recently used NLPs by structure (variant, switches, degree, mesh); bounded: an NLP of 150
+    intervals holds tens of MB."""
+
+    def __init__(self, maxsize: int = 8) -> None:
+        self.maxsize, self._items = maxsize, OrderedDict()
+
+    def get(self, key: tuple, build: Callable[[], RadauTranscription]) -> RadauTranscription:
+        if key in self._items:
+            self._items.move_to_end(key)
+        else:
+            self._items[key] = build()
+            while len(self._items) > self.maxsize:
+                self._items.popitem(last=False)
+        return self._items[key]
+
+    def clear(self) -> None:
+        self._items.clear()
+
+
+TRANSCRIPTIONS = _Transcriptions()
 
 
 @dataclass
@@ -39,17 +74,29 @@ class Verification:
 
     trajectory: Trajectory
     lowering_time_s: float
-    worst: dict[str, dict]  # name -> {worst_value, limit, relative_violation, margin_min}
+    worst: dict[str, ConstraintReport]
     residual_sway_rad: float
     engine_problems: list[str]
 
     @property
     def passed(self) -> bool:
-        return not self.engine_problems and all(w["relative_violation"] <= VERIFY_TOLERANCE for w in self.worst.values())
+        return not self.engine_problems and all(w.relative_violation <= VERIFY_TOLERANCE for w in self.worst.values())
 
     @property
     def max_relative_violation(self) -> float:
-        return max((w["relative_violation"] for w in self.worst.values()), default=0.0)
+        return max((w.relative_violation for w in self.worst.values()), default=0.0)
+
+
+@dataclass(frozen=True)
+class MeshRound:
+    """One solve of the mesh-refinement loop."""
+
+    intervals: int
+    final_time_s: float
+    resimulated_time_s: float
+    max_relative_violation: float
+    iterations: int
+    solve_time_s: float
 
 
 @dataclass
@@ -63,42 +110,69 @@ class LoweringSolution:
     refinements: int
     solve_time_s: float
     iterations: int
-    history: list[dict] = field(default_factory=list)
+    history: list[MeshRound]
+    problem: "MinimumTimeLowering"
 
     @property
     def lowering_time_s(self) -> float:
         return self.verification.lowering_time_s
 
+    def sample(self, name: str, grid: str | np.ndarray = "nodes") -> tuple[np.ndarray, np.ndarray]:
+        """(t, values) of a state, an output of the model, or "drum_acceleration_rad_s2", from the collocation
+        polynomials, on grid "nodes" (interval boundaries), "collocation" (every point) or given times [s]."""
+        coll = self.collocation
+        t = {"nodes": coll.t_nodes_s, "collocation": coll.t_colloc_s.ravel()}.get(grid) if isinstance(grid, str) \
+            else np.asarray(grid, dtype=float)
+        if t is None:
+            raise InputError(f"grid: must be 'nodes', 'collocation' or an array of times [s], got {grid!r}")
+        x, u = coll.sample(t), coll.control(t)[:, 0]
+        if name == "drum_acceleration_rad_s2":
+            return t, u
+        if name in STATE_INDEX:
+            return t, x[:, STATE_INDEX[name]]
+        model = self.problem.model
+        if name not in model.output_names:
+            raise InputError(f"name: {name!r} is neither a state {STATE_NAMES}, an output {model.output_names} "
+                             "nor drum_acceleration_rad_s2")
+        y = model.output_expressions(x.T, u[None, :], self.problem.p_vec)[name]
+        return t, np.array(y).ravel()
+
 
 class MinimumTimeLowering:
-    """The problem for one parameter set and one set of limits; meshes and their NLPs are cached."""
+    """The problem for one parameter set and one set of limits; NLPs are shared through TRANSCRIPTIONS."""
 
     def __init__(self, params: Parameters = DEFAULT, limits: Limits = Limits(), *, disabled: tuple[str, ...] = (),
-                 intervals: int = 150, degree: int = 3, cable: str = "consistent", unilateral: bool = True) -> None:
+                 intervals: int = 150, degree: int = 3, variant: ModelVariant = DEFAULT_VARIANT) -> None:
+        if isinstance(disabled, str):
+            disabled = (disabled,)
         unknown = sorted(set(disabled) - set(SWITCHABLE))
         if unknown:
-            raise ValueError(f"unknown constraint(s) {unknown}; switchable: {list(SWITCHABLE)}")
-        if intervals < 10:
-            raise ValueError(f"intervals must be ≥ 10, got {intervals}")
+            raise InputError(f"disabled: unknown constraint(s) {unknown}; switchable: {list(SWITCHABLE)}")
+        if isinstance(intervals, bool) or not isinstance(intervals, (int, np.integer)) or intervals < 10:
+            raise InputError(f"intervals [-]: a whole number ≥ 10, got {intervals!r}")
+        if isinstance(degree, bool) or not isinstance(degree, (int, np.integer)) or not 1 <= degree <= 9:
+            raise InputError(f"degree [-]: a whole number in [1, 9], got {degree!r}")
         self.params, self.limits, self.disabled = params, limits, tuple(sorted(disabled))
-        self.intervals, self.degree = intervals, degree
-        self.simulator = Simulator(params, cable, unilateral=unilateral, tolerances=TIGHT)
-        # the same model without the end event, to re-simulate past the stop
-        self.free_simulator = Simulator(params.replace(end_centroid_angle_rad=-0.5), cable, unilateral=unilateral,
-                                        tolerances=TIGHT)
+        self.intervals, self.degree, self.variant = int(intervals), int(degree), variant
+        self.simulator = Simulator(params, variant, tolerances=TIGHT)
         self.model = self.simulator.model
         self.p_vec = self.simulator.start.parameter_vector
         self.x0 = self.simulator.start.state.copy()
-        self.x0[9] = 0.0  # the drum starts at rest
+        self.x0[STATE_INDEX["drum_speed_rad_s"]] = 0.0  # the drum starts at rest
         self.x_end = end_state(self.model, self.simulator.start)
-        self.payout_m = params.R_t * (self.x_end[8] - self.x0[8])
+        drum = STATE_INDEX["drum_angle_rad"]
+        self.payout_m = params.R_t * (self.x_end[drum] - self.x0[drum])
         self.drum_speed_max, self.drum_accel_max = drum_limits(limits, params)
         self.static_load_torque_Nm = largest_static_load_torque_Nm(self.model, params, self.p_vec, self.x0, self.x_end)
-        all_constraints = path_constraints(self.model, params, self.p_vec, limits, self.static_load_torque_Nm)
+        all_constraints = path_constraints(self.model, limits, self.brake_tension_limit_N)
         self.constraints: dict[str, NamedConstraint] = {
             n: c for n, c in all_constraints.items() if n not in self.disabled}
-        self.residual_sway = residual_sway_rad(self.model, params, self.p_vec)
-        self.variant = {"cable": cable, "unilateral": unilateral}
+        self.residual_sway = residual_sway_rad(self.model)
+
+    def with_params(self, params: Parameters) -> "MinimumTimeLowering":
+        """The same problem (limits, switches, mesh size, variant) for other parameters."""
+        return MinimumTimeLowering(params, self.limits, disabled=self.disabled, intervals=self.intervals,
+                                   degree=self.degree, variant=self.variant)
 
     # --- what can be known before solving ---
     @property
@@ -118,35 +192,34 @@ class MinimumTimeLowering:
 
     # --- the NLP ---
     def problem(self) -> MinimumTimeProblem:
-        nx = self.x0.size
-        x, u = self.model.x_sym, self.model.u_sym
-        f = ca.Function("f", [x, u], [self.model.ode(x, u, self.p_vec)])
+        x, p = self.model.x_sym, self.model.p_sym
         # scales depend on the parameters only, so that one NLP serves every set of limits
         speed_scale, accel_scale = drum_limits(SCALING_LIMITS, self.params)
-        terminal = [self.model.end_function(x, self.p_vec), x[9], x[7]]
+        terminal = [self.model.end_function(x, p), state(x, "drum_speed_rad_s"), state(x, "omega_rate_rad_s")]
         lower, upper, scale = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [1e-2, speed_scale, 1e-2]
         if "residual_sway" not in self.disabled:
-            terminal.append(self.residual_sway(x))
+            terminal.append(self.residual_sway(x, p))
             lower.append(0.0); upper.append(self.limits.residual_sway_max_rad); scale.append(1e-3)
-        x_scale = np.array([0.05, 0.05, 0.03, 1.0, 0.1, 0.1, 0.05, 0.1, max(self.x_end[8], 1.0), speed_scale])
-        x_lower = np.full(nx, -np.inf); x_upper = np.full(nx, np.inf)
-        x_lower[9], x_upper[9] = 0.0, self.drum_speed_max
+        scales = {**STATE_SCALE, "drum_angle_rad": max(state(self.x_end, "drum_angle_rad"), 1.0),
+                  "drum_speed_rad_s": speed_scale}
+        nx = self.x0.size
+        x_lower, x_upper = np.full(nx, -np.inf), np.full(nx, np.inf)
+        x_lower[STATE_INDEX["drum_speed_rad_s"]], x_upper[STATE_INDEX["drum_speed_rad_s"]] = 0.0, self.drum_speed_max
         bound = self.kinematic_bound_s()
         return MinimumTimeProblem(
-            dynamics=f, x0=self.x0, terminal=ca.Function("terminal", [x], [ca.vertcat(*terminal)]),
+            dynamics=self.model.ode, parameters=self.p_vec, x0=self.x0,
+            terminal=ca.Function("terminal", [x, p], [ca.vertcat(*terminal)]),
             terminal_scale=np.array(scale), terminal_lower=np.array(lower), terminal_upper=np.array(upper),
-            x_scale=x_scale, u_scale=np.array([accel_scale]), x_lower=x_lower, x_upper=x_upper,
+            x_scale=np.array([scales[n] for n in STATE_NAMES]), u_scale=np.array([accel_scale]),
+            x_lower=x_lower, x_upper=x_upper,
             u_lower=np.array([-self.drum_accel_max]), u_upper=np.array([self.drum_accel_max]),
             path=tuple(self.constraints.values()), time_bounds_s=(0.5 * bound, 6.0 * bound), control_smoothing=1e-3,
         )
 
     def transcription(self, fractions: np.ndarray) -> RadauTranscription:
-        """The NLP on this mesh, shared by every problem of the same parameters, variant and switches."""
-        key = (self.p_vec.tobytes(), tuple(self.variant.values()), self.disabled, self.degree,
-               np.round(fractions, 12).tobytes())
-        if key not in _TRANSCRIPTIONS:
-            _TRANSCRIPTIONS[key] = RadauTranscription(self.problem(), fractions, self.degree)
-        return _TRANSCRIPTIONS[key]
+        """The NLP on this mesh, shared by every problem of the same variant and switches (any parameters)."""
+        key = (self.variant, self.disabled, self.degree, np.round(fractions, 12).tobytes())
+        return TRANSCRIPTIONS.get(key, lambda: RadauTranscription(self.problem(), fractions, self.degree))
 
     # --- warm starts ---
     def trapezoid_table(self) -> SpeedTable:
@@ -157,52 +230,54 @@ class MinimumTimeLowering:
         peak = a * ramp
         return SpeedTable(np.array([0.0, ramp, T - ramp, T]), np.array([0.0, peak, peak, 0.0]))
 
-    def guess(self, transcription: RadauTranscription, warm_start) -> np.ndarray:
+    def guess(self, transcription: RadauTranscription, problem: MinimumTimeProblem, warm_start) -> np.ndarray:
         """An initial guess: 'trapezoid' (simulated), 'baseline' (constant top rpm), or a previous solution."""
         if isinstance(warm_start, LoweringSolution):
             warm_start = warm_start.collocation
         if isinstance(warm_start, CollocationSolution):
-            return transcription.guess_from_solution(warm_start)
+            return transcription.guess_from_solution(problem, warm_start)
         if warm_start == "trapezoid":
             table = self.trapezoid_table()
         elif warm_start == "baseline":
             table = SpeedTable.constant(self.drum_speed_max)
         else:
-            raise ValueError(f"warm_start must be 'trapezoid', 'baseline' or a solution, got {warm_start!r}")
+            raise InputError(f"warm_start: must be 'trapezoid', 'baseline' or a solution, got {warm_start!r}")
         trajectory = self.simulator.run(table, t_max_s=table.t_s[-1] + 30.0, initial_state=self.x0)
         T = trajectory.t_s[-1]
 
         def x_of_t(t):
-            return np.column_stack([np.interp(t, trajectory.t_s, trajectory.states[:, i]) for i in range(10)])
+            return np.column_stack([np.interp(t, trajectory.t_s, trajectory[name]) for name in STATE_NAMES])
 
         def u_of_t(t):
             return table.acceleration(np.asarray(t))[:, None]
 
-        return transcription.guess_from(T, x_of_t, u_of_t)
+        return transcription.guess_from(problem, T, x_of_t, u_of_t)
 
     # --- solving ---
     def solve(self, warm_start="trapezoid", refine: int = 3, fractions: np.ndarray | None = None,
-              progress=None) -> LoweringSolution:
+              progress: Callable[[str], None] | None = None) -> LoweringSolution:
         """Solve, re-simulate, refine the mesh where the re-simulation breaks a limit; raise if infeasible."""
+        if isinstance(refine, bool) or not isinstance(refine, (int, np.integer)) or refine < 0:
+            raise InputError(f"refine [-]: a whole number ≥ 0 of mesh refinements, got {refine!r}")
         issues = self.precheck()
         if issues:
             raise InfeasibleLimits(issues)
-        fractions = graded_fractions(self.intervals) if fractions is None else fractions
+        fractions = graded_fractions(self.intervals) if fractions is None else np.asarray(fractions, dtype=float)
         history, total_time, total_iter = [], 0.0, 0
         previous = warm_start
+        problem = self.problem()
         for round_ in range(refine + 1):
             transcription = self.transcription(fractions)
-            collocation = transcription.solve(self.guess(transcription, previous), self.problem())
+            collocation = transcription.solve(self.guess(transcription, problem, previous), problem)
             total_time += collocation.solve_time_s
             total_iter += collocation.iterations
             if not collocation.success:
-                raise SolveFailed(diagnose_failure(self, collocation))
+                raise SolveFailed(diagnose_failure(self, collocation), collocation.status)
             schedule = self.schedule(collocation)
             verification = self.verify(schedule)
-            history.append({"intervals": int(fractions.size), "final_time_s": collocation.final_time_s,
-                            "resimulated_time_s": verification.lowering_time_s,
-                            "max_relative_violation": verification.max_relative_violation,
-                            "iterations": collocation.iterations, "solve_time_s": collocation.solve_time_s})
+            history.append(MeshRound(int(fractions.size), collocation.final_time_s, verification.lowering_time_s,
+                                     verification.max_relative_violation, collocation.iterations,
+                                     collocation.solve_time_s))
             if progress:
                 progress(f"mesh {fractions.size} intervals: T = {collocation.final_time_s:.3f} s, re-simulated "
                          f"{verification.lowering_time_s:.3f} s, worst violation "
@@ -212,32 +287,46 @@ class MinimumTimeLowering:
             fractions = refined_fractions(collocation, verification, self.constraints)
             previous = collocation
         return LoweringSolution(collocation, schedule, verification, self.kinematic_bound_s(), round_,
-                                total_time, total_iter, history)
+                                total_time, total_iter, history, self)
 
     def schedule(self, collocation: CollocationSolution) -> RpmSchedule:
         """The piecewise-linear drum speed through the collocation nodes (exact: u is constant per interval)."""
-        speed = np.clip(collocation.x_nodes[:, 9], 0.0, None)
+        speed = np.clip(state(collocation.x_nodes, "drum_speed_rad_s"), 0.0, None)
         return RpmSchedule(collocation.t_nodes_s, speed, self.params, self.limits, self.disabled, self.variant)
 
     def verify(self, schedule: RpmSchedule) -> Verification:
         """Re-simulate a schedule at tight tolerance past its end; check every constraint on the 0.01 s grid,
         the span horizontal when the drum stops, and the sway it is left with."""
-        trajectory = self.free_simulator.run(schedule.speed_table(), t_max_s=schedule.duration_s + SWAY_WINDOW_S,
-                                             initial_state=self.x0)
-        worst = {name: c.report(trajectory) for name, c in self.constraints.items()}
-        stop = min(np.searchsorted(trajectory.t_s, schedule.duration_s - 1e-9), trajectory.t_s.size - 1)
-        end_error = float(trajectory.outputs["centroid_angle_rad"][stop] - self.params.end_centroid_angle_rad)
-        worst["end_reached"] = {"worst_value": end_error, "lower": -END_ANGLE_TOLERANCE_RAD,
-                                "upper": END_ANGLE_TOLERANCE_RAD, "unit": "rad",
-                                "margin_min": END_ANGLE_TOLERANCE_RAD - abs(end_error),
-                                "relative_violation": max(0.0, abs(end_error) / END_ANGLE_TOLERANCE_RAD - 1)}
-        sway = 0.5 * float(np.ptp(trajectory["omega_rad"][stop:]))
+        run = run_schedule(self.simulator, schedule.speed_table(), schedule.duration_s + SWAY_WINDOW_S, self.x0)
+        worst = {name: c.report(run.trajectory) for name, c in self.constraints.items()}
+        end_error = run.end_error_rad if run.end_error_rad is not None else math.inf
+        worst["end_reached"] = ConstraintReport(
+            "end_reached", end_error, -END_ANGLE_TOLERANCE_RAD, END_ANGLE_TOLERANCE_RAD, "rad",
+            END_ANGLE_TOLERANCE_RAD - abs(end_error), max(0.0, abs(end_error) / END_ANGLE_TOLERANCE_RAD - 1))
+        sway = run.residual_sway_rad if run.residual_sway_rad is not None else math.inf
         if "residual_sway" not in self.disabled:
             limit = self.limits.residual_sway_max_rad
-            worst["residual_sway"] = {"worst_value": sway, "lower": 0.0, "upper": limit, "unit": "rad",
-                                      "margin_min": limit - sway, "relative_violation": max(0.0, sway / limit - 1)}
-        lowering_time = schedule.duration_s if worst["end_reached"]["relative_violation"] == 0 else math.inf
-        return Verification(trajectory, lowering_time, worst, sway, schedule.engine_limit_violations(VERIFY_TOLERANCE))
+            worst["residual_sway"] = ConstraintReport("residual_sway", sway, 0.0, limit, "rad", limit - sway,
+                                                      max(0.0, sway / limit - 1))
+        lowering_time = schedule.duration_s if run.landed else math.inf
+        return Verification(run.trajectory, lowering_time, worst, sway,
+                            schedule.engine_limit_violations(VERIFY_TOLERANCE))
+
+    # --- sensitivity of the optimum ---
+    def time_gradient(self, solution: LoweringSolution, names: tuple[str, ...] = PARAMETER_NAMES
+                      ) -> dict[str, float]:
+        """dV*/dθ of the optimal objective (final time plus a regularisation worth < 0.01 %) for each parameter,
+        by the envelope theorem on the solution's multipliers: no re-solve, a few cheap problem set-ups each."""
+        coll = solution.collocation
+        transcription = self.transcription(coll.fractions)
+        gradient = {}
+        for name in names:
+            value = getattr(self.params, name)
+            step = _ENVELOPE_STEP * max(abs(value), 1e-2)
+            plus, minus = (transcription.data(self.with_params(self.params.replace(**{name: value + s})).problem())
+                           for s in (0.5 * step, -0.5 * step))
+            gradient[name] = envelope_derivative(coll, plus, minus, step)
+        return gradient
 
 
 def refined_fractions(collocation: CollocationSolution, verification: Verification,
@@ -245,8 +334,8 @@ def refined_fractions(collocation: CollocationSolution, verification: Verificati
     """Split in two every interval (and its neighbours) where the re-simulation breaks a constraint."""
     trajectory = verification.trajectory
     bad = np.zeros(trajectory.t_s.size, dtype=bool)
-    for name, c in constraints.items():
-        values = c.values(trajectory.states, trajectory.drum_acceleration_rad_s2)
+    for c in constraints.values():
+        values = c.values(trajectory)
         bad |= c.margins(values) < -VERIFY_TOLERANCE * max(abs(c.upper) if math.isfinite(c.upper) else abs(c.lower),
                                                            c.scale * 1e-3)
     nodes = collocation.t_nodes_s

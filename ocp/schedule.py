@@ -7,12 +7,14 @@ from __future__ import annotations
 
 import csv
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from dynamics.drive import SpeedTable, drum_speed_from_engine_rpm, engine_rpm_from_drum_speed
+from dynamics.errors import InputError
+from dynamics.model import DEFAULT_VARIANT, ModelVariant
 from dynamics.parameters import Parameters
 
 from .limits import Limits
@@ -20,7 +22,7 @@ from .limits import Limits
 CSV_HEADER = ("t_s", "engine_rpm", "drum_speed_rad_s")
 
 
-class ScheduleError(ValueError):
+class ScheduleError(InputError):
     """A schedule file is malformed or breaks the engine limits it claims."""
 
 
@@ -33,7 +35,7 @@ class RpmSchedule:
     params: Parameters
     limits: Limits
     disabled: tuple[str, ...] = ()
-    variant: dict = field(default_factory=lambda: {"cable": "consistent", "unilateral": True})
+    variant: ModelVariant = DEFAULT_VARIANT
 
     def __post_init__(self) -> None:
         SpeedTable(self.t_s, self.drum_speed_rad_s)  # same checks: finite, from 0, increasing
@@ -101,7 +103,7 @@ class RpmSchedule:
             "parameters": self.params.to_dict(),
             "limits": self.limits.to_dict(),
             "disabled_constraints": list(self.disabled),
-            "model": self.variant,
+            "model": self.variant.as_dict(),
         }, indent=1) + "\n")
 
     @classmethod
@@ -110,7 +112,7 @@ class RpmSchedule:
             data = json.loads(Path(path).read_text())
             return cls(np.array(data["t_s"], dtype=float), np.array(data["drum_speed_rad_s"], dtype=float),
                        Parameters.defaults().replace(**data["parameters"]), Limits().replace(**data["limits"]),
-                       tuple(data.get("disabled_constraints", ())), dict(data["model"]))
+                       tuple(data.get("disabled_constraints", ())), ModelVariant.from_dict(data["model"]))
         except (OSError, KeyError, TypeError, ValueError) as exc:
             raise ScheduleError(f"{path}: not a schedule file ({exc})") from exc
 

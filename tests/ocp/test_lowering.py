@@ -3,10 +3,12 @@ import numpy as np
 import pytest
 
 from dynamics.survey import highest_constant_rpm
+from dynamics.errors import InputError
+from dynamics.model import state
 from dynamics.parameters import DEFAULT
 from ocp.feasibility import InfeasibleLimits
 from ocp.limits import LimitError, Limits
-from ocp.lowering import VERIFY_TOLERANCE, MinimumTimeLowering
+from ocp.lowering import TRANSCRIPTIONS, VERIFY_TOLERANCE, MinimumTimeLowering
 from ocp.schedule import CSV_HEADER, RpmSchedule, ScheduleError
 
 
@@ -41,7 +43,7 @@ def test_2100_rpm_optimum_beats_the_best_constant_rpm_by_15_percent(solved_2100)
 def test_resimulated_schedule_meets_every_constraint_within_1_percent(solved_1800):
     problem, solution = solved_1800
     for name, worst in solution.verification.worst.items():
-        assert worst["relative_violation"] <= VERIFY_TOLERANCE, name
+        assert worst.relative_violation <= VERIFY_TOLERANCE, name
     assert set(solution.verification.worst) >= {"tension", "slack", "overload", "braking", "residual_sway",
                                                 "end_reached"}
     assert not solution.schedule.engine_limit_violations()
@@ -53,7 +55,7 @@ def test_collocation_and_resimulation_agree(solved_1800):
     tr = solution.verification.trajectory
     nodes = solution.collocation.t_nodes_s
     omega = np.interp(nodes, tr.t_s, tr["omega_rad"])
-    np.testing.assert_allclose(solution.collocation.x_nodes[:, 3], omega, atol=2e-3)
+    np.testing.assert_allclose(state(solution.collocation.x_nodes, "omega_rad"), omega, atol=2e-3)
 
 
 def test_schedule_round_trip_reproduces_the_figures(solved_1800, tmp_path):
@@ -77,7 +79,7 @@ def test_schedule_marks_the_part_below_idle(solved_1800):
     assert spans[-1][1] == pytest.approx(solution.schedule.duration_s)
 
 
-def test_warm_start_from_the_solution_is_fast(solved_1800):
+def test_warm_start_from_the_solution_needs_no_more_iterations_and_finds_the_same_optimum(solved_1800):
     problem, solution = solved_1800
     again = problem.solve(warm_start=solution, refine=0)
     assert again.iterations <= solution.iterations
@@ -107,7 +109,7 @@ def test_switched_off_constraints_are_not_checked():
 def test_bad_limits_and_switches_name_the_problem():
     with pytest.raises(LimitError, match=r"engine_rpm_max \[rpm\], allowed \(0.0, 2100.0\]"):
         Limits(engine_rpm_max=2500.0)
-    with pytest.raises(ValueError, match="unknown constraint"):
+    with pytest.raises(InputError, match="unknown constraint"):
         MinimumTimeLowering(DEFAULT, Limits(), disabled=("wind",))
 
 
@@ -115,3 +117,41 @@ def test_bad_schedule_file(tmp_path):
     (tmp_path / "x.csv").write_text("time,rpm\n0,1\n")
     with pytest.raises(ScheduleError, match="header"):
         RpmSchedule.from_csv(tmp_path / "x.csv", DEFAULT, Limits())
+
+
+def test_one_nlp_serves_another_bridge(solved_1800):
+    """A problem for other parameters reuses the transcription (the parameters are NLP parameters)."""
+    problem, solution = solved_1800
+    other = problem.with_params(DEFAULT.replace(k_c=DEFAULT.k_c * 1.1))
+    assert other.transcription(solution.collocation.fractions) is problem.transcription(solution.collocation.fractions)
+
+
+@pytest.mark.parametrize("name", ["transmission_ratio", "k_c"])
+def test_envelope_gradient_matches_warm_resolves(solved_1800, name):
+    """dT*/dθ from the optimum's multipliers against central differences of re-solved optima on the same mesh,
+    through a bound (the ratio sets the drum-speed limit) and through the dynamics (k_c)."""
+    problem, solution = solved_1800
+    gradient = problem.time_gradient(solution, (name,))[name]
+    h = 1e-4 * getattr(DEFAULT, name)
+    times = [problem.with_params(DEFAULT.replace(**{name: getattr(DEFAULT, name) + s})).solve(
+        warm_start=solution, refine=0, fractions=solution.collocation.fractions).collocation.objective
+        for s in (h, -h)]
+    assert gradient == pytest.approx((times[0] - times[1]) / (2 * h), rel=1e-3)
+
+
+def test_solution_samples_states_and_outputs_by_name(solved_1800):
+    problem, solution = solved_1800
+    t, speed = solution.sample("drum_speed_rad_s")
+    np.testing.assert_allclose(t, solution.collocation.t_nodes_s)
+    np.testing.assert_allclose(speed, state(solution.collocation.x_nodes, "drum_speed_rad_s"), atol=1e-12)
+    t, tension = solution.sample("tension_N", grid=np.array([0.0]))
+    assert tension[0] == pytest.approx(solution.verification.trajectory.tension_N[0], rel=1e-6)
+    with pytest.raises(InputError, match="neither a state"):
+        solution.sample("wind_speed")
+
+
+def test_transcription_cache_is_bounded(solved_1800):
+    problem, solution = solved_1800
+    for n in range(TRANSCRIPTIONS.maxsize + 2):
+        TRANSCRIPTIONS.get(("test", n), lambda: n)
+    assert len(TRANSCRIPTIONS._items) == TRANSCRIPTIONS.maxsize
