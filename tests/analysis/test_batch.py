@@ -1,9 +1,9 @@
-"""The batch runner: every item ends as a record, failures keep their parameters, checkpoints resume."""
+"""The batch runner: every item ends as a record, failures keep their inputs, checkpoints resume."""
 import json
 
 import pytest
 
-from studies.analysis.batch import Runner, run_batch
+from analysis import AnalysisError, Runner, RunnerStateError, SweepResult, run_batch
 
 CALLS: list[int] = []
 
@@ -68,8 +68,38 @@ def _pid(item):
     return {"pid": os.getpid()}
 
 
-def test_runner_must_be_started_and_sizes_positive():
-    with pytest.raises(ValueError):
-        Runner(n_workers=0)
-    with pytest.raises(RuntimeError, match="not started"):
+@pytest.mark.parametrize("kwargs", [{"n_workers": 0}, {"chunk_size": 0}, {"n_workers": 1.5}, {"scheduler": ""}])
+def test_runner_sizes_must_be_positive_integers(kwargs):
+    with pytest.raises(AnalysisError, match=next(iter(kwargs))):
+        Runner(**kwargs)
+
+
+def test_runner_must_be_started_before_any_work(tmp_path):
+    with pytest.raises(RunnerStateError, match="not started"):
         list(Runner().run_chunks(square, [[(0, {"i": 1})]]))
+    CALLS.clear()
+    with pytest.raises(RunnerStateError, match="not started"):
+        run_batch(Runner(), "squares", square, items(), checkpoint=tmp_path)
+    assert CALLS == [] and not list(tmp_path.iterdir())  # nothing run, no checkpoint written
+    assert issubclass(RunnerStateError, RuntimeError)
+
+
+@pytest.mark.parametrize("name", ["", "a/b"])
+def test_sweep_name_must_be_a_file_stem(name, tmp_path):
+    with pytest.raises(AnalysisError, match="name"):
+        run_batch(Runner("serial"), name, square, items(), checkpoint=tmp_path)
+    assert not list(tmp_path.iterdir())
+
+
+def test_bad_chunk_size_is_refused_before_any_item_runs():
+    CALLS.clear()
+    with pytest.raises(AnalysisError, match="chunk_size"):
+        run_batch(Runner("serial"), "squares", square, items(), chunk_size=0)
+    assert CALLS == []
+
+
+def test_sweep_result_reports_only_the_failures():
+    with Runner("serial") as runner:
+        result = run_batch(runner, "squares", square, items(5))
+    assert isinstance(result, SweepResult) and result.runner.startswith("serial")
+    assert [r.index for r in result.failures] == [3]

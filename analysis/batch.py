@@ -1,19 +1,19 @@
 """Batches of independent evaluations on Dask, with a checkpoint to resume from and every failure kept.
 
-A sweep is a list of items (JSON-able dicts: the parameters of one simulation) and a task, a picklable
+A sweep is a list of items (JSON-able dicts: the inputs of one evaluation) and a task, a picklable
 callable item -> dict of outputs (a module-level function or a functools.partial of one). The items are
-cut into chunks (default 25 per Dask task, which amortises the per-task set-up; the model's integrators are
-cached per worker process) and run on
+cut into chunks (default 25 per Dask task, which amortises the per-task set-up; whatever a task caches
+stays cached in its worker process) and run on
 
-- a local cluster (`Runner()`: `LocalCluster(n_workers=2, threads_per_worker=1)`, processes, because
-  CasADi's integrators hold the GIL),
-- an existing cluster (`Runner("tcp://host:8786")`: its workers must have this project installed), or
+- a local cluster (`Runner()`: `LocalCluster(n_workers=2, threads_per_worker=1)`, processes, because a
+  task that holds the GIL, such as a compiled integrator, does not run in parallel in threads),
+- an existing cluster (`Runner("tcp://host:8786")`: its workers must be able to import the task), or
 - in this process, one chunk after another (`Runner("serial")`: the same code path without Dask, used to
   measure what the cluster gains and for quick tests).
 
 Every item ends as a `Record`: its outputs, or the error it raised with its inputs (an item's exception
-is caught inside the task, so one bad parameter set never loses its chunk; a task lost with its worker
-marks each of its items failed). Records are appended, chunk by chunk as they complete, to
+is caught inside the task, so one bad item never loses its chunk; a task lost with its worker marks each
+of its items failed). Records are appended, chunk by chunk as they complete, to
 `<checkpoint>/<sweep>.jsonl`, whose first line is a fingerprint of the sweep (its items and context); a
 rerun with the same fingerprint skips the items that completed there, so an interrupted study resumes
 from what it has written. Failed items are run again on a resume (and reported again if they fail).
@@ -24,9 +24,14 @@ import hashlib
 import json
 import time
 import traceback
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterator
+
+from .errors import AnalysisError, RunnerStateError
+
+__all__ = ["DEFAULT_CHUNK", "DEFAULT_WORKERS", "SERIAL", "Pending", "Record", "Runner", "SweepResult", "Task",
+           "fingerprint", "run_batch"]
 
 Task = Callable[[dict], dict]
 SERIAL = "serial"
@@ -36,39 +41,93 @@ DEFAULT_CHUNK = 25
 
 @dataclass
 class Record:
-    """One item of a sweep: its inputs and either its outputs or the error it raised."""
+    """One item of a sweep: its inputs and either its outputs or the error it raised.
+
+    Parameters
+    ----------
+    index : int
+        Position of the item in the sweep.
+    inputs : dict
+        The item the task was called with.
+    outputs : dict or None
+        What the task returned; None if it failed.
+    error : str or None
+        ``"ExceptionType: message at file:line"`` if the item failed, else None.
+    lost : bool
+        True if the item failed because its Dask task was lost with its worker, not by raising.
+    """
 
     index: int
     inputs: dict
     outputs: dict | None = None
     error: str | None = None
-    lost: bool = False  # lost with its worker's task, not raised by the item
+    lost: bool = False
 
     @property
     def ok(self) -> bool:
+        """True if the item completed (it has outputs, no error).
+
+        Returns
+        -------
+        bool
+            Whether `error` is None.
+        """
         return self.error is None
 
     def to_json(self) -> dict:
+        """The record as one checkpoint line.
+
+        Returns
+        -------
+        dict
+            ``{"index", "inputs", "outputs", "error"}``, JSON-able if the item and outputs are.
+        """
         return {"index": self.index, "inputs": self.inputs, "outputs": self.outputs, "error": self.error}
 
 
 @dataclass
 class SweepResult:
-    """The records of a sweep in item order, with how it ran."""
+    """The records of a sweep in item order, with how it ran.
+
+    Parameters
+    ----------
+    name : str
+        The sweep's name (also its checkpoint file's stem).
+    records : list of Record
+        One record per item, in item order.
+    elapsed_s : float
+        Wall-clock time of the sweep [s].
+    resumed : int
+        How many records were read back from the checkpoint rather than run.
+    runner : str
+        `Runner.describe()` of the runner it ran on.
+    """
 
     name: str
     records: list[Record]
     elapsed_s: float
-    resumed: int = 0  # records read back from the checkpoint
+    resumed: int = 0
     runner: str = ""
-    extra: dict = field(default_factory=dict)
 
     @property
     def failures(self) -> list[Record]:
+        """The records of the items that failed.
+
+        Returns
+        -------
+        list of Record
+            In item order; empty if every item completed.
+        """
         return [r for r in self.records if not r.ok]
 
     def failure_report(self) -> list[dict]:
-        """Each failed item with its inputs and error, for summary.json and the report."""
+        """Each failed item with its inputs and error, for a summary or a report.
+
+        Returns
+        -------
+        list of dict
+            ``{"sweep", "index", "inputs", "error"}`` per failed item.
+        """
         return [{"sweep": self.name, "index": r.index, "inputs": r.inputs, "error": r.error} for r in self.failures]
 
 
@@ -78,38 +137,76 @@ def _run_chunk(task: Task, chunk: list[tuple[int, dict]]) -> list[dict]:
     for index, item in chunk:
         try:
             results.append({"index": index, "outputs": task(item), "error": None})
-        except Exception as exc:  # noqa: BLE001 - every failure is reported with its parameters
+        except Exception as exc:  # noqa: BLE001 - every failure is reported with its inputs
             last = traceback.extract_tb(exc.__traceback__)[-1:]
             where = f" at {last[0].filename.rsplit('/', 1)[-1]}:{last[0].lineno}" if last else ""
             results.append({"index": index, "outputs": None, "error": f"{type(exc).__name__}: {exc}{where}"})
     return results
 
 
+def _positive_int(name: str, value: object) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise AnalysisError(f"{name}: must be an integer ≥ 1, got {value!r}")
+    return value
+
+
 class Runner:
     """Where sweeps run: a local Dask cluster (default), an existing one (scheduler address) or this process.
 
     Use as a context manager; the local cluster is started on entry and closed on exit.
+
+    Parameters
+    ----------
+    scheduler : str or None
+        None: start a local cluster; ``"serial"``: run in this process without Dask; otherwise the
+        address of a running scheduler (``"tcp://host:8786"``).
+    n_workers : int
+        Worker processes of the local cluster (≥ 1; ignored for the other two).
+    chunk_size : int
+        Items per Dask task (≥ 1); `run_batch` may cut chunks smaller so that every worker gets work.
     """
 
     def __init__(self, scheduler: str | None = None, n_workers: int = DEFAULT_WORKERS,
                  chunk_size: int = DEFAULT_CHUNK) -> None:
-        if n_workers < 1 or chunk_size < 1:
-            raise ValueError(f"n_workers and chunk_size must be ≥ 1, got {n_workers}, {chunk_size}")
-        self.scheduler, self.n_workers, self.chunk_size = scheduler, n_workers, chunk_size
+        self.n_workers = _positive_int("n_workers", n_workers)
+        self.chunk_size = _positive_int("chunk_size", chunk_size)
+        if scheduler is not None and (not isinstance(scheduler, str) or not scheduler):
+            raise AnalysisError(f"scheduler: must be None, {SERIAL!r} or a scheduler address, got {scheduler!r}")
+        self.scheduler = scheduler
         self.client = None
         self._cluster = None
 
     @property
     def serial(self) -> bool:
+        """True if the runner runs chunks in this process, without Dask.
+
+        Returns
+        -------
+        bool
+            Whether the scheduler is ``"serial"``.
+        """
         return self.scheduler == SERIAL
 
     def worker_count(self) -> int:
-        """Processes that run tasks (1 when serial)."""
+        """Processes that run tasks.
+
+        Returns
+        -------
+        int
+            The connected cluster's workers (at least 1); 1 when serial or not started.
+        """
         if self.serial or self.client is None:
             return 1
         return max(len(self.client.scheduler_info().get("workers", {})), 1)
 
     def describe(self) -> str:
+        """Where the runner runs, for progress lines and reports.
+
+        Returns
+        -------
+        str
+            E.g. ``"serial (one process, no Dask)"``.
+        """
         if self.serial:
             return "serial (one process, no Dask)"
         if self.scheduler is None:
@@ -139,22 +236,51 @@ class Runner:
             self._cluster.close()
             self._cluster = None
 
+    def _started(self) -> None:
+        if self.client is None:
+            raise RunnerStateError("Runner is not started: use it as `with Runner(...) as runner:`")
+
     def submit(self, fn: Callable, *args) -> "Pending":
-        """Start one task (on a worker) and return at once; `.result()` waits for it. Serial: runs at .result()."""
+        """Start one task (on a worker) and return at once; serial: the task runs at `Pending.result()`.
+
+        Parameters
+        ----------
+        fn : callable
+            A picklable function.
+        *args
+            Its arguments (picklable).
+
+        Returns
+        -------
+        Pending
+            The started task; its `result()` waits for it.
+        """
         if self.serial:
             return Pending(None, fn, args)
-        if self.client is None:
-            raise RuntimeError("Runner is not started: use it as `with Runner(...) as runner:`")
+        self._started()
         return Pending(self.client.submit(fn, *args, pure=False), fn, args)
 
     def run_chunks(self, task: Task, chunks: list[list[tuple[int, dict]]]) -> Iterator[tuple[int, list[dict] | str]]:
-        """(chunk number, its result dicts) as chunks complete; a chunk lost with its task yields an error text."""
+        """Run a task on chunks of items, yielding each chunk's results as it completes.
+
+        Parameters
+        ----------
+        task : callable
+            item -> dict of outputs, picklable.
+        chunks : list of list of (int, dict)
+            The (index, item) pairs of each chunk.
+
+        Returns
+        -------
+        iterator of (int, list of dict or str)
+            (chunk number, its result dicts ``{"index", "outputs", "error"}``) in completion order; a chunk
+            lost with its Dask task yields an error text instead of its results.
+        """
         if self.serial:
             for k, chunk in enumerate(chunks):
                 yield k, _run_chunk(task, chunk)
             return
-        if self.client is None:
-            raise RuntimeError("Runner is not started: use it as `with Runner(...) as runner:`")
+        self._started()
         from distributed import as_completed
         task_ref = self.client.scatter(task, broadcast=True, hash=False)
         futures = {self.client.submit(_run_chunk, task_ref, chunk, pure=False): k for k, chunk in enumerate(chunks)}
@@ -173,18 +299,47 @@ class Runner:
 
 
 class Pending:
-    """A task started with Runner.submit."""
+    """A task started with `Runner.submit`.
+
+    Parameters
+    ----------
+    future : distributed.Future or None
+        The Dask future; None for a serial runner (the task runs when its result is asked for).
+    fn : callable
+        The task's function.
+    args : tuple
+        Its arguments.
+    """
 
     def __init__(self, future, fn: Callable, args: tuple) -> None:
         self._future, self._fn, self._args = future, fn, args
 
     def result(self):
-        """The task's return value; its exception is raised here."""
+        """Wait for the task; its exception is raised here.
+
+        Returns
+        -------
+        object
+            The task's return value.
+        """
         return self._fn(*self._args) if self._future is None else self._future.result()
 
 
 def fingerprint(items: list[dict], context: object) -> str:
-    """A hash of a sweep's items and of everything else its results depend on."""
+    """A hash of a sweep's items and of everything else its results depend on.
+
+    Parameters
+    ----------
+    items : list of dict
+        The sweep's items.
+    context : object
+        Anything else the results depend on; JSON-encoded, with ``repr`` for what JSON cannot encode.
+
+    Returns
+    -------
+    str
+        16 hexadecimal digits of a SHA-256.
+    """
     text = json.dumps({"items": items, "context": context}, sort_keys=True, default=repr)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -216,17 +371,47 @@ def _read_checkpoint(path: Path, key: str, n_items: int, progress) -> dict[int, 
 def run_batch(runner: Runner, name: str, task: Task, items: list[dict], *, context: object = None,
               checkpoint: Path | None = None, chunk_size: int | None = None,
               progress: Callable[[str], None] | None = None) -> SweepResult:
-    """Run `task` on every item with `runner`; resume from and append to `checkpoint/<name>.jsonl`.
+    """Run `task` on every item with `runner`; resume from and append to ``checkpoint/<name>.jsonl``.
 
-    context: whatever else the results depend on (the case, the nominal parameters...), for the fingerprint.
+    Parameters
+    ----------
+    runner : Runner
+        Where to run (started: inside its ``with`` block, unless serial).
+    name : str
+        The sweep's name: non-empty, no path separators (it names the checkpoint file).
+    task : callable
+        item -> dict of outputs, picklable; an exception it raises becomes the item's failure record.
+    items : list of dict
+        The inputs, JSON-able (they are fingerprinted and checkpointed).
+    context : object, optional
+        Whatever else the results depend on (a model variant, nominal values...), for the fingerprint.
+    checkpoint : Path, optional
+        Folder of the checkpoint files; None: no checkpoint.
+    chunk_size : int, optional
+        Items per Dask task (≥ 1); default the runner's.
+    progress : callable, optional
+        Called with one line of progress text at the start, every 10 s and at the end.
+
+    Returns
+    -------
+    SweepResult
+        One record per item, in item order.
     """
+    if not isinstance(name, str) or not name or "/" in name or "\\" in name:
+        raise AnalysisError(f"name: must be a non-empty sweep name without path separators, got {name!r}")
+    if not callable(task):
+        raise AnalysisError(f"task: must be callable (item -> dict of outputs), got {task!r}")
+    if not isinstance(items, list):
+        raise AnalysisError(f"items: must be a list of dicts, got {type(items).__name__}")
+    size = runner.chunk_size if chunk_size is None else _positive_int("chunk_size", chunk_size)
+    if not runner.serial:
+        runner._started()
     t0 = time.perf_counter()
     key = fingerprint(items, context)
     path = None if checkpoint is None else Path(checkpoint) / f"{name}.jsonl"
     done = _read_checkpoint(path, key, len(items), progress) if path else {}
     resumed = len(done)
     todo = [(i, item) for i, item in enumerate(items) if i not in done]
-    size = chunk_size or runner.chunk_size
     if not runner.serial:  # at least four tasks per worker, so that no worker idles at the end of a sweep
         size = max(1, min(size, -(-len(todo) // (4 * runner.worker_count()))))
     chunks = [todo[k:k + size] for k in range(0, len(todo), size)]

@@ -2,22 +2,52 @@
 
 A factor is one sampled variable (uniform between low and high) and how it sets `Parameters` fields:
 "scale" multiplies the nominal values by it, "log2" by 2**x (so x uniform in [-1, 1] is a log-uniform
-factor 0.5-2), "offset" adds it. docs/sensitivity.md gives the same table with its sources.
+factor 0.5-2), "offset" adds it. docs/sensitivity.md gives the same table with its sources. A `Factor`
+has the ``.name``, ``.low`` and ``.high`` that `analysis.sampling` samples.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, fields
+from typing import Callable, Sequence
 
 import numpy as np
 
+from dynamics.errors import InputError
 from dynamics.parameters import Parameters
 
+__all__ = ["FACTORS", "KINDS", "Factor", "FactorError", "item_maker"]
+
 KINDS = ("scale", "log2", "offset")
+_FIELDS = frozenset(f.name for f in fields(Parameters))
+
+
+class FactorError(InputError):
+    """An uncertain factor is malformed: unknown kind or parameter field, or an empty range."""
 
 
 @dataclass(frozen=True)
 class Factor:
-    """One uncertain quantity: its sampled range and the `Parameters` fields it moves."""
+    """One uncertain quantity: its sampled range and the `Parameters` fields it moves.
+
+    Parameters
+    ----------
+    name : str
+        The factor's name (a column of the samples).
+    fields : tuple of str
+        The `Parameters` fields it sets, at least one.
+    kind : str
+        How a sampled value x sets them: ``"scale"`` (nominal·x), ``"log2"`` (nominal·2**x) or
+        ``"offset"`` (nominal + x).
+    low : float
+        Lower end of the sampled range.
+    high : float
+        Upper end of the sampled range, > low.
+    unit : str
+        Unit of the sampled value (``"-"`` for a scale).
+    justification : str
+        Why this range: the source or the argument.
+    """
 
     name: str
     fields: tuple[str, ...]
@@ -29,12 +59,34 @@ class Factor:
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
-            raise ValueError(f"{self.name}: kind must be one of {KINDS}, got {self.kind!r}")
-        if not self.low < self.high:
-            raise ValueError(f"{self.name}: need low < high, got {self.low}, {self.high}")
+            raise FactorError(f"{self.name}: kind must be one of {KINDS}, got {self.kind!r}")
+        if not isinstance(self.fields, tuple) or not self.fields:
+            raise FactorError(f"{self.name}: fields must be a non-empty tuple of Parameters fields, "
+                              f"got {self.fields!r}")
+        unknown = sorted(set(self.fields) - _FIELDS)
+        if unknown:
+            raise FactorError(f"{self.name}: {unknown} are not Parameters fields")
+        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in (self.low, self.high)):
+            raise FactorError(f"{self.name}: low and high must be numbers [{self.unit}], "
+                              f"got {self.low!r}, {self.high!r}")
+        if not (math.isfinite(self.low) and math.isfinite(self.high) and self.low < self.high):
+            raise FactorError(f"{self.name}: need finite low < high [{self.unit}], got {self.low}, {self.high}")
 
     def overrides(self, x: float, base: Parameters) -> dict[str, float]:
-        """The parameter values at sampled value x."""
+        """The parameter values at a sampled value.
+
+        Parameters
+        ----------
+        x : float
+            The sampled value, in the factor's unit.
+        base : Parameters
+            The nominal parameters the factor moves.
+
+        Returns
+        -------
+        dict of str to float
+            {field: value} for each of the factor's fields.
+        """
         out = {}
         for name in self.fields:
             nominal = getattr(base, name)
@@ -47,7 +99,13 @@ class Factor:
         return out
 
     def range_label(self) -> str:
-        """The range as an engineer reads it: ×0.70–1.30, ×0.5–2 (log-uniform), ±0.002 rad."""
+        """The range as an engineer reads it.
+
+        Returns
+        -------
+        str
+            E.g. ``"×0.70–1.30 (uniform)"``, ``"×0.5–2 (log-uniform)"``, ``"±0.002 rad (uniform)"``.
+        """
         if self.kind == "scale":
             return f"×{self.low:.2f}–{self.high:.2f} (uniform)"
         if self.kind == "log2":
@@ -82,25 +140,27 @@ FACTORS: tuple[Factor, ...] = (
 )
 
 
-def by_name(names: list[str] | None = None) -> tuple[Factor, ...]:
-    """The factors with these names (default: all), in the order given."""
-    if names is None:
-        return FACTORS
-    known = {f.name: f for f in FACTORS}
-    unknown = sorted(set(names) - set(known))
-    if unknown:
-        raise ValueError(f"unknown factor(s) {unknown}; known: {list(known)}")
-    return tuple(known[n] for n in names)
+def item_maker(factors: Sequence[Factor], base: Parameters) -> Callable[[np.ndarray], dict]:
+    """The function that turns a sampled row into a batch item.
 
+    Parameters
+    ----------
+    factors : sequence of Factor
+        The sampled factors, in the order of the row's columns.
+    base : Parameters
+        The nominal parameters the factors move.
 
-def salib_problem(factors: tuple[Factor, ...]) -> dict:
-    """SALib's problem description of the factors."""
-    return {"num_vars": len(factors), "names": [f.name for f in factors], "bounds": [[f.low, f.high] for f in factors]}
+    Returns
+    -------
+    callable
+        row -> ``{"x": {factor: value}, "overrides": {parameter: value}}``; a row of another length
+        raises FactorError.
+    """
+    factors = tuple(factors)
 
-
-def item_maker(factors: tuple[Factor, ...], base: Parameters):
-    """row of sampled values -> batch item {"x": {factor: value}, "overrides": {parameter: value}}."""
     def item(row: np.ndarray) -> dict:
+        if len(row) != len(factors):
+            raise FactorError(f"row: need one value per factor ({len(factors)}), got {len(row)}")
         overrides: dict[str, float] = {}
         for factor, x in zip(factors, row):
             overrides.update(factor.overrides(float(x), base))

@@ -1,0 +1,32 @@
+"""Physics-free analysis machinery: batches on Dask, sampling, local and global sensitivity, Monte Carlo.
+
+It runs whatever picklable task a study hands it (item dict -> outputs dict) and imports nothing of the
+project (not dynamics, ocp, controllers or studies): a factor is any object with ``.name``, ``.low`` and
+``.high``; nominal values are a mapping or an object with attributes. Every error it raises is an
+`AnalysisError` (a ValueError), raised before any work is done.
+
+>>> from types import SimpleNamespace
+>>> import analysis
+>>> factors = [SimpleNamespace(name="a", low=0.0, high=1.0), SimpleNamespace(name="b", low=0.0, high=1.0)]
+>>> with analysis.Runner("serial") as runner:
+...     mc = analysis.run_monte_carlo(runner, "demo", lambda item: {"y": item["a"] + item["b"]}, factors,
+...                                   lambda row: {"a": float(row[0]), "b": float(row[1])}, n=200, seed=1)
+>>> analysis.event_probabilities(mc.sweep, {"y_above_1.5": lambda o: o["y"] > 1.5})["y_above_1.5"]["events"]
+20
+"""
+from .batch import (DEFAULT_CHUNK, DEFAULT_WORKERS, SERIAL, Pending, Record, Runner, SweepResult, Task, fingerprint,
+                    run_batch)
+from .errors import AnalysisError, RunnerStateError
+from .global_sensitivity import CONF_LEVEL, METHODS, RESAMPLES, GlobalResult, morris_indices, run_global, sobol_indices
+from .local import central_elasticities, normaliser, step_items, top
+from .monte_carlo import (MonteCarloResult, event_probabilities, probability, quantiles, run_monte_carlo,
+                          wilson_interval)
+from .sampling import MORRIS_LEVELS, check_problem, morris_samples, salib_problem, sobol_samples, uniform_samples
+
+__all__ = [
+    "AnalysisError", "CONF_LEVEL", "DEFAULT_CHUNK", "DEFAULT_WORKERS", "GlobalResult", "METHODS", "MORRIS_LEVELS",
+    "MonteCarloResult", "Pending", "RESAMPLES", "Record", "Runner", "RunnerStateError", "SERIAL", "SweepResult",
+    "Task", "central_elasticities", "check_problem", "event_probabilities", "fingerprint", "morris_indices",
+    "morris_samples", "normaliser", "probability", "quantiles", "run_batch", "run_global", "run_monte_carlo",
+    "salib_problem", "sobol_indices", "sobol_samples", "step_items", "top", "uniform_samples", "wilson_interval",
+]
