@@ -1,4 +1,11 @@
-"""What every study shares: command-line options, parameter loading and all-or-nothing result writing."""
+"""What every study shares: command-line options, parameter loading, error exit codes and all-or-nothing
+result writing.
+
+Errors: nothing here ends the program. `load_parameters` raises the `ParameterError` of a bad file; a
+study's `main` catches `dynamics.errors.LoweringError` (and `analysis.AnalysisError`) around its work and
+returns `error_exit_code(exc)`: 2 for bad input (an `InputError` or `AnalysisError`), 3 for a failed
+computation (a `ComputationError`), with the message on stderr.
+"""
 from __future__ import annotations
 
 import argparse
@@ -11,7 +18,9 @@ import time
 from pathlib import Path
 from typing import Iterator
 
-from dynamics.parameters import DEFAULT, ParameterError, Parameters
+from analysis.errors import AnalysisError
+from dynamics.errors import InputError, LoweringError
+from dynamics.parameters import DEFAULT, Parameters
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
@@ -27,13 +36,14 @@ def base_parser(study: str, description: str) -> argparse.ArgumentParser:
 
 
 def load_parameters(path: Path | None) -> Parameters:
-    """The parameters of --params, or the defaults; a bad file ends the study with its message."""
-    if path is None:
-        return DEFAULT
-    try:
-        return Parameters.from_toml(path)
-    except ParameterError as exc:
-        sys.exit(f"error: {exc}")
+    """The parameters of --params, or the defaults; a bad file raises its `ParameterError` (an InputError)."""
+    return DEFAULT if path is None else Parameters.from_toml(path)
+
+
+def error_exit_code(exc: LoweringError | AnalysisError) -> int:
+    """Print "error: <message>" on stderr; the exit code: 2 for bad input, 3 for a failed computation."""
+    print(f"error: {exc}", file=sys.stderr)
+    return 2 if isinstance(exc, (InputError, AnalysisError)) else 3
 
 
 @contextlib.contextmanager

@@ -5,46 +5,67 @@ Writes results/paper_baseline/: summary.json, report.md and the counterparts of 
 from __future__ import annotations
 
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from dynamics.errors import LoweringError
+from dynamics.model import DEFAULT_VARIANT, PAPER_VARIANT, ModelVariant
+from dynamics.parameters import Parameters
+from dynamics.simulate import Trajectory
+from dynamics.survey import (PAPER_END_TENSION_N, PAPER_FIT, PAPER_RPMS, TENSION_LIMIT_N, ConstantRpmCase,
+                             constant_rpm_survey, fit_power_law, paper_fit_time_s)
+from studies.common import base_parser, error_exit_code, load_parameters, progress, results_folder, write_json
+from studies.reports.paper_baseline import render
 
-from dynamics.survey import (PAPER_END_TENSION_N, PAPER_FIT, PAPER_RPMS, START_TRANSIENT_S,  # noqa: E402
-                             TENSION_LIMIT_N, constant_rpm_survey, fit_power_law, paper_fit_time_s)
-from studies.common import (base_parser, load_parameters, markdown_table, progress, results_folder,  # noqa: E402
-                            write_json)
-from studies.plotting import figure, kN, limit_line, rpm_colours, save  # noqa: E402
-
-VARIANTS = {  # name: (cable law, unilateral, what it is)
-    "paper": ("paper", False, "eq. (5) as printed, linear (bilateral) cable — the paper's model"),
-    "consistent": ("consistent", False, "constant pre-stretch from the static start, bilateral cable"),
-    "consistent_unilateral": ("consistent", True, "constant pre-stretch, cable that cannot push (slack)"),
+VARIANTS: dict[str, tuple[ModelVariant, str]] = {  # name: (model variant, what it is)
+    "paper": (PAPER_VARIANT, "eq. (5) as printed, linear (bilateral) cable — the paper's model"),
+    "consistent": (ModelVariant("consistent", unilateral=False),
+                   "constant pre-stretch from the static start, bilateral cable"),
+    "consistent_unilateral": (DEFAULT_VARIANT, "constant pre-stretch, cable that cannot push (slack)"),
 }
 
+Survey = tuple[list[ConstantRpmCase], dict[float, Trajectory]]
 
-def main(argv: list[str] | None = None) -> int:
+
+@dataclass(frozen=True)
+class Config:
+    """What a run needs: the parameters and the output folder."""
+
+    params: Parameters
+    out: Path
+
+
+@dataclass
+class PaperBaselineResult:
+    """The study's summary (summary.json) and the surveys behind it, per variant name, for the figures."""
+
+    summary: dict
+    surveys: dict[str, Survey]
+
+
+def parse(argv: list[str] | None = None) -> Config:
+    """The command line as a Config; a bad parameter file raises its ParameterError."""
     args = base_parser("paper_baseline", __doc__.splitlines()[0]).parse_args(argv)
-    params = load_parameters(args.params)
+    return Config(load_parameters(args.params), args.out)
+
+
+def run(config: Config) -> PaperBaselineResult:
+    """The ten-rpm survey on each variant and the summary of the paper variant against the paper."""
     surveys = {}
-    for name, (cable, unilateral, _) in VARIANTS.items():
+    for name, (variant, _) in VARIANTS.items():
         progress(f"survey of {len(PAPER_RPMS)} constant rpms on the {name} variant")
-        surveys[name] = constant_rpm_survey(params, PAPER_RPMS, cable, unilateral)
-    with results_folder(args.out) as out:
-        summary = build_summary(params, surveys)
-        figures = plot_all(surveys, out)
-        write_json(out / "summary.json", summary)
-        (out / "report.md").write_text(report(summary, figures))
-    progress(f"wrote {args.out}")
-    return 0
+        surveys[name] = constant_rpm_survey(config.params, PAPER_RPMS, variant)
+    return PaperBaselineResult(summary(config.params, surveys), surveys)
 
 
-def build_summary(params, surveys) -> dict:
+def summary(params: Parameters, surveys: dict[str, Survey]) -> dict:
+    """summary.json: the paper variant's cases and fit (the output contract), checks, every variant."""
     cases, _ = surveys["paper"]
     rpm = np.array([c.rpm for c in cases])
     times = np.array([c.lowering_time_s for c in cases])
-    summary = {
+    result = {
         "transmission_ratio": params.transmission_ratio,
         "cases": [c.as_dict() for c in cases],
         "fit": fit_power_law(rpm, times),
@@ -57,146 +78,26 @@ def build_summary(params, surveys) -> dict:
         },
         "variants": {},
     }
-    for name, (cable, unilateral, what) in VARIANTS.items():
+    for name, (variant, what) in VARIANTS.items():
         v_cases, _ = surveys[name]
         v_times = np.array([c.lowering_time_s for c in v_cases])
-        summary["variants"][name] = {"cable": cable, "unilateral": unilateral, "description": what,
-                                     "cases": [c.as_dict() for c in v_cases], "fit": fit_power_law(rpm, v_times)}
-    return summary
+        result["variants"][name] = {**variant.as_dict(), "description": what,
+                                    "cases": [c.as_dict() for c in v_cases], "fit": fit_power_law(rpm, v_times)}
+    return result
 
 
-def plot_all(surveys, out: Path) -> dict[str, str]:
-    """The counterparts of the paper's Figs. 3-8 and a figure comparing the variants; name -> file."""
-    cases, trajectories = surveys["paper"]
-    colours = rpm_colours(trajectories)
-    figures = {}
-
-    fig, ax = figure(1, 2, width=11)
-    for rpm, tr in trajectories.items():
-        for a in ax[0]:
-            a.plot(tr.t_s, tr["omega_rad"], color=colours[rpm], label=f"{rpm:.0f} rpm")
-    ax[0, 1].set_xlim(0, 20); ax[0, 1].set_ylim(1.0, 1.52)
-    for a, title in zip(ax[0], ["(a) whole lowering", "(b) first 20 s"]):
-        a.set(xlabel="t [s]", ylabel="span angle ω [rad]", title=title)
-    ax[0, 0].legend(ncol=2)
-    figures["Fig. 3: span angle"] = save(fig, out / "fig3_span_angle.png")
-
-    tr = trajectories[1400.0]
-    fig, ax = figure(2, 1)
-    ax[0, 0].plot(tr.t_s, tr["omega_rate_rad_s"])
-    ax[0, 0].set(ylabel="ω̇ [rad/s]", title="(a) span angular velocity, 1400 rpm")
-    ax[1, 0].plot(tr.t_s, tr.outputs["span_acceleration_rad_s2"])
-    ax[1, 0].set(xlabel="t [s]", ylabel="ω̈ [rad/s²]", title="(b) span angular acceleration, 1400 rpm")
-    figures["Fig. 4: span velocity and acceleration at 1400 rpm"] = save(fig, out / "fig4_span_rate_1400rpm.png")
-
-    fig, ax = figure(1, 1)
-    rpm = np.array(list(trajectories))
-    n = np.linspace(850, 1850, 200)
-    for name, marker in [("paper", "o"), ("consistent", "s"), ("consistent_unilateral", "^")]:
-        v_cases, _ = surveys[name]
-        ax[0, 0].plot(rpm, [c.lowering_time_s for c in v_cases], marker, mfc="none", label=f"simulated, {name}")
-    fit = fit_power_law(rpm, np.array([c.lowering_time_s for c in cases]))
-    ax[0, 0].plot(n, fit["coefficient"] * n ** fit["exponent"], "-",
-                  label=f"fit t = {fit['coefficient']:.0f}·n^{fit['exponent']:.3f} (paper variant)")
-    ax[0, 0].plot(n, paper_fit_time_s(n), "--", label="paper eq. (18): t = 89041·n^-0.993")
-    ax[0, 0].set(xlabel="engine speed n [rpm]", ylabel="lowering time t [s]", title="Fig. 5: lowering time")
-    ax[0, 0].legend()
-    figures["Fig. 5: lowering time against engine speed"] = save(fig, out / "fig5_lowering_time.png")
-
-    fig, ax = figure(3, 2, width=11, height=2.6)
-    for col, (names, unit) in enumerate([(("q_m", "y_m", "phi_rad"), ("q [m]", "y [m]", "φ [rad]")),
-                                         (("q_rate_m_s", "y_rate_m_s", "phi_rate_rad_s"),
-                                          ("q̇ [m/s]", "ẏ [m/s]", "φ̇ [rad/s]"))]):
-        for row in range(3):
-            ax[row, col].plot(tr.t_s, tr.state(names[row]), linewidth=0.8)
-            ax[row, col].set(ylabel=unit[row])
-    ax[2, 0].set_xlabel("t [s]"); ax[2, 1].set_xlabel("t [s]")
-    ax[0, 0].set_title("Fig. 6: chassis motion at 1400 rpm")
-    figures["Fig. 6: chassis motion at 1400 rpm"] = save(fig, out / "fig6_chassis_1400rpm.png")
-
-    fig, ax = figure(1, 2, width=11)
-    for rpm_, tr_ in trajectories.items():
-        for a in ax[0]:
-            a.plot(tr_.t_s, kN(tr_.tension_N), color=colours[rpm_], linewidth=0.7, label=f"{rpm_:.0f} rpm")
-    for a, title in zip(ax[0], ["(a) whole lowering", f"(b) first {START_TRANSIENT_S:.0f} s"]):
-        limit_line(a, kN(TENSION_LIMIT_N), "allowable 162 kN")
-        a.axhline(0.0, color="k", linewidth=0.6)
-        a.set(xlabel="t [s]", ylabel="cable tension F_d [kN]", title=title)
-    ax[0, 1].set_xlim(0, START_TRANSIENT_S)
-    ax[0, 0].legend(ncol=2)
-    figures["Fig. 7: dynamic cable tension"] = save(fig, out / "fig7_dynamic_tension.png")
-
-    fig, ax = figure(2, 1)
-    for a, rpm_ in zip(ax[:, 0], (1400.0, 1500.0)):
-        tr_ = trajectories[rpm_]
-        a.plot(tr_.t_s, kN(tr_.tension_N), linewidth=0.7, label="dynamic F_d")
-        a.plot(tr_.t_s, kN(tr_.outputs["static_tension_N"]), label="static F_s")
-        a.set(ylabel="tension [kN]", title=f"Fig. 8: static and dynamic tension, n = {rpm_:.0f} rpm")
-        a.legend()
-    ax[1, 0].set_xlabel("t [s]")
-    figures["Fig. 8: static against dynamic tension"] = save(fig, out / "fig8_static_dynamic_tension.png")
-
-    fig, ax = figure(2, 1)
-    for name in VARIANTS:
-        tr_ = surveys[name][1][1400.0]
-        for a in ax[:, 0]:
-            a.plot(tr_.t_s, kN(tr_.tension_N), linewidth=0.8, label=name)
-    ax[1, 0].set_xlim(0, START_TRANSIENT_S)
-    for a in ax[:, 0]:
-        limit_line(a, kN(TENSION_LIMIT_N), "allowable 162 kN")
-        a.axhline(0.0, color="k", linewidth=0.6)
-        a.set(ylabel="tension [kN]")
-    ax[0, 0].set_title("Cable tension at 1400 rpm: the paper's cable law against the consistent one")
-    ax[1, 0].set_xlabel("t [s]")
-    ax[0, 0].legend()
-    figures["Variants: tension at 1400 rpm"] = save(fig, out / "variants_tension_1400rpm.png")
-    return figures
-
-
-def report(summary: dict, figures: dict[str, str]) -> str:
-    fit = summary["fit"]
-    lines = [
-        "# The paper's constant-rpm baseline, reproduced",
-        "",
-        f"Transmission ratio engine → drum: {summary['transmission_ratio']:.5f} (calibrated on the paper's "
-        "variant so that t(1800 rpm) = 52 s). Every other time is a prediction.",
-        "",
-        f"Fit of the ten times: t = {fit['coefficient']:.0f}·n^{fit['exponent']:.4f} "
-        f"(paper eq. 18: t = 89041·n^-0.993).",
-        "",
-        "## Paper variant (eq. 5 as printed, bilateral cable) against the paper",
-        "",
-    ]
-    rows = []
-    for c in summary["cases"]:
-        paper_t = float(paper_fit_time_s(c["rpm"]))
-        rows.append([f"{c['rpm']:.0f}", f"{paper_t:.2f}", f"{c['lowering_time_s']:.2f}",
-                     f"{100 * (c['lowering_time_s'] / paper_t - 1):+.2f} %", f"{kN(c['peak_tension_N']):.1f}",
-                     f"{kN(c['min_tension_N']):.1f}", f"{kN(c['end_tension_N']):.2f}", f"{c['slack_time_s']:.2f}"])
-    lines.append(markdown_table(["rpm", "t eq. 18 [s]", "t ours [s]", "Δt", "peak T [kN]", "min T [kN]",
-                                 "end T [kN] (paper ≈46)", "slack [s]"], rows))
-    checks = summary["checks"]
-    lines += ["", f"Largest deviation from eq. (18): {100 * checks['max_time_deviation_from_eq18']:.2f} %; "
-              f"end tension within {100 * checks['max_end_tension_deviation_from_paper']:.2f} % of 46 kN; "
-              f"peak tension below 162 kN: {checks['peak_tension_below_limit']}.",
-              "The peak tension is the start value: eq. (5) makes the static tension near dead centre "
-              "(≈154 kN) the initial tension; the minimum is in the start transient (negative: compression "
-              "of a linear cable, i.e. a slack real cable).", "",
-              "## The variants side by side", ""]
-    rows = []
-    variants = summary["variants"]
-    for i, rpm in enumerate(c["rpm"] for c in summary["cases"]):
-        row = [f"{rpm:.0f}"]
-        for name in variants:
-            c = variants[name]["cases"][i]
-            row += [f"{c['lowering_time_s']:.2f}", f"{kN(c['peak_tension_N']):.1f}", f"{kN(c['min_tension_N']):.1f}",
-                    f"{c['slack_time_s']:.2f}"]
-        rows.append(row)
-    header = ["rpm"] + [f"{name}: {q}" for name in variants for q in ("t [s]", "peak [kN]", "min [kN]", "slack [s]")]
-    lines.append(markdown_table(header, rows))
-    lines += [""] + [f"- **{name}**: {v['description']}" for name, v in variants.items()]
-    lines += ["", "## Figures", ""] + [f"### {title}\n\n![{title}]({file})\n" for title, file in figures.items()]
-    return "\n".join(lines) + "\n"
+def main(argv: list[str] | None = None) -> int:
+    """Parse, run, write the results folder; exit code 2 for bad input, 3 for a failed computation."""
+    try:
+        config = parse(argv)
+        result = run(config)
+    except LoweringError as exc:
+        return error_exit_code(exc)
+    with results_folder(config.out) as out:
+        write_json(out / "summary.json", result.summary)
+        render(result, out)
+    progress(f"wrote {config.out}")
+    return 0
 
 
 if __name__ == "__main__":

@@ -39,4 +39,5 @@ def save(fig, path: Path) -> str:
 
 
 def kN(values) -> np.ndarray:
+    """Newtons to kilonewtons."""
     return np.asarray(values) / 1000.0
