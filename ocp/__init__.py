@@ -15,14 +15,14 @@ from .feasibility import Diagnosis, InfeasibleLimits, SolveFailed
 from .limits import LimitError, Limits
 from .lowering import (SWITCHABLE, TRANSCRIPTIONS, VERIFY_TOLERANCE, LoweringSolution, MeshRound,
                        MinimumTimeLowering, Verification)
-from .schedule import CSV_HEADER, RpmSchedule, ScheduleError
+from .schedule import CSV_HEADER, EngineRpmSchedule, RpmSchedule, ScheduleError
 from .sweep import case_record, limit_grid, solve_cases
 
 __all__ = [
     "CSV_HEADER", "CollocationSolution", "ConstraintReport", "Diagnosis", "END_ANGLE_TOLERANCE_RAD",
     "InfeasibleLimits", "LimitError", "Limits", "LoweringSolution", "MeshRound", "MinimumTimeLowering",
     "MinimumTimeProblem", "Multipliers", "NamedConstraint", "NlpData", "PathConstraint", "RadauTranscription",
-    "RpmSchedule", "SWAY_WINDOW_S", "SWITCHABLE", "ScheduleError", "ScheduleRun", "SolveFailed", "TRANSCRIPTIONS",
+    "EngineRpmSchedule", "RpmSchedule", "SWAY_WINDOW_S", "SWITCHABLE", "ScheduleError", "ScheduleRun", "SolveFailed", "TRANSCRIPTIONS",
     "VERIFY_TOLERANCE", "Verification", "braking_check", "case_record", "envelope_derivative", "graded_fractions",
     "limit_grid", "run_schedule", "solve_cases", "stop_tension", "sway_amplitude",
 ]

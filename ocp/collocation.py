@@ -306,4 +306,4 @@ def envelope_derivative(solution: CollocationSolution, plus: NlpData, minus: Nlp
         bound_p, bound_m = np.where(upper, hi_p, lo_p), np.where(upper, hi_m, lo_m)
         finite = np.isfinite(bound_p) & np.isfinite(bound_m) & (mult != 0)
         total -= float(np.dot(mult[finite], (bound_p[finite] - bound_m[finite]) / step))
-    return total
+    return total + 0.0  # never -0.0

@@ -22,7 +22,7 @@ from dynamics.equilibrium import end_state
 from dynamics.errors import InputError
 from dynamics.model import DEFAULT_VARIANT, PARAMETER_NAMES, STATE_INDEX, STATE_NAMES, ModelVariant, state
 from dynamics.parameters import DEFAULT, Parameters
-from dynamics.simulate import TIGHT, Simulator, Trajectory
+from dynamics.simulate import TIGHT, Simulator, Trajectory, model_for
 
 from .collocation import (CollocationSolution, MinimumTimeProblem, RadauTranscription, envelope_derivative,
                           graded_fractions)
@@ -111,7 +111,8 @@ class LoweringSolution:
     solve_time_s: float
     iterations: int
     history: list[MeshRound]
-    problem: "MinimumTimeLowering"
+    variant: ModelVariant
+    parameter_vector: np.ndarray  # the model's p (Parameters and the pre-stretch) it was solved for
 
     @property
     def lowering_time_s(self) -> float:
@@ -130,11 +131,11 @@ class LoweringSolution:
             return t, u
         if name in STATE_INDEX:
             return t, x[:, STATE_INDEX[name]]
-        model = self.problem.model
+        model = model_for(self.variant)
         if name not in model.output_names:
             raise InputError(f"name: {name!r} is neither a state {STATE_NAMES}, an output {model.output_names} "
                              "nor drum_acceleration_rad_s2")
-        y = model.output_expressions(x.T, u[None, :], self.problem.p_vec)[name]
+        y = model.output_expressions(x.T, u[None, :], self.parameter_vector)[name]
         return t, np.array(y).ravel()
 
 
@@ -287,7 +288,7 @@ class MinimumTimeLowering:
             fractions = refined_fractions(collocation, verification, self.constraints)
             previous = collocation
         return LoweringSolution(collocation, schedule, verification, self.kinematic_bound_s(), round_,
-                                total_time, total_iter, history, self)
+                                total_time, total_iter, history, self.variant, self.p_vec)
 
     def schedule(self, collocation: CollocationSolution) -> RpmSchedule:
         """The piecewise-linear drum speed through the collocation nodes (exact: u is constant per interval)."""

@@ -128,3 +128,38 @@ class RpmSchedule:
         except (OSError, IndexError, ValueError) as exc:
             raise ScheduleError(f"{path}: not a schedule CSV ({exc})") from exc
         return cls(table[:, 0], drum_speed_from_engine_rpm(table[:, 1], params), params, limits)
+
+
+@dataclass(frozen=True)
+class EngineRpmSchedule:
+    """An exported schedule followed open loop on any bridge: its engine rpm table, through that bridge's
+    transmission ratio (an automation commands the engine; a bridge with another ratio turns the drum at
+    another speed). A callable params -> SpeedTable, picklable for batches.
+
+    cycle_s: the automation's cycle; each breakpoint is realised on the nearest tick (None: exactly). On the
+    default schedule the 10 ms cycle moves the nominal figures by < 0.1 % (docs/sensitivity.md) and makes a
+    run 3x faster: the simulator's integrator cache then holds every piece length of the table.
+    """
+
+    t_s: tuple[float, ...]
+    engine_rpm: tuple[float, ...]
+    cycle_s: float | None = 0.01
+
+    @classmethod
+    def of(cls, schedule: RpmSchedule, cycle_s: float | None = 0.01) -> "EngineRpmSchedule":
+        """The engine table of an RpmSchedule."""
+        return cls(tuple(float(t) for t in schedule.t_s), tuple(float(n) for n in schedule.engine_rpm), cycle_s)
+
+    def times_s(self) -> np.ndarray:
+        """The breakpoints as the automation realises them (on its cycle's ticks)."""
+        t = np.array(self.t_s)
+        if self.cycle_s is None:
+            return t
+        ticks = np.round(t / self.cycle_s) * self.cycle_s
+        if np.any(np.diff(ticks) <= 0):
+            raise ScheduleError(f"cycle_s [s]: the schedule has breakpoints closer than the {self.cycle_s} s cycle; "
+                                "use cycle_s=None")
+        return ticks
+
+    def __call__(self, params: Parameters) -> SpeedTable:
+        return SpeedTable(self.times_s(), drum_speed_from_engine_rpm(np.array(self.engine_rpm), params))

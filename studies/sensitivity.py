@@ -10,25 +10,19 @@ from __future__ import annotations
 import shutil
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from dynamics.simulate import Tolerances  # noqa: E402
-from ocp.feasibility import InfeasibleLimits, SolveFailed  # noqa: E402
-from ocp.limits import Limits  # noqa: E402
-from ocp.lowering import MinimumTimeLowering  # noqa: E402
-from ocp.schedule import RpmSchedule, ScheduleError  # noqa: E402
-from studies.analysis import local  # noqa: E402
-from studies.analysis.batch import DEFAULT_WORKERS, Runner  # noqa: E402
-from studies.analysis.cases import (BASELINE, CONTROLLER_CYCLE_S, OUTPUTS, OVERRUN_FACTOR, PENDING, TAIL_S, CaseTask,  # noqa: E402
-                                    evaluate, register_schedule_cases)
-from studies.analysis.global_sensitivity import run_global  # noqa: E402
-from studies.analysis.monte_carlo import run_monte_carlo  # noqa: E402
-from studies.analysis.optimum import solve_optimum  # noqa: E402
-from studies.analysis.ranges import FACTORS, item_maker, salib_problem  # noqa: E402
-from studies.analysis.report import finite, make_figures, render, top_parameters  # noqa: E402
-from studies.common import base_parser, load_parameters, progress, results_folder, write_json  # noqa: E402
+from analysis import DEFAULT_WORKERS, Runner, run_global, run_monte_carlo, salib_problem
+from dynamics import DEFAULT_VARIANT, Tolerances
+from ocp import InfeasibleLimits, Limits, RpmSchedule, ScheduleError, SolveFailed
+from robustness import FACTORS, item_maker, local
+from robustness.cases import (CONTROLLER_CYCLE_S, OUTPUTS, OVERRUN_FACTOR, TAIL_S, CaseTask, baseline_case, evaluate,
+                              schedule_cases)
+from robustness.monte_carlo import flatten_probabilities, robustness
+from robustness.optimum import OptimumSpec, solve_optimum
+from studies.common import base_parser, load_parameters, progress, results_folder
+from studies.reports.sensitivity import PENDING, finite, render, top_parameters
 
 SEED = 20261212
 SIZES = {  # sample sizes: Sobol base sample N (N·(D + 2) runs), Morris trajectories, Monte Carlo samples
@@ -64,73 +58,69 @@ def parse(argv):
                         help="follow the schedule's breakpoints exactly instead of on a 10 ms automation cycle "
                              "(about 3x slower per run)")
     parser.add_argument("--fresh", action="store_true", help="ignore (and delete) a checkpoint of an interrupted run")
-    return parser.parse_args(argv)
-
-
-def main(argv: list[str] | None = None) -> int:
-    args = parse(argv)
-    t_start = time.perf_counter()
-    params = load_parameters(args.params)
-    sizes = dict(SIZES["quick" if args.quick else "full"])
+    args = parser.parse_args(argv)
+    args.sizes = dict(SIZES["quick" if args.quick else "full"])
     for key, flag in (("sobol", "sobol_samples"), ("morris", "morris_trajectories"), ("monte_carlo", "mc_samples"),
                       ("resolve_top", "resolve_top")):
         if getattr(args, flag) is not None:
-            sizes[key] = getattr(args, flag)
-    if args.schedule:  # fail before any work if the schedule file is bad
-        try:
-            RpmSchedule.from_json(args.schedule)
-        except ScheduleError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
-    checkpoint = args.out.with_name(args.out.name + ".checkpoint")
-    if args.fresh and checkpoint.exists():
-        shutil.rmtree(checkpoint)
-    if checkpoint.exists():
-        progress(f"resuming from {checkpoint}")
-    limits = Limits()
+            args.sizes[key] = getattr(args, flag)
+    args.checkpoint = args.out.with_name(args.out.name + ".checkpoint")
+    return args
 
-    factors = FACTORS
-    sweeps, results = [], {"sobol": {}, "morris": {}, "monte_carlo": {}, "sobol_notes": {}, "sobol_censored": {}}
-    mc_values, nominal, cases = {}, {}, [BASELINE]
+
+@dataclass
+class SensitivityResult:
+    """The study's summary (summary.json), the Monte Carlo values its histograms draw, the schedule followed."""
+
+    summary: dict
+    mc_values: dict[str, dict[str, list]]
+    schedule: RpmSchedule
+
+
+def run(args) -> SensitivityResult:
+    """Every sweep of the study; raises InfeasibleLimits or SolveFailed if the nominal optimum has no solution."""
+    t_start = time.perf_counter()
+    params, limits, sizes = load_parameters(args.params), Limits(), args.sizes
+    followed = RpmSchedule.from_json(args.schedule) if args.schedule else None  # a bad file fails before any work
+    if args.fresh and args.checkpoint.exists():
+        shutil.rmtree(args.checkpoint)
+    if args.checkpoint.exists():
+        progress(f"resuming from {args.checkpoint}")
+    baseline = baseline_case()
+    sweeps, results, mc_values, nominal, cases = [], {"sobol": {}, "morris": {}, "monte_carlo": {}, "sobol_notes": {},
+                                                      "sobol_censored": {}}, {}, {}, [baseline]
     runner = Runner("serial" if args.serial else args.scheduler, n_workers=args.workers)
+    spec = OptimumSpec(params, limits)
     with runner:
-        progress(f"sweeps on {runner.describe()}; seed {args.seed}; checkpoint {checkpoint}")
+        progress(f"sweeps on {runner.describe()}; seed {args.seed}; checkpoint {args.checkpoint}")
         progress("minimum-time optimum on the nominal parameters, on a worker while the baseline sweeps run")
-        pending = runner.submit(solve_optimum, params, limits)
-        local_baseline = local.simulated_case(runner, BASELINE, params, checkpoint=checkpoint, progress=progress)
+        pending = runner.submit(solve_optimum, spec)
+        local_baseline = local.simulated_case(runner, baseline, params, checkpoint=args.checkpoint, progress=progress)
         sweeps += local_baseline.sweeps
-        sweeps += global_and_monte_carlo(runner, BASELINE, params, sizes, args.seed, limits, checkpoint, results,
-                                         mc_values, nominal)
-        try:
-            solution, nominal_run = pending.result()
-        except (InfeasibleLimits, SolveFailed) as exc:
-            print(f"error: the nominal minimum-time problem has no solution: {exc}", file=sys.stderr)
-            return 3
-        progress(f"optimum: {solution.lowering_time_s:.3f} s (re-simulated), parametric NLP at the nominal parameters "
-                 f"{nominal_run['outputs']['final_time_s']:.3f} s")
-        if args.schedule:
-            schedule, source = RpmSchedule.from_json(args.schedule), f"from {args.schedule}"
-        else:
-            schedule, source = solution.schedule, "computed by ocp/ for these parameters"
-        cycle = None if args.exact_schedule else CONTROLLER_CYCLE_S
-        schedule_cases = register_schedule_cases(schedule, source=source, cycle_s=cycle,
-                                                 with_controller=args.with_controller)
-        cases += schedule_cases
-        local_optimum = local.optimum(runner, MinimumTimeLowering(params, limits), solution, nominal_run=nominal_run,
-                                      resolve_top=sizes["resolve_top"], checkpoint=checkpoint, progress=progress)
+        study = dict(runner=runner, params=params, sizes=sizes, seed=args.seed, limits=limits,
+                     checkpoint=args.checkpoint, results=results, mc_values=mc_values, nominal=nominal)
+        sweeps += global_and_monte_carlo(baseline, **study)
+        solution, gradient = pending.result()
+        progress(f"optimum: {solution.lowering_time_s:.3f} s (re-simulated)")
+        schedule, source = ((followed, f"from {args.schedule}") if followed else
+                            (solution.schedule, "computed by ocp/ for these parameters"))
+        more = schedule_cases(schedule, source=source, cycle_s=None if args.exact_schedule else CONTROLLER_CYCLE_S,
+                              with_controller=args.with_controller)
+        cases += more
+        local_optimum = local.optimum(runner, spec, solution, gradient, resolve_top=sizes["resolve_top"],
+                                      checkpoint=args.checkpoint, progress=progress)
         sweeps += local_optimum.sweeps
-        for case in schedule_cases:
-            sweeps += global_and_monte_carlo(runner, case, params, sizes, args.seed, limits, checkpoint, results,
-                                             mc_values, nominal)
-    description = runner.describe()
-
+        for case in more:
+            sweeps += global_and_monte_carlo(case, **study)
+        description = runner.describe()
+    agreement = {**{k: local_optimum.details[k] for k in ("comparison", "final_time_s", "objective_s",
+                                                          "resolved_parameters", "mesh_intervals")},
+                 "tolerance": local_optimum.details["agreement_tolerance"]}
+    agreement["all_agree"] = all(c["agree"] for c in agreement["comparison"])
     summary = {
-        "seed": args.seed,
-        "quick": bool(args.quick),
-        "model": {"cable": "consistent", "unilateral": True},
-        "parameters": params.to_dict(),
-        "runner": description,
-        "settings": {"sobol_base_samples": sizes["sobol"], "sobol_runs": sizes["sobol"] * (len(factors) + 2),
+        "seed": args.seed, "quick": bool(args.quick), "model": DEFAULT_VARIANT.as_dict(),
+        "parameters": params.to_dict(), "runner": description,
+        "settings": {"sobol_base_samples": sizes["sobol"], "sobol_runs": sizes["sobol"] * (len(FACTORS) + 2),
                      "morris_trajectories": sizes["morris"], "monte_carlo_samples": sizes["monte_carlo"],
                      "local_relative_step": local.RELATIVE_STEP, "sweep_tolerances": repr(Tolerances())},
         "cases": {c.name: {"description": c.description, "nominal": nominal[c.name],
@@ -139,44 +129,27 @@ def main(argv: list[str] | None = None) -> int:
         "overrun_factor": OVERRUN_FACTOR, "tail_s": TAIL_S, "tension_max_N": limits.tension_max_N,
         "limits": limits.to_dict(),
         "ranges": [{"name": f.name, "fields": list(f.fields), "kind": f.kind, "low": f.low, "high": f.high,
-                    "range": f.range_label(), "justification": f.justification} for f in factors],
-        "local_parameters": list(local.LOCAL_PARAMETERS),
-        "excluded_parameters": dict(local.EXCLUDED),
+                    "range": f.range_label(), "justification": f.justification} for f in FACTORS],
+        "local_parameters": list(local.LOCAL_PARAMETERS), "excluded_parameters": dict(local.EXCLUDED),
         "local_normalisation": {k: f"its reference step {v} rad" for k, v in local.REFERENCE_SCALE.items()},
-        "local": {BASELINE.name: local_baseline.elasticities, "min_time_optimum": local_optimum.elasticities},
-        "local_nominal": {BASELINE.name: local_baseline.nominal, "min_time_optimum": local_optimum.nominal},
-        "local_methods": {BASELINE.name: local_baseline.method, "min_time_optimum": local_optimum.method},
-        "local_step_check": local_baseline.extra["step_check"],
-        "local_agreement": {key: local_optimum.extra[key] for key in (
-            "comparison", "agreement_tolerance", "ocp_final_time_s", "parametric_final_time_s", "objective_s",
-            "resolved_parameters", "mesh_intervals")},
-        **results,
+        "local": {baseline.name: local_baseline.elasticities, "min_time_optimum": local_optimum.elasticities},
+        "local_nominal": {baseline.name: local_baseline.nominal, "min_time_optimum": local_optimum.nominal},
+        "local_methods": {baseline.name: local_baseline.method, "min_time_optimum": local_optimum.method},
+        "local_step_check": local_baseline.details["step_check"], "local_agreement": agreement, **results,
         "failures": [f for sweep in sweeps for f in sweep.failure_report()],
         "timing": {s.name: {"runs": len(s.records), "resumed": s.resumed, "elapsed_s": s.elapsed_s,
                             "runs_per_s": (len(s.records) - s.resumed) / max(s.elapsed_s, 1e-9)} for s in sweeps},
         "total_runs": sum(len(s.records) for s in sweeps),
     }
-    summary["local_agreement"]["tolerance"] = summary["local_agreement"].pop("agreement_tolerance")
-    summary["local_agreement"]["all_agree"] = all(c["agree"] for c in summary["local_agreement"]["comparison"])
     summary["top_parameters"] = top_parameters(summary)
     summary["elapsed_s"] = time.perf_counter() - t_start
-    summary = finite(summary)
-    with results_folder(args.out) as out:
-        files = make_figures(summary, mc_values, out)
-        schedule.to_json(out / "schedule.json")
-        write_json(out / "summary.json", summary)
-        (out / "report.md").write_text(render(summary, files))
-    shutil.rmtree(checkpoint, ignore_errors=True)
-    progress(f"wrote {args.out} in {time.perf_counter() - t_start:.0f} s"
-             + (f"; {len(summary['failures'])} failed runs listed in the report" if summary["failures"] else ""))
-    return 0
+    return SensitivityResult(finite(summary), mc_values, schedule)
 
 
-def global_and_monte_carlo(runner: Runner, case, params, sizes: dict, seed: int, limits: Limits, checkpoint: Path,
+def global_and_monte_carlo(case, *, runner, params, sizes: dict, seed: int, limits: Limits, checkpoint: Path,
                            results: dict, mc_values: dict, nominal: dict) -> list:
     """Sobol, Morris and Monte Carlo sweeps of one case; fills results, mc_values and nominal; the sweeps."""
-    factors = FACTORS
-    salib, make_item = salib_problem(factors), item_maker(factors, params)
+    salib, make_item = salib_problem(FACTORS), item_maker(FACTORS, params)
     nominal[case.name] = evaluate(case, params)
     horizon = case.horizon_for(case.build_drive(params))
     task = CaseTask(case, params, Tolerances())
@@ -191,27 +164,33 @@ def global_and_monte_carlo(runner: Runner, case, params, sizes: dict, seed: int,
             results["sobol_notes"][case.name] = result.notes
             results["sobol_censored"][case.name] = result.censored
         sweeps.append(result.sweep)
-    mc = run_monte_carlo(runner, f"monte_carlo_{case.name}", task, factors, params, sizes["monte_carlo"], seed,
-                         nominal[case.name]["lowering_time_s"], limits.tension_max_N, checkpoint=checkpoint,
-                         context=context, progress=progress)
-    results["monte_carlo"][case.name] = flatten_probabilities(mc.summary)
+    mc = run_monte_carlo(runner, f"monte_carlo_{case.name}", task, FACTORS, make_item, sizes["monte_carlo"], seed,
+                         checkpoint=checkpoint, context=context, progress=progress)
+    summary = robustness(mc.sweep, nominal[case.name]["lowering_time_s"], limits.tension_max_N)
+    results["monte_carlo"][case.name] = flatten_probabilities({**summary, "seed": seed})
     mc_values[case.name] = {key: [r.outputs[key] for r in mc.sweep.records if r.ok]
                             for key in ("peak_tension_N", "lowering_time_s")}
     sweeps.append(mc.sweep)
     return sweeps
 
 
-def flatten_probabilities(mc: dict) -> dict:
-    """summary.json's monte_carlo entry: each probability as a number, its 95 % interval beside it."""
-    out = {}
-    for key, value in mc.items():
-        if key.startswith("p_") and isinstance(value, dict):
-            out[key] = value["p"]
-            out[f"{key}_ci"] = [value["ci_low"], value["ci_high"]]
-            out[f"{key}_events"] = value["events"]
-        else:
-            out[key] = value
-    return out
+def main(argv: list[str] | None = None) -> int:
+    args = parse(argv)
+    try:
+        result = run(args)
+    except ScheduleError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except (InfeasibleLimits, SolveFailed) as exc:
+        print(f"error: the nominal minimum-time problem has no solution: {exc}", file=sys.stderr)
+        return 3
+    with results_folder(args.out) as out:
+        render(result, out)
+    shutil.rmtree(args.checkpoint, ignore_errors=True)
+    failures = result.summary["failures"]
+    progress(f"wrote {args.out} in {result.summary['elapsed_s']:.0f} s"
+             + (f"; {len(failures)} failed runs listed in the report" if failures else ""))
+    return 0
 
 
 if __name__ == "__main__":

@@ -34,8 +34,22 @@ def test_study_writes_the_contract(tmp_path):
         optimal["lowering_time_s"], abs=1e-5)
     report = (out / "report.md").read_text()
     assert "| **optimal, rpm_max 1800** |" in report
-    for png in out.glob("*.png"):
+    pngs = sorted(out.glob("*.png"))
+    assert {p.name for p in pngs} == {"schedules.png", "tension.png", "overload_braking.png"}  # no grid: no trade-off
+    for png in pngs:
         assert f"]({png.name})" in report
+    assert summary["parameters"] == DEFAULT.to_dict()
+
+
+def test_a_limits_files_rpm_ceiling_is_not_overridden_by_the_flags_default(tmp_path):
+    """engine_rpm_max from --limits sets the ceiling when --rpm-max is not given (defaults < file < flags)."""
+    (tmp_path / "lim.toml").write_text("[limits]\nengine_rpm_max = 1900.0\n")
+    args = min_time.parse(["--limits", str(tmp_path / "lim.toml"), "--rpm-rate-max", "400"])
+    base, per_rpm = min_time.limits_of(args)
+    assert [lim.engine_rpm_max for lim in per_rpm] == [1900.0] and base.engine_rpm_rate_max == 400.0
+    args = min_time.parse(["--limits", str(tmp_path / "lim.toml"), "--rpm-max", "1700"])
+    assert [lim.engine_rpm_max for lim in min_time.limits_of(args)[1]] == [1700.0]
+    assert [lim.engine_rpm_max for lim in min_time.limits_of(min_time.parse([]))[1]] == [1800.0, 2100.0]
 
 
 @pytest.mark.parametrize("flags, words", [

@@ -5,7 +5,7 @@ import json
 import pytest
 
 from studies import sensitivity
-from studies.analysis.cases import OUTPUTS
+from robustness.cases import OUTPUTS
 
 TINY = ["--serial", "--sobol-samples", "4", "--morris-trajectories", "2", "--mc-samples", "6", "--resolve-top", "1"]
 

@@ -1,0 +1,43 @@
+"""Number formats of the sensitivity report, and JSON-safe values."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def finite(value):
+    """JSON-safe: non-finite floats become None, recursively."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [finite(v) for v in value]
+    if isinstance(value, np.generic):
+        return finite(value.item())
+    return value
+
+
+def fmt(value, digits: int = 3) -> str:
+    if value is None:
+        return "–"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, (int, np.integer)):
+        return str(value)
+    return f"{value:.{digits}g}"
+
+
+def pm(value: float | None, conf: float | None) -> str:
+    if value is None:
+        return "–"
+    return f"{value + 0.0:.3f} ± " + ("–" if conf is None else f"{conf:.3f}")
+
+
+def two(value: float | None) -> str:
+    return "–" if value is None else f"{value + 0.0:.2f}".replace("-0.00", "0.00")
+
+
+def pct(p: float | None) -> str:
+    return "–" if p is None else f"{100 * p:.1f} %"
