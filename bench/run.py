@@ -26,8 +26,6 @@ from collections.abc import Callable
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:  # run as a script: make the project and tests/ importable
-    sys.path.insert(0, str(ROOT))
 
 RESULTS = ROOT / "bench" / "results.json"
 
@@ -95,24 +93,25 @@ TARGET_S = 0.025  # design aim for one 1400-rpm lowering at default tolerances
 @benchmark("simulation")
 def simulation(args: argparse.Namespace) -> dict:
     """One 1400-rpm constant-speed lowering of the paper's variant: CasADi Simulator against scipy's
-    solve_ivp of the printed equations (tests/paper_equations.py) at the same rtol/atol."""
+    solve_ivp of the printed equations (dynamics/paper_equations.py) at the same rtol/atol."""
     from dynamics.drive import SpeedTable, drum_speed_from_engine_rpm
+    from dynamics.model import PAPER_VARIANT
     from dynamics.parameters import DEFAULT
     from dynamics.simulate import TIGHT, SimulationError, Simulator, Tolerances
-    from tests.paper_equations import simulate_constant_speed
+    from dynamics.paper_equations import simulate_constant_speed
 
     speed = drum_speed_from_engine_rpm(1400.0, DEFAULT)
     drive = SpeedTable.constant(speed)
     default = Tolerances()
     simulators = {
-        "casadi": Simulator(DEFAULT, "paper"),  # what users get: Tolerances() defaults
-        "casadi_bdf": Simulator(DEFAULT, "paper", tolerances=Tolerances(method="bdf")),
-        "casadi_tight": Simulator(DEFAULT, "paper", tolerances=TIGHT),
+        "casadi": Simulator(DEFAULT, PAPER_VARIANT),  # what users get: Tolerances() defaults
+        "casadi_bdf": Simulator(DEFAULT, PAPER_VARIANT, tolerances=Tolerances(method="bdf")),
+        "casadi_tight": Simulator(DEFAULT, PAPER_VARIANT, tolerances=TIGHT),
     }
     jit_compile_s, jit_error = None, None
     try:
         jit_compile_s, simulators["casadi_jit"] = timed(
-            lambda: Simulator(DEFAULT, "paper", tolerances=Tolerances(jit=True)))
+            lambda: Simulator(DEFAULT, PAPER_VARIANT, tolerances=Tolerances(jit=True)))
         simulators["casadi_tight_jit"] = Simulator(
             DEFAULT, "paper", tolerances=Tolerances(rtol=TIGHT.rtol, atol=TIGHT.atol, jit=True))
     except SimulationError as exc:  # no C compiler: report the plain figures only
@@ -136,8 +135,8 @@ def simulation(args: argparse.Namespace) -> dict:
         raise BenchmarkError(f"lowering times disagree by {spread:.2e} s > {AGREEMENT_S:g} s: {lowering}")
 
     return {
-        "case": "Simulator(DEFAULT, 'paper').run(SpeedTable.constant(drum_speed_from_engine_rpm(1400, DEFAULT)))"
-                " vs tests.paper_equations.simulate_constant_speed; static equilibrium to horizontal centroid",
+        "case": "Simulator(DEFAULT, PAPER_VARIANT).run(SpeedTable.constant(drum_speed_from_engine_rpm(1400, DEFAULT)))"
+                " vs dynamics.paper_equations.simulate_constant_speed; static equilibrium to horizontal centroid",
         "casadi_s": medians["casadi"],
         "casadi_config": f"headline = the default configuration: Tolerances() (method={default.method!r}, "
                          f"jit={default.jit})",
@@ -192,30 +191,45 @@ def print_simulation(r: dict) -> None:
 PRINTERS: dict[str, Callable[[dict], None]] = {"simulation": print_simulation}
 
 
+COLD_SOLVE = """
+import json, time
+t0 = time.perf_counter()
+from ocp import MinimumTimeLowering
+t_import = time.perf_counter()
+solution = MinimumTimeLowering().solve()
+t_end = time.perf_counter()
+print(json.dumps({"cold_s": t_end - t_import, "import_s": t_import - t0, "build_s": solution.collocation.build_time_s,
+                  "iterations": solution.iterations, "ipopt_s": solution.solve_time_s,
+                  "lowering_time_s": solution.lowering_time_s}))
+"""
+
+
 @benchmark("ocp")
 def ocp(args: argparse.Namespace) -> dict:
-    """Minimum-time lowering, default limits (rpm_max 1800): cold solve (NLP build included, cache cleared)
-    and warm re-solve from the solution, both with the re-simulation that verifies them."""
-    from ocp import lowering
+    """Minimum-time lowering, default limits (rpm_max 1800): cold solve in a fresh process (NLP build and the
+    verifying re-simulation included, imports apart) and warm re-solve from the solution in this one."""
+    import subprocess
 
-    cold = []
-    for _ in range(3):
-        lowering._TRANSCRIPTIONS.clear()
-        t_cold, solution = timed(lambda: lowering.MinimumTimeLowering().solve())
-        cold.append(t_cold)
-    problem = lowering.MinimumTimeLowering()
+    from ocp import MinimumTimeLowering
+
+    cold = [json.loads(subprocess.run([sys.executable, "-c", COLD_SOLVE], check=True, capture_output=True,
+                                      text=True).stdout) for _ in range(3)]
+    problem = MinimumTimeLowering()
+    solution = problem.solve()
     warm_runs = [timed(lambda: problem.solve(warm_start=solution, refine=0)) for _ in range(max(3, args.repeats // 2))]
     return {
-        "cold_s": statistics.median(cold),
-        "build_s": solution.collocation.build_time_s,
+        "cold_s": statistics.median(c["cold_s"] for c in cold),
+        "import_s": statistics.median(c["import_s"] for c in cold),
+        "build_s": statistics.median(c["build_s"] for c in cold),
         "warm_s": statistics.median(t for t, _ in warm_runs),
         "iterations": solution.iterations,
         "warm_iterations": warm_runs[-1][1].iterations,
-        "ipopt_cold_s": solution.solve_time_s,
+        "ipopt_cold_s": statistics.median(c["ipopt_s"] for c in cold),
         "ipopt_warm_s": warm_runs[-1][1].solve_time_s,
         "lowering_time_s": solution.lowering_time_s,
         "intervals": int(solution.collocation.fractions.size),
-        "statistic": "median of 3 cold runs and of the warm runs; each includes the re-simulation",
+        "statistic": "median of 3 cold runs, each in a fresh process, and of the warm runs; each includes the "
+                     "re-simulation",
     }
 
 
@@ -224,16 +238,15 @@ def bench_sweep(args: argparse.Namespace) -> dict:
     """1000 baseline simulations (constant 1400 rpm, consistent unilateral cable, each with its abrupt stop: the
     sensitivity study's task) over the Monte Carlo ranges: as a batch on the default local Dask cluster
     (LocalCluster, 2 worker processes) and serially in this process, same items, same chunks."""
+    from analysis import Runner, run_batch, uniform_samples
     from dynamics.parameters import DEFAULT
-    from studies.analysis.batch import Runner, run_batch
-    from studies.analysis.cases import BASELINE, CaseTask
-    from studies.analysis.monte_carlo import uniform_samples
-    from studies.analysis.ranges import FACTORS, item_maker
+    from robustness import FACTORS, item_maker
+    from robustness.cases import CaseTask, baseline_case
 
     samples = 1000
     make = item_maker(FACTORS, DEFAULT)
     items = [make(row) for row in uniform_samples(FACTORS, samples, seed=1)]
-    task = CaseTask(BASELINE, DEFAULT)
+    task = CaseTask(baseline_case(), DEFAULT)
     t_start = time.perf_counter()
     with Runner() as runner:
         cluster_start_s = time.perf_counter() - t_start

@@ -6,7 +6,7 @@ from dynamics.equilibrium import start_state
 from dynamics.model import LoweringModel
 from dynamics.model import PAPER_VARIANT, ModelVariant
 from dynamics.parameters import DEFAULT
-from tests import paper_equations as printed
+from dynamics import paper_equations as printed
 
 
 @pytest.mark.parametrize("unilateral", [False, True])

@@ -1,6 +1,6 @@
 """The derived model against the paper's printed equations (11)-(17), with the misprints fixed.
 
-tests/paper_equations.py transcribes the printed matrices entry by entry; the model derives them
+dynamics/paper_equations.py transcribes the printed matrices entry by entry; the model derives them
 from the energies. They must agree at random states to rounding error.
 """
 import casadi as ca
@@ -10,7 +10,7 @@ import pytest
 from dynamics.model import LoweringModel, parameter_vector
 from dynamics.model import PAPER_VARIANT
 from dynamics.parameters import DEFAULT
-from tests import paper_equations as printed
+from dynamics import paper_equations as printed
 
 
 @pytest.fixture(scope="module")

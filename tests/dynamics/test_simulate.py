@@ -7,7 +7,7 @@ from dynamics.drive import (DriveError, FeedbackLaw, SpeedTable, drum_speed_from
 from dynamics.model import PAPER_VARIANT, ModelVariant
 from dynamics.parameters import DEFAULT
 from dynamics.simulate import TIGHT, SimulationError, Simulator
-from tests import paper_equations as printed
+from dynamics import paper_equations as printed
 
 SPEED_1400 = drum_speed_from_engine_rpm(1400.0, DEFAULT)
 

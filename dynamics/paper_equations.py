@@ -1,4 +1,7 @@
-"""Independent numpy transcription of the paper's printed equations (5), (10)-(17), for testing the CasADi model.
+"""Independent numpy transcription of the paper's printed equations (5), (10)-(17): the reference the tests
+check the derived CasADi model against, and scipy's side of the simulation benchmark. Deliberately a second,
+hand-copied implementation of the physics (not used by the toolkit itself): it must not share code with
+dynamics.model, or it would check nothing.
 
 Entries are copied from the printed matrices, not derived. Misprint fixes, and only these:
 (13) k11 = k_fs + k_ft (printed k_fl); (12) c43 uses ω (printed ψ); (16) the first term of
@@ -14,7 +17,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import OptimizeResult, fsolve
 
-from dynamics.parameters import Parameters
+from .parameters import Parameters
 
 Vector = Sequence[float] | np.ndarray
 
