@@ -1,1 +1,32 @@
-"""Linearisation and damping-controller design."""
+"""Damping the start-up oscillation of the span lowering: linear models, actuators, a gain-scheduled
+tension-feedback law, input shaping, and the nonlinear check of each on dynamics' simulator.
+
+>>> import controllers as ctl
+>>> import dynamics as dyn
+>>> linearizer = ctl.Linearizer(dyn.DEFAULT)
+>>> point = linearizer.at(1.0, dyn.drum_speed_from_engine_rpm(1400.0, dyn.DEFAULT))
+>>> mode = linearizer.mode_of(point, "span/cable")
+>>> round(mode.frequency_hz, 1)
+5.2
+>>> ctl.lowest_design_angle_rad(linearizer.simulator)
+0.19
+"""
+from .actuators import ACTUATORS, ENGINE, ENGINE_RATED_RPM, HYDRAULIC, Actuator
+from .closed_loop import CONTROLLERS, SAMPLE_TIME_S, DampedDrive, drive_for
+from .damping import (MIN_PHASE_MARGIN_DEG, SCHEDULE_TOP_RAD, DesignPoint, GainSchedule, controller, damped_loop,
+                      ScheduleDesign, design_point, design_schedule, is_stable, loop_transfer, plant,
+                      schedule_angles_rad)
+from .errors import DesignError, DesignFailure
+from .evaluation import case_row, decay_time_s, dynamic_tension_N, robustness_case, start_static_tension_N
+from .linearise import (LINEAR_STATES, MODE_NAMES, OUTPUTS, Linearizer, Mode, OperatingPoint, design_path_rad,
+                        lowest_design_angle_rad)
+from .shaping import Shaper, zv_shaper, zvd_shaper
+
+__all__ = [
+    "Actuator", "ACTUATORS", "case_row", "controller", "CONTROLLERS", "damped_loop", "DampedDrive", "decay_time_s",
+    "design_path_rad", "design_point", "design_schedule", "DesignError", "DesignFailure", "DesignPoint",
+    "drive_for", "dynamic_tension_N", "ENGINE", "ENGINE_RATED_RPM", "GainSchedule", "HYDRAULIC", "is_stable",
+    "LINEAR_STATES", "Linearizer", "loop_transfer", "lowest_design_angle_rad", "MIN_PHASE_MARGIN_DEG", "Mode",
+    "MODE_NAMES", "OperatingPoint", "OUTPUTS", "plant", "robustness_case", "SAMPLE_TIME_S", "schedule_angles_rad",
+    "SCHEDULE_TOP_RAD", "ScheduleDesign", "Shaper", "start_static_tension_N", "zv_shaper", "zvd_shaper",
+]

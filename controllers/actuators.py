@@ -1,11 +1,13 @@
 """The drives that can modulate the drum: the engine path and a hydraulic winch drive.
 
-Each is a first-order lag from commanded to actual drum speed with a limit on the drum acceleration.
-The engine cannot follow fast commands (governor and clutch lag, ramp limit); the later TMM-3M2
-replaced the mechanical winch with a hydraulic drive, whose servo valve and motor answer in tens of ms.
+Each is a first-order lag from commanded to actual drum speed with a limit on the drum acceleration,
+in the design model and in the simulation alike. The engine cannot follow fast commands (governor and
+clutch lag, ramp limit); the later TMM-3M2 replaced the mechanical winch with a hydraulic drive, whose
+servo valve and motor answer in tens of ms. Both share the top drum speed, so they compare at equal speed.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import control
@@ -13,33 +15,101 @@ import control
 from dynamics.drive import RPM_TO_RAD_S
 from dynamics.parameters import Parameters
 
+from .errors import DesignError, check_number
 
-ENGINE_RATED_RPM = 2100.0  # YaMZ-238 rated speed
+ENGINE_RATED_RPM = 2100.0  # YaMZ-238 rated speed: the top drum speed of both drives
 
 
 @dataclass(frozen=True)
 class Actuator:
-    """Commanded -> actual drum speed: 1 / (time_constant s + 1), |drum acceleration| <= a limit."""
+    """A drive: commanded to actual drum speed through 1 / (τ s + 1), |drum acceleration| ≤ a limit.
+
+    The limit is given either as an engine ramp (the engine path, scaled to the drum through the
+    transmission ratio) or directly at the drum (a hydraulic drive): exactly one of the two.
+
+    Parameters
+    ----------
+    name : str
+        Its name in tables ("engine", "hydraulic").
+    time_constant_s : float
+        The lag τ [s], > 0.
+    description : str
+        What it is and where its figures come from.
+    engine_rpm_rate_max : float, optional
+        The acceleration limit as an engine ramp [rpm/s], > 0.
+    drum_accel_max_rad_s2 : float, optional
+        The acceleration limit at the drum [rad/s²], > 0.
+    """
 
     name: str
     time_constant_s: float
     description: str
-    engine_rpm_rate_max: float | None = None  # the limit as an engine ramp (engine path)
-    drum_accel_max_rad_s2: float | None = None  # the limit at the drum (hydraulic drive)
+    engine_rpm_rate_max: float | None = None
+    drum_accel_max_rad_s2: float | None = None
+
+    def __post_init__(self) -> None:
+        check_number("time_constant_s", "s", self.time_constant_s, 0.0, math.inf, low_open=True, high_open=True)
+        limits = {("engine_rpm_rate_max", "rpm/s"): self.engine_rpm_rate_max,
+                  ("drum_accel_max_rad_s2", "rad/s²"): self.drum_accel_max_rad_s2}
+        given = {name: value for name, value in limits.items() if value is not None}
+        if len(given) != 1:
+            raise DesignError(f"actuator {self.name!r}: give exactly one of "
+                              f"{tuple(name for name, _ in limits)}, got {given}")
+        ((name, unit), value), = given.items()
+        check_number(name, unit, value, 0.0, math.inf, low_open=True, high_open=True)
 
     def speed_limit_rad_s(self, params: Parameters) -> float:
-        """Largest drum speed [rad/s]: the engine's rated 2100 rpm through the ratio (the hydraulic motor
-        is sized to the same top speed, so the two drives are compared at equal speed)."""
+        """The largest drum speed: the engine's rated 2100 rpm through the transmission ratio (the
+        hydraulic motor is sized to the same top speed).
+
+        Parameters
+        ----------
+        params : dynamics.Parameters
+            The bridge (its transmission_ratio).
+
+        Returns
+        -------
+        float
+            The top drum speed [rad/s].
+        """
         return ENGINE_RATED_RPM * RPM_TO_RAD_S / params.transmission_ratio
 
     def accel_limit_rad_s2(self, params: Parameters) -> float:
-        """Largest drum acceleration [rad/s²]."""
+        """The largest drum acceleration.
+
+        Parameters
+        ----------
+        params : dynamics.Parameters
+            The bridge (its transmission_ratio, for an engine ramp).
+
+        Returns
+        -------
+        float
+            The limit [rad/s²].
+        """
         if self.drum_accel_max_rad_s2 is not None:
             return self.drum_accel_max_rad_s2
         return self.engine_rpm_rate_max * RPM_TO_RAD_S / params.transmission_ratio
 
     def transfer_function(self) -> control.TransferFunction:
+        """The lag from commanded to actual drum speed.
+
+        Returns
+        -------
+        control.TransferFunction
+            1 / (τ s + 1).
+        """
         return control.tf([1.0], [self.time_constant_s, 1.0])
+
+    def as_dict(self) -> dict:
+        """The actuator's figures, the form summary.json stores.
+
+        Returns
+        -------
+        dict
+            {"time_constant_s", "description"}.
+        """
+        return {"time_constant_s": self.time_constant_s, "description": self.description}
 
 
 ENGINE = Actuator(
@@ -54,4 +124,4 @@ HYDRAULIC = Actuator(
     "acceleration ≤ 15 rad/s² (pump flow and motor torque)",
     drum_accel_max_rad_s2=15.0,
 )
-ACTUATORS = {a.name: a for a in (ENGINE, HYDRAULIC)}
+ACTUATORS: dict[str, Actuator] = {a.name: a for a in (ENGINE, HYDRAULIC)}
