@@ -4,7 +4,7 @@ import pytest
 
 from dynamics.equilibrium import start_state
 from dynamics.model import LoweringModel
-from dynamics.model import PAPER_VARIANT, ModelVariant
+from dynamics.model import PAPER_VARIANT, ModelVariant, state
 from dynamics.parameters import DEFAULT
 from dynamics import paper_equations as printed
 
@@ -30,5 +30,5 @@ def test_front_tyre_lifts_at_the_start():
     """Model notes: with Table 1 the front tyre is in tension at the start (q0 > 0), a lift-off."""
     model = LoweringModel(ModelVariant(unilateral=False))
     start = start_state(model, DEFAULT)
-    y = np.array(model.outputs(start.state, 0.0, start.parameter_vector)).ravel()
-    assert start.state[0] > 0 and y[model.output_names.index("front_tyre_force_N")] < 0
+    y = model.output_expressions(start.state, 0.0, start.parameter_vector)
+    assert state(start.state, "q_m") > 0 and float(y["front_tyre_force_N"]) < 0

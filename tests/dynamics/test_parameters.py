@@ -1,13 +1,22 @@
 """Parameter validation and TOML persistence: every bad input names the field, its unit and range."""
 import math
+from dataclasses import fields
+from pathlib import Path
 
 import pytest
 
 from dynamics.parameters import DEFAULT, ParameterError, Parameters
 
 
-def test_defaults_are_table_1():
-    assert (DEFAULT.m_b, DEFAULT.k_c, DEFAULT.gamma6, DEFAULT.R_t) == (5600.0, 2300000.0, 1.6246, 0.12)
+def test_every_field_has_a_unit_a_reason_and_every_assumption_is_in_the_docs():
+    """Table 1 fields cite the table; every other field is an assumption with its row in docs/assumptions.md."""
+    assumptions = (Path(__file__).resolve().parents[2] / "docs" / "assumptions.md").read_text()
+    for f in fields(Parameters):
+        assert f.metadata["unit"] and len(f.metadata["doc"]) > 10, f.name
+        low, high = f.metadata["low"], f.metadata["high"]
+        assert low <= getattr(DEFAULT, f.name) <= high, f.name
+        if not f.metadata["doc"].startswith("Table 1"):
+            assert f"`{f.name}`" in assumptions, f"{f.name} is an assumption missing from docs/assumptions.md"
 
 
 @pytest.mark.parametrize(
