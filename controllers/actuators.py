@@ -59,8 +59,10 @@ class Actuator:
         check_number(name, unit, value, 0.0, math.inf, low_open=True, high_open=True)
 
     def speed_limit_rad_s(self, params: Parameters) -> float:
-        """The largest drum speed: the engine's rated 2100 rpm through the transmission ratio (the
-        hydraulic motor is sized to the same top speed).
+        """The largest drum speed.
+
+        The engine's rated 2100 rpm through the transmission ratio (the hydraulic motor is sized to the
+        same top speed).
 
         Parameters
         ----------

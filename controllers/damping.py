@@ -268,8 +268,9 @@ def _named(system: control.StateSpace, states: tuple[str, ...]) -> control.State
 
 @dataclass(frozen=True)
 class GainSchedule:
-    """Gains and washouts at scheduling span angles, interpolated (the gain in log scale) in between and
-    held outside.
+    """Gains and washouts at scheduling span angles.
+
+    Interpolated in between (the gain in log scale) and held outside.
 
     Parameters
     ----------

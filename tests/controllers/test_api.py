@@ -21,6 +21,9 @@ def _check(obj, where: str, signature_of, problems: list[str]) -> None:
     if not doc.strip():
         problems.append(f"{where}: no docstring")
         return
+    lines = doc.splitlines()
+    if not lines[0].rstrip().endswith(".") or (len(lines) > 1 and lines[1].strip()):
+        problems.append(f"{where}: a one-line summary ending with '.', then a blank line")
     params = [p for p in inspect.signature(signature_of).parameters if p not in ("self", "cls")]
     missing = [p for p in params if p not in _documented(doc)]
     if missing:
