@@ -13,7 +13,7 @@ from pathlib import Path
 
 import controllers as ctl
 import dynamics as dyn
-from studies.common import base_parser, error_exit_code, load_parameters, progress, results_folder
+from studies.common import base_parser, load_parameters, progress, study_main
 from studies.reports.damping import render
 
 RPMS = (900.0, 1400.0, 1800.0)
@@ -114,15 +114,7 @@ def run(config: Config) -> DampingResult:
 
 def main(argv: list[str] | None = None) -> int:
     """Parse, run, write the results folder; exit code 2 for bad input, 3 for a failed computation."""
-    try:
-        config = parse(argv)
-        result = run(config)
-    except dyn.LoweringError as exc:
-        return error_exit_code(exc)
-    with results_folder(config.out) as out:
-        render(result, out)
-    progress(f"wrote {config.out}")
-    return 0
+    return study_main(argv, parse, run, render)
 
 
 if __name__ == "__main__":

@@ -15,11 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
-from dynamics import (PAPER_RPMS, ConstantRpm, InputError, Trajectory, abrupt_stop, constant_rpm_survey,
+from dynamics import (PAPER_RPMS, ConstantRpm, Trajectory, abrupt_stop, constant_rpm_survey,
                       highest_constant_rpm)
-from ocp import (SWITCHABLE, InfeasibleLimits, LimitError, Limits, LoweringSolution, MinimumTimeLowering, RpmSchedule,
-                 SolveFailed, braking_check, limit_grid, solve_cases)
-from studies.common import base_parser, load_parameters, progress, results_folder
+from ocp import (SWITCHABLE, InfeasibleLimits, Limits, LoweringSolution, MinimumTimeLowering, RpmSchedule,
+                 braking_check, limit_grid, solve_cases)
+from studies.common import base_parser, load_parameters, progress, study_main
 from studies.reports.min_time import render
 
 LIMIT_FLAGS = {  # command-line flag -> Limits field
@@ -44,7 +44,10 @@ def parse(argv):
                         help=f"switch constraints off: {', '.join(SWITCHABLE)}")
     parser.add_argument("--intervals", type=int, default=150, help="collocation intervals (default 150)")
     parser.add_argument("--no-grid", action="store_true", help="skip the 27-case limit grid and trade-off figure")
-    return parser.parse_args(argv)
+    args = parser.parse_args(argv)
+    if args.intervals < 10:
+        parser.error(f"--intervals: at least 10 collocation intervals, got {args.intervals}")
+    return args
 
 
 def limits_of(args) -> tuple[Limits, list[Limits]]:
@@ -66,8 +69,11 @@ class MinTimeResult:
     limits: Limits
 
 
-def run(args, params, base: Limits, per_rpm: list[Limits]) -> MinTimeResult:
-    """Baseline, optima, limit grid and braking check; raises InfeasibleLimits or SolveFailed."""
+def run(args) -> MinTimeResult:
+    """Baseline, optima, limit grid and braking check; raises InputError (bad files or limits, infeasible
+    limits) or SolveFailed."""
+    params = load_parameters(args.params)
+    base, per_rpm = limits_of(args)
     problems = [MinimumTimeLowering(params, lim, disabled=tuple(args.disable), intervals=args.intervals)
                 for lim in per_rpm]
     issues = [i for p in problems for i in p.precheck()]
@@ -120,21 +126,7 @@ def run(args, params, base: Limits, per_rpm: list[Limits]) -> MinTimeResult:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = parse(argv)
-    try:
-        params = load_parameters(args.params)
-        base, per_rpm = limits_of(args)
-        result = run(args, params, base, per_rpm)
-    except (InputError, LimitError) as exc:
-        print(f"error: {exc}\nnothing written", file=sys.stderr)
-        return 2
-    except SolveFailed as exc:
-        print(f"error: {exc}\nnothing written", file=sys.stderr)
-        return 3
-    with results_folder(args.out) as out:
-        render(result, out)
-    progress(f"wrote {args.out}")
-    return 0
+    return study_main(argv, parse, run, render)
 
 
 def baseline_cases(params, problem: MinimumTimeLowering) -> list[dict]:
@@ -153,12 +145,10 @@ def baseline_cases(params, problem: MinimumTimeLowering) -> list[dict]:
 
 def baseline_trajectories(params, problem, best_rpm):
     """Constant-rpm trajectories to draw beside the optima: 1800 rpm and the highest that meets the limits."""
-    out = {}
-    for label, rpm in (("constant 1800 rpm", 1800.0), (f"constant {best_rpm:.0f} rpm (highest within limits)",
-                                                       best_rpm)):
-        if rpm:
-            out[label] = problem.simulator.run(ConstantRpm(rpm)(params))
-    return out
+    runs = {"constant 1800 rpm": 1800.0}
+    if best_rpm is not None:  # None: no constant rpm meets the tension and slack limits
+        runs[f"constant {best_rpm:.0f} rpm (highest within limits)"] = best_rpm
+    return {label: problem.simulator.run(ConstantRpm(rpm)(params)) for label, rpm in runs.items()}
 
 
 def optimal_record(limits: Limits, solution, cold_s: float, warm_s: float, warm_iterations: int, best_traj) -> dict:

@@ -10,13 +10,12 @@ from pathlib import Path
 
 import numpy as np
 
-from dynamics.errors import LoweringError
 from dynamics.model import DEFAULT_VARIANT, PAPER_VARIANT, ModelVariant
 from dynamics.parameters import Parameters
 from dynamics.simulate import Trajectory
 from dynamics.survey import (PAPER_END_TENSION_N, PAPER_FIT, PAPER_RPMS, TENSION_LIMIT_N, ConstantRpmCase,
                              constant_rpm_survey, fit_power_law, paper_fit_time_s)
-from studies.common import base_parser, error_exit_code, load_parameters, progress, results_folder, write_json
+from studies.common import base_parser, load_parameters, progress, study_main
 from studies.reports.paper_baseline import render
 
 VARIANTS: dict[str, tuple[ModelVariant, str]] = {  # name: (model variant, what it is)
@@ -88,16 +87,7 @@ def summary(params: Parameters, surveys: dict[str, Survey]) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     """Parse, run, write the results folder; exit code 2 for bad input, 3 for a failed computation."""
-    try:
-        config = parse(argv)
-        result = run(config)
-    except LoweringError as exc:
-        return error_exit_code(exc)
-    with results_folder(config.out) as out:
-        write_json(out / "summary.json", result.summary)
-        render(result, out)
-    progress(f"wrote {config.out}")
-    return 0
+    return study_main(argv, parse, run, render)
 
 
 if __name__ == "__main__":

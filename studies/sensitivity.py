@@ -15,13 +15,13 @@ from pathlib import Path
 
 from analysis import DEFAULT_WORKERS, Runner, run_global, run_monte_carlo, salib_problem
 from dynamics import DEFAULT_VARIANT, Tolerances
-from ocp import InfeasibleLimits, Limits, RpmSchedule, ScheduleError, SolveFailed
+from ocp import Limits, RpmSchedule
 from robustness import FACTORS, item_maker, local
 from robustness.cases import (CONTROLLER_CYCLE_S, OUTPUTS, OVERRUN_FACTOR, TAIL_S, CaseTask, baseline_case, evaluate,
                               schedule_cases)
 from robustness.monte_carlo import flatten_probabilities, robustness
 from robustness.optimum import OptimumSpec, solve_optimum
-from studies.common import base_parser, load_parameters, progress, results_folder
+from studies.common import base_parser, load_parameters, progress, study_main
 from studies.reports.sensitivity import PENDING, finite, render, top_parameters
 
 SEED = 20261212
@@ -64,6 +64,14 @@ def parse(argv):
                       ("resolve_top", "resolve_top")):
         if getattr(args, flag) is not None:
             args.sizes[key] = getattr(args, flag)
+    sobol = args.sizes["sobol"]
+    if sobol < 2 or sobol & (sobol - 1):  # every size is checked here, before any work
+        parser.error(f"--sobol-samples: a power of 2 (2, 4, 8, ..., the Saltelli base sample), got {sobol}")
+    for flag, value, least in (("--morris-trajectories", args.sizes["morris"], 2),
+                               ("--mc-samples", args.sizes["monte_carlo"], 1), ("--workers", args.workers, 1),
+                               ("--resolve-top", args.sizes["resolve_top"] or 1, 1)):
+        if value < least:
+            parser.error(f"{flag}: at least {least}, got {value}")
     args.checkpoint = args.out.with_name(args.out.name + ".checkpoint")
     return args
 
@@ -175,22 +183,7 @@ def global_and_monte_carlo(case, *, runner, params, sizes: dict, seed: int, limi
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = parse(argv)
-    try:
-        result = run(args)
-    except ScheduleError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except (InfeasibleLimits, SolveFailed) as exc:
-        print(f"error: the nominal minimum-time problem has no solution: {exc}", file=sys.stderr)
-        return 3
-    with results_folder(args.out) as out:
-        render(result, out)
-    shutil.rmtree(args.checkpoint, ignore_errors=True)
-    failures = result.summary["failures"]
-    progress(f"wrote {args.out} in {result.summary['elapsed_s']:.0f} s"
-             + (f"; {len(failures)} failed runs listed in the report" if failures else ""))
-    return 0
+    return study_main(argv, parse, run, render, finish=lambda args: shutil.rmtree(args.checkpoint, ignore_errors=True))
 
 
 if __name__ == "__main__":

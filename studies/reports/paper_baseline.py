@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from dynamics.survey import START_TRANSIENT_S, TENSION_LIMIT_N, fit_power_law, paper_fit_time_s
-from studies.common import markdown_table
+from studies.common import markdown_table, write_json
 from studies.plotting import figure, kN, limit_line, rpm_colours, save
 
 if TYPE_CHECKING:
@@ -17,7 +17,8 @@ TITLE = "# The paper's constant-rpm baseline, reproduced"
 
 
 def render(result: PaperBaselineResult, out: Path) -> dict[str, str]:
-    """Write the figures and report.md into out; the figures' titles and file names."""
+    """Write summary.json, the figures and report.md into out; the figures' titles and file names."""
+    write_json(out / "summary.json", result.summary)
     figures = plot_all(result.surveys, out)
     (out / "report.md").write_text(report(result.summary, figures))
     return figures

@@ -19,8 +19,7 @@ def test_interrupted_study_resumes_and_writes_the_contract(tmp_path, monkeypatch
 
     with monkeypatch.context() as patch:  # interrupted after the baseline's local sweep
         patch.setattr(sensitivity, "global_and_monte_carlo", interrupt)
-        with pytest.raises(KeyboardInterrupt):
-            sensitivity.main(TINY + ["--out", str(out)])
+        assert sensitivity.main(TINY + ["--out", str(out)]) == 130  # Ctrl-C: nothing written, checkpoint kept
     assert not out.exists() and not list(tmp_path.glob(".sensitivity-*"))
     written = (checkpoint / "local_baseline_1400rpm.jsonl").read_text().splitlines()
     assert len(written) == 1 + 70  # header + 33 parameters × 2 + the step check's 4

@@ -1,0 +1,122 @@
+"""Every way a user can make a study fail: a one-line named error, the documented exit code (2 bad input,
+3 a solver failure), nothing written and an earlier result in --out intact (docs/reliability.md)."""
+import os
+import subprocess
+import sys
+
+import pytest
+
+from dynamics import DEFAULT
+from ocp import Diagnosis, SolveFailed
+from studies import common, min_time, paper_baseline, sensitivity
+
+
+@pytest.fixture
+def earlier(tmp_path):
+    """An earlier result in --out: a folder with a file that must survive every failure."""
+    out = tmp_path / "result"
+    out.mkdir()
+    (out / "summary.json").write_text('{"earlier": true}\n')
+    return out
+
+
+def intact(out) -> bool:
+    return (out / "summary.json").read_text() == '{"earlier": true}\n' and not [
+        p for p in out.parent.iterdir() if p.name.startswith(f".{out.name}-")]
+
+
+def test_out_that_is_a_file_is_refused_before_any_work(tmp_path, capsys):
+    afile = tmp_path / "afile"
+    afile.write_text("mine")
+    assert min_time.main(["--no-grid", "--rpm-max", "1800", "--out", str(afile)]) == 2
+    assert "exists and is not a folder" in capsys.readouterr().err and afile.read_text() == "mine"
+
+
+def test_out_that_is_a_symlink_is_refused(earlier, capsys):
+    link = earlier.parent / "link"
+    link.symlink_to(earlier)
+    assert paper_baseline.main(["--out", str(link)]) == 2
+    assert "symbolic link" in capsys.readouterr().err and intact(earlier) and link.is_symlink()
+
+
+def test_out_in_a_place_that_cannot_hold_a_folder_is_refused(tmp_path, capsys):
+    (tmp_path / "plain").write_text("")
+    assert paper_baseline.main(["--out", str(tmp_path / "plain" / "out")]) == 2
+    assert "cannot write" in capsys.readouterr().err
+
+
+def test_bad_parameter_file_leaves_the_earlier_result(earlier, tmp_path, capsys):
+    (tmp_path / "p.toml").write_text("[parameters]\nk_c = -1.0\n")
+    assert paper_baseline.main(["--params", str(tmp_path / "p.toml"), "--out", str(earlier)]) == 2
+    err = capsys.readouterr().err
+    assert "k_c [N/m]" in err and "nothing written" in err and intact(earlier)
+
+
+def test_a_solver_failure_exits_3_with_ipopts_status(earlier, monkeypatch, capsys):
+    def fail(args):
+        raise SolveFailed([Diagnosis("slack", "violated", 1.0, "N", "lower slack_threshold_N")],
+                          "Infeasible_Problem_Detected")
+    monkeypatch.setattr(min_time, "run", fail)
+    assert min_time.main(["--out", str(earlier)]) == 3
+    err = capsys.readouterr().err
+    assert "IPOPT failed (Infeasible_Problem_Detected)" in err and "lower slack_threshold_N" in err and intact(earlier)
+
+
+def test_replacement_that_fails_puts_the_earlier_result_back(earlier, monkeypatch, capsys):
+    """The new result is renamed in after the earlier one is renamed aside; if that fails, the earlier one
+    goes back: at no moment is it deleted before the new one is in place."""
+    real_rename, calls = os.rename, []
+
+    def flaky(src, dst):
+        calls.append((src, dst))
+        if len(calls) == 2:  # the new folder into --out
+            raise PermissionError(13, "Permission denied")
+        return real_rename(src, dst)
+    monkeypatch.setattr(common.os, "rename", flaky)
+    assert paper_baseline.main(["--out", str(earlier)]) == 2
+    assert "nothing written" in capsys.readouterr().err and intact(earlier)
+
+
+def test_results_replace_the_earlier_one_follow_the_umask_and_clean_stale_scratch(earlier):
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                          text=True).stdout.strip()
+    stale = earlier.parent / f".{earlier.name}-new-{dead}-abc"
+    stale.mkdir()
+    alive = earlier.parent / f".{earlier.name}-new-{os.getpid()}-xyz"  # a run still going: kept
+    alive.mkdir()
+    mask = os.umask(0o027)
+    try:
+        with common.results_folder(earlier) as folder:
+            (folder / "summary.json").write_text("{}\n")
+    finally:
+        os.umask(mask)
+    assert (earlier / "summary.json").read_text() == "{}\n"
+    assert oct(earlier.stat().st_mode & 0o777) == oct(0o750)
+    assert not stale.exists() and alive.exists()
+
+
+@pytest.mark.parametrize("study, flags, words", [
+    (sensitivity, ["--sobol-samples", "30"], "--sobol-samples: a power of 2"),
+    (sensitivity, ["--workers", "0"], "--workers: at least 1"),
+    (sensitivity, ["--mc-samples", "0"], "--mc-samples: at least 1"),
+    (min_time, ["--intervals", "0"], "--intervals: at least 10"),
+])
+def test_sizes_are_checked_before_any_work(study, flags, words, tmp_path, capsys):
+    with pytest.raises(SystemExit) as info:
+        study.main(flags + ["--out", str(tmp_path / "o")])
+    assert info.value.code == 2 and words in capsys.readouterr().err and not (tmp_path / "o").exists()
+
+
+def test_no_constant_rpm_within_the_limits_is_drawn_without_one(monkeypatch):
+    """A bridge on which even 600 rpm breaks the limits (transmission_ratio 50) still gets its figures."""
+    problem = min_time.MinimumTimeLowering(DEFAULT)
+    runs = min_time.baseline_trajectories(DEFAULT, problem, None)
+    assert list(runs) == ["constant 1800 rpm"]
+
+
+def test_no_traceback_for_a_bad_limits_file_on_the_command_line(tmp_path, earlier):
+    (tmp_path / "lim.toml").write_text("[limits]\nengine_rpm_max = 2500.0\n")
+    result = subprocess.run([sys.executable, "-m", "studies.min_time", "--limits", str(tmp_path / "lim.toml"),
+                             "--out", str(earlier)], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert "engine_rpm_max [rpm], allowed (0.0, 2100.0]" in result.stderr and intact(earlier)
