@@ -344,6 +344,14 @@ def fingerprint(items: list[dict], context: object) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+def _drop_cut_line(path: Path) -> None:
+    """Truncate a last line cut short by an interruption, so the next record starts on a line of its own."""
+    data = path.read_bytes()
+    if data and not data.endswith(b"\n"):
+        with open(path, "r+b") as handle:
+            handle.truncate(data.rfind(b"\n") + 1)
+
+
 def _read_checkpoint(path: Path, key: str, n_items: int, progress) -> dict[int, Record]:
     if not path.exists():
         return {}
@@ -422,6 +430,8 @@ def run_batch(runner: Runner, name: str, task: Task, items: list[dict], *, conte
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
         fresh = not path.exists()
+        if not fresh:
+            _drop_cut_line(path)
         handle = open(path, "a")
         if fresh:
             handle.write(json.dumps({"sweep": name, "fingerprint": key, "items": len(items)}) + "\n")

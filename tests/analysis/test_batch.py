@@ -42,6 +42,9 @@ def test_interrupted_sweep_resumes_from_its_checkpoint(tmp_path):
     assert sorted(CALLS) == [3] + list(range(4, 10))
     assert [r.outputs["y"] for r in result.records if r.ok] == [i * i for i in range(10) if i != 3]
     assert len(result.failures) == 1
+    rows = [json.loads(line) for line in path.read_text().splitlines()]  # the cut line was dropped, not glued
+    assert sorted(r["index"] for r in rows[1:] if r["error"] is None) == [i for i in range(10) if i != 3]
+    assert run_batch(Runner("serial"), "squares", square, items(), checkpoint=tmp_path, context="v1").resumed == 9
 
 
 def test_checkpoint_of_other_settings_is_not_reused(tmp_path):
