@@ -113,7 +113,7 @@ def simulation(args: argparse.Namespace) -> dict:
         jit_compile_s, simulators["casadi_jit"] = timed(
             lambda: Simulator(DEFAULT, PAPER_VARIANT, tolerances=Tolerances(jit=True)))
         simulators["casadi_tight_jit"] = Simulator(
-            DEFAULT, "paper", tolerances=Tolerances(rtol=TIGHT.rtol, atol=TIGHT.atol, jit=True))
+            DEFAULT, PAPER_VARIANT, tolerances=Tolerances(rtol=TIGHT.rtol, atol=TIGHT.atol, jit=True))
     except SimulationError as exc:  # no C compiler: report the plain figures only
         jit_error = str(exc)
     medians, minima, trajectories = warm_medians(
