@@ -17,14 +17,53 @@ CALIBRATION_TIME_S = 52.0
 
 def lowering_time_s(params: Parameters, engine_rpm: float, variant: ModelVariant = PAPER_VARIANT,
                     tolerances: Tolerances = Tolerances()) -> float:
-    """Lowering time at a constant engine speed (default: on the paper's model, which is calibrated)."""
+    """Lowering time at a constant engine speed (default: on the paper's model, which is calibrated).
+
+    Parameters
+    ----------
+    params : Parameters
+        The bridge and its drive.
+    engine_rpm : float
+        Constant engine speed [rpm] from t = 0.
+    variant : ModelVariant
+        The model variant simulated; default the paper's (eq. 5 cable, linear), on which the ratio is fitted.
+    tolerances : Tolerances
+        Integrator tolerances.
+
+    Returns
+    -------
+    float
+        Time [s] until the span's centroid line is horizontal.
+    """
     sim = Simulator(params, variant, tolerances=tolerances)
     return sim.run(SpeedTable.constant(drum_speed_from_engine_rpm(engine_rpm, params))).lowering_time_s
 
 
 def calibrate_transmission_ratio(params: Parameters, engine_rpm: float = CALIBRATION_RPM,
                                  target_time_s: float = CALIBRATION_TIME_S, rel_tol: float = 1e-7) -> float:
-    """The transmission ratio at which the paper's model lowers in target_time_s at engine_rpm (secant)."""
+    """The transmission ratio at which the paper's model lowers in target_time_s at engine_rpm (secant).
+
+    Parameters
+    ----------
+    params : Parameters
+        The bridge; its transmission_ratio is the secant's first guess.
+    engine_rpm : float
+        Engine speed [rpm] of the calibration point (the paper's 1800 rpm).
+    target_time_s : float
+        Lowering time [s] the paper reports at engine_rpm (52 s).
+    rel_tol : float
+        Relative change of the ratio [-] at which the secant stops.
+
+    Returns
+    -------
+    float
+        The transmission ratio engine -> drum [-].
+
+    Raises
+    ------
+    CalibrationError
+        If the secant does not converge in 20 steps.
+    """
     ratios = [params.transmission_ratio, params.transmission_ratio * 1.01]
     errors = [lowering_time_s(params.replace(transmission_ratio=r), engine_rpm) - target_time_s for r in ratios]
     for _ in range(20):

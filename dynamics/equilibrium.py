@@ -18,7 +18,20 @@ from .parameters import Parameters
 
 @dataclass(frozen=True)
 class StartState:
-    """The solved start: state vector, parameter vector (with Δl0) and the static residual."""
+    """The solved start: state vector, parameter vector (with Δl0) and the static residual.
+
+    Parameters
+    ----------
+    state : ndarray
+        The state vector at rest at the start (`STATE_NAMES` order, SI units).
+    parameter_vector : ndarray
+        The model's numeric parameter vector (`PARAMETER_NAMES` order) with the pre-stretch Δl0 last.
+    prestretch_m : float
+        Constant cable pre-stretch Δl0 [m] (0 in the paper's variant).
+    static_residual : ndarray
+        Generalised static forces on (q, y, phi, omega) at the start [N, N·m]: the chassis rows balance;
+        the span row is the paper's unbalanced moment in its variant.
+    """
 
     state: np.ndarray
     parameter_vector: np.ndarray
@@ -27,7 +40,25 @@ class StartState:
 
 
 def start_state(model: LoweringModel, params: Parameters) -> StartState:
-    """Solve the static equilibrium at omega0 with the drum at phi0 and everything at rest."""
+    """Solve the static equilibrium at omega0 with the drum at phi0 and everything at rest.
+
+    Parameters
+    ----------
+    model : LoweringModel
+        The model (its cable variant decides whether the span row fixes the pre-stretch).
+    params : Parameters
+        The bridge: omega0_rad and phi0 set the span and the drum.
+
+    Returns
+    -------
+    StartState
+        The start state, the parameter vector with Δl0 and the static residual.
+
+    Raises
+    ------
+    EquilibriumError
+        If Newton finds no equilibrium or the chassis rows do not balance.
+    """
     z = ca.SX.sym("z", 4)
     p_sym = model.p_sym
     consistent = model.cable == "consistent"
@@ -53,13 +84,51 @@ def start_state(model: LoweringModel, params: Parameters) -> StartState:
 
 
 def end_state(model: LoweringModel, start: StartState) -> np.ndarray:
-    """The state at rest with the span at the end condition: chassis settled, drum where the cable balances."""
+    """The state at rest with the span at the end condition: chassis settled, drum where the cable balances.
+
+    Parameters
+    ----------
+    model : LoweringModel
+        The model.
+    start : StartState
+        The solved start (its parameter vector and state are the guess).
+
+    Returns
+    -------
+    ndarray
+        The state vector at rest with the span's centroid line at the end angle.
+
+    Raises
+    ------
+    EquilibriumError
+        If no static rest state is found.
+    """
     return _rest_state(model, start, lambda z, p: _param(p, "end_centroid_angle_rad") + _param(p, "gamma1")
                        + _param(p, "gamma5") - z[2])
 
 
 def rest_state_at(model: LoweringModel, start: StartState, omega_rad: float) -> np.ndarray:
-    """The state at rest with the span at omega_rad: chassis settled, drum where the cable balances."""
+    """The state at rest with the span at omega_rad: chassis settled, drum where the cable balances.
+
+    Parameters
+    ----------
+    model : LoweringModel
+        The model.
+    start : StartState
+        The solved start (its parameter vector and state are the guess).
+    omega_rad : float
+        Span angle [rad].
+
+    Returns
+    -------
+    ndarray
+        The state vector at rest with the span at omega_rad.
+
+    Raises
+    ------
+    EquilibriumError
+        If no static rest state is found.
+    """
     return _rest_state(model, start, lambda z, p: ca.SX(omega_rad))
 
 

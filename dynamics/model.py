@@ -37,15 +37,41 @@ N_STATE = len(STATE_NAMES)
 
 
 def state(x, name: str):
-    """The named entry of a state vector x (numpy or CasADi), or column of an (n, 10) array of states."""
+    """The named entry of a state vector x (numpy or CasADi), or column of an (n, 10) array of states.
+
+    Parameters
+    ----------
+    x : ndarray or casadi.SX or casadi.MX
+        A state vector (`STATE_NAMES` order), or an (n, 10) numpy array of states.
+    name : str
+        A name of `STATE_NAMES`, e.g. ``"drum_speed_rad_s"``.
+
+    Returns
+    -------
+    float or ndarray or casadi expression
+        The entry (SI units, as its name says); a column for an (n, 10) array.
+    """
     i = STATE_INDEX[name]
     return x[:, i] if isinstance(x, np.ndarray) and x.ndim == 2 else x[i]
 
 
 @dataclass(frozen=True)
 class ModelVariant:
-    """Which model: the cable law ("paper": eq. 5 as printed; "consistent": constant pre-stretch from the
-    static start) and whether the cable is unilateral (carries no compression: a real rope goes slack)."""
+    """Which model: the cable law and whether the cable is unilateral.
+
+    Parameters
+    ----------
+    cable : {"consistent", "paper"}
+        The cable law: ``"paper"``, eq. (5) as printed; ``"consistent"``, a constant pre-stretch from the
+        static start.
+    unilateral : bool
+        The cable carries no compression (a real rope goes slack); False: linear (bilateral), as the paper.
+
+    Raises
+    ------
+    ModelError
+        If cable is not a known law or unilateral not a bool.
+    """
 
     cable: CableLaw = "consistent"
     unilateral: bool = True
@@ -58,12 +84,29 @@ class ModelVariant:
         object.__setattr__(self, "unilateral", bool(self.unilateral))
 
     def as_dict(self) -> dict:
-        """{"cable": ..., "unilateral": ...}, the form schedules and summaries store."""
+        """The variant in the form schedules and summaries store.
+
+        Returns
+        -------
+        dict
+            ``{"cable": ..., "unilateral": ...}``.
+        """
         return {"cable": self.cable, "unilateral": self.unilateral}
 
     @classmethod
     def from_dict(cls, data: dict) -> "ModelVariant":
-        """The variant of `as_dict`'s form; unknown keys or values raise ModelError."""
+        """The variant of `as_dict`'s form; unknown keys or values raise ModelError.
+
+        Parameters
+        ----------
+        data : dict
+            ``{"cable": ..., "unilateral": ...}`` (either key may be missing: its default).
+
+        Returns
+        -------
+        ModelVariant
+            The variant.
+        """
         if not isinstance(data, dict) or set(data) - {"cable", "unilateral"}:
             raise ModelError(f"model: expected {{'cable': ..., 'unilateral': ...}}, got {data!r}")
         return cls(**data)
@@ -79,7 +122,20 @@ PAPER_VARIANT = ModelVariant("paper", unilateral=False)
 
 
 def parameter_vector(params: Parameters, prestretch_m: float = 0.0) -> np.ndarray:
-    """Numeric parameter vector in the order the CasADi functions take it (Δl0 last)."""
+    """Numeric parameter vector in the order the CasADi functions take it (Δl0 last).
+
+    Parameters
+    ----------
+    params : Parameters
+        The bridge.
+    prestretch_m : float
+        Constant cable pre-stretch Δl0 [m] (`StartState.prestretch_m`; 0 for the paper's cable).
+
+    Returns
+    -------
+    ndarray
+        The `PARAMETER_NAMES` values [SI] followed by prestretch_m.
+    """
     return np.array([getattr(params, name) for name in PARAMETER_NAMES] + [prestretch_m], dtype=float)
 
 
@@ -160,8 +216,17 @@ def smooth_positive(value: ca.SX, width: ca.SX) -> ca.SX:
 
 
 class LoweringModel:
-    """One variant of the model as CasADi functions of (x, u, p): `ode`, `outputs` (by `output_names`),
-    `end_function` (the span's centroid line above its end angle), `static_force`, `cable_force`."""
+    """One variant of the model as CasADi functions of (x, u, p): the ODE, the outputs, the end function.
+
+    Its attributes: `ode` (x, u, p -> xdot), `outputs` (by `output_names`), `end_function` (the span's
+    centroid line above its end angle [rad]), `static_force` (generalised static forces at rest),
+    `cable_force`; x the state, u the drum acceleration [rad/s²], p `parameter_vector`'s vector.
+
+    Parameters
+    ----------
+    variant : ModelVariant
+        The cable law and whether the cable is unilateral.
+    """
 
     def __init__(self, variant: ModelVariant = DEFAULT_VARIANT) -> None:
         self.variant = variant
@@ -231,14 +296,31 @@ class LoweringModel:
 
     @property
     def cable(self) -> str:
+        """The cable law of the variant: "paper" or "consistent"."""
         return self.variant.cable
 
     @property
     def unilateral(self) -> bool:
+        """Whether the cable carries no compression (goes slack)."""
         return self.variant.unilateral
 
     def output_expressions(self, x, u, p) -> dict:
-        """The outputs at (x, u, p) by name: symbols, or numbers (a row each when x has several columns)."""
+        """The outputs at (x, u, p) by name: symbols, or numbers (a row each when x has several columns).
+
+        Parameters
+        ----------
+        x : casadi.SX or casadi.DM or ndarray
+            State(s), one per column (`STATE_NAMES` order).
+        u : casadi.SX or casadi.DM or float or ndarray
+            Drum acceleration(s) [rad/s²].
+        p : casadi.SX or casadi.DM or ndarray
+            Parameter vector (`parameter_vector`).
+
+        Returns
+        -------
+        dict
+            {output name: value}, the names (`output_names`) with their SI units.
+        """
         y = self.outputs(x, u, p)
         return {name: y[i, :] for i, name in enumerate(self.output_names)}
 
@@ -249,7 +331,13 @@ class LoweringModel:
         return ca.substitute([expr], [en.coords, en.rates], [coords, rates])[0]
 
     def energy_function(self) -> ca.Function:
-        """Total mechanical energy T + Π (cable included, bilateral form) of state x."""
+        """Total mechanical energy T + Π (cable included, bilateral form) of state x.
+
+        Returns
+        -------
+        casadi.Function
+            (x, p) -> energy [J].
+        """
         en = self.energies
         total = en.kinetic + en.potential_without_cable + 0.5 * self._p.k_c * en.cable_stretch**2
         return ca.Function("energy", [self.x_sym, self.p_sym], [self._to_state(total)])

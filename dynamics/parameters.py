@@ -11,16 +11,21 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 from .errors import ParameterError, ValidationError
-from .validated import Validated, quantity
+from .validated import Validated, document_quantities, quantity
 
 
 _POS = dict(low=0.0, high=math.inf, low_open=True)
 _NONNEG = dict(low=0.0, high=math.inf)
 
 
+@document_quantities
 @dataclass(frozen=True)
 class Parameters(Validated):
-    """Table 1 of the paper and the assumptions the paper leaves out, in SI units."""
+    """Table 1 of the paper and the assumptions the paper leaves out, in SI units.
+
+    Every field is a keyword with its unit and allowed range (the Parameters section below is made from
+    the fields' declarations); a value outside its range raises `ParameterError` naming them.
+    """
 
     error: ClassVar[type[ValidationError]] = ParameterError
     toml_table: ClassVar[str] = "parameters"
@@ -79,6 +84,13 @@ class Parameters(Validated):
 
     @classmethod
     def defaults(cls) -> "Parameters":
+        """The nominal bridge, `DEFAULT`: what a TOML file's missing keys keep.
+
+        Returns
+        -------
+        Parameters
+            `DEFAULT`.
+        """
         return DEFAULT
 
 

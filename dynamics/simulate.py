@@ -36,15 +36,34 @@ METHODS: tuple[str, ...] = ("bdf", "adams")
 
 @dataclass(frozen=True)
 class Tolerances:
-    """Integrator tolerances and output grid. The defaults put lowering time within 1e-6 s and tension
-    within 0.02 % of a 1e-11 run; TIGHT is for verifying optimal profiles.
+    """Integrator tolerances and output grid of a simulation.
 
-    method: CVODES multistep method, "adams" (Adams-Moulton, the default) or "bdf" (the method used
-    before; ~1.3-1.5x slower here and ~10x larger tension error at the same rtol/atol).
-    jit: compile the model's right-hand side, its Jacobian and the outputs to C with $CC, cc, gcc or
-    clang (-O3). The compile (~2 s) is paid once per process and model variant; then a lowering runs
-    ~1.4x faster. Results agree with jit=False to within the integrator tolerance, not bit for bit.
-    Without a C compiler, Simulator raises SimulationError (use jit=False).
+    The defaults put lowering time within 1e-6 s and tension within 0.02 % of a 1e-11 run; TIGHT is for
+    verifying optimal profiles.
+
+    Parameters
+    ----------
+    rtol : float
+        CVODES relative tolerance [-], > 0.
+    atol : float
+        CVODES absolute tolerance [SI units of the states], > 0.
+    output_dt_s : float
+        Spacing of the output grid [s], > 0.
+    chunk_s : float
+        Length of one integrator call [s], > 0.
+    method : {"adams", "bdf"}
+        CVODES multistep method, "adams" (Adams-Moulton, the default) or "bdf" (the method used
+        before; ~1.3-1.5x slower here and ~10x larger tension error at the same rtol/atol).
+    jit : bool
+        Compile the model's right-hand side, its Jacobian and the outputs to C with $CC, cc, gcc or
+        clang (-O3). The compile (~2 s) is paid once per process and model variant; then a lowering runs
+        ~1.4x faster. Results agree with jit=False to within the integrator tolerance, not bit for bit.
+        Without a C compiler, Simulator raises SimulationError (use jit=False).
+
+    Raises
+    ------
+    ValidationError
+        If method is unknown or a tolerance or length is not a positive finite number.
     """
 
     rtol: float = 1e-6
@@ -65,8 +84,17 @@ class Tolerances:
 
 @dataclass(frozen=True)
 class Event:
-    """A terminal event, as scipy's solve_ivp takes them: the run ends where `value(model)` (an expression
-    in the model's `x_sym` and `p_sym`) crosses zero from above. Pass events to `Simulator.run`."""
+    """A terminal event, as scipy's solve_ivp takes them: the run ends where its value crosses zero from above.
+
+    Pass events to `Simulator.run`.
+
+    Parameters
+    ----------
+    name : str
+        The event's name (`Trajectory.ended_by`).
+    value : callable
+        model -> an expression in the model's `x_sym` and `p_sym` (`LoweringModel`), positive before the event.
+    """
 
     name: str
     value: Callable[[LoweringModel], ca.SX]
@@ -82,8 +110,29 @@ SPAN_HORIZONTAL = Event("span_horizontal", _span_above_end)
 
 @dataclass
 class Trajectory:
-    """One simulated run: time series of the states and derived outputs by name (`trajectory["tension_N"]`),
-    in SI units; `ended_by` names the event that ended it (None: it ran to t_max_s)."""
+    """One simulated run: time series of the states and derived outputs by name, in SI units.
+
+    Read a series by name: ``trajectory["tension_N"]``, ``trajectory["omega_rad"]``.
+
+    Parameters
+    ----------
+    t_s : ndarray
+        Output times [s], (n,).
+    states : ndarray
+        States, (n, 10), columns `STATE_NAMES` (SI units).
+    drum_acceleration_rad_s2 : ndarray
+        Drum acceleration [rad/s²] of the interval ending at each output time, (n,).
+    outputs : dict of str to ndarray
+        The model's outputs (`LoweringModel.output_names`) over time, each (n,).
+    params : Parameters
+        The bridge simulated.
+    variant : ModelVariant
+        The model variant simulated.
+    ended_by : str or None
+        The name of the event that ended the run; None: it ran to t_max_s.
+    start : StartState
+        The static start of the run's bridge.
+    """
 
     t_s: np.ndarray
     states: np.ndarray  # (n, 10), columns STATE_NAMES
@@ -104,6 +153,7 @@ class Trajectory:
 
     @property
     def signal_names(self) -> tuple[str, ...]:
+        """Every name the trajectory can be indexed by: the states, then the outputs."""
         return STATE_NAMES + tuple(self.outputs)
 
     @property
@@ -113,20 +163,24 @@ class Trajectory:
 
     @property
     def lowering_time_s(self) -> float:
+        """Time [s] at which the span reached the end condition; SimulationError if it did not."""
         if not self.reached_end:
             raise SimulationError("the span did not reach the end condition in this simulation")
         return float(self.t_s[-1])
 
     @property
     def tension_N(self) -> np.ndarray:
+        """Cable tension [N] over time (the unilateral cable's smooth max(0, T) in that variant)."""
         return self.outputs["tension_N"]
 
     @property
     def drum_speed_rad_s(self) -> np.ndarray:
+        """Drum speed [rad/s] over time."""
         return self["drum_speed_rad_s"]
 
     @property
     def engine_rpm(self) -> np.ndarray:
+        """Engine speed [rpm] over time, through the bridge's transmission ratio."""
         return engine_rpm_from_drum_speed(self.drum_speed_rad_s, self.params)
 
     @property
@@ -148,7 +202,24 @@ _MIN_SECANT_S = 1.0
 
 
 class Simulator:
-    """Simulates one model variant for one parameter set; integrators are built once and reused."""
+    """Simulates one model variant for one parameter set; integrators are built once and reused.
+
+    Parameters
+    ----------
+    params : Parameters
+        The bridge.
+    variant : ModelVariant
+        The model variant; default `DEFAULT_VARIANT` (consistent, unilateral cable).
+    tolerances : Tolerances
+        Integrator tolerances and output grid.
+
+    Raises
+    ------
+    ValidationError
+        If variant is not a ModelVariant.
+    EquilibriumError
+        If the bridge has no static start.
+    """
 
     def __init__(self, params: Parameters, variant: ModelVariant = DEFAULT_VARIANT, *,
                  tolerances: Tolerances = Tolerances()) -> None:
@@ -165,8 +236,26 @@ class Simulator:
             initial_state: np.ndarray | None = None, events: Sequence[Event] = (SPAN_HORIZONTAL,)) -> Trajectory:
         """Simulate until the first of the terminal `events` (default: the span horizontal) or t_max_s.
 
-        The start is the static equilibrium unless initial_state (10 entries, STATE_NAMES) is given;
-        the drum speed at t = 0 is always the drive's. events=() runs to t_max_s.
+        Parameters
+        ----------
+        drive : SpeedTable or FeedbackLaw
+            The drum-speed input; its speed at t = 0 overrides the initial state's.
+        t_max_s : float
+            The longest run [s].
+        initial_state : ndarray or None
+            The state at t = 0 (10 entries, `STATE_NAMES`, SI units); None: the static equilibrium.
+        events : sequence of Event
+            Terminal events; () runs to t_max_s.
+
+        Returns
+        -------
+        Trajectory
+            The run, its `ended_by` the event that ended it (None at t_max_s).
+
+        Raises
+        ------
+        SimulationError
+            If initial_state is malformed or the integrator fails.
         """
         x0 = self.start.state.copy() if initial_state is None else np.array(initial_state, dtype=float)
         if x0.shape != (N_STATE,) or not np.all(np.isfinite(x0)):
@@ -379,7 +468,18 @@ def _mapped(f: ca.Function, n: int) -> ca.Function:
 
 @lru_cache(maxsize=8)
 def model_for(variant: ModelVariant) -> LoweringModel:
-    """The model of a variant, derived once per process."""
+    """The model of a variant, derived once per process.
+
+    Parameters
+    ----------
+    variant : ModelVariant
+        The model variant.
+
+    Returns
+    -------
+    LoweringModel
+        The variant's model (cached: the same object on every call).
+    """
     return LoweringModel(variant)
 
 

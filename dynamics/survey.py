@@ -19,8 +19,25 @@ START_TRANSIENT_S = 15.0  # section 3.1, "the damping time of the oscillation is
 
 @dataclass(frozen=True)
 class ConstantRpmCase:
-    """One constant-rpm lowering: its time and the tension figures over the whole run (the extremes fall in the
-    start transient)."""
+    """One constant-rpm lowering: its time and the tension figures over the whole run.
+
+    The extremes fall in the start transient.
+
+    Parameters
+    ----------
+    rpm : float
+        Engine speed [rpm].
+    lowering_time_s : float
+        Time [s] until the span's centroid line is horizontal.
+    peak_tension_N : float
+        Highest cable tension [N].
+    min_tension_N : float
+        Lowest cable tension [N].
+    end_tension_N : float
+        Cable tension at the end [N].
+    slack_time_s : float
+        Time [s] the cable would be slack (linear tension < 0).
+    """
 
     rpm: float
     lowering_time_s: float
@@ -30,6 +47,13 @@ class ConstantRpmCase:
     slack_time_s: float  # time the cable would be slack (linear tension < 0)
 
     def as_dict(self) -> dict[str, float]:
+        """The case as a summary.json record.
+
+        Returns
+        -------
+        dict of str to float
+            {field: value}, the keys with their SI units.
+        """
         return asdict(self)
 
 
@@ -50,7 +74,26 @@ def summarize_case(rpm: float, trajectory: Trajectory) -> ConstantRpmCase:
 def constant_rpm_survey(params: Parameters, rpms: tuple[float, ...] = PAPER_RPMS,
                         variant: ModelVariant = DEFAULT_VARIANT, tolerances: Tolerances = Tolerances()
                         ) -> tuple[list[ConstantRpmCase], dict[float, Trajectory]]:
-    """Simulate each constant engine speed; the cases and their trajectories keyed by rpm."""
+    """Simulate each constant engine speed; the cases and their trajectories keyed by rpm.
+
+    Parameters
+    ----------
+    params : Parameters
+        The bridge.
+    rpms : tuple of float
+        Engine speeds [rpm]; default the paper's ten, 900-1800.
+    variant : ModelVariant
+        The model variant simulated.
+    tolerances : Tolerances
+        Integrator tolerances.
+
+    Returns
+    -------
+    cases : list of ConstantRpmCase
+        One per rpm, in order.
+    trajectories : dict of float to Trajectory
+        The simulated lowerings keyed by rpm.
+    """
     sim = Simulator(params, variant, tolerances=tolerances)
     trajectories = {rpm: sim.run(SpeedTable.constant(drum_speed_from_engine_rpm(rpm, params))) for rpm in rpms}
     return [summarize_case(rpm, tr) for rpm, tr in trajectories.items()], trajectories
@@ -72,8 +115,29 @@ def highest_constant_rpm(params: Parameters, tension_max_N: float, slack_thresho
                          resolution_rpm: float = 1.0) -> tuple[float, Trajectory] | tuple[None, None]:
     """The highest constant engine speed whose tension stays within [slack threshold, limit] (bisection).
 
-    Returns (None, None) if even the lowest rpm of the range breaks the limits. Assumes the limits get
-    harder to meet as the rpm rises (true of the start transient; the survey shows it).
+    Assumes the limits get harder to meet as the rpm rises (true of the start transient; the survey shows it).
+
+    Parameters
+    ----------
+    params : Parameters
+        The bridge.
+    tension_max_N : float
+        Upper tension limit [N].
+    slack_threshold_N : float
+        Lower tension limit [N].
+    variant : ModelVariant
+        The model variant simulated.
+    rpm_range : tuple of float
+        (lowest, highest) engine speed searched [rpm].
+    resolution_rpm : float
+        Width [rpm] of the bracket at which the bisection stops.
+
+    Returns
+    -------
+    rpm : float or None
+        The highest engine speed found within the limits [rpm]; None if even the lowest of the range breaks them.
+    trajectory : Trajectory or None
+        Its lowering; None with rpm.
     """
     sim = Simulator(params, variant)
 

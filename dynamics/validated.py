@@ -5,6 +5,7 @@ bad one raises the class's error naming the field, its unit and the allowed rang
 """
 from __future__ import annotations
 
+import inspect
 import math
 import tomllib
 from dataclasses import MISSING, asdict, field, fields
@@ -18,9 +19,52 @@ from .errors import ValidationError
 
 
 def quantity(unit: str, low: float, high: float, doc: str, *, low_open: bool = False, default: Any = MISSING) -> Any:
-    """A dataclass field with its unit, allowed range [low, high] ((low, high] if low_open) and reason."""
+    """A dataclass field with its unit, allowed range [low, high] ((low, high] if low_open) and reason.
+
+    Parameters
+    ----------
+    unit : str
+        The field's unit, e.g. ``"N/m"`` (``"-"``: dimensionless).
+    low, high : float
+        The allowed range, in that unit.
+    doc : str
+        What the quantity is and where its value comes from.
+    low_open : bool
+        The range excludes low.
+    default : Any
+        The field's default value; none if omitted.
+
+    Returns
+    -------
+    dataclasses.Field
+        The field, with the unit, range and doc as its metadata.
+    """
     meta = {"unit": unit, "low": low, "high": high, "low_open": low_open, "doc": doc}
     return field(metadata=meta) if default is MISSING else field(default=default, metadata=meta)
+
+
+def document_quantities(cls: type) -> type:
+    """Class decorator: append a numpydoc Parameters section made from the quantities' unit, range and doc.
+
+    Parameters
+    ----------
+    cls : type
+        A dataclass whose fields were declared with `quantity`.
+
+    Returns
+    -------
+    type
+        The same class, its docstring completed.
+    """
+    entries = []
+    for f_ in fields(cls):
+        meta = f_.metadata
+        left = "(" if meta["low_open"] else "["
+        entries.append(f"{f_.name} : float\n    {meta['doc'][:1].upper()}{meta['doc'][1:]} [{meta['unit']}], "
+                       f"allowed {left}{meta['low']:g}, {meta['high']:g}].")
+    doc = inspect.cleandoc(cls.__doc__ or "")
+    cls.__doc__ = f"{doc}\n\nParameters\n----------\n" + "\n".join(entries) + "\n"
+    return cls
 
 
 class Validated:
@@ -36,11 +80,29 @@ class Validated:
 
     @classmethod
     def defaults(cls):
+        """The instance a TOML file's missing keys are taken from: every field at its default.
+
+        Returns
+        -------
+        Validated
+            An instance of the class.
+        """
         return cls()
 
     @classmethod
     def describe(cls, name: str) -> str:
-        """'name [unit], allowed [low, high]' for messages and docs."""
+        """'name [unit], allowed [low, high]' for messages and docs.
+
+        Parameters
+        ----------
+        name : str
+            A field name.
+
+        Returns
+        -------
+        str
+            The field's name, unit and allowed range.
+        """
         meta = {f_.name: f_ for f_ in fields(cls)}[name].metadata
         left = "(" if meta["low_open"] else "["
         return f"{name} [{meta['unit']}], allowed {left}{meta['low']}, {meta['high']}]"
@@ -57,11 +119,28 @@ class Validated:
             raise cls.error(f"{cls.describe(f_.name)}: got {value!r}, outside the allowed range")
 
     def to_dict(self) -> dict[str, float]:
-        """All fields as a flat name -> value dict."""
+        """All fields as a flat name -> value dict.
+
+        Returns
+        -------
+        dict of str to float
+            {field: value} in the field's unit.
+        """
         return asdict(self)
 
     def replace(self, **changes: float):
-        """A copy with some fields changed (validated); unknown names raise the class's error."""
+        """A copy with some fields changed (validated); unknown names raise the class's error.
+
+        Parameters
+        ----------
+        **changes : float
+            New values by field name, in each field's unit.
+
+        Returns
+        -------
+        Validated
+            The changed copy (the same class).
+        """
         known = {f_.name for f_ in fields(self)}
         unknown = sorted(set(changes) - known)
         if unknown:
@@ -70,7 +149,18 @@ class Validated:
 
     @classmethod
     def from_toml(cls, path: str | Path):
-        """Load from a TOML file ([<toml_table>] table or top level); missing keys keep their defaults."""
+        """Load from a TOML file ([<toml_table>] table or top level); missing keys keep their defaults.
+
+        Parameters
+        ----------
+        path : str or Path
+            The TOML file.
+
+        Returns
+        -------
+        Validated
+            The loaded instance; an unreadable file or a bad value raises the class's error.
+        """
         path = Path(path)
         try:
             data = tomllib.loads(path.read_text())
@@ -84,5 +174,11 @@ class Validated:
         return cls.defaults().replace(**values)
 
     def to_toml(self, path: str | Path) -> None:
-        """Write all fields to a TOML file as a [<toml_table>] table."""
+        """Write all fields to a TOML file as a [<toml_table>] table.
+
+        Parameters
+        ----------
+        path : str or Path
+            The file written (overwritten if it exists).
+        """
         Path(path).write_text(tomli_w.dumps({self.toml_table: self.to_dict()}))
