@@ -11,7 +11,25 @@ from .constraints import NamedConstraint
 
 def braking_check(braking: NamedConstraint, simulator: Simulator, trajectory: Trajectory,
                   times_s: np.ndarray) -> list[dict]:
-    """At each time: the proxy's stop tension and the peak tension of a simulated dead stop of the drum."""
+    """At each time: the proxy's stop tension and the peak tension of a simulated dead stop of the drum.
+
+    Parameters
+    ----------
+    braking : NamedConstraint
+        The braking constraint (its values are the proxy's stop tension [N]).
+    simulator : Simulator
+        The bridge's simulator, for the dead stops.
+    trajectory : Trajectory
+        The simulated lowering.
+    times_s : ndarray
+        Times [s] at which the drum is stopped (the next sample of the trajectory is used).
+
+    Returns
+    -------
+    list of dict
+        One row per time: t_s, drum_speed_rad_s, tension_N, proxy_stop_tension_N, simulated_stop_peak_N,
+        limit_N.
+    """
     rows, proxies = [], braking.values(trajectory)
     for t in times_s:
         i = int(np.searchsorted(trajectory.t_s, t))

@@ -35,7 +35,21 @@ class StructureError(InputError):
 
 @dataclass(frozen=True)
 class PathConstraint:
-    """A named constraint lower <= fn(x, u, p) <= upper at every collocation point; scale for IPOPT."""
+    """A named constraint lower <= fn(x, u, p) <= upper at every collocation point; scale for IPOPT.
+
+    Parameters
+    ----------
+    name : str
+        The constraint's name.
+    fn : casadi.Function
+        (x, u, p) -> the constrained scalar, in unit.
+    lower, upper : float
+        Bounds on fn, in unit (±inf: none).
+    scale : float
+        Typical size of fn, in unit: IPOPT sees fn / scale.
+    unit : str
+        Unit of fn and its bounds.
+    """
 
     name: str
     fn: ca.Function  # (x, u, p) -> scalar
@@ -47,8 +61,40 @@ class PathConstraint:
 
 @dataclass(frozen=True)
 class MinimumTimeProblem:
-    """min T + regularisation, s.t. xdot = f(x, u, p), x(0) = x0, terminal(x(T), p) within its bounds,
-    variable bounds, path constraints; p (`parameters`) is numeric here and symbolic in the NLP."""
+    """min T + regularisation, s.t. xdot = f(x, u, p), x(0) = x0, terminal(x(T), p) within its bounds.
+
+    Also the variable bounds and the path constraints; p (`parameters`) is numeric here and symbolic in the NLP.
+    Units are the dynamics' (SI for the lowering).
+
+    Parameters
+    ----------
+    dynamics : casadi.Function
+        (x, u, p) -> xdot.
+    parameters : ndarray
+        The numeric parameter vector p.
+    x0 : ndarray
+        The initial state, (nx,).
+    terminal : casadi.Function
+        (x, p) -> vector, kept within [terminal_lower, terminal_upper] at T (default: = 0).
+    terminal_scale : ndarray
+        Typical sizes of the terminal vector's entries (IPOPT sees terminal / terminal_scale).
+    x_scale : ndarray
+        State scales, (nx,): x = x_scale · x_hat.
+    u_scale : ndarray
+        Control scales, (nu,).
+    x_lower, x_upper : ndarray
+        State bounds, (nx,) (±inf: none).
+    u_lower, u_upper : ndarray
+        Control bounds, (nu,).
+    path : tuple of PathConstraint
+        Path constraints, enforced at every collocation point.
+    time_bounds_s : tuple of float
+        (lowest, highest) final time T [s].
+    control_smoothing : float
+        Weight [s] of Σ (Δu / u_scale)² added to T.
+    terminal_lower, terminal_upper : ndarray or None
+        Bounds on the terminal vector; None: 0.
+    """
 
     dynamics: ca.Function  # (x, u, p) -> xdot
     parameters: np.ndarray
@@ -70,7 +116,17 @@ class MinimumTimeProblem:
 
 @dataclass(frozen=True)
 class NlpData:
-    """The numbers a problem gives its transcription at solve time: NLP parameters and (scaled) bounds."""
+    """The numbers a problem gives its transcription at solve time: NLP parameters and (scaled) bounds.
+
+    Parameters
+    ----------
+    p : ndarray
+        NLP parameters: the model parameters, the state scales, the control scales.
+    lbx, ubx : ndarray
+        Bounds on the scaled variables (T, node states, collocation states, controls).
+    lbg, ubg : ndarray
+        Bounds on the constraints (collocation, continuity, path / scale, terminal / scale).
+    """
 
     p: np.ndarray
     lbx: np.ndarray
@@ -81,7 +137,17 @@ class NlpData:
 
 @dataclass(frozen=True)
 class Multipliers:
-    """IPOPT's Lagrange multipliers at the answer (CasADi's signs: positive on an active upper bound)."""
+    """IPOPT's Lagrange multipliers at the answer (CasADi's signs: positive on an active upper bound).
+
+    Parameters
+    ----------
+    lam_x : ndarray
+        Multipliers of the variable bounds.
+    lam_g : ndarray
+        Multipliers of the constraints.
+    lam_p : ndarray
+        Sensitivities of the Lagrangian to the NLP parameters.
+    """
 
     lam_x: np.ndarray
     lam_g: np.ndarray
@@ -90,7 +156,47 @@ class Multipliers:
 
 @dataclass
 class CollocationSolution:
-    """IPOPT's answer on the collocation grid, with dense sampling of the state polynomials."""
+    """IPOPT's answer on the collocation grid, with dense sampling of the state polynomials.
+
+    N intervals, d Radau points, nx states, nu controls; units the problem's (SI for the lowering).
+
+    Parameters
+    ----------
+    final_time_s : float
+        The final time T [s].
+    fractions : ndarray
+        Interval lengths as fractions of T (sum 1), (N,).
+    tau : ndarray
+        Radau points in (0, 1], (d,).
+    x_nodes : ndarray
+        States at the interval boundaries, (N+1, nx).
+    x_colloc : ndarray
+        States at the collocation points, (N, d, nx).
+    u : ndarray
+        Control on each interval, (N, nu).
+    success : bool
+        IPOPT converged.
+    status : str
+        IPOPT's return status.
+    iterations : int
+        IPOPT iterations.
+    solve_time_s : float
+        Wall time of the IPOPT call [s].
+    build_time_s : float
+        Wall time of building the transcription [s].
+    constraint_violation : float
+        Largest violation of a (scaled) bound or constraint.
+    path_values : dict of str to ndarray
+        Each path constraint's values at the collocation points, (N, d), in its unit.
+    objective : float
+        The objective, T plus the control smoothing [s].
+    w : ndarray
+        The scaled variable vector (a warm start on the same transcription).
+    data : NlpData
+        The numbers it was solved with.
+    multipliers : Multipliers
+        IPOPT's multipliers at the answer.
+    """
 
     final_time_s: float
     fractions: np.ndarray  # interval lengths as fractions of T (sum 1)
@@ -112,6 +218,7 @@ class CollocationSolution:
 
     @property
     def t_nodes_s(self) -> np.ndarray:
+        """(N+1,) times [s] of the interval boundaries."""
         return self.final_time_s * np.concatenate([[0.0], np.cumsum(self.fractions)])
 
     @property
@@ -120,7 +227,18 @@ class CollocationSolution:
         return self.t_nodes_s[:-1, None] + self.final_time_s * self.fractions[:, None] * self.tau[None, :]
 
     def sample(self, t_s: np.ndarray) -> np.ndarray:
-        """States at times t_s from the collocation polynomials (Lagrange interpolation per interval)."""
+        """States at times t_s from the collocation polynomials (Lagrange interpolation per interval).
+
+        Parameters
+        ----------
+        t_s : ndarray
+            Times [s], clipped to [0, T].
+
+        Returns
+        -------
+        ndarray
+            (n, nx) states.
+        """
         t_s = np.clip(np.atleast_1d(np.asarray(t_s, dtype=float)), 0.0, self.final_time_s)
         nodes = self.t_nodes_s
         k = np.clip(np.searchsorted(nodes, t_s, side="right") - 1, 0, self.fractions.size - 1)
@@ -135,7 +253,18 @@ class CollocationSolution:
         return np.einsum("tj,tjx->tx", basis, values[k])
 
     def control(self, t_s: np.ndarray) -> np.ndarray:
-        """The piecewise-constant control at times t_s, (n, nu)."""
+        """The piecewise-constant control at times t_s, (n, nu).
+
+        Parameters
+        ----------
+        t_s : ndarray
+            Times [s].
+
+        Returns
+        -------
+        ndarray
+            (n, nu) controls, each its interval's.
+        """
         t_s = np.atleast_1d(np.asarray(t_s, dtype=float))
         k = np.clip(np.searchsorted(self.t_nodes_s, t_s, side="right") - 1, 0, self.u.shape[0] - 1)
         return self.u[k]
@@ -165,7 +294,22 @@ def collocation_residuals(C: np.ndarray, X: ca.SX, h: ca.SX, rate, x_scale) -> c
 
 
 def graded_fractions(intervals: int, end_weight: float = 4.0, end_width: float = 0.06) -> np.ndarray:
-    """Interval fractions denser at both ends (where the start and the soft landing happen)."""
+    """Interval fractions denser at both ends (where the start and the soft landing happen).
+
+    Parameters
+    ----------
+    intervals : int
+        Number of intervals N.
+    end_weight : float
+        How much denser the mesh is at the ends than in the middle, less one [-].
+    end_width : float
+        Width of the dense ends as a fraction of T [-].
+
+    Returns
+    -------
+    ndarray
+        (N,) interval lengths as fractions of T, summing to 1.
+    """
     s = (np.arange(intervals) + 0.5) / intervals
     density = 1.0 + end_weight * (np.exp(-s / end_width) + np.exp(-(1.0 - s) / end_width))
     h = 1.0 / density
@@ -173,8 +317,19 @@ def graded_fractions(intervals: int, end_weight: float = 4.0, end_width: float =
 
 
 class RadauTranscription:
-    """The NLP of one problem structure (functions, sizes, switches) on one mesh; built once, solved for
-    any parameters, scales, bounds and guesses of problems with that structure."""
+    """The NLP of one problem structure (functions, sizes, switches) on one mesh, built once.
+
+    It is solved for any parameters, scales, bounds and guesses of problems with that structure.
+
+    Parameters
+    ----------
+    problem : MinimumTimeProblem
+        A problem of the structure (its numbers are not kept).
+    fractions : ndarray
+        The mesh: interval lengths as fractions of T (sum 1).
+    degree : int
+        Radau points per interval d.
+    """
 
     def __init__(self, problem: MinimumTimeProblem, fractions: np.ndarray, degree: int = 3) -> None:
         t_build = time.perf_counter()
@@ -224,7 +379,18 @@ class RadauTranscription:
         self.build_time_s = time.perf_counter() - t_build
 
     def data(self, problem: MinimumTimeProblem) -> NlpData:
-        """The NLP parameters and scaled bounds of a problem with this transcription's structure."""
+        """The NLP parameters and scaled bounds of a problem with this transcription's structure.
+
+        Parameters
+        ----------
+        problem : MinimumTimeProblem
+            A problem of this structure (path constraint names, state and parameter sizes).
+
+        Returns
+        -------
+        NlpData
+            Its NLP parameters and bounds; a problem of another structure raises StructureError.
+        """
         nx, nu, N, d = self.shape
         if (tuple(c.name for c in problem.path) != self.path_names or problem.x0.size != nx
                 or problem.parameters.size != self.n_parameters):
@@ -247,7 +413,24 @@ class RadauTranscription:
         return NlpData(p, lbx, ubx, np.concatenate(lbg), np.concatenate(ubg))
 
     def guess_from(self, problem: MinimumTimeProblem, final_time_s: float, x_of_t, u_of_t) -> np.ndarray:
-        """An initial guess from callables x(t) -> (n, nx) and u(t) -> (n, nu) sampled on this mesh."""
+        """An initial guess from callables x(t) -> (n, nx) and u(t) -> (n, nu) sampled on this mesh.
+
+        Parameters
+        ----------
+        problem : MinimumTimeProblem
+            The problem, for its scales.
+        final_time_s : float
+            The guessed final time T [s].
+        x_of_t : callable
+            Times (n,) [s] -> states (n, nx).
+        u_of_t : callable
+            Times (n,) [s] -> controls (n, nu).
+
+        Returns
+        -------
+        ndarray
+            The scaled variable vector.
+        """
         t_nodes = final_time_s * np.concatenate([[0.0], np.cumsum(self.fractions)])
         t_coll = (t_nodes[:-1, None] + final_time_s * self.fractions[:, None] * self.tau[None, :]).ravel()
         t_mid = 0.5 * (t_nodes[:-1] + t_nodes[1:])
@@ -255,8 +438,20 @@ class RadauTranscription:
                                (x_of_t(t_coll) / problem.x_scale).ravel(), (u_of_t(t_mid) / problem.u_scale).ravel()])
 
     def guess_from_solution(self, problem: MinimumTimeProblem, previous: CollocationSolution) -> np.ndarray:
-        """Warm start from a neighbouring solution: its variables on the same mesh, else its polynomials
-        sampled on this mesh."""
+        """Warm start from a neighbouring solution: its variables on the same mesh, else its polynomials sampled.
+
+        Parameters
+        ----------
+        problem : MinimumTimeProblem
+            The problem, for its scales.
+        previous : CollocationSolution
+            The neighbouring solution.
+
+        Returns
+        -------
+        ndarray
+            The scaled variable vector on this mesh.
+        """
         same_mesh = previous.fractions.shape == self.fractions.shape and np.array_equal(
             previous.fractions, self.fractions) and previous.tau.size == self.tau.size
         if same_mesh:
@@ -267,8 +462,20 @@ class RadauTranscription:
         return self.guess_from(problem, previous.final_time_s, previous.sample, previous.control)
 
     def solve(self, guess: np.ndarray, problem: MinimumTimeProblem) -> CollocationSolution:
-        """Run IPOPT from a guess (see guess_from*) on the numbers of `problem`; the answer whether or not
-        IPOPT converged."""
+        """Run IPOPT from a guess (see guess_from*) on the numbers of `problem`.
+
+        Parameters
+        ----------
+        guess : ndarray
+            The scaled variable vector to start from (`guess_from`, `guess_from_solution`).
+        problem : MinimumTimeProblem
+            A problem of this transcription's structure.
+
+        Returns
+        -------
+        CollocationSolution
+            IPOPT's answer, whether or not it converged (see its success and status).
+        """
         nx, nu, N, d = self.shape
         data = self.data(problem)
         t0 = time.perf_counter()
@@ -294,10 +501,25 @@ class RadauTranscription:
 
 
 def envelope_derivative(solution: CollocationSolution, plus: NlpData, minus: NlpData, step: float) -> float:
-    """dV*/dθ of the optimal objective V* for a quantity θ on which the NLP's numbers depend, by the envelope
-    theorem: V* moves as the Lagrangian does with the NLP parameters and the bounds its multipliers hold,
-    V*' = -λ_p·p' - Σ λ_x·(active bound)' - Σ λ_g·(active bound)'. `plus`/`minus` are the numbers at
-    θ ± step/2 (the numbers are cheap; no NLP is solved)."""
+    """dV*/dθ of the optimal objective V* for a quantity θ on which the NLP's numbers depend (envelope theorem).
+
+    V* moves as the Lagrangian does with the NLP parameters and the bounds its multipliers hold,
+    V*' = -λ_p·p' - Σ λ_x·(active bound)' - Σ λ_g·(active bound)'. The numbers are cheap; no NLP is solved.
+
+    Parameters
+    ----------
+    solution : CollocationSolution
+        The optimum, with its multipliers.
+    plus, minus : NlpData
+        The NLP's numbers at θ + step/2 and θ - step/2.
+    step : float
+        The step in θ, in θ's unit.
+
+    Returns
+    -------
+    float
+        dV*/dθ [objective unit (s) per unit of θ].
+    """
     lam = solution.multipliers
     total = -float(np.dot(lam.lam_p, (plus.p - minus.p) / step))
     for mult, (lo_p, lo_m), (hi_p, hi_m) in ((lam.lam_x, (plus.lbx, minus.lbx), (plus.ubx, minus.ubx)),

@@ -23,7 +23,23 @@ TENSION_SCALE_N = 1e5  # IPOPT sees tensions in units of 100 kN
 
 @dataclass(frozen=True)
 class ConstraintReport:
-    """One constraint along a simulated trajectory: its worst value, bounds, least margin, relative violation."""
+    """One constraint along a simulated trajectory: its worst value, bounds, least margin, relative violation.
+
+    Parameters
+    ----------
+    name : str
+        The constraint's name.
+    worst_value : float
+        The value where the margin is least, in unit.
+    lower, upper : float
+        The bounds, in unit (±inf: none).
+    unit : str
+        The constraint's unit.
+    margin_min : float
+        Least distance to the nearest bound along the trajectory, in unit (negative: violated).
+    relative_violation : float
+        Worst violation as a fraction of the bound it breaks (0: satisfied).
+    """
 
     name: str
     worst_value: float
@@ -34,35 +50,101 @@ class ConstraintReport:
     relative_violation: float
 
     def as_dict(self) -> dict:
-        """summary.json's form (the name is the key it is stored under)."""
+        """summary.json's form (the name is the key it is stored under).
+
+        Returns
+        -------
+        dict
+            The fields but name.
+        """
         return {"worst_value": self.worst_value, "lower": self.lower, "upper": self.upper, "unit": self.unit,
                 "margin_min": self.margin_min, "relative_violation": self.relative_violation}
 
 
 @dataclass(frozen=True)
 class NamedConstraint(PathConstraint):
-    """A path constraint of the lowering that can report on a trajectory; description says what it protects."""
+    """A path constraint of the lowering that can report on a trajectory; description says what it protects.
+
+    Parameters
+    ----------
+    name : str
+        The constraint's name (a key of `SWITCHABLE` or "terminal").
+    fn : casadi.Function
+        (x, u, p) -> the constrained scalar, in unit.
+    lower, upper : float
+        Bounds on fn, in unit (±inf: none).
+    scale : float
+        Typical size of fn, in unit: IPOPT sees fn / scale.
+    unit : str
+        Unit of fn and its bounds.
+    description : str
+        What the constraint protects.
+    """
 
     description: str = ""
 
     def values(self, trajectory) -> np.ndarray:
-        """The constrained quantity along a simulated trajectory (at its own parameters)."""
+        """The constrained quantity along a simulated trajectory (at its own parameters).
+
+        Parameters
+        ----------
+        trajectory : Trajectory
+            A simulated run.
+
+        Returns
+        -------
+        ndarray
+            The value at each sample, in unit.
+        """
         return np.array(self.fn(trajectory.states.T, trajectory.drum_acceleration_rad_s2[None, :],
                                 trajectory.start.parameter_vector)).ravel()
 
     def report(self, trajectory) -> ConstraintReport:
-        """Worst value, bounds, least margin and relative violation along a simulated trajectory."""
+        """Worst value, bounds, least margin and relative violation along a simulated trajectory.
+
+        Parameters
+        ----------
+        trajectory : Trajectory
+            A simulated run.
+
+        Returns
+        -------
+        ConstraintReport
+            The constraint's report on it.
+        """
         values = self.values(trajectory)
         margins = self.margins(values)
         return ConstraintReport(self.name, float(values[np.argmin(margins)]), self.lower, self.upper, self.unit,
                                 float(np.min(margins)), self.relative_violation(values))
 
     def margins(self, values: np.ndarray) -> np.ndarray:
-        """Distance to the nearest bound, positive when satisfied."""
+        """Distance to the nearest bound, positive when satisfied.
+
+        Parameters
+        ----------
+        values : ndarray
+            Values of the constrained quantity, in unit.
+
+        Returns
+        -------
+        ndarray
+            The margins, in unit.
+        """
         return np.minimum(values - self.lower, self.upper - values)
 
     def relative_violation(self, values: np.ndarray) -> float:
-        """Worst violation as a fraction of the bound it breaks (0 when satisfied everywhere)."""
+        """Worst violation as a fraction of the bound it breaks (0 when satisfied everywhere).
+
+        Parameters
+        ----------
+        values : ndarray
+            Values of the constrained quantity, in unit.
+
+        Returns
+        -------
+        float
+            The relative violation [-] (a bound near 0 is replaced by scale · 1e-3).
+        """
         worst = 0.0
         for bound, excess in ((self.lower, self.lower - values), (self.upper, values - self.upper)):
             if math.isfinite(bound):
@@ -84,9 +166,24 @@ def brake_tension_limit_N(limits: Limits, static_load_torque_Nm: float, params: 
 
 
 def stop_tension(out: dict, P, x: ca.SX) -> ca.SX:
-    """Peak tension of an instantaneous drum stop at state x: the span's kinetic energy goes into the cable,
-    ΔT = v sqrt(k_c m_eff), v = R_t ϕ̇, m_eff = (J_b + m_b l5²) / lever². `out`: the model's output
-    expressions by name; P: the parameters by attribute (numbers, or CasADi symbols)."""
+    """Peak tension of an instantaneous drum stop at state x: the span's kinetic energy goes into the cable.
+
+    ΔT = v sqrt(k_c m_eff), v = R_t ϕ̇, m_eff = (J_b + m_b l5²) / lever².
+
+    Parameters
+    ----------
+    out : dict
+        The model's output expressions by name (`LoweringModel.output_expressions`).
+    P : object
+        The parameters by attribute (numbers, or CasADi symbols: `LoweringModel.parameters`).
+    x : casadi.SX
+        The state.
+
+    Returns
+    -------
+    casadi.SX
+        The peak tension [N].
+    """
     effective_mass = (P.J_b + P.m_b * P.l5**2) / out["cable_lever_arm_m"] ** 2
     return out["tension_N"] + P.R_t * state(x, "drum_speed_rad_s") * ca.sqrt(P.k_c * effective_mass)
 
@@ -95,7 +192,21 @@ def sway_amplitude(out: dict, P, x: ca.SX) -> ca.SX:
     """Span-angle amplitude of the free span-cable oscillation left if the drum stops at state x.
 
     Mode about the hinge: offset δω = (T - T_static) / (k_c · lever), frequency ω_n = lever sqrt(k_c / J_F),
-    J_F = J_b + m_b l5²; amplitude sqrt(δω² + (ω̇ / ω_n)²). Arguments as for stop_tension.
+    J_F = J_b + m_b l5²; amplitude sqrt(δω² + (ω̇ / ω_n)²).
+
+    Parameters
+    ----------
+    out : dict
+        The model's output expressions by name (`LoweringModel.output_expressions`).
+    P : object
+        The parameters by attribute (numbers, or CasADi symbols: `LoweringModel.parameters`).
+    x : casadi.SX
+        The state.
+
+    Returns
+    -------
+    casadi.SX
+        The sway amplitude [rad].
     """
     lever = out["cable_lever_arm_m"]
     offset = (out["tension_N"] - out["static_tension_N"]) / (P.k_c * lever)

@@ -19,9 +19,20 @@ _AT_REST = 1e-6  # the drum is at rest below this fraction of its largest speed
 
 @dataclass(frozen=True)
 class ScheduleRun:
-    """A simulated run of a drum-stopping drive. `stop_index` is the first sample from which the drum stays at
-    rest (None: still turning at the horizon); `window` the samples up to SWAY_WINDOW_S past the stop (all of
-    them if it never stops): the figures of a schedule are read on it."""
+    """A simulated run of a drum-stopping drive: where it stopped, and the window its figures are read on.
+
+    Parameters
+    ----------
+    trajectory : Trajectory
+        The run, to the horizon.
+    stop_index : int or None
+        The first sample from which the drum stays at rest; None: still turning at the horizon.
+    first_horizontal_s : float or None
+        First time [s] the centroid line reached its end angle; None: never.
+    window : slice
+        The samples up to SWAY_WINDOW_S past the stop (all of them if it never stops): the figures of a
+        schedule are read on it.
+    """
 
     trajectory: Trajectory
     stop_index: int | None
@@ -30,6 +41,7 @@ class ScheduleRun:
 
     @property
     def stop_time_s(self) -> float | None:
+        """When [s] the drum came to rest (None: it did not)."""
         return None if self.stop_index is None else float(self.trajectory.t_s[self.stop_index])
 
     @property
@@ -47,8 +59,10 @@ class ScheduleRun:
 
     @property
     def lowering_time_s(self) -> float | None:
-        """When the span was first horizontal: its first crossing of the end angle, or the drum stop if it
-        landed there; None if it never got there."""
+        """When [s] the span was first horizontal: its first crossing, or the drum stop if it landed there.
+
+        None if it never got there.
+        """
         candidates = [t for t in (self.first_horizontal_s, self.stop_time_s if self.landed else None) if t is not None]
         return min(candidates) if candidates else None
 
@@ -62,7 +76,24 @@ class ScheduleRun:
 
 def run_schedule(simulator: Simulator, drive: SpeedTable | FeedbackLaw, horizon_s: float,
                  initial_state: np.ndarray | None = None) -> ScheduleRun:
-    """Simulate a drive that stops the drum itself until horizon_s (no end event) and locate its stop."""
+    """Simulate a drive that stops the drum itself until horizon_s (no end event) and locate its stop.
+
+    Parameters
+    ----------
+    simulator : Simulator
+        The bridge's simulator.
+    drive : SpeedTable or FeedbackLaw
+        A drive that brings the drum to rest.
+    horizon_s : float
+        How long to simulate [s].
+    initial_state : ndarray or None
+        The state at t = 0 (`STATE_NAMES`); None: the static start.
+
+    Returns
+    -------
+    ScheduleRun
+        The run with its stop, its first horizontal instant and its window.
+    """
     tr = simulator.run(drive, t_max_s=horizon_s, initial_state=initial_state, events=())
     t, theta = tr.t_s, tr["centroid_angle_rad"] - tr.params.end_centroid_angle_rad
     speed = np.abs(tr.drum_speed_rad_s)

@@ -15,7 +15,21 @@ if TYPE_CHECKING:
 
 @dataclass(frozen=True)
 class Diagnosis:
-    """One constraint that cannot be met: where, by how much, and what to relax."""
+    """One constraint that cannot be met: where, by how much, and what to relax.
+
+    Parameters
+    ----------
+    constraint : str
+        The constraint's name.
+    reason : str
+        Where and why it cannot be met.
+    shortfall : float
+        By how much, in unit.
+    unit : str
+        The shortfall's unit.
+    relax : str
+        What the user can relax.
+    """
 
     constraint: str
     reason: str
@@ -28,7 +42,13 @@ class Diagnosis:
 
 
 class InfeasibleLimits(InputError):
-    """No schedule can meet these limits; `issues` says which and why."""
+    """No schedule can meet these limits; `issues` says which and why.
+
+    Parameters
+    ----------
+    issues : list of Diagnosis
+        The limits that cannot be met, and what to relax.
+    """
 
     def __init__(self, issues: list[Diagnosis]) -> None:
         self.issues = issues
@@ -36,8 +56,15 @@ class InfeasibleLimits(InputError):
 
 
 class SolveFailed(ComputationError):
-    """IPOPT did not converge; `status` is IPOPT's return status, `issues` names the constraints violated or
-    active at its last iterate."""
+    """IPOPT did not converge; `issues` names the constraints violated or active at its last iterate.
+
+    Parameters
+    ----------
+    issues : list of Diagnosis
+        The constraints violated or active at IPOPT's last iterate, worst first.
+    status : str
+        IPOPT's return status.
+    """
 
     def __init__(self, issues: list[Diagnosis], status: str) -> None:
         self.issues, self.status = issues, status

@@ -7,16 +7,21 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 from dynamics.errors import ValidationError
-from dynamics.validated import Validated, quantity
+from dynamics.validated import Validated, document_quantities, quantity
 
 
 class LimitError(ValidationError):
     """A limit is unknown, not a number or outside its allowed range."""
 
 
+@document_quantities
 @dataclass(frozen=True)
 class Limits(Validated):
-    """Limits of the minimum-time problem, SI units except engine rpm (the operator's unit)."""
+    """Limits of the minimum-time problem, SI units except engine rpm (the operator's unit).
+
+    Every field is a keyword with its unit, allowed range and default (the Parameters section below is made
+    from the fields' declarations); a value outside its range raises `LimitError` naming them.
+    """
 
     error: ClassVar[type[ValidationError]] = LimitError
     toml_table: ClassVar[str] = "limits"

@@ -70,7 +70,21 @@ TRANSCRIPTIONS = _Transcriptions()
 
 @dataclass
 class Verification:
-    """The re-simulation of a schedule and each constraint's worst value on its fine grid."""
+    """The re-simulation of a schedule and each constraint's worst value on its fine grid.
+
+    Parameters
+    ----------
+    trajectory : Trajectory
+        The tight-tolerance re-simulation, to SWAY_WINDOW_S past the drum stop.
+    lowering_time_s : float
+        The schedule's duration [s] if the span landed horizontal when the drum stopped, else inf.
+    worst : dict of str to ConstraintReport
+        Each constraint's report on the re-simulation (also "end_reached" and "residual_sway").
+    residual_sway_rad : float
+        Span-angle sway [rad] left after the drum stopped (inf if it never stopped).
+    engine_problems : list of str
+        Where the schedule leaves the engine's range or ramp.
+    """
 
     trajectory: Trajectory
     lowering_time_s: float
@@ -80,16 +94,34 @@ class Verification:
 
     @property
     def passed(self) -> bool:
+        """Every constraint holds within VERIFY_TOLERANCE and the engine limits are kept."""
         return not self.engine_problems and all(w.relative_violation <= VERIFY_TOLERANCE for w in self.worst.values())
 
     @property
     def max_relative_violation(self) -> float:
+        """The worst relative violation [-] of any constraint (0: all satisfied)."""
         return max((w.relative_violation for w in self.worst.values()), default=0.0)
 
 
 @dataclass(frozen=True)
 class MeshRound:
-    """One solve of the mesh-refinement loop."""
+    """One solve of the mesh-refinement loop.
+
+    Parameters
+    ----------
+    intervals : int
+        Collocation intervals of the mesh.
+    final_time_s : float
+        The collocation's final time [s].
+    resimulated_time_s : float
+        The re-simulated lowering time [s].
+    max_relative_violation : float
+        The re-simulation's worst relative constraint violation [-].
+    iterations : int
+        IPOPT iterations.
+    solve_time_s : float
+        Wall time of the IPOPT call [s].
+    """
 
     intervals: int
     final_time_s: float
@@ -101,7 +133,31 @@ class MeshRound:
 
 @dataclass
 class LoweringSolution:
-    """An optimal schedule, its collocation solution and its verification (whose figures are reported)."""
+    """An optimal schedule, its collocation solution and its verification (whose figures are reported).
+
+    Parameters
+    ----------
+    collocation : CollocationSolution
+        IPOPT's answer on the last mesh.
+    schedule : RpmSchedule
+        The engine-rpm schedule through the collocation nodes.
+    verification : Verification
+        Its tight-tolerance re-simulation.
+    kinematic_bound_s : float
+        The trapezoid bound [s]: no schedule within the engine limits is faster.
+    refinements : int
+        Mesh refinements made.
+    solve_time_s : float
+        Total IPOPT wall time over the rounds [s].
+    iterations : int
+        Total IPOPT iterations over the rounds.
+    history : list of MeshRound
+        One entry per mesh round.
+    variant : ModelVariant
+        The model variant solved.
+    parameter_vector : ndarray
+        The model's p (Parameters and the pre-stretch) it was solved for.
+    """
 
     collocation: CollocationSolution
     schedule: RpmSchedule
@@ -116,11 +172,27 @@ class LoweringSolution:
 
     @property
     def lowering_time_s(self) -> float:
+        """The re-simulated lowering time [s] (inf if the span did not land when the drum stopped)."""
         return self.verification.lowering_time_s
 
     def sample(self, name: str, grid: str | np.ndarray = "nodes") -> tuple[np.ndarray, np.ndarray]:
-        """(t, values) of a state, an output of the model, or "drum_acceleration_rad_s2", from the collocation
-        polynomials, on grid "nodes" (interval boundaries), "collocation" (every point) or given times [s]."""
+        """(t, values) of a state, a model output or the drum acceleration, from the collocation polynomials.
+
+        Parameters
+        ----------
+        name : str
+            A state (`STATE_NAMES`), an output of the model (`LoweringModel.output_names`) or
+            ``"drum_acceleration_rad_s2"``.
+        grid : str or ndarray
+            ``"nodes"`` (interval boundaries), ``"collocation"`` (every point) or times [s].
+
+        Returns
+        -------
+        t : ndarray
+            The times [s].
+        values : ndarray
+            The quantity at those times, in its unit; an unknown name or grid raises InputError.
+        """
         coll = self.collocation
         t = {"nodes": coll.t_nodes_s, "collocation": coll.t_colloc_s.ravel()}.get(grid) if isinstance(grid, str) \
             else np.asarray(grid, dtype=float)
@@ -140,7 +212,28 @@ class LoweringSolution:
 
 
 class MinimumTimeLowering:
-    """The problem for one parameter set and one set of limits; NLPs are shared through TRANSCRIPTIONS."""
+    """The problem for one parameter set and one set of limits; NLPs are shared through TRANSCRIPTIONS.
+
+    Parameters
+    ----------
+    params : Parameters
+        The bridge.
+    limits : Limits
+        The limits the schedule must respect.
+    disabled : tuple of str
+        Constraints switched off, names of `SWITCHABLE` (a single name is accepted).
+    intervals : int
+        Collocation intervals of the first mesh, ≥ 10.
+    degree : int
+        Radau points per interval, 1-9.
+    variant : ModelVariant
+        The model variant; default `DEFAULT_VARIANT`.
+
+    Raises
+    ------
+    InputError
+        If a disabled name is unknown or intervals or degree is out of range.
+    """
 
     def __init__(self, params: Parameters = DEFAULT, limits: Limits = Limits(), *, disabled: tuple[str, ...] = (),
                  intervals: int = 150, degree: int = 3, variant: ModelVariant = DEFAULT_VARIANT) -> None:
@@ -171,28 +264,59 @@ class MinimumTimeLowering:
         self.residual_sway = residual_sway_rad(self.model)
 
     def with_params(self, params: Parameters) -> "MinimumTimeLowering":
-        """The same problem (limits, switches, mesh size, variant) for other parameters."""
+        """The same problem (limits, switches, mesh size, variant) for other parameters.
+
+        Parameters
+        ----------
+        params : Parameters
+            The other bridge.
+
+        Returns
+        -------
+        MinimumTimeLowering
+            The new problem.
+        """
         return MinimumTimeLowering(params, self.limits, disabled=self.disabled, intervals=self.intervals,
                                    degree=self.degree, variant=self.variant)
 
     # --- what can be known before solving ---
     @property
     def brake_tension_limit_N(self) -> float:
+        """Cable tension [N] equivalent of the brake's holding torque: the braking constraint's limit."""
         return brake_tension_limit_N(self.limits, self.static_load_torque_Nm, self.params)
 
     def kinematic_bound_s(self) -> float:
-        """Trapezoid bound: the payout at full drum speed plus the ramp time the rate limit forces."""
+        """Trapezoid bound: the payout at full drum speed plus the ramp time the rate limit forces.
+
+        Returns
+        -------
+        float
+            The least lowering time [s] within the engine's speed and ramp limits.
+        """
         v, a = self.params.R_t * self.drum_speed_max, self.params.R_t * self.drum_accel_max
         if self.payout_m >= v * v / a:
             return self.payout_m / v + v / a
         return 2.0 * math.sqrt(self.payout_m / a)
 
     def precheck(self) -> list[Diagnosis]:
-        """Limits that no schedule can meet, found before solving."""
+        """Limits that no schedule can meet, found before solving.
+
+        Returns
+        -------
+        list of Diagnosis
+            Empty if none is found.
+        """
         return precheck(self)
 
     # --- the NLP ---
     def problem(self) -> MinimumTimeProblem:
+        """The optimal-control problem with this bridge's numbers (its scales depend on the parameters only).
+
+        Returns
+        -------
+        MinimumTimeProblem
+            Dynamics, start, terminal rest (and residual sway), bounds and the enabled path constraints.
+        """
         x, p = self.model.x_sym, self.model.p_sym
         # scales depend on the parameters only, so that one NLP serves every set of limits
         speed_scale, accel_scale = drum_limits(SCALING_LIMITS, self.params)
@@ -218,13 +342,30 @@ class MinimumTimeLowering:
         )
 
     def transcription(self, fractions: np.ndarray) -> RadauTranscription:
-        """The NLP on this mesh, shared by every problem of the same variant and switches (any parameters)."""
+        """The NLP on this mesh, shared by every problem of the same variant and switches (any parameters).
+
+        Parameters
+        ----------
+        fractions : ndarray
+            The mesh: interval lengths as fractions of T (sum 1).
+
+        Returns
+        -------
+        RadauTranscription
+            The NLP, from TRANSCRIPTIONS or built now.
+        """
         key = (self.variant, self.disabled, self.degree, np.round(fractions, 12).tobytes())
         return TRANSCRIPTIONS.get(key, lambda: RadauTranscription(self.problem(), fractions, self.degree))
 
     # --- warm starts ---
     def trapezoid_table(self) -> SpeedTable:
-        """The kinematic trapezoid: full ramp up, cruise at the largest drum speed, full ramp down."""
+        """The kinematic trapezoid: full ramp up, cruise at the largest drum speed, full ramp down.
+
+        Returns
+        -------
+        SpeedTable
+            The trapezoid's drum speed over `kinematic_bound_s`.
+        """
         v, a = self.drum_speed_max, self.drum_accel_max
         T = self.kinematic_bound_s()
         ramp = min(v / a, T / 2)
@@ -232,7 +373,22 @@ class MinimumTimeLowering:
         return SpeedTable(np.array([0.0, ramp, T - ramp, T]), np.array([0.0, peak, peak, 0.0]))
 
     def guess(self, transcription: RadauTranscription, problem: MinimumTimeProblem, warm_start) -> np.ndarray:
-        """An initial guess: 'trapezoid' (simulated), 'baseline' (constant top rpm), or a previous solution."""
+        """An initial guess: 'trapezoid' (simulated), 'baseline' (constant top rpm), or a previous solution.
+
+        Parameters
+        ----------
+        transcription : RadauTranscription
+            The NLP the guess is for.
+        problem : MinimumTimeProblem
+            The problem, for its scales.
+        warm_start : str or LoweringSolution or CollocationSolution
+            ``"trapezoid"``, ``"baseline"`` or a neighbouring solution.
+
+        Returns
+        -------
+        ndarray
+            The scaled variable vector; an unknown warm_start raises InputError.
+        """
         if isinstance(warm_start, LoweringSolution):
             warm_start = warm_start.collocation
         if isinstance(warm_start, CollocationSolution):
@@ -257,7 +413,32 @@ class MinimumTimeLowering:
     # --- solving ---
     def solve(self, warm_start="trapezoid", refine: int = 3, fractions: np.ndarray | None = None,
               progress: Callable[[str], None] | None = None) -> LoweringSolution:
-        """Solve, re-simulate, refine the mesh where the re-simulation breaks a limit; raise if infeasible."""
+        """Solve, re-simulate, refine the mesh where the re-simulation breaks a limit; raise if infeasible.
+
+        Parameters
+        ----------
+        warm_start : str or LoweringSolution or CollocationSolution
+            ``"trapezoid"`` (the simulated kinematic trapezoid), ``"baseline"`` (constant top rpm) or a
+            neighbouring solution.
+        refine : int
+            Mesh refinements allowed, ≥ 0.
+        fractions : ndarray or None
+            The first mesh (interval fractions of T); None: `graded_fractions` of `intervals`.
+        progress : callable or None
+            Called with one line per mesh round.
+
+        Returns
+        -------
+        LoweringSolution
+            The verified optimum (its figures are the re-simulation's).
+
+        Raises
+        ------
+        InfeasibleLimits
+            If a limit cannot be met by any schedule (found before solving).
+        SolveFailed
+            If IPOPT does not converge, with the constraints it found violated or active.
+        """
         if isinstance(refine, bool) or not isinstance(refine, (int, np.integer)) or refine < 0:
             raise InputError(f"refine [-]: a whole number ≥ 0 of mesh refinements, got {refine!r}")
         issues = self.precheck()
@@ -291,13 +472,36 @@ class MinimumTimeLowering:
                                 total_time, total_iter, history, self.variant, self.p_vec)
 
     def schedule(self, collocation: CollocationSolution) -> RpmSchedule:
-        """The piecewise-linear drum speed through the collocation nodes (exact: u is constant per interval)."""
+        """The piecewise-linear drum speed through the collocation nodes (exact: u is constant per interval).
+
+        Parameters
+        ----------
+        collocation : CollocationSolution
+            A solution of this problem.
+
+        Returns
+        -------
+        RpmSchedule
+            The schedule, with this problem's parameters, limits, switches and variant.
+        """
         speed = np.clip(state(collocation.x_nodes, "drum_speed_rad_s"), 0.0, None)
         return RpmSchedule(collocation.t_nodes_s, speed, self.params, self.limits, self.disabled, self.variant)
 
     def verify(self, schedule: RpmSchedule) -> Verification:
-        """Re-simulate a schedule at tight tolerance past its end; check every constraint on the 0.01 s grid,
-        the span horizontal when the drum stops, and the sway it is left with."""
+        """Re-simulate a schedule at tight tolerance past its end and check every constraint on the 0.01 s grid.
+
+        Also checks that the span is horizontal when the drum stops, and the sway it is left with.
+
+        Parameters
+        ----------
+        schedule : RpmSchedule
+            The schedule, on this problem's bridge.
+
+        Returns
+        -------
+        Verification
+            The re-simulation and each constraint's report.
+        """
         run = run_schedule(self.simulator, schedule.speed_table(), schedule.duration_s + SWAY_WINDOW_S, self.x0)
         worst = {name: c.report(run.trajectory) for name, c in self.constraints.items()}
         end_error = run.end_error_rad if run.end_error_rad is not None else math.inf
@@ -316,8 +520,22 @@ class MinimumTimeLowering:
     # --- sensitivity of the optimum ---
     def time_gradient(self, solution: LoweringSolution, names: tuple[str, ...] = PARAMETER_NAMES
                       ) -> dict[str, float]:
-        """dV*/dθ of the optimal objective (final time plus a regularisation worth < 0.01 %) for each parameter,
-        by the envelope theorem on the solution's multipliers: no re-solve, a few cheap problem set-ups each."""
+        """dV*/dθ of the optimal objective (final time plus a regularisation worth < 0.01 %) for each parameter.
+
+        By the envelope theorem on the solution's multipliers: no re-solve, a few cheap problem set-ups each.
+
+        Parameters
+        ----------
+        solution : LoweringSolution
+            The optimum of this problem.
+        names : tuple of str
+            `Parameters` fields to differentiate by.
+
+        Returns
+        -------
+        dict of str to float
+            dV*/dθ [s per unit of the parameter] by name.
+        """
         coll = solution.collocation
         transcription = self.transcription(coll.fractions)
         gradient = {}

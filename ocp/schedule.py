@@ -28,7 +28,28 @@ class ScheduleError(InputError):
 
 @dataclass(frozen=True)
 class RpmSchedule:
-    """Engine rpm and drum speed at times t_s, linear in between, zero after the last point."""
+    """Engine rpm and drum speed at times t_s, linear in between, zero after the last point.
+
+    Parameters
+    ----------
+    t_s : ndarray
+        Breakpoint times [s], from 0, strictly increasing.
+    drum_speed_rad_s : ndarray
+        Drum speed [rad/s] at each breakpoint.
+    params : Parameters
+        The bridge it was computed for (its transmission ratio gives the engine rpm).
+    limits : Limits
+        The limits it was computed for.
+    disabled : tuple of str
+        The constraints switched off when it was computed.
+    variant : ModelVariant
+        The model variant it was computed on.
+
+    Raises
+    ------
+    DriveError
+        If the table is malformed (as `SpeedTable`).
+    """
 
     t_s: np.ndarray
     drum_speed_rad_s: np.ndarray
@@ -42,22 +63,42 @@ class RpmSchedule:
 
     @property
     def engine_rpm(self) -> np.ndarray:
+        """Engine speed [rpm] at each breakpoint."""
         return engine_rpm_from_drum_speed(self.drum_speed_rad_s, self.params)
 
     @property
     def duration_s(self) -> float:
+        """Time [s] of the last breakpoint, where the drum stops."""
         return float(self.t_s[-1])
 
     def speed_table(self) -> SpeedTable:
-        """The drum-speed profile the simulator follows."""
+        """The drum-speed profile the simulator follows.
+
+        Returns
+        -------
+        SpeedTable
+            The table's drum speed (held after the last point).
+        """
         return SpeedTable(self.t_s, self.drum_speed_rad_s)
 
     def rpm_rate(self) -> np.ndarray:
-        """Engine rpm rate on each segment [rpm/s]."""
+        """Engine rpm rate on each segment [rpm/s].
+
+        Returns
+        -------
+        ndarray
+            One rate per segment [rpm/s].
+        """
         return np.diff(self.engine_rpm) / np.diff(self.t_s)
 
     def below_idle_intervals(self) -> list[tuple[float, float]]:
-        """Time spans where the engine would have to run below idle (a slipping clutch or a hydraulic drive)."""
+        """Time spans where the engine would have to run below idle (a slipping clutch or a hydraulic drive).
+
+        Returns
+        -------
+        list of tuple of float
+            (start [s], end [s]) of each span.
+        """
         idle, t, rpm = self.limits.engine_idle_rpm, self.t_s, self.engine_rpm
         spans: list[list[float]] = []
         for t0, t1, r0, r1 in zip(t[:-1], t[1:], rpm[:-1], rpm[1:]):
@@ -74,7 +115,18 @@ class RpmSchedule:
         return [(float(a), float(b)) for a, b in spans]
 
     def engine_limit_violations(self, tolerance: float = 0.01) -> list[str]:
-        """Where the schedule leaves the engine's range or ramp (beyond a relative tolerance)."""
+        """Where the schedule leaves the engine's range or ramp (beyond a relative tolerance).
+
+        Parameters
+        ----------
+        tolerance : float
+            Relative tolerance [-] on the rpm and rpm-rate limits.
+
+        Returns
+        -------
+        list of str
+            One message per violation; empty if the engine limits are kept.
+        """
         problems = []
         if np.max(self.engine_rpm) > self.limits.engine_rpm_max * (1 + tolerance):
             problems.append(f"engine rpm reaches {np.max(self.engine_rpm):.0f} > {self.limits.engine_rpm_max:.0f}")
@@ -87,6 +139,13 @@ class RpmSchedule:
 
     # --- files ---
     def to_csv(self, path: str | Path) -> None:
+        """Write the table as CSV with the header `CSV_HEADER`: t_s, engine_rpm, drum_speed_rad_s.
+
+        Parameters
+        ----------
+        path : str or Path
+            The file written.
+        """
         with open(path, "w", newline="") as handle:
             writer = csv.writer(handle)
             writer.writerow(CSV_HEADER)
@@ -94,6 +153,13 @@ class RpmSchedule:
                 writer.writerow([f"{row[0]:.6f}", f"{row[1]:.4f}", f"{row[2]:.9f}"])
 
     def to_json(self, path: str | Path) -> None:
+        """Write the table with the parameters, limits, switches and model it was computed for, as JSON.
+
+        Parameters
+        ----------
+        path : str or Path
+            The file written.
+        """
         Path(path).write_text(json.dumps({
             "columns": list(CSV_HEADER),
             "t_s": self.t_s.tolist(),
@@ -108,6 +174,18 @@ class RpmSchedule:
 
     @classmethod
     def from_json(cls, path: str | Path) -> "RpmSchedule":
+        """Load a schedule written by `to_json`, with what it was computed for.
+
+        Parameters
+        ----------
+        path : str or Path
+            The JSON file.
+
+        Returns
+        -------
+        RpmSchedule
+            The schedule; a malformed file raises ScheduleError.
+        """
         try:
             data = json.loads(Path(path).read_text())
             return cls(np.array(data["t_s"], dtype=float), np.array(data["drum_speed_rad_s"], dtype=float),
@@ -118,7 +196,22 @@ class RpmSchedule:
 
     @classmethod
     def from_csv(cls, path: str | Path, params: Parameters, limits: Limits) -> "RpmSchedule":
-        """A CSV table (engine rpm is authoritative; drum speed is recomputed through params' ratio)."""
+        """A CSV table (engine rpm is authoritative; drum speed is recomputed through params' ratio).
+
+        Parameters
+        ----------
+        path : str or Path
+            The CSV file, header `CSV_HEADER`.
+        params : Parameters
+            The bridge it is to run on.
+        limits : Limits
+            The limits it is said to keep.
+
+        Returns
+        -------
+        RpmSchedule
+            The schedule; a malformed file raises ScheduleError.
+        """
         try:
             with open(path, newline="") as handle:
                 rows = list(csv.reader(handle))
@@ -132,13 +225,21 @@ class RpmSchedule:
 
 @dataclass(frozen=True)
 class EngineRpmSchedule:
-    """An exported schedule followed open loop on any bridge: its engine rpm table, through that bridge's
-    transmission ratio (an automation commands the engine; a bridge with another ratio turns the drum at
-    another speed). A callable params -> SpeedTable, picklable for batches.
+    """An exported schedule followed open loop on any bridge: its engine rpm table, through that bridge's ratio.
 
-    cycle_s: the automation's cycle; each breakpoint is realised on the nearest tick (None: exactly). On the
-    default schedule the 10 ms cycle moves the nominal figures by < 0.1 % (docs/sensitivity.md) and makes a
-    run 3x faster: the simulator's integrator cache then holds every piece length of the table.
+    An automation commands the engine; a bridge with another transmission ratio turns the drum at another
+    speed. A callable params -> SpeedTable, picklable for batches.
+
+    Parameters
+    ----------
+    t_s : tuple of float
+        Breakpoint times [s].
+    engine_rpm : tuple of float
+        Engine speed [rpm] at each breakpoint.
+    cycle_s : float or None
+        The automation's cycle [s]; each breakpoint is realised on the nearest tick (None: exactly). On the
+        default schedule the 10 ms cycle moves the nominal figures by < 0.1 % (docs/sensitivity.md) and makes a
+        run 3x faster: the simulator's integrator cache then holds every piece length of the table.
     """
 
     t_s: tuple[float, ...]
@@ -147,11 +248,30 @@ class EngineRpmSchedule:
 
     @classmethod
     def of(cls, schedule: RpmSchedule, cycle_s: float | None = 0.01) -> "EngineRpmSchedule":
-        """The engine table of an RpmSchedule."""
+        """The engine table of an RpmSchedule.
+
+        Parameters
+        ----------
+        schedule : RpmSchedule
+            The exported schedule.
+        cycle_s : float or None
+            The automation's cycle [s] (None: breakpoints exactly).
+
+        Returns
+        -------
+        EngineRpmSchedule
+            Its engine-rpm table.
+        """
         return cls(tuple(float(t) for t in schedule.t_s), tuple(float(n) for n in schedule.engine_rpm), cycle_s)
 
     def times_s(self) -> np.ndarray:
-        """The breakpoints as the automation realises them (on its cycle's ticks)."""
+        """The breakpoints as the automation realises them (on its cycle's ticks).
+
+        Returns
+        -------
+        ndarray
+            Times [s]; breakpoints closer than one cycle raise ScheduleError.
+        """
         t = np.array(self.t_s)
         if self.cycle_s is None:
             return t
