@@ -54,9 +54,23 @@ Drive = SpeedTable | FeedbackLaw
 
 @dataclass(frozen=True)
 class Case:
-    """A named drive. stops_drum: the drive brings the drum to rest itself (a schedule); otherwise the
-    drum runs until the span is horizontal and is then stopped dead. horizon_s: how long to simulate
-    (default: the last breakpoint + TAIL_S for a table that stops the drum, else HORIZON_S)."""
+    """A named drive, the unit a robustness study runs on many bridges.
+
+    Parameters
+    ----------
+    name : str
+        The case's name (a key of the study's results).
+    build_drive : callable
+        params -> the drum-speed input (`SpeedTable` or `FeedbackLaw`) on that bridge; picklable.
+    description : str
+        What the drive is, for reports.
+    stops_drum : bool
+        The drive brings the drum to rest itself (a schedule); otherwise the drum runs until the span is
+        horizontal and is then stopped dead.
+    horizon_s : float or None
+        How long to simulate [s]; None: the last breakpoint + TAIL_S for a table that stops the drum,
+        else HORIZON_S.
+    """
 
     name: str
     build_drive: Callable[[Parameters], Drive]
@@ -65,7 +79,18 @@ class Case:
     horizon_s: float | None = None
 
     def horizon_for(self, drive: Drive) -> float:
-        """How long a run of this case's drive is simulated."""
+        """How long a run of this case's drive is simulated.
+
+        Parameters
+        ----------
+        drive : SpeedTable or FeedbackLaw
+            The drive built for one bridge.
+
+        Returns
+        -------
+        float
+            The horizon [s].
+        """
         if self.horizon_s is not None:
             return self.horizon_s
         if self.stops_drum and isinstance(drive, SpeedTable):
@@ -74,7 +99,18 @@ class Case:
 
 
 def baseline_case(engine_rpm: float = BASELINE_RPM) -> Case:
-    """The paper's drive: constant engine rpm, the drum stopped dead when the span is horizontal."""
+    """The paper's drive: constant engine rpm, the drum stopped dead when the span is horizontal.
+
+    Parameters
+    ----------
+    engine_rpm : float
+        The constant engine speed [rpm].
+
+    Returns
+    -------
+    Case
+        ``baseline_<rpm>rpm``, through each bridge's transmission ratio.
+    """
     return Case(f"baseline_{engine_rpm:.0f}rpm", ConstantRpm(engine_rpm), stops_drum=False,
                 description=f"constant {engine_rpm:.0f} engine rpm from t = 0 (the paper's drive), drum stopped "
                             "dead when the span is horizontal")
@@ -82,8 +118,22 @@ def baseline_case(engine_rpm: float = BASELINE_RPM) -> Case:
 
 @dataclass(frozen=True)
 class DampedSchedule:
-    """The schedule as the nominal drum-speed command of the hydraulic drive with the damping controller,
-    whose gain schedule was designed on the nominal bridge (arrays as tuples: picklable)."""
+    """The schedule as the nominal drum-speed command of the hydraulic drive with the damping controller.
+
+    The gain schedule was designed on the nominal bridge; arrays are tuples, so the drive is picklable. A
+    callable params -> `FeedbackLaw`.
+
+    Parameters
+    ----------
+    schedule : EngineRpmSchedule
+        The engine-rpm table followed.
+    omega_rad : tuple of float
+        Span angles [rad] of the gain schedule's breakpoints.
+    gain_rad_s_per_N : tuple of float
+        Tension-feedback gain [rad/s per N] at each breakpoint.
+    washout_rad_s : tuple of float
+        Washout corner frequency [rad/s] at each breakpoint.
+    """
 
     schedule: EngineRpmSchedule
     omega_rad: tuple[float, ...]
@@ -104,8 +154,25 @@ class DampedSchedule:
 
 def schedule_cases(schedule: RpmSchedule, *, source: str = "", cycle_s: float | None = CONTROLLER_CYCLE_S,
                    with_controller: bool = False) -> list[Case]:
-    """The cases built on a minimum-time schedule: followed open loop, and (with_controller) through the
-    hydraulic drive with the damping controller."""
+    """The cases built on a minimum-time schedule: followed open loop, and through the damping controller.
+
+    Parameters
+    ----------
+    schedule : RpmSchedule
+        The minimum-time schedule.
+    source : str
+        Where the schedule comes from, for the description.
+    cycle_s : float or None
+        The automation's cycle [s] its breakpoints fall on (None: exactly).
+    with_controller : bool
+        Also the case of the schedule through the hydraulic drive with the damping controller, designed now
+        on the schedule's bridge.
+
+    Returns
+    -------
+    list of Case
+        ``min_time_open_loop`` and, with_controller, ``min_time_damping_controller``.
+    """
     cycle = f"on a {cycle_s * 1e3:g} ms cycle" if cycle_s else "exactly"
     followed = EngineRpmSchedule.of(schedule, cycle_s)
     what = (f"minimum-time schedule (engine rpm ≤ {schedule.limits.engine_rpm_max:.0f}, {schedule.duration_s:.2f} s"
@@ -125,7 +192,23 @@ def schedule_cases(schedule: RpmSchedule, *, source: str = "", cycle_s: float | 
 
 
 def evaluate(case: Case, params: Parameters, tolerances: Tolerances = Tolerances()) -> dict:
-    """Simulate one case on one parameter set; the outputs of the module docstring (None where undefined)."""
+    """Simulate one case on one parameter set; the outputs of the module docstring (None where undefined).
+
+    Parameters
+    ----------
+    case : Case
+        The drive.
+    params : Parameters
+        The bridge.
+    tolerances : Tolerances
+        Integrator tolerances.
+
+    Returns
+    -------
+    dict
+        lowering_time_s, reached_end, peak_tension_N, peak_tension_time_s, min_tension_N, min_tension_time_s,
+        min_tension_linear_N, slack, residual_sway_rad (SI units; None where undefined).
+    """
     drive = case.build_drive(params)
     horizon = case.horizon_for(drive)
     sim = Simulator(params, DEFAULT_VARIANT, tolerances=tolerances)
@@ -151,7 +234,19 @@ def _figures(lowering_time: float | None, t: np.ndarray, tension: np.ndarray, te
 
 @dataclass(frozen=True)
 class CaseTask:
-    """A batch task: evaluate a case on the base parameters with an item's "overrides" (picklable)."""
+    """A batch task: evaluate a case on the base parameters with an item's "overrides" (picklable).
+
+    A callable item -> outputs (`evaluate`'s), as `analysis.run_batch` takes it.
+
+    Parameters
+    ----------
+    case : Case
+        The drive.
+    base : Parameters
+        The nominal bridge the overrides change.
+    tolerances : Tolerances
+        Integrator tolerances.
+    """
 
     case: Case
     base: Parameters

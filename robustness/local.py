@@ -45,7 +45,21 @@ AGREEMENT_REL = 0.05
 
 @dataclass
 class LocalResult:
-    """Elasticities of one case ({output: {parameter: value}}), its nominal outputs, and how they were obtained."""
+    """Elasticities of one case, its nominal outputs, and how they were obtained.
+
+    Parameters
+    ----------
+    elasticities : dict
+        {output: {parameter: (∂y/∂p)·p/y [-]}}; None where a run failed or y is 0.
+    nominal : dict
+        The nominal outputs (`evaluate`'s or `optimum_outputs`).
+    method : str
+        How the elasticities were obtained.
+    sweeps : list of SweepResult
+        The batches run.
+    details : dict
+        The step check (simulated case) or the comparison of the two methods (optimum).
+    """
 
     elasticities: dict[str, dict[str, float | None]]
     nominal: dict
@@ -60,7 +74,30 @@ def _steps(names, base: Parameters, h: float) -> list[dict]:
 
 def simulated_case(runner: Runner, case: Case, base: Parameters, *, names: tuple[str, ...] = LOCAL_PARAMETERS,
                    h: float = RELATIVE_STEP, checkpoint: Path | None = None, progress=None) -> LocalResult:
-    """Central-difference elasticities of a simulated case, plus the step check on STEP_CHECK[0]."""
+    """Central-difference elasticities of a simulated case, plus the step check on STEP_CHECK[0].
+
+    Parameters
+    ----------
+    runner : Runner
+        Where the batch runs (`analysis.Runner`).
+    case : Case
+        The simulated case.
+    base : Parameters
+        The nominal bridge.
+    names : tuple of str
+        The `Parameters` fields perturbed.
+    h : float
+        Relative step [-].
+    checkpoint : Path or None
+        File the batch is checkpointed to (resumable); None: none.
+    progress : callable or None
+        Progress callback of the batch.
+
+    Returns
+    -------
+    LocalResult
+        Elasticities of every output (`OUTPUTS`), details["step_check"] the check at STEP_CHECK's steps.
+    """
     nominal = evaluate(case, base, TIGHT)
     items = _steps(names, base, h)
     check_name, check_steps = STEP_CHECK
@@ -84,9 +121,37 @@ def simulated_case(runner: Runner, case: Case, base: Parameters, *, names: tuple
 def optimum(runner: Runner, spec: OptimumSpec, solution: LoweringSolution, gradient: dict[str, float], *,
             names: tuple[str, ...] = LOCAL_PARAMETERS, h: float = RELATIVE_STEP, resolve_top: int | None = None,
             checkpoint: Path | None = None, progress=None) -> LocalResult:
-    """Elasticities of the minimum-time optimum: the envelope theorem (`gradient`, dV*/dp from
-    `robustness.optimum.solve_optimum`; lowering time, every parameter) and re-solves as a batch (every output;
-    all parameters, or only the resolve_top largest by the envelope method)."""
+    """Elasticities of the minimum-time optimum: the envelope theorem and re-solves as a batch.
+
+    The envelope theorem gives the lowering time's elasticity for every parameter; the re-solves every output,
+    for all parameters or only the resolve_top largest by the envelope method.
+
+    Parameters
+    ----------
+    runner : Runner
+        Where the batch runs (`analysis.Runner`).
+    spec : OptimumSpec
+        The problem, as the workers pose it again.
+    solution : LoweringSolution
+        The nominal optimum (the re-solves' warm start and mesh).
+    gradient : dict of str to float
+        dV*/dp [s per unit of p] by parameter, from `robustness.optimum.solve_optimum`.
+    names : tuple of str
+        The `Parameters` fields.
+    h : float
+        Relative step of the re-solves [-].
+    resolve_top : int or None
+        Re-solve only for the resolve_top largest envelope elasticities; None: for all names.
+    checkpoint : Path or None
+        File the batch is checkpointed to (resumable); None: none.
+    progress : callable or None
+        Progress callback of the batch.
+
+    Returns
+    -------
+    LocalResult
+        Elasticities of every output; details["comparison"] the two methods on the AGREEMENT_TOP largest.
+    """
     base = spec.params
     T0 = solution.collocation.final_time_s
     nominal = optimum_outputs(solution)

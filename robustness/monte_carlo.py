@@ -11,7 +11,24 @@ __all__ = ["robustness", "flatten_probabilities"]
 
 
 def robustness(sweep: SweepResult, nominal_lowering_time_s: float, tension_max_N: float) -> dict:
-    """Event probabilities over the runs that completed; failed runs are counted and listed, not dropped."""
+    """Event probabilities over the runs that completed; failed runs are counted and listed, not dropped.
+
+    Parameters
+    ----------
+    sweep : SweepResult
+        The batch of sampled bridges, each record `evaluate`'s outputs.
+    nominal_lowering_time_s : float
+        The case's lowering time on the nominal bridge [s]; an overrun is OVERRUN_FACTOR times it.
+    tension_max_N : float
+        The allowable cable tension [N].
+
+    Returns
+    -------
+    dict
+        p_tension_exceeded, p_slack, p_overrun, p_end_not_reached (each with its Wilson interval, as
+        `analysis.event_probabilities` gives them), the thresholds, and quantiles of peak tension and
+        lowering time.
+    """
     threshold = OVERRUN_FACTOR * nominal_lowering_time_s
     summary = event_probabilities(sweep, {
         "p_tension_exceeded": lambda o: o["peak_tension_N"] > tension_max_N,
@@ -30,7 +47,18 @@ def robustness(sweep: SweepResult, nominal_lowering_time_s: float, tension_max_N
 
 
 def flatten_probabilities(mc: dict) -> dict:
-    """summary.json's monte_carlo entry: each probability as a number, its 95 % interval beside it."""
+    """summary.json's monte_carlo entry: each probability as a number, its 95 % interval beside it.
+
+    Parameters
+    ----------
+    mc : dict
+        `robustness`'s summary.
+
+    Returns
+    -------
+    dict
+        The same entries, each probability p_x as a number with p_x_ci ([low, high]) and p_x_events.
+    """
     out = {}
     for key, value in mc.items():
         if key.startswith("p_") and isinstance(value, dict):

@@ -17,7 +17,19 @@ __all__ = ["OptimumSpec", "solve_optimum", "ResolveTask", "optimum_outputs"]
 
 @dataclass(frozen=True)
 class OptimumSpec:
-    """What a worker needs to pose the minimum-time problem again (picklable)."""
+    """What a worker needs to pose the minimum-time problem again (picklable).
+
+    Parameters
+    ----------
+    params : Parameters
+        The nominal bridge.
+    limits : Limits
+        The limits of the problem.
+    disabled : tuple of str
+        Constraints switched off (`ocp.SWITCHABLE`).
+    variant : ModelVariant
+        The model variant.
+    """
 
     params: Parameters
     limits: Limits
@@ -25,12 +37,35 @@ class OptimumSpec:
     variant: ModelVariant = DEFAULT_VARIANT
 
     def problem(self, params: Parameters | None = None) -> MinimumTimeLowering:
-        """The problem for these (or other) parameters."""
+        """The problem for these (or other) parameters.
+
+        Parameters
+        ----------
+        params : Parameters or None
+            Another bridge; None: the spec's.
+
+        Returns
+        -------
+        MinimumTimeLowering
+            The problem.
+        """
         return MinimumTimeLowering(params or self.params, self.limits, disabled=self.disabled, variant=self.variant)
 
 
 def optimum_outputs(solution: LoweringSolution) -> dict:
-    """The re-simulated figures of an optimum, as a batch record."""
+    """The re-simulated figures of an optimum, as a batch record.
+
+    Parameters
+    ----------
+    solution : LoweringSolution
+        A verified optimum.
+
+    Returns
+    -------
+    dict
+        final_time_s, lowering_time_s, peak_tension_N, min_tension_N, residual_sway_rad (SI units), passed,
+        iterations, solve_time_s, objective.
+    """
     tension = solution.verification.trajectory.tension_N
     return {"final_time_s": solution.collocation.final_time_s, "lowering_time_s": solution.lowering_time_s,
             "peak_tension_N": float(tension.max()), "min_tension_N": float(tension.min()),
@@ -40,9 +75,27 @@ def optimum_outputs(solution: LoweringSolution) -> dict:
 
 
 def solve_optimum(spec: OptimumSpec) -> tuple[LoweringSolution, dict[str, float]]:
-    """The optimum from a cold start and dV*/dp for every parameter by the envelope theorem: one task, so that
-    a worker does it while others run simulations and then holds the NLP for the re-solves. Raises ocp's
-    InfeasibleLimits or SolveFailed."""
+    """The optimum from a cold start and dV*/dp for every parameter by the envelope theorem, as one task.
+
+    A worker does it while others run simulations, and then holds the NLP for the re-solves.
+
+    Parameters
+    ----------
+    spec : OptimumSpec
+        The problem.
+
+    Returns
+    -------
+    solution : LoweringSolution
+        The verified optimum.
+    gradient : dict of str to float
+        dV*/dp [s per unit of p] for every `PARAMETER_NAMES` entry.
+
+    Raises
+    ------
+    InfeasibleLimits, SolveFailed
+        ocp's errors, if the problem has no solution or IPOPT fails.
+    """
     problem = spec.problem()
     solution = problem.solve()
     return solution, problem.time_gradient(solution, PARAMETER_NAMES)
@@ -50,8 +103,17 @@ def solve_optimum(spec: OptimumSpec) -> tuple[LoweringSolution, dict[str, float]
 
 @dataclass(frozen=True)
 class ResolveTask:
-    """A batch task: re-solve the optimum with an item's "overrides", warm-started from the nominal optimum on
-    its mesh (no refinement), and re-simulate it."""
+    """A batch task: re-solve the optimum with an item's "overrides", warm-started from the nominal optimum.
+
+    On the nominal optimum's mesh (no refinement), re-simulated; a callable item -> `optimum_outputs`.
+
+    Parameters
+    ----------
+    spec : OptimumSpec
+        The nominal problem.
+    nominal : CollocationSolution
+        The nominal optimum: warm start and mesh.
+    """
 
     spec: OptimumSpec
     nominal: CollocationSolution
