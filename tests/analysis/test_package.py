@@ -2,7 +2,6 @@
 (numpydoc), raises only its own errors and keeps no module-level mutable state."""
 import ast
 import inspect
-import re
 import subprocess
 import sys
 from pathlib import Path
@@ -11,6 +10,11 @@ import pytest
 
 import analysis
 from analysis import errors
+
+from ..docstrings import documented as _documented
+from ..docstrings import public_api
+from ..docstrings import sections as _sections
+from ..docstrings import signature_names as _signature_names
 
 PACKAGE = Path(analysis.__file__).parent
 MODULES = sorted(p.stem for p in PACKAGE.glob("*.py") if p.stem != "__init__")
@@ -37,51 +41,7 @@ def test_no_module_names_a_project_package_in_its_imports():
             assert not [n for n in names if n.split(".")[0] in PROJECT], (module, names)
 
 
-def _sections(doc: str) -> dict[str, list[str]]:
-    """numpydoc sections: header -> its lines."""
-    lines = doc.splitlines()
-    sections, current = {}, None
-    for i, line in enumerate(lines):
-        if i + 1 < len(lines) and line.strip() and re.fullmatch(r"-{3,}", lines[i + 1].strip()) \
-                and len(lines[i + 1].strip()) == len(line.strip()):
-            current = line.strip()
-            sections[current] = []
-        elif current is not None and not re.fullmatch(r"-{3,}", line.strip()):
-            sections[current].append(line)
-    return sections
-
-
-def _documented(lines: list[str]) -> set[str]:
-    return {m.group(1) for line in lines if (m := re.match(r"(\*{0,2}\w+)\s*(:|$)", line))}
-
-
-def _signature_names(obj) -> list[str]:
-    names = []
-    for p in inspect.signature(obj).parameters.values():
-        if p.name == "self":
-            continue
-        names.append({p.VAR_POSITIONAL: "*", p.VAR_KEYWORD: "**"}.get(p.kind, "") + p.name)
-    return names
-
-
-def _public_api():
-    """(qualified name, object, is a class) of every public function, class and method."""
-    for name in analysis.__all__:
-        obj = getattr(analysis, name)
-        if inspect.isfunction(obj):
-            yield name, obj, False
-        elif inspect.isclass(obj):
-            yield name, obj, True
-            for attr, member in vars(obj).items():
-                if attr.startswith("_"):
-                    continue
-                if isinstance(member, property):
-                    yield f"{name}.{attr}", member.fget, False
-                elif inspect.isfunction(member):
-                    yield f"{name}.{attr}", member, False
-
-
-API = list(_public_api())
+API = list(public_api(analysis))
 
 
 def test_every_public_name_is_listed_and_importable():
