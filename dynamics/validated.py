@@ -7,12 +7,14 @@ from __future__ import annotations
 
 import inspect
 import math
+import numbers
 import tomllib
 from dataclasses import MISSING, asdict, field, fields
 from dataclasses import replace as _dataclass_replace
 from pathlib import Path
 from typing import Any, ClassVar
 
+import numpy as np
 import tomli_w
 
 from .errors import ValidationError
@@ -59,12 +61,19 @@ def document_quantities(cls: type) -> type:
     entries = []
     for f_ in fields(cls):
         meta = f_.metadata
-        left = "(" if meta["low_open"] else "["
         entries.append(f"{f_.name} : float\n    {meta['doc'][:1].upper()}{meta['doc'][1:]} [{meta['unit']}], "
-                       f"allowed {left}{meta['low']:g}, {meta['high']:g}].")
+                       f"allowed {_interval(meta, '{:g}')}.")
     doc = inspect.cleandoc(cls.__doc__ or "")
     cls.__doc__ = f"{doc}\n\nParameters\n----------\n" + "\n".join(entries) + "\n"
     return cls
+
+
+def _interval(meta: dict, number: str = "{}") -> str:
+    """The allowed range as an interval: "(0.0, inf)" — an infinite bound is never allowed, so it is open."""
+    low, high = meta["low"], meta["high"]
+    left = "(" if meta["low_open"] or math.isinf(low) else "["
+    right = ")" if math.isinf(high) else "]"
+    return f"{left}{number.format(low)}, {number.format(high)}{right}"
 
 
 class Validated:
@@ -77,6 +86,7 @@ class Validated:
     def __post_init__(self) -> None:
         for f_ in fields(self):
             self._check(f_, getattr(self, f_.name))
+            object.__setattr__(self, f_.name, float(getattr(self, f_.name)))  # numpy scalars become floats
 
     @classmethod
     def defaults(cls):
@@ -104,13 +114,12 @@ class Validated:
             The field's name, unit and allowed range.
         """
         meta = {f_.name: f_ for f_ in fields(cls)}[name].metadata
-        left = "(" if meta["low_open"] else "["
-        return f"{name} [{meta['unit']}], allowed {left}{meta['low']}, {meta['high']}]"
+        return f"{name} [{meta['unit']}], allowed {_interval(meta)}"
 
     @classmethod
     def _check(cls, f_: Any, value: Any) -> None:
         meta = f_.metadata
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
             raise cls.error(f"{cls.describe(f_.name)}: got {value!r}, which is not a number")
         if not math.isfinite(value):
             raise cls.error(f"{cls.describe(f_.name)}: got {value!r}, which is not finite")
@@ -163,14 +172,19 @@ class Validated:
         """
         path = Path(path)
         try:
-            data = tomllib.loads(path.read_text())
+            data = tomllib.loads(path.read_text(encoding="utf-8"))
         except tomllib.TOMLDecodeError as exc:
             raise cls.error(f"{path}: not valid TOML ({exc})") from exc
+        except UnicodeDecodeError as exc:
+            raise cls.error(f"{path}: not UTF-8 text (byte {exc.start}); TOML files are UTF-8") from exc
         except OSError as exc:
             raise cls.error(f"{path}: cannot read {cls.kind} file ({exc.strerror})") from exc
         values = data.get(cls.toml_table, data)
         if not isinstance(values, dict):
             raise cls.error(f"{path}: expected a [{cls.toml_table}] table of name = number")
+        if not values:
+            raise cls.error(f"{path}: no {cls.kind}s in it; expected a [{cls.toml_table}] table of name = number "
+                            "(leave the file out to use the defaults)")
         return cls.defaults().replace(**values)
 
     def to_toml(self, path: str | Path) -> None:

@@ -26,9 +26,16 @@ class ScheduleError(InputError):
     """A schedule file is malformed or breaks the engine limits it claims."""
 
 
+#: What a loaded schedule may differ from its limits and its other column by: the rounding of the files'
+#: printed digits (t 1e-6 s, rpm 1e-4, drum speed 1e-9 rad/s) and IPOPT's tolerance on the bounds.
+LOAD_TOLERANCE = 1e-3
+AT_REST_RAD_S = 1e-6  # a drum slower than this is at rest (the files print 9 decimals)
+
+
 @dataclass(frozen=True)
 class RpmSchedule:
-    """Engine rpm and drum speed at times t_s, linear in between, zero after the last point.
+    """Engine rpm and drum speed at times t_s, linear in between. A followable schedule (`check_followable`:
+    every loaded one) starts and ends with the drum at rest, so the drum stays stopped after its last point.
 
     Parameters
     ----------
@@ -60,6 +67,59 @@ class RpmSchedule:
 
     def __post_init__(self) -> None:
         SpeedTable(self.t_s, self.drum_speed_rad_s)  # same checks: finite, from 0, increasing
+
+    def check_followable(self, source: str = "schedule") -> "RpmSchedule":
+        """Refuse what no drive should follow: fewer than two points, a start or end with the drum turning
+        (it stops at its last point), a negative drum speed (hoisting), an engine rpm above the limits'
+        engine_rpm_max or a ramp above their engine_rpm_rate_max (beyond LOAD_TOLERANCE).
+
+        Parameters
+        ----------
+        source : str
+            Where the schedule came from (a file name), for the message.
+
+        Returns
+        -------
+        RpmSchedule
+            Itself; a breach raises ScheduleError naming the source, the row (1 = the first data row) and
+            the limit.
+        """
+        rpm, speed, lim = self.engine_rpm, self.drum_speed_rad_s, self.limits
+        if speed.size < 2:
+            raise ScheduleError(f"{source}: {speed.size} row(s); a schedule needs at least 2 (a start and an end)")
+        for row, label in ((0, "start"), (speed.size - 1, "end")):
+            if abs(speed[row]) > AT_REST_RAD_S:
+                raise ScheduleError(f"{source}: row {row + 1}: drum_speed_rad_s {speed[row]:.6g} at its {label}; a "
+                                    f"schedule {'starts' if row == 0 else 'ends'} with the drum at rest "
+                                    f"(|speed| ≤ {AT_REST_RAD_S:g} rad/s)")
+        checks = (
+            (speed < -AT_REST_RAD_S, "drum_speed_rad_s", speed, "below 0: the drum would hoist the span"),
+            (rpm > lim.engine_rpm_max * (1 + LOAD_TOLERANCE), "engine_rpm", rpm,
+             f"above engine_rpm_max = {lim.engine_rpm_max:g} rpm"),
+        )
+        for bad, column, values, what in checks:
+            if np.any(bad):
+                row = int(np.argmax(bad))
+                raise ScheduleError(f"{source}: row {row + 1}: {column} {values[row]:.6g} {what}")
+        rate = np.abs(self.rpm_rate())
+        over = rate > lim.engine_rpm_rate_max * (1 + LOAD_TOLERANCE)
+        if np.any(over):
+            row = int(np.argmax(over))
+            raise ScheduleError(f"{source}: rows {row + 1}-{row + 2}: engine rpm ramp {rate[row]:.6g} rpm/s above "
+                                f"engine_rpm_rate_max = {lim.engine_rpm_rate_max:g} rpm/s")
+        return self
+
+    @staticmethod
+    def _consistent(source: str, authoritative: str, drum_speed: np.ndarray, stated: np.ndarray, column: str,
+                    scale: float) -> None:
+        """The file's second column must say what its authoritative one says (within the printed digits)."""
+        gap = np.abs(drum_speed - stated)
+        bad = gap > LOAD_TOLERANCE * scale
+        if np.any(bad):
+            row = int(np.argmax(bad))
+            raise ScheduleError(f"{source}: row {row + 1}: {column} {stated[row]:.9g} disagrees with {authoritative} "
+                                f"(which gives {drum_speed[row]:.9g}); {authoritative} is the source of truth: "
+                                f"correct or drop the edit")
 
     @property
     def engine_rpm(self) -> np.ndarray:
@@ -184,15 +244,23 @@ class RpmSchedule:
         Returns
         -------
         RpmSchedule
-            The schedule; a malformed file raises ScheduleError.
+            The schedule; a malformed file, an engine_rpm that disagrees with drum_speed_rad_s (the source of
+            truth) or a schedule no drive should follow (`check_followable`) raises ScheduleError.
         """
         try:
             data = json.loads(Path(path).read_text())
-            return cls(np.array(data["t_s"], dtype=float), np.array(data["drum_speed_rad_s"], dtype=float),
-                       Parameters.defaults().replace(**data["parameters"]), Limits().replace(**data["limits"]),
-                       tuple(data.get("disabled_constraints", ())), ModelVariant.from_dict(data["model"]))
+            schedule = cls(np.array(data["t_s"], dtype=float), np.array(data["drum_speed_rad_s"], dtype=float),
+                           Parameters.defaults().replace(**data["parameters"]), Limits().replace(**data["limits"]),
+                           tuple(data.get("disabled_constraints", ())), ModelVariant.from_dict(data["model"]))
+            stated_rpm = np.array(data["engine_rpm"], dtype=float)
         except (OSError, KeyError, TypeError, ValueError) as exc:
-            raise ScheduleError(f"{path}: not a schedule file ({exc})") from exc
+            raise ScheduleError(f"{path}: not a schedule file ({type(exc).__name__}: {exc})") from exc
+        if stated_rpm.shape != schedule.t_s.shape:
+            raise ScheduleError(f"{path}: engine_rpm has {stated_rpm.size} entries, t_s {schedule.t_s.size}")
+        # drum_speed_rad_s is the source of truth of a JSON schedule; engine_rpm must agree with it
+        cls._consistent(str(path), "drum_speed_rad_s", schedule.engine_rpm, stated_rpm, "engine_rpm",
+                        max(schedule.limits.engine_rpm_max, 1.0))
+        return schedule.check_followable(str(path))
 
     @classmethod
     def from_csv(cls, path: str | Path, params: Parameters, limits: Limits) -> "RpmSchedule":
@@ -210,17 +278,38 @@ class RpmSchedule:
         Returns
         -------
         RpmSchedule
-            The schedule; a malformed file raises ScheduleError.
+            The schedule; a malformed file, or one no drive should follow (`check_followable`), raises
+            ScheduleError naming the file, the row and the limit.
         """
         try:
-            with open(path, newline="") as handle:
+            with open(path, newline="", encoding="utf-8") as handle:
                 rows = list(csv.reader(handle))
-            if tuple(rows[0]) != CSV_HEADER:
-                raise ScheduleError(f"{path}: header must be {','.join(CSV_HEADER)}, got {','.join(rows[0])}")
-            table = np.array(rows[1:], dtype=float)
-        except (OSError, IndexError, ValueError) as exc:
-            raise ScheduleError(f"{path}: not a schedule CSV ({exc})") from exc
-        return cls(table[:, 0], drum_speed_from_engine_rpm(table[:, 1], params), params, limits)
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ScheduleError(f"{path}: cannot read the schedule CSV ({exc})") from exc
+        if not rows or tuple(rows[0]) != CSV_HEADER:
+            got = ",".join(rows[0]) if rows else "an empty file"
+            raise ScheduleError(f"{path}: row 0: header must be {','.join(CSV_HEADER)}, got {got}")
+        if len(rows) < 3:
+            raise ScheduleError(f"{path}: {len(rows) - 1} data row(s); a schedule needs at least 2")
+        table = np.empty((len(rows) - 1, len(CSV_HEADER)))
+        for i, row in enumerate(rows[1:], start=1):
+            try:
+                if len(row) != len(CSV_HEADER):
+                    raise ValueError(f"{len(row)} values, expected {len(CSV_HEADER)}")
+                table[i - 1] = [float(v) for v in row]
+            except ValueError as exc:
+                raise ScheduleError(f"{path}: row {i}: not a row of numbers ({exc})") from None
+            if not np.all(np.isfinite(table[i - 1])):
+                raise ScheduleError(f"{path}: row {i}: {','.join(row)} is not finite")
+        t = table[:, 0]
+        if t[0] != 0.0 or np.any(np.diff(t) <= 0):
+            row = 1 if t[0] != 0.0 else int(np.argmax(np.diff(t) <= 0)) + 2
+            raise ScheduleError(f"{path}: row {row}: t_s must start at 0 and increase strictly, got {t[row - 1]}")
+        # engine_rpm is the source of truth of a CSV schedule; drum_speed_rad_s must agree with it
+        drum = drum_speed_from_engine_rpm(table[:, 1], params)
+        cls._consistent(str(path), "engine_rpm", drum, table[:, 2], "drum_speed_rad_s",
+                        max(float(np.max(np.abs(drum))), AT_REST_RAD_S))
+        return cls(t, drum, params, limits).check_followable(str(path))
 
 
 @dataclass(frozen=True)
