@@ -34,8 +34,9 @@ AT_REST_RAD_S = 1e-6  # a drum slower than this is at rest (the files print 9 de
 
 @dataclass(frozen=True)
 class RpmSchedule:
-    """Engine rpm and drum speed at times t_s, linear in between. A followable schedule (`check_followable`:
-    every loaded one) starts and ends with the drum at rest, so the drum stays stopped after its last point.
+    """Engine rpm and drum speed at times t_s, linear in between, stopped after the last point.
+
+    A followable schedule (`check_followable`: every loaded one) starts and ends with the drum at rest.
 
     Parameters
     ----------
@@ -69,9 +70,11 @@ class RpmSchedule:
         SpeedTable(self.t_s, self.drum_speed_rad_s)  # same checks: finite, from 0, increasing
 
     def check_followable(self, source: str = "schedule") -> "RpmSchedule":
-        """Refuse what no drive should follow: fewer than two points, a start or end with the drum turning
-        (it stops at its last point), a negative drum speed (hoisting), an engine rpm above the limits'
-        engine_rpm_max or a ramp above their engine_rpm_rate_max (beyond LOAD_TOLERANCE).
+        """Refuse what no drive should follow, naming the row and the limit it breaks.
+
+        Refused: fewer than two points, a start or end with the drum turning (it stops at its last point),
+        a negative drum speed (hoisting), an engine rpm above the limits' engine_rpm_max or a ramp above
+        their engine_rpm_rate_max (beyond LOAD_TOLERANCE).
 
         Parameters
         ----------

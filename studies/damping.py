@@ -108,6 +108,7 @@ def run(config: Config) -> DampingResult:
                     for p in design.points],
         "robustness": robustness,
         "actuators": {name: a.as_dict() for name, a in ctl.ACTUATORS.items()},
+        "parameters": params.to_dict(),
     }
     return DampingResult(summary, modes, designs, trajectories)
 

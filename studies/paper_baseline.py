@@ -76,6 +76,7 @@ def summary(params: Parameters, surveys: dict[str, Survey]) -> dict:
             "peak_tension_below_limit": bool(max(c.peak_tension_N for c in cases) < TENSION_LIMIT_N),
         },
         "variants": {},
+        "parameters": params.to_dict(),
     }
     for name, (variant, what) in VARIANTS.items():
         v_cases, _ = surveys[name]

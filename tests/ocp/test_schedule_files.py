@@ -9,7 +9,6 @@ from hypothesis import strategies as st
 
 from dynamics import DEFAULT, RPM_TO_RAD_S
 from ocp import Limits, RpmSchedule, ScheduleError
-from studies import sensitivity
 
 LIMITS = Limits(engine_rpm_max=1800.0, engine_rpm_rate_max=500.0)
 PER_RPM = RPM_TO_RAD_S / DEFAULT.transmission_ratio
@@ -108,13 +107,3 @@ def test_bad_json_schedules_are_refused(tmp_path, edit, words):
     with pytest.raises(ScheduleError) as info:
         RpmSchedule.from_json(tmp_path / "s.json")
     assert all(w in str(info.value) for w in words), str(info.value)
-
-
-def test_sensitivity_refuses_a_bad_schedule_before_any_work(tmp_path, capsys):
-    trapezoid(1500.0, 3.75, 20.0).to_json(tmp_path / "s.json")
-    data = json.loads((tmp_path / "s.json").read_text())
-    data["drum_speed_rad_s"][-1] = data["drum_speed_rad_s"][1]  # cut: ends at full speed
-    data["engine_rpm"][-1] = data["engine_rpm"][1]
-    (tmp_path / "s.json").write_text(json.dumps(data))
-    assert sensitivity.main(["--serial", "--schedule", str(tmp_path / "s.json"), "--out", str(tmp_path / "o")]) == 2
-    assert "at its end" in capsys.readouterr().err and not (tmp_path / "o").exists()

@@ -1,13 +1,16 @@
 """Every way a user can make a study fail: a one-line named error, the documented exit code (2 bad input,
 3 a solver failure), nothing written and an earlier result in --out intact (docs/reliability.md)."""
+import json
 import os
 import subprocess
 import sys
 
 import pytest
 
-from dynamics import DEFAULT
-from ocp import Diagnosis, SolveFailed
+import numpy as np
+
+from dynamics import DEFAULT, RPM_TO_RAD_S
+from ocp import Diagnosis, Limits, RpmSchedule, SolveFailed
 from studies import common, min_time, paper_baseline, sensitivity
 
 
@@ -120,3 +123,19 @@ def test_no_traceback_for_a_bad_limits_file_on_the_command_line(tmp_path, earlie
                              "--out", str(earlier)], capture_output=True, text=True, timeout=120)
     assert result.returncode == 2 and "Traceback" not in result.stderr
     assert "engine_rpm_max [rpm], allowed (0.0, 2100.0]" in result.stderr and intact(earlier)
+
+
+def test_sensitivity_refuses_a_bad_schedule_before_any_work(tmp_path, capsys):
+    _trapezoid().to_json(tmp_path / "s.json")
+    data = json.loads((tmp_path / "s.json").read_text())
+    data["drum_speed_rad_s"][-1] = data["drum_speed_rad_s"][1]  # cut: ends at full speed
+    data["engine_rpm"][-1] = data["engine_rpm"][1]
+    (tmp_path / "s.json").write_text(json.dumps(data))
+    assert sensitivity.main(["--serial", "--schedule", str(tmp_path / "s.json"), "--out", str(tmp_path / "o")]) == 2
+    assert "at its end" in capsys.readouterr().err and not (tmp_path / "o").exists()
+
+
+def _trapezoid():
+    """A followable schedule: 1500 rpm reached at 400 rpm/s, held 20 s, back to rest."""
+    speed = 1500.0 * RPM_TO_RAD_S / DEFAULT.transmission_ratio
+    return RpmSchedule(np.array([0.0, 3.75, 23.75, 27.5]), np.array([0.0, speed, speed, 0.0]), DEFAULT, Limits())

@@ -2,7 +2,6 @@
 interrupted run from its checkpoint."""
 import json
 
-import pytest
 
 from studies import sensitivity
 from robustness.cases import OUTPUTS
