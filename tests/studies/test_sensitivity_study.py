@@ -2,9 +2,8 @@
 interrupted run from its checkpoint."""
 import json
 
-
-from studies import sensitivity
 from robustness.cases import OUTPUTS
+from studies import sensitivity
 
 TINY = ["--serial", "--sobol-samples", "4", "--morris-trajectories", "2", "--mc-samples", "6", "--resolve-top", "1"]
 
