@@ -32,7 +32,7 @@ def fmt(value, digits: int = 3) -> str:
 def pm(value: float | None, conf: float | None) -> str:
     if value is None:
         return "–"
-    return f"{value + 0.0:.3f} ± " + ("–" if conf is None else f"{conf:.3f}")
+    return f"{round(value, 3) + 0.0:.3f} ± " + ("–" if conf is None else f"{conf:.3f}")  # never "-0.000"
 
 
 def two(value: float | None) -> str:
