@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import atexit
 import math
+import numbers
 import os
 import shutil
 import subprocess
@@ -78,7 +79,7 @@ class Tolerances:
             raise ValidationError(f"method: must be one of {METHODS}, got {self.method!r}")
         for name, unit in (("rtol", "-"), ("atol", "-"), ("output_dt_s", "s"), ("chunk_s", "s")):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value < math.inf:
+            if isinstance(value, bool) or not isinstance(value, numbers.Real) or not 0 < value < math.inf:
                 raise ValidationError(f"{name} [{unit}], allowed (0, inf): got {value!r}")
 
 
@@ -149,7 +150,7 @@ class Trajectory:
             return self.states[:, STATE_INDEX[name]]
         if name in self.outputs:
             return self.outputs[name]
-        raise KeyError(f"{name!r} is neither a state {STATE_NAMES} nor an output {tuple(self.outputs)}")
+        raise KeyError(f"{name!r} is neither a state nor an output: {self.signal_names}")
 
     @property
     def signal_names(self) -> tuple[str, ...]:
@@ -254,12 +255,16 @@ class Simulator:
 
         Raises
         ------
+        ValidationError
+            If t_max_s or initial_state is malformed.
         SimulationError
-            If initial_state is malformed or the integrator fails.
+            If the integrator fails.
         """
+        if isinstance(t_max_s, bool) or not isinstance(t_max_s, numbers.Real) or not 0 < t_max_s < math.inf:
+            raise ValidationError(f"t_max_s [s], allowed (0, inf): got {t_max_s!r}")
         x0 = self.start.state.copy() if initial_state is None else np.array(initial_state, dtype=float)
         if x0.shape != (N_STATE,) or not np.all(np.isfinite(x0)):
-            raise SimulationError(f"initial_state must be {N_STATE} finite numbers {STATE_NAMES}, got {x0.shape}")
+            raise ValidationError(f"initial_state: {N_STATE} finite numbers {STATE_NAMES}, got shape {x0.shape}")
         x0[STATE_INDEX["drum_speed_rad_s"]] = drive.initial_speed_rad_s
         watch = [_EventWatch(self.variant, event, self.start.parameter_vector) for event in events]
         if isinstance(drive, FeedbackLaw):

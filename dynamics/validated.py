@@ -157,20 +157,8 @@ class Validated:
         return _dataclass_replace(self, **changes)
 
     @classmethod
-    def from_toml(cls, path: str | Path):
-        """Load from a TOML file ([<toml_table>] table or top level); missing keys keep their defaults.
-
-        Parameters
-        ----------
-        path : str or Path
-            The TOML file.
-
-        Returns
-        -------
-        Validated
-            The loaded instance; an unreadable file or a bad value raises the class's error.
-        """
-        path = Path(path)
+    def _toml_values(cls, path: Path) -> dict:
+        """The name = value table of a TOML file ([<toml_table>] or the top level), or the class's error."""
         try:
             data = tomllib.loads(path.read_text(encoding="utf-8"))
         except tomllib.TOMLDecodeError as exc:
@@ -185,6 +173,41 @@ class Validated:
         if not values:
             raise cls.error(f"{path}: no {cls.kind}s in it; expected a [{cls.toml_table}] table of name = number "
                             "(leave the file out to use the defaults)")
+        return values
+
+    @classmethod
+    def keys_in_toml(cls, path: str | Path) -> set[str]:
+        """The names a TOML file sets, read as `from_toml` reads it.
+
+        For rules like "a flag's default never overrides a value the file gave".
+
+        Parameters
+        ----------
+        path : str or Path
+            The TOML file.
+
+        Returns
+        -------
+        set of str
+            The field names the file sets.
+        """
+        return set(cls._toml_values(Path(path)))
+
+    @classmethod
+    def from_toml(cls, path: str | Path):
+        """Load from a TOML file ([<toml_table>] table or top level); missing keys keep their defaults.
+
+        Parameters
+        ----------
+        path : str or Path
+            The TOML file.
+
+        Returns
+        -------
+        Validated
+            The loaded instance; an unreadable file or a bad value raises the class's error.
+        """
+        values = cls._toml_values(Path(path))
         return cls.defaults().replace(**values)
 
     def to_toml(self, path: str | Path) -> None:

@@ -18,6 +18,8 @@ from dynamics.parameters import Parameters
 from .collocation import PathConstraint
 from .limits import Limits
 
+#: the constraints a problem can switch off (the path constraints and the terminal residual sway)
+SWITCHABLE = ("tension", "slack", "overload", "braking", "residual_sway")
 TENSION_SCALE_N = 1e5  # IPOPT sees tensions in units of 100 kN
 
 

@@ -98,7 +98,10 @@ def run_schedule(simulator: Simulator, drive: SpeedTable | FeedbackLaw, horizon_
     t, theta = tr.t_s, tr["centroid_angle_rad"] - tr.params.end_centroid_angle_rad
     speed = np.abs(tr.drum_speed_rad_s)
     moving = np.nonzero(speed > _AT_REST * max(float(speed.max()), 1e-12))[0]
-    stop = int(moving[-1]) + 1 if moving.size and moving[-1] + 1 < t.size else None
+    if not moving.size:  # a drive that never turns the drum: it is at rest from the start
+        stop = 0
+    else:
+        stop = int(moving[-1]) + 1 if moving[-1] + 1 < t.size else None
     first = None
     below = np.nonzero(theta <= 0.0)[0]
     if below.size:

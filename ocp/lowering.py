@@ -26,7 +26,7 @@ from dynamics.simulate import TIGHT, Simulator, Trajectory, model_for
 
 from .collocation import (CollocationSolution, MinimumTimeProblem, RadauTranscription, envelope_derivative,
                           graded_fractions)
-from .constraints import (ConstraintReport, NamedConstraint, brake_tension_limit_N, drum_limits,
+from .constraints import (SWITCHABLE, ConstraintReport, NamedConstraint, brake_tension_limit_N, drum_limits,
                           largest_static_load_torque_Nm, path_constraints, residual_sway_rad)
 from .evaluation import END_ANGLE_TOLERANCE_RAD, SWAY_WINDOW_S, run_schedule
 from .feasibility import Diagnosis, InfeasibleLimits, SolveFailed, diagnose_failure, precheck
@@ -36,7 +36,6 @@ from .schedule import RpmSchedule
 __all__ = ["SWITCHABLE", "VERIFY_TOLERANCE", "Verification", "MeshRound", "LoweringSolution",
            "MinimumTimeLowering", "refined_fractions"]
 
-SWITCHABLE = ("tension", "slack", "overload", "braking", "residual_sway")
 SCALING_LIMITS = Limits(engine_rpm_max=2100.0, engine_rpm_rate_max=500.0)  # fixed variable scales for IPOPT
 VERIFY_TOLERANCE = 0.01  # re-simulated constraints must hold within 1 % of their limit
 #: state scales for IPOPT (the drum angle and speed are scaled by the payout and the engine's top speed)
@@ -60,9 +59,6 @@ class _Transcriptions:
             while len(self._items) > self.maxsize:
                 self._items.popitem(last=False)
         return self._items[key]
-
-    def clear(self) -> None:
-        self._items.clear()
 
 
 TRANSCRIPTIONS = _Transcriptions()
@@ -198,7 +194,11 @@ class LoweringSolution:
             else np.asarray(grid, dtype=float)
         if t is None:
             raise InputError(f"grid: must be 'nodes', 'collocation' or an array of times [s], got {grid!r}")
-        x, u = coll.sample(t), coll.control(t)[:, 0]
+        x = coll.sample(t)
+        # on the collocation grid each point takes its own interval's control (the last Radau point of an
+        # interval lies on the next node, where `control` would pick the next interval's)
+        u = np.repeat(coll.u[:, 0], coll.tau.size) if isinstance(grid, str) and grid == "collocation" \
+            else coll.control(t)[:, 0]
         if name == "drum_acceleration_rad_s2":
             return t, u
         if name in STATE_INDEX:
@@ -515,7 +515,7 @@ class MinimumTimeLowering:
                                                       max(0.0, sway / limit - 1))
         lowering_time = schedule.duration_s if run.landed else math.inf
         return Verification(run.trajectory, lowering_time, worst, sway,
-                            schedule.engine_limit_violations(VERIFY_TOLERANCE))
+                            schedule.limit_breaches(VERIFY_TOLERANCE))
 
     # --- sensitivity of the optimum ---
     def time_gradient(self, solution: LoweringSolution, names: tuple[str, ...] = PARAMETER_NAMES

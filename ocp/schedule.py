@@ -17,6 +17,7 @@ from dynamics.errors import InputError
 from dynamics.model import DEFAULT_VARIANT, ModelVariant
 from dynamics.parameters import Parameters
 
+from .constraints import SWITCHABLE
 from .limits import Limits
 
 CSV_HEADER = ("t_s", "engine_rpm", "drum_speed_rad_s")
@@ -30,6 +31,16 @@ class ScheduleError(InputError):
 #: printed digits (t 1e-6 s, rpm 1e-4, drum speed 1e-9 rad/s) and IPOPT's tolerance on the bounds.
 LOAD_TOLERANCE = 1e-3
 AT_REST_RAD_S = 1e-6  # a drum slower than this is at rest (the files print 9 decimals)
+MAX_DURATION_S = 3600.0  # a lowering takes about a minute: an hour-long schedule is a unit or file error
+
+
+def _switches(names) -> tuple[str, ...]:
+    """A file's switched-off constraints: a list of SWITCHABLE names (one name alone is taken as one)."""
+    names = [names] if isinstance(names, str) else list(names)
+    unknown = sorted(set(names) - set(SWITCHABLE))
+    if unknown:
+        raise ScheduleError(f"disabled_constraints: unknown constraint(s) {unknown}; switchable: {list(SWITCHABLE)}")
+    return tuple(names)
 
 
 @dataclass(frozen=True)
@@ -69,12 +80,48 @@ class RpmSchedule:
     def __post_init__(self) -> None:
         SpeedTable(self.t_s, self.drum_speed_rad_s)  # same checks: finite, from 0, increasing
 
-    def check_followable(self, source: str = "schedule") -> "RpmSchedule":
-        """Refuse what no drive should follow, naming the row and the limit it breaks.
+    def limit_breaches(self, tolerance: float = LOAD_TOLERANCE) -> list[str]:
+        """Every way the schedule breaks what a drive may follow, with its row and the limit.
 
-        Refused: fewer than two points, a start or end with the drum turning (it stops at its last point),
-        a negative drum speed (hoisting), an engine rpm above the limits' engine_rpm_max or a ramp above
-        their engine_rpm_rate_max (beyond LOAD_TOLERANCE).
+        Breaches: fewer than two points, a start or end with the drum turning (it stops at its last point), a
+        duration above MAX_DURATION_S, a negative drum speed (hoisting), an engine rpm above the limits'
+        engine_rpm_max or a ramp above their engine_rpm_rate_max (each beyond `tolerance`).
+
+        Parameters
+        ----------
+        tolerance : float
+            Relative tolerance [-] on the rpm and ramp limits.
+
+        Returns
+        -------
+        list of str
+            One message per breach ("row k: ..."), in the order above; empty if the schedule is followable.
+        """
+        rpm, speed, lim = self.engine_rpm, self.drum_speed_rad_s, self.limits
+        if speed.size < 2:
+            return [f"{speed.size} row(s); a schedule needs at least 2 (a start and an end)"]
+        breaches = [f"row {row + 1}: drum_speed_rad_s {speed[row]:.6g} at its {label}; a schedule "
+                    f"{'starts' if row == 0 else 'ends'} with the drum at rest (|speed| ≤ {AT_REST_RAD_S:g} rad/s)"
+                    for row, label in ((0, "start"), (speed.size - 1, "end")) if abs(speed[row]) > AT_REST_RAD_S]
+        if self.duration_s > MAX_DURATION_S:
+            breaches.append(f"row {speed.size}: t_s {self.duration_s:.6g} s, longer than {MAX_DURATION_S:g} s")
+        for bad, column, values, what in (
+                (speed < -AT_REST_RAD_S, "drum_speed_rad_s", speed, "below 0: the drum would hoist the span"),
+                (rpm > lim.engine_rpm_max * (1 + tolerance), "engine_rpm", rpm,
+                 f"above engine_rpm_max = {lim.engine_rpm_max:g} rpm")):
+            if np.any(bad):
+                row = int(np.argmax(bad))
+                breaches.append(f"row {row + 1}: {column} {values[row]:.6g} {what}")
+        rate = np.abs(self.rpm_rate())
+        over = rate > lim.engine_rpm_rate_max * (1 + tolerance)
+        if np.any(over):
+            row = int(np.argmax(over))
+            breaches.append(f"rows {row + 1}-{row + 2}: engine rpm ramp {rate[row]:.6g} rpm/s above "
+                            f"engine_rpm_rate_max = {lim.engine_rpm_rate_max:g} rpm/s")
+        return breaches
+
+    def check_followable(self, source: str = "schedule") -> "RpmSchedule":
+        """Refuse what no drive should follow (`limit_breaches` at LOAD_TOLERANCE), naming the row and limit.
 
         Parameters
         ----------
@@ -84,32 +131,12 @@ class RpmSchedule:
         Returns
         -------
         RpmSchedule
-            Itself; a breach raises ScheduleError naming the source, the row (1 = the first data row) and
-            the limit.
+            Itself; the first breach raises ScheduleError naming the source, the row (1 = the first data
+            row) and the limit.
         """
-        rpm, speed, lim = self.engine_rpm, self.drum_speed_rad_s, self.limits
-        if speed.size < 2:
-            raise ScheduleError(f"{source}: {speed.size} row(s); a schedule needs at least 2 (a start and an end)")
-        for row, label in ((0, "start"), (speed.size - 1, "end")):
-            if abs(speed[row]) > AT_REST_RAD_S:
-                raise ScheduleError(f"{source}: row {row + 1}: drum_speed_rad_s {speed[row]:.6g} at its {label}; a "
-                                    f"schedule {'starts' if row == 0 else 'ends'} with the drum at rest "
-                                    f"(|speed| ≤ {AT_REST_RAD_S:g} rad/s)")
-        checks = (
-            (speed < -AT_REST_RAD_S, "drum_speed_rad_s", speed, "below 0: the drum would hoist the span"),
-            (rpm > lim.engine_rpm_max * (1 + LOAD_TOLERANCE), "engine_rpm", rpm,
-             f"above engine_rpm_max = {lim.engine_rpm_max:g} rpm"),
-        )
-        for bad, column, values, what in checks:
-            if np.any(bad):
-                row = int(np.argmax(bad))
-                raise ScheduleError(f"{source}: row {row + 1}: {column} {values[row]:.6g} {what}")
-        rate = np.abs(self.rpm_rate())
-        over = rate > lim.engine_rpm_rate_max * (1 + LOAD_TOLERANCE)
-        if np.any(over):
-            row = int(np.argmax(over))
-            raise ScheduleError(f"{source}: rows {row + 1}-{row + 2}: engine rpm ramp {rate[row]:.6g} rpm/s above "
-                                f"engine_rpm_rate_max = {lim.engine_rpm_rate_max:g} rpm/s")
+        breaches = self.limit_breaches()
+        if breaches:
+            raise ScheduleError(f"{source}: {breaches[0]}")
         return self
 
     @staticmethod
@@ -177,29 +204,6 @@ class RpmSchedule:
                 spans.append([a, b])
         return [(float(a), float(b)) for a, b in spans]
 
-    def engine_limit_violations(self, tolerance: float = 0.01) -> list[str]:
-        """Where the schedule leaves the engine's range or ramp (beyond a relative tolerance).
-
-        Parameters
-        ----------
-        tolerance : float
-            Relative tolerance [-] on the rpm and rpm-rate limits.
-
-        Returns
-        -------
-        list of str
-            One message per violation; empty if the engine limits are kept.
-        """
-        problems = []
-        if np.max(self.engine_rpm) > self.limits.engine_rpm_max * (1 + tolerance):
-            problems.append(f"engine rpm reaches {np.max(self.engine_rpm):.0f} > {self.limits.engine_rpm_max:.0f}")
-        if np.min(self.engine_rpm) < -tolerance * self.limits.engine_rpm_max:
-            problems.append(f"engine rpm goes negative ({np.min(self.engine_rpm):.0f}): the drum would hoist")
-        rate = np.max(np.abs(self.rpm_rate()), initial=0.0)
-        if rate > self.limits.engine_rpm_rate_max * (1 + tolerance):
-            problems.append(f"engine rpm rate reaches {rate:.0f} > {self.limits.engine_rpm_rate_max:.0f} rpm/s")
-        return problems
-
     # --- files ---
     def to_csv(self, path: str | Path) -> None:
         """Write the table as CSV with the header `CSV_HEADER`: t_s, engine_rpm, drum_speed_rad_s.
@@ -254,7 +258,7 @@ class RpmSchedule:
             data = json.loads(Path(path).read_text())
             schedule = cls(np.array(data["t_s"], dtype=float), np.array(data["drum_speed_rad_s"], dtype=float),
                            Parameters.defaults().replace(**data["parameters"]), Limits().replace(**data["limits"]),
-                           tuple(data.get("disabled_constraints", ())), ModelVariant.from_dict(data["model"]))
+                           _switches(data.get("disabled_constraints", ())), ModelVariant.from_dict(data["model"]))
             stated_rpm = np.array(data["engine_rpm"], dtype=float)
         except (OSError, KeyError, TypeError, ValueError) as exc:
             raise ScheduleError(f"{path}: not a schedule file ({type(exc).__name__}: {exc})") from exc

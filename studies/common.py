@@ -11,6 +11,7 @@ import argparse
 import contextlib
 import json
 import os
+import secrets
 import shutil
 import sys
 import tempfile
@@ -50,15 +51,28 @@ def error_exit_code(exc: LoweringError | AnalysisError) -> int:
     return 2 if isinstance(exc, (InputError, AnalysisError)) else 3
 
 
+#: Every result folder holds this file: only a folder that has it (or an earlier result's summary.json and
+#: report.md, or nothing) is ever replaced, so `--out .` or `--out ~/work` cannot delete a user's files.
+MARKER = ".tmm3m-result"
+
+
+def _is_replaceable(out: Path) -> bool:
+    entries = {p.name for p in out.iterdir()}
+    return not entries or MARKER in entries or {"summary.json", "report.md"} <= entries
+
+
 def checked_out(out: Path) -> Path:
-    """--out as an absolute path, checked before any work: not a file, not a symbolic link, and a folder in
-    which a result can be written (tried: a scratch folder is made there and removed)."""
+    """--out as an absolute path, checked before any work: not a file, not a symbolic link, not a folder of
+    other files, and a folder in which a result can be written (tried: a scratch folder is made there)."""
     out = Path(out).absolute()
     if out.is_symlink():
         raise OutputFolderError(f"--out {out}: is a symbolic link (to {os.path.realpath(out)}); a result replaces "
                                 "its folder by renaming, which would replace the link: give the folder itself")
     if out.exists() and not out.is_dir():
         raise OutputFolderError(f"--out {out}: exists and is not a folder")
+    if out.is_dir() and (Path.cwd() == out or out in Path.cwd().parents or not _is_replaceable(out)):
+        raise OutputFolderError(f"--out {out}: is a folder of other files, not an earlier result (no {MARKER}); a "
+                                "result replaces its whole folder: give a new folder or an earlier result's")
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
         Path(tempfile.mkdtemp(prefix=f".{out.name}-check-", dir=out.parent)).rmdir()
@@ -67,19 +81,24 @@ def checked_out(out: Path) -> Path:
     return out
 
 
-def _scratch_name(out: Path, kind: str) -> str:
-    return f".{out.name}-{kind}-{os.getpid()}-"
+def _scratch(out: Path, kind: str) -> Path:
+    """A fresh name beside `out` for this process's new or old folder: .<out>-<kind>-<pid>-<token>."""
+    return out.parent / f".{out.name}-{kind}-{os.getpid()}-{secrets.token_hex(4)}"
 
 
-def _remove_stale(out: Path) -> None:
-    """Scratch folders of this study left by a run that was killed (their process is gone)."""
-    for path in out.parent.glob(f".{out.name}-*-*-*"):
+def _recover_and_clean(out: Path) -> None:
+    """Before a run: if a killed run left `out` renamed aside (between the two renames), put it back; then
+    remove the scratch folders of runs whose process is gone."""
+    for path in sorted(out.parent.glob(f".{out.name}-*-*-*")):
         try:
-            pid = int(path.name[len(out.name) + 2:].split("-")[1])
-            os.kill(pid, 0)
+            kind, pid = path.name[len(out.name) + 2:].split("-")[:2]
+            os.kill(int(pid), 0)
         except ProcessLookupError:
-            shutil.rmtree(path, ignore_errors=True)
-        except (ValueError, IndexError, PermissionError, OSError):
+            if kind == "old" and not out.exists():
+                os.rename(path, out)  # the earlier result, back where it was
+            else:
+                shutil.rmtree(path, ignore_errors=True)
+        except (ValueError, PermissionError, OSError):
             continue
 
 
@@ -94,27 +113,27 @@ def results_folder(out: Path) -> Iterator[Path]:
     """A scratch folder beside `out` that replaces it only when the block finishes: nothing half-written on
     failure, and the earlier result is renamed aside (not deleted) until the new one is in place."""
     out = checked_out(out)
-    _remove_stale(out)
-    scratch = Path(tempfile.mkdtemp(prefix=_scratch_name(out, "new"), dir=out.parent))
-    os.chmod(scratch, 0o777 & ~_umask())  # mkdtemp makes 0700; a result folder follows the user's umask
+    _recover_and_clean(out)
+    scratch = _scratch(out, "new")
+    scratch.mkdir(mode=0o777 & ~_umask())  # a result folder follows the user's umask
+    (scratch / MARKER).write_text(f"written by tmm3m-lowering at {time.strftime('%Y-%m-%d %H:%M:%S')}\n")
     try:
         yield scratch
     except BaseException:
         shutil.rmtree(scratch, ignore_errors=True)
         raise
-    old = Path(tempfile.mkdtemp(prefix=_scratch_name(out, "old"), dir=out.parent)) / out.name if out.exists() else None
-    if old is not None:
-        os.rename(out, old)
+    old = _scratch(out, "old") if out.exists() else None
     try:
-        os.rename(scratch, out)
-    except OSError:
         if old is not None:
-            os.rename(old, out)  # the earlier result back where it was
-            old.parent.rmdir()
+            os.rename(out, old)  # a sibling: needs no write permission on the earlier result itself
+        os.rename(scratch, out)
+    except BaseException:  # a failed rename or Ctrl-C between the two: the earlier result goes back
+        if old is not None and old.exists() and not out.exists():
+            os.rename(old, out)
         shutil.rmtree(scratch, ignore_errors=True)
         raise
     if old is not None:
-        shutil.rmtree(old.parent, ignore_errors=True)  # what cannot be removed goes with the next run's clean-up
+        shutil.rmtree(old, ignore_errors=True)  # what cannot be removed goes with the next run's clean-up
 
 
 def study_main(argv: list[str] | None, parse: Callable[[list[str] | None], Any], run: Callable[[Any], Any],
@@ -122,11 +141,16 @@ def study_main(argv: list[str] | None, parse: Callable[[list[str] | None], Any],
     """Every study's main: parse the flags, check --out, run, render into a folder that replaces --out, then
     `finish(config)` (e.g. remove a checkpoint); the exit code of the module docstring (bad input and
     failures as one line on stderr, no traceback)."""
-    config = None
     try:
         config = parse(argv)
         out = checked_out(config.out)
         result = run(config)
+    except (LoweringError, AnalysisError) as exc:
+        return error_exit_code(exc)
+    except KeyboardInterrupt:
+        print("interrupted: nothing written", file=sys.stderr)
+        return 130
+    try:
         with results_folder(out) as folder:
             render(result, folder)
     except (LoweringError, AnalysisError) as exc:
@@ -135,8 +159,7 @@ def study_main(argv: list[str] | None, parse: Callable[[list[str] | None], Any],
         print("interrupted: nothing written", file=sys.stderr)
         return 130
     except OSError as exc:
-        where = config.out if config is not None else "the results"
-        print(f"error: writing {where}: {exc}\nnothing written; an earlier result in --out is unchanged", file=sys.stderr)
+        print(f"error: writing {out}: {exc}\nnothing written; an earlier result in --out is unchanged", file=sys.stderr)
         return 2
     if finish is not None:
         finish(config)

@@ -9,7 +9,6 @@ from __future__ import annotations
 import sys
 import tempfile
 import time
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -54,7 +53,7 @@ def limits_of(args) -> tuple[Limits, list[Limits]]:
     """The base limits (defaults < file < flags) and one set per rpm ceiling; raises LimitError."""
     base = Limits.from_toml(args.limits) if args.limits else Limits()
     base = base.replace(**{name: getattr(args, name) for name in LIMIT_FLAGS.values() if getattr(args, name) is not None})
-    in_file = args.limits and "engine_rpm_max" in tomllib.loads(args.limits.read_text()).get("limits", {})
+    in_file = args.limits is not None and "engine_rpm_max" in Limits.keys_in_toml(args.limits)
     rpms = args.rpm_max or ([base.engine_rpm_max] if in_file else list(DEFAULT_RPM_MAX))
     return base, [base.replace(engine_rpm_max=rpm) for rpm in rpms]
 

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from analysis import DEFAULT_WORKERS, Runner, run_global, run_monte_carlo, salib_problem
 from dynamics import DEFAULT_VARIANT, Tolerances
-from ocp import Limits, RpmSchedule
+from ocp import EngineRpmSchedule, Limits, RpmSchedule
 from robustness import FACTORS, item_maker, local
 from robustness.cases import (CONTROLLER_CYCLE_S, OUTPUTS, OVERRUN_FACTOR, TAIL_S, CaseTask, baseline_case, evaluate,
                               schedule_cases)
@@ -69,9 +69,11 @@ def parse(argv):
         parser.error(f"--sobol-samples: a power of 2 (2, 4, 8, ..., the Saltelli base sample), got {sobol}")
     for flag, value, least in (("--morris-trajectories", args.sizes["morris"], 2),
                                ("--mc-samples", args.sizes["monte_carlo"], 1), ("--workers", args.workers, 1),
-                               ("--resolve-top", args.sizes["resolve_top"] or 1, 1)):
+                               ("--resolve-top", 1 if args.sizes["resolve_top"] is None else args.sizes["resolve_top"],
+                                1), ("--seed", args.seed, 0)):
         if value < least:
             parser.error(f"{flag}: at least {least}, got {value}")
+    args.out = args.out.absolute()
     args.checkpoint = args.out.with_name(args.out.name + ".checkpoint")
     return args
 
@@ -90,6 +92,9 @@ def run(args) -> SensitivityResult:
     t_start = time.perf_counter()
     params, limits, sizes = load_parameters(args.params), Limits(), args.sizes
     followed = RpmSchedule.from_json(args.schedule) if args.schedule else None  # a bad file fails before any work
+    cycle = None if args.exact_schedule else CONTROLLER_CYCLE_S
+    if followed is not None:
+        EngineRpmSchedule.of(followed, cycle).times_s()  # breakpoints closer than the cycle: refused now
     if args.fresh and args.checkpoint.exists():
         shutil.rmtree(args.checkpoint)
     if args.checkpoint.exists():
@@ -112,8 +117,7 @@ def run(args) -> SensitivityResult:
         progress(f"optimum: {solution.lowering_time_s:.3f} s (re-simulated)")
         schedule, source = ((followed, f"from {args.schedule}") if followed else
                             (solution.schedule, "computed by ocp/ for these parameters"))
-        more = schedule_cases(schedule, source=source, cycle_s=None if args.exact_schedule else CONTROLLER_CYCLE_S,
-                              with_controller=args.with_controller)
+        more = schedule_cases(schedule, source=source, cycle_s=cycle, with_controller=args.with_controller)
         cases += more
         local_optimum = local.optimum(runner, spec, solution, gradient, resolve_top=sizes["resolve_top"],
                                       checkpoint=args.checkpoint, progress=progress)

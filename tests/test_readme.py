@@ -8,7 +8,8 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_worked_example_runs_and_prints_what_its_comments_say(tmp_path, monkeypatch, capsys):
     text = (ROOT / "README.md").read_text()
     block = re.search(r"## Worked example\s+```python\n(.*?)```", text, re.S).group(1)
-    assert block.count("\nimport ") + block.startswith("import ") <= 3  # two or three imports
+    imports = [line for line in block.splitlines() if line.startswith(("import ", "from "))]
+    assert len(imports) <= 3, imports  # two or three imports
     monkeypatch.chdir(tmp_path)
     exec(compile(block, "README.md", "exec"), {})
     lines = capsys.readouterr().out.splitlines()

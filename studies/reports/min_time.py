@@ -52,8 +52,12 @@ def report(summary: dict, figures: dict[str, str]) -> str:
     if best["rpm"]:
         lines += ["", f"Highest constant rpm within the tension and slack limits: **{best['rpm']:.0f} rpm**, "
                   f"{best['lowering_time_s']:.2f} s."]
-    lines += [""] + [f"- rpm_max {o['rpm_max']:.0f}: {100 * o.get('faster_than_highest_constant', 0):.1f} % faster "
-                     f"than it; cold solve {o['cold_s']:.1f} s (building included), warm re-solve {o['warm_s']:.2f} s "
+    else:
+        lines += ["", "No constant rpm from 600 to 2100 keeps the tension and slack limits on this bridge."]
+    lines += [""] + [f"- rpm_max {o['rpm_max']:.0f}: "
+                     + (f"{100 * o['faster_than_highest_constant']:.1f} % faster than it; "
+                        if "faster_than_highest_constant" in o else "")
+                     + f"cold solve {o['cold_s']:.1f} s (building included), warm re-solve {o['warm_s']:.2f} s "
                      f"({o['warm_iterations']} iterations); {o['intervals']} intervals after {o['refinements']} "
                      f"refinement(s); worst re-simulated violation {100 * o['max_constraint_violation']:.2f} % of its "
                      f"limit; schedule file `schedule_{o['rpm_max']:.0f}rpm.csv`; below idle (slipping clutch): "

@@ -6,7 +6,8 @@ from dynamics.drive import (DriveError, FeedbackLaw, SpeedTable, drum_speed_from
                             engine_rpm_from_drum_speed)
 from dynamics.model import PAPER_VARIANT, ModelVariant
 from dynamics.parameters import DEFAULT
-from dynamics.simulate import TIGHT, SimulationError, Simulator
+from dynamics.errors import ValidationError
+from dynamics.simulate import SPAN_HORIZONTAL, TIGHT, Event, SimulationError, Simulator
 from dynamics import paper_equations as printed
 
 SPEED_1400 = drum_speed_from_engine_rpm(1400.0, DEFAULT)
@@ -78,3 +79,31 @@ def test_not_reaching_the_end_is_reported():
     assert not trajectory.reached_end
     with pytest.raises(SimulationError, match="did not reach"):
         trajectory.lowering_time_s
+
+
+def _tension_below_150_kN(model):
+    """Not affine in x: the cable tension (through the stretch and the lever arm) less 150 kN."""
+    return model.output_expressions(model.x_sym, 0.0, model.p_sym)["tension_N"] - 150e3
+
+
+def test_events_end_the_run_where_they_cross_and_name_themselves():
+    """A non-affine event ends the run at its zero (located by Newton to 1e-6 of its scale); with events=()
+    the same run goes on to t_max_s; of two events the earlier one ends it."""
+    sim = Simulator(DEFAULT, ModelVariant(unilateral=False), tolerances=TIGHT)
+    drive = SpeedTable.constant(SPEED_1400)
+    tension_event = Event("tension_below_150kN", _tension_below_150_kN)
+    stopped = sim.run(drive, events=(tension_event,))
+    assert stopped.ended_by == "tension_below_150kN" and not stopped.reached_end
+    assert stopped.tension_N[-1] == pytest.approx(150e3, abs=0.2)
+    assert np.all(stopped.tension_N[:-1] > 150e3 - 0.2)
+    free = sim.run(drive, t_max_s=stopped.t_s[-1] + 1.0, events=())
+    assert free.ended_by is None and free.t_s[-1] == pytest.approx(stopped.t_s[-1] + 1.0)
+    assert np.interp(stopped.t_s[-1], free.t_s, free.tension_N) == pytest.approx(150e3, rel=1e-4)
+    both = sim.run(drive, events=(SPAN_HORIZONTAL, tension_event))
+    assert both.ended_by == "tension_below_150kN" and both.t_s[-1] == pytest.approx(stopped.t_s[-1], abs=1e-9)
+
+
+@pytest.mark.parametrize("t_max_s", [0.0, -1.0, float("inf"), float("nan")])
+def test_bad_horizon_is_refused(t_max_s):
+    with pytest.raises(ValidationError, match=r"t_max_s \[s\], allowed \(0, inf\)"):
+        Simulator(DEFAULT).run(SpeedTable.constant(SPEED_1400), t_max_s=t_max_s)

@@ -46,7 +46,7 @@ def test_resimulated_schedule_meets_every_constraint_within_1_percent(solved_180
         assert worst.relative_violation <= VERIFY_TOLERANCE, name
     assert set(solution.verification.worst) >= {"tension", "slack", "overload", "braking", "residual_sway",
                                                 "end_reached"}
-    assert not solution.schedule.engine_limit_violations()
+    assert not solution.schedule.limit_breaches()
 
 
 def test_collocation_and_resimulation_agree(solved_1800):
@@ -148,10 +148,13 @@ def test_solution_samples_states_and_outputs_by_name(solved_1800):
     assert tension[0] == pytest.approx(solution.verification.trajectory.tension_N[0], rel=1e-6)
     with pytest.raises(InputError, match="neither a state"):
         solution.sample("wind_speed")
+    _, accel = solution.sample("drum_acceleration_rad_s2", grid="collocation")  # each point its interval's u
+    np.testing.assert_array_equal(accel, np.repeat(solution.collocation.u[:, 0], solution.collocation.tau.size))
 
 
-def test_transcription_cache_is_bounded(solved_1800):
-    problem, solution = solved_1800
-    for n in range(TRANSCRIPTIONS.maxsize + 2):
-        TRANSCRIPTIONS.get(("test", n), lambda: n)
-    assert len(TRANSCRIPTIONS._items) == TRANSCRIPTIONS.maxsize
+def test_transcription_cache_is_bounded_and_keeps_the_most_recent():
+    cache = type(TRANSCRIPTIONS)(maxsize=3)  # a cache of its own: the shared one keeps the real NLPs
+    for n in range(5):
+        cache.get(("test", n), lambda: n)
+    cache.get(("test", 2), lambda: "rebuilt")
+    assert list(cache._items) == [("test", 3), ("test", 4), ("test", 2)] and cache.get(("test", 2), None) == 2

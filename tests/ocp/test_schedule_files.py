@@ -98,6 +98,8 @@ def test_malformed_csv_files_are_schedule_errors_with_the_file_name(tmp_path, co
     (lambda d: d.update(drum_speed_rad_s=[0.0, -1.0, -1.0, 0.0], engine_rpm=[0.0, -1 / PER_RPM, -1 / PER_RPM, 0.0]),
      ["row 2", "hoist"]),
     (lambda d: d["limits"].update(engine_rpm_max=1000.0), ["engine_rpm_max = 1000"]),
+    (lambda d: d.update(disabled_constraints=["wind"]), ["unknown constraint(s) ['wind']"]),
+    (lambda d: d.update(t_s=[1000 * t for t in d["t_s"]]), ["row 4", "longer than 3600 s"]),
 ])
 def test_bad_json_schedules_are_refused(tmp_path, edit, words):
     trapezoid(1500.0, 3.75, 20.0).to_json(tmp_path / "s.json")
@@ -107,3 +109,11 @@ def test_bad_json_schedules_are_refused(tmp_path, edit, words):
     with pytest.raises(ScheduleError) as info:
         RpmSchedule.from_json(tmp_path / "s.json")
     assert all(w in str(info.value) for w in words), str(info.value)
+
+
+def test_one_switched_off_constraint_given_as_a_string_is_one_name(tmp_path):
+    trapezoid(1500.0, 3.75, 20.0).to_json(tmp_path / "s.json")
+    data = json.loads((tmp_path / "s.json").read_text())
+    data["disabled_constraints"] = "slack"
+    (tmp_path / "s.json").write_text(json.dumps(data))
+    assert RpmSchedule.from_json(tmp_path / "s.json").disabled == ("slack",)

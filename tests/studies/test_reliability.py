@@ -12,6 +12,7 @@ import numpy as np
 from dynamics import DEFAULT, RPM_TO_RAD_S
 from ocp import Diagnosis, Limits, RpmSchedule, SolveFailed
 from studies import common, min_time, paper_baseline, sensitivity
+from studies.reports.min_time import report
 
 
 @pytest.fixture
@@ -20,6 +21,7 @@ def earlier(tmp_path):
     out = tmp_path / "result"
     out.mkdir()
     (out / "summary.json").write_text('{"earlier": true}\n')
+    (out / common.MARKER).write_text("an earlier result\n")
     return out
 
 
@@ -110,11 +112,22 @@ def test_sizes_are_checked_before_any_work(study, flags, words, tmp_path, capsys
     assert info.value.code == 2 and words in capsys.readouterr().err and not (tmp_path / "o").exists()
 
 
-def test_no_constant_rpm_within_the_limits_is_drawn_without_one(monkeypatch):
-    """A bridge on which even 600 rpm breaks the limits (transmission_ratio 50) still gets its figures."""
+def test_no_constant_rpm_within_the_limits_is_drawn_and_reported_without_one(tmp_path):
+    """A bridge on which even 600 rpm breaks the limits (transmission_ratio 50) still gets its figures and a
+    report that says so, with no made-up comparison."""
     problem = min_time.MinimumTimeLowering(DEFAULT)
     runs = min_time.baseline_trajectories(DEFAULT, problem, None)
     assert list(runs) == ["constant 1800 rpm"]
+    summary = {"limits": Limits().to_dict(), "brake_tension_limit_N": 2e5, "model": {}, "disabled_constraints": [],
+               "baseline": [], "highest_constant_rpm": {"rpm": None, "lowering_time_s": None}, "braking_check": [],
+               "grid": [], "optimal": [{"rpm_max": 1800.0, "lowering_time_s": 21.1, "kinematic_bound_s": 21.0,
+                                        "above_bound": 0.005, "peak_tension_N": 1.5e5, "min_tension_N": 3e4,
+                                        "max_overload_N": 1e4, "residual_sway_rad": 1e-5, "verified": True,
+                                        "cold_s": 5.0, "warm_s": 0.6, "warm_iterations": 11, "intervals": 150,
+                                        "refinements": 0, "max_constraint_violation": 0.0, "margins": {},
+                                        "below_idle_intervals_s": []}]}
+    text = report(summary, {})
+    assert "No constant rpm from 600 to 2100 keeps the tension and slack limits" in text and "faster" not in text
 
 
 def test_no_traceback_for_a_bad_limits_file_on_the_command_line(tmp_path, earlier):
@@ -139,3 +152,38 @@ def _trapezoid():
     """A followable schedule: 1500 rpm reached at 400 rpm/s, held 20 s, back to rest."""
     speed = 1500.0 * RPM_TO_RAD_S / DEFAULT.transmission_ratio
     return RpmSchedule(np.array([0.0, 3.75, 23.75, 27.5]), np.array([0.0, speed, speed, 0.0]), DEFAULT, Limits())
+
+
+def test_a_folder_of_other_files_or_the_working_folder_is_never_replaced(tmp_path, monkeypatch, capsys):
+    mine = tmp_path / "thesis"
+    mine.mkdir()
+    (mine / "thesis.tex").write_text("years of work")
+    assert paper_baseline.main(["--out", str(mine)]) == 2
+    assert "not an earlier result" in capsys.readouterr().err and (mine / "thesis.tex").exists()
+    monkeypatch.chdir(mine)
+    assert paper_baseline.main(["--out", "."]) == 2 and (mine / "thesis.tex").exists()
+
+
+def test_a_result_renamed_aside_by_a_killed_run_is_put_back(earlier):
+    """Killed between the two renames, a run leaves --out missing and the earlier result aside: the next run
+    puts it back (and only then replaces it)."""
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                          text=True).stdout.strip()
+    aside = earlier.parent / f".{earlier.name}-old-{dead}-0000"
+    os.rename(earlier, aside)
+    common._recover_and_clean(earlier)
+    assert intact(earlier)
+
+
+def test_a_top_level_rpm_ceiling_in_a_limits_file_is_respected(tmp_path):
+    (tmp_path / "lim.toml").write_text("engine_rpm_max = 1900.0\n")  # no [limits] table: read as from_toml does
+    args = min_time.parse(["--limits", str(tmp_path / "lim.toml")])
+    assert [lim.engine_rpm_max for lim in min_time.limits_of(args)[1]] == [1900.0]
+
+
+@pytest.mark.parametrize("flags, words", [(["--seed", "-1"], "--seed: at least 0"),
+                                          (["--resolve-top", "0"], "--resolve-top: at least 1")])
+def test_sensitivity_seed_and_resolve_top_are_checked(flags, words, tmp_path, capsys):
+    with pytest.raises(SystemExit) as info:
+        sensitivity.main(flags + ["--out", str(tmp_path / "o")])
+    assert info.value.code == 2 and words in capsys.readouterr().err
