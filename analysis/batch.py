@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import hashlib
 import json
+import signal
+import threading
 import time
 import traceback
 from dataclasses import dataclass
@@ -221,8 +223,16 @@ class Runner:
 
         from distributed import Client, LocalCluster
         if self.scheduler is None:
-            self._cluster = LocalCluster(n_workers=self.n_workers, threads_per_worker=1, processes=True,
-                                         dashboard_address=None, silence_logs=logging.ERROR)
+            # the worker processes inherit an ignored SIGINT: Ctrl-C interrupts this process, which closes the
+            # cluster, instead of every worker printing its own traceback
+            ignoring = threading.current_thread() is threading.main_thread()
+            previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if ignoring else None
+            try:
+                self._cluster = LocalCluster(n_workers=self.n_workers, threads_per_worker=1, processes=True,
+                                             dashboard_address=None, silence_logs=logging.ERROR)
+            finally:
+                if ignoring:
+                    signal.signal(signal.SIGINT, previous)
             self.client = Client(self._cluster)
         else:
             self.client = Client(self.scheduler, timeout="30s")

@@ -6,7 +6,12 @@ its unit and the allowed range; failures of a computation (integrator, Newton, I
 """
 from __future__ import annotations
 
-__all__ = ["LoweringError", "InputError", "ComputationError", "ValidationError", "ParameterError",
+import contextlib
+import signal
+import threading
+from typing import Iterator
+
+__all__ = ["keyboard_interrupts", "LoweringError", "InputError", "ComputationError", "ValidationError", "ParameterError",
            "ModelError", "DriveError", "SimulationError", "EquilibriumError", "CalibrationError"]
 
 
@@ -48,3 +53,34 @@ class EquilibriumError(ComputationError):
 
 class CalibrationError(ComputationError):
     """The calibration of the transmission ratio did not converge."""
+
+
+@contextlib.contextmanager
+def keyboard_interrupts() -> Iterator[None]:
+    """Let Ctrl-C stop a CasADi solver as a KeyboardInterrupt.
+
+    CasADi's IPOPT and CVODES interfaces catch the interrupt themselves and report an ordinary failure
+    ("NonIpopt_Exception_Thrown", "CV_RHSFUNC_FAIL"), which a study would take for a result. Within this
+    block a SIGINT is recorded and raised again once the solver returns. Outside the main thread (a Dask
+    worker's thread) signals cannot be handled and the block does nothing.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    hits: list[int] = []
+
+    def handler(signum, frame):
+        hits.append(signum)
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield
+    except RuntimeError:
+        if hits:
+            raise KeyboardInterrupt from None
+        raise
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if hits:
+        raise KeyboardInterrupt

@@ -82,6 +82,15 @@ class Parameters(Validated):
         "N", **_POS, doc="width of the smooth max(0, T) of the unilateral cable; small against 5 kN slack margin"
     )
 
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        dead_centre = self.omega0_rad + self.gamma6
+        if dead_centre >= math.pi:  # sin(β) = 0: the cable has no lever arm and the start no equilibrium
+            raise ParameterError(
+                f"omega0_rad + gamma6 [rad], allowed < pi: got {self.omega0_rad:g} + {self.gamma6:g} = "
+                f"{dead_centre:.4f} rad, at or past the cable's dead centre (pi = 3.1416): the cable cannot hold "
+                "the span at the start")
+
     @classmethod
     def defaults(cls) -> "Parameters":
         """The nominal bridge, `DEFAULT`: what a TOML file's missing keys keep.

@@ -27,7 +27,7 @@ import numpy as np
 
 from .drive import FeedbackLaw, SpeedTable, engine_rpm_from_drum_speed
 from .equilibrium import StartState, start_state
-from .errors import SimulationError, ValidationError
+from .errors import SimulationError, ValidationError, keyboard_interrupts
 from .model import DEFAULT_VARIANT, N_STATE, STATE_INDEX, STATE_NAMES, LoweringModel, ModelVariant
 from .parameters import Parameters
 
@@ -166,7 +166,11 @@ class Trajectory:
     def lowering_time_s(self) -> float:
         """Time [s] at which the span reached the end condition; SimulationError if it did not."""
         if not self.reached_end:
-            raise SimulationError("the span did not reach the end condition in this simulation")
+            left = float(self["centroid_angle_rad"][-1] - self.params.end_centroid_angle_rad)
+            raise SimulationError(
+                f"the span did not reach the end condition in this simulation: after {self.t_s[-1]:.1f} s its centroid "
+                f"line is still {left:.3g} rad above the end, the drum at {self.drum_speed_rad_s[-1]:.3g} rad/s "
+                "(a drive too slow for the horizon, e.g. a transmission_ratio far from the calibrated 150)")
         return float(self.t_s[-1])
 
     @property
@@ -267,9 +271,15 @@ class Simulator:
             raise ValidationError(f"initial_state: {N_STATE} finite numbers {STATE_NAMES}, got shape {x0.shape}")
         x0[STATE_INDEX["drum_speed_rad_s"]] = drive.initial_speed_rad_s
         watch = [_EventWatch(self.variant, event, self.start.parameter_vector) for event in events]
-        if isinstance(drive, FeedbackLaw):
-            return self._run_feedback(drive, t_max_s, x0, watch)
-        return self._run_table(drive, t_max_s, x0, watch)
+        try:
+            with keyboard_interrupts():  # CVODES would report Ctrl-C as a failed right-hand side
+                if isinstance(drive, FeedbackLaw):
+                    return self._run_feedback(drive, t_max_s, x0, watch)
+                return self._run_table(drive, t_max_s, x0, watch)
+        except SimulationError:
+            raise
+        except RuntimeError as exc:  # CasADi's integrator failed: its own message carries CVODES' status
+            raise SimulationError(f"the integrator failed: {str(exc).splitlines()[-1][-300:]}") from exc
 
     # --- internals ---
     def _run_table(self, drive: SpeedTable, t_max_s: float, x: np.ndarray, watch: list) -> Trajectory:

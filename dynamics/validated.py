@@ -168,8 +168,10 @@ class Validated:
         except OSError as exc:
             raise cls.error(f"{path}: cannot read {cls.kind} file ({exc.strerror})") from exc
         values = data.get(cls.toml_table, data)
-        if not isinstance(values, dict):
-            raise cls.error(f"{path}: expected a [{cls.toml_table}] table of name = number")
+        tables = [k for k, v in values.items() if isinstance(v, dict)] if isinstance(values, dict) else []
+        if not isinstance(values, dict) or tables:
+            found = f", found [{tables[0]}]" if tables else ""
+            raise cls.error(f"{path}: expected a [{cls.toml_table}] table of name = number{found}")
         if not values:
             raise cls.error(f"{path}: no {cls.kind}s in it; expected a [{cls.toml_table}] table of name = number "
                             "(leave the file out to use the defaults)")
@@ -208,7 +210,10 @@ class Validated:
             The loaded instance; an unreadable file or a bad value raises the class's error.
         """
         values = cls._toml_values(Path(path))
-        return cls.defaults().replace(**values)
+        try:
+            return cls.defaults().replace(**values)
+        except cls.error as exc:
+            raise cls.error(f"{path}: {exc}") from None
 
     def to_toml(self, path: str | Path) -> None:
         """Write all fields to a TOML file as a [<toml_table>] table.

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from dynamics.errors import InputError
+from dynamics.errors import InputError, keyboard_interrupts
 
 __all__ = ["PathConstraint", "MinimumTimeProblem", "NlpData", "Multipliers", "CollocationSolution",
            "RadauTranscription", "radau_coefficients", "collocation_residuals", "graded_fractions",
@@ -479,7 +479,8 @@ class RadauTranscription:
         nx, nu, N, d = self.shape
         data = self.data(problem)
         t0 = time.perf_counter()
-        result = self.solver(x0=guess, p=data.p, lbx=data.lbx, ubx=data.ubx, lbg=data.lbg, ubg=data.ubg)
+        with keyboard_interrupts():  # IPOPT would report Ctrl-C as an ordinary failure
+            result = self.solver(x0=guess, p=data.p, lbx=data.lbx, ubx=data.ubx, lbg=data.lbg, ubg=data.ubg)
         solve_time = time.perf_counter() - t0
         stats = self.solver.stats()
         w = np.array(result["x"]).ravel()

@@ -255,7 +255,15 @@ class RpmSchedule:
             truth) or a schedule no drive should follow (`check_followable`) raises ScheduleError.
         """
         try:
-            data = json.loads(Path(path).read_text())
+            text = Path(path).read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ScheduleError(f"{path}: cannot read the schedule file ({getattr(exc, 'strerror', None) or exc})") from exc
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ScheduleError(f"{path}: not JSON ({exc.msg}, line {exc.lineno}); give the .json twin of an exported "
+                                "schedule") from exc
+        try:
             schedule = cls(np.array(data["t_s"], dtype=float), np.array(data["drum_speed_rad_s"], dtype=float),
                            Parameters.defaults().replace(**data["parameters"]), Limits().replace(**data["limits"]),
                            _switches(data.get("disabled_constraints", ())), ModelVariant.from_dict(data["model"]))

@@ -54,7 +54,7 @@ def limits_of(args) -> tuple[Limits, list[Limits]]:
     base = Limits.from_toml(args.limits) if args.limits else Limits()
     base = base.replace(**{name: getattr(args, name) for name in LIMIT_FLAGS.values() if getattr(args, name) is not None})
     in_file = args.limits is not None and "engine_rpm_max" in Limits.keys_in_toml(args.limits)
-    rpms = args.rpm_max or ([base.engine_rpm_max] if in_file else list(DEFAULT_RPM_MAX))
+    rpms = list(dict.fromkeys(args.rpm_max or ([base.engine_rpm_max] if in_file else DEFAULT_RPM_MAX)))  # once each
     return base, [base.replace(engine_rpm_max=rpm) for rpm in rpms]
 
 
@@ -81,10 +81,11 @@ def run(args) -> MinTimeResult:
     progress("baseline: ten constant rpms on the consistent, unilateral model")
     baseline = baseline_cases(params, problems[0])
     best_rpm, best_traj = highest_constant_rpm(params, base.tension_max_N, base.slack_threshold_N)
-    progress(f"highest constant rpm within tension and slack limits: {best_rpm}")
+    progress("highest constant rpm within tension and slack limits: "
+             + (f"{best_rpm:.0f} rpm" if best_rpm is not None else "none from 600 to 2100 rpm"))
     optimal, solutions = [], {}
     for lim, problem in zip(per_rpm, problems):
-        progress(f"optimal schedule for rpm_max {lim.engine_rpm_max:.0f} (cold start: builds the NLP)")
+        progress(f"optimal schedule for rpm_max {lim.engine_rpm_max:.0f} (from a cold start)")
         t0 = time.perf_counter()
         solution = problem.solve(progress=progress)
         cold = time.perf_counter() - t0

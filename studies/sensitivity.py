@@ -21,8 +21,8 @@ from robustness.cases import (CONTROLLER_CYCLE_S, OUTPUTS, OVERRUN_FACTOR, TAIL_
                               schedule_cases)
 from robustness.monte_carlo import flatten_probabilities, robustness
 from robustness.optimum import OptimumSpec, solve_optimum
-from studies.common import base_parser, load_parameters, progress, study_main
-from studies.reports.sensitivity import PENDING, finite, render, top_parameters
+from studies.common import base_parser, finite, load_parameters, progress, study_main
+from studies.reports.sensitivity import PENDING, render, top_parameters
 
 SEED = 20261212
 SIZES = {  # sample sizes: Sobol base sample N (N·(D + 2) runs), Morris trajectories, Monte Carlo samples

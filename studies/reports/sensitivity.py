@@ -8,14 +8,13 @@ from robustness.cases import OUTPUT_LABELS, OUTPUTS
 from studies.common import markdown_table, write_json
 
 from .sensitivity_figures import make_figures
-from .sensitivity_format import finite
 from .sensitivity_format import fmt as _fmt
 from .sensitivity_format import pct as _pct
 from .sensitivity_format import pm as _pm
 from .sensitivity_format import two as _two
 from .sensitivity_findings import findings, top_parameters
 
-__all__ = ["PENDING", "finite", "render", "report", "top_parameters"]
+__all__ = ["PENDING", "render", "report", "top_parameters"]
 
 #: cases a study may leave out, with the reason the report gives when it does
 PENDING: dict[str, str] = {

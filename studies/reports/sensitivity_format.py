@@ -1,22 +1,8 @@
 """Number formats of the sensitivity report, and JSON-safe values."""
 from __future__ import annotations
 
-import math
 
 import numpy as np
-
-
-def finite(value):
-    """JSON-safe: non-finite floats become None, recursively."""
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {k: finite(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [finite(v) for v in value]
-    if isinstance(value, np.generic):
-        return finite(value.item())
-    return value
 
 
 def fmt(value, digits: int = 3) -> str:

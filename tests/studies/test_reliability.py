@@ -11,7 +11,7 @@ import numpy as np
 
 from dynamics import DEFAULT, RPM_TO_RAD_S
 from ocp import Diagnosis, Limits, RpmSchedule, SolveFailed
-from studies import common, min_time, paper_baseline, sensitivity
+from studies import common, min_time, paper_baseline, results, sensitivity
 from studies.reports.min_time import report
 
 
@@ -21,7 +21,7 @@ def earlier(tmp_path):
     out = tmp_path / "result"
     out.mkdir()
     (out / "summary.json").write_text('{"earlier": true}\n')
-    (out / common.MARKER).write_text("an earlier result\n")
+    (out / results.MARKER).write_text("an earlier result\n")
     return out
 
 
@@ -47,7 +47,7 @@ def test_out_that_is_a_symlink_is_refused(earlier, capsys):
 def test_out_in_a_place_that_cannot_hold_a_folder_is_refused(tmp_path, capsys):
     (tmp_path / "plain").write_text("")
     assert paper_baseline.main(["--out", str(tmp_path / "plain" / "out")]) == 2
-    assert "cannot write" in capsys.readouterr().err
+    assert "is a file, not a folder" in capsys.readouterr().err and not (tmp_path / "plain" / "out").exists()
 
 
 def test_bad_parameter_file_leaves_the_earlier_result(earlier, tmp_path, capsys):
@@ -77,7 +77,7 @@ def test_replacement_that_fails_puts_the_earlier_result_back(earlier, monkeypatc
         if len(calls) == 2:  # the new folder into --out
             raise PermissionError(13, "Permission denied")
         return real_rename(src, dst)
-    monkeypatch.setattr(common.os, "rename", flaky)
+    monkeypatch.setattr(results.os, "rename", flaky)
     assert paper_baseline.main(["--out", str(earlier)]) == 2
     assert "nothing written" in capsys.readouterr().err and intact(earlier)
 
@@ -91,7 +91,7 @@ def test_results_replace_the_earlier_one_follow_the_umask_and_clean_stale_scratc
     alive.mkdir()
     mask = os.umask(0o027)
     try:
-        with common.results_folder(earlier) as folder:
+        with results.results_folder(earlier) as folder:
             (folder / "summary.json").write_text("{}\n")
     finally:
         os.umask(mask)
@@ -171,7 +171,7 @@ def test_a_result_renamed_aside_by_a_killed_run_is_put_back(earlier):
                           text=True).stdout.strip()
     aside = earlier.parent / f".{earlier.name}-old-{dead}-0000"
     os.rename(earlier, aside)
-    common._recover_and_clean(earlier)
+    results._recover_and_clean(earlier)
     assert intact(earlier)
 
 
@@ -187,3 +187,30 @@ def test_sensitivity_seed_and_resolve_top_are_checked(flags, words, tmp_path, ca
     with pytest.raises(SystemExit) as info:
         sensitivity.main(flags + ["--out", str(tmp_path / "o")])
     assert info.value.code == 2 and words in capsys.readouterr().err
+
+
+def test_a_deep_out_is_not_created_when_the_run_fails(tmp_path, capsys):
+    (tmp_path / "p.toml").write_text("[parameters]\nk_c = -1.0\n")
+    deep = tmp_path / "a" / "b" / "out"
+    assert paper_baseline.main(["--params", str(tmp_path / "p.toml"), "--out", str(deep)]) == 2
+    assert not (tmp_path / "a").exists()
+
+
+def test_a_bad_flag_is_one_line_with_exit_2(tmp_path, capsys):
+    with pytest.raises(SystemExit) as info:
+        min_time.main(["--disable", "wind", "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert info.value.code == 2 and err.startswith("error: studies/min_time.py: argument --disable") and "usage" not in err
+
+
+def test_summaries_are_strict_json(tmp_path):
+    common.write_json(tmp_path / "s.json", {"lower": float("-inf"), "x": [float("nan"), np.float32(1.5)]})
+    assert json.loads((tmp_path / "s.json").read_text(), parse_constant=lambda c: 1 / 0) == {
+        "lower": None, "x": [None, 1.5]}
+
+
+def test_a_start_past_the_cables_dead_centre_is_a_named_parameter_error(tmp_path, capsys):
+    (tmp_path / "p.toml").write_text("[parameters]\ngamma6 = 1.66\n")
+    assert paper_baseline.main(["--params", str(tmp_path / "p.toml"), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "omega0_rad + gamma6 [rad], allowed < pi" in err and str(tmp_path / "p.toml") in err
