@@ -32,8 +32,11 @@ def _is_replaceable(out: Path) -> bool:
 
 def checked_out(out: Path) -> Path:
     """--out as an absolute path, checked before any work: not a file, not a symbolic link, not a folder of
-    other files, and a folder in which a result can be written (tried: a scratch folder is made there)."""
+    other files, and a folder in which a result can be written (tried: a scratch folder is made there).
+    First, what a killed run left beside it is put back (an earlier result) or removed (scratch)."""
     out = Path(out).absolute()
+    if out.parent.is_dir():
+        _recover_and_clean(out)  # an earlier result a killed run left aside goes back first
     if out.is_symlink():
         raise OutputFolderError(f"--out {out}: is a symbolic link (to {os.path.realpath(out)}); a result replaces "
                                 "its folder by renaming, which would replace the link: give the folder itself")
@@ -85,7 +88,6 @@ def results_folder(out: Path) -> Iterator[Path]:
     failure, and the earlier result is renamed aside (not deleted) until the new one is in place."""
     out = checked_out(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    _recover_and_clean(out)
     scratch = _scratch(out, "new")
     scratch.mkdir(mode=0o777 & ~_umask())  # a result folder follows the user's umask
     (scratch / MARKER).write_text(f"written by tmm3m-lowering at {time.strftime('%Y-%m-%d %H:%M:%S')}\n")
