@@ -13,8 +13,8 @@ tension-feedback law, input shaping, and the nonlinear check of each on dynamics
 """
 from .actuators import ACTUATORS, ENGINE, ENGINE_RATED_RPM, HYDRAULIC, Actuator
 from .closed_loop import CONTROLLERS, SAMPLE_TIME_S, DampedDrive, drive_for
-from .damping import (MIN_PHASE_MARGIN_DEG, SCHEDULE_TOP_RAD, DesignPoint, GainSchedule, controller, damped_loop,
-                      ScheduleDesign, design_point, design_schedule, is_stable, loop_transfer, plant,
+from .damping import (MIN_PHASE_MARGIN_DEG, SCHEDULE_TOP_BELOW_START_RAD, DesignPoint, GainSchedule, ScheduleDesign,
+                      controller, damped_loop, design_point, design_schedule, is_stable, loop_transfer, plant,
                       schedule_angles_rad)
 from .errors import DesignError, DesignFailure
 from .evaluation import case_row, decay_time_s, dynamic_tension_N, robustness_case, start_static_tension_N
@@ -28,5 +28,5 @@ __all__ = [
     "drive_for", "dynamic_tension_N", "ENGINE", "ENGINE_RATED_RPM", "GainSchedule", "HYDRAULIC", "is_stable",
     "LINEAR_STATES", "Linearizer", "loop_transfer", "lowest_design_angle_rad", "MIN_PHASE_MARGIN_DEG", "Mode",
     "MODE_NAMES", "OperatingPoint", "OUTPUTS", "plant", "robustness_case", "SAMPLE_TIME_S", "schedule_angles_rad",
-    "SCHEDULE_TOP_RAD", "ScheduleDesign", "Shaper", "start_static_tension_N", "zv_shaper", "zvd_shaper",
+    "SCHEDULE_TOP_BELOW_START_RAD", "ScheduleDesign", "Shaper", "start_static_tension_N", "zv_shaper", "zvd_shaper",
 ]

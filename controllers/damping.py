@@ -9,7 +9,8 @@ span/cable frequency) removes what the static estimate misses.
 At each scheduling point the gain k minimises the transient of the cable tension after a drum-speed step
 through the actuator, ∫(T − T_final)² dt of the linear closed loop (the start-up is such a step), among
 the gains that keep the loop stable with a phase margin of at least MIN_PHASE_MARGIN_DEG. The points run
-from the end of the lowering (`lowest_design_angle_rad`) to SCHEDULE_TOP_RAD; between them the gain is
+from the end of the lowering (`lowest_design_angle_rad`) to SCHEDULE_TOP_BELOW_START_RAD below the start
+angle; between them the gain is
 interpolated in log scale, above the top it is held.
 """
 from __future__ import annotations
@@ -27,10 +28,11 @@ from .errors import DesignError, check_number
 from .linearise import INPUT, LINEAR_STATES, Linearizer, Mode, OperatingPoint, design_path_rad
 
 WASHOUT_FRACTION = 0.1  # washout corner as a fraction of the open-loop span/cable frequency
-#: Design points up to here [rad]; above, near dead centre, the linear step response does not settle, so
-#: the cost means nothing there and the gain is held at this point's value (docs/damping.md).
-SCHEDULE_TOP_RAD = 1.4
-SCHEDULE_POINTS = 7  # design points from the lowest design angle to SCHEDULE_TOP_RAD
+#: Design points up to this far below the start angle [rad] (1.4 rad on Table 1's bridge); above, near dead
+#: centre, the linear step response does not settle, so the cost means nothing there and the gain is held
+#: at the top point's value (docs/damping.md).
+SCHEDULE_TOP_BELOW_START_RAD = 0.1
+SCHEDULE_POINTS = 7  # design points from the lowest design angle to the top
 FEEDBACK_SIGNAL = "dynamic_tension_N"  # the measured output the law feeds back
 COMMAND = "drum_speed_command_rad_s"  # the loop's input: the drum speed commanded to the actuator
 ACTUATOR_STATE = "actuator_drum_speed_rad_s"  # the actuator lag's state
@@ -332,7 +334,9 @@ class ScheduleDesign(NamedTuple):
 
 
 def schedule_angles_rad(linearizer: Linearizer) -> np.ndarray:
-    """The default scheduling angles: SCHEDULE_POINTS from the lowest design angle to SCHEDULE_TOP_RAD.
+    """The default scheduling angles: SCHEDULE_POINTS from the lowest design angle to the top.
+
+    The top is SCHEDULE_TOP_BELOW_START_RAD below the bridge's start angle omega0_rad.
 
     Parameters
     ----------
@@ -344,7 +348,8 @@ def schedule_angles_rad(linearizer: Linearizer) -> np.ndarray:
     numpy.ndarray
         Increasing span angles [rad].
     """
-    return design_path_rad(linearizer.simulator, SCHEDULE_POINTS, SCHEDULE_TOP_RAD)
+    top = linearizer.simulator.params.omega0_rad - SCHEDULE_TOP_BELOW_START_RAD
+    return design_path_rad(linearizer.simulator, SCHEDULE_POINTS, top)
 
 
 def design_schedule(linearizer: Linearizer, drum_speed_rad_s: float, actuator: Actuator,

@@ -107,6 +107,12 @@ def test_schedule_starts_at_the_lowest_design_angle():
     assert angles[0] == lowest_design_angle_rad(linearizer.simulator) == pytest.approx(0.29)
 
 
+def test_schedule_tops_out_a_fixed_margin_below_the_start():
+    """1.4 rad on Table 1's bridge (ω0 = 1.5); another start angle moves the top with it."""
+    assert schedule_angles_rad(Linearizer(DEFAULT))[-1] == 1.4
+    assert schedule_angles_rad(Linearizer(DEFAULT.replace(omega0_rad=1.45)))[-1] == pytest.approx(1.35)
+
+
 def test_bad_input_raises_toolkit_errors_that_name_the_parameter(linearizer):
     with pytest.raises(DesignError, match=r"omega_rad \[rad\], allowed \[0, pi\]") as info:
         linearizer.at(4.0, 1.0)
