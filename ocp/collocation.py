@@ -20,13 +20,21 @@ import numpy as np
 
 from dynamics.errors import InputError, keyboard_interrupts
 
+from .blocks import Block, BlockNlp
+
 __all__ = ["PathConstraint", "MinimumTimeProblem", "NlpData", "Multipliers", "CollocationSolution",
            "RadauTranscription", "radau_coefficients", "collocation_residuals", "graded_fractions",
-           "envelope_derivative", "IPOPT_OPTIONS"]
+           "envelope_derivative", "IPOPT_OPTIONS", "WARM_START_OPTIONS"]
 
-#: IPOPT's settings for every transcription (quiet; adaptive barrier; 800 iterations at most).
+#: IPOPT's settings for every transcription (quiet; adaptive barrier; 800 iterations at most; MUMPS with the
+#: AMD ordering, which factorises this banded KKT system ~25 % faster than the default, same iterates).
 IPOPT_OPTIONS = {"print_level": 0, "sb": "yes", "tol": 1e-7, "acceptable_tol": 1e-5, "max_iter": 800,
-                 "mu_strategy": "adaptive"}
+                 "mu_strategy": "adaptive", "mumps_pivot_order": 0}
+
+#: What IPOPT adds on a primal-dual warm start: start from the given point and multipliers, with a small
+#: barrier and hardly any push off the bounds (the neighbour's active set is the guess); bench/README.md.
+WARM_START_OPTIONS = {"warm_start_init_point": "yes", "mu_init": 1e-6, "warm_start_bound_push": 1e-9,
+                      "warm_start_mult_bound_push": 1e-9, "warm_start_slack_bound_push": 1e-9}
 
 
 class StructureError(InputError):
@@ -196,6 +204,8 @@ class CollocationSolution:
         The numbers it was solved with.
     multipliers : Multipliers
         IPOPT's multipliers at the answer.
+    warm_started : bool
+        The answer came from a primal-dual warm start (`RadauTranscription.solve` with multipliers).
     """
 
     final_time_s: float
@@ -215,6 +225,7 @@ class CollocationSolution:
     w: np.ndarray  # the scaled variable vector (a warm start on the same transcription)
     data: NlpData  # the numbers it was solved with
     multipliers: Multipliers
+    warm_started: bool = False
 
     @property
     def t_nodes_s(self) -> np.ndarray:
@@ -316,6 +327,59 @@ def graded_fractions(intervals: int, end_weight: float = 4.0, end_width: float =
     return h / h.sum()
 
 
+def _blocks(problem: MinimumTimeProblem, C: np.ndarray, fractions: np.ndarray, P: ca.MX) -> list[Block]:
+    """The transcription's NLP as blocks (`BlockNlp`), in the layout of `RadauTranscription`.
+
+    Variables w = [T, node states (N+1, nx), collocation states (N, d, nx), controls (N, nu)], all scaled;
+    constraints g = [collocation (N, d, nx), continuity (N, nx), each path constraint at the N·d points,
+    terminal]; objective T + control smoothing.
+    """
+    nx, nu, N, d = problem.x0.size, problem.u_scale.size, fractions.size, C.shape[0] - 1
+    n_p = problem.parameters.size
+    Pm, Xs, Us = P[:n_p], P[n_p:n_p + nx], P[n_p + nx:]
+    ps, xs, us, frac = ca.SX.sym("p", n_p), ca.SX.sym("xs", nx), ca.SX.sym("us", nu), ca.SX.sym("frac")
+    node = 1 + nx * np.arange(N + 1)[:, None] + np.arange(nx)  # (N+1, nx) indices into w
+    point = 1 + nx * (N + 1) + nx * np.arange(N * d)[:, None] + np.arange(nx)  # (N·d, nx), interval-major
+    control = 1 + nx * (N + 1) + nx * d * N + nu * np.arange(N)[:, None] + np.arange(nu)  # (N, nu)
+    n_coll, n_eq = nx * d * N, nx * d * N + nx * N
+
+    # one interval's collocation equations, in units of the state scale; z = [T, x_k, x_1..x_d, u]
+    z = ca.SX.sym("z", 1 + nx * (d + 1) + nu)
+    X = ca.reshape(z[1:1 + nx * (d + 1)], nx, d + 1) * ca.repmat(xs, 1, d + 1)
+    u = z[1 + nx * (d + 1):] * us
+    residual = collocation_residuals(C, X, frac * z[0], lambda x: problem.dynamics(x, u, ps), xs)
+    interval = Block(ca.Function("interval", [z, frac, ps, xs, us], [residual]),
+                     np.hstack([np.zeros((N, 1), int), node[:-1], point.reshape(N, d * nx), control]),
+                     (ca.DM(fractions).T, Pm, Xs, Us), np.arange(n_coll).reshape(N, d * nx))
+
+    # Radau: the last point is the interval's end
+    pair = ca.SX.sym("pair", 2 * nx)
+    continuity = Block(ca.Function("continuity", [pair], [pair[:nx] - pair[nx:]]),
+                       np.hstack([node[1:], point[d - 1::d]]), (), n_coll + np.arange(nx * N).reshape(N, nx))
+
+    blocks = [interval, continuity]
+    if problem.path:
+        xu = ca.SX.sym("xu", nx + nu)
+        x, u = xu[:nx] * xs, xu[nx:] * us
+        values = ca.vertcat(*[c.fn(x, u, ps) / c.scale for c in problem.path])
+        rows = n_eq + d * N * np.arange(len(problem.path)) + np.arange(d * N)[:, None]
+        blocks.append(Block(ca.Function("path", [xu, ps, xs, us], [values]),
+                            np.hstack([point, np.repeat(control, d, axis=0)]), (Pm, Xs, Us), rows))
+    xN = ca.SX.sym("xN", nx)
+    terminal = problem.terminal(xN * xs, ps) / ca.DM(problem.terminal_scale)
+    n_term = terminal.shape[0]
+    blocks.append(Block(ca.Function("terminal", [xN, ps, xs], [terminal]), node[-1:], (Pm, Xs),
+                        n_eq + len(problem.path) * d * N + np.arange(n_term)[None, :]))
+
+    T = ca.SX.sym("T")
+    blocks.append(Block(ca.Function("final_time", [T], [T]), np.zeros((1, 1), int)))
+    if N > 1:
+        du = ca.SX.sym("du", 2 * nu)
+        smoothing = problem.control_smoothing * ca.sumsqr(du[nu:] - du[:nu])
+        blocks.append(Block(ca.Function("smoothing", [du], [smoothing]), np.hstack([control[:-1], control[1:]])))
+    return blocks
+
+
 class RadauTranscription:
     """The NLP of one problem structure (functions, sizes, switches) on one mesh, built once.
 
@@ -343,40 +407,22 @@ class RadauTranscription:
         self.terminal_scale = np.asarray(problem.terminal_scale, dtype=float)
         self.n_parameters = n_p
 
-        # one interval: residuals of the collocation equations, in units of the state scale
-        xk, xc, uk, h = ca.SX.sym("xk", nx), ca.SX.sym("xc", nx, d), ca.SX.sym("u", nu), ca.SX.sym("h")
-        ps, xs, us = ca.SX.sym("p", n_p), ca.SX.sym("xs", nx), ca.SX.sym("us", nu)
-        X = ca.horzcat(xk, xc) * ca.repmat(xs, 1, d + 1)
-        u = uk * us
-        residual = collocation_residuals(C, X, h, lambda x: problem.dynamics(x, u, ps), xs)
-        interval = ca.Function("interval", [xk, xc, uk, h, ps, xs, us], [residual])
-        path_fns = [ca.Function(f"path_{c.name}", [xk, uk, ps, xs, us], [c.fn(xk * xs, uk * us, ps) / c.scale])
-                    for c in problem.path]
-
-        T = ca.MX.sym("T")
-        Xn = ca.MX.sym("Xn", nx, N + 1)
-        Xc = ca.MX.sym("Xc", nx, d * N)
-        U = ca.MX.sym("U", nu, N)
         P = ca.MX.sym("P", n_p + nx + nu)  # model parameters, state scales, control scales
-        Pm, Xs, Us = P[:n_p], P[n_p:n_p + nx], P[n_p + nx:]
-        w = ca.vertcat(T, ca.vec(Xn), ca.vec(Xc), ca.vec(U))
-        h_all = ca.DM(self.fractions).T * T
-        g_coll = interval.map(N)(Xn[:, :-1], Xc, U, h_all, Pm, Xs, Us)
-        g_cont = Xn[:, 1:] - Xc[:, d - 1::d]  # Radau: the last point is the interval's end
-        U_per_point = ca.reshape(ca.repmat(U, d, 1), nu, d * N)
-        g_path = [fn.map(d * N)(Xc, U_per_point, Pm, Xs, Us) for fn in path_fns]
-        g_term = problem.terminal(Xn[:, -1] * Xs, Pm) / ca.DM(self.terminal_scale)
-        g = ca.vertcat(ca.vec(g_coll), ca.vec(g_cont), *[ca.vec(v) for v in g_path], g_term)
-        objective = T + problem.control_smoothing * ca.sumsqr(U[:, 1:] - U[:, :-1])
-
+        w = ca.MX.sym("w", 1 + nx * (N + 1) + nx * d * N + nu * N)  # T, node states, collocation states, controls
+        self._blocks = BlockNlp(w, P, _blocks(problem, C, self.fractions, P))
         self._n_eq = nx * d * N + nx * N
-        self._n_term = g_term.shape[0]
+        self._n_term = problem.terminal.size1_out(0)
         self._path_slices = [(name, slice(self._n_eq + k * d * N, self._n_eq + (k + 1) * d * N))
                              for k, name in enumerate(self.path_names)]
-        options = {"expand": True, "print_time": False, "calc_lam_x": True, "calc_lam_p": True,
-                   "ipopt": dict(IPOPT_OPTIONS)}
-        self.solver = ca.nlpsol("min_time", "ipopt", {"x": w, "p": P, "f": objective, "g": g}, options)
+        self._nlp = {"x": w, "p": P, "f": self._blocks.f, "g": self._blocks.g}
+        self.solver = self._solver(IPOPT_OPTIONS)
+        self._warm_solver: ca.Function | None = None
         self.build_time_s = time.perf_counter() - t_build
+
+    def _solver(self, ipopt_options: dict) -> ca.Function:
+        options = {"print_time": False, "calc_lam_x": True, "calc_lam_p": True, "ipopt": dict(ipopt_options),
+                   **self._blocks.solver_options}
+        return ca.nlpsol("min_time", "ipopt", self._nlp, options)
 
     def data(self, problem: MinimumTimeProblem) -> NlpData:
         """The NLP parameters and scaled bounds of a problem with this transcription's structure.
@@ -461,8 +507,32 @@ class RadauTranscription:
                                    (previous.u / problem.u_scale).ravel()])
         return self.guess_from(problem, previous.final_time_s, previous.sample, previous.control)
 
-    def solve(self, guess: np.ndarray, problem: MinimumTimeProblem) -> CollocationSolution:
+    def warm_multipliers(self, previous: CollocationSolution) -> Multipliers | None:
+        """A neighbouring solution's multipliers, when it was solved on this mesh (else None: no dual warm start).
+
+        Parameters
+        ----------
+        previous : CollocationSolution
+            The neighbouring solution.
+
+        Returns
+        -------
+        Multipliers or None
+            Its multipliers, if they fit this NLP's variables and constraints.
+        """
+        lam = previous.multipliers
+        if lam.lam_x.size != self.solver.size1_in("x0") or lam.lam_g.size != self.solver.size1_in("lam_g0"):
+            return None
+        same_mesh = previous.fractions.shape == self.fractions.shape and np.array_equal(previous.fractions,
+                                                                                        self.fractions)
+        return lam if same_mesh else None
+
+    def solve(self, guess: np.ndarray, problem: MinimumTimeProblem,
+              multipliers: Multipliers | None = None) -> CollocationSolution:
         """Run IPOPT from a guess (see guess_from*) on the numbers of `problem`.
+
+        With multipliers, a primal-dual warm start (`WARM_START_OPTIONS`); should it fail, IPOPT starts again
+        from the primal guess alone (its time and iterations are added).
 
         Parameters
         ----------
@@ -470,6 +540,8 @@ class RadauTranscription:
             The scaled variable vector to start from (`guess_from`, `guess_from_solution`).
         problem : MinimumTimeProblem
             A problem of this transcription's structure.
+        multipliers : Multipliers or None
+            The multipliers to start from (`warm_multipliers`); None: IPOPT's own initial multipliers.
 
         Returns
         -------
@@ -478,11 +550,21 @@ class RadauTranscription:
         """
         nx, nu, N, d = self.shape
         data = self.data(problem)
+        arguments = dict(x0=guess, p=data.p, lbx=data.lbx, ubx=data.ubx, lbg=data.lbg, ubg=data.ubg)
         t0 = time.perf_counter()
+        iterations, warm_started = 0, False
         with keyboard_interrupts():  # IPOPT would report Ctrl-C as an ordinary failure
-            result = self.solver(x0=guess, p=data.p, lbx=data.lbx, ubx=data.ubx, lbg=data.lbg, ubg=data.ubg)
+            if multipliers is not None:
+                if self._warm_solver is None:
+                    self._warm_solver = self._solver({**IPOPT_OPTIONS, **WARM_START_OPTIONS})
+                result = self._warm_solver(lam_x0=multipliers.lam_x, lam_g0=multipliers.lam_g, **arguments)
+                stats = self._warm_solver.stats()
+                iterations, warm_started = int(stats["iter_count"]), bool(stats["success"])
+            if not warm_started:
+                result = self.solver(**arguments)
+                stats = self.solver.stats()
+                iterations += int(stats["iter_count"])
         solve_time = time.perf_counter() - t0
-        stats = self.solver.stats()
         w = np.array(result["x"]).ravel()
         g = np.array(result["g"]).ravel()
         i = 1
@@ -492,13 +574,13 @@ class RadauTranscription:
         violation = float(max(np.max(data.lbg - g, initial=0.0), np.max(g - data.ubg, initial=0.0),
                               np.max(data.lbx - w, initial=0.0), np.max(w - data.ubx, initial=0.0)))
         path_values = {name: g[s].reshape(N, d) * scale for (name, s), scale in zip(self._path_slices, self.path_scales)}
-        multipliers = Multipliers(*(np.array(result[k]).ravel() for k in ("lam_x", "lam_g", "lam_p")))
+        solution_multipliers = Multipliers(*(np.array(result[k]).ravel() for k in ("lam_x", "lam_g", "lam_p")))
         return CollocationSolution(
             final_time_s=float(w[0]), fractions=self.fractions, tau=self.tau, x_nodes=x_nodes, x_colloc=x_colloc,
             u=u, success=bool(stats["success"]), status=str(stats["return_status"]),
-            iterations=int(stats["iter_count"]), solve_time_s=solve_time, build_time_s=self.build_time_s,
+            iterations=iterations, solve_time_s=solve_time, build_time_s=self.build_time_s,
             constraint_violation=violation, path_values=path_values, objective=float(result["f"]), w=w,
-            data=data, multipliers=multipliers)
+            data=data, multipliers=solution_multipliers, warm_started=warm_started)
 
 
 def envelope_derivative(solution: CollocationSolution, plus: NlpData, minus: NlpData, step: float) -> float:

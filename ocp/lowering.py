@@ -24,8 +24,8 @@ from dynamics.model import DEFAULT_VARIANT, PARAMETER_NAMES, STATE_INDEX, STATE_
 from dynamics.parameters import DEFAULT, Parameters
 from dynamics.simulate import TIGHT, Simulator, Trajectory, model_for
 
-from .collocation import (CollocationSolution, MinimumTimeProblem, RadauTranscription, envelope_derivative,
-                          graded_fractions)
+from .collocation import (CollocationSolution, MinimumTimeProblem, Multipliers, RadauTranscription,
+                          envelope_derivative, graded_fractions)
 from .constraints import (SWITCHABLE, ConstraintReport, NamedConstraint, brake_tension_limit_N, drum_limits,
                           largest_static_load_torque_Nm, path_constraints, residual_sway_rad)
 from .evaluation import END_ANGLE_TOLERANCE_RAD, SWAY_WINDOW_S, run_schedule
@@ -209,6 +209,13 @@ class LoweringSolution:
                              "nor drum_acceleration_rad_s2")
         y = model.output_expressions(x.T, u[None, :], self.parameter_vector)[name]
         return t, np.array(y).ravel()
+
+
+def _multipliers(transcription: RadauTranscription, warm_start) -> Multipliers | None:
+    """A warm start's multipliers for a primal-dual warm start, when it is a solution on the same mesh."""
+    if isinstance(warm_start, LoweringSolution):
+        warm_start = warm_start.collocation
+    return transcription.warm_multipliers(warm_start) if isinstance(warm_start, CollocationSolution) else None
 
 
 class MinimumTimeLowering:
@@ -450,7 +457,8 @@ class MinimumTimeLowering:
         problem = self.problem()
         for round_ in range(refine + 1):
             transcription = self.transcription(fractions)
-            collocation = transcription.solve(self.guess(transcription, problem, previous), problem)
+            collocation = transcription.solve(self.guess(transcription, problem, previous), problem,
+                                              _multipliers(transcription, previous))
             total_time += collocation.solve_time_s
             total_iter += collocation.iterations
             if not collocation.success:

@@ -1,0 +1,170 @@
+"""Exact sparse derivatives of a block-structured NLP, from the derivatives of one copy of each block.
+
+A collocation NLP is many copies of a few small functions: one interval's collocation equations,
+a path constraint at one point, a continuity condition. Differentiating the whole expanded graph
+costs CasADi seconds (SX Jacobian and Hessian of 150 intervals); differentiating one copy of each
+block costs milliseconds. Each block's Jacobian and Lagrangian Hessian are differentiated once in
+SX, mapped over the copies, and scattered (duplicates summed) into the global sparse matrices by a
+constant matrix. The result is what IPOPT's `jac_g`, `grad_f` and `hess_lag` options take.
+
+Physics-free: the blocks are any CasADi functions.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["Block", "BlockNlp"]
+
+
+@dataclass(frozen=True)
+class Block:
+    """K copies of fn(z, *args): stacked into rows of the constraints, or summed into the objective.
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        An SX function (z, *args) -> r; z (nz,) is differentiated, the args are not.
+    variables : ndarray
+        (K, nz) indices into the NLP's variable vector of each copy's z.
+    args : tuple
+        The other inputs, each an MX or DM of K columns (one per copy) or of one (shared by all).
+    rows : ndarray or None
+        (K, nr) rows of the constraint vector that each copy's r fills; None: an objective term
+        (r scalar, summed over the copies).
+    """
+
+    fn: ca.Function
+    variables: np.ndarray
+    args: tuple = ()
+    rows: np.ndarray | None = None
+
+    @property
+    def copies(self) -> int:
+        """The number of copies K."""
+        return int(self.variables.shape[0])
+
+
+@dataclass(frozen=True)
+class _Local:
+    """One block's derivatives of one copy: Jacobian and Hessian nonzeros as functions, and their patterns."""
+
+    jacobian: ca.Function  # (z, *args) -> nonzeros of dr/dz
+    jacobian_pattern: ca.Sparsity
+    hessian: ca.Function  # (z, *args, lam) -> nonzeros of d²(lam·r)/dz²
+    hessian_pattern: ca.Sparsity
+
+
+def _local(block: Block) -> _Local:
+    fn = block.fn
+    z = ca.SX.sym("z", fn.size1_in(0))
+    args = [ca.SX.sym(f"a{i}", fn.sparsity_in(i)) for i in range(1, fn.n_in())]
+    r = fn(z, *args)
+    lam = ca.SX.sym("lam", r.shape[0])
+    jac = ca.jacobian(r, z)
+    hess = ca.hessian(ca.dot(lam, r), z)[0]
+    name = fn.name()
+    return _Local(ca.Function(f"{name}_jac", [z, *args], [jac.nz[:]]), jac.sparsity(),
+                  ca.Function(f"{name}_hess", [z, *args, lam], [hess.nz[:]]), hess.sparsity())
+
+
+class _Scatter:
+    """Triplets (row, column) of many values -> one CCS sparse matrix, duplicates summed."""
+
+    def __init__(self, shape: tuple[int, int]) -> None:
+        self.shape = shape
+        self._rows: list[np.ndarray] = []
+        self._cols: list[np.ndarray] = []
+        self._keep: list[np.ndarray] = []
+
+    def add(self, rows: np.ndarray, cols: np.ndarray, keep: np.ndarray | None = None) -> None:
+        self._rows.append(rows.ravel())
+        self._cols.append(cols.ravel())
+        self._keep.append(np.ones(rows.size, bool) if keep is None else keep.ravel())
+
+    def matrix(self, values: ca.MX) -> ca.MX:
+        """The sparse matrix whose triplet values (in the order added) are `values`."""
+        rows, cols, keep = (np.concatenate(a) for a in (self._rows, self._cols, self._keep))
+        n_rows, n_cols = self.shape
+        key = cols[keep].astype(np.int64) * n_rows + rows[keep]
+        unique, position = np.unique(key, return_inverse=True)  # sorted by column, then row: CCS order
+        colind = np.searchsorted(unique // n_rows, np.arange(n_cols + 1), side="left")
+        pattern = ca.Sparsity(n_rows, n_cols, colind.tolist(), (unique % n_rows).tolist())
+        summing = ca.DM(ca.Sparsity.triplet(unique.size, rows.size, position.tolist(),
+                                            np.nonzero(keep)[0].tolist()), 1.0)
+        return ca.sparsity_cast(ca.mtimes(summing, values), pattern)
+
+
+class BlockNlp:
+    """The objective, constraints and their exact derivatives of an NLP made of blocks.
+
+    Parameters
+    ----------
+    w : casadi.MX
+        The variable vector (a symbol, (n_w,)).
+    p : casadi.MX
+        The parameter vector (a symbol) the blocks' args depend on.
+    blocks : sequence of Block
+        The constraint blocks (their rows tile 0 .. n_g-1, each row once) and the objective terms.
+
+    Raises
+    ------
+    ValueError
+        If the constraint rows do not cover every row exactly once.
+    """
+
+    def __init__(self, w: ca.MX, p: ca.MX, blocks: Sequence[Block]) -> None:
+        n_w = w.shape[0]
+        constraints = [b for b in blocks if b.rows is not None]
+        objective = [b for b in blocks if b.rows is None]
+        rows = np.concatenate([b.rows.ravel() for b in constraints])
+        n_g = rows.size
+        if not np.array_equal(np.sort(rows), np.arange(n_g)):
+            raise ValueError("the constraint blocks' rows must cover 0 .. n_g-1, each exactly once")
+        lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", n_g)
+        locals_ = {id(b): _local(b) for b in blocks}
+
+        def gathered(b: Block) -> ca.MX:
+            return ca.reshape(w[b.variables.ravel().tolist()], b.variables.shape[1], b.copies)
+
+        values = {id(b): b.fn.map(b.copies)(gathered(b), *b.args) for b in blocks}
+        order = np.argsort(rows)
+        g = ca.vertcat(*[ca.vec(values[id(b)]) for b in constraints])[order.tolist()]
+        f = sum(ca.sum2(values[id(b)]) for b in objective)
+
+        jacobian, gradient, hessian = _Scatter((n_g, n_w)), _Scatter((n_w, 1)), _Scatter((n_w, n_w))
+        jac_values, grad_values, hess_values = [], [], []
+        for b in blocks:
+            loc, z = locals_[id(b)], gathered(b)
+            sp = loc.jacobian_pattern
+            cols = b.variables[:, sp.get_col()]
+            nz = ca.vec(loc.jacobian.map(b.copies)(z, *b.args))
+            if b.rows is None:
+                gradient.add(cols, np.zeros_like(cols))
+                grad_values.append(nz)
+                lam = lam_f
+            else:
+                jacobian.add(b.rows[:, sp.row()], cols)
+                jac_values.append(nz)
+                lam = ca.reshape(lam_g[b.rows.ravel().tolist()], b.rows.shape[1], b.copies)
+            hp = loc.hessian_pattern
+            i, j = b.variables[:, hp.row()], b.variables[:, hp.get_col()]
+            hessian.add(i, j, keep=i <= j)  # the upper triangle, as IPOPT's interface takes it
+            hess_values.append(ca.vec(loc.hessian.map(b.copies)(z, *b.args, lam)))
+
+        self.f, self.g = f, g
+        self.jac_g = ca.Function("block_jac_g", [w, p], [g, jacobian.matrix(ca.vertcat(*jac_values))],
+                                 ["x", "p"], ["g", "jac_g_x"])
+        self.grad_f = ca.Function("block_grad_f", [w, p], [f, ca.densify(gradient.matrix(ca.vertcat(*grad_values)))],
+                                  ["x", "p"], ["f", "grad_f_x"])
+        self.hess_lag = ca.Function("block_hess_lag", [w, p, lam_f, lam_g],
+                                    [hessian.matrix(ca.vertcat(*hess_values))],
+                                    ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+
+    @property
+    def solver_options(self) -> dict:
+        """nlpsol options that make IPOPT use these derivatives instead of CasADi's AD of the whole graph."""
+        return {"jac_g": self.jac_g, "grad_f": self.grad_f, "hess_lag": self.hess_lag}
