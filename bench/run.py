@@ -207,29 +207,53 @@ print(json.dumps({"cold_s": t_end - t_import, "import_s": t_import - t0, "build_
 @benchmark("ocp")
 def ocp(args: argparse.Namespace) -> dict:
     """Minimum-time lowering, default limits (rpm_max 1800): cold solve in a fresh process (NLP build and the
-    verifying re-simulation included, imports apart) and warm re-solve from the solution in this one."""
+    verifying re-simulation included, imports apart); warm re-solves in this one, on the solution's mesh, of a
+    neighbouring bridge (span mass +2 %) and of the same one, primal-dual and primal only."""
     import subprocess
 
+    from dynamics import DEFAULT
     from ocp import MinimumTimeLowering
 
     cold = [json.loads(subprocess.run([sys.executable, "-c", COLD_SOLVE], check=True, capture_output=True,
                                       text=True).stdout) for _ in range(3)]
     problem = MinimumTimeLowering()
     solution = problem.solve()
-    warm_runs = [timed(lambda: problem.solve(warm_start=solution, refine=0)) for _ in range(max(3, args.repeats // 2))]
+    fractions = solution.collocation.fractions
+    neighbour = problem.with_params(DEFAULT.replace(m_b=1.02 * DEFAULT.m_b))
+    transcription = neighbour.transcription(fractions)
+    neighbour_problem = neighbour.problem()
+    primal_guess = transcription.guess_from_solution(neighbour_problem, solution.collocation)
+    cases = {
+        "neighbour": lambda: neighbour.solve(warm_start=solution, refine=0, fractions=fractions),
+        "same": lambda: problem.solve(warm_start=solution, refine=0),
+        "neighbour_primal_only": lambda: transcription.solve(primal_guess, neighbour_problem),
+    }
+    medians, _, last = warm_medians(cases, max(3, args.repeats // 2))
+    cold_reference = neighbour.solve(refine=0, fractions=fractions)
+    if not all(last[name].success if name.endswith("only") else last[name].collocation.success for name in cases):
+        raise BenchmarkError("a warm re-solve failed")
+    if abs(last["neighbour"].collocation.final_time_s - cold_reference.collocation.final_time_s) > 1e-5:
+        raise BenchmarkError("the warm re-solve of the neighbour and its cold solve disagree on T")
     return {
         "cold_s": statistics.median(c["cold_s"] for c in cold),
         "import_s": statistics.median(c["import_s"] for c in cold),
         "build_s": statistics.median(c["build_s"] for c in cold),
-        "warm_s": statistics.median(t for t, _ in warm_runs),
-        "iterations": solution.iterations,
-        "warm_iterations": warm_runs[-1][1].iterations,
         "ipopt_cold_s": statistics.median(c["ipopt_s"] for c in cold),
-        "ipopt_warm_s": warm_runs[-1][1].solve_time_s,
+        "iterations": solution.iterations,
+        "warm_s": medians["neighbour"],
+        "warm_iterations": last["neighbour"].iterations,
+        "ipopt_warm_s": last["neighbour"].solve_time_s,
+        "warm_same_s": medians["same"],
+        "warm_same_iterations": last["same"].iterations,
+        "warm_primal_only_ipopt_s": medians["neighbour_primal_only"],
+        "warm_primal_only_iterations": last["neighbour_primal_only"].iterations,
+        "neighbour_cold_iterations": cold_reference.iterations,
         "lowering_time_s": solution.lowering_time_s,
-        "intervals": int(solution.collocation.fractions.size),
-        "statistic": "median of 3 cold runs, each in a fresh process, and of the warm runs; each includes the "
-                     "re-simulation",
+        "intervals": int(fractions.size),
+        "target_cold_s": 1.5,
+        "target_warm_s": 0.3,
+        "statistic": "median of 3 cold runs, each in a fresh process; warm: median of interleaved runs after a "
+                     "warm-up; each includes the re-simulation but neighbour_primal_only (IPOPT alone)",
     }
 
 

@@ -9,6 +9,12 @@ One NLP serves every parameter value (rockit's `ocp.parameter()`): the model par
 variable scales are NLP parameters, the bounds are numbers given at solve time, so a transcription
 is built once per mesh and problem structure. Its multipliers give the derivative of the optimal
 objective with respect to anything the numbers depend on (`envelope_derivative`).
+
+The NLP is a set of blocks (one interval's collocation equations, continuity, the path constraints at
+one point, the terminal conditions, the objective's terms); IPOPT gets exact Jacobian and Hessian
+assembled from one differentiated copy of each (`ocp.blocks`), which builds in a tenth of a second where
+differentiating the expanded graph took seconds. A neighbouring solution on the same mesh warm-starts
+IPOPT in primal and dual variables.
 """
 from __future__ import annotations
 
