@@ -12,13 +12,15 @@ from .drive import (RPM_TO_RAD_S, ConstantRpm, FeedbackLaw, SpeedTable, drum_spe
                     engine_rpm_from_drum_speed)
 from .equilibrium import StartState, end_state, rest_state_at, start_state
 from .errors import (CalibrationError, ComputationError, DriveError, EquilibriumError, InputError, LoweringError,
-                     ModelError, ParameterError, SimulationError, ValidationError)
+                     ModelError, ParameterError, SimulationError, ValidationError, WindError)
 from .model import (DEFAULT_VARIANT, PAPER_VARIANT, PARAMETER_NAMES, STATE_INDEX, STATE_NAMES, LoweringModel,
                     ModelVariant, parameter_vector, state)
 from .parameters import DEFAULT, Parameters
 from .simulate import SPAN_HORIZONTAL, TIGHT, Event, Simulator, Tolerances, Trajectory, model_for
 from .stops import StopResponse, abrupt_stop
 from .survey import PAPER_RPMS, ConstantRpmCase, constant_rpm_survey, highest_constant_rpm
+from .wind import (GUST_DURATION_S, WIND_SPEED_LIMIT_M_S, Turbulence, WindSeries, discrete_gust, spectral_density,
+                   steady_wind, turbulent_wind)
 
 __all__ = [
     "CalibrationError", "ComputationError", "ConstantRpm", "ConstantRpmCase", "DEFAULT", "DEFAULT_VARIANT",
@@ -29,4 +31,6 @@ __all__ = [
     "ValidationError", "abrupt_stop", "calibrate_transmission_ratio", "constant_rpm_survey",
     "drum_speed_from_engine_rpm", "end_state", "engine_rpm_from_drum_speed", "highest_constant_rpm",
     "lowering_time_s", "model_for", "parameter_vector", "rest_state_at", "start_state", "state",
+    "GUST_DURATION_S", "WIND_SPEED_LIMIT_M_S", "Turbulence", "WindError", "WindSeries", "discrete_gust",
+    "spectral_density", "steady_wind", "turbulent_wind",
 ]

@@ -43,6 +43,10 @@ class DriveError(InputError):
     """A drum-speed profile is malformed."""
 
 
+class WindError(ValidationError):
+    """A wind input outside what the model can take: a speed, a turbulence spectrum, a series."""
+
+
 class SimulationError(ComputationError):
     """The integrator failed, or a result was asked of a run that does not have it."""
 

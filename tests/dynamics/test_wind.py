@@ -1,0 +1,86 @@
+"""The wind inputs against EN 1991-1-4's closed forms, their own spectrum, and IEC 61400-1's gust shape."""
+import math
+
+import numpy as np
+import pytest
+from scipy import integrate, signal
+
+from dynamics import WindError
+from dynamics.wind import (WIND_SPEED_LIMIT_M_S, Turbulence, WindSeries, discrete_gust, spectral_density,
+                           steady_wind, turbulent_wind)
+
+
+def test_terrain_values_are_the_standards_by_hand():
+    """Category II (z0 = 0.05 m) at 5 m: I = 1 / ln(100); L = 300 (5/200)^(0.67 + 0.05 ln 0.05)."""
+    t = Turbulence.for_terrain(5.0, 0.05)
+    assert t.intensity == pytest.approx(1 / math.log(100.0), rel=1e-12)
+    assert t.length_scale_m == pytest.approx(300 * 0.025 ** (0.67 + 0.05 * math.log(0.05)), rel=1e-12)
+    defaults = Turbulence()  # the documented defaults are these values, rounded
+    assert defaults.intensity == pytest.approx(t.intensity, rel=2e-3)
+    assert defaults.length_scale_m == pytest.approx(t.length_scale_m, abs=0.05)
+    # below category III's z_min of 5 m, the values at z_min
+    assert Turbulence.for_terrain(1.0, 0.3) == Turbulence.for_terrain(5.0, 0.3)
+
+
+@pytest.mark.parametrize("speed", [5.0, -12.0, 25.0])
+def test_spectrum_integrates_to_the_variance(speed):
+    t = Turbulence(intensity=0.18, length_scale_m=60.0)
+    tau = t.length_scale_m / abs(speed)
+    # substitute n = s / tau to integrate the heavy tail
+    area, _ = integrate.quad(lambda s: spectral_density(np.array([s / tau]), speed, t)[0] / tau, 0, np.inf, limit=200)
+    assert area == pytest.approx((t.intensity * speed) ** 2, rel=1e-6)
+
+
+def test_record_variance_is_exactly_the_sampled_spectrum_and_the_seed_fixes_it():
+    t = Turbulence()
+    record = turbulent_wind(10.0, t, 600.0, seed=7, dt_s=0.05, record_s=600.0)
+    n = 12000
+    k = np.arange(1, (n - 1) // 2 + 1)
+    want = np.sum(spectral_density(k / 600.0, 10.0, t)) / 600.0
+    gusts = record.speed_m_s - 10.0  # the whole record, one period of every component
+    assert record.t_s.size == n and np.mean(gusts) == pytest.approx(0.0, abs=1e-12)
+    assert np.mean(gusts ** 2) == pytest.approx(want, rel=1e-10)
+    assert 0.95 < math.sqrt(want) / (t.intensity * 10.0) < 1.0  # what 10 minutes leave out of σ
+    again = turbulent_wind(10.0, t, 600.0, seed=7)
+    np.testing.assert_array_equal(record.speed_m_s, again.speed_m_s)
+    assert not np.allclose(turbulent_wind(10.0, t, 600.0, seed=8).speed_m_s, record.speed_m_s)
+
+
+def test_welch_spectrum_of_many_records_matches_the_target():
+    """Averaged over 20 seeds (≈ 400 Welch segments) the estimate's sampling error is ~ 5 %; allow 12 %."""
+    t, speed, dt = Turbulence(), -10.0, 0.05
+    estimates = []
+    for seed in range(20):
+        record = turbulent_wind(speed, t, 600.0, seed=seed, dt_s=dt)
+        f, pxx = signal.welch(record.speed_m_s - speed, fs=1 / dt, nperseg=2048)
+        estimates.append(pxx)
+    mean = np.mean(estimates, axis=0)
+    for low, high in ((0.02, 0.05), (0.05, 0.2), (0.2, 1.0), (1.0, 4.0)):
+        band = (f >= low) & (f < high)
+        ratio = np.sum(mean[band]) / np.sum(spectral_density(f[band], speed, t))
+        assert ratio == pytest.approx(1.0, abs=0.12), (low, high)
+
+
+def test_discrete_gust_has_the_iec_shape_in_the_mean_winds_direction():
+    gust = discrete_gust(8.0, 5.0, start_s=2.0, duration_s=10.0, dt_s=0.01)
+    assert gust(0.0) == 8.0 and gust(2.0) == pytest.approx(8.0) and gust(12.0) == pytest.approx(8.0)
+    assert gust(7.0) == pytest.approx(8.0 + 0.74 * 5.0, rel=1e-12)  # τ = 1/2: sin(3π/2) (1 - cos π) = -2
+    assert gust.speed_m_s.max() == pytest.approx(8.0 + 0.74 * 5.0, rel=1e-9)
+    head = discrete_gust(-8.0, 5.0, start_s=2.0, duration_s=10.0, dt_s=0.01)
+    np.testing.assert_allclose(head.speed_m_s, -gust.speed_m_s, rtol=0, atol=1e-12)
+
+
+def test_bad_wind_inputs_name_the_quantity():
+    with pytest.raises(WindError, match=r"intensity \[-\], allowed \(0.0, 1.0\]"):
+        Turbulence(intensity=0.0)  # a gust spectrum with no energy
+    with pytest.raises(WindError, match=r"length_scale_m \[m\]"):
+        Turbulence(length_scale_m=-5.0)
+    with pytest.raises(WindError, match=r"mean_speed_m_s \[m/s\], allowed \[-40, 40\]"):
+        turbulent_wind(45.0, Turbulence(), 60.0, seed=1)
+    with pytest.raises(WindError, match=r"duration_s \[s\]"):
+        turbulent_wind(10.0, Turbulence(), 700.0, seed=1)
+    with pytest.raises(WindError, match="the series reaches"):
+        WindSeries(np.array([0.0, 1.0]), np.array([0.0, WIND_SPEED_LIMIT_M_S + 1]))
+    with pytest.raises(WindError, match="roughness_length_m"):
+        Turbulence.for_terrain(5.0, 3.0)
+    assert steady_wind(-12.0)(30.0) == -12.0
