@@ -13,6 +13,7 @@ can push; `DEFAULT_VARIANT` (consistent, unilateral) is the model ocp/ optimises
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
+from functools import lru_cache
 from types import SimpleNamespace
 from typing import Literal
 
@@ -341,3 +342,20 @@ class LoweringModel:
         en = self.energies
         total = en.kinetic + en.potential_without_cable + 0.5 * self._p.k_c * en.cable_stretch**2
         return ca.Function("energy", [self.x_sym, self.p_sym], [self._to_state(total)])
+
+
+@lru_cache(maxsize=8)
+def model_for(variant: ModelVariant) -> LoweringModel:
+    """The model of a variant, derived once per process.
+
+    Parameters
+    ----------
+    variant : ModelVariant
+        The model variant.
+
+    Returns
+    -------
+    LoweringModel
+        The variant's model (cached: the same object on every call).
+    """
+    return LoweringModel(variant)

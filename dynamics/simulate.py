@@ -1,23 +1,25 @@
-"""Simulation of a drum-speed profile with CasADi's CVODES, stopped when the span is horizontal.
+"""Simulation of a drum-speed profile, stopped when the span is horizontal (or at another terminal event).
 
-The integrator runs over chunks of a uniform output grid (drum acceleration piecewise constant
-on it), so a whole constant-rpm lowering is a handful of integrator calls; the end instant is
-then located by Newton's method on the integration time of one short final step.
+Two integrators (bench/README.md has the measurements):
 
-Speed (bench/README.md has the measurements): CVODES runs Adams-Moulton by default (fewer steps than
-BDF for this lightly damped, non-stiff system, and more accurate at the same tolerances); integrator
-results are written straight into numpy arrays (Function.buffer) instead of going through DM; the
-chunk in which the end is predicted to fall is cut short; Tolerances(jit=True) compiles the model to C.
+- **DOP853 in C** (`dynamics.dop853`, the default when a C compiler or a library compiled earlier is
+  available): Hairer's explicit 8th-order Runge-Kutta with its dense output, calling the model compiled
+  from CasADi's C code. A whole lowering over a `SpeedTable` is one C call: the drum acceleration is
+  piecewise constant (the integrator restarts at breakpoints), states and outputs are written on the
+  output grid by dense output, and events are located on the dense output. A `FeedbackLaw` is one C
+  call per sample, the step size carried over.
+- **CasADi's CVODES** (the fallback without a compiler, or `Tolerances(method="adams"|"bdf")`): the
+  integrator runs over chunks of the uniform output grid (drum acceleration piecewise constant on it), so
+  a constant-rpm lowering is a handful of integrator calls; the end instant is then located by Newton's
+  method on the integration time of one short final step. Adams-Moulton takes fewer steps than BDF for
+  this lightly damped, non-stiff system; results are written straight into numpy arrays (Function.buffer);
+  the chunk in which the end is predicted to fall is cut short; Tolerances(jit=True) compiles the model.
 """
 from __future__ import annotations
 
-import atexit
 import math
 import numbers
-import os
-import shutil
-import subprocess
-import tempfile
+import warnings
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Callable, Sequence
@@ -25,58 +27,73 @@ from typing import Callable, Sequence
 import casadi as ca
 import numpy as np
 
+from . import ccache, dop853
 from .drive import FeedbackLaw, SpeedTable, engine_rpm_from_drum_speed
 from .equilibrium import StartState, start_state
 from .errors import SimulationError, ValidationError, keyboard_interrupts
-from .model import DEFAULT_VARIANT, N_STATE, STATE_INDEX, STATE_NAMES, LoweringModel, ModelVariant
+from .model import (DEFAULT_VARIANT, N_STATE, STATE_INDEX, STATE_NAMES, LoweringModel, ModelVariant,  # noqa: F401
+                    model_for)
 from .parameters import Parameters
 
 
-METHODS: tuple[str, ...] = ("bdf", "adams")
+METHODS: tuple[str, ...] = ("auto", "dop853", "adams", "bdf")
+CVODES_METHODS: tuple[str, ...] = ("adams", "bdf")
 
 
 @dataclass(frozen=True)
 class Tolerances:
     """Integrator tolerances and output grid of a simulation.
 
-    The defaults put lowering time within 1e-6 s and tension within 0.02 % of a 1e-11 run; TIGHT is for
-    verifying optimal profiles.
+    The defaults put the lowering time within 1e-8 s and the tension within 2e-6 of its peak of an
+    rtol-1e-11 run with DOP853 (within 1e-6 s and 0.02 % with CVODES Adams); TIGHT is for verifying
+    optimal profiles.
 
     Parameters
     ----------
     rtol : float
-        CVODES relative tolerance [-], > 0.
+        Relative tolerance [-], > 0 (the same meaning for every method: the local error of a state is kept
+        below atol + rtol·|state|).
     atol : float
-        CVODES absolute tolerance [SI units of the states], > 0.
+        Absolute tolerance [SI units of the states], > 0.
     output_dt_s : float
         Spacing of the output grid [s], > 0.
     chunk_s : float
-        Length of one integrator call [s], > 0.
-    method : {"adams", "bdf"}
-        CVODES multistep method, "adams" (Adams-Moulton, the default) or "bdf" (the method used
-        before; ~1.3-1.5x slower here and ~10x larger tension error at the same rtol/atol).
+        Length of one CVODES call [s], > 0 (the output grid restarts at its multiples for every method).
+    method : {"auto", "dop853", "adams", "bdf"}
+        The integrator. "auto" (the default) resolves when the Simulator is built: "dop853" if a C
+        compiler, or a library compiled earlier (`dynamics.ccache`), is available, else "adams".
+        "dop853": Hairer's explicit 8th-order Runge-Kutta in C (~5x faster than "adams" and ~20x more
+        accurate in tension at the same rtol/atol; SimulationError at Simulator construction if it cannot
+        be compiled). "adams": CVODES Adams-Moulton (today's path without a compiler). "bdf": CVODES BDF
+        (~1.3-1.5x slower than "adams" here and ~10x larger tension error).
     jit : bool
-        Compile the model's right-hand side, its Jacobian and the outputs to C with $CC, cc, gcc or
-        clang (-O3). The compile (~2 s) is paid once per process and model variant; then a lowering runs
-        ~1.4x faster. Results agree with jit=False to within the integrator tolerance, not bit for bit.
-        Without a C compiler, Simulator raises SimulationError (use jit=False).
+        For the CVODES methods: compile the model's right-hand side, its Jacobian and the outputs to C
+        (~1.4x faster than without; cached on disk like DOP853's libraries). With method "auto" it selects
+        "adams". Results agree with jit=False to within the integrator tolerance, not bit for bit. Without a
+        C compiler (and no cached library), Simulator raises SimulationError.
 
     Raises
     ------
     ValidationError
-        If method is unknown or a tolerance or length is not a positive finite number.
+        If method is unknown, jit is asked for with "dop853", or a tolerance or length is not a positive
+        finite number.
     """
 
     rtol: float = 1e-6
     atol: float = 1e-8
     output_dt_s: float = 0.01
     chunk_s: float = 20.0
-    method: str = "adams"
+    method: str = "auto"
     jit: bool = False
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise ValidationError(f"method: must be one of {METHODS}, got {self.method!r}")
+        if not isinstance(self.jit, (bool, np.bool_)):
+            raise ValidationError(f"jit: must be true or false, got {self.jit!r}")
+        if self.jit and self.method == "dop853":
+            raise ValidationError(f"jit: only for the CVODES methods {CVODES_METHODS} (DOP853 is always compiled), "
+                                  f"got method {self.method!r} with jit=True")
         for name, unit in (("rtol", "-"), ("atol", "-"), ("output_dt_s", "s"), ("chunk_s", "s")):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, numbers.Real) or not 0 < value < math.inf:
@@ -216,7 +233,12 @@ class Simulator:
     variant : ModelVariant
         The model variant; default `DEFAULT_VARIANT` (consistent, unilateral cable).
     tolerances : Tolerances
-        Integrator tolerances and output grid.
+        Integrator tolerances and output grid; its method "auto" is resolved here (`method`).
+
+    Attributes
+    ----------
+    method : str
+        The integrator the runs use: "dop853", "adams" or "bdf".
 
     Raises
     ------
@@ -224,6 +246,8 @@ class Simulator:
         If variant is not a ModelVariant.
     EquilibriumError
         If the bridge has no static start.
+    SimulationError
+        If method "dop853" or jit is asked for and the C code can neither be compiled nor found in the cache.
     """
 
     def __init__(self, params: Parameters, variant: ModelVariant = DEFAULT_VARIANT, *,
@@ -234,8 +258,12 @@ class Simulator:
         self.variant = variant
         self.model = model_for(variant)
         self.tolerances = tolerances
+        self.method = _resolved_method(tolerances, variant)
         self.start = start_state(self.model, params)
-        self._kernels = _kernels(variant, bool(tolerances.jit))
+        if self.method == "dop853":
+            self._compiled = dop853.compiled_model(variant)
+        else:
+            self._kernels = _kernels(variant, bool(tolerances.jit))
 
     def run(self, drive: SpeedTable | FeedbackLaw, t_max_s: float = 400.0,
             initial_state: np.ndarray | None = None, events: Sequence[Event] = (SPAN_HORIZONTAL,)) -> Trajectory:
@@ -270,6 +298,8 @@ class Simulator:
         if x0.shape != (N_STATE,) or not np.all(np.isfinite(x0)):
             raise ValidationError(f"initial_state: {N_STATE} finite numbers {STATE_NAMES}, got shape {x0.shape}")
         x0[STATE_INDEX["drum_speed_rad_s"]] = drive.initial_speed_rad_s
+        if self.method == "dop853":
+            return self._run_dop853(drive, float(t_max_s), x0, tuple(events))
         watch = [_EventWatch(self.variant, event, self.start.parameter_vector) for event in events]
         try:
             with keyboard_interrupts():  # CVODES would report Ctrl-C as a failed right-hand side
@@ -281,12 +311,26 @@ class Simulator:
         except RuntimeError as exc:  # CasADi's integrator failed: its own message carries CVODES' status
             raise SimulationError(f"the integrator failed: {str(exc).splitlines()[-1][-300:]}") from exc
 
+    def _run_dop853(self, drive: SpeedTable | FeedbackLaw, t_max_s: float, x0: np.ndarray,
+                    events: tuple[Event, ...]) -> Trajectory:
+        """A run with the compiled DOP853: one C call for a table, one per sample for a feedback law."""
+        tol = self.tolerances
+        order, affine, general = _compiled_events(self.variant, events, self.start.parameter_vector)
+        integrator = dop853.Integrator(self._compiled, self.start.parameter_vector, tol.rtol, tol.atol, affine,
+                                       general, len(order) - len(affine[1]))
+        if isinstance(drive, FeedbackLaw):
+            path = dop853.follow_law(integrator, x0, drive.law, drive.sample_time_s, t_max_s, tol.output_dt_s)
+        else:
+            edges = _table_edges(drive, t_max_s, tol.chunk_s)
+            path = dop853.follow_table(integrator, x0, edges, drive.acceleration(edges[:-1]), tol.output_dt_s)
+        outputs = {name: path.outputs[i] for i, name in enumerate(self.model.output_names)}
+        return Trajectory(path.t_s, path.states, path.drum_acceleration_rad_s2, outputs, self.params, self.variant,
+                          order[path.event].name if path.event >= 0 else None, self.start)
+
     # --- internals ---
     def _run_table(self, drive: SpeedTable, t_max_s: float, x: np.ndarray, watch: list) -> Trajectory:
-        chunk = self.tolerances.chunk_s
         dt = self.tolerances.output_dt_s
-        edges = np.union1d(drive.breakpoints_s[drive.breakpoints_s < t_max_s], np.arange(0.0, t_max_s, chunk))
-        edges = np.append(edges, t_max_s)
+        edges = _table_edges(drive, t_max_s, self.tolerances.chunk_s)
         latest: dict = {}
 
         def pieces():
@@ -418,6 +462,52 @@ class _EventWatch:
         return float(out[0]), float(out[1])
 
 
+def _table_edges(drive: SpeedTable, t_max_s: float, chunk_s: float) -> np.ndarray:
+    """The pieces of a table run: its breakpoints and the multiples of chunk_s before t_max_s, then t_max_s."""
+    edges = np.union1d(drive.breakpoints_s[drive.breakpoints_s < t_max_s], np.arange(0.0, t_max_s, chunk_s))
+    return np.append(edges, t_max_s)
+
+
+def _resolved_method(tolerances: Tolerances, variant: ModelVariant) -> str:
+    """The integrator a simulator uses: the method asked for, or for "auto" DOP853 when it is available."""
+    if tolerances.method != "auto":
+        return tolerances.method
+    if tolerances.jit:
+        return "adams"
+    return "dop853" if _dop853_available(variant) else "adams"
+
+
+@lru_cache(maxsize=8)
+def _dop853_available(variant: ModelVariant) -> bool:
+    """Whether the compiled DOP853 and the variant's model load (compiled now, or found in the disk cache).
+
+    Without a C compiler (and nothing cached) the answer is no, silently: the simulator then runs CVODES
+    Adams, as before the compiled integrator existed. A compiler that fails is warned about."""
+    try:
+        dop853.driver()
+        dop853.compiled_model(variant)
+    except SimulationError as exc:
+        if ccache.find_compiler() is not None:
+            warnings.warn(f"the compiled DOP853 integrator is not available, simulating with CVODES Adams: {exc}",
+                          RuntimeWarning, stacklevel=3)
+        return False
+    return True
+
+
+def _compiled_events(variant: ModelVariant, events: tuple[Event, ...], p: np.ndarray
+                     ) -> tuple[list[Event], tuple[np.ndarray, np.ndarray], dop853.CompiledFunction | None]:
+    """The events in the driver's order (affine ones first), their rows c and offsets g0 at p, and the
+    compiled values of the others (None if there are none)."""
+    functions = [_event_functions(variant, e) for e in events]
+    affine = [(e, f[2]) for e, f in zip(events, functions) if f[2] is not None]
+    general = [e for e, f in zip(events, functions) if f[2] is None]
+    rows = [[np.array(v).ravel() for v in f(p)] for _, f in affine]
+    c = np.array([r[0] for r in rows]).reshape(-1, N_STATE)
+    g0 = np.array([r[1][0] for r in rows])
+    compiled = dop853.compiled_events(variant, tuple(general)) if general else None
+    return [e for e, _ in affine] + general, (c, g0), compiled
+
+
 def _cut(ta: float, tb: float, dt: float, secant: tuple[float, float, float, float] | None) -> float | None:
     """Where to end a table piece [ta, tb] early: on the output grid just past the end instant that the
     end function's secant over the previous piece predicts, or None to integrate the whole piece."""
@@ -481,23 +571,6 @@ def _mapped(f: ca.Function, n: int) -> ca.Function:
     return f.map(n)
 
 
-@lru_cache(maxsize=8)
-def model_for(variant: ModelVariant) -> LoweringModel:
-    """The model of a variant, derived once per process.
-
-    Parameters
-    ----------
-    variant : ModelVariant
-        The model variant.
-
-    Returns
-    -------
-    LoweringModel
-        The variant's model (cached: the same object on every call).
-    """
-    return LoweringModel(variant)
-
-
 def _cvodes_options(rtol: float, atol: float, method: str) -> dict:
     opts = {"abstol": atol, "reltol": rtol}
     if method == "adams":
@@ -554,7 +627,7 @@ def _event_functions(variant: ModelVariant, event: Event) -> tuple[ca.Function, 
 def _kernels(variant: ModelVariant, jit: bool) -> dict[str, ca.Function]:
     """The model functions a simulation evaluates: "outputs" (x, u, p), and when jit also the right-hand
     sides "dae" and "step_dae" (CasADi's dyn_in/dyn_out signature) with their Jacobians, all compiled
-    from one C file once per process."""
+    from one C file (once: the library is kept in the disk cache, `dynamics.ccache`)."""
     m = model_for(variant)
     if not jit:
         return {"outputs": m.outputs}
@@ -566,26 +639,6 @@ def _kernels(variant: ModelVariant, jit: bool) -> dict[str, ca.Function]:
     step_dae = ca.Function(f"{prefix}_step_dae", [t, m.x_sym, empty, ca.vertcat(m.p_sym, m.u_sym, tau), empty],
                            [tau * m.xdot_expr, empty, empty, empty], ca.dyn_in(), ca.dyn_out())
     outputs = ca.Function(f"{prefix}_outputs", [m.x_sym, m.u_sym, m.p_sym], [m.outputs(m.x_sym, m.u_sym, m.p_sym)])
-    library = _compile(prefix, [dae, dae.jacobian(), step_dae, step_dae.jacobian(), outputs])
+    library = str(ccache.casadi_library(f"{prefix}_jit", [dae, dae.jacobian(), step_dae, step_dae.jacobian(), outputs]))
     return {name: ca.external(f.name(), library) for name, f in
             (("dae", dae), ("step_dae", step_dae), ("outputs", outputs))}
-
-
-def _compile(name: str, functions: list[ca.Function]) -> str:
-    """Generate C code for functions and compile it to a shared library; returns its path."""
-    compiler = next((c for c in (os.environ.get("CC"), "cc", "gcc", "clang") if c and shutil.which(c)), None)
-    if compiler is None:
-        raise SimulationError("Tolerances(jit=True) needs a C compiler, but none of $CC, cc, gcc, clang is on "
-                              "PATH; install one or use jit=False")
-    directory = tempfile.mkdtemp(prefix="tmm3m_jit_")
-    atexit.register(shutil.rmtree, directory, True)
-    gen = ca.CodeGenerator(f"{name}.c")
-    for f in functions:
-        gen.add(f)
-    gen.generate(directory + os.sep)
-    source, library = os.path.join(directory, f"{name}.c"), os.path.join(directory, f"{name}.so")
-    cmd = [compiler, "-O3", "-fPIC", "-shared", source, "-o", library, "-lm"]
-    result = subprocess.run(cmd, capture_output=True, text=True)
-    if result.returncode != 0:
-        raise SimulationError(f"compiling the jit model failed ({' '.join(cmd)}):\n{result.stderr[-2000:]}")
-    return library
