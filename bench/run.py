@@ -234,6 +234,7 @@ def ocp(args: argparse.Namespace) -> dict:
         raise BenchmarkError("a warm re-solve failed")
     if abs(last["neighbour"].collocation.final_time_s - cold_reference.collocation.final_time_s) > 1e-5:
         raise BenchmarkError("the warm re-solve of the neighbour and its cold solve disagree on T")
+    peer = rockit_side_by_side()
     return {
         "cold_s": statistics.median(c["cold_s"] for c in cold),
         "import_s": statistics.median(c["import_s"] for c in cold),
@@ -254,7 +255,25 @@ def ocp(args: argparse.Namespace) -> dict:
         "target_warm_s": 0.3,
         "statistic": "median of 3 cold runs, each in a fresh process; warm: median of interleaved runs after a "
                      "warm-up; each includes the re-simulation but neighbour_primal_only (IPOPT alone)",
+        "rockit": peer,
     }
+
+
+def rockit_side_by_side() -> dict:
+    """The same problem in rockit timed interleaved with ours (bench/rockit_peer.py), when the optional `bench`
+    extra (rockit-meco) is installed; ours must stay ahead on build, warm re-solve and total."""
+    import rockit_peer
+
+    if not rockit_peer.available():
+        return {"available": False, "how": "pip install -e '.[bench]' (rockit-meco)"}
+    result = rockit_peer.side_by_side()
+    if not result["all_converged"]:
+        raise BenchmarkError("a rockit or ours solve of the side-by-side did not converge")
+    ratios = result["ratios"]
+    behind = [name for name in ("build", "cold_total", "warm_total") if not ratios[name] > 1.0]
+    if behind:
+        raise BenchmarkError(f"rockit is ahead of ours on {behind}: {ratios}")
+    return {"available": True, **result}
 
 
 @benchmark("sweep")
