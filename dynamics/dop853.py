@@ -38,21 +38,32 @@ class _Rows(ctypes.Structure):
                 ("u", ctypes.c_void_p), ("x", ctypes.c_void_p), ("y", ctypes.c_void_p)]
 
 
+class Stepper(ctypes.Structure):
+    """The step-size controller's state (the C struct `stepper`): what a continued run carries over.
+
+    Fields: h (the next step size to try [s]; 0 at a run's start: the driver's choice), h_previous and
+    err_previous (the last accepted step's size and error norm), after_rejection.
+    """
+
+    _fields_ = [("h", ctypes.c_double), ("h_previous", ctypes.c_double), ("err_previous", ctypes.c_double),
+                ("after_rejection", ctypes.c_int)]
+
+
 class _Options(ctypes.Structure):
-    _fields_ = [("rtol", ctypes.c_double), ("atol", ctypes.c_double), ("h_start", ctypes.c_double),
-                ("after_rejection", ctypes.c_int), ("max_steps", ctypes.c_long)]
+    _fields_ = [("rtol", ctypes.c_double), ("atol", ctypes.c_double), ("start", Stepper),
+                ("max_steps", ctypes.c_long)]
 
 
 class Result(ctypes.Structure):
     """What one call of the driver did (the C struct `result`).
 
     Fields: n_written (rows), event (index of the event that ended the call, -1: none), t_end (the time
-    reached), h_next and after_rejection (to continue), steps, rejected (steps), rhs_evaluations.
+    reached), next (the `Stepper` to continue with), steps, rejected (steps), rhs_evaluations.
     """
 
     _fields_ = [("n_written", ctypes.c_long), ("event", ctypes.c_int), ("t_end", ctypes.c_double),
-                ("h_next", ctypes.c_double), ("after_rejection", ctypes.c_int), ("steps", ctypes.c_long),
-                ("rejected", ctypes.c_long), ("rhs_evaluations", ctypes.c_long)]
+                ("next", Stepper), ("steps", ctypes.c_long), ("rejected", ctypes.c_long),
+                ("rhs_evaluations", ctypes.c_long)]
 
 
 ROWS_FULL = 5  # the driver's status when the rows given are full (the run continues with another call)
@@ -266,7 +277,7 @@ class Integrator:
         events, keep_events = _work(general)
         self._keep = keep_rhs + keep_outputs + keep_events
         self._model = _Model(rhs, outputs, events, N_STATE, model.n_outputs, self._p.ctypes.data_as(_c_double_p))
-        self._options = _Options(rtol, atol, 0.0, 0, MAX_STEPS)
+        self._options = _Options(rtol, atol, Stepper(), MAX_STEPS)
         self._c = np.ascontiguousarray(affine[0], dtype=float).reshape(-1, N_STATE)
         self._g0 = np.ascontiguousarray(affine[1], dtype=float).ravel()
         self._n_general = n_general
@@ -275,7 +286,7 @@ class Integrator:
         self._run = driver().tmm3m_dop853
 
     def integrate(self, t0: float, x0: np.ndarray, piece_end: np.ndarray, piece_u: np.ndarray, t_out: np.ndarray,
-                  rows: Rows, h_start: float = 0.0, after_rejection: bool = False) -> Result:
+                  rows: Rows, stepper: Stepper | None = None) -> Result:
         """One call of the driver: from (t0, x0) over the pieces, appending rows at the output times.
 
         Parameters
@@ -290,10 +301,8 @@ class Integrator:
             Output times [s], increasing, from t0 (float64, contiguous).
         rows : Rows
             The block the rows are appended to.
-        h_start : float
-            The step size to start with; 0: the driver's choice.
-        after_rejection : bool
-            The step before h_start was rejected (a continued run: the previous call's `Result`).
+        stepper : Stepper or None
+            The controller's state to start with: a continued run's previous `Result.next`; None: a new run.
 
         Returns
         -------
@@ -306,8 +315,7 @@ class Integrator:
         SimulationError
             If the integration failed.
         """
-        self._options.h_start = h_start
-        self._options.after_rejection = int(after_rejection)
+        self._options.start = Stepper() if stepper is None else stepper
         result = Result()
         status = self._run(ctypes.byref(self._model), ctypes.byref(self._options), t0, x0.ctypes.data,
                            piece_end.size, piece_end.ctypes.data, piece_u.ctypes.data, t_out.size, t_out.ctypes.data,
@@ -433,14 +441,14 @@ def follow_table(integrator: Integrator, x0: np.ndarray, edges: np.ndarray, piec
     t_out = output_grid(edges, dt)
     ends = np.ascontiguousarray(edges[1:], dtype=float)
     piece_u = np.ascontiguousarray(piece_u, dtype=float)
-    t, x, h, after, done = float(edges[0]), np.ascontiguousarray(x0, dtype=float), 0.0, False, 0
+    t, x, stepper, done = float(edges[0]), np.ascontiguousarray(x0, dtype=float), None, 0
     blocks = [Rows(min(t_out.size + 1, FIRST_BLOCK_ROWS), integrator.n_outputs)]
     while True:  # a run longer than the block goes on, exactly as in one call, in the next one
-        result = integrator.integrate(t, x, ends, piece_u, t_out[done:], blocks[-1], h, after)
+        result = integrator.integrate(t, x, ends, piece_u, t_out[done:], blocks[-1], stepper)
         if not result.full:
             return Path.of(blocks, result.event)
         done += result.n_written
-        t, x, h, after = result.t_end, integrator.x_end.copy(), result.h_next, bool(result.after_rejection)
+        t, x, stepper = result.t_end, integrator.x_end.copy(), result.next
         blocks.append(Rows(t_out.size - done + 1, integrator.n_outputs))
 
 
@@ -469,7 +477,7 @@ def follow_law(integrator: Integrator, x0: np.ndarray, law, sample_time_s: float
         The rows up to the horizon or the first event.
     """
     blocks = [Rows(_LAW_BLOCK_ROWS, integrator.n_outputs)]
-    x, t, h, after = np.ascontiguousarray(x0, dtype=float), 0.0, 0.0, False
+    x, t, stepper = np.ascontiguousarray(x0, dtype=float), 0.0, None
     while t < t_max_s - 1e-12:
         t_next = min(t + sample_time_s, t_max_s)
         u = float(law(t, x.copy()))
@@ -478,10 +486,10 @@ def follow_law(integrator: Integrator, x0: np.ndarray, law, sample_time_s: float
             t_out = t_out[1:]
         if blocks[-1].free < t_out.size + 1:
             blocks.append(Rows(max(_LAW_BLOCK_ROWS, t_out.size + 1), integrator.n_outputs))
-        result = integrator.integrate(t, x, np.array([t_next]), np.array([u]), t_out, blocks[-1], h, after)
+        result = integrator.integrate(t, x, np.array([t_next]), np.array([u]), t_out, blocks[-1], stepper)
         if result.event >= 0:
             return Path.of(blocks, result.event)
-        x, t, h, after = integrator.x_end.copy(), t_next, result.h_next, bool(result.after_rejection)
+        x, t, stepper = integrator.x_end.copy(), t_next, result.next
     return Path.of(blocks, -1)
 
 

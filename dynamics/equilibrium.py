@@ -7,6 +7,7 @@ balances too, which fixes the constant pre-stretch Δl0.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import casadi as ca
 import numpy as np
@@ -59,15 +60,8 @@ def start_state(model: LoweringModel, params: Parameters) -> StartState:
     EquilibriumError
         If Newton finds no equilibrium or the chassis rows do not balance.
     """
-    z = ca.SX.sym("z", 4)
-    p_sym = model.p_sym
+    solver = _start_solver(model)
     consistent = model.cable == "consistent"
-    coords = ca.vertcat(z[0], z[1], z[2], _param(p_sym, "omega0_rad"), _param(p_sym, "phi0"))
-    forces = model.static_force(coords, ca.vertcat(p_sym[:-1], z[3] if consistent else p_sym[-1]))
-    # Newton on forces scaled to O(1): chassis rows by the total weight, the span row by the span's moment
-    weight = _param(p_sym, "m_b") * _param(p_sym, "gravity_m_s2")
-    rows = ca.vertcat(forces[0:3] / weight, forces[3] / (weight * _param(p_sym, "l5")) if consistent else z[3])
-    solver = ca.rootfinder("start", "newton", ca.Function("g", [z, p_sym], [rows]), {"abstol": 1e-13})
     p_num = parameter_vector(params)
     guess = [0.0, 0.0, 0.0, 0.05 if consistent else 0.0]
     try:
@@ -81,6 +75,21 @@ def start_state(model: LoweringModel, params: Parameters) -> StartState:
     if np.max(np.abs(residual[:3])) > 1e-6 * params.m_b * params.gravity_m_s2:
         raise EquilibriumError(f"chassis rows did not balance: residual {residual[:3]} N")
     return StartState(state, p_full, prestretch, residual)
+
+
+@lru_cache(maxsize=8)
+def _start_solver(model: LoweringModel) -> ca.Function:
+    """Newton on the static forces at the start, scaled to O(1): the chassis rows by the total weight, the span
+    row (consistent cable: it fixes the pre-stretch, the 4th unknown) by the span's moment; p is the parameter
+    vector. Built once per model (a simulator is built for every bridge of a sweep)."""
+    z = ca.SX.sym("z", 4)
+    p_sym = model.p_sym
+    consistent = model.cable == "consistent"
+    coords = ca.vertcat(z[0], z[1], z[2], _param(p_sym, "omega0_rad"), _param(p_sym, "phi0"))
+    forces = model.static_force(coords, ca.vertcat(p_sym[:-1], z[3] if consistent else p_sym[-1]))
+    weight = _param(p_sym, "m_b") * _param(p_sym, "gravity_m_s2")
+    rows = ca.vertcat(forces[0:3] / weight, forces[3] / (weight * _param(p_sym, "l5")) if consistent else z[3])
+    return ca.rootfinder("start", "newton", ca.Function("g", [z, p_sym], [rows]), {"abstol": 1e-13})
 
 
 def end_state(model: LoweringModel, start: StartState) -> np.ndarray:

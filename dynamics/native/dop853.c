@@ -8,11 +8,19 @@
  * The method is DOP853 of E. Hairer, S. P. Norsett and G. Wanner, "Solving Ordinary Differential
  * Equations I: Nonstiff Problems", 2nd ed., Springer 1993, sec. II.5 and II.10: an explicit embedded
  * Runge-Kutta pair of order 8 with 12 stages (the 13th, f at the new point, is the next step's first),
- * the error estimate that combines the 5th- and 3rd-order embedded solutions, the step-size control of
+ * the error estimate that combines the 5th- and 3rd-order embedded solutions, the step-size limits of
  * the Fortran code (safety 0.9, the step may shrink to 1/3 and grow 6-fold, no growth right after a
  * rejection), its starting step (hinit), and its dense output of order 7, which costs three more
  * evaluations of f in each step that contains an output time or an event.  The coefficients are those
  * of Hairer's dop853.f (they are also scipy's dop853_coefficients.py, which the tests compare with).
+ *
+ * One departure from dop853.f: the step size of an accepted step is chosen by Soderlind's H211b digital
+ * filter (b = 4; G. Soderlind, "Digital filters in adaptive time-stepping", ACM TOMS 29, 2003),
+ *     h_next = h * safety * err^(-1/4k) * err_previous^(-1/4k) * (h / h_previous)^(-1/4),  k = 8,
+ * instead of the elementary h_next = h * safety * err^(-1/k).  The lowering's 15 Hz outrigger mode keeps
+ * the steps near DOP853's stability boundary, where the elementary controller oscillates: the filter
+ * rejects about 90 steps of 1600 instead of 480 and needs 13-15 % fewer evaluations of f at the same
+ * accuracy (bench/README.md).  A rejected step shrinks as in dop853.f.
  *
  * The model functions are CasADi-generated C (casadi.CodeGenerator) in another shared library; the
  * caller passes their addresses and work arrays.  Everything here is re-entrant: no global state.
@@ -71,10 +79,17 @@ typedef struct {
     const double *p;       /* the parameter vector */
 } model;
 
+/* The step-size controller's state, carried from one call to the next when a run is continued. */
+typedef struct {
+    double h;              /* the next step size to try [s]; <= 0 at a run's start: Hairer's starting step */
+    double h_previous;     /* the last accepted step's size (H211b's memory; <= 0: none yet) */
+    double err_previous;   /* ... and its error norm */
+    int after_rejection;   /* the last step tried was rejected: the next one may not grow */
+} stepper;
+
 typedef struct {
     double rtol, atol;     /* error tolerances: |err_i| <= atol + rtol * max(|x_i|, |x_new_i|) */
-    double h_start;        /* first step size to try [s]; <= 0: Hairer's starting-step heuristic */
-    int after_rejection;   /* the step before h_start was rejected (h_start may not grow): continuing a run */
+    stepper start;         /* the controller's state at the call's start */
     long max_steps;        /* step attempts allowed in this call */
 } options;
 
@@ -82,8 +97,7 @@ typedef struct {
     long n_written;        /* rows appended by this call */
     int event;             /* index of the event that ended the run, -1: none */
     double t_end;          /* time reached (x_end's): the event's, the last piece's end, or where it stopped */
-    double h_next;         /* proposed next step size, to continue the run with another call */
-    int after_rejection;   /* ... and whether it follows a rejected step */
+    stepper next;          /* the controller's state there, to continue the run with another call */
     long steps, rejected, rhs_evaluations;
 } result;
 
@@ -189,10 +203,13 @@ static const double D[4][ALL_STAGES] = {
      -0.39177261675615439165231486172e+2, -0.14972683625798562581422125276e+3},
 };
 
-/* Step-size control of dop853.f: h_new = h * clamp(SAFETY * err^(-1/8), 1/3, 6). */
+/* Step-size control: the limits of dop853.f (a factor of 1/3 to 6, safety 0.9) and the exponents of the
+ * H211b filter for a method of order 8 (see the top of the file). */
 #define SAFETY 0.9
 #define SHRINK_MOST 0.333
 #define GROW_MOST 6.0
+#define ERROR_EXPONENT (1.0 / 32.0)   /* 1 / (b k), b = 4, k = 8 */
+#define RATIO_EXPONENT 0.25           /* 1 / b */
 
 /* The run's working state. */
 typedef struct {
@@ -430,8 +447,8 @@ static int sample_events(run *r, watch *ev, double ts, const double *x_at, rows 
  * to `out`: its time, the piece's acceleration, the state and the outputs.  The events are the n_affine affine ones (rows of event_c, event_g0), then the n_general
  * entries of the model's events function; the first to cross zero from above ends the run with its row.
  * Returns OK or an error code; x_end receives the state at res->t_end.  ROWS_FULL: the rows of the next
- * step would not fit; that step is not taken, and another call from (t_end, x_end) with h_start =
- * h_next and after_rejection continues the run exactly as one call would (one evaluation of f more).
+ * step would not fit; that step is not taken, and another call from (t_end, x_end) with the controller's
+ * state res->next continues the run exactly as one call would (one evaluation of f more).
  */
 EXPORT int tmm3m_dop853(const model *m, const options *o, double t0, const double *x0, int n_pieces,
                         const double *piece_end, const double *piece_u, long n_out, const double *t_out,
@@ -441,16 +458,15 @@ EXPORT int tmm3m_dop853(const model *m, const options *o, double t0, const doubl
     watch ev = {n_affine, n_general, event_c, event_g0, {0.0}, t0};
     long first_row = out->written;
     double x[MAX_STATE], x_new[MAX_STATE], x_at[MAX_STATE];
-    double t = t0, h = o->h_start;
+    double t = t0, h = o->start.h, h_previous = o->start.h_previous, err_previous = o->start.err_previous;
     long next_out = 0, attempts = 0;
-    int piece = 0, status = OK, restart = 1, rejected_last = o->after_rejection, hit;
+    int piece = 0, status = OK, restart = 1, rejected_last = o->start.after_rejection, hit;
 
     memset(&r, 0, sizeof r);
     res->n_written = 0;
     res->event = -1;
     res->t_end = t0;
-    res->h_next = h;
-    res->after_rejection = rejected_last;
+    res->next = o->start;
     res->steps = res->rejected = res->rhs_evaluations = 0;
     if (m->n_state < 1 || m->n_state > MAX_STATE || m->n_outputs > MAX_OUTPUTS
         || n_affine < 0 || n_general < 0 || n_affine + n_general > MAX_EVENTS
@@ -529,9 +545,15 @@ EXPORT int tmm3m_dop853(const model *m, const options *o, double t0, const doubl
         memcpy(x, x_new, sizeof(double) * r.n);
         memcpy(r.k[0], r.k[STAGES], sizeof(double) * r.n);
         t = t_new;
-        double factor = err == 0.0 ? GROW_MOST : fmin(GROW_MOST, fmax(SHRINK_MOST, SAFETY * pow(err, -1.0 / 8.0)));
+        double err_now = fmax(err, 1e-10);  /* an exact step: grow as far as allowed */
+        double factor = SAFETY * pow(err_now, -ERROR_EXPONENT);
+        if (h_previous > 0.0)
+            factor *= pow(err_previous, -ERROR_EXPONENT) * pow(h / h_previous, -RATIO_EXPONENT);
+        factor = fmin(GROW_MOST, fmax(SHRINK_MOST, factor));
         if (rejected_last) factor = fmin(factor, 1.0);
         rejected_last = 0;
+        h_previous = h;
+        err_previous = err_now;
         h *= factor;
     }
 
@@ -541,8 +563,10 @@ done:
         memcpy(x_end, x, sizeof(double) * r.n);
     }
     res->n_written = out->written - first_row;
-    res->h_next = h;
-    res->after_rejection = rejected_last;
+    res->next.h = h;
+    res->next.h_previous = h_previous;
+    res->next.err_previous = err_previous;
+    res->next.after_rejection = rejected_last;
     res->rhs_evaluations = r.evaluations;
     return status;
 }
