@@ -454,7 +454,7 @@ def follow_table(integrator: Integrator, x0: np.ndarray, edges: np.ndarray, piec
 
 def follow_law(integrator: Integrator, x0: np.ndarray, law, sample_time_s: float, t_max_s: float,
                dt: float) -> Path:
-    """Integrate a sampled feedback law: one call of the driver per sample, the step size carried over.
+    """Integrate a sampled feedback law: one call of the driver per sample, the controller's state carried over.
 
     Parameters
     ----------
@@ -478,15 +478,18 @@ def follow_law(integrator: Integrator, x0: np.ndarray, law, sample_time_s: float
     """
     blocks = [Rows(_LAW_BLOCK_ROWS, integrator.n_outputs)]
     x, t, stepper = np.ascontiguousarray(x0, dtype=float), 0.0, None
+    end, u = np.empty(1), np.empty(1)  # the sample's piece, filled in place (a call per sample: keep it lean)
+    offsets = output_grid(np.array([0.0, sample_time_s]), dt)  # a whole sample's grid, from its start
     while t < t_max_s - 1e-12:
         t_next = min(t + sample_time_s, t_max_s)
-        u = float(law(t, x.copy()))
-        t_out = output_grid(np.array([t, t_next]), dt)
+        u[0] = law(t, x.copy())
+        end[0] = t_next
+        t_out = t + offsets if t_next == t + sample_time_s else output_grid(np.array([t, t_next]), dt)
         if t > 0.0:  # the sample's start is the previous one's last row
             t_out = t_out[1:]
         if blocks[-1].free < t_out.size + 1:
             blocks.append(Rows(max(_LAW_BLOCK_ROWS, t_out.size + 1), integrator.n_outputs))
-        result = integrator.integrate(t, x, np.array([t_next]), np.array([u]), t_out, blocks[-1], stepper)
+        result = integrator.integrate(t, x, end, u, t_out, blocks[-1], stepper)
         if result.event >= 0:
             return Path.of(blocks, result.event)
         x, t, stepper = integrator.x_end.copy(), t_next, result.next

@@ -412,13 +412,13 @@ class Simulator:
 
     def _integrator(self, n_steps: int, h: float) -> ca.Function:
         tol = self.tolerances
-        return _integrator(self.variant, n_steps, round(h, 12), tol.rtol, tol.atol, tol.method, bool(tol.jit))
+        return _integrator(self.variant, n_steps, round(h, 12), tol.rtol, tol.atol, self.method, bool(tol.jit))
 
     def _locate(self, watch: "_EventWatch", x_k: np.ndarray, u_k: float, h: float) -> tuple[np.ndarray, float]:
         """State and time offset in [0, h] where the event crosses zero (Newton on the step length)."""
         p = self.start.parameter_vector
         tol = self.tolerances
-        step = _variable_step(self.variant, tol.rtol, tol.atol, tol.method, bool(tol.jit))
+        step = _variable_step(self.variant, tol.rtol, tol.atol, self.method, bool(tol.jit))
         tau, x = 0.0, x_k
         x_k = np.ascontiguousarray(x_k, dtype=float)
         for _ in range(30):
