@@ -87,13 +87,49 @@ def warm_medians(cases: dict[str, Callable[[], object]], repeats: int) -> tuple[
 # --- benchmarks -------------------------------------------------------------------------------------
 
 AGREEMENT_S = 1e-4  # CasADi and scipy lowering times must agree to this
-TARGET_S = 0.025  # design aim for one 1400-rpm lowering at default tolerances
+TARGET_S = 0.010  # one 1400-rpm lowering in the default configuration (aim 5 ms) ...
+TARGET_SPEEDUP = 100.0  # ... and at least 100x scipy's best method in the same run
+EVENT_ACCURACY_S = 1e-5  # the default configuration against an rtol-1e-11 CVODES run: the end time
+TENSION_ACCURACY = 1e-4  # ... and the tension, as a fraction of its peak
+
+FIRST_CALL = """
+import json, os, time
+t0 = time.perf_counter()
+from dynamics import DEFAULT, PAPER_VARIANT, ConstantRpm, Simulator
+t1 = time.perf_counter()
+sim = Simulator(DEFAULT, PAPER_VARIANT)
+t2 = time.perf_counter()
+sim.run(ConstantRpm(1400.0)(DEFAULT))
+t3 = time.perf_counter()
+print(json.dumps({"import_s": t1 - t0, "simulator_s": t2 - t1, "first_run_s": t3 - t2, "method": sim.method,
+                  "cache_files": len(os.listdir(os.environ["TMM3M_CACHE_DIR"]))}))
+"""
+
+
+def first_calls() -> dict:
+    """The compiled integrator's one-off costs, each in a fresh process on an empty disk cache: compiling the
+    driver and the model (the first Simulator), then loading them from the cache (the next process)."""
+    import subprocess
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, TMM3M_CACHE_DIR=cache)
+        runs = [json.loads(subprocess.run([sys.executable, "-c", FIRST_CALL], env=env, check=True,
+                                          capture_output=True, text=True).stdout) for _ in range(2)]
+    return {"compile_s": runs[0]["simulator_s"], "cached_load_s": runs[1]["simulator_s"],
+            "first_run_s": runs[1]["first_run_s"], "import_s": runs[1]["import_s"],
+            "methods": [r["method"] for r in runs], "cache_files": runs[0]["cache_files"],
+            "statistic": "Simulator(DEFAULT, PAPER_VARIANT) in a fresh process on an empty TMM3M_CACHE_DIR "
+                         "(compile_s: the C driver and the model compiled), then in a second process (cached_load_s)"}
 
 
 @benchmark("simulation")
 def simulation(args: argparse.Namespace) -> dict:
-    """One 1400-rpm constant-speed lowering of the paper's variant: CasADi Simulator against scipy's
-    solve_ivp of the printed equations (dynamics/paper_equations.py) at the same rtol/atol."""
+    """One 1400-rpm constant-speed lowering of the paper's variant: the Simulator (default: the compiled DOP853;
+    CVODES variants for comparison) against scipy's solve_ivp of the printed equations
+    (dynamics/paper_equations.py) at the same rtol/atol, and the default's accuracy against rtol 1e-11."""
+    import numpy as np
+
     from dynamics.drive import SpeedTable, drum_speed_from_engine_rpm
     from dynamics.model import PAPER_VARIANT
     from dynamics.parameters import DEFAULT
@@ -103,24 +139,27 @@ def simulation(args: argparse.Namespace) -> dict:
     speed = drum_speed_from_engine_rpm(1400.0, DEFAULT)
     drive = SpeedTable.constant(speed)
     default = Tolerances()
-    simulators = {
-        "casadi": Simulator(DEFAULT, PAPER_VARIANT),  # what users get: Tolerances() defaults
+    compiled_s, simulators = timed(lambda: {"casadi": Simulator(DEFAULT, PAPER_VARIANT)})  # what users get
+    simulators.update({
+        "casadi_adams": Simulator(DEFAULT, PAPER_VARIANT, tolerances=Tolerances(method="adams")),
         "casadi_bdf": Simulator(DEFAULT, PAPER_VARIANT, tolerances=Tolerances(method="bdf")),
         "casadi_tight": Simulator(DEFAULT, PAPER_VARIANT, tolerances=TIGHT),
-    }
+        "casadi_tight_adams": Simulator(DEFAULT, PAPER_VARIANT, tolerances=Tolerances(
+            rtol=TIGHT.rtol, atol=TIGHT.atol, method="adams")),
+    })
     jit_compile_s, jit_error = None, None
     try:
         jit_compile_s, simulators["casadi_jit"] = timed(
-            lambda: Simulator(DEFAULT, PAPER_VARIANT, tolerances=Tolerances(jit=True)))
+            lambda: Simulator(DEFAULT, PAPER_VARIANT, tolerances=Tolerances(method="adams", jit=True)))
         simulators["casadi_tight_jit"] = Simulator(
-            DEFAULT, PAPER_VARIANT, tolerances=Tolerances(rtol=TIGHT.rtol, atol=TIGHT.atol, jit=True))
+            DEFAULT, PAPER_VARIANT, tolerances=Tolerances(rtol=TIGHT.rtol, atol=TIGHT.atol, method="adams", jit=True))
     except SimulationError as exc:  # no C compiler: report the plain figures only
         jit_error = str(exc)
     medians, minima, trajectories = warm_medians(
         {name: (lambda sim=sim: sim.run(drive)) for name, sim in simulators.items()}, args.repeats)
 
     scipy_s, scipy_t = {}, {}
-    for method in ("LSODA", "BDF", "Radau"):
+    for method in ("LSODA", "BDF", "Radau", "DOP853"):
         dt, result = timed(lambda method=method: simulate_constant_speed(
             DEFAULT, speed, t_end_s=200.0, rtol=default.rtol, atol=default.atol, method=method))
         if result.status != 1 or not len(result.t_events[0]):
@@ -133,32 +172,52 @@ def simulation(args: argparse.Namespace) -> dict:
     spread = max(abs(t - scipy_t[best]) for t in lowering.values())
     if spread > AGREEMENT_S:
         raise BenchmarkError(f"lowering times disagree by {spread:.2e} s > {AGREEMENT_S:g} s: {lowering}")
+    reference = Simulator(DEFAULT, PAPER_VARIANT, tolerances=Tolerances(rtol=1e-11, atol=1e-13, method="adams")).run(drive)
+    errors = {}
+    for name, tr in trajectories.items():
+        n = min(tr.t_s.size, reference.t_s.size) - 1
+        errors[name] = {"event_s": tr.lowering_time_s - reference.lowering_time_s,
+                        "tension_of_peak": float(np.max(np.abs(tr.tension_N[:n] - reference.tension_N[:n]))
+                                                 / reference.tension_N.max())}
+    if abs(errors["casadi"]["event_s"]) > EVENT_ACCURACY_S or errors["casadi"]["tension_of_peak"] > TENSION_ACCURACY:
+        raise BenchmarkError(f"the default configuration is off the rtol-1e-11 reference: {errors['casadi']}")
 
     return {
         "case": "Simulator(DEFAULT, PAPER_VARIANT).run(SpeedTable.constant(drum_speed_from_engine_rpm(1400, DEFAULT)))"
                 " vs dynamics.paper_equations.simulate_constant_speed; static equilibrium to horizontal centroid",
         "casadi_s": medians["casadi"],
-        "casadi_config": f"headline = the default configuration: Tolerances() (method={default.method!r}, "
-                         f"jit={default.jit})",
+        "casadi_config": f"headline = the default configuration: Tolerances() (method={default.method!r} -> "
+                         f"{simulators['casadi'].method!r}, rtol {default.rtol:g}, atol {default.atol:g})",
+        "casadi_method": simulators["casadi"].method,
+        "casadi_adams_s": medians["casadi_adams"],
         "casadi_jit_s": medians.get("casadi_jit"),
         "casadi_bdf_s": medians["casadi_bdf"],
         "casadi_tight_s": medians["casadi_tight"],
+        "casadi_tight_adams_s": medians["casadi_tight_adams"],
         "casadi_tight_jit_s": medians.get("casadi_tight_jit"),
         "casadi_min_s": minima,
+        "simulator_in_process_s": compiled_s,
+        "first_call": first_calls(),
         "jit_compile_s": jit_compile_s,
         "jit_error": jit_error,
         "scipy_s": scipy_s[best],
         "scipy_method": best,
         "scipy_methods_s": scipy_s,
         "speedup": scipy_s[best] / medians["casadi"],
+        "speedup_adams": scipy_s[best] / medians["casadi_adams"],
         "speedup_jit": scipy_s[best] / medians["casadi_jit"] if "casadi_jit" in medians else None,
+        "adams_over_default": medians["casadi_adams"] / medians["casadi"],
         "target_s": TARGET_S,
+        "target_speedup": TARGET_SPEEDUP,
+        "targets_met": medians["casadi"] <= TARGET_S and scipy_s[best] / medians["casadi"] >= TARGET_SPEEDUP,
         "tolerances": {"rtol": default.rtol, "atol": default.atol, "output_dt_s": default.output_dt_s,
                        "chunk_s": default.chunk_s, "method": default.method,
                        "tight": {"rtol": TIGHT.rtol, "atol": TIGHT.atol}},
         "lowering_time_s": lowering,
         "lowering_time_spread_s": spread,
         "agreement_required_s": AGREEMENT_S,
+        "error_vs_rtol_1e-11": errors,
+        "accuracy_required": {"event_s": EVENT_ACCURACY_S, "tension_of_peak": TENSION_ACCURACY},
         "statistic": f"CasADi: median (and min) of {args.repeats} warm runs after one warm-up, variants "
                      "interleaved; scipy: one run of each method (equilibrium solve included), all in this run",
         "repeats": args.repeats,
@@ -168,22 +227,30 @@ def simulation(args: argparse.Namespace) -> dict:
 def print_simulation(r: dict) -> None:
     tol = r["tolerances"]
     print(f"simulation: paper variant, 1400 rpm, rtol {tol['rtol']:g} atol {tol['atol']:g} "
-          f"(TIGHT {tol['tight']['rtol']:g}/{tol['tight']['atol']:g}); CasADi median of {r['repeats']} warm runs")
-    rows = [("CasADi default  (casadi_s)", r["casadi_s"], "casadi"),
-            ("CasADi jit", r["casadi_jit_s"], "casadi_jit"),
-            ("CasADi bdf", r["casadi_bdf_s"], "casadi_bdf"),
-            ("CasADi TIGHT", r["casadi_tight_s"], "casadi_tight"),
-            ("CasADi TIGHT jit", r["casadi_tight_jit_s"], "casadi_tight_jit")]
+          f"(TIGHT {tol['tight']['rtol']:g}/{tol['tight']['atol']:g}); median of {r['repeats']} warm runs")
+    rows = [(f"default {r['casadi_method']} (casadi_s)", r["casadi_s"], "casadi"),
+            ("CVODES Adams", r["casadi_adams_s"], "casadi_adams"),
+            ("CVODES Adams jit", r["casadi_jit_s"], "casadi_jit"),
+            ("CVODES BDF", r["casadi_bdf_s"], "casadi_bdf"),
+            ("TIGHT default", r["casadi_tight_s"], "casadi_tight"),
+            ("TIGHT CVODES Adams", r["casadi_tight_adams_s"], "casadi_tight_adams"),
+            ("TIGHT CVODES Adams jit", r["casadi_tight_jit_s"], "casadi_tight_jit")]
     rows += [(f"scipy {m}" + ("  (scipy_s)" if m == r["scipy_method"] else ""), s, f"scipy_{m}")
              for m, s in r["scipy_methods_s"].items()]
+    errors = r["error_vs_rtol_1e-11"]
     for label, seconds, key in rows:
         if seconds is None:
             print(f"  {label:28s}      n/a")
-        else:
-            print(f"  {label:28s} {seconds * 1e3:8.1f} ms   lowering {r['lowering_time_s'][key]:.7f} s")
-    jit = f", jit {r['speedup_jit']:.0f}x (compile {r['jit_compile_s']:.1f} s once)" if r["speedup_jit"] else ""
-    print(f"  speedup scipy/CasADi {r['speedup']:.0f}x{jit}; target {r['target_s'] * 1e3:.0f} ms; "
-          f"lowering times agree to {r['lowering_time_spread_s']:.1e} s")
+            continue
+        error = f"   dT {errors[key]['event_s']:+.1e} s, tension {errors[key]['tension_of_peak']:.1e} of peak" \
+            if key in errors else ""
+        print(f"  {label:28s} {seconds * 1e3:8.1f} ms   lowering {r['lowering_time_s'][key]:.7f} s{error}")
+    first = r["first_call"]
+    print(f"  speedup scipy/default {r['speedup']:.0f}x (CVODES Adams {r['speedup_adams']:.0f}x, default "
+          f"{r['adams_over_default']:.1f}x faster); targets {r['target_s'] * 1e3:.0f} ms and "
+          f"{r['target_speedup']:.0f}x: {'met' if r['targets_met'] else 'NOT met'}")
+    print(f"  first call in a fresh process: compile {first['compile_s']:.2f} s, from the disk cache "
+          f"{first['cached_load_s'] * 1e3:.0f} ms; lowering times agree to {r['lowering_time_spread_s']:.1e} s")
     if r["jit_error"]:
         print(f"  jit unavailable: {r['jit_error']}")
 
@@ -276,6 +343,10 @@ def rockit_side_by_side() -> dict:
     return {"available": True, **result}
 
 
+SWEEP_TARGET_PER_S = 300.0  # simulations per second on the 2-worker local cluster
+SWEEP_ADAMS_SAMPLES = 200
+
+
 @benchmark("sweep")
 def bench_sweep(args: argparse.Namespace) -> dict:
     """1000 baseline simulations (constant 1400 rpm, consistent unilateral cable, each with its abrupt stop: the
@@ -283,10 +354,12 @@ def bench_sweep(args: argparse.Namespace) -> dict:
     (LocalCluster, 2 worker processes) and serially in this process, same items, same chunks."""
     from analysis import Runner, run_batch, uniform_samples
     from dynamics.parameters import DEFAULT
+    from dynamics.simulate import Simulator, Tolerances
     from robustness import FACTORS, item_maker
     from robustness.cases import CaseTask, baseline_case
 
     samples = 1000
+    method = Simulator(DEFAULT).method
     make = item_maker(FACTORS, DEFAULT)
     items = [make(row) for row in uniform_samples(FACTORS, samples, seed=1)]
     task = CaseTask(baseline_case(), DEFAULT)
@@ -305,19 +378,28 @@ def bench_sweep(args: argparse.Namespace) -> dict:
                  for a, b in zip(on_dask.records, serial.records))
     if spread > 1e-9:
         raise BenchmarkError(f"Dask and serial lowering times differ by {spread:.2e} s")
+    adams = CaseTask(baseline_case(), DEFAULT, Tolerances(method="adams"))  # the integrator without a compiler
+    adams(items[0])
+    some = items[:SWEEP_ADAMS_SAMPLES]
+    adams_s, _ = timed(lambda: run_batch(Runner("serial"), "sweep-adams", adams, some))
     return {
         "samples": samples,
+        "method": method,
         "dask_s": dask_s,
         "serial_s": serial_s,
         "dask_sims_per_s": samples / dask_s,
         "serial_sims_per_s": samples / serial_s,
+        "serial_adams_sims_per_s": len(some) / adams_s,
+        "serial_over_adams": (samples / serial_s) / (len(some) / adams_s),
+        "target_sims_per_s": SWEEP_TARGET_PER_S,
         "speedup": serial_s / dask_s,
         "workers": workers,
         "cluster": description,
         "cluster_start_s": cluster_start_s,
         "chunk_size": runner.chunk_size,
         "lowering_time_spread_s": spread,
-        "statistic": "one warm run of each (the cluster started and warmed up before timing; cluster_start_s apart)",
+        "statistic": "one warm run of each (the cluster started and warmed up before timing; cluster_start_s apart); "
+                     f"CVODES Adams serially on the first {SWEEP_ADAMS_SAMPLES} items, for the ratio",
     }
 
 def print_generic(key: str, r: dict) -> None:
