@@ -20,6 +20,7 @@ import casadi as ca
 import numpy as np
 
 from .errors import ModelError
+from .aerodynamics import span_wind_force
 from .lagrange import lagrange_terms
 from .parameters import Parameters
 
@@ -152,6 +153,7 @@ class Energies:
     cable_length: ca.SX
     cable_lever_arm: ca.SX
     centroid_angle: ca.SX
+    hinge: ca.SX  # position (x towards the gap, z up) of the span hinge F in the vehicle frame
 
 
 def energies(p: SimpleNamespace, cable: CableLaw) -> Energies:
@@ -176,26 +178,43 @@ def energies(p: SimpleNamespace, cable: CableLaw) -> Energies:
             + 2 * p.l5 * ca.cos(theta) * (phid + omegad) * yd
         )
     )
+    # heights z and forward positions x (towards the gap) in the vehicle frame; on a slope gravity has a
+    # component along x too (g sin α), and its height component is g cos α
+    g_z, g_x = g * ca.cos(p.slope_rad), g * ca.sin(p.slope_rad)
+    hinge = ca.vertcat(p.l1 * ca.cos(phi - p.gamma1), y + p.l1 * ca.sin(phi - p.gamma1))
     gravity = (
-        p.m1 * g * q + p.m2 * g * y + p.m3 * g * (y + p.l2 * ca.sin(phi + p.gamma2))
-        + p.m_b * g * (y + p.l1 * ca.sin(phi - p.gamma1) + p.l5 * ca.sin(theta))
-    )  # the constant heights H1, H2 drop out of the equations
-    springs = 0.5 * p.k_fs * (y - q - p.f * phi) ** 2 + 0.5 * p.k_ft * q**2 + 0.5 * p.k_ro * (y + p.e * phi) ** 2
-    dampers = (
-        0.5 * p.b_fs * (yd - qd - p.f * phid) ** 2 + 0.5 * p.b_ft * qd**2 + 0.5 * p.b_ro * (yd + p.e * phid) ** 2
-    )
+        p.m1 * g_z * q + p.m2 * g_z * y + p.m3 * g_z * (y + p.l2 * ca.sin(phi + p.gamma2))
+        + p.m_b * g_z * (hinge[1] + p.l5 * ca.sin(theta))
+        + p.m3 * g_x * p.l2 * ca.cos(phi + p.gamma2) + p.m_b * g_x * (hinge[0] + p.l5 * ca.cos(theta))
+    )  # the constant heights H1, H2 and positions of G1, G2 drop out of the equations
+    supports = ground_supports(p)
+    springs = (0.5 * p.k_fs * (y - q - p.f * phi) ** 2 + 0.5 * supports.k_ft * q**2
+               + 0.5 * supports.k_ro * (y + p.e * phi) ** 2)
+    dampers = (0.5 * p.b_fs * (yd - qd - p.f * phid) ** 2 + 0.5 * supports.b_ft * qd**2
+               + 0.5 * supports.b_ro * (yd + p.e * phid) ** 2)
 
     beta = omega + p.gamma6
     length = _cable_length(p, beta)
     length0 = _cable_length(p, p.omega0_rad + p.gamma6)
     lever_arm = p.l4 * p.l6 * ca.sin(beta) / length  # cable's lever arm about the hinge F
     payout = p.R_t * (drum - p.phi0)
-    if cable == "paper":  # eq. (5): static stretch as a function of the current state
-        static_factor = p.m_b * g * p.l5 * ca.cos(theta) / (p.k_c * p.l6 * p.l4 * ca.sin(beta))
+    if cable == "paper":  # eq. (5): static stretch as a function of the current state (gravity on the slope)
+        static_factor = p.m_b * g * p.l5 * ca.cos(theta + p.slope_rad) / (p.k_c * p.l6 * p.l4 * ca.sin(beta))
         stretch = length * (1 + static_factor) - payout - length0
     else:  # constant pre-stretch Δl0 from the static equilibrium at the start
         stretch = length - length0 - payout + p.prestretch_m
-    return Energies(coords, rates, kinetic, gravity + springs, dampers, stretch, length, lever_arm, theta)
+    return Energies(coords, rates, kinetic, gravity + springs, dampers, stretch, length, lever_arm, theta, hinge)
+
+
+def ground_supports(p: SimpleNamespace) -> SimpleNamespace:
+    """The front tyres and rear outriggers on the ground: stiffness k / (1 + k c) and damping b / (1 + k c)²,
+    each in series with the ground compliance c under it (rigid ground: c = 0, the paper's k and b exactly).
+
+    The damping is the series pair's low-frequency limit (exact while ω b c ≪ 1 + k c; docs/site.md)."""
+    tyre = 1 + p.k_ft * p.tyre_ground_compliance_m_N
+    outrigger = 1 + p.k_ro * p.outrigger_ground_compliance_m_N
+    return SimpleNamespace(k_ft=p.k_ft / tyre, b_ft=p.b_ft / tyre**2, k_ro=p.k_ro / outrigger,
+                           b_ro=p.b_ro / outrigger**2)
 
 
 def _cable_length(p: SimpleNamespace, beta: ca.SX) -> ca.SX:
@@ -251,7 +270,9 @@ class LoweringModel:
         tension = smooth_positive(tension_linear, p.slack_smoothing_N) if unilateral else tension_linear
         cable_force = -tension * stretch_gradient
         # M qdd = Q - h - dV/dq - dD/dqd, the drum row solved for the torque the drive must apply.
-        residual = cable_force - terms.velocity_terms - terms.potential_gradient - terms.dissipation_gradient
+        wind_force = span_wind_force(p, en.coords, en.rates, en.hinge, en.centroid_angle, p.wind_speed_m_s)
+        residual = (cable_force + wind_force - terms.velocity_terms - terms.potential_gradient
+                    - terms.dissipation_gradient)
         M = terms.mass_matrix
         free = slice(0, N_FREE)
         accel = ca.solve(M[free, free], residual[free] - M[free, N_FREE] * u)
@@ -259,7 +280,8 @@ class LoweringModel:
 
         q, y, phi = coords[0], coords[1], coords[2]
         qd, yd, phid = rates[0], rates[1], rates[2]
-        static_tension = p.m_b * p.gravity_m_s2 * p.l5 * ca.cos(en.centroid_angle) / en.cable_lever_arm
+        static_tension = p.m_b * p.gravity_m_s2 * p.l5 * ca.cos(en.centroid_angle + p.slope_rad) / en.cable_lever_arm
+        supports = ground_supports(p)
         xdot = ca.vertcat(x[4:8], subs(accel), x[9], u)
         self.ode = ca.Function("ode", [x, u, p_vec], [xdot], ["x", "u", "p"], ["xdot"])
         outputs = {
@@ -270,11 +292,13 @@ class LoweringModel:
             "cable_length_m": en.cable_length,
             "cable_lever_arm_m": en.cable_lever_arm,
             "centroid_angle_rad": en.centroid_angle,
-            "front_tyre_force_N": -(p.k_ft * q + p.b_ft * qd),
+            "front_tyre_force_N": -(supports.k_ft * q + supports.b_ft * qd),
             "suspension_force_N": -(p.k_fs * (y - q - p.f * phi) + p.b_fs * (yd - qd - p.f * phid)),
-            "outrigger_force_N": -(p.k_ro * (y + p.e * phi) + p.b_ro * (yd + p.e * phid)),
+            "outrigger_force_N": -(supports.k_ro * (y + p.e * phi) + supports.b_ro * (yd + p.e * phid)),
             "drum_torque_Nm": drum_torque,
             "span_acceleration_rad_s2": accel[3],
+            "span_wind_moment_Nm": wind_force[3],
+            "wind_power_W": ca.dot(wind_force, en.rates),
         }
         self.output_names = tuple(outputs)
         self.outputs = ca.Function(

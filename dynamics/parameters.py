@@ -81,6 +81,36 @@ class Parameters(Validated):
     slack_smoothing_N: float = quantity(
         "N", **_POS, doc="width of the smooth max(0, T) of the unilateral cable; small against 5 kN slack margin"
     )
+    # --- the site: slope, ground, wind (issue 11; zero = the paper's level, rigid, windless site; docs/site.md) ---
+    slope_rad: float = quantity(
+        "rad", -0.2, 0.2, default=0.0,
+        doc="longitudinal ground slope, + rising towards the gap the span is lowered over; the planar model has no "
+            "lateral slope; ±0.2 rad (±11.5°) covers the ±10° of the operating envelope")
+    tyre_ground_compliance_m_N: float = quantity(
+        "m/N", 0.0, 1e-6, default=0.0,
+        doc="ground compliance under the front tyres, in series with k_ft (dynamics.ground: 0 rigid, "
+            "~1.5e-7 soft clay)")
+    outrigger_ground_compliance_m_N: float = quantity(
+        "m/N", 0.0, 1e-6, default=0.0,
+        doc="ground compliance under the rear outrigger pads, in series with k_ro (dynamics.ground: 0 rigid, "
+            "~7e-8 soft clay)")
+    wind_speed_m_s: float = quantity(
+        "m/s", -40.0, 40.0, default=0.0,
+        doc="steady along-wind speed at the span, + blowing towards the gap (pushes the span down); gusts add to it "
+            "(dynamics.wind); ±40 m/s is past every in-service wind of lifting appliances (EN 13001-2)")
+    air_density_kg_m3: float = quantity(
+        "kg/m^3", 0.9, 1.5, default=1.25, doc="air density, EN 1991-1-4 §4.5 recommended value")
+    span_force_coefficient: float = quantity(
+        "-", 0.0, 3.0, low_open=True, default=1.8,
+        doc="normal-force coefficient of the span as a flat plate across the flow: EN 1991-1-4 §7.4.3 (signboards, "
+            "c_f = 1.80)")
+    span_length_m: float = quantity(
+        "m", 0.0, 30.0, low_open=True, default=10.5,
+        doc="span length from the hinge F along the centroid line (TMM-3M technical data: 10.5 m spans; "
+            "2 l5 = 10.5 m)")
+    span_width_m: float = quantity(
+        "m", 0.0, 10.0, low_open=True, default=3.8,
+        doc="span width facing the wind (TMM-3M technical data: 3.8 m roadway)")
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -9,6 +9,7 @@ multipliers (`time_gradient`, the envelope theorem).
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -548,12 +549,26 @@ class MinimumTimeLowering:
         transcription = self.transcription(coll.fractions)
         gradient = {}
         for name in names:
-            value = getattr(self.params, name)
-            step = _ENVELOPE_STEP * max(abs(value), 1e-2)
-            plus, minus = (transcription.data(self.with_params(self.params.replace(**{name: value + s})).problem())
-                           for s in (0.5 * step, -0.5 * step))
-            gradient[name] = envelope_derivative(coll, plus, minus, step)
+            low, high = _envelope_points(name, getattr(self.params, name))
+            plus, minus = (transcription.data(self.with_params(self.params.replace(**{name: v})).problem())
+                           for v in (high, low))
+            gradient[name] = envelope_derivative(coll, plus, minus, high - low)
         return gradient
+
+
+def _envelope_points(name: str, value: float) -> tuple[float, float]:
+    """The two values of a parameter the envelope derivative differences: value ± step/2, or one-sided at the
+    edge of the parameter's allowed range (a zero compliance or slope); the step is _ENVELOPE_STEP times the
+    value or, for a value near zero, a hundredth of the range (at most 1e-2)."""
+    meta = {f.name: f.metadata for f in dataclasses.fields(Parameters)}[name]
+    floor = min(1e-2, 1e-2 * (meta["high"] - meta["low"]))
+    step = _ENVELOPE_STEP * max(abs(value), floor)
+    low, high = value - 0.5 * step, value + 0.5 * step
+    if low < meta["low"] or (meta["low_open"] and low == meta["low"]):
+        low, high = value, value + step
+    elif high > meta["high"]:
+        low, high = value - step, value
+    return low, high
 
 
 def refined_fractions(collocation: CollocationSolution, verification: Verification,

@@ -34,6 +34,10 @@ EXCLUDED = {
     "phi0": "an offset: the initial drum angle only moves the origin of the drum angle, the model uses ϕ − ϕ0",
     "gravity_m_s2": "not uncertain: 9.81 m/s²; every weight scales with it, as the mass elasticities show",
     "slack_smoothing_N": "numerical: the width of the unilateral cable's smooth max, not a property of the bridge",
+    **{name: "the site, not the bridge: zero on the paper's level, rigid, windless site; the envelope study varies it"
+       for name in ("slope_rad", "tyre_ground_compliance_m_N", "outrigger_ground_compliance_m_N", "wind_speed_m_s")},
+    **{name: "a wind-load constant: no effect without wind (the envelope study)"
+       for name in ("air_density_kg_m3", "span_force_coefficient", "span_length_m", "span_width_m")},
 }
 LOCAL_PARAMETERS: tuple[str, ...] = tuple(n for n in PARAMETER_NAMES if n not in EXCLUDED)
 REFERENCE_SCALE = {"end_centroid_angle_rad": 0.01}  # rad: parameters with a zero nominal value

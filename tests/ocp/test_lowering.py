@@ -158,3 +158,16 @@ def test_transcription_cache_is_bounded_and_keeps_the_most_recent():
         cache.get(("test", n), lambda: n)
     cache.get(("test", 2), lambda: "rebuilt")
     assert list(cache._items) == [("test", 3), ("test", 4), ("test", 2)] and cache.get(("test", 2), None) == 2
+
+
+@pytest.mark.parametrize("name, values", [("slope_rad", (0.002, -0.002)),
+                                          ("outrigger_ground_compliance_m_N", (2e-10, 0.0))])
+def test_envelope_gradient_on_the_site_matches_resolves(solved_1800, name, values):
+    """The site's parameters are zero nominally; a compliance cannot go below zero, so its derivative is taken
+    one-sided (`_envelope_points`), and it agrees with a forward difference of re-solves."""
+    problem, solution = solved_1800
+    gradient = problem.time_gradient(solution, (name,))[name]
+    times = [problem.with_params(DEFAULT.replace(**{name: v})).solve(
+        warm_start=solution, refine=0, fractions=solution.collocation.fractions).collocation.objective for v in values]
+    assert abs(gradient) > 0
+    assert gradient == pytest.approx((times[0] - times[1]) / (values[0] - values[1]), rel=2e-3)
