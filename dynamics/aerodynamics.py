@@ -16,13 +16,8 @@ from __future__ import annotations
 from types import SimpleNamespace
 
 import casadi as ca
-import numpy as np
 
-__all__ = ["GAUSS_POINTS", "WIND_SMOOTHING_M_S", "span_wind_force", "wind_direction"]
-
-#: Gauss-Legendre points along the span: exact for polynomial loads of degree ≤ 9 (the span at rest:
-#: degree 1); against 12 points the force of a swinging span differs by < 1e-6 (tests/dynamics/test_site.py).
-GAUSS_POINTS = 5
+__all__ = ["WIND_SMOOTHING_M_S", "span_wind_force", "wind_direction"]
 
 #: |U| is smoothed as sqrt(U² + ε²) − ε so that IPOPT's Hessian stays continuous where U changes sign
 #: (the span parallel to the wind) and the load is exactly 0 without wind; the load changes by < ½ ρ c_f b L ε U.
@@ -37,6 +32,11 @@ def wind_direction(p: SimpleNamespace) -> ca.SX:
 def span_wind_force(p: SimpleNamespace, coords: ca.SX, rates: ca.SX, hinge: ca.SX, theta: ca.SX,
                     wind_speed_m_s: ca.SX) -> ca.SX:
     """The wind's generalised force on coords (its component on the span angle is the moment about F).
+
+    The point at s along the span is r = F + s e(θ), e = (cos θ, sin θ), n = (−sin θ, cos θ); its normal speed is
+    n·Ḟ + s θ̇ and the wind across the plate U = v d·n is the same all along it, so the load per metre is linear in
+    s, c (U|U| − 2|U| (n·Ḟ + s θ̇)) with c = ½ ρ c_f b, and its virtual work integrates in closed form:
+    Q = (∂F/∂Q)ᵀ n ∫ load ds + (∂θ/∂Q) ∫ s load ds (∂e/∂Q = n ∂θ/∂Q).
 
     Parameters
     ----------
@@ -56,19 +56,15 @@ def span_wind_force(p: SimpleNamespace, coords: ca.SX, rates: ca.SX, hinge: ca.S
     casadi.SX
         The generalised force, one entry per coordinate [N or N·m].
     """
-    along = ca.vertcat(ca.cos(theta), ca.sin(theta))
     normal = ca.vertcat(-ca.sin(theta), ca.cos(theta))
-    wind = wind_speed_m_s * wind_direction(p)
-    per_metre = 0.5 * p.air_density_kg_m3 * p.span_force_coefficient * p.span_width_m
-    nodes, weights = np.polynomial.legendre.leggauss(GAUSS_POINTS)
-    force = ca.SX.zeros(coords.shape[0])
-    for node, weight in zip(nodes, weights):
-        s = 0.5 * p.span_length_m * (node + 1.0)
-        point = hinge + s * along
-        jacobian = ca.jacobian(point, coords)
-        across = ca.dot(wind, normal)
-        magnitude = ca.sqrt(across**2 + WIND_SMOOTHING_M_S**2) - WIND_SMOOTHING_M_S  # smooth |U|, 0 at U = 0
-        plate_speed = ca.dot(ca.mtimes(jacobian, rates), normal)
-        load = per_metre * (across * magnitude - 2.0 * magnitude * plate_speed) * normal
-        force += 0.5 * p.span_length_m * weight * ca.mtimes(jacobian.T, load)
-    return force
+    across = wind_speed_m_s * ca.dot(wind_direction(p), normal)
+    magnitude = ca.sqrt(across**2 + WIND_SMOOTHING_M_S**2) - WIND_SMOOTHING_M_S  # smooth |U|, 0 at U = 0
+    c = 0.5 * p.air_density_kg_m3 * p.span_force_coefficient * p.span_width_m
+    hinge_jacobian = ca.jacobian(hinge, coords)
+    theta_gradient = ca.gradient(theta, coords)
+    load_at_hinge = c * (across * magnitude - 2.0 * magnitude * ca.dot(normal, ca.mtimes(hinge_jacobian, rates)))
+    load_slope = -2.0 * c * magnitude * ca.dot(theta_gradient, rates)  # d(load)/ds [N/m²]
+    L = p.span_length_m
+    force = load_at_hinge * L + load_slope * L**2 / 2  # ∫ load ds
+    moment = load_at_hinge * L**2 / 2 + load_slope * L**3 / 3  # ∫ s load ds
+    return ca.mtimes(hinge_jacobian.T, normal) * force + theta_gradient * moment
