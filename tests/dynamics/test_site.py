@@ -9,9 +9,9 @@ from scipy.integrate import simpson
 
 from dynamics import (DEFAULT, PAPER_VARIANT, ConstantRpm, ModelVariant, Simulator, Tolerances, model_for,
                       parameter_vector)
-from dynamics import aerodynamics
-from dynamics.aerodynamics import GAUSS_POINTS, WIND_SMOOTHING_M_S
-from dynamics.ground import GROUNDS
+from dynamics import ValidationError
+from dynamics.aerodynamics import WIND_SMOOTHING_M_S, span_wind_force, wind_direction
+from dynamics.ground import GROUNDS, footing_compliance_m_N
 from dynamics.model import STATE_INDEX, energies, ground_supports, symbolic_parameters
 
 BILATERAL = ModelVariant("consistent", unilateral=False)
@@ -146,16 +146,35 @@ def test_soft_ground_lowers_the_axle_and_outrigger_frequencies_as_series_stiffne
     assert np.all(f_soft <= f_rigid * (1 + 1e-9))
 
 
-def test_quadrature_is_converged_for_a_swinging_span(monkeypatch):
-    """The wind load at a moving state with 5 Gauss points against 12 (the load is not uniform there)."""
+def test_closed_form_wind_load_equals_quadrature_of_the_point_loads():
+    """At a swinging state, the closed form against Gauss-Legendre quadrature of each point's virtual work,
+    J(s)ᵀ n c (U|U| − 2|U| ṙ_n(s)), with J(s) = ∂r(s)/∂Q of r(s) = F + s (cos θ, sin θ)."""
     p_vec, p = symbolic_parameters()
     en = energies(p, "consistent")
-    values = []
-    for points in (GAUSS_POINTS, 12):
-        monkeypatch.setattr(aerodynamics, "GAUSS_POINTS", points)
-        force = aerodynamics.span_wind_force(p, en.coords, en.rates, en.hinge, en.centroid_angle, p.wind_speed_m_s)
-        f = ca.Function("f", [en.coords, en.rates, p_vec], [force])
-        values.append(np.array(f([0.001, -0.002, 0.003, 1.0, 0.0], [0.05, -0.1, 0.08, -0.3, 2.0],
-                                 parameter_vector(DEFAULT.replace(wind_speed_m_s=-9.0)))).ravel())
-    assert not np.allclose(values[0], 0)
-    np.testing.assert_allclose(values[0], values[1], rtol=1e-6, atol=1e-6 * np.abs(values[1]).max())
+    theta = en.centroid_angle
+    along, normal = ca.vertcat(ca.cos(theta), ca.sin(theta)), ca.vertcat(-ca.sin(theta), ca.cos(theta))
+    across = p.wind_speed_m_s * ca.dot(wind_direction(p), normal)
+    magnitude = ca.sqrt(across**2 + WIND_SMOOTHING_M_S**2) - WIND_SMOOTHING_M_S
+    c = 0.5 * p.air_density_kg_m3 * p.span_force_coefficient * p.span_width_m
+    nodes, weights = np.polynomial.legendre.leggauss(6)
+    quadrature = 0
+    for node, weight in zip(nodes, weights):
+        s = 0.5 * p.span_length_m * (node + 1)
+        J = ca.jacobian(en.hinge + s * along, en.coords)
+        load = c * (across * magnitude - 2 * magnitude * ca.dot(normal, ca.mtimes(J, en.rates)))
+        quadrature += 0.5 * p.span_length_m * weight * ca.mtimes(J.T, normal) * load
+    closed = span_wind_force(p, en.coords, en.rates, en.hinge, theta, p.wind_speed_m_s)
+    f = ca.Function("f", [en.coords, en.rates, p_vec], [closed, quadrature])
+    for wind in (-9.0, 14.0):
+        a, b = (np.array(v).ravel() for v in f([0.001, -0.002, 0.003, 1.0, 0.0], [0.05, -0.1, 0.08, -0.3, 2.0],
+                                              parameter_vector(DEFAULT.replace(wind_speed_m_s=wind, slope_rad=0.1))))
+        assert np.abs(a).max() > 1e3
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * np.abs(b).max())
+
+
+def test_footing_compliance_by_hand():
+    """(1 − ν²) / (2 E a) for a 0.49 m² pad on E = 15 MPa, ν = 0.4: a = sqrt(0.49 / π) = 0.395 m."""
+    assert footing_compliance_m_N(15e6, 0.4, 0.49) == pytest.approx(0.84 / (2 * 15e6 * math.sqrt(0.49 / math.pi)))
+    assert GROUNDS["rigid"].outrigger_compliance_m_N == 0.0
+    with pytest.raises(ValidationError, match=r"poisson_ratio \[-\]"):
+        footing_compliance_m_N(15e6, 0.7, 0.49)
