@@ -280,7 +280,11 @@ class LoweringModel:
 
         q, y, phi = coords[0], coords[1], coords[2]
         qd, yd, phid = rates[0], rates[1], rates[2]
-        static_tension = p.m_b * p.gravity_m_s2 * p.l5 * ca.cos(en.centroid_angle + p.slope_rad) / en.cable_lever_arm
+        # the tension that holds the span at rest at this angle: gravity on the slope and the wind on a still span
+        wind_at_rest = span_wind_force(p, en.coords, ca.DM.zeros(N_FREE + 1), en.hinge, en.centroid_angle,
+                                       p.wind_speed_m_s)[3]
+        static_tension = (p.m_b * p.gravity_m_s2 * p.l5 * ca.cos(en.centroid_angle + p.slope_rad)
+                          - wind_at_rest) / en.cable_lever_arm
         supports = ground_supports(p)
         xdot = ca.vertcat(x[4:8], subs(accel), x[9], u)
         self.ode = ca.Function("ode", [x, u, p_vec], [xdot], ["x", "u", "p"], ["xdot"])

@@ -39,8 +39,9 @@ IPOPT_OPTIONS = {"print_level": 0, "sb": "yes", "tol": 1e-7, "acceptable_tol": 1
 
 #: What IPOPT adds on a primal-dual warm start: start from the given point and multipliers, with a small
 #: barrier and hardly any push off the bounds (the neighbour's active set is the guess); bench/README.md.
+#: A warm start that needs more than 60 iterations is not warm: it stops and the caller starts cold.
 WARM_START_OPTIONS = {"warm_start_init_point": "yes", "mu_init": 1e-6, "warm_start_bound_push": 1e-9,
-                      "warm_start_mult_bound_push": 1e-9, "warm_start_slack_bound_push": 1e-9}
+                      "warm_start_mult_bound_push": 1e-9, "warm_start_slack_bound_push": 1e-9, "max_iter": 60}
 
 
 class StructureError(InputError):
@@ -211,7 +212,7 @@ class CollocationSolution:
     multipliers : Multipliers
         IPOPT's multipliers at the answer.
     warm_started : bool
-        The answer came from a primal-dual warm start (`RadauTranscription.solve` with multipliers).
+        IPOPT started from multipliers too (`RadauTranscription.solve` with multipliers).
     """
 
     final_time_s: float
@@ -537,8 +538,8 @@ class RadauTranscription:
               multipliers: Multipliers | None = None) -> CollocationSolution:
         """Run IPOPT from a guess (see guess_from*) on the numbers of `problem`.
 
-        With multipliers, a primal-dual warm start (`WARM_START_OPTIONS`); should it fail, IPOPT starts again
-        from the primal guess alone (its time and iterations are added).
+        With multipliers, a primal-dual warm start (`WARM_START_OPTIONS`, at most 60 iterations); a caller
+        whose warm start fails starts cold (`MinimumTimeLowering.solve` does).
 
         Parameters
         ----------
@@ -558,18 +559,16 @@ class RadauTranscription:
         data = self.data(problem)
         arguments = dict(x0=guess, p=data.p, lbx=data.lbx, ubx=data.ubx, lbg=data.lbg, ubg=data.ubg)
         t0 = time.perf_counter()
-        iterations, warm_started = 0, False
+        warm_started = multipliers is not None
+        if warm_started and self._warm_solver is None:
+            self._warm_solver = self._solver({**IPOPT_OPTIONS, **WARM_START_OPTIONS})
+        solver = self._warm_solver if warm_started else self.solver
+        if warm_started:
+            arguments.update(lam_x0=multipliers.lam_x, lam_g0=multipliers.lam_g)
         with keyboard_interrupts():  # IPOPT would report Ctrl-C as an ordinary failure
-            if multipliers is not None:
-                if self._warm_solver is None:
-                    self._warm_solver = self._solver({**IPOPT_OPTIONS, **WARM_START_OPTIONS})
-                result = self._warm_solver(lam_x0=multipliers.lam_x, lam_g0=multipliers.lam_g, **arguments)
-                stats = self._warm_solver.stats()
-                iterations, warm_started = int(stats["iter_count"]), bool(stats["success"])
-            if not warm_started:
-                result = self.solver(**arguments)
-                stats = self.solver.stats()
-                iterations += int(stats["iter_count"])
+            result = solver(**arguments)
+        stats = solver.stats()
+        iterations = int(stats["iter_count"])
         solve_time = time.perf_counter() - t0
         w = np.array(result["x"]).ravel()
         g = np.array(result["g"]).ravel()

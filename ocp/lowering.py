@@ -460,6 +460,10 @@ class MinimumTimeLowering:
             transcription = self.transcription(fractions)
             collocation = transcription.solve(self.guess(transcription, problem, previous), problem,
                                               _multipliers(transcription, previous))
+            if not collocation.success and isinstance(previous, (LoweringSolution, CollocationSolution)):
+                total_time += collocation.solve_time_s  # a failed warm start: start cold, as without one
+                total_iter += collocation.iterations
+                collocation = transcription.solve(self.guess(transcription, problem, "trapezoid"), problem)
             total_time += collocation.solve_time_s
             total_iter += collocation.iterations
             if not collocation.success:

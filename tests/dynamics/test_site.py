@@ -53,6 +53,7 @@ def test_static_start_balances_by_hand(changes):
     gravity_moment = p.m_b * p.gravity_m_s2 * p.l5 * math.cos(theta + p.slope_rad)
     lever = _hand_lever_arm(p, x[STATE_INDEX["omega_rad"]])
     assert out["tension_N"] * lever == pytest.approx(gravity_moment - wind_moment, rel=1e-9)
+    assert out["static_tension_N"] == pytest.approx(out["tension_N"], rel=1e-9)  # what holds the span at rest
     total_mass = p.m1 + p.m2 + p.m3 + p.m_b
     wind_normal = load * L * math.cos(theta)  # z component of the plate's normal (−sin θ, cos θ)
     supports = out["front_tyre_force_N"] + out["outrigger_force_N"]

@@ -86,11 +86,26 @@ def test_dual_warm_start_from_a_neighbour_finds_the_cold_optimum_in_fewer_iterat
     assert warm.collocation.final_time_s != pytest.approx(solution.collocation.final_time_s, rel=1e-4)
 
 
-def test_failed_warm_start_falls_back_to_a_primal_start(nominal, monkeypatch):
+def test_failed_warm_start_falls_back_to_a_cold_start(nominal, monkeypatch):
     problem, solution = nominal
     transcription = problem.transcription(solution.collocation.fractions)
     monkeypatch.setattr(transcription, "_warm_solver", None)
     monkeypatch.setitem(collocation.WARM_START_OPTIONS, "max_iter", 0)  # the warm solve cannot converge
     neighbour = problem.with_params(DEFAULT.replace(m_b=DEFAULT.m_b * 1.02))
     warm = neighbour.solve(warm_start=solution, refine=0, fractions=solution.collocation.fractions)
+    cold = neighbour.solve(refine=0, fractions=solution.collocation.fractions)
     assert warm.collocation.success and not warm.collocation.warm_started
+    assert warm.collocation.final_time_s == cold.collocation.final_time_s  # the same cold solve
+
+
+def test_a_warm_start_from_a_distant_site_gives_up_early_and_starts_cold():
+    """A neighbour whose start tension differs by 20 % (a 0.05 rad slope) is too far for a warm start: it stops
+    at WARM_START_OPTIONS' iteration cap and the cold start finds the optimum."""
+    problem = MinimumTimeLowering(DEFAULT)
+    solution = problem.solve(refine=0)
+    fractions = solution.collocation.fractions
+    sloped = MinimumTimeLowering(DEFAULT.replace(slope_rad=0.05))
+    warm = sloped.solve(warm_start=solution, refine=0, fractions=fractions)
+    cold = sloped.solve(refine=0, fractions=fractions)
+    assert warm.collocation.final_time_s == cold.collocation.final_time_s
+    assert warm.iterations <= cold.iterations + collocation.WARM_START_OPTIONS["max_iter"]
