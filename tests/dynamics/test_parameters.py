@@ -105,7 +105,12 @@ def test_any_value_is_accepted_exactly_when_it_is_in_the_declared_range(name, va
     meta = {f.name: f for f in fields(Parameters)}[name].metadata
     inside = math.isfinite(value) and (value > meta["low"] if meta["low_open"] else value >= meta["low"]) \
         and value <= meta["high"]
-    if inside:
+    past_dead_centre = inside and name in ("gamma6", "omega0_rad") and (
+        value + (DEFAULT.omega0_rad if name == "gamma6" else DEFAULT.gamma6) >= math.pi)
+    if past_dead_centre:  # in range, but the one rule across fields refuses it, naming both
+        with pytest.raises(ParameterError, match=r"omega0_rad \+ gamma6 \[rad\], allowed < pi"):
+            DEFAULT.replace(**{name: value})
+    elif inside:
         assert getattr(DEFAULT.replace(**{name: value}), name) == value
     else:
         with pytest.raises(ParameterError) as info:
