@@ -18,6 +18,7 @@ import numpy as np
 from . import ccache
 from .errors import SimulationError
 from .model import N_STATE, ModelVariant, model_for
+from .parameters import SITE_FIELDS
 
 MAX_STEPS = 1_000_000  # step attempts allowed in one call of the driver
 _c_double_p = ctypes.POINTER(ctypes.c_double)
@@ -155,13 +156,16 @@ def _prefix(variant: ModelVariant) -> str:
 
 
 @lru_cache(maxsize=8)
-def compiled_model(variant: ModelVariant) -> CompiledModel:
+def compiled_model(variant: ModelVariant, paper_site: bool = False) -> CompiledModel:
     """The variant's right-hand side and outputs in C, compiled (or found in the cache) and loaded once.
 
     Parameters
     ----------
     variant : ModelVariant
         The model variant.
+    paper_site : bool
+        Specialise on the paper's level, rigid, windless site: the `SITE_FIELDS` entries of p are taken as 0
+        (their terms fold away: the same numbers, a fifth fewer operations); the functions still take all of p.
 
     Returns
     -------
@@ -174,11 +178,14 @@ def compiled_model(variant: ModelVariant) -> CompiledModel:
         If the library is not cached and cannot be compiled.
     """
     m = model_for(variant)
-    prefix = _prefix(variant)
+    prefix = _prefix(variant) + ("_paper_site" if paper_site else "")
+    xdot, y = m.xdot_expr, m.outputs(m.x_sym, m.u_sym, m.p_sym)
+    if paper_site:
+        site = ca.vertcat(*(getattr(m.parameters, name) for name in SITE_FIELDS))
+        xdot, y = ca.substitute([xdot, y], [site], [ca.DM.zeros(len(SITE_FIELDS))])
     # ca.cse merges the repeated subexpressions (half of the sines and cosines): same values, less work
-    rhs = ca.Function(f"{prefix}_rhs", [m.x_sym, m.u_sym, m.p_sym], [ca.cse(m.xdot_expr)])
-    outputs = ca.Function(f"{prefix}_outputs", [m.x_sym, m.u_sym, m.p_sym],
-                          [ca.cse(m.outputs(m.x_sym, m.u_sym, m.p_sym))])
+    rhs = ca.Function(f"{prefix}_rhs", [m.x_sym, m.u_sym, m.p_sym], [ca.cse(xdot)])
+    outputs = ca.Function(f"{prefix}_outputs", [m.x_sym, m.u_sym, m.p_sym], [ca.cse(y)])
     lib = _load(ccache.casadi_library(prefix, [rhs, outputs]))
     return CompiledModel(_function(lib, rhs.name(), 3), _function(lib, outputs.name(), 3),
                          outputs.size1_out(0))

@@ -15,6 +15,10 @@ from .validated import Validated, document_quantities, quantity
 
 
 _POS = dict(low=0.0, high=math.inf, low_open=True)
+
+#: The fields that describe the site (docs/site.md); all zero on the paper's level, rigid, windless site.
+SITE_FIELDS: tuple[str, ...] = ("slope_rad", "tyre_ground_compliance_m_N", "outrigger_ground_compliance_m_N",
+                                "wind_speed_m_s")
 _NONNEG = dict(low=0.0, high=math.inf)
 
 
@@ -111,6 +115,11 @@ class Parameters(Validated):
     span_width_m: float = quantity(
         "m", 0.0, 10.0, low_open=True, default=3.8,
         doc="span width facing the wind (TMM-3M technical data: 3.8 m roadway)")
+
+    @property
+    def paper_site(self) -> bool:
+        """The paper's site: level, rigid and windless (every `SITE_FIELDS` entry zero)."""
+        return all(getattr(self, name) == 0.0 for name in SITE_FIELDS)
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -261,7 +261,7 @@ class Simulator:
         self.method = _resolved_method(tolerances, variant)
         self.start = start_state(self.model, params)
         if self.method == "dop853":
-            self._compiled = dop853.compiled_model(variant)
+            self._compiled = dop853.compiled_model(variant, params.paper_site)
         else:
             self._kernels = _kernels(variant, bool(tolerances.jit))
 

@@ -179,3 +179,20 @@ def test_footing_compliance_by_hand():
     assert GROUNDS["rigid"].outrigger_compliance_m_N == 0.0
     with pytest.raises(ValidationError, match=r"poisson_ratio \[-\]"):
         footing_compliance_m_N(15e6, 0.7, 0.49)
+
+
+def test_the_paper_site_specialisation_gives_the_general_models_numbers(monkeypatch):
+    """On the paper's site the compiled model folds the site terms away; the general one gives the same bits."""
+    from dynamics import dop853
+    drive = ConstantRpm(1400.0)(DEFAULT)
+    special = Simulator(DEFAULT)
+    if special.method != "dop853":
+        pytest.skip("no C compiler: the specialisation is of the compiled model")
+    assert special._compiled is dop853.compiled_model(special.variant, True)
+    general = Simulator(DEFAULT)
+    monkeypatch.setattr(general, "_compiled", dop853.compiled_model(general.variant, False))
+    a, b = special.run(drive), general.run(drive)
+    np.testing.assert_array_equal(a.states, b.states)
+    np.testing.assert_array_equal(a.tension_N, b.tension_N)
+    windy = Simulator(DEFAULT.replace(wind_speed_m_s=3.0))
+    assert windy._compiled is dop853.compiled_model(windy.variant, False)
