@@ -16,7 +16,7 @@ from .errors import (CalibrationError, ComputationError, DriveError, Equilibrium
 from .model import (DEFAULT_VARIANT, PAPER_VARIANT, PARAMETER_NAMES, STATE_INDEX, STATE_NAMES, LoweringModel,
                     ModelVariant, parameter_vector, state)
 from .parameters import DEFAULT, Parameters
-from .simulate import SPAN_HORIZONTAL, TIGHT, Event, Simulator, Tolerances, Trajectory, model_for
+from .simulate import SPAN_HORIZONTAL, TIGHT, Event, Simulator, Tolerances, Trajectory, evaluate_rows, model_for
 from .stops import StopResponse, abrupt_stop
 from .survey import PAPER_RPMS, ConstantRpmCase, constant_rpm_survey, highest_constant_rpm
 from .wind import (GUST_DURATION_S, WIND_SPEED_LIMIT_M_S, Turbulence, WindSeries, discrete_gust, spectral_density,
@@ -30,7 +30,7 @@ __all__ = [
     "Simulator", "SpeedTable", "StartState", "StopResponse", "TIGHT", "Tolerances", "Trajectory",
     "ValidationError", "abrupt_stop", "calibrate_transmission_ratio", "constant_rpm_survey",
     "drum_speed_from_engine_rpm", "end_state", "engine_rpm_from_drum_speed", "highest_constant_rpm",
-    "lowering_time_s", "model_for", "parameter_vector", "rest_state_at", "start_state", "state",
+    "evaluate_rows", "lowering_time_s", "model_for", "parameter_vector", "rest_state_at", "start_state", "state",
     "GUST_DURATION_S", "WIND_SPEED_LIMIT_M_S", "Turbulence", "WindError", "WindSeries", "discrete_gust",
     "spectral_density", "steady_wind", "turbulent_wind",
 ]

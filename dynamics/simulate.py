@@ -435,7 +435,7 @@ class Simulator:
         t = np.concatenate(times)
         xs = np.vstack(states)
         u = np.concatenate(accels) if accels else np.zeros(1)
-        y = _columns(self._kernels["outputs"], xs, u, self.start.parameter_vector).T.copy()
+        y = evaluate_rows(self._kernels["outputs"], xs, u, self.start.parameter_vector).T.copy()
         outputs = {name: y[i] for i, name in enumerate(self.model.output_names)}
         return Trajectory(t, xs, u, outputs, self.params, self.variant, ended_by, self.start)
 
@@ -454,7 +454,7 @@ class _EventWatch:
         if self._affine is not None:
             c, g0 = self._affine
             return xs @ c + g0[0]
-        return _columns(self._value, xs, None, self._p)[:, 0]
+        return evaluate_rows(self._value, xs, None, self._p)[:, 0]
 
     def value_and_rate(self, x: np.ndarray, u: float) -> tuple[float, float]:
         out = np.empty(2)
@@ -542,8 +542,25 @@ def _evaluate(f: ca.Function, args: dict, out: np.ndarray) -> None:
 _BLOCK = 256  # columns per mapped evaluation (maps are built once; building one for all columns costs more)
 
 
-def _columns(f: ca.Function, xs: np.ndarray, u: np.ndarray | None, p: np.ndarray) -> np.ndarray:
-    """f(x, [u,] p) at each row of xs (and entry of u): an (n, n_out) array."""
+def evaluate_rows(f: ca.Function, xs: np.ndarray, u: np.ndarray | None, p: np.ndarray) -> np.ndarray:
+    """A scalar- or vector-valued f(x, [u,] p) at each state of a trajectory, fast (blocks of a mapped f).
+
+    Parameters
+    ----------
+    f : casadi.Function
+        (x, u, p) -> (n_out,) or, with u None, (x, p) -> (n_out,).
+    xs : ndarray
+        States, (n, 10), `STATE_NAMES` columns.
+    u : ndarray or None
+        Drum acceleration [rad/s²] at each state, (n,); None for a function of (x, p).
+    p : ndarray
+        The parameter vector (`parameter_vector`).
+
+    Returns
+    -------
+    ndarray
+        (n, n_out) values.
+    """
     n = xs.shape[0]
     n_out = f.size1_out(0)
     blocks = -(-n // _BLOCK)

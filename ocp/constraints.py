@@ -14,6 +14,7 @@ import numpy as np
 from dynamics.drive import RPM_TO_RAD_S
 from dynamics.model import LoweringModel, state
 from dynamics.parameters import Parameters
+from dynamics.simulate import evaluate_rows
 
 from .collocation import PathConstraint
 from .limits import Limits
@@ -98,8 +99,8 @@ class NamedConstraint(PathConstraint):
         ndarray
             The value at each sample, in unit.
         """
-        return np.array(self.fn(trajectory.states.T, trajectory.drum_acceleration_rad_s2[None, :],
-                                trajectory.start.parameter_vector)).ravel()
+        return evaluate_rows(self.fn, trajectory.states, trajectory.drum_acceleration_rad_s2,
+                             trajectory.start.parameter_vector)[:, 0]
 
     def report(self, trajectory) -> ConstraintReport:
         """Worst value, bounds, least margin and relative violation along a simulated trajectory.
