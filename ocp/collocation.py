@@ -423,13 +423,23 @@ class RadauTranscription:
                              for k, name in enumerate(self.path_names)]
         self._nlp = {"x": w, "p": P, "f": self._blocks.f, "g": self._blocks.g}
         self.solver = self._solver(IPOPT_OPTIONS)
-        self._warm_solver: ca.Function | None = None
+        self._solvers: dict[tuple[bool, int | None], ca.Function] = {(False, None): self.solver}
         self.build_time_s = time.perf_counter() - t_build
 
     def _solver(self, ipopt_options: dict) -> ca.Function:
         options = {"print_time": False, "calc_lam_x": True, "calc_lam_p": True, "ipopt": dict(ipopt_options),
                    **self._blocks.solver_options}
         return ca.nlpsol("min_time", "ipopt", self._nlp, options)
+
+    def _solver_for(self, warm: bool, max_iterations: int | None) -> ca.Function:
+        """The IPOPT solver for a cold or a primal-dual warm start, with an iteration cap (built once each)."""
+        key = (warm, max_iterations)
+        if key not in self._solvers:
+            options = {**IPOPT_OPTIONS, **(WARM_START_OPTIONS if warm else {})}
+            if max_iterations is not None:
+                options["max_iter"] = min(options["max_iter"], max_iterations)
+            self._solvers[key] = self._solver(options)
+        return self._solvers[key]
 
     def data(self, problem: MinimumTimeProblem) -> NlpData:
         """The NLP parameters and scaled bounds of a problem with this transcription's structure.
@@ -534,8 +544,8 @@ class RadauTranscription:
                                                                                         self.fractions)
         return lam if same_mesh else None
 
-    def solve(self, guess: np.ndarray, problem: MinimumTimeProblem,
-              multipliers: Multipliers | None = None) -> CollocationSolution:
+    def solve(self, guess: np.ndarray, problem: MinimumTimeProblem, multipliers: Multipliers | None = None,
+              max_iterations: int | None = None) -> CollocationSolution:
         """Run IPOPT from a guess (see guess_from*) on the numbers of `problem`.
 
         With multipliers, a primal-dual warm start (`WARM_START_OPTIONS`, at most 60 iterations); a caller
@@ -549,6 +559,8 @@ class RadauTranscription:
             A problem of this transcription's structure.
         multipliers : Multipliers or None
             The multipliers to start from (`warm_multipliers`); None: IPOPT's own initial multipliers.
+        max_iterations : int or None
+            Give up after this many IPOPT iterations (fewer than `IPOPT_OPTIONS`' 800); None: no cap.
 
         Returns
         -------
@@ -560,9 +572,7 @@ class RadauTranscription:
         arguments = dict(x0=guess, p=data.p, lbx=data.lbx, ubx=data.ubx, lbg=data.lbg, ubg=data.ubg)
         t0 = time.perf_counter()
         warm_started = multipliers is not None
-        if warm_started and self._warm_solver is None:
-            self._warm_solver = self._solver({**IPOPT_OPTIONS, **WARM_START_OPTIONS})
-        solver = self._warm_solver if warm_started else self.solver
+        solver = self._solver_for(warm_started, max_iterations)
         if warm_started:
             arguments.update(lam_x0=multipliers.lam_x, lam_g0=multipliers.lam_g)
         with keyboard_interrupts():  # IPOPT would report Ctrl-C as an ordinary failure

@@ -420,7 +420,7 @@ class MinimumTimeLowering:
 
     # --- solving ---
     def solve(self, warm_start="trapezoid", refine: int = 3, fractions: np.ndarray | None = None,
-              progress: Callable[[str], None] | None = None) -> LoweringSolution:
+              progress: Callable[[str], None] | None = None, max_iterations: int | None = None) -> LoweringSolution:
         """Solve, re-simulate, refine the mesh where the re-simulation breaks a limit; raise if infeasible.
 
         Parameters
@@ -434,6 +434,9 @@ class MinimumTimeLowering:
             The first mesh (interval fractions of T); None: `graded_fractions` of `intervals`.
         progress : callable or None
             Called with one line per mesh round.
+        max_iterations : int or None
+            Give up (SolveFailed) after this many IPOPT iterations per solve, ≥ 1; None: IPOPT's 800. A
+            sweep over many problems caps it so that an infeasible one fails in seconds.
 
         Returns
         -------
@@ -449,6 +452,9 @@ class MinimumTimeLowering:
         """
         if isinstance(refine, bool) or not isinstance(refine, (int, np.integer)) or refine < 0:
             raise InputError(f"refine [-]: a whole number ≥ 0 of mesh refinements, got {refine!r}")
+        if max_iterations is not None and (isinstance(max_iterations, bool) or not isinstance(
+                max_iterations, (int, np.integer)) or max_iterations < 1):
+            raise InputError(f"max_iterations [-]: a whole number ≥ 1 or None, got {max_iterations!r}")
         issues = self.precheck()
         if issues:
             raise InfeasibleLimits(issues)
@@ -459,11 +465,12 @@ class MinimumTimeLowering:
         for round_ in range(refine + 1):
             transcription = self.transcription(fractions)
             collocation = transcription.solve(self.guess(transcription, problem, previous), problem,
-                                              _multipliers(transcription, previous))
+                                              _multipliers(transcription, previous), max_iterations)
             if not collocation.success and isinstance(previous, (LoweringSolution, CollocationSolution)):
                 total_time += collocation.solve_time_s  # a failed warm start: start cold, as without one
                 total_iter += collocation.iterations
-                collocation = transcription.solve(self.guess(transcription, problem, "trapezoid"), problem)
+                collocation = transcription.solve(self.guess(transcription, problem, "trapezoid"), problem,
+                                                  max_iterations=max_iterations)
             total_time += collocation.solve_time_s
             total_iter += collocation.iterations
             if not collocation.success:

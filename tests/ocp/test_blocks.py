@@ -89,7 +89,7 @@ def test_dual_warm_start_from_a_neighbour_finds_the_cold_optimum_in_fewer_iterat
 def test_failed_warm_start_falls_back_to_a_cold_start(nominal, monkeypatch):
     problem, solution = nominal
     transcription = problem.transcription(solution.collocation.fractions)
-    monkeypatch.setattr(transcription, "_warm_solver", None)
+    monkeypatch.setattr(transcription, "_solvers", {(False, None): transcription.solver})
     monkeypatch.setitem(collocation.WARM_START_OPTIONS, "max_iter", 0)  # the warm solve cannot converge
     neighbour = problem.with_params(DEFAULT.replace(m_b=DEFAULT.m_b * 1.02))
     warm = neighbour.solve(warm_start=solution, refine=0, fractions=solution.collocation.fractions)

@@ -6,7 +6,7 @@ from dynamics.survey import highest_constant_rpm
 from dynamics.errors import InputError
 from dynamics.model import state
 from dynamics.parameters import DEFAULT
-from ocp.feasibility import InfeasibleLimits
+from ocp.feasibility import InfeasibleLimits, SolveFailed
 from ocp.limits import LimitError, Limits
 from ocp.lowering import TRANSCRIPTIONS, VERIFY_TOLERANCE, MinimumTimeLowering
 from ocp.schedule import CSV_HEADER, RpmSchedule, ScheduleError
@@ -171,3 +171,12 @@ def test_envelope_gradient_on_the_site_matches_resolves(solved_1800, name, value
         warm_start=solution, refine=0, fractions=solution.collocation.fractions).collocation.objective for v in values]
     assert abs(gradient) > 0
     assert gradient == pytest.approx((times[0] - times[1]) / (values[0] - values[1]), rel=2e-3)
+
+
+def test_an_iteration_cap_makes_ipopt_give_up_and_is_validated():
+    problem = MinimumTimeLowering(DEFAULT)
+    with pytest.raises(SolveFailed) as info:
+        problem.solve(refine=0, max_iterations=2)
+    assert "Maximum_Iterations_Exceeded" in info.value.status
+    with pytest.raises(InputError, match=r"max_iterations \[-\]"):
+        problem.solve(max_iterations=0)
