@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 export MPLBACKEND := Agg
 
-.PHONY: study baseline damping sensitivity test test-all bench clean
+.PHONY: study baseline damping sensitivity envelope test test-all bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -24,6 +24,9 @@ damping: $(STAMP)
 
 sensitivity: $(STAMP)
 	$(PY) studies/sensitivity.py
+
+envelope: $(STAMP)
+	$(PY) studies/envelope.py
 
 test: $(STAMP)
 	$(PY) -m pytest -q

@@ -89,7 +89,8 @@ def _start_solver(model: LoweringModel) -> ca.Function:
     forces = model.static_force(coords, ca.vertcat(p_sym[:-1], z[3] if consistent else p_sym[-1]))
     weight = _param(p_sym, "m_b") * _param(p_sym, "gravity_m_s2")
     rows = ca.vertcat(forces[0:3] / weight, forces[3] / (weight * _param(p_sym, "l5")) if consistent else z[3])
-    return ca.rootfinder("start", "newton", ca.Function("g", [z, p_sym], [rows]), {"abstol": 1e-13})
+    return ca.rootfinder("start", "newton", ca.Function("g", [z, p_sym], [rows]),
+                         {"abstol": 1e-13, "show_eval_warnings": False})
 
 
 def end_state(model: LoweringModel, start: StartState) -> np.ndarray:
@@ -149,7 +150,7 @@ def _rest_state(model: LoweringModel, start: StartState, span_angle) -> np.ndarr
     forces = model.static_force(ca.vertcat(z[0], z[1], z[2], omega, z[3]), p)
     weight = _param(p, "m_b") * _param(p, "gravity_m_s2")
     rows = ca.vertcat(forces[0:3] / weight, forces[3] / (weight * _param(p, "l5")))
-    solver = ca.rootfinder("rest", "newton", ca.Function("g", [z, p], [rows]), {"abstol": 1e-13})
+    solver = ca.rootfinder("rest", "newton", ca.Function("g", [z, p], [rows]), {"abstol": 1e-13, "show_eval_warnings": False})
     guess = np.r_[start.state[0:3], start.state[STATE_INDEX["drum_angle_rad"]]]
     try:
         sol = np.array(solver(guess, start.parameter_vector)).ravel()

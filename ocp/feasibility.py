@@ -85,8 +85,13 @@ def precheck(problem: "MinimumTimeLowering") -> list[Diagnosis]:
                                     f"raise tension_max_N above {static['start']:.0f} N"))
     if "slack" in problem.constraints:
         low = min(static.values())
-        if limits.slack_threshold_N >= low:
-            where = min(static, key=static.get)
+        where = min(static, key=static.get)
+        if not low > 0:  # the wind or the slope holds the span up: the cable would have to push
+            issues.append(Diagnosis("slack", f"at rest at the {where} the cable would have to push "
+                                    f"({low / 1e3:.1f} kN): the wind or the slope holds the span up",
+                                    limits.slack_threshold_N - low, "N",
+                                    "no limit: this site (wind, slope) is outside what a cable can lower"))
+        elif limits.slack_threshold_N >= low:
             issues.append(Diagnosis("slack", f"at rest at the {where} the tension is {low / 1e3:.1f} kN, not above "
                                     f"slack_threshold_N = {limits.slack_threshold_N / 1e3:.1f} kN",
                                     limits.slack_threshold_N - low, "N",

@@ -1,0 +1,123 @@
+"""The operating envelope: over a grid of wind × slope × ground, is there a schedule within every limit, and
+how long does it take? A batch task per site, and the tables an operator's manual prints from them.
+
+Each site is the minimum-time problem of `ocp` on that site (docs/site.md), solved cold (a neighbouring
+site is too far for a warm start) with an iteration cap, so that a site with no schedule fails in seconds.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from dynamics.errors import InputError
+from dynamics.ground import GROUNDS
+from dynamics.parameters import Parameters
+from ocp import InfeasibleLimits, Limits, MinimumTimeLowering, SolveFailed
+
+__all__ = ["ENVELOPE_MAX_ITERATIONS", "MARGIN_BINDING", "SiteTask", "allowed_winds", "site_parameters"]
+
+#: IPOPT iterations a site may take: the feasible sites need 10-30 from the trapezoid; one that needs more
+#: is reported as "no schedule found" with IPOPT's diagnosis.
+ENVELOPE_MAX_ITERATIONS = 150
+
+#: A limit binds at a feasible site when the optimum comes within this fraction of it (its margin).
+MARGIN_BINDING = 0.01
+
+
+def site_parameters(base: Parameters, wind_speed_m_s: float, slope_deg: float, ground: str) -> Parameters:
+    """The bridge `base` on a site: steady wind, slope and a ground class of `dynamics.ground.GROUNDS`.
+
+    Parameters
+    ----------
+    base : Parameters
+        The bridge.
+    wind_speed_m_s : float
+        Steady wind at the span [m/s], + towards the gap.
+    slope_deg : float
+        Longitudinal slope [°], + rising towards the gap.
+    ground : str
+        A key of `GROUNDS`.
+
+    Returns
+    -------
+    Parameters
+        The bridge on that site (out-of-range values raise ParameterError).
+    """
+    if ground not in GROUNDS:
+        raise InputError(f"ground: one of {sorted(GROUNDS)}, got {ground!r}")
+    soil = GROUNDS[ground]
+    return base.replace(wind_speed_m_s=float(wind_speed_m_s), slope_rad=math.radians(slope_deg),
+                        tyre_ground_compliance_m_N=soil.tyre_compliance_m_N,
+                        outrigger_ground_compliance_m_N=soil.outrigger_compliance_m_N)
+
+
+@dataclass(frozen=True)
+class SiteTask:
+    """A batch task: the minimum-time lowering on one site; item {"wind_speed_m_s", "slope_deg", "ground"}.
+
+    Returns feasible, lowering_time_s (None without a schedule), binding (the limits that bind: within
+    `MARGIN_BINDING` at the optimum, or the ones that make it infeasible), reason, start_tension_N.
+
+    Parameters
+    ----------
+    base : Parameters
+        The bridge.
+    limits : Limits
+        The limits every schedule must meet.
+    """
+
+    base: Parameters
+    limits: Limits
+
+    def __call__(self, item: dict) -> dict:
+        params = site_parameters(self.base, item["wind_speed_m_s"], item["slope_deg"], item["ground"])
+        problem = MinimumTimeLowering(params, self.limits)
+        start = problem.model.output_expressions(problem.x0, 0.0, problem.p_vec)
+        figures = {"start_tension_N": float(start["tension_N"]), "feasible": False, "lowering_time_s": None}
+        try:
+            solution = problem.solve(max_iterations=ENVELOPE_MAX_ITERATIONS)
+        except InfeasibleLimits as exc:
+            return {**figures, "binding": [i.constraint for i in exc.issues], "reason": str(exc.issues[0])}
+        except SolveFailed as exc:
+            return {**figures, "binding": [i.constraint for i in exc.issues[:2]],
+                    "reason": f"no schedule found ({exc.status}): {exc.issues[0] if exc.issues else ''}"}
+        verification = solution.verification
+        binding = [name for name, report in verification.worst.items()
+                   if math.isfinite(report.margin_min) and report.margin_min <= MARGIN_BINDING * _limit(report)]
+        return {**figures, "feasible": verification.passed, "lowering_time_s": solution.lowering_time_s,
+                "binding": binding, "reason": "" if verification.passed else "the re-simulation breaks a limit"}
+
+
+def _limit(report) -> float:
+    bounds = [abs(b) for b in (report.lower, report.upper) if math.isfinite(b) and b != 0.0]
+    return max(bounds) if bounds else 1.0
+
+
+def allowed_winds(winds_m_s: np.ndarray, feasible: np.ndarray) -> tuple[float | None, float | None]:
+    """The strongest head and tail winds [m/s] of the grid up to which every wind towards zero is feasible.
+
+    Parameters
+    ----------
+    winds_m_s : ndarray
+        The grid's signed wind speeds, increasing, including 0.
+    feasible : ndarray
+        Whether each has a schedule.
+
+    Returns
+    -------
+    tuple of float or None
+        (head, tail): the largest |v| of the contiguous feasible run around 0 on each side, as positive
+        numbers; None on a side if calm air itself has no schedule.
+    """
+    winds_m_s, feasible = np.asarray(winds_m_s, dtype=float), np.asarray(feasible, dtype=bool)
+    calm = np.flatnonzero(winds_m_s == 0.0)
+    if calm.size == 0 or not feasible[calm[0]]:
+        return None, None
+    i = j = int(calm[0])
+    while i > 0 and feasible[i - 1]:
+        i -= 1
+    while j < winds_m_s.size - 1 and feasible[j + 1]:
+        j += 1
+    return float(-winds_m_s[i]), float(winds_m_s[j])

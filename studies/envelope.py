@@ -1,0 +1,125 @@
+"""The operating envelope of the span lowering: over wind × slope × ground, is there a minimum-time schedule
+within every limit, how long does it take, and which limit binds? Each site is one cold solve, on Dask.
+
+Writes results/envelope/: summary.json, report.md (the operator's table: the winds allowed on each slope and
+ground) and envelope_<ground>.png (lowering time over wind × slope, the binding limit where there is no
+schedule). An interrupted run resumes from <out>.checkpoint/ (removed when the study finishes).
+"""
+from __future__ import annotations
+
+import itertools
+import math
+import shutil
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from analysis import DEFAULT_WORKERS, Runner, run_batch
+from dynamics.ground import GROUNDS
+from dynamics.parameters import Parameters
+from dynamics.wind import WIND_SPEED_LIMIT_M_S
+from ocp import Limits
+from robustness.envelope import ENVELOPE_MAX_ITERATIONS, MARGIN_BINDING, SiteTask, allowed_winds
+from studies.common import base_parser, finite, load_parameters, progress, study_main
+from studies.reports.envelope import render
+
+GRIDS = {  # the issue's grid (at least 10 winds × 7 slopes × 3 grounds) and a quick look
+    "full": {"winds": list(np.arange(-25.0, 25.1, 5.0)), "slopes": list(np.linspace(-10.0, 10.0, 7)),
+             "grounds": list(GROUNDS)},
+    "quick": {"winds": [-10.0, -5.0, 0.0, 5.0], "slopes": [-5.0, 0.0, 5.0], "grounds": ["rigid", "soft"]},
+}
+SLOPE_LIMIT_DEG = math.degrees(0.2)  # Parameters.slope_rad's range
+
+
+def parse(argv):
+    parser = base_parser("envelope", __doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="a small grid (4 winds × 3 slopes × 2 grounds)")
+    parser.add_argument("--winds", type=float, nargs="+", metavar="M_S",
+                        help=f"signed wind speeds [m/s], + towards the gap, within ±{WIND_SPEED_LIMIT_M_S:g}; "
+                             "must include 0 (default -25 to 25 by 5)")
+    parser.add_argument("--slopes", type=float, nargs="+", metavar="DEG",
+                        help=f"slopes [°], + rising towards the gap, within ±{SLOPE_LIMIT_DEG:.1f} (default 7 from -10 "
+                             "to 10)")
+    parser.add_argument("--grounds", nargs="+", choices=sorted(GROUNDS), help="ground classes (default all)")
+    parser.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask cluster instead of a local one")
+    parser.add_argument("--workers", type=int, default=DEFAULT_WORKERS, help="worker processes of the local cluster")
+    parser.add_argument("--serial", action="store_true", help="solve every site in this process, without Dask")
+    parser.add_argument("--fresh", action="store_true", help="ignore (and delete) a checkpoint of an interrupted run")
+    args = parser.parse_args(argv)
+    grid = dict(GRIDS["quick" if args.quick else "full"])
+    for key in ("winds", "slopes", "grounds"):
+        if getattr(args, key):
+            grid[key] = getattr(args, key)
+    grid["winds"], grid["slopes"] = sorted(set(map(float, grid["winds"]))), sorted(set(map(float, grid["slopes"])))
+    bad_wind = [w for w in grid["winds"] if not abs(w) <= WIND_SPEED_LIMIT_M_S]
+    if bad_wind:
+        parser.error(f"--winds [m/s], allowed [-{WIND_SPEED_LIMIT_M_S:g}, {WIND_SPEED_LIMIT_M_S:g}]: got {bad_wind}")
+    if 0.0 not in grid["winds"]:
+        parser.error("--winds: must include 0 (the allowed winds are counted from calm air)")
+    bad_slope = [s for s in grid["slopes"] if not abs(s) <= SLOPE_LIMIT_DEG]
+    if bad_slope:
+        parser.error(f"--slopes [°], allowed [-{SLOPE_LIMIT_DEG:.1f}, {SLOPE_LIMIT_DEG:.1f}]: got {bad_slope}")
+    if args.workers < 1:
+        parser.error(f"--workers: at least 1, got {args.workers}")
+    args.grid = grid
+    args.out = args.out.absolute()
+    args.checkpoint = args.out.with_name(args.out.name + ".checkpoint")
+    return args
+
+
+@dataclass
+class EnvelopeResult:
+    """The study's summary (summary.json); the figures are drawn from it."""
+
+    summary: dict
+
+
+def run(args) -> EnvelopeResult:
+    """Solve the minimum-time problem on every site of the grid."""
+    t_start = time.perf_counter()
+    params: Parameters = load_parameters(args.params)
+    limits, grid = Limits(), args.grid
+    items = [{"wind_speed_m_s": w, "slope_deg": s, "ground": g}
+             for g, s, w in itertools.product(grid["grounds"], grid["slopes"], grid["winds"])]
+    if args.fresh and args.checkpoint.exists():
+        shutil.rmtree(args.checkpoint)
+    with Runner("serial" if args.serial else args.scheduler, n_workers=args.workers) as runner:
+        progress(f"{len(items)} sites on {runner.describe()}; checkpoint {args.checkpoint}")
+        sweep = run_batch(runner, "envelope", SiteTask(params, limits), items, checkpoint=args.checkpoint,
+                          context={"base": params.to_dict(), "limits": limits.to_dict()}, chunk_size=1,
+                          progress=progress)
+        description = runner.describe()
+    sites = [{**r.inputs, **(r.outputs or {"feasible": False, "lowering_time_s": None, "binding": ["error"],
+                                            "reason": r.error, "start_tension_N": None})} for r in sweep.records]
+    return EnvelopeResult(finite({
+        "grid": grid, "parameters": params.to_dict(), "limits": limits.to_dict(), "runner": description,
+        "max_iterations": ENVELOPE_MAX_ITERATIONS, "margin_binding": MARGIN_BINDING,
+        "grounds": {g: {"soil_modulus_Pa": GROUNDS[g].soil_modulus_Pa, "source": GROUNDS[g].source,
+                        "outrigger_compliance_m_N": GROUNDS[g].outrigger_compliance_m_N,
+                        "tyre_compliance_m_N": GROUNDS[g].tyre_compliance_m_N} for g in grid["grounds"]},
+        "sites": sites, "allowed": allowed_table(sites, grid),
+        "failures": sweep.failure_report(), "elapsed_s": time.perf_counter() - t_start,
+    }))
+
+
+def allowed_table(sites: list[dict], grid: dict) -> list[dict]:
+    """Per ground and slope: the strongest head and tail winds with a schedule (contiguous from calm air)."""
+    rows = []
+    for ground, slope in itertools.product(grid["grounds"], grid["slopes"]):
+        line = sorted((s for s in sites if s["ground"] == ground and s["slope_deg"] == slope),
+                      key=lambda s: s["wind_speed_m_s"])
+        head, tail = allowed_winds([s["wind_speed_m_s"] for s in line], [s["feasible"] for s in line])
+        calm = next(s for s in line if s["wind_speed_m_s"] == 0.0)
+        rows.append({"ground": ground, "slope_deg": slope, "head_wind_max_m_s": head, "tail_wind_max_m_s": tail,
+                     "calm_lowering_time_s": calm["lowering_time_s"], "calm_reason": calm.get("reason", "")})
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    return study_main(argv, parse, run, render, finish=lambda args: shutil.rmtree(args.checkpoint, ignore_errors=True))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

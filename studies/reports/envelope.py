@@ -1,0 +1,104 @@
+"""summary.json, report.md and the envelope figures of the operating-envelope study (results/envelope/)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from studies.common import markdown_table, write_json
+from studies.plotting import figure, save
+
+__all__ = ["render", "report"]
+
+#: Colours of the limit that leaves a site without a schedule (the first one named).
+BINDING_COLOURS = {"tension": "#d62728", "slack": "#1f77b4", "overload": "#9467bd", "braking": "#8c564b",
+                   "residual_sway": "#e377c2", "end_reached": "#7f7f7f", "terminal": "#7f7f7f", "error": "black"}
+
+
+def render(result, out: Path) -> None:
+    """summary.json, envelope_<ground>.png and report.md into `out`."""
+    summary = result.summary
+    figures = [plot_ground(summary, ground, out) for ground in summary["grid"]["grounds"]]
+    write_json(out / "summary.json", summary)
+    (out / "report.md").write_text(report(summary, figures))
+
+
+def _wind_label(value: float | None) -> str:
+    return "none (no schedule in calm air)" if value is None else f"{value:g} m/s"
+
+
+def report(summary: dict, figures: list[str]) -> str:
+    grid, limits = summary["grid"], summary["limits"]
+    sites = summary["sites"]
+    feasible = [s for s in sites if s["feasible"]]
+    lines = ["# Operating envelope of the span lowering", "",
+             f"{len(sites)} sites: winds {grid['winds'][0]:g} to {grid['winds'][-1]:g} m/s (+ towards the gap, "
+             f"a tail wind; − a head wind), slopes {grid['slopes'][0]:g} to {grid['slopes'][-1]:g}° (+ rising "
+             f"towards the gap), grounds {', '.join(grid['grounds'])} (docs/site.md). Each site is the minimum-time "
+             f"problem of ocp/ with the default limits (tension ≤ {limits['tension_max_N'] / 1e3:.0f} kN, slack ≥ "
+             f"{limits['slack_threshold_N'] / 1e3:.0f} kN, overload, braking, landing), solved cold with at most "
+             f"{summary['max_iterations']} IPOPT iterations and re-simulated; {len(feasible)} have a schedule. "
+             f"Steady wind; gusts and a robust schedule are not in this study yet. Ran on {summary['runner']} in "
+             f"{summary['elapsed_s']:.0f} s.", "",
+             "## What an operator's manual would print", ""]
+    rows = [[a["ground"], f"{a['slope_deg']:+.1f}°", _wind_label(a["head_wind_max_m_s"]),
+             _wind_label(a["tail_wind_max_m_s"]),
+             "—" if a["calm_lowering_time_s"] is None else f"{a['calm_lowering_time_s']:.1f} s"]
+            for a in summary["allowed"]]
+    lines.append(markdown_table(["ground", "slope", "head wind up to", "tail wind up to", "lowering time, calm"], rows))
+    lines += ["", "The wind limits are those of the grid (the last wind of each side that has a schedule, "
+              "counting from calm air): the true limit lies between it and the next wind of the grid.", ""]
+    level = [a for a in summary["allowed"] if a["slope_deg"] == 0.0]
+    for a in level:
+        lines.append(f"- **{a['ground']} ground, level**: lowering allowed up to {_wind_label(a['head_wind_max_m_s'])}"
+                     f" head wind and {_wind_label(a['tail_wind_max_m_s'])} tail wind.")
+    lines += ["", "## Which limit binds", ""]
+    reasons: dict[str, int] = {}
+    for s in sites:
+        if not s["feasible"]:
+            key = s["binding"][0] if s["binding"] else "unknown"
+            reasons[key] = reasons.get(key, 0) + 1
+    lines += [f"- no schedule because of **{name}**: {count} sites" for name, count in sorted(reasons.items())]
+    examples = {}
+    for s in sites:
+        if not s["feasible"] and s["binding"] and s["binding"][0] not in examples:
+            examples[s["binding"][0]] = s
+    lines += ["", "One example of each:", ""]
+    lines += [f"- {s['ground']}, {s['slope_deg']:+g}°, {s['wind_speed_m_s']:+g} m/s: {s['reason']}"
+              for s in examples.values()]
+    binding_feasible = sorted({b for s in feasible for b in s["binding"]})
+    lines += ["", f"At sites with a schedule, the limits within {100 * summary['margin_binding']:.0f} % of binding: "
+              f"{', '.join(binding_feasible) or 'none'}.", "", "## Figures", ""]
+    lines += [f"![{name}]({name})" for name in figures]
+    if summary["failures"]:
+        lines += ["", f"{len(summary['failures'])} sites failed with an error (summary.json `failures`)."]
+    return "\n".join(lines) + "\n"
+
+
+def plot_ground(summary: dict, ground: str, out: Path) -> str:
+    """Lowering time over wind × slope on one ground; sites without a schedule coloured by their binding limit."""
+    winds, slopes = summary["grid"]["winds"], summary["grid"]["slopes"]
+    time_s = np.full((len(slopes), len(winds)), np.nan)
+    fig, axes = figure(1, 1, width=7.5, height=4.2)
+    ax = axes[0, 0]
+    for s in summary["sites"]:
+        if s["ground"] != ground:
+            continue
+        i, j = slopes.index(s["slope_deg"]), winds.index(s["wind_speed_m_s"])
+        if s["feasible"]:
+            time_s[i, j] = s["lowering_time_s"]
+        else:
+            limit = s["binding"][0] if s["binding"] else "error"
+            ax.scatter(s["wind_speed_m_s"], s["slope_deg"], marker="s", s=160,
+                       color=BINDING_COLOURS.get(limit, "black"), label=f"no schedule: {limit}")
+    if np.any(np.isfinite(time_s)):
+        image = ax.pcolormesh(winds, slopes, np.ma.masked_invalid(time_s), shading="nearest", cmap="viridis")
+        fig.colorbar(image, ax=ax, label="lowering time [s]")
+    handles, labels = ax.get_legend_handles_labels()
+    unique = dict(zip(labels, handles))
+    if unique:
+        ax.legend(unique.values(), unique.keys(), loc="upper left", fontsize=7)
+    ax.set_xlabel("wind [m/s] (− head, + tail)")
+    ax.set_ylabel("slope [°] (+ rising towards the gap)")
+    ax.set_title(f"{ground} ground: minimum lowering time, or the limit that rules a schedule out")
+    return save(fig, out / f"envelope_{ground}.png")

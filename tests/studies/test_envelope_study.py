@@ -1,0 +1,63 @@
+"""The envelope study end to end on a small grid, its input checks, and the wind limits it reads off."""
+import json
+import math
+
+import numpy as np
+import pytest
+
+from dynamics import DEFAULT, Simulator
+from ocp import MinimumTimeLowering
+from robustness.envelope import allowed_winds, site_parameters
+from studies import envelope
+
+
+def _hand_start_tension_N(params):
+    """The start's moment balance about the hinge, by hand: T h = m_b g l5 cos(θ + α) − wind moment."""
+    sim = Simulator(params)
+    out = sim.model.output_expressions(sim.start.state, 0.0, sim.start.parameter_vector)
+    theta, omega = float(out["centroid_angle_rad"]), sim.start.state[3]
+    beta = omega + params.gamma6
+    lever = params.l4 * params.l6 * math.sin(beta) / math.sqrt(params.l4**2 + params.l6**2
+                                                              + 2 * params.l4 * params.l6 * math.cos(beta))
+    across = -params.wind_speed_m_s * math.sin(theta + params.slope_rad)
+    load = 0.5 * 1.25 * 1.8 * 3.8 * across * (math.sqrt(across**2 + 0.05**2) - 0.05)
+    return (params.m_b * 9.81 * params.l5 * math.cos(theta + params.slope_rad) - load * 10.5**2 / 2) / lever
+
+
+def test_small_grid_finds_the_calm_optimum_and_rules_out_a_tail_wind(tmp_path):
+    out = tmp_path / "envelope"
+    assert envelope.main(["--winds", "-6", "0", "6", "--slopes", "0", "--grounds", "rigid", "--serial",
+                          "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    sites = {s["wind_speed_m_s"]: s for s in summary["sites"]}
+    calm = MinimumTimeLowering(DEFAULT).solve()
+    assert sites[0.0]["feasible"] and sites[0.0]["lowering_time_s"] == pytest.approx(calm.lowering_time_s, rel=1e-9)
+    assert sites[-6.0]["feasible"]  # a head wind unloads the cable
+    tail = sites[6.0]
+    start = _hand_start_tension_N(site_parameters(DEFAULT, 6.0, 0.0, "rigid"))
+    assert start > 162e3 and tail["start_tension_N"] == pytest.approx(start, rel=1e-6)
+    assert not tail["feasible"] and tail["binding"] == ["tension"] and "infeasible from t = 0" in tail["reason"]
+    (row,) = summary["allowed"]
+    assert row["head_wind_max_m_s"] == 6.0 and row["tail_wind_max_m_s"] == 0.0
+    report = (out / "report.md").read_text()
+    assert "| rigid | +0.0° | 6 m/s | 0 m/s |" in report and "](envelope_rigid.png)" in report
+    assert (out / "envelope_rigid.png").stat().st_size > 1000
+    assert not (tmp_path / "envelope.checkpoint").exists()
+
+
+@pytest.mark.parametrize("flags, message", [(["--winds", "50", "0"], "--winds [m/s], allowed [-40, 40]"),
+                                            (["--winds", "-5", "5"], "--winds: must include 0"),
+                                            (["--slopes", "15"], "--slopes [°], allowed [-11.5, 11.5]"),
+                                            (["--grounds", "sand"], "invalid choice: 'sand'")])
+def test_bad_grids_are_refused_before_any_work(tmp_path, capsys, flags, message):
+    with pytest.raises(SystemExit) as exit_:
+        envelope.main(flags + ["--out", str(tmp_path / "e")])
+    assert exit_.value.code == 2
+    assert message in capsys.readouterr().err and not (tmp_path / "e").exists()
+
+
+def test_allowed_winds_are_the_contiguous_run_around_calm_air():
+    winds = np.array([-10.0, -5.0, 0.0, 5.0, 10.0])
+    assert allowed_winds(winds, [False, True, True, False, True]) == (5.0, 0.0)
+    assert allowed_winds(winds, [True, True, True, True, True]) == (10.0, 10.0)
+    assert allowed_winds(winds, [True, True, False, True, True]) == (None, None)
