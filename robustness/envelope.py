@@ -16,7 +16,8 @@ from dynamics.ground import GROUNDS
 from dynamics.parameters import Parameters
 from ocp import InfeasibleLimits, Limits, MinimumTimeLowering, SolveFailed
 
-__all__ = ["ENVELOPE_MAX_ITERATIONS", "MARGIN_BINDING", "SiteTask", "allowed_winds", "site_parameters"]
+__all__ = ["ENVELOPE_MAX_ITERATIONS", "MARGIN_BINDING", "SiteTask", "allowed_winds", "feasible_wind_ranges",
+           "site_parameters"]
 
 #: IPOPT iterations a site may take: the feasible sites need 10-30 from the trapezoid; one that needs more
 #: is reported as "no schedule found" with IPOPT's diagnosis.
@@ -121,3 +122,29 @@ def allowed_winds(winds_m_s: np.ndarray, feasible: np.ndarray) -> tuple[float | 
     while j < winds_m_s.size - 1 and feasible[j + 1]:
         j += 1
     return float(-winds_m_s[i]), float(winds_m_s[j])
+
+
+def feasible_wind_ranges(winds_m_s: np.ndarray, feasible: np.ndarray) -> list[tuple[float, float]]:
+    """The runs of consecutive grid winds [m/s] that have a schedule, as (lowest, highest) signed speeds.
+
+    Parameters
+    ----------
+    winds_m_s : ndarray
+        The grid's signed wind speeds, increasing.
+    feasible : ndarray
+        Whether each has a schedule.
+
+    Returns
+    -------
+    list of tuple of float
+        The runs in increasing order; empty if no wind has a schedule.
+    """
+    runs: list[tuple[float, float]] = []
+    for wind, ok in zip(np.asarray(winds_m_s, dtype=float), np.asarray(feasible, dtype=bool)):
+        if ok and runs and runs[-1][2]:
+            runs[-1] = (runs[-1][0], float(wind), True)
+        elif ok:
+            runs.append((float(wind), float(wind), True))
+        elif runs:
+            runs[-1] = (runs[-1][0], runs[-1][1], False)
+    return [(low, high) for low, high, _ in runs]

@@ -21,7 +21,8 @@ from dynamics.ground import GROUNDS
 from dynamics.parameters import Parameters
 from dynamics.wind import WIND_SPEED_LIMIT_M_S
 from ocp import Limits
-from robustness.envelope import ENVELOPE_MAX_ITERATIONS, MARGIN_BINDING, SiteTask, allowed_winds
+from robustness.envelope import (ENVELOPE_MAX_ITERATIONS, MARGIN_BINDING, SiteTask, allowed_winds,
+                                 feasible_wind_ranges)
 from studies.common import base_parser, finite, load_parameters, progress, study_main
 from studies.reports.envelope import render
 
@@ -110,9 +111,11 @@ def allowed_table(sites: list[dict], grid: dict) -> list[dict]:
     for ground, slope in itertools.product(grid["grounds"], grid["slopes"]):
         line = sorted((s for s in sites if s["ground"] == ground and s["slope_deg"] == slope),
                       key=lambda s: s["wind_speed_m_s"])
-        head, tail = allowed_winds([s["wind_speed_m_s"] for s in line], [s["feasible"] for s in line])
+        winds, feasible = [s["wind_speed_m_s"] for s in line], [s["feasible"] for s in line]
+        head, tail = allowed_winds(winds, feasible)
         calm = next(s for s in line if s["wind_speed_m_s"] == 0.0)
         rows.append({"ground": ground, "slope_deg": slope, "head_wind_max_m_s": head, "tail_wind_max_m_s": tail,
+                     "wind_ranges_m_s": feasible_wind_ranges(winds, feasible),
                      "calm_lowering_time_s": calm["lowering_time_s"], "calm_reason": calm.get("reason", "")})
     return rows
 

@@ -27,6 +27,10 @@ def _wind_label(value: float | None) -> str:
     return "none (no schedule in calm air)" if value is None else f"{value:g} m/s"
 
 
+def _ranges(ranges: list) -> str:
+    return ", ".join(f"{low:+g} to {high:+g} m/s" if low != high else f"{low:+g} m/s" for low, high in ranges) or "none"
+
+
 def report(summary: dict, figures: list[str]) -> str:
     grid, limits = summary["grid"], summary["limits"]
     sites = summary["sites"]
@@ -42,12 +46,16 @@ def report(summary: dict, figures: list[str]) -> str:
              f"{summary['elapsed_s']:.0f} s.", "",
              "## What an operator's manual would print", ""]
     rows = [[a["ground"], f"{a['slope_deg']:+.1f}°", _wind_label(a["head_wind_max_m_s"]),
-             _wind_label(a["tail_wind_max_m_s"]),
+             _wind_label(a["tail_wind_max_m_s"]), _ranges(a["wind_ranges_m_s"]),
              "—" if a["calm_lowering_time_s"] is None else f"{a['calm_lowering_time_s']:.1f} s"]
             for a in summary["allowed"]]
-    lines.append(markdown_table(["ground", "slope", "head wind up to", "tail wind up to", "lowering time, calm"], rows))
+    lines.append(markdown_table(["ground", "slope", "head wind up to", "tail wind up to", "every wind with a schedule",
+                                 "lowering time, calm"], rows))
     lines += ["", "The wind limits are those of the grid (the last wind of each side that has a schedule, "
-              "counting from calm air): the true limit lies between it and the next wind of the grid.", ""]
+              "counting from calm air): the true limit lies between it and the next wind of the grid. Where calm air "
+              "has no schedule, a steady head wind can make one possible again (it holds the span back); an "
+              "operator cannot count on a wind, so only the columns counted from calm air are operating limits.",
+              ""]
     level = [a for a in summary["allowed"] if a["slope_deg"] == 0.0]
     for a in level:
         lines.append(f"- **{a['ground']} ground, level**: lowering allowed up to {_wind_label(a['head_wind_max_m_s'])}"

@@ -7,7 +7,7 @@ import pytest
 
 from dynamics import DEFAULT, Simulator
 from ocp import MinimumTimeLowering
-from robustness.envelope import allowed_winds, site_parameters
+from robustness.envelope import allowed_winds, feasible_wind_ranges, site_parameters
 from studies import envelope
 
 
@@ -40,7 +40,8 @@ def test_small_grid_finds_the_calm_optimum_and_rules_out_a_tail_wind(tmp_path):
     (row,) = summary["allowed"]
     assert row["head_wind_max_m_s"] == 6.0 and row["tail_wind_max_m_s"] == 0.0
     report = (out / "report.md").read_text()
-    assert "| rigid | +0.0° | 6 m/s | 0 m/s |" in report and "](envelope_rigid.png)" in report
+    assert row["wind_ranges_m_s"] == [[-6.0, 0.0]]
+    assert "| rigid | +0.0° | 6 m/s | 0 m/s | -6 to +0 m/s |" in report and "](envelope_rigid.png)" in report
     assert (out / "envelope_rigid.png").stat().st_size > 1000
     assert not (tmp_path / "envelope.checkpoint").exists()
 
@@ -61,3 +62,5 @@ def test_allowed_winds_are_the_contiguous_run_around_calm_air():
     assert allowed_winds(winds, [False, True, True, False, True]) == (5.0, 0.0)
     assert allowed_winds(winds, [True, True, True, True, True]) == (10.0, 10.0)
     assert allowed_winds(winds, [True, True, False, True, True]) == (None, None)
+    assert feasible_wind_ranges(winds, [True, False, True, True, False]) == [(-10.0, -10.0), (0.0, 5.0)]
+    assert feasible_wind_ranges(winds, [False] * 5) == []
