@@ -13,6 +13,7 @@ import numpy as np
 
 from .errors import DriveError
 from .parameters import Parameters
+from .validated import time_series
 
 RPM_TO_RAD_S = 2 * math.pi / 60
 
@@ -74,14 +75,7 @@ class SpeedTable:
     drum_speed_rad_s: np.ndarray
 
     def __post_init__(self) -> None:
-        t = np.asarray(self.t_s, dtype=float)
-        w = np.asarray(self.drum_speed_rad_s, dtype=float)
-        if t.ndim != 1 or t.shape != w.shape or t.size < 1:
-            raise DriveError(f"t_s and drum_speed_rad_s must be 1-D of equal length ≥ 1, got {t.shape}, {w.shape}")
-        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(w))):
-            raise DriveError("t_s [s] and drum_speed_rad_s [rad/s] must be finite")
-        if t[0] != 0.0 or np.any(np.diff(t) <= 0):
-            raise DriveError(f"t_s [s] must start at 0 and increase strictly, got {t[:5]}...")
+        t, w = time_series(self.t_s, self.drum_speed_rad_s, "drum_speed_rad_s", "rad/s", DriveError)
         object.__setattr__(self, "t_s", t)
         object.__setattr__(self, "drum_speed_rad_s", w)
 

@@ -45,6 +45,36 @@ def quantity(unit: str, low: float, high: float, doc: str, *, low_open: bool = F
     return field(metadata=meta) if default is MISSING else field(default=default, metadata=meta)
 
 
+def time_series(t_s: Any, values: Any, name: str, unit: str, error: type[ValidationError]
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """A validated time series: 1-D float arrays of equal length ≥ 1, finite, t_s from 0 strictly increasing.
+
+    Parameters
+    ----------
+    t_s : array_like
+        Sample times [s].
+    values : array_like
+        The values at those times.
+    name, unit : str
+        The values' name and unit, for the messages.
+    error : type
+        The ValidationError subclass to raise.
+
+    Returns
+    -------
+    tuple of ndarray
+        (t_s, values) as float arrays.
+    """
+    t, v = np.asarray(t_s, dtype=float), np.asarray(values, dtype=float)
+    if t.ndim != 1 or t.shape != v.shape or t.size < 1:
+        raise error(f"t_s and {name} must be 1-D of equal length ≥ 1, got {t.shape}, {v.shape}")
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(v))):
+        raise error(f"t_s [s] and {name} [{unit}] must be finite")
+    if t[0] != 0.0 or np.any(np.diff(t) <= 0):
+        raise error(f"t_s [s] must start at 0 and increase strictly, got {t[:5]}...")
+    return t, v
+
+
 def document_quantities(cls: type) -> type:
     """Class decorator: append a numpydoc Parameters section made from the quantities' unit, range and doc.
 

@@ -16,7 +16,7 @@ from typing import ClassVar
 import numpy as np
 
 from .errors import ValidationError, WindError
-from .validated import Validated, document_quantities, quantity
+from .validated import Validated, document_quantities, quantity, time_series
 
 __all__ = ["GUST_DURATION_S", "WIND_SPEED_LIMIT_M_S", "Turbulence", "WindSeries", "discrete_gust", "spectral_density",
            "steady_wind", "turbulent_wind"]
@@ -132,14 +132,7 @@ class WindSeries:
     speed_m_s: np.ndarray
 
     def __post_init__(self) -> None:
-        t = np.asarray(self.t_s, dtype=float)
-        v = np.asarray(self.speed_m_s, dtype=float)
-        if t.ndim != 1 or t.shape != v.shape or t.size < 1:
-            raise WindError(f"t_s and speed_m_s must be 1-D of equal length ≥ 1, got {t.shape}, {v.shape}")
-        if not (np.all(np.isfinite(t)) and np.all(np.isfinite(v))):
-            raise WindError("t_s [s] and speed_m_s [m/s] must be finite")
-        if t[0] != 0.0 or np.any(np.diff(t) <= 0):
-            raise WindError("t_s [s] must start at 0 and increase strictly")
+        t, v = time_series(self.t_s, self.speed_m_s, "speed_m_s", "m/s", WindError)
         peak = float(np.max(np.abs(v)))
         if peak > WIND_SPEED_LIMIT_M_S:
             raise WindError(f"speed_m_s [m/s], allowed [-{WIND_SPEED_LIMIT_M_S:g}, {WIND_SPEED_LIMIT_M_S:g}]: "

@@ -43,6 +43,24 @@ def base_parser(study: str, description: str) -> argparse.ArgumentParser:
     return parser
 
 
+def add_batch_options(parser: argparse.ArgumentParser, default_workers: int) -> None:
+    """The options of a study that runs batches on Dask: --scheduler, --workers, --serial, --fresh."""
+    parser.add_argument("--scheduler", metavar="ADDRESS",
+                        help="run the sweeps on an existing Dask cluster (e.g. tcp://host:8786) instead of a local one; "
+                             "its workers need this project installed")
+    parser.add_argument("--workers", type=int, default=default_workers,
+                        help=f"worker processes of the local cluster (default {default_workers})")
+    parser.add_argument("--serial", action="store_true", help="run every sweep in this process, without Dask")
+    parser.add_argument("--fresh", action="store_true", help="ignore (and delete) a checkpoint of an interrupted run")
+
+
+def with_checkpoint(args: argparse.Namespace) -> argparse.Namespace:
+    """--out made absolute, and beside it the checkpoint folder <out>.checkpoint of an interrupted run."""
+    args.out = args.out.absolute()
+    args.checkpoint = args.out.with_name(args.out.name + ".checkpoint")
+    return args
+
+
 def load_parameters(path: Path | None) -> Parameters:
     """The parameters of --params, or the defaults; a bad file raises its `ParameterError` (an InputError)."""
     return DEFAULT if path is None else Parameters.from_toml(path)

@@ -23,7 +23,8 @@ from dynamics.wind import WIND_SPEED_LIMIT_M_S
 from ocp import Limits
 from robustness.envelope import (ENVELOPE_MAX_ITERATIONS, MARGIN_BINDING, SiteTask, allowed_winds,
                                  feasible_wind_ranges)
-from studies.common import base_parser, finite, load_parameters, progress, study_main
+from studies.common import (add_batch_options, base_parser, finite, load_parameters, progress, study_main,
+                            with_checkpoint)
 from studies.reports.envelope import render
 
 GRIDS = {  # the grid (at least 10 winds × 7 slopes × 3 grounds) and a quick look
@@ -44,10 +45,7 @@ def parse(argv):
                         help=f"slopes [°], + rising towards the gap, within ±{SLOPE_LIMIT_DEG:.1f} (default 7 from -10 "
                              "to 10)")
     parser.add_argument("--grounds", nargs="+", choices=sorted(GROUNDS), help="ground classes (default all)")
-    parser.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask cluster instead of a local one")
-    parser.add_argument("--workers", type=int, default=DEFAULT_WORKERS, help="worker processes of the local cluster")
-    parser.add_argument("--serial", action="store_true", help="solve every site in this process, without Dask")
-    parser.add_argument("--fresh", action="store_true", help="ignore (and delete) a checkpoint of an interrupted run")
+    add_batch_options(parser, DEFAULT_WORKERS)
     args = parser.parse_args(argv)
     grid = dict(GRIDS["quick" if args.quick else "full"])
     for key in ("winds", "slopes", "grounds"):
@@ -65,9 +63,7 @@ def parse(argv):
     if args.workers < 1:
         parser.error(f"--workers: at least 1, got {args.workers}")
     args.grid = grid
-    args.out = args.out.absolute()
-    args.checkpoint = args.out.with_name(args.out.name + ".checkpoint")
-    return args
+    return with_checkpoint(args)
 
 
 @dataclass

@@ -21,7 +21,8 @@ from robustness.cases import (CONTROLLER_CYCLE_S, OUTPUTS, OVERRUN_FACTOR, TAIL_
                               schedule_cases)
 from robustness.monte_carlo import flatten_probabilities, robustness
 from robustness.optimum import OptimumSpec, solve_optimum
-from studies.common import base_parser, finite, load_parameters, progress, study_main
+from studies.common import (add_batch_options, base_parser, finite, load_parameters, progress, study_main,
+                            with_checkpoint)
 from studies.reports.sensitivity import PENDING, render, top_parameters
 
 SEED = 20261212
@@ -35,12 +36,7 @@ def parse(argv):
     parser = base_parser("sensitivity", __doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true",
                         help="small samples (a first look, and CI): under two minutes on two cores")
-    parser.add_argument("--scheduler", metavar="ADDRESS",
-                        help="run the sweeps on an existing Dask cluster (e.g. tcp://host:8786) instead of a local one; "
-                             "its workers need this project installed")
-    parser.add_argument("--workers", type=int, default=DEFAULT_WORKERS,
-                        help=f"worker processes of the local cluster (default {DEFAULT_WORKERS})")
-    parser.add_argument("--serial", action="store_true", help="run every sweep in this process, without Dask")
+    add_batch_options(parser, DEFAULT_WORKERS)
     parser.add_argument("--seed", type=int, default=SEED, help=f"seed of all sampling (default {SEED})")
     parser.add_argument("--sobol-samples", type=int, help="Sobol base sample N, a power of 2 (default 256; quick 32)")
     parser.add_argument("--morris-trajectories", type=int, help="Morris trajectories (default 20; quick 4)")
@@ -57,7 +53,6 @@ def parse(argv):
     parser.add_argument("--exact-schedule", action="store_true",
                         help="follow the schedule's breakpoints exactly instead of on a 10 ms automation cycle "
                              "(about 3x slower per run)")
-    parser.add_argument("--fresh", action="store_true", help="ignore (and delete) a checkpoint of an interrupted run")
     args = parser.parse_args(argv)
     args.sizes = dict(SIZES["quick" if args.quick else "full"])
     for key, flag in (("sobol", "sobol_samples"), ("morris", "morris_trajectories"), ("monte_carlo", "mc_samples"),
@@ -73,9 +68,7 @@ def parse(argv):
                                 1), ("--seed", args.seed, 0)):
         if value < least:
             parser.error(f"{flag}: at least {least}, got {value}")
-    args.out = args.out.absolute()
-    args.checkpoint = args.out.with_name(args.out.name + ".checkpoint")
-    return args
+    return with_checkpoint(args)
 
 
 @dataclass
