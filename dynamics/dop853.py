@@ -278,7 +278,7 @@ class Integrator:
 
     def __init__(self, model: CompiledModel, p: np.ndarray, rtol: float, atol: float,
                  affine: tuple[np.ndarray, np.ndarray], general: CompiledFunction | None, n_general: int) -> None:
-        self._p = np.ascontiguousarray(p, dtype=float)
+        self._p = np.array(p, dtype=float)  # its own copy: set_parameter changes it
         rhs, keep_rhs = _work(model.rhs)
         outputs, keep_outputs = _work(model.outputs)
         events, keep_events = _work(general)
@@ -291,6 +291,18 @@ class Integrator:
         self.n_outputs = model.n_outputs
         self.x_end = np.empty(N_STATE)
         self._run = driver().tmm3m_dop853
+
+    def set_parameter(self, index: int, value: float) -> None:
+        """Change one entry of the parameter vector the driver reads (between calls: a time-varying wind).
+
+        Parameters
+        ----------
+        index : int
+            The entry (`PARAMETER_NAMES` order).
+        value : float
+            Its new value, in the parameter's unit.
+        """
+        self._p[index] = value
 
     def integrate(self, t0: float, x0: np.ndarray, piece_end: np.ndarray, piece_u: np.ndarray, t_out: np.ndarray,
                   rows: Rows, stepper: Stepper | None = None) -> Result:
@@ -457,6 +469,56 @@ def follow_table(integrator: Integrator, x0: np.ndarray, edges: np.ndarray, piec
         done += result.n_written
         t, x, stepper = result.t_end, integrator.x_end.copy(), result.next
         blocks.append(Rows(t_out.size - done + 1, integrator.n_outputs))
+
+
+def follow_table_in_wind(integrator: Integrator, x0: np.ndarray, edges: np.ndarray, piece_u: np.ndarray,
+                         wind_t_s: np.ndarray, wind_m_s: np.ndarray, wind_index: int, dt: float) -> Path:
+    """Integrate a table in a wind that changes: one driver call per interval of the wind series, the wind entry
+    of p held at the interval's mean (of the series, linear between its samples), the controller's state carried.
+
+    Parameters
+    ----------
+    integrator : Integrator
+        The bound driver (of the general model: the wind is not folded away).
+    x0 : ndarray
+        The state at edges[0].
+    edges : ndarray
+        The table's piece boundaries [s] up to the horizon.
+    piece_u : ndarray
+        The drum acceleration [rad/s²] on each table piece.
+    wind_t_s, wind_m_s : ndarray
+        The wind series' sample times [s] and speeds [m/s] (held after its last sample).
+    wind_index : int
+        The wind's entry of the parameter vector.
+    dt : float
+        Output spacing [s].
+
+    Returns
+    -------
+    Path
+        The rows up to the horizon or the first event.
+    """
+    inner = wind_t_s[(wind_t_s > edges[0]) & (wind_t_s < edges[-1])]
+    bounds = np.union1d(edges[[0, -1]], inner)  # the wind's intervals
+    cuts = np.union1d(edges, inner)  # pieces of constant drum acceleration and wind
+    cut_u = piece_u[np.clip(np.searchsorted(edges, cuts[:-1], side="right") - 1, 0, piece_u.size - 1)]
+    grid = output_grid(cuts, dt)
+    blocks = [Rows(FIRST_BLOCK_ROWS, integrator.n_outputs)]
+    x, stepper = np.ascontiguousarray(x0, dtype=float), None
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        integrator.set_parameter(wind_index, 0.5 * float(np.interp(a, wind_t_s, wind_m_s)
+                                                         + np.interp(b, wind_t_s, wind_m_s)))
+        inside = (cuts[:-1] >= a) & (cuts[:-1] < b)
+        t_out = grid[(grid > a) & (grid <= b)] if a > edges[0] else grid[grid <= b]
+        if blocks[-1].free < t_out.size:
+            blocks.append(Rows(max(FIRST_BLOCK_ROWS, t_out.size), integrator.n_outputs))
+        result = integrator.integrate(a, x, np.ascontiguousarray(cuts[1:][inside]),
+                                      np.ascontiguousarray(cut_u[inside]), np.ascontiguousarray(t_out),
+                                      blocks[-1], stepper)
+        if result.event >= 0:
+            return Path.of(blocks, result.event)
+        x, stepper = integrator.x_end.copy(), result.next
+    return Path.of(blocks, -1)
 
 
 def follow_law(integrator: Integrator, x0: np.ndarray, law, sample_time_s: float, t_max_s: float,

@@ -31,9 +31,10 @@ from . import ccache, dop853
 from .drive import FeedbackLaw, SpeedTable, engine_rpm_from_drum_speed
 from .equilibrium import StartState, start_state
 from .errors import SimulationError, ValidationError, keyboard_interrupts
-from .model import (DEFAULT_VARIANT, N_STATE, STATE_INDEX, STATE_NAMES, LoweringModel, ModelVariant,  # noqa: F401
-                    model_for)
+from .model import (DEFAULT_VARIANT, N_STATE, PARAMETER_NAMES, STATE_INDEX, STATE_NAMES,  # noqa: F401
+                    LoweringModel, ModelVariant, model_for)
 from .parameters import Parameters
+from .wind import WindSeries
 
 
 METHODS: tuple[str, ...] = ("auto", "dop853", "adams", "bdf")
@@ -266,7 +267,8 @@ class Simulator:
             self._kernels = _kernels(variant, bool(tolerances.jit))
 
     def run(self, drive: SpeedTable | FeedbackLaw, t_max_s: float = 400.0,
-            initial_state: np.ndarray | None = None, events: Sequence[Event] = (SPAN_HORIZONTAL,)) -> Trajectory:
+            initial_state: np.ndarray | None = None, events: Sequence[Event] = (SPAN_HORIZONTAL,),
+            wind: WindSeries | None = None) -> Trajectory:
         """Simulate until the first of the terminal `events` (default: the span horizontal) or t_max_s.
 
         Parameters
@@ -279,6 +281,11 @@ class Simulator:
             The state at t = 0 (10 entries, `STATE_NAMES`, SI units); None: the static equilibrium.
         events : sequence of Event
             Terminal events; () runs to t_max_s.
+        wind : WindSeries or None
+            A wind that changes (`dynamics.wind`: gusts, turbulence), in place of the parameters' steady
+            `wind_speed_m_s`; held over each interval of the series at its mean. The start stays the static
+            equilibrium in the steady wind: begin the series there for a start at rest. None: the steady wind.
+            Needs the compiled integrator (a table drive; the method "dop853").
 
         Returns
         -------
@@ -288,9 +295,9 @@ class Simulator:
         Raises
         ------
         ValidationError
-            If t_max_s or initial_state is malformed.
+            If t_max_s, initial_state or wind is malformed.
         SimulationError
-            If the integrator fails.
+            If the integrator fails, or a wind series is asked of CVODES or a feedback law.
         """
         if isinstance(t_max_s, bool) or not isinstance(t_max_s, numbers.Real) or not 0 < t_max_s < math.inf:
             raise ValidationError(f"t_max_s [s], allowed (0, inf): got {t_max_s!r}")
@@ -298,8 +305,14 @@ class Simulator:
         if x0.shape != (N_STATE,) or not np.all(np.isfinite(x0)):
             raise ValidationError(f"initial_state: {N_STATE} finite numbers {STATE_NAMES}, got shape {x0.shape}")
         x0[STATE_INDEX["drum_speed_rad_s"]] = drive.initial_speed_rad_s
+        if wind is not None:
+            if not isinstance(wind, WindSeries):
+                raise ValidationError(f"wind: a dynamics.WindSeries or None, got {wind!r}")
+            if self.method != "dop853" or isinstance(drive, FeedbackLaw):
+                raise SimulationError("a wind series needs the compiled DOP853 integrator (a C compiler) and a "
+                                      "table drive; a steady wind runs anywhere: Parameters.wind_speed_m_s")
         if self.method == "dop853":
-            return self._run_dop853(drive, float(t_max_s), x0, tuple(events))
+            return self._run_dop853(drive, float(t_max_s), x0, tuple(events), wind)
         watch = [_EventWatch(self.variant, event, self.start.parameter_vector) for event in events]
         try:
             with keyboard_interrupts():  # CVODES would report Ctrl-C as a failed right-hand side
@@ -312,13 +325,20 @@ class Simulator:
             raise SimulationError(f"the integrator failed: {str(exc).splitlines()[-1][-300:]}") from exc
 
     def _run_dop853(self, drive: SpeedTable | FeedbackLaw, t_max_s: float, x0: np.ndarray,
-                    events: tuple[Event, ...]) -> Trajectory:
-        """A run with the compiled DOP853: one C call for a table, one per sample for a feedback law."""
+                    events: tuple[Event, ...], wind: WindSeries | None = None) -> Trajectory:
+        """A run with the compiled DOP853: one C call for a table (one per wind interval in a changing wind),
+        one per sample for a feedback law."""
         tol = self.tolerances
         order, affine, general = _compiled_events(self.variant, events, self.start.parameter_vector)
-        integrator = dop853.Integrator(self._compiled, self.start.parameter_vector, tol.rtol, tol.atol, affine,
+        model = self._compiled if wind is None else dop853.compiled_model(self.variant, False)
+        integrator = dop853.Integrator(model, self.start.parameter_vector, tol.rtol, tol.atol, affine,
                                        general, len(order) - len(affine[1]))
-        if isinstance(drive, FeedbackLaw):
+        if wind is not None:
+            edges = _table_edges(drive, t_max_s, tol.chunk_s)
+            path = dop853.follow_table_in_wind(integrator, x0, edges, drive.acceleration(edges[:-1]), wind.t_s,
+                                               wind.speed_m_s, PARAMETER_NAMES.index("wind_speed_m_s"),
+                                               tol.output_dt_s)
+        elif isinstance(drive, FeedbackLaw):
             path = dop853.follow_law(integrator, x0, drive.law, drive.sample_time_s, t_max_s, tol.output_dt_s)
         else:
             edges = _table_edges(drive, t_max_s, tol.chunk_s)

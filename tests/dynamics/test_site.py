@@ -9,7 +9,8 @@ from scipy.integrate import simpson
 
 from dynamics import (DEFAULT, PAPER_VARIANT, ConstantRpm, ModelVariant, Simulator, Tolerances, model_for,
                       parameter_vector)
-from dynamics import ValidationError
+from dynamics import SimulationError, Turbulence, ValidationError, turbulent_wind
+from dynamics.model import PARAMETER_NAMES
 from dynamics.aerodynamics import WIND_SMOOTHING_M_S, span_wind_force, wind_direction
 from dynamics.ground import GROUNDS, footing_compliance_m_N
 from dynamics.model import STATE_INDEX, energies, ground_supports, symbolic_parameters
@@ -196,3 +197,60 @@ def test_the_paper_site_specialisation_gives_the_general_models_numbers(monkeypa
     np.testing.assert_array_equal(a.tension_N, b.tension_N)
     windy = Simulator(DEFAULT.replace(wind_speed_m_s=3.0))
     assert windy._compiled is dop853.compiled_model(windy.variant, False)
+
+
+def _gusts(mean_m_s, duration_s, dt_s, seed):
+    return turbulent_wind(mean_m_s, Turbulence(), duration_s, seed=seed, dt_s=dt_s)
+
+
+def test_a_gusty_run_matches_a_second_integrator_run_interval_by_interval():
+    """The wind held at each interval's mean: CVODES on the model's ODE, restarted on every interval with the
+    parameter vector's wind set to that mean (the bridge's pre-stretch unchanged), reaches the same state."""
+    params = DEFAULT.replace(wind_speed_m_s=-6.0)
+    sim = Simulator(params, tolerances=Tolerances(rtol=1e-10, atol=1e-12))
+    if sim.method != "dop853":
+        pytest.skip("a wind series needs the compiled integrator")
+    wind = _gusts(-6.0, 4.0, 0.5, seed=5)
+    gusty = sim.run(ConstantRpm(1400.0)(params), 4.0, events=(), wind=wind)  # constant drum speed: u = 0
+    m = sim.model
+    x, p = gusty.states[0], sim.start.parameter_vector.copy()
+    for a, b in zip(wind.t_s[:-1], wind.t_s[1:]):
+        p[PARAMETER_NAMES.index("wind_speed_m_s")] = 0.5 * float(wind(a) + wind(b))
+        step = ca.integrator("reference", "cvodes", {"x": m.x_sym, "p": m.p_sym, "ode": ca.substitute(
+            m.xdot_expr, m.u_sym, 0.0)}, 0.0, float(b - a), {"abstol": 1e-12, "reltol": 1e-11})
+        x = np.array(step(x0=x, p=p)["xf"]).ravel()
+    assert np.ptp(wind.speed_m_s) > 1.0  # a wind that changes
+    np.testing.assert_allclose(gusty.states[-1], x, rtol=1e-6, atol=1e-8)
+
+
+def test_power_balance_integrates_along_a_gusty_lowering():
+    """ΔE over 6 s of a lowering in turbulence equals Σ ∫ (P_drive + P_wind − P_diss) dt over the wind's intervals
+    (each at its own wind, Simpson's rule on a 1 ms grid) to 1e-6 of the energy exchanged."""
+    params = DEFAULT.replace(wind_speed_m_s=10.0)
+    sim = Simulator(params, BILATERAL, tolerances=Tolerances(rtol=1e-11, atol=1e-12, output_dt_s=1e-3))
+    if sim.method != "dop853":
+        pytest.skip("a wind series needs the compiled integrator")
+    wind = _gusts(10.0, 6.0, 0.05, seed=2)
+    trajectory = sim.run(ConstantRpm(1400.0)(params), t_max_s=6.0, events=(), wind=wind)
+    power = _power_terms()
+    xs, u, t = trajectory.states.T, trajectory.drum_acceleration_rad_s2, trajectory.t_s
+    p = sim.start.parameter_vector.copy()
+    index = PARAMETER_NAMES.index("wind_speed_m_s")
+    integral, exchanged = 0.0, 0.0
+    for a, b in zip(wind.t_s[:-1], wind.t_s[1:]):
+        rows = (t >= a - 1e-9) & (t <= b + 1e-9)
+        p[index] = 0.5 * float(wind(a) + wind(b))
+        balance = np.array(power.map(int(rows.sum()))(xs[:, rows], u[None, rows], p)[1]).ravel()
+        integral += simpson(balance, x=t[rows])
+        exchanged += simpson(np.abs(balance), x=t[rows])
+    energy = np.array(sim.model.energy_function()(xs[:, [0, -1]], p)).ravel()
+    assert exchanged > 1e4
+    assert abs(energy[1] - energy[0] - integral) < 1e-6 * exchanged
+
+
+def test_a_wind_series_is_refused_where_it_cannot_run():
+    with pytest.raises(ValidationError, match="wind: a dynamics.WindSeries"):
+        Simulator(DEFAULT).run(ConstantRpm(1400.0)(DEFAULT), wind=3.0)
+    with pytest.raises(SimulationError, match="needs the compiled DOP853"):
+        Simulator(DEFAULT, tolerances=Tolerances(method="adams")).run(ConstantRpm(1400.0)(DEFAULT),
+                                                                       wind=_gusts(0.0, 10.0, 0.1, seed=1))
