@@ -334,20 +334,56 @@ def graded_fractions(intervals: int, end_weight: float = 4.0, end_width: float =
     return h / h.sum()
 
 
-def _blocks(problem: MinimumTimeProblem, C: np.ndarray, fractions: np.ndarray, P: ca.MX) -> list[Block]:
-    """The transcription's NLP as blocks (`BlockNlp`), in the layout of `RadauTranscription`.
+def variable_layout(nx: int, nu: int, N: int, d: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where `RadauTranscription` keeps its variables in w = [T, node states, collocation states, controls].
 
-    Variables w = [T, node states (N+1, nx), collocation states (N, d, nx), controls (N, nu)], all scaled;
-    constraints g = [collocation (N, d, nx), continuity (N, nx), each path constraint at the N·d points,
+    Parameters
+    ----------
+    nx, nu, N, d : int
+        States, controls, intervals, Radau points.
+
+    Returns
+    -------
+    tuple of ndarray
+        Indices into w of the node states (N+1, nx), the collocation states (N·d, nx; interval-major) and the
+        controls (N, nu); T is w[0].
+    """
+    node = 1 + nx * np.arange(N + 1)[:, None] + np.arange(nx)
+    point = 1 + nx * (N + 1) + nx * np.arange(N * d)[:, None] + np.arange(nx)
+    control = 1 + nx * (N + 1) + nx * d * N + nu * np.arange(N)[:, None] + np.arange(nu)
+    return node, point, control
+
+
+def transcription_blocks(problem: MinimumTimeProblem, C: np.ndarray, fractions: np.ndarray, P: ca.MX,
+                         layout: tuple[np.ndarray, np.ndarray, np.ndarray]) -> list[Block]:
+    """One problem's NLP as blocks (`BlockNlp`), its variables where `layout` says.
+
+    Constraints g = [collocation (N, d, nx), continuity (N, nx), each path constraint at the N·d points,
     terminal]; objective T + control smoothing.
+
+    Parameters
+    ----------
+    problem : MinimumTimeProblem
+        The problem (its functions and sizes; its numbers come at solve time).
+    C : ndarray
+        Radau differentiation coefficients (`radau_coefficients`).
+    fractions : ndarray
+        The mesh.
+    P : casadi.MX
+        Its NLP parameters: model parameters, state scales, control scales.
+    layout : tuple of ndarray
+        Node, collocation and control indices into w (`variable_layout`); T is w[0].
+
+    Returns
+    -------
+    list of Block
+        The blocks.
     """
     nx, nu, N, d = problem.x0.size, problem.u_scale.size, fractions.size, C.shape[0] - 1
     n_p = problem.parameters.size
     Pm, Xs, Us = P[:n_p], P[n_p:n_p + nx], P[n_p + nx:]
     ps, xs, us, frac = ca.SX.sym("p", n_p), ca.SX.sym("xs", nx), ca.SX.sym("us", nu), ca.SX.sym("frac")
-    node = 1 + nx * np.arange(N + 1)[:, None] + np.arange(nx)  # (N+1, nx) indices into w
-    point = 1 + nx * (N + 1) + nx * np.arange(N * d)[:, None] + np.arange(nx)  # (N·d, nx), interval-major
-    control = 1 + nx * (N + 1) + nx * d * N + nu * np.arange(N)[:, None] + np.arange(nu)  # (N, nu)
+    node, point, control = layout
     n_coll, n_eq = nx * d * N, nx * d * N + nx * N
 
     # one interval's collocation equations, in units of the state scale; z = [T, x_k, x_1..x_d, u]
@@ -387,6 +423,41 @@ def _blocks(problem: MinimumTimeProblem, C: np.ndarray, fractions: np.ndarray, P
     return blocks
 
 
+def problem_numbers(problem: MinimumTimeProblem, N: int, d: int) -> NlpData:
+    """A problem's NLP parameters and scaled bounds in `RadauTranscription`'s layout (`variable_layout`).
+
+    Parameters
+    ----------
+    problem : MinimumTimeProblem
+        The problem.
+    N, d : int
+        Intervals and Radau points of the mesh.
+
+    Returns
+    -------
+    NlpData
+        Its numbers.
+    """
+    nx = problem.x0.size
+    n_eq, n_term = nx * d * N + nx * N, problem.terminal.size1_out(0)
+    terminal_scale = np.asarray(problem.terminal_scale, dtype=float)
+    lbg, ubg = [np.zeros(n_eq)], [np.zeros(n_eq)]
+    for c in problem.path:
+        lbg.append(np.full(d * N, c.lower / c.scale))
+        ubg.append(np.full(d * N, c.upper / c.scale))
+    for bounds, store in ((problem.terminal_lower, lbg), (problem.terminal_upper, ubg)):
+        store.append(np.zeros(n_term) if bounds is None else np.asarray(bounds) / terminal_scale)
+    x_lo, x_hi = problem.x_lower / problem.x_scale, problem.x_upper / problem.x_scale
+    lbx_n, ubx_n = np.tile(x_lo, (N + 1, 1)), np.tile(x_hi, (N + 1, 1))
+    lbx_n[0] = ubx_n[0] = problem.x0 / problem.x_scale
+    lbx = np.concatenate([[problem.time_bounds_s[0]], lbx_n.ravel(), np.tile(x_lo, d * N),
+                          np.tile(problem.u_lower / problem.u_scale, N)])
+    ubx = np.concatenate([[problem.time_bounds_s[1]], ubx_n.ravel(), np.tile(x_hi, d * N),
+                          np.tile(problem.u_upper / problem.u_scale, N)])
+    p = np.concatenate([problem.parameters, problem.x_scale, problem.u_scale])
+    return NlpData(p, lbx, ubx, np.concatenate(lbg), np.concatenate(ubg))
+
+
 class RadauTranscription:
     """The NLP of one problem structure (functions, sizes, switches) on one mesh, built once.
 
@@ -416,7 +487,8 @@ class RadauTranscription:
 
         P = ca.MX.sym("P", n_p + nx + nu)  # model parameters, state scales, control scales
         w = ca.MX.sym("w", 1 + nx * (N + 1) + nx * d * N + nu * N)  # T, node states, collocation states, controls
-        self._blocks = BlockNlp(w, P, _blocks(problem, C, self.fractions, P))
+        layout = variable_layout(nx, nu, N, d)
+        self._blocks = BlockNlp(w, P, transcription_blocks(problem, C, self.fractions, P, layout))
         self._n_eq = nx * d * N + nx * N
         self._n_term = problem.terminal.size1_out(0)
         self._path_slices = [(name, slice(self._n_eq + k * d * N, self._n_eq + (k + 1) * d * N))
@@ -459,21 +531,7 @@ class RadauTranscription:
                 or problem.parameters.size != self.n_parameters):
             raise StructureError("a problem of another structure (states, parameters or path constraints) cannot "
                                  "reuse this transcription")
-        lbg, ubg = [np.zeros(self._n_eq)], [np.zeros(self._n_eq)]
-        for c in problem.path:
-            lbg.append(np.full(d * N, c.lower / c.scale))
-            ubg.append(np.full(d * N, c.upper / c.scale))
-        for bounds, store in ((problem.terminal_lower, lbg), (problem.terminal_upper, ubg)):
-            store.append(np.zeros(self._n_term) if bounds is None else np.asarray(bounds) / self.terminal_scale)
-        x_lo, x_hi = problem.x_lower / problem.x_scale, problem.x_upper / problem.x_scale
-        lbx_n, ubx_n = np.tile(x_lo, (N + 1, 1)), np.tile(x_hi, (N + 1, 1))
-        lbx_n[0] = ubx_n[0] = problem.x0 / problem.x_scale
-        lbx = np.concatenate([[problem.time_bounds_s[0]], lbx_n.ravel(), np.tile(x_lo, d * N),
-                              np.tile(problem.u_lower / problem.u_scale, N)])
-        ubx = np.concatenate([[problem.time_bounds_s[1]], ubx_n.ravel(), np.tile(x_hi, d * N),
-                              np.tile(problem.u_upper / problem.u_scale, N)])
-        p = np.concatenate([problem.parameters, problem.x_scale, problem.u_scale])
-        return NlpData(p, lbx, ubx, np.concatenate(lbg), np.concatenate(ubg))
+        return problem_numbers(problem, N, d)
 
     def guess_from(self, problem: MinimumTimeProblem, final_time_s: float, x_of_t, u_of_t) -> np.ndarray:
         """An initial guess from callables x(t) -> (n, nx) and u(t) -> (n, nu) sampled on this mesh.
