@@ -18,7 +18,8 @@ import numpy as np
 
 from analysis import DEFAULT_WORKERS, Runner, run_batch
 from dynamics.ground import GROUNDS
-from dynamics.parameters import Parameters
+from dynamics.errors import InputError
+from dynamics.parameters import SITE_FIELDS, Parameters
 from dynamics.wind import WIND_SPEED_LIMIT_M_S
 from ocp import Limits
 from robustness.envelope import (ENVELOPE_MAX_ITERATIONS, MARGIN_BINDING, SiteTask, allowed_winds,
@@ -77,6 +78,10 @@ def run(args) -> EnvelopeResult:
     """Solve the minimum-time problem on every site of the grid."""
     t_start = time.perf_counter()
     params: Parameters = load_parameters(args.params)
+    if not params.paper_site:  # the grid sets the site: a site in the file would be silently overridden
+        set_ = ", ".join(f"{name} = {getattr(params, name):g}" for name in SITE_FIELDS if getattr(params, name))
+        raise InputError(f"--params: {args.params} sets the site ({set_}); the envelope varies the site itself: give "
+                         "the bridge on a level, rigid, windless site and the grid with --winds, --slopes, --grounds")
     limits, grid = Limits(), args.grid
     items = [{"wind_speed_m_s": w, "slope_deg": s, "ground": g}
              for g, s, w in itertools.product(grid["grounds"], grid["slopes"], grid["winds"])]

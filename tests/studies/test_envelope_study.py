@@ -64,3 +64,10 @@ def test_allowed_winds_are_the_contiguous_run_around_calm_air():
     assert allowed_winds(winds, [True, True, False, True, True]) == (None, None)
     assert feasible_wind_ranges(winds, [True, False, True, True, False]) == [(-10.0, -10.0), (0.0, 5.0)]
     assert feasible_wind_ranges(winds, [False] * 5) == []
+
+
+def test_a_parameter_file_that_sets_the_site_is_refused(tmp_path, capsys):
+    """The grid sets the site; a wind in the file would be overridden without a word."""
+    (tmp_path / "p.toml").write_text("[parameters]\nwind_speed_m_s = 5.0\n")
+    assert envelope.main(["--params", str(tmp_path / "p.toml"), "--quick", "--out", str(tmp_path / "e")]) == 2
+    assert "sets the site (wind_speed_m_s = 5)" in capsys.readouterr().err and not (tmp_path / "e").exists()
