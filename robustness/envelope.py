@@ -14,10 +14,12 @@ import numpy as np
 from dynamics.errors import InputError
 from dynamics.ground import GROUNDS
 from dynamics.parameters import Parameters
+from dynamics.simulate import Simulator
+from scipy.optimize import brentq
 from ocp import InfeasibleLimits, Limits, MinimumTimeLowering, SolveFailed
 
 __all__ = ["ENVELOPE_MAX_ITERATIONS", "MARGIN_BINDING", "SiteTask", "allowed_winds", "feasible_wind_ranges",
-           "site_parameters"]
+           "site_parameters", "start_limits", "start_tension_N"]
 
 #: IPOPT iterations a site may take: the feasible sites need 10-30 from the trapezoid; one that needs more
 #: is reported as "no schedule found" with IPOPT's diagnosis.
@@ -148,3 +150,53 @@ def feasible_wind_ranges(winds_m_s: np.ndarray, feasible: np.ndarray) -> list[tu
         elif runs:
             runs[-1] = (runs[-1][0], runs[-1][1], False)
     return [(low, high) for low, high, _ in runs]
+
+
+def start_tension_N(params: Parameters) -> float:
+    """The cable tension [N] at the static start of a bridge on its site.
+
+    Parameters
+    ----------
+    params : Parameters
+        The bridge on its site.
+
+    Returns
+    -------
+    float
+        The tension of the start's equilibrium (nan where the cable would have to push).
+    """
+    sim = Simulator(params)
+    return float(sim.model.output_expressions(sim.start.state, 0.0, sim.start.parameter_vector)["tension_N"])
+
+
+def start_limits(base: Parameters, limits: Limits, ground: str) -> dict[str, float | None]:
+    """Where the start alone reaches the tension limit, which no schedule can change: the falling slope [°] in
+    calm air and the tail wind [m/s] on level ground at which the start's tension is `limits.tension_max_N`.
+
+    Parameters
+    ----------
+    base : Parameters
+        The bridge.
+    limits : Limits
+        The limits (its tension_max_N).
+    ground : str
+        A key of `GROUNDS`.
+
+    Returns
+    -------
+    dict
+        falling_slope_deg (negative) and tail_wind_m_s; None where calm, level ground already breaks the limit
+        or the limit is not reached within the model's range.
+    """
+    def excess(wind: float, slope_deg: float) -> float:
+        return start_tension_N(site_parameters(base, wind, slope_deg, ground)) - limits.tension_max_N
+
+    found: dict[str, float | None] = {"falling_slope_deg": None, "tail_wind_m_s": None}
+    if not excess(0.0, 0.0) < 0:
+        return found
+    steepest = -math.degrees(0.2) * (1 - 1e-9)  # the model's range, inside its rounding
+    if excess(0.0, steepest) > 0:
+        found["falling_slope_deg"] = brentq(lambda a: excess(0.0, a), steepest, 0.0, xtol=1e-4)
+    if excess(25.0, 0.0) > 0:
+        found["tail_wind_m_s"] = brentq(lambda v: excess(v, 0.0), 0.0, 25.0, xtol=1e-4)
+    return found

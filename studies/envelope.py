@@ -23,7 +23,7 @@ from dynamics.parameters import SITE_FIELDS, Parameters
 from dynamics.wind import WIND_SPEED_LIMIT_M_S
 from ocp import Limits
 from robustness.envelope import (ENVELOPE_MAX_ITERATIONS, MARGIN_BINDING, SiteTask, allowed_winds,
-                                 feasible_wind_ranges)
+                                 feasible_wind_ranges, start_limits)
 from studies.common import (add_batch_options, base_parser, finite, load_parameters, progress, study_main,
                             with_checkpoint)
 from studies.reports.envelope import render
@@ -43,8 +43,8 @@ def parse(argv):
                         help=f"signed wind speeds [m/s], + towards the gap, within ±{WIND_SPEED_LIMIT_M_S:g}; "
                              "must include 0 (default -25 to 25 by 5)")
     parser.add_argument("--slopes", type=float, nargs="+", metavar="DEG",
-                        help=f"slopes [°], + rising towards the gap, within ±{SLOPE_LIMIT_DEG:.1f} (default 7 from -10 "
-                             "to 10)")
+                        help=f"slopes [°], + rising towards the gap, within ±{SLOPE_LIMIT_DEG:.2f} (0.2 rad; default 7 "
+                             "from -10 to 10)")
     parser.add_argument("--grounds", nargs="+", choices=sorted(GROUNDS), help="ground classes (default all)")
     add_batch_options(parser, DEFAULT_WORKERS)
     args = parser.parse_args(argv)
@@ -60,7 +60,7 @@ def parse(argv):
         parser.error("--winds: must include 0 (the allowed winds are counted from calm air)")
     bad_slope = [s for s in grid["slopes"] if not abs(s) <= SLOPE_LIMIT_DEG]
     if bad_slope:
-        parser.error(f"--slopes [°], allowed [-{SLOPE_LIMIT_DEG:.1f}, {SLOPE_LIMIT_DEG:.1f}]: got {bad_slope}")
+        parser.error(f"--slopes [°], allowed [-{SLOPE_LIMIT_DEG:.2f}, {SLOPE_LIMIT_DEG:.2f}] (0.2 rad): got {bad_slope}")
     if args.workers < 1:
         parser.error(f"--workers: at least 1, got {args.workers}")
     args.grid = grid
@@ -102,6 +102,7 @@ def run(args) -> EnvelopeResult:
                         "outrigger_compliance_m_N": GROUNDS[g].outrigger_compliance_m_N,
                         "tyre_compliance_m_N": GROUNDS[g].tyre_compliance_m_N} for g in grid["grounds"]},
         "sites": sites, "allowed": allowed_table(sites, grid),
+        "start_limits": {g: start_limits(params, limits, g) for g in grid["grounds"]},
         "failures": sweep.failure_report(), "elapsed_s": time.perf_counter() - t_start,
     }))
 
@@ -116,6 +117,8 @@ def allowed_table(sites: list[dict], grid: dict) -> list[dict]:
         head, tail = allowed_winds(winds, feasible)
         calm = next(s for s in line if s["wind_speed_m_s"] == 0.0)
         rows.append({"ground": ground, "slope_deg": slope, "head_wind_max_m_s": head, "tail_wind_max_m_s": tail,
+                     "head_at_grid_edge": head is not None and -head == winds[0],
+                     "tail_at_grid_edge": tail is not None and tail == winds[-1],
                      "wind_ranges_m_s": feasible_wind_ranges(winds, feasible),
                      "calm_lowering_time_s": calm["lowering_time_s"], "calm_reason": calm.get("reason", "")})
     return rows

@@ -18,13 +18,19 @@ BINDING_COLOURS = {"tension": "#d62728", "slack": "#1f77b4", "overload": "#9467b
 def render(result, out: Path) -> None:
     """summary.json, envelope_<ground>.png and report.md into `out`."""
     summary = result.summary
-    figures = [plot_ground(summary, ground, out) for ground in summary["grid"]["grounds"]]
+    times = [s["lowering_time_s"] for s in summary["sites"] if s["feasible"]]
+    scale = (min(times), max(times)) if times else (0.0, 1.0)
+    figures = [plot_ground(summary, ground, out, scale) for ground in summary["grid"]["grounds"]]
     write_json(out / "summary.json", summary)
     (out / "report.md").write_text(report(summary, figures))
 
 
-def _wind_label(value: float | None) -> str:
-    return "none (no schedule in calm air)" if value is None else f"{value:g} m/s"
+def _wind_label(value: float | None, at_edge: bool = False) -> str:
+    if value is None:
+        return "none (no schedule in calm air)"
+    if value == 0.0:
+        return "none tested (calm only)" if at_edge else "0 (the next wind of the grid has none)"
+    return f"{abs(value):g} m/s or more (grid edge)" if at_edge else f"{abs(value):g} m/s"
 
 
 def _ranges(ranges: list) -> str:
@@ -45,21 +51,30 @@ def report(summary: dict, figures: list[str]) -> str:
              f"Steady wind; gusts and a robust schedule are not in this study yet. Ran on {summary['runner']} in "
              f"{summary['elapsed_s']:.0f} s.", "",
              "## What an operator's manual would print", ""]
-    rows = [[a["ground"], f"{a['slope_deg']:+.1f}°", _wind_label(a["head_wind_max_m_s"]),
-             _wind_label(a["tail_wind_max_m_s"]), _ranges(a["wind_ranges_m_s"]),
+    rows = [[a["ground"], f"{a['slope_deg']:+.3g}°", _wind_label(a["head_wind_max_m_s"], a["head_at_grid_edge"]),
+             _wind_label(a["tail_wind_max_m_s"], a["tail_at_grid_edge"]), _ranges(a["wind_ranges_m_s"]),
              "—" if a["calm_lowering_time_s"] is None else f"{a['calm_lowering_time_s']:.1f} s"]
             for a in summary["allowed"]]
-    lines.append(markdown_table(["ground", "slope", "head wind up to", "tail wind up to", "every wind with a schedule",
-                                 "lowering time, calm"], rows))
+    lines.append(markdown_table(["ground", "slope", "head wind up to", "tail wind up to",
+                                 "every wind with a schedule (signed: − head, + tail)", "lowering time, calm"], rows))
     lines += ["", "The wind limits are those of the grid (the last wind of each side that has a schedule, "
               "counting from calm air): the true limit lies between it and the next wind of the grid. Where calm air "
               "has no schedule, a steady head wind can make one possible again (it holds the span back); an "
               "operator cannot count on a wind, so only the columns counted from calm air are operating limits.",
               ""]
+    lines += [f"The start alone, which no schedule can change, reaches the {limits['tension_max_N'] / 1e3:.0f} kN "
+              "tension limit (found by bisection on the start's equilibrium, not on the grid):", ""]
+    for ground, edge in summary["start_limits"].items():
+        slope, wind = edge["falling_slope_deg"], edge["tail_wind_m_s"]
+        lines.append(f"- **{ground} ground**: in calm air on a slope falling towards the gap of "
+                     f"{'more than ' + format(-slope, '.2f') + '°' if slope is not None else '—'}; on level ground "
+                     f"in a tail wind of {format(wind, '.2f') + ' m/s' if wind is not None else '—'}.")
+    lines.append("")
     level = [a for a in summary["allowed"] if a["slope_deg"] == 0.0]
     for a in level:
-        lines.append(f"- **{a['ground']} ground, level**: lowering allowed up to {_wind_label(a['head_wind_max_m_s'])}"
-                     f" head wind and {_wind_label(a['tail_wind_max_m_s'])} tail wind.")
+        lines.append(f"- **{a['ground']} ground, level**: head wind "
+                     f"{_wind_label(a['head_wind_max_m_s'], a['head_at_grid_edge'])}, tail wind "
+                     f"{_wind_label(a['tail_wind_max_m_s'], a['tail_at_grid_edge'])}.")
     lines += ["", "## Which limit binds", ""]
     reasons: dict[str, int] = {}
     for s in sites:
@@ -83,11 +98,12 @@ def report(summary: dict, figures: list[str]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def plot_ground(summary: dict, ground: str, out: Path) -> str:
-    """Lowering time over wind × slope on one ground; sites without a schedule coloured by their binding limit."""
+def plot_ground(summary: dict, ground: str, out: Path, scale: tuple[float, float]) -> str:
+    """Lowering time over wind × slope on one ground (one colour scale for every ground); sites without a
+    schedule marked by their binding limit."""
     winds, slopes = summary["grid"]["winds"], summary["grid"]["slopes"]
     time_s = np.full((len(slopes), len(winds)), np.nan)
-    fig, axes = figure(1, 1, width=7.5, height=4.2)
+    fig, axes = figure(1, 1, width=7.5, height=4.8)
     ax = axes[0, 0]
     for s in summary["sites"]:
         if s["ground"] != ground:
@@ -100,12 +116,16 @@ def plot_ground(summary: dict, ground: str, out: Path) -> str:
             ax.scatter(s["wind_speed_m_s"], s["slope_deg"], marker="s", s=160,
                        color=BINDING_COLOURS.get(limit, "black"), label=f"no schedule: {limit}")
     if np.any(np.isfinite(time_s)):
-        image = ax.pcolormesh(winds, slopes, np.ma.masked_invalid(time_s), shading="nearest", cmap="viridis")
+        image = ax.pcolormesh(winds, slopes, np.ma.masked_invalid(time_s), shading="nearest", cmap="viridis",
+                              vmin=scale[0], vmax=scale[1])
         fig.colorbar(image, ax=ax, label="lowering time [s]")
     handles, labels = ax.get_legend_handles_labels()
     unique = dict(zip(labels, handles))
     if unique:
-        ax.legend(unique.values(), unique.keys(), loc="upper left", fontsize=7)
+        ax.legend(unique.values(), unique.keys(), loc="upper center", bbox_to_anchor=(0.5, -0.18), ncol=3,
+                  fontsize=7)
+    ax.set_xticks(winds)
+    ax.set_yticks(slopes, [f"{s:+.3g}" for s in slopes])
     ax.set_xlabel("wind [m/s] (− head, + tail)")
     ax.set_ylabel("slope [°] (+ rising towards the gap)")
     ax.set_title(f"{ground} ground: minimum lowering time, or the limit that rules a schedule out")

@@ -41,14 +41,16 @@ def test_small_grid_finds_the_calm_optimum_and_rules_out_a_tail_wind(tmp_path):
     assert row["head_wind_max_m_s"] == 6.0 and row["tail_wind_max_m_s"] == 0.0
     report = (out / "report.md").read_text()
     assert row["wind_ranges_m_s"] == [[-6.0, 0.0]]
-    assert "| rigid | +0.0° | 6 m/s | 0 m/s | -6 to +0 m/s |" in report and "](envelope_rigid.png)" in report
+    assert row["head_at_grid_edge"] and not row["tail_at_grid_edge"]
+    assert ("| rigid | +0° | 6 m/s or more (grid edge) | 0 (the next wind of the grid has none) | -6 to +0 m/s |"
+            in report) and "](envelope_rigid.png)" in report
     assert (out / "envelope_rigid.png").stat().st_size > 1000
     assert not (tmp_path / "envelope.checkpoint").exists()
 
 
 @pytest.mark.parametrize("flags, message", [(["--winds", "50", "0"], "--winds [m/s], allowed [-40, 40]"),
                                             (["--winds", "-5", "5"], "--winds: must include 0"),
-                                            (["--slopes", "15"], "--slopes [°], allowed [-11.5, 11.5]"),
+                                            (["--slopes", "11.46"], "--slopes [°], allowed [-11.46, 11.46] (0.2 rad)"),
                                             (["--grounds", "sand"], "invalid choice: 'sand'")])
 def test_bad_grids_are_refused_before_any_work(tmp_path, capsys, flags, message):
     with pytest.raises(SystemExit) as exit_:
@@ -71,3 +73,14 @@ def test_a_parameter_file_that_sets_the_site_is_refused(tmp_path, capsys):
     (tmp_path / "p.toml").write_text("[parameters]\nwind_speed_m_s = 5.0\n")
     assert envelope.main(["--params", str(tmp_path / "p.toml"), "--quick", "--out", str(tmp_path / "e")]) == 2
     assert "sets the site (wind_speed_m_s = 5)" in capsys.readouterr().err and not (tmp_path / "e").exists()
+
+
+def test_start_limits_are_where_the_hand_balance_reaches_the_tension_limit():
+    """The tail wind and the falling slope at which the start's tension is 162 kN, checked by the hand balance."""
+    from ocp import Limits
+    from robustness.envelope import start_limits
+    edge = start_limits(DEFAULT, Limits(), "rigid")
+    wind, slope = edge["tail_wind_m_s"], edge["falling_slope_deg"]
+    assert 3.0 < wind < 4.0 and -1.0 < slope < 0.0
+    for w, s in ((wind, 0.0), (0.0, slope)):
+        assert _hand_start_tension_N(site_parameters(DEFAULT, w, s, "rigid")) == pytest.approx(162e3, rel=1e-5)
