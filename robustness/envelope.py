@@ -10,12 +10,12 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import brentq
 
 from dynamics.errors import InputError
 from dynamics.ground import GROUNDS
 from dynamics.parameters import Parameters
 from dynamics.simulate import Simulator
-from scipy.optimize import brentq
 from ocp import InfeasibleLimits, Limits, MinimumTimeLowering, SolveFailed
 
 __all__ = ["ENVELOPE_MAX_ITERATIONS", "MARGIN_BINDING", "SiteTask", "allowed_winds", "feasible_wind_ranges",
@@ -77,8 +77,7 @@ class SiteTask:
     def __call__(self, item: dict) -> dict:
         params = site_parameters(self.base, item["wind_speed_m_s"], item["slope_deg"], item["ground"])
         problem = MinimumTimeLowering(params, self.limits)
-        start = problem.model.output_expressions(problem.x0, 0.0, problem.p_vec)
-        figures = {"start_tension_N": float(start["tension_N"]), "feasible": False, "lowering_time_s": None}
+        figures = {"start_tension_N": start_tension_N(params), "feasible": False, "lowering_time_s": None}
         try:
             solution = problem.solve(max_iterations=ENVELOPE_MAX_ITERATIONS)
         except InfeasibleLimits as exc:
