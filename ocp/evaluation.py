@@ -9,6 +9,7 @@ import numpy as np
 
 from dynamics.drive import FeedbackLaw, SpeedTable
 from dynamics.simulate import Simulator, Trajectory
+from dynamics.wind import WindSeries
 
 __all__ = ["END_ANGLE_TOLERANCE_RAD", "SWAY_WINDOW_S", "ScheduleRun", "run_schedule"]
 
@@ -38,6 +39,35 @@ class ScheduleRun:
     stop_index: int | None
     first_horizontal_s: float | None  # first time the centroid line reached its end angle
     window: slice
+
+    @classmethod
+    def of(cls, trajectory: Trajectory) -> "ScheduleRun":
+        """Locate the stop, the first horizontal instant and the window of a run of a drum-stopping drive.
+
+        Parameters
+        ----------
+        trajectory : Trajectory
+            The run, simulated past the drum's stop (no end event).
+
+        Returns
+        -------
+        ScheduleRun
+            Its figures.
+        """
+        t, theta = trajectory.t_s, trajectory["centroid_angle_rad"] - trajectory.params.end_centroid_angle_rad
+        speed = np.abs(trajectory.drum_speed_rad_s)
+        moving = np.nonzero(speed > _AT_REST * max(float(speed.max()), 1e-12))[0]
+        if not moving.size:  # a drive that never turns the drum: it is at rest from the start
+            stop = 0
+        else:
+            stop = int(moving[-1]) + 1 if moving[-1] + 1 < t.size else None
+        first = None
+        below = np.nonzero(theta <= 0.0)[0]
+        if below.size:
+            k = int(below[0])
+            first = float(t[k] if k == 0 else t[k - 1] + (t[k] - t[k - 1]) * theta[k - 1] / (theta[k - 1] - theta[k]))
+        window = slice(0, t.size) if stop is None else slice(0, int(np.searchsorted(t, t[stop] + SWAY_WINDOW_S)) + 1)
+        return cls(trajectory, stop, first, window)
 
     @property
     def stop_time_s(self) -> float | None:
@@ -75,7 +105,7 @@ class ScheduleRun:
 
 
 def run_schedule(simulator: Simulator, drive: SpeedTable | FeedbackLaw, horizon_s: float,
-                 initial_state: np.ndarray | None = None) -> ScheduleRun:
+                 initial_state: np.ndarray | None = None, wind: WindSeries | None = None) -> ScheduleRun:
     """Simulate a drive that stops the drum itself until horizon_s (no end event) and locate its stop.
 
     Parameters
@@ -88,24 +118,12 @@ def run_schedule(simulator: Simulator, drive: SpeedTable | FeedbackLaw, horizon_
         How long to simulate [s].
     initial_state : ndarray or None
         The state at t = 0 (`STATE_NAMES`); None: the static start.
+    wind : WindSeries or None
+        A changing wind (`Simulator.run`); None: the parameters' steady wind.
 
     Returns
     -------
     ScheduleRun
         The run with its stop, its first horizontal instant and its window.
     """
-    tr = simulator.run(drive, t_max_s=horizon_s, initial_state=initial_state, events=())
-    t, theta = tr.t_s, tr["centroid_angle_rad"] - tr.params.end_centroid_angle_rad
-    speed = np.abs(tr.drum_speed_rad_s)
-    moving = np.nonzero(speed > _AT_REST * max(float(speed.max()), 1e-12))[0]
-    if not moving.size:  # a drive that never turns the drum: it is at rest from the start
-        stop = 0
-    else:
-        stop = int(moving[-1]) + 1 if moving[-1] + 1 < t.size else None
-    first = None
-    below = np.nonzero(theta <= 0.0)[0]
-    if below.size:
-        k = int(below[0])
-        first = float(t[k] if k == 0 else t[k - 1] + (t[k] - t[k - 1]) * theta[k - 1] / (theta[k - 1] - theta[k]))
-    window = slice(0, t.size) if stop is None else slice(0, int(np.searchsorted(t, t[stop] + SWAY_WINDOW_S)) + 1)
-    return ScheduleRun(tr, stop, first, window)
+    return ScheduleRun.of(simulator.run(drive, t_max_s=horizon_s, initial_state=initial_state, events=(), wind=wind))

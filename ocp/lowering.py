@@ -29,7 +29,7 @@ from .collocation import (CollocationSolution, MinimumTimeProblem, Multipliers, 
                           envelope_derivative, graded_fractions)
 from .constraints import (SWITCHABLE, ConstraintReport, NamedConstraint, brake_tension_limit_N, drum_limits,
                           largest_static_load_torque_Nm, path_constraints, residual_sway_rad)
-from .evaluation import END_ANGLE_TOLERANCE_RAD, SWAY_WINDOW_S, run_schedule
+from .evaluation import END_ANGLE_TOLERANCE_RAD, SWAY_WINDOW_S, ScheduleRun, run_schedule
 from .feasibility import Diagnosis, InfeasibleLimits, SolveFailed, diagnose_failure, precheck
 from .limits import Limits
 from .schedule import RpmSchedule
@@ -523,6 +523,25 @@ class MinimumTimeLowering:
             The re-simulation and each constraint's report.
         """
         run = run_schedule(self.simulator, schedule.speed_table(), schedule.duration_s + SWAY_WINDOW_S, self.x0)
+        return self.verify_run(run, schedule.duration_s, schedule.limit_breaches(VERIFY_TOLERANCE))
+
+    def verify_run(self, run: ScheduleRun, duration_s: float, engine_problems: list[str]) -> Verification:
+        """Check every constraint, the landing and the residual sway on a run of a drum-stopping drive.
+
+        Parameters
+        ----------
+        run : ScheduleRun
+            The run (of a schedule or of a triggered schedule, `ocp.robust`) on this problem's bridge.
+        duration_s : float
+            When the drive stops the drum [s]: the lowering time if the span then landed.
+        engine_problems : list of str
+            Where the drive leaves the engine's range or ramp.
+
+        Returns
+        -------
+        Verification
+            Each constraint's report; the lowering time is duration_s if the span landed, else inf.
+        """
         worst = {name: c.report(run.trajectory) for name, c in self.constraints.items()}
         end_error = run.end_error_rad if run.end_error_rad is not None else math.inf
         worst["end_reached"] = ConstraintReport(
@@ -533,9 +552,7 @@ class MinimumTimeLowering:
             limit = self.limits.residual_sway_max_rad
             worst["residual_sway"] = ConstraintReport("residual_sway", sway, 0.0, limit, "rad", limit - sway,
                                                       max(0.0, sway / limit - 1))
-        lowering_time = schedule.duration_s if run.landed else math.inf
-        return Verification(run.trajectory, lowering_time, worst, sway,
-                            schedule.limit_breaches(VERIFY_TOLERANCE))
+        return Verification(run.trajectory, duration_s if run.landed else math.inf, worst, sway, engine_problems)
 
     # --- sensitivity of the optimum ---
     def time_gradient(self, solution: LoweringSolution, names: tuple[str, ...] = PARAMETER_NAMES
