@@ -42,7 +42,7 @@ from .limits import Limits
 from .lowering import VERIFY_TOLERANCE, MinimumTimeLowering, Verification
 from .schedule import RpmSchedule
 
-__all__ = ["ROBUST_LANDING_RAD", "CREEP_LIMIT_S", "TriggeredSchedule", "TriggeredRun", "run_triggered",
+__all__ = ["ROBUST_LANDING_RAD", "CREEP_LIMIT_S", "TriggeredSchedule", "TriggeredRun", "run_triggered", "verify_triggered",
            "RobustLowering", "RobustSolution"]
 
 #: How far from horizontal each scenario's span may land in the NLP [rad]: half the verification's
@@ -235,6 +235,29 @@ def run_triggered(simulator: Simulator, schedule: TriggeredSchedule, initial_sta
                         schedule.with_stop_at(t_trigger))
 
 
+def verify_triggered(lowering: MinimumTimeLowering, schedule: TriggeredSchedule,
+                     wind: WindSeries | None = None) -> tuple[TriggeredRun, Verification]:
+    """Re-simulate a triggered schedule on a problem's bridge (its tight-tolerance simulator) and check it.
+
+    Parameters
+    ----------
+    lowering : MinimumTimeLowering
+        The bridge on its site, and the limits.
+    schedule : TriggeredSchedule
+        The schedule.
+    wind : WindSeries or None
+        A changing wind; None: the site's steady wind.
+
+    Returns
+    -------
+    tuple of TriggeredRun and Verification
+        The run, and every constraint's report on it (`MinimumTimeLowering.verify_run`).
+    """
+    triggered = run_triggered(lowering.simulator, schedule, lowering.x0, wind=wind)
+    return triggered, lowering.verify_run(triggered.run, triggered.stop_time_s,
+                                          triggered.followed.limit_breaches(VERIFY_TOLERANCE))
+
+
 @dataclass
 class RobustSolution:
     """The robust schedule, IPOPT's figures, and each scenario's re-simulation with it.
@@ -334,11 +357,14 @@ class RobustLowering:
             problems[name] = dataclasses.replace(problem, terminal_lower=lower, terminal_upper=upper)
         return problems
 
-    def solve(self, max_iterations: int | None = None) -> RobustSolution:
-        """Solve from a simulated trapezoid-creep-ramp guess, then re-simulate every scenario.
+    def solve(self, guess: TriggeredSchedule | None = None, max_iterations: int | None = None) -> RobustSolution:
+        """Solve from a schedule simulated on every scenario, then re-simulate every scenario.
 
         Parameters
         ----------
+        guess : TriggeredSchedule or None
+            The schedule to start from (e.g. the robust schedule of fewer scenarios); None: a trapezoid to a
+            creep speed, a ramp at half the drum's largest deceleration.
         max_iterations : int or None
             IPOPT's iteration cap; None: `IPOPT_OPTIONS`'.
 
@@ -363,10 +389,10 @@ class RobustLowering:
         t_build = time.perf_counter()
         nlp = _RobustNlp(problems, self.fractions, self.degree, max_iterations)
         build_time = time.perf_counter() - t_build
-        guess = nlp.guess(problems, [_guess_runs(low, g) for low, g in
-                                     zip(self.lowerings.values(), [self._guess_schedule()] * len(problems))])
+        start = self._guess_schedule() if guess is None else guess
+        w0 = nlp.guess(problems, [_guess_runs(lowering, start) for lowering in self.lowerings.values()])
         t0 = time.perf_counter()
-        w, stats, objective = nlp.solve(guess, problems)
+        w, stats, objective = nlp.solve(w0, problems)
         solve_time = time.perf_counter() - t0
         if not stats["success"]:
             raise SolveFailed([], str(stats["return_status"]))
@@ -374,13 +400,10 @@ class RobustLowering:
         t_nodes, speed, trigger, deceleration = nlp.schedule_numbers(w, problems[0])
         schedule = TriggeredSchedule(t_nodes, np.clip(speed, 0.0, None), trigger, deceleration, first.params,
                                      self.limits, self.variant)
-        runs, verifications = {}, {}
-        for name, lowering in self.lowerings.items():
-            runs[name] = run_triggered(lowering.simulator, schedule, lowering.x0)
-            verifications[name] = lowering.verify_run(runs[name].run, runs[name].stop_time_s,
-                                                      runs[name].followed.limit_breaches(VERIFY_TOLERANCE))
-        return RobustSolution(schedule, runs, verifications, objective, int(stats["iter_count"]), solve_time,
-                              build_time)
+        checked = {name: verify_triggered(lowering, schedule) for name, lowering in self.lowerings.items()}
+        return RobustSolution(schedule, {name: c[0] for name, c in checked.items()},
+                              {name: c[1] for name, c in checked.items()}, objective, int(stats["iter_count"]),
+                              solve_time, build_time)
 
     def _guess_schedule(self) -> TriggeredSchedule:
         """A trapezoid to a quarter of the top drum speed, a ramp at half the largest deceleration, and the
@@ -538,11 +561,10 @@ class _RobustNlp:
                 t_points = (t_nodes[:-1, None] + T * frac[:, None] * self.tau[None, :]).ravel()
                 N = frac.size
                 sample = lambda t: np.column_stack([np.interp(t, trajectory.t_s, trajectory[n]) for n in STATE_NAMES])
-                t_mid = 0.5 * (t_nodes[:-1] + t_nodes[1:])
-                speed = np.interp(t_mid, schedule.t_s, schedule.drum_speed_rad_s)
-                accel = np.gradient(speed, t_mid) if k == 0 else np.zeros(N)
-                if k == 2:
-                    accel = np.full(N, -schedule.stop_deceleration_rad_s2)
+                if k == 0:  # the table's speed is linear on each interval of its own mesh
+                    accel = np.diff(np.interp(t_nodes, schedule.t_s, schedule.drum_speed_rad_s)) / np.diff(t_nodes)
+                else:
+                    accel = np.full(N, 0.0 if k == 1 else -schedule.stop_deceleration_rad_s2)
                 single = np.concatenate([[T], (sample(t_nodes) / problem.x_scale).ravel(),
                                          (sample(t_points) / problem.x_scale).ravel(),
                                          (accel[:, None] / problem.u_scale).ravel()])

@@ -1,0 +1,258 @@
+"""A site class and its robust schedule: the sites an operator's manual allows, one triggered schedule for all
+of them, and its check on gusty winds it was not designed on.
+
+A site class is a range of mean winds (head to tail), of slopes and a set of grounds. Its robust schedule
+(`ocp.robust.RobustLowering`) is designed on the class's corners in steady wind, then re-simulated on
+`GustTask`s: sites drawn in the class, each with an EN 1991-1-4 turbulent wind about its mean (a seed each).
+"""
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from dynamics.errors import InputError
+from dynamics.ground import GROUNDS
+from dynamics.parameters import Parameters
+from dynamics.wind import Turbulence, turbulent_wind
+from ocp import VERIFY_TOLERANCE, Limits, MinimumTimeLowering, SolveFailed
+from ocp.robust import RobustLowering, RobustSolution, TriggeredSchedule, verify_triggered
+
+from .envelope import site_parameters, start_tension_N
+
+__all__ = ["SiteClass", "GustTask", "DesignRound", "design_schedule", "DESIGN_ROUNDS", "SITE_CLASS_SLOPE_LIMIT_DEG", "SITE_CLASS_WIND_LIMIT_M_S"]
+
+SITE_CLASS_WIND_LIMIT_M_S = 25.0  # the envelope grid's range of mean winds
+SITE_CLASS_SLOPE_LIMIT_DEG = math.degrees(0.2)  # Parameters.slope_rad's range
+DESIGN_ROUNDS = 4  # solves of the scenario generation before the design gives up
+
+
+@dataclass(frozen=True)
+class SiteClass:
+    """The sites one robust schedule serves: mean winds from head_wind_m_s (from the front) to tail_wind_m_s
+    (from behind), slopes from slope_min_deg to slope_max_deg (+ rising towards the gap), the grounds listed.
+
+    The default class is what the envelope allows with a margin on the paper's bridge (docs/site.md): head
+    winds to 8 m/s (the span's wind load then halves the start's cable stretch), tail winds to 1.5 m/s (the
+    start alone reaches the tension limit at 3.4 m/s), level to rising slopes to 5° (a falling slope of 0.5°
+    reaches it), any ground from rigid pavement to soft soil.
+
+    Parameters
+    ----------
+    head_wind_m_s : float
+        Strongest mean head wind [m/s], in [0, 25].
+    tail_wind_m_s : float
+        Strongest mean tail wind [m/s], in [0, 25].
+    slope_min_deg, slope_max_deg : float
+        Slope range [°], within ±11.46 (0.2 rad), min ≤ max.
+    grounds : tuple of str
+        Ground classes (`dynamics.ground.GROUNDS`), the softest and the stiffest in range.
+    turbulence : Turbulence
+        The gusts' intensity and length scale (EN 1991-1-4 at 5 m over terrain category II by default).
+
+    Raises
+    ------
+    InputError
+        If a field is out of range, named with its unit.
+    """
+
+    head_wind_m_s: float = 8.0
+    tail_wind_m_s: float = 1.5
+    slope_min_deg: float = 0.0
+    slope_max_deg: float = 5.0
+    grounds: tuple[str, ...] = ("rigid", "soft")
+    turbulence: Turbulence = field(default_factory=Turbulence)
+
+    def __post_init__(self) -> None:
+        for name in ("head_wind_m_s", "tail_wind_m_s"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                    or not 0.0 <= value <= SITE_CLASS_WIND_LIMIT_M_S:
+                raise InputError(f"{name} [m/s], allowed [0, {SITE_CLASS_WIND_LIMIT_M_S:g}]: got {value!r}")
+        for name in ("slope_min_deg", "slope_max_deg"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                    or not abs(value) <= SITE_CLASS_SLOPE_LIMIT_DEG:
+                raise InputError(f"{name} [°], allowed [-{SITE_CLASS_SLOPE_LIMIT_DEG:.2f}, "
+                                 f"{SITE_CLASS_SLOPE_LIMIT_DEG:.2f}] (0.2 rad): got {value!r}")
+        if self.slope_min_deg > self.slope_max_deg:
+            raise InputError(f"slope_min_deg [°] must not exceed slope_max_deg: got {self.slope_min_deg} > "
+                             f"{self.slope_max_deg}")
+        unknown = [g for g in self.grounds if g not in GROUNDS]
+        if not self.grounds or unknown:
+            raise InputError(f"grounds: one or more of {sorted(GROUNDS)}, got {list(self.grounds)}")
+
+    @property
+    def winds_m_s(self) -> tuple[float, ...]:
+        """The class's corner winds [m/s], signed (+ towards the gap): head, calm, tail (without repeats)."""
+        return tuple(sorted({-float(self.head_wind_m_s), 0.0, float(self.tail_wind_m_s)}))
+
+    @property
+    def slopes_deg(self) -> tuple[float, ...]:
+        """The class's corner slopes [°] (and level ground, if inside the range)."""
+        inside = [0.0] if self.slope_min_deg <= 0.0 <= self.slope_max_deg else []
+        return tuple(sorted({float(self.slope_min_deg), float(self.slope_max_deg), *inside}))
+
+    def describe(self) -> str:
+        """One line for a report."""
+        return (f"mean winds from {self.head_wind_m_s:g} m/s head to {self.tail_wind_m_s:g} m/s tail, slopes "
+                f"{self.slope_min_deg:g}° to {self.slope_max_deg:g}°, grounds {', '.join(self.grounds)}; gusts of "
+                f"turbulence intensity {self.turbulence.intensity:.3g} (length scale {self.turbulence.length_scale_m:g} m)")
+
+    def corners(self, base: Parameters) -> dict[str, Parameters]:
+        """The scenarios the robust schedule is designed on: every corner wind × slope × ground, steady wind.
+
+        Parameters
+        ----------
+        base : Parameters
+            The bridge.
+
+        Returns
+        -------
+        dict of str to Parameters
+            By name ``wind <v> m/s, slope <a>°, <ground>``; calm, level, the first ground first.
+        """
+        order = sorted(itertools.product(self.winds_m_s, self.slopes_deg, self.grounds),
+                       key=lambda c: (c[0] != 0.0, c[1] != 0.0, self.grounds.index(c[2]), c))
+        return {f"wind {w:+g} m/s, slope {s:g}°, {g}": site_parameters(base, w, s, g) for w, s, g in order}
+
+    def gust_items(self, count: int, seed: int = 0) -> list[dict]:
+        """Sites drawn uniformly in the class, each with its own turbulence seed: the robust schedule's check.
+
+        Parameters
+        ----------
+        count : int
+            How many, ≥ 1.
+        seed : int
+            Seed of the draw; the turbulence seeds are seed·1000 + k.
+
+        Returns
+        -------
+        list of dict
+            Items of `GustTask`: mean wind, slope, ground, turbulence seed.
+        """
+        if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 1:
+            raise InputError(f"count [-]: a whole number ≥ 1, got {count!r}")
+        rng = np.random.default_rng(seed)
+        return [{"wind_speed_m_s": float(rng.uniform(-self.head_wind_m_s, self.tail_wind_m_s)),
+                 "slope_deg": float(rng.uniform(self.slope_min_deg, self.slope_max_deg)),
+                 "ground": self.grounds[int(rng.integers(len(self.grounds)))], "seed": int(seed * 1000 + k)}
+                for k in range(count)]
+
+
+@dataclass(frozen=True)
+class GustTask:
+    """A batch task: the robust schedule on one site of the class in a turbulent wind; picklable.
+
+    Returns passed, failed (the limits broken beyond VERIFY_TOLERANCE), lowering_time_s, end_error_rad,
+    peak_tension_N, min_tension_N, residual_sway_rad, peak_gust_m_s (the strongest tail-ward wind of the run).
+
+    Parameters
+    ----------
+    schedule : TriggeredSchedule
+        The robust schedule.
+    base : Parameters
+        The bridge.
+    limits : Limits
+        The limits it must meet.
+    turbulence : Turbulence
+        The gusts' intensity and length scale.
+    """
+
+    schedule: TriggeredSchedule
+    base: Parameters
+    limits: Limits
+    turbulence: Turbulence
+
+    def __call__(self, item: dict) -> dict:
+        params = site_parameters(self.base, item["wind_speed_m_s"], item["slope_deg"], item["ground"])
+        lowering = MinimumTimeLowering(params, self.limits)
+        horizon = float(self.schedule.t_s[-1]) + 60.0
+        wind = turbulent_wind(item["wind_speed_m_s"], self.turbulence, horizon, seed=item["seed"])
+        triggered, verification = verify_triggered(lowering, self.schedule, wind)
+        tr = triggered.run.trajectory
+        window = triggered.run.window
+        failed = sorted(name for name, r in verification.worst.items() if r.relative_violation > VERIFY_TOLERANCE)
+        return {"passed": verification.passed, "failed": failed + (["engine"] if verification.engine_problems else []),
+                "lowering_time_s": verification.lowering_time_s if math.isfinite(verification.lowering_time_s) else None,
+                "end_error_rad": verification.worst["end_reached"].worst_value,
+                "peak_tension_N": float(np.max(tr.tension_N[window])),
+                "min_tension_N": float(np.min(tr.tension_N[window])),
+                "residual_sway_rad": verification.residual_sway_rad,
+                "peak_gust_m_s": float(np.max(wind(tr.t_s[window])))}
+
+
+@dataclass(frozen=True)
+class DesignRound:
+    """One solve of the scenario generation: the corners designed on, IPOPT's figures, the corners that failed.
+
+    Parameters
+    ----------
+    scenarios : tuple of str
+        The corners the NLP had.
+    iterations : int
+        IPOPT iterations.
+    solve_time_s : float
+        Wall time of IPOPT [s].
+    failing : tuple of str
+        The corners whose re-simulation broke a limit with that round's schedule.
+    """
+
+    scenarios: tuple[str, ...]
+    iterations: int
+    solve_time_s: float
+    failing: tuple[str, ...]
+
+
+def design_schedule(site_class: SiteClass, base: Parameters, limits: Limits,
+                    progress: Callable[[str], None] | None = None) -> tuple[RobustSolution, list[DesignRound]]:
+    """The robust schedule of a site class, by scenario generation: designed on the calm level corner and the
+    corners of the highest and lowest start tension, re-simulated on every corner, the failing ones added
+    and the NLP solved again from the last schedule, until every corner passes (at most DESIGN_ROUNDS).
+
+    Parameters
+    ----------
+    site_class : SiteClass
+        The class.
+    base : Parameters
+        The bridge (on the paper's site; the class sets the site).
+    limits : Limits
+        The limits.
+    progress : callable or None
+        Called with one line per round.
+
+    Returns
+    -------
+    tuple of RobustSolution and list of DesignRound
+        The last round's solution with every corner's run and verification, and the rounds.
+
+    Raises
+    ------
+    InfeasibleLimits
+        If a corner's start or end alone breaks a limit.
+    SolveFailed
+        If IPOPT does not converge, or corners still fail after DESIGN_ROUNDS rounds.
+    """
+    corners = site_class.corners(base)
+    tension = {name: start_tension_N(params) for name, params in corners.items()}
+    active = list(dict.fromkeys([next(iter(corners)), max(tension, key=tension.get), min(tension, key=tension.get)]))
+    lowerings = {name: MinimumTimeLowering(params, limits) for name, params in corners.items()}
+    rounds, guess = [], None
+    for _ in range(DESIGN_ROUNDS):
+        solution = RobustLowering({name: corners[name] for name in active}, limits).solve(guess)
+        checked = {name: verify_triggered(lowering, solution.schedule) for name, lowering in lowerings.items()}
+        failing = tuple(name for name, (_, verification) in checked.items() if not verification.passed)
+        rounds.append(DesignRound(tuple(active), solution.iterations, solution.solve_time_s, failing))
+        if progress:
+            progress(f"robust schedule on {len(active)} of {len(corners)} corners: {solution.iterations} IPOPT "
+                     f"iterations, {solution.solve_time_s:.1f} s; {len(failing)} corners fail")
+        if not failing:
+            return dataclasses.replace(solution, runs={n: c[0] for n, c in checked.items()},
+                                       verifications={n: c[1] for n, c in checked.items()}), rounds
+        active += list(failing)
+        guess = solution.schedule
+    raise SolveFailed([], f"corners still failing after {DESIGN_ROUNDS} rounds: {', '.join(rounds[-1].failing)}")
