@@ -149,6 +149,25 @@ class WindSeries:
         """Time of the last sample [s]."""
         return float(self.t_s[-1])
 
+    def after(self, t0_s: float) -> "WindSeries":
+        """The wind from t0_s on, as a series that starts at 0 (a run that begins at t0_s of this one).
+
+        Parameters
+        ----------
+        t0_s : float
+            The new origin [s], ≥ 0.
+
+        Returns
+        -------
+        WindSeries
+            v'(t) = v(t + t0_s).
+        """
+        if not 0.0 <= t0_s < math.inf:
+            raise WindError(f"t0_s [s], allowed [0, inf): got {t0_s!r}")
+        later = self.t_s > t0_s
+        return WindSeries(np.concatenate([[0.0], self.t_s[later] - t0_s]),
+                          np.concatenate([[float(self(t0_s))], self.speed_m_s[later]]))
+
 
 def steady_wind(speed_m_s: float) -> WindSeries:
     """A constant wind [m/s] (signed: + from behind), held for ever.

@@ -184,15 +184,6 @@ class TriggeredRun:
     followed: RpmSchedule
 
 
-def _shifted(wind: WindSeries | None, t0: float) -> WindSeries | None:
-    """The wind from t0 on, as a series from 0."""
-    if wind is None:
-        return None
-    later = wind.t_s > t0
-    return WindSeries(np.concatenate([[0.0], wind.t_s[later] - t0]),
-                      np.concatenate([[float(wind(t0))], wind.speed_m_s[later]]))
-
-
 def _joined(first: Trajectory, second: Trajectory, t0: float) -> Trajectory:
     """Two runs end to end: the second started at t0 from the first's last state."""
     return dataclasses.replace(
@@ -228,15 +219,15 @@ def run_triggered(simulator: Simulator, schedule: TriggeredSchedule, initial_sta
     t_trigger = float(approach.t_s[-1])
     ramp = SpeedTable(np.array([0.0, schedule.ramp_duration_s]), np.array([float(approach.drum_speed_rad_s[-1]), 0.0]))
     rest = simulator.run(ramp, t_max_s=schedule.ramp_duration_s + SWAY_WINDOW_S, initial_state=approach.states[-1],
-                         events=(), wind=_shifted(wind, t_trigger))
+                         events=(), wind=None if wind is None else wind.after(t_trigger))
     run = ScheduleRun.of(_joined(approach, rest, t_trigger))
     fired = approach.ended_by == schedule.trigger.name
     return TriggeredRun(run, t_trigger if fired else None, t_trigger + schedule.ramp_duration_s,
                         schedule.with_stop_at(t_trigger))
 
 
-def verify_triggered(lowering: MinimumTimeLowering, schedule: TriggeredSchedule,
-                     wind: WindSeries | None = None) -> tuple[TriggeredRun, Verification]:
+def verify_triggered(lowering: MinimumTimeLowering, schedule: TriggeredSchedule, wind: WindSeries | None = None,
+                     initial_state: np.ndarray | None = None) -> tuple[TriggeredRun, Verification]:
     """Re-simulate a triggered schedule on a problem's bridge (its tight-tolerance simulator) and check it.
 
     Parameters
@@ -247,13 +238,16 @@ def verify_triggered(lowering: MinimumTimeLowering, schedule: TriggeredSchedule,
         The schedule.
     wind : WindSeries or None
         A changing wind; None: the site's steady wind.
+    initial_state : ndarray or None
+        The state at t = 0 (the drum at rest); None: the problem's static start.
 
     Returns
     -------
     tuple of TriggeredRun and Verification
         The run, and every constraint's report on it (`MinimumTimeLowering.verify_run`).
     """
-    triggered = run_triggered(lowering.simulator, schedule, lowering.x0, wind=wind)
+    start = lowering.x0 if initial_state is None else initial_state
+    triggered = run_triggered(lowering.simulator, schedule, start, wind=wind)
     return triggered, lowering.verify_run(triggered.run, triggered.stop_time_s,
                                           triggered.followed.limit_breaches(VERIFY_TOLERANCE))
 

@@ -15,6 +15,7 @@ from typing import Callable
 
 import numpy as np
 
+from dynamics.drive import SpeedTable
 from dynamics.errors import InputError
 from dynamics.ground import GROUNDS
 from dynamics.parameters import Parameters
@@ -24,11 +25,15 @@ from ocp.robust import RobustLowering, RobustSolution, TriggeredSchedule, verify
 
 from .envelope import site_parameters, start_tension_N
 
-__all__ = ["SiteClass", "GustTask", "DesignRound", "design_schedule", "DESIGN_ROUNDS", "SITE_CLASS_SLOPE_LIMIT_DEG", "SITE_CLASS_WIND_LIMIT_M_S"]
+__all__ = ["SiteClass", "GustTask", "DesignRound", "design_schedule", "DESIGN_ROUNDS", "GUST_SPIN_UP_S", "SITE_CLASS_SLOPE_LIMIT_DEG", "SITE_CLASS_WIND_LIMIT_M_S"]
 
 SITE_CLASS_WIND_LIMIT_M_S = 25.0  # the envelope grid's range of mean winds
 SITE_CLASS_SLOPE_LIMIT_DEG = math.degrees(0.2)  # Parameters.slope_rad's range
 DESIGN_ROUNDS = 4  # solves of the scenario generation before the design gives up
+#: A gusty site's bridge is held in its wind this long before the lowering starts [s], so that the lowering
+#: starts in the state the gusts have put it in (≈ 5 integral time scales L/v at 8 m/s and the default 44 m),
+#: not in the mean wind's equilibrium with a jump in the wind at t = 0.
+GUST_SPIN_UP_S = 30.0
 
 
 @dataclass(frozen=True)
@@ -103,8 +108,25 @@ class SiteClass:
                 f"{self.slope_min_deg:g}° to {self.slope_max_deg:g}°, grounds {', '.join(self.grounds)}; gusts of "
                 f"turbulence intensity {self.turbulence.intensity:.3g} (length scale {self.turbulence.length_scale_m:g} m)")
 
+    def corner_sites(self) -> list[dict]:
+        """Every corner wind × slope × ground, calm and level on the first ground first.
+
+        Returns
+        -------
+        list of dict
+            Sites {"wind_speed_m_s", "slope_deg", "ground"} (the items of `robustness.envelope.SiteTask`).
+        """
+        order = sorted(itertools.product(self.winds_m_s, self.slopes_deg, self.grounds),
+                       key=lambda c: (c[0] != 0.0, c[1] != 0.0, self.grounds.index(c[2]), c))
+        return [{"wind_speed_m_s": w, "slope_deg": s, "ground": g} for w, s, g in order]
+
+    @staticmethod
+    def site_name(site: dict) -> str:
+        """A site's name in reports: ``wind <v> m/s, slope <a>°, <ground>``."""
+        return f"wind {site['wind_speed_m_s']:+g} m/s, slope {site['slope_deg']:g}°, {site['ground']}"
+
     def corners(self, base: Parameters) -> dict[str, Parameters]:
-        """The scenarios the robust schedule is designed on: every corner wind × slope × ground, steady wind.
+        """The scenarios the robust schedule is designed on: the bridge on every corner site, steady wind.
 
         Parameters
         ----------
@@ -114,11 +136,10 @@ class SiteClass:
         Returns
         -------
         dict of str to Parameters
-            By name ``wind <v> m/s, slope <a>°, <ground>``; calm, level, the first ground first.
+            By `site_name`, in `corner_sites` order.
         """
-        order = sorted(itertools.product(self.winds_m_s, self.slopes_deg, self.grounds),
-                       key=lambda c: (c[0] != 0.0, c[1] != 0.0, self.grounds.index(c[2]), c))
-        return {f"wind {w:+g} m/s, slope {s:g}°, {g}": site_parameters(base, w, s, g) for w, s, g in order}
+        return {self.site_name(c): site_parameters(base, c["wind_speed_m_s"], c["slope_deg"], c["ground"])
+                for c in self.corner_sites()}
 
     def gust_items(self, count: int, seed: int = 0) -> list[dict]:
         """Sites drawn uniformly in the class, each with its own turbulence seed: the robust schedule's check.
@@ -148,8 +169,13 @@ class SiteClass:
 class GustTask:
     """A batch task: the robust schedule on one site of the class in a turbulent wind; picklable.
 
+    The bridge is held GUST_SPIN_UP_S in the turbulent wind before the schedule starts, from that state.
+
     Returns passed, failed (the limits broken beyond VERIFY_TOLERANCE), lowering_time_s, end_error_rad,
-    peak_tension_N, min_tension_N, residual_sway_rad, peak_gust_m_s (the strongest tail-ward wind of the run).
+    peak_tension_N, min_tension_N, residual_sway_rad, peak_gust_m_s (the strongest tail-ward wind of the run),
+    held_overload_N (the largest |T - T_static| while the drum is held before the lowering: the gusts alone)
+    and lever_arm_min_m (the cable's shortest lever arm about the hinge: how close the span came to the
+    cable's dead centre).
 
     Parameters
     ----------
@@ -171,9 +197,12 @@ class GustTask:
     def __call__(self, item: dict) -> dict:
         params = site_parameters(self.base, item["wind_speed_m_s"], item["slope_deg"], item["ground"])
         lowering = MinimumTimeLowering(params, self.limits)
-        horizon = float(self.schedule.t_s[-1]) + 60.0
-        wind = turbulent_wind(item["wind_speed_m_s"], self.turbulence, horizon, seed=item["seed"])
-        triggered, verification = verify_triggered(lowering, self.schedule, wind)
+        horizon = GUST_SPIN_UP_S + float(self.schedule.t_s[-1]) + 60.0
+        record = turbulent_wind(item["wind_speed_m_s"], self.turbulence, horizon, seed=item["seed"])
+        held = lowering.simulator.run(SpeedTable.constant(0.0), t_max_s=GUST_SPIN_UP_S, initial_state=lowering.x0,
+                                      events=(), wind=record)
+        wind = record.after(GUST_SPIN_UP_S)
+        triggered, verification = verify_triggered(lowering, self.schedule, wind, initial_state=held.states[-1])
         tr = triggered.run.trajectory
         window = triggered.run.window
         failed = sorted(name for name, r in verification.worst.items() if r.relative_violation > VERIFY_TOLERANCE)
@@ -183,7 +212,11 @@ class GustTask:
                 "peak_tension_N": float(np.max(tr.tension_N[window])),
                 "min_tension_N": float(np.min(tr.tension_N[window])),
                 "residual_sway_rad": verification.residual_sway_rad,
-                "peak_gust_m_s": float(np.max(wind(tr.t_s[window])))}
+                "peak_gust_m_s": float(np.max(wind(tr.t_s[window]))),
+                # before the lowering, with the drum held: what the gusts alone do
+                "held_overload_N": float(np.max(np.abs(held.tension_N - held["static_tension_N"]))),
+                "lever_arm_min_m": float(min(np.min(held["cable_lever_arm_m"]),
+                                             np.min(tr["cable_lever_arm_m"][window])))}
 
 
 @dataclass(frozen=True)

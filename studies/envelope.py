@@ -1,12 +1,18 @@
 """The operating envelope of the span lowering: over wind × slope × ground, is there a minimum-time schedule
 within every limit, how long does it take, and which limit binds? Each site is one cold solve, on Dask.
 
+Then the robust schedule of a site class (`robustness.site_class`): one triggered schedule for every corner of
+the class, its cost in time against each corner's own optimum, and its check on gusty sites it was not
+designed on.
+
 Writes results/envelope/: summary.json, report.md (the operator's table: the winds allowed on each slope and
-ground) and envelope_<ground>.png (lowering time over wind × slope, the binding limit where there is no
-schedule). An interrupted run resumes from <out>.checkpoint/ (removed when the study finishes).
+ground; the site class), envelope_<ground>.png (lowering time over wind × slope, the binding limit where there
+is no schedule), site_class.png and robust_schedule.json (the class's schedule as a PLC loads it). An
+interrupted run resumes from <out>.checkpoint/ (removed when the study finishes).
 """
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 import shutil
@@ -24,6 +30,7 @@ from dynamics.wind import WIND_SPEED_LIMIT_M_S
 from ocp import Limits
 from robustness.envelope import (ENVELOPE_MAX_ITERATIONS, MARGIN_BINDING, SiteTask, allowed_winds,
                                  feasible_wind_ranges, start_limits)
+from robustness.site_class import GustTask, SiteClass, design_schedule
 from studies.common import (add_batch_options, base_parser, finite, load_parameters, progress, study_main,
                             with_checkpoint)
 from studies.reports.envelope import render
@@ -34,6 +41,7 @@ GRIDS = {  # the issue's grid (at least 10 winds × 7 slopes × 3 grounds) and a
     "quick": {"winds": [-10.0, -5.0, 0.0, 5.0], "slopes": [-5.0, 0.0, 5.0], "grounds": ["rigid", "soft"]},
 }
 SLOPE_LIMIT_DEG = math.degrees(0.2)  # Parameters.slope_rad's range
+GUSTS = {"full": 100, "quick": 20}  # gusty sites the site class's schedule is checked on
 
 
 def parse(argv):
@@ -46,6 +54,20 @@ def parse(argv):
                         help=f"slopes [°], + rising towards the gap, within ±{SLOPE_LIMIT_DEG:.2f} (0.2 rad; default 7 "
                              "from -10 to 10)")
     parser.add_argument("--grounds", nargs="+", choices=sorted(GROUNDS), help="ground classes (default all)")
+    default = SiteClass()
+    parser.add_argument("--class-head-wind", type=float, default=default.head_wind_m_s, metavar="M_S",
+                        help=f"the site class's strongest mean head wind [m/s] (default {default.head_wind_m_s:g})")
+    parser.add_argument("--class-tail-wind", type=float, default=default.tail_wind_m_s, metavar="M_S",
+                        help=f"the site class's strongest mean tail wind [m/s] (default {default.tail_wind_m_s:g})")
+    parser.add_argument("--class-slopes", type=float, nargs=2, metavar=("MIN_DEG", "MAX_DEG"),
+                        default=[default.slope_min_deg, default.slope_max_deg],
+                        help=f"the site class's slopes [°] (default {default.slope_min_deg:g} {default.slope_max_deg:g})")
+    parser.add_argument("--class-grounds", nargs="+", choices=sorted(GROUNDS), default=list(default.grounds),
+                        help=f"the site class's grounds (default {' '.join(default.grounds)})")
+    parser.add_argument("--gusts", type=int, metavar="N",
+                        help=f"gusty sites the class's schedule is checked on (default {GUSTS['full']}, --quick "
+                             f"{GUSTS['quick']})")
+    parser.add_argument("--no-site-class", action="store_true", help="the envelope grid only")
     add_batch_options(parser, DEFAULT_WORKERS)
     args = parser.parse_args(argv)
     grid = dict(GRIDS["quick" if args.quick else "full"])
@@ -63,15 +85,25 @@ def parse(argv):
         parser.error(f"--slopes [°], allowed [-{SLOPE_LIMIT_DEG:.2f}, {SLOPE_LIMIT_DEG:.2f}] (0.2 rad): got {bad_slope}")
     if args.workers < 1:
         parser.error(f"--workers: at least 1, got {args.workers}")
+    args.gusts = GUSTS["quick" if args.quick else "full"] if args.gusts is None else args.gusts
+    if args.gusts < 1:
+        parser.error(f"--gusts: at least 1 gusty site, got {args.gusts}")
+    try:
+        args.site_class = None if args.no_site_class else SiteClass(
+            args.class_head_wind, args.class_tail_wind, args.class_slopes[0], args.class_slopes[1],
+            tuple(args.class_grounds))
+    except InputError as exc:
+        parser.error(f"--class-*: {exc}")
     args.grid = grid
     return with_checkpoint(args)
 
 
 @dataclass
 class EnvelopeResult:
-    """The study's summary (summary.json); the figures are drawn from it."""
+    """The study's summary (summary.json) and the site class's corner runs (for its figure)."""
 
     summary: dict
+    curves: dict
 
 
 def run(args) -> EnvelopeResult:
@@ -93,6 +125,8 @@ def run(args) -> EnvelopeResult:
                           context={"base": params.to_dict(), "limits": limits.to_dict()}, chunk_size=1,
                           progress=progress)
         description = runner.describe()
+        site_class, curves = (None, {}) if args.site_class is None else \
+            site_class_stage(runner, args.site_class, params, limits, args.gusts, args.checkpoint)
     sites = [{**r.inputs, **(r.outputs or {"feasible": False, "lowering_time_s": None, "binding": ["error"],
                                             "reason": r.error, "start_tension_N": None})} for r in sweep.records]
     return EnvelopeResult(finite({
@@ -103,8 +137,54 @@ def run(args) -> EnvelopeResult:
                         "tyre_compliance_m_N": GROUNDS[g].tyre_compliance_m_N} for g in grid["grounds"]},
         "sites": sites, "allowed": allowed_table(sites, grid),
         "start_limits": {g: start_limits(params, limits, g) for g in grid["grounds"]},
+        "site_class": site_class,
         "failures": sweep.failure_report(), "elapsed_s": time.perf_counter() - t_start,
-    }))
+    }), curves)
+
+
+def site_class_stage(runner: Runner, site_class: SiteClass, params: Parameters, limits: Limits, gusts: int,
+                     checkpoint) -> tuple[dict, dict]:
+    """The class's robust schedule, each corner's own optimum beside it, and the check on gusty sites: the
+    summary's "site_class" and each corner's run for the figure."""
+    t_start = time.perf_counter()
+    progress(f"site class: {site_class.describe()}")
+    solution, rounds = design_schedule(site_class, params, limits, progress)
+    schedule = solution.schedule
+    corner_sites = site_class.corner_sites()
+    own = run_batch(runner, "corner_optima", SiteTask(params, limits), corner_sites, checkpoint=checkpoint,
+                    context={"base": params.to_dict(), "limits": limits.to_dict()}, chunk_size=1, progress=progress)
+    corners = []
+    for site, record in zip(corner_sites, own.records):
+        name = SiteClass.site_name(site)
+        verification, run = solution.verifications[name], solution.runs[name]
+        own_time = (record.outputs or {}).get("lowering_time_s")
+        corners.append({**site, "name": name, "passed": verification.passed,
+                        "lowering_time_s": verification.lowering_time_s, "own_optimum_s": own_time,
+                        "trigger_time_s": run.trigger_time_s,
+                        "end_error_rad": verification.worst["end_reached"].worst_value,
+                        "peak_tension_N": verification.worst["tension"].worst_value if "tension" in verification.worst
+                        else None, "residual_sway_rad": verification.residual_sway_rad})
+    items = site_class.gust_items(gusts)
+    checked = run_batch(runner, "gusts", GustTask(schedule, params, limits, site_class.turbulence), items,
+                        checkpoint=checkpoint, context={"schedule": schedule.to_dict(), "limits": limits.to_dict(),
+                                                        "base": params.to_dict()}, progress=progress)
+    gusty = [{**r.inputs, **(r.outputs or {"passed": False, "failed": ["error"], "error": r.error})}
+             for r in checked.records]
+    curves = {c["name"]: _curve(solution.runs[c["name"]], params) for c in corners}
+    nominal = solution.runs[SiteClass.site_name(corner_sites[0])].run.trajectory
+    return {"class": dataclasses.asdict(site_class), "description": site_class.describe(),
+            "start_lever_arm_m": float(nominal["cable_lever_arm_m"][0]),
+            "schedule": schedule.to_dict(), "rounds": [dataclasses.asdict(r) for r in rounds],
+            "corners": corners, "gusts": gusty, "elapsed_s": time.perf_counter() - t_start}, curves
+
+
+def _curve(triggered, params: Parameters) -> dict:
+    """A corner's run for the figure: time, engine rpm, the span's angle above horizontal, the cable tension."""
+    tr = triggered.run.trajectory
+    window = triggered.run.window
+    return {"t_s": tr.t_s[window], "engine_rpm": tr.engine_rpm[window],
+            "above_horizontal_rad": (tr["centroid_angle_rad"] - params.end_centroid_angle_rad)[window],
+            "tension_N": tr.tension_N[window], "trigger_time_s": triggered.trigger_time_s}
 
 
 def allowed_table(sites: list[dict], grid: dict) -> list[dict]:
