@@ -471,6 +471,9 @@ def follow_table(integrator: Integrator, x0: np.ndarray, edges: np.ndarray, piec
         blocks.append(Rows(t_out.size - done + 1, integrator.n_outputs))
 
 
+_COINCIDENT_S = 1e-12  # relative: a wind sample this close to a table edge is on it
+
+
 def follow_table_in_wind(integrator: Integrator, x0: np.ndarray, edges: np.ndarray, piece_u: np.ndarray,
                          wind_t_s: np.ndarray, wind_m_s: np.ndarray, wind_index: int, dt: float) -> Path:
     """Integrate a table in a wind that changes: one driver call per interval of the wind series, the wind entry
@@ -499,6 +502,10 @@ def follow_table_in_wind(integrator: Integrator, x0: np.ndarray, edges: np.ndarr
         The rows up to the horizon or the first event.
     """
     inner = wind_t_s[(wind_t_s > edges[0]) & (wind_t_s < edges[-1])]
+    # a wind sample a rounding error away from a table edge is taken on the edge: no sliver of a piece
+    nearest = edges[np.clip(np.searchsorted(edges, inner), 1, edges.size - 1) - np.array([[1], [0]])]
+    closest = nearest[np.argmin(np.abs(nearest - inner), axis=0), np.arange(inner.size)]
+    inner = np.where(np.abs(closest - inner) <= _COINCIDENT_S * np.maximum(1.0, np.abs(inner)), closest, inner)
     bounds = np.union1d(edges[[0, -1]], inner)  # the wind's intervals
     cuts = np.union1d(edges, inner)  # pieces of constant drum acceleration and wind
     cut_u = piece_u[np.clip(np.searchsorted(edges, cuts[:-1], side="right") - 1, 0, piece_u.size - 1)]

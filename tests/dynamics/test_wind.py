@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 from scipy import integrate, signal
 
-from dynamics import WindError
+from dynamics import DEFAULT, Simulator, WindError
+from dynamics.drive import SpeedTable
 from dynamics.wind import (WIND_SPEED_LIMIT_M_S, Turbulence, WindSeries, discrete_gust, spectral_density,
                            steady_wind, turbulent_wind)
 
@@ -84,3 +85,16 @@ def test_bad_wind_inputs_name_the_quantity():
     with pytest.raises(WindError, match="roughness_length_m"):
         Turbulence.for_terrain(5.0, 3.0)
     assert steady_wind(-12.0)(30.0) == -12.0
+
+
+def test_a_wind_sample_a_rounding_error_off_a_table_edge_is_no_sliver_of_a_step():
+    """Found by the gust check: a series shifted by `after` puts samples ~1e-15 s off the table's breakpoints;
+    the run must go through (the sample taken on the edge), and give the unshifted series' result."""
+    table = SpeedTable(np.array([0.0, 3.6, 20.0]), np.array([0.0, 1.2, 1.2]))
+    t = np.arange(0.0, 90.0, 0.05)
+    shifted = WindSeries(t, -5.0 + np.sin(t)).after(30.0)
+    assert np.any(np.abs(shifted.t_s - 3.6) < 1e-13) and not np.any(shifted.t_s == 3.6)
+    sim = Simulator(DEFAULT.replace(wind_speed_m_s=-5.0))
+    a = sim.run(table, t_max_s=10.0, events=(), wind=shifted)
+    b = sim.run(table, t_max_s=10.0, events=(), wind=WindSeries(np.round(shifted.t_s, 9), shifted.speed_m_s))
+    np.testing.assert_allclose(a.tension_N, b.tension_N, rtol=1e-9)

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from dynamics import DEFAULT, Simulator
-from ocp import MinimumTimeLowering
+from ocp import Limits, MinimumTimeLowering
+from ocp.robust import TriggeredSchedule, verify_triggered
 from robustness.envelope import allowed_winds, feasible_wind_ranges, site_parameters
 from studies import envelope
 
@@ -27,7 +28,7 @@ def _hand_start_tension_N(params):
 def test_small_grid_finds_the_calm_optimum_and_rules_out_a_tail_wind(tmp_path):
     out = tmp_path / "envelope"
     assert envelope.main(["--winds", "-6", "0", "6", "--slopes", "0", "--grounds", "rigid", "--serial",
-                          "--out", str(out)]) == 0
+                          "--no-site-class", "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
     sites = {s["wind_speed_m_s"]: s for s in summary["sites"]}
     calm = MinimumTimeLowering(DEFAULT).solve()
@@ -51,7 +52,11 @@ def test_small_grid_finds_the_calm_optimum_and_rules_out_a_tail_wind(tmp_path):
 @pytest.mark.parametrize("flags, message", [(["--winds", "50", "0"], "--winds [m/s], allowed [-40, 40]"),
                                             (["--winds", "-5", "5"], "--winds: must include 0"),
                                             (["--slopes", "11.46"], "--slopes [°], allowed [-11.46, 11.46] (0.2 rad)"),
-                                            (["--grounds", "sand"], "invalid choice: 'sand'")])
+                                            (["--grounds", "sand"], "invalid choice: 'sand'"),
+                                            (["--class-head-wind", "-1"], "head_wind_m_s [m/s], allowed [0, 25]"),
+                                            (["--class-slopes", "5", "0"], "slope_min_deg [°] must not exceed"),
+                                            (["--class-slopes", "0", "12"], "slope_max_deg [°], allowed [-11.46, 11.46]"),
+                                            (["--gusts", "0"], "--gusts: at least 1 gusty site")])
 def test_bad_grids_are_refused_before_any_work(tmp_path, capsys, flags, message):
     with pytest.raises(SystemExit) as exit_:
         envelope.main(flags + ["--out", str(tmp_path / "e")])
@@ -84,3 +89,28 @@ def test_start_limits_are_where_the_hand_balance_reaches_the_tension_limit():
     assert 3.0 < wind < 4.0 and -1.0 < slope < 0.0
     for w, s in ((wind, 0.0), (0.0, slope)):
         assert _hand_start_tension_N(site_parameters(DEFAULT, w, s, "rigid")) == pytest.approx(162e3, rel=1e-5)
+
+
+def test_the_site_class_schedule_is_written_reloads_and_lands_each_corner(tmp_path):
+    out = tmp_path / "envelope"
+    assert envelope.main(["--winds", "0", "--slopes", "0", "--grounds", "rigid", "--class-head-wind", "4",
+                          "--class-tail-wind", "0", "--class-slopes", "0", "0", "--class-grounds", "rigid",
+                          "--gusts", "3", "--serial", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    site = summary["site_class"]
+    assert [c["name"] for c in site["corners"]] == ["wind +0 m/s, slope 0°, rigid", "wind -4 m/s, slope 0°, rigid"]
+    assert all(c["passed"] for c in site["corners"]) and len(site["gusts"]) == 3
+    # the file a PLC would load, reloaded and re-simulated here: the study's figures again
+    saved = json.loads((out / "robust_schedule.json").read_text())
+    schedule = TriggeredSchedule(np.array(saved["t_s"]), np.array(saved["drum_speed_rad_s"]),
+                                 saved["trigger_angle_rad"], saved["stop_deceleration_rad_s2"], DEFAULT, Limits())
+    for corner in site["corners"]:
+        lowering = MinimumTimeLowering(site_parameters(DEFAULT, corner["wind_speed_m_s"], 0.0, "rigid"))
+        _, verification = verify_triggered(lowering, schedule)
+        assert verification.passed
+        assert verification.lowering_time_s == pytest.approx(corner["lowering_time_s"], abs=1e-9)
+        # one schedule costs little against the corner's own optimum
+        assert abs(corner["lowering_time_s"] - corner["own_optimum_s"]) < 0.005 * corner["own_optimum_s"]
+    report = (out / "report.md").read_text()
+    assert "## One schedule for a site class" in report and "](site_class.png)" in report
+    assert (out / "site_class.png").stat().st_size > 1000
