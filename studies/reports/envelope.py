@@ -1,6 +1,7 @@
 """summary.json, report.md and the envelope figures of the operating-envelope study (results/envelope/)."""
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -159,19 +160,24 @@ def site_class_section(site: dict, limits: dict) -> list[str]:
     lines = ["", "## One schedule for a site class", "",
              f"Site class: {site['description']}. One triggered schedule for all of it (ocp.robust, docs/site.md): "
              f"the engine follows a table on a time base for {schedule['t_s'][-1]:.2f} s (up to {max(rpm):.0f} "
-             f"rpm) down to a creep of {rpm[-1]:.0f} rpm ({schedule['creep_speed_rad_s']:.3f} rad/s at the drum); "
-             f"when the span's inclinometer reads {schedule['trigger_angle_rad']:.4f} rad "
-             f"({np.degrees(schedule['trigger_angle_rad']):.2f}°) above horizontal the drum ramps to rest in "
+             f"rpm), ending at {rpm[-1]:.0f} rpm ({schedule['creep_speed_rad_s']:.3f} rad/s at the drum), which "
+             f"the drum holds until the span's inclinometer reads {schedule['trigger_angle_rad']:.4f} rad "
+             f"({np.degrees(schedule['trigger_angle_rad']):.2f}°) above horizontal; then the drum ramps to rest in "
              f"{schedule['ramp_duration_s']:.2f} s. The file: robust_schedule.json.", "",
              f"Designed by scenario generation in {len(site['rounds'])} round(s) ({_rounds(site['rounds'])}); "
              f"re-simulated at tight tolerance on all {len(corners)} corners in steady wind: "
              f"{'every limit holds on every corner' if all_corners else 'some corners fail (table)'}.", ""]
-    if all_corners and len(passed) == len(gusts):
+    gust_limit = _gust_head_limit(gusts)
+    if all_corners and (len(passed) == len(gusts) or gust_limit is not None):
+        head = c["head_wind_m_s"] if len(passed) == len(gusts) else math.floor(10 * gust_limit[1]) / 10
         lines += [f"**For the operator's manual:** with this schedule, lowering is allowed in mean winds up to "
-                  f"{c['head_wind_m_s']:g} m/s head and {c['tail_wind_m_s']:g} m/s tail, on slopes from "
+                  f"{head:g} m/s head and {c['tail_wind_m_s']:g} m/s tail, on slopes from "
                   f"{c['slope_min_deg']:g}° to {c['slope_max_deg']:g}° (+ rising towards the gap), on "
                   f"{' to '.join(c['grounds'])} ground, with gusts of turbulence intensity "
-                  f"{c['turbulence']['intensity']:.3g}; the drum stops on the span's inclinometer, not on the clock.", ""]
+                  f"{c['turbulence']['intensity']:.3g}; the drum stops on the span's inclinometer, not on the clock."
+                  + ("" if len(passed) == len(gusts) else
+                     f" (In steady wind the schedule serves head winds to {c['head_wind_m_s']:g} m/s; in gusts, the "
+                     f"sampled sites fail from {gust_limit[0]:.2f} m/s mean head wind: see below.)"), ""]
     rows = []
     for k in corners:
         own, t = k["own_optimum_s"], k["lowering_time_s"]
@@ -222,15 +228,25 @@ def _why_gusts_fail(gusts: list[dict], failed: list[dict], site: dict, limits: d
             f"cable's lever arm about the hinge down to {min(g['lever_arm_min_m'] for g in failed):.3f} m on the "
             f"failing sites, against {site['start_lever_arm_m']:.3f} m at the start in calm air), where the static "
             "tension that would hold the span grows steeply. No drive can prevent what happens with the drum held.")
-    head = [g for g in failed if g["wind_speed_m_s"] < 0]
-    if len(head) == len(failed):
-        weakest = min(-g["wind_speed_m_s"] for g in head)
-        below = [-g["wind_speed_m_s"] for g in gusts if g["passed"] and -g["wind_speed_m_s"] < weakest]
-        text += (f" Every failing site has a mean head wind of {weakest:.2f} m/s or more; every sampled site below "
-                 f"passes" + (f" (the strongest: {max(below):.2f} m/s head)" if below else "") +
-                 ": in gusty wind, the class's head-wind limit is to be brought down to that, or the overload limit "
-                 "reconsidered for wind (it was set for the start-up oscillation of the drive).")
+    limit = _gust_head_limit(gusts)
+    if limit is not None:
+        text += (f" Every failing site has a mean head wind of {limit[0]:.2f} m/s or more; every sampled site below "
+                 f"passes (the strongest: {limit[1]:.2f} m/s head). The hazard behind the overload figure is the "
+                 "dead centre: a span pushed past it can no longer be held back by the cable. In gusty wind the "
+                 "class's head-wind limit comes down to that; the closed loop of issue 12 cannot help while the "
+                 "drum is held, only a lower limit, or a start angle further from the dead centre, can.")
     return text
+
+
+def _gust_head_limit(gusts: list[dict]) -> tuple[float, float] | None:
+    """(the weakest mean head wind that fails, the strongest that passes below it) [m/s] when every failing
+    gusty site is in a head wind and some site below passes; None otherwise."""
+    failed = [g for g in gusts if not g["passed"]]
+    if not failed or any(g["wind_speed_m_s"] >= 0 for g in failed):
+        return None
+    weakest = min(-g["wind_speed_m_s"] for g in failed)
+    below = [-g["wind_speed_m_s"] for g in gusts if g["passed"] and 0 < -g["wind_speed_m_s"] < weakest]
+    return (weakest, max(below)) if below else None
 
 
 def plot_site_class(summary: dict, curves: dict, out: Path) -> str:
