@@ -10,11 +10,14 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+import time
+from pathlib import Path
 from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
 
+from analysis import Runner, run_batch
 from dynamics.drive import SpeedTable
 from dynamics.errors import InputError
 from dynamics.ground import GROUNDS
@@ -23,9 +26,9 @@ from dynamics.wind import Turbulence, turbulent_wind
 from ocp import VERIFY_TOLERANCE, Limits, MinimumTimeLowering, SolveFailed
 from ocp.robust import RobustLowering, RobustSolution, TriggeredSchedule, verify_triggered
 
-from .envelope import site_parameters, start_tension_N
+from .envelope import SiteTask, site_parameters, start_tension_N
 
-__all__ = ["SiteClass", "GustTask", "DesignRound", "design_schedule", "DESIGN_ROUNDS", "GUST_SPIN_UP_S", "SITE_CLASS_SLOPE_LIMIT_DEG", "SITE_CLASS_WIND_LIMIT_M_S"]
+__all__ = ["SiteClass", "GustTask", "DesignRound", "design_schedule", "check_site_class", "DESIGN_ROUNDS", "GUST_SPIN_UP_S", "SITE_CLASS_SLOPE_LIMIT_DEG", "SITE_CLASS_WIND_LIMIT_M_S"]
 
 SITE_CLASS_WIND_LIMIT_M_S = 25.0  # the envelope grid's range of mean winds
 SITE_CLASS_SLOPE_LIMIT_DEG = math.degrees(0.2)  # Parameters.slope_rad's range
@@ -289,3 +292,73 @@ def design_schedule(site_class: SiteClass, base: Parameters, limits: Limits,
         active += list(failing)
         guess = solution.schedule
     raise SolveFailed([], f"corners still failing after {DESIGN_ROUNDS} rounds: {', '.join(rounds[-1].failing)}")
+
+
+def check_site_class(runner: Runner, site_class: SiteClass, params: Parameters, limits: Limits, gusts: int,
+                     checkpoint: Path | None = None, progress: Callable[[str], None] | None = None) -> tuple[dict, dict]:
+    """The class's robust schedule, each corner's own optimum beside it (a batch), and its check on gusty sites
+    (a batch).
+
+    Parameters
+    ----------
+    runner : Runner
+        Where the batches run (started).
+    site_class : SiteClass
+        The class.
+    params : Parameters
+        The bridge, on the paper's site.
+    limits : Limits
+        The limits.
+    gusts : int
+        Gusty sites to check, ≥ 1.
+    checkpoint : Path or None
+        Folder of the batches' checkpoints.
+    progress : callable or None
+        Called with lines of progress.
+
+    Returns
+    -------
+    tuple of dict
+        The JSON-able figures (class, schedule, design rounds, corners, gusty sites), and each corner's run
+        sampled for a figure (t_s, engine_rpm, above_horizontal_rad, tension_N, trigger_time_s).
+    """
+    t_start = time.perf_counter()
+    if progress:
+        progress(f"site class: {site_class.describe()}")
+    solution, rounds = design_schedule(site_class, params, limits, progress)
+    schedule = solution.schedule
+    corner_sites = site_class.corner_sites()
+    own = run_batch(runner, "corner_optima", SiteTask(params, limits), corner_sites, checkpoint=checkpoint,
+                    context={"base": params.to_dict(), "limits": limits.to_dict()}, chunk_size=1, progress=progress)
+    corners = []
+    for site, record in zip(corner_sites, own.records):
+        name = SiteClass.site_name(site)
+        verification, run = solution.verifications[name], solution.runs[name]
+        own_time = (record.outputs or {}).get("lowering_time_s")
+        corners.append({**site, "name": name, "passed": verification.passed,
+                        "lowering_time_s": verification.lowering_time_s, "own_optimum_s": own_time,
+                        "trigger_time_s": run.trigger_time_s,
+                        "end_error_rad": verification.worst["end_reached"].worst_value,
+                        "peak_tension_N": verification.worst["tension"].worst_value if "tension" in verification.worst
+                        else None, "residual_sway_rad": verification.residual_sway_rad})
+    items = site_class.gust_items(gusts)
+    checked = run_batch(runner, "gusts", GustTask(schedule, params, limits, site_class.turbulence), items,
+                        checkpoint=checkpoint, context={"schedule": schedule.to_dict(), "limits": limits.to_dict(),
+                                                        "base": params.to_dict()}, progress=progress)
+    gusty = [{**r.inputs, **(r.outputs or {"passed": False, "failed": ["error"], "error": r.error})}
+             for r in checked.records]
+    curves = {c["name"]: _curve(solution.runs[c["name"]], params) for c in corners}
+    nominal = solution.runs[SiteClass.site_name(corner_sites[0])].run.trajectory
+    return {"class": dataclasses.asdict(site_class), "description": site_class.describe(),
+            "start_lever_arm_m": float(nominal["cable_lever_arm_m"][0]),
+            "schedule": schedule.to_dict(), "rounds": [dataclasses.asdict(r) for r in rounds],
+            "corners": corners, "gusts": gusty, "elapsed_s": time.perf_counter() - t_start}, curves
+
+
+def _curve(triggered, params: Parameters) -> dict:
+    """A corner's run for the figure: time, engine rpm, the span's angle above horizontal, the cable tension."""
+    tr = triggered.run.trajectory
+    window = triggered.run.window
+    return {"t_s": tr.t_s[window], "engine_rpm": tr.engine_rpm[window],
+            "above_horizontal_rad": (tr["centroid_angle_rad"] - params.end_centroid_angle_rad)[window],
+            "tension_N": tr.tension_N[window], "trigger_time_s": triggered.trigger_time_s}

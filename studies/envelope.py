@@ -12,7 +12,6 @@ interrupted run resumes from <out>.checkpoint/ (removed when the study finishes)
 """
 from __future__ import annotations
 
-import dataclasses
 import itertools
 import math
 import shutil
@@ -30,7 +29,7 @@ from dynamics.wind import WIND_SPEED_LIMIT_M_S
 from ocp import Limits
 from robustness.envelope import (ENVELOPE_MAX_ITERATIONS, MARGIN_BINDING, SiteTask, allowed_winds,
                                  feasible_wind_ranges, start_limits)
-from robustness.site_class import GustTask, SiteClass, design_schedule
+from robustness.site_class import SiteClass, check_site_class
 from studies.common import (add_batch_options, base_parser, finite, load_parameters, progress, study_main,
                             with_checkpoint)
 from studies.reports.envelope import render
@@ -126,7 +125,7 @@ def run(args) -> EnvelopeResult:
                           progress=progress)
         description = runner.describe()
         site_class, curves = (None, {}) if args.site_class is None else \
-            site_class_stage(runner, args.site_class, params, limits, args.gusts, args.checkpoint)
+            check_site_class(runner, args.site_class, params, limits, args.gusts, args.checkpoint, progress)
     sites = [{**r.inputs, **(r.outputs or {"feasible": False, "lowering_time_s": None, "binding": ["error"],
                                             "reason": r.error, "start_tension_N": None})} for r in sweep.records]
     return EnvelopeResult(finite({
@@ -140,51 +139,6 @@ def run(args) -> EnvelopeResult:
         "site_class": site_class,
         "failures": sweep.failure_report(), "elapsed_s": time.perf_counter() - t_start,
     }), curves)
-
-
-def site_class_stage(runner: Runner, site_class: SiteClass, params: Parameters, limits: Limits, gusts: int,
-                     checkpoint) -> tuple[dict, dict]:
-    """The class's robust schedule, each corner's own optimum beside it, and the check on gusty sites: the
-    summary's "site_class" and each corner's run for the figure."""
-    t_start = time.perf_counter()
-    progress(f"site class: {site_class.describe()}")
-    solution, rounds = design_schedule(site_class, params, limits, progress)
-    schedule = solution.schedule
-    corner_sites = site_class.corner_sites()
-    own = run_batch(runner, "corner_optima", SiteTask(params, limits), corner_sites, checkpoint=checkpoint,
-                    context={"base": params.to_dict(), "limits": limits.to_dict()}, chunk_size=1, progress=progress)
-    corners = []
-    for site, record in zip(corner_sites, own.records):
-        name = SiteClass.site_name(site)
-        verification, run = solution.verifications[name], solution.runs[name]
-        own_time = (record.outputs or {}).get("lowering_time_s")
-        corners.append({**site, "name": name, "passed": verification.passed,
-                        "lowering_time_s": verification.lowering_time_s, "own_optimum_s": own_time,
-                        "trigger_time_s": run.trigger_time_s,
-                        "end_error_rad": verification.worst["end_reached"].worst_value,
-                        "peak_tension_N": verification.worst["tension"].worst_value if "tension" in verification.worst
-                        else None, "residual_sway_rad": verification.residual_sway_rad})
-    items = site_class.gust_items(gusts)
-    checked = run_batch(runner, "gusts", GustTask(schedule, params, limits, site_class.turbulence), items,
-                        checkpoint=checkpoint, context={"schedule": schedule.to_dict(), "limits": limits.to_dict(),
-                                                        "base": params.to_dict()}, progress=progress)
-    gusty = [{**r.inputs, **(r.outputs or {"passed": False, "failed": ["error"], "error": r.error})}
-             for r in checked.records]
-    curves = {c["name"]: _curve(solution.runs[c["name"]], params) for c in corners}
-    nominal = solution.runs[SiteClass.site_name(corner_sites[0])].run.trajectory
-    return {"class": dataclasses.asdict(site_class), "description": site_class.describe(),
-            "start_lever_arm_m": float(nominal["cable_lever_arm_m"][0]),
-            "schedule": schedule.to_dict(), "rounds": [dataclasses.asdict(r) for r in rounds],
-            "corners": corners, "gusts": gusty, "elapsed_s": time.perf_counter() - t_start}, curves
-
-
-def _curve(triggered, params: Parameters) -> dict:
-    """A corner's run for the figure: time, engine rpm, the span's angle above horizontal, the cable tension."""
-    tr = triggered.run.trajectory
-    window = triggered.run.window
-    return {"t_s": tr.t_s[window], "engine_rpm": tr.engine_rpm[window],
-            "above_horizontal_rad": (tr["centroid_angle_rad"] - params.end_centroid_angle_rad)[window],
-            "tension_N": tr.tension_N[window], "trigger_time_s": triggered.trigger_time_s}
 
 
 def allowed_table(sites: list[dict], grid: dict) -> list[dict]:
