@@ -529,8 +529,9 @@ def follow_table_in_wind(integrator: Integrator, x0: np.ndarray, edges: np.ndarr
 
 
 def follow_law(integrator: Integrator, x0: np.ndarray, law, sample_time_s: float, t_max_s: float,
-               dt: float) -> Path:
-    """Integrate a sampled feedback law: one call of the driver per sample, the controller's state carried over.
+               dt: float, wind: tuple[np.ndarray, np.ndarray, int] | None = None) -> Path:
+    """Integrate a sampled feedback law: one call of the driver per sample, the controller's state carried over;
+    in a changing wind, its entry of p held over each sample at the series' exact mean over the sample.
 
     Parameters
     ----------
@@ -546,12 +547,20 @@ def follow_law(integrator: Integrator, x0: np.ndarray, law, sample_time_s: float
         The horizon [s].
     dt : float
         Output spacing [s].
+    wind : tuple or None
+        (sample times [s], speeds [m/s], the wind's entry of p) of a wind series (linear between its samples,
+        held after the last); None: p's own wind.
 
     Returns
     -------
     Path
         The rows up to the horizon or the first event.
     """
+    if wind is not None:  # the series' integral, for its mean over each sample
+        wind_t, wind_v, wind_index = wind
+        knots = np.concatenate([wind_t, [max(t_max_s, float(wind_t[-1])) + 1.0]])
+        values = np.concatenate([wind_v, wind_v[-1:]])
+        integral = np.concatenate([[0.0], np.cumsum(0.5 * (values[1:] + values[:-1]) * np.diff(knots))])
     blocks = [Rows(_LAW_BLOCK_ROWS, integrator.n_outputs)]
     x, t, stepper = np.ascontiguousarray(x0, dtype=float), 0.0, None
     end, u = np.empty(1), np.empty(1)  # the sample's piece, filled in place (a call per sample: keep it lean)
@@ -560,6 +569,9 @@ def follow_law(integrator: Integrator, x0: np.ndarray, law, sample_time_s: float
         t_next = min(t + sample_time_s, t_max_s)
         u[0] = law(t, x.copy())
         end[0] = t_next
+        if wind is not None:
+            integrator.set_parameter(wind_index, float(np.interp(t_next, knots, integral)
+                                                       - np.interp(t, knots, integral)) / (t_next - t))
         t_out = t + offsets if t_next == t + sample_time_s else output_grid(np.array([t, t_next]), dt)
         if t > 0.0:  # the sample's start is the previous one's last row
             t_out = t_out[1:]

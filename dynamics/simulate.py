@@ -285,7 +285,8 @@ class Simulator:
             A wind that changes (`dynamics.wind`: gusts, turbulence), in place of the parameters' steady
             `wind_speed_m_s`; held over each interval of the series at its mean. The start stays the static
             equilibrium in the steady wind: begin the series there for a start at rest. None: the steady wind.
-            Needs the compiled integrator (a table drive; the method "dop853").
+            Needs the compiled integrator (the method "dop853"); a feedback law holds it over each of its
+            samples at the series' mean over the sample.
 
         Returns
         -------
@@ -297,7 +298,7 @@ class Simulator:
         ValidationError
             If t_max_s, initial_state or wind is malformed.
         SimulationError
-            If the integrator fails, or a wind series is asked of CVODES or a feedback law.
+            If the integrator fails, or a wind series is asked of CVODES.
         """
         if isinstance(t_max_s, bool) or not isinstance(t_max_s, numbers.Real) or not 0 < t_max_s < math.inf:
             raise ValidationError(f"t_max_s [s], allowed (0, inf): got {t_max_s!r}")
@@ -308,9 +309,9 @@ class Simulator:
         if wind is not None:
             if not isinstance(wind, WindSeries):
                 raise ValidationError(f"wind: a dynamics.WindSeries or None, got {wind!r}")
-            if self.method != "dop853" or isinstance(drive, FeedbackLaw):
-                raise SimulationError("a wind series needs the compiled DOP853 integrator (a C compiler) and a "
-                                      "table drive; a steady wind runs anywhere: Parameters.wind_speed_m_s")
+            if self.method != "dop853":
+                raise SimulationError("a wind series needs the compiled DOP853 integrator (a C compiler); a steady "
+                                      "wind runs anywhere: Parameters.wind_speed_m_s")
         if self.method == "dop853":
             return self._run_dop853(drive, float(t_max_s), x0, tuple(events), wind)
         watch = [_EventWatch(self.variant, event, self.start.parameter_vector) for event in events]
@@ -327,19 +328,21 @@ class Simulator:
     def _run_dop853(self, drive: SpeedTable | FeedbackLaw, t_max_s: float, x0: np.ndarray,
                     events: tuple[Event, ...], wind: WindSeries | None = None) -> Trajectory:
         """A run with the compiled DOP853: one C call for a table (one per wind interval in a changing wind),
-        one per sample for a feedback law."""
+        one per sample for a feedback law (its wind held per sample at the series' mean over it)."""
         tol = self.tolerances
         order, affine, general = _compiled_events(self.variant, events, self.start.parameter_vector)
         model = self._compiled if wind is None else dop853.compiled_model(self.variant, False)
         integrator = dop853.Integrator(model, self.start.parameter_vector, tol.rtol, tol.atol, affine,
                                        general, len(order) - len(affine[1]))
-        if wind is not None:
+        if isinstance(drive, FeedbackLaw):
+            path = dop853.follow_law(integrator, x0, drive.law, drive.sample_time_s, t_max_s, tol.output_dt_s,
+                                     None if wind is None else (wind.t_s, wind.speed_m_s,
+                                                                PARAMETER_NAMES.index("wind_speed_m_s")))
+        elif wind is not None:
             edges = _table_edges(drive, t_max_s, tol.chunk_s)
             path = dop853.follow_table_in_wind(integrator, x0, edges, drive.acceleration(edges[:-1]), wind.t_s,
                                                wind.speed_m_s, PARAMETER_NAMES.index("wind_speed_m_s"),
                                                tol.output_dt_s)
-        elif isinstance(drive, FeedbackLaw):
-            path = dop853.follow_law(integrator, x0, drive.law, drive.sample_time_s, t_max_s, tol.output_dt_s)
         else:
             edges = _table_edges(drive, t_max_s, tol.chunk_s)
             path = dop853.follow_table(integrator, x0, edges, drive.acceleration(edges[:-1]), tol.output_dt_s)

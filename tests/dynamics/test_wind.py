@@ -98,3 +98,27 @@ def test_a_wind_sample_a_rounding_error_off_a_table_edge_is_no_sliver_of_a_step(
     a = sim.run(table, t_max_s=10.0, events=(), wind=shifted)
     b = sim.run(table, t_max_s=10.0, events=(), wind=WindSeries(np.round(shifted.t_s, 9), shifted.speed_m_s))
     np.testing.assert_allclose(a.tension_N, b.tension_N, rtol=1e-9)
+
+
+def _speed_loop(t, x):
+    """A feedback law: drum speed to 1.2 rad/s by a proportional loop on the drum speed (state index 9)."""
+    return 2.0 * (1.2 - x[9])
+
+
+def test_a_feedback_law_takes_a_wind_series_as_a_table_does():
+    """A steady series is the parameters' steady wind (to the integrator's tolerance); a gust changes the run
+    exactly as it changes a table's, for the same drum motion (the law closes on the drum speed only)."""
+    from dynamics.drive import FeedbackLaw
+    windy = DEFAULT.replace(wind_speed_m_s=-6.0)
+    sim = Simulator(windy)
+    law = FeedbackLaw(_speed_loop, 0.0, 0.01)
+    steady = sim.run(law, t_max_s=8.0, events=())
+    series = sim.run(law, t_max_s=8.0, events=(), wind=WindSeries(np.array([0.0, 50.0]), np.array([-6.0, -6.0])))
+    np.testing.assert_allclose(series.tension_N, steady.tension_N, rtol=1e-8)
+    gust = discrete_gust(-6.0, 4.0, 1.0)
+    gusty = sim.run(law, t_max_s=8.0, events=(), wind=gust)
+    assert np.max(np.abs(gusty.tension_N - steady.tension_N)) > 1e3  # the gust does act
+    # the same drum motion as a table gets the same span response in the same gust
+    table = SpeedTable(gusty.t_s, gusty.drum_speed_rad_s)
+    as_table = sim.run(table, t_max_s=8.0, events=(), wind=gust)
+    np.testing.assert_allclose(as_table.tension_N, gusty.tension_N, rtol=2e-3)
