@@ -1,5 +1,6 @@
 """Damping the start-up oscillation of the span lowering: linear models, actuators, a gain-scheduled
-tension-feedback law, input shaping, and the nonlinear check of each on dynamics' simulator.
+tension-feedback law, input shaping, and the nonlinear check of each on dynamics' simulator; the
+automation on measured signals: instruments, the angle-indexed schedule and its drive.
 
 >>> import controllers as ctl
 >>> import dynamics as dyn
@@ -12,6 +13,8 @@ tension-feedback law, input shaping, and the nonlinear check of each on dynamics
 0.19
 """
 from .actuators import ACTUATORS, ENGINE, ENGINE_RATED_RPM, HYDRAULIC, Actuator
+from .angle_schedule import ANGLE_CSV_HEADER, ANGLE_ROWS, AngleSchedule
+from .automation import AUTOMATION_TAIL_S, AutomationDrive, verify_automation
 from .closed_loop import CONTROLLERS, SAMPLE_TIME_S, DampedDrive, drive_for
 from .damping import (MIN_PHASE_MARGIN_DEG, SCHEDULE_TOP_BELOW_START_RAD, DesignPoint, GainSchedule, ScheduleDesign,
                       controller, damped_loop, design_point, design_schedule, is_stable, loop_transfer, plant,
@@ -20,10 +23,12 @@ from .errors import DesignError, DesignFailure
 from .evaluation import case_row, decay_time_s, dynamic_tension_N, robustness_case, start_static_tension_N
 from .linearise import (LINEAR_STATES, MODE_NAMES, OUTPUTS, Linearizer, Mode, OperatingPoint, design_path_rad,
                         lowest_design_angle_rad)
+from .sensors import SENSORS, Sensor, SensorReader
 from .shaping import Shaper, zv_shaper, zvd_shaper
 
 __all__ = [
-    "Actuator", "ACTUATORS", "case_row", "controller", "CONTROLLERS", "damped_loop", "DampedDrive", "decay_time_s",
+    "Actuator", "ACTUATORS", "ANGLE_CSV_HEADER", "ANGLE_ROWS", "AngleSchedule", "AUTOMATION_TAIL_S",
+    "AutomationDrive", "SENSORS", "Sensor", "SensorReader", "verify_automation", "case_row", "controller", "CONTROLLERS", "damped_loop", "DampedDrive", "decay_time_s",
     "design_path_rad", "design_point", "design_schedule", "DesignError", "DesignFailure", "DesignPoint",
     "drive_for", "dynamic_tension_N", "ENGINE", "ENGINE_RATED_RPM", "GainSchedule", "HYDRAULIC", "is_stable",
     "LINEAR_STATES", "Linearizer", "loop_transfer", "lowest_design_angle_rad", "MIN_PHASE_MARGIN_DEG", "Mode",

@@ -1,0 +1,125 @@
+"""The sensors an automation upgrade would fit, as measurement models: sample rate, noise, resolution, delay.
+
+Each `Sensor` reads one signal of the simulation (a state or a model output) the way the instrument would:
+sampled at its own rate and held, with Gaussian noise, quantised to its resolution, and seen by the
+controller after its delay. A `SensorReader` is one instrument on one run (its noise seeded, its samples
+kept for the delay). The figures of `SENSORS` are assumptions, not the paper's: each names its source.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import DesignError, check_number
+
+__all__ = ["Sensor", "SensorReader", "SENSORS"]
+
+
+@dataclass(frozen=True)
+class Sensor:
+    """One instrument: what it reads and how.
+
+    Parameters
+    ----------
+    name : str
+        Its name in logs and reports.
+    signal : str
+        The state or model output it reads (`STATE_NAMES`, `LoweringModel.output_names`).
+    unit : str
+        The signal's unit.
+    sample_time_s : float
+        Its sampling period [s], > 0.
+    noise_std : float
+        Standard deviation of its white noise [unit], ≥ 0.
+    resolution : float
+        Its quantisation step [unit], ≥ 0 (0: none).
+    delay_s : float
+        How long after sampling the controller sees a sample [s], ≥ 0 (filter and bus).
+    source : str
+        Where the figures come from.
+    """
+
+    name: str
+    signal: str
+    unit: str
+    sample_time_s: float
+    noise_std: float
+    resolution: float
+    delay_s: float
+    source: str
+
+    def __post_init__(self) -> None:
+        check_number(f"{self.name}.sample_time_s", "s", self.sample_time_s, 0.0, 1.0, low_open=True)
+        check_number(f"{self.name}.noise_std", self.unit, self.noise_std, 0.0, math.inf, high_open=True)
+        check_number(f"{self.name}.resolution", self.unit, self.resolution, 0.0, math.inf, high_open=True)
+        check_number(f"{self.name}.delay_s", "s", self.delay_s, 0.0, 1.0)
+
+
+class SensorReader:
+    """One sensor on one run: `read(t, true_value)` at the controller's ticks returns what the controller sees.
+
+    Parameters
+    ----------
+    sensor : Sensor
+        The instrument.
+    rng : numpy.random.Generator
+        Its noise source (seed it for a reproducible run).
+    """
+
+    def __init__(self, sensor: Sensor, rng: np.random.Generator) -> None:
+        if not isinstance(rng, np.random.Generator):
+            raise DesignError(f"rng: a numpy.random.Generator, got {rng!r}")
+        self.sensor, self.rng = sensor, rng
+        self._next_sample_s = 0.0
+        self._samples: deque[tuple[float, float]] = deque()  # (sampled at [s], value), oldest first
+
+    def read(self, t_s: float, true_value: float) -> float | None:
+        """The latest sample the controller can see at t_s (None before the first has arrived).
+
+        Parameters
+        ----------
+        t_s : float
+            The controller's time [s], not decreasing from call to call.
+        true_value : float
+            The signal's true value at t_s [unit].
+
+        Returns
+        -------
+        float or None
+            The measured value [unit].
+        """
+        s = self.sensor
+        if t_s >= self._next_sample_s - 1e-12:  # the instrument samples on its own clock
+            value = true_value + (self.rng.normal(0.0, s.noise_std) if s.noise_std > 0 else 0.0)
+            if s.resolution > 0:
+                value = s.resolution * round(value / s.resolution)
+            self._samples.append((t_s, value))
+            self._next_sample_s = max(self._next_sample_s + s.sample_time_s, t_s)
+        seen = None
+        while self._samples and self._samples[0][0] <= t_s - s.delay_s + 1e-12:
+            seen = self._samples.popleft()
+        if seen is not None:  # keep the newest visible sample for the ticks until the next one arrives
+            self._samples.appendleft(seen)
+            return seen[1]
+        return None
+
+
+#: The instruments of the upgrade (assumed: the paper fits none). Angles in rad, forces in N, speeds in rad/s.
+SENSORS: dict[str, Sensor] = {s.name: s for s in (
+    Sensor("span_inclinometer", "centroid_angle_rad", "rad", 0.01, math.radians(0.014), math.radians(0.001), 0.02,
+           "the span's centroid line against the chassis (the model's end condition): a span inclinometer less "
+           "the chassis one, CANopen MEMS units of the class fitted to crane booms (100 Hz, 0.01° noise each, "
+           "0.001° resolution, 20 ms filter delay: catalogue figures of such units; assumed)"),
+    Sensor("chassis_inclinometer", "phi_rad", "rad", 0.01, math.radians(0.01), math.radians(0.001), 0.02,
+           "the same inclinometer on the chassis (assumed)"),
+    Sensor("drum_encoder", "drum_angle_rad", "rad", 0.001, 0.0, 2 * math.pi / 4096, 0.001,
+           "an incremental encoder of 1024 lines read in quadrature (4096 counts per turn) at 1 kHz"),
+    Sensor("load_pin", "tension_N", "N", 0.005, 250.0, 250e3 / 4096, 0.01,
+           "a 250 kN load pin in the cable anchor, 4-20 mA into a 12-bit PLC input (61 N per count), 0.1 % FS "
+           "noise, 10 ms input filter (assumed)"),
+    Sensor("drum_speed", "drum_speed_rad_s", "rad/s", 0.005, 0.002, 0.0, 0.005,
+           "the drum speed from the encoder's counts over 5 ms (the encoder's quantisation as noise)"),
+)}

@@ -1,0 +1,113 @@
+"""The automation on measured signals: instruments, the angle-indexed schedule, and landing bridges the time
+schedule does not."""
+import math
+
+import numpy as np
+import pytest
+
+from controllers.actuators import ENGINE, HYDRAULIC
+from controllers.angle_schedule import ANGLE_CSV_HEADER, AngleSchedule
+from controllers.automation import AutomationDrive, verify_automation
+from controllers.damping import design_schedule
+from controllers.errors import DesignError
+from controllers.linearise import Linearizer
+from controllers.sensors import SENSORS, Sensor, SensorReader
+from dynamics.parameters import DEFAULT
+from dynamics.simulate import Simulator
+from ocp import END_ANGLE_TOLERANCE_RAD, MinimumTimeLowering
+
+#: The issue's bridge: a transmission ratio 1 % low and a cable 30 % softer than designed for.
+ODD = DEFAULT.replace(transmission_ratio=DEFAULT.transmission_ratio * 0.99, k_c=DEFAULT.k_c * 0.7)
+LANDING_RAD = math.radians(0.1)  # the automation's landing requirement: ±0.1° of horizontal
+
+
+@pytest.fixture(scope="module")
+def optimum():
+    return MinimumTimeLowering(DEFAULT).solve()
+
+
+@pytest.fixture(scope="module")
+def angle_schedule(optimum):
+    return AngleSchedule.from_solution(optimum)
+
+
+def test_the_time_schedule_stops_short_on_the_odd_bridge(optimum):
+    verification = MinimumTimeLowering(ODD).verify(optimum.schedule)
+    assert verification.worst["end_reached"].worst_value > 2 * END_ANGLE_TOLERANCE_RAD  # still above horizontal
+
+
+@pytest.mark.parametrize("actuator", [ENGINE, HYDRAULIC], ids=lambda a: a.name)
+def test_the_angle_schedule_lands_the_odd_bridge_on_noisy_sensors(angle_schedule, actuator):
+    run, verification = verify_automation(AutomationDrive(Simulator(ODD), angle_schedule, actuator, seed=3))
+    assert run.stop_time_s is not None  # the drum stopped, and stays stopped
+    assert abs(verification.worst["end_reached"].worst_value) <= LANDING_RAD
+    assert verification.passed, {k: r.relative_violation for k, r in verification.worst.items()}
+    assert not run.trajectory.slack[run.window].any()
+
+
+def test_the_damping_loop_on_the_load_pin_cuts_the_dynamic_tension(optimum, angle_schedule):
+    gains, _ = design_schedule(Linearizer(DEFAULT), float(np.max(optimum.schedule.drum_speed_rad_s)), HYDRAULIC)
+    worst = {}
+    for label, g in (("plain", None), ("damped", gains)):
+        _, verification = verify_automation(AutomationDrive(Simulator(ODD), angle_schedule, HYDRAULIC, gains=g))
+        assert verification.passed
+        worst[label] = abs(verification.worst["overload"].worst_value)
+    assert worst["damped"] < 0.3 * worst["plain"]
+
+
+def test_a_reloaded_angle_schedule_reproduces_its_run(angle_schedule, tmp_path):
+    angle_schedule.to_json(tmp_path / "s.json")
+    again = AngleSchedule.from_json(tmp_path / "s.json")
+    for name in ("span_angle_rad", "drum_speed_rad_s", "start_t_s", "start_drum_speed_rad_s"):
+        np.testing.assert_array_equal(getattr(again, name), getattr(angle_schedule, name))
+    first = verify_automation(AutomationDrive(Simulator(DEFAULT), angle_schedule, HYDRAULIC, seed=5))[1]
+    second = verify_automation(AutomationDrive(Simulator(DEFAULT), again, HYDRAULIC, seed=5))[1]
+    assert second.lowering_time_s == first.lowering_time_s
+    np.testing.assert_array_equal(second.trajectory.tension_N, first.trajectory.tension_N)
+    angle_schedule.to_csv(tmp_path / "s.csv")
+    lines = (tmp_path / "s.csv").read_text().splitlines()
+    assert lines[0] == ",".join(ANGLE_CSV_HEADER) and len(lines) == angle_schedule.span_angle_rad.size + 1
+    assert lines[-1].startswith("0.000000000,0.000000000,")
+
+
+def test_the_angle_table_is_the_optimum_read_by_angle(optimum, angle_schedule):
+    """At the optimum's own angles the table gives the optimum's drum speed (after its start ramp)."""
+    tr = optimum.verification.trajectory
+    above = tr["centroid_angle_rad"] - DEFAULT.end_centroid_angle_rad
+    late = (tr.t_s > angle_schedule.start_t_s[-1] + 1.0) & (tr.t_s < optimum.schedule.duration_s - 1.0)
+    table = np.interp(above[late] - above[tr.t_s <= optimum.schedule.duration_s][-1],
+                      angle_schedule.span_angle_rad[::-1], angle_schedule.drum_speed_rad_s[::-1])
+    np.testing.assert_allclose(table, tr.drum_speed_rad_s[late], atol=0.02 * np.max(tr.drum_speed_rad_s))
+
+
+def test_a_sensor_samples_at_its_rate_quantises_and_arrives_after_its_delay():
+    sensor = Sensor("test", "omega_rad", "rad", 0.01, 0.0, 0.001, 0.02, "test")
+    reader = SensorReader(sensor, np.random.default_rng(0))
+    ticks = np.arange(0.0, 0.2, 0.005)
+    seen = [reader.read(t, 0.1234567 * t) for t in ticks]
+    assert all(v is None for v, t in zip(seen, ticks) if t < 0.02 - 1e-12)  # nothing before the delay
+    for v, t in zip(seen, ticks):
+        if t >= 0.02:
+            sampled = math.floor((t - 0.02) / 0.01 + 1e-9) * 0.01  # the newest sample at least 20 ms old
+            assert v == pytest.approx(0.001 * round(0.1234567 * sampled / 0.001), abs=1e-12)
+
+
+def test_a_sensors_noise_has_its_stated_deviation():
+    sensor = SENSORS["load_pin"]
+    reader = SensorReader(Sensor("pin", "tension_N", "N", 0.005, sensor.noise_std, 0.0, 0.0, ""),
+                          np.random.default_rng(1))
+    values = np.array([reader.read(0.005 * k, 1e5) for k in range(4000)])
+    assert np.std(values) == pytest.approx(sensor.noise_std, rel=0.05)  # 4000 samples: ±2.2 % (1σ)
+
+
+@pytest.mark.parametrize("build, message", [
+    (lambda: Sensor("pin", "tension_N", "N", 0.0, 1.0, 0.0, 0.0, ""), r"pin.sample_time_s \[s\], allowed \(0, 1\]"),
+    (lambda: Sensor("pin", "tension_N", "N", 0.01, -1.0, 0.0, 0.0, ""), r"pin.noise_std \[N\], allowed \[0, inf\)"),
+    (lambda: AngleSchedule(np.array([0.0, 0.1]), np.array([0.0, 1.0]), np.array([0.0, 1.0]), np.array([0.0, 1.0]),
+                           0.02, DEFAULT, None), r"span_angle_rad \[rad\]: strictly decreasing to 0"),
+    (lambda: AngleSchedule(np.array([0.1, 0.0]), np.array([1.0, 0.5]), np.array([0.0, 1.0]), np.array([0.0, 1.0]),
+                           0.02, DEFAULT, None), r"0 at horizontal"),
+])
+def test_bad_instruments_and_tables_are_refused_by_name(build, message):
+    with pytest.raises(DesignError, match=message):
+        build()
