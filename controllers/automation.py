@@ -11,12 +11,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import lru_cache
+
+import casadi as ca
 
 import numpy as np
 
 from dynamics.drive import FeedbackLaw
 from dynamics.model import state
-from dynamics.simulate import Simulator
+from dynamics.simulate import Simulator, model_for
 from ocp import MinimumTimeLowering, ScheduleRun, Verification, run_schedule
 
 from .actuators import Actuator
@@ -72,7 +75,8 @@ class AutomationDrive:
         dynamics.FeedbackLaw
             The drum acceleration as a function of time and state, from the drum at rest.
         """
-        model, p, params = self.simulator.model, self.simulator.start.parameter_vector, self.simulator.params
+        p, params = self.simulator.start.parameter_vector, self.simulator.params
+        signals = _signals(self.simulator.variant)
         rng = np.random.default_rng(self.seed)
         inclinometer = SensorReader(self.sensors["span_inclinometer"], rng)
         speedometer = SensorReader(self.sensors["drum_speed"], rng)
@@ -86,8 +90,8 @@ class AutomationDrive:
         memory = {"landed": False, "last": None, "high_pass": 0.0}
 
         def law(t: float, x: np.ndarray) -> float:
-            y = model.output_expressions(x, 0.0, p)
-            measured = inclinometer.read(t, float(y["centroid_angle_rad"]))
+            centroid_angle, tension_true = signals(x, p).full().ravel()
+            measured = inclinometer.read(t, float(centroid_angle))
             above = math.inf if measured is None else measured - end_angle
             memory["landed"] = memory["landed"] or (above <= 0.0 and t > 0.0)
             speed = speedometer.read(t, state(x, "drum_speed_rad_s"))
@@ -95,7 +99,7 @@ class AutomationDrive:
             command = 0.0 if memory["landed"] or measured is None else self.schedule.command_rad_s(t, above, lead)
             memory["landed"] = memory["landed"] or (command == 0.0 and t > 0.0 and measured is not None)
             if load_pin is not None:
-                tension = load_pin.read(t, float(y["tension_N"]))
+                tension = load_pin.read(t, float(tension_true))
                 if tension is not None and command > 0.0:  # the washout takes the static part out
                     gain, washout = self.gains.at(state(x, "omega_rad"))
                     last = tension if memory["last"] is None else memory["last"]
@@ -106,6 +110,15 @@ class AutomationDrive:
             return float(np.clip((target - state(x, "drum_speed_rad_s")) / tau, -a_max, a_max))
 
         return FeedbackLaw(law, initial_speed_rad_s=0.0, sample_time_s=h)
+
+
+@lru_cache(maxsize=4)
+def _signals(variant) -> ca.Function:
+    """(x, p) -> [centroid_angle_rad, tension_N]: what the inclinometer and the load pin read (one call a tick)."""
+    m = model_for(variant)
+    out = m.output_expressions(m.x_sym, 0.0, m.p_sym)
+    return ca.Function("automation_signals", [m.x_sym, m.p_sym], [ca.vertcat(out["centroid_angle_rad"],
+                                                                              out["tension_N"])])
 
 
 def verify_automation(drive: AutomationDrive) -> tuple[ScheduleRun, Verification]:
