@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 export MPLBACKEND := Agg
 
-.PHONY: study baseline damping sensitivity envelope test test-all bench clean
+.PHONY: study baseline damping sensitivity envelope closed-loop test test-all bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -27,6 +27,9 @@ sensitivity: $(STAMP)
 
 envelope: $(STAMP)
 	$(PY) studies/envelope.py
+
+closed-loop: $(STAMP)
+	$(PY) studies/closed_loop.py
 
 test: $(STAMP)
 	$(PY) -m pytest -q

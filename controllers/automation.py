@@ -12,12 +12,15 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from functools import lru_cache
+from typing import Callable
 
 import casadi as ca
 
 import numpy as np
 
+from dynamics.dop853 import NativeFunction
 from dynamics.drive import FeedbackLaw
+from dynamics.errors import SimulationError
 from dynamics.model import state
 from dynamics.simulate import Simulator, model_for
 from ocp import MinimumTimeLowering, ScheduleRun, Verification, run_schedule
@@ -90,7 +93,7 @@ class AutomationDrive:
         memory = {"landed": False, "last": None, "high_pass": 0.0}
 
         def law(t: float, x: np.ndarray) -> float:
-            centroid_angle, tension_true = signals(x, p).full().ravel()
+            centroid_angle, tension_true = signals(x, p)
             measured = inclinometer.read(t, float(centroid_angle))
             above = math.inf if measured is None else measured - end_angle
             memory["landed"] = memory["landed"] or (above <= 0.0 and t > 0.0)
@@ -113,12 +116,17 @@ class AutomationDrive:
 
 
 @lru_cache(maxsize=4)
-def _signals(variant) -> ca.Function:
-    """(x, p) -> [centroid_angle_rad, tension_N]: what the inclinometer and the load pin read (one call a tick)."""
+def _signals(variant) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """(x, p) -> [centroid_angle_rad, tension_N]: what the inclinometer and the load pin read (one call a
+    tick), compiled when a C compiler is there (`dynamics.dop853.NativeFunction`), else CasADi's."""
     m = model_for(variant)
     out = m.output_expressions(m.x_sym, 0.0, m.p_sym)
-    return ca.Function("automation_signals", [m.x_sym, m.p_sym], [ca.vertcat(out["centroid_angle_rad"],
-                                                                              out["tension_N"])])
+    name = f"automation_signals_{variant.cable}_{'unilateral' if variant.unilateral else 'bilateral'}"
+    f = ca.Function(name, [m.x_sym, m.p_sym], [ca.vertcat(out["centroid_angle_rad"], out["tension_N"])])
+    try:
+        return NativeFunction(f)
+    except SimulationError:
+        return lambda x, p: np.array(f(x, p)).ravel()
 
 
 def verify_automation(drive: AutomationDrive) -> tuple[ScheduleRun, Verification]:

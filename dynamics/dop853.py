@@ -101,6 +101,46 @@ def _function(lib: ctypes.CDLL, name: str, n_in: int) -> CompiledFunction:
     return CompiledFunction(lib, ctypes.cast(getattr(lib, name), ctypes.c_void_p).value, sz_iw, sz_w)
 
 
+_CASADI_SIGNATURE = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.POINTER(ctypes.c_void_p), ctypes.POINTER(ctypes.c_void_p),
+                                     ctypes.POINTER(ctypes.c_longlong), ctypes.POINTER(ctypes.c_double), ctypes.c_int)
+
+
+class NativeFunction:
+    """A small CasADi function (dense vector inputs, one dense output) compiled to C and called through ctypes:
+    a few µs a call where CasADi's own call costs ~30 µs (a controller's tick calls it thousands of times).
+
+    Parameters
+    ----------
+    function : casadi.Function
+        The function; its name names the library in the cache.
+
+    Raises
+    ------
+    SimulationError
+        If it cannot be compiled (no C compiler and not cached): use the CasADi function then.
+    """
+
+    def __init__(self, function) -> None:
+        lib = _load(ccache.casadi_library(function.name(), [function]))
+        compiled = _function(lib, function.name(), function.n_in())
+        self._call = _CASADI_SIGNATURE(compiled.address)
+        self._inputs = [np.zeros(function.nnz_in(i)) for i in range(function.n_in())]
+        self._output = np.zeros(function.nnz_out(0))
+        self._arg = (ctypes.c_void_p * len(self._inputs))(*(a.ctypes.data for a in self._inputs))
+        self._res = (ctypes.c_void_p * 1)(self._output.ctypes.data)
+        self._iw = (ctypes.c_longlong * max(compiled.sz_iw, 1))()
+        self._w = (ctypes.c_double * max(compiled.sz_w, 1))()
+        self._library, self.name = lib, function.name()
+
+    def __call__(self, *values) -> np.ndarray:
+        """The output for the inputs (each a number or a vector of the input's size), a new array."""
+        for buffer, value in zip(self._inputs, values):
+            buffer[:] = value
+        if self._call(self._arg, self._res, self._iw, self._w, 0) != 0:
+            raise SimulationError(f"{self.name}: the compiled function failed")
+        return self._output.copy()
+
+
 def _load(path) -> ctypes.CDLL:
     try:
         return ctypes.CDLL(str(path))

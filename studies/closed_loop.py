@@ -1,0 +1,93 @@
+"""Closed loop against open loop on many bridges: the minimum-time optimum followed on time, and the
+angle-indexed schedule on measured signals (engine path; hydraulic drive with the damping loop), over the
+sensitivity study's ranges with sensor noise. Every case is a Monte Carlo batch on Dask.
+
+Writes results/closed_loop/: summary.json, report.md (landing, slack, overload and time per case with 95 %
+intervals, the worst bridges), landing.png, worst.png and angle_schedule.json/.csv (the PLC's table). An
+interrupted run resumes from <out>.checkpoint/ (removed when the study finishes).
+"""
+from __future__ import annotations
+
+import shutil
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from analysis import DEFAULT_WORKERS, Runner, run_monte_carlo
+from dynamics.parameters import Parameters
+from ocp import MinimumTimeLowering
+from robustness import FACTORS, item_maker
+from robustness.closed_loop import CLOSED_LOOP_CASES, LANDING_RAD, closed_loop_tasks
+from studies.common import (add_batch_options, base_parser, finite, load_parameters, progress, study_main,
+                            with_checkpoint)
+from studies.reports.closed_loop import render
+
+SEED = 20261215
+BRIDGES = {"full": 1000, "quick": 40}
+
+
+def parse(argv):
+    parser = base_parser("closed_loop", __doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help=f"{BRIDGES['quick']} bridges per case (a first look)")
+    parser.add_argument("--bridges", type=int, help=f"bridges per case (default {BRIDGES['full']})")
+    parser.add_argument("--seed", type=int, default=SEED, help=f"seed of the bridges and the noise (default {SEED})")
+    parser.add_argument("--cases", nargs="+", choices=list(CLOSED_LOOP_CASES), default=list(CLOSED_LOOP_CASES),
+                        help="the cases to run (default all)")
+    add_batch_options(parser, DEFAULT_WORKERS)
+    args = parser.parse_args(argv)
+    args.bridges = BRIDGES["quick" if args.quick else "full"] if args.bridges is None else args.bridges
+    for flag, value, least in (("--bridges", args.bridges, 1), ("--seed", args.seed, 0), ("--workers", args.workers, 1)):
+        if value < least:
+            parser.error(f"{flag}: at least {least}, got {value}")
+    return with_checkpoint(args)
+
+
+@dataclass
+class ClosedLoopResult:
+    """The study's summary (summary.json) and the schedules it wrote beside it."""
+
+    summary: dict
+    angle_schedule: object
+    tasks: dict
+
+
+def run(args) -> ClosedLoopResult:
+    """The nominal optimum, then every case's Monte Carlo batch over the same bridges."""
+    t_start = time.perf_counter()
+    params: Parameters = load_parameters(args.params)
+    progress("nominal optimum and its angle-indexed schedule")
+    solution = MinimumTimeLowering(params).solve()
+    tasks = closed_loop_tasks(solution)
+    make = item_maker(FACTORS, params)
+
+    def item(row):
+        return {**make(row), "seed": int(abs(hash(tuple(np.round(row, 12)))) % 2**31)}
+
+    if args.fresh and args.checkpoint.exists():
+        shutil.rmtree(args.checkpoint)
+    cases = {}
+    with Runner("serial" if args.serial else args.scheduler, n_workers=args.workers) as runner:
+        description = runner.describe()
+        for case in args.cases:
+            mc = run_monte_carlo(runner, case, tasks[case], FACTORS, item, args.bridges, args.seed,
+                                 checkpoint=args.checkpoint, context={"case": case, "base": params.to_dict()},
+                                 chunk_size=2, progress=progress)
+            cases[case] = [{**r.inputs, **(r.outputs or {"error": r.error, "landed": False})}
+                           for r in mc.sweep.records]
+    return ClosedLoopResult(finite({
+        "parameters": params.to_dict(), "limits": solution.schedule.limits.to_dict(), "seed": args.seed,
+        "bridges": args.bridges, "runner": description, "landing_rad": LANDING_RAD,
+        "factors": [{"name": f.name, "kind": f.kind, "low": f.low, "high": f.high} for f in FACTORS],
+        "nominal_optimum_s": solution.lowering_time_s, "cases": cases,
+        "descriptions": {c: CLOSED_LOOP_CASES[c] for c in args.cases}, "elapsed_s": time.perf_counter() - t_start,
+    }), tasks["angle_engine"].angle, tasks)
+
+
+def main(argv: list[str] | None = None) -> int:
+    return study_main(argv, parse, run, render, finish=lambda args: shutil.rmtree(args.checkpoint, ignore_errors=True))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,118 @@
+"""summary.json, report.md, the figures and the PLC's table of the closed-loop study (results/closed_loop/)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from analysis import probability, quantiles
+from studies.common import markdown_table, write_json
+from studies.plotting import figure, save
+
+__all__ = ["render", "report"]
+
+LABELS = {"time_schedule": "(a) time schedule, open loop", "angle_engine": "(b) angle schedule, engine path",
+          "angle_hydraulic": "(b) angle schedule, hydraulic + damping"}
+
+
+def render(result, out: Path) -> None:
+    """summary.json, angle_schedule.json/.csv, landing.png, worst.png and report.md into `out`."""
+    summary = result.summary
+    result.angle_schedule.to_json(out / "angle_schedule.json")
+    result.angle_schedule.to_csv(out / "angle_schedule.csv")
+    figures = [plot_landing(summary, out), plot_worst(summary, result.tasks, out)]
+    write_json(out / "summary.json", summary)
+    (out / "report.md").write_text(report(summary, figures))
+
+
+def _figures(records: list[dict]) -> dict:
+    n = len(records)
+    failed = sum(not r.get("landed") or not r.get("sway_ok", False) for r in records)
+    times = [r["lowering_time_s"] for r in records if r.get("lowering_time_s") is not None]
+    return {"n": n, "not_landed": probability(failed, n),
+            "slack": probability(sum(bool(r.get("slack")) for r in records), n),
+            "overload_ok": probability(sum(bool(r.get("overload_ok")) for r in records), n),
+            "tension_ok": probability(sum(bool(r.get("tension_ok")) for r in records), n),
+            "time_s": quantiles(times) if times else None,
+            "errors": sum("error" in r for r in records)}
+
+
+def _p(prob: dict) -> str:
+    return f"{prob['events']} ({100 * prob['p']:.1f} %, 95 % CI {100 * prob['ci_low']:.1f}-{100 * prob['ci_high']:.1f} %)"
+
+
+def report(summary: dict, figures: list[str]) -> str:
+    cases = summary["cases"]
+    landing_deg = np.degrees(summary["landing_rad"])
+    lines = ["# Closed loop against open loop", "",
+             f"{summary['bridges']} bridges per case drawn over the sensitivity study's ranges "
+             f"({', '.join(f['name'] for f in summary['factors'])}; seed {summary['seed']}), the same bridges for "
+             f"every case, with the instruments' noise (controllers.SENSORS). A bridge lands when the drum stops with "
+             f"the span within ±{landing_deg:.1f}° of horizontal and its residual sway within the limit. The "
+             f"nominal optimum takes {summary['nominal_optimum_s']:.2f} s. Ran on {summary['runner']} in "
+             f"{summary['elapsed_s']:.0f} s.", ""]
+    rows = []
+    for case, records in cases.items():
+        f = _figures(records)
+        t = f["time_s"]
+        rows.append([LABELS.get(case, case), _p(f["not_landed"]), _p(f["slack"]), _p(f["overload_ok"]),
+                     _p(f["tension_ok"]), "—" if t is None else f"{t['p50']:.2f} s ({t['min']:.2f}-{t['max']:.2f})"])
+    lines.append(markdown_table(["case", "not landed", "slack", "overload within its limit", "tension within its limit",
+                                 "lowering time, median (range)"], rows))
+    lines += ["", "Case descriptions:", ""] + [f"- **{LABELS.get(c, c)}**: {d}" for c, d in summary["descriptions"].items()]
+    lines += ["", "The tension limit is broken at the start on the heaviest bridges (m_b up to +10 %: the start's "
+              "static tension alone exceeds 162 kN, as in the envelope study), whatever the drive does.", "",
+              "## The worst bridge of each case", ""]
+    for case, records in cases.items():
+        worst = _worst(records)
+        if worst is not None:
+            overrides = ", ".join(f"{k} = {v:.4g}" for k, v in worst["overrides"].items())
+            end = worst.get("end_error_rad")
+            lines.append(f"- **{LABELS.get(case, case)}**: {overrides}: landing error "
+                         f"{'—' if end is None else format(1e3 * end, '+.3f') + ' mrad'}; failed: "
+                         f"{', '.join(worst.get('failed') or []) or 'nothing'}.")
+    lines += ["", "## Figures", ""] + [f"![{name}]({name})" for name in figures]
+    return "\n".join(lines) + "\n"
+
+
+def _worst(records: list[dict]) -> dict | None:
+    scored = [r for r in records if r.get("end_error_rad") is not None]
+    return max(scored, key=lambda r: abs(r["end_error_rad"])) if scored else None
+
+
+def plot_landing(summary: dict, out: Path) -> str:
+    """Each case's landing errors, the ±0.1° band shaded."""
+    fig, axes = figure(1, 1, width=8.0, height=4.0)
+    ax = axes[0, 0]
+    band = 1e3 * summary["landing_rad"]
+    ax.axvspan(-band, band, color="0.9", label="±0.1° of horizontal")
+    for case, records in summary["cases"].items():
+        errors = [1e3 * r["end_error_rad"] for r in records if r.get("end_error_rad") is not None]
+        if errors:
+            ax.hist(errors, bins=40, histtype="step", label=LABELS.get(case, case))
+    ax.set_xlabel("span above horizontal when the drum stops [mrad]")
+    ax.set_ylabel("bridges")
+    ax.legend(fontsize=7)
+    return save(fig, out / "landing.png")
+
+
+def plot_worst(summary: dict, tasks: dict, out: Path) -> str:
+    """The worst bridge of each case re-simulated: the span above horizontal over the end of the lowering."""
+    fig, axes = figure(1, 1, width=8.0, height=4.0)
+    ax = axes[0, 0]
+    for case, records in summary["cases"].items():
+        worst = _worst(records)
+        if worst is None:
+            continue
+        run, _ = tasks[case].simulate(worst)
+        tr = run.trajectory
+        above = 1e3 * (tr["centroid_angle_rad"] - tr.params.end_centroid_angle_rad)
+        keep = above < 60.0
+        ax.plot(tr.t_s[keep], above[keep], lw=0.9, label=LABELS.get(case, case))
+    ax.axhspan(-1e3 * summary["landing_rad"], 1e3 * summary["landing_rad"], color="0.9")
+    ax.axhline(0.0, color="black", lw=0.6)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("span above horizontal [mrad]")
+    ax.set_title("the worst bridge of each case")
+    ax.legend(fontsize=7)
+    return save(fig, out / "worst.png")
