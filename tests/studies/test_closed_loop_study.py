@@ -1,0 +1,37 @@
+"""The closed-loop study end to end on two bridges, and its input checks."""
+import json
+
+import numpy as np
+import pytest
+
+from controllers import AngleSchedule
+from studies import closed_loop
+
+
+def test_two_bridges_write_the_contract_and_the_angle_schedule_lands_them(tmp_path):
+    out = tmp_path / "closed_loop"
+    assert closed_loop.main(["--bridges", "2", "--cases", "time_schedule", "angle_hydraulic", "--serial",
+                             "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary["cases"]) == {"time_schedule", "angle_hydraulic"}
+    angle = summary["cases"]["angle_hydraulic"]
+    timed = summary["cases"]["time_schedule"]
+    assert [r["overrides"] for r in angle] == [r["overrides"] for r in timed]  # the same bridges
+    assert all(r["landed"] and r["sway_ok"] and not r["slack"] for r in angle)
+    assert all(abs(r["end_error_rad"]) <= summary["landing_rad"] for r in angle)
+    schedule = AngleSchedule.from_json(out / "angle_schedule.json")
+    assert schedule.span_angle_rad[-1] == 0.0 and np.all(np.diff(schedule.span_angle_rad) < 0)
+    assert (out / "angle_schedule.csv").read_text().startswith("span_angle_rad,drum_speed_rad_s,engine_rpm\n")
+    report = (out / "report.md").read_text()
+    assert "| (b) angle schedule, hydraulic + damping | 0 (0.0 %" in report
+    assert (out / "landing.png").stat().st_size > 1000 and (out / "worst.png").stat().st_size > 1000
+    assert not (tmp_path / "closed_loop.checkpoint").exists()
+
+
+@pytest.mark.parametrize("flags, message", [(["--bridges", "0"], "--bridges: at least 1, got 0"),
+                                            (["--cases", "nmpc"], "invalid choice: 'nmpc'")])
+def test_bad_flags_are_refused_before_any_work(tmp_path, capsys, flags, message):
+    with pytest.raises(SystemExit) as exit_:
+        closed_loop.main(flags + ["--out", str(tmp_path / "c")])
+    assert exit_.value.code == 2
+    assert message in capsys.readouterr().err and not (tmp_path / "c").exists()
