@@ -25,10 +25,12 @@ from .linearise import (LINEAR_STATES, MODE_NAMES, OUTPUTS, Linearizer, Mode, Op
                         lowest_design_angle_rad)
 from .sensors import SENSORS, Sensor, SensorReader
 from .shaping import Shaper, zv_shaper, zvd_shaper
+from .supervision import FAULT_KINDS, Fault, FaultEvent, Supervisor
 
 __all__ = [
     "Actuator", "ACTUATORS", "ANGLE_CSV_HEADER", "ANGLE_ROWS", "AngleSchedule", "AUTOMATION_TAIL_S",
-    "AutomationDrive", "SENSORS", "Sensor", "SensorReader", "verify_automation", "case_row", "controller", "CONTROLLERS", "damped_loop", "DampedDrive", "decay_time_s",
+    "AutomationDrive", "FAULT_KINDS", "Fault", "FaultEvent", "SENSORS", "Sensor", "SensorReader", "Supervisor",
+    "verify_automation", "case_row", "controller", "CONTROLLERS", "damped_loop", "DampedDrive", "decay_time_s",
     "design_path_rad", "design_point", "design_schedule", "DesignError", "DesignFailure", "DesignPoint",
     "drive_for", "dynamic_tension_N", "ENGINE", "ENGINE_RATED_RPM", "GainSchedule", "HYDRAULIC", "is_stable",
     "LINEAR_STATES", "Linearizer", "loop_transfer", "lowest_design_angle_rad", "MIN_PHASE_MARGIN_DEG", "Mode",

@@ -67,14 +67,20 @@ class SensorReader:
         The instrument.
     rng : numpy.random.Generator
         Its noise source (seed it for a reproducible run).
+    fault : controllers.supervision.Fault or None
+        A fault it develops (from its start_s on).
     """
 
-    def __init__(self, sensor: Sensor, rng: np.random.Generator) -> None:
+    def __init__(self, sensor: Sensor, rng: np.random.Generator, fault=None) -> None:
         if not isinstance(rng, np.random.Generator):
             raise DesignError(f"rng: a numpy.random.Generator, got {rng!r}")
-        self.sensor, self.rng = sensor, rng
+        self.sensor, self.rng, self.fault = sensor, rng, fault
+        self.fresh = False  # the last read returned a sample that had just arrived
         self._next_sample_s = 0.0
-        self._samples: deque[tuple[float, float]] = deque()  # (sampled at [s], value), oldest first
+        self._samples: deque[tuple[float, float | None]] = deque()  # (sampled at [s], value), oldest first
+        self._honest: float | None = None  # the last sample before the fault
+        self._faulty_samples = 0
+        self._shown = False  # the queue's head has been shown already
 
     def read(self, t_s: float, true_value: float) -> float | None:
         """The latest sample the controller can see at t_s (None before the first has arrived).
@@ -89,20 +95,28 @@ class SensorReader:
         Returns
         -------
         float or None
-            The measured value [unit].
+            The measured value [unit]; None before the first sample has arrived, or while it delivers none
+            (a dropout). `fresh` says whether it is a new sample.
         """
         s = self.sensor
         if t_s >= self._next_sample_s - 1e-12:  # the instrument samples on its own clock
             value = true_value + (self.rng.normal(0.0, s.noise_std) if s.noise_std > 0 else 0.0)
             if s.resolution > 0:
                 value = s.resolution * round(value / s.resolution)
+            if self.fault is not None and t_s >= self.fault.start_s:
+                value = self.fault.apply(value, self._faulty_samples == 0, self._honest)
+                self._faulty_samples += 1
+            else:
+                self._honest = value
             self._samples.append((t_s, value))
             self._next_sample_s = max(self._next_sample_s + s.sample_time_s, t_s)
-        seen = None
+        seen, arrived = None, 0
         while self._samples and self._samples[0][0] <= t_s - s.delay_s + 1e-12:
-            seen = self._samples.popleft()
+            seen, arrived = self._samples.popleft(), arrived + 1
+        self.fresh = arrived > (1 if self._shown else 0)
         if seen is not None:  # keep the newest visible sample for the ticks until the next one arrives
             self._samples.appendleft(seen)
+            self._shown = True
             return seen[1]
         return None
 

@@ -1,5 +1,6 @@
 """The automation on measured signals: instruments, the angle-indexed schedule, and landing bridges the time
 schedule does not."""
+import dataclasses
 import math
 
 import numpy as np
@@ -12,6 +13,7 @@ from controllers.damping import design_schedule
 from controllers.errors import DesignError
 from controllers.linearise import Linearizer
 from controllers.sensors import SENSORS, Sensor, SensorReader
+from controllers.supervision import Fault
 from dynamics.parameters import DEFAULT
 from dynamics.simulate import Simulator
 from ocp import END_ANGLE_TOLERANCE_RAD, MinimumTimeLowering
@@ -111,3 +113,54 @@ def test_a_sensors_noise_has_its_stated_deviation():
 def test_bad_instruments_and_tables_are_refused_by_name(build, message):
     with pytest.raises(DesignError, match=message):
         build()
+
+
+#: Each fault and how soon it must be in the log [s]: a sample and the instrument's delay for a dropout or a
+#: spike, FROZEN_SAMPLES of its samples for a frozen one, one drum turn (5 s at top speed) for lost counts (or
+#: never, if the drum stops before its next index mark: the landing does not use the encoder's count).
+FAULTS = [(Fault("load_pin", "dropout", 0.0), 0.05), (Fault("load_pin", "freeze", 0.0), 0.15),
+          (Fault("load_pin", "spike", 0.0, 50e3), 0.05), (Fault("span_inclinometer", "stuck", 0.0), 0.25),
+          (Fault("span_inclinometer", "dropout", 0.0), 0.05), (Fault("drum_encoder", "lost_counts", 0.0, 100.0), 8.0)]
+
+
+def _faulty_run(schedule, actuator, fault, at_s):
+    drive = AutomationDrive(Simulator(DEFAULT), schedule, actuator, faults=(dataclasses.replace(fault, start_s=at_s),),
+                            seed=11)
+    run, verification = verify_automation(drive)
+    return drive.supervisor.log, run, verification
+
+
+def _check_safe_stop(log, run, verification, fault, at_s, within_s):
+    tr = run.trajectory
+    drum = tr["drum_angle_rad"]
+    if not log and fault.kind == "lost_counts":  # seen at the next index mark: the drum stopped before it
+        assert drum[-1] - np.interp(at_s, tr.t_s, drum) < 2 * math.pi
+        assert run.stop_time_s is not None
+        return
+    assert [(e.sensor, e.fault) for e in log][:1] == [(fault.sensor, fault.kind)]
+    assert at_s <= log[0].t_s <= at_s + within_s, (fault, log[0].t_s)
+    assert run.stop_time_s is not None  # stopped and held
+    for name in ("tension", "slack", "braking"):
+        assert verification.worst[name].relative_violation == 0.0, (fault, name)
+    assert not run.trajectory.slack.any()
+
+
+@pytest.mark.parametrize("fault, within_s", FAULTS, ids=lambda f: f"{f.sensor}-{f.kind}" if isinstance(f, Fault) else "")
+def test_each_fault_is_named_in_time_and_the_drum_stops_safely(angle_schedule, fault, within_s):
+    _check_safe_stop(*_faulty_run(angle_schedule, HYDRAULIC, fault, 25.0), fault, 25.0, within_s)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("actuator", [ENGINE, HYDRAULIC], ids=lambda a: a.name)
+@pytest.mark.parametrize("at_s", [2.0, 12.0, 40.0, 54.0])
+@pytest.mark.parametrize("fault, within_s", FAULTS, ids=lambda f: f"{f.sensor}-{f.kind}" if isinstance(f, Fault) else "")
+def test_every_fault_at_every_stage_on_both_drives(angle_schedule, actuator, at_s, fault, within_s):
+    log, run, verification = _faulty_run(angle_schedule, actuator, fault, at_s)
+    _check_safe_stop(log, run, verification, fault, at_s, within_s)
+
+
+def test_no_false_alarm_on_noisy_honest_instruments(angle_schedule):
+    for bridge in (DEFAULT, ODD):
+        drive = AutomationDrive(Simulator(bridge), angle_schedule, ENGINE, seed=7)
+        verify_automation(drive)
+        assert drive.supervisor.log == []
