@@ -427,6 +427,57 @@ def save_results(results: dict, path: Path = RESULTS) -> None:
     os.replace(tmp, path)
 
 
+PLC_TARGET_US = 50.0  # the issue's aim for one control step on the target
+
+
+@benchmark("plc")
+def bench_plc(args: argparse.Namespace) -> dict:
+    """One tick of the automation's law (angle schedule, damping loop, supervision): the generated C step called
+    through ctypes (an upper bound of the C itself), the C PLC's Python step around it, and the Python PLC;
+    and a whole automated lowering (hydraulic drive, damping, noisy instruments) with each."""
+    import numpy as np
+
+    from controllers import HYDRAULIC, AngleSchedule, AutomationDrive, design_schedule, verify_automation
+    from controllers.linearise import Linearizer
+    from controllers.plc import CompiledPlc, PlcConstants, PythonPlc, Readings
+    from dynamics.parameters import DEFAULT
+    from dynamics.simulate import Simulator
+    from ocp import MinimumTimeLowering
+
+    solution = MinimumTimeLowering(DEFAULT).solve()
+    angle = AngleSchedule.from_solution(solution)
+    gains, _ = design_schedule(Linearizer(DEFAULT), float(np.max(solution.schedule.drum_speed_rad_s)), HYDRAULIC)
+    constants = PlcConstants(DEFAULT.end_centroid_angle_rad, 0.045, 0.006, 0.0, 0.349, 4096, 0.005)
+    ticks = 20000
+    readings = [Readings(DEFAULT.end_centroid_angle_rad + 1.0 - 5e-5 * i, True, 1.5e5 + 61.0 * (i % 5), True, 1.2,
+                         0.006 * i, 0.006 * i, 1.4) for i in range(ticks)]
+
+    def per_tick_us(plc) -> float:
+        start = time.perf_counter()
+        for i, r in enumerate(readings):
+            plc.step(0.005 * i, r)
+        return (time.perf_counter() - start) / ticks * 1e6
+
+    compiled = CompiledPlc(angle, gains, constants)
+    call, inputs = compiled._call, (0.1, compiled._readings, compiled._memory)
+    start = time.perf_counter()
+    for _ in range(ticks):
+        call(*inputs)
+    c_call_us = (time.perf_counter() - start) / ticks * 1e6
+    python_us = min(per_tick_us(PythonPlc(angle, gains, constants)) for _ in range(3))
+    c_step_us = min(per_tick_us(CompiledPlc(angle, gains, constants)) for _ in range(3))
+    runs = {}
+    for controller in ("python", "c"):
+        drive = AutomationDrive(Simulator(DEFAULT), angle, HYDRAULIC, gains=gains, seed=1, controller=controller)
+        runs[controller], _ = timed(lambda drive=drive: verify_automation(drive))
+    if c_call_us > PLC_TARGET_US:
+        raise BenchmarkError(f"the C step takes {c_call_us:.1f} µs, above the {PLC_TARGET_US:g} µs aim")
+    return {"c_step_call_us": c_call_us, "c_plc_step_us": c_step_us, "python_plc_step_us": python_us,
+            "python_over_c_step": python_us / c_step_us, "target_us": PLC_TARGET_US,
+            "automated_lowering_python_s": runs["python"], "automated_lowering_c_s": runs["c"],
+            "statistic": f"mean over {ticks} ticks (best of 3 for the PLC steps); one whole lowering each"}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("names", nargs="*", help=f"benchmarks to run (default all: {', '.join(BENCHMARKS)})")

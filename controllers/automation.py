@@ -33,9 +33,10 @@ from .actuators import Actuator
 from .angle_schedule import AngleSchedule
 from .closed_loop import SAMPLE_TIME_S
 from .damping import GainSchedule
-from .errors import check_number
+from .errors import DesignError, check_number
 from .sensors import SENSORS, Sensor, SensorReader
-from .supervision import Fault, Supervisor
+from .plc import CompiledPlc, PlcConstants, PythonPlc, Readings
+from .supervision import Fault
 
 __all__ = ["AutomationDrive", "AUTOMATION_TAIL_S", "verify_automation"]
 
@@ -64,11 +65,13 @@ class AutomationDrive:
         The controller's tick [s], > 0.
     faults : tuple of Fault
         Instrument faults injected into the run (`controllers.supervision`).
+    controller : {"python", "c"}
+        The PLC's law: `controllers.plc.PythonPlc` or the generated C (`CompiledPlc`).
 
     Attributes
     ----------
-    supervisor : Supervisor or None
-        The last law's supervision, its `log` the faults it saw (set by `feedback_law`).
+    plc : PythonPlc or CompiledPlc or None
+        The last law's PLC, its `log` the faults it saw (set by `feedback_law`).
     """
 
     simulator: Simulator
@@ -79,13 +82,16 @@ class AutomationDrive:
     seed: int = 0
     sample_time_s: float = SAMPLE_TIME_S
     faults: tuple[Fault, ...] = ()
+    controller: str = "python"
 
     def __post_init__(self) -> None:
         check_number("sample_time_s", "s", self.sample_time_s, 0.0, 1.0, low_open=True)
-        self.supervisor: Supervisor | None = None
+        if self.controller not in ("python", "c"):
+            raise DesignError(f"controller: 'python' or 'c', got {self.controller!r}")
+        self.plc: PythonPlc | CompiledPlc | None = None
 
     def feedback_law(self) -> FeedbackLaw:
-        """A fresh law for one run: its instruments, filter and brake latch start anew.
+        """A fresh law for one run: its instruments and its PLC (filter, latches, supervision) start anew.
 
         Returns
         -------
@@ -100,50 +106,35 @@ class AutomationDrive:
         speedometer = SensorReader(self.sensors["drum_speed"], rng)
         load_pin = SensorReader(self.sensors["load_pin"], rng, fault.get("load_pin"))
         encoder = SensorReader(self.sensors["drum_encoder"], rng, fault.get("drum_encoder"))
-        supervisor = self.supervisor = Supervisor(round(2 * math.pi / self.sensors["drum_encoder"].resolution))
-        drum_start = state(self.simulator.start.state, "drum_angle_rad")
-        encoder_age_s = self.sample_time_s + self.sensors["drum_encoder"].delay_s  # its reading's age at most
-        lag_s = self.actuator.time_constant_s + self.sensors["span_inclinometer"].delay_s
-        end_angle = self.schedule.params.end_centroid_angle_rad  # the design geometry: where horizontal is
+        constants = PlcConstants(
+            end_angle_rad=self.schedule.params.end_centroid_angle_rad,  # the design geometry: where horizontal is
+            lag_s=self.actuator.time_constant_s + self.sensors["span_inclinometer"].delay_s,
+            encoder_age_s=self.sample_time_s + self.sensors["drum_encoder"].delay_s,
+            drum_start_rad=float(state(self.simulator.start.state, "drum_angle_rad")),
+            stop_decel_rad_s2=drum_limits(self.schedule.limits, params)[1],  # the schedule's own ramp limit
+            counts_per_turn=round(2 * math.pi / self.sensors["drum_encoder"].resolution),
+            sample_time_s=self.sample_time_s)
+        plc = self.plc = (PythonPlc if self.controller == "python" else CompiledPlc)(self.schedule, self.gains,
+                                                                                   constants)
         engine_path = self.actuator.engine_rpm_rate_max is not None
         ratio = self.schedule.params.transmission_ratio / params.transmission_ratio if engine_path else 1.0
-        tau, h = self.actuator.time_constant_s, self.sample_time_s
+        tau = self.actuator.time_constant_s
         a_max, v_max = self.actuator.accel_limit_rad_s2(params), self.actuator.speed_limit_rad_s(params)
-        memory = {"landed": False, "last": None, "high_pass": 0.0, "trip": None}
-        stop_decel = drum_limits(self.schedule.limits, params)[1]  # the schedule's own deceleration limit
+        nan = math.nan
 
         def law(t: float, x: np.ndarray) -> float:
             centroid_angle, tension_true = signals(x, p)
-            measured = inclinometer.read(t, float(centroid_angle))
-            tension = load_pin.read(t, float(tension_true))
-            speed = speedometer.read(t, state(x, "drum_speed_rad_s"))
-            known_speed = 0.0 if speed is None else speed
-            supervisor.check(t, "span_inclinometer", measured, inclinometer.fresh, known_speed)
-            supervisor.check(t, "load_pin", tension, load_pin.fresh, known_speed)
-            supervisor.check_index(t, state(x, "drum_angle_rad"), encoder.read(t, state(x, "drum_angle_rad")),
-                                   drum_start, known_speed * encoder_age_s)
-            above = math.inf if measured is None else measured - end_angle
-            memory["landed"] = memory["landed"] or (above <= 0.0 and t > 0.0)
-            lead = known_speed * lag_s  # the drum's turn before a command takes effect
-            if supervisor.tripped and memory["trip"] is None:  # a fault: a controlled stop, then hold
-                memory["trip"] = (t, known_speed)
-            stop = memory["landed"] or measured is None or memory["trip"] is not None
-            command = 0.0 if stop else self.schedule.command_rad_s(t, above, lead)
-            if memory["trip"] is not None and not memory["landed"]:
-                t_trip, v_trip = memory["trip"]
-                command = max(v_trip - stop_decel * (t - t_trip), 0.0)
-            memory["landed"] = memory["landed"] or (command == 0.0 and t > 0.0 and measured is not None)
-            if self.gains is not None:
-                if tension is not None and command > 0.0:  # the washout takes the static part out
-                    gain, washout = self.gains.at(state(x, "omega_rad"))
-                    last = tension if memory["last"] is None else memory["last"]
-                    memory["high_pass"] = (memory["high_pass"] + tension - last) / (1.0 + washout * h)
-                    memory["last"] = tension
-                    command = max(command + gain * memory["high_pass"], 0.0)
-            target = min(command * ratio, v_max)
+            drum = state(x, "drum_angle_rad")
+            angle, tension = inclinometer.read(t, float(centroid_angle)), load_pin.read(t, float(tension_true))
+            speed, counted = speedometer.read(t, state(x, "drum_speed_rad_s")), encoder.read(t, drum)
+            command = plc.step(t, Readings(
+                nan if angle is None else angle, inclinometer.fresh, nan if tension is None else tension,
+                load_pin.fresh, nan if speed is None else speed, nan if counted is None else counted, drum,
+                state(x, "omega_rad")))
+            target = min(command * ratio, v_max)  # the plant: the bridge's own ratio and the drive's lag
             return float(np.clip((target - state(x, "drum_speed_rad_s")) / tau, -a_max, a_max))
 
-        return FeedbackLaw(law, initial_speed_rad_s=0.0, sample_time_s=h)
+        return FeedbackLaw(law, initial_speed_rad_s=0.0, sample_time_s=self.sample_time_s)
 
 
 @lru_cache(maxsize=4)

@@ -121,15 +121,18 @@ class NativeFunction:
     """
 
     def __init__(self, function) -> None:
-        lib = _load(ccache.casadi_library(function.name(), [function]))
-        compiled = _function(lib, function.name(), function.n_in())
-        self._call = _CASADI_SIGNATURE(compiled.address)
+        name = function.name()
+        lib = _load(ccache.casadi_library(name, [function]))
+        sizes = [ctypes.c_longlong() for _ in range(4)]
+        getattr(lib, f"{name}_work")(*(ctypes.byref(v) for v in sizes))
+        sz_arg, sz_res, sz_iw, sz_w = (max(int(v.value), 1) for v in sizes)  # the calls inside need scratch
+        self._call = _CASADI_SIGNATURE(ctypes.cast(getattr(lib, name), ctypes.c_void_p).value)
         self._inputs = [np.zeros(function.nnz_in(i)) for i in range(function.n_in())]
         self._output = np.zeros(function.nnz_out(0))
-        self._arg = (ctypes.c_void_p * len(self._inputs))(*(a.ctypes.data for a in self._inputs))
-        self._res = (ctypes.c_void_p * 1)(self._output.ctypes.data)
-        self._iw = (ctypes.c_longlong * max(compiled.sz_iw, 1))()
-        self._w = (ctypes.c_double * max(compiled.sz_w, 1))()
+        self._arg = (ctypes.c_void_p * max(sz_arg, len(self._inputs)))(*(a.ctypes.data for a in self._inputs))
+        self._res = (ctypes.c_void_p * max(sz_res, 1))(self._output.ctypes.data)
+        self._iw = (ctypes.c_longlong * sz_iw)()
+        self._w = (ctypes.c_double * sz_w)()
         self._library, self.name = lib, function.name()
 
     def __call__(self, *values) -> np.ndarray:

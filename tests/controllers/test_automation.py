@@ -14,6 +14,7 @@ from controllers.errors import DesignError
 from controllers.linearise import Linearizer
 from controllers.sensors import SENSORS, Sensor, SensorReader
 from controllers.supervision import Fault
+from dynamics.ccache import find_compiler
 from dynamics.parameters import DEFAULT
 from dynamics.simulate import Simulator
 from ocp import END_ANGLE_TOLERANCE_RAD, MinimumTimeLowering
@@ -127,7 +128,7 @@ def _faulty_run(schedule, actuator, fault, at_s):
     drive = AutomationDrive(Simulator(DEFAULT), schedule, actuator, faults=(dataclasses.replace(fault, start_s=at_s),),
                             seed=11)
     run, verification = verify_automation(drive)
-    return drive.supervisor.log, run, verification
+    return drive.plc.log, run, verification
 
 
 def _check_safe_stop(log, run, verification, fault, at_s, within_s):
@@ -163,4 +164,22 @@ def test_no_false_alarm_on_noisy_honest_instruments(angle_schedule):
     for bridge in (DEFAULT, ODD):
         drive = AutomationDrive(Simulator(bridge), angle_schedule, ENGINE, seed=7)
         verify_automation(drive)
-        assert drive.supervisor.log == []
+        assert drive.plc.log == []
+
+
+@pytest.mark.skipif(find_compiler() is None, reason="the generated C needs a C compiler")
+@pytest.mark.parametrize("faults", [(), (Fault("load_pin", "spike", 30.0, 5e4),)], ids=["honest", "spike"])
+def test_the_generated_c_law_is_the_python_law_on_a_whole_lowering(optimum, angle_schedule, faults):
+    """The same bridge, noise and faults through the Python PLC and the generated C step: the same run to 1e-9
+    (the laws agree to rounding: a state differs by ~1e-12 at the end), the same log."""
+    gains, _ = design_schedule(Linearizer(DEFAULT), float(np.max(optimum.schedule.drum_speed_rad_s)), HYDRAULIC)
+    runs = {}
+    for controller in ("python", "c"):
+        drive = AutomationDrive(Simulator(ODD), angle_schedule, HYDRAULIC, gains=gains, seed=4, faults=faults,
+                                controller=controller)
+        runs[controller] = verify_automation(drive)[0], drive.plc.log
+    (python, python_log), (c, c_log) = runs["python"], runs["c"]
+    assert c_log == python_log and len(c_log) == len(faults)
+    np.testing.assert_allclose(c.trajectory.states, python.trajectory.states, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(c.trajectory.tension_N, python.trajectory.tension_N, rtol=1e-9)
+    assert c.stop_time_s == python.stop_time_s
