@@ -26,6 +26,7 @@ from dynamics.drive import FeedbackLaw
 from dynamics.errors import SimulationError
 from dynamics.model import state
 from dynamics.simulate import Simulator, model_for
+from dynamics.wind import WindSeries
 from ocp import MinimumTimeLowering, ScheduleRun, Verification, run_schedule
 from ocp.constraints import drum_limits
 
@@ -151,13 +152,18 @@ def _signals(variant) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
         return lambda x, p: np.array(f(x, p)).ravel()
 
 
-def verify_automation(drive: AutomationDrive) -> tuple[ScheduleRun, Verification]:
+def verify_automation(drive: AutomationDrive, wind: WindSeries | None = None,
+                      initial_state: np.ndarray | None = None) -> tuple[ScheduleRun, Verification]:
     """Run the automation on its bridge until well past the schedule's time and check every limit there.
 
     Parameters
     ----------
     drive : AutomationDrive
         The drive on its (true) bridge.
+    wind : WindSeries or None
+        A changing wind (`Simulator.run`); None: the site's steady wind.
+    initial_state : ndarray or None
+        The state at t = 0, the drum at rest (e.g. after a spin-up in gusts); None: the static start.
 
     Returns
     -------
@@ -167,7 +173,7 @@ def verify_automation(drive: AutomationDrive) -> tuple[ScheduleRun, Verification
     """
     sim = drive.simulator
     horizon = float(drive.schedule.start_t_s[-1]) + 60.0 + AUTOMATION_TAIL_S
-    run = run_schedule(sim, drive.feedback_law(), horizon)
+    run = run_schedule(sim, drive.feedback_law(), horizon, initial_state, wind)
     lowering = MinimumTimeLowering(sim.params, drive.schedule.limits)
     stop = run.stop_time_s if run.stop_time_s is not None else math.inf
     return run, lowering.verify_run(run, stop, [])

@@ -9,20 +9,29 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers import (ENGINE, HYDRAULIC, AngleSchedule, AutomationDrive, GainSchedule, design_schedule,
-                         verify_automation)
+from controllers import (ENGINE, FAULT_KINDS, HYDRAULIC, AngleSchedule, AutomationDrive, Fault, GainSchedule,
+                         design_schedule, verify_automation)
 from controllers.linearise import Linearizer
 from dynamics.parameters import Parameters
 from dynamics.simulate import Simulator
+from dynamics.wind import Turbulence
 from ocp import (SWAY_WINDOW_S, EngineRpmSchedule, LoweringSolution, MinimumTimeLowering, ScheduleRun, Verification,
                  run_schedule)
 
 from .cases import CONTROLLER_CYCLE_S
+from .envelope import site_parameters
+from .site_class import SiteClass, gusty_start
 
-__all__ = ["CLOSED_LOOP_CASES", "LANDING_RAD", "ClosedLoopTask", "closed_loop_tasks"]
+__all__ = ["CLOSED_LOOP_CASES", "CLOSED_LOOP_SITES", "FAULT_MAGNITUDES", "LANDING_RAD", "ClosedLoopTask",
+           "closed_loop_tasks", "fault_items"]
 
 #: The automation's landing requirement: the span within ±0.1° of horizontal with the drum stopped.
 LANDING_RAD = math.radians(0.1)
+#: The sites the comparison draws: the envelope's default class with its head wind at the gusty-wind limit the
+#: envelope found (5.8 m/s mean: above it head-wind gusts push the span towards the cable's dead centre).
+CLOSED_LOOP_SITES = SiteClass(head_wind_m_s=5.5)
+#: The injected faults' sizes: a load-pin spike [N], encoder counts lost [-].
+FAULT_MAGNITUDES = {"spike": 50e3, "lost_counts": 100.0}
 CLOSED_LOOP_CASES = {
     "time_schedule": "the optimum's engine-rpm table followed open loop on time (10 ms cycle), ideal drive",
     "angle_engine": "the angle-indexed schedule on measured signals, engine path (0.35 s lag)",
@@ -32,11 +41,13 @@ CLOSED_LOOP_CASES = {
 
 @dataclass(frozen=True)
 class ClosedLoopTask:
-    """A batch task: one case on one bridge; item {"overrides": {...}, "seed": int (the instruments' noise)}.
+    """A batch task: one case on one bridge; item {"overrides": {...}, "seed": int (the instruments' noise)} and
+    optionally "site" {"wind_speed_m_s", "slope_deg", "ground", "seed" (its gusts)}, "fault" (`Fault`'s fields).
 
     Returns landed (within LANDING_RAD with the drum stopped), end_error_rad, stopped, lowering_time_s (None
     if not landed), residual_sway_rad, sway_ok, slack, overload_ok, tension_ok, peak_tension_N,
-    overload_N (the largest |T − T_static|), failed (the limits broken).
+    overload_N (the largest |T − T_static|), braking_ok, log (the faults the supervision saw: t_s, sensor,
+    fault), failed (the limits broken).
 
     Parameters
     ----------
@@ -50,6 +61,8 @@ class ClosedLoopTask:
         The angle-indexed schedule (for the automation cases).
     gains : GainSchedule
         The damping loop's gains (for "angle_hydraulic").
+    turbulence : Turbulence
+        The gusts of an item with a site.
     """
 
     case: str
@@ -57,9 +70,10 @@ class ClosedLoopTask:
     schedule: EngineRpmSchedule
     angle: AngleSchedule
     gains: GainSchedule
+    turbulence: Turbulence = Turbulence()
 
-    def simulate(self, item: dict) -> tuple[ScheduleRun, Verification]:
-        """The case's run on the item's bridge and its verification.
+    def simulate(self, item: dict) -> tuple[ScheduleRun, Verification, list]:
+        """The case's run on the item's bridge, its verification and the supervision's log.
 
         Parameters
         ----------
@@ -68,20 +82,33 @@ class ClosedLoopTask:
 
         Returns
         -------
-        tuple of ScheduleRun and Verification
-            The run and every constraint's report on it.
+        tuple
+            The run, every constraint's report on it (`Verification`) and the faults seen (`FaultEvent`s; none
+            for the time schedule).
         """
         params = self.base.replace(**item["overrides"])
+        site = item.get("site")
+        if site is not None:
+            params = site_parameters(params, site["wind_speed_m_s"], site["slope_deg"], site["ground"])
         sim = Simulator(params)
+        start, wind = None, None
+        if site is not None:  # held in its gusts first: the lowering starts where they put the bridge
+            held, wind = gusty_start(sim, site["wind_speed_m_s"], self.turbulence, int(site["seed"]),
+                                     float(self.angle.start_t_s[-1]) + 120.0)
+            start = held.states[-1]
         if self.case == "time_schedule":
             table = self.schedule(params)
-            run = run_schedule(sim, table, float(table.t_s[-1]) + SWAY_WINDOW_S)
-            return run, MinimumTimeLowering(params, self.angle.limits).verify_run(run, float(table.t_s[-1]), [])
+            run = run_schedule(sim, table, float(table.t_s[-1]) + SWAY_WINDOW_S, start, wind)
+            return run, MinimumTimeLowering(params, self.angle.limits).verify_run(run, float(table.t_s[-1]), []), []
         actuator, gains = (ENGINE, None) if self.case == "angle_engine" else (HYDRAULIC, self.gains)
-        return verify_automation(AutomationDrive(sim, self.angle, actuator, gains=gains, seed=int(item["seed"])))
+        faults = () if item.get("fault") is None else (Fault(**item["fault"]),)
+        drive = AutomationDrive(sim, self.angle, actuator, gains=gains, seed=int(item["seed"]), faults=faults)
+        run, verification = verify_automation(drive, wind, start)
+        return run, verification, drive.plc.log
 
     def __call__(self, item: dict) -> dict:
-        run, verification = self.simulate(item)
+        run, verification, events = self.simulate(item)
+        log = [{"t_s": e.t_s, "sensor": e.sensor, "fault": e.fault} for e in events]
         worst = verification.worst
         end = worst["end_reached"].worst_value
         stopped = run.stop_time_s is not None
@@ -94,8 +121,9 @@ class ClosedLoopTask:
                 "sway_ok": worst["residual_sway"].relative_violation == 0.0,
                 "slack": bool(np.any(tr.slack[window])), "overload_ok": worst["overload"].relative_violation == 0.0,
                 "tension_ok": worst["tension"].relative_violation == 0.0,
-                "peak_tension_N": float(np.max(tr.tension_N[window])),
+                "peak_tension_N": float(np.max(tr.tension_N[window])), "start_tension_N": float(tr.tension_N[0]),
                 "overload_N": float(np.max(np.abs((tr.tension_N - tr["static_tension_N"])[window]))),
+                "braking_ok": worst["braking"].relative_violation == 0.0, "log": log,
                 "failed": sorted(name for name, r in worst.items() if r.relative_violation > 0.0)}
 
 
@@ -118,4 +146,31 @@ def closed_loop_tasks(solution: LoweringSolution) -> dict[str, ClosedLoopTask]:
     gains, _ = design_schedule(Linearizer(base), top, HYDRAULIC)
     angle = AngleSchedule.from_solution(solution)
     table = EngineRpmSchedule.of(solution.schedule, CONTROLLER_CYCLE_S)
-    return {case: ClosedLoopTask(case, base, table, angle, gains) for case in CLOSED_LOOP_CASES}
+    return {case: ClosedLoopTask(case, base, table, angle, gains, CLOSED_LOOP_SITES.turbulence)
+            for case in CLOSED_LOOP_CASES}
+
+
+def fault_items(items: list[dict], seed: int) -> list[dict]:
+    """The items with one fault each: an instrument and fault kind drawn uniformly (`FAULT_KINDS`), at an
+    instant drawn uniformly over the lowering (1-56 s), sized by FAULT_MAGNITUDES.
+
+    Parameters
+    ----------
+    items : list of dict
+        The bridges (and sites) to put a fault on.
+    seed : int
+        Seed of the draw.
+
+    Returns
+    -------
+    list of dict
+        The items, each with its "fault".
+    """
+    kinds = [(sensor, kind) for sensor, names in FAULT_KINDS.items() for kind in names]
+    rng = np.random.default_rng(seed)
+    out = []
+    for item in items:
+        sensor, kind = kinds[int(rng.integers(len(kinds)))]
+        out.append({**item, "fault": {"sensor": sensor, "kind": kind, "start_s": float(rng.uniform(1.0, 56.0)),
+                                      "magnitude": FAULT_MAGNITUDES.get(kind, 0.0)}})
+    return out

@@ -22,13 +22,14 @@ from dynamics.drive import SpeedTable
 from dynamics.errors import InputError
 from dynamics.ground import GROUNDS
 from dynamics.parameters import Parameters
-from dynamics.wind import Turbulence, turbulent_wind
+from dynamics.simulate import Simulator, Trajectory
+from dynamics.wind import Turbulence, WindSeries, turbulent_wind
 from ocp import VERIFY_TOLERANCE, Limits, MinimumTimeLowering, SolveFailed
 from ocp.robust import RobustLowering, RobustSolution, TriggeredSchedule, verify_triggered
 
 from .envelope import SiteTask, site_parameters, start_tension_N
 
-__all__ = ["SiteClass", "GustTask", "DesignRound", "design_schedule", "check_site_class", "DESIGN_ROUNDS", "GUST_SPIN_UP_S", "SITE_CLASS_SLOPE_LIMIT_DEG", "SITE_CLASS_WIND_LIMIT_M_S"]
+__all__ = ["SiteClass", "GustTask", "gusty_start", "DesignRound", "design_schedule", "check_site_class", "DESIGN_ROUNDS", "GUST_SPIN_UP_S", "SITE_CLASS_SLOPE_LIMIT_DEG", "SITE_CLASS_WIND_LIMIT_M_S"]
 
 SITE_CLASS_WIND_LIMIT_M_S = 25.0  # the envelope grid's range of mean winds
 SITE_CLASS_SLOPE_LIMIT_DEG = math.degrees(0.2)  # Parameters.slope_rad's range
@@ -168,6 +169,33 @@ class SiteClass:
                 for k in range(count)]
 
 
+def gusty_start(simulator: Simulator, mean_wind_m_s: float, turbulence: Turbulence, seed: int,
+                duration_s: float) -> tuple[Trajectory, WindSeries]:
+    """A lowering's start in gusts: the bridge held GUST_SPIN_UP_S in a turbulent wind with the drum stopped.
+
+    Parameters
+    ----------
+    simulator : Simulator
+        The bridge on its site (its steady wind the mean).
+    mean_wind_m_s : float
+        The mean wind [m/s].
+    turbulence : Turbulence
+        The gusts' intensity and length scale.
+    seed : int
+        The record's seed.
+    duration_s : float
+        How long the lowering after the spin-up may take [s].
+
+    Returns
+    -------
+    tuple of Trajectory and WindSeries
+        The held run (its last state the lowering's start) and the wind from the lowering's start on.
+    """
+    record = turbulent_wind(mean_wind_m_s, turbulence, GUST_SPIN_UP_S + duration_s, seed=seed)
+    held = simulator.run(SpeedTable.constant(0.0), t_max_s=GUST_SPIN_UP_S, events=(), wind=record)
+    return held, record.after(GUST_SPIN_UP_S)
+
+
 @dataclass(frozen=True)
 class GustTask:
     """A batch task: the robust schedule on one site of the class in a turbulent wind; picklable.
@@ -200,11 +228,8 @@ class GustTask:
     def __call__(self, item: dict) -> dict:
         params = site_parameters(self.base, item["wind_speed_m_s"], item["slope_deg"], item["ground"])
         lowering = MinimumTimeLowering(params, self.limits)
-        horizon = GUST_SPIN_UP_S + float(self.schedule.t_s[-1]) + 60.0
-        record = turbulent_wind(item["wind_speed_m_s"], self.turbulence, horizon, seed=item["seed"])
-        held = lowering.simulator.run(SpeedTable.constant(0.0), t_max_s=GUST_SPIN_UP_S, initial_state=lowering.x0,
-                                      events=(), wind=record)
-        wind = record.after(GUST_SPIN_UP_S)
+        held, wind = gusty_start(lowering.simulator, item["wind_speed_m_s"], self.turbulence, item["seed"],
+                                 float(self.schedule.t_s[-1]) + 60.0)
         triggered, verification = verify_triggered(lowering, self.schedule, wind, initial_state=held.states[-1])
         tr = triggered.run.trajectory
         window = triggered.run.window

@@ -1,6 +1,7 @@
 """Closed loop against open loop on many bridges: the minimum-time optimum followed on time, and the
 angle-indexed schedule on measured signals (engine path; hydraulic drive with the damping loop), over the
-sensitivity study's ranges with sensor noise. Every case is a Monte Carlo batch on Dask.
+sensitivity study's ranges, on sites and in gusts drawn in a site class, with sensor noise; and runs with an
+injected instrument fault. Every case is a Monte Carlo batch on Dask.
 
 Writes results/closed_loop/: summary.json, report.md (landing, slack, overload and time per case with 95 %
 intervals, the worst bridges), landing.png, worst.png and angle_schedule.json/.csv (the PLC's table). An
@@ -13,36 +14,41 @@ import sys
 import time
 from dataclasses import dataclass
 
-import numpy as np
-
-from analysis import DEFAULT_WORKERS, Runner, run_monte_carlo
+from analysis import DEFAULT_WORKERS, Runner, run_batch, uniform_samples
 from dynamics.parameters import Parameters
 from ocp import MinimumTimeLowering
 from robustness import FACTORS, item_maker
-from robustness.closed_loop import CLOSED_LOOP_CASES, LANDING_RAD, closed_loop_tasks
+from robustness.closed_loop import CLOSED_LOOP_CASES, CLOSED_LOOP_SITES, LANDING_RAD, closed_loop_tasks, fault_items
 from studies.common import (add_batch_options, base_parser, finite, load_parameters, progress, study_main,
                             with_checkpoint)
 from studies.reports.closed_loop import render
 
 SEED = 20261215
 BRIDGES = {"full": 1000, "quick": 40}
-
+FAULT_RUNS = {"full": 200, "quick": 12}  # runs with one injected fault, split over the two automation cases
 
 def parse(argv):
     parser = base_parser("closed_loop", __doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help=f"{BRIDGES['quick']} bridges per case (a first look)")
     parser.add_argument("--bridges", type=int, help=f"bridges per case (default {BRIDGES['full']})")
     parser.add_argument("--seed", type=int, default=SEED, help=f"seed of the bridges and the noise (default {SEED})")
+    parser.add_argument("--faults", type=int, metavar="N",
+                        help=f"runs with an injected fault (default {FAULT_RUNS['full']}, --quick {FAULT_RUNS['quick']}; "
+                             "0: none)")
+    parser.add_argument("--no-sites", action="store_true",
+                        help="every bridge on the paper's level, rigid, windless site (default: sites and gusts drawn "
+                             "in robustness.closed_loop.CLOSED_LOOP_SITES)")
     parser.add_argument("--cases", nargs="+", choices=list(CLOSED_LOOP_CASES), default=list(CLOSED_LOOP_CASES),
                         help="the cases to run (default all)")
     add_batch_options(parser, DEFAULT_WORKERS)
     args = parser.parse_args(argv)
     args.bridges = BRIDGES["quick" if args.quick else "full"] if args.bridges is None else args.bridges
-    for flag, value, least in (("--bridges", args.bridges, 1), ("--seed", args.seed, 0), ("--workers", args.workers, 1)):
+    args.faults = FAULT_RUNS["quick" if args.quick else "full"] if args.faults is None else args.faults
+    for flag, value, least in (("--bridges", args.bridges, 1), ("--seed", args.seed, 0), ("--workers", args.workers, 1),
+                               ("--faults", args.faults, 0)):
         if value < least:
             parser.error(f"{flag}: at least {least}, got {value}")
     return with_checkpoint(args)
-
 
 @dataclass
 class ClosedLoopResult:
@@ -52,7 +58,6 @@ class ClosedLoopResult:
     angle_schedule: object
     tasks: dict
 
-
 def run(args) -> ClosedLoopResult:
     """The nominal optimum, then every case's Monte Carlo batch over the same bridges."""
     t_start = time.perf_counter()
@@ -61,33 +66,38 @@ def run(args) -> ClosedLoopResult:
     solution = MinimumTimeLowering(params).solve()
     tasks = closed_loop_tasks(solution)
     make = item_maker(FACTORS, params)
-
-    def item(row):
-        return {**make(row), "seed": int(abs(hash(tuple(np.round(row, 12)))) % 2**31)}
-
+    rows = uniform_samples(FACTORS, args.bridges + args.faults, args.seed)
+    sites = CLOSED_LOOP_SITES.gust_items(args.bridges + args.faults, args.seed)
+    items = [{**make(row), "seed": k, **({} if args.no_sites else {"site": site})}
+             for k, (row, site) in enumerate(zip(rows, sites))]
+    bridges, faulty = items[:args.bridges], fault_items(items[args.bridges:], args.seed + 1)
     if args.fresh and args.checkpoint.exists():
         shutil.rmtree(args.checkpoint)
-    cases = {}
+    cases, faults = {}, []
+    context = {"base": params.to_dict(), "seed": args.seed, "sites": not args.no_sites}
     with Runner("serial" if args.serial else args.scheduler, n_workers=args.workers) as runner:
         description = runner.describe()
         for case in args.cases:
-            mc = run_monte_carlo(runner, case, tasks[case], FACTORS, item, args.bridges, args.seed,
-                                 checkpoint=args.checkpoint, context={"case": case, "base": params.to_dict()},
-                                 chunk_size=2, progress=progress)
-            cases[case] = [{**r.inputs, **(r.outputs or {"error": r.error, "landed": False})}
-                           for r in mc.sweep.records]
+            sweep = run_batch(runner, case, tasks[case], bridges, checkpoint=args.checkpoint,
+                              context={**context, "case": case}, chunk_size=2, progress=progress)
+            cases[case] = [{**r.inputs, **(r.outputs or {"error": r.error, "landed": False})} for r in sweep.records]
+        automated = [c for c in args.cases if c != "time_schedule"]
+        for k, case in enumerate(automated if faulty else []):
+            share = faulty[k::len(automated)]
+            sweep = run_batch(runner, f"faults_{case}", tasks[case], share, checkpoint=args.checkpoint,
+                              context={**context, "case": case, "faults": True}, chunk_size=2, progress=progress)
+            faults += [{**r.inputs, "case": case, **(r.outputs or {"error": r.error})} for r in sweep.records]
     return ClosedLoopResult(finite({
         "parameters": params.to_dict(), "limits": solution.schedule.limits.to_dict(), "seed": args.seed,
         "bridges": args.bridges, "runner": description, "landing_rad": LANDING_RAD,
         "factors": [{"name": f.name, "kind": f.kind, "low": f.low, "high": f.high} for f in FACTORS],
-        "nominal_optimum_s": solution.lowering_time_s, "cases": cases,
+        "nominal_optimum_s": solution.lowering_time_s, "cases": cases, "faults": faults,
+        "sites": None if args.no_sites else {"class": CLOSED_LOOP_SITES.describe()},
         "descriptions": {c: CLOSED_LOOP_CASES[c] for c in args.cases}, "elapsed_s": time.perf_counter() - t_start,
     }), tasks["angle_engine"].angle, tasks)
 
-
 def main(argv: list[str] | None = None) -> int:
     return study_main(argv, parse, run, render, finish=lambda args: shutil.rmtree(args.checkpoint, ignore_errors=True))
-
 
 if __name__ == "__main__":
     sys.exit(main())

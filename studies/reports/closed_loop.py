@@ -6,6 +6,7 @@ from pathlib import Path
 import numpy as np
 
 from analysis import probability, quantiles
+from ocp import VERIFY_TOLERANCE
 from studies.common import markdown_table, write_json
 from studies.plotting import figure, save
 
@@ -59,6 +60,9 @@ def report(summary: dict, figures: list[str]) -> str:
                      _p(f["tension_ok"]), "—" if t is None else f"{t['p50']:.2f} s ({t['min']:.2f}-{t['max']:.2f})"])
     lines.append(markdown_table(["case", "not landed", "slack", "overload within its limit", "tension within its limit",
                                  "lowering time, median (range)"], rows))
+    if summary.get("sites"):
+        lines += ["", f"Sites: {summary['sites']['class']}; each bridge held 30 s in its gusts before it starts "
+                      "(robustness.site_class.gusty_start)."]
     lines += ["", "Case descriptions:", ""] + [f"- **{LABELS.get(c, c)}**: {d}" for c, d in summary["descriptions"].items()]
     lines += ["", "The tension limit is broken at the start on the heaviest bridges (m_b up to +10 %: the start's "
               "static tension alone exceeds 162 kN, as in the envelope study), whatever the drive does.", "",
@@ -71,6 +75,8 @@ def report(summary: dict, figures: list[str]) -> str:
             lines.append(f"- **{LABELS.get(case, case)}**: {overrides}: landing error "
                          f"{'—' if end is None else format(1e3 * end, '+.3f') + ' mrad'}; failed: "
                          f"{', '.join(worst.get('failed') or []) or 'nothing'}.")
+    if summary.get("faults"):
+        lines += fault_lines(summary["faults"], summary["limits"])
     lines += ["", "## Figures", ""] + [f"![{name}]({name})" for name in figures]
     return "\n".join(lines) + "\n"
 
@@ -104,7 +110,7 @@ def plot_worst(summary: dict, tasks: dict, out: Path) -> str:
         worst = _worst(records)
         if worst is None:
             continue
-        run, _ = tasks[case].simulate(worst)
+        run = tasks[case].simulate(worst)[0]
         tr = run.trajectory
         above = 1e3 * (tr["centroid_angle_rad"] - tr.params.end_centroid_angle_rad)
         keep = above < 60.0
@@ -116,3 +122,26 @@ def plot_worst(summary: dict, tasks: dict, out: Path) -> str:
     ax.set_title("the worst bridge of each case")
     ax.legend(fontsize=7)
     return save(fig, out / "worst.png")
+
+
+def fault_lines(runs: list[dict], limits: dict) -> list[str]:
+    """The faults section: per instrument and fault, how soon it was named and whether the stop was safe."""
+    lines = ["", "## Instrument faults", "",
+             f"{len(runs)} runs with one injected fault (instrument, kind and instant drawn; a load-pin spike of "
+             "50 kN, 100 encoder counts lost), split over the automation cases. Safe: never slack, the stop within "
+             "the brake limit, and the tension within its limit or no higher than at the start (heavy bridges "
+             f"start above it), within the verification's {100 * VERIFY_TOLERANCE:g} %. Named: the supervision's first log entry is that fault.", ""]
+    rows = []
+    for (sensor, kind) in sorted({(r["fault"]["sensor"], r["fault"]["kind"]) for r in runs}):
+        these = [r for r in runs if (r["fault"]["sensor"], r["fault"]["kind"]) == (sensor, kind) and "error" not in r]
+        named = [r for r in these if r["log"] and (r["log"][0]["sensor"], r["log"][0]["fault"]) == (sensor, kind)]
+        delays = [r["log"][0]["t_s"] - r["fault"]["start_s"] for r in named]
+        safe = [r for r in these if not r["slack"] and r["braking_ok"]
+                and r["peak_tension_N"] <= max(limits["tension_max_N"], r["start_tension_N"]) * (1 + VERIFY_TOLERANCE)]
+        rows.append([f"{sensor} {kind}", len(these), len(named), "—" if not delays else f"{max(delays):.3f} s",
+                     len(safe), sum(bool(r["stopped"]) for r in these)])
+    lines.append(markdown_table(["fault", "runs", "named", "latest naming after the fault", "safe", "drum stopped"],
+                                rows))
+    lines += ["", "A lost count is named at the drum's next index mark; a fault that comes after the drum's last "
+              "index mark before it stops is not named, and needs not be (the landing does not use the count)."]
+    return lines

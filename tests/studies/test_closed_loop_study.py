@@ -10,8 +10,8 @@ from studies import closed_loop
 
 def test_two_bridges_write_the_contract_and_the_angle_schedule_lands_them(tmp_path):
     out = tmp_path / "closed_loop"
-    assert closed_loop.main(["--bridges", "2", "--cases", "time_schedule", "angle_hydraulic", "--serial",
-                             "--out", str(out)]) == 0
+    assert closed_loop.main(["--bridges", "2", "--faults", "2", "--cases", "time_schedule", "angle_hydraulic",
+                             "--serial", "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary["cases"]) == {"time_schedule", "angle_hydraulic"}
     angle = summary["cases"]["angle_hydraulic"]
@@ -25,11 +25,18 @@ def test_two_bridges_write_the_contract_and_the_angle_schedule_lands_them(tmp_pa
     report = (out / "report.md").read_text()
     assert "| (b) angle schedule, hydraulic + damping | 0 (0.0 %" in report
     assert (out / "landing.png").stat().st_size > 1000 and (out / "worst.png").stat().st_size > 1000
+    assert all("site" in r for r in angle)  # on sites drawn in the class, in gusts
+    (first, second) = summary["faults"]
+    for run in (first, second):  # each named by the supervision, and stopped safely
+        assert run["log"] and run["log"][0]["sensor"] == run["fault"]["sensor"] or run["fault"]["kind"] == "lost_counts"
+        assert run["stopped"] and not run["slack"] and run["braking_ok"]
+    assert "## Instrument faults" in report
     assert not (tmp_path / "closed_loop.checkpoint").exists()
 
 
 @pytest.mark.parametrize("flags, message", [(["--bridges", "0"], "--bridges: at least 1, got 0"),
-                                            (["--cases", "nmpc"], "invalid choice: 'nmpc'")])
+                                            (["--cases", "nmpc"], "invalid choice: 'nmpc'"),
+                                            (["--faults", "-1"], "--faults: at least 0, got -1")])
 def test_bad_flags_are_refused_before_any_work(tmp_path, capsys, flags, message):
     with pytest.raises(SystemExit) as exit_:
         closed_loop.main(flags + ["--out", str(tmp_path / "c")])
