@@ -1,9 +1,11 @@
 """The batch runner: every item ends as a record, failures keep their inputs, checkpoints resume."""
 import json
+import os
 
 import pytest
 
 from analysis import AnalysisError, Runner, RunnerStateError, SweepResult, run_batch
+from analysis.batch import MALLOC_TRIM_VARIABLE
 
 CALLS: list[int] = []
 
@@ -55,20 +57,27 @@ def test_checkpoint_of_other_settings_is_not_reused(tmp_path):
     assert result.resumed == 0 and sorted(CALLS) == list(range(10))
 
 
-def test_local_cluster_runs_the_batch_in_worker_processes():
+def test_local_cluster_runs_the_batch_in_worker_processes(monkeypatch):
+    monkeypatch.setenv(MALLOC_TRIM_VARIABLE, "65536")  # as an earlier cluster's nanny leaves it in this process
     with Runner(n_workers=2, chunk_size=3) as runner:
         assert runner.worker_count() == 2
         result = run_batch(runner, "squares", square, items())
-        pids = run_batch(runner, "pids", _pid, [{}] * 8, chunk_size=1)
+        pids = run_batch(runner, "pids", _worker, [{}] * 8, chunk_size=1)
     assert [r.outputs["y"] for r in result.records if r.ok] == [i * i for i in range(10) if i != 3]
     assert result.failures[0].inputs == {"i": 3}
-    import os
     assert os.getpid() not in {r.outputs["pid"] for r in pids.records}
+    # glibc's adaptive mmap threshold in the workers, no profiler thread; this process's environment given back
+    assert {r.outputs["trim"] for r in pids.records} == {None}
+    assert {r.outputs["profiling"] for r in pids.records} == {False}
+    assert {r.outputs["threads"] for r in pids.records} == {"1"}
+    assert os.environ[MALLOC_TRIM_VARIABLE] == "65536"
 
 
-def _pid(item):
-    import os
-    return {"pid": os.getpid()}
+def _worker(item):
+    import dask
+    return {"pid": os.getpid(), "trim": os.environ.get(MALLOC_TRIM_VARIABLE),
+            "profiling": dask.config.get("distributed.worker.profile.enabled"),
+            "threads": os.environ.get("OMP_NUM_THREADS")}
 
 
 @pytest.mark.parametrize("kwargs", [{"n_workers": 0}, {"chunk_size": 0}, {"n_workers": 1.5}, {"scheduler": ""}])
