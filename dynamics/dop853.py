@@ -15,7 +15,7 @@ from importlib import resources
 import casadi as ca
 import numpy as np
 
-from . import ccache
+from . import ccache, codegen
 from .errors import SimulationError
 from .model import N_STATE, ModelVariant, model_for
 from .parameters import SITE_FIELDS
@@ -132,9 +132,17 @@ def driver() -> ctypes.CDLL:
     return lib
 
 
+_CASADI_EVAL = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.POINTER(ctypes.c_void_p), ctypes.POINTER(ctypes.c_void_p),
+                                _c_int_p, _c_double_p, ctypes.c_int)
+
+
 @dataclass(frozen=True)
 class CompiledModel:
-    """A model variant's right-hand side (x, u, p) -> xdot and outputs (x, u, p) -> y as compiled C.
+    """A model variant's right-hand side (x, u, P) -> xdot and outputs (x, u, P) -> y as compiled C.
+
+    P is the extended parameter vector [p; e]: the parameters p, then their parameter-only subexpressions
+    e = parametric(p), which the model functions read instead of computing them at every call
+    (`dynamics.codegen.hoist_parametric`); `extend` builds it.
 
     Parameters
     ----------
@@ -144,11 +152,54 @@ class CompiledModel:
         The outputs, `LoweringModel.output_names` in order.
     n_outputs : int
         Number of outputs.
+    parametric : CompiledFunction or None
+        p -> e; None: the functions take p itself.
+    n_parametric : int
+        Entries of e.
     """
 
     rhs: CompiledFunction
     outputs: CompiledFunction
     n_outputs: int
+    parametric: CompiledFunction | None = None
+    n_parametric: int = 0
+
+    def extend(self, p: np.ndarray) -> np.ndarray:
+        """The extended parameter vector the model functions take.
+
+        Parameters
+        ----------
+        p : ndarray
+            The parameter vector (`StartState.parameter_vector`).
+
+        Returns
+        -------
+        ndarray
+            [p; parametric(p)], a new array.
+        """
+        extended = np.empty(p.size + self.n_parametric)
+        extended[:p.size] = p
+        self.update(extended, p.size)
+        return extended
+
+    def update(self, extended: np.ndarray, n_p: int) -> None:
+        """Recompute the parametric part of an extended parameter vector in place, from its first n_p entries.
+
+        Parameters
+        ----------
+        extended : ndarray
+            [p; e] (float64, contiguous); e is overwritten.
+        n_p : int
+            Entries of p.
+        """
+        if self.parametric is None:
+            return
+        f = self.parametric
+        arg = (ctypes.c_void_p * 1)(extended.ctypes.data)
+        res = (ctypes.c_void_p * 1)(extended.ctypes.data + n_p * extended.itemsize)
+        iw, w = np.empty(max(f.sz_iw, 1), dtype=np.int64), np.empty(max(f.sz_w, 1))
+        if _CASADI_EVAL(f.address)(arg, res, iw.ctypes.data_as(_c_int_p), w.ctypes.data_as(_c_double_p), 0) != 0:
+            raise SimulationError("the model's parametric subexpressions could not be evaluated")
 
 
 def _prefix(variant: ModelVariant) -> str:
@@ -183,12 +234,17 @@ def compiled_model(variant: ModelVariant, paper_site: bool = False) -> CompiledM
     if paper_site:
         site = ca.vertcat(*(getattr(m.parameters, name) for name in SITE_FIELDS))
         xdot, y = ca.substitute([xdot, y], [site], [ca.DM.zeros(len(SITE_FIELDS))])
-    # ca.cse merges the repeated subexpressions (half of the sines and cosines): same values, less work
-    rhs = ca.Function(f"{prefix}_rhs", [m.x_sym, m.u_sym, m.p_sym], [ca.cse(xdot)])
-    outputs = ca.Function(f"{prefix}_outputs", [m.x_sym, m.u_sym, m.p_sym], [ca.cse(y)])
-    lib = _load(ccache.casadi_library(prefix, [rhs, outputs]))
-    return CompiledModel(_function(lib, rhs.name(), 3), _function(lib, outputs.name(), 3),
-                         outputs.size1_out(0))
+    # the sines and cosines of angle sums in those of the two angles; ca.cse merges the repeated
+    # subexpressions; what depends on p only is computed once per parameter set (bench/README.md)
+    xdot, y = codegen.expand_angle_sums([xdot, y], m.x_sym, m.p_sym, (m.u_sym,))
+    hoisted = codegen.hoist_parametric([ca.cse(xdot), ca.cse(y)], m.p_sym)
+    xdot, y = hoisted.expressions
+    rhs = ca.Function(f"{prefix}_rhs", [m.x_sym, m.u_sym, hoisted.extended], [ca.cse(xdot)])
+    outputs = ca.Function(f"{prefix}_outputs", [m.x_sym, m.u_sym, hoisted.extended], [ca.cse(y)])
+    parametric = ca.Function(f"{prefix}_parametric", [m.p_sym], [hoisted.parametric])
+    lib = _load(ccache.casadi_library(prefix, [rhs, outputs, parametric]))
+    return CompiledModel(_function(lib, rhs.name(), 3), _function(lib, outputs.name(), 3), outputs.size1_out(0),
+                         _function(lib, parametric.name(), 1), parametric.size1_out(0))
 
 
 @lru_cache(maxsize=16)
@@ -278,7 +334,9 @@ class Integrator:
 
     def __init__(self, model: CompiledModel, p: np.ndarray, rtol: float, atol: float,
                  affine: tuple[np.ndarray, np.ndarray], general: CompiledFunction | None, n_general: int) -> None:
-        self._p = np.array(p, dtype=float)  # its own copy: set_parameter changes it
+        self._p = model.extend(np.ascontiguousarray(p, dtype=float))  # its own copy: set_parameter changes it
+        self._n_p = np.size(p)
+        self._compiled = model
         rhs, keep_rhs = _work(model.rhs)
         outputs, keep_outputs = _work(model.outputs)
         events, keep_events = _work(general)
@@ -303,6 +361,7 @@ class Integrator:
             Its new value, in the parameter's unit.
         """
         self._p[index] = value
+        self._compiled.update(self._p, self._n_p)
 
     def integrate(self, t0: float, x0: np.ndarray, piece_end: np.ndarray, piece_u: np.ndarray, t_out: np.ndarray,
                   rows: Rows, stepper: Stepper | None = None) -> Result:
