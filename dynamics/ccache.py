@@ -31,7 +31,11 @@ from .errors import SimulationError
 CACHE_ENV = "TMM3M_CACHE_DIR"
 # -fvisibility=hidden: only the functions marked for export (the driver's entry point, CasADi's functions with
 # GCC_HASCLASSVISIBILITY) are visible, so calls between the other functions are direct, not through the PLT.
-FLAGS: tuple[str, ...] = ("-O3", "-fPIC", "-shared", "-fvisibility=hidden", "-DGCC_HASCLASSVISIBILITY")
+# -fno-math-errno: sqrt is the processor's instruction, not a call that may set errno (nothing reads errno; the
+# same correctly rounded values; 1.4 % fewer instructions in a sweep's task). No -ffast-math: the driver relies
+# on IEEE NaN and infinity checks, and results would change.
+FLAGS: tuple[str, ...] = ("-O3", "-fno-math-errno", "-fPIC", "-shared", "-fvisibility=hidden",
+                          "-DGCC_HASCLASSVISIBILITY")
 _HASH_DIGITS = 16
 
 
