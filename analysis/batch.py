@@ -33,7 +33,7 @@ from typing import Callable, Iterator
 
 from .errors import AnalysisError, RunnerStateError
 
-__all__ = ["DEFAULT_CHUNK", "DEFAULT_WORKERS", "LOCAL_CLUSTER_CONFIG", "MALLOC_TRIM_VARIABLE", "SERIAL", "Pending", "Record", "Runner", "SweepResult", "Task",
+__all__ = ["DEFAULT_CHUNK", "DEFAULT_WORKERS", "SERIAL", "Pending", "Record", "Runner", "SweepResult", "Task",
            "fingerprint", "run_batch"]
 
 Task = Callable[[dict], dict]
@@ -45,19 +45,19 @@ DEFAULT_CHUNK = 25
 #: trim threshold also fixes glibc's mmap threshold at 128 kB, so every trajectory's arrays (> 1 MB) would be
 #: mapped and unmapped again task after task (~350 page faults, ~0.5 ms of kernel time per simulation). The
 #: local cluster's workers start without it: freed arrays are reused from the heap, as in a plain process.
-MALLOC_TRIM_VARIABLE = "MALLOC_TRIM_THRESHOLD_"
+_TRIM_VARIABLE = "MALLOC_TRIM_THRESHOLD_"
 
 #: Dask settings of the local cluster (bench/README.md, "sweep", measured there): no trim threshold in the
 #: workers (the OMP/MKL/OPENBLAS thread limits stay); no statistical profiler (it samples the worker's stack
 #: every 10 ms); the event loops' tick, system and memory monitors every second instead of every 20, 500 and
 #: 100 ms (no dashboard reads them). Together ~80 ms of CPU per second of a two-worker sweep, ~4 % of 2 CPUs.
-LOCAL_CLUSTER_CONFIG: dict[str, object] = {
-    f"distributed.nanny.pre-spawn-environ.{MALLOC_TRIM_VARIABLE}": None,
-    "distributed.worker.profile.enabled": False,
-    "distributed.admin.tick.interval": "1s",
-    "distributed.admin.system-monitor.interval": "1s",
-    "distributed.worker.memory.monitor-interval": "1s",
-}
+_CLUSTER_SETTINGS: tuple[tuple[str, object], ...] = (
+    (f"distributed.nanny.pre-spawn-environ.{_TRIM_VARIABLE}", None),
+    ("distributed.worker.profile.enabled", False),
+    ("distributed.admin.tick.interval", "1s"),
+    ("distributed.admin.system-monitor.interval", "1s"),
+    ("distributed.worker.memory.monitor-interval", "1s"),
+)
 
 
 @dataclass
@@ -249,14 +249,14 @@ class Runner:
             previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if ignoring else None
             # the workers inherit this process's environment: without the trim threshold (an earlier cluster's
             # nanny may have put it there), which is given back once they are started
-            trim = os.environ.pop(MALLOC_TRIM_VARIABLE, None)
+            trim = os.environ.pop(_TRIM_VARIABLE, None)
             try:
-                with dask.config.set(LOCAL_CLUSTER_CONFIG):
+                with dask.config.set(dict(_CLUSTER_SETTINGS)):
                     self._cluster = LocalCluster(n_workers=self.n_workers, threads_per_worker=1, processes=True,
                                                  dashboard_address=None, silence_logs=logging.ERROR)
             finally:
                 if trim is not None:
-                    os.environ[MALLOC_TRIM_VARIABLE] = trim
+                    os.environ[_TRIM_VARIABLE] = trim
                 if ignoring:
                     signal.signal(signal.SIGINT, previous)
             self.client = Client(self._cluster)

@@ -5,7 +5,8 @@ import os
 import pytest
 
 from analysis import AnalysisError, Runner, RunnerStateError, SweepResult, run_batch
-from analysis.batch import MALLOC_TRIM_VARIABLE
+
+TRIM = "MALLOC_TRIM_THRESHOLD_"  # glibc's, which Dask's nanny sets in its workers by default
 
 CALLS: list[int] = []
 
@@ -58,7 +59,7 @@ def test_checkpoint_of_other_settings_is_not_reused(tmp_path):
 
 
 def test_local_cluster_runs_the_batch_in_worker_processes(monkeypatch):
-    monkeypatch.setenv(MALLOC_TRIM_VARIABLE, "65536")  # as an earlier cluster's nanny leaves it in this process
+    monkeypatch.setenv(TRIM, "65536")  # as an earlier cluster's nanny leaves it in this process
     with Runner(n_workers=2, chunk_size=3) as runner:
         assert runner.worker_count() == 2
         result = run_batch(runner, "squares", square, items())
@@ -70,12 +71,12 @@ def test_local_cluster_runs_the_batch_in_worker_processes(monkeypatch):
     assert {r.outputs["trim"] for r in pids.records} == {None}
     assert {r.outputs["profiling"] for r in pids.records} == {False}
     assert {r.outputs["threads"] for r in pids.records} == {"1"}
-    assert os.environ[MALLOC_TRIM_VARIABLE] == "65536"
+    assert os.environ[TRIM] == "65536"
 
 
 def _worker(item):
     import dask
-    return {"pid": os.getpid(), "trim": os.environ.get(MALLOC_TRIM_VARIABLE),
+    return {"pid": os.getpid(), "trim": os.environ.get(TRIM),
             "profiling": dask.config.get("distributed.worker.profile.enabled"),
             "threads": os.environ.get("OMP_NUM_THREADS")}
 
