@@ -42,14 +42,21 @@ def _is_zero(expr: ca.SX) -> bool:
     return bool(expr.is_constant() and float(ca.evalf(expr)) == 0.0)
 
 
-def _sin_cos_of_sum(terms: list[tuple[int, int]], offset: ca.SX, x: ca.SX) -> tuple[ca.SX, ca.SX]:
-    """sin and cos of sum(sign · x[i]) + offset by the angle-addition formulas."""
+def _sin_cos_of_sum(terms: list[tuple[int, int]], offset: ca.SX, states: dict[int, tuple[ca.SX, ca.SX]]
+                    ) -> tuple[ca.SX, ca.SX]:
+    """sin and cos of sum(sign · x[i]) + offset by the angle-addition formulas; states[i] = (sin x[i], cos x[i])."""
     (first, sign), *rest = terms
-    s, c = sign * ca.sin(x[first]), ca.cos(x[first])
+    s, c = states[first]
+    if sign < 0:
+        s = -s
     for i, sign in rest:
-        s, c = s * ca.cos(x[i]) + sign * c * ca.sin(x[i]), c * ca.cos(x[i]) - sign * s * ca.sin(x[i])
+        si, ci = states[i]
+        if sign < 0:
+            si = -si
+        s, c = s * ci + c * si, c * ci - s * si
     if not _is_zero(offset):
-        s, c = s * ca.cos(offset) + c * ca.sin(offset), c * ca.cos(offset) - s * ca.sin(offset)
+        so, co = ca.sin(offset), ca.cos(offset)
+        s, c = s * co + c * so, c * co - s * so
     return s, c
 
 
@@ -80,6 +87,7 @@ def expand_angle_sums(expressions: list[ca.SX], x: ca.SX, p: ca.SX, others: tupl
     f = ca.Function("expanded", inputs, expressions)
     excluded = ca.vertcat(*others) if others else ca.SX(0, 1)
     work: list[ca.SX | None] = [None] * f.sz_w()
+    states = {i: (ca.sin(x[i]), ca.cos(x[i])) for i in range(x.numel())}
     outputs = [ca.SX.zeros(f.sparsity_out(k)) for k in range(f.n_out())]
     for k in range(f.n_instructions()):
         op, into, args = f.instruction_id(k), f.instruction_output(k), f.instruction_input(k)
@@ -94,7 +102,7 @@ def expand_angle_sums(expressions: list[ca.SX], x: ca.SX, p: ca.SX, others: tupl
             if sum_ is None or len(sum_[0]) + (not _is_zero(sum_[1])) < 2:
                 work[into[0]] = ca.SX.unary(op, work[args[0]])
             else:
-                s, c = _sin_cos_of_sum(*sum_, x)
+                s, c = _sin_cos_of_sum(*sum_, states)
                 work[into[0]] = s if op == ca.OP_SIN else c
         elif len(args) == 1:
             work[into[0]] = ca.SX.unary(op, work[args[0]])

@@ -236,7 +236,7 @@ def compiled_model(variant: ModelVariant, paper_site: bool = False) -> CompiledM
         xdot, y = ca.substitute([xdot, y], [site], [ca.DM.zeros(len(SITE_FIELDS))])
     # the sines and cosines of angle sums in those of the two angles; ca.cse merges the repeated
     # subexpressions; what depends on p only is computed once per parameter set (bench/README.md)
-    xdot, y = codegen.expand_angle_sums([xdot, y], m.x_sym, m.p_sym, (m.u_sym,))
+    xdot, y = codegen.expand_angle_sums([ca.cse(xdot), ca.cse(y)], m.x_sym, m.p_sym, (m.u_sym,))
     hoisted = codegen.hoist_parametric([ca.cse(xdot), ca.cse(y)], m.p_sym)
     xdot, y = hoisted.expressions
     rhs = ca.Function(f"{prefix}_rhs", [m.x_sym, m.u_sym, hoisted.extended], [ca.cse(xdot)])
