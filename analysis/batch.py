@@ -6,7 +6,8 @@ cut into chunks (default 25 per Dask task, which amortises the per-task set-up; 
 stays cached in its worker process) and run on
 
 - a local cluster (`Runner()`: `LocalCluster(n_workers=2, threads_per_worker=1)`, processes, because a
-  task that holds the GIL, such as a compiled integrator, does not run in parallel in threads),
+  task that holds the GIL, such as a compiled integrator, does not run in parallel in threads; its workers
+  without glibc's trim threshold and Dask's profiler, `_CLUSTER_SETTINGS`),
 - an existing cluster (`Runner("tcp://host:8786")`: its workers must be able to import the task), or
 - in this process, one chunk after another (`Runner("serial")`: the same code path without Dask, used to
   measure what the cluster gains and for quick tests).
