@@ -45,7 +45,8 @@ def test_each_run_follows_the_one_table_creeps_and_stops_on_its_own_trigger(calm
     speeds = []
     for name, triggered in runs.items():
         tr = triggered.run.trajectory
-        assert triggered.trigger_time_s is not None and triggered.trigger_time_s > table_end
+        # the trigger comes after the table (or at its very end: the earliest site's hold may be nil)
+        assert triggered.trigger_time_s is not None and triggered.trigger_time_s > table_end - 1e-6
         k = np.searchsorted(tr.t_s, triggered.trigger_time_s)
         above = tr["centroid_angle_rad"][k] - tr.params.end_centroid_angle_rad  # the event's row
         assert above == pytest.approx(schedule.trigger_angle_rad, abs=1e-7)
