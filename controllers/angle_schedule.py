@@ -11,7 +11,6 @@ with its start ramp and the bridge and limits it was made for, and `from_json` r
 """
 from __future__ import annotations
 
-import csv
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +20,7 @@ import numpy as np
 from dynamics.drive import RPM_TO_RAD_S
 from dynamics.parameters import Parameters
 from ocp import Limits, LoweringSolution
+from ocp.schedule import write_csv
 
 from .errors import DesignError
 
@@ -163,11 +163,8 @@ class AngleSchedule:
         path : str or Path
             The file written.
         """
-        with open(path, "w", newline="") as handle:
-            writer = csv.writer(handle)
-            writer.writerow(ANGLE_CSV_HEADER)
-            for row in zip(self.span_angle_rad, self.drum_speed_rad_s, self.engine_rpm):
-                writer.writerow([f"{row[0]:.9f}", f"{row[1]:.9f}", f"{row[2]:.4f}"])
+        write_csv(path, ANGLE_CSV_HEADER, (self.span_angle_rad, self.drum_speed_rad_s, self.engine_rpm),
+                  (".9f", ".9f", ".4f"))
 
     def to_json(self, path: str | Path) -> None:
         """Write the whole schedule: the table, the start ramp, the bridge and the limits it was made for.

@@ -23,6 +23,28 @@ from .limits import Limits
 CSV_HEADER = ("t_s", "engine_rpm", "drum_speed_rad_s")
 
 
+def write_csv(path: str | Path, header: tuple[str, ...], columns: tuple[np.ndarray, ...],
+              formats: tuple[str, ...]) -> None:
+    """Write columns as a CSV table: the header, then one row per entry, each column in its format.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file written.
+    header : tuple of str
+        The column names.
+    columns : tuple of ndarray
+        The columns, of one length.
+    formats : tuple of str
+        Each column's format spec (e.g. ".6f").
+    """
+    with open(path, "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(header)
+        for row in zip(*columns):
+            writer.writerow([format(value, spec) for value, spec in zip(row, formats)])
+
+
 class ScheduleError(InputError):
     """A schedule file is malformed or breaks the engine limits it claims."""
 
@@ -213,11 +235,7 @@ class RpmSchedule:
         path : str or Path
             The file written.
         """
-        with open(path, "w", newline="") as handle:
-            writer = csv.writer(handle)
-            writer.writerow(CSV_HEADER)
-            for row in zip(self.t_s, self.engine_rpm, self.drum_speed_rad_s):
-                writer.writerow([f"{row[0]:.6f}", f"{row[1]:.4f}", f"{row[2]:.9f}"])
+        write_csv(path, CSV_HEADER, (self.t_s, self.engine_rpm, self.drum_speed_rad_s), (".6f", ".4f", ".9f"))
 
     def to_json(self, path: str | Path) -> None:
         """Write the table with the parameters, limits, switches and model it was computed for, as JSON.
