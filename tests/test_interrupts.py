@@ -19,14 +19,17 @@ def test_ctrl_c_during_ipopt_is_a_keyboard_interrupt():
     nlp = problem.problem()
     transcription = problem.transcription(graded_fractions(problem.intervals))
     guess = problem.guess(transcription, nlp, "trapezoid")
+    before = signal.getsignal(signal.SIGINT)  # Python's default, or SIG_IGN in a process started in the background
     _interrupt_after(0.2)
     with pytest.raises(KeyboardInterrupt):
         transcription.solve(guess, nlp)
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the handler is put back
+    assert signal.getsignal(signal.SIGINT) is before  # the handler is put back
 
 
+@pytest.mark.skipif(signal.getsignal(signal.SIGINT) is signal.SIG_IGN,
+                    reason="this process was started with Ctrl-C ignored (in the background): it gets none")
 def test_ctrl_c_during_cvodes_is_a_keyboard_interrupt():
-    sim = Simulator(DEFAULT, tolerances=Tolerances(rtol=1e-12, atol=1e-14))  # slow enough to be caught mid-run
+    sim = Simulator(DEFAULT, tolerances=Tolerances(rtol=1e-12, atol=1e-14, method="adams"))  # slow: caught mid-run
     _interrupt_after(0.3)
     with pytest.raises(KeyboardInterrupt):
         for _ in range(100):
