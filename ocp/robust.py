@@ -5,8 +5,8 @@ wind, the slope and the ground, so each site needs its own payout (docs/site.md)
 therefore a *triggered* schedule, the sequence a PLC runs:
 
 1. a drum-speed table on a time base (`TriggeredSchedule.t_s`, `drum_speed_rad_s`), the same on every
-   site, that ends at a creep speed;
-2. the drum held at that creep speed until the span's inclinometer reads `trigger_angle_rad` above
+   site, that ends at a hold speed;
+2. the drum held at that hold speed until the span's inclinometer reads `trigger_angle_rad` above
    horizontal (the centroid line, as the model's end condition);
 3. the drum ramped down at `stop_deceleration_rad_s2` to rest, and held: the span lands.
 
@@ -70,14 +70,14 @@ class _SpanAbove:
 
 @dataclass(frozen=True)
 class TriggeredSchedule:
-    """A drum-speed table that ends at a creep speed, a trigger on the span angle, and a ramp to rest.
+    """A drum-speed table that ends at a hold speed, a trigger on the span angle, and a ramp to rest.
 
     Parameters
     ----------
     t_s : ndarray
         Table times [s], from 0, increasing.
     drum_speed_rad_s : ndarray
-        Drum speed [rad/s] at each time, linear between; from rest, the last (the creep speed) > 0.
+        Drum speed [rad/s] at each time, linear between; from rest, the last (the hold speed) > 0.
     trigger_angle_rad : float
         The span's centroid line above horizontal [rad] at which the ramp to rest starts, in (0, 0.2].
     stop_deceleration_rad_s2 : float
@@ -106,7 +106,7 @@ class TriggeredSchedule:
     def __post_init__(self) -> None:
         table = SpeedTable(self.t_s, self.drum_speed_rad_s)  # finite, from 0, increasing
         if not self.drum_speed_rad_s[-1] > 0.0 or abs(self.drum_speed_rad_s[0]) > 1e-9:
-            raise InputError(f"drum_speed_rad_s [rad/s]: the table starts at rest and ends at a creep speed > 0, "
+            raise InputError(f"drum_speed_rad_s [rad/s]: the table starts at rest and ends at a hold speed > 0, "
                              f"got {self.drum_speed_rad_s[0]:.3g} ... {self.drum_speed_rad_s[-1]:.3g}")
         if not 0.0 < self.trigger_angle_rad <= 0.2:
             raise InputError(f"trigger_angle_rad [rad], allowed (0, 0.2]: got {self.trigger_angle_rad!r}")
@@ -117,14 +117,14 @@ class TriggeredSchedule:
         object.__setattr__(self, "drum_speed_rad_s", table.drum_speed_rad_s)
 
     @property
-    def creep_speed_rad_s(self) -> float:
+    def hold_speed_rad_s(self) -> float:
         """The drum speed [rad/s] held from the table's end to the trigger."""
         return float(self.drum_speed_rad_s[-1])
 
     @property
     def ramp_duration_s(self) -> float:
-        """How long [s] the ramp from the creep speed to rest takes."""
-        return self.creep_speed_rad_s / self.stop_deceleration_rad_s2
+        """How long [s] the ramp from the hold speed to rest takes."""
+        return self.hold_speed_rad_s / self.stop_deceleration_rad_s2
 
     @property
     def trigger(self) -> Event:
@@ -147,7 +147,7 @@ class TriggeredSchedule:
         t, v = list(self.t_s), list(self.drum_speed_rad_s)
         if trigger_time_s > t[-1] + 1e-9:
             t.append(trigger_time_s)
-            v.append(self.creep_speed_rad_s)
+            v.append(self.hold_speed_rad_s)
         t.append(max(trigger_time_s, self.t_s[-1]) + self.ramp_duration_s)
         v.append(0.0)
         return RpmSchedule(np.array(t), np.array(v), self.params, self.limits, (), self.variant)
@@ -156,7 +156,7 @@ class TriggeredSchedule:
         """The schedule as a PLC would load it: the table, the trigger, the ramp (JSON-able, SI units)."""
         return {"t_s": self.t_s.tolist(), "drum_speed_rad_s": self.drum_speed_rad_s.tolist(),
                 "engine_rpm": (self.drum_speed_rad_s * self.params.transmission_ratio * 60 / (2 * math.pi)).tolist(),
-                "creep_speed_rad_s": self.creep_speed_rad_s, "trigger_angle_rad": float(self.trigger_angle_rad),
+                "hold_speed_rad_s": self.hold_speed_rad_s, "trigger_angle_rad": float(self.trigger_angle_rad),
                 "stop_deceleration_rad_s2": float(self.stop_deceleration_rad_s2),
                 "ramp_duration_s": self.ramp_duration_s}
 
@@ -213,7 +213,7 @@ def run_triggered(simulator: Simulator, schedule: TriggeredSchedule, initial_sta
     TriggeredRun
         The run and its figures.
     """
-    table = SpeedTable(schedule.t_s, schedule.drum_speed_rad_s)  # held at the creep speed after its end
+    table = SpeedTable(schedule.t_s, schedule.drum_speed_rad_s)  # held at the hold speed after its end
     approach = simulator.run(table, t_max_s=float(schedule.t_s[-1]) + CREEP_LIMIT_S, initial_state=initial_state,
                              events=(schedule.trigger,), wind=wind)
     t_trigger = float(approach.t_s[-1])

@@ -29,7 +29,7 @@ from ocp.robust import RobustLowering, RobustSolution, TriggeredSchedule, verify
 
 from .envelope import SiteTask, site_parameters, start_tension_N
 
-__all__ = ["SiteClass", "GustTask", "gusty_start", "DesignRound", "design_schedule", "check_site_class", "DESIGN_ROUNDS", "GUST_SPIN_UP_S", "SITE_CLASS_SLOPE_LIMIT_DEG", "SITE_CLASS_WIND_LIMIT_M_S"]
+__all__ = ["SiteClass", "GustTask", "gusty_start", "precheck_corners", "DesignRound", "design_schedule", "check_site_class", "DESIGN_ROUNDS", "GUST_SPIN_UP_S", "SITE_CLASS_SLOPE_LIMIT_DEG", "SITE_CLASS_WIND_LIMIT_M_S"]
 
 SITE_CLASS_WIND_LIMIT_M_S = 25.0  # the envelope grid's range of mean winds
 SITE_CLASS_SLOPE_LIMIT_DEG = math.degrees(0.2)  # Parameters.slope_rad's range
@@ -269,6 +269,30 @@ class DesignRound:
     failing: tuple[str, ...]
 
 
+def precheck_corners(site_class: SiteClass, base: Parameters, limits: Limits) -> None:
+    """Refuse a class with a corner whose start or end alone breaks a limit, before any work.
+
+    Parameters
+    ----------
+    site_class : SiteClass
+        The class.
+    base : Parameters
+        The bridge.
+    limits : Limits
+        The limits.
+
+    Raises
+    ------
+    InputError
+        Naming the first such corner, what it breaks, and that the class must be narrowed.
+    """
+    for name, params in site_class.corners(base).items():
+        issues = MinimumTimeLowering(params, limits).precheck()
+        if issues:
+            raise InputError(f"site class: the corner {name!r} has no schedule whatever the drive ({issues[0]}); "
+                             "narrow the class (--class-head-wind, --class-tail-wind, --class-slopes, --class-grounds)")
+
+
 def design_schedule(site_class: SiteClass, base: Parameters, limits: Limits,
                     progress: Callable[[str], None] | None = None) -> tuple[RobustSolution, list[DesignRound]]:
     """The robust schedule of a site class, by scenario generation: designed on the calm level corner and the
@@ -373,9 +397,14 @@ def check_site_class(runner: Runner, site_class: SiteClass, params: Parameters, 
     gusty = [{**r.inputs, **(r.outputs or {"passed": False, "failed": ["error"], "error": r.error})}
              for r in checked.records]
     curves = {c["name"]: _curve(solution.runs[c["name"]], params) for c in corners}
-    nominal = solution.runs[SiteClass.site_name(corner_sites[0])].run.trajectory
+    nominal_run = solution.runs[SiteClass.site_name(corner_sites[0])]
+    nominal = nominal_run.run.trajectory
+    ramp = (nominal.t_s >= (nominal_run.trigger_time_s or nominal_run.stop_time_s)) & (nominal.t_s <= nominal_run.stop_time_s)
+    above = nominal["centroid_angle_rad"] - nominal.params.end_centroid_angle_rad
+    span_per_drum = float((above[ramp][0] - above[ramp][-1])
+                          / (nominal["drum_angle_rad"][ramp][-1] - nominal["drum_angle_rad"][ramp][0]))
     return {"class": dataclasses.asdict(site_class), "description": site_class.describe(),
-            "start_lever_arm_m": float(nominal["cable_lever_arm_m"][0]),
+            "start_lever_arm_m": float(nominal["cable_lever_arm_m"][0]), "span_per_drum_rad_rad": span_per_drum,
             "schedule": schedule.to_dict(), "rounds": [dataclasses.asdict(r) for r in rounds],
             "corners": corners, "gusts": gusty, "elapsed_s": time.perf_counter() - t_start}, curves
 

@@ -29,7 +29,7 @@ from dynamics.wind import WIND_SPEED_LIMIT_M_S
 from ocp import Limits
 from robustness.envelope import (ENVELOPE_MAX_ITERATIONS, MARGIN_BINDING, SiteTask, allowed_winds,
                                  feasible_wind_ranges, start_limits)
-from robustness.site_class import SiteClass, check_site_class
+from robustness.site_class import SiteClass, check_site_class, precheck_corners
 from studies.common import (add_batch_options, base_parser, finite, load_parameters, progress, study_main,
                             with_checkpoint)
 from studies.reports.envelope import render
@@ -41,6 +41,9 @@ GRIDS = {  # the issue's grid (at least 10 winds × 7 slopes × 3 grounds) and a
 }
 SLOPE_LIMIT_DEG = math.degrees(0.2)  # Parameters.slope_rad's range
 GUSTS = {"full": 100, "quick": 20}  # gusty sites the site class's schedule is checked on
+CLASS_FLAGS = {"head_wind_m_s": "--class-head-wind", "tail_wind_m_s": "--class-tail-wind",
+               "slope_min_deg": "--class-slopes MIN", "slope_max_deg": "--class-slopes MAX",
+               "grounds": "--class-grounds"}
 
 
 def parse(argv):
@@ -55,9 +58,10 @@ def parse(argv):
     parser.add_argument("--grounds", nargs="+", choices=sorted(GROUNDS), help="ground classes (default all)")
     default = SiteClass()
     parser.add_argument("--class-head-wind", type=float, default=default.head_wind_m_s, metavar="M_S",
-                        help=f"the site class's strongest mean head wind [m/s] (default {default.head_wind_m_s:g})")
+                        help=f"the site class's strongest mean head wind [m/s], 0-25 (default {default.head_wind_m_s:g})")
     parser.add_argument("--class-tail-wind", type=float, default=default.tail_wind_m_s, metavar="M_S",
-                        help=f"the site class's strongest mean tail wind [m/s] (default {default.tail_wind_m_s:g})")
+                        help=f"the site class's strongest mean tail wind [m/s], 0-25; the start alone limits it to "
+                             f"~3 m/s (default {default.tail_wind_m_s:g})")
     parser.add_argument("--class-slopes", type=float, nargs=2, metavar=("MIN_DEG", "MAX_DEG"),
                         default=[default.slope_min_deg, default.slope_max_deg],
                         help=f"the site class's slopes [°] (default {default.slope_min_deg:g} {default.slope_max_deg:g})")
@@ -85,14 +89,17 @@ def parse(argv):
     if args.workers < 1:
         parser.error(f"--workers: at least 1, got {args.workers}")
     args.gusts = GUSTS["quick" if args.quick else "full"] if args.gusts is None else args.gusts
-    if args.gusts < 1:
+    if args.gusts < 1 and not args.no_site_class:
         parser.error(f"--gusts: at least 1 gusty site, got {args.gusts}")
     try:
         args.site_class = None if args.no_site_class else SiteClass(
             args.class_head_wind, args.class_tail_wind, args.class_slopes[0], args.class_slopes[1],
             tuple(args.class_grounds))
     except InputError as exc:
-        parser.error(f"--class-*: {exc}")
+        message = str(exc)
+        for field, flag in CLASS_FLAGS.items():
+            message = message.replace(field, flag)
+        parser.error(message)
     args.grid = grid
     return with_checkpoint(args)
 
@@ -114,6 +121,8 @@ def run(args) -> EnvelopeResult:
         raise InputError(f"--params: {args.params} sets the site ({set_}); the envelope varies the site itself: give "
                          "the bridge on a level, rigid, windless site and the grid with --winds, --slopes, --grounds")
     limits, grid = Limits(), args.grid
+    if args.site_class is not None:  # a class that cannot be served is refused before the grid runs
+        precheck_corners(args.site_class, params, limits)
     items = [{"wind_speed_m_s": w, "slope_deg": s, "ground": g}
              for g, s, w in itertools.product(grid["grounds"], grid["slopes"], grid["winds"])]
     if args.fresh and args.checkpoint.exists():

@@ -5,6 +5,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ocp.robust import CREEP_LIMIT_S
 from studies.common import markdown_table, write_json
 from studies.plotting import figure, save
 from studies.reports.site_class import plot_site_class, site_class_section
@@ -24,11 +25,20 @@ def render(result, out: Path) -> None:
     figures = [plot_ground(summary, ground, out, scale) for ground in summary["grid"]["grounds"]]
     if summary["site_class"] is not None:
         figures.append(plot_site_class(summary, result.curves, out))
+        site = summary["site_class"]
         write_json(out / "robust_schedule.json", {
-            "what": "the site class's robust schedule (ocp.robust.TriggeredSchedule): follow the table on a time base, "
-                    "hold the creep speed until the span's centroid line is trigger_angle_rad above horizontal, then "
-                    "ramp the drum to rest at stop_deceleration_rad_s2",
-            **summary["site_class"]["schedule"], "site_class": summary["site_class"]["class"],
+            "what": "the site class's robust schedule (ocp.robust.TriggeredSchedule), as a PLC runs it: (1) from rest, "
+                    "command the drum speed of the table, linear between its rows (drum_speed_rad_s is the command; "
+                    "engine_rpm is it through the design bridge's transmission ratio); (2) after the table, hold its "
+                    "last speed (hold_speed_rad_s) until the span's centroid line is trigger_angle_rad above the "
+                    "chassis (a span inclinometer less the chassis inclinometer: the model's end condition); (3) "
+                    "ramp the drum to rest at stop_deceleration_rad_s2 and hold it braked. If the trigger has not "
+                    f"come {CREEP_LIMIT_S:g} s after the table, or an instrument fails, ramp to rest anyway.",
+            "verified_on": "a drive that follows the drum-speed command exactly (as every schedule of ocp/), with the "
+                           "inclinometer read without delay; on a drive with a lag tau [s] start the ramp early: at "
+                           "trigger_angle_rad + span_per_drum_rad_rad * hold_speed_rad_s * tau (the drum's turn "
+                           "during the lag, as controllers.AutomationDrive reads its table ahead); not verified here",
+            **site["schedule"], "span_per_drum_rad_rad": site["span_per_drum_rad_rad"], "site_class": site["class"],
             "limits": summary["limits"], "parameters": summary["parameters"]})
     write_json(out / "summary.json", summary)
     (out / "report.md").write_text(report(summary, figures))
@@ -80,6 +90,8 @@ def report(summary: dict, figures: list[str]) -> str:
                      f"in a tail wind of {format(wind, '.2f') + ' m/s' if wind is not None else '—'}.")
     lines.append("")
     level = [a for a in summary["allowed"] if a["slope_deg"] == 0.0]
+    if level:
+        lines += ["On level ground, from the grid:", ""]
     for a in level:
         lines.append(f"- **{a['ground']} ground, level**: head wind "
                      f"{_wind_label(a['head_wind_max_m_s'], a['head_at_grid_edge'])}, tail wind "

@@ -29,16 +29,23 @@ def site_class_section(site: dict, limits: dict) -> list[str]:
     lines = ["", "## One schedule for a site class", "",
              f"Site class: {site['description']}. One triggered schedule for all of it (ocp.robust, docs/site.md): "
              f"the engine follows a table on a time base for {schedule['t_s'][-1]:.2f} s (up to {max(rpm):.0f} "
-             f"rpm), ending at {rpm[-1]:.0f} rpm ({schedule['creep_speed_rad_s']:.3f} rad/s at the drum), which "
-             f"the drum holds until the span's inclinometer reads {schedule['trigger_angle_rad']:.4f} rad "
-             f"({np.degrees(schedule['trigger_angle_rad']):.2f}°) above horizontal; then the drum ramps to rest in "
-             f"{schedule['ramp_duration_s']:.2f} s. The file: robust_schedule.json.", "",
+             f"rpm), ending at {rpm[-1]:.0f} rpm ({schedule['hold_speed_rad_s']:.3f} rad/s at the drum), which "
+             f"the drum holds until the span's centroid line is {schedule['trigger_angle_rad']:.4f} rad "
+             f"({np.degrees(schedule['trigger_angle_rad']):.2f}°) above the chassis (span inclinometer less chassis "
+             f"inclinometer); then the drum ramps to rest in {schedule['ramp_duration_s']:.2f} s. The file, with the "
+             "PLC's rules: robust_schedule.json. Verified on a drive that follows its command exactly: on a lagging "
+             "drive (the engine path's 0.35 s) the ramp must start early by the drum's turn during the lag "
+             f"({1e3 * site['span_per_drum_rad_rad']:.1f} mrad of span per rad of drum; the rule is in the file), as "
+             "the angle-indexed automation does (docs/automation.md).", "",
              f"Designed by scenario generation in {len(site['rounds'])} round(s) ({_rounds(site['rounds'])}); "
              f"re-simulated at tight tolerance on all {len(corners)} corners in steady wind: "
              f"{'every limit holds on every corner' if all_corners else 'some corners fail (table)'}.", ""]
     gust_limit = _gust_head_limit(gusts)
     if all_corners and (len(passed) == len(gusts) or gust_limit is not None):
         head = c["head_wind_m_s"] if len(passed) == len(gusts) else math.floor(10 * gust_limit[1]) / 10
+        sample = "" if len(passed) == len(gusts) else (
+            f" From {len(gusts)} gusty sites: the limit is the strongest passing head wind below the weakest "
+            "failing one; with few sites (a --quick run) it is a rough bound.")
         lines += [f"**For the operator's manual:** with this schedule, lowering is allowed in mean winds up to "
                   f"{head:g} m/s head and {c['tail_wind_m_s']:g} m/s tail, on slopes from "
                   f"{c['slope_min_deg']:g}° to {c['slope_max_deg']:g}° (+ rising towards the gap), on "
@@ -46,7 +53,7 @@ def site_class_section(site: dict, limits: dict) -> list[str]:
                   f"{c['turbulence']['intensity']:.3g}; the drum stops on the span's inclinometer, not on the clock."
                   + ("" if len(passed) == len(gusts) else
                      f" (In steady wind the schedule serves head winds to {c['head_wind_m_s']:g} m/s; in gusts, the "
-                     f"sampled sites fail from {gust_limit[0]:.2f} m/s mean head wind: see below.)"), ""]
+                     f"sampled sites fail from {gust_limit[0]:.2f} m/s mean head wind: see below.)") + sample, ""]
     rows = []
     for k in corners:
         own, t = k["own_optimum_s"], k["lowering_time_s"]
@@ -136,6 +143,6 @@ def plot_site_class(summary: dict, curves: dict, out: Path) -> str:
     axes[0, 0].set_title("one schedule: engine rpm on every corner")
     axes[0, 1].set_xlabel("time [s]")
     axes[0, 1].set_ylabel("span above horizontal [mrad]")
-    axes[0, 1].set_title("creep, trigger (dotted) and ramp: each corner lands")
+    axes[0, 1].set_title("hold, trigger (dotted) and ramp: each corner lands")
     axes[0, 0].legend(fontsize=6, loc="lower center")
     return save(fig, out / "site_class.png")

@@ -51,7 +51,7 @@ def test_each_run_follows_the_one_table_creeps_and_stops_on_its_own_trigger(calm
         above = tr["centroid_angle_rad"][k] - tr.params.end_centroid_angle_rad  # the event's row
         assert above == pytest.approx(schedule.trigger_angle_rad, abs=1e-7)
         creeping = (tr.t_s > table_end) & (tr.t_s < triggered.trigger_time_s)
-        assert np.allclose(tr.drum_speed_rad_s[creeping], schedule.creep_speed_rad_s, rtol=1e-9)
+        assert np.allclose(tr.drum_speed_rad_s[creeping], schedule.hold_speed_rad_s, rtol=1e-9)
         assert np.all(np.abs(tr.drum_speed_rad_s[tr.t_s >= triggered.stop_time_s + 1e-9]) < 1e-9)
         speeds.append(np.interp(np.linspace(0, table_end, 500), tr.t_s, tr.drum_speed_rad_s))
     np.testing.assert_allclose(speeds[0], speeds[1], atol=1e-9)  # one table for both
@@ -85,7 +85,7 @@ def test_a_wind_series_is_followed_across_the_trigger_as_the_steady_wind_is():
     ({"trigger_angle_rad": 0.3}, r"trigger_angle_rad \[rad\], allowed \(0, 0.2\]"),
     ({"stop_deceleration_rad_s2": -1.0}, r"stop_deceleration_rad_s2 \[rad/s²\], allowed \(0, inf\)"),
     ({"drum_speed_rad_s": np.array([0.0, 1.0, 0.0])}, r"drum_speed_rad_s \[rad/s\]: the table starts at rest and "
-                                                      r"ends at a creep speed > 0"),
+                                                      r"ends at a hold speed > 0"),
 ])
 def test_a_bad_triggered_schedule_is_refused_by_name(change, message):
     fields = {"t_s": np.array([0.0, 1.0, 2.0]), "drum_speed_rad_s": np.array([0.0, 1.0, 0.5]),

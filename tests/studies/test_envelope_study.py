@@ -53,9 +53,9 @@ def test_small_grid_finds_the_calm_optimum_and_rules_out_a_tail_wind(tmp_path):
                                             (["--winds", "-5", "5"], "--winds: must include 0"),
                                             (["--slopes", "11.46"], "--slopes [°], allowed [-11.46, 11.46] (0.2 rad)"),
                                             (["--grounds", "sand"], "invalid choice: 'sand'"),
-                                            (["--class-head-wind", "-1"], "head_wind_m_s [m/s], allowed [0, 25]"),
-                                            (["--class-slopes", "5", "0"], "slope_min_deg [°] must not exceed"),
-                                            (["--class-slopes", "0", "12"], "slope_max_deg [°], allowed [-11.46, 11.46]"),
+                                            (["--class-head-wind", "-1"], "--class-head-wind [m/s], allowed [0, 25]"),
+                                            (["--class-slopes", "5", "0"], "--class-slopes MIN [°] must not exceed --class-slopes MAX"),
+                                            (["--class-slopes", "0", "12"], "--class-slopes MAX [°], allowed [-11.46, 11.46]"),
                                             (["--gusts", "0"], "--gusts: at least 1 gusty site")])
 def test_bad_grids_are_refused_before_any_work(tmp_path, capsys, flags, message):
     with pytest.raises(SystemExit) as exit_:
@@ -114,3 +114,11 @@ def test_the_site_class_schedule_is_written_reloads_and_lands_each_corner(tmp_pa
     report = (out / "report.md").read_text()
     assert "## One schedule for a site class" in report and "](site_class.png)" in report
     assert (out / "site_class.png").stat().st_size > 1000
+
+
+def test_a_site_class_no_schedule_can_serve_is_refused_before_the_grid(tmp_path, capsys):
+    assert envelope.main(["--class-tail-wind", "5", "--out", str(tmp_path / "e")]) == 2
+    err = capsys.readouterr().err
+    assert "the corner 'wind +5 m/s, slope 0°, rigid' has no schedule whatever the drive" in err
+    assert "--class-tail-wind" in err and "envelope: " not in err  # no site of the grid was run
+    assert not (tmp_path / "e").exists() and not (tmp_path / "e.checkpoint").exists()
