@@ -12,7 +12,7 @@ with its start ramp and the bridge and limits it was made for, and `from_json` r
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -58,10 +58,10 @@ class AngleSchedule:
         If the angles do not decrease to 0, a speed is negative or not 0 at horizontal, or the ramp is malformed.
     """
 
-    span_angle_rad: np.ndarray
-    drum_speed_rad_s: np.ndarray
-    start_t_s: np.ndarray
-    start_drum_speed_rad_s: np.ndarray
+    span_angle_rad: np.ndarray = field(repr=False)
+    drum_speed_rad_s: np.ndarray = field(repr=False)
+    start_t_s: np.ndarray = field(repr=False)
+    start_drum_speed_rad_s: np.ndarray = field(repr=False)
     span_per_drum_rad_rad: float
     params: Parameters
     limits: Limits

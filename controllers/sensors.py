@@ -104,7 +104,7 @@ class SensorReader:
             if s.resolution > 0:
                 value = s.resolution * round(value / s.resolution)
             if self.fault is not None and t_s >= self.fault.start_s:
-                value = self.fault.apply(value, self._faulty_samples == 0, self._honest)
+                value = self.fault.apply(value, self._faulty_samples == 0, self._honest, s.resolution)
                 self._faulty_samples += 1
             else:
                 self._honest = value

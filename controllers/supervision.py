@@ -62,8 +62,11 @@ class Fault:
             raise DesignError(f"kind: for {self.sensor} one of {FAULT_KINDS[self.sensor]}, got {self.kind!r}")
         check_number("start_s", "s", self.start_s, 0.0, math.inf, high_open=True)
         check_number("magnitude", "N or counts", self.magnitude, -math.inf, math.inf, low_open=True, high_open=True)
+        if self.kind in ("spike", "lost_counts") and self.magnitude == 0.0:
+            raise DesignError(f"magnitude [{'N' if self.kind == 'spike' else 'counts'}]: a {self.kind} needs a size "
+                              "≠ 0 (0 would inject nothing)")
 
-    def apply(self, value: float, first: bool, held: float | None) -> float | None:
+    def apply(self, value: float, first: bool, held: float | None, resolution: float) -> float | None:
         """The faulty instrument's sample (None: no valid value).
 
         Parameters
@@ -74,6 +77,8 @@ class Fault:
             It is the first sample since the fault began.
         held : float or None
             The last honest sample before the fault (None: there was none).
+        resolution : float
+            The instrument's resolution (an encoder's count).
 
         Returns
         -------
@@ -86,7 +91,7 @@ class Fault:
             return None
         if self.kind == "spike":
             return value + self.magnitude if first else value
-        return value - self.magnitude * 2 * math.pi / 4096  # lost counts: the count is short from now on
+        return value - self.magnitude * resolution  # lost counts: the count is short from now on
 
 
 @dataclass(frozen=True)

@@ -5,6 +5,7 @@ damping loop). One batch task per bridge and case; its figures are what an autom
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -143,7 +144,9 @@ def closed_loop_tasks(solution: LoweringSolution) -> dict[str, ClosedLoopTask]:
     """
     base = solution.schedule.params
     top = float(np.max(solution.schedule.drum_speed_rad_s))
-    gains, _ = design_schedule(Linearizer(base), top, HYDRAULIC)
+    with warnings.catch_warnings():  # python-control's margins warn on the loops' NaN crossings, harmlessly
+        warnings.simplefilter("ignore", RuntimeWarning)
+        gains, _ = design_schedule(Linearizer(base), top, HYDRAULIC)
     angle = AngleSchedule.from_solution(solution)
     table = EngineRpmSchedule.of(solution.schedule, CONTROLLER_CYCLE_S)
     return {case: ClosedLoopTask(case, base, table, angle, gains, CLOSED_LOOP_SITES.turbulence)

@@ -28,7 +28,8 @@ BRIDGES = {"full": 1000, "quick": 40}
 FAULT_RUNS = {"full": 200, "quick": 12}  # runs with one injected fault, split over the two automation cases
 
 def parse(argv):
-    parser = base_parser("closed_loop", __doc__.splitlines()[0])
+    parser = base_parser("closed_loop", "Closed loop against open loop on many bridges, sites and gusts, with "
+                                        "instrument faults (results/closed_loop/).")
     parser.add_argument("--quick", action="store_true", help=f"{BRIDGES['quick']} bridges per case (a first look)")
     parser.add_argument("--bridges", type=int, help=f"bridges per case (default {BRIDGES['full']})")
     parser.add_argument("--seed", type=int, default=SEED, help=f"seed of the bridges and the noise (default {SEED})")
@@ -48,6 +49,9 @@ def parse(argv):
                                ("--faults", args.faults, 0)):
         if value < least:
             parser.error(f"{flag}: at least {least}, got {value}")
+    if args.faults and args.cases == ["time_schedule"]:
+        parser.error(f"--faults {args.faults}: faults are injected into the automation's instruments; add "
+                     "angle_engine or angle_hydraulic to --cases, or give --faults 0")
     return with_checkpoint(args)
 
 @dataclass

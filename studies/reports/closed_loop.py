@@ -46,6 +46,9 @@ def report(summary: dict, figures: list[str]) -> str:
     cases = summary["cases"]
     landing_deg = np.degrees(summary["landing_rad"])
     lines = ["# Closed loop against open loop", "",
+             "The automation's table for the PLC: angle_schedule.csv (span angle, drum speed, engine rpm) and "
+             "angle_schedule.json (with its start ramp, its read-ahead ratio, the bridge and the limits: "
+             "docs/automation.md says how the law uses them).", "",
              f"{summary['bridges']} bridges per case drawn over the sensitivity study's ranges "
              f"({', '.join(f['name'] for f in summary['factors'])}; seed {summary['seed']}), the same bridges for "
              f"every case, with the instruments' noise (controllers.SENSORS). A bridge lands when the drum stops with "
@@ -56,17 +59,30 @@ def report(summary: dict, figures: list[str]) -> str:
     for case, records in cases.items():
         f = _figures(records)
         t = f["time_s"]
+        landed = sum(r.get("lowering_time_s") is not None for r in records)
         rows.append([LABELS.get(case, case), _p(f["not_landed"]), _p(f["slack"]), _p(f["overload_ok"]),
-                     _p(f["tension_ok"]), "—" if t is None else f"{t['p50']:.2f} s ({t['min']:.2f}-{t['max']:.2f})"])
-    lines.append(markdown_table(["case", "not landed", "slack", "overload within its limit", "tension within its limit",
-                                 "lowering time, median (range)"], rows))
+                     _p(f["tension_ok"]), "—" if t is None else
+                     f"{t['p50']:.2f} s ({t['min']:.2f}-{t['max']:.2f}; {landed} bridges)"])
+    lines.append(markdown_table(["case", "not landed (failures)", "slack (failures)", "overload within its limit",
+                                 "tension within its limit", "lowering time of the landed, median (range)"], rows))
+    lines += ["", "Counts with 95 % Wilson intervals. Not landed: the drum did not stop with the span within "
+              f"±{landing_deg:.1f}° of horizontal (the automation's requirement, wider than the optimiser's 1 mrad "
+              "`end_reached` check) or its residual sway beyond the limit. The lowering time is the drum's stop, over "
+              "the bridges that landed. The landing error is the span's centroid line above horizontal when the drum "
+              "stops: negative is past horizontal."]
     if summary.get("sites"):
         lines += ["", f"Sites: {summary['sites']['class']}; each bridge held 30 s in its gusts before it starts "
                       "(robustness.site_class.gusty_start)."]
     lines += ["", "Case descriptions:", ""] + [f"- **{LABELS.get(c, c)}**: {d}" for c, d in summary["descriptions"].items()]
-    lines += ["", "The tension limit is broken at the start on the heaviest bridges (m_b up to +10 %: the start's "
-              "static tension alone exceeds 162 kN, as in the envelope study), whatever the drive does.", "",
-              "## The worst bridge of each case", ""]
+    over = {c: [r for r in records if r.get("tension_ok") is False] for c, records in cases.items()}
+    at_start = all(r["start_tension_N"] > summary["limits"]["tension_max_N"] for rs in over.values() for r in rs)
+    if any(over.values()) and at_start:
+        lines += ["", "Every bridge above the tension limit is above it at the start already (the heaviest spans, "
+                  "slopes and tail winds: the start's static tension alone exceeds it, as in the envelope study), "
+                  "whatever the drive does."]
+    lines += ["", "## The worst bridge of each case", "",
+              "The bridge with the largest landing error; `failed` lists every check its verification broke "
+              "(end_reached: beyond the optimiser's 1 mrad).", ""]
     for case, records in cases.items():
         worst = _worst(records)
         if worst is not None:
@@ -138,10 +154,11 @@ def fault_lines(runs: list[dict], limits: dict) -> list[str]:
         delays = [r["log"][0]["t_s"] - r["fault"]["start_s"] for r in named]
         safe = [r for r in these if not r["slack"] and r["braking_ok"]
                 and r["peak_tension_N"] <= max(limits["tension_max_N"], r["start_tension_N"]) * (1 + VERIFY_TOLERANCE)]
-        rows.append([f"{sensor} {kind}", len(these), len(named), "—" if not delays else f"{max(delays):.3f} s",
+        engine = sum(r["case"] == "angle_engine" for r in these)
+        rows.append([f"{sensor} {kind}", f"{len(these)} ({engine} / {len(these) - engine})", len(named), "—" if not delays else f"{max(delays):.3f} s",
                      len(safe), sum(bool(r["stopped"]) for r in these)])
-    lines.append(markdown_table(["fault", "runs", "named", "latest naming after the fault", "safe", "drum stopped"],
-                                rows))
+    lines.append(markdown_table(["fault", "runs (engine path / hydraulic)", "named", "latest naming after the fault",
+                                 "safe", "drum stopped"], rows))
     lines += ["", "A lost count is named at the drum's next index mark; a fault that comes after the drum's last "
               "index mark before it stops is not named, and needs not be (the landing does not use the count)."]
     return lines

@@ -36,7 +36,9 @@ def test_two_bridges_write_the_contract_and_the_angle_schedule_lands_them(tmp_pa
 
 @pytest.mark.parametrize("flags, message", [(["--bridges", "0"], "--bridges: at least 1, got 0"),
                                             (["--cases", "nmpc"], "invalid choice: 'nmpc'"),
-                                            (["--faults", "-1"], "--faults: at least 0, got -1")])
+                                            (["--faults", "-1"], "--faults: at least 0, got -1"),
+                                            (["--faults", "3", "--cases", "time_schedule"],
+                                             "faults are injected into the automation's instruments")])
 def test_bad_flags_are_refused_before_any_work(tmp_path, capsys, flags, message):
     with pytest.raises(SystemExit) as exit_:
         closed_loop.main(flags + ["--out", str(tmp_path / "c")])
