@@ -3,8 +3,10 @@ the landing and the tension, from the automation's instruments.
 
 The filter's state is the model's 10 states and three parameter factors, each 1 on the design bridge: the
 cable stiffness k_c, the span's mass (m_b and J_b together, as the sensitivity study varies them) and the
-cable's pre-stretch Δl0 (the model's start equilibrium fixes it from k_c and m_b; on another bridge it is
-as unknown as they are). The factors are random walks. The prediction is RK4 on the model with the drum
+cable's pre-tension k_c·Δl0 (the model's start equilibrium fixes the pre-stretch Δl0 from k_c and m_b; on
+another bridge it is as unknown as they are). The pre-tension rather than the pre-stretch, because the
+tension is linear in (k_c, k_c·Δl0) and bilinear in (k_c, Δl0): with the pre-stretch the filter came out
+6-11 % low in k_c and overconfident (NEES 30-360 against 3). The factors are random walks. The prediction is RK4 on the model with the drum
 acceleration the drive was given, over the controller's tick; the measurements are the span inclinometer
 (centroid line), the chassis inclinometer, the drum encoder and the load pin. Jacobians are CasADi's.
 """
@@ -23,8 +25,8 @@ from .errors import DesignError
 
 __all__ = ["ESTIMATED", "MEASURED", "ExtendedKalmanFilter"]
 
-#: The parameter factors the filter estimates, after the 10 states.
-ESTIMATED = ("k_c", "span_mass", "prestretch")
+#: The parameter factors the filter estimates, after the 10 states (the pre-tension is k_c·Δl0).
+ESTIMATED = ("k_c", "span_mass", "pretension")
 #: What it measures, in order: the span inclinometer, the chassis inclinometer, the drum encoder, the load pin.
 MEASURED = ("centroid_angle_rad", "phi_rad", "drum_angle_rad", "tension_N")
 _SUBSTEPS = 2  # RK4 steps per tick
@@ -40,7 +42,7 @@ def _functions(variant: ModelVariant, dt_s: float) -> tuple[ca.Function, ca.Func
     for name, factor in (("k_c", theta[0]), ("m_b", theta[1]), ("J_b", theta[1])):
         index = PARAMETER_NAMES.index(name)
         scaled[index] = p[index] * factor
-    scaled[-1] = p[-1] * theta[2]  # the pre-stretch is the last entry
+    scaled[-1] = p[-1] * theta[2] / theta[0]  # the pre-stretch (last entry) from the pre-tension k_c Δl0
     p_bridge = ca.vertcat(*scaled)
     h = dt_s / _SUBSTEPS
 

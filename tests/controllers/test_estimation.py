@@ -1,8 +1,11 @@
-"""The extended Kalman filter on a noise-free lowering of a bridge it was not designed for."""
+"""The extended Kalman filter on lowerings of a bridge it was not designed for: noise-free convergence, and a
+consistent error band with the instruments' noise."""
+import math
+
 import numpy as np
 import pytest
 
-from controllers import HYDRAULIC, AngleSchedule, AutomationDrive
+from controllers import HYDRAULIC, SENSORS, AngleSchedule, AutomationDrive
 from controllers.errors import DesignError
 from controllers.estimation import ExtendedKalmanFilter
 from dynamics.model import DEFAULT_VARIANT
@@ -12,36 +15,62 @@ from ocp import MinimumTimeLowering, run_schedule
 
 P0 = np.diag(np.r_[np.full(10, 1e-4), 0.3**2, 0.1**2, 0.5**2])
 Q = np.diag(np.r_[np.full(10, 1e-10), np.full(3, 1e-9)])
-R = np.diag([1e-8, 1e-8, 1e-8, 1e4])
+#: the instruments' noise: inclinometers, the encoder's quantisation (as white noise), the load pin
+NOISE = np.array([SENSORS["span_inclinometer"].noise_std, SENSORS["chassis_inclinometer"].noise_std,
+                  SENSORS["drum_encoder"].resolution / math.sqrt(12), SENSORS["load_pin"].noise_std])
+ODD = DEFAULT.replace(k_c=DEFAULT.k_c * 0.7, m_b=DEFAULT.m_b * 1.05, J_b=DEFAULT.J_b * 1.05)
 
 
-def test_noise_free_the_filter_finds_the_bridges_stiffness_mass_and_prestretch_within_10_s():
-    """Cable 30 % softer, span 5 % heavier than designed: after 10 s of lowering the factors are within
-    2.5 % (k_c), 0.5 % (mass) and 1.5 % (pre-stretch) of the truth, the state within 1e-4 (RK4 on the tick
-    against the tight-tolerance truth: the residual bias in k_c is ~1.5 %, along the k_c-pre-stretch
-    direction the tension alone cannot separate)."""
+@pytest.fixture(scope="module")
+def lowering():
+    """The odd bridge (cable 30 % softer, span 5 % heavier) lowered by the angle schedule, a row per tick."""
     angle = AngleSchedule.from_solution(MinimumTimeLowering(DEFAULT).solve())
-    odd = DEFAULT.replace(k_c=DEFAULT.k_c * 0.7, m_b=DEFAULT.m_b * 1.05, J_b=DEFAULT.J_b * 1.05)
-    sim = Simulator(odd, tolerances=Tolerances(output_dt_s=0.005))  # one row per controller tick
-    tr = run_schedule(sim, AutomationDrive(sim, angle, HYDRAULIC, seed=1).feedback_law(), 12.0).trajectory
+    sim = Simulator(ODD, tolerances=Tolerances(output_dt_s=0.005))
+    trajectory = run_schedule(sim, AutomationDrive(sim, angle, HYDRAULIC, seed=1).feedback_law(), 60.0).trajectory
     design = Simulator(DEFAULT)
-    ekf = ExtendedKalmanFilter(DEFAULT_VARIANT, design.start.parameter_vector, design.start.state, P0, Q, R, 0.005)
+    truth = np.array([0.7, 1.05, 0.7 * sim.start.prestretch_m / design.start.prestretch_m])
+    return trajectory, design, truth
+
+
+def _filter(design, R):
+    return ExtendedKalmanFilter(DEFAULT_VARIANT, design.start.parameter_vector, design.start.state, P0, Q, R, 0.005)
+
+
+def _readings(tr, k):
+    return np.array([tr["centroid_angle_rad"][k], tr["phi_rad"][k], tr["drum_angle_rad"][k], tr.tension_N[k]])
+
+
+def test_noise_free_the_filter_finds_the_bridge_within_2_s(lowering):
+    """From the design bridge's values, the factors are within 0.1 % of the truth and the state within 1e-5
+    after 2 s of lowering (RK4 on the 5 ms tick against the tight-tolerance truth)."""
+    tr, design, truth = lowering
+    ekf = _filter(design, np.diag([1e-8, 1e-8, 1e-8, 1e4]))
+    k = 1
+    while tr.t_s[k] < 2.0:
+        z = ekf.step(tr.drum_acceleration_rad_s2[k], _readings(tr, k))
+        k += 1
+    np.testing.assert_allclose(z[10:], truth, rtol=1e-3)
+    assert np.max(np.abs(z[:10] - tr.states[k - 1])) < 1e-5
+
+
+def test_with_noise_the_error_band_is_consistent(lowering):
+    """With the instruments' noise, the parameters' normalised estimation error squared averages near 3 (its
+    expectation for 3 parameters) over the lowering after 10 s, and k_c ends within 2 % (its 1σ ≈ 0.3 %)."""
+    tr, design, truth = lowering
+    ekf = _filter(design, np.diag(NOISE ** 2))
+    rng = np.random.default_rng(1)
+    nees = []
     for k in range(1, tr.t_s.size):
-        y = np.array([tr["centroid_angle_rad"][k], tr["phi_rad"][k], tr["drum_angle_rad"][k], tr.tension_N[k]])
-        z = ekf.step(tr.drum_acceleration_rad_s2[k], y)
-        if tr.t_s[k] >= 10.0:
-            break
-    truth = {"k_c": 0.7, "span_mass": 1.05, "prestretch": sim.start.prestretch_m / design.start.prestretch_m}
-    found = ekf.factors
-    assert found["k_c"] == pytest.approx(truth["k_c"], rel=0.025)
-    assert found["span_mass"] == pytest.approx(truth["span_mass"], rel=0.005)
-    assert found["prestretch"] == pytest.approx(truth["prestretch"], rel=0.015)
-    assert np.max(np.abs(z[:10] - tr.states[k])) < 1e-4
-    assert abs(found["k_c"] - 1.0) > 0.25  # it did move from the design value
+        z = ekf.step(tr.drum_acceleration_rad_s2[k], _readings(tr, k) + rng.normal(0.0, NOISE))
+        if tr.t_s[k] > 10.0:
+            error = z[10:] - truth
+            nees.append(error @ np.linalg.solve(ekf.P[10:, 10:], error))
+    assert 1.5 < np.mean(nees) < 6.0
+    assert ekf.factors["k_c"] == pytest.approx(0.7, rel=0.02)
+    assert math.sqrt(ekf.P[10, 10]) < 0.005
 
 
-def test_a_covariance_of_the_wrong_size_is_refused():
-    design = Simulator(DEFAULT)
+def test_a_covariance_of_the_wrong_size_is_refused(lowering):
+    _, design, _ = lowering
     with pytest.raises(DesignError, match=r"R: a \(4, 4\) covariance, got shape \(3, 3\)"):
-        ExtendedKalmanFilter(DEFAULT_VARIANT, design.start.parameter_vector, design.start.state, P0, Q, np.eye(3),
-                             0.005)
+        _filter(design, np.eye(3))
