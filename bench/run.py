@@ -430,11 +430,32 @@ def save_results(results: dict, path: Path = RESULTS) -> None:
 PLC_TARGET_US = 50.0  # the issue's aim for one control step on the target
 
 
+def _ekf_step_ms(params) -> float:
+    """One step of the extended Kalman filter (predict and update with all four readings) [ms], in Python."""
+    import numpy as np
+
+    from controllers.estimation import ExtendedKalmanFilter
+    from dynamics.model import DEFAULT_VARIANT
+    from dynamics.simulate import Simulator
+
+    design = Simulator(params)
+    n = design.start.state.size + 3
+    ekf = ExtendedKalmanFilter(DEFAULT_VARIANT, design.start.parameter_vector, design.start.state,
+                               np.eye(n) * 1e-4, np.eye(n) * 1e-10, np.diag([1e-8, 1e-8, 1e-8, 1e4]), 0.005)
+    y = np.array([1.5, 0.0, 0.0, 1.5e5])
+    ekf.step(0.0, y)
+    steps = 2000
+    start = time.perf_counter()
+    for _ in range(steps):
+        ekf.step(0.0, y)
+    return (time.perf_counter() - start) / steps * 1e3
+
+
 @benchmark("plc")
 def bench_plc(args: argparse.Namespace) -> dict:
     """One tick of the automation's law (angle schedule, damping loop, supervision): the generated C step called
     through ctypes (an upper bound of the C itself), the C PLC's Python step around it, and the Python PLC;
-    and a whole automated lowering (hydraulic drive, damping, noisy instruments) with each."""
+    a whole automated lowering (hydraulic drive, damping, noisy instruments) with each; one EKF step."""
     import numpy as np
 
     from controllers import HYDRAULIC, AngleSchedule, AutomationDrive, design_schedule, verify_automation
@@ -470,11 +491,13 @@ def bench_plc(args: argparse.Namespace) -> dict:
     for controller in ("python", "c"):
         drive = AutomationDrive(Simulator(DEFAULT), angle, HYDRAULIC, gains=gains, seed=1, controller=controller)
         runs[controller], _ = timed(lambda drive=drive: verify_automation(drive))
+    estimator = _ekf_step_ms(DEFAULT)
     if c_call_us > PLC_TARGET_US:
         raise BenchmarkError(f"the C step takes {c_call_us:.1f} µs, above the {PLC_TARGET_US:g} µs aim")
     return {"c_step_call_us": c_call_us, "c_plc_step_us": c_step_us, "python_plc_step_us": python_us,
             "python_over_c_step": python_us / c_step_us, "target_us": PLC_TARGET_US,
             "automated_lowering_python_s": runs["python"], "automated_lowering_c_s": runs["c"],
+            "ekf_step_ms": estimator,
             "statistic": f"mean over {ticks} ticks (best of 3 for the PLC steps); one whole lowering each"}
 
 
