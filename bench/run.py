@@ -431,7 +431,7 @@ PLC_TARGET_US = 50.0  # the issue's aim for one control step on the target
 
 
 def _ekf_step_ms(params) -> float:
-    """One step of the extended Kalman filter (predict and update with all four readings) [ms], in Python."""
+    """One step of the extended Kalman filter (predict and update with all five readings) [ms], in Python."""
     import numpy as np
 
     from controllers.estimation import ExtendedKalmanFilter
@@ -439,10 +439,10 @@ def _ekf_step_ms(params) -> float:
     from dynamics.simulate import Simulator
 
     design = Simulator(params)
-    n = design.start.state.size + 3
+    n = design.start.state.size + 4
     ekf = ExtendedKalmanFilter(DEFAULT_VARIANT, design.start.parameter_vector, design.start.state,
-                               np.eye(n) * 1e-4, np.eye(n) * 1e-10, np.diag([1e-8, 1e-8, 1e-8, 1e4]), 0.005)
-    y = np.array([1.5, 0.0, 0.0, 1.5e5])
+                               np.eye(n) * 1e-4, np.eye(n) * 1e-10, np.diag([1e-8, 1e-8, 1e-8, 1e4, 4.0]), 0.005)
+    y = np.array([1.5, 0.0, 0.0, 1.5e5, 1400.0])
     ekf.step(0.0, y)
     steps = 2000
     start = time.perf_counter()

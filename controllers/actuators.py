@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import casadi as ca
 import control
 
 from dynamics.drive import RPM_TO_RAD_S
@@ -18,6 +19,10 @@ from dynamics.parameters import Parameters
 from .errors import DesignError, check_number
 
 ENGINE_RATED_RPM = 2100.0  # YaMZ-238 rated speed: the top drum speed of both drives
+#: The holding brake sets once the drive is commanded to stop and the drum is slower than this (EN 14492-1
+#: requires a power-driven winch's brake to set automatically when the control returns to stop; a band brake
+#: set at creep speed, 1.6 % of the top drum speed: assumed).
+BRAKE_ENGAGE_RAD_S = 0.02
 
 
 @dataclass(frozen=True)
@@ -58,11 +63,29 @@ class Actuator:
         ((name, unit), value), = given.items()
         check_number(name, unit, value, 0.0, math.inf, low_open=True, high_open=True)
 
-    def speed_limit_rad_s(self, params: Parameters) -> float:
-        """The largest drum speed.
+    def limits(self, transmission_ratio):
+        """(top drum speed [rad/s], largest drum acceleration [rad/s²]) on a bridge's ratio.
 
-        The engine's rated 2100 rpm through the transmission ratio (the hydraulic motor is sized to the
-        same top speed).
+        The engine's rated 2100 rpm through the ratio (the hydraulic motor is sized to the same top speed); the
+        engine ramp through the ratio, or the hydraulic drive's own limit.
+
+        Parameters
+        ----------
+        transmission_ratio : float or casadi.SX
+            The bridge's engine-to-drum ratio [-].
+
+        Returns
+        -------
+        tuple
+            The top speed and the acceleration limit.
+        """
+        top = ENGINE_RATED_RPM * RPM_TO_RAD_S / transmission_ratio
+        if self.engine_path:
+            return top, self.engine_rpm_rate_max * RPM_TO_RAD_S / transmission_ratio
+        return top, self.drum_accel_max_rad_s2
+
+    def speed_limit_rad_s(self, params: Parameters) -> float:
+        """The largest drum speed [rad/s] on a bridge (`limits`).
 
         Parameters
         ----------
@@ -74,10 +97,10 @@ class Actuator:
         float
             The top drum speed [rad/s].
         """
-        return ENGINE_RATED_RPM * RPM_TO_RAD_S / params.transmission_ratio
+        return self.limits(params.transmission_ratio)[0]
 
     def accel_limit_rad_s2(self, params: Parameters) -> float:
-        """The largest drum acceleration.
+        """The largest drum acceleration [rad/s²] on a bridge (`limits`).
 
         Parameters
         ----------
@@ -89,9 +112,60 @@ class Actuator:
         float
             The limit [rad/s²].
         """
-        if self.drum_accel_max_rad_s2 is not None:
-            return self.drum_accel_max_rad_s2
-        return self.engine_rpm_rate_max * RPM_TO_RAD_S / params.transmission_ratio
+        return self.limits(params.transmission_ratio)[1]
+
+    @property
+    def engine_path(self) -> bool:
+        """The drive is commanded in engine rpm (the engine path), else in drum speed."""
+        return self.engine_rpm_rate_max is not None
+
+    def drum_acceleration_rad_s2(self, command, drum_speed_rad_s, transmission_ratio):
+        """The drum's acceleration under a command: the lag towards it, within the top speed and the limit.
+
+        One definition for the simulated plant and the estimator's drive model (numbers or CasADi symbols).
+
+        Parameters
+        ----------
+        command : float or casadi.SX
+            Engine rpm on the engine path, else the drum speed [rad/s].
+        drum_speed_rad_s : float or casadi.SX
+            The drum's speed now [rad/s].
+        transmission_ratio : float or casadi.SX
+            The bridge's engine-to-drum ratio [-] (it sets the top speed, and the drum speed of an rpm).
+
+        Returns
+        -------
+        float or casadi.SX
+            The drum acceleration [rad/s²].
+        """
+        top, limit = self.limits(transmission_ratio)
+        target = command * RPM_TO_RAD_S / transmission_ratio if self.engine_path else command
+        return ca.fmin(ca.fmax((ca.fmin(target, top) - drum_speed_rad_s) / self.time_constant_s, -limit), limit)
+
+    def plant_rad_s2(self, command: float, drum_speed_rad_s: float, transmission_ratio: float, tick_s: float) -> float:
+        """The drum's acceleration over a controller tick, with the holding brake (`BRAKE_ENGAGE_RAD_S`).
+
+        Parameters
+        ----------
+        command : float
+            Engine rpm on the engine path, else the drum speed [rad/s]; 0 asks for a stop.
+        drum_speed_rad_s : float
+            The drum's speed [rad/s].
+        transmission_ratio : float
+            The bridge's engine-to-drum ratio [-].
+        tick_s : float
+            The tick the acceleration is held for [s].
+
+        Returns
+        -------
+        float
+            The drum acceleration [rad/s²]: once set, the brake brings the drum to rest within the tick (at
+            most at the drive's limit) and holds it.
+        """
+        if command == 0.0 and abs(drum_speed_rad_s) < BRAKE_ENGAGE_RAD_S:
+            limit = self.limits(transmission_ratio)[1]
+            return float(min(max(-drum_speed_rad_s / tick_s, -limit), limit))
+        return float(self.drum_acceleration_rad_s2(command, drum_speed_rad_s, transmission_ratio))
 
     def transfer_function(self) -> control.TransferFunction:
         """The lag from commanded to actual drum speed.

@@ -5,7 +5,8 @@ resolution, delay), looks up the drum-speed command from the measured span angle
 ahead by the drum's turn over the drive's lag and the inclinometer's delay (measured drum speed × lag), adds the
 damping loop's correction from the load pin on the hydraulic drive, and sends it to the drive. On the engine
 path the command is an engine rpm, computed with the design bridge's transmission ratio: the bridge's own
-ratio turns it into the drum speed. Once the measured span reaches horizontal the drum is braked and held;
+ratio turns it into the drum speed. Once the measured span reaches horizontal the command is zero and the
+holding brake sets (`controllers.actuators.BRAKE_ENGAGE_RAD_S`);
 once the supervision (`controllers.supervision`) sees an instrument fail, the drum is ramped to rest at the
 schedule's own deceleration limit (the engine ramp of its `Limits`: a controlled stop, not the drive's
 fastest) and held, and the fault is logged.
@@ -22,7 +23,7 @@ import casadi as ca
 import numpy as np
 
 from dynamics.dop853 import NativeFunction
-from dynamics.drive import FeedbackLaw
+from dynamics.drive import RPM_TO_RAD_S, FeedbackLaw
 from dynamics.errors import SimulationError
 from dynamics.model import state
 from dynamics.simulate import Simulator, model_for
@@ -117,10 +118,8 @@ class AutomationDrive:
             sample_time_s=self.sample_time_s)
         plc = self.plc = (PythonPlc if self.controller == "python" else CompiledPlc)(self.schedule, self.gains,
                                                                                    constants)
-        engine_path = self.actuator.engine_rpm_rate_max is not None
-        ratio = self.schedule.params.transmission_ratio / params.transmission_ratio if engine_path else 1.0
-        tau = self.actuator.time_constant_s
-        a_max, v_max = self.actuator.accel_limit_rad_s2(params), self.actuator.speed_limit_rad_s(params)
+        # the PLC commands drum speed for the design bridge; the engine path turns it into rpm with the design ratio
+        to_command = self.schedule.params.transmission_ratio / RPM_TO_RAD_S if self.actuator.engine_path else 1.0
         nan = math.nan
 
         def law(t: float, x: np.ndarray) -> float:
@@ -132,8 +131,9 @@ class AutomationDrive:
                 nan if angle is None else angle, inclinometer.fresh, nan if tension is None else tension,
                 load_pin.fresh, nan if speed is None else speed, nan if counted is None else counted, drum,
                 state(x, "omega_rad")))
-            target = min(command * ratio, v_max)  # the plant: the bridge's own ratio and the drive's lag
-            return float(np.clip((target - state(x, "drum_speed_rad_s")) / tau, -a_max, a_max))
+            # the plant: the drive's lag and holding brake, on the bridge's own ratio
+            return self.actuator.plant_rad_s2(command * to_command, state(x, "drum_speed_rad_s"),
+                                              params.transmission_ratio, self.sample_time_s)
 
         return FeedbackLaw(law, initial_speed_rad_s=0.0, sample_time_s=self.sample_time_s)
 

@@ -1,14 +1,17 @@
 """An extended Kalman filter on the CasADi model: the bridge's state and the parameters that matter most for
 the landing and the tension, from the automation's instruments.
 
-The filter's state is the model's 10 states and three parameter factors, each 1 on the design bridge: the
-cable stiffness k_c, the span's mass (m_b and J_b together, as the sensitivity study varies them) and the
+The filter's state is the model's 10 states and four parameter factors, each 1 on the design bridge: the
+cable stiffness k_c, the span's mass (m_b and J_b together, as the sensitivity study varies them), the
 cable's pre-tension k_c·Δl0 (the model's start equilibrium fixes the pre-stretch Δl0 from k_c and m_b; on
-another bridge it is as unknown as they are). The pre-tension rather than the pre-stretch, because the
-tension is linear in (k_c, k_c·Δl0) and bilinear in (k_c, Δl0): with the pre-stretch the filter came out
-6-11 % low in k_c and overconfident (NEES 30-360 against 3). The factors are random walks. The prediction is RK4 on the model with the drum
-acceleration the drive was given, over the controller's tick; the measurements are the span inclinometer
-(centroid line), the chassis inclinometer, the drum encoder and the load pin. Jacobians are CasADi's.
+another bridge it is as unknown as they are) and the engine-to-drum transmission ratio. The pre-tension rather
+than the pre-stretch, because the tension is linear in (k_c, k_c·Δl0) and bilinear in (k_c, Δl0): with the
+pre-stretch the filter came out 6-11 % low in k_c and overconfident (NEES 30-360 against 3). The factors are
+random walks. The prediction is RK4 on the model over the controller's tick, driven either by the drum
+acceleration the drive had or, in the loop, by the command sent to the drive through the drive's model
+(`Actuator.drum_acceleration_rad_s2`: on the engine path the ratio turns the rpm into drum speed); the
+measurements are the span inclinometer (centroid line), the chassis inclinometer, the drum encoder, the load pin
+and the engine's tachometer (the engine rpm, the drum speed times the ratio). Jacobians are CasADi's.
 """
 from __future__ import annotations
 
@@ -18,51 +21,106 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
+from dynamics.drive import RPM_TO_RAD_S
 from dynamics.model import N_STATE, PARAMETER_NAMES, STATE_INDEX, ModelVariant
 from dynamics.simulate import model_for
 
+from .actuators import Actuator
 from .errors import DesignError
 
-__all__ = ["ESTIMATED", "MEASURED", "ExtendedKalmanFilter"]
+__all__ = ["ESTIMATED", "MEASURED", "ExtendedKalmanFilter", "bridge_parameters", "predictor"]
 
 #: The parameter factors the filter estimates, after the 10 states (the pre-tension is k_c·Δl0).
-ESTIMATED = ("k_c", "span_mass", "pretension")
-#: What it measures, in order: the span inclinometer, the chassis inclinometer, the drum encoder, the load pin.
-MEASURED = ("centroid_angle_rad", "phi_rad", "drum_angle_rad", "tension_N")
+ESTIMATED = ("k_c", "span_mass", "pretension", "transmission_ratio")
+#: What it measures, in order: the span inclinometer, the chassis inclinometer, the drum encoder, the load pin,
+#: the engine's tachometer.
+MEASURED = ("centroid_angle_rad", "phi_rad", "drum_angle_rad", "tension_N", "engine_rpm")
 _SUBSTEPS = 2  # RK4 steps per tick
+_RATIO = PARAMETER_NAMES.index("transmission_ratio")
 
 
-@lru_cache(maxsize=4)
-def _functions(variant: ModelVariant, dt_s: float) -> tuple[ca.Function, ca.Function]:
-    """(z, u, p) -> (z⁺, ∂z⁺/∂z) and (z, p) -> (y, ∂y/∂z), p the design bridge's parameter vector."""
+def bridge_parameters(design_parameters, factors):
+    """The model's parameter vector of the bridge the factors describe (numbers or CasADi symbols).
+
+    Parameters
+    ----------
+    design_parameters : ndarray or casadi.SX
+        The design bridge's vector (`StartState.parameter_vector`: the pre-stretch Δl0 last).
+    factors : sequence
+        The `ESTIMATED` factors on it.
+
+    Returns
+    -------
+    ndarray or casadi.SX
+        The bridge's vector: k_c, m_b and J_b, the ratio scaled, the pre-stretch from the pre-tension.
+    """
+    symbolic = isinstance(design_parameters, (ca.SX, ca.MX))
+    scaled = [design_parameters[i] for i in range(design_parameters.shape[0])]
+    for name, factor in (("k_c", factors[0]), ("m_b", factors[1]), ("J_b", factors[1]),
+                         ("transmission_ratio", factors[3])):
+        index = PARAMETER_NAMES.index(name)
+        scaled[index] = design_parameters[index] * factor
+    scaled[-1] = design_parameters[-1] * factors[2] / factors[0]  # the pre-stretch from the pre-tension k_c Δl0
+    return ca.vertcat(*scaled) if symbolic else np.array(scaled, dtype=float)
+
+
+def _rk4(rate, x, h: float, substeps: int):
+    """x after substeps classical RK4 steps of h [s] on rate(x)."""
+    for _ in range(substeps):
+        k1 = rate(x)
+        k2 = rate(x + 0.5 * h * k1)
+        k3 = rate(x + 0.5 * h * k2)
+        k4 = rate(x + h * k3)
+        x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x
+
+
+@lru_cache(maxsize=8)
+def _functions(variant: ModelVariant, dt_s: float, drive: Actuator | None) -> tuple[ca.Function, ca.Function]:
+    """(z, u, p) -> (z⁺, ∂z⁺/∂z) and (z, p) -> (y, ∂y/∂z), p the design bridge's parameter vector; u the drum
+    acceleration (drive None) or the drive's command."""
     m = model_for(variant)
     z, u, p = ca.SX.sym("z", N_STATE + len(ESTIMATED)), ca.SX.sym("u"), ca.SX.sym("p", m.p_sym.shape[0])
     x, theta = z[:N_STATE], z[N_STATE:]
-    scaled = [p[i] for i in range(p.shape[0])]
-    for name, factor in (("k_c", theta[0]), ("m_b", theta[1]), ("J_b", theta[1])):
-        index = PARAMETER_NAMES.index(name)
-        scaled[index] = p[index] * factor
-    scaled[-1] = p[-1] * theta[2] / theta[0]  # the pre-stretch (last entry) from the pre-tension k_c Δl0
-    p_bridge = ca.vertcat(*scaled)
-    h = dt_s / _SUBSTEPS
+    p_bridge = bridge_parameters(p, [theta[i] for i in range(len(ESTIMATED))])
 
     def rate(state):
-        return m.ode(state, u, p_bridge)
+        a = u if drive is None else drive.drum_acceleration_rad_s2(u, state[STATE_INDEX["drum_speed_rad_s"]],
+                                                                   p_bridge[_RATIO])
+        return m.ode(state, a, p_bridge)
 
-    step = x
-    for _ in range(_SUBSTEPS):
-        k1 = rate(step)
-        k2 = rate(step + 0.5 * h * k1)
-        k3 = rate(step + 0.5 * h * k2)
-        k4 = rate(step + h * k3)
-        step = step + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-    z_next = ca.vertcat(step, theta)
-    out = m.output_expressions(x, u, p_bridge)
+    z_next = ca.vertcat(_rk4(rate, x, dt_s / _SUBSTEPS, _SUBSTEPS), theta)
+    out = m.output_expressions(x, 0.0, p_bridge)
     y = ca.vertcat(out["centroid_angle_rad"], x[STATE_INDEX["phi_rad"]], x[STATE_INDEX["drum_angle_rad"]],
-                   out["tension_N"])
+                   out["tension_N"], x[STATE_INDEX["drum_speed_rad_s"]] * p_bridge[_RATIO] / RPM_TO_RAD_S)
     predict = ca.Function("ekf_predict", [z, u, p], [z_next, ca.jacobian(z_next, z)])
-    measure = ca.Function("ekf_measure", [z, p], [ca.substitute(y, u, 0.0), ca.substitute(ca.jacobian(y, z), u, 0.0)])
+    measure = ca.Function("ekf_measure", [z, p], [y, ca.jacobian(y, z)])
     return predict, measure
+
+
+@lru_cache(maxsize=8)
+def predictor(variant: ModelVariant, dt_s: float, steps: int) -> ca.Function:
+    """(x, a, p) -> x after `steps` ticks of dt_s [s] with the drum accelerations a (1 × steps): the filter's RK4
+    without its factors, for a prediction over a controller's latency.
+
+    Parameters
+    ----------
+    variant : ModelVariant
+        The model variant.
+    dt_s : float
+        The tick [s].
+    steps : int
+        Ticks.
+
+    Returns
+    -------
+    casadi.Function
+        The prediction; p the bridge's parameter vector (`bridge_parameters`).
+    """
+    m = model_for(variant)
+    x, a, p = ca.SX.sym("x", N_STATE), ca.SX.sym("a"), ca.SX.sym("p", m.p_sym.shape[0])
+    tick = ca.Function("tick", [x, a, p], [_rk4(lambda s: m.ode(s, a, p), x, dt_s / _SUBSTEPS, _SUBSTEPS)])
+    return tick.fold(steps)
 
 
 @dataclass
@@ -82,9 +140,12 @@ class ExtendedKalmanFilter:
     Q : ndarray
         Process noise covariance per tick, (13, 13).
     R : ndarray
-        Measurement noise covariance, (4, 4) (`MEASURED` order).
+        Measurement noise covariance, (5, 5) (`MEASURED` order).
     dt_s : float
         The tick [s].
+    drive : Actuator or None
+        The drive whose command `step` takes (its model predicts the drum); None: `step` takes the drum
+        acceleration.
     """
 
     variant: ModelVariant
@@ -94,6 +155,7 @@ class ExtendedKalmanFilter:
     Q: np.ndarray
     R: np.ndarray
     dt_s: float
+    drive: Actuator | None = None
 
     def __post_init__(self) -> None:
         n = N_STATE + len(ESTIMATED)
@@ -102,20 +164,26 @@ class ExtendedKalmanFilter:
                 raise DesignError(f"{name}: a {shape} covariance, got shape {np.shape(getattr(self, name))}")
         self.z = np.concatenate([np.asarray(self.x0, dtype=float), np.ones(len(ESTIMATED))])
         self.P = np.array(self.P0, dtype=float)
-        self._predict, self._measure = _functions(self.variant, float(self.dt_s))
+        self._predict, self._measure = _functions(self.variant, float(self.dt_s), self.drive)
 
     @property
     def factors(self) -> dict[str, float]:
-        """The estimated factors on the design bridge's k_c, span mass and pre-stretch."""
+        """The estimated factors on the design bridge's k_c, span mass, pre-tension and transmission ratio."""
         return dict(zip(ESTIMATED, self.z[N_STATE:].tolist()))
 
-    def step(self, drum_acceleration_rad_s2: float, y: np.ndarray) -> np.ndarray:
-        """Predict over one tick with the drum acceleration the drive had, then update with the readings.
+    @property
+    def parameter_vector(self) -> np.ndarray:
+        """The model's parameter vector of the bridge as estimated (`bridge_parameters`)."""
+        return bridge_parameters(np.asarray(self.design_parameters, dtype=float), self.z[N_STATE:])
+
+    def step(self, u: float, y: np.ndarray) -> np.ndarray:
+        """Predict over one tick, then update with the readings.
 
         Parameters
         ----------
-        drum_acceleration_rad_s2 : float
-            The drive's drum acceleration over the tick [rad/s²].
+        u : float
+            With a drive, the command it was sent for the tick (engine rpm on the engine path, else the drum
+            speed [rad/s]); without, the drum acceleration the drive had [rad/s²].
         y : ndarray
             The readings at the tick's end (`MEASURED` order); NaN where an instrument has no new sample.
 
@@ -124,7 +192,7 @@ class ExtendedKalmanFilter:
         ndarray
             The estimate z (10 states, then the factors).
         """
-        z, F = self._predict(self.z, drum_acceleration_rad_s2, self.design_parameters)
+        z, F = self._predict(self.z, u, self.design_parameters)
         z, F = np.array(z).ravel(), np.array(F)
         P = F @ self.P @ F.T + self.Q
         fresh = ~np.isnan(y)

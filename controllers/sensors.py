@@ -136,4 +136,7 @@ SENSORS: dict[str, Sensor] = {s.name: s for s in (
            "noise, 10 ms input filter (assumed)"),
     Sensor("drum_speed", "drum_speed_rad_s", "rad/s", 0.005, 0.002, 0.0, 0.005,
            "the drum speed from the encoder's counts over 5 ms (the encoder's quantisation as noise)"),
+    Sensor("engine_tachometer", "engine_rpm", "rpm", 0.01, 2.0, 1.0, 0.02,
+           "the engine speed the operator's gauge shows (the drum speed times the bridge's ratio), from the "
+           "flywheel's magnetic pickup into the PLC: 1 rpm resolution, 2 rpm noise, 100 Hz (assumed)"),
 )}

@@ -13,11 +13,12 @@ from dynamics.parameters import DEFAULT
 from dynamics.simulate import Simulator, Tolerances
 from ocp import MinimumTimeLowering, run_schedule
 
-P0 = np.diag(np.r_[np.full(10, 1e-4), 0.3**2, 0.1**2, 0.5**2])
-Q = np.diag(np.r_[np.full(10, 1e-10), np.full(3, 1e-9)])
-#: the instruments' noise: inclinometers, the encoder's quantisation (as white noise), the load pin
+P0 = np.diag(np.r_[np.full(10, 1e-4), 0.3**2, 0.1**2, 0.5**2, 0.02**2])
+Q = np.diag(np.r_[np.full(10, 1e-10), np.full(4, 1e-9)])
+#: the instruments' noise: inclinometers, the encoder's quantisation (as white noise), the load pin, the tachometer
 NOISE = np.array([SENSORS["span_inclinometer"].noise_std, SENSORS["chassis_inclinometer"].noise_std,
-                  SENSORS["drum_encoder"].resolution / math.sqrt(12), SENSORS["load_pin"].noise_std])
+                  SENSORS["drum_encoder"].resolution / math.sqrt(12), SENSORS["load_pin"].noise_std,
+                  SENSORS["engine_tachometer"].noise_std])
 ODD = DEFAULT.replace(k_c=DEFAULT.k_c * 0.7, m_b=DEFAULT.m_b * 1.05, J_b=DEFAULT.J_b * 1.05)
 
 
@@ -28,7 +29,7 @@ def lowering():
     sim = Simulator(ODD, tolerances=Tolerances(output_dt_s=0.005))
     trajectory = run_schedule(sim, AutomationDrive(sim, angle, HYDRAULIC, seed=1).feedback_law(), 60.0).trajectory
     design = Simulator(DEFAULT)
-    truth = np.array([0.7, 1.05, 0.7 * sim.start.prestretch_m / design.start.prestretch_m])
+    truth = np.array([0.7, 1.05, 0.7 * sim.start.prestretch_m / design.start.prestretch_m, 1.0])
     return trajectory, design, truth
 
 
@@ -37,14 +38,15 @@ def _filter(design, R):
 
 
 def _readings(tr, k):
-    return np.array([tr["centroid_angle_rad"][k], tr["phi_rad"][k], tr["drum_angle_rad"][k], tr.tension_N[k]])
+    """The four instruments of the hydraulic drive (it has no engine: no tachometer reading)."""
+    return np.array([tr["centroid_angle_rad"][k], tr["phi_rad"][k], tr["drum_angle_rad"][k], tr.tension_N[k], np.nan])
 
 
 def test_noise_free_the_filter_finds_the_bridge_within_2_s(lowering):
     """From the design bridge's values, the factors are within 0.1 % of the truth and the state within 1e-5
     after 2 s of lowering (RK4 on the 5 ms tick against the tight-tolerance truth)."""
     tr, design, truth = lowering
-    ekf = _filter(design, np.diag([1e-8, 1e-8, 1e-8, 1e4]))
+    ekf = _filter(design, np.diag([1e-8, 1e-8, 1e-8, 1e4, 1e-2]))
     k = 1
     while tr.t_s[k] < 2.0:
         z = ekf.step(tr.drum_acceleration_rad_s2[k], _readings(tr, k))
@@ -63,8 +65,8 @@ def test_with_noise_the_error_band_is_consistent(lowering):
     for k in range(1, tr.t_s.size):
         z = ekf.step(tr.drum_acceleration_rad_s2[k], _readings(tr, k) + rng.normal(0.0, NOISE))
         if tr.t_s[k] > 10.0:
-            error = z[10:] - truth
-            nees.append(error @ np.linalg.solve(ekf.P[10:, 10:], error))
+            error = z[10:13] - truth[:3]  # the ratio is not observable without an engine
+            nees.append(error @ np.linalg.solve(ekf.P[10:13, 10:13], error))
     assert 1.5 < np.mean(nees) < 6.0
     assert ekf.factors["k_c"] == pytest.approx(0.7, rel=0.02)
     assert math.sqrt(ekf.P[10, 10]) < 0.005
@@ -72,5 +74,5 @@ def test_with_noise_the_error_band_is_consistent(lowering):
 
 def test_a_covariance_of_the_wrong_size_is_refused(lowering):
     _, design, _ = lowering
-    with pytest.raises(DesignError, match=r"R: a \(4, 4\) covariance, got shape \(3, 3\)"):
+    with pytest.raises(DesignError, match=r"R: a \(5, 5\) covariance, got shape \(3, 3\)"):
         _filter(design, np.eye(3))
