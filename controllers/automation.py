@@ -92,6 +92,16 @@ class AutomationDrive:
             raise DesignError(f"controller: 'python' or 'c', got {self.controller!r}")
         self.plc: PythonPlc | CompiledPlc | None = None
 
+    @property
+    def limits(self):
+        """The limits the schedule was made for (the bridge is verified against them)."""
+        return self.schedule.limits
+
+    @property
+    def horizon_s(self) -> float:
+        """How long a run is simulated [s]: the start ramp, a minute and the tail (a slow bridge still lands)."""
+        return float(self.schedule.start_t_s[-1]) + 60.0 + AUTOMATION_TAIL_S
+
     def feedback_law(self) -> FeedbackLaw:
         """A fresh law for one run: its instruments and its PLC (filter, latches, supervision) start anew.
 
@@ -158,8 +168,8 @@ def verify_automation(drive: AutomationDrive, wind: WindSeries | None = None,
 
     Parameters
     ----------
-    drive : AutomationDrive
-        The drive on its (true) bridge.
+    drive : AutomationDrive or controllers.nmpc.NmpcDrive
+        The drive on its (true) bridge (its `horizon_s`, `limits` and `feedback_law`).
     wind : WindSeries or None
         A changing wind (`Simulator.run`); None: the site's steady wind.
     initial_state : ndarray or None
@@ -172,8 +182,7 @@ def verify_automation(drive: AutomationDrive, wind: WindSeries | None = None,
         the bridge's own limits; the lowering time is the drum's stop if the span landed there).
     """
     sim = drive.simulator
-    horizon = float(drive.schedule.start_t_s[-1]) + 60.0 + AUTOMATION_TAIL_S
-    run = run_schedule(sim, drive.feedback_law(), horizon, initial_state, wind)
-    lowering = MinimumTimeLowering(sim.params, drive.schedule.limits)
+    run = run_schedule(sim, drive.feedback_law(), drive.horizon_s, initial_state, wind)
+    lowering = MinimumTimeLowering(sim.params, drive.limits)
     stop = run.stop_time_s if run.stop_time_s is not None else math.inf
     return run, lowering.verify_run(run, stop, [])

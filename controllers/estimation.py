@@ -146,6 +146,9 @@ class ExtendedKalmanFilter:
     drive : Actuator or None
         The drive whose command `step` takes (its model predicts the drum); None: `step` takes the drum
         acceleration.
+    delays_s : ndarray or None
+        Each instrument's delay [s] (`MEASURED` order): a reading is compared with the output that long ago,
+        to first order (the output less delay × its rate over the tick); None: no delays.
     """
 
     variant: ModelVariant
@@ -156,12 +159,16 @@ class ExtendedKalmanFilter:
     R: np.ndarray
     dt_s: float
     drive: Actuator | None = None
+    delays_s: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = N_STATE + len(ESTIMATED)
         for name, shape in (("P0", (n, n)), ("Q", (n, n)), ("R", (len(MEASURED),) * 2)):
             if np.shape(getattr(self, name)) != shape:
                 raise DesignError(f"{name}: a {shape} covariance, got shape {np.shape(getattr(self, name))}")
+        self.delays = np.zeros(len(MEASURED)) if self.delays_s is None else np.asarray(self.delays_s, dtype=float)
+        if self.delays.shape != (len(MEASURED),) or np.any(self.delays < 0) or np.any(self.delays > 1):
+            raise DesignError(f"delays_s [s]: {len(MEASURED)} delays in [0, 1], got {self.delays_s!r}")
         self.z = np.concatenate([np.asarray(self.x0, dtype=float), np.ones(len(ESTIMATED))])
         self.P = np.array(self.P0, dtype=float)
         self._predict, self._measure = _functions(self.variant, float(self.dt_s), self.drive)
@@ -198,7 +205,9 @@ class ExtendedKalmanFilter:
         fresh = ~np.isnan(y)
         if np.any(fresh):
             h, H = self._measure(z, self.design_parameters)
-            h, H = np.array(h).ravel()[fresh], np.array(H)[fresh]
+            h, H = np.array(h).ravel(), np.array(H)
+            h = h - self.delays * (H @ (z - self.z)) / self.dt_s  # what the instruments saw delay_s ago
+            h, H = h[fresh], H[fresh]
             S = H @ P @ H.T + self.R[np.ix_(fresh, fresh)]
             K = np.linalg.solve(S, H @ P).T
             z = z + K @ (y[fresh] - h)

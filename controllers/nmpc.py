@@ -1,0 +1,374 @@
+"""The shrinking-horizon NMPC: the rest of the minimum-time lowering re-planned once a period from the estimated
+state and bridge, followed by a 200 Hz tracking loop, ended on the measured span angle.
+
+Every period (`NMPC_PERIOD_S`) the controller takes the extended Kalman filter's estimate (the 10 states and the
+factors on k_c, span mass, pre-tension and transmission ratio, `controllers.estimation`), predicts it one period
+ahead under the plan it is following (the re-plan is computed during that period), and solves the minimum-time
+problem from there with ocp's named constraints on the estimated bridge: one NLP (`ocp.RadauTranscription`, the
+parameters and the start as numbers) for every re-plan, warm-started from the plan it replaces shifted in time.
+A re-plan that does not converge, or not within its period, is dropped: the controller keeps the plan it has
+(never nothing) and logs it (`Replan`). The last re-plan takes over at least `LAST_REPLAN_S` before the plan's
+end. Underneath, every 5 ms tick: the plan's drum speed read ahead by the drive's lag, plus the drum encoder's
+error against the plan's drum angle (`TRACKING_GAIN_PER_S`); on the engine path the command is an engine rpm
+through the estimated ratio. The end is the span angle's: once the measured span is horizontal the command is
+zero and the holding brake sets; a plan that ends short is followed by a creep to horizontal (`CREEP_RAD_S`).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from dynamics.drive import RPM_TO_RAD_S, FeedbackLaw
+from dynamics.model import N_STATE, PARAMETER_NAMES, STATE_INDEX, state
+from dynamics.simulate import Simulator
+from ocp import LoweringSolution, MinimumTimeLowering
+from ocp.collocation import CollocationSolution, graded_fractions
+from ocp.constraints import drum_limits
+
+from .actuators import Actuator
+from .angle_schedule import AngleSchedule
+from .automation import AUTOMATION_TAIL_S, _signals
+from .closed_loop import SAMPLE_TIME_S
+from .errors import DesignError, check_number
+from .estimation import ESTIMATED, MEASURED, ExtendedKalmanFilter, predictor
+from .sensors import SENSORS, Sensor, SensorReader
+
+__all__ = ["CREEP_RAD_S", "LAST_REPLAN_S", "NMPC_INTERVALS", "NMPC_MAX_ITERATIONS", "NMPC_PERIOD_S",
+           "TRACKING_GAIN_PER_S", "NmpcDrive", "Plan", "Replan", "ShrinkingHorizonPlanner", "estimator_for"]
+
+#: The re-plan period [s]: the issue asks ≥ 1 Hz; a re-plan is solved during the period it is made for.
+NMPC_PERIOD_S = 1.0
+#: Collocation intervals of a re-plan (graded, Radau 3): ~75 ms a warm re-plan on this VM (bench nmpc).
+NMPC_INTERVALS = 30
+#: IPOPT iterations a re-plan may take: a shifted plan converges in ~10; one that needs more is dropped.
+NMPC_MAX_ITERATIONS = 40
+#: No re-plan takes over later than this before the plan's end [s]: the last stretch is the plan's own stop.
+LAST_REPLAN_S = 1.0
+#: The tracking loop's gain [1/s] on the drum encoder's error against the plan's drum angle (a third of the
+#: engine lag's corner, 1/0.35 s: the loop stays well inside the drive's bandwidth).
+TRACKING_GAIN_PER_S = 1.0
+#: The creep [rad/s at the drum] to horizontal of a plan that ends short: below the holding brake's 0.02 rad/s,
+#: so the brake sets as soon as the span is horizontal.
+CREEP_RAD_S = 0.015
+_RATIO_INDEX = PARAMETER_NAMES.index("transmission_ratio")
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A plan: the collocation solution of the rest of the lowering, from start_s on.
+
+    Parameters
+    ----------
+    start_s : float
+        When it takes over [s] (its own t = 0).
+    collocation : CollocationSolution
+        The solution (drum speed a state, drum acceleration the piecewise-constant control).
+    """
+
+    start_s: float
+    collocation: CollocationSolution
+
+    @property
+    def end_s(self) -> float:
+        """When its drum stops [s]."""
+        return self.start_s + self.collocation.final_time_s
+
+    def drum_speed_rad_s(self, t_s: float) -> float:
+        """The planned drum speed [rad/s] at t_s (0 after the end)."""
+        coll = self.collocation
+        return float(np.interp(t_s - self.start_s, coll.t_nodes_s, state(coll.x_nodes, "drum_speed_rad_s"),
+                               right=0.0))
+
+    def drum_angle_rad(self, t_s: float) -> float:
+        """The planned drum angle [rad] at t_s (held after the end)."""
+        return float(self.collocation.sample(np.array([t_s - self.start_s]))[0, STATE_INDEX["drum_angle_rad"]])
+
+    def accelerations(self, t_s: np.ndarray) -> np.ndarray:
+        """The planned drum accelerations [rad/s²] at times t_s (0 after the end)."""
+        t = np.asarray(t_s, dtype=float) - self.start_s
+        return np.where(t < self.collocation.final_time_s, self.collocation.control(t)[:, 0], 0.0)
+
+
+@dataclass(frozen=True)
+class Replan:
+    """One re-plan, as logged.
+
+    Parameters
+    ----------
+    t_s : float
+        When it was started [s], from the estimate then; it takes over a period later if used.
+    iterations : int
+        IPOPT iterations.
+    solve_time_s : float
+        Wall time of the solve [s].
+    converged : bool
+        IPOPT converged.
+    used : bool
+        It took over (converged within its period).
+    remaining_s : float
+        The lowering time it planned from its takeover [s] (NaN if not converged).
+    """
+
+    t_s: float
+    iterations: int
+    solve_time_s: float
+    converged: bool
+    used: bool
+    remaining_s: float
+
+
+class ShrinkingHorizonPlanner:
+    """The minimum-time problem from any state on any estimated bridge: one NLP for every re-plan.
+
+    Parameters
+    ----------
+    design : MinimumTimeLowering
+        The design bridge's problem on the re-plans' mesh (its intervals): its limits, constraints and scales
+        (the numbers change per re-plan).
+    max_iterations : int
+        IPOPT iterations a re-plan may take, ≥ 1.
+    """
+
+    def __init__(self, design: MinimumTimeLowering, max_iterations: int = NMPC_MAX_ITERATIONS) -> None:
+        if isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer)) or max_iterations < 1:
+            raise DesignError(f"max_iterations [-]: a whole number ≥ 1, got {max_iterations!r}")
+        self.design, self.max_iterations = design, int(max_iterations)
+        self.problem = self.design.problem()
+        self.transcription = self.design.transcription(graded_fractions(self.design.intervals))
+
+    def solve(self, start_s: float, x0: np.ndarray, parameter_vector: np.ndarray, transmission_ratio: float,
+              previous: Plan) -> CollocationSolution:
+        """The rest of the lowering from x0 at start_s, warm-started from `previous` shifted to start_s.
+
+        Parameters
+        ----------
+        start_s : float
+            When the plan takes over [s].
+        x0 : ndarray
+            The (predicted) state then; its drum speed is kept within the drive's range.
+        parameter_vector : ndarray
+            The estimated bridge (`controllers.estimation.bridge_parameters`).
+        transmission_ratio : float
+            Its estimated ratio [-] (the engine's limits at the drum).
+        previous : Plan
+            The plan being followed.
+
+        Returns
+        -------
+        CollocationSolution
+            IPOPT's answer, converged or not (its success).
+        """
+        speed_max, accel_max = drum_limits(self.design.limits,
+                                           self.design.params.replace(transmission_ratio=transmission_ratio))
+        x0 = np.array(x0, dtype=float)
+        speed = STATE_INDEX["drum_speed_rad_s"]
+        x0[speed] = min(max(x0[speed], 0.0), speed_max)
+        x_upper = self.problem.x_upper.copy()
+        x_upper[speed] = speed_max
+        offset = start_s - previous.start_s
+        remaining = max(previous.collocation.final_time_s - offset, 0.2)
+        problem = dataclasses.replace(self.problem, parameters=np.asarray(parameter_vector, dtype=float), x0=x0,
+                                      x_upper=x_upper, u_lower=np.array([-accel_max]), u_upper=np.array([accel_max]),
+                                      time_bounds_s=(0.2 * remaining, 3.0 * remaining + 5.0))
+        old = previous.collocation
+        guess = self.transcription.guess_from(problem, remaining, lambda t: old.sample(t + offset),
+                                              lambda t: old.control(t + offset))
+        return self.transcription.solve(guess, problem, max_iterations=self.max_iterations)
+
+
+def estimator_for(simulator: Simulator, actuator: Actuator, sensors: dict[str, Sensor],
+                  dt_s: float = SAMPLE_TIME_S) -> ExtendedKalmanFilter:
+    """The filter for a design bridge and drive: from the design start, with the instruments' noise.
+
+    P0: 1 cm / 10 mrad on the states, ±30 % on k_c, ±10 % on the mass, ±50 % on the pre-tension, ±2 % on the
+    ratio (1σ, the sensitivity ranges' widths); Q: random walks small against a lowering (1e-9 per tick); R and
+    the delays the instruments'.
+
+    Parameters
+    ----------
+    simulator : Simulator
+        The design bridge.
+    actuator : Actuator
+        The drive (its command drives the prediction).
+    sensors : dict of str to Sensor
+        The instruments (their noise: `R`; the encoder's quantisation as white noise).
+    dt_s : float
+        The tick [s].
+
+    Returns
+    -------
+    ExtendedKalmanFilter
+        The filter.
+    """
+    P0 = np.diag(np.r_[np.full(N_STATE, 1e-4), 0.3 ** 2, 0.1 ** 2, 0.5 ** 2, 0.02 ** 2])
+    Q = np.diag(np.r_[np.full(N_STATE, 1e-10), np.full(len(ESTIMATED), 1e-9)])
+    noise = [sensors["span_inclinometer"].noise_std, sensors["chassis_inclinometer"].noise_std,
+             sensors["drum_encoder"].resolution / math.sqrt(12.0), sensors["load_pin"].noise_std,
+             sensors["engine_tachometer"].noise_std]
+    R = np.diag(np.maximum(noise, 1e-9) ** 2)
+    delays = [sensors[name].delay_s for name in
+              ("span_inclinometer", "chassis_inclinometer", "drum_encoder", "load_pin", "engine_tachometer")]
+    return ExtendedKalmanFilter(simulator.variant, simulator.start.parameter_vector, simulator.start.state, P0, Q, R,
+                                dt_s, actuator, np.array(delays))
+
+
+@dataclass
+class NmpcDrive:
+    """The shrinking-horizon NMPC on measured signals through a drive: a sampled feedback drive.
+
+    Parameters
+    ----------
+    simulator : Simulator
+        The bridge the drive runs on (the true one: its state feeds the instruments).
+    design : LoweringSolution
+        The design bridge's optimum: the first plan, and the problem every re-plan solves.
+    actuator : Actuator
+        The drive: the engine path or the hydraulic winch.
+    sensors : dict of str to Sensor
+        The instruments (`SENSORS`).
+    seed : int
+        Seed of the instruments' noise.
+    period_s : float
+        The re-plan period [s], in [0.2, 1] (≥ 1 Hz).
+    intervals : int
+        Collocation intervals of a re-plan.
+    max_iterations : int
+        IPOPT iterations a re-plan may take.
+    disturbance : tuple of (float, float) or None
+        (time [s], span angle step [rad]): the span is knocked by that angle at that time (a test of the
+        re-planning); None: none.
+
+    Attributes
+    ----------
+    replans : list of Replan
+        The last run's re-plans.
+    estimates : list of tuple
+        The last run's (t_s, factors) once a period.
+    """
+
+    simulator: Simulator
+    design: LoweringSolution
+    actuator: Actuator
+    sensors: dict[str, Sensor] = field(default_factory=lambda: dict(SENSORS))
+    seed: int = 0
+    period_s: float = NMPC_PERIOD_S
+    intervals: int = NMPC_INTERVALS
+    max_iterations: int = NMPC_MAX_ITERATIONS
+
+    def __post_init__(self) -> None:
+        check_number("period_s", "s", self.period_s, 0.2, 1.0)
+        schedule = self.design.schedule
+        self.planner = ShrinkingHorizonPlanner(MinimumTimeLowering(schedule.params, schedule.limits,
+                                                                   intervals=self.intervals), self.max_iterations)
+        self.replans: list[Replan] = []
+        self.estimates: list[tuple[float, dict[str, float]]] = []
+
+    @property
+    def limits(self):
+        """The limits the design was made for (the bridge is verified against them)."""
+        return self.design.schedule.limits
+
+    @property
+    def horizon_s(self) -> float:
+        """How long a run is simulated [s]: the design's time and the tail (a slow bridge still lands)."""
+        return float(self.design.schedule.duration_s) + AUTOMATION_TAIL_S
+
+    def feedback_law(self) -> FeedbackLaw:
+        """A fresh law for one run: its instruments, filter and plans start anew.
+
+        Returns
+        -------
+        dynamics.FeedbackLaw
+            The drum acceleration as a function of time and state, from the drum at rest.
+        """
+        p, params = self.simulator.start.parameter_vector, self.simulator.params
+        design = self.design.schedule.params
+        signals = _signals(self.simulator.variant)
+        rng = np.random.default_rng(self.seed)
+        names = ("span_inclinometer", "chassis_inclinometer", "drum_encoder", "load_pin", "engine_tachometer")
+        readers = {name: SensorReader(self.sensors[name], rng) for name in names}
+        speedometer = SensorReader(self.sensors["drum_speed"], rng)
+        ekf = estimator_for(Simulator(design, self.simulator.variant), self.actuator, self.sensors)
+        h, period = SAMPLE_TIME_S, self.period_s
+        steps = int(round(period / h))
+        predict = predictor(self.simulator.variant, h, steps)
+        end_angle = design.end_centroid_angle_rad
+        lead_s = self.actuator.time_constant_s
+        inclinometer_delay = self.sensors["span_inclinometer"].delay_s
+        span_per_drum = _span_per_drum(self.design)
+        engine = self.actuator.engine_path
+        self.replans, self.estimates = [], []
+        memory = {"plan": Plan(0.0, self.design.collocation), "pending": None, "next_s": period, "landed": False,
+                  "command": 0.0}
+
+        def law(t: float, x: np.ndarray) -> float:
+            centroid, tension = signals(x, p)
+            true_ratio = params.transmission_ratio
+            truth = {"span_inclinometer": centroid, "chassis_inclinometer": state(x, "phi_rad"),
+                     "drum_encoder": state(x, "drum_angle_rad"), "load_pin": tension,
+                     "engine_tachometer": state(x, "drum_speed_rad_s") * true_ratio / RPM_TO_RAD_S}
+            y = np.full(len(MEASURED), np.nan)
+            values = {}
+            for k, name in enumerate(names):
+                value = readers[name].read(t, float(truth[name]))
+                values[name] = value
+                if value is not None and readers[name].fresh and (engine or name != "engine_tachometer"):
+                    y[k] = value
+            speed = speedometer.read(t, state(x, "drum_speed_rad_s"))
+            z = ekf.step(memory["command"], y) if t > 0.0 else ekf.z
+            pending = memory["pending"]
+            if pending is not None and t >= pending.start_s - 1e-9:
+                memory["plan"], memory["pending"] = pending, None
+            plan: Plan = memory["plan"]
+            if t >= memory["next_s"] - 1e-9 and not memory["landed"]:
+                memory["next_s"] += period
+                if plan.end_s - (t + period) >= LAST_REPLAN_S:
+                    memory["pending"] = self._replan(t, z, ekf, plan, predict, steps)
+            measured = values["span_inclinometer"]
+            above = math.inf if measured is None else measured - end_angle
+            known_speed = 0.0 if speed is None else speed
+            memory["landed"] = memory["landed"] or (t > 0.0 and above <= known_speed * inclinometer_delay
+                                                    * span_per_drum)
+            if memory["landed"] or measured is None:
+                v = 0.0
+            elif t >= plan.end_s:
+                v = CREEP_RAD_S
+            else:
+                v = plan.drum_speed_rad_s(t + lead_s)
+                encoder = values["drum_encoder"]
+                if encoder is not None and v > 0.0:
+                    v += TRACKING_GAIN_PER_S * (plan.drum_angle_rad(t) - encoder)
+                v = max(v, CREEP_RAD_S if plan.end_s - t < lead_s else 0.0)
+            ratio = float(z[N_STATE + ESTIMATED.index("transmission_ratio")]) * design.transmission_ratio
+            command = v * ratio / RPM_TO_RAD_S if engine else v
+            memory["command"] = command
+            return self.actuator.plant_rad_s2(command, state(x, "drum_speed_rad_s"), true_ratio, h)
+
+        return FeedbackLaw(law, initial_speed_rad_s=0.0, sample_time_s=SAMPLE_TIME_S)
+
+    def _replan(self, t: float, z: np.ndarray, ekf: ExtendedKalmanFilter, plan: Plan, predict, steps: int):
+        """Start a re-plan from the estimate at t for the takeover a period later; the plan, or None if dropped."""
+        start = t + self.period_s
+        p_hat = ekf.parameter_vector
+        a = plan.accelerations(t + SAMPLE_TIME_S * np.arange(steps))
+        x_now = z[:N_STATE].copy()  # the drum as the tracking loop keeps it: on the plan's speed, from where it is
+        x_now[STATE_INDEX["drum_speed_rad_s"]] = plan.drum_speed_rad_s(t)
+        x_pred = np.array(predict(x_now, a[None, :], p_hat)).ravel()
+        ratio = float(p_hat[_RATIO_INDEX])
+        wall = time.perf_counter()
+        solution = self.planner.solve(start, x_pred, p_hat, ratio, plan)
+        elapsed = time.perf_counter() - wall
+        used = solution.success and elapsed <= self.period_s
+        self.replans.append(Replan(t, solution.iterations, elapsed, solution.success, used,
+                                   solution.final_time_s if solution.success else math.nan))
+        self.estimates.append((t, ekf.factors))
+        return Plan(start, solution) if used else None
+
+
+def _span_per_drum(design: LoweringSolution) -> float:
+    """The span's turn per drum turn near horizontal on the design optimum [rad/rad] (the latch's read-ahead)."""
+    return AngleSchedule.from_solution(design).span_per_drum_rad_rad
