@@ -1,6 +1,7 @@
 """The closed-loop comparison on many bridges: the optimum followed open loop on time, against the automation
 on measured signals (the angle-indexed schedule on the engine path and on the hydraulic drive with its
-damping loop). One batch task per bridge and case; its figures are what an automation must guarantee.
+damping loop; the shrinking-horizon NMPC on both drives). One batch task per bridge and case; its figures are
+what an automation must guarantee.
 """
 from __future__ import annotations
 
@@ -13,17 +14,18 @@ import numpy as np
 from controllers import (ENGINE, FAULT_KINDS, HYDRAULIC, AngleSchedule, AutomationDrive, Fault, GainSchedule,
                          design_schedule, verify_automation)
 from controllers.linearise import Linearizer
+from controllers.nmpc import NmpcDrive
 from dynamics.parameters import Parameters
 from dynamics.simulate import Simulator
 from dynamics.wind import Turbulence
-from ocp import (SWAY_WINDOW_S, EngineRpmSchedule, LoweringSolution, MinimumTimeLowering, ScheduleRun, Verification,
-                 run_schedule)
+from ocp import (SWAY_WINDOW_S, EngineRpmSchedule, InfeasibleLimits, LoweringSolution, MinimumTimeLowering,
+                 ScheduleRun, SolveFailed, Verification, run_schedule)
 
 from .cases import CONTROLLER_CYCLE_S
 from .envelope import site_parameters
 from .site_class import SiteClass, gusty_start
 
-__all__ = ["CLOSED_LOOP_CASES", "CLOSED_LOOP_SITES", "FAULT_MAGNITUDES", "LANDING_RAD", "ClosedLoopTask",
+__all__ = ["CLOSED_LOOP_CASES", "CLOSED_LOOP_SITES", "FAULT_MAGNITUDES", "LANDING_RAD", "NMPC_CASES", "ClosedLoopTask",
            "closed_loop_tasks", "fault_items"]
 
 #: The automation's landing requirement: the span within ±0.1° of horizontal with the drum stopped.
@@ -37,7 +39,12 @@ CLOSED_LOOP_CASES = {
     "time_schedule": "the optimum's engine-rpm table followed open loop on time (10 ms cycle), ideal drive",
     "angle_engine": "the angle-indexed schedule on measured signals, engine path (0.35 s lag)",
     "angle_hydraulic": "the angle-indexed schedule on measured signals, hydraulic drive with the damping loop",
+    "nmpc_engine": "the shrinking-horizon NMPC on the EKF's estimate (1 Hz re-plans, 200 Hz tracking), engine path",
+    "nmpc_hydraulic": "the shrinking-horizon NMPC on the EKF's estimate (1 Hz re-plans, 200 Hz tracking), hydraulic "
+                      "drive",
 }
+#: The cases whose lowering time is compared with each bridge's own optimum.
+NMPC_CASES = ("nmpc_engine", "nmpc_hydraulic")
 
 
 @dataclass(frozen=True)
@@ -48,7 +55,9 @@ class ClosedLoopTask:
     Returns landed (within LANDING_RAD with the drum stopped), end_error_rad, stopped, lowering_time_s (None
     if not landed), residual_sway_rad, sway_ok, slack, overload_ok, tension_ok, peak_tension_N,
     overload_N (the largest |T − T_static|), braking_ok, log (the faults the supervision saw: t_s, sensor,
-    fault), failed (the limits broken).
+    fault), failed (the limits broken); for the NMPC also own_optimum_s (the OCP on the bridge's true
+    parameters; None if it has none), replans, replans_dropped, replan_median_s, replan_max_s and factors (the
+    EKF's at its last re-plan).
 
     Parameters
     ----------
@@ -64,6 +73,8 @@ class ClosedLoopTask:
         The damping loop's gains (for "angle_hydraulic").
     turbulence : Turbulence
         The gusts of an item with a site.
+    design : LoweringSolution or None
+        The nominal optimum (for the NMPC cases: its first plan and its problem).
     """
 
     case: str
@@ -72,9 +83,10 @@ class ClosedLoopTask:
     angle: AngleSchedule
     gains: GainSchedule
     turbulence: Turbulence = Turbulence()
+    design: LoweringSolution | None = None
 
-    def simulate(self, item: dict) -> tuple[ScheduleRun, Verification, list]:
-        """The case's run on the item's bridge, its verification and the supervision's log.
+    def simulate(self, item: dict) -> tuple[ScheduleRun, Verification, object]:
+        """The case's run on the item's bridge, its verification and its drive.
 
         Parameters
         ----------
@@ -84,8 +96,8 @@ class ClosedLoopTask:
         Returns
         -------
         tuple
-            The run, every constraint's report on it (`Verification`) and the faults seen (`FaultEvent`s; none
-            for the time schedule).
+            The run, every constraint's report on it (`Verification`) and the drive (an `AutomationDrive` with
+            its PLC's log, an `NmpcDrive` with its re-plans; None for the time schedule).
         """
         params = self.base.replace(**item["overrides"])
         site = item.get("site")
@@ -100,15 +112,19 @@ class ClosedLoopTask:
         if self.case == "time_schedule":
             table = self.schedule(params)
             run = run_schedule(sim, table, float(table.t_s[-1]) + SWAY_WINDOW_S, start, wind)
-            return run, MinimumTimeLowering(params, self.angle.limits).verify_run(run, float(table.t_s[-1]), []), []
-        actuator, gains = (ENGINE, None) if self.case == "angle_engine" else (HYDRAULIC, self.gains)
-        faults = () if item.get("fault") is None else (Fault(**item["fault"]),)
-        drive = AutomationDrive(sim, self.angle, actuator, gains=gains, seed=int(item["seed"]), faults=faults)
-        run, verification = verify_automation(drive, wind, start)
-        return run, verification, drive.plc.log
+            return run, MinimumTimeLowering(params, self.angle.limits).verify_run(run, float(table.t_s[-1]), []), None
+        actuator = ENGINE if self.case.endswith("engine") else HYDRAULIC
+        if self.case in NMPC_CASES:
+            drive = NmpcDrive(sim, self.design, actuator, seed=int(item["seed"]))
+        else:
+            faults = () if item.get("fault") is None else (Fault(**item["fault"]),)
+            drive = AutomationDrive(sim, self.angle, actuator, gains=None if actuator is ENGINE else self.gains,
+                                    seed=int(item["seed"]), faults=faults)
+        return (*verify_automation(drive, wind, start), drive)
 
     def __call__(self, item: dict) -> dict:
-        run, verification, events = self.simulate(item)
+        run, verification, drive = self.simulate(item)
+        events = drive.plc.log if isinstance(drive, AutomationDrive) else []
         log = [{"t_s": e.t_s, "sensor": e.sensor, "fault": e.fault} for e in events]
         worst = verification.worst
         end = worst["end_reached"].worst_value
@@ -125,7 +141,21 @@ class ClosedLoopTask:
                 "peak_tension_N": float(np.max(tr.tension_N[window])), "start_tension_N": float(tr.tension_N[0]),
                 "overload_N": float(np.max(np.abs((tr.tension_N - tr["static_tension_N"])[window]))),
                 "braking_ok": worst["braking"].relative_violation == 0.0, "log": log,
-                "failed": sorted(name for name, r in worst.items() if r.relative_violation > 0.0)}
+                "failed": sorted(name for name, r in worst.items() if r.relative_violation > 0.0),
+                **(_nmpc_figures(drive, tr.params, self.angle.limits) if isinstance(drive, NmpcDrive) else {})}
+
+
+def _nmpc_figures(drive: NmpcDrive, params: Parameters, limits) -> dict:
+    """The NMPC's re-plans, its last estimate and the bridge's own optimum (None where the OCP has none)."""
+    try:
+        own = MinimumTimeLowering(params, limits).solve(max_iterations=300).lowering_time_s
+    except (InfeasibleLimits, SolveFailed):
+        own = None
+    times = [r.solve_time_s for r in drive.replans]
+    return {"own_optimum_s": own if own is not None and math.isfinite(own) else None, "replans": len(times),
+            "replans_dropped": sum(not r.used for r in drive.replans),
+            "replan_median_s": float(np.median(times)) if times else None, "replan_max_s": max(times, default=None),
+            "factors": drive.estimates[-1][1] if drive.estimates else None}
 
 
 def closed_loop_tasks(solution: LoweringSolution) -> dict[str, ClosedLoopTask]:
@@ -149,8 +179,8 @@ def closed_loop_tasks(solution: LoweringSolution) -> dict[str, ClosedLoopTask]:
         gains, _ = design_schedule(Linearizer(base), top, HYDRAULIC)
     angle = AngleSchedule.from_solution(solution)
     table = EngineRpmSchedule.of(solution.schedule, CONTROLLER_CYCLE_S)
-    return {case: ClosedLoopTask(case, base, table, angle, gains, CLOSED_LOOP_SITES.turbulence)
-            for case in CLOSED_LOOP_CASES}
+    return {case: ClosedLoopTask(case, base, table, angle, gains, CLOSED_LOOP_SITES.turbulence,
+                                 solution if case in NMPC_CASES else None) for case in CLOSED_LOOP_CASES}
 
 
 def fault_items(items: list[dict], seed: int) -> list[dict]:

@@ -1,0 +1,111 @@
+"""The shrinking-horizon NMPC on measured signals: it lands a bridge it was not designed for near that bridge's
+own optimum on both drives, its estimator finds the bridge, it recovers a knock of the span, and a re-plan that
+fails leaves the plan it had (the lowering still ends safely)."""
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from controllers import ENGINE, HYDRAULIC, verify_automation
+from controllers.errors import DesignError
+from controllers.nmpc import NmpcDrive, Plan, ShrinkingHorizonPlanner
+from dynamics.drive import FeedbackLaw
+from dynamics.model import STATE_INDEX
+from dynamics.parameters import DEFAULT
+from dynamics.simulate import Simulator
+from ocp import MinimumTimeLowering, ScheduleRun
+
+ODD = DEFAULT.replace(transmission_ratio=0.99 * DEFAULT.transmission_ratio, k_c=0.7 * DEFAULT.k_c)
+LANDING_RAD = math.radians(0.1)
+
+
+@pytest.fixture(scope="module")
+def design():
+    return MinimumTimeLowering(DEFAULT).solve()
+
+
+@pytest.fixture(scope="module")
+def own_optimum_s():
+    """The odd bridge's own optimum (the OCP on its true parameters)."""
+    return MinimumTimeLowering(ODD).solve().lowering_time_s
+
+
+@pytest.fixture(scope="module")
+def engine_run(design):
+    drive = NmpcDrive(Simulator(ODD), design, ENGINE, seed=3)
+    return drive, *verify_automation(drive)
+
+
+def test_a_replan_from_the_optimum_s_own_state_keeps_its_remaining_time(design):
+    """The tail of an optimum is optimal: re-planned on the coarse mesh from the optimum's state at 20 s, the rest
+    of the lowering takes the optimum's remaining time within 0.5 % (the meshes' difference)."""
+    planner = ShrinkingHorizonPlanner(MinimumTimeLowering(DEFAULT, intervals=30))
+    x20 = design.collocation.sample(np.array([20.0]))[0]
+    solution = planner.solve(20.0, x20, design.parameter_vector, DEFAULT.transmission_ratio,
+                             Plan(0.0, design.collocation))
+    assert solution.success
+    assert solution.final_time_s == pytest.approx(design.collocation.final_time_s - 20.0, rel=5e-3)
+
+
+def test_on_the_engine_path_it_lands_the_odd_bridge_within_2_percent_of_its_own_optimum(engine_run, own_optimum_s):
+    """Ratio −1 %, k_c −30 %, noisy instruments: landed within ±0.1° with the drum stopped, every limit kept (the
+    tight-tolerance verification), the drum's stop within 2 % of the bridge's own optimum."""
+    drive, run, verification = engine_run
+    assert abs(verification.worst["end_reached"].worst_value) <= LANDING_RAD
+    assert all(r.relative_violation == 0.0 for n, r in verification.worst.items() if n != "end_reached")
+    assert run.stop_time_s <= 1.02 * own_optimum_s
+    assert sum(r.used for r in drive.replans) >= 45  # it re-planned throughout (once a second over ~55 s)
+
+
+def test_the_estimator_in_the_loop_finds_the_odd_bridge(engine_run):
+    """After 10 s the EKF has the ratio within 0.2 % and k_c within 3 % (from the design's 1 and 1)."""
+    drive = engine_run[0]
+    late = [factors for t, factors in drive.estimates if t >= 10.0]
+    assert all(f["transmission_ratio"] == pytest.approx(0.99, rel=2e-3) for f in late)
+    assert all(f["k_c"] == pytest.approx(0.7, rel=3e-2) for f in late)
+
+
+def _knocked(drive: NmpcDrive, t_knock_s: float, step_rad: float):
+    """A run whose span angle is knocked by step_rad at t_knock_s (the state changed, the law carries on)."""
+    sim, law = drive.simulator, drive.feedback_law()
+    before = sim.run(law, t_max_s=t_knock_s, events=())
+    x = before.states[-1].copy()
+    x[STATE_INDEX["omega_rad"]] += step_rad
+    shifted = FeedbackLaw(lambda t, state: law.law(t + t_knock_s, state), float(x[STATE_INDEX["drum_speed_rad_s"]]),
+                          law.sample_time_s)
+    after = sim.run(shifted, t_max_s=drive.horizon_s - t_knock_s, initial_state=x, events=())
+
+    def joined(a, b):
+        return np.concatenate([a, b[1:]])
+
+    trajectory = dataclasses.replace(
+        before, t_s=joined(before.t_s, after.t_s + t_knock_s), states=np.vstack([before.states, after.states[1:]]),
+        drum_acceleration_rad_s2=joined(before.drum_acceleration_rad_s2, after.drum_acceleration_rad_s2),
+        outputs={k: joined(before.outputs[k], after.outputs[k]) for k in before.outputs})
+    run = ScheduleRun.of(trajectory)
+    return run, MinimumTimeLowering(sim.params, drive.limits).verify_run(run, run.stop_time_s, [])
+
+
+@pytest.mark.parametrize("max_iterations", [40, 1], ids=["re-planning", "every-re-plan-fails"])
+def test_it_recovers_a_knock_of_the_span_and_a_failed_re_plan_keeps_the_plan(design, own_optimum_s, max_iterations):
+    """The span knocked up by 3 mrad at 50 s on the odd bridge (hydraulic drive). Re-planning, the NMPC lands within
+    ±0.1° with the sway within its limit, never slack, within 2 % of the own optimum. When every re-plan fails
+    (one IPOPT iteration allowed), it keeps the design's plan (never nothing): it still lands within ±0.1°, never
+    slack, by creeping the last of the way (the softer cable needs more drum), more than 5 s later."""
+    drive = NmpcDrive(Simulator(ODD), design, HYDRAULIC, seed=2, max_iterations=max_iterations)
+    run, verification = _knocked(drive, 50.0, 0.003)
+    assert abs(verification.worst["end_reached"].worst_value) <= LANDING_RAD
+    assert verification.worst["residual_sway"].relative_violation == 0.0
+    assert verification.worst["slack"].relative_violation == 0.0
+    assert verification.worst["braking"].relative_violation == 0.0
+    if max_iterations == 1:
+        assert not any(r.used for r in drive.replans) and drive.replans
+        assert run.stop_time_s > own_optimum_s + 5.0
+    else:
+        assert run.stop_time_s <= 1.02 * own_optimum_s
+
+
+def test_a_period_out_of_range_is_refused(design):
+    with pytest.raises(DesignError, match=r"period_s \[s\]"):
+        NmpcDrive(Simulator(DEFAULT), design, HYDRAULIC, period_s=2.0)
