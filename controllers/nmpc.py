@@ -131,14 +131,20 @@ class ShrinkingHorizonPlanner:
         (the numbers change per re-plan).
     max_iterations : int
         IPOPT iterations a re-plan may take, ≥ 1.
+    budget_s : float or None
+        The wall time a re-plan may take [s] (IPOPT stops there: the re-plan is dropped); None: no limit.
     """
 
-    def __init__(self, design: MinimumTimeLowering, max_iterations: int = NMPC_MAX_ITERATIONS) -> None:
+    def __init__(self, design: MinimumTimeLowering, max_iterations: int = NMPC_MAX_ITERATIONS,
+                 budget_s: float | None = None) -> None:
         if isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer)) or max_iterations < 1:
             raise DesignError(f"max_iterations [-]: a whole number ≥ 1, got {max_iterations!r}")
-        self.design, self.max_iterations = design, int(max_iterations)
+        if budget_s is not None:
+            check_number("budget_s", "s", budget_s, 0.0, 10.0, low_open=True)
+        self.design, self.max_iterations, self.budget_s = design, int(max_iterations), budget_s
         self.problem = self.design.problem()
         self.transcription = self.design.transcription(graded_fractions(self.design.intervals))
+        self.transcription.solver_for(False, self.max_iterations, budget_s)  # built now, not inside a period
 
     def solve(self, start_s: float, x0: np.ndarray, parameter_vector: np.ndarray, transmission_ratio: float,
               previous: Plan) -> CollocationSolution:
@@ -177,7 +183,7 @@ class ShrinkingHorizonPlanner:
         old = previous.collocation
         guess = self.transcription.guess_from(problem, remaining, lambda t: old.sample(t + offset),
                                               lambda t: old.control(t + offset))
-        return self.transcription.solve(guess, problem, max_iterations=self.max_iterations)
+        return self.transcription.solve(guess, problem, max_iterations=self.max_iterations, max_wall_time_s=self.budget_s)
 
 
 def estimator_for(simulator: Simulator, actuator: Actuator, sensors: dict[str, Sensor],
@@ -263,7 +269,8 @@ class NmpcDrive:
         check_number("period_s", "s", self.period_s, 0.2, 1.0)
         schedule = self.design.schedule
         self.planner = ShrinkingHorizonPlanner(MinimumTimeLowering(schedule.params, schedule.limits,
-                                                                   intervals=self.intervals), self.max_iterations)
+                                                                   intervals=self.intervals), self.max_iterations,
+                                               self.period_s)
         self.replans: list[Replan] = []
         self.estimates: list[tuple[float, dict[str, float]]] = []
 

@@ -495,7 +495,7 @@ class RadauTranscription:
                              for k, name in enumerate(self.path_names)]
         self._nlp = {"x": w, "p": P, "f": self._blocks.f, "g": self._blocks.g}
         self.solver = self._solver(IPOPT_OPTIONS)
-        self._solvers: dict[tuple[bool, int | None], ca.Function] = {(False, None): self.solver}
+        self._solvers: dict[tuple, ca.Function] = {(False, None, None): self.solver}
         self.build_time_s = time.perf_counter() - t_build
 
     def _solver(self, ipopt_options: dict) -> ca.Function:
@@ -503,13 +503,30 @@ class RadauTranscription:
                    **self._blocks.solver_options}
         return ca.nlpsol("min_time", "ipopt", self._nlp, options)
 
-    def _solver_for(self, warm: bool, max_iterations: int | None) -> ca.Function:
-        """The IPOPT solver for a cold or a primal-dual warm start, with an iteration cap (built once each)."""
-        key = (warm, max_iterations)
+    def solver_for(self, warm: bool, max_iterations: int | None, max_wall_time_s: float | None = None) -> ca.Function:
+        """The IPOPT solver for a cold or a primal-dual warm start, with an iteration cap (built once each).
+
+        Parameters
+        ----------
+        warm : bool
+            For a primal-dual warm start (`WARM_START_OPTIONS`).
+        max_iterations : int or None
+            The iteration cap; None: `IPOPT_OPTIONS`' 800.
+        max_wall_time_s : float or None
+            IPOPT gives up after this wall time [s] (a real-time budget); None: none.
+
+        Returns
+        -------
+        casadi.Function
+            The solver; a controller builds it before its first real-time solve.
+        """
+        key = (warm, max_iterations, max_wall_time_s)
         if key not in self._solvers:
             options = {**IPOPT_OPTIONS, **(WARM_START_OPTIONS if warm else {})}
             if max_iterations is not None:
                 options["max_iter"] = min(options["max_iter"], max_iterations)
+            if max_wall_time_s is not None:
+                options["max_wall_time"] = float(max_wall_time_s)
             self._solvers[key] = self._solver(options)
         return self._solvers[key]
 
@@ -603,7 +620,7 @@ class RadauTranscription:
         return lam if same_mesh else None
 
     def solve(self, guess: np.ndarray, problem: MinimumTimeProblem, multipliers: Multipliers | None = None,
-              max_iterations: int | None = None) -> CollocationSolution:
+              max_iterations: int | None = None, max_wall_time_s: float | None = None) -> CollocationSolution:
         """Run IPOPT from a guess (see guess_from*) on the numbers of `problem`.
 
         With multipliers, a primal-dual warm start (`WARM_START_OPTIONS`, at most 60 iterations); a caller
@@ -619,6 +636,8 @@ class RadauTranscription:
             The multipliers to start from (`warm_multipliers`); None: IPOPT's own initial multipliers.
         max_iterations : int or None
             Give up after this many IPOPT iterations (fewer than `IPOPT_OPTIONS`' 800); None: no cap.
+        max_wall_time_s : float or None
+            Give up after this wall time [s]; None: no limit.
 
         Returns
         -------
@@ -630,7 +649,7 @@ class RadauTranscription:
         arguments = dict(x0=guess, p=data.p, lbx=data.lbx, ubx=data.ubx, lbg=data.lbg, ubg=data.ubg)
         t0 = time.perf_counter()
         warm_started = multipliers is not None
-        solver = self._solver_for(warm_started, max_iterations)
+        solver = self.solver_for(warm_started, max_iterations, max_wall_time_s)
         if warm_started:
             arguments.update(lam_x0=multipliers.lam_x, lam_g0=multipliers.lam_g)
         with keyboard_interrupts():  # IPOPT would report Ctrl-C as an ordinary failure

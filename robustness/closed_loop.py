@@ -146,7 +146,10 @@ class ClosedLoopTask:
 
 
 def _nmpc_figures(drive: NmpcDrive, params: Parameters, limits) -> dict:
-    """The NMPC's re-plans, its last estimate and the bridge's own optimum (None where the OCP has none)."""
+    """The NMPC's re-plans, its last estimate and the bridge's own optimum (None where the OCP has none). A
+    hydraulic drive has no transmission: its drum's limits are the design's, on its own optimum too."""
+    if not drive.actuator.engine_path:
+        params = params.replace(transmission_ratio=drive.design.schedule.params.transmission_ratio)
     try:
         own = MinimumTimeLowering(params, limits).solve(max_iterations=300).lowering_time_s
     except (InfeasibleLimits, SolveFailed):

@@ -1,5 +1,6 @@
-"""Closed loop against open loop on many bridges: the minimum-time optimum followed on time, and the
-angle-indexed schedule on measured signals (engine path; hydraulic drive with the damping loop), over the
+"""Closed loop against open loop on many bridges: the minimum-time optimum followed on time, the
+angle-indexed schedule on measured signals (engine path; hydraulic drive with the damping loop) and the
+shrinking-horizon NMPC on the EKF's estimate (both drives, each bridge against its own optimum), over the
 sensitivity study's ranges, on sites and in gusts drawn in a site class, with sensor noise; and runs with an
 injected instrument fault. Every case is a Monte Carlo batch on Dask.
 
@@ -18,7 +19,8 @@ from analysis import DEFAULT_WORKERS, Runner, run_batch, uniform_samples
 from dynamics.parameters import Parameters
 from ocp import MinimumTimeLowering
 from robustness import FACTORS, item_maker
-from robustness.closed_loop import CLOSED_LOOP_CASES, CLOSED_LOOP_SITES, LANDING_RAD, closed_loop_tasks, fault_items
+from robustness.closed_loop import (CLOSED_LOOP_CASES, CLOSED_LOOP_SITES, LANDING_RAD, NMPC_CASES, closed_loop_tasks,
+                                    fault_items)
 from studies.common import (add_batch_options, base_parser, finite, load_parameters, progress, study_main,
                             with_checkpoint)
 from studies.reports.closed_loop import render
@@ -26,12 +28,16 @@ from studies.reports.closed_loop import render
 SEED = 20261215
 BRIDGES = {"full": 1000, "quick": 40}
 FAULT_RUNS = {"full": 200, "quick": 12}  # runs with one injected fault, split over the two automation cases
+NMPC_BRIDGES = {"full": 200, "quick": 4}  # the NMPC's bridges: the first of the others (a re-plan a second)
 
 def parse(argv):
     parser = base_parser("closed_loop", "Closed loop against open loop on many bridges, sites and gusts, with "
                                         "instrument faults (results/closed_loop/).")
     parser.add_argument("--quick", action="store_true", help=f"{BRIDGES['quick']} bridges per case (a first look)")
     parser.add_argument("--bridges", type=int, help=f"bridges per case (default {BRIDGES['full']})")
+    parser.add_argument("--nmpc-bridges", type=int, metavar="N",
+                        help=f"bridges of the NMPC cases, the first N of the others (default {NMPC_BRIDGES['full']}, "
+                             f"--quick {NMPC_BRIDGES['quick']})")
     parser.add_argument("--seed", type=int, default=SEED, help=f"seed of the bridges and the noise (default {SEED})")
     parser.add_argument("--faults", type=int, metavar="N",
                         help=f"runs with an injected fault (default {FAULT_RUNS['full']}, --quick {FAULT_RUNS['quick']}; "
@@ -45,11 +51,15 @@ def parse(argv):
     args = parser.parse_args(argv)
     args.bridges = BRIDGES["quick" if args.quick else "full"] if args.bridges is None else args.bridges
     args.faults = FAULT_RUNS["quick" if args.quick else "full"] if args.faults is None else args.faults
+    if args.nmpc_bridges is None:
+        args.nmpc_bridges = min(NMPC_BRIDGES["quick" if args.quick else "full"], args.bridges)
     for flag, value, least in (("--bridges", args.bridges, 1), ("--seed", args.seed, 0), ("--workers", args.workers, 1),
-                               ("--faults", args.faults, 0)):
+                               ("--faults", args.faults, 0), ("--nmpc-bridges", args.nmpc_bridges, 1)):
         if value < least:
             parser.error(f"{flag}: at least {least}, got {value}")
-    if args.faults and args.cases == ["time_schedule"]:
+    if args.nmpc_bridges > args.bridges:
+        parser.error(f"--nmpc-bridges {args.nmpc_bridges}: at most --bridges ({args.bridges}): they are its first")
+    if args.faults and not {"angle_engine", "angle_hydraulic"} & set(args.cases):
         parser.error(f"--faults {args.faults}: faults are injected into the automation's instruments; add "
                      "angle_engine or angle_hydraulic to --cases, or give --faults 0")
     return with_checkpoint(args)
@@ -82,10 +92,11 @@ def run(args) -> ClosedLoopResult:
     with Runner("serial" if args.serial else args.scheduler, n_workers=args.workers) as runner:
         description = runner.describe()
         for case in args.cases:
-            sweep = run_batch(runner, case, tasks[case], bridges, checkpoint=args.checkpoint,
+            these = bridges[:args.nmpc_bridges] if case in NMPC_CASES else bridges
+            sweep = run_batch(runner, case, tasks[case], these, checkpoint=args.checkpoint,
                               context={**context, "case": case}, chunk_size=2, progress=progress)
             cases[case] = [{**r.inputs, **(r.outputs or {"error": r.error, "landed": False})} for r in sweep.records]
-        automated = [c for c in args.cases if c != "time_schedule"]
+        automated = [c for c in args.cases if c in ("angle_engine", "angle_hydraulic")]
         for k, case in enumerate(automated if faulty else []):
             share = faulty[k::len(automated)]
             sweep = run_batch(runner, f"faults_{case}", tasks[case], share, checkpoint=args.checkpoint,
@@ -93,7 +104,7 @@ def run(args) -> ClosedLoopResult:
             faults += [{**r.inputs, "case": case, **(r.outputs or {"error": r.error})} for r in sweep.records]
     return ClosedLoopResult(finite({
         "parameters": params.to_dict(), "limits": solution.schedule.limits.to_dict(), "seed": args.seed,
-        "bridges": args.bridges, "runner": description, "landing_rad": LANDING_RAD,
+        "bridges": args.bridges, "nmpc_bridges": args.nmpc_bridges, "runner": description, "landing_rad": LANDING_RAD,
         "factors": [{"name": f.name, "kind": f.kind, "low": f.low, "high": f.high} for f in FACTORS],
         "nominal_optimum_s": solution.lowering_time_s, "cases": cases, "faults": faults,
         "sites": None if args.no_sites else {"class": CLOSED_LOOP_SITES.describe()},
