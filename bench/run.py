@@ -501,6 +501,42 @@ def bench_plc(args: argparse.Namespace) -> dict:
             "statistic": f"mean over {ticks} ticks (best of 3 for the PLC steps); one whole lowering each"}
 
 
+NMPC_TARGET_MEDIAN_S = 0.1  # the issue's aim for a re-plan's median; every re-plan must end within its period
+
+
+@benchmark("nmpc")
+def bench_nmpc(args: argparse.Namespace) -> dict:
+    """The shrinking-horizon NMPC: every re-plan of one lowering of the odd bridge (ratio −1 %, k_c −30 %; engine
+    path, noisy instruments, the EKF in the loop): median, 95th percentile and maximum wall time, iterations,
+    dropped re-plans; and the whole lowering's wall time."""
+    import numpy as np
+
+    from controllers import ENGINE, verify_automation
+    from controllers.nmpc import NMPC_PERIOD_S, NmpcDrive
+    from dynamics.parameters import DEFAULT
+    from dynamics.simulate import Simulator
+    from ocp import MinimumTimeLowering
+
+    design = MinimumTimeLowering(DEFAULT).solve()
+    odd = DEFAULT.replace(transmission_ratio=0.99 * DEFAULT.transmission_ratio, k_c=0.7 * DEFAULT.k_c)
+    drive = NmpcDrive(Simulator(odd), design, ENGINE, seed=1)
+    start = time.perf_counter()
+    run, verification = verify_automation(drive)
+    lowering_s = time.perf_counter() - start
+    times = np.array([r.solve_time_s for r in drive.replans])
+    median = float(np.median(times))
+    if median > NMPC_TARGET_MEDIAN_S or times.max() > NMPC_PERIOD_S:
+        raise BenchmarkError(f"re-plans take {1e3 * median:.0f} ms median, {1e3 * times.max():.0f} ms at most "
+                             f"(aim {1e3 * NMPC_TARGET_MEDIAN_S:.0f} ms, always within the {NMPC_PERIOD_S:g} s period)")
+    return {"replan_median_s": median, "replan_p95_s": float(np.percentile(times, 95)),
+            "replan_max_s": float(times.max()), "replans": int(times.size),
+            "replans_dropped": int(sum(not r.used for r in drive.replans)),
+            "iterations_median": float(np.median([r.iterations for r in drive.replans])),
+            "period_s": NMPC_PERIOD_S, "target_median_s": NMPC_TARGET_MEDIAN_S, "lowering_wall_s": lowering_s,
+            "lowering_time_s": run.stop_time_s, "landed": bool(verification.passed),
+            "statistic": "every re-plan of one lowering (wall time of the IPOPT call)"}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("names", nargs="*", help=f"benchmarks to run (default all: {', '.join(BENCHMARKS)})")
