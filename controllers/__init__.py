@@ -1,6 +1,7 @@
 """Damping the start-up oscillation of the span lowering: linear models, actuators, a gain-scheduled
 tension-feedback law, input shaping, and the nonlinear check of each on dynamics' simulator; the
-automation on measured signals: instruments, the angle-indexed schedule and its drive.
+automation on measured signals: instruments, the angle-indexed schedule and its drive, the extended Kalman
+filter and the shrinking-horizon NMPC.
 
 >>> import controllers as ctl
 >>> import dynamics as dyn
@@ -20,15 +21,18 @@ from .damping import (MIN_PHASE_MARGIN_DEG, SCHEDULE_TOP_BELOW_START_RAD, Design
                       controller, damped_loop, design_point, design_schedule, is_stable, loop_transfer, plant,
                       schedule_angles_rad)
 from .errors import DesignError, DesignFailure
+from .estimation import ESTIMATED, MEASURED, ExtendedKalmanFilter
 from .evaluation import case_row, decay_time_s, dynamic_tension_N, robustness_case, start_static_tension_N
 from .linearise import (LINEAR_STATES, MODE_NAMES, OUTPUTS, Linearizer, Mode, OperatingPoint, design_path_rad,
                         lowest_design_angle_rad)
+from .nmpc import NMPC_PERIOD_S, NmpcDrive, Plan, Replan, ShrinkingHorizonPlanner, estimator_for
 from .sensors import SENSORS, Sensor, SensorReader
 from .shaping import Shaper, zv_shaper, zvd_shaper
 from .supervision import FAULT_KINDS, Fault, FaultEvent, Supervisor
 
 __all__ = [
-    "Actuator", "ACTUATORS", "ANGLE_CSV_HEADER", "ANGLE_ROWS", "AngleSchedule", "AUTOMATION_TAIL_S",
+    "ESTIMATED", "ExtendedKalmanFilter", "MEASURED", "NMPC_PERIOD_S", "NmpcDrive", "Plan", "Replan",
+    "ShrinkingHorizonPlanner", "estimator_for", "Actuator", "ACTUATORS", "ANGLE_CSV_HEADER", "ANGLE_ROWS", "AngleSchedule", "AUTOMATION_TAIL_S",
     "AutomationDrive", "FAULT_KINDS", "Fault", "FaultEvent", "SENSORS", "Sensor", "SensorReader", "Supervisor",
     "verify_automation", "case_row", "controller", "CONTROLLERS", "damped_loop", "DampedDrive", "decay_time_s",
     "design_path_rad", "design_point", "design_schedule", "DesignError", "DesignFailure", "DesignPoint",

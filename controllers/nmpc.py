@@ -78,17 +78,50 @@ class Plan:
         return self.start_s + self.collocation.final_time_s
 
     def drum_speed_rad_s(self, t_s: float) -> float:
-        """The planned drum speed [rad/s] at t_s (0 after the end)."""
+        """The planned drum speed at a time (0 after the end).
+
+        Parameters
+        ----------
+        t_s : float
+            The time [s].
+
+        Returns
+        -------
+        float
+            The planned drum speed [rad/s].
+        """
         coll = self.collocation
         return float(np.interp(t_s - self.start_s, coll.t_nodes_s, state(coll.x_nodes, "drum_speed_rad_s"),
                                right=0.0))
 
     def drum_angle_rad(self, t_s: float) -> float:
-        """The planned drum angle [rad] at t_s (held after the end)."""
+        """The planned drum angle at a time (held after the end).
+
+        Parameters
+        ----------
+        t_s : float
+            The time [s].
+
+        Returns
+        -------
+        float
+            The planned drum angle [rad].
+        """
         return float(self.collocation.sample(np.array([t_s - self.start_s]))[0, STATE_INDEX["drum_angle_rad"]])
 
     def accelerations(self, t_s: np.ndarray) -> np.ndarray:
-        """The planned drum accelerations [rad/s²] at times t_s (0 after the end)."""
+        """The planned drum accelerations at times (0 after the end).
+
+        Parameters
+        ----------
+        t_s : ndarray
+            The times [s].
+
+        Returns
+        -------
+        ndarray
+            The drum accelerations [rad/s²].
+        """
         t = np.asarray(t_s, dtype=float) - self.start_s
         return np.where(t < self.collocation.final_time_s, self.collocation.control(t)[:, 0], 0.0)
 
