@@ -9,7 +9,8 @@ than the pre-stretch, because the tension is linear in (k_c, k_c·Δl0) and bili
 pre-stretch the filter came out 6-11 % low in k_c and overconfident (NEES 30-360 against 3). The factors are
 random walks. The prediction is RK4 on the model over the controller's tick, driven either by the drum
 acceleration the drive had or, in the loop, by the command sent to the drive through the drive's model
-(`Actuator.drum_acceleration_rad_s2`: on the engine path the ratio turns the rpm into drum speed); the
+(`Actuator.drum_acceleration_rad_s2` at the tick's start, held over the tick as the sampled plant holds it: on
+the engine path the ratio turns the rpm into drum speed); the
 measurements are the span inclinometer (centroid line), the chassis inclinometer, the drum encoder, the load pin
 and the engine's tachometer (the engine rpm, the drum speed times the ratio). Jacobians are CasADi's.
 """
@@ -84,12 +85,9 @@ def _functions(variant: ModelVariant, dt_s: float, drive: Actuator | None) -> tu
     x, theta = z[:N_STATE], z[N_STATE:]
     p_bridge = bridge_parameters(p, [theta[i] for i in range(len(ESTIMATED))])
 
-    def rate(state):
-        a = u if drive is None else drive.drum_acceleration_rad_s2(u, state[STATE_INDEX["drum_speed_rad_s"]],
-                                                                   p_bridge[_RATIO])
-        return m.ode(state, a, p_bridge)
-
-    z_next = ca.vertcat(_rk4(rate, x, dt_s / _SUBSTEPS, _SUBSTEPS), theta)
+    # the drive's acceleration is the one of the tick's start, held over the tick (as the sampled plant holds it)
+    a = u if drive is None else drive.drum_acceleration_rad_s2(u, x[STATE_INDEX["drum_speed_rad_s"]], p_bridge[_RATIO])
+    z_next = ca.vertcat(_rk4(lambda state: m.ode(state, a, p_bridge), x, dt_s / _SUBSTEPS, _SUBSTEPS), theta)
     out = m.output_expressions(x, 0.0, p_bridge)
     y = ca.vertcat(out["centroid_angle_rad"], x[STATE_INDEX["phi_rad"]], x[STATE_INDEX["drum_angle_rad"]],
                    out["tension_N"], x[STATE_INDEX["drum_speed_rad_s"]] * p_bridge[_RATIO] / RPM_TO_RAD_S)

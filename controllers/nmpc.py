@@ -277,9 +277,9 @@ class NmpcDrive:
         Collocation intervals of a re-plan.
     max_iterations : int
         IPOPT iterations a re-plan may take.
-    disturbance : tuple of (float, float) or None
-        (time [s], span angle step [rad]): the span is knocked by that angle at that time (a test of the
-        re-planning); None: none.
+    tuning : dict of str to Sensor or None
+        The instruments the filter is tuned for (its R and delays); None: `sensors` (a noise-free run gives
+        perfect `sensors` and the real ones here).
 
     Attributes
     ----------
@@ -297,6 +297,7 @@ class NmpcDrive:
     period_s: float = NMPC_PERIOD_S
     intervals: int = NMPC_INTERVALS
     max_iterations: int = NMPC_MAX_ITERATIONS
+    tuning: dict[str, Sensor] | None = None
 
     def __post_init__(self) -> None:
         check_number("period_s", "s", self.period_s, 0.2, 1.0)
@@ -332,7 +333,8 @@ class NmpcDrive:
         names = ("span_inclinometer", "chassis_inclinometer", "drum_encoder", "load_pin", "engine_tachometer")
         readers = {name: SensorReader(self.sensors[name], rng) for name in names}
         speedometer = SensorReader(self.sensors["drum_speed"], rng)
-        ekf = estimator_for(Simulator(design, self.simulator.variant), self.actuator, self.sensors)
+        ekf = estimator_for(Simulator(design, self.simulator.variant), self.actuator,
+                            self.sensors if self.tuning is None else self.tuning)
         h, period = SAMPLE_TIME_S, self.period_s
         steps = int(round(period / h))
         predict = predictor(self.simulator.variant, h, steps)
@@ -383,7 +385,8 @@ class NmpcDrive:
                 if encoder is not None and v > 0.0:
                     v += TRACKING_GAIN_PER_S * (plan.drum_angle_rad(t) - encoder)
                 v = max(v, CREEP_RAD_S if plan.end_s - t < lead_s else 0.0)
-            ratio = float(z[N_STATE + ESTIMATED.index("transmission_ratio")]) * design.transmission_ratio
+            factor = float(z[N_STATE + ESTIMATED.index("transmission_ratio")])
+            ratio = (factor if math.isfinite(factor) and factor > 0.0 else 1.0) * design.transmission_ratio
             command = v * ratio / RPM_TO_RAD_S if engine else v
             memory["command"] = command
             return self.actuator.plant_rad_s2(command, state(x, "drum_speed_rad_s"), true_ratio, h)
@@ -393,6 +396,9 @@ class NmpcDrive:
     def _replan(self, t: float, z: np.ndarray, ekf: ExtendedKalmanFilter, plan: Plan, predict, steps: int):
         """Start a re-plan from the estimate at t for the takeover a period later; the plan, or None if dropped."""
         start = t + self.period_s
+        if not np.all(np.isfinite(z)):  # a diverged filter: no re-plan on it
+            self.replans.append(Replan(t, 0, 0.0, False, False, math.nan))
+            return None
         p_hat = ekf.parameter_vector
         a = plan.accelerations(t + SAMPLE_TIME_S * np.arange(steps))
         x_now = z[:N_STATE].copy()  # the drum as the tracking loop keeps it: on the plan's speed, from where it is

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from controllers import ENGINE, HYDRAULIC, verify_automation
+from controllers import ENGINE, HYDRAULIC, SENSORS, verify_automation
 from controllers.errors import DesignError
 from controllers.nmpc import NmpcDrive, Plan, ShrinkingHorizonPlanner
 from dynamics.drive import FeedbackLaw
@@ -109,3 +109,21 @@ def test_it_recovers_a_knock_of_the_span_and_a_failed_re_plan_keeps_the_plan(des
 def test_a_period_out_of_range_is_refused(design):
     with pytest.raises(DesignError, match=r"period_s \[s\]"):
         NmpcDrive(Simulator(DEFAULT), design, HYDRAULIC, period_s=2.0)
+
+
+def test_noise_free_in_the_loop_the_filter_finds_all_four_factors_within_2_s(design):
+    """Perfect, undelayed instruments on the engine path (ratio −1 %, k_c −30 %, span +5 %), the filter tuned for the
+    real ones: from 2 s on every factor — k_c, span mass, pre-tension and ratio — is within 0.1 % of the truth."""
+    bridge = ODD.replace(m_b=1.05 * DEFAULT.m_b, J_b=1.05 * DEFAULT.J_b)
+    perfect = {k: dataclasses.replace(v, noise_std=0.0, resolution=0.0, delay_s=0.0) for k, v in SENSORS.items()}
+    tuned = {k: dataclasses.replace(v, delay_s=0.0) for k, v in SENSORS.items()}
+    sim = Simulator(bridge)
+    drive = NmpcDrive(sim, design, ENGINE, sensors=perfect, tuning=tuned)
+    sim.run(drive.feedback_law(), t_max_s=6.0, events=())
+    truth = {"k_c": 0.7, "span_mass": 1.05, "transmission_ratio": 0.99,
+             "pretension": 0.7 * sim.start.prestretch_m / Simulator(DEFAULT).start.prestretch_m}
+    late = [factors for t, factors in drive.estimates if t >= 2.0]
+    assert len(late) >= 3
+    for factors in late:
+        for name, value in truth.items():
+            assert factors[name] == pytest.approx(value, rel=1e-3), name
