@@ -15,7 +15,7 @@ filter and the shrinking-horizon NMPC.
 """
 from .actuators import ACTUATORS, ENGINE, ENGINE_RATED_RPM, HYDRAULIC, Actuator
 from .angle_schedule import ANGLE_CSV_HEADER, ANGLE_ROWS, AngleSchedule
-from .automation import AUTOMATION_TAIL_S, AutomationDrive, verify_automation
+from .automation import AUTOMATION_TAIL_S, AutomationDrive, measured_signals, verify_automation
 from .closed_loop import CONTROLLERS, SAMPLE_TIME_S, DampedDrive, drive_for
 from .damping import (MIN_PHASE_MARGIN_DEG, SCHEDULE_TOP_BELOW_START_RAD, DesignPoint, GainSchedule, ScheduleDesign,
                       controller, damped_loop, design_point, design_schedule, is_stable, loop_transfer, plant,
@@ -31,13 +31,14 @@ from .shaping import Shaper, zv_shaper, zvd_shaper
 from .supervision import FAULT_KINDS, Fault, FaultEvent, Supervisor
 
 __all__ = [
-    "ESTIMATED", "ExtendedKalmanFilter", "MEASURED", "NMPC_PERIOD_S", "NmpcDrive", "Plan", "Replan",
-    "ShrinkingHorizonPlanner", "estimator_for", "Actuator", "ACTUATORS", "ANGLE_CSV_HEADER", "ANGLE_ROWS", "AngleSchedule", "AUTOMATION_TAIL_S",
-    "AutomationDrive", "FAULT_KINDS", "Fault", "FaultEvent", "SENSORS", "Sensor", "SensorReader", "Supervisor",
-    "verify_automation", "case_row", "controller", "CONTROLLERS", "damped_loop", "DampedDrive", "decay_time_s",
+    "Actuator", "ACTUATORS", "ANGLE_CSV_HEADER", "ANGLE_ROWS", "AngleSchedule", "AUTOMATION_TAIL_S",
+    "AutomationDrive", "case_row", "controller", "CONTROLLERS", "damped_loop", "DampedDrive", "decay_time_s",
     "design_path_rad", "design_point", "design_schedule", "DesignError", "DesignFailure", "DesignPoint",
-    "drive_for", "dynamic_tension_N", "ENGINE", "ENGINE_RATED_RPM", "GainSchedule", "HYDRAULIC", "is_stable",
-    "LINEAR_STATES", "Linearizer", "loop_transfer", "lowest_design_angle_rad", "MIN_PHASE_MARGIN_DEG", "Mode",
-    "MODE_NAMES", "OperatingPoint", "OUTPUTS", "plant", "robustness_case", "SAMPLE_TIME_S", "schedule_angles_rad",
-    "SCHEDULE_TOP_BELOW_START_RAD", "ScheduleDesign", "Shaper", "start_static_tension_N", "zv_shaper", "zvd_shaper",
+    "drive_for", "dynamic_tension_N", "ENGINE", "ENGINE_RATED_RPM", "ESTIMATED", "estimator_for",
+    "ExtendedKalmanFilter", "Fault", "FAULT_KINDS", "FaultEvent", "GainSchedule", "HYDRAULIC", "is_stable",
+    "LINEAR_STATES", "Linearizer", "loop_transfer", "lowest_design_angle_rad", "MEASURED", "measured_signals",
+    "MIN_PHASE_MARGIN_DEG", "Mode", "MODE_NAMES", "NMPC_PERIOD_S", "NmpcDrive", "OperatingPoint", "OUTPUTS", "Plan",
+    "plant", "Replan", "robustness_case", "SAMPLE_TIME_S", "schedule_angles_rad", "SCHEDULE_TOP_BELOW_START_RAD",
+    "ScheduleDesign", "Sensor", "SensorReader", "SENSORS", "Shaper", "ShrinkingHorizonPlanner",
+    "start_static_tension_N", "Supervisor", "verify_automation", "zv_shaper", "zvd_shaper",
 ]

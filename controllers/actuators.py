@@ -21,7 +21,7 @@ from .errors import DesignError, check_number
 ENGINE_RATED_RPM = 2100.0  # YaMZ-238 rated speed: the top drum speed of both drives
 #: The holding brake sets once the drive is commanded to stop and the drum is slower than this (EN 14492-1
 #: requires a power-driven winch's brake to set automatically when the control returns to stop; a band brake
-#: set at creep speed, 1.6 % of the top drum speed: assumed).
+#: set at creep speed, 1.6 % of the schedule's top drum speed at 1800 rpm: assumed).
 BRAKE_ENGAGE_RAD_S = 0.02
 
 
@@ -63,7 +63,7 @@ class Actuator:
         ((name, unit), value), = given.items()
         check_number(name, unit, value, 0.0, math.inf, low_open=True, high_open=True)
 
-    def limits(self, transmission_ratio):
+    def drum_limits(self, transmission_ratio: float) -> tuple[float, float]:
         """(top drum speed [rad/s], largest drum acceleration [rad/s²]) on a bridge's ratio.
 
         The engine's rated 2100 rpm through the ratio (the hydraulic motor is sized to the same top speed); the
@@ -76,8 +76,8 @@ class Actuator:
 
         Returns
         -------
-        tuple
-            The top speed and the acceleration limit.
+        tuple of float
+            The top speed [rad/s] and the acceleration limit [rad/s²].
         """
         top = ENGINE_RATED_RPM * RPM_TO_RAD_S / transmission_ratio
         if self.engine_path:
@@ -85,7 +85,7 @@ class Actuator:
         return top, self.drum_accel_max_rad_s2
 
     def speed_limit_rad_s(self, params: Parameters) -> float:
-        """The largest drum speed [rad/s] on a bridge (`limits`).
+        """The largest drum speed [rad/s] on a bridge (`drum_limits`).
 
         Parameters
         ----------
@@ -97,10 +97,10 @@ class Actuator:
         float
             The top drum speed [rad/s].
         """
-        return self.limits(params.transmission_ratio)[0]
+        return self.drum_limits(params.transmission_ratio)[0]
 
     def accel_limit_rad_s2(self, params: Parameters) -> float:
-        """The largest drum acceleration [rad/s²] on a bridge (`limits`).
+        """The largest drum acceleration [rad/s²] on a bridge (`drum_limits`).
 
         Parameters
         ----------
@@ -112,7 +112,7 @@ class Actuator:
         float
             The limit [rad/s²].
         """
-        return self.limits(params.transmission_ratio)[1]
+        return self.drum_limits(params.transmission_ratio)[1]
 
     @property
     def engine_path(self) -> bool:
@@ -138,7 +138,7 @@ class Actuator:
         float or casadi.SX
             The drum acceleration [rad/s²].
         """
-        top, limit = self.limits(transmission_ratio)
+        top, limit = self.drum_limits(transmission_ratio)
         target = command * RPM_TO_RAD_S / transmission_ratio if self.engine_path else command
         return ca.fmin(ca.fmax((ca.fmin(target, top) - drum_speed_rad_s) / self.time_constant_s, -limit), limit)
 
@@ -163,7 +163,7 @@ class Actuator:
             most at the drive's limit) and holds it.
         """
         if command == 0.0 and abs(drum_speed_rad_s) < BRAKE_ENGAGE_RAD_S:
-            limit = self.limits(transmission_ratio)[1]
+            limit = self.drum_limits(transmission_ratio)[1]
             return float(min(max(-drum_speed_rad_s / tick_s, -limit), limit))
         return float(self.drum_acceleration_rad_s2(command, drum_speed_rad_s, transmission_ratio))
 

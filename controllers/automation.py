@@ -28,7 +28,7 @@ from dynamics.errors import SimulationError
 from dynamics.model import state
 from dynamics.simulate import Simulator, model_for
 from dynamics.wind import WindSeries
-from ocp import MinimumTimeLowering, ScheduleRun, Verification, run_schedule
+from ocp import Limits, MinimumTimeLowering, ScheduleRun, Verification, run_schedule
 from ocp.constraints import drum_limits
 
 from .actuators import Actuator
@@ -40,7 +40,7 @@ from .sensors import SENSORS, Sensor, SensorReader
 from .plc import CompiledPlc, PlcConstants, PythonPlc, Readings
 from .supervision import Fault
 
-__all__ = ["AutomationDrive", "AUTOMATION_TAIL_S", "verify_automation"]
+__all__ = ["AUTOMATION_TAIL_S", "AutomationDrive", "measured_signals", "verify_automation"]
 
 AUTOMATION_TAIL_S = 40.0  # a run goes on this long past the schedule's nominal time: a slow bridge still lands
 
@@ -93,7 +93,7 @@ class AutomationDrive:
         self.plc: PythonPlc | CompiledPlc | None = None
 
     @property
-    def limits(self):
+    def limits(self) -> Limits:
         """The limits the schedule was made for (the bridge is verified against them)."""
         return self.schedule.limits
 
@@ -111,7 +111,7 @@ class AutomationDrive:
             The drum acceleration as a function of time and state, from the drum at rest.
         """
         p, params = self.simulator.start.parameter_vector, self.simulator.params
-        signals = _signals(self.simulator.variant)
+        signals = measured_signals(self.simulator.variant)
         rng = np.random.default_rng(self.seed)
         fault = {f.sensor: f for f in self.faults}
         inclinometer = SensorReader(self.sensors["span_inclinometer"], rng, fault.get("span_inclinometer"))
@@ -149,9 +149,21 @@ class AutomationDrive:
 
 
 @lru_cache(maxsize=4)
-def _signals(variant) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
-    """(x, p) -> [centroid_angle_rad, tension_N]: what the inclinometer and the load pin read (one call a
-    tick), compiled when a C compiler is there (`dynamics.dop853.NativeFunction`), else CasADi's."""
+def measured_signals(variant) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """(x, p) -> [centroid_angle_rad, tension_N]: what the inclinometer and the load pin read (one call a tick).
+
+    Compiled when a C compiler is there (`dynamics.dop853.NativeFunction`), else CasADi's.
+
+    Parameters
+    ----------
+    variant : ModelVariant
+        The model variant.
+
+    Returns
+    -------
+    callable
+        The two signals of a state on a bridge's parameter vector.
+    """
     m = model_for(variant)
     out = m.output_expressions(m.x_sym, 0.0, m.p_sym)
     name = f"automation_signals_{variant.cable}_{'unilateral' if variant.unilateral else 'bilateral'}"
@@ -162,7 +174,7 @@ def _signals(variant) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
         return lambda x, p: np.array(f(x, p)).ravel()
 
 
-def verify_automation(drive: AutomationDrive, wind: WindSeries | None = None,
+def verify_automation(drive, wind: WindSeries | None = None,
                       initial_state: np.ndarray | None = None) -> tuple[ScheduleRun, Verification]:
     """Run the automation on its bridge until well past the schedule's time and check every limit there.
 

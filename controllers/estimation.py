@@ -115,6 +115,8 @@ def predictor(variant: ModelVariant, dt_s: float, steps: int) -> ca.Function:
     casadi.Function
         The prediction; p the bridge's parameter vector (`bridge_parameters`).
     """
+    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
+        raise DesignError(f"steps [-]: a whole number ≥ 1 of ticks, got {steps!r}")
     m = model_for(variant)
     x, a, p = ca.SX.sym("x", N_STATE), ca.SX.sym("a"), ca.SX.sym("p", m.p_sym.shape[0])
     tick = ca.Function("tick", [x, a, p], [_rk4(lambda s: m.ode(s, a, p), x, dt_s / _SUBSTEPS, _SUBSTEPS)])

@@ -7,11 +7,13 @@ ahead under the plan it is following (the re-plan is computed during that period
 problem from there with ocp's named constraints on the estimated bridge: one NLP (`ocp.RadauTranscription`, the
 parameters and the start as numbers) for every re-plan, warm-started from the plan it replaces shifted in time.
 A re-plan that does not converge, or not within its period, is dropped: the controller keeps the plan it has
-(never nothing) and logs it (`Replan`). The last re-plan takes over at least `LAST_REPLAN_S` before the plan's
-end. Underneath, every 5 ms tick: the plan's drum speed read ahead by the drive's lag, plus the drum encoder's
+(never nothing) and logs it (`Replan`). No re-plan starts when the plan it would replace ends less than
+`LAST_REPLAN_S` after the takeover. Underneath, every 5 ms tick: the plan's drum speed read ahead by the drive's lag, plus the drum encoder's
 error against the plan's drum angle (`TRACKING_GAIN_PER_S`); on the engine path the command is an engine rpm
 through the estimated ratio. The end is the span angle's: once the measured span is horizontal the command is
-zero and the holding brake sets; a plan that ends short is followed by a creep to horizontal (`CREEP_RAD_S`).
+zero and the holding brake sets (the latch reads ahead by the inclinometer's delay only: a plan that still asks
+for speed at horizontal would coast on the drive's lag until the brake sets); a plan that ends short is followed
+by a creep to horizontal (`CREEP_RAD_S`).
 """
 from __future__ import annotations
 
@@ -25,13 +27,13 @@ import numpy as np
 from dynamics.drive import RPM_TO_RAD_S, FeedbackLaw
 from dynamics.model import N_STATE, PARAMETER_NAMES, STATE_INDEX, state
 from dynamics.simulate import Simulator
-from ocp import LoweringSolution, MinimumTimeLowering
+from ocp import Limits, LoweringSolution, MinimumTimeLowering
 from ocp.collocation import CollocationSolution, graded_fractions
 from ocp.constraints import drum_limits
 
 from .actuators import Actuator
 from .angle_schedule import AngleSchedule
-from .automation import AUTOMATION_TAIL_S, _signals
+from .automation import AUTOMATION_TAIL_S, measured_signals
 from .closed_loop import SAMPLE_TIME_S
 from .errors import DesignError, check_number
 from .estimation import ESTIMATED, MEASURED, ExtendedKalmanFilter, predictor
@@ -42,7 +44,7 @@ __all__ = ["CREEP_RAD_S", "LAST_REPLAN_S", "NMPC_INTERVALS", "NMPC_MAX_ITERATION
 
 #: The re-plan period [s]: the issue asks ≥ 1 Hz; a re-plan is solved during the period it is made for.
 NMPC_PERIOD_S = 1.0
-#: Collocation intervals of a re-plan (graded, Radau 3): ~75 ms a warm re-plan on this VM (bench nmpc).
+#: Collocation intervals of a re-plan (graded, Radau 3): ~80 ms a re-plan on this VM (bench nmpc).
 NMPC_INTERVALS = 30
 #: IPOPT iterations a re-plan may take: a shifted plan converges in ~10; one that needs more is dropped.
 NMPC_MAX_ITERATIONS = 40
@@ -52,7 +54,8 @@ LAST_REPLAN_S = 1.0
 #: engine lag's corner, 1/0.35 s: the loop stays well inside the drive's bandwidth).
 TRACKING_GAIN_PER_S = 1.0
 #: The creep [rad/s at the drum] to horizontal of a plan that ends short: below the holding brake's 0.02 rad/s,
-#: so the brake sets as soon as the span is horizontal.
+#: so the brake sets as soon as the span is horizontal. On the engine path it is ~22 engine rpm, far below idle:
+#: the creep needs the clutch slipping (as the paper's start does) or the hydraulic drive.
 CREEP_RAD_S = 0.015
 _RATIO_INDEX = PARAMETER_NAMES.index("transmission_ratio")
 
@@ -137,13 +140,15 @@ class Replan:
     iterations : int
         IPOPT iterations.
     solve_time_s : float
-        Wall time of the solve [s].
+        Wall time of the re-plan [s] (its guess, its numbers and the IPOPT call).
     converged : bool
         IPOPT converged.
     used : bool
         It took over (converged within its period).
     remaining_s : float
         The lowering time it planned from its takeover [s] (NaN if not converged).
+    reason : str
+        "used", "not converged" (in its iterations or its period's wall time) or "filter diverged".
     """
 
     t_s: float
@@ -152,6 +157,7 @@ class Replan:
     converged: bool
     used: bool
     remaining_s: float
+    reason: str = "used"
 
 
 class ShrinkingHorizonPlanner:
@@ -272,7 +278,7 @@ class NmpcDrive:
     seed : int
         Seed of the instruments' noise.
     period_s : float
-        The re-plan period [s], in [0.2, 1] (≥ 1 Hz).
+        The re-plan period [s], in [0.2, 1] (≥ 1 Hz), a whole number of controller ticks.
     intervals : int
         Collocation intervals of a re-plan.
     max_iterations : int
@@ -301,6 +307,10 @@ class NmpcDrive:
 
     def __post_init__(self) -> None:
         check_number("period_s", "s", self.period_s, 0.2, 1.0)
+        ticks = self.period_s / SAMPLE_TIME_S
+        if abs(ticks - round(ticks)) > 1e-9:
+            raise DesignError(f"period_s [s]: a whole number of {SAMPLE_TIME_S * 1e3:g} ms ticks in [0.2, 1], got "
+                              f"{self.period_s!r}")
         schedule = self.design.schedule
         self.planner = ShrinkingHorizonPlanner(MinimumTimeLowering(schedule.params, schedule.limits,
                                                                    intervals=self.intervals), self.max_iterations,
@@ -309,7 +319,7 @@ class NmpcDrive:
         self.estimates: list[tuple[float, dict[str, float]]] = []
 
     @property
-    def limits(self):
+    def limits(self) -> Limits:
         """The limits the design was made for (the bridge is verified against them)."""
         return self.design.schedule.limits
 
@@ -328,7 +338,7 @@ class NmpcDrive:
         """
         p, params = self.simulator.start.parameter_vector, self.simulator.params
         design = self.design.schedule.params
-        signals = _signals(self.simulator.variant)
+        signals = measured_signals(self.simulator.variant)
         rng = np.random.default_rng(self.seed)
         names = ("span_inclinometer", "chassis_inclinometer", "drum_encoder", "load_pin", "engine_tachometer")
         readers = {name: SensorReader(self.sensors[name], rng) for name in names}
@@ -393,11 +403,12 @@ class NmpcDrive:
 
         return FeedbackLaw(law, initial_speed_rad_s=0.0, sample_time_s=SAMPLE_TIME_S)
 
-    def _replan(self, t: float, z: np.ndarray, ekf: ExtendedKalmanFilter, plan: Plan, predict, steps: int):
+    def _replan(self, t: float, z: np.ndarray, ekf: ExtendedKalmanFilter, plan: Plan, predict,
+                steps: int) -> Plan | None:
         """Start a re-plan from the estimate at t for the takeover a period later; the plan, or None if dropped."""
         start = t + self.period_s
         if not np.all(np.isfinite(z)):  # a diverged filter: no re-plan on it
-            self.replans.append(Replan(t, 0, 0.0, False, False, math.nan))
+            self.replans.append(Replan(t, 0, 0.0, False, False, math.nan, "filter diverged"))
             return None
         p_hat = ekf.parameter_vector
         a = plan.accelerations(t + SAMPLE_TIME_S * np.arange(steps))
@@ -410,7 +421,8 @@ class NmpcDrive:
         elapsed = time.perf_counter() - wall
         used = solution.success and elapsed <= self.period_s
         self.replans.append(Replan(t, solution.iterations, elapsed, solution.success, used,
-                                   solution.final_time_s if solution.success else math.nan))
+                                   solution.final_time_s if solution.success else math.nan,
+                                   "used" if used else "not converged"))
         self.estimates.append((t, ekf.factors))
         return Plan(start, solution) if used else None
 

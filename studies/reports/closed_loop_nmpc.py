@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from analysis import quantiles
+from controllers.nmpc import NMPC_MAX_ITERATIONS, NMPC_PERIOD_S
 from studies.common import markdown_table
 
 __all__ = ["OWN_OPTIMUM_MARGIN", "nmpc_lines"]
@@ -12,15 +13,30 @@ OWN_OPTIMUM_MARGIN = 0.02  # the issue's bound on the NMPC's lowering time over 
 
 
 def nmpc_lines(summary: dict, labels: dict[str, str]) -> list[str]:
-    """The NMPC's section: its lowering time against each bridge's own optimum, its re-plans, its estimates."""
+    """The NMPC's section: its lowering time against each bridge's own optimum, its re-plans, its estimates.
+
+    Parameters
+    ----------
+    summary : dict
+        The study's summary (its "cases", "parameters").
+    labels : dict of str to str
+        The cases' labels.
+
+    Returns
+    -------
+    list of str
+        The section's markdown lines (none without an NMPC case).
+    """
     cases = {c: rs for c, rs in summary["cases"].items() if c.startswith("nmpc")}
     if not cases:
         return []
     base = summary["parameters"]
     lines = ["", "## The NMPC against each bridge's own optimum", "",
              "Own optimum: the minimum-time OCP solved on the bridge's true parameters (its site's mean wind, slope "
-             "and ground included), re-simulated; excess: the NMPC's drum stop over it. Re-plan: the wall time of "
-             "one IPOPT solve (the budget is the 1 s period; a dropped re-plan did not converge in 40 iterations). "
+             "and ground included; on the hydraulic drive, which has no transmission, the design's drum limits), "
+             "re-simulated; excess: the NMPC's drum stop over it. Re-plan: the wall time of one "
+             f"re-plan (the budget is its {NMPC_PERIOD_S:g} s period; a dropped re-plan did not converge in "
+             f"{NMPC_MAX_ITERATIONS} IPOPT iterations or within its period, or its filter had diverged). "
              "Estimate: the EKF's factor at its last re-plan against the bridge's own.", ""]
     rows = []
     for case, records in cases.items():
@@ -35,7 +51,8 @@ def nmpc_lines(summary: dict, labels: dict[str, str]) -> list[str]:
         total = sum(r.get("replans", 0) for r in records)
         errors = {name: [abs(r["factors"][factor] - r["overrides"][name] / base[name]) for r in records
                          if r.get("factors") and name in r["overrides"]]
-                  for name, factor in (("k_c", "k_c"), ("transmission_ratio", "transmission_ratio"))}
+                  for name, factor in (("k_c", "k_c"), ("transmission_ratio", "transmission_ratio"))
+                  if name == "k_c" or case.endswith("engine")}  # no engine, no ratio observed: its prior
         rows.append([labels.get(case, case), f"{len(pairs)} of {len(records)}",
                      "—" if q is None else f"{q['p50']:+.2f} % ({q['min']:+.2f} to {q['max']:+.2f} %)",
                      f"{beyond}", "—" if not medians else f"{1e3 * float(np.median(medians)):.0f} ms / "

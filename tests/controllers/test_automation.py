@@ -183,3 +183,18 @@ def test_the_generated_c_law_is_the_python_law_on_a_whole_lowering(optimum, angl
     np.testing.assert_allclose(c.trajectory.states, python.trajectory.states, rtol=0, atol=1e-9)
     np.testing.assert_allclose(c.trajectory.tension_N, python.trajectory.tension_N, rtol=1e-9)
     assert c.stop_time_s == python.stop_time_s
+
+
+def test_the_holding_brake_sets_on_a_stop_command_at_creep_speed():
+    """A stop command below BRAKE_ENGAGE_RAD_S brings the drum to rest within the tick (at most at the drive's
+    limit); above it, or with a command, the drive's lag acts."""
+    from controllers.actuators import BRAKE_ENGAGE_RAD_S
+
+    ratio, tick = DEFAULT.transmission_ratio, 0.005
+    assert HYDRAULIC.plant_rad_s2(0.0, 0.01, ratio, tick) == pytest.approx(-0.01 / tick)
+    assert ENGINE.plant_rad_s2(0.0, 0.01, ratio, tick) == pytest.approx(-ENGINE.accel_limit_rad_s2(DEFAULT))
+    assert HYDRAULIC.plant_rad_s2(0.0, 0.0, ratio, tick) == 0.0
+    fast = 2.0 * BRAKE_ENGAGE_RAD_S
+    assert HYDRAULIC.plant_rad_s2(0.0, fast, ratio, tick) == pytest.approx(-fast / HYDRAULIC.time_constant_s)
+    assert HYDRAULIC.plant_rad_s2(0.5, 0.01, ratio, tick) == pytest.approx(
+        min((0.5 - 0.01) / HYDRAULIC.time_constant_s, 15.0))

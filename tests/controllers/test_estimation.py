@@ -76,3 +76,23 @@ def test_a_covariance_of_the_wrong_size_is_refused(lowering):
     _, design, _ = lowering
     with pytest.raises(DesignError, match=r"R: a \(5, 5\) covariance, got shape \(3, 3\)"):
         _filter(design, np.eye(3))
+
+
+def test_the_bridge_s_parameters_from_the_factors_numerically_and_symbolically(lowering):
+    """The same vector from numbers and from CasADi symbols; k_c, the mass, the ratio scaled; Δl0 from the pre-tension."""
+    import casadi as ca
+
+    from controllers.estimation import bridge_parameters
+    from dynamics.model import PARAMETER_NAMES
+
+    _, design, _ = lowering
+    p = design.start.parameter_vector
+    factors = [0.7, 1.05, 0.8, 0.99]
+    numeric = bridge_parameters(p, factors)
+    theta, ps = ca.SX.sym("theta", 4), ca.SX.sym("p", p.size)
+    symbolic = ca.Function("f", [ps, theta], [bridge_parameters(ps, [theta[i] for i in range(4)])])
+    np.testing.assert_allclose(np.array(symbolic(p, factors)).ravel(), numeric, rtol=1e-15)
+    for name, factor in (("k_c", 0.7), ("m_b", 1.05), ("J_b", 1.05), ("transmission_ratio", 0.99)):
+        i = PARAMETER_NAMES.index(name)
+        assert numeric[i] == pytest.approx(p[i] * factor)
+    assert numeric[-1] == pytest.approx(p[-1] * 0.8 / 0.7)

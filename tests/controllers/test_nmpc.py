@@ -62,6 +62,7 @@ def test_the_estimator_in_the_loop_finds_the_odd_bridge(engine_run):
     """After 10 s the EKF has the ratio within 0.2 % and k_c within 3 % (from the design's 1 and 1)."""
     drive = engine_run[0]
     late = [factors for t, factors in drive.estimates if t >= 10.0]
+    assert len(late) >= 30
     assert all(f["transmission_ratio"] == pytest.approx(0.99, rel=2e-3) for f in late)
     assert all(f["k_c"] == pytest.approx(0.7, rel=3e-2) for f in late)
 
@@ -87,8 +88,15 @@ def _knocked(drive: NmpcDrive, t_knock_s: float, step_rad: float):
     return run, MinimumTimeLowering(sim.params, drive.limits).verify_run(run, run.stop_time_s, [])
 
 
+@pytest.fixture(scope="module")
+def own_hydraulic_optimum_s():
+    """The odd bridge's own optimum on the hydraulic drive (no transmission: the design's drum limits)."""
+    return MinimumTimeLowering(ODD.replace(transmission_ratio=DEFAULT.transmission_ratio)).solve().lowering_time_s
+
+
 @pytest.mark.parametrize("max_iterations", [40, 1], ids=["re-planning", "every-re-plan-fails"])
-def test_it_recovers_a_knock_of_the_span_and_a_failed_re_plan_keeps_the_plan(design, own_optimum_s, max_iterations):
+def test_it_recovers_a_knock_of_the_span_and_a_failed_re_plan_keeps_the_plan(design, own_hydraulic_optimum_s,
+                                                                             max_iterations):
     """The span knocked up by 3 mrad at 50 s on the odd bridge (hydraulic drive). Re-planning, the NMPC lands within
     ±0.1° with the sway within its limit, never slack, within 2 % of the own optimum. When every re-plan fails
     (one IPOPT iteration allowed), it keeps the design's plan (never nothing): it still lands within ±0.1°, never
@@ -101,14 +109,39 @@ def test_it_recovers_a_knock_of_the_span_and_a_failed_re_plan_keeps_the_plan(des
     assert verification.worst["braking"].relative_violation == 0.0
     if max_iterations == 1:
         assert not any(r.used for r in drive.replans) and drive.replans
-        assert run.stop_time_s > own_optimum_s + 5.0
+        assert {r.reason for r in drive.replans} == {"not converged"}
+        assert run.stop_time_s > own_hydraulic_optimum_s + 5.0
     else:
-        assert run.stop_time_s <= 1.02 * own_optimum_s
+        assert run.stop_time_s <= 1.02 * own_hydraulic_optimum_s
 
 
-def test_a_period_out_of_range_is_refused(design):
+@pytest.mark.parametrize("period_s", [2.0, 0.2025])
+def test_a_period_out_of_range_or_off_the_ticks_is_refused(design, period_s):
     with pytest.raises(DesignError, match=r"period_s \[s\]"):
-        NmpcDrive(Simulator(DEFAULT), design, HYDRAULIC, period_s=2.0)
+        NmpcDrive(Simulator(DEFAULT), design, HYDRAULIC, period_s=period_s)
+
+
+def test_a_plan_reads_its_solution_from_its_own_start(design):
+    """A plan taking over at 10 s is its solution shifted by 10 s: speed, drum angle, accelerations; 0 after its end."""
+    coll = design.collocation
+    plan = Plan(10.0, coll)
+    t = np.array([0.3, 7.0, 30.0])
+    np.testing.assert_allclose([plan.drum_speed_rad_s(10.0 + s) for s in t],
+                               np.interp(t, coll.t_nodes_s, coll.x_nodes[:, STATE_INDEX["drum_speed_rad_s"]]))
+    np.testing.assert_allclose([plan.drum_angle_rad(10.0 + s) for s in t],
+                               coll.sample(t)[:, STATE_INDEX["drum_angle_rad"]])
+    np.testing.assert_allclose(plan.accelerations(10.0 + t), coll.control(t)[:, 0])
+    assert plan.end_s == pytest.approx(10.0 + coll.final_time_s)
+    assert plan.drum_speed_rad_s(plan.end_s + 1.0) == 0.0 and plan.accelerations(np.array([plan.end_s + 1.0]))[0] == 0.0
+
+
+def test_a_re_plan_over_its_wall_time_budget_does_not_converge(design):
+    """IPOPT stops at the budget (0.1 ms here): the re-plan is not a solution (the drive then keeps its plan)."""
+    planner = ShrinkingHorizonPlanner(MinimumTimeLowering(DEFAULT, intervals=30), budget_s=1e-4)
+    x20 = design.collocation.sample(np.array([20.0]))[0]
+    solution = planner.solve(20.0, x20, design.parameter_vector, DEFAULT.transmission_ratio,
+                             Plan(0.0, design.collocation))
+    assert not solution.success
 
 
 def test_noise_free_in_the_loop_the_filter_finds_all_four_factors_within_2_s(design):
