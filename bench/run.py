@@ -430,8 +430,9 @@ def save_results(results: dict, path: Path = RESULTS) -> None:
 PLC_TARGET_US = 50.0  # the issue's aim for one control step on the target
 
 
-def _ekf_step_ms(params) -> float:
-    """One step of the extended Kalman filter (predict and update with all five readings) [ms], in Python."""
+def _ekf_step_ms(params, compiled: bool = False) -> float:
+    """One step of the extended Kalman filter (predict and update with all five readings) [ms], in Python around
+    CasADi, or the whole step generated to C."""
     import numpy as np
 
     from controllers.estimation import ExtendedKalmanFilter
@@ -441,7 +442,8 @@ def _ekf_step_ms(params) -> float:
     design = Simulator(params)
     n = design.start.state.size + 4
     ekf = ExtendedKalmanFilter(DEFAULT_VARIANT, design.start.parameter_vector, design.start.state,
-                               np.eye(n) * 1e-4, np.eye(n) * 1e-10, np.diag([1e-8, 1e-8, 1e-8, 1e4, 4.0]), 0.005)
+                               np.eye(n) * 1e-4, np.eye(n) * 1e-10, np.diag([1e-8, 1e-8, 1e-8, 1e4, 4.0]), 0.005,
+                               compiled=compiled)
     y = np.array([1.5, 0.0, 0.0, 1.5e5, 1400.0])
     ekf.step(0.0, y)
     steps = 2000
@@ -455,7 +457,8 @@ def _ekf_step_ms(params) -> float:
 def bench_plc(args: argparse.Namespace) -> dict:
     """One tick of the automation's law (angle schedule, damping loop, supervision): the generated C step called
     through ctypes (an upper bound of the C itself), the C PLC's Python step around it, and the Python PLC;
-    a whole automated lowering (hydraulic drive, damping, noisy instruments) with each; one EKF step."""
+    a whole automated lowering (hydraulic drive, damping, noisy instruments) with each; one EKF step in Python
+    and generated to C."""
     import numpy as np
 
     from controllers import HYDRAULIC, AngleSchedule, AutomationDrive, design_schedule, verify_automation
@@ -491,13 +494,13 @@ def bench_plc(args: argparse.Namespace) -> dict:
     for controller in ("python", "c"):
         drive = AutomationDrive(Simulator(DEFAULT), angle, HYDRAULIC, gains=gains, seed=1, controller=controller)
         runs[controller], _ = timed(lambda drive=drive: verify_automation(drive))
-    estimator = _ekf_step_ms(DEFAULT)
+    estimator, estimator_c = _ekf_step_ms(DEFAULT), _ekf_step_ms(DEFAULT, compiled=True)
     if c_call_us > PLC_TARGET_US:
         raise BenchmarkError(f"the C step takes {c_call_us:.1f} µs, above the {PLC_TARGET_US:g} µs aim")
     return {"c_step_call_us": c_call_us, "c_plc_step_us": c_step_us, "python_plc_step_us": python_us,
             "python_over_c_step": python_us / c_step_us, "target_us": PLC_TARGET_US,
             "automated_lowering_python_s": runs["python"], "automated_lowering_c_s": runs["c"],
-            "ekf_step_ms": estimator,
+            "ekf_step_ms": estimator, "ekf_c_step_ms": estimator_c, "ekf_python_over_c": estimator / estimator_c,
             "statistic": f"mean over {ticks} ticks (best of 3 for the PLC steps); one whole lowering each"}
 
 

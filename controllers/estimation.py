@@ -16,12 +16,14 @@ and the engine's tachometer (the engine rpm, the drum speed times the ratio). Ja
 """
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 from functools import lru_cache
 
 import casadi as ca
 import numpy as np
 
+from dynamics.dop853 import NativeFunction
 from dynamics.drive import RPM_TO_RAD_S
 from dynamics.model import N_STATE, PARAMETER_NAMES, STATE_INDEX, ModelVariant
 from dynamics.simulate import model_for
@@ -29,7 +31,7 @@ from dynamics.simulate import model_for
 from .actuators import Actuator
 from .errors import DesignError
 
-__all__ = ["ESTIMATED", "MEASURED", "ExtendedKalmanFilter", "bridge_parameters", "predictor"]
+__all__ = ["ESTIMATED", "MEASURED", "ExtendedKalmanFilter", "bridge_parameters", "predictor", "step_function"]
 
 #: The parameter factors the filter estimates, after the 10 states (the pre-tension is k_c·Δl0).
 ESTIMATED = ("k_c", "span_mass", "pretension", "transmission_ratio")
@@ -96,6 +98,54 @@ def _functions(variant: ModelVariant, dt_s: float, drive: Actuator | None) -> tu
     return predict, measure
 
 
+def step_function(variant: ModelVariant, dt_s: float, drive: Actuator | None, Q: np.ndarray, R: np.ndarray,
+                  delays_s: np.ndarray) -> ca.Function:
+    """One whole filter step as one CasADi function (for C): (z, vec P, u, y, fresh, p) -> [z⁺; vec P⁺].
+
+    The readings without a new sample are masked (fresh 0: their rows of H and their innovations are zero, their
+    R a 1 on the diagonal), which is the Python step's selection of the fresh rows; vec is column-major.
+
+    Parameters
+    ----------
+    variant : ModelVariant
+        The model variant.
+    dt_s : float
+        The tick [s].
+    drive : Actuator or None
+        The drive whose command u is (None: u is the drum acceleration).
+    Q, R : ndarray
+        The process and measurement noise covariances (`ExtendedKalmanFilter`).
+    delays_s : ndarray
+        The instruments' delays [s] (`MEASURED` order).
+
+    Returns
+    -------
+    casadi.Function
+        The step, named by a hash of its numbers (its compiled library is cached under that name).
+    """
+    predict, measure = _functions(variant, float(dt_s), drive)
+    n, m = N_STATE + len(ESTIMATED), len(MEASURED)
+    n_p = model_for(variant).p_sym.shape[0]
+    z, vec_P, u = ca.SX.sym("z", n), ca.SX.sym("P", n * n), ca.SX.sym("u")
+    y, fresh, p = ca.SX.sym("y", m), ca.SX.sym("fresh", m), ca.SX.sym("p", n_p)
+    z_pred, F = predict(z, u, p)
+    P = F @ ca.reshape(vec_P, n, n) @ F.T + ca.DM(Q)
+    h, H = measure(z_pred, p)
+    h = h - ca.DM(delays_s) * (H @ (z_pred - z)) / dt_s
+    M = ca.diag(fresh)
+    H = M @ H
+    S = H @ P @ H.T + M @ ca.DM(R) @ M + ca.diag(1 - fresh)
+    D = ca.diag(1.0 / ca.sqrt(ca.diag(S)))  # S equilibrated: the instruments' scales differ by 1e12
+    K = (D @ ca.solve(D @ S @ D, D @ H @ P)).T
+    z_next = z_pred + K @ (fresh * (y - h))
+    P_next = (ca.DM.eye(n) - K @ H) @ P
+    P_next = 0.5 * (P_next + P_next.T)
+    key = repr((variant, float(dt_s), drive, np.asarray(Q).tobytes(), np.asarray(R).tobytes(),
+                np.asarray(delays_s, dtype=float).tobytes())).encode()
+    name = "ekf_step_" + hashlib.sha1(key).hexdigest()[:12]
+    return ca.Function(name, [z, vec_P, u, y, fresh, p], [ca.vertcat(z_next, ca.vec(P_next))])
+
+
 @lru_cache(maxsize=8)
 def predictor(variant: ModelVariant, dt_s: float, steps: int) -> ca.Function:
     """(x, a, p) -> x after `steps` ticks of dt_s [s] with the drum accelerations a (1 × steps): the filter's RK4
@@ -149,6 +199,9 @@ class ExtendedKalmanFilter:
     delays_s : ndarray or None
         Each instrument's delay [s] (`MEASURED` order): a reading is compared with the output that long ago,
         to first order (the output less delay × its rate over the tick); None: no delays.
+    compiled : bool
+        Step with the whole step generated to C (`step_function`, `dynamics.dop853.NativeFunction`; raises
+        SimulationError without a C compiler) instead of Python around CasADi's prediction and measurement.
     """
 
     variant: ModelVariant
@@ -160,6 +213,7 @@ class ExtendedKalmanFilter:
     dt_s: float
     drive: Actuator | None = None
     delays_s: np.ndarray | None = None
+    compiled: bool = False
 
     def __post_init__(self) -> None:
         n = N_STATE + len(ESTIMATED)
@@ -172,6 +226,8 @@ class ExtendedKalmanFilter:
         self.z = np.concatenate([np.asarray(self.x0, dtype=float), np.ones(len(ESTIMATED))])
         self.P = np.array(self.P0, dtype=float)
         self._predict, self._measure = _functions(self.variant, float(self.dt_s), self.drive)
+        self._native = NativeFunction(step_function(self.variant, float(self.dt_s), self.drive, self.Q, self.R,
+                                                    self.delays)) if self.compiled else None
 
     @property
     def factors(self) -> dict[str, float]:
@@ -199,6 +255,13 @@ class ExtendedKalmanFilter:
         ndarray
             The estimate z (10 states, then the factors).
         """
+        if self._native is not None:
+            fresh = ~np.isnan(y)
+            n = self.z.size
+            out = self._native(self.z, self.P.ravel(order="F"), u, np.where(fresh, y, 0.0), fresh.astype(float),
+                               self.design_parameters)
+            self.z, self.P = out[:n], out[n:].reshape(n, n, order="F")
+            return self.z
         z, F = self._predict(self.z, u, self.design_parameters)
         z, F = np.array(z).ravel(), np.array(F)
         P = F @ self.P @ F.T + self.Q
