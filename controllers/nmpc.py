@@ -38,6 +38,7 @@ from .closed_loop import SAMPLE_TIME_S
 from .errors import DesignError, check_number
 from .estimation import ESTIMATED, MEASURED, ExtendedKalmanFilter, predictor
 from .sensors import SENSORS, Sensor, SensorReader
+from .supervision import Fault, Supervisor
 
 __all__ = ["CREEP_RAD_S", "LAST_REPLAN_S", "NMPC_INTERVALS", "NMPC_MAX_ITERATIONS", "NMPC_PERIOD_S",
            "TRACKING_GAIN_PER_S", "NmpcDrive", "Plan", "Replan", "ShrinkingHorizonPlanner", "estimator_for"]
@@ -286,6 +287,12 @@ class NmpcDrive:
     tuning : dict of str to Sensor or None
         The instruments the filter is tuned for (its R and delays); None: `sensors` (a noise-free run gives
         perfect `sensors` and the real ones here).
+    faults : tuple of Fault
+        Instrument faults injected into the run (`controllers.supervision`).
+    supervised : bool
+        Run the PLC's supervision (`Supervisor`) on the instruments: on a fault no more re-plans, the drum ramped
+        to rest at the design's deceleration limit and held, the fault in `supervisor.log`. The closed-loop
+        study's NMPC runs are unsupervised (False, the default).
 
     Attributes
     ----------
@@ -293,6 +300,8 @@ class NmpcDrive:
         The last run's re-plans.
     estimates : list of tuple
         The last run's (t_s, factors) once a period.
+    supervisor : Supervisor or None
+        The last run's supervision (None: unsupervised).
     """
 
     simulator: Simulator
@@ -304,6 +313,8 @@ class NmpcDrive:
     intervals: int = NMPC_INTERVALS
     max_iterations: int = NMPC_MAX_ITERATIONS
     tuning: dict[str, Sensor] | None = None
+    faults: tuple[Fault, ...] = ()
+    supervised: bool = False
 
     def __post_init__(self) -> None:
         check_number("period_s", "s", self.period_s, 0.2, 1.0)
@@ -316,6 +327,7 @@ class NmpcDrive:
                                                                    intervals=self.intervals), self.max_iterations,
                                                self.period_s)
         self.replans: list[Replan] = []
+        self.supervisor: Supervisor | None = None
         self.estimates: list[tuple[float, dict[str, float]]] = []
 
     @property
@@ -341,7 +353,13 @@ class NmpcDrive:
         signals = measured_signals(self.simulator.variant)
         rng = np.random.default_rng(self.seed)
         names = ("span_inclinometer", "chassis_inclinometer", "drum_encoder", "load_pin", "engine_tachometer")
-        readers = {name: SensorReader(self.sensors[name], rng) for name in names}
+        injected = {f.sensor: f for f in self.faults}
+        readers = {name: SensorReader(self.sensors[name], rng, injected.get(name)) for name in names}
+        supervisor = self.supervisor = Supervisor(round(2 * math.pi / self.sensors["drum_encoder"].resolution)) \
+            if self.supervised else None
+        encoder_age_s = SAMPLE_TIME_S + self.sensors["drum_encoder"].delay_s
+        drum_start = float(state(self.simulator.start.state, "drum_angle_rad"))
+        stop_decel = drum_limits(self.limits, design)[1]  # the design's own ramp limit: a controlled stop
         speedometer = SensorReader(self.sensors["drum_speed"], rng)
         ekf = estimator_for(Simulator(design, self.simulator.variant), self.actuator,
                             self.sensors if self.tuning is None else self.tuning)
@@ -355,7 +373,7 @@ class NmpcDrive:
         engine = self.actuator.engine_path
         self.replans, self.estimates = [], []
         memory = {"plan": Plan(0.0, self.design.collocation), "pending": None, "next_s": period, "landed": False,
-                  "command": 0.0}
+                  "command": 0.0, "trip": None}
 
         def law(t: float, x: np.ndarray) -> float:
             centroid, tension = signals(x, p)
@@ -376,16 +394,25 @@ class NmpcDrive:
             if pending is not None and t >= pending.start_s - 1e-9:
                 memory["plan"], memory["pending"] = pending, None
             plan: Plan = memory["plan"]
-            if t >= memory["next_s"] - 1e-9 and not memory["landed"]:
+            measured = values["span_inclinometer"]
+            known_speed = 0.0 if speed is None else speed
+            if supervisor is not None:
+                supervisor.check(t, "span_inclinometer", measured, readers["span_inclinometer"].fresh, known_speed)
+                supervisor.check(t, "load_pin", values["load_pin"], readers["load_pin"].fresh, known_speed)
+                supervisor.check_index(t, state(x, "drum_angle_rad"), values["drum_encoder"], drum_start,
+                                       known_speed * encoder_age_s)
+                if supervisor.tripped and memory["trip"] is None:
+                    memory["trip"], memory["pending"] = (t, known_speed), None
+            if t >= memory["next_s"] - 1e-9 and not memory["landed"] and memory["trip"] is None:
                 memory["next_s"] += period
                 if plan.end_s - (t + period) >= LAST_REPLAN_S:
                     memory["pending"] = self._replan(t, z, ekf, plan, predict, steps)
-            measured = values["span_inclinometer"]
             above = math.inf if measured is None else measured - end_angle
-            known_speed = 0.0 if speed is None else speed
             memory["landed"] = memory["landed"] or (t > 0.0 and above <= known_speed * inclinometer_delay
                                                     * span_per_drum)
-            if memory["landed"] or measured is None:
+            if memory["trip"] is not None and not memory["landed"]:  # a fault: a controlled stop, then hold
+                v = max(memory["trip"][1] - stop_decel * (t - memory["trip"][0]), 0.0)
+            elif memory["landed"] or measured is None:
                 v = 0.0
             elif t >= plan.end_s:
                 v = CREEP_RAD_S
