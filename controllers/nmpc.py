@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dynamics.drive import RPM_TO_RAD_S, FeedbackLaw
+from dynamics.errors import SimulationError
 from dynamics.model import N_STATE, PARAMETER_NAMES, STATE_INDEX, state
 from dynamics.simulate import Simulator
 from ocp import Limits, LoweringSolution, MinimumTimeLowering
@@ -232,7 +233,7 @@ def estimator_for(simulator: Simulator, actuator: Actuator, sensors: dict[str, S
 
     P0: 1 cm / 10 mrad on the states, ±30 % on k_c, ±10 % on the mass, ±50 % on the pre-tension, ±2 % on the
     ratio (1σ, the sensitivity ranges' widths); Q: random walks small against a lowering (1e-9 per tick); R and
-    the delays the instruments'.
+    the delays the instruments'. Its step is the generated C one where a compiler is found.
 
     Parameters
     ----------
@@ -258,8 +259,12 @@ def estimator_for(simulator: Simulator, actuator: Actuator, sensors: dict[str, S
     R = np.diag(np.maximum(noise, 1e-9) ** 2)
     delays = [sensors[name].delay_s for name in
               ("span_inclinometer", "chassis_inclinometer", "drum_encoder", "load_pin", "engine_tachometer")]
-    return ExtendedKalmanFilter(simulator.variant, simulator.start.parameter_vector, simulator.start.state, P0, Q, R,
-                                dt_s, actuator, np.array(delays))
+    args = (simulator.variant, simulator.start.parameter_vector, simulator.start.state, P0, Q, R, dt_s, actuator,
+            np.array(delays))
+    try:  # the step generated to C (equal to the Python one to 1e-9), 15x faster; Python without a compiler
+        return ExtendedKalmanFilter(*args, compiled=True)
+    except SimulationError:
+        return ExtendedKalmanFilter(*args)
 
 
 @dataclass

@@ -28,7 +28,9 @@ from studies.reports.closed_loop import render
 SEED = 20261215
 BRIDGES = {"full": 1000, "quick": 40}
 FAULT_RUNS = {"full": 200, "quick": 12}  # runs with one injected fault, split over the two automation cases
-NMPC_BRIDGES = {"full": 200, "quick": 4}  # the NMPC's bridges: the first of the others (a re-plan a second)
+#: the NMPC's bridges, the first of the others: 400, so that none failing bounds the failure rate below 1 % (95 %
+#: Wilson upper bound 0.95 %; 200 would give 1.9 %)
+NMPC_BRIDGES = {"full": 400, "quick": 4}
 
 def parse(argv):
     parser = base_parser("closed_loop", "Closed loop against open loop on many bridges, sites and gusts, with "
