@@ -28,9 +28,9 @@ from studies.reports.closed_loop import render
 SEED = 20261215
 BRIDGES = {"full": 1000, "quick": 40}
 FAULT_RUNS = {"full": 200, "quick": 12}  # runs with one injected fault, split over the two automation cases
-#: the NMPC's bridges, the first of the others: 400, so that none failing bounds the failure rate below 1 % (95 %
-#: Wilson upper bound 0.95 %; 200 would give 1.9 %)
-NMPC_BRIDGES = {"full": 400, "quick": 4}
+#: the NMPC's bridges, the first of the others: on the engine path 400, so that none failing bounds the failure rate
+#: below 1 % (95 % Wilson upper bound 0.95 %; 200 give 1.9 %); on the hydraulic drive the issue's 200 (~16 s a run)
+NMPC_BRIDGES = {"full": {"nmpc_engine": 400, "nmpc_hydraulic": 200}, "quick": {"nmpc_engine": 4, "nmpc_hydraulic": 4}}
 
 def parse(argv):
     parser = base_parser("closed_loop", "Closed loop against open loop on many bridges, sites and gusts, with "
@@ -38,7 +38,7 @@ def parse(argv):
     parser.add_argument("--quick", action="store_true", help=f"{BRIDGES['quick']} bridges per case (a first look)")
     parser.add_argument("--bridges", type=int, help=f"bridges per case (default {BRIDGES['full']})")
     parser.add_argument("--nmpc-bridges", type=int, metavar="N",
-                        help=f"bridges of the NMPC cases, the first N of the others (default {NMPC_BRIDGES['full']}, "
+                        help=f"bridges of each NMPC case, the first N of the others (default {NMPC_BRIDGES['full']}, "
                              f"--quick {NMPC_BRIDGES['quick']})")
     parser.add_argument("--seed", type=int, default=SEED, help=f"seed of the bridges and the noise (default {SEED})")
     parser.add_argument("--faults", type=int, metavar="N",
@@ -53,14 +53,15 @@ def parse(argv):
     args = parser.parse_args(argv)
     args.bridges = BRIDGES["quick" if args.quick else "full"] if args.bridges is None else args.bridges
     args.faults = FAULT_RUNS["quick" if args.quick else "full"] if args.faults is None else args.faults
-    if args.nmpc_bridges is None:
-        args.nmpc_bridges = min(NMPC_BRIDGES["quick" if args.quick else "full"], args.bridges)
+    given = args.nmpc_bridges
     for flag, value, least in (("--bridges", args.bridges, 1), ("--seed", args.seed, 0), ("--workers", args.workers, 1),
-                               ("--faults", args.faults, 0), ("--nmpc-bridges", args.nmpc_bridges, 1)):
+                               ("--faults", args.faults, 0), ("--nmpc-bridges", 1 if given is None else given, 1)):
         if value < least:
             parser.error(f"{flag}: at least {least}, got {value}")
-    if args.nmpc_bridges > args.bridges:
-        parser.error(f"--nmpc-bridges {args.nmpc_bridges}: at most --bridges ({args.bridges}): they are its first")
+    if given is not None and given > args.bridges:
+        parser.error(f"--nmpc-bridges {given}: at most --bridges ({args.bridges}): they are its first")
+    args.nmpc_bridges = {case: min(n if given is None else given, args.bridges)
+                         for case, n in NMPC_BRIDGES["quick" if args.quick else "full"].items()}
     if args.faults and not {"angle_engine", "angle_hydraulic"} & set(args.cases):
         parser.error(f"--faults {args.faults}: faults are injected into the automation's instruments; add "
                      "angle_engine or angle_hydraulic to --cases, or give --faults 0")
@@ -94,7 +95,7 @@ def run(args) -> ClosedLoopResult:
     with Runner("serial" if args.serial else args.scheduler, n_workers=args.workers) as runner:
         description = runner.describe()
         for case in args.cases:
-            these = bridges[:args.nmpc_bridges] if case in NMPC_CASES else bridges
+            these = bridges[:args.nmpc_bridges[case]] if case in NMPC_CASES else bridges
             sweep = run_batch(runner, case, tasks[case], these, checkpoint=args.checkpoint,
                               context={**context, "case": case}, chunk_size=2, progress=progress)
             cases[case] = [{**r.inputs, **(r.outputs or {"error": r.error, "landed": False})} for r in sweep.records]

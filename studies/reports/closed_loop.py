@@ -51,8 +51,8 @@ def report(summary: dict, figures: list[str]) -> str:
              "The automation's table for the PLC: angle_schedule.csv (span angle, drum speed, engine rpm) and "
              "angle_schedule.json (with its start ramp, its read-ahead ratio, the bridge and the limits: "
              "docs/automation.md says how the law uses them).", "",
-             f"{summary['bridges']} bridges per case ({summary.get('nmpc_bridges', summary['bridges'])}, the first of "
-             f"them, for the NMPC) drawn over the sensitivity study's ranges "
+             f"{summary['bridges']} bridges per case (for the NMPC the first {_nmpc_counts(summary)} of them) drawn "
+             f"over the sensitivity study's ranges "
              f"({', '.join(f['name'] for f in summary['factors'])}; seed {summary['seed']}), the same bridges for "
              f"every case, with the instruments' noise (controllers.SENSORS). A bridge lands when the drum stops with "
              f"the span within ±{landing_deg:.1f}° of horizontal and its residual sway within the limit. The "
@@ -99,6 +99,11 @@ def report(summary: dict, figures: list[str]) -> str:
         lines += fault_lines(summary["faults"], summary["limits"])
     lines += ["", "## Figures", ""] + [f"![{name}]({name})" for name in figures]
     return "\n".join(lines) + "\n"
+
+
+def _nmpc_counts(summary: dict) -> str:
+    counts = summary.get("nmpc_bridges") or {}
+    return ", ".join(f"{n} ({LABELS.get(c, c)})" for c, n in counts.items() if c in summary["cases"]) or "—"
 
 
 def _worst(records: list[dict]) -> dict | None:
