@@ -27,6 +27,7 @@ import numpy as np
 from dynamics.drive import RPM_TO_RAD_S, FeedbackLaw
 from dynamics.errors import SimulationError
 from dynamics.model import N_STATE, PARAMETER_NAMES, STATE_INDEX, state
+from dynamics.parameters import Parameters
 from dynamics.simulate import Simulator
 from ocp import Limits, LoweringSolution, MinimumTimeLowering
 from ocp.collocation import CollocationSolution, graded_fractions
@@ -298,6 +299,10 @@ class NmpcDrive:
         Run the PLC's supervision (`Supervisor`) on the instruments: on a fault no more re-plans, the drum ramped
         to rest at the design's deceleration limit and held, the fault in `supervisor.log`. The closed-loop
         study's NMPC runs are unsupervised (False, the default).
+    site : Parameters or None
+        The design bridge as placed on the site, as surveyed before the lowering (its slope from the chassis
+        inclinometer at rest, its ground, the anemometer's mean wind): the filter's and the re-plans' model;
+        None: the design's own (level, rigid, calm) site.
 
     Attributes
     ----------
@@ -320,6 +325,7 @@ class NmpcDrive:
     tuning: dict[str, Sensor] | None = None
     faults: tuple[Fault, ...] = ()
     supervised: bool = False
+    site: Parameters | None = None
 
     def __post_init__(self) -> None:
         check_number("period_s", "s", self.period_s, 0.2, 1.0)
@@ -328,12 +334,17 @@ class NmpcDrive:
             raise DesignError(f"period_s [s]: a whole number of {SAMPLE_TIME_S * 1e3:g} ms ticks in [0.2, 1], got "
                               f"{self.period_s!r}")
         schedule = self.design.schedule
-        self.planner = ShrinkingHorizonPlanner(MinimumTimeLowering(schedule.params, schedule.limits,
+        self.planner = ShrinkingHorizonPlanner(MinimumTimeLowering(self.model_params, schedule.limits,
                                                                    intervals=self.intervals), self.max_iterations,
                                                self.period_s)
         self.replans: list[Replan] = []
         self.supervisor: Supervisor | None = None
         self.estimates: list[tuple[float, dict[str, float]]] = []
+
+    @property
+    def model_params(self) -> Parameters:
+        """The bridge the filter and the re-plans model: the design, on the surveyed site if one is given."""
+        return self.design.schedule.params if self.site is None else self.site
 
     @property
     def limits(self) -> Limits:
@@ -366,7 +377,7 @@ class NmpcDrive:
         drum_start = float(state(self.simulator.start.state, "drum_angle_rad"))
         stop_decel = drum_limits(self.limits, design)[1]  # the design's own ramp limit: a controlled stop
         speedometer = SensorReader(self.sensors["drum_speed"], rng)
-        ekf = estimator_for(Simulator(design, self.simulator.variant), self.actuator,
+        ekf = estimator_for(Simulator(self.model_params, self.simulator.variant), self.actuator,
                             self.sensors if self.tuning is None else self.tuning)
         h, period = SAMPLE_TIME_S, self.period_s
         steps = int(round(period / h))

@@ -114,8 +114,12 @@ class ClosedLoopTask:
             run = run_schedule(sim, table, float(table.t_s[-1]) + SWAY_WINDOW_S, start, wind)
             return run, MinimumTimeLowering(params, self.angle.limits).verify_run(run, float(table.t_s[-1]), []), None
         actuator = ENGINE if self.case.endswith("engine") else HYDRAULIC
-        if self.case in NMPC_CASES:
-            drive = NmpcDrive(sim, self.design, actuator, seed=int(item["seed"]))
+        if self.case in NMPC_CASES:  # the site surveyed: the design bridge on it is the NMPC's model and first plan
+            design, surveyed = self.design, None
+            if site is not None:
+                surveyed = site_parameters(self.base, site["wind_speed_m_s"], site["slope_deg"], site["ground"])
+                design = MinimumTimeLowering(surveyed, self.design.schedule.limits).solve()
+            drive = NmpcDrive(sim, design, actuator, seed=int(item["seed"]), site=surveyed)
         else:
             faults = () if item.get("fault") is None else (Fault(**item["fault"]),)
             drive = AutomationDrive(sim, self.angle, actuator, gains=None if actuator is ENGINE else self.gains,
