@@ -188,3 +188,23 @@ def test_supervised_on_honest_instruments_it_raises_no_alarm_and_lands(design):
     run, verification = verify_automation(drive)
     assert drive.supervisor.log == []
     assert abs(verification.worst["end_reached"].worst_value) <= LANDING_RAD
+
+
+def test_on_a_surveyed_sloped_site_it_re_plans_and_lands(design):
+    """A 4° slope on soft ground in a 3 m/s tail wind, the odd bridge: with the site surveyed (the design bridge placed
+    on it the model, its optimum the first plan) nearly every re-plan is used and the span lands within ±0.1°, within
+    2 % of the bridge's own optimum; on the design's calm, level site as its model, no re-plan converges."""
+    from robustness.envelope import site_parameters
+
+    surveyed = site_parameters(DEFAULT, -3.0, 4.0, "soft")
+    bridge = site_parameters(ODD, -3.0, 4.0, "soft")
+    own = MinimumTimeLowering(bridge).solve().lowering_time_s
+    site_optimum = MinimumTimeLowering(surveyed).solve()
+    drive = NmpcDrive(Simulator(bridge), site_optimum, ENGINE, seed=1, site=surveyed)
+    run, verification = verify_automation(drive)
+    assert sum(r.used for r in drive.replans) >= 45
+    assert abs(verification.worst["end_reached"].worst_value) <= LANDING_RAD
+    assert run.stop_time_s <= 1.02 * own
+    blind = NmpcDrive(Simulator(bridge), design, ENGINE, seed=1)
+    verify_automation(blind)
+    assert not any(r.used for r in blind.replans)
