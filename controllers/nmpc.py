@@ -11,8 +11,8 @@ A re-plan that does not converge, or not within its period, is dropped: the cont
 `LAST_REPLAN_S` after the takeover. Underneath, every 5 ms tick: the plan's drum speed read ahead by the drive's
 lag, plus the drum encoder's error against the plan's drum angle (`TRACKING_GAIN_PER_S`); on the engine path the
 command is an engine rpm through the estimated ratio. On a surveyed site (`NmpcDrive.site`) the design bridge
-placed on it is the filter's and the re-plans' model. The end is the span angle's: once the measured span is horizontal the command is
-zero and the holding brake sets (the latch reads ahead by the inclinometer's delay only: a plan that still asks
+placed on it is the filter's and the re-plans' model. The end is the span angle's: once the measured span is
+horizontal the command is zero and the holding brake sets (the latch reads ahead by the inclinometer's delay only: a plan that still asks
 for speed at horizontal would coast on the drive's lag until the brake sets); a plan that ends short is followed
 by a creep to horizontal (`CREEP_RAD_S`).
 """
@@ -226,7 +226,8 @@ class ShrinkingHorizonPlanner:
         old = previous.collocation
         guess = self.transcription.guess_from(problem, remaining, lambda t: old.sample(t + offset),
                                               lambda t: old.control(t + offset))
-        return self.transcription.solve(guess, problem, max_iterations=self.max_iterations, max_wall_time_s=self.budget_s)
+        return self.transcription.solve(guess, problem, max_iterations=self.max_iterations,
+                                        max_wall_time_s=self.budget_s)
 
 
 def estimator_for(simulator: Simulator, actuator: Actuator, sensors: dict[str, Sensor],
