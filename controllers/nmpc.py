@@ -12,9 +12,9 @@ A re-plan that does not converge, or not within its period, is dropped: the cont
 lag, plus the drum encoder's error against the plan's drum angle (`TRACKING_GAIN_PER_S`); on the engine path the
 command is an engine rpm through the estimated ratio. On a surveyed site (`NmpcDrive.site`) the design bridge
 placed on it is the filter's and the re-plans' model. The end is the span angle's: once the measured span is
-horizontal the command is zero and the holding brake sets (the latch reads ahead by the inclinometer's delay only: a plan that still asks
-for speed at horizontal would coast on the drive's lag until the brake sets); a plan that ends short is followed
-by a creep to horizontal (`CREEP_RAD_S`).
+horizontal the command is zero and the holding brake sets (the latch reads ahead by the inclinometer's delay
+only: a plan that still asks for speed at horizontal would coast on the drive's lag until the brake sets); a plan
+that ends short is followed by a creep to horizontal (`CREEP_RAD_S`).
 """
 from __future__ import annotations
 
