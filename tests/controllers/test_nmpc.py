@@ -191,20 +191,22 @@ def test_supervised_on_honest_instruments_it_raises_no_alarm_and_lands(design):
 
 
 def test_on_a_surveyed_sloped_site_it_re_plans_and_lands(design):
-    """A 4° slope on soft ground in a 3 m/s tail wind, the odd bridge: with the site surveyed (the design bridge placed
-    on it the model, its optimum the first plan) nearly every re-plan is used and the span lands within ±0.1°, within
-    2 % of the bridge's own optimum; on the design's calm, level site as its model, no re-plan converges."""
+    """A 4.5° slope in a 5 m/s tail wind, a stiffer (k_c +23 %), heavier (+6 %) bridge: with the site surveyed (the
+    design bridge placed on it the model, its optimum the first plan) every re-plan is used and the span lands
+    within ±0.1°, within 2 % of the bridge's own optimum; with the calm, level design as its model no re-plan
+    converges and the design's plan overshoots horizontal beyond 0.1°."""
     from robustness.envelope import site_parameters
 
-    surveyed = site_parameters(DEFAULT, -3.0, 4.0, "soft")
-    bridge = site_parameters(ODD, -3.0, 4.0, "soft")
+    surveyed = site_parameters(DEFAULT, -5.0, 4.5, "rigid")
+    bridge = site_parameters(DEFAULT.replace(k_c=1.23 * DEFAULT.k_c, m_b=1.06 * DEFAULT.m_b, J_b=1.06 * DEFAULT.J_b),
+                             -5.0, 4.5, "rigid")
     own = MinimumTimeLowering(bridge).solve().lowering_time_s
-    site_optimum = MinimumTimeLowering(surveyed).solve()
-    drive = NmpcDrive(Simulator(bridge), site_optimum, ENGINE, seed=1, site=surveyed)
+    drive = NmpcDrive(Simulator(bridge), MinimumTimeLowering(surveyed).solve(), ENGINE, seed=5, site=surveyed)
     run, verification = verify_automation(drive)
     assert sum(r.used for r in drive.replans) >= 45
     assert abs(verification.worst["end_reached"].worst_value) <= LANDING_RAD
     assert run.stop_time_s <= 1.02 * own
-    blind = NmpcDrive(Simulator(bridge), design, ENGINE, seed=1)
-    verify_automation(blind)
+    blind = NmpcDrive(Simulator(bridge), design, ENGINE, seed=5)
+    _, blind_verification = verify_automation(blind)
     assert not any(r.used for r in blind.replans)
+    assert abs(blind_verification.worst["end_reached"].worst_value) > LANDING_RAD
