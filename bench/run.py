@@ -537,7 +537,7 @@ def bench_nmpc(args: argparse.Namespace) -> dict:
             "iterations_median": float(np.median([r.iterations for r in drive.replans])),
             "period_s": NMPC_PERIOD_S, "target_median_s": NMPC_TARGET_MEDIAN_S, "lowering_wall_s": lowering_s,
             "lowering_time_s": run.stop_time_s, "landed": bool(verification.passed),
-            "statistic": "every re-plan of one lowering (wall time of the IPOPT call)"}
+            "statistic": "every re-plan of one lowering (wall time of the re-plan: guess, numbers, IPOPT)"}
 
 
 def main(argv: list[str] | None = None) -> int:
