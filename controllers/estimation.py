@@ -31,13 +31,15 @@ from dynamics.simulate import model_for
 from .actuators import Actuator
 from .errors import DesignError
 
-__all__ = ["ESTIMATED", "MEASURED", "ExtendedKalmanFilter", "bridge_parameters", "predictor", "step_function"]
+__all__ = ["ESTIMATED", "INSTRUMENTS", "MEASURED", "ExtendedKalmanFilter", "bridge_parameters", "predictor", "step_function"]
 
 #: The parameter factors the filter estimates, after the 10 states (the pre-tension is k_c·Δl0).
 ESTIMATED = ("k_c", "span_mass", "pretension", "transmission_ratio")
 #: What it measures, in order: the span inclinometer, the chassis inclinometer, the drum encoder, the load pin,
 #: the engine's tachometer.
 MEASURED = ("centroid_angle_rad", "phi_rad", "drum_angle_rad", "tension_N", "engine_rpm")
+#: The instruments (`controllers.SENSORS`) that read them, in the same order.
+INSTRUMENTS = ("span_inclinometer", "chassis_inclinometer", "drum_encoder", "load_pin", "engine_tachometer")
 _SUBSTEPS = 2  # RK4 steps per tick
 _RATIO = PARAMETER_NAMES.index("transmission_ratio")
 

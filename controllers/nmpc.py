@@ -39,7 +39,7 @@ from .angle_schedule import AngleSchedule
 from .automation import AUTOMATION_TAIL_S, measured_signals
 from .closed_loop import SAMPLE_TIME_S
 from .errors import DesignError, check_number
-from .estimation import ESTIMATED, MEASURED, ExtendedKalmanFilter, predictor
+from .estimation import ESTIMATED, INSTRUMENTS, MEASURED, ExtendedKalmanFilter, predictor
 from .sensors import SENSORS, Sensor, SensorReader
 from .supervision import Fault, Supervisor
 
@@ -260,8 +260,7 @@ def estimator_for(simulator: Simulator, actuator: Actuator, sensors: dict[str, S
              sensors["drum_encoder"].resolution / math.sqrt(12.0), sensors["load_pin"].noise_std,
              sensors["engine_tachometer"].noise_std]
     R = np.diag(np.maximum(noise, 1e-9) ** 2)
-    delays = [sensors[name].delay_s for name in
-              ("span_inclinometer", "chassis_inclinometer", "drum_encoder", "load_pin", "engine_tachometer")]
+    delays = [sensors[name].delay_s for name in INSTRUMENTS]
     args = (simulator.variant, simulator.start.parameter_vector, simulator.start.state, P0, Q, R, dt_s, actuator,
             np.array(delays))
     try:  # the step generated to C (equal to the Python one to 1e-9), 15x faster; Python without a compiler
@@ -370,7 +369,7 @@ class NmpcDrive:
         design = self.design.schedule.params
         signals = measured_signals(self.simulator.variant)
         rng = np.random.default_rng(self.seed)
-        names = ("span_inclinometer", "chassis_inclinometer", "drum_encoder", "load_pin", "engine_tachometer")
+        names = INSTRUMENTS
         injected = {f.sensor: f for f in self.faults}
         readers = {name: SensorReader(self.sensors[name], rng, injected.get(name)) for name in names}
         supervisor = self.supervisor = Supervisor(round(2 * math.pi / self.sensors["drum_encoder"].resolution)) \
