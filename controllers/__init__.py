@@ -1,7 +1,11 @@
-"""Damping the start-up oscillation of the span lowering: linear models, actuators, a gain-scheduled
-tension-feedback law, input shaping, and the nonlinear check of each on dynamics' simulator; the
-automation on measured signals: instruments, the angle-indexed schedule and its drive, the extended Kalman
-filter and the shrinking-horizon NMPC.
+"""Control of the span lowering, in two parts.
+
+The linear design: linear models along the path, the drives (actuators), a gain-scheduled tension-feedback
+law, input shaping, and the nonlinear check of each on dynamics' simulator (`DampedDrive`).
+
+The automation, as a closed loop of parts (`ClosedLoop`): instruments (`Sensor`, `Instrument`), an estimator
+(the extended Kalman filter), a controller (the angle-schedule law of the PLC, or the shrinking-horizon NMPC),
+the safety layer defined once (pre-start interlock, fault checks, controlled stop, landing latch) and the drive.
 
 >>> import controllers as ctl
 >>> import dynamics as dyn
@@ -15,30 +19,36 @@ filter and the shrinking-horizon NMPC.
 """
 from .actuators import ACTUATORS, ENGINE, ENGINE_RATED_RPM, HYDRAULIC, Actuator
 from .angle_schedule import ANGLE_CSV_HEADER, ANGLE_ROWS, AngleSchedule
-from .automation import AUTOMATION_TAIL_S, AutomationDrive, measured_signals, verify_automation
+from .automation import AUTOMATION_TAIL_S, AutomationDrive, verify_automation
 from .closed_loop import CONTROLLERS, SAMPLE_TIME_S, DampedDrive, drive_for
 from .damping import (MIN_PHASE_MARGIN_DEG, SCHEDULE_TOP_BELOW_START_RAD, DesignPoint, GainSchedule, ScheduleDesign,
                       controller, damped_loop, design_point, design_schedule, is_stable, loop_transfer, plant,
                       schedule_angles_rad)
 from .errors import DesignError, DesignFailure
 from .estimation import ESTIMATED, MEASURED, ExtendedKalmanFilter
+from .faults import FAULT_KINDS, Fault, FaultEvent
+from .instruments import SENSORS, Instrument, Instruments, Sensor
+from .loop import ClosedLoop, LoopResult, Prestart
+from .plc import AngleScheduleController, CompiledPlc
 from .evaluation import case_row, decay_time_s, dynamic_tension_N, robustness_case, start_static_tension_N
 from .linearise import (LINEAR_STATES, MODE_NAMES, OUTPUTS, Linearizer, Mode, OperatingPoint, design_path_rad,
                         lowest_design_angle_rad)
-from .nmpc import NMPC_PERIOD_S, NmpcDrive, Plan, Replan, ShrinkingHorizonPlanner, estimator_for
-from .sensors import SENSORS, Sensor, SensorReader
+from .nmpc import NMPC_PERIOD_S, FilterInTheLoop, NmpcController, NmpcDrive, Plan, Replan, ShrinkingHorizonPlanner, \
+    estimator_for
+from .safety import InterlockDecision, OperatingRange, SafetyConfig, SafetyLayer
 from .shaping import Shaper, zv_shaper, zvd_shaper
-from .supervision import FAULT_KINDS, Fault, FaultEvent, Supervisor
 
 __all__ = [
-    "Actuator", "ACTUATORS", "ANGLE_CSV_HEADER", "ANGLE_ROWS", "AngleSchedule", "AUTOMATION_TAIL_S",
-    "AutomationDrive", "case_row", "controller", "CONTROLLERS", "damped_loop", "DampedDrive", "decay_time_s",
+    "Actuator", "ACTUATORS", "ANGLE_CSV_HEADER", "ANGLE_ROWS", "AngleSchedule", "AngleScheduleController",
+    "AUTOMATION_TAIL_S", "AutomationDrive", "case_row", "ClosedLoop", "CompiledPlc", "FilterInTheLoop", "Instrument",
+    "Instruments", "InterlockDecision", "LoopResult", "NmpcController", "OperatingRange", "Prestart", "SafetyConfig",
+    "SafetyLayer", "controller", "CONTROLLERS", "damped_loop", "DampedDrive", "decay_time_s",
     "design_path_rad", "design_point", "design_schedule", "DesignError", "DesignFailure", "DesignPoint",
     "drive_for", "dynamic_tension_N", "ENGINE", "ENGINE_RATED_RPM", "ESTIMATED", "estimator_for",
     "ExtendedKalmanFilter", "Fault", "FAULT_KINDS", "FaultEvent", "GainSchedule", "HYDRAULIC", "is_stable",
-    "LINEAR_STATES", "Linearizer", "loop_transfer", "lowest_design_angle_rad", "MEASURED", "measured_signals",
+    "LINEAR_STATES", "Linearizer", "loop_transfer", "lowest_design_angle_rad", "MEASURED",
     "MIN_PHASE_MARGIN_DEG", "Mode", "MODE_NAMES", "NMPC_PERIOD_S", "NmpcDrive", "OperatingPoint", "OUTPUTS", "Plan",
     "plant", "Replan", "robustness_case", "SAMPLE_TIME_S", "schedule_angles_rad", "SCHEDULE_TOP_BELOW_START_RAD",
-    "ScheduleDesign", "Sensor", "SensorReader", "SENSORS", "Shaper", "ShrinkingHorizonPlanner",
-    "start_static_tension_N", "Supervisor", "verify_automation", "zv_shaper", "zvd_shaper",
+    "ScheduleDesign", "Sensor", "SENSORS", "Shaper", "ShrinkingHorizonPlanner",
+    "start_static_tension_N", "verify_automation", "zv_shaper", "zvd_shaper",
 ]

@@ -23,7 +23,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from dynamics.dop853 import NativeFunction
+from dynamics import compiled as compiled_code
 from dynamics.drive import RPM_TO_RAD_S
 from dynamics.model import N_STATE, PARAMETER_NAMES, STATE_INDEX, ModelVariant
 from dynamics.simulate import model_for
@@ -201,9 +201,10 @@ class ExtendedKalmanFilter:
     delays_s : ndarray or None
         Each instrument's delay [s] (`MEASURED` order): a reading is compared with the output that long ago,
         to first order (the output less delay × its rate over the tick); None: no delays.
-    compiled : bool
-        Step with the whole step generated to C (`step_function`, `dynamics.dop853.NativeFunction`; raises
-        SimulationError without a C compiler) instead of Python around CasADi's prediction and measurement.
+    compiled : bool or None
+        Step with the whole masked step as one function (`step_function`) by `dynamics.compiled.function`'s
+        choice (True: generated C or SimulationError; None: C where a compiler is found, else CasADi's
+        evaluation), instead of Python around CasADi's prediction and measurement (False).
     """
 
     variant: ModelVariant
@@ -215,7 +216,7 @@ class ExtendedKalmanFilter:
     dt_s: float
     drive: Actuator | None = None
     delays_s: np.ndarray | None = None
-    compiled: bool = False
+    compiled: bool | None = False
 
     def __post_init__(self) -> None:
         n = N_STATE + len(ESTIMATED)
@@ -228,8 +229,8 @@ class ExtendedKalmanFilter:
         self.z = np.concatenate([np.asarray(self.x0, dtype=float), np.ones(len(ESTIMATED))])
         self.P = np.array(self.P0, dtype=float)
         self._predict, self._measure = _functions(self.variant, float(self.dt_s), self.drive)
-        self._native = NativeFunction(step_function(self.variant, float(self.dt_s), self.drive, self.Q, self.R,
-                                                    self.delays)) if self.compiled else None
+        self._native = None if self.compiled is False else compiled_code.function(
+            step_function(self.variant, float(self.dt_s), self.drive, self.Q, self.R, self.delays), self.compiled)
 
     @property
     def factors(self) -> dict[str, float]:

@@ -25,8 +25,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dynamics.drive import RPM_TO_RAD_S, FeedbackLaw
-from dynamics.errors import SimulationError
 from dynamics.model import N_STATE, PARAMETER_NAMES, STATE_INDEX, state
 from dynamics.parameters import Parameters
 from dynamics.simulate import Simulator
@@ -36,19 +34,22 @@ from ocp.constraints import drum_limits
 
 from .actuators import Actuator
 from .angle_schedule import AngleSchedule
-from .automation import AUTOMATION_TAIL_S, measured_signals
+from .automation import AUTOMATION_TAIL_S, safety_config
 from .closed_loop import SAMPLE_TIME_S
 from .errors import DesignError, check_number
 from .estimation import ESTIMATED, INSTRUMENTS, MEASURED, ExtendedKalmanFilter, predictor
-from .sensors import SENSORS, Sensor, SensorReader
-from .supervision import Fault, Supervisor
+from .faults import Fault, FaultEvent
+from .instruments import SENSORS, Sensor
+from .loop import ClosedLoop, LoopResult, Tick
+from .safety import OperatingRange, SafetyLayer
 
 __all__ = ["CREEP_RAD_S", "LAST_REPLAN_S", "NMPC_INTERVALS", "NMPC_MAX_ITERATIONS", "NMPC_PERIOD_S",
-           "TRACKING_GAIN_PER_S", "NmpcDrive", "Plan", "Replan", "ShrinkingHorizonPlanner", "estimator_for"]
+           "TRACKING_GAIN_PER_S", "FilterInTheLoop", "NmpcController", "NmpcDrive", "NmpcState", "Plan", "Replan",
+           "ShrinkingHorizonPlanner", "estimator_for"]
 
 #: The re-plan period [s]: the issue asks ≥ 1 Hz; a re-plan is solved during the period it is made for.
 NMPC_PERIOD_S = 1.0
-#: Collocation intervals of a re-plan (graded, Radau 3): ~80 ms a re-plan on this VM (bench nmpc).
+#: Collocation intervals of a re-plan (graded, Radau 3): the coarsest mesh whose plans keep every limit.
 NMPC_INTERVALS = 30
 #: IPOPT iterations a re-plan may take: a shifted plan converges in ~10; one that needs more is dropped.
 NMPC_MAX_ITERATIONS = 40
@@ -236,7 +237,7 @@ def estimator_for(simulator: Simulator, actuator: Actuator, sensors: dict[str, S
 
     P0: 1 cm / 10 mrad on the states, ±30 % on k_c, ±10 % on the mass, ±50 % on the pre-tension, ±2 % on the
     ratio (1σ, the sensitivity ranges' widths); Q: random walks small against a lowering (1e-9 per tick); R and
-    the delays the instruments'. Its step is the generated C one where a compiler is found.
+    the delays the instruments'. Its step is one function, generated C by `dynamics.compiled`'s policy.
 
     Parameters
     ----------
@@ -261,17 +262,190 @@ def estimator_for(simulator: Simulator, actuator: Actuator, sensors: dict[str, S
              sensors["engine_tachometer"].noise_std]
     R = np.diag(np.maximum(noise, 1e-9) ** 2)
     delays = [sensors[name].delay_s for name in INSTRUMENTS]
-    args = (simulator.variant, simulator.start.parameter_vector, simulator.start.state, P0, Q, R, dt_s, actuator,
-            np.array(delays))
-    try:  # the step generated to C (equal to the Python one to 1e-9), 15x faster; Python without a compiler
-        return ExtendedKalmanFilter(*args, compiled=True)
-    except SimulationError:
-        return ExtendedKalmanFilter(*args)
+    return ExtendedKalmanFilter(simulator.variant, simulator.start.parameter_vector, simulator.start.state, P0, Q, R,
+                                dt_s, actuator, np.array(delays), compiled=None)
+
+
+class FilterInTheLoop:
+    """The extended Kalman filter as the loop's estimator: fresh readings in, the estimate kept.
+
+    Parameters
+    ----------
+    design : Simulator
+        The bridge the filter models (the design, on the surveyed site if there is one).
+    actuator : Actuator
+        The drive (its model predicts the drum; on the engine path the tachometer is read).
+    tuning : dict of str to Sensor
+        The instruments the filter is tuned for (its R and delays).
+    design_transmission_ratio : float
+        The ratio its factor scales [-].
+    """
+
+    instruments = INSTRUMENTS
+
+    def __init__(self, design: Simulator, actuator: Actuator, tuning: dict[str, Sensor],
+                 design_transmission_ratio: float) -> None:
+        self.design, self.actuator, self.tuning = design, actuator, tuning
+        self.design_transmission_ratio = design_transmission_ratio
+        self.filter: ExtendedKalmanFilter | None = None
+
+    def reset(self) -> None:
+        """A new run: the filter from the design's start."""
+        self.filter = estimator_for(self.design, self.actuator, self.tuning)
+
+    @property
+    def z(self) -> np.ndarray:
+        """The estimate: the 10 states, then the `ESTIMATED` factors."""
+        return self.filter.z
+
+    @property
+    def transmission_ratio(self) -> float:
+        """The ratio the automation believes [-] (the design's where the estimate is not a positive number)."""
+        factor = float(self.filter.z[N_STATE + ESTIMATED.index("transmission_ratio")])
+        return (factor if math.isfinite(factor) and factor > 0.0 else 1.0) * self.design_transmission_ratio
+
+    def step(self, t_s: float, drive_command: float, tick: Tick) -> None:
+        """Update on the tick's fresh readings (none at t = 0) after the command last sent to the drive.
+
+        Parameters
+        ----------
+        t_s : float
+            The tick [s].
+        drive_command : float
+            The command the drive was sent for the tick just ended.
+        tick : Tick
+            The readings.
+        """
+        if t_s <= 0.0:
+            return
+        y = np.full(len(MEASURED), np.nan)
+        for k, name in enumerate(INSTRUMENTS):
+            value, fresh = tick.readings[name]
+            if value is not None and fresh and (self.actuator.engine_path or name != "engine_tachometer"):
+                y[k] = value
+        self.filter.step(drive_command, y)
+
+
+@dataclass
+class NmpcState:
+    """The NMPC's state on a run.
+
+    Parameters
+    ----------
+    plan : Plan
+        The plan followed.
+    pending : Plan or None
+        A re-plan that takes over at its start.
+    next_s : float
+        When the next re-plan starts [s].
+    replans : list of Replan
+        The run's re-plans.
+    estimates : list of tuple
+        (t_s, the filter's factors) at each re-plan.
+    """
+
+    plan: Plan
+    pending: Plan | None
+    next_s: float
+    replans: list[Replan] = field(default_factory=list)
+    estimates: list[tuple[float, dict[str, float]]] = field(default_factory=list)
+
+
+class NmpcController:
+    """The shrinking-horizon NMPC as the loop's controller: re-plans once a period, tracks the plan every tick.
+
+    Parameters
+    ----------
+    design : LoweringSolution
+        The design bridge's optimum (on the surveyed site if there is one): the first plan.
+    planner : ShrinkingHorizonPlanner
+        The re-plans' problem.
+    actuator : Actuator
+        The drive (its lag: the plan is read ahead by it).
+    period_s : float
+        The re-plan period [s].
+    variant : ModelVariant
+        The model the prediction over a period uses.
+    design_transmission_ratio : float
+        The ratio the command is turned into engine rpm with, without an estimate [-].
+    """
+
+    instruments = ("drum_speed", "drum_index")
+
+    def __init__(self, design: LoweringSolution, planner: ShrinkingHorizonPlanner, actuator: Actuator,
+                 period_s: float, variant, design_transmission_ratio: float) -> None:
+        self.design, self.planner, self.actuator, self.period_s = design, planner, actuator, period_s
+        self.design_transmission_ratio = design_transmission_ratio
+        self.steps = int(round(period_s / SAMPLE_TIME_S))
+        self.predict = predictor(variant, SAMPLE_TIME_S, self.steps)
+        self.state = NmpcState(Plan(0.0, design.collocation), None, period_s)
+
+    def reset(self) -> None:
+        """A new run: the design's optimum the plan, the first re-plan a period from the start."""
+        self.state = NmpcState(Plan(0.0, self.design.collocation), None, self.period_s)
+
+    def step(self, tick: Tick, estimator: FilterInTheLoop, safety: SafetyLayer) -> tuple[float, bool]:
+        """The drum-speed command [rad/s] for one tick (never done: the landing is the safety layer's latch).
+
+        Parameters
+        ----------
+        tick : Tick
+            The readings.
+        estimator : FilterInTheLoop
+            The filter (its estimate the re-plans' start and bridge).
+        safety : SafetyLayer
+            The safety layer as it left the last tick (no re-plan once landed or tripped).
+
+        Returns
+        -------
+        tuple of float and bool
+            The command and False.
+        """
+        s, t = self.state, tick.t_s
+        if s.pending is not None and t >= s.pending.start_s - 1e-9:
+            s.plan, s.pending = s.pending, None
+        if safety.tripped:
+            s.pending = None
+        elif t >= s.next_s - 1e-9 and not safety.landed:
+            s.next_s += self.period_s
+            if s.plan.end_s - (t + self.period_s) >= LAST_REPLAN_S:
+                s.pending = self._replan(t, estimator, s.plan)
+        plan, lead_s = s.plan, self.actuator.time_constant_s
+        if t >= plan.end_s:
+            return CREEP_RAD_S, False
+        v = plan.drum_speed_rad_s(t + lead_s)
+        encoder = tick.readings["drum_encoder"][0]
+        if encoder is not None and v > 0.0:
+            v += TRACKING_GAIN_PER_S * (plan.drum_angle_rad(t) - encoder)
+        return max(v, CREEP_RAD_S if plan.end_s - t < lead_s else 0.0), False
+
+    def _replan(self, t: float, estimator: FilterInTheLoop, plan: Plan) -> Plan | None:
+        """Start a re-plan from the estimate at t for the takeover a period later; the plan, or None if dropped."""
+        s, start, z = self.state, t + self.period_s, estimator.z
+        if not np.all(np.isfinite(z)):  # a diverged filter: no re-plan on it
+            s.replans.append(Replan(t, 0, 0.0, False, False, math.nan, "filter diverged"))
+            return None
+        ekf = estimator.filter
+        p_hat = ekf.parameter_vector
+        a = plan.accelerations(t + SAMPLE_TIME_S * np.arange(self.steps))
+        x_now = z[:N_STATE].copy()  # the drum as the tracking loop keeps it: on the plan's speed, from where it is
+        x_now[STATE_INDEX["drum_speed_rad_s"]] = plan.drum_speed_rad_s(t)
+        x_pred = np.array(self.predict(x_now, a[None, :], p_hat)).ravel()
+        ratio = float(p_hat[_RATIO_INDEX])
+        wall = time.perf_counter()
+        solution = self.planner.solve(start, x_pred, p_hat, ratio, plan)
+        elapsed = time.perf_counter() - wall
+        used = solution.success and elapsed <= self.period_s
+        s.replans.append(Replan(t, solution.iterations, elapsed, solution.success, used,
+                                solution.final_time_s if solution.success else math.nan,
+                                "used" if used else "not converged"))
+        s.estimates.append((t, ekf.factors))
+        return Plan(start, solution) if used else None
 
 
 @dataclass
 class NmpcDrive:
-    """The shrinking-horizon NMPC on measured signals through a drive: a sampled feedback drive.
+    """The shrinking-horizon NMPC on measured signals through a drive, on a bridge: a closed loop's parts.
 
     Parameters
     ----------
@@ -295,24 +469,19 @@ class NmpcDrive:
         The instruments the filter is tuned for (its R and delays); None: `sensors` (a noise-free run gives
         perfect `sensors` and the real ones here).
     faults : tuple of Fault
-        Instrument faults injected into the run (`controllers.supervision`).
-    supervised : bool
-        Run the PLC's supervision (`Supervisor`) on the instruments: on a fault no more re-plans, the drum ramped
-        to rest at the design's deceleration limit and held, the fault in `supervisor.log`. The closed-loop
-        study's NMPC runs are unsupervised (False, the default).
+        Instrument faults injected into the run (`controllers.faults`): the safety layer names them, stops the
+        drum at the design's deceleration limit and holds it; no re-plan after.
     site : Parameters or None
         The design bridge as placed on the site, as surveyed before the lowering (its slope from the chassis
         inclinometer at rest, its ground, the anemometer's mean wind): the filter's and the re-plans' model;
         None: the design's own (level, rigid, calm) site.
+    operating_range : OperatingRange
+        The sites the design was made for, the interlock's range (default: unbounded).
 
     Attributes
     ----------
-    replans : list of Replan
-        The last run's re-plans.
-    estimates : list of tuple
-        The last run's (t_s, factors) once a period.
-    supervisor : Supervisor or None
-        The last run's supervision (None: unsupervised).
+    result : LoopResult or None
+        The last run's result.
     """
 
     simulator: Simulator
@@ -325,8 +494,8 @@ class NmpcDrive:
     max_iterations: int = NMPC_MAX_ITERATIONS
     tuning: dict[str, Sensor] | None = None
     faults: tuple[Fault, ...] = ()
-    supervised: bool = False
     site: Parameters | None = None
+    operating_range: OperatingRange = field(default_factory=OperatingRange)
 
     def __post_init__(self) -> None:
         check_number("period_s", "s", self.period_s, 0.2, 1.0)
@@ -338,9 +507,9 @@ class NmpcDrive:
         self.planner = ShrinkingHorizonPlanner(MinimumTimeLowering(self.model_params, schedule.limits,
                                                                    intervals=self.intervals), self.max_iterations,
                                                self.period_s)
-        self.replans: list[Replan] = []
-        self.supervisor: Supervisor | None = None
-        self.estimates: list[tuple[float, dict[str, float]]] = []
+        self.controller = NmpcController(self.design, self.planner, self.actuator, self.period_s,
+                                         self.simulator.variant, schedule.params.transmission_ratio)
+        self.result: LoopResult | None = None
 
     @property
     def model_params(self) -> Parameters:
@@ -357,118 +526,42 @@ class NmpcDrive:
         """How long a run is simulated [s]: the design's time and the tail (a slow bridge still lands)."""
         return float(self.design.schedule.duration_s) + AUTOMATION_TAIL_S
 
-    def feedback_law(self) -> FeedbackLaw:
-        """A fresh law for one run: its instruments, filter and plans start anew.
+    @property
+    def replans(self) -> list[Replan]:
+        """The last run's re-plans."""
+        return self.controller.state.replans
+
+    @property
+    def estimates(self) -> list[tuple[float, dict[str, float]]]:
+        """The last run's (t_s, factors) at each re-plan."""
+        return self.controller.state.estimates
+
+    @property
+    def log(self) -> list[FaultEvent]:
+        """The last run's safety log (empty before a run)."""
+        return [] if self.result is None else self.result.log
+
+    def closed_loop(self) -> ClosedLoop:
+        """The loop's parts: the bridge, its instruments, the filter, the NMPC, the safety layer, the drive.
+
+        The safety layer latches the landing read ahead by the inclinometer's delay (a plan that still asks for
+        speed at horizontal would coast on the drive's lag until the brake sets), and stops at the design's
+        ramp limit.
 
         Returns
         -------
-        dynamics.FeedbackLaw
-            The drum acceleration as a function of time and state, from the drum at rest.
+        ClosedLoop
+            Ready to `run`.
         """
-        p, params = self.simulator.start.parameter_vector, self.simulator.params
         design = self.design.schedule.params
-        signals = measured_signals(self.simulator.variant)
-        rng = np.random.default_rng(self.seed)
-        names = INSTRUMENTS
-        injected = {f.sensor: f for f in self.faults}
-        readers = {name: SensorReader(self.sensors[name], rng, injected.get(name)) for name in names}
-        supervisor = self.supervisor = Supervisor(round(2 * math.pi / self.sensors["drum_encoder"].resolution)) \
-            if self.supervised else None
-        encoder_age_s = SAMPLE_TIME_S + self.sensors["drum_encoder"].delay_s
-        drum_start = float(state(self.simulator.start.state, "drum_angle_rad"))
-        stop_decel = drum_limits(self.limits, design)[1]  # the design's own ramp limit: a controlled stop
-        speedometer = SensorReader(self.sensors["drum_speed"], rng)
-        ekf = estimator_for(Simulator(self.model_params, self.simulator.variant), self.actuator,
-                            self.sensors if self.tuning is None else self.tuning)
-        h, period = SAMPLE_TIME_S, self.period_s
-        steps = int(round(period / h))
-        predict = predictor(self.simulator.variant, h, steps)
-        end_angle = design.end_centroid_angle_rad
-        lead_s = self.actuator.time_constant_s
-        inclinometer_delay = self.sensors["span_inclinometer"].delay_s
-        span_per_drum = _span_per_drum(self.design)
-        engine = self.actuator.engine_path
-        self.replans, self.estimates = [], []
-        memory = {"plan": Plan(0.0, self.design.collocation), "pending": None, "next_s": period, "landed": False,
-                  "command": 0.0, "trip": None}
-
-        def law(t: float, x: np.ndarray) -> float:
-            centroid, tension = signals(x, p)
-            true_ratio = params.transmission_ratio
-            truth = {"span_inclinometer": centroid, "chassis_inclinometer": state(x, "phi_rad"),
-                     "drum_encoder": state(x, "drum_angle_rad"), "load_pin": tension,
-                     "engine_tachometer": state(x, "drum_speed_rad_s") * true_ratio / RPM_TO_RAD_S}
-            y = np.full(len(MEASURED), np.nan)
-            values = {}
-            for k, name in enumerate(names):
-                value = readers[name].read(t, float(truth[name]))
-                values[name] = value
-                if value is not None and readers[name].fresh and (engine or name != "engine_tachometer"):
-                    y[k] = value
-            speed = speedometer.read(t, state(x, "drum_speed_rad_s"))
-            z = ekf.step(memory["command"], y) if t > 0.0 else ekf.z
-            pending = memory["pending"]
-            if pending is not None and t >= pending.start_s - 1e-9:
-                memory["plan"], memory["pending"] = pending, None
-            plan: Plan = memory["plan"]
-            measured = values["span_inclinometer"]
-            known_speed = 0.0 if speed is None else speed
-            if supervisor is not None:
-                supervisor.check(t, "span_inclinometer", measured, readers["span_inclinometer"].fresh, known_speed)
-                supervisor.check(t, "load_pin", values["load_pin"], readers["load_pin"].fresh, known_speed)
-                supervisor.check_index(t, state(x, "drum_angle_rad"), values["drum_encoder"], drum_start,
-                                       known_speed * encoder_age_s)
-                if supervisor.tripped and memory["trip"] is None:
-                    memory["trip"], memory["pending"] = (t, known_speed), None
-            if t >= memory["next_s"] - 1e-9 and not memory["landed"] and memory["trip"] is None:
-                memory["next_s"] += period
-                if plan.end_s - (t + period) >= LAST_REPLAN_S:
-                    memory["pending"] = self._replan(t, z, ekf, plan, predict, steps)
-            above = math.inf if measured is None else measured - end_angle
-            memory["landed"] = memory["landed"] or (t > 0.0 and above <= known_speed * inclinometer_delay
-                                                    * span_per_drum)
-            if memory["trip"] is not None and not memory["landed"]:  # a fault: a controlled stop, then hold
-                v = max(memory["trip"][1] - stop_decel * (t - memory["trip"][0]), 0.0)
-            elif memory["landed"] or measured is None:
-                v = 0.0
-            elif t >= plan.end_s:
-                v = CREEP_RAD_S
-            else:
-                v = plan.drum_speed_rad_s(t + lead_s)
-                encoder = values["drum_encoder"]
-                if encoder is not None and v > 0.0:
-                    v += TRACKING_GAIN_PER_S * (plan.drum_angle_rad(t) - encoder)
-                v = max(v, CREEP_RAD_S if plan.end_s - t < lead_s else 0.0)
-            factor = float(z[N_STATE + ESTIMATED.index("transmission_ratio")])
-            ratio = (factor if math.isfinite(factor) and factor > 0.0 else 1.0) * design.transmission_ratio
-            command = v * ratio / RPM_TO_RAD_S if engine else v
-            memory["command"] = command
-            return self.actuator.plant_rad_s2(command, state(x, "drum_speed_rad_s"), true_ratio, h)
-
-        return FeedbackLaw(law, initial_speed_rad_s=0.0, sample_time_s=SAMPLE_TIME_S)
-
-    def _replan(self, t: float, z: np.ndarray, ekf: ExtendedKalmanFilter, plan: Plan, predict,
-                steps: int) -> Plan | None:
-        """Start a re-plan from the estimate at t for the takeover a period later; the plan, or None if dropped."""
-        start = t + self.period_s
-        if not np.all(np.isfinite(z)):  # a diverged filter: no re-plan on it
-            self.replans.append(Replan(t, 0, 0.0, False, False, math.nan, "filter diverged"))
-            return None
-        p_hat = ekf.parameter_vector
-        a = plan.accelerations(t + SAMPLE_TIME_S * np.arange(steps))
-        x_now = z[:N_STATE].copy()  # the drum as the tracking loop keeps it: on the plan's speed, from where it is
-        x_now[STATE_INDEX["drum_speed_rad_s"]] = plan.drum_speed_rad_s(t)
-        x_pred = np.array(predict(x_now, a[None, :], p_hat)).ravel()
-        ratio = float(p_hat[_RATIO_INDEX])
-        wall = time.perf_counter()
-        solution = self.planner.solve(start, x_pred, p_hat, ratio, plan)
-        elapsed = time.perf_counter() - wall
-        used = solution.success and elapsed <= self.period_s
-        self.replans.append(Replan(t, solution.iterations, elapsed, solution.success, used,
-                                   solution.final_time_s if solution.success else math.nan,
-                                   "used" if used else "not converged"))
-        self.estimates.append((t, ekf.factors))
-        return Plan(start, solution) if used else None
+        sim_design = Simulator(self.model_params, self.simulator.variant)
+        lead = self.sensors["span_inclinometer"].delay_s * _span_per_drum(self.design)
+        safety = safety_config(self.simulator, Simulator(design, self.simulator.variant), self.limits, self.sensors,
+                               drum_limits(self.limits, design)[1], self.operating_range, lead)
+        estimator = FilterInTheLoop(sim_design, self.actuator, self.sensors if self.tuning is None else self.tuning,
+                                    design.transmission_ratio)
+        return ClosedLoop(self.simulator, self.sensors, estimator, self.controller, safety, self.actuator, self.seed,
+                          self.faults, SAMPLE_TIME_S)
 
 
 def _span_per_drum(design: LoweringSolution) -> float:

@@ -16,6 +16,7 @@ import casadi as ca
 import numpy as np
 
 from . import ccache, codegen
+from .compiled import load_library as _load
 from .errors import SimulationError
 from .model import N_STATE, ModelVariant, model_for
 from .parameters import SITE_FIELDS
@@ -99,56 +100,6 @@ def _function(lib: ctypes.CDLL, name: str, n_in: int) -> CompiledFunction:
     if sz_arg > n_in or sz_res > 1:
         raise SimulationError(f"{name}: unexpected CasADi signature ({sz_arg} inputs, {sz_res} outputs)")
     return CompiledFunction(lib, ctypes.cast(getattr(lib, name), ctypes.c_void_p).value, sz_iw, sz_w)
-
-
-_CASADI_SIGNATURE = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.POINTER(ctypes.c_void_p), ctypes.POINTER(ctypes.c_void_p),
-                                     ctypes.POINTER(ctypes.c_longlong), ctypes.POINTER(ctypes.c_double), ctypes.c_int)
-
-
-class NativeFunction:
-    """A small CasADi function (dense vector inputs, one dense output) compiled to C and called through ctypes:
-    a few µs a call where CasADi's own call costs ~30 µs (a controller's tick calls it thousands of times).
-
-    Parameters
-    ----------
-    function : casadi.Function
-        The function; its name names the library in the cache.
-
-    Raises
-    ------
-    SimulationError
-        If it cannot be compiled (no C compiler and not cached): use the CasADi function then.
-    """
-
-    def __init__(self, function) -> None:
-        name = function.name()
-        lib = _load(ccache.casadi_library(name, [function]))
-        sizes = [ctypes.c_longlong() for _ in range(4)]
-        getattr(lib, f"{name}_work")(*(ctypes.byref(v) for v in sizes))
-        sz_arg, sz_res, sz_iw, sz_w = (max(int(v.value), 1) for v in sizes)  # the calls inside need scratch
-        self._call = _CASADI_SIGNATURE(ctypes.cast(getattr(lib, name), ctypes.c_void_p).value)
-        self._inputs = [np.zeros(function.nnz_in(i)) for i in range(function.n_in())]
-        self._output = np.zeros(function.nnz_out(0))
-        self._arg = (ctypes.c_void_p * max(sz_arg, len(self._inputs)))(*(a.ctypes.data for a in self._inputs))
-        self._res = (ctypes.c_void_p * max(sz_res, 1))(self._output.ctypes.data)
-        self._iw = (ctypes.c_longlong * sz_iw)()
-        self._w = (ctypes.c_double * sz_w)()
-        self._library, self.name = lib, function.name()
-
-    def __call__(self, *values) -> np.ndarray:
-        """The output for the inputs (each a number or a vector of the input's size), a new array."""
-        for buffer, value in zip(self._inputs, values):
-            buffer[:] = value
-        if self._call(self._arg, self._res, self._iw, self._w, 0) != 0:
-            raise SimulationError(f"{self.name}: the compiled function failed")
-        return self._output.copy()
-
-
-def _load(path) -> ctypes.CDLL:
-    try:
-        return ctypes.CDLL(str(path))
-    except OSError as exc:
-        raise SimulationError(f"loading {path} failed: {exc}") from exc
 
 
 @lru_cache(maxsize=1)

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controllers import (ENGINE, FAULT_KINDS, HYDRAULIC, AngleSchedule, AutomationDrive, Fault, GainSchedule,
-                         design_schedule, verify_automation)
+                         OperatingRange, Prestart, design_schedule, verify_automation)
 from controllers.linearise import Linearizer
 from controllers.nmpc import NmpcDrive
 from dynamics.parameters import Parameters
@@ -25,7 +25,7 @@ from .cases import CONTROLLER_CYCLE_S
 from .envelope import site_parameters
 from .site_class import SiteClass, gusty_start
 
-__all__ = ["CLOSED_LOOP_CASES", "CLOSED_LOOP_SITES", "FAULT_MAGNITUDES", "LANDING_RAD", "NMPC_CASES", "ClosedLoopTask",
+__all__ = ["CLOSED_LOOP_CASES", "CLOSED_LOOP_RANGE", "CLOSED_LOOP_SITES", "FAULT_MAGNITUDES", "LANDING_RAD", "NMPC_CASES", "ClosedLoopTask",
            "closed_loop_tasks", "fault_items"]
 
 #: The automation's landing requirement: the span within ±0.1° of horizontal with the drum stopped.
@@ -33,6 +33,8 @@ LANDING_RAD = math.radians(0.1)
 #: The sites the comparison draws: the envelope's default class with its head wind at the gusty-wind limit the
 #: envelope found (5.8 m/s mean: above it head-wind gusts push the span towards the cable's dead centre).
 CLOSED_LOOP_SITES = SiteClass(head_wind_m_s=5.5)
+#: The interlock's operating range on the comparison's sites: the class the bridges are drawn from.
+CLOSED_LOOP_RANGE = OperatingRange.of_site_class(CLOSED_LOOP_SITES)
 #: The injected faults' sizes: a load-pin spike [N], encoder counts lost [-].
 FAULT_MAGNITUDES = {"spike": 50e3, "lost_counts": 100.0}
 CLOSED_LOOP_CASES = {
@@ -104,11 +106,11 @@ class ClosedLoopTask:
         if site is not None:
             params = site_parameters(params, site["wind_speed_m_s"], site["slope_deg"], site["ground"])
         sim = Simulator(params)
-        start, wind = None, None
+        start, wind, prestart = None, None, None
         if site is not None:  # held in its gusts first: the lowering starts where they put the bridge
-            held, wind = gusty_start(sim, site["wind_speed_m_s"], self.turbulence, int(site["seed"]),
-                                     float(self.angle.start_t_s[-1]) + 120.0)
-            start = held.states[-1]
+            held, wind, record = gusty_start(sim, site["wind_speed_m_s"], self.turbulence, int(site["seed"]),
+                                             float(self.angle.start_t_s[-1]) + 120.0)
+            start, prestart = held.states[-1], Prestart.held(held, record)
         if self.case == "time_schedule":
             table = self.schedule(params)
             run = run_schedule(sim, table, float(table.t_s[-1]) + SWAY_WINDOW_S, start, wind)
@@ -119,17 +121,19 @@ class ClosedLoopTask:
             if site is not None:
                 surveyed = site_parameters(self.base, site["wind_speed_m_s"], site["slope_deg"], site["ground"])
                 design = MinimumTimeLowering(surveyed, self.design.schedule.limits).solve()
-            drive = NmpcDrive(sim, design, actuator, seed=int(item["seed"]), site=surveyed)
+            drive = NmpcDrive(sim, design, actuator, seed=int(item["seed"]), site=surveyed,
+                              operating_range=CLOSED_LOOP_RANGE)
         else:
             faults = () if item.get("fault") is None else (Fault(**item["fault"]),)
             drive = AutomationDrive(sim, self.angle, actuator, gains=None if actuator is ENGINE else self.gains,
-                                    seed=int(item["seed"]), faults=faults)
-        return (*verify_automation(drive, wind, start), drive)
+                                    seed=int(item["seed"]), faults=faults, operating_range=CLOSED_LOOP_RANGE)
+        return (*verify_automation(drive, wind, start, prestart), drive)
 
     def __call__(self, item: dict) -> dict:
         run, verification, drive = self.simulate(item)
-        events = drive.plc.log if isinstance(drive, AutomationDrive) else []
+        events = [] if drive is None else drive.log
         log = [{"t_s": e.t_s, "sensor": e.sensor, "fault": e.fault} for e in events]
+        decision = None if drive is None else drive.result.decision
         worst = verification.worst
         end = worst["end_reached"].worst_value
         stopped = run.stop_time_s is not None
@@ -146,6 +150,8 @@ class ClosedLoopTask:
                 "overload_N": float(np.max(np.abs((tr.tension_N - tr["static_tension_N"])[window]))),
                 "braking_ok": worst["braking"].relative_violation == 0.0, "log": log,
                 "failed": sorted(name for name, r in worst.items() if r.relative_violation > 0.0),
+                "interlock_refused": bool(decision is not None and decision.refused),
+                "interlock_reason": "" if decision is None else decision.describe(),
                 **(_nmpc_figures(drive, tr.params, self.angle.limits) if isinstance(drive, NmpcDrive) else {})}
 
 

@@ -170,7 +170,7 @@ class SiteClass:
 
 
 def gusty_start(simulator: Simulator, mean_wind_m_s: float, turbulence: Turbulence, seed: int,
-                duration_s: float) -> tuple[Trajectory, WindSeries]:
+                duration_s: float) -> tuple[Trajectory, WindSeries, WindSeries]:
     """A lowering's start in gusts: the bridge held GUST_SPIN_UP_S in a turbulent wind with the drum stopped.
 
     Parameters
@@ -188,12 +188,13 @@ def gusty_start(simulator: Simulator, mean_wind_m_s: float, turbulence: Turbulen
 
     Returns
     -------
-    tuple of Trajectory and WindSeries
-        The held run (its last state the lowering's start) and the wind from the lowering's start on.
+    tuple of Trajectory, WindSeries, WindSeries
+        The held run (its last state the lowering's start), the wind from the lowering's start on, and the whole
+        record (the held run's wind on its own time).
     """
     record = turbulent_wind(mean_wind_m_s, turbulence, GUST_SPIN_UP_S + duration_s, seed=seed)
     held = simulator.run(SpeedTable.constant(0.0), t_max_s=GUST_SPIN_UP_S, events=(), wind=record)
-    return held, record.after(GUST_SPIN_UP_S)
+    return held, record.after(GUST_SPIN_UP_S), record
 
 
 @dataclass(frozen=True)
@@ -228,7 +229,7 @@ class GustTask:
     def __call__(self, item: dict) -> dict:
         params = site_parameters(self.base, item["wind_speed_m_s"], item["slope_deg"], item["ground"])
         lowering = MinimumTimeLowering(params, self.limits)
-        held, wind = gusty_start(lowering.simulator, item["wind_speed_m_s"], self.turbulence, item["seed"],
+        held, wind, _ = gusty_start(lowering.simulator, item["wind_speed_m_s"], self.turbulence, item["seed"],
                                  float(self.schedule.t_s[-1]) + 60.0)
         triggered, verification = verify_triggered(lowering, self.schedule, wind, initial_state=held.states[-1])
         tr = triggered.run.trajectory

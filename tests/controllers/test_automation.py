@@ -11,9 +11,10 @@ from controllers.angle_schedule import ANGLE_CSV_HEADER, AngleSchedule
 from controllers.automation import AutomationDrive, verify_automation
 from controllers.damping import design_schedule
 from controllers.errors import DesignError
+from controllers.plc import CompiledPlc
 from controllers.linearise import Linearizer
-from controllers.sensors import SENSORS, Sensor, SensorReader
-from controllers.supervision import Fault
+from controllers.faults import Fault
+from controllers.instruments import SENSORS, Instrument, Sensor
 from dynamics.ccache import find_compiler
 from dynamics.parameters import DEFAULT
 from dynamics.simulate import Simulator
@@ -85,7 +86,7 @@ def test_the_angle_table_is_the_optimum_read_by_angle(optimum, angle_schedule):
 
 def test_a_sensor_samples_at_its_rate_quantises_and_arrives_after_its_delay():
     sensor = Sensor("test", "omega_rad", "rad", 0.01, 0.0, 0.001, 0.02, "test")
-    reader = SensorReader(sensor, np.random.default_rng(0))
+    reader = Instrument(sensor, np.random.default_rng(0))
     ticks = np.arange(0.0, 0.2, 0.005)
     seen = [reader.read(t, 0.1234567 * t) for t in ticks]
     assert all(v is None for v, t in zip(seen, ticks) if t < 0.02 - 1e-12)  # nothing before the delay
@@ -97,7 +98,7 @@ def test_a_sensor_samples_at_its_rate_quantises_and_arrives_after_its_delay():
 
 def test_a_sensors_noise_has_its_stated_deviation():
     sensor = SENSORS["load_pin"]
-    reader = SensorReader(Sensor("pin", "tension_N", "N", 0.005, sensor.noise_std, 0.0, 0.0, ""),
+    reader = Instrument(Sensor("pin", "tension_N", "N", 0.005, sensor.noise_std, 0.0, 0.0, ""),
                           np.random.default_rng(1))
     values = np.array([reader.read(0.005 * k, 1e5) for k in range(4000)])
     assert np.std(values) == pytest.approx(sensor.noise_std, rel=0.05)  # 4000 samples: ±2.2 % (1σ)
@@ -128,7 +129,7 @@ def _faulty_run(schedule, actuator, fault, at_s):
     drive = AutomationDrive(Simulator(DEFAULT), schedule, actuator, faults=(dataclasses.replace(fault, start_s=at_s),),
                             seed=11)
     run, verification = verify_automation(drive)
-    return drive.plc.log, run, verification
+    return drive.log, run, verification
 
 
 def _check_safe_stop(log, run, verification, fault, at_s, within_s):
@@ -164,25 +165,30 @@ def test_no_false_alarm_on_noisy_honest_instruments(angle_schedule):
     for bridge in (DEFAULT, ODD):
         drive = AutomationDrive(Simulator(bridge), angle_schedule, ENGINE, seed=7)
         verify_automation(drive)
-        assert drive.plc.log == []
+        assert drive.log == []
 
 
 @pytest.mark.skipif(find_compiler() is None, reason="the generated C needs a C compiler")
 @pytest.mark.parametrize("faults", [(), (Fault("load_pin", "spike", 30.0, 5e4),)], ids=["honest", "spike"])
-def test_the_generated_c_law_is_the_python_law_on_a_whole_lowering(optimum, angle_schedule, faults):
-    """The same bridge, noise and faults through the Python PLC and the generated C step: the same run to 1e-9
-    (the laws agree to rounding: a state differs by ~1e-12 at the end), the same log."""
+def test_the_generated_c_plc_is_the_law_and_safety_layer_of_the_loop(optimum, angle_schedule, faults):
+    """A whole lowering (pre-start included) with the law and the safety layer evaluated by CasADi, then its
+    recorded readings replayed through the PLC generated to C as one step: the same command every tick to 1e-9,
+    the same log; and the loop run on C parts lands at the same tick."""
     gains, _ = design_schedule(Linearizer(DEFAULT), float(np.max(optimum.schedule.drum_speed_rad_s)), HYDRAULIC)
     runs = {}
-    for controller in ("python", "c"):
+    for compiled_code in (False, True):
         drive = AutomationDrive(Simulator(ODD), angle_schedule, HYDRAULIC, gains=gains, seed=4, faults=faults,
-                                controller=controller)
-        runs[controller] = verify_automation(drive)[0], drive.plc.log
-    (python, python_log), (c, c_log) = runs["python"], runs["c"]
-    assert c_log == python_log and len(c_log) == len(faults)
-    np.testing.assert_allclose(c.trajectory.states, python.trajectory.states, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(c.trajectory.tension_N, python.trajectory.tension_N, rtol=1e-9)
+                                compiled_code=compiled_code)
+        runs[compiled_code] = verify_automation(drive)[0], drive.result
+    (python, python_result), (c, c_result) = runs[False], runs[True]
+    assert c_result.log == python_result.log and len(c_result.log) == len(faults)
     assert c.stop_time_s == python.stop_time_s
+    np.testing.assert_allclose(c.trajectory.states, python.trajectory.states, rtol=0, atol=1e-9)
+    loop = AutomationDrive(Simulator(ODD), angle_schedule, HYDRAULIC, gains=gains, seed=4, faults=faults)
+    plc = CompiledPlc(angle_schedule, gains, loop.lag_s, loop.sample_time_s, loop.safety())
+    replayed = plc.replay(python_result["t_s"], python_result["readings"])
+    np.testing.assert_allclose(replayed, python_result["safe_command_rad_s"], rtol=0, atol=1e-9)
+    assert np.ptp(replayed) > 0.5  # the lowering was replayed, not a held drum
 
 
 def test_the_holding_brake_sets_on_a_stop_command_at_creep_speed():

@@ -166,16 +166,16 @@ def test_noise_free_in_the_loop_the_filter_finds_all_four_factors_within_2_s(des
     ("load_pin", "freeze", 20.0, 0.15), ("span_inclinometer", "stuck", 35.0, 0.25),
     pytest.param("load_pin", "spike", 45.0, 0.05, marks=pytest.mark.slow),
     pytest.param("span_inclinometer", "dropout", 50.0, 0.05, marks=pytest.mark.slow)])
-def test_supervised_it_names_a_fault_and_stops_safely(design, sensor, kind, start_s, within_s):
-    """Under the PLC's supervision (hydraulic drive, odd bridge): the fault is the log's first entry within its
+def test_the_safety_layer_names_a_fault_and_stops_safely(design, sensor, kind, start_s, within_s):
+    """Through the safety layer (hydraulic drive, odd bridge): the fault is the log's first entry within its
     stated time, no re-plan is made after it, and the controlled stop keeps the cable taut, the tension and the
     braking within their limits."""
     from controllers import Fault
 
     fault = Fault(sensor, kind, start_s, 50e3 if kind == "spike" else 0.0)
-    drive = NmpcDrive(Simulator(ODD), design, HYDRAULIC, seed=1, faults=(fault,), supervised=True)
+    drive = NmpcDrive(Simulator(ODD), design, HYDRAULIC, seed=1, faults=(fault,))
     run, verification = verify_automation(drive)
-    first = drive.supervisor.log[0]
+    first = drive.log[0]
     assert (first.sensor, first.fault) == (sensor, kind) and 0.0 <= first.t_s - start_s <= within_s
     assert all(r.t_s <= first.t_s for r in drive.replans)
     assert run.stop_time_s is not None
@@ -183,10 +183,10 @@ def test_supervised_it_names_a_fault_and_stops_safely(design, sensor, kind, star
         assert verification.worst[name].relative_violation == 0.0, name
 
 
-def test_supervised_on_honest_instruments_it_raises_no_alarm_and_lands(design):
-    drive = NmpcDrive(Simulator(ODD), design, ENGINE, seed=5, supervised=True)
+def test_on_honest_instruments_the_safety_layer_raises_no_alarm_and_it_lands(design):
+    drive = NmpcDrive(Simulator(ODD), design, ENGINE, seed=5)
     run, verification = verify_automation(drive)
-    assert drive.supervisor.log == []
+    assert drive.log == []
     assert abs(verification.worst["end_reached"].worst_value) <= LANDING_RAD
 
 

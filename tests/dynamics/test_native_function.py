@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from dynamics.ccache import find_compiler
-from dynamics.dop853 import NativeFunction
+from dynamics.compiled import NativeFunction
 
 
 @pytest.mark.skipif(find_compiler() is None, reason="needs a C compiler")

@@ -1,0 +1,288 @@
+"""The closed loop as parts with one runner: the plant, its instruments, an estimator, a controller, the safety
+layer and the drive, ticked at the controller's period, returning one result with named signals and the log.
+
+Every tick (`ClosedLoop.run`): the plant's true signals are read by the instruments the controller and the
+estimator need (`controllers.instruments`), the estimator (if any) updates on them and on the command last sent,
+the controller proposes a drum-speed command, the safety layer (`controllers.safety`) passes it on or overrides
+it, and the drive turns it into the drum's acceleration (`Actuator.plant_rad_s2`, the bridge's own ratio on the
+engine path, where the command is engine rpm through the ratio the automation believes). Before t = 0 the drum
+is held for the pre-start window while the safety layer's interlock reads its instruments at rest. The adapter
+to dynamics' `FeedbackLaw` is `ClosedLoop.feedback_law`, in this one place.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import NamedTuple, Protocol
+
+import numpy as np
+
+from dynamics.drive import RPM_TO_RAD_S, FeedbackLaw
+from dynamics.model import STATE_INDEX
+from dynamics.simulate import Simulator, Trajectory
+from dynamics.wind import WindSeries
+from ocp.evaluation import SWAY_WINDOW_S, ScheduleRun, run_schedule
+
+from .actuators import Actuator
+from .errors import DesignError, check_number
+from .faults import Fault, FaultEvent
+from .instruments import Instruments, Sensor, signal_function
+from .safety import (PRESTART_INSTRUMENTS, PRESTART_WINDOW_S, READING_INSTRUMENTS, InterlockDecision, SafetyConfig,
+                     SafetyLayer, reading_vector)
+
+__all__ = ["ClosedLoop", "Controller", "LoopResult", "Prestart", "Tick"]
+
+
+class Tick(NamedTuple):
+    """What a controller sees at a tick: its time [s], the readings by instrument (value or None, fresh) and
+    the same packed for the generated functions (`controllers.safety.reading_vector`)."""
+
+    t_s: float
+    readings: dict
+    vector: np.ndarray
+
+
+class Controller(Protocol):
+    """A controller of the loop: the instruments it reads (in their noise order), a reset, a step."""
+
+    instruments: tuple[str, ...]
+    design_transmission_ratio: float
+
+    def reset(self) -> None: ...
+
+    def step(self, tick: Tick, estimator, safety: SafetyLayer) -> tuple[float, bool]: ...
+
+
+@dataclass(frozen=True)
+class Prestart:
+    """The bridge held before the lowering, for the interlock's window: states over negative times.
+
+    Parameters
+    ----------
+    t_s : ndarray
+        Times [s], increasing, the last 0 (the brake's release).
+    states : ndarray
+        The states at those times, (n, 10).
+    wind_m_s : ndarray or None
+        The wind at the span [m/s] at those times (None: the bridge's steady wind).
+    """
+
+    t_s: np.ndarray
+    states: np.ndarray
+    wind_m_s: np.ndarray | None = None
+
+    @classmethod
+    def held(cls, trajectory: Trajectory, wind: WindSeries | None = None) -> "Prestart":
+        """A held run (e.g. a spin-up in gusts) whose end is the lowering's start, and the wind it was run in.
+
+        Parameters
+        ----------
+        trajectory : Trajectory
+            The held run.
+        wind : WindSeries or None
+            The wind it was run in, on its own time (None: steady).
+
+        Returns
+        -------
+        Prestart
+            Its times shifted to end at 0.
+        """
+        t = trajectory.t_s - trajectory.t_s[-1]
+        return cls(t, trajectory.states, None if wind is None else np.asarray(wind(trajectory.t_s)))
+
+    def at(self, t_s: float) -> tuple[np.ndarray, float | None]:
+        """The state and the wind (None: steady) at a time [s] ≤ 0, linear between samples."""
+        x = np.array([np.interp(t_s, self.t_s, self.states[:, j]) for j in range(self.states.shape[1])])
+        return x, None if self.wind_m_s is None else float(np.interp(t_s, self.t_s, self.wind_m_s))
+
+
+@dataclass
+class LoopResult:
+    """One closed-loop run: the simulated run, the tick record by name, the log and the interlock's decision.
+
+    Parameters
+    ----------
+    run : ScheduleRun
+        The plant's run (its stop, window and trajectory).
+    ticks : dict of str to ndarray
+        By name, one value a tick from power-on (pre-start ticks at t < 0): ``t_s``, ``command_rad_s`` (the
+        controller's), ``safe_command_rad_s`` (after the safety layer), ``drive_command`` (what the drive got:
+        engine rpm on the engine path, else rad/s), ``readings`` (rows of `reading_vector`).
+    log : list of FaultEvent
+        The faults and refusals the safety layer saw.
+    decision : InterlockDecision
+        The pre-start interlock's decision.
+    """
+
+    run: ScheduleRun
+    ticks: dict[str, np.ndarray]
+    log: list[FaultEvent]
+    decision: InterlockDecision
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        """A tick signal by name, or a reading by its tag (`READING_INSTRUMENTS`: its value column)."""
+        if name in self.ticks:
+            return self.ticks[name]
+        if name in READING_INSTRUMENTS:
+            return self.ticks["readings"][:, 3 * list(READING_INSTRUMENTS).index(name)]
+        raise KeyError(f"{name!r}: one of {sorted(self.ticks)} or a reading of {list(READING_INSTRUMENTS)}")
+
+    @property
+    def refused(self) -> bool:
+        """The interlock refused the start."""
+        return self.decision.refused
+
+
+@dataclass
+class ClosedLoop:
+    """The closed loop's parts: run it with `run`.
+
+    Parameters
+    ----------
+    plant : Simulator
+        The true bridge (its state feeds the instruments).
+    sensors : dict of str to Sensor
+        The instruments fitted (`SENSORS`): the controller's, the estimator's and the interlock's are read.
+    estimator : object or None
+        `step(t_s, drive_command, tick)`, `reset()` and `transmission_ratio` (the ratio it believes); None: the
+        controller's design ratio.
+    controller : Controller
+        The controller.
+    safety : SafetyConfig
+        The safety layer's configuration.
+    actuator : Actuator
+        The drive.
+    seed : int
+        Seed of the instruments' noise (the pre-start's is drawn apart, so the run's is the same with or without).
+    faults : tuple of Fault
+        Instrument faults injected (one at power-on, start_s 0, is there in the pre-start too).
+    sample_time_s : float
+        The tick [s].
+    prestart_window_s : float
+        How long the interlock reads at rest [s].
+    compiled_code : bool or None
+        `dynamics.compiled.function`'s choice for the signals and the safety layer.
+    """
+
+    plant: Simulator
+    sensors: dict[str, Sensor]
+    estimator: object | None
+    controller: Controller
+    safety: SafetyConfig
+    actuator: Actuator
+    seed: int = 0
+    faults: tuple[Fault, ...] = ()
+    sample_time_s: float = 0.005
+    prestart_window_s: float = PRESTART_WINDOW_S
+    compiled_code: bool | None = None
+    result: LoopResult | None = field(default=None, init=False)
+
+    def __post_init__(self) -> None:
+        check_number("sample_time_s", "s", self.sample_time_s, 0.0, 1.0, low_open=True)
+        check_number("prestart_window_s", "s", self.prestart_window_s, 0.0, 600.0, low_open=True)
+        missing = [n for n in PRESTART_INSTRUMENTS if n not in self.sensors]
+        if missing:
+            raise DesignError(f"sensors: the pre-start interlock reads {missing}; give them (controllers.SENSORS)")
+
+    def _names(self) -> tuple[str, ...]:
+        """The instruments read in the loop: the estimator's first, in its order, then the controller's."""
+        first = tuple(getattr(self.estimator, "instruments", ()))
+        return first + tuple(n for n in self.controller.instruments if n not in first)
+
+    def _prestart(self, layer: SafetyLayer, prestart: Prestart | None) -> None:
+        """Step the safety layer through the pre-start window with the drum held (its own noise)."""
+        p, variant = self.plant.start.parameter_vector, self.plant.variant
+        instruments = Instruments(self.sensors, PRESTART_INSTRUMENTS, np.random.SeedSequence([self.seed, 1]),
+                                  [f for f in self.faults if f.start_s == 0.0])
+        signals = signal_function(variant, instruments.signals, self.compiled_code)
+        wind_at = instruments.names.index("anemometer")
+        x0 = self.plant.start.state
+        n = int(round(self.prestart_window_s / self.sample_time_s))
+        for k in range(n):
+            t = (k - n) * self.sample_time_s
+            x, wind = (x0, None) if prestart is None else prestart.at(t)
+            truth = signals(x, p)
+            if wind is not None:
+                truth[wind_at] = wind
+            vector = reading_vector(instruments.read(k * self.sample_time_s, truth))  # their clock from 0
+            layer.step(t, vector, 0.0)
+            self._record(t, vector, 0.0, 0.0, 0.0)
+
+    def _record(self, t: float, vector: np.ndarray, command: float, safe: float, drive: float) -> None:
+        self._ticks["t_s"].append(t)
+        self._ticks["readings"].append(vector)
+        self._ticks["command_rad_s"].append(command)
+        self._ticks["safe_command_rad_s"].append(safe)
+        self._ticks["drive_command"].append(drive)
+
+    def feedback_law(self, prestart: Prestart | None = None) -> tuple[FeedbackLaw, SafetyLayer]:
+        """A fresh law for one run (instruments, estimator, controller and safety layer start anew), its safety
+        layer already through the pre-start window.
+
+        Parameters
+        ----------
+        prestart : Prestart or None
+            The held bridge before the start (None: at rest in its static start).
+
+        Returns
+        -------
+        tuple of FeedbackLaw and SafetyLayer
+            The drum acceleration as a function of time and state, and the run's safety layer.
+        """
+        self._ticks = {name: [] for name in ("t_s", "readings", "command_rad_s", "safe_command_rad_s",
+                                             "drive_command")}
+        p, params = self.plant.start.parameter_vector, self.plant.params
+        layer = SafetyLayer(self.safety, self.compiled_code)
+        self._prestart(layer, prestart)
+        instruments = Instruments(self.sensors, self._names(), self.seed, self.faults)
+        signals = signal_function(self.plant.variant, instruments.signals, self.compiled_code)
+        controller, estimator = self.controller, self.estimator
+        controller.reset()
+        if estimator is not None:
+            estimator.reset()
+        engine, h = self.actuator.engine_path, self.sample_time_s
+        speed_index = STATE_INDEX["drum_speed_rad_s"]
+        sent = [0.0]
+
+        def law(t: float, x: np.ndarray) -> float:
+            readings = instruments.read(t, signals(x, p))
+            tick = Tick(t, readings, reading_vector(readings))
+            if estimator is not None:
+                estimator.step(t, sent[0], tick)
+            command, done = controller.step(tick, estimator, layer)
+            safe = layer.step(t, tick.vector, command, done)
+            ratio = controller.design_transmission_ratio if estimator is None else estimator.transmission_ratio
+            drive = safe * ratio / RPM_TO_RAD_S if engine else safe
+            sent[0] = drive
+            self._record(t, tick.vector, command, safe, drive)
+            return self.actuator.plant_rad_s2(drive, x[speed_index], params.transmission_ratio, h)
+
+        return FeedbackLaw(law, initial_speed_rad_s=0.0, sample_time_s=h), layer
+
+    def run(self, horizon_s: float, wind: WindSeries | None = None, initial_state: np.ndarray | None = None,
+            prestart: Prestart | None = None) -> LoopResult:
+        """Run the loop from power-on to horizon_s (a refused start is held for the sway window only).
+
+        Parameters
+        ----------
+        horizon_s : float
+            How long the lowering is simulated [s].
+        wind : WindSeries or None
+            A changing wind from t = 0 (None: the bridge's steady wind).
+        initial_state : ndarray or None
+            The state at t = 0 (None: the static start).
+        prestart : Prestart or None
+            The held bridge before t = 0 (None: at rest in the static start).
+
+        Returns
+        -------
+        LoopResult
+            The run, its tick record, the log and the interlock's decision (also kept as `result`).
+        """
+        check_number("horizon_s", "s", horizon_s, 0.0, math.inf, low_open=True, high_open=True)
+        law, layer = self.feedback_law(prestart)
+        refused = layer.refuses_start()
+        run = run_schedule(self.plant, law, SWAY_WINDOW_S if refused else horizon_s, initial_state, wind)
+        ticks = {name: np.array(values) for name, values in self._ticks.items()}
+        self.result = LoopResult(run, ticks, list(layer.log), layer.decision)
+        return self.result

@@ -1,0 +1,545 @@
+"""The safety layer, defined once: one CasADi function of (time, readings, the controller's command, its state)
+that every controller's command passes through, evaluated from Python and generated to C from the same graph.
+
+It holds, in order of authority:
+
+- **the pre-start interlock**: before the brake releases (t < 0, the drum held), it averages the load pin, the
+  anemometer and the chassis inclinometer and checks that every instrument delivers; at t = 0 it refuses the
+  start (the drum stays held for good) when the measured start tension is over the limit less its uncertainty,
+  the mean wind or the slope is outside the loaded schedule's `OperatingRange` less theirs, or an instrument
+  gave no reading (`INTERLOCK_RULES`; each refusal logged with its margin);
+- **the fault checks** of `controllers.faults` (dropout, frozen, spike, lost counts) and the **controlled stop**
+  they trip: the drum ramped to rest from its speed at the trip at `SafetyConfig.stop_decel_rad_s2`, then held;
+- **the landing latch**: once the measured span is horizontal (read ahead by the inclinometer's delay where the
+  controller asks for it), or the controller says its feed has ended, the command is zero for good;
+- no command without a span angle. The holding brake then sets on the zero command (`Actuator.plant_rad_s2`).
+
+Commands are drum speeds [rad/s at the drum]. The readings are by instrument (`READING_INSTRUMENTS`): each a
+value, a valid flag (it delivered) and a fresh flag (a new sample), `reading_vector` packs them.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from dynamics import compiled
+
+from .errors import DesignError, check_number
+from .faults import FROZEN_SAMPLES, INDEX_TOLERANCE_COUNTS, SPIKE_N, TURNING_RAD_S, FaultEvent
+from .instruments import Sensor
+
+__all__ = ["CONFIG_FIELDS", "COVERAGE_FACTOR", "INTERLOCK_RULES", "PRESTART_INSTRUMENTS", "PRESTART_WINDOW_S", "READING_INSTRUMENTS",
+           "SUPERVISED", "InterlockDecision", "OperatingRange", "SafetyConfig", "SafetyLayer", "measurement_uncertainty",
+           "reading_vector", "safety_function", "split_readings"]
+
+#: The readings every controller tick carries, by the instrument that gives them (each: value, valid, fresh).
+READING_INSTRUMENTS: dict[str, str] = {
+    "angle": "span_inclinometer", "tension": "load_pin", "speed": "drum_speed", "encoder": "drum_encoder",
+    "index": "drum_index", "hinge": "hinge_encoder", "wind": "anemometer", "chassis": "chassis_level"}
+#: The instruments the interlock reads at rest, in the order they draw their noise.
+PRESTART_INSTRUMENTS = ("span_inclinometer", "load_pin", "drum_encoder", "chassis_level", "anemometer")
+#: How long the brake stays set after the start command while the interlock reads its instruments [s]: ten of the
+#: anemometer's 1-s samples for its mean (a crane's wind-speed limiter averages over seconds, EN 13000: assumed).
+PRESTART_WINDOW_S = 10.0
+#: The expanded uncertainty's coverage factor (GUM, JCGM 100:2008 §6.3: k = 2, about 95 %).
+COVERAGE_FACTOR = 2.0
+#: The faults the checks flag, in the order of their flags in the state.
+SUPERVISED = (("span_inclinometer", "dropout"), ("span_inclinometer", "stuck"), ("load_pin", "dropout"),
+              ("load_pin", "freeze"), ("load_pin", "spike"), ("drum_encoder", "lost_counts"))
+#: The interlock's rules: (name, the instrument whose reading decides it).
+INTERLOCK_RULES = (("start_tension", "load_pin"), ("head_wind", "anemometer"), ("tail_wind", "anemometer"),
+                   ("slope_falling", "chassis_level"), ("slope_rising", "chassis_level")) + tuple(
+    (f"no_reading_{name}", name) for name in PRESTART_INSTRUMENTS)
+_READ_BY = tuple(READING_INSTRUMENTS.values())
+_NOTHING = (None, False)
+_INFINITE = (math.inf, -math.inf)
+_MARGINS = ("start_tension", "head_wind", "tail_wind", "slope_falling", "slope_rising")
+_MARGIN_UNITS = {"start_tension": "N", "head_wind": "m/s", "tail_wind": "m/s", "slope_falling": "rad",
+                 "slope_rising": "rad"}
+_CHECKED = ("angle", "tension")  # the instruments whose readings are checked for dropouts and freezes
+_MEMORY = ("landed", "tripped", "trip_t", "trip_v", "next_index_turn") + tuple(
+    f"{tag}_{what}" for tag in _CHECKED for what in ("has", "last", "repeats")) + tuple(
+    f"seen_{s}_{f}" for s, f in SUPERVISED) + (
+    "decided", "refused", "n_tension", "sum_tension", "n_wind", "sum_wind", "n_chassis", "sum_chassis") + tuple(
+    f"delivered_{name}" for name in PRESTART_INSTRUMENTS) + tuple(
+    f"rule_{rule}" for rule, _ in INTERLOCK_RULES) + tuple(f"margin_{m}" for m in _MARGINS) + (
+    "measured_tension_N", "measured_wind_m_s", "measured_slope_rad")
+_INDEX = {name: k for k, name in enumerate(_MEMORY)}
+_FLAGS = np.array([_INDEX[f"seen_{s}_{f}"] for s, f in SUPERVISED] + [_INDEX[f"rule_{r}"] for r, _ in INTERLOCK_RULES])
+#: The safety function's config input: `SafetyConfig`'s numbers, its operating range's four.
+CONFIG_FIELDS = ("end_angle_rad", "latch_lead_rad_per_rad_s", "encoder_age_s", "drum_start_rad", "stop_decel_rad_s2",
+                 "counts_per_turn", "tension_max_N", "rest_pitch_rad", "tension_uncertainty_N", "wind_uncertainty_m_s",
+                 "slope_uncertainty_rad", "head_wind_max_m_s", "tail_wind_max_m_s", "slope_min_rad", "slope_max_rad")
+
+
+def measurement_uncertainty(sensor: Sensor, window_s: float) -> float:
+    """The expanded uncertainty [unit] of a sensor's mean over a window: k·√(a²/3 + σ²/n + q²/12).
+
+    The accuracy bound a as a rectangular distribution, the noise σ averaged over the window's n samples, the
+    resolution q as uniform rounding (GUM type B for a and q, type A for σ).
+
+    Parameters
+    ----------
+    sensor : Sensor
+        The instrument.
+    window_s : float
+        The averaging window [s].
+
+    Returns
+    -------
+    float
+        The uncertainty, with `COVERAGE_FACTOR`.
+    """
+    n = max(1, int(window_s / sensor.sample_time_s + 1e-9))
+    return COVERAGE_FACTOR * math.sqrt(sensor.accuracy ** 2 / 3 + sensor.noise_std ** 2 / n + sensor.resolution ** 2 / 12)
+
+
+@dataclass(frozen=True)
+class OperatingRange:
+    """The sites a loaded schedule was made for: mean winds and slopes (± at their signs' conventions).
+
+    Parameters
+    ----------
+    head_wind_max_m_s : float
+        The strongest mean head wind [m/s], ≥ 0 (inf: no limit).
+    tail_wind_max_m_s : float
+        The strongest mean tail wind [m/s] (may be negative: a head wind at least that strong is required).
+    slope_min_rad, slope_max_rad : float
+        The slopes [rad], + rising towards the gap (±inf: no limit).
+    source : str
+        What the range is (a site class, the envelope's cell, ...).
+    """
+
+    head_wind_max_m_s: float = math.inf
+    tail_wind_max_m_s: float = math.inf
+    slope_min_rad: float = -math.inf
+    slope_max_rad: float = math.inf
+    source: str = "unbounded"
+
+    def __post_init__(self) -> None:
+        check_number("head_wind_max_m_s", "m/s", self.head_wind_max_m_s, -math.inf, math.inf, low_open=True)
+        check_number("tail_wind_max_m_s", "m/s", self.tail_wind_max_m_s, -math.inf, math.inf, low_open=True)
+        check_number("slope_min_rad", "rad", self.slope_min_rad, -math.inf, math.inf)
+        check_number("slope_max_rad", "rad", self.slope_max_rad, -math.inf, math.inf)
+        if -self.head_wind_max_m_s > self.tail_wind_max_m_s or self.slope_min_rad > self.slope_max_rad:
+            raise DesignError(f"OperatingRange: an empty range ({self})")
+
+    @classmethod
+    def of_site_class(cls, site_class) -> "OperatingRange":
+        """The range of a `robustness.site_class.SiteClass`-like object (its winds [m/s] and slopes [°]).
+
+        Parameters
+        ----------
+        site_class : object
+            With head_wind_m_s, tail_wind_m_s, slope_min_deg, slope_max_deg.
+
+        Returns
+        -------
+        OperatingRange
+            Its winds and slopes.
+        """
+        return cls(site_class.head_wind_m_s, site_class.tail_wind_m_s, math.radians(site_class.slope_min_deg),
+                   math.radians(site_class.slope_max_deg), f"site class {site_class.describe()}"
+                   if hasattr(site_class, "describe") else "site class")
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """What the safety layer is configured with.
+
+    Parameters
+    ----------
+    end_angle_rad : float
+        The centroid line's angle at horizontal on the design bridge [rad].
+    latch_lead_rad_per_rad_s : float
+        The landing latch reads ahead by this × the measured drum speed [rad per rad/s] (the inclinometer's
+        delay × the span's turn per drum turn; 0: it latches on the measured angle).
+    encoder_age_s : float
+        The encoder reading's age at most [s] (a tick and its delay).
+    drum_start_rad : float
+        The drum's angle at the start [rad] (the encoder's zero).
+    stop_decel_rad_s2 : float
+        The controlled stop's deceleration [rad/s²], > 0.
+    counts_per_turn : int
+        The encoder's counts per drum turn.
+    tension_max_N : float
+        The cable's tension limit [N] the start is checked against.
+    operating_range : OperatingRange
+        The sites the loaded schedule was made for.
+    rest_pitch_rad : float
+        The design bridge's chassis pitch at rest on level ground [rad] (the slope is the chassis level less it).
+    tension_uncertainty_N, wind_uncertainty_m_s, slope_uncertainty_rad : float
+        The expanded uncertainties of the interlock's means (`measurement_uncertainty`), ≥ 0.
+    """
+
+    end_angle_rad: float
+    latch_lead_rad_per_rad_s: float
+    encoder_age_s: float
+    drum_start_rad: float
+    stop_decel_rad_s2: float
+    counts_per_turn: int
+    tension_max_N: float
+    operating_range: OperatingRange = field(default_factory=OperatingRange)
+    rest_pitch_rad: float = 0.0
+    tension_uncertainty_N: float = 0.0
+    wind_uncertainty_m_s: float = 0.0
+    slope_uncertainty_rad: float = 0.0
+
+    def __post_init__(self) -> None:
+        check_number("stop_decel_rad_s2", "rad/s²", self.stop_decel_rad_s2, 0.0, math.inf, low_open=True,
+                     high_open=True)
+        check_number("latch_lead_rad_per_rad_s", "s", self.latch_lead_rad_per_rad_s, 0.0, 1.0)
+        check_number("tension_max_N", "N", self.tension_max_N, 0.0, math.inf, low_open=True, high_open=True)
+        for name, unit in (("tension_uncertainty_N", "N"), ("wind_uncertainty_m_s", "m/s"),
+                           ("slope_uncertainty_rad", "rad")):
+            check_number(name, unit, getattr(self, name), 0.0, math.inf, high_open=True)
+
+    def vector(self) -> np.ndarray:
+        """The numbers the safety function takes as its config input, in `CONFIG_FIELDS` order."""
+        span = self.operating_range
+        values = {**{name: getattr(self, name) for name in CONFIG_FIELDS if hasattr(self, name)},
+                  "head_wind_max_m_s": span.head_wind_max_m_s, "tail_wind_max_m_s": span.tail_wind_max_m_s,
+                  "slope_min_rad": span.slope_min_rad, "slope_max_rad": span.slope_max_rad}
+        return np.array([float(values[name]) for name in CONFIG_FIELDS])
+
+    def with_instruments(self, sensors: dict[str, Sensor], window_s: float = PRESTART_WINDOW_S) -> "SafetyConfig":
+        """The same, with the interlock's uncertainties from the instruments averaged over the pre-start window.
+
+        Parameters
+        ----------
+        sensors : dict of str to Sensor
+            The instruments (load_pin, anemometer, chassis_level).
+        window_s : float
+            The pre-start window [s].
+
+        Returns
+        -------
+        SafetyConfig
+            The configuration with its uncertainties.
+        """
+        return replace(self, tension_uncertainty_N=measurement_uncertainty(sensors["load_pin"], window_s),
+                       wind_uncertainty_m_s=measurement_uncertainty(sensors["anemometer"], window_s),
+                       slope_uncertainty_rad=measurement_uncertainty(sensors["chassis_level"], window_s))
+
+
+def split_readings(vector) -> dict[str, tuple]:
+    """The readings vector (symbolic or numeric) by instrument tag: {tag: (value, valid, fresh)}.
+
+    Parameters
+    ----------
+    vector : casadi.SX or ndarray
+        `reading_vector`'s layout: value, valid, fresh for each of `READING_INSTRUMENTS`.
+
+    Returns
+    -------
+    dict
+        By tag of `READING_INSTRUMENTS`.
+    """
+    return {tag: (vector[3 * k], vector[3 * k + 1], vector[3 * k + 2]) for k, tag in enumerate(READING_INSTRUMENTS)}
+
+
+def reading_vector(readings: dict[str, tuple[float | None, bool]], out: np.ndarray | None = None) -> np.ndarray:
+    """Pack a tick's readings by instrument name (`Instruments.read`) into the safety layer's vector (0 and
+    invalid where an instrument is not read or delivered nothing).
+
+    Parameters
+    ----------
+    readings : dict of str to (float or None, bool)
+        By instrument name: the value (None: nothing) and whether it is a new sample.
+    out : ndarray or None
+        A vector to fill (3 × len(READING_INSTRUMENTS)).
+
+    Returns
+    -------
+    ndarray
+        The vector.
+    """
+    values = []
+    for instrument in _READ_BY:
+        value, fresh = readings.get(instrument, _NOTHING)
+        if value is None or value != value or value in _INFINITE:
+            values += (0.0, 0.0, 0.0)
+        else:
+            values += (value, 1.0, 1.0 if fresh else 0.0)
+    if out is None:
+        return np.array(values)
+    out[:] = values
+    return out
+
+
+def initial_memory() -> np.ndarray:
+    """The safety layer's state before power-on: nothing seen, nothing decided, the first index mark next."""
+    m = np.zeros(len(_MEMORY))
+    m[_INDEX["next_index_turn"]] = 1.0
+    for name in _MARGINS:
+        m[_INDEX[f"margin_{name}"]] = math.nan
+    for name in ("measured_tension_N", "measured_wind_m_s", "measured_slope_rad"):
+        m[_INDEX[name]] = math.nan
+    return m
+
+
+@lru_cache(maxsize=1)
+def safety_function() -> ca.Function:
+    """The safety layer as one CasADi function (t, readings, command, done, memory, config) -> (command, memory').
+
+    The configuration is an input (`SafetyConfig.vector`), so one generated code serves every bridge and site.
+
+    Returns
+    -------
+    casadi.Function
+        ``tmm3m_safety``: t [s], readings (`reading_vector`), the controller's drum-speed command [rad/s], done
+        (1: its feed has ended), memory (`initial_memory`), config (`CONFIG_FIELDS`); the command passed on
+        [rad/s] and the new memory.
+    """
+    t, rd, u, done = ca.SX.sym("t"), ca.SX.sym("readings", 3 * len(READING_INSTRUMENTS)), ca.SX.sym("u"), \
+        ca.SX.sym("done")
+    m = ca.SX.sym("memory", len(_MEMORY))
+    c = ca.SX.sym("config", len(CONFIG_FIELDS))
+    k = _SymbolicConfig(dict(zip(CONFIG_FIELDS, ca.vertsplit(c))))
+    mem = {name: m[i] for i, name in enumerate(_MEMORY)}
+    new = dict(mem)
+    r = split_readings(rd)
+    valid = {tag: r[tag][1] > 0.5 for tag in r}
+    fresh = {tag: ca.logic_and(r[tag][2] > 0.5, valid[tag]) for tag in r}
+    speed = ca.if_else(valid["speed"], r["speed"][0], 0.0)
+    running = t >= 0.0
+
+    # the pre-start interlock: means at rest, every instrument delivering, the decision at t = 0
+    before = ca.logic_not(running)
+    for tag in ("tension", "wind", "chassis"):
+        take = ca.logic_and(before, fresh[tag])
+        new[f"n_{tag}"] = mem[f"n_{tag}"] + ca.if_else(take, 1.0, 0.0)
+        new[f"sum_{tag}"] = mem[f"sum_{tag}"] + ca.if_else(take, r[tag][0], 0.0)
+    tags = {instrument: tag for tag, instrument in READING_INSTRUMENTS.items()}
+    for name in PRESTART_INSTRUMENTS:
+        new[f"delivered_{name}"] = ca.logic_or(mem[f"delivered_{name}"], ca.logic_and(before, valid[tags[name]]))
+    deciding = ca.logic_and(running, ca.logic_not(mem["decided"] > 0.5))
+    tension = new["sum_tension"] / new["n_tension"]
+    wind = new["sum_wind"] / new["n_wind"]
+    slope = new["sum_chassis"] / new["n_chassis"] - k.rest_pitch_rad
+    margins = {"start_tension": k.tension_max_N - k.tension_uncertainty_N - tension,
+               "head_wind": wind + k.head_wind_max_m_s - k.wind_uncertainty_m_s,
+               "tail_wind": k.tail_wind_max_m_s - k.wind_uncertainty_m_s - wind,
+               "slope_falling": slope - k.slope_min_rad - k.slope_uncertainty_rad,
+               "slope_rising": k.slope_max_rad - k.slope_uncertainty_rad - slope}
+    refuse = 0
+    for rule, instrument in INTERLOCK_RULES:
+        if rule in margins:
+            broken = margins[rule] < 0.0
+            new[f"margin_{rule}"] = ca.if_else(deciding, margins[rule], mem[f"margin_{rule}"])
+        else:
+            broken = ca.logic_not(new[f"delivered_{instrument}"])
+        fired = ca.logic_or(mem[f"rule_{rule}"], ca.logic_and(deciding, broken))
+        new[f"rule_{rule}"] = fired
+        refuse = ca.logic_or(refuse, fired)
+    for name, value in (("measured_tension_N", tension), ("measured_wind_m_s", wind), ("measured_slope_rad", slope)):
+        new[name] = ca.if_else(deciding, value, mem[name])
+    new["decided"] = ca.logic_or(mem["decided"], running)
+    refused = ca.logic_or(mem["refused"], refuse)
+    new["refused"] = refused
+
+    # the fault checks, on the loop's readings only
+    seen = {key: mem[f"seen_{key[0]}_{key[1]}"] for key in SUPERVISED}
+    for tag, sensor, frozen_name, spike in (("angle", "span_inclinometer", "stuck", False),
+                                            ("tension", "load_pin", "freeze", True)):
+        value, has = r[tag][0], mem[f"{tag}_has"]
+        dropout = ca.logic_and(running, ca.logic_and(ca.logic_not(valid[tag]), has))
+        compare = ca.logic_and(ca.logic_and(running, fresh[tag]), has)
+        repeats = ca.if_else(compare, ca.if_else(value == mem[f"{tag}_last"], mem[f"{tag}_repeats"] + 1, 0.0),
+                             mem[f"{tag}_repeats"])
+        frozen = ca.logic_and(ca.logic_and(compare, repeats >= FROZEN_SAMPLES), ca.fabs(speed) > TURNING_RAD_S)
+        take = ca.logic_and(running, fresh[tag])
+        new[f"{tag}_repeats"] = repeats
+        new[f"{tag}_last"] = ca.if_else(take, value, mem[f"{tag}_last"])
+        new[f"{tag}_has"] = ca.logic_or(has, take)
+        seen[(sensor, "dropout")] = ca.logic_or(seen[(sensor, "dropout")], dropout)
+        seen[(sensor, frozen_name)] = ca.logic_or(seen[(sensor, frozen_name)], frozen)
+        if spike:
+            jump = ca.logic_and(compare, ca.fabs(value - mem[f"{tag}_last"]) > SPIKE_N)
+            seen[(sensor, "spike")] = ca.logic_or(seen[(sensor, "spike")], jump)
+    turn = 2 * math.pi
+    index = r["index"][0]
+    passed = ca.logic_and(ca.logic_and(running, valid["encoder"]),
+                          index - k.drum_start_rad >= mem["next_index_turn"] * turn)
+    off = (ca.fabs(r["encoder"][0] - index) - ca.fabs(speed * k.encoder_age_s)) * k.counts_per_turn / turn
+    new["next_index_turn"] = ca.if_else(passed, mem["next_index_turn"] + 1, mem["next_index_turn"])
+    seen[("drum_encoder", "lost_counts")] = ca.logic_or(seen[("drum_encoder", "lost_counts")],
+                                                        ca.logic_and(passed, off > INDEX_TOLERANCE_COUNTS))
+    tripped = ca.logic_or(mem["tripped"], sum(seen.values()) > 0)
+
+    # the landing latch, the controlled stop, no command without an angle; nothing before the start or if refused
+    above = ca.if_else(valid["angle"], r["angle"][0] - k.end_angle_rad, ca.inf)
+    landed = ca.logic_or(mem["landed"], ca.logic_and(above <= speed * k.latch_lead_rad_per_rad_s, t > 0.0))
+    start_trip = ca.logic_and(tripped, ca.logic_not(mem["tripped"]))
+    trip_t = ca.if_else(start_trip, t, mem["trip_t"])
+    trip_v = ca.if_else(start_trip, speed, mem["trip_v"])
+    ramp = ca.fmax(trip_v - k.stop_decel_rad_s2 * (t - trip_t), 0.0)
+    stop = ca.logic_or(ca.logic_or(landed, ca.logic_not(valid["angle"])), tripped)
+    command = ca.if_else(stop, 0.0, u)
+    stopping = ca.logic_and(tripped, ca.logic_not(landed))
+    command = ca.if_else(stopping, ramp, command)
+    held = ca.logic_or(ca.logic_not(running), refused)
+    command = ca.if_else(held, 0.0, command)
+    ended = ca.if_else(tripped, ramp == 0.0, done > 0.5)
+    landed = ca.logic_or(landed, ca.logic_and(ca.logic_and(ca.logic_and(t > 0.0, valid["angle"]), ended),
+                                              ca.logic_not(held)))
+    new.update({"landed": landed, "tripped": tripped, "trip_t": trip_t, "trip_v": trip_v})
+    new.update({f"seen_{s}_{f}": seen[(s, f)] for s, f in SUPERVISED})
+    return ca.Function("tmm3m_safety", [t, rd, u, done, m, c], [command, ca.vertcat(*(new[n] for n in _MEMORY))],
+                       ["t", "readings", "command", "done", "memory", "config"], ["command_out", "memory_next"])
+
+
+class _SymbolicConfig:
+    """The configuration's fields as the function's symbols, by attribute."""
+
+    def __init__(self, fields: dict) -> None:
+        self.__dict__.update(fields)
+
+
+@dataclass(frozen=True)
+class InterlockDecision:
+    """The pre-start interlock's decision.
+
+    Parameters
+    ----------
+    refused : bool
+        The start was refused (the drum stays held).
+    reasons : tuple of str
+        The rules that refused it (`INTERLOCK_RULES`), in order.
+    margins : dict of str to float
+        Each measured rule's margin (limit less uncertainty less measurement; < 0 refuses), in its unit
+        (`margin_units`); NaN where its instrument gave nothing.
+    measured : dict of str to float
+        The means it decided on: tension_N, wind_m_s, slope_rad.
+    """
+
+    refused: bool
+    reasons: tuple[str, ...]
+    margins: dict[str, float]
+    measured: dict[str, float]
+
+    @property
+    def margin_units(self) -> dict[str, str]:
+        """The unit of each margin."""
+        return dict(_MARGIN_UNITS)
+
+    def describe(self) -> str:
+        """One line: started, or refused by which rules with their margins."""
+        if not self.refused:
+            return "start allowed"
+        parts = []
+        for rule in self.reasons:
+            margin = self.margins.get(rule)
+            parts.append(rule if margin is None else f"{rule} (margin {margin:.4g} {_MARGIN_UNITS[rule]})")
+        return "start refused: " + ", ".join(parts)
+
+
+def _flat(f: ca.Function) -> ca.Function:
+    """The function with its outputs stacked in one vector (the compiled call's one output)."""
+    args = f.sx_in()
+    return ca.Function(f"{f.name()}_flat", args, [ca.vertcat(*f(*args))])
+
+
+@lru_cache(maxsize=3)
+def _flat_call(compiled_code: bool | None):
+    """The safety function's fast call (one per process and policy)."""
+    return compiled.function(_flat(safety_function()), compiled_code)
+
+
+class SafetyLayer:
+    """The safety layer on one run: `step` once a tick, its log the faults and refusals it saw.
+
+    Parameters
+    ----------
+    config : SafetyConfig
+        Its configuration.
+    compiled_code : bool or None
+        `dynamics.compiled.function`'s choice for the step (None: C where a compiler is found).
+    """
+
+    def __init__(self, config: SafetyConfig, compiled_code: bool | None = None) -> None:
+        self.config, self.function = config, safety_function()
+        self._call = _flat_call(compiled_code)
+        self._config = config.vector()
+        self.memory = initial_memory()
+        self.log: list[FaultEvent] = []
+
+    def step(self, t_s: float, readings: np.ndarray, command_rad_s: float, done: bool = False) -> float:
+        """The command passed on to the drive [rad/s] for one tick (the log gets what the tick first flags).
+
+        Parameters
+        ----------
+        t_s : float
+            The tick [s] (< 0: before the brake releases).
+        readings : ndarray
+            The tick's readings (`reading_vector`).
+        command_rad_s : float
+            The controller's drum-speed command [rad/s].
+        done : bool
+            The controller's feed has ended (its schedule is at zero).
+
+        Returns
+        -------
+        float
+            The drum-speed command [rad/s].
+        """
+        out = self._call(t_s, readings, command_rad_s, float(done), self.memory, self._config)
+        self._log(t_s, out[1:])
+        self.memory = out[1:]
+        return float(out[0])
+
+    def refuses_start(self) -> bool:
+        """Whether the interlock will refuse the start, from the pre-start so far (a dry step at t = 0)."""
+        out = self._call(0.0, np.zeros(3 * len(READING_INSTRUMENTS)), 0.0, 0.0, self.memory, self._config)
+        return bool(out[1 + _INDEX["refused"]] > 0.5)
+
+    def _log(self, t_s: float, memory: np.ndarray) -> None:
+        if not np.any(memory[_FLAGS] > self.memory[_FLAGS]):
+            return
+        for sensor, fault in SUPERVISED:
+            j = _INDEX[f"seen_{sensor}_{fault}"]
+            if memory[j] > 0.5 and self.memory[j] < 0.5:
+                self.log.append(FaultEvent(float(t_s), sensor, fault))
+        for rule, instrument in INTERLOCK_RULES:
+            j = _INDEX[f"rule_{rule}"]
+            if memory[j] > 0.5 and self.memory[j] < 0.5:
+                self.log.append(FaultEvent(float(t_s), instrument, f"interlock: {rule}"))
+
+    def _flag(self, name: str) -> bool:
+        return bool(self.memory[_INDEX[name]] > 0.5)
+
+    @property
+    def landed(self) -> bool:
+        """The landing latch is set: the command is zero for good."""
+        return self._flag("landed")
+
+    @property
+    def tripped(self) -> bool:
+        """A fault was seen: a controlled stop, then hold."""
+        return self._flag("tripped")
+
+    @property
+    def refused(self) -> bool:
+        """The interlock refused the start."""
+        return self._flag("refused")
+
+    @property
+    def faults(self) -> list[FaultEvent]:
+        """The instrument faults seen (the log without the interlock's refusals)."""
+        return [e for e in self.log if not e.fault.startswith("interlock")]
+
+    @property
+    def decision(self) -> InterlockDecision | None:
+        """The interlock's decision (None before t = 0)."""
+        if not self._flag("decided"):
+            return None
+        reasons = tuple(rule for rule, _ in INTERLOCK_RULES if self._flag(f"rule_{rule}"))
+        margins = {name: float(self.memory[_INDEX[f"margin_{name}"]]) for name in _MARGINS}
+        measured = {"tension_N": float(self.memory[_INDEX["measured_tension_N"]]),
+                    "wind_m_s": float(self.memory[_INDEX["measured_wind_m_s"]]),
+                    "slope_rad": float(self.memory[_INDEX["measured_slope_rad"]])}
+        return InterlockDecision(self.refused, reasons, margins, measured)
