@@ -455,15 +455,17 @@ def _ekf_step_ms(params, compiled: bool = False) -> float:
 
 @benchmark("plc")
 def bench_plc(args: argparse.Namespace) -> dict:
-    """One tick of the automation's law (angle schedule, damping loop, supervision): the generated C step called
-    through ctypes (an upper bound of the C itself), the C PLC's Python step around it, and the Python PLC;
-    a whole automated lowering (hydraulic drive, damping, noisy instruments) with each; one EKF step in Python
-    and generated to C."""
+    """One tick of the automation's PLC (angle law with its damping loop, then the safety layer): the generated C
+    step called through ctypes, the same two functions evaluated by CasADi; a whole automated lowering (hydraulic
+    drive, damping, noisy instruments) on CasADi-evaluated and on compiled parts; one EKF step in Python and
+    generated to C."""
     import numpy as np
 
     from controllers import HYDRAULIC, AngleSchedule, AutomationDrive, design_schedule, verify_automation
     from controllers.linearise import Linearizer
-    from controllers.plc import CompiledPlc, PlcConstants, PythonPlc, Readings
+    from controllers.loop import Tick
+    from controllers.plc import CompiledPlc
+    from controllers.safety import SafetyLayer
     from dynamics.parameters import DEFAULT
     from dynamics.simulate import Simulator
     from ocp import MinimumTimeLowering
@@ -471,37 +473,46 @@ def bench_plc(args: argparse.Namespace) -> dict:
     solution = MinimumTimeLowering(DEFAULT).solve()
     angle = AngleSchedule.from_solution(solution)
     gains, _ = design_schedule(Linearizer(DEFAULT), float(np.max(solution.schedule.drum_speed_rad_s)), HYDRAULIC)
-    constants = PlcConstants(DEFAULT.end_centroid_angle_rad, 0.045, 0.006, 0.0, 0.349, 4096, 0.005)
+    drive = AutomationDrive(Simulator(DEFAULT), angle, HYDRAULIC, gains=gains, seed=1)
     ticks = 20000
-    readings = [Readings(DEFAULT.end_centroid_angle_rad + 1.0 - 5e-5 * i, True, 1.5e5 + 61.0 * (i % 5), True, 1.2,
-                         0.006 * i, 0.006 * i, 1.4) for i in range(ticks)]
+    readings = np.zeros((ticks, 24))
+    for i in range(ticks):  # a lowering's readings: the angle falling, the tension noisy, the drum turning
+        readings[i, 0:3] = (DEFAULT.end_centroid_angle_rad + 1.0 - 5e-5 * i, 1.0, 1.0)
+        readings[i, 3:6] = (1.5e5 + 61.0 * (i % 5), 1.0, 1.0)
+        readings[i, 6:8], readings[i, 9:11], readings[i, 12:14], readings[i, 15:17] = (1.2, 1), (0.006 * i, 1), \
+            (0.006 * i, 1), (1.4, 1)
 
-    def per_tick_us(plc) -> float:
+    compiled = CompiledPlc(angle, gains, drive.lag_s, drive.sample_time_s, drive.safety())
+    call, memory, config = compiled._call, compiled.memory, compiled.config
+    start = time.perf_counter()
+    for i in range(ticks):
+        call(0.1, readings[i], memory, config)
+    c_call_us = (time.perf_counter() - start) / ticks * 1e6
+
+    def casadi_us() -> float:
+        drive.compiled_code = False
+        loop = drive.closed_loop()
+        law, layer = loop.controller, SafetyLayer(loop.safety, False)
         start = time.perf_counter()
-        for i, r in enumerate(readings):
-            plc.step(0.005 * i, r)
+        for i in range(ticks):
+            command, done = law.step(Tick(0.005 * i, {}, readings[i]), None, layer)
+            layer.step(0.005 * i, readings[i], command, done)
+        drive.compiled_code = None
         return (time.perf_counter() - start) / ticks * 1e6
 
-    compiled = CompiledPlc(angle, gains, constants)
-    call, inputs = compiled._call, (0.1, compiled._readings, compiled._memory)
-    start = time.perf_counter()
-    for _ in range(ticks):
-        call(*inputs)
-    c_call_us = (time.perf_counter() - start) / ticks * 1e6
-    python_us = min(per_tick_us(PythonPlc(angle, gains, constants)) for _ in range(3))
-    c_step_us = min(per_tick_us(CompiledPlc(angle, gains, constants)) for _ in range(3))
+    python_us = min(casadi_us() for _ in range(3))
     runs = {}
-    for controller in ("python", "c"):
-        drive = AutomationDrive(Simulator(DEFAULT), angle, HYDRAULIC, gains=gains, seed=1, controller=controller)
-        runs[controller], _ = timed(lambda drive=drive: verify_automation(drive))
+    for label, compiled_code in (("python", False), ("c", None)):
+        drive = AutomationDrive(Simulator(DEFAULT), angle, HYDRAULIC, gains=gains, seed=1, compiled_code=compiled_code)
+        runs[label], _ = timed(lambda drive=drive: verify_automation(drive))
     estimator, estimator_c = _ekf_step_ms(DEFAULT), _ekf_step_ms(DEFAULT, compiled=True)
     if c_call_us > PLC_TARGET_US:
         raise BenchmarkError(f"the C step takes {c_call_us:.1f} µs, above the {PLC_TARGET_US:g} µs aim")
-    return {"c_step_call_us": c_call_us, "c_plc_step_us": c_step_us, "python_plc_step_us": python_us,
-            "python_over_c_step": python_us / c_step_us, "target_us": PLC_TARGET_US,
-            "automated_lowering_python_s": runs["python"], "automated_lowering_c_s": runs["c"],
-            "ekf_step_ms": estimator, "ekf_c_step_ms": estimator_c, "ekf_python_over_c": estimator / estimator_c,
-            "statistic": f"mean over {ticks} ticks (best of 3 for the PLC steps); one whole lowering each"}
+    return {"c_step_call_us": c_call_us, "casadi_plc_step_us": python_us, "casadi_over_c_step": python_us / c_call_us,
+            "target_us": PLC_TARGET_US, "automated_lowering_casadi_s": runs["python"],
+            "automated_lowering_c_s": runs["c"], "ekf_step_ms": estimator, "ekf_c_step_ms": estimator_c,
+            "ekf_python_over_c": estimator / estimator_c,
+            "statistic": f"mean over {ticks} ticks (best of 3 for the CasADi steps); one whole lowering each"}
 
 
 NMPC_TARGET_MEDIAN_S = 0.1  # the issue's aim for a re-plan's median; every re-plan must end within its period

@@ -160,7 +160,13 @@ class AutomationDrive:
         return self.actuator.time_constant_s + self.sensors["span_inclinometer"].delay_s
 
     def safety(self) -> SafetyConfig:
-        """The safety layer's configuration: the controlled stop at the schedule's own ramp limit."""
+        """The safety layer's configuration: the controlled stop at the schedule's own ramp limit.
+
+        Returns
+        -------
+        SafetyConfig
+            For this bridge, schedule and instruments.
+        """
         return safety_config(self.simulator, Simulator(self.schedule.params, self.simulator.variant), self.limits,
                              self.sensors, drum_limits(self.schedule.limits, self.simulator.params)[1],
                              self.operating_range, 0.0, self.sample_time_s)

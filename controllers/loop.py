@@ -91,7 +91,18 @@ class Prestart:
         return cls(t, trajectory.states, None if wind is None else np.asarray(wind(trajectory.t_s)))
 
     def at(self, t_s: float) -> tuple[np.ndarray, float | None]:
-        """The state and the wind (None: steady) at a time [s] ≤ 0, linear between samples."""
+        """The state and the wind at a time, linear between samples.
+
+        Parameters
+        ----------
+        t_s : float
+            The time [s], ≤ 0.
+
+        Returns
+        -------
+        tuple of ndarray and (float or None)
+            The state and the wind [m/s] (None: steady).
+        """
         x = np.array([np.interp(t_s, self.t_s, self.states[:, j]) for j in range(self.states.shape[1])])
         return x, None if self.wind_m_s is None else float(np.interp(t_s, self.t_s, self.wind_m_s))
 
@@ -216,8 +227,9 @@ class ClosedLoop:
         self._ticks["drive_command"].append(drive)
 
     def feedback_law(self, prestart: Prestart | None = None) -> tuple[FeedbackLaw, SafetyLayer]:
-        """A fresh law for one run (instruments, estimator, controller and safety layer start anew), its safety
-        layer already through the pre-start window.
+        """A fresh law for one run, its safety layer already through the pre-start window.
+
+        The instruments, the estimator, the controller and the safety layer start anew.
 
         Parameters
         ----------

@@ -230,7 +230,20 @@ class CompiledPlc:
         self.memory = np.concatenate([np.zeros(len(LAW_MEMORY)), initial_memory()])
 
     def step(self, t_s: float, readings: np.ndarray) -> float:
-        """The drum-speed command [rad/s] for one tick (readings: `reading_vector`)."""
+        """The drum-speed command for one tick.
+
+        Parameters
+        ----------
+        t_s : float
+            The tick [s].
+        readings : ndarray
+            Its readings (`reading_vector`).
+
+        Returns
+        -------
+        float
+            The command [rad/s].
+        """
         out = self._call(t_s, readings, self.memory, self.config)
         self.memory = out[1:]
         return float(out[0])

@@ -199,7 +199,13 @@ class SafetyConfig:
             check_number(name, unit, getattr(self, name), 0.0, math.inf, high_open=True)
 
     def vector(self) -> np.ndarray:
-        """The numbers the safety function takes as its config input, in `CONFIG_FIELDS` order."""
+        """The numbers the safety function takes as its config input.
+
+        Returns
+        -------
+        ndarray
+            In `CONFIG_FIELDS` order.
+        """
         span = self.operating_range
         values = {**{name: getattr(self, name) for name in CONFIG_FIELDS if hasattr(self, name)},
                   "head_wind_max_m_s": span.head_wind_max_m_s, "tail_wind_max_m_s": span.tail_wind_max_m_s,
@@ -428,7 +434,13 @@ class InterlockDecision:
         return dict(_MARGIN_UNITS)
 
     def describe(self) -> str:
-        """One line: started, or refused by which rules with their margins."""
+        """One line: started, or refused by which rules with their margins.
+
+        Returns
+        -------
+        str
+            The line.
+        """
         if not self.refused:
             return "start allowed"
         parts = []
@@ -493,7 +505,13 @@ class SafetyLayer:
         return float(out[0])
 
     def refuses_start(self) -> bool:
-        """Whether the interlock will refuse the start, from the pre-start so far (a dry step at t = 0)."""
+        """Whether the interlock will refuse the start, from the pre-start so far (a dry step at t = 0).
+
+        Returns
+        -------
+        bool
+            True: refused.
+        """
         out = self._call(0.0, np.zeros(3 * len(READING_INSTRUMENTS)), 0.0, 0.0, self.memory, self._config)
         return bool(out[1 + _INDEX["refused"]] > 0.5)
 

@@ -240,3 +240,28 @@ def test_study_files_are_short():
             + sorted((ROOT / "studies" / "reports").glob("*.py"))
             if (n := len(path.read_text().splitlines())) > STUDY_MAX_LINES}
     assert not long, f"study files over {STUDY_MAX_LINES} lines (move logic into a package): {long}"
+
+
+#: Inside controllers: the closed loop's parts import downwards only (the runner knows no controller, the safety
+#: layer no controller, estimator or runner, the instruments nothing of the loop).
+CLOSED_LOOP_LAYERS = {
+    "instruments": {"errors"},
+    "faults": {"errors"},
+    "safety": {"errors", "faults", "instruments"},
+    "loop": {"actuators", "errors", "faults", "instruments", "safety"},
+    "plc": {"angle_schedule", "damping", "safety"},
+}
+
+
+def test_the_closed_loops_parts_import_downwards_only():
+    import ast
+
+    root = Path(__file__).resolve().parents[1] / "controllers"
+    wrong = {}
+    for module, allowed in CLOSED_LOOP_LAYERS.items():
+        tree = ast.parse((root / f"{module}.py").read_text())
+        used = {node.module.split(".")[0] for node in ast.walk(tree)
+                if isinstance(node, ast.ImportFrom) and node.level == 1 and node.module}
+        if used - allowed:
+            wrong[module] = sorted(used - allowed)
+    assert not wrong, wrong
