@@ -27,7 +27,7 @@ def lowering():
     """The odd bridge (cable 30 % softer, span 5 % heavier) lowered by the angle schedule, a row per tick."""
     angle = AngleSchedule.from_solution(MinimumTimeLowering(DEFAULT).solve())
     sim = Simulator(ODD, tolerances=Tolerances(output_dt_s=0.005))
-    trajectory = run_schedule(sim, AutomationDrive(sim, angle, HYDRAULIC, seed=1).feedback_law(), 60.0).trajectory
+    trajectory = run_schedule(sim, AutomationDrive(sim, angle, HYDRAULIC, seed=1).closed_loop().feedback_law()[0], 60.0).trajectory
     design = Simulator(DEFAULT)
     truth = np.array([0.7, 1.05, 0.7 * sim.start.prestretch_m / design.start.prestretch_m, 1.0])
     return trajectory, design, truth

@@ -69,7 +69,7 @@ def test_the_estimator_in_the_loop_finds_the_odd_bridge(engine_run):
 
 def _knocked(drive: NmpcDrive, t_knock_s: float, step_rad: float):
     """A run whose span angle is knocked by step_rad at t_knock_s (the state changed, the law carries on)."""
-    sim, law = drive.simulator, drive.feedback_law()
+    sim, (law, _) = drive.simulator, drive.closed_loop().feedback_law()
     before = sim.run(law, t_max_s=t_knock_s, events=())
     x = before.states[-1].copy()
     x[STATE_INDEX["omega_rad"]] += step_rad
@@ -152,7 +152,7 @@ def test_noise_free_in_the_loop_the_filter_finds_all_four_factors_within_2_s(des
     tuned = {k: dataclasses.replace(v, delay_s=0.0) for k, v in SENSORS.items()}
     sim = Simulator(bridge)
     drive = NmpcDrive(sim, design, ENGINE, sensors=perfect, tuning=tuned)
-    sim.run(drive.feedback_law(), t_max_s=6.0, events=())
+    sim.run(drive.closed_loop().feedback_law()[0], t_max_s=6.0, events=())
     truth = {"k_c": 0.7, "span_mass": 1.05, "transmission_ratio": 0.99,
              "pretension": 0.7 * sim.start.prestretch_m / Simulator(DEFAULT).start.prestretch_m}
     late = [factors for t, factors in drive.estimates if t >= 2.0]
