@@ -1,4 +1,5 @@
-"""Fixtures shared by every test package: random states spread over the lowering range."""
+"""Fixtures shared by every test package: random states spread over the lowering range, and the nominal
+minimum-time optimum (one cold solve per test session)."""
 import numpy as np
 import pytest
 
@@ -16,3 +17,15 @@ def random_states():
     xs[:, 8] = rng.uniform(0.0, 60.0, n)
     xs[:, 9] = rng.uniform(0.0, 0.2, n)
     return xs
+
+
+@pytest.fixture(scope="session")
+def nominal_optimum():
+    """(problem, solution): the minimum-time lowering of the default bridge on the default limits (rpm ≤ 1800),
+    solved once for every package that needs it; tests only read it."""
+    from dynamics.parameters import DEFAULT
+    from ocp.limits import Limits
+    from ocp.lowering import MinimumTimeLowering
+
+    problem = MinimumTimeLowering(DEFAULT, Limits())
+    return problem, problem.solve()

@@ -15,7 +15,9 @@ def run_ishigami(runner, n, seed=7, **kw):
                       chunk_size=512, **kw)
 
 
-@pytest.mark.parametrize("scheduler", ["serial", None])  # None: a real dask.distributed LocalCluster
+# None: a real dask.distributed LocalCluster, slow: its statistics need the 4096 base samples; the cluster path
+# of the batch runner is tested by default in test_batch.py
+@pytest.mark.parametrize("scheduler", ["serial", pytest.param(None, marks=pytest.mark.slow)])
 def test_ishigami_first_order_and_total_indices_match_the_known_values(scheduler):
     with Runner(scheduler, n_workers=2) as runner:
         result = run_ishigami(runner, 4096)

@@ -98,11 +98,12 @@ def test_failed_warm_start_falls_back_to_a_cold_start(nominal, monkeypatch):
     assert warm.collocation.final_time_s == cold.collocation.final_time_s  # the same cold solve
 
 
-def test_a_warm_start_from_a_distant_site_gives_up_early_and_starts_cold():
+@pytest.mark.slow
+def test_a_warm_start_from_a_distant_site_gives_up_early_and_starts_cold(nominal):
     """A neighbour whose start tension differs by 20 % (a 0.05 rad slope) is too far for a warm start: it stops
-    at WARM_START_OPTIONS' iteration cap and the cold start finds the optimum."""
-    problem = MinimumTimeLowering(DEFAULT)
-    solution = problem.solve(refine=0)
+    at WARM_START_OPTIONS' iteration cap and the cold start finds the optimum. Slow (the cap's iterations are
+    spent); the fall-back itself is tested by default above."""
+    _, solution = nominal
     fractions = solution.collocation.fractions
     sloped = MinimumTimeLowering(DEFAULT.replace(slope_rad=0.05))
     warm = sloped.solve(warm_start=solution, refine=0, fractions=fractions)

@@ -13,9 +13,11 @@ from ocp.schedule import CSV_HEADER, RpmSchedule, ScheduleError
 
 
 @pytest.fixture(scope="module")
-def solved_1800():
-    problem = MinimumTimeLowering(DEFAULT, Limits(engine_rpm_max=1800.0))
-    return problem, problem.solve()
+def solved_1800(nominal_optimum):
+    """The default limits' ceiling is 1800 rpm: the session's nominal optimum is this problem's."""
+    problem, solution = nominal_optimum
+    assert problem.limits == Limits(engine_rpm_max=1800.0)
+    return problem, solution
 
 
 @pytest.fixture(scope="module")
@@ -160,8 +162,10 @@ def test_transcription_cache_is_bounded_and_keeps_the_most_recent():
     assert list(cache._items) == [("test", 3), ("test", 4), ("test", 2)] and cache.get(("test", 2), None) == 2
 
 
-@pytest.mark.parametrize("name, values", [("slope_rad", (0.002, -0.002)),
-                                          ("outrigger_ground_compliance_m_N", (2e-10, 0.0))])
+@pytest.mark.parametrize("name, values", [
+    pytest.param("slope_rad", (0.002, -0.002), marks=pytest.mark.slow),  # central, as the k_c case above
+    ("outrigger_ground_compliance_m_N", (2e-10, 0.0)),  # the one-sided case: a site parameter's own path
+])
 def test_envelope_gradient_on_the_site_matches_resolves(solved_1800, name, values):
     """The site's parameters are zero nominally; a compliance cannot go below zero, so its derivative is taken
     one-sided (`_envelope_points`), and it agrees with a forward difference of re-solves."""

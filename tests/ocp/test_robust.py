@@ -15,12 +15,14 @@ HEAD_WIND = site_parameters(DEFAULT, -8.0, 0.0, "rigid")
 
 @pytest.fixture(scope="module")
 def calm_and_head_wind():
+    """The robust NLP on the calm site and an 8 m/s head wind, a long solve: its tests are slow; the robust NLP
+    stays in the default run through the site class of tests/studies/test_envelope_study.py."""
     return RobustLowering({"calm": DEFAULT, "head_wind_8": HEAD_WIND}).solve()
 
 
 @pytest.fixture(scope="module")
-def calm_optimum():
-    return MinimumTimeLowering(DEFAULT).solve()
+def calm_optimum(nominal_optimum):
+    return nominal_optimum[1]
 
 
 def test_the_calm_optimum_on_a_time_base_does_not_land_in_a_head_wind(calm_optimum):
@@ -30,6 +32,7 @@ def test_the_calm_optimum_on_a_time_base_does_not_land_in_a_head_wind(calm_optim
     assert abs(verification.worst["end_reached"].worst_value) > 2 * END_ANGLE_TOLERANCE_RAD
 
 
+@pytest.mark.slow
 def test_one_triggered_schedule_lands_both_sites_within_every_limit(calm_and_head_wind):
     solution = calm_and_head_wind
     for name, verification in solution.verifications.items():
@@ -38,9 +41,7 @@ def test_one_triggered_schedule_lands_both_sites_within_every_limit(calm_and_hea
         assert verification.engine_problems == []
 
 
-def test_each_run_follows_the_one_table_creeps_and_stops_on_its_own_trigger(calm_and_head_wind):
-    schedule = calm_and_head_wind.schedule
-    runs = calm_and_head_wind.runs
+def _assert_one_table_then_each_its_own_creep_and_stop(schedule, runs):
     table_end = schedule.t_s[-1]
     speeds = []
     for name, triggered in runs.items():
@@ -60,6 +61,23 @@ def test_each_run_follows_the_one_table_creeps_and_stops_on_its_own_trigger(calm
     assert abs(times[0] - times[1]) > 0.05
 
 
+@pytest.mark.slow
+def test_each_run_follows_the_one_table_creeps_and_stops_on_its_own_trigger(calm_and_head_wind):
+    _assert_one_table_then_each_its_own_creep_and_stop(calm_and_head_wind.schedule, calm_and_head_wind.runs)
+
+
+def test_a_hand_made_triggered_schedule_follows_its_table_then_creeps_and_stops_on_each_sites_trigger():
+    """The same checks on a table that ends 10 s before the span reaches the trigger, on the calm site and in the
+    head wind (the robust solution's own runs are checked in the slow test above)."""
+    schedule = TriggeredSchedule(np.array([0.0, 5.0, 38.0, 40.0]), np.array([0.0, 1.6, 1.6, 0.5]), 0.03, 0.3,
+                                 DEFAULT, Limits())
+    runs = {name: run_triggered(Simulator(params), schedule) for name, params in
+            (("calm", DEFAULT), ("head_wind_8", HEAD_WIND))}
+    assert all(r.trigger_time_s > schedule.t_s[-1] + 5.0 for r in runs.values())  # a real creep
+    _assert_one_table_then_each_its_own_creep_and_stop(schedule, runs)
+
+
+@pytest.mark.slow
 def test_the_robust_schedule_costs_little_against_each_sites_own_optimum(calm_and_head_wind, calm_optimum):
     own = {"calm": calm_optimum.lowering_time_s, "head_wind_8": MinimumTimeLowering(HEAD_WIND).solve().lowering_time_s}
     for name, t in calm_and_head_wind.lowering_times_s.items():

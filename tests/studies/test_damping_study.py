@@ -4,14 +4,19 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from studies import damping
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def test_study_writes_the_contract(tmp_path):
+# 1800 rpm: the paper's top speed, the shortest lowering to simulate, and a run without the design rpm (its
+# figures from its own design); 1400 rpm, the design rpm itself, is slow
+@pytest.mark.parametrize("rpm", ["1800", pytest.param("1400", marks=pytest.mark.slow)])
+def test_study_writes_the_contract(tmp_path, rpm):
     out = tmp_path / "damping"
-    assert damping.main(["--rpm", "1400", "--no-robustness", "--out", str(out)]) == 0
+    assert damping.main(["--rpm", rpm, "--no-robustness", "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
     keys = {"rpm", "actuator", "controller", "decay_time_s", "lowering_time_s", "peak_tension_N", "min_tension_N",
             "tension_swing_15s_N", "slack"}

@@ -25,13 +25,13 @@ def _hand_start_tension_N(params):
     return (params.m_b * 9.81 * params.l5 * math.cos(theta + params.slope_rad) - load * 10.5**2 / 2) / lever
 
 
-def test_small_grid_finds_the_calm_optimum_and_rules_out_a_tail_wind(tmp_path):
+def test_small_grid_finds_the_calm_optimum_and_rules_out_a_tail_wind(tmp_path, nominal_optimum):
     out = tmp_path / "envelope"
     assert envelope.main(["--winds", "-6", "0", "6", "--slopes", "0", "--grounds", "rigid", "--serial",
                           "--no-site-class", "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
     sites = {s["wind_speed_m_s"]: s for s in summary["sites"]}
-    calm = MinimumTimeLowering(DEFAULT).solve()
+    _, calm = nominal_optimum
     assert sites[0.0]["feasible"] and sites[0.0]["lowering_time_s"] == pytest.approx(calm.lowering_time_s, rel=1e-9)
     assert sites[-6.0]["feasible"]  # a head wind unloads the cable
     tail = sites[6.0]

@@ -52,11 +52,26 @@ def test_a_limits_files_rpm_ceiling_is_not_overridden_by_the_flags_default(tmp_p
     assert [lim.engine_rpm_max for lim in min_time.limits_of(min_time.parse([]))[1]] == [1800.0, 2100.0]
 
 
-@pytest.mark.parametrize("flags, words", [
+BAD_LIMITS = [
     (["--tension-max-N", "150000"], ["tension", "infeasible from t = 0", "raise tension_max_N"]),
     (["--slack-threshold-N", "60000"], ["slack", "lower slack_threshold_N"]),
     (["--rpm-max", "2500"], ["engine_rpm_max [rpm], allowed (0.0, 2100.0]"]),
-])
+]
+
+
+@pytest.mark.parametrize("flags, words", BAD_LIMITS)
+def test_infeasible_or_bad_limits_exit_2_and_write_nothing(tmp_path, capsys, flags, words):
+    out = tmp_path / "out"
+    assert min_time.main([*flags, "--no-grid", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    for word in words:
+        assert word in err
+    assert not out.exists() and not list(tmp_path.glob(".out-*"))
+
+
+# the same as a script (a fresh interpreter each): one case by default, the others slow
+@pytest.mark.parametrize("flags, words", [BAD_LIMITS[0]] + [pytest.param(*case, marks=pytest.mark.slow)
+                                                            for case in BAD_LIMITS[1:]])
 def test_infeasible_or_bad_limits_exit_nonzero_and_write_nothing(tmp_path, flags, words):
     out = tmp_path / "out"
     result = subprocess.run([sys.executable, str(ROOT / "studies" / "min_time.py"), *flags, "--no-grid",

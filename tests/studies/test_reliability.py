@@ -69,7 +69,10 @@ def test_a_solver_failure_exits_3_with_ipopts_status(earlier, monkeypatch, capsy
 
 def test_replacement_that_fails_puts_the_earlier_result_back(earlier, monkeypatch, capsys):
     """The new result is renamed in after the earlier one is renamed aside; if that fails, the earlier one
-    goes back: at no moment is it deleted before the new one is in place."""
+    goes back: at no moment is it deleted before the new one is in place. (The study's computation and figures
+    are replaced by one file: only the replacement is under test.)"""
+    monkeypatch.setattr(paper_baseline, "run", lambda config: {"new": True})
+    monkeypatch.setattr(paper_baseline, "render", lambda result, out: common.write_json(out / "summary.json", result))
     real_rename, calls = os.rename, []
 
     def flaky(src, dst):
@@ -130,6 +133,15 @@ def test_no_constant_rpm_within_the_limits_is_drawn_and_reported_without_one(tmp
     assert "No constant rpm from 600 to 2100 keeps the tension and slack limits" in text and "faster" not in text
 
 
+def test_a_bad_limits_file_is_a_named_error_with_exit_2(tmp_path, earlier, capsys):
+    (tmp_path / "lim.toml").write_text("[limits]\nengine_rpm_max = 2500.0\n")
+    assert min_time.main(["--limits", str(tmp_path / "lim.toml"), "--out", str(earlier)]) == 2
+    assert "engine_rpm_max [rpm], allowed (0.0, 2100.0]" in capsys.readouterr().err and intact(earlier)
+
+
+# the same through `python -m` in a fresh interpreter: slow, as a study run as a script in a fresh interpreter is
+# tested by default in test_min_time_study.py
+@pytest.mark.slow
 def test_no_traceback_for_a_bad_limits_file_on_the_command_line(tmp_path, earlier):
     (tmp_path / "lim.toml").write_text("[limits]\nengine_rpm_max = 2500.0\n")
     result = subprocess.run([sys.executable, "-m", "studies.min_time", "--limits", str(tmp_path / "lim.toml"),
