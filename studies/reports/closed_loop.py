@@ -28,7 +28,13 @@ def render(result, out: Path) -> None:
     (out / "report.md").write_text(report(summary, figures))
 
 
+def _started(records: list[dict]) -> list[dict]:
+    """The runs the pre-start interlock let start."""
+    return [r for r in records if not r.get("interlock_refused")]
+
+
 def _figures(records: list[dict]) -> dict:
+    records = _started(records)
     n = len(records)
     failed = sum(not r.get("landed") or not r.get("sway_ok", False) for r in records)
     times = [r["lowering_time_s"] for r in records if r.get("lowering_time_s") is not None]
@@ -63,16 +69,19 @@ def report(summary: dict, figures: list[str]) -> str:
         f = _figures(records)
         t = f["time_s"]
         landed = sum(r.get("lowering_time_s") is not None for r in records)
-        rows.append([LABELS.get(case, case), _p(f["not_landed"]), _p(f["slack"]), _p(f["overload_ok"]),
+        refused = len(records) - f["n"]
+        rows.append([LABELS.get(case, case), str(refused), _p(f["not_landed"]), _p(f["slack"]), _p(f["overload_ok"]),
                      _p(f["tension_ok"]), "—" if t is None else
                      f"{t['p50']:.2f} s ({t['min']:.2f}-{t['max']:.2f}; {landed} bridges)"])
-    lines.append(markdown_table(["case", "not landed (failures)", "slack (failures)", "overload within its limit",
+    lines.append(markdown_table(["case", "refused at the start", "not landed (of the started)", "slack (failures)", "overload within its limit",
                                  "tension within its limit", "lowering time of the landed, median (range)"], rows))
     lines += ["", "Counts with 95 % Wilson intervals. Not landed: the drum did not stop with the span within "
               f"±{landing_deg:.1f}° of horizontal (the automation's requirement, wider than the optimiser's 1 mrad "
               "`end_reached` check) or its residual sway beyond the limit. The lowering time is the drum's stop, over "
               "the bridges that landed. The landing error is the span's centroid line above horizontal when the drum "
-              "stops: negative is past horizontal."]
+              "stops: negative is past horizontal. Refused at the start: the pre-start interlock kept the brake set "
+              "(controllers.safety; the open-loop time schedule has none); the other columns count the started "
+              "bridges."]
     if summary.get("sites"):
         lines += ["", f"Sites: {summary['sites']['class']}; each bridge held 30 s in its gusts before it starts "
                       "(robustness.site_class.gusty_start)."]
@@ -83,6 +92,7 @@ def report(summary: dict, figures: list[str]) -> str:
         lines += ["", "Every bridge above the tension limit is above it at the start already (the heaviest spans, "
                   "slopes and tail winds: the start's static tension alone exceeds it, as in the envelope study), "
                   "whatever the drive does."]
+    lines += interlock_lines(cases)
     lines += ["", "## The worst bridge of each case", "",
               "The bridge with the largest landing error; `failed` lists every check its verification broke "
               "(end_reached: beyond the optimiser's 1 mrad).", ""]
@@ -99,6 +109,27 @@ def report(summary: dict, figures: list[str]) -> str:
         lines += fault_lines(summary["faults"], summary["limits"])
     lines += ["", "## Figures", ""] + [f"![{name}]({name})" for name in figures]
     return "\n".join(lines) + "\n"
+
+
+def interlock_lines(cases: dict) -> list[str]:
+    """The interlock section: how many starts each case's interlock refused, by the first rule that refused."""
+    refused = {c: [r for r in records if r.get("interlock_refused")] for c, records in cases.items()}
+    if not any(refused.values()):
+        return []
+    lines = ["", "## The pre-start interlock", "",
+             "Before the brake releases the interlock reads the load pin, the anemometer and the chassis "
+             "inclinometer at rest for 10 s and refuses a start whose tension is over the limit less its "
+             "uncertainty, or whose mean wind or slope is outside the site class less theirs (docs/automation.md).",
+             ""]
+    rows = []
+    for case, these in refused.items():
+        reasons: dict[str, int] = {}
+        for r in these:
+            first = r["interlock_reason"].removeprefix("start refused: ").split(" (")[0].split(",")[0]
+            reasons[first] = reasons.get(first, 0) + 1
+        rows.append([LABELS.get(case, case), len(these),
+                     ", ".join(f"{k} {v}" for k, v in sorted(reasons.items())) or "—"])
+    return lines + [markdown_table(["case", "refused", "first rule (count)"], rows)]
 
 
 def _nmpc_counts(summary: dict) -> str:
@@ -157,8 +188,9 @@ def fault_lines(runs: list[dict], limits: dict) -> list[str]:
              "the brake limit, and the tension within its limit or no higher than at the start (heavy bridges "
              f"start above it), within the verification's {100 * VERIFY_TOLERANCE:g} %. Named: the supervision's first log entry is that fault.", ""]
     rows = []
-    for (sensor, kind) in sorted({(r["fault"]["sensor"], r["fault"]["kind"]) for r in runs}):
-        these = [r for r in runs if (r["fault"]["sensor"], r["fault"]["kind"]) == (sensor, kind) and "error" not in r]
+    started = _started(runs)
+    for (sensor, kind) in sorted({(r["fault"]["sensor"], r["fault"]["kind"]) for r in started}):
+        these = [r for r in started if (r["fault"]["sensor"], r["fault"]["kind"]) == (sensor, kind) and "error" not in r]
         named = [r for r in these if r["log"] and (r["log"][0]["sensor"], r["log"][0]["fault"]) == (sensor, kind)]
         delays = [r["log"][0]["t_s"] - r["fault"]["start_s"] for r in named]
         safe = [r for r in these if not r["slack"] and r["braking_ok"]
@@ -168,6 +200,9 @@ def fault_lines(runs: list[dict], limits: dict) -> list[str]:
                      len(safe), sum(bool(r["stopped"]) for r in these)])
     lines.append(markdown_table(["fault", "runs (engine path / hydraulic)", "named", "latest naming after the fault",
                                  "safe", "drum stopped"], rows))
+    if len(started) < len(runs):
+        lines += ["", f"{len(runs) - len(started)} of the {len(runs)} runs were refused at the start by the interlock "
+                      "and are not in the table."]
     lines += ["", "A lost count is named at the drum's next index mark; a fault that comes after the drum's last "
               "index mark before it stops is not named, and needs not be (the landing does not use the count)."]
     return lines

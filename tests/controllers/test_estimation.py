@@ -1,5 +1,6 @@
 """The extended Kalman filter on lowerings of a bridge it was not designed for: noise-free convergence, and a
 consistent error band with the instruments' noise."""
+import dataclasses
 import math
 
 import numpy as np
@@ -24,8 +25,12 @@ ODD = DEFAULT.replace(k_c=DEFAULT.k_c * 0.7, m_b=DEFAULT.m_b * 1.05, J_b=DEFAULT
 
 @pytest.fixture(scope="module")
 def lowering():
-    """The odd bridge (cable 30 % softer, span 5 % heavier) lowered by the angle schedule, a row per tick."""
+    """The odd bridge (cable 30 % softer, span 5 % heavier) lowered by the angle schedule, a row per tick.
+
+    Its static start is over 162 kN, which the interlock refuses: the schedule's tension limit is raised here so
+    that the filter has a lowering to estimate on."""
     angle = AngleSchedule.from_solution(MinimumTimeLowering(DEFAULT).solve())
+    angle = dataclasses.replace(angle, limits=angle.limits.replace(tension_max_N=200e3))
     sim = Simulator(ODD, tolerances=Tolerances(output_dt_s=0.005))
     trajectory = run_schedule(sim, AutomationDrive(sim, angle, HYDRAULIC, seed=1).closed_loop().feedback_law()[0], 60.0).trajectory
     design = Simulator(DEFAULT)

@@ -17,17 +17,27 @@ def test_two_bridges_write_the_contract_and_the_angle_schedule_lands_them(tmp_pa
     angle = summary["cases"]["angle_hydraulic"]
     timed = summary["cases"]["time_schedule"]
     assert [r["overrides"] for r in angle] == [r["overrides"] for r in timed]  # the same bridges
-    assert all(r["landed"] and r["sway_ok"] and not r["slack"] for r in angle)
-    assert all(abs(r["end_error_rad"]) <= summary["landing_rad"] for r in angle)
+    started = [r for r in angle if not r["interlock_refused"]]
+    assert started  # the seed's first bridges include one the interlock lets start
+    assert all(r["landed"] and r["sway_ok"] and not r["slack"] for r in started)
+    assert all(abs(r["end_error_rad"]) <= summary["landing_rad"] for r in started)
+    for r in angle:  # a refused start names its rule, and its drum never turned
+        assert r["interlock_refused"] == r["interlock_reason"].startswith("start refused: ")
+        assert not r["interlock_refused"] or (not r["landed"] and r["peak_tension_N"] == pytest.approx(
+            r["start_tension_N"], rel=0.05))
     schedule = AngleSchedule.from_json(out / "angle_schedule.json")
     assert schedule.span_angle_rad[-1] == 0.0 and np.all(np.diff(schedule.span_angle_rad) < 0)
     assert (out / "angle_schedule.csv").read_text().startswith("span_angle_rad,drum_speed_rad_s,engine_rpm\n")
     report = (out / "report.md").read_text()
-    assert "| (b) angle schedule, hydraulic + damping | 0 (0.0 %" in report
+    refused = sum(r["interlock_refused"] for r in angle)
+    assert f"| (b) angle schedule, hydraulic + damping | {refused} | 0 (0.0 %" in report
     assert (out / "landing.png").stat().st_size > 1000 and (out / "worst.png").stat().st_size > 1000
     assert all("site" in r for r in angle)  # on sites drawn in the class, in gusts
     (first, second) = summary["faults"]
-    for run in (first, second):  # each named by the supervision, and stopped safely
+    for run in (first, second):  # each named by the safety layer (or refused at the start), and stopped safely
+        if run["interlock_refused"]:
+            assert run["log"][0]["fault"].startswith("interlock: ")
+            continue
         assert run["log"] and run["log"][0]["sensor"] == run["fault"]["sensor"] or run["fault"]["kind"] == "lost_counts"
         assert run["stopped"] and not run["slack"] and run["braking_ok"]
     assert "## Instrument faults" in report
