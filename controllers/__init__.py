@@ -28,7 +28,7 @@ from .errors import DesignError, DesignFailure
 from .estimation import ESTIMATED, MEASURED, ExtendedKalmanFilter
 from .faults import FAULT_KINDS, Fault, FaultEvent
 from .instruments import SENSORS, Instrument, Instruments, Sensor
-from .loop import ClosedLoop, LoopResult, Prestart
+from .loop import ClosedLoop, LoopResult, Prestart, interlock_decision
 from .plc import AngleScheduleController, CompiledPlc
 from .evaluation import case_row, decay_time_s, dynamic_tension_N, robustness_case, start_static_tension_N
 from .linearise import (LINEAR_STATES, MODE_NAMES, OUTPUTS, Linearizer, Mode, OperatingPoint, design_path_rad,
@@ -40,7 +40,7 @@ from .shaping import Shaper, zv_shaper, zvd_shaper
 
 __all__ = [
     "Actuator", "ACTUATORS", "ANGLE_CSV_HEADER", "ANGLE_ROWS", "AngleSchedule", "AngleScheduleController",
-    "AUTOMATION_TAIL_S", "AutomationDrive", "case_row", "ClosedLoop", "CompiledPlc", "FilterInTheLoop", "Instrument",
+    "AUTOMATION_TAIL_S", "AutomationDrive", "case_row", "ClosedLoop", "interlock_decision", "CompiledPlc", "FilterInTheLoop", "Instrument",
     "Instruments", "InterlockDecision", "LoopResult", "NmpcController", "OperatingRange", "Prestart", "SafetyConfig",
     "SafetyLayer", "controller", "CONTROLLERS", "damped_loop", "DampedDrive", "decay_time_s",
     "design_path_rad", "design_point", "design_schedule", "DesignError", "DesignFailure", "DesignPoint",

@@ -30,7 +30,7 @@ from .instruments import Instruments, Sensor, signal_function
 from .safety import (PRESTART_INSTRUMENTS, PRESTART_WINDOW_S, READING_INSTRUMENTS, InterlockDecision, SafetyConfig,
                      SafetyLayer, reading_vector)
 
-__all__ = ["ClosedLoop", "Controller", "LoopResult", "Prestart", "Tick"]
+__all__ = ["ClosedLoop", "Controller", "LoopResult", "Prestart", "Tick", "interlock_decision", "run_prestart"]
 
 
 class Tick(NamedTuple):
@@ -144,6 +144,85 @@ class LoopResult:
         return self.decision.refused
 
 
+def run_prestart(layer: SafetyLayer, plant: Simulator, sensors: dict[str, Sensor], seed: int, faults=(),
+                 prestart: Prestart | None = None, sample_time_s: float = 0.005,
+                 window_s: float = PRESTART_WINDOW_S, compiled_code: bool | None = None) -> list[tuple[float, np.ndarray]]:
+    """Step a safety layer through the pre-start window, the drum held, on the interlock's instruments.
+
+    Their noise is drawn from its own stream (seed, 1), so a run's noise is the same with or without the window;
+    a fault at power-on (start_s 0) is there already.
+
+    Parameters
+    ----------
+    layer : SafetyLayer
+        The run's safety layer, at power-on.
+    plant : Simulator
+        The true bridge.
+    sensors : dict of str to Sensor
+        The instruments (`PRESTART_INSTRUMENTS` among them).
+    seed : int
+        The run's noise seed.
+    faults : iterable of Fault
+        The run's faults.
+    prestart : Prestart or None
+        The held bridge (None: at rest in its static start, in its steady wind).
+    sample_time_s, window_s : float
+        The tick and the window [s].
+    compiled_code : bool or None
+        `dynamics.compiled.function`'s choice for the signals.
+
+    Returns
+    -------
+    list of (float, ndarray)
+        Each tick's time [s] (< 0) and readings (`reading_vector`).
+    """
+    p = plant.start.parameter_vector
+    instruments = Instruments(sensors, PRESTART_INSTRUMENTS, np.random.SeedSequence([seed, 1]),
+                              [f for f in faults if f.start_s == 0.0])
+    signals = signal_function(plant.variant, instruments.signals, compiled_code)
+    wind_at = instruments.names.index("anemometer")
+    x0, ticks = plant.start.state, []
+    n = int(round(window_s / sample_time_s))
+    for k in range(n):
+        t = (k - n) * sample_time_s
+        x, wind = (x0, None) if prestart is None else prestart.at(t)
+        truth = signals(x, p)
+        if wind is not None:
+            truth[wind_at] = wind
+        vector = reading_vector(instruments.read(k * sample_time_s, truth))  # the instruments' clock from 0
+        layer.step(t, vector, 0.0)
+        ticks.append((t, vector))
+    return ticks
+
+
+def interlock_decision(plant: Simulator, sensors: dict[str, Sensor], safety: SafetyConfig, seed: int = 0,
+                       prestart: Prestart | None = None) -> tuple[InterlockDecision, list[FaultEvent]]:
+    """The pre-start interlock's decision on a bridge, without running the lowering.
+
+    Parameters
+    ----------
+    plant : Simulator
+        The true bridge on its site.
+    sensors : dict of str to Sensor
+        The instruments.
+    safety : SafetyConfig
+        The safety layer's configuration (the limits and the loaded schedule's range).
+    seed : int
+        The instruments' noise seed.
+    prestart : Prestart or None
+        The held bridge (None: at rest in its static start).
+
+    Returns
+    -------
+    tuple of InterlockDecision and list of FaultEvent
+        The decision at t = 0 and the refusals logged.
+    """
+    layer = SafetyLayer(safety)
+    run_prestart(layer, plant, sensors, seed, (), prestart)
+    layer.step(0.0, np.zeros(3 * len(READING_INSTRUMENTS)), 0.0)
+    return layer.decision, list(layer.log)
+
+
 @dataclass
 class ClosedLoop:
     """The closed loop's parts: run it with `run`.
@@ -201,22 +280,9 @@ class ClosedLoop:
         return first + tuple(n for n in self.controller.instruments if n not in first)
 
     def _prestart(self, layer: SafetyLayer, prestart: Prestart | None) -> None:
-        """Step the safety layer through the pre-start window with the drum held (its own noise)."""
-        p, variant = self.plant.start.parameter_vector, self.plant.variant
-        instruments = Instruments(self.sensors, PRESTART_INSTRUMENTS, np.random.SeedSequence([self.seed, 1]),
-                                  [f for f in self.faults if f.start_s == 0.0])
-        signals = signal_function(variant, instruments.signals, self.compiled_code)
-        wind_at = instruments.names.index("anemometer")
-        x0 = self.plant.start.state
-        n = int(round(self.prestart_window_s / self.sample_time_s))
-        for k in range(n):
-            t = (k - n) * self.sample_time_s
-            x, wind = (x0, None) if prestart is None else prestart.at(t)
-            truth = signals(x, p)
-            if wind is not None:
-                truth[wind_at] = wind
-            vector = reading_vector(instruments.read(k * self.sample_time_s, truth))  # their clock from 0
-            layer.step(t, vector, 0.0)
+        """Step the safety layer through the pre-start window with the drum held, recording its ticks."""
+        for t, vector in run_prestart(layer, self.plant, self.sensors, self.seed, self.faults, prestart,
+                                      self.sample_time_s, self.prestart_window_s, self.compiled_code):
             self._record(t, vector, 0.0, 0.0, 0.0)
 
     def _record(self, t: float, vector: np.ndarray, command: float, safe: float, drive: float) -> None:

@@ -12,13 +12,16 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
+from controllers import SENSORS, OperatingRange, interlock_decision
+from controllers.automation import safety_config
 from dynamics.errors import InputError
 from dynamics.ground import GROUNDS
 from dynamics.parameters import Parameters
 from dynamics.simulate import Simulator
 from ocp import InfeasibleLimits, Limits, MinimumTimeLowering, SolveFailed
+from ocp.constraints import drum_limits
 
-__all__ = ["ENVELOPE_MAX_ITERATIONS", "MARGIN_BINDING", "SiteTask", "allowed_winds", "feasible_wind_ranges",
+__all__ = ["ENVELOPE_MAX_ITERATIONS", "MARGIN_BINDING", "InterlockTask", "SiteTask", "site_ranges", "allowed_winds", "feasible_wind_ranges",
            "site_parameters", "start_limits", "start_tension_N"]
 
 #: IPOPT iterations a site may take: the feasible sites need 10-30 from the trapezoid; one that needs more
@@ -199,3 +202,74 @@ def start_limits(base: Parameters, limits: Limits, ground: str) -> dict[str, flo
     if excess(25.0, 0.0) > 0:
         found["tail_wind_m_s"] = brentq(lambda v: excess(v, 0.0), 0.0, 25.0, xtol=1e-4)
     return found
+
+
+def _half_cell(values: list[float], value: float) -> tuple[float, float]:
+    """The grid's cell around a value: halfway to its neighbours (a neighbour's own distance at an edge)."""
+    grid = sorted(set(values))
+    k = grid.index(value)
+    below = grid[k] - grid[k - 1] if k > 0 else (grid[1] - grid[0] if len(grid) > 1 else math.inf)
+    above = grid[k + 1] - grid[k] if k + 1 < len(grid) else (grid[-1] - grid[-2] if len(grid) > 1 else math.inf)
+    return value - 0.5 * below, value + 0.5 * above
+
+
+def site_ranges(sites: list[dict]) -> list[dict | None]:
+    """Each site's operating range for the interlock: its own optimum was made for it, so its range is its cell of
+    the grid (halfway to the neighbouring winds and slopes); None for a site without a schedule.
+
+    Parameters
+    ----------
+    sites : list of dict
+        The grid's sites (wind_speed_m_s, slope_deg, feasible).
+
+    Returns
+    -------
+    list of dict or None
+        `OperatingRange` fields per site, in the sites' order.
+    """
+    winds, slopes = [s["wind_speed_m_s"] for s in sites], [s["slope_deg"] for s in sites]
+    ranges = []
+    for site in sites:
+        if not site["feasible"]:
+            ranges.append(None)
+            continue
+        low_w, high_w = _half_cell(winds, site["wind_speed_m_s"])
+        low_s, high_s = _half_cell(slopes, site["slope_deg"])
+        ranges.append({"head_wind_max_m_s": -low_w, "tail_wind_max_m_s": high_w, "slope_min_rad": math.radians(low_s),
+                       "slope_max_rad": math.radians(high_s),
+                       "source": f"this site's cell of the envelope: winds {low_w:+g} to {high_w:+g} m/s, slopes "
+                                 f"{low_s:+g} to {high_s:+g}°"})
+    return ranges
+
+
+@dataclass(frozen=True)
+class InterlockTask:
+    """A batch task: the pre-start interlock on one site of the envelope, at rest; item a site (wind_speed_m_s,
+    slope_deg, ground, feasible, binding) with "range" (`site_ranges`) and "seed" (its instruments' noise).
+
+    Returns interlock_refused and interlock_reason: the safety layer's decision (`controllers.interlock_decision`)
+    with the site's range; a site without a schedule is refused in any case, naming its binding limits.
+
+    Parameters
+    ----------
+    base : Parameters
+        The bridge.
+    limits : Limits
+        The limits (the start tension is checked against its tension limit).
+    """
+
+    base: Parameters
+    limits: Limits
+
+    def __call__(self, item: dict) -> dict:
+        params = site_parameters(self.base, item["wind_speed_m_s"], item["slope_deg"], item["ground"])
+        plant = Simulator(params)
+        span = OperatingRange() if item["range"] is None else OperatingRange(**item["range"])
+        config = safety_config(plant, Simulator(self.base), self.limits, SENSORS,
+                               drum_limits(self.limits, self.base)[1], span)
+        decision, _ = interlock_decision(plant, SENSORS, config, int(item["seed"]))
+        reason = decision.describe()
+        if item["range"] is None:  # outside the envelope: no schedule here, whatever the instruments say
+            binding = ", ".join(item.get("binding") or []) or "none named"
+            reason = (reason if decision.refused else "start refused") + f"; no schedule at this site (binding: {binding})"
+        return {"interlock_refused": bool(decision.refused or item["range"] is None), "interlock_reason": reason}

@@ -27,8 +27,8 @@ from dynamics.errors import InputError
 from dynamics.parameters import SITE_FIELDS, Parameters
 from dynamics.wind import WIND_SPEED_LIMIT_M_S
 from ocp import Limits
-from robustness.envelope import (ENVELOPE_MAX_ITERATIONS, MARGIN_BINDING, SiteTask, allowed_winds,
-                                 feasible_wind_ranges, start_limits)
+from robustness.envelope import (ENVELOPE_MAX_ITERATIONS, MARGIN_BINDING, InterlockTask, SiteTask, allowed_winds,
+                                 feasible_wind_ranges, site_ranges, start_limits)
 from robustness.site_class import SiteClass, check_site_class, precheck_corners
 from studies.common import (add_batch_options, base_parser, finite, load_parameters, progress, study_main,
                             with_checkpoint)
@@ -132,11 +132,18 @@ def run(args) -> EnvelopeResult:
         sweep = run_batch(runner, "envelope", SiteTask(params, limits), items, checkpoint=args.checkpoint,
                           context={"base": params.to_dict(), "limits": limits.to_dict()}, chunk_size=1,
                           progress=progress)
+        sites = [{**r.inputs, **(r.outputs or {"feasible": False, "lowering_time_s": None, "binding": ["error"],
+                                                "reason": r.error, "start_tension_N": None})} for r in sweep.records]
+        checks = [{**{k: s[k] for k in ("wind_speed_m_s", "slope_deg", "ground", "binding")}, "range": span, "seed": k}
+                  for k, (s, span) in enumerate(zip(sites, site_ranges(sites)))]
+        interlock = run_batch(runner, "interlock", InterlockTask(params, limits), checks, checkpoint=args.checkpoint,
+                              context={"base": params.to_dict(), "limits": limits.to_dict()}, chunk_size=8,
+                              progress=progress)
+        for site, record in zip(sites, interlock.records):
+            site.update(record.outputs or {"interlock_refused": True, "interlock_reason": f"error: {record.error}"})
         description = runner.describe()
         site_class, curves = (None, {}) if args.site_class is None else \
             check_site_class(runner, args.site_class, params, limits, args.gusts, args.checkpoint, progress)
-    sites = [{**r.inputs, **(r.outputs or {"feasible": False, "lowering_time_s": None, "binding": ["error"],
-                                            "reason": r.error, "start_tension_N": None})} for r in sweep.records]
     return EnvelopeResult(finite({
         "grid": grid, "parameters": params.to_dict(), "limits": limits.to_dict(), "runner": description,
         "max_iterations": ENVELOPE_MAX_ITERATIONS, "margin_binding": MARGIN_BINDING,

@@ -56,6 +56,23 @@ def _ranges(ranges: list) -> str:
     return ", ".join(f"{low:+g} to {high:+g} m/s" if low != high else f"{low:+g} m/s" for low, high in ranges) or "none"
 
 
+def interlock_lines(sites: list[dict]) -> list[str]:
+    """The pre-start interlock's decision over the grid: how many starts it refuses, and why."""
+    if not any("interlock_refused" in s for s in sites):
+        return []
+    refused = [s for s in sites if s.get("interlock_refused")]
+    with_schedule = [s for s in refused if s["feasible"]]
+    by_start = sum("start_tension" in s["interlock_reason"] for s in refused)
+    return ["", "## The pre-start interlock", "",
+            f"The automation's interlock (controllers.safety), loaded with each site's own schedule and reading the "
+            f"load pin, anemometer and chassis inclinometer at rest for 10 s, refuses {len(refused)} of the "
+            f"{len(sites)} starts: every site without a schedule ({len(refused) - len(with_schedule)}; "
+            f"{by_start} of all refusals on the measured start tension over the limit less its uncertainty)"
+            + (f" and {len(with_schedule)} with a schedule, whose start is within the instruments' uncertainty of a "
+               "limit" if with_schedule else "") + ". Each site's `interlock_reason` in summary.json names the rule "
+            "and its margin."]
+
+
 def report(summary: dict, figures: list[str]) -> str:
     grid, limits = summary["grid"], summary["limits"]
     sites = summary["sites"]
@@ -96,6 +113,7 @@ def report(summary: dict, figures: list[str]) -> str:
         lines.append(f"- **{a['ground']} ground, level**: head wind "
                      f"{_wind_label(a['head_wind_max_m_s'], a['head_at_grid_edge'])}, tail wind "
                      f"{_wind_label(a['tail_wind_max_m_s'], a['tail_at_grid_edge'])}.")
+    lines += interlock_lines(sites)
     lines += ["", "## Which limit binds", ""]
     reasons: dict[str, int] = {}
     for s in sites:

@@ -5,6 +5,8 @@ import math
 import numpy as np
 import pytest
 
+from controllers import SENSORS
+from controllers.safety import PRESTART_WINDOW_S, measurement_uncertainty
 from dynamics import DEFAULT, Simulator
 from ocp import Limits, MinimumTimeLowering
 from ocp.robust import TriggeredSchedule, verify_triggered
@@ -47,6 +49,14 @@ def test_small_grid_finds_the_calm_optimum_and_rules_out_a_tail_wind(tmp_path, n
             in report) and "](envelope_rigid.png)" in report
     assert (out / "envelope_rigid.png").stat().st_size > 1000
     assert not (tmp_path / "envelope.checkpoint").exists()
+    # the pre-start interlock: the site without a schedule refused on its binding limit, the others allowed
+    uncertainty = measurement_uncertainty(SENSORS["load_pin"], PRESTART_WINDOW_S)
+    assert tail["interlock_refused"] and tail["interlock_reason"].startswith("start refused: start_tension (margin -")
+    assert "binding: tension" in tail["interlock_reason"]
+    for site in (sites[0.0], sites[-6.0]):
+        assert site["start_tension_N"] < summary["limits"]["tension_max_N"] - 2 * uncertainty
+        assert not site["interlock_refused"] and site["interlock_reason"] == "start allowed"
+    assert "## The pre-start interlock" in report and "refuses 1 of the 3 starts" in report
 
 
 @pytest.mark.parametrize("flags, message", [(["--winds", "50", "0"], "--winds [m/s], allowed [-40, 40]"),
