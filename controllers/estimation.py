@@ -6,7 +6,7 @@ cable stiffness k_c, the span's mass (m_b and J_b together, as the sensitivity s
 cable's pre-tension k_c·Δl0 (the model's start equilibrium fixes the pre-stretch Δl0 from k_c and m_b; on
 another bridge it is as unknown as they are) and the engine-to-drum transmission ratio. The pre-tension rather
 than the pre-stretch, because the tension is linear in (k_c, k_c·Δl0) and bilinear in (k_c, Δl0): with the
-pre-stretch the filter came out 6-11 % low in k_c and overconfident (NEES 30-360 against 3). The factors are
+pre-stretch the filter is biased in k_c and overconfident (docs/automation.md). The factors are
 random walks. The prediction is RK4 on the model over the controller's tick, driven either by the drum
 acceleration the drive had or, in the loop, by the command sent to the drive through the drive's model
 (`Actuator.drum_acceleration_rad_s2` at the tick's start, held over the tick as the sampled plant holds it: on

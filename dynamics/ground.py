@@ -4,7 +4,7 @@ A rigid circular footing of radius a on an elastic half-space (soil modulus E, P
 settles δ = F (1 − ν²) / (2 E a) under a vertical load F (Boussinesq's solution as given by Gazetas
 1991, "Foundation vibrations", Foundation Engineering Handbook, Table 15.1; the static stiffness
 2 E a / (1 − ν²)). A support of stiffness k standing on it acts as k / (1 + k c) with c that compliance.
-Rigid ground is c = 0, today's model. Lateral slope and soil failure (bearing capacity) are outside it.
+Rigid ground is c = 0, the paper's model. Lateral slope and soil failure (bearing capacity) are outside it.
 """
 from __future__ import annotations
 

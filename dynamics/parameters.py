@@ -85,7 +85,7 @@ class Parameters(Validated):
     slack_smoothing_N: float = quantity(
         "N", **_POS, doc="width of the smooth max(0, T) of the unilateral cable; small against 5 kN slack margin"
     )
-    # --- the site: slope, ground, wind (issue 11; zero = the paper's level, rigid, windless site; docs/site.md) ---
+    # --- the site: slope, ground, wind (zero = the paper's level, rigid, windless site; docs/site.md) ---
     slope_rad: float = quantity(
         "rad", -0.2, 0.2, default=0.0,
         doc="longitudinal ground slope, + rising towards the gap the span is lowered over; the planar model has no "

@@ -65,7 +65,7 @@ class Tolerances:
         compiler, or a library compiled earlier (`dynamics.ccache`), is available, else "adams".
         "dop853": Hairer's explicit 8th-order Runge-Kutta in C (~5x faster than "adams" and ~20x more
         accurate in tension at the same rtol/atol; SimulationError at Simulator construction if it cannot
-        be compiled). "adams": CVODES Adams-Moulton (today's path without a compiler). "bdf": CVODES BDF
+        be compiled). "adams": CVODES Adams-Moulton (the path without a compiler). "bdf": CVODES BDF
         (~1.3-1.5x slower than "adams" here and ~10x larger tension error).
     jit : bool
         For the CVODES methods: compile the model's right-hand side, its Jacobian and the outputs to C

@@ -109,7 +109,7 @@ def _why_gusts_fail(gusts: list[dict], failed: list[dict], site: dict, limits: d
         text += (f" Every failing site has a mean head wind of {limit[0]:.2f} m/s or more; every sampled site below "
                  f"passes (the strongest: {limit[1]:.2f} m/s head). The hazard behind the overload figure is the "
                  "dead centre: a span pushed past it can no longer be held back by the cable. In gusty wind the "
-                 "class's head-wind limit comes down to that; the closed loop of issue 12 cannot help while the "
+                 "class's head-wind limit comes down to that; the closed loop cannot help while the "
                  "drum is held, only a lower limit, or a start angle further from the dead centre, can.")
     return text
 
