@@ -54,6 +54,11 @@ def rest_pitch_rad(simulator: Simulator) -> float:
     return float(state(simulator.start.state, "phi_rad"))
 
 
+def _counts_per_turn(encoder: Sensor) -> int:
+    """The encoder's counts per drum turn (a perfect encoder, resolution 0, as 2³¹: finer than any real one)."""
+    return round(2 * math.pi / encoder.resolution) if encoder.resolution > 0 else 2 ** 31
+
+
 def safety_config(plant: Simulator, design: Simulator, limits: Limits, sensors: dict[str, Sensor],
                   stop_decel_rad_s2: float, operating_range: OperatingRange, latch_lead_rad_per_rad_s: float = 0.0,
                   sample_time_s: float = SAMPLE_TIME_S) -> SafetyConfig:
@@ -87,7 +92,7 @@ def safety_config(plant: Simulator, design: Simulator, limits: Limits, sensors: 
         end_angle_rad=design.params.end_centroid_angle_rad, latch_lead_rad_per_rad_s=latch_lead_rad_per_rad_s,
         encoder_age_s=sample_time_s + sensors["drum_encoder"].delay_s,
         drum_start_rad=float(state(plant.start.state, "drum_angle_rad")), stop_decel_rad_s2=stop_decel_rad_s2,
-        counts_per_turn=round(2 * math.pi / sensors["drum_encoder"].resolution), tension_max_N=limits.tension_max_N,
+        counts_per_turn=_counts_per_turn(sensors["drum_encoder"]), tension_max_N=limits.tension_max_N,
         operating_range=operating_range, rest_pitch_rad=rest_pitch_rad(design)).with_instruments(sensors)
 
 

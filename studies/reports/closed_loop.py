@@ -8,6 +8,7 @@ import numpy as np
 from analysis import probability, quantiles
 from ocp import VERIFY_TOLERANCE
 from studies.common import markdown_table, write_json
+from studies.reports.closed_loop_interlock import interlock_lines
 from studies.reports.closed_loop_nmpc import nmpc_lines
 from studies.plotting import figure, save
 
@@ -92,7 +93,7 @@ def report(summary: dict, figures: list[str]) -> str:
         lines += ["", "Every bridge above the tension limit is above it at the start already (the heaviest spans, "
                   "slopes and tail winds: the start's static tension alone exceeds it, as in the envelope study), "
                   "whatever the drive does."]
-    lines += interlock_lines(cases)
+    lines += interlock_lines(cases, LABELS)
     lines += ["", "## The worst bridge of each case", "",
               "The bridge with the largest landing error; `failed` lists every check its verification broke "
               "(end_reached: beyond the optimiser's 1 mrad).", ""]
@@ -109,27 +110,6 @@ def report(summary: dict, figures: list[str]) -> str:
         lines += fault_lines(summary["faults"], summary["limits"])
     lines += ["", "## Figures", ""] + [f"![{name}]({name})" for name in figures]
     return "\n".join(lines) + "\n"
-
-
-def interlock_lines(cases: dict) -> list[str]:
-    """The interlock section: how many starts each case's interlock refused, by the first rule that refused."""
-    refused = {c: [r for r in records if r.get("interlock_refused")] for c, records in cases.items()}
-    if not any(refused.values()):
-        return []
-    lines = ["", "## The pre-start interlock", "",
-             "Before the brake releases the interlock reads the load pin, the anemometer and the chassis "
-             "inclinometer at rest for 10 s and refuses a start whose tension is over the limit less its "
-             "uncertainty, or whose mean wind or slope is outside the site class less theirs (docs/automation.md).",
-             ""]
-    rows = []
-    for case, these in refused.items():
-        reasons: dict[str, int] = {}
-        for r in these:
-            first = r["interlock_reason"].removeprefix("start refused: ").split(" (")[0].split(",")[0]
-            reasons[first] = reasons.get(first, 0) + 1
-        rows.append([LABELS.get(case, case), len(these),
-                     ", ".join(f"{k} {v}" for k, v in sorted(reasons.items())) or "—"])
-    return lines + [markdown_table(["case", "refused", "first rule (count)"], rows)]
 
 
 def _nmpc_counts(summary: dict) -> str:

@@ -35,6 +35,11 @@ def angle_schedule(optimum):
     return AngleSchedule.from_solution(optimum)
 
 
+@pytest.fixture(scope="module")
+def gains(optimum):
+    return design_schedule(Linearizer(DEFAULT), float(np.max(optimum.schedule.drum_speed_rad_s)), HYDRAULIC)[0]
+
+
 def test_the_time_schedule_stops_short_on_the_odd_bridge(optimum):
     verification = MinimumTimeLowering(ODD).verify(optimum.schedule)
     assert verification.worst["end_reached"].worst_value > 2 * END_ANGLE_TOLERANCE_RAD  # still above horizontal
@@ -49,8 +54,7 @@ def test_the_angle_schedule_lands_the_odd_bridge_on_noisy_sensors(angle_schedule
     assert not run.trajectory.slack[run.window].any()
 
 
-def test_the_damping_loop_on_the_load_pin_cuts_the_dynamic_tension(optimum, angle_schedule):
-    gains, _ = design_schedule(Linearizer(DEFAULT), float(np.max(optimum.schedule.drum_speed_rad_s)), HYDRAULIC)
+def test_the_damping_loop_on_the_load_pin_cuts_the_dynamic_tension(angle_schedule, gains):
     worst = {}
     for label, g in (("plain", None), ("damped", gains)):
         _, verification = verify_automation(AutomationDrive(Simulator(ODD), angle_schedule, HYDRAULIC, gains=g))
@@ -147,7 +151,15 @@ def _check_safe_stop(log, run, verification, fault, at_s, within_s):
     assert not run.trajectory.slack.any()
 
 
-@pytest.mark.parametrize("fault, within_s", FAULTS, ids=lambda f: f"{f.sensor}-{f.kind}" if isinstance(f, Fault) else "")
+#: By default every rule of the fault checks once (a dropout, a jump, a frozen reading, lost counts); every fault
+#: of every instrument in the slow tests.
+DEFAULT_FAULTS = [p if (p[0].sensor, p[0].kind) in {("load_pin", "dropout"), ("load_pin", "spike"),
+                                                     ("span_inclinometer", "stuck"), ("drum_encoder", "lost_counts")}
+                  else pytest.param(*p, marks=pytest.mark.slow) for p in FAULTS]
+
+
+@pytest.mark.parametrize("fault, within_s", DEFAULT_FAULTS,
+                         ids=lambda f: f"{f.sensor}-{f.kind}" if isinstance(f, Fault) else "")
 def test_each_fault_is_named_in_time_and_the_drum_stops_safely(angle_schedule, fault, within_s):
     _check_safe_stop(*_faulty_run(angle_schedule, HYDRAULIC, fault, 25.0), fault, 25.0, within_s)
 
@@ -169,12 +181,12 @@ def test_no_false_alarm_on_noisy_honest_instruments(angle_schedule):
 
 
 @pytest.mark.skipif(find_compiler() is None, reason="the generated C needs a C compiler")
-@pytest.mark.parametrize("faults", [(), (Fault("load_pin", "spike", 30.0, 5e4),)], ids=["honest", "spike"])
-def test_the_generated_c_plc_is_the_law_and_safety_layer_of_the_loop(optimum, angle_schedule, faults):
+@pytest.mark.parametrize("faults", [(), pytest.param((Fault("load_pin", "spike", 30.0, 5e4),), marks=pytest.mark.slow)],
+                         ids=["honest", "spike"])
+def test_the_generated_c_plc_is_the_law_and_safety_layer_of_the_loop(angle_schedule, gains, faults):
     """A whole lowering (pre-start included) with the law and the safety layer evaluated by CasADi, then its
     recorded readings replayed through the PLC generated to C as one step: the same command every tick to 1e-9,
     the same log; and the loop run on C parts lands at the same tick."""
-    gains, _ = design_schedule(Linearizer(DEFAULT), float(np.max(optimum.schedule.drum_speed_rad_s)), HYDRAULIC)
     runs = {}
     for compiled_code in (False, True):
         drive = AutomationDrive(Simulator(ODD), angle_schedule, HYDRAULIC, gains=gains, seed=4, faults=faults,

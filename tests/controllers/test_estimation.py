@@ -103,7 +103,8 @@ def test_the_bridge_s_parameters_from_the_factors_numerically_and_symbolically(l
     assert numeric[-1] == pytest.approx(p[-1] * 0.8 / 0.7)
 
 
-def test_the_filter_generated_to_c_equals_the_python_one_on_a_lowering(lowering):
+@pytest.mark.parametrize("until_s", [10.0, pytest.param(math.inf, marks=pytest.mark.slow)], ids=["10s", "whole"])
+def test_the_filter_generated_to_c_equals_the_python_one_on_a_lowering(lowering, until_s):
     """The whole step as generated C (masked readings) gives the Python filter's estimate and covariance to 1e-9
     relative over a noisy lowering with the tachometer absent (NaN) throughout and the inclinometers every 2nd tick."""
     tr, design, _ = lowering
@@ -112,6 +113,8 @@ def test_the_filter_generated_to_c_equals_the_python_one_on_a_lowering(lowering)
     python, native = ExtendedKalmanFilter(*args), ExtendedKalmanFilter(*args, compiled=True)
     rng = np.random.default_rng(4)
     for k in range(1, tr.t_s.size, 1):
+        if tr.t_s[k] > until_s:
+            break
         y = _readings(tr, k) + rng.normal(0.0, NOISE)
         if k % 2:
             y[:2] = np.nan

@@ -56,6 +56,7 @@ def test_on_the_engine_path_it_lands_the_odd_bridge_within_2_percent_of_its_own_
     assert all(r.relative_violation == 0.0 for n, r in verification.worst.items() if n != "end_reached")
     assert run.stop_time_s <= 1.02 * own_optimum_s
     assert sum(r.used for r in drive.replans) >= 45  # it re-planned throughout (once a second over ~55 s)
+    assert drive.log == []  # honest instruments: the safety layer raised no alarm
 
 
 def test_the_estimator_in_the_loop_finds_the_odd_bridge(engine_run):
@@ -149,8 +150,12 @@ def test_a_re_plan_over_its_wall_time_budget_does_not_converge(design):
 
 def test_noise_free_in_the_loop_the_filter_finds_all_four_factors_within_2_s(design):
     """Perfect, undelayed instruments on the engine path (ratio −1 %, k_c −30 %, span +5 %), the filter tuned for the
-    real ones: from 2 s on every factor — k_c, span mass, pre-tension and ratio — is within 0.1 % of the truth."""
+    real ones: from 2 s on every factor — k_c, span mass, pre-tension and ratio — is within 0.1 % of the truth. The
+    heavier span's static start is over 162 kN, which the interlock refuses: the design's tension limit is raised
+    so that the filter has a lowering to estimate on."""
     bridge = ODD.replace(m_b=1.05 * DEFAULT.m_b, J_b=1.05 * DEFAULT.J_b)
+    raised = design.schedule.limits.replace(tension_max_N=200e3)
+    design = dataclasses.replace(design, schedule=dataclasses.replace(design.schedule, limits=raised))
     perfect = {k: dataclasses.replace(v, noise_std=0.0, resolution=0.0, delay_s=0.0) for k, v in SENSORS.items()}
     tuned = {k: dataclasses.replace(v, delay_s=0.0) for k, v in SENSORS.items()}
     sim = Simulator(bridge)
@@ -166,7 +171,8 @@ def test_noise_free_in_the_loop_the_filter_finds_all_four_factors_within_2_s(des
 
 
 @pytest.mark.parametrize("sensor, kind, start_s, within_s", [
-    ("load_pin", "freeze", 20.0, 0.15), ("span_inclinometer", "stuck", 35.0, 0.25),
+    ("load_pin", "freeze", 20.0, 0.15),
+    pytest.param("span_inclinometer", "stuck", 35.0, 0.25, marks=pytest.mark.slow),
     pytest.param("load_pin", "spike", 45.0, 0.05, marks=pytest.mark.slow),
     pytest.param("span_inclinometer", "dropout", 50.0, 0.05, marks=pytest.mark.slow)])
 def test_the_safety_layer_names_a_fault_and_stops_safely(design, sensor, kind, start_s, within_s):
@@ -186,6 +192,7 @@ def test_the_safety_layer_names_a_fault_and_stops_safely(design, sensor, kind, s
         assert verification.worst[name].relative_violation == 0.0, name
 
 
+@pytest.mark.slow
 def test_on_honest_instruments_the_safety_layer_raises_no_alarm_and_it_lands(design):
     drive = NmpcDrive(Simulator(ODD), design, ENGINE, seed=5)
     run, verification = verify_automation(drive)
@@ -193,23 +200,36 @@ def test_on_honest_instruments_the_safety_layer_raises_no_alarm_and_it_lands(des
     assert abs(verification.worst["end_reached"].worst_value) <= LANDING_RAD
 
 
-def test_on_a_surveyed_sloped_site_it_re_plans_and_lands(design):
-    """A 4.5° slope in a 5 m/s tail wind, a stiffer (k_c +23 %), heavier (+6 %) bridge: with the site surveyed (the
-    design bridge placed on it the model, its optimum the first plan) every re-plan is used and the span lands
-    within ±0.1°, within 2 % of the bridge's own optimum; with the calm, level design as its model no re-plan
-    converges and the design's plan overshoots horizontal beyond 0.1°."""
+SLOPED_SITE = (-5.0, 4.5, "rigid")  # a 5 m/s tail wind on a 4.5° slope
+
+
+def _sloped_bridge():
+    """A stiffer (k_c +23 %), heavier (+6 %) bridge on the sloped site."""
     from robustness.envelope import site_parameters
 
-    surveyed = site_parameters(DEFAULT, -5.0, 4.5, "rigid")
-    bridge = site_parameters(DEFAULT.replace(k_c=1.23 * DEFAULT.k_c, m_b=1.06 * DEFAULT.m_b, J_b=1.06 * DEFAULT.J_b),
-                             -5.0, 4.5, "rigid")
+    return site_parameters(DEFAULT.replace(k_c=1.23 * DEFAULT.k_c, m_b=1.06 * DEFAULT.m_b, J_b=1.06 * DEFAULT.J_b),
+                           *SLOPED_SITE)
+
+
+def test_on_a_surveyed_sloped_site_it_re_plans_and_lands():
+    """With the site surveyed (the design bridge placed on it the model, its optimum the first plan) every re-plan
+    is used and the span lands within ±0.1°, within 2 % of the bridge's own optimum."""
+    from robustness.envelope import site_parameters
+
+    surveyed, bridge = site_parameters(DEFAULT, *SLOPED_SITE), _sloped_bridge()
     own = MinimumTimeLowering(bridge).solve().lowering_time_s
     drive = NmpcDrive(Simulator(bridge), MinimumTimeLowering(surveyed).solve(), ENGINE, seed=5, site=surveyed)
     run, verification = verify_automation(drive)
     assert sum(r.used for r in drive.replans) >= 45
     assert abs(verification.worst["end_reached"].worst_value) <= LANDING_RAD
     assert run.stop_time_s <= 1.02 * own
-    blind = NmpcDrive(Simulator(bridge), design, ENGINE, seed=5)
+
+
+@pytest.mark.slow
+def test_on_a_sloped_site_blind_no_re_plan_converges_and_it_overshoots(design):
+    """With the calm, level design as its model on the same site, no re-plan converges and the design's plan
+    overshoots horizontal beyond 0.1°: the survey is needed."""
+    blind = NmpcDrive(Simulator(_sloped_bridge()), design, ENGINE, seed=5)
     _, blind_verification = verify_automation(blind)
     assert not any(r.used for r in blind.replans)
     assert abs(blind_verification.worst["end_reached"].worst_value) > LANDING_RAD
