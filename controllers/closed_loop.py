@@ -21,6 +21,7 @@ from dynamics.simulate import Simulator
 from .actuators import Actuator
 from .damping import GainSchedule
 from .errors import DesignError, check_number
+from .instruments import signal_function
 from .shaping import Shaper
 
 SAMPLE_TIME_S = 0.005  # 200 Hz: 8 samples per period of a 25 Hz phenomenon, 5x the hydraulic lag
@@ -76,7 +77,8 @@ class DampedDrive:
             The drum acceleration as a function of time and state, sampled at sample_time_s, from the
             drum at rest.
         """
-        model, p = self.simulator.model, self.simulator.start.parameter_vector
+        p = self.simulator.start.parameter_vector
+        loads = signal_function(self.simulator.variant, ("tension_N", "static_tension_N"))
         h = self.sample_time_s
         tau = self.actuator.time_constant_s
         a_max = self.actuator.accel_limit_rad_s2(self.simulator.params)
@@ -86,8 +88,8 @@ class DampedDrive:
         def law(t: float, x: np.ndarray) -> float:
             command = self.nominal_rad_s(t)
             if self.schedule is not None and command > 0.0:  # a parked drum is braked, not modulated
-                y = model.output_expressions(x, 0.0, p)
-                tension = float(y["tension_N"] - y["static_tension_N"])  # load pin less the static tension
+                total, static = loads(x, p)
+                tension = float(total - static)  # load pin less the static tension
                 gain, washout = self.schedule.at(state(x, "omega_rad"))
                 last = tension if filt["last_tension"] is None else filt["last_tension"]
                 filt["high_pass"] = (filt["high_pass"] + tension - last) / (1.0 + washout * h)  # backward Euler
