@@ -32,10 +32,10 @@ closed-loop: $(STAMP)
 	$(PY) studies/closed_loop.py
 
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n auto
 
 test-all: $(STAMP)
-	$(PY) -m pytest -q -m ''
+	$(PY) -m pytest -q -n auto -m ''
 
 BENCH_STAMP := $(VENV)/.bench-installed
 
