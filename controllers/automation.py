@@ -19,7 +19,7 @@ import numpy as np
 from dynamics.model import state
 from dynamics.simulate import Simulator
 from dynamics.wind import WindSeries
-from ocp import Limits, MinimumTimeLowering, ScheduleRun, Verification
+from ocp import Limits, RunCheck, ScheduleRun, Verification
 from ocp.constraints import drum_limits
 
 from .actuators import Actuator
@@ -208,12 +208,11 @@ def verify_automation(drive, wind: WindSeries | None = None, initial_state: np.n
     Returns
     -------
     tuple of ScheduleRun and Verification
-        The run (its stop, landing and sway) and every constraint's report (`MinimumTimeLowering.verify_run`,
-        the bridge's own limits; the lowering time is the drum's stop if the span landed there).
+        The run (its stop, landing and sway) and every constraint's report (`ocp.RunCheck.verify` on the
+        bridge's own limits; the lowering time is the drum's stop if the span landed there).
     """
     loop = drive.closed_loop()
     drive.result = loop.run(drive.horizon_s, wind, initial_state, prestart)
     run = drive.result.run
-    lowering = MinimumTimeLowering(drive.simulator.params, drive.limits)
     stop = run.stop_time_s if run.stop_time_s is not None else math.inf
-    return run, lowering.verify_run(run, stop, [])
+    return run, RunCheck(drive.simulator.params, drive.limits).verify(run, stop)

@@ -13,16 +13,16 @@ from .constraints import ConstraintReport, NamedConstraint, stop_tension, sway_a
 from .evaluation import END_ANGLE_TOLERANCE_RAD, SWAY_WINDOW_S, ScheduleRun, run_schedule
 from .feasibility import Diagnosis, InfeasibleLimits, SolveFailed
 from .limits import LimitError, Limits
-from .lowering import (SWITCHABLE, TRANSCRIPTIONS, VERIFY_TOLERANCE, LoweringSolution, MeshRound,
-                       MinimumTimeLowering, Verification)
+from .lowering import SWITCHABLE, TRANSCRIPTIONS, LoweringSolution, MeshRound, MinimumTimeLowering
+from .run_check import VERIFY_TOLERANCE, RunCheck, Verification, run_figures, tension_figures
 from .schedule import CSV_HEADER, EngineRpmSchedule, RpmSchedule, ScheduleError
 from .sweep import case_record, limit_grid, solve_cases
 
 __all__ = [
     "CSV_HEADER", "CollocationSolution", "ConstraintReport", "Diagnosis", "END_ANGLE_TOLERANCE_RAD",
     "InfeasibleLimits", "LimitError", "Limits", "LoweringSolution", "MeshRound", "MinimumTimeLowering",
-    "MinimumTimeProblem", "Multipliers", "NamedConstraint", "NlpData", "PathConstraint", "RadauTranscription",
+    "MinimumTimeProblem", "Multipliers", "NamedConstraint", "NlpData", "PathConstraint", "RadauTranscription", "RunCheck",
     "EngineRpmSchedule", "RpmSchedule", "SWAY_WINDOW_S", "SWITCHABLE", "ScheduleError", "ScheduleRun", "SolveFailed", "TRANSCRIPTIONS",
     "VERIFY_TOLERANCE", "Verification", "braking_check", "case_record", "envelope_derivative", "graded_fractions",
-    "limit_grid", "run_schedule", "solve_cases", "stop_tension", "sway_amplitude",
+    "limit_grid", "run_figures", "run_schedule", "solve_cases", "stop_tension", "sway_amplitude", "tension_figures",
 ]

@@ -19,17 +19,17 @@ import casadi as ca
 import numpy as np
 
 from dynamics.drive import SpeedTable
-from dynamics.equilibrium import end_state
 from dynamics.errors import InputError
 from dynamics.model import DEFAULT_VARIANT, PARAMETER_NAMES, STATE_INDEX, STATE_NAMES, ModelVariant, state
 from dynamics.parameters import DEFAULT, Parameters
-from dynamics.simulate import TIGHT, Simulator, Trajectory, model_for
+from dynamics.simulate import model_for
 
 from .collocation import (CollocationSolution, MinimumTimeProblem, Multipliers, RadauTranscription,
                           envelope_derivative, graded_fractions)
-from .constraints import (SWITCHABLE, ConstraintReport, NamedConstraint, brake_tension_limit_N, drum_limits,
-                          largest_static_load_torque_Nm, path_constraints, residual_sway_rad)
-from .evaluation import END_ANGLE_TOLERANCE_RAD, SWAY_WINDOW_S, ScheduleRun, run_schedule
+from .constraints import (SWITCHABLE, NamedConstraint, brake_tension_limit_N, drum_limits,
+                          residual_sway_rad)
+from .evaluation import SWAY_WINDOW_S, ScheduleRun, run_schedule
+from .run_check import VERIFY_TOLERANCE, RunCheck, Verification
 from .feasibility import Diagnosis, InfeasibleLimits, SolveFailed, diagnose_failure, precheck
 from .limits import Limits
 from .schedule import RpmSchedule
@@ -38,7 +38,6 @@ __all__ = ["SWITCHABLE", "VERIFY_TOLERANCE", "Verification", "MeshRound", "Lower
            "MinimumTimeLowering", "refined_fractions"]
 
 SCALING_LIMITS = Limits(engine_rpm_max=2100.0, engine_rpm_rate_max=500.0)  # fixed variable scales for IPOPT
-VERIFY_TOLERANCE = 0.01  # re-simulated constraints must hold within 1 % of their limit
 #: state scales for IPOPT (the drum angle and speed are scaled by the payout and the engine's top speed)
 STATE_SCALE = {"q_m": 0.05, "y_m": 0.05, "phi_rad": 0.03, "omega_rad": 1.0, "q_rate_m_s": 0.1, "y_rate_m_s": 0.1,
                "phi_rate_rad_s": 0.05, "omega_rate_rad_s": 0.1}
@@ -63,41 +62,6 @@ class _Transcriptions:
 
 
 TRANSCRIPTIONS = _Transcriptions()
-
-
-@dataclass
-class Verification:
-    """The re-simulation of a schedule and each constraint's worst value on its fine grid.
-
-    Parameters
-    ----------
-    trajectory : Trajectory
-        The tight-tolerance re-simulation, to SWAY_WINDOW_S past the drum stop.
-    lowering_time_s : float
-        The schedule's duration [s] if the span landed horizontal when the drum stopped, else inf.
-    worst : dict of str to ConstraintReport
-        Each constraint's report on the re-simulation (also "end_reached" and "residual_sway").
-    residual_sway_rad : float
-        Span-angle sway [rad] left after the drum stopped (inf if it never stopped).
-    engine_problems : list of str
-        Where the schedule leaves the engine's range or ramp.
-    """
-
-    trajectory: Trajectory
-    lowering_time_s: float
-    worst: dict[str, ConstraintReport]
-    residual_sway_rad: float
-    engine_problems: list[str]
-
-    @property
-    def passed(self) -> bool:
-        """Every constraint holds within VERIFY_TOLERANCE and the engine limits are kept."""
-        return not self.engine_problems and all(w.relative_violation <= VERIFY_TOLERANCE for w in self.worst.values())
-
-    @property
-    def max_relative_violation(self) -> float:
-        """The worst relative violation [-] of any constraint (0: all satisfied)."""
-        return max((w.relative_violation for w in self.worst.values()), default=0.0)
 
 
 @dataclass(frozen=True)
@@ -256,19 +220,14 @@ class MinimumTimeLowering:
             raise InputError(f"degree [-]: a whole number in [1, 9], got {degree!r}")
         self.params, self.limits, self.disabled = params, limits, tuple(sorted(disabled))
         self.intervals, self.degree, self.variant = int(intervals), int(degree), variant
-        self.simulator = Simulator(params, variant, tolerances=TIGHT)
-        self.model = self.simulator.model
-        self.p_vec = self.simulator.start.parameter_vector
-        self.x0 = self.simulator.start.state.copy()
-        self.x0[STATE_INDEX["drum_speed_rad_s"]] = 0.0  # the drum starts at rest
-        self.x_end = end_state(self.model, self.simulator.start)
+        self.check = RunCheck(params, limits, self.disabled, variant)
+        self.simulator, self.model = self.check.simulator, self.check.model
+        self.p_vec, self.x0, self.x_end = self.check.p_vec, self.check.x0, self.check.x_end
         drum = STATE_INDEX["drum_angle_rad"]
         self.payout_m = params.R_t * (self.x_end[drum] - self.x0[drum])
         self.drum_speed_max, self.drum_accel_max = drum_limits(limits, params)
-        self.static_load_torque_Nm = largest_static_load_torque_Nm(self.model, params, self.p_vec, self.x0, self.x_end)
-        all_constraints = path_constraints(self.model, limits, self.brake_tension_limit_N)
-        self.constraints: dict[str, NamedConstraint] = {
-            n: c for n, c in all_constraints.items() if n not in self.disabled}
+        self.static_load_torque_Nm = self.check.static_load_torque_Nm
+        self.constraints: dict[str, NamedConstraint] = self.check.constraints
         self.residual_sway = residual_sway_rad(self.model)
 
     def with_params(self, params: Parameters) -> "MinimumTimeLowering":
@@ -526,7 +485,7 @@ class MinimumTimeLowering:
         return self.verify_run(run, schedule.duration_s, schedule.limit_breaches(VERIFY_TOLERANCE))
 
     def verify_run(self, run: ScheduleRun, duration_s: float, engine_problems: list[str]) -> Verification:
-        """Check every constraint, the landing and the residual sway on a run of a drum-stopping drive.
+        """Check every constraint, the landing and the residual sway on a run (`RunCheck.verify`).
 
         Parameters
         ----------
@@ -542,17 +501,7 @@ class MinimumTimeLowering:
         Verification
             Each constraint's report; the lowering time is duration_s if the span landed, else inf.
         """
-        worst = {name: c.report(run.trajectory) for name, c in self.constraints.items()}
-        end_error = run.end_error_rad if run.end_error_rad is not None else math.inf
-        worst["end_reached"] = ConstraintReport(
-            "end_reached", end_error, -END_ANGLE_TOLERANCE_RAD, END_ANGLE_TOLERANCE_RAD, "rad",
-            END_ANGLE_TOLERANCE_RAD - abs(end_error), max(0.0, abs(end_error) / END_ANGLE_TOLERANCE_RAD - 1))
-        sway = run.residual_sway_rad if run.residual_sway_rad is not None else math.inf
-        if "residual_sway" not in self.disabled:
-            limit = self.limits.residual_sway_max_rad
-            worst["residual_sway"] = ConstraintReport("residual_sway", sway, 0.0, limit, "rad", limit - sway,
-                                                      max(0.0, sway / limit - 1))
-        return Verification(run.trajectory, duration_s if run.landed else math.inf, worst, sway, engine_problems)
+        return self.check.verify(run, duration_s, engine_problems)
 
     # --- sensitivity of the optimum ---
     def time_gradient(self, solution: LoweringSolution, names: tuple[str, ...] = PARAMETER_NAMES

@@ -39,7 +39,8 @@ from .collocation import (IPOPT_OPTIONS, MinimumTimeProblem, graded_fractions, p
 from .evaluation import END_ANGLE_TOLERANCE_RAD, SWAY_WINDOW_S, ScheduleRun
 from .feasibility import InfeasibleLimits, SolveFailed
 from .limits import Limits
-from .lowering import VERIFY_TOLERANCE, MinimumTimeLowering, Verification
+from .lowering import MinimumTimeLowering
+from .run_check import VERIFY_TOLERANCE, Verification
 from .schedule import RpmSchedule
 
 __all__ = ["ROBUST_LANDING_RAD", "CREEP_LIMIT_S", "TriggeredSchedule", "TriggeredRun", "run_triggered", "verify_triggered",

@@ -35,6 +35,7 @@ from dynamics.parameters import Parameters
 from dynamics.simulate import Simulator, Tolerances
 from dynamics.stops import abrupt_stop
 from ocp.evaluation import run_schedule
+from ocp.run_check import tension_figures
 from ocp.schedule import EngineRpmSchedule, RpmSchedule
 
 __all__ = ["OUTPUTS", "OUTPUT_LABELS", "OVERRUN_FACTOR", "TAIL_S", "BASELINE_RPM", "CONTROLLER_CYCLE_S", "Case",
@@ -215,20 +216,17 @@ def evaluate(case: Case, params: Parameters, tolerances: Tolerances = Tolerances
     if not case.stops_drum:
         tr = sim.run(drive, t_max_s=horizon)
         sway = abrupt_stop(sim, tr.states[-1]).sway_amplitude_rad
-        return _figures(tr.t_s[-1] if tr.reached_end else None, tr.t_s, tr.tension_N, tr["tension_linear_N"], sway)
+        return _figures(tr.t_s[-1] if tr.reached_end else None, tr, slice(None), sway)
     run = run_schedule(sim, drive, horizon)
-    tr, window = run.trajectory, run.window
-    return _figures(run.lowering_time_s, tr.t_s[window], tr.tension_N[window], tr["tension_linear_N"][window],
-                    run.residual_sway_rad)
+    return _figures(run.lowering_time_s, run.trajectory, run.window, run.residual_sway_rad)
 
 
-def _figures(lowering_time: float | None, t: np.ndarray, tension: np.ndarray, tension_linear: np.ndarray,
-             sway: float | None) -> dict:
+def _figures(lowering_time: float | None, trajectory, window: slice, sway: float | None) -> dict:
+    figures = tension_figures(trajectory, window)
     return {"lowering_time_s": None if lowering_time is None else float(lowering_time),
             "reached_end": lowering_time is not None,
-            "peak_tension_N": float(np.max(tension)), "peak_tension_time_s": float(t[np.argmax(tension)]),
-            "min_tension_N": float(np.min(tension)), "min_tension_time_s": float(t[np.argmin(tension)]),
-            "min_tension_linear_N": float(np.min(tension_linear)), "slack": bool(np.any(tension_linear < 0.0)),
+            **{k: figures[k] for k in ("peak_tension_N", "peak_tension_time_s", "min_tension_N", "min_tension_time_s",
+                                       "min_tension_linear_N", "slack")},
             "residual_sway_rad": None if sway is None else float(sway)}
 
 

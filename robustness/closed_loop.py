@@ -18,8 +18,8 @@ from controllers.nmpc import NmpcDrive
 from dynamics.parameters import Parameters
 from dynamics.simulate import Simulator
 from dynamics.wind import Turbulence
-from ocp import (SWAY_WINDOW_S, EngineRpmSchedule, InfeasibleLimits, LoweringSolution, MinimumTimeLowering,
-                 ScheduleRun, SolveFailed, Verification, run_schedule)
+from ocp import (SWAY_WINDOW_S, EngineRpmSchedule, InfeasibleLimits, LoweringSolution, MinimumTimeLowering, RunCheck,
+                 ScheduleRun, SolveFailed, Verification, run_figures, run_schedule)
 
 from .cases import CONTROLLER_CYCLE_S
 from .envelope import site_parameters
@@ -114,7 +114,7 @@ class ClosedLoopTask:
         if self.case == "time_schedule":
             table = self.schedule(params)
             run = run_schedule(sim, table, float(table.t_s[-1]) + SWAY_WINDOW_S, start, wind)
-            return run, MinimumTimeLowering(params, self.angle.limits).verify_run(run, float(table.t_s[-1]), []), None
+            return run, RunCheck(params, self.angle.limits).verify(run, float(table.t_s[-1])), None
         actuator = ENGINE if self.case.endswith("engine") else HYDRAULIC
         if self.case in NMPC_CASES:  # the site surveyed: the design bridge on it is the NMPC's model and first plan
             design, surveyed = self.design, None
@@ -134,25 +134,10 @@ class ClosedLoopTask:
         events = [] if drive is None else drive.log
         log = [{"t_s": e.t_s, "sensor": e.sensor, "fault": e.fault} for e in events]
         decision = None if drive is None else drive.result.decision
-        worst = verification.worst
-        end = worst["end_reached"].worst_value
-        stopped = run.stop_time_s is not None
-        landed = stopped and math.isfinite(end) and abs(end) <= LANDING_RAD
-        window = run.window
-        tr = run.trajectory
-        return {"landed": bool(landed), "end_error_rad": float(end) if math.isfinite(end) else None,
-                "stopped": bool(stopped), "lowering_time_s": run.stop_time_s if landed else None,
-                "residual_sway_rad": verification.residual_sway_rad if stopped else None,
-                "sway_ok": worst["residual_sway"].relative_violation == 0.0,
-                "slack": bool(np.any(tr.slack[window])), "overload_ok": worst["overload"].relative_violation == 0.0,
-                "tension_ok": worst["tension"].relative_violation == 0.0,
-                "peak_tension_N": float(np.max(tr.tension_N[window])), "start_tension_N": float(tr.tension_N[0]),
-                "overload_N": float(np.max(np.abs((tr.tension_N - tr["static_tension_N"])[window]))),
-                "braking_ok": worst["braking"].relative_violation == 0.0, "log": log,
-                "failed": sorted(name for name, r in worst.items() if r.relative_violation > 0.0),
+        return {**run_figures(run, verification, LANDING_RAD), "log": log,
                 "interlock_refused": bool(decision is not None and decision.refused),
                 "interlock_reason": "" if decision is None else decision.describe(),
-                **(_nmpc_figures(drive, tr.params, self.angle.limits) if isinstance(drive, NmpcDrive) else {})}
+                **(_nmpc_figures(drive, run.trajectory.params, self.angle.limits) if isinstance(drive, NmpcDrive) else {})}
 
 
 def _nmpc_figures(drive: NmpcDrive, params: Parameters, limits) -> dict:

@@ -8,7 +8,8 @@ from dynamics.model import state
 from dynamics.parameters import DEFAULT
 from ocp.feasibility import InfeasibleLimits, SolveFailed
 from ocp.limits import LimitError, Limits
-from ocp.lowering import TRANSCRIPTIONS, VERIFY_TOLERANCE, MinimumTimeLowering
+from ocp.lowering import TRANSCRIPTIONS, MinimumTimeLowering
+from ocp.run_check import VERIFY_TOLERANCE
 from ocp.schedule import CSV_HEADER, RpmSchedule, ScheduleError
 
 

@@ -1,0 +1,182 @@
+"""The check of a drum-stopping run, defined once: every limit of the lowering (the named constraints of
+`ocp.constraints`), the landing and the residual sway (`RunCheck.verify`), and the figures a study reports of a run
+(`run_figures`, `tension_figures`). ocp's verification of a schedule, the robustness cases and the closed loop all
+use it; the run itself is `ocp.evaluation.ScheduleRun`.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from dynamics.equilibrium import end_state
+from dynamics.model import DEFAULT_VARIANT, STATE_INDEX, ModelVariant
+from dynamics.parameters import Parameters
+from dynamics.simulate import TIGHT, Simulator, Trajectory
+
+from .constraints import (ConstraintReport, NamedConstraint, brake_tension_limit_N, largest_static_load_torque_Nm,
+                          path_constraints)
+from .evaluation import END_ANGLE_TOLERANCE_RAD, ScheduleRun
+from .limits import Limits
+
+__all__ = ["VERIFY_TOLERANCE", "RunCheck", "Verification", "run_figures", "tension_figures"]
+
+VERIFY_TOLERANCE = 0.01  # re-simulated constraints must hold within 1 % of their limit
+
+
+@dataclass
+class Verification:
+    """The re-simulation of a schedule and each constraint's worst value on its fine grid.
+
+    Parameters
+    ----------
+    trajectory : Trajectory
+        The tight-tolerance re-simulation, to SWAY_WINDOW_S past the drum stop.
+    lowering_time_s : float
+        The schedule's duration [s] if the span landed horizontal when the drum stopped, else inf.
+    worst : dict of str to ConstraintReport
+        Each constraint's report on the re-simulation (also "end_reached" and "residual_sway").
+    residual_sway_rad : float
+        Span-angle sway [rad] left after the drum stopped (inf if it never stopped).
+    engine_problems : list of str
+        Where the schedule leaves the engine's range or ramp.
+    """
+
+    trajectory: Trajectory
+    lowering_time_s: float
+    worst: dict[str, ConstraintReport]
+    residual_sway_rad: float
+    engine_problems: list[str]
+
+    @property
+    def passed(self) -> bool:
+        """Every constraint holds within VERIFY_TOLERANCE and the engine limits are kept."""
+        return not self.engine_problems and all(w.relative_violation <= VERIFY_TOLERANCE for w in self.worst.values())
+
+    @property
+    def max_relative_violation(self) -> float:
+        """The worst relative violation [-] of any constraint (0: all satisfied)."""
+        return max((w.relative_violation for w in self.worst.values()), default=0.0)
+
+
+class RunCheck:
+    """Every limit of the lowering on one bridge, checked on a run of a drum-stopping drive.
+
+    Parameters
+    ----------
+    params : Parameters
+        The bridge.
+    limits : Limits
+        The limits.
+    disabled : tuple of str
+        Constraints not checked (`ocp.lowering.SWITCHABLE` names).
+    variant : ModelVariant
+        The model variant.
+    """
+
+    def __init__(self, params: Parameters, limits: Limits, disabled: tuple[str, ...] = (),
+                 variant: ModelVariant = DEFAULT_VARIANT) -> None:
+        self.params, self.limits, self.disabled = params, limits, tuple(sorted(disabled))
+        self.simulator = Simulator(params, variant, tolerances=TIGHT)
+        self.model = self.simulator.model
+        self.p_vec = self.simulator.start.parameter_vector
+        self.x0 = self.simulator.start.state.copy()
+        self.x0[STATE_INDEX["drum_speed_rad_s"]] = 0.0  # the drum starts at rest
+        self.x_end = end_state(self.model, self.simulator.start)
+        self.static_load_torque_Nm = largest_static_load_torque_Nm(self.model, params, self.p_vec, self.x0, self.x_end)
+        brake = brake_tension_limit_N(limits, self.static_load_torque_Nm, params)
+        self.constraints: dict[str, NamedConstraint] = {
+            n: c for n, c in path_constraints(self.model, limits, brake).items() if n not in self.disabled}
+
+    def verify(self, run: ScheduleRun, duration_s: float, engine_problems: list[str] = ()) -> Verification:
+        """Check every constraint, the landing and the residual sway on a run of a drum-stopping drive.
+
+        Parameters
+        ----------
+        run : ScheduleRun
+            The run on this bridge.
+        duration_s : float
+            When the drive stops the drum [s]: the lowering time if the span then landed.
+        engine_problems : list of str
+            Where the drive leaves the engine's range or ramp.
+
+        Returns
+        -------
+        Verification
+            Each constraint's report; the lowering time is duration_s if the span landed, else inf.
+        """
+        worst = {name: c.report(run.trajectory) for name, c in self.constraints.items()}
+        end_error = run.end_error_rad if run.end_error_rad is not None else math.inf
+        worst["end_reached"] = ConstraintReport(
+            "end_reached", end_error, -END_ANGLE_TOLERANCE_RAD, END_ANGLE_TOLERANCE_RAD, "rad",
+            END_ANGLE_TOLERANCE_RAD - abs(end_error), max(0.0, abs(end_error) / END_ANGLE_TOLERANCE_RAD - 1))
+        sway = run.residual_sway_rad if run.residual_sway_rad is not None else math.inf
+        if "residual_sway" not in self.disabled:
+            limit = self.limits.residual_sway_max_rad
+            worst["residual_sway"] = ConstraintReport("residual_sway", sway, 0.0, limit, "rad", limit - sway,
+                                                      max(0.0, sway / limit - 1))
+        return Verification(run.trajectory, duration_s if run.landed else math.inf, worst, sway,
+                            list(engine_problems))
+
+
+def tension_figures(trajectory: Trajectory, window: slice = slice(None)) -> dict:
+    """The cable's figures over a window of a run: extremes and when, slack, the largest dynamic tension.
+
+    Parameters
+    ----------
+    trajectory : Trajectory
+        The run.
+    window : slice
+        The samples read (`ScheduleRun.window`: to the sway window past the drum's stop).
+
+    Returns
+    -------
+    dict
+        peak_tension_N, peak_tension_time_s, min_tension_N, min_tension_time_s, min_tension_linear_N, slack (the
+        cable would be in compression: `Trajectory.slack`), overload_N (the largest |T − T_static|),
+        start_tension_N.
+    """
+    t, tension = trajectory.t_s[window], trajectory.tension_N[window]
+    return {"peak_tension_N": float(np.max(tension)), "peak_tension_time_s": float(t[np.argmax(tension)]),
+            "min_tension_N": float(np.min(tension)), "min_tension_time_s": float(t[np.argmin(tension)]),
+            "min_tension_linear_N": float(np.min(trajectory["tension_linear_N"][window])),
+            "slack": bool(np.any(trajectory.slack[window])),
+            "overload_N": float(np.max(np.abs(tension - trajectory["static_tension_N"][window]))),
+            "start_tension_N": float(trajectory.tension_N[0])}
+
+
+def run_figures(run: ScheduleRun, verification: Verification, landing_rad: float) -> dict:
+    """What a study reports of a drum-stopping run: its landing, stop, sway, cable and which limits held.
+
+    Landed: within landing_rad with the drum stopped; the cable's figures are `tension_figures`'.
+
+    Parameters
+    ----------
+    run : ScheduleRun
+        The run.
+    verification : Verification
+        Its check (`RunCheck.verify`).
+    landing_rad : float
+        The landing requirement [rad] (|span above horizontal| when the drum stops).
+
+    Returns
+    -------
+    dict
+        landed, end_error_rad (None if it never stopped), stopped, lowering_time_s (the stop; None if not landed),
+        residual_sway_rad, sway_ok, overload_ok, tension_ok, braking_ok, failed (the limits broken), and
+        `tension_figures` on the run's window.
+    """
+    worst = verification.worst
+    end = worst["end_reached"].worst_value
+    stopped = run.stop_time_s is not None
+    landed = stopped and math.isfinite(end) and abs(end) <= landing_rad
+    held = {name: worst[name].relative_violation == 0.0 if name in worst else True
+            for name in ("residual_sway", "overload", "tension", "braking")}
+    return {"landed": bool(landed), "end_error_rad": float(end) if math.isfinite(end) else None,
+            "stopped": bool(stopped), "lowering_time_s": run.stop_time_s if landed else None,
+            "residual_sway_rad": verification.residual_sway_rad if stopped else None,
+            "sway_ok": held["residual_sway"], "overload_ok": held["overload"], "tension_ok": held["tension"],
+            "braking_ok": held["braking"],
+            "failed": sorted(name for name, r in worst.items() if r.relative_violation > 0.0),
+            **tension_figures(run.trajectory, run.window)}
