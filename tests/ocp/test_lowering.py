@@ -1,4 +1,6 @@
 """The minimum-time lowering on the default limits: the acceptance figures of the problem, verified."""
+import math
+
 import numpy as np
 import pytest
 
@@ -185,3 +187,20 @@ def test_an_iteration_cap_makes_ipopt_give_up_and_is_validated():
     assert "Maximum_Iterations_Exceeded" in info.value.status
     with pytest.raises(InputError, match=r"max_iterations \[-\]"):
         problem.solve(max_iterations=0)
+
+
+def test_the_run_checks_figures_agree_with_its_constraint_reports(nominal_optimum):
+    """The same run read two ways: the figures from the trajectory's outputs (`run_figures`) and the named
+    constraints' CasADi reports (`RunCheck.verify`): the same peak tension and overload, the landing at the stop."""
+    from ocp import SWAY_WINDOW_S, RunCheck, run_figures, run_schedule
+
+    problem, solution = nominal_optimum
+    run = run_schedule(problem.simulator, solution.schedule.speed_table(), solution.schedule.duration_s + SWAY_WINDOW_S,
+                       problem.x0)
+    verification = RunCheck(DEFAULT, problem.limits).verify(run, solution.schedule.duration_s)
+    figures = run_figures(run, verification, math.radians(0.1))
+    assert figures["landed"] and figures["lowering_time_s"] == run.stop_time_s and not figures["slack"]
+    assert figures["peak_tension_N"] == pytest.approx(verification.worst["tension"].worst_value, rel=1e-9)
+    assert figures["overload_N"] == pytest.approx(abs(verification.worst["overload"].worst_value), rel=1e-9)
+    assert figures["failed"] == [] and figures["tension_ok"] and figures["braking_ok"]
+    assert verification.lowering_time_s == solution.schedule.duration_s
