@@ -20,7 +20,7 @@ the safety layer defined once (pre-start interlock, fault checks, controlled sto
 from .actuators import ACTUATORS, ENGINE, ENGINE_RATED_RPM, HYDRAULIC, Actuator
 from .angle_schedule import ANGLE_CSV_HEADER, ANGLE_ROWS, AngleSchedule
 from .automation import AUTOMATION_TAIL_S, AutomationDrive, verify_automation
-from .closed_loop import CONTROLLERS, SAMPLE_TIME_S, DampedDrive, drive_for
+from .damped_drive import CONTROLLERS, SAMPLE_TIME_S, DampedDrive, drive_for
 from .damping import (MIN_PHASE_MARGIN_DEG, SCHEDULE_TOP_BELOW_START_RAD, DesignPoint, GainSchedule, ScheduleDesign,
                       controller, damped_loop, design_point, design_schedule, is_stable, loop_transfer, plant,
                       schedule_angles_rad)

@@ -24,7 +24,7 @@ from ocp.constraints import drum_limits
 
 from .actuators import Actuator
 from .angle_schedule import AngleSchedule
-from .closed_loop import SAMPLE_TIME_S
+from .damped_drive import SAMPLE_TIME_S
 from .damping import GainSchedule
 from .errors import check_number
 from .faults import Fault, FaultEvent

@@ -16,7 +16,7 @@ from dynamics.parameters import Parameters
 from dynamics.simulate import Simulator, Trajectory
 
 from .actuators import Actuator
-from .closed_loop import drive_for
+from .damped_drive import drive_for
 from .damping import GainSchedule
 from .errors import DesignError
 

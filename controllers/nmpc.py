@@ -35,7 +35,7 @@ from ocp.constraints import drum_limits
 from .actuators import Actuator
 from .angle_schedule import AngleSchedule
 from .automation import AUTOMATION_TAIL_S, safety_config
-from .closed_loop import SAMPLE_TIME_S
+from .damped_drive import SAMPLE_TIME_S
 from .errors import DesignError, check_number
 from .estimation import ESTIMATED, INSTRUMENTS, MEASURED, ExtendedKalmanFilter, predictor
 from .faults import Fault, FaultEvent

@@ -26,7 +26,7 @@ from typing import Callable
 import numpy as np
 
 from controllers.actuators import HYDRAULIC
-from controllers.closed_loop import DampedDrive
+from controllers.damped_drive import DampedDrive
 from controllers.damping import GainSchedule, design_schedule
 from controllers.linearise import Linearizer
 from dynamics.drive import ConstantRpm, FeedbackLaw, SpeedTable
