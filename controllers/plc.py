@@ -107,9 +107,7 @@ def _law(schedule: AngleSchedule, gains: GainSchedule | None, compiled_code: boo
     key = (_fingerprint(schedule, gains), compiled_code)
     if key not in _LAWS:
         f = angle_law_function(schedule, gains)
-        args = f.sx_in()
-        flat = ca.Function(f"{f.name()}_flat", args, [ca.vertcat(*f(*args))])
-        _LAWS[key] = f, compiled.function(flat, compiled_code)
+        _LAWS[key] = f, compiled.function(f, compiled_code)
     return _LAWS[key]
 
 

@@ -450,16 +450,10 @@ class InterlockDecision:
         return "start refused: " + ", ".join(parts)
 
 
-def _flat(f: ca.Function) -> ca.Function:
-    """The function with its outputs stacked in one vector (the compiled call's one output)."""
-    args = f.sx_in()
-    return ca.Function(f"{f.name()}_flat", args, [ca.vertcat(*f(*args))])
-
-
 @lru_cache(maxsize=3)
-def _flat_call(compiled_code: bool | None):
-    """The safety function's fast call (one per process and policy)."""
-    return compiled.function(_flat(safety_function()), compiled_code)
+def _call(compiled_code: bool | None):
+    """The safety function's fast call, its outputs stacked (one per process and policy)."""
+    return compiled.function(safety_function(), compiled_code)
 
 
 class SafetyLayer:
@@ -475,7 +469,7 @@ class SafetyLayer:
 
     def __init__(self, config: SafetyConfig, compiled_code: bool | None = None) -> None:
         self.config, self.function = config, safety_function()
-        self._call = _flat_call(compiled_code)
+        self._call = _call(compiled_code)
         self._config = config.vector()
         self.memory = initial_memory()
         self.log: list[FaultEvent] = []

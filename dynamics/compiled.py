@@ -103,7 +103,8 @@ def function(f: ca.Function, compiled: bool | None = None) -> Callable[..., np.n
     Parameters
     ----------
     f : casadi.Function
-        Dense vector inputs, one dense output; its name names the compiled library.
+        Dense vector inputs and outputs (several outputs are stacked into one, in order); its name names the
+        compiled library.
     compiled : bool or None
         None: generated C where it can be built or is cached, else CasADi's evaluation; True: generated C or
         SimulationError; False: CasADi's evaluation (the reference the C is tested against).
@@ -111,10 +112,11 @@ def function(f: ca.Function, compiled: bool | None = None) -> Callable[..., np.n
     Returns
     -------
     callable
-        (*inputs) -> a new flat ndarray of the output.
+        (*inputs) -> a new flat ndarray of the (stacked) outputs.
     """
     if f.n_out() != 1:
-        raise SimulationError(f"{f.name()}: one output expected, got {f.n_out()}")
+        args = f.sx_in()
+        f = ca.Function(f"{f.name()}_flat", args, [ca.vertcat(*f(*args))])
     if compiled is False:
         return _Interpreted(f)
     try:
