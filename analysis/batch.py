@@ -15,32 +15,66 @@ stays cached in its worker process) and run on
 Every item ends as a `Record`: its outputs, or the error it raised with its inputs (an item's exception
 is caught inside the task, so one bad item never loses its chunk; a task lost with its worker marks each
 of its items failed). Records are appended, chunk by chunk as they complete, to
-`<checkpoint>/<sweep>.jsonl`, whose first line is a fingerprint of the sweep (its items and context); a
-rerun with the same fingerprint skips the items that completed there, so an interrupted study resumes
-from what it has written. Failed items are run again on a resume (and reported again if they fail).
+`<checkpoint>/<sweep>.jsonl`, whose first line is a fingerprint of the sweep (its items, its context and
+the code version, `code_version`); a rerun with the same fingerprint skips the items that completed there,
+so an interrupted study resumes from what it has written. Failed items are run again on a resume (and
+reported again if they fail).
+
+A checkpoint is read back only if every line is one of this sweep's records (`CheckpointError` otherwise,
+naming the file and the line): an object with exactly the record's fields, an index of the sweep, the
+sweep's item as its inputs, outputs or an error, and a digest (a SHA-256 of the fingerprint and the record)
+that an edited value no longer matches. The digest detects edits and damage, not an attacker: anyone with
+this code can compute it. Only the last line may be cut short (a kill mid-write): it is dropped.
+
+The checkpoint folder holds the marker file `CHECKPOINT_MARKER`; a folder of other files is never used nor
+deleted (`checked_checkpoint`, `remove_checkpoint`).
 """
 from __future__ import annotations
 
+import functools
 import hashlib
+import importlib.metadata
 import json
 import os
+import shutil
 import signal
+import socket
+import sys
 import threading
 import time
 import traceback
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterator
+from urllib.parse import urlsplit
 
 from .errors import AnalysisError, RunnerStateError
 
-__all__ = ["DEFAULT_CHUNK", "DEFAULT_WORKERS", "SERIAL", "Pending", "Record", "Runner", "SweepResult", "Task",
-           "fingerprint", "run_batch"]
+__all__ = ["CHECKPOINT_MARKER", "CheckpointError", "DEFAULT_CHUNK", "DEFAULT_WORKERS", "MAX_WORKERS_PER_CORE",
+           "SERIAL", "SCHEDULER_TIMEOUT_S", "Pending", "Record", "Runner", "SweepResult", "Task", "checked_checkpoint",
+           "check_scheduler", "code_version", "fingerprint", "max_workers", "remove_checkpoint", "run_batch"]
 
 Task = Callable[[dict], dict]
 SERIAL = "serial"
 DEFAULT_WORKERS = 2
 DEFAULT_CHUNK = 25
+#: A local cluster's workers per core: one process per core runs tasks; a few more hide a worker's start or
+#: a task's I/O. More only take memory (each worker imports the project, ~150 MB) and time to start.
+MAX_WORKERS_PER_CORE = 4
+#: How long a scheduler address is given to answer a connection before any work [s].
+SCHEDULER_TIMEOUT_S = 3.0
+#: The file that marks a folder as a checkpoint folder this package wrote.
+CHECKPOINT_MARKER = ".tmm3m-checkpoint"
+#: The project's packages whose source is the code version (`code_version`), beside this package.
+_PROJECT_PACKAGES = ("analysis", "controllers", "dynamics", "ocp", "robustness", "studies")
+#: Installed distributions whose version is part of the code version: they compute the records too.
+_DEPENDENCIES = ("numpy", "scipy", "casadi")
+#: The fields of a checkpoint line.
+_RECORD_FIELDS = {"index", "inputs", "outputs", "error", "digest"}
+
+
+class CheckpointError(AnalysisError):
+    """A checkpoint is not this project's, or a line of it is not one of the sweep's records."""
 
 #: glibc's variable that Dask's nanny sets in its workers (``distributed.nanny.pre-spawn-environ``): an explicit
 #: trim threshold also fixes glibc's mmap threshold at 128 kB, so every trajectory's arrays (> 1 MB) would be
@@ -172,6 +206,58 @@ def _positive_int(name: str, value: object) -> int:
     return value
 
 
+def max_workers() -> int:
+    """The most worker processes a local cluster may start: `MAX_WORKERS_PER_CORE` per core of this machine.
+
+    Returns
+    -------
+    int
+        At least `MAX_WORKERS_PER_CORE`.
+    """
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    return MAX_WORKERS_PER_CORE * max(cores, 1)
+
+
+def _scheduler_host_port(address: object) -> tuple[str, int]:
+    """(host, port) of a scheduler address ``tcp://host:port`` (or ``tls://``), or an AnalysisError saying why."""
+    why = f"scheduler: an address tcp://HOST:PORT (or tls://), or {SERIAL!r}, got {address!r}"
+    if not isinstance(address, str):
+        raise AnalysisError(why)
+    parts = urlsplit(address)
+    try:
+        port = parts.port
+    except ValueError:  # a port that is not a number, or above 65535
+        port = None
+    if parts.scheme not in ("tcp", "tls") or not parts.hostname or port is None or port < 1 or parts.path:
+        raise AnalysisError(why)
+    return parts.hostname, port
+
+
+def check_scheduler(address: str, timeout_s: float = SCHEDULER_TIMEOUT_S) -> str:
+    """A scheduler address checked before any work: parsed, and something answers a connection there.
+
+    Parameters
+    ----------
+    address : str
+        ``tcp://host:port`` or ``tls://host:port``.
+    timeout_s : float
+        How long the connection may take [s].
+
+    Returns
+    -------
+    str
+        The address; an AnalysisError if it is not one or nothing answers within `timeout_s`.
+    """
+    host, port = _scheduler_host_port(address)
+    try:
+        socket.create_connection((host, port), timeout=timeout_s).close()
+    except OSError as exc:
+        why = exc.strerror or type(exc).__name__
+        raise AnalysisError(f"scheduler {address}: nothing answers there within {timeout_s:g} s ({why}); start "
+                            "the Dask scheduler first, or leave the address out for a local cluster") from None
+    return address
+
+
 class Runner:
     """Where sweeps run: a local Dask cluster (default), an existing one (scheduler address) or this process.
 
@@ -183,7 +269,7 @@ class Runner:
         None: start a local cluster; ``"serial"``: run in this process without Dask; otherwise the
         address of a running scheduler (``"tcp://host:8786"``).
     n_workers : int
-        Worker processes of the local cluster (≥ 1; ignored for the other two).
+        Worker processes of the local cluster (1 to `max_workers()`; ignored for the other two).
     chunk_size : int
         Items per Dask task (≥ 1); `run_batch` may cut chunks smaller so that every worker gets work.
     """
@@ -192,8 +278,11 @@ class Runner:
                  chunk_size: int = DEFAULT_CHUNK) -> None:
         self.n_workers = _positive_int("n_workers", n_workers)
         self.chunk_size = _positive_int("chunk_size", chunk_size)
-        if scheduler is not None and (not isinstance(scheduler, str) or not scheduler):
-            raise AnalysisError(f"scheduler: must be None, {SERIAL!r} or a scheduler address, got {scheduler!r}")
+        if self.n_workers > max_workers():
+            raise AnalysisError(f"n_workers: at most {max_workers()} ({MAX_WORKERS_PER_CORE} per core: more only take "
+                                f"memory and time to start), got {n_workers}")
+        if scheduler is not None and scheduler != SERIAL:
+            _scheduler_host_port(scheduler)
         self.scheduler = scheduler
         self.client = None
         self._cluster = None
@@ -262,7 +351,10 @@ class Runner:
                     signal.signal(signal.SIGINT, previous)
             self.client = Client(self._cluster)
         else:
-            self.client = Client(self.scheduler, timeout="30s")
+            try:
+                self.client = Client(self.scheduler, timeout="30s")
+            except (OSError, TimeoutError) as exc:
+                raise AnalysisError(f"scheduler {self.scheduler}: no Dask scheduler answers there ({exc})") from None
         return self
 
     def __exit__(self, *exc) -> None:
@@ -362,7 +454,58 @@ class Pending:
         return self._fn(*self._args) if self._future is None else self._future.result()
 
 
-def fingerprint(items: list[dict], context: object) -> str:
+@functools.lru_cache(maxsize=None)
+def _hash_sources(files: tuple[Path, ...]) -> str:
+    digest = hashlib.sha256()
+    for path in files:
+        digest.update(str(path).encode() + b"\0" + path.read_bytes() + b"\0")
+    for name in _DEPENDENCIES:
+        try:
+            digest.update(f"{name}=={importlib.metadata.version(name)}\0".encode())
+        except importlib.metadata.PackageNotFoundError:
+            digest.update(f"{name} absent\0".encode())
+    digest.update(sys.version.encode())
+    return digest.hexdigest()[:16]
+
+
+def _task_source(task: object) -> Path | None:
+    """The source file of the module that defines a task (a function, a partial of one, or an instance)."""
+    while isinstance(task, functools.partial):
+        task = task.func
+    owner = task if hasattr(task, "__code__") or isinstance(task, type) else type(task)
+    module = sys.modules.get(getattr(owner, "__module__", ""), None)
+    source = getattr(module, "__file__", None)
+    return Path(source).resolve() if source and source.endswith(".py") else None
+
+
+def code_version(task: object = None) -> str:
+    """The version of the code that computes a sweep's records, part of its fingerprint.
+
+    A hash of the source (``.py`` and ``.c``) of the project's packages (`_PROJECT_PACKAGES`), of the task's own
+    module if it lies elsewhere, of the installed versions of `_DEPENDENCIES` and of the Python version: a
+    checkpoint written by other code is not resumed. Any edit of the project's source changes it, also one
+    that leaves the records as they were (a checkpoint is then run afresh, never trusted wrongly).
+
+    Parameters
+    ----------
+    task : object, optional
+        The sweep's task.
+
+    Returns
+    -------
+    str
+        16 hexadecimal digits of a SHA-256.
+    """
+    root = Path(__file__).resolve().parent.parent
+    files = sorted(path for package in _PROJECT_PACKAGES for suffix in ("*.py", "*.c")
+                   for path in (root / package).rglob(suffix))
+    source = _task_source(task)
+    if source is not None and source not in files:
+        files.append(source)
+    return _hash_sources(tuple(files))
+
+
+def fingerprint(items: list[dict], context: object, code: str | None = None) -> str:
     """A hash of a sweep's items and of everything else its results depend on.
 
     Parameters
@@ -371,14 +514,74 @@ def fingerprint(items: list[dict], context: object) -> str:
         The sweep's items.
     context : object
         Anything else the results depend on; JSON-encoded, with ``repr`` for what JSON cannot encode.
+    code : str, optional
+        The code version (`code_version`); default that of the project without a task.
 
     Returns
     -------
     str
         16 hexadecimal digits of a SHA-256.
     """
-    text = json.dumps({"items": items, "context": context}, sort_keys=True, default=repr)
+    code = code_version() if code is None else code
+    text = json.dumps({"items": items, "context": context, "code": code}, sort_keys=True, default=repr)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _is_checkpoint(folder: Path) -> bool:
+    """Empty, marked, or (from before the marker) nothing but sweep files that start with a sweep header."""
+    entries = list(folder.iterdir())
+    if not entries or (folder / CHECKPOINT_MARKER).is_file():
+        return True
+    return all(p.suffix == ".jsonl" and p.is_file() and p.open("rb").read(9) == b'{"sweep":' for p in entries)
+
+
+def checked_checkpoint(folder: Path) -> Path:
+    """A checkpoint folder checked before it is used or deleted: absent, or a folder this package wrote.
+
+    Parameters
+    ----------
+    folder : Path
+        The checkpoint folder.
+
+    Returns
+    -------
+    Path
+        The folder; a CheckpointError if it is a file, a symbolic link or a folder of other files (which is
+        then neither used nor deleted).
+    """
+    folder = Path(folder)
+    keep = "it is neither used nor deleted (--fresh neither): move it away, or give the study another --out"
+    if folder.is_symlink():
+        raise CheckpointError(f"checkpoint {folder}: is a symbolic link, not a checkpoint folder; {keep}")
+    if folder.exists() and not folder.is_dir():
+        raise CheckpointError(f"checkpoint {folder}: is a file, not a checkpoint folder; {keep}")
+    if folder.is_dir() and not _is_checkpoint(folder):
+        raise CheckpointError(f"checkpoint {folder}: is a folder of other files, not a checkpoint (no "
+                              f"{CHECKPOINT_MARKER}); {keep}")
+    return folder
+
+
+def remove_checkpoint(folder: Path) -> None:
+    """Delete a checkpoint folder, only if it is one (`checked_checkpoint`); nothing if it is absent.
+
+    Parameters
+    ----------
+    folder : Path
+        The checkpoint folder.
+    """
+    if checked_checkpoint(folder).exists():
+        shutil.rmtree(folder)
+
+
+def _record_digest(key: str, line: dict) -> str:
+    """The digest of a checkpoint line (without its digest field) in the sweep of fingerprint `key`."""
+    body = {k: line[k] for k in ("index", "inputs", "outputs", "error")}
+    return hashlib.sha256((key + json.dumps(body, sort_keys=True)).encode()).hexdigest()[:16]
+
+
+def _record_line(record: Record, key: str) -> str:
+    line = record.to_json()
+    return json.dumps({**line, "digest": _record_digest(key, line)})
 
 
 def _drop_cut_line(path: Path) -> None:
@@ -389,27 +592,62 @@ def _drop_cut_line(path: Path) -> None:
             handle.truncate(data.rfind(b"\n") + 1)
 
 
-def _read_checkpoint(path: Path, key: str, n_items: int, progress) -> dict[int, Record]:
-    if not path.exists():
-        return {}
-    lines = path.read_text().splitlines()
+def _checked_record(row: object, items: list, key: str) -> str | None:
+    """Why a checkpoint line is not one of this sweep's records, or None if it is."""
+    if not isinstance(row, dict) or set(row) != _RECORD_FIELDS:
+        return f"not a record (an object with exactly {', '.join(sorted(_RECORD_FIELDS))})"
+    index = row["index"]
+    if isinstance(index, bool) or not isinstance(index, int) or not 0 <= index < len(items):
+        return f"index {index!r} is not one of the sweep's 0..{len(items) - 1}"
+    if row["inputs"] != items[index]:
+        return f"record {index}: its inputs are not the sweep's item {index}"
+    if not ((isinstance(row["outputs"], dict) and row["error"] is None)
+            or (row["outputs"] is None and isinstance(row["error"], str))):
+        return f"record {index}: neither outputs (an object) nor an error (a text)"
+    if row["digest"] != _record_digest(key, row):
+        return f"record {index}: changed after it was written (its digest does not match)"
+    return None
+
+
+def _checkpoint_lines(path: Path) -> list[str]:
+    """The complete lines of a checkpoint file (a last line cut short by a kill is left out)."""
+    if path.is_dir() or path.is_symlink():
+        raise CheckpointError(f"checkpoint {path}: is not a file; delete it, or run the study with --fresh")
     try:
-        header = json.loads(lines[0]) if lines else {}
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CheckpointError(f"checkpoint {path}: cannot be read ({exc}); delete it, or run the study with "
+                              "--fresh") from None
+    lines = text.split("\n")
+    return lines[:-1]  # the text after the last newline is empty, or a line cut short
+
+
+def _read_checkpoint(path: Path, key: str, items: list[dict], progress) -> dict[int, Record]:
+    if not path.exists() and not path.is_symlink():
+        return {}
+    lines = _checkpoint_lines(path)
+    try:
+        header = json.loads(lines[0]) if lines else None
     except json.JSONDecodeError:
-        header = {}
-    if header.get("fingerprint") != key:
-        if progress:
-            progress(f"{path.name}: checkpoint of other settings, starting this sweep afresh")
+        header = None
+    if not isinstance(header, dict) or header.get("fingerprint") != key:
+        if progress and lines:
+            progress(f"{path.name}: checkpoint of other settings or code, starting this sweep afresh")
         path.unlink()
         return {}
+    expected = json.loads(json.dumps(items, default=repr))  # as the items read back from JSON
     done: dict[int, Record] = {}
-    for line in lines[1:]:
+    for number, line in enumerate(lines[1:], start=2):
         try:
             row = json.loads(line)
-        except json.JSONDecodeError:  # a line cut short by the interruption
-            continue
-        if 0 <= row.get("index", -1) < n_items and row.get("error") is None:
-            done[row["index"]] = Record(row["index"], row["inputs"], row["outputs"], None)
+            why = _checked_record(row, expected, key)
+        except json.JSONDecodeError:
+            why = "not JSON"
+        if why:
+            raise CheckpointError(f"checkpoint {path}: line {number}: {why}; delete it, or run the study with "
+                                  "--fresh")
+        if row["error"] is None:
+            done[row["index"]] = Record(row["index"], items[row["index"]], row["outputs"], None)
     return done
 
 
@@ -431,7 +669,8 @@ def run_batch(runner: Runner, name: str, task: Task, items: list[dict], *, conte
     context : object, optional
         Whatever else the results depend on (a model variant, nominal values...), for the fingerprint.
     checkpoint : Path, optional
-        Folder of the checkpoint files; None: no checkpoint.
+        Folder of the checkpoint files (absent, or one this package wrote: `checked_checkpoint`); None: no
+        checkpoint. A damaged or edited checkpoint raises a CheckpointError before any item runs.
     chunk_size : int, optional
         Items per Dask task (≥ 1); default the runner's.
     progress : callable, optional
@@ -452,9 +691,9 @@ def run_batch(runner: Runner, name: str, task: Task, items: list[dict], *, conte
     if not runner.serial:
         runner._started()
     t0 = time.perf_counter()
-    key = fingerprint(items, context)
-    path = None if checkpoint is None else Path(checkpoint) / f"{name}.jsonl"
-    done = _read_checkpoint(path, key, len(items), progress) if path else {}
+    key = fingerprint(items, context, code_version(task))
+    path = None if checkpoint is None else checked_checkpoint(checkpoint) / f"{name}.jsonl"
+    done = _read_checkpoint(path, key, items, progress) if path else {}
     resumed = len(done)
     todo = [(i, item) for i, item in enumerate(items) if i not in done]
     if not runner.serial:  # at least four tasks per worker, so that no worker idles at the end of a sweep
@@ -466,6 +705,7 @@ def run_batch(runner: Runner, name: str, task: Task, items: list[dict], *, conte
     handle = None
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
+        (path.parent / CHECKPOINT_MARKER).touch()
         fresh = not path.exists()
         if not fresh:
             _drop_cut_line(path)
@@ -486,7 +726,7 @@ def run_batch(runner: Runner, name: str, task: Task, items: list[dict], *, conte
             for record in new:
                 records[record.index] = record
                 if handle:
-                    handle.write(json.dumps(record.to_json()) + "\n")
+                    handle.write(_record_line(record, key) + "\n")
             if handle:
                 handle.flush()
             finished += len(new)

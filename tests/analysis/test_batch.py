@@ -1,10 +1,12 @@
 """The batch runner: every item ends as a record, failures keep their inputs, checkpoints resume."""
 import json
 import os
+import socket
 
 import pytest
 
-from analysis import AnalysisError, Runner, RunnerStateError, SweepResult, run_batch
+from analysis import (CHECKPOINT_MARKER, AnalysisError, CheckpointError, Runner, RunnerStateError, SweepResult, batch,
+                      check_scheduler, checked_checkpoint, code_version, max_workers, remove_checkpoint, run_batch)
 
 TRIM = "MALLOC_TRIM_THRESHOLD_"  # glibc's, which Dask's nanny sets in its workers by default
 
@@ -116,3 +118,115 @@ def test_sweep_result_reports_only_the_failures():
         result = run_batch(runner, "squares", square, items(5))
     assert isinstance(result, SweepResult) and result.runner.startswith("serial")
     assert [r.index for r in result.failures] == [3]
+
+
+def _written(tmp_path):
+    """A complete checkpoint of the squares sweep: its lines."""
+    with Runner("serial") as runner:
+        run_batch(runner, "squares", square, items(), checkpoint=tmp_path, context="v1")
+    return (tmp_path / "squares.jsonl").read_text().splitlines()
+
+
+@pytest.mark.parametrize("bad", ["42", "[1, 2]", "null", '"text"', "{not json"])
+def test_a_line_that_is_not_a_record_is_refused_naming_the_file_before_any_work(bad, tmp_path):
+    lines = _written(tmp_path)
+    (tmp_path / "squares.jsonl").write_text("\n".join(lines[:3] + [bad] + lines[3:]) + "\n")
+    CALLS.clear()
+    with pytest.raises(CheckpointError, match=r"squares\.jsonl: line 4: .*--fresh"):
+        run_batch(Runner("serial"), "squares", square, items(), checkpoint=tmp_path, context="v1")
+    assert CALLS == []
+
+
+@pytest.mark.parametrize("edit", [lambda r: r.pop("outputs"), lambda r: r.update(index=99),
+                                  lambda r: r.update(inputs={"i": 7}), lambda r: r.update(outputs=None),
+                                  lambda r: r["outputs"].update(y=1.0)])
+def test_a_record_missing_a_field_or_edited_is_refused(edit, tmp_path):
+    lines = _written(tmp_path)
+    row = json.loads(lines[2])
+    edit(row)
+    lines[2] = json.dumps(row)
+    (tmp_path / "squares.jsonl").write_text("\n".join(lines) + "\n")
+    with pytest.raises(CheckpointError, match=r"squares\.jsonl: line 3: "):
+        run_batch(Runner("serial"), "squares", square, items(), checkpoint=tmp_path, context="v1")
+
+
+def test_a_checkpoint_of_other_code_is_run_afresh(tmp_path, monkeypatch):
+    _written(tmp_path)
+    monkeypatch.setattr(batch, "code_version", lambda task=None: "edited-code")
+    CALLS.clear()
+    result = run_batch(Runner("serial"), "squares", square, items(), checkpoint=tmp_path, context="v1")
+    assert result.resumed == 0 and sorted(CALLS) == list(range(10))
+
+
+def test_the_code_version_changes_with_the_projects_source(tmp_path, monkeypatch):
+    """A copy of the project's layout: editing a module of a package, or its C source, changes the version."""
+    (tmp_path / "analysis").mkdir()
+    (tmp_path / "dynamics" / "native").mkdir(parents=True)
+    (tmp_path / "dynamics" / "model.py").write_text("a = 1\n")
+    (tmp_path / "dynamics" / "native" / "dop853.c").write_text("int a;\n")
+    monkeypatch.setattr(batch, "__file__", str(tmp_path / "analysis" / "batch.py"))
+    versions = []
+    for path, text in ((None, None), ("dynamics/model.py", "a = 2\n"), ("dynamics/native/dop853.c", "int b;\n")):
+        if path:
+            (tmp_path / path).write_text(text)
+        batch._hash_sources.cache_clear()
+        versions.append(code_version())
+    batch._hash_sources.cache_clear()
+    assert len(set(versions)) == 3
+
+
+def test_a_checkpoint_path_that_is_a_file_is_refused_and_kept(tmp_path):
+    path = tmp_path / "run.checkpoint"
+    path.write_text("mine")
+    with pytest.raises(CheckpointError, match="is a file, not a checkpoint folder"):
+        run_batch(Runner("serial"), "squares", square, items(), checkpoint=path)
+    with pytest.raises(CheckpointError, match="is a file"):
+        remove_checkpoint(path)
+    assert path.read_text() == "mine"
+
+
+def test_a_folder_of_other_files_is_neither_used_nor_deleted(tmp_path):
+    folder = tmp_path / "run.checkpoint"
+    folder.mkdir()
+    (folder / "notes.txt").write_text("n")
+    with pytest.raises(CheckpointError, match="folder of other files"):
+        run_batch(Runner("serial"), "squares", square, items(), checkpoint=folder)
+    with pytest.raises(CheckpointError, match="folder of other files"):
+        remove_checkpoint(folder)
+    assert (folder / "notes.txt").read_text() == "n" and len(list(folder.iterdir())) == 1
+
+
+def test_a_checkpoint_carries_its_marker_and_is_removed(tmp_path):
+    folder = tmp_path / "run.checkpoint"
+    with Runner("serial") as runner:
+        run_batch(runner, "squares", square, items(), checkpoint=folder)
+    assert (folder / CHECKPOINT_MARKER).is_file() and checked_checkpoint(folder) == folder
+    remove_checkpoint(folder)
+    assert not folder.exists()
+
+
+def test_too_many_workers_are_refused_with_the_bound(monkeypatch):
+    with pytest.raises(AnalysisError, match=rf"n_workers: at most {max_workers()} \(4 per core"):
+        Runner(n_workers=100000)
+
+
+@pytest.mark.parametrize("address", ["localhost", "localhost:8786", "http://h:1", "tcp://h", "tcp://h:x",
+                                     "tcp://h:99999", "tcp://:8786", 3])
+def test_a_scheduler_that_is_not_an_address_is_refused(address):
+    with pytest.raises(AnalysisError, match="scheduler: an address tcp://HOST:PORT"):
+        Runner(address)
+    with pytest.raises(AnalysisError, match="scheduler: an address tcp://HOST:PORT"):
+        check_scheduler(address)
+
+
+def test_a_scheduler_nobody_answers_is_refused(unused_port):
+    with pytest.raises(AnalysisError, match=rf"scheduler tcp://127.0.0.1:{unused_port}: nothing answers there"):
+        check_scheduler(f"tcp://127.0.0.1:{unused_port}")
+
+
+@pytest.fixture
+def unused_port():
+    """A local port nothing listens on (bound, then released)."""
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
