@@ -30,7 +30,7 @@ from .errors import check_number
 from .faults import Fault, FaultEvent
 from .instruments import SENSORS, Sensor
 from .loop import ClosedLoop, LoopResult, Prestart
-from .plc import AngleScheduleController
+from .plc import ANGLE_LAW_INSTRUMENTS, AngleScheduleController
 from .safety import OperatingRange, SafetyConfig
 
 __all__ = ["AUTOMATION_TAIL_S", "AutomationDrive", "rest_pitch_rad", "safety_config", "verify_automation"]
@@ -61,7 +61,7 @@ def _counts_per_turn(encoder: Sensor) -> int:
 
 def safety_config(plant: Simulator, design: Simulator, limits: Limits, sensors: dict[str, Sensor],
                   stop_decel_rad_s2: float, operating_range: OperatingRange, latch_lead_rad_per_rad_s: float = 0.0,
-                  sample_time_s: float = SAMPLE_TIME_S) -> SafetyConfig:
+                  sample_time_s: float = SAMPLE_TIME_S, read: tuple[str, ...] = ()) -> SafetyConfig:
     """The safety layer's configuration for a controller of the design bridge running on a plant.
 
     Parameters
@@ -82,18 +82,21 @@ def safety_config(plant: Simulator, design: Simulator, limits: Limits, sensors: 
         The landing latch's read-ahead (`SafetyConfig`).
     sample_time_s : float
         The tick [s].
+    read : tuple of str
+        The instruments the loop reads: each is needed from the start (`SafetyConfig.with_reading_timeouts`).
 
     Returns
     -------
     SafetyConfig
-        With the interlock's uncertainties from the instruments.
+        With the interlock's uncertainties from the instruments and the needed instruments' timeouts.
     """
     return SafetyConfig(
         end_angle_rad=design.params.end_centroid_angle_rad, latch_lead_rad_per_rad_s=latch_lead_rad_per_rad_s,
         encoder_age_s=sample_time_s + sensors["drum_encoder"].delay_s,
         drum_start_rad=float(state(plant.start.state, "drum_angle_rad")), stop_decel_rad_s2=stop_decel_rad_s2,
         counts_per_turn=_counts_per_turn(sensors["drum_encoder"]), tension_max_N=limits.tension_max_N,
-        operating_range=operating_range, rest_pitch_rad=rest_pitch_rad(design)).with_instruments(sensors)
+        operating_range=operating_range, rest_pitch_rad=rest_pitch_rad(design)).with_instruments(
+        sensors).with_reading_timeouts(sensors, read, sample_time_s)
 
 
 @dataclass
@@ -174,7 +177,7 @@ class AutomationDrive:
         """
         return safety_config(self.simulator, Simulator(self.schedule.params, self.simulator.variant), self.limits,
                              self.sensors, drum_limits(self.schedule.limits, self.simulator.params)[1],
-                             self.operating_range, 0.0, self.sample_time_s)
+                             self.operating_range, 0.0, self.sample_time_s, ANGLE_LAW_INSTRUMENTS)
 
     def closed_loop(self) -> ClosedLoop:
         """The loop's parts: the bridge, its instruments, the angle law, the safety layer, the drive.

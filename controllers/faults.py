@@ -11,7 +11,9 @@ that loses counts. The checks:
 - **spike**: the load pin jumps by more than `SPIKE_N` between two samples (the cable's own dynamics change
   the tension by a few kN per 5 ms at most);
 - **lost counts**: at each pass of the drum's index mark (once a turn) the encoder must read the mark's angle to
-  within `INDEX_TOLERANCE_COUNTS` counts.
+  within `INDEX_TOLERANCE_COUNTS` counts;
+- **no reading** (`NO_READING`): an instrument the loop needs has given no valid reading since the start within its
+  timeout (`controllers.safety.no_reading_timeout_s`): dead from power-on, a dropout is never seen as one.
 """
 from __future__ import annotations
 
@@ -20,8 +22,8 @@ from dataclasses import dataclass
 
 from .errors import DesignError, check_number
 
-__all__ = ["FAULT_KINDS", "FROZEN_SAMPLES", "INDEX_TOLERANCE_COUNTS", "SPIKE_N", "TURNING_RAD_S", "Fault",
-           "FaultEvent"]
+__all__ = ["FAULT_KINDS", "FROZEN_SAMPLES", "INDEX_TOLERANCE_COUNTS", "NO_READING", "SPIKE_N", "TURNING_RAD_S",
+           "Fault", "FaultEvent"]
 
 #: The faults each instrument can have.
 FAULT_KINDS = {"load_pin": ("freeze", "dropout", "spike"), "span_inclinometer": ("stuck", "dropout"),
@@ -31,6 +33,7 @@ SPIKE_N = 20e3  # a load-pin jump between two of its samples no cable dynamics m
 INDEX_TOLERANCE_COUNTS = 2  # the encoder's count at the index mark may be off by this beyond the drum's turn
 # since the reading was sampled: 1 count of quantisation, 1 of margin
 TURNING_RAD_S = 0.05  # the drum turns: a frozen reading is then suspicious
+NO_READING = "no_reading"  # the log's name of an instrument that has given no valid reading since the start
 
 
 @dataclass(frozen=True)
@@ -105,7 +108,8 @@ class FaultEvent:
     sensor : str
         The instrument.
     fault : str
-        What it did (dropout, freeze, stuck, spike, lost_counts), or the interlock's refusal
+        What it did (dropout, freeze, stuck, spike, lost_counts, no_reading: none since the start), or the
+        interlock's refusal
         ("interlock: <rule>").
     """
 

@@ -557,7 +557,8 @@ class NmpcDrive:
         sim_design = Simulator(self.model_params, self.simulator.variant)
         lead = self.sensors["span_inclinometer"].delay_s * _span_per_drum(self.design)
         safety = safety_config(self.simulator, Simulator(design, self.simulator.variant), self.limits, self.sensors,
-                               drum_limits(self.limits, design)[1], self.operating_range, lead)
+                               drum_limits(self.limits, design)[1], self.operating_range, lead, SAMPLE_TIME_S,
+                               INSTRUMENTS + NmpcController.instruments)
         estimator = FilterInTheLoop(sim_design, self.actuator, self.sensors if self.tuning is None else self.tuning,
                                     design.transmission_ratio)
         return ClosedLoop(self.simulator, self.sensors, estimator, self.controller, safety, self.actuator, self.seed,

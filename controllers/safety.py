@@ -8,8 +8,8 @@ It holds, in order of authority:
   start (the drum stays held for good) when the measured start tension is over the limit less its uncertainty,
   the mean wind or the slope is outside the loaded schedule's `OperatingRange` less theirs, or an instrument
   gave no reading (`INTERLOCK_RULES`; each refusal logged with its margin);
-- **the fault checks** of `controllers.faults` (dropout, frozen, spike, lost counts) and the **controlled stop**
-  they trip: the drum ramped to rest from its speed at the trip at `SafetyConfig.stop_decel_rad_s2`, then held;
+- **the fault checks** of `controllers.faults` (dropout, frozen, spike, lost counts, no reading since the start)
+  and the **controlled stop** they trip: the drum ramped to rest from its speed at the trip at `SafetyConfig.stop_decel_rad_s2`, then held;
 - **the landing latch**: once the measured span is horizontal (read ahead by the inclinometer's delay where the
   controller asks for it), or the controller says its feed has ended, the command is zero for good;
 - no command without a span angle. The holding brake then sets on the zero command (`Actuator.plant_rad_s2`).
@@ -29,12 +29,12 @@ import numpy as np
 from dynamics import compiled
 
 from .errors import DesignError, check_number
-from .faults import FROZEN_SAMPLES, INDEX_TOLERANCE_COUNTS, SPIKE_N, TURNING_RAD_S, FaultEvent
+from .faults import FROZEN_SAMPLES, INDEX_TOLERANCE_COUNTS, NO_READING, SPIKE_N, TURNING_RAD_S, FaultEvent
 from .instruments import Sensor
 
 __all__ = ["CONFIG_FIELDS", "COVERAGE_FACTOR", "INTERLOCK_RULES", "PRESTART_INSTRUMENTS", "PRESTART_WINDOW_S", "READING_INSTRUMENTS",
            "SUPERVISED", "InterlockDecision", "OperatingRange", "SafetyConfig", "SafetyLayer", "measurement_uncertainty",
-           "reading_vector", "safety_function", "split_readings"]
+           "no_reading_timeout_s", "reading_vector", "safety_function", "split_readings"]
 
 #: The readings every controller tick carries, by the instrument that gives them (each: value, valid, fresh).
 READING_INSTRUMENTS: dict[str, str] = {
@@ -47,9 +47,11 @@ PRESTART_INSTRUMENTS = ("span_inclinometer", "load_pin", "drum_encoder", "chassi
 PRESTART_WINDOW_S = 10.0
 #: The expanded uncertainty's coverage factor (GUM, JCGM 100:2008 §6.3: k = 2, about 95 %).
 COVERAGE_FACTOR = 2.0
-#: The faults the checks flag, in the order of their flags in the state.
+#: The faults the checks flag, in the order of their flags in the state: an instrument's own faults, then, for
+#: every instrument of the readings, no valid reading since the start (`no_reading_timeout_s`).
 SUPERVISED = (("span_inclinometer", "dropout"), ("span_inclinometer", "stuck"), ("load_pin", "dropout"),
-              ("load_pin", "freeze"), ("load_pin", "spike"), ("drum_encoder", "lost_counts"))
+              ("load_pin", "freeze"), ("load_pin", "spike"), ("drum_encoder", "lost_counts")) + tuple(
+    (name, NO_READING) for name in READING_INSTRUMENTS.values())
 #: The interlock's rules: (name, the instrument whose reading decides it).
 INTERLOCK_RULES = (("start_tension", "load_pin"), ("head_wind", "anemometer"), ("tail_wind", "anemometer"),
                    ("slope_falling", "chassis_level"), ("slope_rising", "chassis_level")) + tuple(
@@ -67,13 +69,14 @@ _MEMORY = ("landed", "tripped", "trip_t", "trip_v", "next_index_turn") + tuple(
     "decided", "refused", "n_tension", "sum_tension", "n_wind", "sum_wind", "n_chassis", "sum_chassis") + tuple(
     f"delivered_{name}" for name in PRESTART_INSTRUMENTS) + tuple(
     f"rule_{rule}" for rule, _ in INTERLOCK_RULES) + tuple(f"margin_{m}" for m in _MARGINS) + (
-    "measured_tension_N", "measured_wind_m_s", "measured_slope_rad")
+    "measured_tension_N", "measured_wind_m_s", "measured_slope_rad") + tuple(f"read_{tag}" for tag in READING_INSTRUMENTS)
 _INDEX = {name: k for k, name in enumerate(_MEMORY)}
 _FLAGS = np.array([_INDEX[f"seen_{s}_{f}"] for s, f in SUPERVISED] + [_INDEX[f"rule_{r}"] for r, _ in INTERLOCK_RULES])
 #: The safety function's config input: `SafetyConfig`'s numbers, its operating range's four.
 CONFIG_FIELDS = ("end_angle_rad", "latch_lead_rad_per_rad_s", "encoder_age_s", "drum_start_rad", "stop_decel_rad_s2",
                  "counts_per_turn", "tension_max_N", "rest_pitch_rad", "tension_uncertainty_N", "wind_uncertainty_m_s",
-                 "slope_uncertainty_rad", "head_wind_max_m_s", "tail_wind_max_m_s", "slope_min_rad", "slope_max_rad")
+                 "slope_uncertainty_rad", "head_wind_max_m_s", "tail_wind_max_m_s", "slope_min_rad", "slope_max_rad") + tuple(
+    f"no_reading_timeout_{tag}_s" for tag in READING_INSTRUMENTS)
 
 
 def measurement_uncertainty(sensor: Sensor, window_s: float) -> float:
@@ -96,6 +99,28 @@ def measurement_uncertainty(sensor: Sensor, window_s: float) -> float:
     """
     n = max(1, int(window_s / sensor.sample_time_s + 1e-9))
     return COVERAGE_FACTOR * math.sqrt(sensor.accuracy ** 2 / 3 + sensor.noise_std ** 2 / n + sensor.resolution ** 2 / 12)
+
+
+def no_reading_timeout_s(sensor: Sensor, tick_s: float) -> float:
+    """How long after the start an instrument may give no valid reading before it is a fault [s].
+
+    Its clock's phase against the start is unknown, so its first sample is taken within a sample time of it; the
+    controller sees that sample after the instrument's delay, at its next tick: one sample time, the delay and
+    one tick. An instrument that has delivered nothing by then is dead (from power-on, or since the start).
+
+    Parameters
+    ----------
+    sensor : Sensor
+        The instrument.
+    tick_s : float
+        The controller's tick [s].
+
+    Returns
+    -------
+    float
+        The timeout [s].
+    """
+    return sensor.sample_time_s + sensor.delay_s + tick_s
 
 
 @dataclass(frozen=True)
@@ -174,6 +199,9 @@ class SafetyConfig:
         The design bridge's chassis pitch at rest on level ground [rad] (the slope is the chassis level less it).
     tension_uncertainty_N, wind_uncertainty_m_s, slope_uncertainty_rad : float
         The expanded uncertainties of the interlock's means (`measurement_uncertainty`), ≥ 0.
+    reading_timeouts_s : tuple of (str, float)
+        The instruments the loop needs, each with how long after the start it may give no valid reading [s]
+        (`no_reading_timeout_s`; `with_reading_timeouts`); an instrument not named is not needed.
     """
 
     end_angle_rad: float
@@ -188,6 +216,7 @@ class SafetyConfig:
     tension_uncertainty_N: float = 0.0
     wind_uncertainty_m_s: float = 0.0
     slope_uncertainty_rad: float = 0.0
+    reading_timeouts_s: tuple[tuple[str, float], ...] = ()
 
     def __post_init__(self) -> None:
         check_number("stop_decel_rad_s2", "rad/s²", self.stop_decel_rad_s2, 0.0, math.inf, low_open=True,
@@ -197,6 +226,10 @@ class SafetyConfig:
         for name, unit in (("tension_uncertainty_N", "N"), ("wind_uncertainty_m_s", "m/s"),
                            ("slope_uncertainty_rad", "rad")):
             check_number(name, unit, getattr(self, name), 0.0, math.inf, high_open=True)
+        for instrument, timeout_s in self.reading_timeouts_s:
+            if instrument not in _READ_BY:
+                raise DesignError(f"reading_timeouts_s: an instrument of the readings {_READ_BY}, got {instrument!r}")
+            check_number(f"reading_timeouts_s[{instrument!r}]", "s", timeout_s, 0.0, 600.0, low_open=True)
 
     def vector(self) -> np.ndarray:
         """The numbers the safety function takes as its config input.
@@ -210,6 +243,9 @@ class SafetyConfig:
         values = {**{name: getattr(self, name) for name in CONFIG_FIELDS if hasattr(self, name)},
                   "head_wind_max_m_s": span.head_wind_max_m_s, "tail_wind_max_m_s": span.tail_wind_max_m_s,
                   "slope_min_rad": span.slope_min_rad, "slope_max_rad": span.slope_max_rad}
+        timeouts = dict(self.reading_timeouts_s)
+        values.update({f"no_reading_timeout_{tag}_s": timeouts.get(instrument, math.inf)
+                       for tag, instrument in READING_INSTRUMENTS.items()})
         return np.array([float(values[name]) for name in CONFIG_FIELDS])
 
     def with_instruments(self, sensors: dict[str, Sensor], window_s: float = PRESTART_WINDOW_S) -> "SafetyConfig":
@@ -230,6 +266,27 @@ class SafetyConfig:
         return replace(self, tension_uncertainty_N=measurement_uncertainty(sensors["load_pin"], window_s),
                        wind_uncertainty_m_s=measurement_uncertainty(sensors["anemometer"], window_s),
                        slope_uncertainty_rad=measurement_uncertainty(sensors["chassis_level"], window_s))
+
+    def with_reading_timeouts(self, sensors: dict[str, Sensor], read: tuple[str, ...], tick_s: float) -> "SafetyConfig":
+        """The same, with every instrument the loop reads (and the readings carry) needed from the start.
+
+        Parameters
+        ----------
+        sensors : dict of str to Sensor
+            The instruments.
+        read : tuple of str
+            The instruments the loop reads (its controller's and estimator's).
+        tick_s : float
+            The controller's tick [s].
+
+        Returns
+        -------
+        SafetyConfig
+            The configuration with their timeouts (`no_reading_timeout_s`).
+        """
+        needed = [name for name in _READ_BY if name in read]
+        return replace(self, reading_timeouts_s=tuple((name, no_reading_timeout_s(sensors[name], tick_s))
+                                                      for name in needed))
 
 
 def split_readings(vector) -> dict[str, tuple]:
@@ -375,6 +432,12 @@ def safety_function() -> ca.Function:
     new["next_index_turn"] = ca.if_else(passed, mem["next_index_turn"] + 1, mem["next_index_turn"])
     seen[("drum_encoder", "lost_counts")] = ca.logic_or(seen[("drum_encoder", "lost_counts")],
                                                         ca.logic_and(passed, off > INDEX_TOLERANCE_COUNTS))
+    for tag, instrument in READING_INSTRUMENTS.items():  # no valid reading since the start (a refusal names it)
+        read = ca.logic_or(mem[f"read_{tag}"], ca.logic_and(running, valid[tag]))
+        new[f"read_{tag}"] = read
+        late = t > getattr(k, f"no_reading_timeout_{tag}_s")
+        seen[(instrument, NO_READING)] = ca.logic_or(
+            seen[(instrument, NO_READING)], ca.logic_and(ca.logic_and(late, ca.logic_not(read)), ca.logic_not(refused)))
     tripped = ca.logic_or(mem["tripped"], sum(seen.values()) > 0)
 
     # the landing latch, the controlled stop, no command without an angle; nothing before the start or if refused

@@ -5,8 +5,11 @@ import math
 import numpy as np
 import pytest
 
-from controllers import ENGINE, SENSORS, AngleSchedule, AutomationDrive, Fault, OperatingRange
-from controllers.safety import PRESTART_WINDOW_S, measurement_uncertainty
+from controllers import ENGINE, HYDRAULIC, SENSORS, AngleSchedule, AutomationDrive, Fault, OperatingRange
+from controllers.faults import NO_READING
+from controllers.plc import ANGLE_LAW_INSTRUMENTS
+from controllers.safety import (PRESTART_INSTRUMENTS, PRESTART_WINDOW_S, SafetyLayer, measurement_uncertainty,
+                                no_reading_timeout_s, reading_vector)
 from dynamics.parameters import DEFAULT
 from dynamics.simulate import Simulator
 from ocp import MinimumTimeLowering
@@ -80,3 +83,83 @@ def test_a_refused_start_never_turns_the_drum(schedule):
     assert result.refused
     assert np.all(result["safe_command_rad_s"] == 0.0)
     assert np.max(np.abs(result.run.trajectory.drum_speed_rad_s)) < 1e-9
+
+
+TICK_S = 0.005
+
+
+def _healthy(config):
+    """Every instrument's reading at rest on the design bridge, by name (value, fresh)."""
+    return {"span_inclinometer": (1.0, True), "load_pin": (100e3, True), "drum_speed": (0.0, True),
+            "drum_encoder": (config.drum_start_rad, True), "drum_index": (config.drum_start_rad, True),
+            "hinge_encoder": (0.5, True), "anemometer": (0.0, True), "chassis_level": (config.rest_pitch_rad, True)}
+
+
+def _silent_from_start(config, silent, until_s=0.2, compiled_code=False):
+    """A safety layer through a healthy pre-start, then from t = 0 one instrument silent while the controller asks
+    for 1 rad/s: each tick's time, the layer and the command it passed on."""
+    layer = SafetyLayer(config, compiled_code)
+    n = int(round(PRESTART_WINDOW_S / TICK_S))
+    for k in range(-n, int(round(until_s / TICK_S)) + 1):
+        t = k * TICK_S
+        readings = _healthy(config)
+        if t >= 0.0 and silent is not None:
+            readings[silent] = (None, False)
+        command = layer.step(t, reading_vector(readings), 1.0 if t > 0 else 0.0)
+        yield t, layer, command
+
+
+@pytest.mark.parametrize("silent", ANGLE_LAW_INSTRUMENTS)
+def test_an_instrument_silent_since_the_start_is_named_and_the_drum_holds(schedule, silent):
+    """Through a healthy pre-start, then no valid reading from t = 0 on: named "no_reading" at the first tick past its
+    timeout (a sample time, its delay and a tick), and the drive is held from then on."""
+    config = AutomationDrive(Simulator(DEFAULT), schedule, ENGINE).safety()
+    timeout_s = no_reading_timeout_s(SENSORS[silent], TICK_S)
+    ticks = list(_silent_from_start(config, silent))
+    layer = ticks[-1][1]
+    assert not layer.refused
+    assert [(e.sensor, e.fault) for e in layer.log] == [(silent, NO_READING)]
+    tripped_s = layer.log[0].t_s
+    assert timeout_s < tripped_s <= timeout_s + TICK_S + 1e-12
+    assert all(command == 0.0 for t, _, command in ticks if t >= tripped_s)
+
+
+def test_the_no_reading_rule_is_the_same_in_python_and_in_the_generated_c(schedule):
+    from dynamics.ccache import find_compiler
+
+    if find_compiler() is None:
+        pytest.skip("the generated C needs a C compiler")
+    config = AutomationDrive(Simulator(DEFAULT), schedule, ENGINE).safety()
+    runs = {}
+    for compiled_code in (False, True):
+        runs[compiled_code] = [(t, layer.memory.copy(), list(layer.log))
+                               for t, layer, _ in _silent_from_start(config, "load_pin", 0.05, compiled_code)]
+    python, c = runs[False], runs[True]
+    assert python[-1][2] == c[-1][2] and python[-1][2][0].fault == NO_READING
+    np.testing.assert_allclose(np.array([m for _, m, _ in c]), np.array([m for _, m, _ in python]), atol=1e-12)
+
+
+def test_with_every_instrument_delivering_no_reading_fault_and_an_unneeded_one_may_be_silent(schedule):
+    """The anemometer and the chassis level are the interlock's only: silent in the lowering, no fault."""
+    config = AutomationDrive(Simulator(DEFAULT), schedule, ENGINE).safety()
+    for silent in (None, "anemometer", "chassis_level"):
+        *_, (_, layer, command) = _silent_from_start(config, silent)
+        assert layer.log == [] and not layer.tripped and command == 1.0
+
+
+def test_a_dead_load_pin_from_power_on_is_named_and_the_damped_drive_never_turns(schedule):
+    """The damping loop's load pin dead from power-on: the start refused by name, the drum never turned."""
+    drive = AutomationDrive(Simulator(DEFAULT), schedule, HYDRAULIC, seed=2,
+                            faults=(Fault("load_pin", "dropout", 0.0),))
+    result = drive.closed_loop().run(drive.horizon_s)
+    assert ("load_pin", "interlock: no_reading_load_pin") in [(e.sensor, e.fault) for e in result.log]
+    assert np.max(np.abs(result.run.trajectory.drum_speed_rad_s)) < 1e-9
+
+
+def test_without_a_pre_start_every_instrument_is_unread_and_the_start_refused(schedule):
+    """A safety layer stepped from t = 0 on (no pre-start window): the interlock has read nothing and refuses."""
+    config = AutomationDrive(Simulator(DEFAULT), schedule, ENGINE).safety()
+    layer = SafetyLayer(config, False)
+    command = layer.step(0.0, reading_vector(_healthy(config)), 1.0)
+    assert layer.refused and command == 0.0
+    assert {f"no_reading_{name}" for name in PRESTART_INSTRUMENTS} <= set(layer.decision.reasons)
