@@ -79,7 +79,7 @@ class Fault:
         first : bool
             It is the first sample since the fault began.
         held : float or None
-            The last honest sample before the fault (None: there was none).
+            The last honest sample before the fault (None: there was none, a freeze holds this sample).
         resolution : float
             The instrument's resolution (an encoder's count).
 

@@ -102,7 +102,7 @@ class Instrument:
         self.fresh = False  # the last read returned a sample that had just arrived
         self._next_sample_s = 0.0
         self._samples: deque[tuple[float, float | None]] = deque()  # (sampled at [s], value), oldest first
-        self._honest: float | None = None  # the last sample before the fault
+        self._held: float | None = None  # what a freeze holds: the last sample before the fault, or its first
         self._faulty_samples = 0
         self._shown = False  # the queue's head has been shown already
 
@@ -128,10 +128,12 @@ class Instrument:
             if s.resolution > 0:
                 value = s.resolution * round(value / s.resolution)
             if self.fault is not None and t_s >= self.fault.start_s:
-                value = self.fault.apply(value, self._faulty_samples == 0, self._honest, s.resolution)
+                value = self.fault.apply(value, self._faulty_samples == 0, self._held, s.resolution)
                 self._faulty_samples += 1
+                if self._held is None:  # a freeze from the first sample on holds that sample
+                    self._held = value
             else:
-                self._honest = value
+                self._held = value
             self._samples.append((t_s, value))
             self._next_sample_s = max(self._next_sample_s + s.sample_time_s, t_s)
         seen, arrived = None, 0

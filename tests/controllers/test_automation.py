@@ -216,3 +216,21 @@ def test_the_holding_brake_sets_on_a_stop_command_at_creep_speed():
     assert HYDRAULIC.plant_rad_s2(0.0, fast, ratio, tick) == pytest.approx(-fast / HYDRAULIC.time_constant_s)
     assert HYDRAULIC.plant_rad_s2(0.5, 0.01, ratio, tick) == pytest.approx(
         min((0.5 - 0.01) / HYDRAULIC.time_constant_s, 15.0))
+
+
+@pytest.mark.parametrize("sensor, kind, start", [("load_pin", "freeze", 1e5), ("span_inclinometer", "stuck", 1.0)])
+def test_a_freeze_from_power_on_holds_the_first_reading(sensor, kind, start):
+    """A freeze at start_s 0 has no earlier sample to hold: it holds its first, whatever the signal does."""
+    reader = Instrument(SENSORS[sensor], np.random.default_rng(3), Fault(sensor, kind, 0.0))
+    readings = [reader.read(0.005 * k, start * (1.0 + 0.01 * k)) for k in range(200)]
+    delivered = [r for r in readings if r is not None]
+    assert len(delivered) > 150 and len(set(delivered)) == 1
+    assert delivered[0] == pytest.approx(start, abs=5 * SENSORS[sensor].noise_std + SENSORS[sensor].resolution)
+
+
+@pytest.mark.parametrize("fault", [Fault("load_pin", "freeze", 0.0), Fault("span_inclinometer", "stuck", 0.0)],
+                         ids=lambda f: f"{f.sensor}-{f.kind}")
+def test_a_freeze_from_power_on_is_named_once_the_drum_turns_and_the_drum_stops_safely(angle_schedule, fault):
+    log, run, verification = _faulty_run(angle_schedule, HYDRAULIC, fault, 0.0)
+    turning_s = float(run.trajectory.t_s[np.argmax(run.trajectory.drum_speed_rad_s > 0.05)])
+    _check_safe_stop(log, run, verification, fault, 0.0, turning_s + 0.5)
