@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from .errors import DesignError, check_number
 
 __all__ = ["FAULT_KINDS", "FROZEN_SAMPLES", "INDEX_TOLERANCE_COUNTS", "NO_READING", "SPIKE_N", "TURNING_RAD_S",
-           "Fault", "FaultEvent"]
+           "Fault", "FaultEvent", "fault_tuple"]
 
 #: The faults each instrument can have.
 FAULT_KINDS = {"load_pin": ("freeze", "dropout", "spike"), "span_inclinometer": ("stuck", "dropout"),
@@ -74,12 +74,12 @@ class Fault:
 
         Parameters
         ----------
-        value : float
-            The honest instrument's sample.
+        value : float or None
+            The instrument's sample, with the faults that began before this one (None: no valid value).
         first : bool
             It is the first sample since the fault began.
         held : float or None
-            The last honest sample before the fault (None: there was none, a freeze holds this sample).
+            The last sample delivered before the fault (None: there was none, a freeze holds this sample).
         resolution : float
             The instrument's resolution (an encoder's count).
 
@@ -90,7 +90,7 @@ class Fault:
         """
         if self.kind in ("freeze", "stuck"):
             return value if held is None else held
-        if self.kind == "dropout":
+        if self.kind == "dropout" or value is None:
             return None
         if self.kind == "spike":
             return value + self.magnitude if first else value
@@ -116,3 +116,24 @@ class FaultEvent:
     t_s: float
     sensor: str
     fault: str
+
+
+def fault_tuple(faults) -> tuple[Fault, ...]:
+    """The faults as a tuple, or a DesignError naming what is allowed (a single Fault is not a collection of them).
+
+    Parameters
+    ----------
+    faults : iterable of Fault
+        The faults (a tuple or a list; several may be on one instrument).
+
+    Returns
+    -------
+    tuple of Fault
+        The same, in their order.
+    """
+    if isinstance(faults, (Fault, str, bytes)) or not isinstance(faults, (tuple, list)):
+        raise DesignError(f"faults: a tuple of Fault (e.g. (Fault('load_pin', 'freeze', 20.0),)), got {faults!r}")
+    wrong = [f for f in faults if not isinstance(f, Fault)]
+    if wrong:
+        raise DesignError(f"faults: each a controllers.faults.Fault, got {wrong[0]!r}")
+    return tuple(faults)

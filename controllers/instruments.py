@@ -24,6 +24,7 @@ from dynamics.model import PARAMETER_NAMES, STATE_INDEX, STATE_NAMES, ModelVaria
 from dynamics.simulate import model_for
 
 from .errors import DesignError, check_number
+from .faults import fault_tuple
 
 __all__ = ["DERIVED_SIGNALS", "Instrument", "Instruments", "SENSORS", "Sensor", "plant_signals", "signal_function"]
 
@@ -91,20 +92,37 @@ class Instrument:
         The instrument.
     rng : numpy.random.Generator
         Its noise source (seed it for a reproducible run).
-    fault : controllers.faults.Fault or None
-        A fault it develops (from its start_s on).
+    faults : iterable of controllers.faults.Fault
+        The faults it develops, each from its start_s on, in time order: each acts on what the earlier ones left
+        (a freeze holds the last sample delivered before it; a dropout after it delivers nothing).
     """
 
-    def __init__(self, sensor: Sensor, rng: np.random.Generator, fault=None) -> None:
+    def __init__(self, sensor: Sensor, rng: np.random.Generator, faults=()) -> None:
         if not isinstance(rng, np.random.Generator):
             raise DesignError(f"rng: a numpy.random.Generator, got {rng!r}")
-        self.sensor, self.rng, self.fault = sensor, rng, fault
+        self.sensor, self.rng = sensor, rng
+        self.faults = tuple(sorted(fault_tuple(faults), key=lambda f: f.start_s))
         self.fresh = False  # the last read returned a sample that had just arrived
         self._next_sample_s = 0.0
         self._samples: deque[tuple[float, float | None]] = deque()  # (sampled at [s], value), oldest first
-        self._held: float | None = None  # what a freeze holds: the last sample before the fault, or its first
-        self._faulty_samples = 0
+        self._delivered: float | None = None  # the last sample delivered
+        self._held: list[float | None] = [None] * len(self.faults)  # what each freeze holds
+        self._faulty_samples = [0] * len(self.faults)
         self._shown = False  # the queue's head has been shown already
+
+    def _inject(self, t_s: float, value: float | None) -> float | None:
+        """The sample after the faults begun by t_s, in time order (a freeze from the first sample on holds it)."""
+        for k, fault in enumerate(self.faults):
+            if t_s < fault.start_s:
+                break
+            first = self._faulty_samples[k] == 0
+            if first:
+                self._held[k] = self._delivered
+            value = fault.apply(value, first, self._held[k], self.sensor.resolution)
+            if self._held[k] is None:
+                self._held[k] = value
+            self._faulty_samples[k] += 1
+        return value
 
     def read(self, t_s: float, true_value: float) -> float | None:
         """The latest sample the controller can see at t_s (None before the first has arrived).
@@ -127,13 +145,8 @@ class Instrument:
             value = true_value + (self.rng.normal(0.0, s.noise_std) if s.noise_std > 0 else 0.0)
             if s.resolution > 0:
                 value = s.resolution * round(value / s.resolution)
-            if self.fault is not None and t_s >= self.fault.start_s:
-                value = self.fault.apply(value, self._faulty_samples == 0, self._held, s.resolution)
-                self._faulty_samples += 1
-                if self._held is None:  # a freeze from the first sample on holds that sample
-                    self._held = value
-            else:
-                self._held = value
+            value = self._inject(t_s, value)
+            self._delivered = value
             self._samples.append((t_s, value))
             self._next_sample_s = max(self._next_sample_s + s.sample_time_s, t_s)
         seen, arrived = None, 0
@@ -245,18 +258,18 @@ class Instruments:
     seed : int
         Seed of the noise.
     faults : iterable of Fault
-        Faults injected (each into its instrument).
+        Faults injected (each into its instrument; several into one act in time order).
     """
 
     def __init__(self, sensors: dict[str, Sensor], names: tuple[str, ...], seed: int, faults=()) -> None:
         missing = [n for n in names if n not in sensors]
         if missing:
             raise DesignError(f"sensors: the controller reads {missing}, not among {sorted(sensors)}")
-        injected = {f.sensor: f for f in faults}
+        faults = fault_tuple(faults)
         rng = np.random.default_rng(seed)
         self.names = tuple(names)
         self.sensors = {n: sensors[n] for n in names}
-        self.instruments = {n: Instrument(sensors[n], rng, injected.get(n)) for n in names}
+        self.instruments = {n: Instrument(sensors[n], rng, [f for f in faults if f.sensor == n]) for n in names}
         self.signals = tuple(sensors[n].signal for n in names)
 
     def read(self, t_s: float, truth: np.ndarray) -> dict[str, tuple[float | None, bool]]:

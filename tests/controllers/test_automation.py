@@ -221,7 +221,7 @@ def test_the_holding_brake_sets_on_a_stop_command_at_creep_speed():
 @pytest.mark.parametrize("sensor, kind, start", [("load_pin", "freeze", 1e5), ("span_inclinometer", "stuck", 1.0)])
 def test_a_freeze_from_power_on_holds_the_first_reading(sensor, kind, start):
     """A freeze at start_s 0 has no earlier sample to hold: it holds its first, whatever the signal does."""
-    reader = Instrument(SENSORS[sensor], np.random.default_rng(3), Fault(sensor, kind, 0.0))
+    reader = Instrument(SENSORS[sensor], np.random.default_rng(3), (Fault(sensor, kind, 0.0),))
     readings = [reader.read(0.005 * k, start * (1.0 + 0.01 * k)) for k in range(200)]
     delivered = [r for r in readings if r is not None]
     assert len(delivered) > 150 and len(set(delivered)) == 1
@@ -234,3 +234,25 @@ def test_a_freeze_from_power_on_is_named_once_the_drum_turns_and_the_drum_stops_
     log, run, verification = _faulty_run(angle_schedule, HYDRAULIC, fault, 0.0)
     turning_s = float(run.trajectory.t_s[np.argmax(run.trajectory.drum_speed_rad_s > 0.05)])
     _check_safe_stop(log, run, verification, fault, 0.0, turning_s + 0.5)
+
+
+def test_two_faults_on_one_instrument_both_act_in_time_order():
+    """A load pin that spikes at 0.1 s, freezes at 0.2 s and drops out at 0.3 s (given out of order): each acts
+    from its time on, on what the earlier ones left."""
+    from controllers.instruments import Instruments
+
+    faults = (Fault("load_pin", "dropout", 0.3), Fault("load_pin", "spike", 0.1, 50e3), Fault("load_pin", "freeze", 0.2))
+    instruments = Instruments(SENSORS, ("load_pin",), 5, faults)
+    pin = SENSORS["load_pin"]
+    sampled = {}
+    for k in range(100):
+        t = 0.005 * k
+        value, fresh = instruments.read(t, np.array([1e5]))["load_pin"]
+        if fresh:
+            sampled[round(t - pin.delay_s, 3)] = value
+    honest = [v for t, v in sampled.items() if t < 0.1]
+    assert max(abs(v - 1e5) for v in honest) < 5 * pin.noise_std
+    assert sampled[0.1] == pytest.approx(1.5e5, abs=5 * pin.noise_std)  # the spike, one sample
+    frozen = [v for t, v in sampled.items() if 0.2 <= t < 0.3]
+    assert len(frozen) > 15 and set(frozen) == {sampled[0.195]}  # holds the sample before the freeze
+    assert instruments.read(0.5, np.array([1e5]))["load_pin"][0] is None  # then nothing
