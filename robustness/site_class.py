@@ -18,6 +18,7 @@ from typing import Callable
 import numpy as np
 
 from analysis import Runner, run_batch
+from controllers import OperatingRange
 from dynamics.drive import SpeedTable
 from dynamics.errors import InputError
 from dynamics.ground import GROUNDS
@@ -25,11 +26,12 @@ from dynamics.parameters import Parameters
 from dynamics.simulate import Simulator, Trajectory
 from dynamics.wind import Turbulence, WindSeries, turbulent_wind
 from ocp import VERIFY_TOLERANCE, Limits, MinimumTimeLowering, SolveFailed
+from ocp.constraints import ConstraintReport
 from ocp.robust import RobustLowering, RobustSolution, TriggeredSchedule, verify_triggered
 
 from .envelope import SiteTask, site_parameters, start_tension_N
 
-__all__ = ["SiteClass", "GustTask", "gusty_start", "precheck_corners", "DesignRound", "design_schedule", "check_site_class", "DESIGN_ROUNDS", "GUST_SPIN_UP_S", "SITE_CLASS_SLOPE_LIMIT_DEG", "SITE_CLASS_WIND_LIMIT_M_S"]
+__all__ = ["SiteClass", "GustTask", "gusty_start", "held_reports", "gust_head_limit", "operating_range", "precheck_corners", "DesignRound", "design_schedule", "check_site_class", "DESIGN_ROUNDS", "GUST_SPIN_UP_S", "SITE_CLASS_SLOPE_LIMIT_DEG", "SITE_CLASS_WIND_LIMIT_M_S"]
 
 SITE_CLASS_WIND_LIMIT_M_S = 25.0  # the envelope grid's range of mean winds
 SITE_CLASS_SLOPE_LIMIT_DEG = math.degrees(0.2)  # Parameters.slope_rad's range
@@ -94,11 +96,18 @@ class SiteClass:
         unknown = [g for g in self.grounds if g not in GROUNDS]
         if not self.grounds or unknown:
             raise InputError(f"grounds: one or more of {sorted(GROUNDS)}, got {list(self.grounds)}")
+        for name in ("head_wind_m_s", "tail_wind_m_s", "slope_min_deg", "slope_max_deg"):
+            object.__setattr__(self, name, float(getattr(self, name)) + 0.0)  # + 0.0: no -0 in names and reports
+
+    @property
+    def calm(self) -> bool:
+        """The class is calm air only: its gusts, which scale with the mean wind, are nil."""
+        return self.head_wind_m_s == 0.0 and self.tail_wind_m_s == 0.0
 
     @property
     def winds_m_s(self) -> tuple[float, ...]:
         """The class's corner winds [m/s], signed (+ towards the gap): head, calm, tail (without repeats)."""
-        return tuple(sorted({-float(self.head_wind_m_s), 0.0, float(self.tail_wind_m_s)}))
+        return tuple(sorted({0.0 - self.head_wind_m_s, 0.0, self.tail_wind_m_s}))  # 0.0 - 0.0 is +0
 
     @property
     def slopes_deg(self) -> tuple[float, ...]:
@@ -109,8 +118,10 @@ class SiteClass:
     def describe(self) -> str:
         """One line for a report."""
         return (f"mean winds from {self.head_wind_m_s:g} m/s head to {self.tail_wind_m_s:g} m/s tail, slopes "
-                f"{self.slope_min_deg:g}° to {self.slope_max_deg:g}°, grounds {', '.join(self.grounds)}; gusts of "
-                f"turbulence intensity {self.turbulence.intensity:.3g} (length scale {self.turbulence.length_scale_m:g} m)")
+                f"{self.slope_min_deg:g}° to {self.slope_max_deg:g}°, grounds {', '.join(self.grounds)}; "
+                + ("no gusts (a calm class: gusts scale with the mean wind)" if self.calm else
+                   f"gusts of turbulence intensity {self.turbulence.intensity:.3g} (length scale "
+                   f"{self.turbulence.length_scale_m:g} m)"))
 
     def corner_sites(self) -> list[dict]:
         """Every corner wind × slope × ground, calm and level on the first ground first.
@@ -197,17 +208,38 @@ def gusty_start(simulator: Simulator, mean_wind_m_s: float, turbulence: Turbulen
     return held, record.after(GUST_SPIN_UP_S), record
 
 
+def held_reports(lowering: MinimumTimeLowering, held: Trajectory) -> dict[str, ConstraintReport]:
+    """The lowering's path constraints (its `constraints`: tension, slack, overload, braking) reported on the run
+    with the drum held before it starts, so that one definition of passing covers both phases.
+
+    Parameters
+    ----------
+    lowering : MinimumTimeLowering
+        The bridge on its site, and the limits.
+    held : Trajectory
+        The run with the drum held (`gusty_start`).
+
+    Returns
+    -------
+    dict of str to ConstraintReport
+        Each constraint's report on the held run, by name.
+    """
+    return {name: constraint.report(held) for name, constraint in lowering.constraints.items()}
+
+
 @dataclass(frozen=True)
 class GustTask:
     """A batch task: the robust schedule on one site of the class in a turbulent wind; picklable.
 
-    The bridge is held GUST_SPIN_UP_S in the turbulent wind before the schedule starts, from that state.
+    The bridge is held GUST_SPIN_UP_S in the turbulent wind before the schedule starts, from that state. A site
+    passes when every limit holds in both phases: while held (`held_reports`) and during the lowering.
 
-    Returns passed, failed (the limits broken beyond VERIFY_TOLERANCE), lowering_time_s, end_error_rad,
-    peak_tension_N, min_tension_N, residual_sway_rad, peak_gust_m_s (the strongest tail-ward wind of the run),
-    held_overload_N (the largest |T - T_static| while the drum is held before the lowering: the gusts alone)
-    and lever_arm_min_m (the cable's shortest lever arm about the hinge: how close the span came to the
-    cable's dead centre).
+    Returns passed, failed (the limits broken beyond VERIFY_TOLERANCE: the lowering's names, and "<name> (held)" for
+    the held phase's), lowering_time_s, end_error_rad, peak_tension_N, min_tension_N, overload_N (the largest
+    |T - T_static|, as its overload limit reads it) and residual_sway_rad of the lowering, peak_gust_m_s (the strongest
+    tail-ward wind of the lowering), held_peak_tension_N, held_min_tension_N and held_overload_N (the same limits'
+    figures while the drum is held before the lowering: the gusts alone), and lever_arm_min_m (the cable's shortest lever arm about the hinge in both
+    phases: how close the span came to the cable's dead centre).
 
     Parameters
     ----------
@@ -230,22 +262,32 @@ class GustTask:
         params = site_parameters(self.base, item["wind_speed_m_s"], item["slope_deg"], item["ground"])
         lowering = MinimumTimeLowering(params, self.limits)
         held, wind, _ = gusty_start(lowering.simulator, item["wind_speed_m_s"], self.turbulence, item["seed"],
-                                 float(self.schedule.t_s[-1]) + 60.0)
+                                    float(self.schedule.t_s[-1]) + 60.0)
         triggered, verification = verify_triggered(lowering, self.schedule, wind, initial_state=held.states[-1])
         tr = triggered.run.trajectory
         window = triggered.run.window
-        failed = sorted(name for name, r in verification.worst.items() if r.relative_violation > VERIFY_TOLERANCE)
-        return {"passed": verification.passed, "failed": failed + (["engine"] if verification.engine_problems else []),
+        held_worst = held_reports(lowering, held)
+        failed = _broken(verification.worst) + (["engine"] if verification.engine_problems else []) + [
+            f"{name} (held)" for name in _broken(held_worst)]
+        return {"passed": not failed, "failed": failed,
                 "lowering_time_s": verification.lowering_time_s if math.isfinite(verification.lowering_time_s) else None,
                 "end_error_rad": verification.worst["end_reached"].worst_value,
                 "peak_tension_N": float(np.max(tr.tension_N[window])),
                 "min_tension_N": float(np.min(tr.tension_N[window])),
+                "overload_N": abs(verification.worst["overload"].worst_value),
                 "residual_sway_rad": verification.residual_sway_rad,
                 "peak_gust_m_s": float(np.max(wind(tr.t_s[window]))),
-                # before the lowering, with the drum held: what the gusts alone do
-                "held_overload_N": float(np.max(np.abs(held.tension_N - held["static_tension_N"]))),
+                # before the lowering, with the drum held: what the gusts alone do (the lowering's constraints)
+                "held_peak_tension_N": held_worst["tension"].worst_value,
+                "held_min_tension_N": held_worst["slack"].worst_value,
+                "held_overload_N": abs(held_worst["overload"].worst_value),
                 "lever_arm_min_m": float(min(np.min(held["cable_lever_arm_m"]),
                                              np.min(tr["cable_lever_arm_m"][window])))}
+
+
+def _broken(worst: dict[str, ConstraintReport]) -> list[str]:
+    """The names of the reports broken beyond VERIFY_TOLERANCE, sorted."""
+    return sorted(name for name, report in worst.items() if report.relative_violation > VERIFY_TOLERANCE)
 
 
 @dataclass(frozen=True)
@@ -268,6 +310,78 @@ class DesignRound:
     iterations: int
     solve_time_s: float
     failing: tuple[str, ...]
+
+
+def gust_head_limit(site_class: SiteClass, gusts: list[dict]) -> dict:
+    """The mean head-wind limit the gust check leaves a class: the strongest head wind of a passing gusty site below
+    the weakest failing one, rounded down to 0.1 m/s; the class's own when every site passes.
+
+    Parameters
+    ----------
+    site_class : SiteClass
+        The class.
+    gusts : list of dict
+        The gusty sites' records (wind_speed_m_s and passed, as `GustTask` returns them).
+
+    Returns
+    -------
+    dict
+        head_wind_max_m_s (None: no limit could be derived), weakest_failing_head_wind_m_s and
+        strongest_passing_head_wind_m_s (the sample's figures behind it, None where none), sites, failing, and
+        reason (how the limit was found, or why none was).
+    """
+    failed = [g for g in gusts if not g["passed"]]
+    found = {"head_wind_max_m_s": None, "weakest_failing_head_wind_m_s": None,
+             "strongest_passing_head_wind_m_s": None, "sites": len(gusts), "failing": len(failed)}
+    if not failed:
+        return {**found, "head_wind_max_m_s": float(site_class.head_wind_m_s),
+                "reason": f"every one of the {len(gusts)} gusty sites passes: the class's own head wind"}
+    not_head = [g["wind_speed_m_s"] for g in failed if g["wind_speed_m_s"] >= 0.0]
+    if not_head:
+        return {**found, "reason": f"{len(not_head)} of the {len(failed)} failing gusty sites are in calm air or a "
+                                   f"tail wind (up to {max(not_head):+.2f} m/s mean): no head-wind limit excludes them"}
+    weakest = min(-g["wind_speed_m_s"] for g in failed)
+    below = [-g["wind_speed_m_s"] for g in gusts if g["passed"] and 0.0 < -g["wind_speed_m_s"] < weakest]
+    found["weakest_failing_head_wind_m_s"] = weakest
+    if not below:
+        return {**found, "reason": f"no gusty site in a head wind below the weakest failing one ({weakest:.2f} m/s "
+                                   "mean) passes: the sample bounds no limit"}
+    strongest = max(below)
+    return {**found, "head_wind_max_m_s": math.floor(10 * strongest) / 10, "strongest_passing_head_wind_m_s": strongest,
+            "reason": f"every failing gusty site has a mean head wind of {weakest:.2f} m/s or more; the strongest "
+                      f"passing one below it, {strongest:.2f} m/s, rounded down to 0.1 m/s (from {len(gusts)} sites: "
+                      "with few, a rough bound)"}
+
+
+def operating_range(site_class: SiteClass, gust_limit: dict) -> dict:
+    """The sites the class's schedule may start on: the class's mean winds and slopes as the pre-start interlock reads
+    them (`controllers.OperatingRange`'s fields), its head wind narrowed to the gust limit when one was derived, and
+    its grounds.
+
+    Parameters
+    ----------
+    site_class : SiteClass
+        The class.
+    gust_limit : dict
+        Its `gust_head_limit`.
+
+    Returns
+    -------
+    dict
+        head_wind_max_m_s, tail_wind_max_m_s [m/s], slope_min_rad, slope_max_rad [rad], source (what the range is),
+        grounds (the class's).
+    """
+    limit = gust_limit["head_wind_max_m_s"]
+    narrowed = site_class if limit is None or limit >= site_class.head_wind_m_s else \
+        dataclasses.replace(site_class, head_wind_m_s=limit)
+    if limit is None:
+        gusts = f"no gust limit derived ({gust_limit['reason']}): in gusts the class's head wind is not verified"
+    elif narrowed is site_class:
+        gusts = "every gusty site passed"
+    else:
+        gusts = f"head wind narrowed from {site_class.head_wind_m_s:g} m/s by the gust check"
+    span = OperatingRange.of_site_class(narrowed)
+    return {**dataclasses.asdict(span), "source": f"{span.source}; {gusts}", "grounds": list(site_class.grounds)}
 
 
 def precheck_corners(site_class: SiteClass, base: Parameters, limits: Limits) -> None:
@@ -397,6 +511,7 @@ def check_site_class(runner: Runner, site_class: SiteClass, params: Parameters, 
                                                         "base": params.to_dict()}, progress=progress)
     gusty = [{**r.inputs, **(r.outputs or {"passed": False, "failed": ["error"], "error": r.error})}
              for r in checked.records]
+    gust_limit = gust_head_limit(site_class, gusty)
     curves = {c["name"]: _curve(solution.runs[c["name"]], params) for c in corners}
     nominal_run = solution.runs[SiteClass.site_name(corner_sites[0])]
     nominal = nominal_run.run.trajectory
@@ -407,7 +522,8 @@ def check_site_class(runner: Runner, site_class: SiteClass, params: Parameters, 
     return {"class": dataclasses.asdict(site_class), "description": site_class.describe(),
             "start_lever_arm_m": float(nominal["cable_lever_arm_m"][0]), "span_per_drum_rad_rad": span_per_drum,
             "schedule": schedule.to_dict(), "rounds": [dataclasses.asdict(r) for r in rounds],
-            "corners": corners, "gusts": gusty, "elapsed_s": time.perf_counter() - t_start}, curves
+            "corners": corners, "gusts": gusty, "gust_limit": gust_limit,
+            "operating_range": operating_range(site_class, gust_limit), "elapsed_s": time.perf_counter() - t_start}, curves
 
 
 def _curve(triggered, params: Parameters) -> dict:
