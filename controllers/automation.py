@@ -19,7 +19,7 @@ import numpy as np
 from dynamics.model import state
 from dynamics.simulate import Simulator
 from dynamics.wind import WindSeries
-from ocp import Limits, RunCheck, ScheduleRun, Verification
+from ocp import VERIFY_TOLERANCE, Limits, RunCheck, ScheduleRun, Verification
 from ocp.constraints import drum_limits
 
 from .actuators import Actuator
@@ -197,10 +197,15 @@ def verify_automation(drive, wind: WindSeries | None = None, initial_state: np.n
                       prestart: Prestart | None = None) -> tuple[ScheduleRun, Verification]:
     """Run a drive's closed loop on its bridge until well past the schedule's time and check every limit there.
 
+    The drive's schedule is checked against the limits it was made for, and the run's drum against the drive's
+    speed and ramp: the engine path's are the limits' engine_rpm_max and engine_rpm_rate_max, a hydraulic drive's
+    its own (`Actuator.drum_limits`: it does not run the engine at the drum's speed).
+
     Parameters
     ----------
     drive : AutomationDrive or controllers.nmpc.NmpcDrive
-        The drive on its (true) bridge (its `closed_loop`, `horizon_s` and `limits`); its `result` is set.
+        The drive on its (true) bridge (its `closed_loop`, `horizon_s`, `limits` and `actuator`); its `result` is
+        set.
     wind : WindSeries or None
         A changing wind (`Simulator.run`); None: the site's steady wind.
     initial_state : ndarray or None
@@ -212,10 +217,19 @@ def verify_automation(drive, wind: WindSeries | None = None, initial_state: np.n
     -------
     tuple of ScheduleRun and Verification
         The run (its stop, landing and sway) and every constraint's report (`ocp.RunCheck.verify` on the
-        bridge's own limits; the lowering time is the drum's stop if the span landed there).
+        bridge's own limits; the lowering time is the drum's stop if the span landed there); the schedule's and
+        the drive's breaches are its `engine_problems`.
     """
     loop = drive.closed_loop()
     drive.result = loop.run(drive.horizon_s, wind, initial_state, prestart)
     run = drive.result.run
     stop = run.stop_time_s if run.stop_time_s is not None else math.inf
-    return run, RunCheck(drive.simulator.params, drive.limits).verify(run, stop)
+    params = drive.simulator.params
+    own = None if drive.actuator.engine_path else drive.actuator.drum_limits(params.transmission_ratio)
+    return run, RunCheck(params, drive.limits).verify(run, stop, _schedule_breaches(drive), own)
+
+
+def _schedule_breaches(drive) -> list[str]:
+    """Where the drive's schedule (an NMPC's: its first plan) breaks the limits it was made for."""
+    schedule = drive.schedule if isinstance(drive, AutomationDrive) else drive.design.schedule
+    return schedule.limit_breaches(VERIFY_TOLERANCE)

@@ -1,7 +1,7 @@
 """The check of a drum-stopping run, defined once: every limit of the lowering (the named constraints of
-`ocp.constraints`), the landing and the residual sway (`RunCheck.verify`), and the figures a study reports of a run
-(`run_figures`, `tension_figures`). ocp's verification of a schedule, the robustness cases and the closed loop all
-use it; the run itself is `ocp.evaluation.ScheduleRun`.
+`ocp.constraints`), the drive's speed and ramp (`drive_breaches`), the landing and the residual sway
+(`RunCheck.verify`), and the figures a study reports of a run (`run_figures`, `tension_figures`). ocp's verification
+of a schedule, the robustness cases and the closed loop all use it; the run itself is `ocp.evaluation.ScheduleRun`.
 """
 from __future__ import annotations
 
@@ -10,19 +10,26 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dynamics.drive import RPM_TO_RAD_S
 from dynamics.equilibrium import end_state
 from dynamics.model import DEFAULT_VARIANT, STATE_INDEX, ModelVariant
 from dynamics.parameters import Parameters
 from dynamics.simulate import TIGHT, Simulator, Trajectory
 
 from .constraints import (ConstraintReport, NamedConstraint, brake_tension_limit_N, largest_static_load_torque_Nm,
-                          path_constraints)
+                          drum_limits, path_constraints)
 from .evaluation import END_ANGLE_TOLERANCE_RAD, ScheduleRun
 from .limits import Limits
+from .schedule import ramp_breaches, rpm_breaches
 
-__all__ = ["VERIFY_TOLERANCE", "RunCheck", "Verification", "run_figures", "tension_figures"]
+__all__ = ["DRIVE_TOLERANCE", "VERIFY_TOLERANCE", "RunCheck", "Verification", "drive_breaches", "run_figures",
+           "tension_figures"]
 
 VERIFY_TOLERANCE = 0.01  # re-simulated constraints must hold within 1 % of their limit
+#: How far [-] a run's drum speed and acceleration may exceed the drive's limits: the re-simulated constraints'
+#: tolerance. A drum that follows an optimum's table, or an engine path's ramp-limited command, reaches its limits
+#: only within IPOPT's tolerance on the bounds, far inside it; a table scaled past its limit by a few per cent fails.
+DRIVE_TOLERANCE = VERIFY_TOLERANCE
 
 
 @dataclass
@@ -40,7 +47,7 @@ class Verification:
     residual_sway_rad : float
         Span-angle sway [rad] left after the drum stopped (inf if it never stopped).
     engine_problems : list of str
-        Where the schedule leaves the engine's range or ramp.
+        Where the schedule or the run leaves the drive's range or ramp (`drive_breaches`).
     """
 
     trajectory: Trajectory
@@ -89,8 +96,9 @@ class RunCheck:
         self.constraints: dict[str, NamedConstraint] = {
             n: c for n, c in path_constraints(self.model, limits, brake).items() if n not in self.disabled}
 
-    def verify(self, run: ScheduleRun, duration_s: float, engine_problems: list[str] = ()) -> Verification:
-        """Check every constraint, the landing and the residual sway on a run of a drum-stopping drive.
+    def verify(self, run: ScheduleRun, duration_s: float, engine_problems: list[str] = (),
+               drive_limits: tuple[float, float] | None = None) -> Verification:
+        """Check every constraint, the drive's limits, the landing and the residual sway on a run.
 
         Parameters
         ----------
@@ -99,7 +107,12 @@ class RunCheck:
         duration_s : float
             When the drive stops the drum [s]: the lowering time if the span then landed.
         engine_problems : list of str
-            Where the drive leaves the engine's range or ramp.
+            Where the drive's schedule leaves the engine's range or ramp (its table's breaches); the run's own
+            (`drive_breaches`) are added.
+        drive_limits : tuple of float or None
+            (top drum speed [rad/s], largest drum acceleration [rad/s²]) of a drive with limits of its own (a
+            hydraulic winch, `controllers.Actuator.drum_limits`); None: the engine's, from the limits
+            (engine_rpm_max, engine_rpm_rate_max through the bridge's transmission ratio).
 
         Returns
         -------
@@ -116,8 +129,44 @@ class RunCheck:
             limit = self.limits.residual_sway_max_rad
             worst["residual_sway"] = ConstraintReport("residual_sway", sway, 0.0, limit, "rad", limit - sway,
                                                       max(0.0, sway / limit - 1))
-        return Verification(run.trajectory, duration_s if run.landed else math.inf, worst, sway,
-                            list(engine_problems))
+        problems = list(engine_problems) + drive_breaches(run.trajectory, self.limits, drive_limits)
+        return Verification(run.trajectory, duration_s if run.landed else math.inf, worst, sway, problems)
+
+
+def drive_breaches(trajectory: Trajectory, limits: Limits, drive_limits: tuple[float, float] | None = None,
+                   tolerance: float = DRIVE_TOLERANCE) -> list[str]:
+    """Where a run's drum goes faster, or speeds up or slows down harder, than its drive may, with the time.
+
+    The drum's speed and acceleration as engine rpm and rpm/s through the bridge's transmission ratio, against
+    the limits' engine_rpm_max and engine_rpm_rate_max (the engine path, and any schedule), or against a drive's
+    own limits.
+
+    Parameters
+    ----------
+    trajectory : Trajectory
+        The run.
+    limits : Limits
+        The limits (the engine's).
+    drive_limits : tuple of float or None
+        (top drum speed [rad/s], largest drum acceleration [rad/s²]) of a drive with limits of its own; None:
+        the engine's (`ocp.constraints.drum_limits`).
+    tolerance : float
+        Relative tolerance [-] on each limit.
+
+    Returns
+    -------
+    list of str
+        At most one message each for the speed and the ramp ("t = 12.340 s: engine_rpm 2070 above
+        engine_rpm_max = 1800 rpm"); empty if the drive kept its limits.
+    """
+    own = drive_limits is not None
+    top_rad_s, accel_rad_s2 = drive_limits if own else drum_limits(limits, trajectory.params)
+    per_rad_s = trajectory.params.transmission_ratio / RPM_TO_RAD_S  # engine rpm per drum rad/s
+    at = lambda i: f"t = {trajectory.t_s[i]:.3f} s"  # noqa: E731
+    return (rpm_breaches(trajectory.engine_rpm, top_rad_s * per_rad_s, tolerance, at,
+                         "the drive's top speed" if own else "engine_rpm_max")
+            + ramp_breaches(trajectory.drum_acceleration_rad_s2 * per_rad_s, accel_rad_s2 * per_rad_s, tolerance, at,
+                            "the drive's acceleration limit" if own else "engine_rpm_rate_max"))
 
 
 def tension_figures(trajectory: Trajectory, window: slice = slice(None)) -> dict:
@@ -164,7 +213,8 @@ def run_figures(run: ScheduleRun, verification: Verification, landing_rad: float
     -------
     dict
         landed, end_error_rad (None if it never stopped), stopped, lowering_time_s (the stop; None if not landed),
-        residual_sway_rad, sway_ok, overload_ok, tension_ok, braking_ok, failed (the limits broken), and
+        residual_sway_rad, sway_ok, overload_ok, tension_ok, braking_ok, failed (the limits broken; "engine": the
+        drive's speed or ramp, `Verification.engine_problems`), and
         `tension_figures` on the run's window.
     """
     worst = verification.worst
@@ -178,5 +228,6 @@ def run_figures(run: ScheduleRun, verification: Verification, landing_rad: float
             "residual_sway_rad": verification.residual_sway_rad if stopped else None,
             "sway_ok": held["residual_sway"], "overload_ok": held["overload"], "tension_ok": held["tension"],
             "braking_ok": held["braking"],
-            "failed": sorted(name for name, r in worst.items() if r.relative_violation > 0.0),
+            "failed": sorted([name for name, r in worst.items() if r.relative_violation > 0.0]
+                             + (["engine"] if verification.engine_problems else [])),
             **tension_figures(run.trajectory, run.window)}

@@ -9,6 +9,7 @@ import csv
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -49,11 +50,233 @@ class ScheduleError(InputError):
     """A schedule file is malformed or breaks the engine limits it claims."""
 
 
+def read_csv_table(path: str | Path, header: tuple[str, ...]) -> np.ndarray:
+    """A schedule CSV's numbers: the header checked, then at least two rows of finite numbers, one per column.
+
+    Parameters
+    ----------
+    path : str or Path
+        The CSV file.
+    header : tuple of str
+        The header its first line must be.
+
+    Returns
+    -------
+    ndarray
+        The table, (rows, len(header)); an unreadable file, another header, fewer than two data rows, or a row
+        that is short, long, not numbers or not finite raises ScheduleError naming the file and the row.
+    """
+    try:
+        with open(path, newline="", encoding="utf-8") as handle:
+            rows = list(csv.reader(handle))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScheduleError(f"{path}: cannot read the schedule CSV ({exc})") from exc
+    if not rows or tuple(rows[0]) != header:
+        got = ",".join(rows[0]) if rows else "an empty file"
+        raise ScheduleError(f"{path}: row 0: header must be {','.join(header)}, got {got}")
+    if len(rows) < 3:
+        raise ScheduleError(f"{path}: {len(rows) - 1} data row(s); a schedule needs at least 2")
+    table = np.empty((len(rows) - 1, len(header)))
+    for i, row in enumerate(rows[1:], start=1):
+        try:
+            if len(row) != len(header):
+                raise ValueError(f"{len(row)} values, expected {len(header)}")
+            table[i - 1] = [float(v) for v in row]
+        except ValueError as exc:
+            raise ScheduleError(f"{path}: row {i}: not a row of numbers ({exc})") from None
+        if not np.all(np.isfinite(table[i - 1])):
+            raise ScheduleError(f"{path}: row {i}: {','.join(row)} is not finite")
+    return table
+
+
 #: What a loaded schedule may differ from its limits and its other column by: the rounding of the files'
 #: printed digits (t 1e-6 s, rpm 1e-4, drum speed 1e-9 rad/s) and IPOPT's tolerance on the bounds.
 LOAD_TOLERANCE = 1e-3
 AT_REST_RAD_S = 1e-6  # a drum slower than this is at rest (the files print 9 decimals)
 MAX_DURATION_S = 3600.0  # a lowering takes about a minute: an hour-long schedule is a unit or file error
+
+
+def row_name(index: int) -> str:
+    """A table's row as a message names it: "row 1" is the first data row."""
+    return f"row {index + 1}"
+
+
+def rows_name(index: int) -> str:
+    """A table's segment from row index + 1 to the next, as a message names it ("rows 1-2")."""
+    return f"rows {index + 1}-{index + 2}"
+
+
+def _first(bad: np.ndarray) -> int | None:
+    """The index of the first True, or None."""
+    return int(np.argmax(bad)) if np.any(bad) else None
+
+
+def _above(values: np.ndarray, limit: float, tolerance: float, name: Callable[[int], str], what: str,
+           limit_name: str, unit: str) -> list[str]:
+    """The first value above limit · (1 + tolerance), as "<name>: <what with the value> above <limit_name> = ..."."""
+    row = _first(values > limit * (1 + tolerance))
+    return [] if row is None else [f"{name(row)}: {what.format(f'{values[row]:.6g}')} above {limit_name} = "
+                                   f"{limit:g} {unit}"]
+
+
+def rpm_breaches(engine_rpm: np.ndarray, limit_rpm: float, tolerance: float = LOAD_TOLERANCE,
+                 name: Callable[[int], str] = row_name, limit_name: str = "engine_rpm_max") -> list[str]:
+    """The first engine speed [rpm] above limit_rpm beyond a relative tolerance: one message, named, or none.
+
+    Parameters
+    ----------
+    engine_rpm : ndarray
+        Engine speeds [rpm].
+    limit_rpm : float
+        The limit [rpm] (a Limits' engine_rpm_max).
+    tolerance : float
+        Relative tolerance [-] on the limit.
+    name : callable
+        Index -> how the message names that entry (`row_name`).
+    limit_name : str
+        The limit's name in the message.
+
+    Returns
+    -------
+    list of str
+        ["row k: engine_rpm ... above engine_rpm_max = ... rpm"], or [].
+    """
+    return _above(engine_rpm, limit_rpm, tolerance, name, "engine_rpm {}", limit_name, "rpm")
+
+
+def ramp_breaches(engine_rpm_rate: np.ndarray, limit_rpm_s: float, tolerance: float = LOAD_TOLERANCE,
+                  name: Callable[[int], str] = rows_name, limit_name: str = "engine_rpm_rate_max") -> list[str]:
+    """The first engine ramp [rpm/s], up or down, steeper than limit_rpm_s beyond a relative tolerance, or none.
+
+    Parameters
+    ----------
+    engine_rpm_rate : ndarray
+        Engine ramps [rpm/s], signed.
+    limit_rpm_s : float
+        The limit [rpm/s] (a Limits' engine_rpm_rate_max).
+    tolerance : float
+        Relative tolerance [-] on the limit.
+    name : callable
+        Index -> how the message names that segment (`rows_name`).
+    limit_name : str
+        The limit's name in the message.
+
+    Returns
+    -------
+    list of str
+        ["rows k-k+1: engine rpm ramp ... rpm/s above engine_rpm_rate_max = ... rpm/s"], or [].
+    """
+    return _above(np.abs(engine_rpm_rate), limit_rpm_s, tolerance, name, "engine rpm ramp {} rpm/s", limit_name,
+                  "rpm/s")
+
+
+def table_breaches(t_s: np.ndarray | None, drum_speed_rad_s: np.ndarray, params: Parameters, limits: Limits,
+                   tolerance: float = LOAD_TOLERANCE, prefix: str = "") -> list[str]:
+    """Where a drum-speed table breaks what the engine may do: hoisting, overspeed, and (on time) its ramp.
+
+    The one check of a speed table against Limits, for every schedule a drive loads.
+
+    Parameters
+    ----------
+    t_s : ndarray or None
+        The rows' times [s], increasing; None for a table not on time (no ramp checked).
+    drum_speed_rad_s : ndarray
+        The drum speed at each row [rad/s].
+    params : Parameters
+        The bridge (its transmission ratio gives the engine rpm).
+    limits : Limits
+        The limits (engine_rpm_max, engine_rpm_rate_max).
+    tolerance : float
+        Relative tolerance [-] on the rpm and ramp limits.
+    prefix : str
+        What the rows are called in front of "row k" (e.g. "start ramp ").
+
+    Returns
+    -------
+    list of str
+        One message per kind of breach ("row k: ..."): a negative drum speed, an engine rpm above
+        engine_rpm_max, a ramp above engine_rpm_rate_max; empty if the table keeps them.
+    """
+    rpm = engine_rpm_from_drum_speed(drum_speed_rad_s, params)
+    breaches = []
+    row = _first(drum_speed_rad_s < -AT_REST_RAD_S)
+    if row is not None:
+        breaches.append(f"{prefix}row {row + 1}: drum_speed_rad_s {drum_speed_rad_s[row]:.6g} below 0: the drum "
+                        "would hoist the span")
+    breaches += rpm_breaches(rpm, limits.engine_rpm_max, tolerance, lambda i: prefix + row_name(i))
+    if t_s is not None:
+        breaches += ramp_breaches(np.diff(rpm) / np.diff(t_s), limits.engine_rpm_rate_max, tolerance,
+                                  lambda i: prefix + rows_name(i))
+    return breaches
+
+
+def check_columns_agree(source: str, authoritative: str, truth: np.ndarray, stated: np.ndarray, column: str,
+                        scale: float) -> None:
+    """A file's second column must say what its authoritative one says, within LOAD_TOLERANCE of scale.
+
+    Parameters
+    ----------
+    source : str
+        The file, for the message.
+    authoritative : str
+        The name of the column that is the source of truth.
+    truth : ndarray
+        The second column's values as the authoritative one gives them.
+    stated : ndarray
+        The second column's values as the file states them.
+    column : str
+        The second column's name.
+    scale : float
+        The magnitude the tolerance is relative to (the column's unit).
+
+    Raises
+    ------
+    ScheduleError
+        Naming the file and the first row that disagrees.
+    """
+    row = _first(np.abs(truth - stated) > LOAD_TOLERANCE * scale)
+    if row is not None:
+        raise ScheduleError(f"{source}: row {row + 1}: {column} {stated[row]:.9g} disagrees with {authoritative} "
+                            f"(which gives {truth[row]:.9g}); {authoritative} is the source of truth: "
+                            f"correct or drop the edit")
+
+
+class FollowableSchedule:
+    """A schedule a drive may follow only if its `limit_breaches` (the subclass's) finds none."""
+
+    def limit_breaches(self, tolerance: float = LOAD_TOLERANCE) -> list[str]:
+        """Every way the schedule breaks what a drive may follow ("row k: ..."); empty if followable.
+
+        Parameters
+        ----------
+        tolerance : float
+            Relative tolerance [-] on the rpm and ramp limits.
+
+        Returns
+        -------
+        list of str
+            One message per breach.
+        """
+        raise NotImplementedError
+
+    def check_followable(self, source: str = "schedule"):
+        """Refuse what no drive should follow (`limit_breaches` at LOAD_TOLERANCE), naming the row and limit.
+
+        Parameters
+        ----------
+        source : str
+            Where the schedule came from (a file name), for the message.
+
+        Returns
+        -------
+        FollowableSchedule
+            Itself; the first breach raises ScheduleError naming the source, the row (1 = the first data
+            row) and the limit.
+        """
+        breaches = self.limit_breaches()
+        if breaches:
+            raise ScheduleError(f"{source}: {breaches[0]}")
+        return self
 
 
 def _switches(names) -> tuple[str, ...]:
@@ -66,7 +289,7 @@ def _switches(names) -> tuple[str, ...]:
 
 
 @dataclass(frozen=True)
-class RpmSchedule:
+class RpmSchedule(FollowableSchedule):
     """Engine rpm and drum speed at times t_s, linear in between, stopped after the last point.
 
     A followable schedule (`check_followable`: every loaded one) starts and ends with the drum at rest.
@@ -119,7 +342,7 @@ class RpmSchedule:
         list of str
             One message per breach ("row k: ..."), in the order above; empty if the schedule is followable.
         """
-        rpm, speed, lim = self.engine_rpm, self.drum_speed_rad_s, self.limits
+        speed = self.drum_speed_rad_s
         if speed.size < 2:
             return [f"{speed.size} row(s); a schedule needs at least 2 (a start and an end)"]
         breaches = [f"row {row + 1}: drum_speed_rad_s {speed[row]:.6g} at its {label}; a schedule "
@@ -127,51 +350,7 @@ class RpmSchedule:
                     for row, label in ((0, "start"), (speed.size - 1, "end")) if abs(speed[row]) > AT_REST_RAD_S]
         if self.duration_s > MAX_DURATION_S:
             breaches.append(f"row {speed.size}: t_s {self.duration_s:.6g} s, longer than {MAX_DURATION_S:g} s")
-        for bad, column, values, what in (
-                (speed < -AT_REST_RAD_S, "drum_speed_rad_s", speed, "below 0: the drum would hoist the span"),
-                (rpm > lim.engine_rpm_max * (1 + tolerance), "engine_rpm", rpm,
-                 f"above engine_rpm_max = {lim.engine_rpm_max:g} rpm")):
-            if np.any(bad):
-                row = int(np.argmax(bad))
-                breaches.append(f"row {row + 1}: {column} {values[row]:.6g} {what}")
-        rate = np.abs(self.rpm_rate())
-        over = rate > lim.engine_rpm_rate_max * (1 + tolerance)
-        if np.any(over):
-            row = int(np.argmax(over))
-            breaches.append(f"rows {row + 1}-{row + 2}: engine rpm ramp {rate[row]:.6g} rpm/s above "
-                            f"engine_rpm_rate_max = {lim.engine_rpm_rate_max:g} rpm/s")
-        return breaches
-
-    def check_followable(self, source: str = "schedule") -> "RpmSchedule":
-        """Refuse what no drive should follow (`limit_breaches` at LOAD_TOLERANCE), naming the row and limit.
-
-        Parameters
-        ----------
-        source : str
-            Where the schedule came from (a file name), for the message.
-
-        Returns
-        -------
-        RpmSchedule
-            Itself; the first breach raises ScheduleError naming the source, the row (1 = the first data
-            row) and the limit.
-        """
-        breaches = self.limit_breaches()
-        if breaches:
-            raise ScheduleError(f"{source}: {breaches[0]}")
-        return self
-
-    @staticmethod
-    def _consistent(source: str, authoritative: str, drum_speed: np.ndarray, stated: np.ndarray, column: str,
-                    scale: float) -> None:
-        """The file's second column must say what its authoritative one says (within the printed digits)."""
-        gap = np.abs(drum_speed - stated)
-        bad = gap > LOAD_TOLERANCE * scale
-        if np.any(bad):
-            row = int(np.argmax(bad))
-            raise ScheduleError(f"{source}: row {row + 1}: {column} {stated[row]:.9g} disagrees with {authoritative} "
-                                f"(which gives {drum_speed[row]:.9g}); {authoritative} is the source of truth: "
-                                f"correct or drop the edit")
+        return breaches + table_breaches(self.t_s, speed, self.params, self.limits, tolerance)
 
     @property
     def engine_rpm(self) -> np.ndarray:
@@ -291,8 +470,8 @@ class RpmSchedule:
         if stated_rpm.shape != schedule.t_s.shape:
             raise ScheduleError(f"{path}: engine_rpm has {stated_rpm.size} entries, t_s {schedule.t_s.size}")
         # drum_speed_rad_s is the source of truth of a JSON schedule; engine_rpm must agree with it
-        cls._consistent(str(path), "drum_speed_rad_s", schedule.engine_rpm, stated_rpm, "engine_rpm",
-                        max(schedule.limits.engine_rpm_max, 1.0))
+        check_columns_agree(str(path), "drum_speed_rad_s", schedule.engine_rpm, stated_rpm, "engine_rpm",
+                            max(schedule.limits.engine_rpm_max, 1.0))
         return schedule.check_followable(str(path))
 
     @classmethod
@@ -314,34 +493,15 @@ class RpmSchedule:
             The schedule; a malformed file, or one no drive should follow (`check_followable`), raises
             ScheduleError naming the file, the row and the limit.
         """
-        try:
-            with open(path, newline="", encoding="utf-8") as handle:
-                rows = list(csv.reader(handle))
-        except (OSError, UnicodeDecodeError) as exc:
-            raise ScheduleError(f"{path}: cannot read the schedule CSV ({exc})") from exc
-        if not rows or tuple(rows[0]) != CSV_HEADER:
-            got = ",".join(rows[0]) if rows else "an empty file"
-            raise ScheduleError(f"{path}: row 0: header must be {','.join(CSV_HEADER)}, got {got}")
-        if len(rows) < 3:
-            raise ScheduleError(f"{path}: {len(rows) - 1} data row(s); a schedule needs at least 2")
-        table = np.empty((len(rows) - 1, len(CSV_HEADER)))
-        for i, row in enumerate(rows[1:], start=1):
-            try:
-                if len(row) != len(CSV_HEADER):
-                    raise ValueError(f"{len(row)} values, expected {len(CSV_HEADER)}")
-                table[i - 1] = [float(v) for v in row]
-            except ValueError as exc:
-                raise ScheduleError(f"{path}: row {i}: not a row of numbers ({exc})") from None
-            if not np.all(np.isfinite(table[i - 1])):
-                raise ScheduleError(f"{path}: row {i}: {','.join(row)} is not finite")
+        table = read_csv_table(path, CSV_HEADER)
         t = table[:, 0]
         if t[0] != 0.0 or np.any(np.diff(t) <= 0):
             row = 1 if t[0] != 0.0 else int(np.argmax(np.diff(t) <= 0)) + 2
             raise ScheduleError(f"{path}: row {row}: t_s must start at 0 and increase strictly, got {t[row - 1]}")
         # engine_rpm is the source of truth of a CSV schedule; drum_speed_rad_s must agree with it
         drum = drum_speed_from_engine_rpm(table[:, 1], params)
-        cls._consistent(str(path), "engine_rpm", drum, table[:, 2], "drum_speed_rad_s",
-                        max(float(np.max(np.abs(drum))), AT_REST_RAD_S))
+        check_columns_agree(str(path), "engine_rpm", drum, table[:, 2], "drum_speed_rad_s",
+                            max(float(np.max(np.abs(drum))), AT_REST_RAD_S))
         return cls(t, drum, params, limits).check_followable(str(path))
 
 

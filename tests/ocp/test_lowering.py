@@ -4,6 +4,7 @@ import math
 import numpy as np
 import pytest
 
+from dynamics.drive import RPM_TO_RAD_S
 from dynamics.survey import highest_constant_rpm
 from dynamics.errors import InputError
 from dynamics.model import state
@@ -204,3 +205,28 @@ def test_the_run_checks_figures_agree_with_its_constraint_reports(nominal_optimu
     assert figures["overload_N"] == pytest.approx(abs(verification.worst["overload"].worst_value), rel=1e-9)
     assert figures["failed"] == [] and figures["tension_ok"] and figures["braking_ok"]
     assert verification.lowering_time_s == solution.schedule.duration_s
+
+
+def test_the_run_check_names_a_drum_faster_or_ramping_harder_than_its_drive(nominal_optimum):
+    """The optimum's table 15 % faster (2070 rpm, ramps 575 rpm/s), followed exactly: the run check names the
+    time the engine passes engine_rpm_max and its ramp engine_rpm_rate_max; a drive with its own, higher limits
+    (a hydraulic winch) passes them; the study's figures count the run as failed."""
+    from dynamics.drive import SpeedTable
+    from ocp import SWAY_WINDOW_S, RunCheck, run_figures, run_schedule
+
+    problem, solution = nominal_optimum
+    table = solution.schedule
+    fast = SpeedTable(table.t_s, 1.15 * table.drum_speed_rad_s)
+    run = run_schedule(problem.simulator, fast, table.duration_s + SWAY_WINDOW_S, problem.x0)
+    check = RunCheck(DEFAULT, problem.limits)
+    verification = check.verify(run, table.duration_s)
+    assert not verification.passed
+    speed, ramp = verification.engine_problems
+    assert speed.startswith("t = ") and "above engine_rpm_max = 1800 rpm" in speed, speed
+    assert ramp.startswith("t = ") and "above engine_rpm_rate_max = 500 rpm/s" in ramp, ramp
+    assert "engine" in run_figures(run, verification, math.radians(0.1))["failed"]
+    top_rad_s = 1.2 * table.drum_speed_rad_s.max()
+    accel_rad_s2 = 1.2 * 1.15 * 500.0 * RPM_TO_RAD_S / DEFAULT.transmission_ratio
+    assert check.verify(run, table.duration_s, drive_limits=(top_rad_s, accel_rad_s2)).engine_problems == []
+    tight = check.verify(run, table.duration_s, drive_limits=(top_rad_s, 0.5 * accel_rad_s2)).engine_problems
+    assert len(tight) == 1 and "above the drive's acceleration limit" in tight[0]
