@@ -7,7 +7,9 @@ bridge. From rest the span angle does not move until the cable has taken the dri
 a ramp on time (the optimum's own, up to its top speed); the command is the lower of the two.
 
 The PLC's table is `AngleSchedule.to_csv` (span_angle_rad, drum_speed_rad_s, engine_rpm); `to_json` keeps it
-with its start ramp and the bridge and limits it was made for, and `from_json` reloads it.
+with its start ramp and the bridge and limits it was made for. `from_json` reloads it, and `from_csv` checks a
+PLC's table back against the schedule it came from; both refuse, naming the file and the row, what no drive
+should follow (`check_followable`: as `ocp.RpmSchedule` does).
 """
 from __future__ import annotations
 
@@ -17,10 +19,11 @@ from pathlib import Path
 
 import numpy as np
 
-from dynamics.drive import RPM_TO_RAD_S
+from dynamics.drive import RPM_TO_RAD_S, drum_speed_from_engine_rpm
 from dynamics.parameters import Parameters
 from ocp import Limits, LoweringSolution
-from ocp.schedule import write_csv
+from ocp.schedule import (AT_REST_RAD_S, LOAD_TOLERANCE, FollowableSchedule, ScheduleError, check_columns_agree,
+                          read_csv_table, table_breaches, write_csv)
 
 from .errors import DesignError
 
@@ -31,7 +34,7 @@ ANGLE_ROWS = 200  # rows of the angle table, dense towards horizontal where the 
 
 
 @dataclass(frozen=True)
-class AngleSchedule:
+class AngleSchedule(FollowableSchedule):
     """Drum speed over the measured span angle, after a start ramp on time.
 
     Parameters
@@ -83,6 +86,26 @@ class AngleSchedule:
         if t.size != ramp.size or t[0] != 0.0 or not np.all(np.diff(t) > 0) or ramp[0] != 0.0 or np.any(ramp < 0):
             raise DesignError("start_t_s [s], start_drum_speed_rad_s [rad/s]: a ramp from rest at t = 0, times "
                               "increasing, speeds ≥ 0")
+
+    def limit_breaches(self, tolerance: float = LOAD_TOLERANCE) -> list[str]:
+        """Every way the schedule breaks the engine limits it was made for, with its row and the limit.
+
+        The table's rows (1 = the first angle) and the start ramp's ("start ramp row k"): a negative drum speed,
+        an engine rpm above engine_rpm_max, and on the start ramp (the part on time) a ramp above
+        engine_rpm_rate_max, each beyond `tolerance` (`ocp.schedule.table_breaches`).
+
+        Parameters
+        ----------
+        tolerance : float
+            Relative tolerance [-] on the rpm and ramp limits.
+
+        Returns
+        -------
+        list of str
+            One message per breach; empty if a drive may follow the schedule.
+        """
+        return _breaches(self.drum_speed_rad_s, self.start_t_s, self.start_drum_speed_rad_s, self.params,
+                         self.limits, tolerance)
 
     @property
     def engine_rpm(self) -> np.ndarray:
@@ -185,7 +208,10 @@ class AngleSchedule:
 
     @classmethod
     def from_json(cls, path: str | Path) -> "AngleSchedule":
-        """Reload a schedule written by `to_json` (its checks run again).
+        """Reload a schedule written by `to_json`, checked as a drive would follow it.
+
+        drum_speed_rad_s is the source of truth; the file's engine_rpm must agree with it within LOAD_TOLERANCE
+        (of engine_rpm_max).
 
         Parameters
         ----------
@@ -195,14 +221,103 @@ class AngleSchedule:
         Returns
         -------
         AngleSchedule
-            The schedule; a malformed file raises DesignError naming what is wrong.
+            The schedule; a malformed file, an entry not finite, an engine_rpm that disagrees, or a schedule no
+            drive should follow (`check_followable`) raises ScheduleError naming the file and the row.
         """
         try:
-            data = json.loads(Path(path).read_text())
-            fields = {k: np.array(data[k], dtype=float) for k in
-                      ("span_angle_rad", "drum_speed_rad_s", "start_t_s", "start_drum_speed_rad_s")}
+            data = json.loads(Path(path).read_text(encoding="utf-8"))
+            arrays = {k: np.array(data[k], dtype=float) for k in _JSON_ARRAYS}
             params, limits = Parameters(**data["parameters"]), Limits(**data["limits"])
             ratio = float(data["span_per_drum_rad_rad"])
-        except (OSError, ValueError, KeyError, TypeError) as exc:
-            raise DesignError(f"{path}: not an angle schedule written by AngleSchedule.to_json ({exc})") from exc
-        return cls(**fields, span_per_drum_rad_rad=ratio, params=params, limits=limits)
+        except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as exc:
+            raise ScheduleError(f"{path}: not an angle schedule written by AngleSchedule.to_json ({exc})") from exc
+        for name, values in arrays.items():
+            _check_finite(path, name, values)
+        speed, stated = arrays["drum_speed_rad_s"], arrays["engine_rpm"]
+        if stated.shape != speed.shape:
+            raise ScheduleError(f"{path}: engine_rpm has {stated.size} entries, drum_speed_rad_s {speed.size}")
+        check_columns_agree(str(path), "drum_speed_rad_s", speed * params.transmission_ratio / RPM_TO_RAD_S, stated,
+                            "engine_rpm", max(limits.engine_rpm_max, 1.0))
+        return _checked(path, arrays["span_angle_rad"], speed, arrays["start_t_s"], arrays["start_drum_speed_rad_s"],
+                        ratio, params, limits)
+
+    @classmethod
+    def from_csv(cls, path: str | Path, like: "AngleSchedule") -> "AngleSchedule":
+        """A PLC's table (`to_csv`) checked back: its rows with the rest of the schedule it was written from.
+
+        The CSV holds only the table; the start ramp, the span-per-drum ratio, the bridge and the limits are
+        `like`'s (the schedule's JSON, `from_json`). engine_rpm is the source of truth, as the PLC reads it:
+        the drum speed is recomputed through like's transmission ratio, and the file's drum_speed_rad_s must
+        agree with it within LOAD_TOLERANCE.
+
+        Parameters
+        ----------
+        path : str or Path
+            The CSV file, header `ANGLE_CSV_HEADER`.
+        like : AngleSchedule
+            The schedule the table was written from (its start ramp, ratio, bridge and limits).
+
+        Returns
+        -------
+        AngleSchedule
+            The table with like's start ramp; a malformed file, a drum speed that disagrees, or a schedule no
+            drive should follow (`check_followable`) raises ScheduleError naming the file and the row.
+        """
+        if not isinstance(like, AngleSchedule):
+            raise ScheduleError(f"like: the AngleSchedule the table was written from, got {like!r}")
+        table = read_csv_table(path, ANGLE_CSV_HEADER)
+        angle, stated, rpm = table.T
+        speed = drum_speed_from_engine_rpm(rpm, like.params)
+        check_columns_agree(str(path), "engine_rpm", speed, stated, "drum_speed_rad_s",
+                            max(float(np.max(np.abs(speed))), AT_REST_RAD_S))
+        return _checked(path, angle, speed, like.start_t_s, like.start_drum_speed_rad_s, like.span_per_drum_rad_rad,
+                        like.params, like.limits)
+
+
+#: The arrays of `AngleSchedule.to_json`'s file.
+_JSON_ARRAYS = ("span_angle_rad", "drum_speed_rad_s", "engine_rpm", "start_t_s", "start_drum_speed_rad_s")
+
+
+def _breaches(drum_speed_rad_s: np.ndarray, start_t_s: np.ndarray, start_drum_speed_rad_s: np.ndarray,
+              params: Parameters, limits: Limits, tolerance: float) -> list[str]:
+    """The angle table's and the start ramp's breaches of the engine limits (the ramp only on time)."""
+    return (table_breaches(None, drum_speed_rad_s, params, limits, tolerance)
+            + table_breaches(start_t_s, start_drum_speed_rad_s, params, limits, tolerance, "start ramp "))
+
+
+def _check_finite(path: str | Path, name: str, values: np.ndarray) -> None:
+    """A file's array must be 1-D and finite: else a ScheduleError naming the file and the first bad row."""
+    if values.ndim != 1:
+        raise ScheduleError(f"{path}: {name}: a list of numbers, got an array of shape {values.shape}")
+    bad = ~np.isfinite(values)
+    if np.any(bad):
+        row = int(np.argmax(bad))
+        where = "start ramp row" if name.startswith("start_") else "row"
+        raise ScheduleError(f"{path}: {where} {row + 1}: {name} {values[row]} is not finite")
+
+
+def _checked(path: str | Path, span_angle_rad: np.ndarray, drum_speed_rad_s: np.ndarray, start_t_s: np.ndarray,
+             start_drum_speed_rad_s: np.ndarray, span_per_drum_rad_rad: float, params: Parameters,
+             limits: Limits) -> AngleSchedule:
+    """A loaded schedule: the rows' order and the engine limits checked by row, then the schedule's own checks."""
+    rising = np.diff(span_angle_rad) >= 0
+    if np.any(rising):
+        row = int(np.argmax(rising)) + 2
+        raise ScheduleError(f"{path}: row {row}: span_angle_rad {span_angle_rad[row - 1]:.9g} not below the row "
+                            "before; the angles decrease strictly to 0")
+    if start_t_s.size != start_drum_speed_rad_s.size:
+        raise ScheduleError(f"{path}: start_t_s has {start_t_s.size} entries, start_drum_speed_rad_s "
+                            f"{start_drum_speed_rad_s.size}")
+    early = np.diff(start_t_s) <= 0
+    if np.any(early):
+        row = int(np.argmax(early)) + 2
+        raise ScheduleError(f"{path}: start ramp row {row}: start_t_s {start_t_s[row - 1]:.9g} not after the row "
+                            "before; the times increase strictly")
+    breaches = _breaches(drum_speed_rad_s, start_t_s, start_drum_speed_rad_s, params, limits, LOAD_TOLERANCE)
+    if breaches:
+        raise ScheduleError(f"{path}: {breaches[0]}")
+    try:
+        return AngleSchedule(span_angle_rad, drum_speed_rad_s, start_t_s, start_drum_speed_rad_s,
+                             span_per_drum_rad_rad, params, limits)
+    except DesignError as exc:
+        raise ScheduleError(f"{path}: {exc}") from exc
