@@ -19,14 +19,16 @@ together with `ocp.blocks`. Objective: the table's duration + the ramp + the lon
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
-from dynamics.drive import SpeedTable
+from dynamics.drive import SpeedTable, engine_rpm_from_drum_speed
 from dynamics.errors import InputError, keyboard_interrupts
 from dynamics.model import DEFAULT_VARIANT, STATE_INDEX, STATE_NAMES, ModelVariant
 from dynamics.parameters import SITE_FIELDS, Parameters
@@ -41,7 +43,8 @@ from .feasibility import InfeasibleLimits, SolveFailed
 from .limits import Limits
 from .lowering import MinimumTimeLowering
 from .run_check import VERIFY_TOLERANCE, Verification
-from .schedule import RpmSchedule
+from .schedule import (LOAD_TOLERANCE, MAX_DURATION_S, FollowableSchedule, RpmSchedule, ScheduleError,
+                       check_columns_agree, ramp_breaches, row_name, table_breaches)
 
 __all__ = ["ROBUST_LANDING_RAD", "CREEP_LIMIT_S", "TriggeredSchedule", "TriggeredRun", "run_triggered", "verify_triggered",
            "RobustLowering", "RobustSolution"]
@@ -70,7 +73,7 @@ class _SpanAbove:
 
 
 @dataclass(frozen=True)
-class TriggeredSchedule:
+class TriggeredSchedule(FollowableSchedule):
     """A drum-speed table that ends at a hold speed, a trigger on the span angle, and a ramp to rest.
 
     Parameters
@@ -153,13 +156,121 @@ class TriggeredSchedule:
         v.append(0.0)
         return RpmSchedule(np.array(t), np.array(v), self.params, self.limits, (), self.variant)
 
+    def limit_breaches(self, tolerance: float = LOAD_TOLERANCE) -> list[str]:
+        """Every way the schedule breaks what a drive may follow, with its row (or the ramp) and the limit.
+
+        Breaches: a table row past MAX_DURATION_S, or the table and its ramp to rest lasting longer; the table's
+        drum turning backwards, its engine above engine_rpm_max or ramping above engine_rpm_rate_max
+        (`ocp.schedule.table_breaches`); the ramp to rest steeper than engine_rpm_rate_max (each beyond
+        `tolerance`).
+
+        Parameters
+        ----------
+        tolerance : float
+            Relative tolerance [-] on the rpm and ramp limits.
+
+        Returns
+        -------
+        list of str
+            One message per breach ("row k: ...", "the ramp to rest ..."); empty if the schedule is followable.
+        """
+        ramp = (f"the ramp to rest (stop_deceleration_rad_s2 {self.stop_deceleration_rad_s2:.6g} rad/s², "
+                f"{self.ramp_duration_s:.6g} s from the hold speed)")
+        late = self.t_s > MAX_DURATION_S
+        breaches = [f"{row_name(int(np.argmax(late)))}: t_s {self.t_s[np.argmax(late)]:.6g} s, longer than "
+                    f"{MAX_DURATION_S:g} s"] if np.any(late) else []
+        if not late[-1] and self.t_s[-1] + self.ramp_duration_s > MAX_DURATION_S:
+            breaches.append(f"{ramp}: the table and its ramp last {self.t_s[-1] + self.ramp_duration_s:.6g} s, "
+                            f"longer than {MAX_DURATION_S:g} s")
+        ramp_rpm_s = engine_rpm_from_drum_speed(np.array([self.stop_deceleration_rad_s2]), self.params)
+        return breaches + table_breaches(self.t_s, self.drum_speed_rad_s, self.params, self.limits, tolerance) + \
+            ramp_breaches(ramp_rpm_s, self.limits.engine_rpm_rate_max, tolerance, lambda _: ramp)
+
+    @property
+    def engine_rpm(self) -> np.ndarray:
+        """Engine speed [rpm] at each row of the table, through the design bridge's transmission ratio."""
+        return engine_rpm_from_drum_speed(self.drum_speed_rad_s, self.params)
+
     def to_dict(self) -> dict:
         """The schedule as a PLC would load it: the table, the trigger, the ramp (JSON-able, SI units)."""
         return {"t_s": self.t_s.tolist(), "drum_speed_rad_s": self.drum_speed_rad_s.tolist(),
-                "engine_rpm": (self.drum_speed_rad_s * self.params.transmission_ratio * 60 / (2 * math.pi)).tolist(),
+                "engine_rpm": self.engine_rpm.tolist(),
                 "hold_speed_rad_s": self.hold_speed_rad_s, "trigger_angle_rad": float(self.trigger_angle_rad),
                 "stop_deceleration_rad_s2": float(self.stop_deceleration_rad_s2),
                 "ramp_duration_s": self.ramp_duration_s}
+
+    def to_json(self, path: str | Path, **fields) -> None:
+        """Write the schedule with the bridge, limits and model it was designed for, as JSON (`from_json` loads it).
+
+        Parameters
+        ----------
+        path : str or Path
+            The file written.
+        **fields
+            JSON-able entries written before the schedule's (what the file is, its operating range, ...); they
+            may not reuse the schedule's own keys.
+        """
+        own = {**self.to_dict(), "parameters": self.params.to_dict(), "limits": self.limits.to_dict(),
+               "model": self.variant.as_dict()}
+        clash = sorted(set(fields) & set(own))
+        if clash:
+            raise InputError(f"fields: {clash} are the schedule's own keys")
+        Path(path).write_text(json.dumps({**fields, **own}, indent=1, allow_nan=False) + "\n")
+
+    @classmethod
+    def from_json(cls, path: str | Path) -> "TriggeredSchedule":
+        """Load a schedule written by `to_json`, checked as a drive must follow it.
+
+        Parameters
+        ----------
+        path : str or Path
+            The JSON file.
+
+        Returns
+        -------
+        TriggeredSchedule
+            The schedule. A malformed file, an engine_rpm, hold_speed_rad_s or ramp_duration_s that disagrees with
+            drum_speed_rad_s and stop_deceleration_rad_s2 (the source of truth), or a schedule no drive should follow
+            (`check_followable`) raises ScheduleError naming the file and the row or field.
+        """
+        data = _json_file(path)
+        try:
+            schedule = cls(np.array(data["t_s"], dtype=float), np.array(data["drum_speed_rad_s"], dtype=float),
+                           float(data["trigger_angle_rad"]), float(data["stop_deceleration_rad_s2"]),
+                           Parameters.defaults().replace(**data["parameters"]), Limits().replace(**data["limits"]),
+                           ModelVariant.from_dict(data["model"]))
+            stated = {name: np.array(data[name], dtype=float)
+                      for name in ("engine_rpm", "hold_speed_rad_s", "ramp_duration_s")}
+        except (KeyError, TypeError, ValueError, InputError) as exc:
+            raise ScheduleError(f"{path}: not a triggered schedule written by TriggeredSchedule.to_json "
+                                f"({type(exc).__name__}: {exc})") from exc
+        if stated["engine_rpm"].shape != schedule.t_s.shape:
+            raise ScheduleError(f"{path}: engine_rpm has {stated['engine_rpm'].size} entries, t_s {schedule.t_s.size}")
+        # drum_speed_rad_s and stop_deceleration_rad_s2 are the source of truth; the derived entries must agree
+        check_columns_agree(str(path), "drum_speed_rad_s", schedule.engine_rpm, stated["engine_rpm"], "engine_rpm",
+                            max(schedule.limits.engine_rpm_max, 1.0))
+        for name, derived, truth in (("hold_speed_rad_s", schedule.hold_speed_rad_s, "drum_speed_rad_s's last row"),
+                                     ("ramp_duration_s", schedule.ramp_duration_s,
+                                      "hold_speed_rad_s / stop_deceleration_rad_s2")):
+            if not stated[name].shape == () or not abs(float(stated[name]) - derived) <= LOAD_TOLERANCE * abs(derived):
+                raise ScheduleError(f"{path}: {name} {data[name]!r} disagrees with {truth} (which gives {derived:.9g}); "
+                                    "drum_speed_rad_s and stop_deceleration_rad_s2 are the source of truth: correct or "
+                                    "drop the edit")
+        return schedule.check_followable(str(path))
+
+
+def _json_file(path: str | Path) -> dict:
+    """A schedule file's JSON object; an unreadable file or one that is not a JSON object raises ScheduleError."""
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScheduleError(f"{path}: cannot read the schedule file ({getattr(exc, 'strerror', None) or exc})") from exc
+    except json.JSONDecodeError as exc:
+        raise ScheduleError(f"{path}: not JSON ({exc.msg}, line {exc.lineno}); give a robust_schedule.json as the "
+                            "envelope study writes it") from exc
+    if not isinstance(data, dict):
+        raise ScheduleError(f"{path}: not a triggered schedule (a JSON {type(data).__name__}, expected an object)")
+    return data
 
 
 @dataclass(frozen=True)
