@@ -10,6 +10,7 @@ from ocp import VERIFY_TOLERANCE
 from studies.common import markdown_table, write_json
 from studies.reports.closed_loop_interlock import interlock_lines
 from studies.reports.closed_loop_nmpc import nmpc_lines
+from studies.reports.text import number
 from studies.plotting import figure, save
 
 __all__ = ["render", "report"]
@@ -103,7 +104,7 @@ def report(summary: dict, figures: list[str]) -> str:
             overrides = ", ".join(f"{k} = {v:.4g}" for k, v in worst["overrides"].items())
             end = worst.get("end_error_rad")
             lines.append(f"- **{LABELS.get(case, case)}**: {overrides}: landing error "
-                         f"{'—' if end is None else format(1e3 * end, '+.3f') + ' mrad'}; failed: "
+                         f"{'—' if end is None else number(1e3 * end, '+.3f') + ' mrad'}; failed: "
                          f"{', '.join(worst.get('failed') or []) or 'nothing'}.")
     lines += nmpc_lines(summary, LABELS)
     if summary.get("faults"):

@@ -6,6 +6,7 @@ import numpy as np
 from analysis import quantiles
 from controllers.nmpc import NMPC_MAX_ITERATIONS, NMPC_PERIOD_S
 from studies.common import markdown_table
+from studies.reports.text import number
 
 __all__ = ["OWN_OPTIMUM_MARGIN", "nmpc_lines"]
 
@@ -54,7 +55,7 @@ def nmpc_lines(summary: dict, labels: dict[str, str]) -> list[str]:
                   for name, factor in (("k_c", "k_c"), ("transmission_ratio", "transmission_ratio"))
                   if name == "k_c" or case.endswith("engine")}  # no engine, no ratio observed: its prior
         rows.append([labels.get(case, case), f"{len(pairs)} of {len(records)}",
-                     "—" if q is None else f"{q['p50']:+.2f} % ({q['min']:+.2f} to {q['max']:+.2f} %)",
+                     "—" if q is None else f"{number(q['p50'], '+.2f')} % ({number(q['min'], '+.2f')} to {number(q['max'], '+.2f')} %)",
                      f"{beyond}", "—" if not medians else f"{1e3 * float(np.median(medians)):.0f} ms / "
                      f"{1e3 * worst:.0f} ms", f"{dropped} of {total}",
                      " ; ".join(f"{n} {100 * float(np.median(e)):.2f} %" for n, e in errors.items() if e)])

@@ -5,6 +5,7 @@ from pathlib import Path
 
 from studies.common import markdown_table, write_json
 from studies.plotting import kN
+from studies.reports.text import number
 
 from .min_time_figures import plot_all
 
@@ -43,7 +44,7 @@ def report(summary: dict, figures: dict[str, str]) -> str:
                      f"{kN(case['end_stop_peak_tension_N']):.1f}", "yes" if case["meets_tension_and_slack"] else "no"])
     for o in summary["optimal"]:
         rows.append([f"**optimal, rpm_max {o['rpm_max']:.0f}**", f"**{o['lowering_time_s']:.2f}**",
-                     f"{o['kinematic_bound_s']:.2f} ({round(100 * o['above_bound'], 2) + 0.0:+.2f} %)", f"{kN(o['peak_tension_N']):.1f}",
+                     f"{o['kinematic_bound_s']:.2f} ({number(100 * o['above_bound'], '+.2f')} %)", f"{kN(o['peak_tension_N']):.1f}",
                      f"{kN(o['min_tension_N']):.1f}", "0.00", f"{kN(o['max_overload_N']):.1f}",
                      f"soft landing (sway {o['residual_sway_rad']:.1e} rad)", "yes" if o["verified"] else "NO"])
     lines.append(markdown_table(["case", "lowering time [s]", "trapezoid bound [s]", "peak T [kN]", "min T [kN]",

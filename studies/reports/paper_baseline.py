@@ -9,6 +9,7 @@ import numpy as np
 from dynamics.survey import START_TRANSIENT_S, TENSION_LIMIT_N, fit_power_law, paper_fit_time_s
 from studies.common import markdown_table, write_json
 from studies.plotting import figure, kN, limit_line, rpm_colours, save
+from studies.reports.text import number
 
 if TYPE_CHECKING:
     from studies.paper_baseline import PaperBaselineResult
@@ -132,7 +133,7 @@ def report(summary: dict, figures: dict[str, str]) -> str:
     for c in summary["cases"]:
         paper_t = float(paper_fit_time_s(c["rpm"]))
         rows.append([f"{c['rpm']:.0f}", f"{paper_t:.2f}", f"{c['lowering_time_s']:.2f}",
-                     f"{100 * (c['lowering_time_s'] / paper_t - 1):+.2f} %", f"{kN(c['peak_tension_N']):.1f}",
+                     f"{number(100 * (c['lowering_time_s'] / paper_t - 1), '+.2f')} %", f"{kN(c['peak_tension_N']):.1f}",
                      f"{kN(c['min_tension_N']):.1f}", f"{kN(c['end_tension_N']):.2f}", f"{c['slack_time_s']:.2f}"])
     lines.append(markdown_table(["rpm", "t eq. 18 [s]", "t ours [s]", "Δt", "peak T [kN]", "min T [kN]",
                                  "end T [kN] (paper ≈46)", "slack [s]"], rows))

@@ -6,6 +6,7 @@ from pathlib import Path
 
 from robustness.cases import OUTPUT_LABELS, OUTPUTS
 from studies.common import markdown_table, write_json
+from studies.reports.text import number
 
 from .sensitivity_figures import make_figures
 from .sensitivity_format import fmt as _fmt
@@ -52,7 +53,7 @@ def report(summary: dict, files: dict[str, str]) -> str:
     for output, entry in s["top_parameters"].items():
         parts = []
         for case, ranked in entry["local"].items():
-            parts.append(f"locally for {case}: " + ", ".join(f"`{n}` {v:+.3g}" for n, v in ranked))
+            parts.append(f"locally for {case}: " + ", ".join(f"`{n}` {number(v, '+.3g')}" for n, v in ranked))
         for case, ranked in entry["sobol"].items():
             parts.append(f"over the ranges for {case}: " + ", ".join(
                 f"`{n}` ST {_two(st)} (S1 {_two(s1)})" for n, st, s1 in ranked))
