@@ -5,10 +5,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ocp.robust import CREEP_LIMIT_S
 from studies.common import markdown_table, write_json
 from studies.plotting import figure, save
+from studies.reports.robust_schedule import write_schedule
 from studies.reports.site_class import plot_site_class, site_class_section
+from studies.reports.text import number
 
 __all__ = ["render", "report"]
 
@@ -26,20 +27,7 @@ def render(result, out: Path) -> None:
     if summary["site_class"] is not None:
         figures.append(plot_site_class(summary, result.curves, out))
         site = summary["site_class"]
-        write_json(out / "robust_schedule.json", {
-            "what": "the site class's robust schedule (ocp.robust.TriggeredSchedule), as a PLC runs it: (1) from rest, "
-                    "command the drum speed of the table, linear between its rows (drum_speed_rad_s is the command; "
-                    "engine_rpm is it through the design bridge's transmission ratio); (2) after the table, hold its "
-                    "last speed (hold_speed_rad_s) until the span's centroid line is trigger_angle_rad above the "
-                    "chassis (a span inclinometer less the chassis inclinometer: the model's end condition); (3) "
-                    "ramp the drum to rest at stop_deceleration_rad_s2 and hold it braked. If the trigger has not "
-                    f"come {CREEP_LIMIT_S:g} s after the table, or an instrument fails, ramp to rest anyway.",
-            "verified_on": "a drive that follows the drum-speed command exactly (as every schedule of ocp/), with the "
-                           "inclinometer read without delay; on a drive with a lag tau [s] start the ramp early: at "
-                           "trigger_angle_rad + span_per_drum_rad_rad * hold_speed_rad_s * tau (the drum's turn "
-                           "during the lag, as controllers.AutomationDrive reads its table ahead); not verified here",
-            **site["schedule"], "span_per_drum_rad_rad": site["span_per_drum_rad_rad"], "site_class": site["class"],
-            "limits": summary["limits"], "parameters": summary["parameters"]})
+        write_schedule(summary, out / "robust_schedule.json")
     write_json(out / "summary.json", summary)
     (out / "report.md").write_text(report(summary, figures))
 
@@ -49,11 +37,11 @@ def _wind_label(value: float | None, at_edge: bool = False) -> str:
         return "none (no schedule in calm air)"
     if value == 0.0:
         return "none tested (calm only)" if at_edge else "0 (the next wind of the grid has none)"
-    return f"{abs(value):g} m/s or more (grid edge)" if at_edge else f"{abs(value):g} m/s"
+    return f"{number(abs(value))} m/s or more (grid edge)" if at_edge else f"{number(abs(value))} m/s"
 
 
 def _ranges(ranges: list) -> str:
-    return ", ".join(f"{low:+g} to {high:+g} m/s" if low != high else f"{low:+g} m/s" for low, high in ranges) or "none"
+    return ", ".join(f"{number(low, '+g')} to {number(high, '+g')} m/s" if low != high else f"{number(low, '+g')} m/s" for low, high in ranges) or "none"
 
 
 def interlock_lines(sites: list[dict]) -> list[str]:
@@ -78,8 +66,8 @@ def report(summary: dict, figures: list[str]) -> str:
     sites = summary["sites"]
     feasible = [s for s in sites if s["feasible"]]
     lines = ["# Operating envelope of the span lowering", "",
-             f"{len(sites)} sites: winds {grid['winds'][0]:g} to {grid['winds'][-1]:g} m/s (+ towards the gap, "
-             f"a tail wind; − a head wind), slopes {grid['slopes'][0]:g} to {grid['slopes'][-1]:g}° (+ rising "
+             f"{len(sites)} sites: winds {number(grid['winds'][0])} to {number(grid['winds'][-1])} m/s (+ towards the gap, "
+             f"a tail wind; − a head wind), slopes {number(grid['slopes'][0])} to {number(grid['slopes'][-1])}° (+ rising "
              f"towards the gap), grounds {', '.join(grid['grounds'])} (docs/site.md). Each site is the minimum-time "
              f"problem of ocp/ with the default limits (tension ≤ {limits['tension_max_N'] / 1e3:.0f} kN, slack ≥ "
              f"{limits['slack_threshold_N'] / 1e3:.0f} kN, overload, braking, landing), solved cold with at most "
@@ -87,7 +75,7 @@ def report(summary: dict, figures: list[str]) -> str:
              f"Steady wind (gusts: the site class below). Ran on {summary['runner']} in "
              f"{summary['elapsed_s']:.0f} s.", "",
              "## What an operator's manual would print", ""]
-    rows = [[a["ground"], f"{a['slope_deg']:+.3g}°", _wind_label(a["head_wind_max_m_s"], a["head_at_grid_edge"]),
+    rows = [[a["ground"], f"{number(a['slope_deg'], '+.3g')}°", _wind_label(a["head_wind_max_m_s"], a["head_at_grid_edge"]),
              _wind_label(a["tail_wind_max_m_s"], a["tail_at_grid_edge"]), _ranges(a["wind_ranges_m_s"]),
              "—" if a["calm_lowering_time_s"] is None else f"{a['calm_lowering_time_s']:.1f} s"]
             for a in summary["allowed"]]
@@ -103,8 +91,8 @@ def report(summary: dict, figures: list[str]) -> str:
     for ground, edge in summary["start_limits"].items():
         slope, wind = edge["falling_slope_deg"], edge["tail_wind_m_s"]
         lines.append(f"- **{ground} ground**: in calm air on a slope falling towards the gap of "
-                     f"{'more than ' + format(-slope, '.2f') + '°' if slope is not None else '—'}; on level ground "
-                     f"in a tail wind of {format(wind, '.2f') + ' m/s' if wind is not None else '—'}.")
+                     f"{'more than ' + number(-slope, '.2f') + '°' if slope is not None else '—'}; on level ground "
+                     f"in a tail wind of {number(wind, '.2f') + ' m/s' if wind is not None else '—'}.")
     lines.append("")
     level = [a for a in summary["allowed"] if a["slope_deg"] == 0.0]
     if level:
@@ -126,7 +114,7 @@ def report(summary: dict, figures: list[str]) -> str:
         if not s["feasible"] and s["binding"] and s["binding"][0] not in examples:
             examples[s["binding"][0]] = s
     lines += ["", "One example of each:", ""]
-    lines += [f"- {s['ground']}, {s['slope_deg']:+g}°, {s['wind_speed_m_s']:+g} m/s: {s['reason']}"
+    lines += [f"- {s['ground']}, {number(s['slope_deg'], '+g')}°, {number(s['wind_speed_m_s'], '+g')} m/s: {s['reason']}"
               for s in examples.values()]
     binding_feasible = sorted({b for s in feasible for b in s["binding"]})
     lines += ["", f"At sites with a schedule, the limits within {100 * summary['margin_binding']:.0f} % of binding: "
@@ -167,7 +155,7 @@ def plot_ground(summary: dict, ground: str, out: Path, scale: tuple[float, float
         ax.legend(unique.values(), unique.keys(), loc="upper center", bbox_to_anchor=(0.5, -0.18), ncol=3,
                   fontsize=7)
     ax.set_xticks(winds)
-    ax.set_yticks(slopes, [f"{s:+.3g}" for s in slopes])
+    ax.set_yticks(slopes, [number(s, "+.3g") for s in slopes])
     ax.set_xlabel("wind [m/s] (− head, + tail)")
     ax.set_ylabel("slope [°] (+ rising towards the gap)")
     ax.set_title(f"{ground} ground: minimum lowering time, or the limit that rules a schedule out")
