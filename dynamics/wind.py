@@ -11,19 +11,24 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Callable, ClassVar
 
 import numpy as np
 
 from .errors import ValidationError, WindError
 from .validated import Validated, document_quantities, quantity, time_series
 
-__all__ = ["GUST_DURATION_S", "WIND_SPEED_LIMIT_M_S", "Turbulence", "WindSeries", "discrete_gust", "spectral_density",
-           "steady_wind", "turbulent_wind"]
+__all__ = ["GUST_DURATION_S", "MAX_WIND_SAMPLES", "WIND_SPEED_LIMIT_M_S", "Turbulence", "WindSeries", "discrete_gust",
+           "spectral_density", "steady_wind", "turbulent_wind"]
 
 #: Largest |wind speed| a series may reach [m/s]: 40 m/s is beyond the storm state of every lifting-appliance
 #: standard (EN 13001-2 out-of-service wind); the quasi-steady plate model is not meant for more.
 WIND_SPEED_LIMIT_M_S = 40.0
+
+#: Most samples a synthesised series may have: a day-long record (the largest record_s, 86400 s) at the default
+#: 0.05 s spacing is 1.73 million; a few arrays of this many values take some tens of MB. A finer or longer series
+#: is refused before anything is allocated (its FFT's arrays grow with it, to tens of GB).
+MAX_WIND_SAMPLES = 2_000_000
 
 #: EN 1991-1-4 Annex B.2: reference length scale L_t [m] at the reference height z_t [m].
 _L_T_M, _Z_T_M = 300.0, 200.0
@@ -72,10 +77,9 @@ class Turbulence(Validated):
         Turbulence
             The standard's values there.
         """
-        if not (isinstance(height_m, (int, float)) and 0 < height_m <= 200):
-            raise WindError(f"height_m [m], allowed (0, 200]: got {height_m!r}")
-        if not (isinstance(roughness_length_m, (int, float)) and 0.003 <= roughness_length_m <= 1.0):
-            raise WindError(f"roughness_length_m [m], allowed [0.003, 1.0]: got {roughness_length_m!r}")
+        height_m = _checked("height_m", "m", height_m, "(0, 200]", lambda v: 0 < v <= 200)
+        roughness_length_m = _checked("roughness_length_m", "m", roughness_length_m, "[0.003, 1.0]",
+                                      lambda v: 0.003 <= v <= 1.0)
         z_min = float(np.interp(math.log(roughness_length_m), np.log(_CATEGORY_Z0_M), _CATEGORY_Z_MIN_M))
         z = max(height_m, z_min)
         exponent = 0.67 + 0.05 * math.log(roughness_length_m)
@@ -203,11 +207,11 @@ def turbulent_wind(mean_speed_m_s: float, turbulence: Turbulence, duration_s: fl
     duration_s : float
         Length of the series returned [s], in (0, record_s].
     seed : int
-        Seed of the random phases (the same seed gives the same record).
+        Seed of the random phases, a whole number ≥ 0 (the same seed gives the same record).
     dt_s : float
         Sample spacing [s], in (0, 1].
     record_s : float
-        Length of the synthesised record [s], ≥ duration_s.
+        Length of the synthesised record [s], ≥ duration_s; at most MAX_WIND_SAMPLES samples of dt_s.
 
     Returns
     -------
@@ -217,16 +221,16 @@ def turbulent_wind(mean_speed_m_s: float, turbulence: Turbulence, duration_s: fl
     Raises
     ------
     WindError
-        If an argument is out of range, or the record exceeds WIND_SPEED_LIMIT_M_S.
+        If an argument is out of range, the record has more than MAX_WIND_SAMPLES samples, or it exceeds
+        WIND_SPEED_LIMIT_M_S.
     """
-    _check_speed("mean_speed_m_s", mean_speed_m_s)
-    if not (isinstance(dt_s, (int, float)) and 0 < dt_s <= 1.0):
-        raise WindError(f"dt_s [s], allowed (0, 1]: got {dt_s!r}")
-    if not (isinstance(record_s, (int, float)) and 10 * dt_s <= record_s <= 86400):
-        raise WindError(f"record_s [s], allowed [10 dt_s, 86400]: got {record_s!r}")
-    if not (isinstance(duration_s, (int, float)) and 0 < duration_s <= record_s):
-        raise WindError(f"duration_s [s], allowed (0, record_s = {record_s:g}]: got {duration_s!r}")
+    mean_speed_m_s = _check_speed("mean_speed_m_s", mean_speed_m_s)
+    dt_s = _checked("dt_s", "s", dt_s, "(0, 1]", lambda v: 0 < v <= 1.0)
+    record_s = _checked("record_s", "s", record_s, "[10 dt_s, 86400]", lambda v: 10 * dt_s <= v <= 86400)
+    duration_s = _checked("duration_s", "s", duration_s, f"(0, record_s = {record_s:g}]", lambda v: 0 < v <= record_s)
+    seed = _check_seed(seed)
     n_samples = int(round(record_s / dt_s))
+    _check_samples(n_samples, "record_s", record_s, dt_s)
     k = np.arange(1, (n_samples - 1) // 2 + 1)  # below the Nyquist bin, which a real FFT cannot phase
     df = 1.0 / (n_samples * dt_s)
     amplitude = np.sqrt(2.0 * spectral_density(k * df, mean_speed_m_s, turbulence) * df)
@@ -257,30 +261,58 @@ def discrete_gust(mean_speed_m_s: float, amplitude_m_s: float, start_s: float, *
     duration_s : float
         Gust duration T [s], > 0; IEC's 10.5 s by default.
     dt_s : float
-        Sample spacing [s], in (0, 1].
+        Sample spacing [s], in (0, 1]; the series has at most MAX_WIND_SAMPLES samples.
 
     Returns
     -------
     WindSeries
         The series from 0 to the gust's end.
     """
-    _check_speed("mean_speed_m_s", mean_speed_m_s)
-    if not (isinstance(amplitude_m_s, (int, float)) and 0 <= amplitude_m_s <= WIND_SPEED_LIMIT_M_S):
-        raise WindError(f"amplitude_m_s [m/s], allowed [0, {WIND_SPEED_LIMIT_M_S:g}]: got {amplitude_m_s!r}")
-    if not (isinstance(start_s, (int, float)) and 0 <= start_s < math.inf):
-        raise WindError(f"start_s [s], allowed [0, inf): got {start_s!r}")
-    if not (isinstance(duration_s, (int, float)) and 0 < duration_s < math.inf):
-        raise WindError(f"duration_s [s], allowed (0, inf): got {duration_s!r}")
-    if not (isinstance(dt_s, (int, float)) and 0 < dt_s <= 1.0):
-        raise WindError(f"dt_s [s], allowed (0, 1]: got {dt_s!r}")
-    t = np.arange(0.0, start_s + duration_s + 0.5 * dt_s, dt_s)
+    mean_speed_m_s = _check_speed("mean_speed_m_s", mean_speed_m_s)
+    amplitude_m_s = _checked("amplitude_m_s", "m/s", amplitude_m_s, f"[0, {WIND_SPEED_LIMIT_M_S:g}]",
+                             lambda v: 0 <= v <= WIND_SPEED_LIMIT_M_S)
+    start_s = _checked("start_s", "s", start_s, "[0, inf)", lambda v: 0 <= v < math.inf)
+    duration_s = _checked("duration_s", "s", duration_s, "(0, inf)", lambda v: 0 < v < math.inf)
+    dt_s = _checked("dt_s", "s", dt_s, "(0, 1]", lambda v: 0 < v <= 1.0)
+    end_s = start_s + duration_s
+    _check_samples(math.floor(end_s / dt_s + 0.5) + 1, "start_s + duration_s", end_s, dt_s)
+    t = np.arange(0.0, end_s + 0.5 * dt_s, dt_s)
     tau = np.clip((t - start_s) / duration_s, 0.0, 1.0)
     direction = 1.0 if mean_speed_m_s >= 0 else -1.0
     shape = -0.37 * np.sin(3 * np.pi * tau) * (1 - np.cos(2 * np.pi * tau))
     return WindSeries(t, mean_speed_m_s + direction * amplitude_m_s * shape)
 
 
-def _check_speed(name: str, value: float) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) or not (
-            abs(value) <= WIND_SPEED_LIMIT_M_S):
-        raise WindError(f"{name} [m/s], allowed [-{WIND_SPEED_LIMIT_M_S:g}, {WIND_SPEED_LIMIT_M_S:g}]: got {value!r}")
+def _is_number(value) -> bool:
+    """A real number: a Python or numpy int or float, not a bool."""
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+
+
+def _checked(name: str, unit: str, value, allowed: str, inside: Callable[[float], bool]) -> float:
+    """The value as a float if it is a number (numpy's too) inside its range, else a WindError naming them."""
+    if not (_is_number(value) and inside(float(value))):
+        raise WindError(f"{name} [{unit}], allowed {allowed}: got {value!r}")
+    return float(value)
+
+
+def _check_speed(name: str, value) -> float:
+    """A wind speed [m/s] within ±WIND_SPEED_LIMIT_M_S, as a float."""
+    return _checked(name, "m/s", value, f"[-{WIND_SPEED_LIMIT_M_S:g}, {WIND_SPEED_LIMIT_M_S:g}]",
+                    lambda v: abs(v) <= WIND_SPEED_LIMIT_M_S)
+
+
+def _check_seed(seed) -> int:
+    """A random seed: a whole number ≥ 0 (Python's or numpy's), as an int."""
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise WindError(f"seed [-], allowed a whole number ≥ 0 (the same seed gives the same record): got {seed!r}")
+    return int(seed)
+
+
+def _check_samples(samples: int, span_name: str, span_s: float, dt_s: float) -> None:
+    """Refuse, before anything is allocated, a series of more than MAX_WIND_SAMPLES samples: say what fits."""
+    if samples > MAX_WIND_SAMPLES:
+        finer = span_s / MAX_WIND_SAMPLES
+        coarser = f"dt_s ≥ {finer:.3g} s" + ("" if finer <= 1.0 else ", above the largest allowed 1 s")
+        raise WindError(f"({span_name}) / dt_s: {span_s:g} s / {dt_s:g} s is {samples:,} samples, more than "
+                        f"MAX_WIND_SAMPLES = {MAX_WIND_SAMPLES:,}; at dt_s = {dt_s:g} s, {span_name} ≤ "
+                        f"{MAX_WIND_SAMPLES * dt_s:g} s fits, and {span_name} = {span_s:g} s needs {coarser}")

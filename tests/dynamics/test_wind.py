@@ -122,3 +122,39 @@ def test_a_feedback_law_takes_a_wind_series_as_a_table_does():
     table = SpeedTable(gusty.t_s, gusty.drum_speed_rad_s)
     as_table = sim.run(table, t_max_s=8.0, events=(), wind=gust)
     np.testing.assert_allclose(as_table.tension_N, gusty.tension_N, rtol=2e-3)
+
+
+@pytest.mark.parametrize("make, words", [
+    (lambda: turbulent_wind(5.0, Turbulence(), 60.0, seed=1, dt_s=0.02, record_s=86400.0),
+     ["(record_s) / dt_s", "86400 s / 0.02 s is 4,320,000 samples", "MAX_WIND_SAMPLES = 2,000,000",
+      "at dt_s = 0.02 s, record_s ≤ 40000 s fits", "needs dt_s ≥ 0.0432 s"]),
+    (lambda: discrete_gust(5.0, 3.0, 2e5),
+     ["(start_s + duration_s) / dt_s", "4,000,211 samples", "start_s + duration_s ≤ 100000 s fits"]),
+])
+def test_a_wind_series_too_large_for_memory_is_refused_before_it_is_made(make, words):
+    """Sizes inside each argument's range whose series would not fit (the issue's day at 0.1 ms took 24 GB):
+    refused with what would fit. These are small enough that code without the check returns a series."""
+    with pytest.raises(WindError) as info:
+        make()
+    assert all(w in str(info.value) for w in words), str(info.value)
+
+
+def test_a_day_long_record_at_the_default_spacing_is_within_the_bound():
+    assert turbulent_wind(5.0, Turbulence(), 60.0, seed=1, record_s=86400.0).t_s.size == 1201
+
+
+@pytest.mark.parametrize("seed", [-1, 1.5, True, "1"])
+def test_a_bad_seed_is_a_wind_error_naming_it(seed):
+    with pytest.raises(WindError, match=r"seed \[-\], allowed a whole number ≥ 0 .*: got"):
+        turbulent_wind(5.0, Turbulence(), 60.0, seed=seed)
+
+
+def test_numpy_scalars_in_range_are_taken_as_numbers():
+    t = Turbulence()
+    as_numpy = turbulent_wind(np.int64(5), t, np.int64(60), seed=np.int64(1), dt_s=np.float32(0.05),
+                              record_s=np.int64(600))
+    as_python = turbulent_wind(5.0, t, 60.0, seed=1, dt_s=float(np.float32(0.05)), record_s=600.0)
+    np.testing.assert_array_equal(as_numpy.speed_m_s, as_python.speed_m_s)
+    gust = discrete_gust(np.float32(5.0), np.int64(3), np.int64(10), duration_s=np.int64(8), dt_s=np.float32(0.05))
+    assert gust.t_s.size == discrete_gust(5.0, 3.0, 10.0, duration_s=8.0, dt_s=float(np.float32(0.05))).t_s.size
+    assert Turbulence.for_terrain(np.int64(5), np.float32(0.05)) == Turbulence.for_terrain(5.0, float(np.float32(0.05)))
