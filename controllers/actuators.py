@@ -201,3 +201,22 @@ HYDRAULIC = Actuator(
     drum_accel_max_rad_s2=15.0,
 )
 ACTUATORS: dict[str, Actuator] = {a.name: a for a in (ENGINE, HYDRAULIC)}
+
+
+def check_actuator(actuator) -> Actuator:
+    """The drive if it is an `Actuator`, else a DesignError naming the drives there are (a name is not a drive).
+
+    Parameters
+    ----------
+    actuator : Actuator
+        The drive.
+
+    Returns
+    -------
+    Actuator
+        The same.
+    """
+    if not isinstance(actuator, Actuator):
+        hint = f" (controllers.ACTUATORS[{actuator!r}])" if isinstance(actuator, str) and actuator in ACTUATORS else ""
+        raise DesignError(f"actuator: an Actuator, one of controllers.ENGINE, HYDRAULIC{hint}, got {actuator!r}")
+    return actuator

@@ -26,10 +26,10 @@ from .actuators import Actuator
 from .angle_schedule import AngleSchedule
 from .damped_drive import SAMPLE_TIME_S
 from .damping import GainSchedule
-from .errors import check_number
+from .errors import DesignError, check_number
 from .faults import Fault, FaultEvent
 from .instruments import SENSORS, Sensor
-from .loop import ClosedLoop, LoopResult, Prestart
+from .loop import ClosedLoop, LoopResult, Prestart, check_loop_inputs
 from .plc import ANGLE_LAW_INSTRUMENTS, AngleScheduleController
 from .safety import OperatingRange, SafetyConfig
 
@@ -145,6 +145,11 @@ class AutomationDrive:
 
     def __post_init__(self) -> None:
         check_number("sample_time_s", "s", self.sample_time_s, 0.0, 1.0, low_open=True)
+        if not isinstance(self.schedule, AngleSchedule):
+            raise DesignError(f"schedule: an AngleSchedule (AngleSchedule.from_solution, from_json), got "
+                              f"{type(self.schedule).__name__}")
+        self.faults = check_loop_inputs(self.simulator, self.sensors, ANGLE_LAW_INSTRUMENTS, self.actuator, self.seed,
+                                        self.faults)
         self.result: LoopResult | None = None
 
     @property

@@ -13,7 +13,7 @@ import numpy as np
 
 from dynamics.errors import ComputationError, InputError
 
-__all__ = ["DesignError", "DesignFailure"]
+__all__ = ["DesignError", "DesignFailure", "check_flag", "check_number", "check_whole_number"]
 
 
 class DesignError(InputError):
@@ -34,6 +34,22 @@ def check_number(name: str, unit: str, value, low: float, high: float, *, low_op
     if not inside:
         raise DesignError(f"{name} [{unit}], allowed {interval}: got {value!r}")
     return float(value)
+
+
+def check_whole_number(name: str, value, low: int, what: str = "") -> int:
+    """The value as an int if it is a whole number ≥ low (a Python or numpy integer, never a bool), else a
+    DesignError naming it ("name [-]: a whole number ≥ low, got ...")."""
+    whole = isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+    if not whole or value < low:
+        raise DesignError(f"{name} [-]: a whole number ≥ {low}{what}, got {value!r}")
+    return int(value)
+
+
+def check_flag(name: str, value) -> bool:
+    """The value as a bool if it is one (Python's or numpy's), else a DesignError: "name: must be true or false"."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise DesignError(f"{name}: must be true or false, got {value!r}")
+    return bool(value)
 
 
 def _end(value: float) -> str:

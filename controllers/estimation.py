@@ -29,7 +29,7 @@ from dynamics.model import N_STATE, PARAMETER_NAMES, STATE_INDEX, ModelVariant
 from dynamics.simulate import model_for
 
 from .actuators import Actuator
-from .errors import DesignError
+from .errors import DesignError, check_whole_number
 
 __all__ = ["ESTIMATED", "INSTRUMENTS", "MEASURED", "ExtendedKalmanFilter", "bridge_parameters", "predictor", "step_function"]
 
@@ -167,8 +167,7 @@ def predictor(variant: ModelVariant, dt_s: float, steps: int) -> ca.Function:
     casadi.Function
         The prediction; p the bridge's parameter vector (`bridge_parameters`).
     """
-    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
-        raise DesignError(f"steps [-]: a whole number ≥ 1 of ticks, got {steps!r}")
+    steps = check_whole_number("steps", steps, 1, " of ticks")
     m = model_for(variant)
     x, a, p = ca.SX.sym("x", N_STATE), ca.SX.sym("a"), ca.SX.sym("p", m.p_sym.shape[0])
     tick = ca.Function("tick", [x, a, p], [_rk4(lambda s: m.ode(s, a, p), x, dt_s / _SUBSTEPS, _SUBSTEPS)])

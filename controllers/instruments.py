@@ -20,13 +20,13 @@ import numpy as np
 
 from dynamics import compiled
 from dynamics.drive import RPM_TO_RAD_S
-from dynamics.model import PARAMETER_NAMES, STATE_INDEX, STATE_NAMES, ModelVariant
+from dynamics.model import CABLE_LAWS, PARAMETER_NAMES, STATE_INDEX, STATE_NAMES, ModelVariant
 from dynamics.simulate import model_for
 
 from .errors import DesignError, check_number
-from .faults import fault_tuple
 
-__all__ = ["DERIVED_SIGNALS", "Instrument", "Instruments", "SENSORS", "Sensor", "plant_signals", "signal_function"]
+__all__ = ["DERIVED_SIGNALS", "Instrument", "Instruments", "SENSORS", "Sensor", "check_sensors", "known_signals",
+           "plant_signals", "signal_function"]
 
 #: Signals that are neither a state nor a model output, from (x, p): what each is.
 DERIVED_SIGNALS = {
@@ -45,7 +45,7 @@ class Sensor:
     name : str
         Its name in logs and reports.
     signal : str
-        The state or model output it reads (`STATE_NAMES`, `LoweringModel.output_names`).
+        The state, model output or derived signal it reads (`known_signals`).
     unit : str
         The signal's unit.
     sample_time_s : float
@@ -74,8 +74,8 @@ class Sensor:
     accuracy: float = 0.0
 
     def __post_init__(self) -> None:
-        if not isinstance(self.signal, str) or not self.signal:
-            raise DesignError(f"{self.name}.signal: the name of a plant signal (`plant_signals`), got {self.signal!r}")
+        if not isinstance(self.signal, str) or self.signal not in known_signals():
+            raise DesignError(f"{self.name}.signal: one of the plant's signals {known_signals()}, got {self.signal!r}")
         check_number(f"{self.name}.accuracy", self.unit, self.accuracy, 0.0, math.inf, high_open=True)
         check_number(f"{self.name}.sample_time_s", "s", self.sample_time_s, 0.0, 1.0, low_open=True)
         check_number(f"{self.name}.noise_std", self.unit, self.noise_std, 0.0, math.inf, high_open=True)
@@ -101,7 +101,7 @@ class Instrument:
         if not isinstance(rng, np.random.Generator):
             raise DesignError(f"rng: a numpy.random.Generator, got {rng!r}")
         self.sensor, self.rng = sensor, rng
-        self.faults = tuple(sorted(fault_tuple(faults), key=lambda f: f.start_s))
+        self.faults = tuple(sorted(faults, key=lambda f: f.start_s))
         self.fresh = False  # the last read returned a sample that had just arrived
         self._next_sample_s = 0.0
         self._samples: deque[tuple[float, float | None]] = deque()  # (sampled at [s], value), oldest first
@@ -160,39 +160,6 @@ class Instrument:
         return None
 
 
-#: The instruments of the upgrade (assumed: the paper fits none). Angles in rad, forces in N, speeds in rad/s.
-SENSORS: dict[str, Sensor] = {s.name: s for s in (
-    Sensor("span_inclinometer", "centroid_angle_rad", "rad", 0.01, math.radians(0.014), math.radians(0.001), 0.02,
-           "the span's centroid line against the chassis (the model's end condition): a span inclinometer less "
-           "the chassis one, CANopen MEMS units of the class fitted to crane booms (100 Hz, 0.01° noise each, "
-           "0.001° resolution, 20 ms filter delay: catalogue figures of such units; assumed)"),
-    Sensor("chassis_inclinometer", "phi_rad", "rad", 0.01, math.radians(0.01), math.radians(0.001), 0.02,
-           "the same inclinometer on the chassis (assumed)"),
-    Sensor("drum_encoder", "drum_angle_rad", "rad", 0.001, 0.0, 2 * math.pi / 4096, 0.001,
-           "an incremental encoder of 1024 lines read in quadrature (4096 counts per turn) at 1 kHz"),
-    Sensor("load_pin", "tension_N", "N", 0.005, 250.0, 250e3 / 4096, 0.01,
-           "a 250 kN load pin in the cable anchor, 4-20 mA into a 12-bit PLC input (61 N per count), 0.1 % FS "
-           "noise, 10 ms input filter; accuracy class 0.5 % FS (1.25 kN), the usual figure of strain-gauge load "
-           "pins for cranes (assumed)", accuracy=1250.0),
-    Sensor("drum_speed", "drum_speed_rad_s", "rad/s", 0.005, 0.002, 0.0, 0.005,
-           "the drum speed from the encoder's counts over 5 ms (the encoder's quantisation as noise)"),
-    Sensor("engine_tachometer", "engine_rpm", "rpm", 0.01, 2.0, 1.0, 0.02,
-           "the engine speed the operator's gauge shows (the drum speed times the bridge's ratio), from the "
-           "flywheel's magnetic pickup into the PLC: 1 rpm resolution, 2 rpm noise, 100 Hz (assumed)"),
-    Sensor("anemometer", "wind_speed_m_s", "m/s", 1.0, 0.1, 0.1, 1.0,
-           "a cup anemometer at the span's height as EN 13000 asks of cranes (1 Hz, 0.1 m/s resolution and "
-           "noise, ±0.3 m/s accuracy below 10 m/s: catalogue figures of class-1 units; assumed)", accuracy=0.3),
-    Sensor("chassis_level", "chassis_pitch_rad", "rad", 0.01, math.radians(0.01), math.radians(0.001), 0.02,
-           "the chassis inclinometer against gravity before the lowering: the slope and the pitch (the same unit "
-           "as chassis_inclinometer; in the loop the surveyed slope is subtracted from it)",
-           accuracy=math.radians(0.05)),
-    Sensor("hinge_encoder", "omega_rad", "rad", 0.005, 0.0, 0.0, 0.0,
-           "the span joint's absolute encoder, read every tick (exact: it only indexes the damping gains)"),
-    Sensor("drum_index", "drum_angle_rad", "rad", 0.005, 0.0, 0.0, 0.0,
-           "the drum's index mark: where the drum is when the mark passes (once a turn), read every tick"),
-)}
-
-
 def plant_signals(variant: ModelVariant) -> tuple[str, ...]:
     """The signals an instrument can read on a model variant: the states, the model's outputs, `DERIVED_SIGNALS`.
 
@@ -207,6 +174,45 @@ def plant_signals(variant: ModelVariant) -> tuple[str, ...]:
         The names.
     """
     return STATE_NAMES + model_for(variant).output_names + tuple(DERIVED_SIGNALS)
+
+
+@lru_cache(maxsize=1)
+def known_signals() -> tuple[str, ...]:
+    """The signals an instrument can read on some model variant (`plant_signals` of each), in order.
+
+    Returns
+    -------
+    tuple of str
+        The names.
+    """
+    names = [name for cable in CABLE_LAWS for unilateral in (True, False)
+             for name in plant_signals(ModelVariant(cable, unilateral))]
+    return tuple(dict.fromkeys(names))
+
+
+def check_sensors(sensors: dict[str, Sensor], needed: tuple[str, ...], variant: ModelVariant) -> None:
+    """Refuse instruments that are not Sensors, miss one the loop reads, or read a signal the model has not.
+
+    Parameters
+    ----------
+    sensors : dict of str to Sensor
+        The instruments by name.
+    needed : tuple of str
+        The instruments the loop reads (its law's, its estimator's and the pre-start interlock's).
+    variant : ModelVariant
+        The plant's model variant.
+    """
+    if not isinstance(sensors, dict) or not all(isinstance(s, Sensor) for s in sensors.values()):
+        raise DesignError(f"sensors: a dict of instrument name to Sensor (controllers.SENSORS), got {sensors!r}")
+    missing = [name for name in dict.fromkeys(needed) if name not in sensors]
+    if missing:
+        raise DesignError(f"sensors: the loop reads {missing}, not among {sorted(sensors)}; give them "
+                          "(controllers.SENSORS has each)")
+    known = plant_signals(variant)
+    for name in dict.fromkeys(needed):
+        if sensors[name].signal not in known:
+            raise DesignError(f"sensors[{name!r}].signal: one of the plant's signals {known}, got "
+                              f"{sensors[name].signal!r}")
 
 
 @lru_cache(maxsize=16)
@@ -246,6 +252,39 @@ def signal_function(variant: ModelVariant, signals: tuple[str, ...], compiled_co
     return compiled.function(ca.Function(name, [x, p], [ca.vertcat(*values)]), compiled_code)
 
 
+#: The instruments of the upgrade (assumed: the paper fits none). Angles in rad, forces in N, speeds in rad/s.
+SENSORS: dict[str, Sensor] = {s.name: s for s in (
+    Sensor("span_inclinometer", "centroid_angle_rad", "rad", 0.01, math.radians(0.014), math.radians(0.001), 0.02,
+           "the span's centroid line against the chassis (the model's end condition): a span inclinometer less "
+           "the chassis one, CANopen MEMS units of the class fitted to crane booms (100 Hz, 0.01° noise each, "
+           "0.001° resolution, 20 ms filter delay: catalogue figures of such units; assumed)"),
+    Sensor("chassis_inclinometer", "phi_rad", "rad", 0.01, math.radians(0.01), math.radians(0.001), 0.02,
+           "the same inclinometer on the chassis (assumed)"),
+    Sensor("drum_encoder", "drum_angle_rad", "rad", 0.001, 0.0, 2 * math.pi / 4096, 0.001,
+           "an incremental encoder of 1024 lines read in quadrature (4096 counts per turn) at 1 kHz"),
+    Sensor("load_pin", "tension_N", "N", 0.005, 250.0, 250e3 / 4096, 0.01,
+           "a 250 kN load pin in the cable anchor, 4-20 mA into a 12-bit PLC input (61 N per count), 0.1 % FS "
+           "noise, 10 ms input filter; accuracy class 0.5 % FS (1.25 kN), the usual figure of strain-gauge load "
+           "pins for cranes (assumed)", accuracy=1250.0),
+    Sensor("drum_speed", "drum_speed_rad_s", "rad/s", 0.005, 0.002, 0.0, 0.005,
+           "the drum speed from the encoder's counts over 5 ms (the encoder's quantisation as noise)"),
+    Sensor("engine_tachometer", "engine_rpm", "rpm", 0.01, 2.0, 1.0, 0.02,
+           "the engine speed the operator's gauge shows (the drum speed times the bridge's ratio), from the "
+           "flywheel's magnetic pickup into the PLC: 1 rpm resolution, 2 rpm noise, 100 Hz (assumed)"),
+    Sensor("anemometer", "wind_speed_m_s", "m/s", 1.0, 0.1, 0.1, 1.0,
+           "a cup anemometer at the span's height as EN 13000 asks of cranes (1 Hz, 0.1 m/s resolution and "
+           "noise, ±0.3 m/s accuracy below 10 m/s: catalogue figures of class-1 units; assumed)", accuracy=0.3),
+    Sensor("chassis_level", "chassis_pitch_rad", "rad", 0.01, math.radians(0.01), math.radians(0.001), 0.02,
+           "the chassis inclinometer against gravity before the lowering: the slope and the pitch (the same unit "
+           "as chassis_inclinometer; in the loop the surveyed slope is subtracted from it)",
+           accuracy=math.radians(0.05)),
+    Sensor("hinge_encoder", "omega_rad", "rad", 0.005, 0.0, 0.0, 0.0,
+           "the span joint's absolute encoder, read every tick (exact: it only indexes the damping gains)"),
+    Sensor("drum_index", "drum_angle_rad", "rad", 0.005, 0.0, 0.0, 0.0,
+           "the drum's index mark: where the drum is when the mark passes (once a turn), read every tick"),
+)}
+
+
 class Instruments:
     """The instruments a controller reads on one run, in its order, with one seeded noise source.
 
@@ -265,7 +304,7 @@ class Instruments:
         missing = [n for n in names if n not in sensors]
         if missing:
             raise DesignError(f"sensors: the controller reads {missing}, not among {sorted(sensors)}")
-        faults = fault_tuple(faults)
+        faults = tuple(faults)
         rng = np.random.default_rng(seed)
         self.names = tuple(names)
         self.sensors = {n: sensors[n] for n in names}

@@ -23,14 +23,15 @@ from dynamics.simulate import Simulator, Trajectory
 from dynamics.wind import WindSeries
 from ocp.evaluation import SWAY_WINDOW_S, ScheduleRun, run_schedule
 
-from .actuators import Actuator
-from .errors import DesignError, check_number
-from .faults import Fault, FaultEvent
-from .instruments import Instruments, Sensor, signal_function
+from .actuators import Actuator, check_actuator
+from .errors import DesignError, check_number, check_whole_number
+from .faults import Fault, FaultEvent, fault_tuple
+from .instruments import Instruments, Sensor, check_sensors, signal_function
 from .safety import (PRESTART_INSTRUMENTS, PRESTART_WINDOW_S, READING_INSTRUMENTS, InterlockDecision, SafetyConfig,
                      SafetyLayer, reading_vector)
 
-__all__ = ["ClosedLoop", "Controller", "LoopResult", "Prestart", "Tick", "interlock_decision", "run_prestart"]
+__all__ = ["ClosedLoop", "Controller", "LoopResult", "Prestart", "Tick", "check_loop_inputs", "interlock_decision",
+           "run_prestart"]
 
 
 class Tick(NamedTuple):
@@ -142,6 +143,39 @@ class LoopResult:
     def refused(self) -> bool:
         """The interlock refused the start."""
         return self.decision.refused
+
+
+def check_loop_inputs(plant: Simulator, sensors: dict[str, Sensor], read: tuple[str, ...], actuator: Actuator,
+                      seed: int, faults) -> tuple[Fault, ...]:
+    """Refuse a loop's parts before any run: the plant, the instruments it reads (the pre-start interlock's
+    too), the drive, the noise seed and the faults, each named with what is allowed.
+
+    Parameters
+    ----------
+    plant : Simulator
+        The true bridge.
+    sensors : dict of str to Sensor
+        The instruments fitted.
+    read : tuple of str
+        The instruments the law and the estimator read.
+    actuator : Actuator
+        The drive.
+    seed : int
+        The noise seed, a whole number ≥ 0.
+    faults : tuple of Fault
+        The faults injected.
+
+    Returns
+    -------
+    tuple of Fault
+        The faults as a tuple.
+    """
+    if not isinstance(plant, Simulator):
+        raise DesignError(f"simulator: a dynamics.Simulator of the true bridge, got {plant!r}")
+    check_sensors(sensors, tuple(read) + PRESTART_INSTRUMENTS, plant.variant)
+    check_actuator(actuator)
+    check_whole_number("seed", seed, 0)
+    return fault_tuple(faults)
 
 
 def run_prestart(layer: SafetyLayer, plant: Simulator, sensors: dict[str, Sensor], seed: int, faults=(),
@@ -270,9 +304,7 @@ class ClosedLoop:
     def __post_init__(self) -> None:
         check_number("sample_time_s", "s", self.sample_time_s, 0.0, 1.0, low_open=True)
         check_number("prestart_window_s", "s", self.prestart_window_s, 0.0, 600.0, low_open=True)
-        missing = [n for n in PRESTART_INSTRUMENTS if n not in self.sensors]
-        if missing:
-            raise DesignError(f"sensors: the pre-start interlock reads {missing}; give them (controllers.SENSORS)")
+        self.faults = check_loop_inputs(self.plant, self.sensors, self._names(), self.actuator, self.seed, self.faults)
 
     def _names(self) -> tuple[str, ...]:
         """The instruments read in the loop: the estimator's first, in its order, then the controller's."""

@@ -256,3 +256,35 @@ def test_two_faults_on_one_instrument_both_act_in_time_order():
     frozen = [v for t, v in sampled.items() if 0.2 <= t < 0.3]
     assert len(frozen) > 15 and set(frozen) == {sampled[0.195]}  # holds the sample before the freeze
     assert instruments.read(0.5, np.array([1e5]))["load_pin"][0] is None  # then nothing
+
+
+def _without(name):
+    return {k: v for k, v in SENSORS.items() if k != name}
+
+
+@pytest.mark.parametrize("options, message", [
+    (dict(faults=Fault("load_pin", "freeze", 20.0)), r"faults: a tuple of Fault"),
+    (dict(faults=("load_pin",)), r"faults: each a controllers.faults.Fault, got 'load_pin'"),
+    (dict(sensors=_without("drum_speed")), r"sensors: the loop reads \['drum_speed'\]"),
+    (dict(sensors=_without("anemometer")), r"sensors: the loop reads \['anemometer'\]"),
+    (dict(actuator="engine"), r"actuator: an Actuator, one of controllers.ENGINE, HYDRAULIC"),
+    (dict(seed=-1), r"seed \[-\]: a whole number ≥ 0, got -1"),
+    (dict(seed=1.5), r"seed \[-\]: a whole number ≥ 0, got 1.5"),
+], ids=["one-fault", "not-a-fault", "no-drum-speed", "no-anemometer", "actuator-name", "negative-seed", "float-seed"])
+def test_bad_drive_parts_are_refused_at_construction_by_name(angle_schedule, options, message):
+    parts = dict(actuator=ENGINE) | options
+    with pytest.raises(DesignError, match=message):
+        AutomationDrive(Simulator(DEFAULT), angle_schedule, **parts)
+
+
+def test_numpy_numbers_in_range_are_taken(angle_schedule):
+    drive = AutomationDrive(Simulator(DEFAULT), angle_schedule, ENGINE, seed=np.int64(10),
+                            sample_time_s=np.float32(0.005), faults=[Fault("load_pin", "spike", np.float32(20.0),
+                                                                           np.int64(50000))])
+    assert drive.faults == (Fault("load_pin", "spike", 20.0, 50000.0),)
+
+
+def test_a_sensor_of_a_signal_the_model_has_not_is_refused_naming_the_signals():
+    with pytest.raises(DesignError, match=r"pin.signal: one of the plant's signals \(.*'tension_N'.*\), got "
+                                          r"'no_such_output'"):
+        Sensor("pin", "no_such_output", "N", 0.005, 1.0, 0.0, 0.0, "")
