@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dynamics.model import N_STATE, PARAMETER_NAMES, STATE_INDEX, state
-from dynamics.parameters import Parameters
+from dynamics.parameters import SITE_FIELDS, Parameters
 from dynamics.simulate import Simulator
 from ocp import Limits, LoweringSolution, MinimumTimeLowering
 from ocp.collocation import CollocationSolution, graded_fractions
@@ -36,14 +36,14 @@ from .actuators import Actuator
 from .angle_schedule import AngleSchedule
 from .automation import AUTOMATION_TAIL_S, safety_config
 from .damped_drive import SAMPLE_TIME_S
-from .errors import DesignError, check_number
+from .errors import DesignError, check_number, check_whole_number
 from .estimation import ESTIMATED, INSTRUMENTS, MEASURED, ExtendedKalmanFilter, predictor
 from .faults import Fault, FaultEvent
-from .instruments import SENSORS, Sensor
-from .loop import ClosedLoop, LoopResult, Tick
+from .instruments import SENSORS, Sensor, check_sensors
+from .loop import ClosedLoop, LoopResult, Tick, check_loop_inputs
 from .safety import OperatingRange, SafetyLayer
 
-__all__ = ["CREEP_RAD_S", "LAST_REPLAN_S", "NMPC_INTERVALS", "NMPC_MAX_ITERATIONS", "NMPC_PERIOD_S",
+__all__ = ["CREEP_RAD_S", "LAST_REPLAN_S", "NMPC_INTERVALS", "NMPC_MAX_ITERATIONS", "NMPC_PERIOD_S", "REPLAN_BUDGETS",
            "TRACKING_GAIN_PER_S", "FilterInTheLoop", "NmpcController", "NmpcDrive", "NmpcState", "Plan", "Replan",
            "ShrinkingHorizonPlanner", "estimator_for"]
 
@@ -62,6 +62,14 @@ TRACKING_GAIN_PER_S = 1.0
 #: so the brake sets as soon as the span is horizontal. On the engine path it is ~22 engine rpm, far below idle:
 #: the creep needs the clutch slipping (as the paper's start does) or the hydraulic drive.
 CREEP_RAD_S = 0.015
+#: How a re-plan's effort is bounded (`NmpcDrive.replan_budget`).
+REPLAN_BUDGETS = {
+    "wall_time": "at its IPOPT iterations or at its period's wall time, whichever first, and dropped if it took longer "
+                 "than its period: as on a real controller, so a loaded computer drops more re-plans and a seed's "
+                 "run varies from run to run",
+    "iterations": "at its IPOPT iterations only, whatever the wall time: a seed gives the same run (reproducible "
+                  "studies), though a slow computer's plans would come later than their period on a real controller",
+}
 _RATIO_INDEX = PARAMETER_NAMES.index("transmission_ratio")
 
 
@@ -181,8 +189,7 @@ class ShrinkingHorizonPlanner:
 
     def __init__(self, design: MinimumTimeLowering, max_iterations: int = NMPC_MAX_ITERATIONS,
                  budget_s: float | None = None) -> None:
-        if isinstance(max_iterations, bool) or not isinstance(max_iterations, (int, np.integer)) or max_iterations < 1:
-            raise DesignError(f"max_iterations [-]: a whole number ≥ 1, got {max_iterations!r}")
+        check_whole_number("max_iterations", max_iterations, 1)
         if budget_s is not None:
             check_number("budget_s", "s", budget_s, 0.0, 10.0, low_open=True)
         self.design, self.max_iterations, self.budget_s = design, int(max_iterations), budget_s
@@ -435,7 +442,7 @@ class NmpcController:
         wall = time.perf_counter()
         solution = self.planner.solve(start, x_pred, p_hat, ratio, plan)
         elapsed = time.perf_counter() - wall
-        used = solution.success and elapsed <= self.period_s
+        used = solution.success and (self.planner.budget_s is None or elapsed <= self.planner.budget_s)
         s.replans.append(Replan(t, solution.iterations, elapsed, solution.success, used,
                                 solution.final_time_s if solution.success else math.nan,
                                 "used" if used else "not converged"))
@@ -477,6 +484,9 @@ class NmpcDrive:
         None: the design's own (level, rigid, calm) site.
     operating_range : OperatingRange
         The sites the design was made for, the interlock's range (default: unbounded).
+    replan_budget : str
+        How a re-plan is bounded (`REPLAN_BUDGETS`): "wall_time" (a real controller's, the default) or "iterations"
+        (a seed gives the same run).
 
     Attributes
     ----------
@@ -496,20 +506,36 @@ class NmpcDrive:
     faults: tuple[Fault, ...] = ()
     site: Parameters | None = None
     operating_range: OperatingRange = field(default_factory=OperatingRange)
+    replan_budget: str = "wall_time"
 
     def __post_init__(self) -> None:
+        self._check()
+        schedule = self.design.schedule
+        self.planner = ShrinkingHorizonPlanner(MinimumTimeLowering(self.model_params, schedule.limits,
+                                                                   intervals=self.intervals), self.max_iterations,
+                                               self.period_s if self.replan_budget == "wall_time" else None)
+        self.controller = NmpcController(self.design, self.planner, self.actuator, self.period_s,
+                                         self.simulator.variant, schedule.params.transmission_ratio)
+        self.result: LoopResult | None = None
+
+    def _check(self) -> None:
+        """Refuse bad parts before the planner is built, each named with what is allowed."""
         check_number("period_s", "s", self.period_s, 0.2, 1.0)
         ticks = self.period_s / SAMPLE_TIME_S
         if abs(ticks - round(ticks)) > 1e-9:
             raise DesignError(f"period_s [s]: a whole number of {SAMPLE_TIME_S * 1e3:g} ms ticks in [0.2, 1], got "
                               f"{self.period_s!r}")
-        schedule = self.design.schedule
-        self.planner = ShrinkingHorizonPlanner(MinimumTimeLowering(self.model_params, schedule.limits,
-                                                                   intervals=self.intervals), self.max_iterations,
-                                               self.period_s)
-        self.controller = NmpcController(self.design, self.planner, self.actuator, self.period_s,
-                                         self.simulator.variant, schedule.params.transmission_ratio)
-        self.result: LoopResult | None = None
+        if self.replan_budget not in REPLAN_BUDGETS:
+            raise DesignError(f"replan_budget: one of {tuple(REPLAN_BUDGETS)}, got {self.replan_budget!r}")
+        if not isinstance(self.design, LoweringSolution):
+            raise DesignError(f"design: a LoweringSolution (MinimumTimeLowering(...).solve()), got "
+                              f"{type(self.design).__name__}")
+        self.faults = check_loop_inputs(self.simulator, self.sensors, INSTRUMENTS + NmpcController.instruments,
+                                        self.actuator, self.seed, self.faults)
+        if self.tuning is not None:
+            check_sensors(self.tuning, INSTRUMENTS, self.simulator.variant)
+        if self.site is not None:
+            _check_site(self.site, self.design.schedule.params)
 
     @property
     def model_params(self) -> Parameters:
@@ -563,6 +589,17 @@ class NmpcDrive:
                                     design.transmission_ratio)
         return ClosedLoop(self.simulator, self.sensors, estimator, self.controller, safety, self.actuator, self.seed,
                           self.faults, SAMPLE_TIME_S)
+
+
+def _check_site(site: Parameters, design: Parameters) -> None:
+    """Refuse a surveyed site that is another bridge than the design: it may differ only in `SITE_FIELDS`."""
+    if not isinstance(site, Parameters):
+        raise DesignError(f"site: the design bridge's Parameters placed on the site, got {type(site).__name__}")
+    bridge, surveyed = design.to_dict(), site.to_dict()
+    changed = sorted(k for k in bridge if k not in SITE_FIELDS and bridge[k] != surveyed.get(k))
+    if changed:
+        raise DesignError(f"site: another bridge than the design's ({', '.join(changed)} differ); the surveyed site "
+                          f"may differ from the design only in the site: {', '.join(SITE_FIELDS)}")
 
 
 def _span_per_drum(design: LoweringSolution) -> float:

@@ -233,3 +233,53 @@ def test_on_a_sloped_site_blind_no_re_plan_converges_and_it_overshoots(design):
     _, blind_verification = verify_automation(blind)
     assert not any(r.used for r in blind.replans)
     assert abs(blind_verification.worst["end_reached"].worst_value) > LANDING_RAD
+
+
+@pytest.mark.parametrize("options, message", [
+    (dict(site=DEFAULT.replace(k_c=0.7 * DEFAULT.k_c, slope_rad=0.05)),
+     r"site: another bridge than the design's \(k_c differ\); .* only in the site: slope_rad"),
+    (dict(site="level"), r"site: the design bridge's Parameters"),
+    (dict(faults=dataclasses.replace), r"faults: a tuple of Fault"),
+    (dict(seed=-1), r"seed \[-\]: a whole number ≥ 0"),
+    (dict(actuator="hydraulic"), r"actuator: an Actuator"),
+    (dict(replan_budget="none"), r"replan_budget: one of \('wall_time', 'iterations'\)"),
+], ids=["other-bridge", "site-name", "faults", "seed", "actuator-name", "budget"])
+def test_bad_parts_are_refused_at_construction_by_name(design, options, message):
+    parts = dict(actuator=ENGINE) | options
+    with pytest.raises(DesignError, match=message):
+        NmpcDrive(Simulator(ODD), design, **parts)
+
+
+def test_a_surveyed_site_of_the_design_bridge_is_taken(design):
+    site = DEFAULT.replace(slope_rad=0.05, wind_speed_m_s=3.0)
+    assert NmpcDrive(Simulator(ODD), design, ENGINE, site=site).model_params == site
+
+
+def _first_seconds(design, seconds_s=3.5, **options):
+    """The odd bridge's first seconds under the NMPC (three re-plans): the trajectory and the re-plans."""
+    sim = Simulator(ODD)
+    drive = NmpcDrive(sim, design, ENGINE, seed=4, **options)
+    trajectory = sim.run(drive.closed_loop().feedback_law()[0], t_max_s=seconds_s, events=())
+    return trajectory, drive.replans
+
+
+def test_with_an_iteration_budget_a_seed_gives_the_same_run(design):
+    (first, first_replans), (second, second_replans) = (_first_seconds(design, replan_budget="iterations")
+                                                        for _ in range(2))
+    np.testing.assert_array_equal(first.states, second.states)
+    assert len(first_replans) == 3 and any(r.used for r in first_replans)
+    assert [dataclasses.replace(r, solve_time_s=0.0) for r in first_replans] == \
+        [dataclasses.replace(r, solve_time_s=0.0) for r in second_replans]
+
+
+def test_with_an_iteration_budget_a_slow_computer_drops_no_re_plan(design, monkeypatch):
+    """Each re-plan made to seem to take 2 s of wall time (longer than its period): on the wall-time budget every
+    one is dropped; on the iteration budget they are used as on a fast computer."""
+    import controllers.nmpc as nmpc
+
+    ticks = iter(range(0, 10 ** 6, 2))
+    monkeypatch.setattr(nmpc.time, "perf_counter", lambda: float(next(ticks)))
+    _, on_wall_time = _first_seconds(design, 2.5)
+    _, on_iterations = _first_seconds(design, 2.5, replan_budget="iterations")
+    assert on_wall_time and not any(r.used for r in on_wall_time)
+    assert on_iterations and all(r.used for r in on_iterations)
