@@ -14,9 +14,9 @@ project (not dynamics, ocp, controllers or studies): a factor is any object with
 >>> analysis.event_probabilities(mc.sweep, {"y_above_1.5": lambda o: o["y"] > 1.5})["y_above_1.5"]["events"]
 20
 """
-from .batch import (CHECKPOINT_MARKER, DEFAULT_CHUNK, DEFAULT_WORKERS, MAX_WORKERS_PER_CORE, SERIAL, CheckpointError,
-                    Pending, Record, Runner, SweepResult, Task, check_scheduler, checked_checkpoint, code_version,
-                    fingerprint, max_workers, remove_checkpoint, run_batch)
+from .batch import (CHECKPOINT_MARKER, DEFAULT_CHUNK, DEFAULT_WORKERS, MAX_WORKERS_PER_CORE, SCHEDULER_TIMEOUT_S,
+                    SERIAL, Pending, Record, Runner, SweepResult, Task, check_scheduler, checked_checkpoint,
+                    code_version, fingerprint, max_workers, remove_checkpoint, run_batch)
 from .errors import AnalysisError, RunnerStateError
 from .global_sensitivity import CONF_LEVEL, METHODS, RESAMPLES, GlobalResult, morris_indices, run_global, sobol_indices
 from .local import central_elasticities, normaliser, step_items, top
@@ -25,10 +25,11 @@ from .monte_carlo import (MonteCarloResult, event_probabilities, probability, qu
 from .sampling import MORRIS_LEVELS, check_problem, morris_samples, salib_problem, sobol_samples, uniform_samples
 
 __all__ = [
-    "AnalysisError", "CHECKPOINT_MARKER", "CONF_LEVEL", "CheckpointError", "DEFAULT_CHUNK", "DEFAULT_WORKERS", "GlobalResult", "METHODS", "MORRIS_LEVELS",
-    "MonteCarloResult", "Pending", "RESAMPLES", "Record", "Runner", "RunnerStateError", "SERIAL", "SweepResult",
-    "Task", "MAX_WORKERS_PER_CORE", "central_elasticities", "check_problem", "check_scheduler", "checked_checkpoint",
-    "code_version", "event_probabilities", "fingerprint", "max_workers", "morris_indices",
-    "morris_samples", "normaliser", "probability", "quantiles", "remove_checkpoint", "run_batch", "run_global", "run_monte_carlo",
-    "salib_problem", "sobol_indices", "sobol_samples", "step_items", "top", "uniform_samples", "wilson_interval",
+    "AnalysisError", "CHECKPOINT_MARKER", "CONF_LEVEL", "DEFAULT_CHUNK", "DEFAULT_WORKERS", "GlobalResult",
+    "MAX_WORKERS_PER_CORE", "METHODS", "MORRIS_LEVELS", "MonteCarloResult", "Pending", "RESAMPLES", "Record",
+    "Runner", "RunnerStateError", "SCHEDULER_TIMEOUT_S", "SERIAL", "SweepResult", "Task", "central_elasticities",
+    "check_problem", "check_scheduler", "checked_checkpoint", "code_version", "event_probabilities", "fingerprint",
+    "max_workers", "morris_indices", "morris_samples", "normaliser", "probability", "quantiles",
+    "remove_checkpoint", "run_batch", "run_global", "run_monte_carlo", "salib_problem", "sobol_indices",
+    "sobol_samples", "step_items", "top", "uniform_samples", "wilson_interval",
 ]

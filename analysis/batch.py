@@ -20,7 +20,7 @@ the code version, `code_version`); a rerun with the same fingerprint skips the i
 so an interrupted study resumes from what it has written. Failed items are run again on a resume (and
 reported again if they fail).
 
-A checkpoint is read back only if every line is one of this sweep's records (`CheckpointError` otherwise,
+A checkpoint is read back only if every line is one of this sweep's records (an `AnalysisError` otherwise,
 naming the file and the line): an object with exactly the record's fields, an index of the sweep, the
 sweep's item as its inputs, outputs or an error, and a digest (a SHA-256 of the fingerprint and the record)
 that an edited value no longer matches. The digest detects edits and damage, not an attacker: anyone with
@@ -50,7 +50,7 @@ from urllib.parse import urlsplit
 
 from .errors import AnalysisError, RunnerStateError
 
-__all__ = ["CHECKPOINT_MARKER", "CheckpointError", "DEFAULT_CHUNK", "DEFAULT_WORKERS", "MAX_WORKERS_PER_CORE",
+__all__ = ["CHECKPOINT_MARKER", "DEFAULT_CHUNK", "DEFAULT_WORKERS", "MAX_WORKERS_PER_CORE",
            "SERIAL", "SCHEDULER_TIMEOUT_S", "Pending", "Record", "Runner", "SweepResult", "Task", "checked_checkpoint",
            "check_scheduler", "code_version", "fingerprint", "max_workers", "remove_checkpoint", "run_batch"]
 
@@ -70,11 +70,7 @@ _PROJECT_PACKAGES = ("analysis", "controllers", "dynamics", "ocp", "robustness",
 #: Installed distributions whose version is part of the code version: they compute the records too.
 _DEPENDENCIES = ("numpy", "scipy", "casadi")
 #: The fields of a checkpoint line.
-_RECORD_FIELDS = {"index", "inputs", "outputs", "error", "digest"}
-
-
-class CheckpointError(AnalysisError):
-    """A checkpoint is not this project's, or a line of it is not one of the sweep's records."""
+_RECORD_FIELDS = frozenset({"index", "inputs", "outputs", "error", "digest"})
 
 #: glibc's variable that Dask's nanny sets in its workers (``distributed.nanny.pre-spawn-environ``): an explicit
 #: trim threshold also fixes glibc's mmap threshold at 128 kB, so every trajectory's arrays (> 1 MB) would be
@@ -220,7 +216,7 @@ def max_workers() -> int:
 
 def _scheduler_host_port(address: object) -> tuple[str, int]:
     """(host, port) of a scheduler address ``tcp://host:port`` (or ``tls://``), or an AnalysisError saying why."""
-    why = f"scheduler: an address tcp://HOST:PORT (or tls://), or {SERIAL!r}, got {address!r}"
+    why = f"scheduler: an address tcp://HOST:PORT (or tls://HOST:PORT), got {address!r}"
     if not isinstance(address, str):
         raise AnalysisError(why)
     parts = urlsplit(address)
@@ -546,17 +542,17 @@ def checked_checkpoint(folder: Path) -> Path:
     Returns
     -------
     Path
-        The folder; a CheckpointError if it is a file, a symbolic link or a folder of other files (which is
+        The folder; an AnalysisError if it is a file, a symbolic link or a folder of other files (which is
         then neither used nor deleted).
     """
     folder = Path(folder)
     keep = "it is neither used nor deleted (--fresh neither): move it away, or give the study another --out"
     if folder.is_symlink():
-        raise CheckpointError(f"checkpoint {folder}: is a symbolic link, not a checkpoint folder; {keep}")
+        raise AnalysisError(f"checkpoint {folder}: is a symbolic link, not a checkpoint folder; {keep}")
     if folder.exists() and not folder.is_dir():
-        raise CheckpointError(f"checkpoint {folder}: is a file, not a checkpoint folder; {keep}")
+        raise AnalysisError(f"checkpoint {folder}: is a file, not a checkpoint folder; {keep}")
     if folder.is_dir() and not _is_checkpoint(folder):
-        raise CheckpointError(f"checkpoint {folder}: is a folder of other files, not a checkpoint (no "
+        raise AnalysisError(f"checkpoint {folder}: is a folder of other files, not a checkpoint (no "
                               f"{CHECKPOINT_MARKER}); {keep}")
     return folder
 
@@ -612,11 +608,11 @@ def _checked_record(row: object, items: list, key: str) -> str | None:
 def _checkpoint_lines(path: Path) -> list[str]:
     """The complete lines of a checkpoint file (a last line cut short by a kill is left out)."""
     if path.is_dir() or path.is_symlink():
-        raise CheckpointError(f"checkpoint {path}: is not a file; delete it, or run the study with --fresh")
+        raise AnalysisError(f"checkpoint {path}: is not a file; delete it, or run the study with --fresh")
     try:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
-        raise CheckpointError(f"checkpoint {path}: cannot be read ({exc}); delete it, or run the study with "
+        raise AnalysisError(f"checkpoint {path}: cannot be read ({exc}); delete it, or run the study with "
                               "--fresh") from None
     lines = text.split("\n")
     return lines[:-1]  # the text after the last newline is empty, or a line cut short
@@ -644,7 +640,7 @@ def _read_checkpoint(path: Path, key: str, items: list[dict], progress) -> dict[
         except json.JSONDecodeError:
             why = "not JSON"
         if why:
-            raise CheckpointError(f"checkpoint {path}: line {number}: {why}; delete it, or run the study with "
+            raise AnalysisError(f"checkpoint {path}: line {number}: {why}; delete it, or run the study with "
                                   "--fresh")
         if row["error"] is None:
             done[row["index"]] = Record(row["index"], items[row["index"]], row["outputs"], None)
@@ -670,7 +666,7 @@ def run_batch(runner: Runner, name: str, task: Task, items: list[dict], *, conte
         Whatever else the results depend on (a model variant, nominal values...), for the fingerprint.
     checkpoint : Path, optional
         Folder of the checkpoint files (absent, or one this package wrote: `checked_checkpoint`); None: no
-        checkpoint. A damaged or edited checkpoint raises a CheckpointError before any item runs.
+        checkpoint. A damaged or edited checkpoint raises an AnalysisError before any item runs.
     chunk_size : int, optional
         Items per Dask task (≥ 1); default the runner's.
     progress : callable, optional

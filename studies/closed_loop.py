@@ -6,11 +6,14 @@ injected instrument fault. Every case is a Monte Carlo batch on Dask.
 
 Writes results/closed_loop/: summary.json, report.md (landing, slack, overload and time per case with 95 %
 intervals, the worst bridges), landing.png, worst.png and angle_schedule.json/.csv (the PLC's table). An
-interrupted run resumes from <out>.checkpoint/ (removed when the study finishes).
+interrupted run resumes from <out>.checkpoint/ (removed when the study finishes; a folder there that is not a
+checkpoint is refused, never deleted).
+
+The study draws the sites itself (or runs on the paper's site with --no-sites) and runs on the default limits:
+a --params file that sets the site, or has a [limits] table, is refused. Each case is given once.
 """
 from __future__ import annotations
 
-import shutil
 import sys
 import time
 from dataclasses import dataclass
@@ -21,8 +24,9 @@ from ocp import MinimumTimeLowering
 from robustness import FACTORS, item_maker
 from robustness.closed_loop import (CLOSED_LOOP_CASES, CLOSED_LOOP_SITES, LANDING_RAD, NMPC_CASES, closed_loop_tasks,
                                     fault_items)
-from studies.common import (add_batch_options, base_parser, finite, load_parameters, progress, study_main,
-                            with_checkpoint)
+from studies.batch_options import (add_batch_options, check_counts, finish_checkpoint, fresh_checkpoint, runs_bound,
+                                   with_checkpoint)
+from studies.common import base_parser, finite, load_parameters, progress, refuse_site, study_main
 from studies.reports.closed_loop import render
 
 SEED = 20261215
@@ -36,28 +40,31 @@ def parse(argv):
     parser = base_parser("closed_loop", "Closed loop against open loop on many bridges, sites and gusts, with "
                                         "instrument faults (results/closed_loop/).")
     parser.add_argument("--quick", action="store_true", help=f"{BRIDGES['quick']} bridges per case (a first look)")
-    parser.add_argument("--bridges", type=int, help=f"bridges per case (default {BRIDGES['full']})")
+    parser.add_argument("--bridges", type=int,
+                        help=f"bridges per case, 1 to {runs_bound()[0]} (default {BRIDGES['full']})")
     parser.add_argument("--nmpc-bridges", type=int, metavar="N",
                         help=f"bridges of each NMPC case, the first N of the others (default {NMPC_BRIDGES['full']}, "
                              f"--quick {NMPC_BRIDGES['quick']})")
     parser.add_argument("--seed", type=int, default=SEED, help=f"seed of the bridges and the noise (default {SEED})")
     parser.add_argument("--faults", type=int, metavar="N",
-                        help=f"runs with an injected fault (default {FAULT_RUNS['full']}, --quick {FAULT_RUNS['quick']}; "
-                             "0: none)")
+                        help=f"runs with an injected fault, 0 (none) to {runs_bound()[0]} (default "
+                             f"{FAULT_RUNS['full']}, --quick {FAULT_RUNS['quick']})")
     parser.add_argument("--no-sites", action="store_true",
                         help="every bridge on the paper's level, rigid, windless site (default: sites and gusts drawn "
                              "in robustness.closed_loop.CLOSED_LOOP_SITES)")
     parser.add_argument("--cases", nargs="+", choices=list(CLOSED_LOOP_CASES), default=list(CLOSED_LOOP_CASES),
-                        help="the cases to run (default all)")
+                        help="the cases to run, each once (default all)")
     add_batch_options(parser, DEFAULT_WORKERS)
     args = parser.parse_args(argv)
     args.bridges = BRIDGES["quick" if args.quick else "full"] if args.bridges is None else args.bridges
     args.faults = FAULT_RUNS["quick" if args.quick else "full"] if args.faults is None else args.faults
     given = args.nmpc_bridges
-    for flag, value, least in (("--bridges", args.bridges, 1), ("--seed", args.seed, 0), ("--workers", args.workers, 1),
-                               ("--faults", args.faults, 0), ("--nmpc-bridges", 1 if given is None else given, 1)):
-        if value < least:
-            parser.error(f"{flag}: at least {least}, got {value}")
+    check_counts(parser, [("--bridges", args.bridges, 1, *runs_bound()), ("--seed", args.seed, 0, None, ""),
+                          ("--faults", args.faults, 0, *runs_bound()),
+                          ("--nmpc-bridges", 1 if given is None else given, 1, None, "")])
+    repeated = sorted({case for case in args.cases if args.cases.count(case) > 1})
+    if repeated:
+        parser.error(f"--cases: {', '.join(repeated)} given more than once; each case runs once, give it once")
     if given is not None and given > args.bridges:
         parser.error(f"--nmpc-bridges {given}: at most --bridges ({args.bridges}): they are its first")
     args.nmpc_bridges = {case: min(n if given is None else given, args.bridges)
@@ -65,7 +72,7 @@ def parse(argv):
     if args.faults and not {"angle_engine", "angle_hydraulic"} & set(args.cases):
         parser.error(f"--faults {args.faults}: faults are injected into the automation's instruments; add "
                      "angle_engine or angle_hydraulic to --cases, or give --faults 0")
-    return with_checkpoint(args)
+    return with_checkpoint(parser, args)
 
 @dataclass
 class ClosedLoopResult:
@@ -79,6 +86,9 @@ def run(args) -> ClosedLoopResult:
     """The nominal optimum, then every case's Monte Carlo batch over the same bridges."""
     t_start = time.perf_counter()
     params: Parameters = load_parameters(args.params)
+    refuse_site(params, args.params, "the closed-loop study draws the sites itself (robustness.closed_loop."
+                                     "CLOSED_LOOP_SITES), or runs on the paper's site with --no-sites: give the "
+                                     "bridge on a level, rigid, windless site")
     progress("nominal optimum and its angle-indexed schedule")
     solution = MinimumTimeLowering(params).solve()
     tasks = closed_loop_tasks(solution)
@@ -88,8 +98,7 @@ def run(args) -> ClosedLoopResult:
     items = [{**make(row), "seed": k, **({} if args.no_sites else {"site": site})}
              for k, (row, site) in enumerate(zip(rows, sites))]
     bridges, faulty = items[:args.bridges], fault_items(items[args.bridges:], args.seed + 1)
-    if args.fresh and args.checkpoint.exists():
-        shutil.rmtree(args.checkpoint)
+    fresh_checkpoint(args)
     cases, faults = {}, []
     context = {"base": params.to_dict(), "seed": args.seed, "sites": not args.no_sites}
     with Runner("serial" if args.serial else args.scheduler, n_workers=args.workers) as runner:
@@ -115,7 +124,7 @@ def run(args) -> ClosedLoopResult:
     }), tasks["angle_engine"].angle, tasks)
 
 def main(argv: list[str] | None = None) -> int:
-    return study_main(argv, parse, run, render, finish=lambda args: shutil.rmtree(args.checkpoint, ignore_errors=True))
+    return study_main("closed_loop", argv, parse, run, render, finish=finish_checkpoint)
 
 if __name__ == "__main__":
     sys.exit(main())

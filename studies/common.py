@@ -3,34 +3,47 @@ and result writing that can never lose an earlier result.
 
 Exit codes (docs/reliability.md): 0 done; 2 bad input or infeasible limits (a flag, a file, --out, a size:
 one line naming it, before any work); 3 a solver or integrator failure (with its status); 130 interrupted
-(Ctrl-C; a sweep resumes from its checkpoint); 1 only for a bug (a traceback: please report it).
+(Ctrl-C) and 143 terminated (SIGTERM, 128 + 15), both with nothing written and a sweep resuming from its
+checkpoint; 1 only for a bug (a traceback: please report it).
+
+A study that runs batches takes the options of `studies.batch_options` and keeps a checkpoint there.
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
+import signal
 import sys
+import threading
 import time
+import tomllib
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
 from analysis.errors import AnalysisError
 from dynamics.errors import InputError, LoweringError
 from studies.results import checked_out, results_folder
-from dynamics.parameters import DEFAULT, Parameters
+from dynamics.parameters import DEFAULT, SITE_FIELDS, Parameters
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
+#: The exit code of a run ended by SIGTERM: 128 + 15, the shell's convention.
+TERMINATED_EXIT = 128 + signal.SIGTERM
+UNCHANGED = "nothing written; an earlier result in --out is unchanged"
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread as an interrupt: it unwinds (and cleans up) as Ctrl-C does."""
 
 
 class _Parser(argparse.ArgumentParser):
     """argparse with a bad flag told in one line (no usage block) and exit code 2, like every other bad input."""
 
     def error(self, message: str):
-        self.exit(2, f"error: {self.prog}: {message} (--help lists the options)\n"
-                     "nothing written; an earlier result in --out is unchanged\n")
+        self.exit(2, f"error: {self.prog}: {message} (--help lists the options)\n{UNCHANGED}\n")
 
 
 def base_parser(study: str, description: str) -> argparse.ArgumentParser:
@@ -43,62 +56,102 @@ def base_parser(study: str, description: str) -> argparse.ArgumentParser:
     return parser
 
 
-def add_batch_options(parser: argparse.ArgumentParser, default_workers: int) -> None:
-    """The options of a study that runs batches on Dask: --scheduler, --workers, --serial, --fresh."""
-    parser.add_argument("--scheduler", metavar="ADDRESS",
-                        help="run the sweeps on an existing Dask cluster (e.g. tcp://host:8786) instead of a local one; "
-                             "its workers need this project installed")
-    parser.add_argument("--workers", type=int, default=default_workers,
-                        help=f"worker processes of the local cluster (default {default_workers})")
-    parser.add_argument("--serial", action="store_true", help="run every sweep in this process, without Dask")
-    parser.add_argument("--fresh", action="store_true", help="ignore (and delete) a checkpoint of an interrupted run")
+def load_parameters(path: Path | None, *, limits_flag: bool = False) -> Parameters:
+    """The parameters of --params, or the defaults; a bad file raises its `ParameterError` (an InputError), and
+    so does a [limits] table in it (it would be ignored: limits are read from --limits only)."""
+    if path is None:
+        return DEFAULT
+    params = Parameters.from_toml(path)
+    tables = sorted(k for k, v in tomllib.loads(Path(path).read_text(encoding="utf-8")).items()
+                    if isinstance(v, dict) and k != Parameters.toml_table)
+    if tables:
+        where = "give them with --limits FILE.toml" if limits_flag else "this study runs on the default limits"
+        raise InputError(f"--params: {path} has a [{tables[0]}] table; a parameter file holds [parameters] only, "
+                         f"and limits are not read from it ({where})")
+    return params
 
 
-def with_checkpoint(args: argparse.Namespace) -> argparse.Namespace:
-    """--out made absolute, and beside it the checkpoint folder <out>.checkpoint of an interrupted run."""
-    args.out = args.out.absolute()
-    args.checkpoint = args.out.with_name(args.out.name + ".checkpoint")
-    return args
-
-
-def load_parameters(path: Path | None) -> Parameters:
-    """The parameters of --params, or the defaults; a bad file raises its `ParameterError` (an InputError)."""
-    return DEFAULT if path is None else Parameters.from_toml(path)
+def refuse_site(params: Parameters, path: Path | None, why: str) -> None:
+    """Refuse a parameter file that sets the site (`SITE_FIELDS`) in a study that sets the site itself (`why`),
+    where it would be overridden without a word."""
+    if not params.paper_site:
+        set_ = ", ".join(f"{name} = {getattr(params, name):g}" for name in SITE_FIELDS if getattr(params, name))
+        raise InputError(f"--params: {path} sets the site ({set_}); {why}")
 
 
 def error_exit_code(exc: LoweringError | AnalysisError) -> int:
     """Print "error: <message>" on stderr; the exit code: 2 for bad input, 3 for a failed computation."""
-    print(f"error: {exc}\nnothing written; an earlier result in --out is unchanged", file=sys.stderr)
+    print(f"error: {exc}\n{UNCHANGED}", file=sys.stderr)
     return 2 if isinstance(exc, (InputError, AnalysisError)) else 3
 
 
-def study_main(argv: list[str] | None, parse: Callable[[list[str] | None], Any], run: Callable[[Any], Any],
-               render: Callable[[Any, Path], None], finish: Callable[[Any], None] | None = None) -> int:
-    """Every study's main: parse the flags, check --out, run, render into a folder that replaces --out, then
-    `finish(config)` (e.g. remove a checkpoint); the exit code of the module docstring (bad input and
-    failures as one line on stderr, no traceback)."""
+def interrupted_exit_code(terminated: bool) -> int:
+    """Print what stopped the run on stderr; the exit code: 143 for SIGTERM, 130 for Ctrl-C."""
+    if terminated:
+        print(f"terminated (SIGTERM): {UNCHANGED}; a checkpoint is kept to resume from", file=sys.stderr)
+        return TERMINATED_EXIT
+    print(f"interrupted: {UNCHANGED}", file=sys.stderr)
+    return 130
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt() -> Iterator[list[int]]:
+    """Within the block, SIGTERM raises `Terminated` (a KeyboardInterrupt) in the main thread, so it unwinds as
+    Ctrl-C does; the list yielded records it, also when a solver caught the exception itself."""
+    hits: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield hits
+        return
+
+    def handler(signum, frame):
+        hits.append(signum)
+        raise Terminated
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield hits
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def study_main(study: str, argv: list[str] | None, parse: Callable[[list[str] | None], Any],
+               run: Callable[[Any], Any], render: Callable[[Any, Path], None],
+               finish: Callable[[Any], None] | None = None) -> int:
+    """Every study's main: parse the flags, check --out, run, render into a folder that replaces --out (its
+    marker names `study`), then `finish(config)` (e.g. remove a checkpoint); the exit code of the module
+    docstring (bad input and failures as one line on stderr, no traceback)."""
+    with sigterm_as_interrupt() as terminated:
+        return _run_study(study, argv, parse, run, render, finish, terminated)
+
+
+def _run_study(study, argv, parse, run, render, finish, terminated: list[int]) -> int:
+    """`study_main` inside its SIGTERM handler; a SIGTERM that a solver swallowed still writes nothing."""
     try:
         config = parse(argv)
-        out = checked_out(config.out)
+        out = checked_out(config.out, study)
         result = run(config)
+        if terminated:
+            raise Terminated
     except (LoweringError, AnalysisError) as exc:
-        return error_exit_code(exc)
+        return interrupted_exit_code(True) if terminated else error_exit_code(exc)
     except KeyboardInterrupt:
-        print("interrupted: nothing written; an earlier result in --out is unchanged", file=sys.stderr)
-        return 130
+        return interrupted_exit_code(bool(terminated))
     try:
-        with results_folder(out) as folder:
+        with results_folder(out, study) as folder:
             render(result, folder)
     except (LoweringError, AnalysisError) as exc:
-        return error_exit_code(exc)
+        return interrupted_exit_code(True) if terminated else error_exit_code(exc)
     except KeyboardInterrupt:
-        print("interrupted: nothing written; an earlier result in --out is unchanged", file=sys.stderr)
-        return 130
+        return interrupted_exit_code(bool(terminated))
     except OSError as exc:
-        print(f"error: writing {out}: {exc}\nnothing written; an earlier result in --out is unchanged", file=sys.stderr)
+        print(f"error: writing {out}: {exc}\n{UNCHANGED}", file=sys.stderr)
         return 2
-    if finish is not None:
-        finish(config)
+    try:
+        if finish is not None:
+            finish(config)
+    except KeyboardInterrupt:
+        print(f"interrupted after the result was written: {out} holds it", file=sys.stderr)
+        return TERMINATED_EXIT if terminated else 130
     progress(f"wrote {out}")
     return 0
 

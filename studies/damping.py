@@ -115,7 +115,7 @@ def run(config: Config) -> DampingResult:
 
 def main(argv: list[str] | None = None) -> int:
     """Parse, run, write the results folder; exit code 2 for bad input, 3 for a failed computation."""
-    return study_main(argv, parse, run, render)
+    return study_main("damping", argv, parse, run, render)
 
 
 if __name__ == "__main__":

@@ -8,30 +8,35 @@ designed on.
 Writes results/envelope/: summary.json, report.md (the operator's table: the winds allowed on each slope and
 ground; the site class), envelope_<ground>.png (lowering time over wind × slope, the binding limit where there
 is no schedule), site_class.png and robust_schedule.json (the class's schedule as a PLC loads it). An
-interrupted run resumes from <out>.checkpoint/ (removed when the study finishes).
+interrupted run resumes from <out>.checkpoint/ (removed when the study finishes; a folder there that is not a
+checkpoint is refused, never deleted).
+
+The limits are the defaults, or those of --limits (a [limits] table); a [limits] table in --params is refused,
+and so is a site in it (the grid sets the site).
 """
 from __future__ import annotations
 
 import itertools
 import math
-import shutil
 import sys
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from analysis import DEFAULT_WORKERS, Runner, run_batch
 from dynamics.ground import GROUNDS
 from dynamics.errors import InputError
-from dynamics.parameters import SITE_FIELDS, Parameters
+from dynamics.parameters import Parameters
 from dynamics.wind import WIND_SPEED_LIMIT_M_S
 from ocp import Limits
 from robustness.envelope import (ENVELOPE_MAX_ITERATIONS, MARGIN_BINDING, InterlockTask, SiteTask, allowed_winds,
                                  feasible_wind_ranges, site_ranges, start_limits)
 from robustness.site_class import SiteClass, check_site_class, precheck_corners
-from studies.common import (add_batch_options, base_parser, finite, load_parameters, progress, study_main,
-                            with_checkpoint)
+from studies.batch_options import (add_batch_options, check_counts, finish_checkpoint, fresh_checkpoint, runs_bound,
+                                   with_checkpoint)
+from studies.common import base_parser, finite, load_parameters, progress, refuse_site, study_main
 from studies.reports.envelope import render
 
 GRIDS = {  # the issue's grid (at least 10 winds × 7 slopes × 3 grounds) and a quick look
@@ -49,6 +54,9 @@ CLASS_FLAGS = {"head_wind_m_s": "--class-head-wind", "tail_wind_m_s": "--class-t
 def parse(argv):
     parser = base_parser("envelope", __doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="a small grid (4 winds × 3 slopes × 2 grounds)")
+    parser.add_argument("--limits", type=Path, metavar="FILE.toml",
+                        help="limits file ([limits] table) every site's schedule and the site class must meet "
+                             "(default: ocp.Limits())")
     parser.add_argument("--winds", type=float, nargs="+", metavar="M_S",
                         help=f"signed wind speeds [m/s], + towards the gap, within ±{WIND_SPEED_LIMIT_M_S:g}; "
                              "must include 0 (default -25 to 25 by 5)")
@@ -68,8 +76,8 @@ def parse(argv):
     parser.add_argument("--class-grounds", nargs="+", choices=sorted(GROUNDS), default=list(default.grounds),
                         help=f"the site class's grounds (default {' '.join(default.grounds)})")
     parser.add_argument("--gusts", type=int, metavar="N",
-                        help=f"gusty sites the class's schedule is checked on (default {GUSTS['full']}, --quick "
-                             f"{GUSTS['quick']})")
+                        help=f"gusty sites the class's schedule is checked on, 1 to {runs_bound()[0]} (default "
+                             f"{GUSTS['full']}, --quick {GUSTS['quick']})")
     parser.add_argument("--no-site-class", action="store_true", help="the envelope grid only")
     add_batch_options(parser, DEFAULT_WORKERS)
     args = parser.parse_args(argv)
@@ -86,11 +94,10 @@ def parse(argv):
     bad_slope = [s for s in grid["slopes"] if not abs(s) <= SLOPE_LIMIT_DEG]
     if bad_slope:
         parser.error(f"--slopes [°], allowed [-{SLOPE_LIMIT_DEG:.2f}, {SLOPE_LIMIT_DEG:.2f}] (0.2 rad): got {bad_slope}")
-    if args.workers < 1:
-        parser.error(f"--workers: at least 1, got {args.workers}")
     args.gusts = GUSTS["quick" if args.quick else "full"] if args.gusts is None else args.gusts
     if args.gusts < 1 and not args.no_site_class:
         parser.error(f"--gusts: at least 1 gusty site, got {args.gusts}")
+    check_counts(parser, [("--gusts", args.gusts, 0, *runs_bound())])
     try:
         args.site_class = None if args.no_site_class else SiteClass(
             args.class_head_wind, args.class_tail_wind, args.class_slopes[0], args.class_slopes[1],
@@ -101,7 +108,7 @@ def parse(argv):
             message = message.replace(field, flag)
         parser.error(message)
     args.grid = grid
-    return with_checkpoint(args)
+    return with_checkpoint(parser, args)
 
 
 @dataclass
@@ -115,18 +122,15 @@ class EnvelopeResult:
 def run(args) -> EnvelopeResult:
     """Solve the minimum-time problem on every site of the grid."""
     t_start = time.perf_counter()
-    params: Parameters = load_parameters(args.params)
-    if not params.paper_site:  # the grid sets the site: a site in the file would be silently overridden
-        set_ = ", ".join(f"{name} = {getattr(params, name):g}" for name in SITE_FIELDS if getattr(params, name))
-        raise InputError(f"--params: {args.params} sets the site ({set_}); the envelope varies the site itself: give "
-                         "the bridge on a level, rigid, windless site and the grid with --winds, --slopes, --grounds")
-    limits, grid = Limits(), args.grid
+    params: Parameters = load_parameters(args.params, limits_flag=True)
+    refuse_site(params, args.params, "the envelope varies the site itself: give the bridge on a level, rigid, "
+                                     "windless site and the grid with --winds, --slopes, --grounds")
+    limits, grid = (Limits.from_toml(args.limits) if args.limits else Limits()), args.grid
     if args.site_class is not None:  # a class that cannot be served is refused before the grid runs
         precheck_corners(args.site_class, params, limits)
     items = [{"wind_speed_m_s": w, "slope_deg": s, "ground": g}
              for g, s, w in itertools.product(grid["grounds"], grid["slopes"], grid["winds"])]
-    if args.fresh and args.checkpoint.exists():
-        shutil.rmtree(args.checkpoint)
+    fresh_checkpoint(args)
     with Runner("serial" if args.serial else args.scheduler, n_workers=args.workers) as runner:
         progress(f"{len(items)} sites on {runner.describe()}; checkpoint {args.checkpoint}")
         sweep = run_batch(runner, "envelope", SiteTask(params, limits), items, checkpoint=args.checkpoint,
@@ -175,7 +179,7 @@ def allowed_table(sites: list[dict], grid: dict) -> list[dict]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    return study_main(argv, parse, run, render, finish=lambda args: shutil.rmtree(args.checkpoint, ignore_errors=True))
+    return study_main("envelope", argv, parse, run, render, finish=finish_checkpoint)
 
 
 if __name__ == "__main__":

@@ -71,7 +71,7 @@ class MinTimeResult:
 def run(args) -> MinTimeResult:
     """Baseline, optima, limit grid and braking check; raises InputError (bad files or limits, infeasible
     limits) or SolveFailed."""
-    params = load_parameters(args.params)
+    params = load_parameters(args.params, limits_flag=True)
     base, per_rpm = limits_of(args)
     problems = [MinimumTimeLowering(params, lim, disabled=tuple(args.disable), intervals=args.intervals)
                 for lim in per_rpm]
@@ -126,7 +126,7 @@ def run(args) -> MinTimeResult:
 
 
 def main(argv: list[str] | None = None) -> int:
-    return study_main(argv, parse, run, render)
+    return study_main("min_time", argv, parse, run, render)
 
 
 def baseline_cases(params, problem: MinimumTimeLowering) -> list[dict]:

@@ -88,7 +88,7 @@ def summary(params: Parameters, surveys: dict[str, Survey]) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     """Parse, run, write the results folder; exit code 2 for bad input, 3 for a failed computation."""
-    return study_main(argv, parse, run, render)
+    return study_main("paper_baseline", argv, parse, run, render)
 
 
 if __name__ == "__main__":

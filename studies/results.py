@@ -1,5 +1,11 @@
 """Result folders: --out checked before any work, and a result that replaces an earlier one without ever
-losing it (docs/reliability.md: a marker file, sibling renames, recovery after a kill)."""
+losing it (docs/reliability.md: a marker file, sibling renames, recovery after a kill).
+
+The marker `.tmm3m-result` is two lines of text, ``written by tmm3m-lowering at YYYY-mm-dd HH:MM:SS`` and
+``study: <name>`` (the study that wrote it, e.g. ``study: envelope``). A study replaces only its own earlier
+result: a marker naming another study is refused. A marker without a ``study:`` line (older results) names no
+study, and any study may replace it, as it may an unmarked result from before the marker.
+"""
 from __future__ import annotations
 
 import contextlib
@@ -13,7 +19,7 @@ from typing import Iterator
 
 from dynamics.errors import InputError
 
-__all__ = ["MARKER", "OutputFolderError", "checked_out", "results_folder"]
+__all__ = ["MARKER", "OutputFolderError", "checked_out", "marker_study", "results_folder"]
 
 
 class OutputFolderError(InputError):
@@ -30,10 +36,40 @@ def _is_replaceable(out: Path) -> bool:
     return not entries or MARKER in entries or {"summary.json", "report.md"} <= entries
 
 
-def checked_out(out: Path) -> Path:
+def _marker_text(study: str) -> str:
+    return f"written by tmm3m-lowering at {time.strftime('%Y-%m-%d %H:%M:%S')}\nstudy: {study}\n"
+
+
+def marker_study(folder: Path) -> str | None:
+    """The study a result folder's marker names.
+
+    Parameters
+    ----------
+    folder : Path
+        A result folder.
+
+    Returns
+    -------
+    str or None
+        The name on the marker's ``study:`` line; None if the marker has none (an older result) or is absent.
+        An unreadable marker raises OutputFolderError.
+    """
+    marker = Path(folder) / MARKER
+    if not marker.exists():
+        return None
+    try:
+        lines = marker.read_text(encoding="utf-8").splitlines()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise OutputFolderError(f"--out {folder}: its {MARKER} cannot be read ({exc}): give another folder") from None
+    names = [line.removeprefix("study:").strip() for line in lines if line.startswith("study:")]
+    return names[0] if names else None
+
+
+def checked_out(out: Path, study: str) -> Path:
     """--out as an absolute path, checked before any work: not a file, not a symbolic link, not a folder of
-    other files, and a folder in which a result can be written (tried: a scratch folder is made there).
-    First, what a killed run left beside it is put back (an earlier result) or removed (scratch)."""
+    other files nor another study's result, and a folder in which a result can be written (tried: a scratch
+    folder is made there). First, what a killed run left beside it is put back (an earlier result) or removed
+    (scratch)."""
     out = Path(out).absolute()
     if out.parent.is_dir():
         _recover_and_clean(out)  # an earlier result a killed run left aside goes back first
@@ -45,6 +81,10 @@ def checked_out(out: Path) -> Path:
     if out.is_dir() and (Path.cwd() == out or out in Path.cwd().parents or not _is_replaceable(out)):
         raise OutputFolderError(f"--out {out}: is a folder of other files, not an earlier result (no {MARKER}); a "
                                 "result replaces its whole folder: give a new folder or an earlier result's")
+    writer = marker_study(out) if out.is_dir() else None
+    if writer is not None and writer != study:
+        raise OutputFolderError(f"--out {out}: holds a result of the {writer} study (its {MARKER} says so), which "
+                                f"a {study} result would replace: give the {study} study a different --out")
     existing = next(p for p in out.parents if p.exists())  # nothing is created before the run succeeds
     if not existing.is_dir():
         raise OutputFolderError(f"--out {out}: {existing} is a file, not a folder")
@@ -83,15 +123,16 @@ def _umask() -> int:
 
 
 @contextlib.contextmanager
-def results_folder(out: Path) -> Iterator[Path]:
+def results_folder(out: Path, study: str) -> Iterator[Path]:
     """A scratch folder beside `out` that replaces it only when the block finishes: nothing half-written on
-    failure, and the earlier result is renamed aside (not deleted) until the new one is in place."""
-    out = checked_out(out)
+    failure, and the earlier result is renamed aside (not deleted) until the new one is in place. Its marker
+    names `study`."""
+    out = checked_out(out, study)
     out.parent.mkdir(parents=True, exist_ok=True)
     scratch = _scratch(out, "new")
     scratch.mkdir(mode=0o777 & ~_umask())  # a result folder follows the user's umask
-    (scratch / MARKER).write_text(f"written by tmm3m-lowering at {time.strftime('%Y-%m-%d %H:%M:%S')}\n")
     try:
+        (scratch / MARKER).write_text(_marker_text(study))
         yield scratch
     except BaseException:
         shutil.rmtree(scratch, ignore_errors=True)

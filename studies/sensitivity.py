@@ -3,11 +3,12 @@ failure probabilities, every sweep a batch of simulations on Dask.
 
 Writes results/sensitivity/: summary.json, report.md, tornado_<output>.png, sobol_<case>.png,
 histograms_<case>.png and schedule.json (the minimum-time schedule the open-loop case follows).
-An interrupted run resumes from <out>.checkpoint/ (removed when the study finishes).
+An interrupted run resumes from <out>.checkpoint/ (removed when the study finishes; a folder there that is not a
+checkpoint is refused, never deleted). The study runs on the default limits: a [limits] table in --params is
+refused. Every sample size is bounded by the runs a sweep may have (`studies.common.MAX_RUNS`).
 """
 from __future__ import annotations
 
-import shutil
 import sys
 import time
 from dataclasses import dataclass
@@ -21,8 +22,9 @@ from robustness.cases import (CONTROLLER_CYCLE_S, OUTPUTS, OVERRUN_FACTOR, TAIL_
                               schedule_cases)
 from robustness.monte_carlo import flatten_probabilities, robustness
 from robustness.optimum import OptimumSpec, solve_optimum
-from studies.common import (add_batch_options, base_parser, finite, load_parameters, progress, study_main,
-                            with_checkpoint)
+from studies.batch_options import (add_batch_options, check_counts, finish_checkpoint, fresh_checkpoint, runs_bound,
+                                   with_checkpoint)
+from studies.common import base_parser, finite, load_parameters, progress, study_main
 from studies.reports.sensitivity import PENDING, render, top_parameters
 
 SEED = 20261212
@@ -38,9 +40,13 @@ def parse(argv):
                         help="small samples (a first look, and CI): under two minutes on two cores")
     add_batch_options(parser, DEFAULT_WORKERS)
     parser.add_argument("--seed", type=int, default=SEED, help=f"seed of all sampling (default {SEED})")
-    parser.add_argument("--sobol-samples", type=int, help="Sobol base sample N, a power of 2 (default 256; quick 32)")
-    parser.add_argument("--morris-trajectories", type=int, help="Morris trajectories (default 20; quick 4)")
-    parser.add_argument("--mc-samples", type=int, help="Monte Carlo samples per case (default 1000; quick 100)")
+    parser.add_argument("--sobol-samples", type=int,
+                        help=f"Sobol base sample N, a power of 2 up to {runs_bound(len(FACTORS) + 2)[0]} (N·(D + 2) "
+                             "runs; default 256; quick 32)")
+    parser.add_argument("--morris-trajectories", type=int,
+                        help=f"Morris trajectories, 2 to {runs_bound(len(FACTORS) + 1)[0]} (default 20; quick 4)")
+    parser.add_argument("--mc-samples", type=int,
+                        help=f"Monte Carlo samples per case, 1 to {runs_bound()[0]} (default 1000; quick 100)")
     parser.add_argument("--resolve-top", type=int, metavar="N",
                         help="re-solve the optimum only for the N largest envelope elasticities (default: every "
                              f"parameter; quick {local.AGREEMENT_TOP}, the ones the two methods are compared on)")
@@ -62,13 +68,13 @@ def parse(argv):
     sobol = args.sizes["sobol"]
     if sobol < 2 or sobol & (sobol - 1):  # every size is checked here, before any work
         parser.error(f"--sobol-samples: a power of 2 (2, 4, 8, ..., the Saltelli base sample), got {sobol}")
-    for flag, value, least in (("--morris-trajectories", args.sizes["morris"], 2),
-                               ("--mc-samples", args.sizes["monte_carlo"], 1), ("--workers", args.workers, 1),
-                               ("--resolve-top", 1 if args.sizes["resolve_top"] is None else args.sizes["resolve_top"],
-                                1), ("--seed", args.seed, 0)):
-        if value < least:
-            parser.error(f"{flag}: at least {least}, got {value}")
-    return with_checkpoint(args)
+    check_counts(parser, [
+        ("--sobol-samples", sobol, 2, *runs_bound(len(FACTORS) + 2)),
+        ("--morris-trajectories", args.sizes["morris"], 2, *runs_bound(len(FACTORS) + 1)),
+        ("--mc-samples", args.sizes["monte_carlo"], 1, *runs_bound()),
+        ("--resolve-top", 1 if args.sizes["resolve_top"] is None else args.sizes["resolve_top"], 1, None, ""),
+        ("--seed", args.seed, 0, None, "")])
+    return with_checkpoint(parser, args)
 
 
 @dataclass
@@ -88,8 +94,7 @@ def run(args) -> SensitivityResult:
     cycle = None if args.exact_schedule else CONTROLLER_CYCLE_S
     if followed is not None:
         EngineRpmSchedule.of(followed, cycle).times_s()  # breakpoints closer than the cycle: refused now
-    if args.fresh and args.checkpoint.exists():
-        shutil.rmtree(args.checkpoint)
+    fresh_checkpoint(args)
     if args.checkpoint.exists():
         progress(f"resuming from {args.checkpoint}")
     baseline = baseline_case()
@@ -180,7 +185,7 @@ def global_and_monte_carlo(case, *, runner, params, sizes: dict, seed: int, limi
 
 
 def main(argv: list[str] | None = None) -> int:
-    return study_main(argv, parse, run, render, finish=lambda args: shutil.rmtree(args.checkpoint, ignore_errors=True))
+    return study_main("sensitivity", argv, parse, run, render, finish=finish_checkpoint)
 
 
 if __name__ == "__main__":

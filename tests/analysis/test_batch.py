@@ -5,7 +5,7 @@ import socket
 
 import pytest
 
-from analysis import (CHECKPOINT_MARKER, AnalysisError, CheckpointError, Runner, RunnerStateError, SweepResult, batch,
+from analysis import (CHECKPOINT_MARKER, AnalysisError, Runner, RunnerStateError, SweepResult, batch,
                       check_scheduler, checked_checkpoint, code_version, max_workers, remove_checkpoint, run_batch)
 
 TRIM = "MALLOC_TRIM_THRESHOLD_"  # glibc's, which Dask's nanny sets in its workers by default
@@ -132,7 +132,7 @@ def test_a_line_that_is_not_a_record_is_refused_naming_the_file_before_any_work(
     lines = _written(tmp_path)
     (tmp_path / "squares.jsonl").write_text("\n".join(lines[:3] + [bad] + lines[3:]) + "\n")
     CALLS.clear()
-    with pytest.raises(CheckpointError, match=r"squares\.jsonl: line 4: .*--fresh"):
+    with pytest.raises(AnalysisError, match=r"squares\.jsonl: line 4: .*--fresh"):
         run_batch(Runner("serial"), "squares", square, items(), checkpoint=tmp_path, context="v1")
     assert CALLS == []
 
@@ -146,7 +146,7 @@ def test_a_record_missing_a_field_or_edited_is_refused(edit, tmp_path):
     edit(row)
     lines[2] = json.dumps(row)
     (tmp_path / "squares.jsonl").write_text("\n".join(lines) + "\n")
-    with pytest.raises(CheckpointError, match=r"squares\.jsonl: line 3: "):
+    with pytest.raises(AnalysisError, match=r"squares\.jsonl: line 3: "):
         run_batch(Runner("serial"), "squares", square, items(), checkpoint=tmp_path, context="v1")
 
 
@@ -178,9 +178,9 @@ def test_the_code_version_changes_with_the_projects_source(tmp_path, monkeypatch
 def test_a_checkpoint_path_that_is_a_file_is_refused_and_kept(tmp_path):
     path = tmp_path / "run.checkpoint"
     path.write_text("mine")
-    with pytest.raises(CheckpointError, match="is a file, not a checkpoint folder"):
+    with pytest.raises(AnalysisError, match="is a file, not a checkpoint folder"):
         run_batch(Runner("serial"), "squares", square, items(), checkpoint=path)
-    with pytest.raises(CheckpointError, match="is a file"):
+    with pytest.raises(AnalysisError, match="is a file"):
         remove_checkpoint(path)
     assert path.read_text() == "mine"
 
@@ -189,9 +189,9 @@ def test_a_folder_of_other_files_is_neither_used_nor_deleted(tmp_path):
     folder = tmp_path / "run.checkpoint"
     folder.mkdir()
     (folder / "notes.txt").write_text("n")
-    with pytest.raises(CheckpointError, match="folder of other files"):
+    with pytest.raises(AnalysisError, match="folder of other files"):
         run_batch(Runner("serial"), "squares", square, items(), checkpoint=folder)
-    with pytest.raises(CheckpointError, match="folder of other files"):
+    with pytest.raises(AnalysisError, match="folder of other files"):
         remove_checkpoint(folder)
     assert (folder / "notes.txt").read_text() == "n" and len(list(folder.iterdir())) == 1
 

@@ -1,17 +1,22 @@
 """Every way a user can make a study fail: a one-line named error, the documented exit code (2 bad input,
 3 a solver failure), nothing written and an earlier result in --out intact (docs/reliability.md)."""
+import dataclasses
 import json
 import os
+import signal
+import socket
 import subprocess
 import sys
+import time
 
 import pytest
 
 import numpy as np
 
+from analysis import max_workers
 from dynamics import DEFAULT, RPM_TO_RAD_S
 from ocp import Diagnosis, Limits, RpmSchedule, SolveFailed
-from studies import common, min_time, paper_baseline, results, sensitivity
+from studies import closed_loop, common, envelope, min_time, paper_baseline, results, sensitivity
 from studies.reports.min_time import report
 
 
@@ -94,7 +99,7 @@ def test_results_replace_the_earlier_one_follow_the_umask_and_clean_stale_scratc
     alive.mkdir()
     mask = os.umask(0o027)
     try:
-        with results.results_folder(earlier) as folder:
+        with results.results_folder(earlier, "paper_baseline") as folder:
             (folder / "summary.json").write_text("{}\n")
     finally:
         os.umask(mask)
@@ -226,3 +231,194 @@ def test_a_start_past_the_cables_dead_centre_is_a_named_parameter_error(tmp_path
     assert paper_baseline.main(["--params", str(tmp_path / "p.toml"), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert "omega0_rad + gamma6 [rad], allowed < pi" in err and str(tmp_path / "p.toml") in err
+
+
+# --- checkpoints, batch flags, parameter files, markers and SIGTERM of the batch studies ---------------------------
+
+ENVELOPE_CALM = ["--winds", "0", "--slopes", "0", "--grounds", "rigid", "--no-site-class", "--serial"]
+
+
+def _refused(main, flags, capsys):
+    """Run a study's main; its exit code (SystemExit's for a bad flag) and its stderr."""
+    try:
+        code = main(flags)
+    except SystemExit as exit_:
+        code = exit_.code
+    return code, capsys.readouterr().err
+
+
+@pytest.mark.parametrize("fresh", [[], ["--fresh"]])
+def test_a_checkpoint_folder_of_a_users_files_is_refused_and_kept(tmp_path, capsys, fresh):
+    folder = tmp_path / "X.checkpoint"
+    folder.mkdir()
+    (folder / "notes.txt").write_text("n")
+    code, err = _refused(envelope.main, ENVELOPE_CALM + fresh + ["--out", str(tmp_path / "X")], capsys)
+    assert code == 2 and f"checkpoint {folder}: is a folder of other files" in err and "nothing written" in err
+    assert (folder / "notes.txt").read_text() == "n" and not (tmp_path / "X").exists()
+
+
+@pytest.mark.parametrize("fresh", [[], ["--fresh"]])
+def test_a_checkpoint_path_that_is_a_file_is_refused_naming_it(tmp_path, capsys, fresh):
+    (tmp_path / "X.checkpoint").write_text("mine")
+    code, err = _refused(closed_loop.main, ["--serial", "--out", str(tmp_path / "X")] + fresh, capsys)
+    assert code == 2 and f"checkpoint {tmp_path / 'X.checkpoint'}: is a file" in err
+    assert (tmp_path / "X.checkpoint").read_text() == "mine"
+
+
+@dataclasses.dataclass(frozen=True)
+class _FakeSite:
+    """The envelope's site task without the solve: every site lowers in 30 s."""
+
+    base: object
+    limits: object
+
+    def __call__(self, item):
+        return {"feasible": True, "lowering_time_s": 30.0, "binding": [], "reason": "", "start_tension_N": 1e5}
+
+
+@dataclasses.dataclass(frozen=True)
+class _StopAtInterlock:
+    """The interlock's task of a run interrupted once the sites are checkpointed."""
+
+    base: object
+    limits: object
+
+    def __call__(self, item):
+        raise KeyboardInterrupt
+
+
+def test_an_edited_checkpoint_record_is_refused_and_fresh_runs_it_again(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(envelope, "SiteTask", _FakeSite)
+    monkeypatch.setattr(envelope, "InterlockTask", _StopAtInterlock)
+    monkeypatch.setattr(envelope, "render", lambda result, out: common.write_json(out / "summary.json",
+                                                                                   result.summary))
+    out = tmp_path / "X"
+    assert envelope.main(ENVELOPE_CALM + ["--out", str(out)]) == 130
+    path = tmp_path / "X.checkpoint" / "envelope.jsonl"
+    header, line = path.read_text().splitlines()
+    path.write_text(header + "\n" + line.replace('"lowering_time_s": 30.0', '"lowering_time_s": 1.0') + "\n")
+    capsys.readouterr()
+    assert envelope.main(ENVELOPE_CALM + ["--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert f"checkpoint {path}: line 2: record 0: changed after it was written" in err and "--fresh" in err
+    monkeypatch.setattr(envelope, "InterlockTask", lambda base, limits: lambda item: {
+        "interlock_refused": False, "interlock_reason": "start allowed"})
+    assert envelope.main(ENVELOPE_CALM + ["--fresh", "--out", str(out)]) == 0
+    (site,) = json.loads((out / "summary.json").read_text())["sites"]
+    assert site["lowering_time_s"] == 30.0 and not (tmp_path / "X.checkpoint").exists()
+
+
+@pytest.fixture
+def unused_port():
+    """A local port nothing listens on (bound, then released)."""
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+@pytest.mark.parametrize("study, flags, words", [
+    (envelope, ["--scheduler", "localhost"], "--scheduler: an address tcp://HOST:PORT"),
+    (closed_loop, ["--workers", "100000"], f"--workers: at most {max_workers()} (4 per core"),
+    (sensitivity, ["--workers", "100000"], f"--workers: at most {max_workers()} (4 per core"),
+    (closed_loop, ["--bridges", "300000000"], "--bridges: at most 100000 (at most 100000 runs a sweep"),
+    (closed_loop, ["--faults", "300000000"], "--faults: at most 100000"),
+    (envelope, ["--gusts", "1000000000"], "--gusts: at most 100000"),
+    (sensitivity, ["--mc-samples", "1000000000"], "--mc-samples: at most 100000"),
+    (sensitivity, ["--sobol-samples", str(2 ** 20)], "--sobol-samples: at most 12500 (at most 100000 runs a sweep, 8 "),
+    (sensitivity, ["--morris-trajectories", "1000000"], "--morris-trajectories: at most 14285"),
+    (envelope, ["--serial", "--workers", "2"], "--serial runs in this process, without Dask: --workers would be"),
+    (sensitivity, ["--serial", "--scheduler", "tcp://127.0.0.1:1"], "--serial runs in this process, without Dask: "
+                                                                   "--scheduler"),
+    (closed_loop, ["--cases", "angle_engine", "angle_engine"], "--cases: angle_engine given more than once"),
+])
+def test_batch_flags_and_sizes_are_bounded_before_any_work(study, flags, words, tmp_path, capsys):
+    code, err = _refused(study.main, flags + ["--out", str(tmp_path / "o")], capsys)
+    assert code == 2 and words in err and "Traceback" not in err
+    assert not (tmp_path / "o").exists() and not (tmp_path / "o.checkpoint").exists()
+
+
+def test_a_scheduler_nobody_answers_is_refused_before_any_work(tmp_path, capsys, unused_port):
+    code, err = _refused(closed_loop.main, ["--scheduler", f"tcp://127.0.0.1:{unused_port}", "--out",
+                                            str(tmp_path / "o")], capsys)
+    assert code == 2 and f"--scheduler tcp://127.0.0.1:{unused_port}: nothing answers there within 3 s" in err
+
+
+@pytest.mark.parametrize("study, flags, words", [
+    (envelope, ENVELOPE_CALM, "(give them with --limits FILE.toml)"),
+    (min_time, ["--no-grid"], "(give them with --limits FILE.toml)"),
+    (closed_loop, ["--serial"], "(this study runs on the default limits)"),
+    (sensitivity, ["--serial"], "(this study runs on the default limits)"),
+])
+def test_a_limits_table_in_a_parameter_file_is_refused(study, flags, words, tmp_path, capsys):
+    (tmp_path / "p.toml").write_text("[parameters]\nm_b = 6000.0\n\n[limits]\ntension_max_N = 150000.0\n")
+    code, err = _refused(study.main, flags + ["--params", str(tmp_path / "p.toml"), "--out", str(tmp_path / "o")],
+                         capsys)
+    assert code == 2 and f"--params: {tmp_path / 'p.toml'} has a [limits] table; a parameter file holds " \
+                         "[parameters] only, and limits are not read from it " in err
+    assert words in err and not (tmp_path / "o").exists()
+
+
+def test_the_envelopes_limits_file_reaches_every_site(tmp_path, monkeypatch):
+    (tmp_path / "lim.toml").write_text("[limits]\ntension_max_N = 170000.0\n")
+    seen = []
+
+    def stop(runner, name, task, items, **kwargs):
+        seen.append((task.limits, kwargs["context"]["limits"]))
+        raise KeyboardInterrupt
+    monkeypatch.setattr(envelope, "run_batch", stop)
+    assert envelope.main(ENVELOPE_CALM + ["--limits", str(tmp_path / "lim.toml"), "--out", str(tmp_path / "o")]) == 130
+    ((limits, in_fingerprint),) = seen
+    assert limits.tension_max_N == 170000.0 and in_fingerprint["tension_max_N"] == 170000.0
+
+
+def test_closed_loop_refuses_a_parameter_file_that_sets_the_site(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(closed_loop, "MinimumTimeLowering", None)  # refused before the optimum
+    (tmp_path / "p.toml").write_text("[parameters]\nwind_speed_m_s = 5.0\n")
+    assert closed_loop.main(["--serial", "--params", str(tmp_path / "p.toml"), "--out", str(tmp_path / "c")]) == 2
+    err = capsys.readouterr().err
+    assert "sets the site (wind_speed_m_s = 5); the closed-loop study draws the sites itself" in err
+    assert not (tmp_path / "c").exists()
+
+
+def test_a_study_refuses_to_replace_another_studys_result(earlier, capsys):
+    (earlier / results.MARKER).write_text("written by tmm3m-lowering at 2026-12-20 10:00:00\nstudy: closed_loop\n")
+    code, err = _refused(envelope.main, ENVELOPE_CALM + ["--out", str(earlier)], capsys)
+    assert code == 2 and "holds a result of the closed_loop study" in err and "a different --out" in err
+    assert intact(earlier)
+    assert results.checked_out(earlier, "closed_loop") == earlier
+
+
+def test_the_marker_names_the_study_and_an_older_marker_is_replaced(earlier):
+    assert results.marker_study(earlier) is None  # "an earlier result": no study line, as before the change
+    with results.results_folder(earlier, "paper_baseline") as folder:
+        (folder / "summary.json").write_text("{}\n")
+    lines = (earlier / results.MARKER).read_text().splitlines()
+    assert lines[0].startswith("written by tmm3m-lowering at ") and lines[1] == "study: paper_baseline"
+    assert results.marker_study(earlier) == "paper_baseline"
+
+
+def _sigterm(*args):
+    os.kill(os.getpid(), signal.SIGTERM)
+    time.sleep(5)  # the handler interrupts the sleep
+    raise AssertionError("SIGTERM did not interrupt the run")
+
+
+def _swallowed_sigterm(config):
+    """A solver that catches the exception raised in it, as CasADi's do, and reports a failed solve."""
+    try:
+        _sigterm()
+    except KeyboardInterrupt:
+        return {"solved": False}
+
+
+@pytest.mark.parametrize("where", ["run", "render", "swallowed"])
+def test_sigterm_writes_nothing_says_so_and_exits_143(earlier, monkeypatch, capsys, where):
+    monkeypatch.setattr(paper_baseline, "run", {"run": _sigterm, "swallowed": _swallowed_sigterm}.get(
+        where, lambda config: {"new": True}))
+    monkeypatch.setattr(paper_baseline, "render", _sigterm if where == "render" else
+                        lambda result, out: common.write_json(out / "summary.json", result))
+    before = signal.getsignal(signal.SIGTERM)
+    assert paper_baseline.main(["--out", str(earlier)]) == 143
+    err = capsys.readouterr().err
+    assert "terminated (SIGTERM): nothing written; an earlier result in --out is unchanged" in err
+    assert intact(earlier) and signal.getsignal(signal.SIGTERM) is before
