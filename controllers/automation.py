@@ -149,7 +149,7 @@ class AutomationDrive:
             raise DesignError(f"schedule: an AngleSchedule (AngleSchedule.from_solution, from_json), got "
                               f"{type(self.schedule).__name__}")
         self.faults = check_loop_inputs(self.simulator, self.sensors, ANGLE_LAW_INSTRUMENTS, self.actuator, self.seed,
-                                        self.faults)
+                                        self.faults, self.compiled_code)
         self.result: LoopResult | None = None
 
     @property

@@ -24,7 +24,7 @@ from dynamics.wind import WindSeries
 from ocp.evaluation import SWAY_WINDOW_S, ScheduleRun, run_schedule
 
 from .actuators import Actuator, check_actuator
-from .errors import DesignError, check_number, check_whole_number
+from .errors import DesignError, check_flag, check_number, check_whole_number
 from .faults import Fault, FaultEvent, fault_tuple
 from .instruments import Instruments, Sensor, check_sensors, signal_function
 from .safety import (PRESTART_INSTRUMENTS, PRESTART_WINDOW_S, READING_INSTRUMENTS, InterlockDecision, SafetyConfig,
@@ -146,9 +146,9 @@ class LoopResult:
 
 
 def check_loop_inputs(plant: Simulator, sensors: dict[str, Sensor], read: tuple[str, ...], actuator: Actuator,
-                      seed: int, faults) -> tuple[Fault, ...]:
+                      seed: int, faults, compiled_code: bool | None = None) -> tuple[Fault, ...]:
     """Refuse a loop's parts before any run: the plant, the instruments it reads (the pre-start interlock's
-    too), the drive, the noise seed and the faults, each named with what is allowed.
+    too), the drive, the noise seed, the faults and the compiled-code choice, each named with what is allowed.
 
     Parameters
     ----------
@@ -164,6 +164,8 @@ def check_loop_inputs(plant: Simulator, sensors: dict[str, Sensor], read: tuple[
         The noise seed, a whole number ≥ 0.
     faults : tuple of Fault
         The faults injected.
+    compiled_code : bool or None
+        `dynamics.compiled.function`'s choice: true, false or None (a string is not a choice).
 
     Returns
     -------
@@ -175,6 +177,8 @@ def check_loop_inputs(plant: Simulator, sensors: dict[str, Sensor], read: tuple[
     check_sensors(sensors, tuple(read) + PRESTART_INSTRUMENTS, plant.variant)
     check_actuator(actuator)
     check_whole_number("seed", seed, 0)
+    if compiled_code is not None:
+        check_flag("compiled_code", compiled_code)
     return fault_tuple(faults)
 
 
@@ -304,7 +308,8 @@ class ClosedLoop:
     def __post_init__(self) -> None:
         check_number("sample_time_s", "s", self.sample_time_s, 0.0, 1.0, low_open=True)
         check_number("prestart_window_s", "s", self.prestart_window_s, 0.0, 600.0, low_open=True)
-        self.faults = check_loop_inputs(self.plant, self.sensors, self._names(), self.actuator, self.seed, self.faults)
+        self.faults = check_loop_inputs(self.plant, self.sensors, self._names(), self.actuator, self.seed, self.faults,
+                                        self.compiled_code)
 
     def _names(self) -> tuple[str, ...]:
         """The instruments read in the loop: the estimator's first, in its order, then the controller's."""

@@ -270,7 +270,9 @@ def _without(name):
     (dict(actuator="engine"), r"actuator: an Actuator, one of controllers.ENGINE, HYDRAULIC"),
     (dict(seed=-1), r"seed \[-\]: a whole number ≥ 0, got -1"),
     (dict(seed=1.5), r"seed \[-\]: a whole number ≥ 0, got 1.5"),
-], ids=["one-fault", "not-a-fault", "no-drum-speed", "no-anemometer", "actuator-name", "negative-seed", "float-seed"])
+    (dict(compiled_code="no"), r"compiled_code: must be true or false, got 'no'"),
+], ids=["one-fault", "not-a-fault", "no-drum-speed", "no-anemometer", "actuator-name", "negative-seed", "float-seed",
+        "compiled-code-string"])
 def test_bad_drive_parts_are_refused_at_construction_by_name(angle_schedule, options, message):
     parts = dict(actuator=ENGINE) | options
     with pytest.raises(DesignError, match=message):
