@@ -349,8 +349,8 @@ def gust_head_limit(site_class: SiteClass, gusts: list[dict]) -> dict:
     strongest = max(below)
     return {**found, "head_wind_max_m_s": math.floor(10 * strongest) / 10, "strongest_passing_head_wind_m_s": strongest,
             "reason": f"every failing gusty site has a mean head wind of {weakest:.2f} m/s or more; the strongest "
-                      f"passing one below it, {strongest:.2f} m/s, rounded down to 0.1 m/s (from {len(gusts)} sites: "
-                      "with few, a rough bound)"}
+                      f"passing one below it, {strongest:.2f} m/s, rounded down to 0.1 m/s (a bound only as fine as the "
+                      f"{len(gusts)} sites sampled)"}
 
 
 def operating_range(site_class: SiteClass, gust_limit: dict) -> dict:

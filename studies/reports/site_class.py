@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ocp import END_ANGLE_TOLERANCE_RAD
+from ocp import END_ANGLE_TOLERANCE_RAD, VERIFY_TOLERANCE
 from ocp.robust import ROBUST_LANDING_RAD
 from robustness.site_class import GUST_SPIN_UP_S
 from studies.common import markdown_table
@@ -132,7 +132,8 @@ def _passing_figures(passed: list[dict], limits: dict) -> str:
         return ""
     top = lambda key: max(g[key] for g in passed)  # noqa: E731
     low = lambda key: min(g[key] for g in passed)  # noqa: E731
-    return (f"Over the {len(passed)} passing gusty sites: lowering time {low('lowering_time_s'):.2f}-"
+    return (f"Over the {len(passed)} passing gusty sites (every figure within its limit to the verification's "
+            f"{100 * VERIFY_TOLERANCE:g} %): lowering time {low('lowering_time_s'):.2f}-"
             f"{top('lowering_time_s'):.2f} s; peak tension {top('peak_tension_N') / 1e3:.1f} kN lowering, "
             f"{top('held_peak_tension_N') / 1e3:.1f} kN held (limit {limits['tension_max_N'] / 1e3:.0f} kN); lowest "
             f"tension {low('min_tension_N') / 1e3:.1f} kN lowering, {low('held_min_tension_N') / 1e3:.1f} kN held "
