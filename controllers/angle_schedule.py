@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dynamics.drive import RPM_TO_RAD_S, drum_speed_from_engine_rpm
+from dynamics.drive import drum_speed_from_engine_rpm, engine_rpm_from_drum_speed
 from dynamics.parameters import Parameters
 from ocp import Limits, LoweringSolution
 from ocp.schedule import (AT_REST_RAD_S, LOAD_TOLERANCE, FollowableSchedule, ScheduleError, check_columns_agree,
@@ -110,7 +110,7 @@ class AngleSchedule(FollowableSchedule):
     @property
     def engine_rpm(self) -> np.ndarray:
         """The engine speed [rpm] at each angle, through the design bridge's transmission ratio."""
-        return self.drum_speed_rad_s * self.params.transmission_ratio / RPM_TO_RAD_S
+        return engine_rpm_from_drum_speed(self.drum_speed_rad_s, self.params)
 
     def command_rad_s(self, t_s: float, span_angle_rad: float, lead_drum_rad: float = 0.0) -> float:
         """The drum-speed command [rad/s] at time t_s for a measured span angle above horizontal.
@@ -236,7 +236,7 @@ class AngleSchedule(FollowableSchedule):
         speed, stated = arrays["drum_speed_rad_s"], arrays["engine_rpm"]
         if stated.shape != speed.shape:
             raise ScheduleError(f"{path}: engine_rpm has {stated.size} entries, drum_speed_rad_s {speed.size}")
-        check_columns_agree(str(path), "drum_speed_rad_s", speed * params.transmission_ratio / RPM_TO_RAD_S, stated,
+        check_columns_agree(str(path), "drum_speed_rad_s", engine_rpm_from_drum_speed(speed, params), stated,
                             "engine_rpm", max(limits.engine_rpm_max, 1.0))
         return _checked(path, arrays["span_angle_rad"], speed, arrays["start_t_s"], arrays["start_drum_speed_rad_s"],
                         ratio, params, limits)
@@ -305,6 +305,10 @@ def _checked(path: str | Path, span_angle_rad: np.ndarray, drum_speed_rad_s: np.
         row = int(np.argmax(rising)) + 2
         raise ScheduleError(f"{path}: row {row}: span_angle_rad {span_angle_rad[row - 1]:.9g} not below the row "
                             "before; the angles decrease strictly to 0")
+    if span_angle_rad.size and (span_angle_rad[-1] != 0.0 or drum_speed_rad_s[-1] != 0.0):
+        raise ScheduleError(f"{path}: row {span_angle_rad.size}: span_angle_rad {span_angle_rad[-1]:.9g}, "
+                            f"drum_speed_rad_s {drum_speed_rad_s[-1]:.9g} at the end; the table ends at horizontal (0) "
+                            "with the drum at rest (0)")
     if start_t_s.size != start_drum_speed_rad_s.size:
         raise ScheduleError(f"{path}: start_t_s has {start_t_s.size} entries, start_drum_speed_rad_s "
                             f"{start_drum_speed_rad_s.size}")

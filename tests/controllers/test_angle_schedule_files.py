@@ -151,6 +151,15 @@ def test_malformed_angle_csv_files_name_the_file_and_row(tmp_path, content, word
     assert str(tmp_path / "x.csv") in str(info.value) and all(w in str(info.value) for w in words), str(info.value)
 
 
+def test_a_csv_cut_before_horizontal_is_refused_naming_its_last_row(tmp_path):
+    schedule = angle_schedule(1800.0, 50, 500.0, 0.05)
+    schedule.to_csv(tmp_path / "s.csv")
+    lines = (tmp_path / "s.csv").read_text().splitlines()
+    (tmp_path / "s.csv").write_text("\n".join(lines[:-5]) + "\n")  # the drum still turning at the last row
+    with pytest.raises(ScheduleError, match="row 45: .* at the end; the table ends at horizontal"):
+        AngleSchedule.from_csv(tmp_path / "s.csv", schedule)
+
+
 @pytest.fixture(scope="module")
 def optimum_angle_schedule(nominal_optimum):
     return AngleSchedule.from_solution(nominal_optimum[1])
