@@ -258,3 +258,23 @@ def test_report_numbers_print_zero_without_a_sign_and_lists_read_as_prose():
     assert [number(-5.0, "+g"), number(2.5, "+.2f"), number(-0.004, ".2f")] == ["-5", "+2.50", "0.00"]
     assert [listing(["rigid"]), listing(["rigid", "soft"]), listing(["soft", "firm", "rigid"])] == \
         ["rigid", "rigid and soft", "soft, firm and rigid"]
+
+
+def test_the_written_summary_report_and_plc_file_agree(tmp_path):
+    """End to end on a small class: robust_schedule.json loads back checked, with summary.json's operating range and
+    gust limit; every gusty site summary.json counts as passing has every figure within its limit, held included;
+    the report's count is summary.json's."""
+    out = tmp_path / "envelope"
+    assert envelope.main(["--winds", "0", "--slopes", "0", "--grounds", "rigid", "--class-head-wind", "4",
+                          "--class-tail-wind", "0", "--class-slopes", "0", "0", "--class-grounds", "rigid",
+                          "--gusts", "3", "--serial", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    site, limits = summary["site_class"], summary["limits"]
+    loaded = TriggeredSchedule.from_json(out / "robust_schedule.json")
+    assert loaded.to_dict() == site["schedule"]
+    saved = json.loads((out / "robust_schedule.json").read_text())
+    assert saved["operating_range"] == site["operating_range"] and saved["gust_limit"] == site["gust_limit"]
+    for g in site["gusts"]:
+        assert g["passed"] == _within_limits(g, limits) == (g["failed"] == []), g
+    passed = sum(g["passed"] for g in site["gusts"])
+    assert f"**every limit holds on {passed} of 3**" in (out / "report.md").read_text()
