@@ -519,7 +519,7 @@ class EngineRpmSchedule:
     engine_rpm : tuple of float
         Engine speed [rpm] at each breakpoint.
     cycle_s : float or None
-        The automation's cycle [s]; each breakpoint is realised on the nearest tick (None: exactly). On the
+        The automation's cycle [s]; each breakpoint is realised on the nearest tick, at the table's value there (None: exactly). On the
         default schedule the 10 ms cycle moves the nominal figures by < 0.1 % (docs/sensitivity.md) and makes a
         run 3x faster: the simulator's integrator cache then holds every piece length of the table.
     """
@@ -547,7 +547,8 @@ class EngineRpmSchedule:
         return cls(tuple(float(t) for t in schedule.t_s), tuple(float(n) for n in schedule.engine_rpm), cycle_s)
 
     def times_s(self) -> np.ndarray:
-        """The breakpoints as the automation realises them (on its cycle's ticks).
+        """The breakpoints as the automation realises them: each on its nearest tick, the last on the tick at or
+        after it (so the drum is at rest there).
 
         Returns
         -------
@@ -558,10 +559,16 @@ class EngineRpmSchedule:
         if self.cycle_s is None:
             return t
         ticks = np.round(t / self.cycle_s) * self.cycle_s
+        ticks[-1] = np.ceil(t[-1] / self.cycle_s - 1e-9) * self.cycle_s
         if np.any(np.diff(ticks) <= 0):
             raise ScheduleError(f"cycle_s [s]: the schedule has breakpoints closer than the {self.cycle_s} s cycle; "
                                 "use cycle_s=None")
         return ticks
 
+    def rpm_on_ticks(self) -> np.ndarray:
+        """The engine rpm [rpm] at `times_s`: the table's own value at each tick, so that no segment between two
+        ticks ramps faster than the table does (moving a breakpoint's value to another time would)."""
+        return np.interp(self.times_s(), np.array(self.t_s), np.array(self.engine_rpm))
+
     def __call__(self, params: Parameters) -> SpeedTable:
-        return SpeedTable(self.times_s(), drum_speed_from_engine_rpm(np.array(self.engine_rpm), params))
+        return SpeedTable(self.times_s(), drum_speed_from_engine_rpm(self.rpm_on_ticks(), params))

@@ -8,7 +8,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from dynamics import DEFAULT, RPM_TO_RAD_S
-from ocp import Limits, RpmSchedule, ScheduleError
+from ocp import EngineRpmSchedule, Limits, RpmSchedule, ScheduleError
 
 LIMITS = Limits(engine_rpm_max=1800.0, engine_rpm_rate_max=500.0)
 PER_RPM = RPM_TO_RAD_S / DEFAULT.transmission_ratio
@@ -117,3 +117,17 @@ def test_one_switched_off_constraint_given_as_a_string_is_one_name(tmp_path):
     data["disabled_constraints"] = "slack"
     (tmp_path / "s.json").write_text(json.dumps(data))
     assert RpmSchedule.from_json(tmp_path / "s.json").disabled == ("slack",)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.floats(0.021, 2.0), st.floats(0.0, 1800.0)), min_size=1, max_size=12),
+       st.floats(0.021, 2.0))
+def test_a_table_realised_on_the_cycle_never_ramps_faster_than_the_table_and_ends_at_rest(rows, last_step_s):
+    """Each tick's value is the table's own there: no segment between ticks is steeper than the table's steepest."""
+    t = np.cumsum([0.0] + [step for step, _ in rows] + [last_step_s])
+    rpm = np.array([0.0] + [n for _, n in rows] + [0.0])
+    ticked = EngineRpmSchedule(tuple(t), tuple(rpm), cycle_s=0.01)
+    ticks, on_ticks = ticked.times_s(), ticked.rpm_on_ticks()
+    steepest = np.max(np.abs(np.diff(rpm) / np.diff(t)))
+    assert np.max(np.abs(np.diff(on_ticks) / np.diff(ticks))) <= steepest * (1 + 1e-9) + 1e-9
+    assert on_ticks[-1] == 0.0 and ticks[-1] >= t[-1] - 1e-12 and on_ticks[0] == 0.0
