@@ -595,8 +595,7 @@ def _check_site(site: Parameters, design: Parameters) -> None:
     """Refuse a surveyed site that is another bridge than the design: it may differ only in `SITE_FIELDS`."""
     if not isinstance(site, Parameters):
         raise DesignError(f"site: the design bridge's Parameters placed on the site, got {type(site).__name__}")
-    bridge, surveyed = design.to_dict(), site.to_dict()
-    changed = sorted(k for k in bridge if k not in SITE_FIELDS and bridge[k] != surveyed.get(k))
+    changed = design.bridge_differences(site)
     if changed:
         raise DesignError(f"site: another bridge than the design's ({', '.join(changed)} differ); the surveyed site "
                           f"may differ from the design only in the site: {', '.join(SITE_FIELDS)}")

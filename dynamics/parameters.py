@@ -121,6 +121,22 @@ class Parameters(Validated):
         """The paper's site: level, rigid and windless (every `SITE_FIELDS` entry zero)."""
         return all(getattr(self, name) == 0.0 for name in SITE_FIELDS)
 
+    def bridge_differences(self, other: "Parameters") -> list[str]:
+        """The fields outside `SITE_FIELDS` in which `other` differs: empty when it is this bridge on some site.
+
+        Parameters
+        ----------
+        other : Parameters
+            The bridge compared.
+
+        Returns
+        -------
+        list of str
+            The differing field names, sorted.
+        """
+        mine, theirs = self.to_dict(), other.to_dict()
+        return sorted(k for k in mine if k not in SITE_FIELDS and mine[k] != theirs.get(k))
+
     def __post_init__(self) -> None:
         super().__post_init__()
         dead_centre = self.omega0_rad + self.gamma6
