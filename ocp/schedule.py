@@ -547,8 +547,9 @@ class EngineRpmSchedule:
         return cls(tuple(float(t) for t in schedule.t_s), tuple(float(n) for n in schedule.engine_rpm), cycle_s)
 
     def times_s(self) -> np.ndarray:
-        """The breakpoints as the automation realises them: each on its nearest tick, the last on the tick at or
-        after it (so the drum is at rest there).
+        """The breakpoints as the automation realises them: each on its nearest tick, the last on the next one.
+
+        The last breakpoint goes to the tick at or after it, so the drum is at rest there.
 
         Returns
         -------
@@ -566,8 +567,16 @@ class EngineRpmSchedule:
         return ticks
 
     def rpm_on_ticks(self) -> np.ndarray:
-        """The engine rpm [rpm] at `times_s`: the table's own value at each tick, so that no segment between two
-        ticks ramps faster than the table does (moving a breakpoint's value to another time would)."""
+        """The engine rpm [rpm] at `times_s`: the table's own value at each tick.
+
+        So no segment between two ticks ramps faster than the table does (moving a breakpoint's value to another
+        time would).
+
+        Returns
+        -------
+        ndarray
+            Engine speed [rpm] at each of `times_s`.
+        """
         return np.interp(self.times_s(), np.array(self.t_s), np.array(self.engine_rpm))
 
     def __call__(self, params: Parameters) -> SpeedTable:
