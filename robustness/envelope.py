@@ -263,6 +263,9 @@ class InterlockTask:
 
     def __call__(self, item: dict) -> dict:
         params = site_parameters(self.base, item["wind_speed_m_s"], item["slope_deg"], item["ground"])
+        if not math.isfinite(start_tension_N(params)):  # no held start to read instruments in
+            return {"interlock_refused": True, "interlock_reason": "start refused: no static start at this site (the "
+                    "cable would have to push to hold the span); no schedule at this site"}
         plant = Simulator(params)
         span = OperatingRange() if item["range"] is None else OperatingRange(**item["range"])
         config = safety_config(plant, Simulator(self.base), self.limits, SENSORS,
