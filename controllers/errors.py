@@ -12,6 +12,7 @@ import math
 import numpy as np
 
 from dynamics.errors import ComputationError, InputError
+from dynamics.validated import is_number
 
 __all__ = ["DesignError", "DesignFailure", "check_flag", "check_number", "check_whole_number"]
 
@@ -29,8 +30,7 @@ def check_number(name: str, unit: str, value, low: float, high: float, *, low_op
     """The value as a float if it is a number within [low, high] (ends open as asked), else a DesignError
     that names it, its unit and the allowed range ("name [unit], allowed (0, inf): got ...")."""
     interval = f"{'(' if low_open else '['}{_end(low)}, {_end(high)}{')' if high_open else ']'}"
-    number = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
-    inside = number and (low < value if low_open else low <= value) and (value < high if high_open else value <= high)
+    inside = is_number(value) and (low < value if low_open else low <= value) and (value < high if high_open else value <= high)
     if not inside:
         raise DesignError(f"{name} [{unit}], allowed {interval}: got {value!r}")
     return float(value)

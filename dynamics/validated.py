@@ -20,6 +20,22 @@ import tomli_w
 from .errors import ValidationError
 
 
+def is_number(value: Any) -> bool:
+    """A real number: a Python or numpy int or float, never a bool.
+
+    Parameters
+    ----------
+    value : object
+        The value checked.
+
+    Returns
+    -------
+    bool
+        Whether it is one.
+    """
+    return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+
+
 def quantity(unit: str, low: float, high: float, doc: str, *, low_open: bool = False, default: Any = MISSING) -> Any:
     """A dataclass field with its unit, allowed range [low, high] ((low, high] if low_open) and reason.
 
@@ -149,7 +165,7 @@ class Validated:
     @classmethod
     def _check(cls, f_: Any, value: Any) -> None:
         meta = f_.metadata
-        if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        if not is_number(value):
             raise cls.error(f"{cls.describe(f_.name)}: got {value!r}, which is not a number")
         if not math.isfinite(value):
             raise cls.error(f"{cls.describe(f_.name)}: got {value!r}, which is not finite")

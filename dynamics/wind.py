@@ -16,7 +16,7 @@ from typing import Callable, ClassVar
 import numpy as np
 
 from .errors import ValidationError, WindError
-from .validated import Validated, document_quantities, quantity, time_series
+from .validated import Validated, document_quantities, is_number, quantity, time_series
 
 __all__ = ["GUST_DURATION_S", "MAX_WIND_SAMPLES", "WIND_SPEED_LIMIT_M_S", "Turbulence", "WindSeries", "discrete_gust",
            "spectral_density", "steady_wind", "turbulent_wind"]
@@ -283,14 +283,9 @@ def discrete_gust(mean_speed_m_s: float, amplitude_m_s: float, start_s: float, *
     return WindSeries(t, mean_speed_m_s + direction * amplitude_m_s * shape)
 
 
-def _is_number(value) -> bool:
-    """A real number: a Python or numpy int or float, not a bool."""
-    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
-
-
 def _checked(name: str, unit: str, value, allowed: str, inside: Callable[[float], bool]) -> float:
     """The value as a float if it is a number (numpy's too) inside its range, else a WindError naming them."""
-    if not (_is_number(value) and inside(float(value))):
+    if not (is_number(value) and inside(float(value))):
         raise WindError(f"{name} [{unit}], allowed {allowed}: got {value!r}")
     return float(value)
 

@@ -33,6 +33,7 @@ from dynamics.errors import InputError, keyboard_interrupts
 from dynamics.model import DEFAULT_VARIANT, STATE_INDEX, STATE_NAMES, ModelVariant
 from dynamics.parameters import SITE_FIELDS, Parameters
 from dynamics.simulate import Event, Simulator, Trajectory
+from dynamics.validated import is_number
 from dynamics.wind import WindSeries
 
 from .blocks import Block, BlockNlp
@@ -112,9 +113,9 @@ class TriggeredSchedule(FollowableSchedule):
         if not self.drum_speed_rad_s[-1] > 0.0 or abs(self.drum_speed_rad_s[0]) > 1e-9:
             raise InputError(f"drum_speed_rad_s [rad/s]: the table starts at rest and ends at a hold speed > 0, "
                              f"got {self.drum_speed_rad_s[0]:.3g} ... {self.drum_speed_rad_s[-1]:.3g}")
-        if not 0.0 < self.trigger_angle_rad <= 0.2:
+        if not (is_number(self.trigger_angle_rad) and 0.0 < self.trigger_angle_rad <= 0.2):
             raise InputError(f"trigger_angle_rad [rad], allowed (0, 0.2]: got {self.trigger_angle_rad!r}")
-        if not 0.0 < self.stop_deceleration_rad_s2 < math.inf:
+        if not (is_number(self.stop_deceleration_rad_s2) and 0.0 < self.stop_deceleration_rad_s2 < math.inf):
             raise InputError(f"stop_deceleration_rad_s2 [rad/s²], allowed (0, inf): got "
                              f"{self.stop_deceleration_rad_s2!r}")
         object.__setattr__(self, "t_s", table.t_s)
@@ -432,11 +433,9 @@ class RobustLowering:
         if not isinstance(scenarios, dict) or not scenarios:
             raise InputError("scenarios: a non-empty dict {name: Parameters}")
         first = next(iter(scenarios.values()))
-        bridge = {k: v for k, v in first.to_dict().items() if k not in SITE_FIELDS}
         for name, params in scenarios.items():
-            other = {k: v for k, v in params.to_dict().items() if k not in SITE_FIELDS}
-            if other != bridge:
-                changed = sorted(k for k in bridge if bridge[k] != other.get(k))
+            changed = first.bridge_differences(params)
+            if changed:
                 raise InputError(f"scenarios: {name!r} is another bridge ({', '.join(changed)} differ); scenarios "
                                  f"may differ only in the site: {', '.join(SITE_FIELDS)}")
         self.lowerings = {name: MinimumTimeLowering(params, limits, intervals=intervals, degree=degree,

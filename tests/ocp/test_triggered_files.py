@@ -126,3 +126,20 @@ def test_bad_fields_of_a_triggered_file_are_refused(tmp_path, edit, words):
 def test_extra_fields_may_not_overwrite_the_schedule(tmp_path):
     with pytest.raises(InputError, match=r"\['t_s'\] are the schedule's own keys"):
         to_hold(1500.0, 20.0, 0.5, 0.03, 300.0).to_json(tmp_path / "s.json", t_s=[0.0])
+
+
+@pytest.mark.parametrize("field, value", [("trigger_angle_rad", "0.05"), ("stop_deceleration_rad_s2", "1.0"),
+                                          ("trigger_angle_rad", True)])
+def test_a_trigger_or_ramp_that_is_not_a_number_is_an_input_error_naming_it(field, value):
+    good = to_hold(1800.0, 10.0, 0.3, 0.05, 400.0)
+    fields = {"trigger_angle_rad": good.trigger_angle_rad, "stop_deceleration_rad_s2": good.stop_deceleration_rad_s2,
+              field: value}
+    with pytest.raises(InputError, match=field):
+        TriggeredSchedule(good.t_s, good.drum_speed_rad_s, params=DEFAULT, limits=LIMITS, **fields)
+
+
+def test_numpy_numbers_in_range_are_taken_as_a_trigger():
+    good = to_hold(1800.0, 10.0, 0.3, 0.05, 400.0)
+    again = TriggeredSchedule(good.t_s, good.drum_speed_rad_s, np.float32(0.05), np.float64(good.stop_deceleration_rad_s2),
+                              DEFAULT, LIMITS)
+    assert again.trigger_angle_rad == pytest.approx(0.05)
