@@ -59,7 +59,7 @@ SERIAL = "serial"
 DEFAULT_WORKERS = 2
 DEFAULT_CHUNK = 25
 #: A local cluster's workers per core: one process per core runs tasks; a few more hide a worker's start or
-#: a task's I/O. More only take memory (each worker imports the project, ~150 MB) and time to start.
+#: a task's I/O. More only take memory (each worker imports the project) and time to start.
 MAX_WORKERS_PER_CORE = 4
 #: How long a scheduler address is given to answer a connection before any work [s].
 SCHEDULER_TIMEOUT_S = 3.0
@@ -230,7 +230,7 @@ def _scheduler_host_port(address: object) -> tuple[str, int]:
 
 
 def check_scheduler(address: str, timeout_s: float = SCHEDULER_TIMEOUT_S) -> str:
-    """A scheduler address checked before any work: parsed, and something answers a connection there.
+    """A scheduler address checked before any work: parsed, something answers there, and it is a Dask scheduler.
 
     Parameters
     ----------
@@ -242,16 +242,31 @@ def check_scheduler(address: str, timeout_s: float = SCHEDULER_TIMEOUT_S) -> str
     Returns
     -------
     str
-        The address; an AnalysisError if it is not one or nothing answers within `timeout_s`.
+        The address; an AnalysisError if it is not one, nothing answers within `timeout_s`, or what answers is
+        not a Dask scheduler (checked on tcp:// by the handshake a scheduler sends first).
     """
     host, port = _scheduler_host_port(address)
     try:
-        socket.create_connection((host, port), timeout=timeout_s).close()
+        connection = socket.create_connection((host, port), timeout=timeout_s)
     except OSError as exc:
         why = exc.strerror or type(exc).__name__
         raise AnalysisError(f"scheduler {address}: nothing answers there within {timeout_s:g} s ({why}); start "
                             "the Dask scheduler first, or leave the address out for a local cluster") from None
+    with connection:
+        if address.startswith("tcp://") and not _sends_dask_handshake(connection):
+            raise AnalysisError(f"scheduler {address}: something answers there, but not a Dask scheduler (no "
+                                f"handshake within {timeout_s:g} s); check the host and port")
     return address
+
+
+def _sends_dask_handshake(connection: socket.socket) -> bool:
+    """Whether a peer starts as a Dask scheduler does on connection: a message of a plausible length (its first
+    8 bytes, little-endian), at once."""
+    try:
+        head = connection.recv(8, socket.MSG_WAITALL)
+    except OSError:  # timed out, or reset
+        return False
+    return len(head) == 8 and 0 < int.from_bytes(head, "little") < 2**20
 
 
 class Runner:
@@ -349,8 +364,9 @@ class Runner:
         else:
             try:
                 self.client = Client(self.scheduler, timeout="30s")
-            except (OSError, TimeoutError) as exc:
-                raise AnalysisError(f"scheduler {self.scheduler}: no Dask scheduler answers there ({exc})") from None
+            except Exception as exc:  # noqa: BLE001 - refused, timed out, or something that is not a scheduler
+                raise AnalysisError(f"scheduler {self.scheduler}: no Dask scheduler answers there "
+                                    f"({type(exc).__name__}: {str(exc)[:200]})") from None
         return self
 
     def __exit__(self, *exc) -> None:

@@ -2,6 +2,7 @@
 import json
 import os
 import socket
+import threading
 
 import pytest
 
@@ -230,3 +231,46 @@ def unused_port():
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))
         return sock.getsockname()[1]
+
+
+def test_an_address_where_something_else_answers_is_not_a_scheduler():
+    """A server that answers with something other than Dask's handshake (here an HTTP error)."""
+    with socket.socket() as server:
+        server.bind(("127.0.0.1", 0))
+        server.listen()
+
+        def answer():
+            while True:  # the probe's connection, then the client's, until the server closes
+                try:
+                    connection, _ = server.accept()
+                except OSError:
+                    return
+                with connection:
+                    connection.sendall(b"HTTP/1.0 400 Bad Request\r\n\r\n")
+        threading.Thread(target=answer, daemon=True).start()
+        address = f"tcp://127.0.0.1:{server.getsockname()[1]}"
+        with pytest.raises(AnalysisError, match=f"scheduler {address}: something answers there, but not a Dask "):
+            check_scheduler(address)
+
+
+def test_an_address_where_something_answers_nothing_is_not_a_scheduler():
+    with socket.socket() as server:
+        server.bind(("127.0.0.1", 0))
+        server.listen()
+        address = f"tcp://127.0.0.1:{server.getsockname()[1]}"
+        with pytest.raises(AnalysisError, match=f"scheduler {address}: something answers there, but not a Dask "):
+            check_scheduler(address, timeout_s=0.5)
+
+
+def test_a_running_scheduler_passes_the_check():
+    from distributed import LocalCluster
+    with LocalCluster(n_workers=0, processes=False, protocol="tcp", scheduler_port=0,
+                      dashboard_address=None) as cluster:
+        assert check_scheduler(cluster.scheduler_address) == cluster.scheduler_address
+
+
+def test_a_sweep_file_that_is_a_folder_is_refused(tmp_path):
+    (tmp_path / "squares.jsonl").mkdir()
+    (tmp_path / CHECKPOINT_MARKER).touch()
+    with pytest.raises(AnalysisError, match=r"squares\.jsonl: is not a file; .*--fresh"):
+        run_batch(Runner("serial"), "squares", square, items(), checkpoint=tmp_path)
