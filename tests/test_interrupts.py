@@ -34,3 +34,22 @@ def test_ctrl_c_during_cvodes_is_a_keyboard_interrupt():
     with pytest.raises(KeyboardInterrupt):
         for _ in range(100):
             sim.run(ConstantRpm(1400.0)(DEFAULT))
+
+
+@pytest.mark.slow
+def test_sigterm_of_a_study_run_says_nothing_was_written(tmp_path):
+    """A study on the command line, sent SIGTERM once it has started: exit 143 with the message, no scratch
+    folder (at most its checkpoint, kept to resume from)."""
+    import subprocess
+    import sys
+    out = tmp_path / "X"
+    run = subprocess.Popen([sys.executable, "-m", "studies.envelope", "--winds", "0", "--slopes", "0", "--grounds",
+                            "rigid", "--no-site-class", "--serial", "--out", str(out)], stderr=subprocess.PIPE,
+                           text=True)
+    first = run.stderr.readline()  # the first progress line: the handler is in place and the sweep starts
+    run.send_signal(signal.SIGTERM)
+    err = first + run.stderr.read()
+    assert run.wait(timeout=120) == 143
+    assert "terminated (SIGTERM): nothing written; an earlier result in --out is unchanged" in err
+    assert "Traceback" not in err and not out.exists()
+    assert {p.name for p in tmp_path.iterdir()} <= {"X.checkpoint"}
