@@ -274,3 +274,16 @@ def test_a_sweep_file_that_is_a_folder_is_refused(tmp_path):
     (tmp_path / CHECKPOINT_MARKER).touch()
     with pytest.raises(AnalysisError, match=r"squares\.jsonl: is not a file; .*--fresh"):
         run_batch(Runner("serial"), "squares", square, items(), checkpoint=tmp_path)
+
+
+def test_a_checkpoint_from_before_the_marker_is_recognised_and_run_afresh(tmp_path):
+    """A folder of sweep files only (each starting with its header), as an older run left it: a checkpoint."""
+    folder = tmp_path / "run.checkpoint"
+    folder.mkdir()
+    (folder / "squares.jsonl").write_text('{"sweep": "squares", "fingerprint": "0123456789abcdef", "items": 10}\n'
+                                          '{"index": 0, "inputs": {"i": 0}, "outputs": {"y": 5}, "error": null}\n')
+    CALLS.clear()
+    result = run_batch(Runner("serial"), "squares", square, items(), checkpoint=folder)
+    assert result.resumed == 0 and sorted(CALLS) == list(range(10)) and (folder / CHECKPOINT_MARKER).is_file()
+    remove_checkpoint(folder)
+    assert not folder.exists()
