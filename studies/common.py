@@ -58,16 +58,19 @@ def base_parser(study: str, description: str) -> argparse.ArgumentParser:
 
 def load_parameters(path: Path | None, *, limits_flag: bool = False) -> Parameters:
     """The parameters of --params, or the defaults; a bad file raises its `ParameterError` (an InputError), and
-    so does a [limits] table in it (it would be ignored: limits are read from --limits only)."""
+    so does anything beside its [parameters] table (ignored otherwise; limits are read from --limits only)."""
     if path is None:
         return DEFAULT
     params = Parameters.from_toml(path)
-    tables = sorted(k for k, v in tomllib.loads(Path(path).read_text(encoding="utf-8")).items()
-                    if isinstance(v, dict) and k != Parameters.toml_table)
-    if tables:
+    data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    others = sorted(k for k in data if k != Parameters.toml_table) if Parameters.toml_table in data else []
+    if "limits" in others:
         where = "give them with --limits FILE.toml" if limits_flag else "this study runs on the default limits"
-        raise InputError(f"--params: {path} has a [{tables[0]}] table; a parameter file holds [parameters] only, "
-                         f"and limits are not read from it ({where})")
+        raise InputError(f"--params: {path} has a [limits] table; a parameter file holds [parameters] only, and "
+                         f"limits are not read from it ({where})")
+    if others:
+        raise InputError(f"--params: {path}: {others[0]!r} is outside the [parameters] table, where it would be "
+                         "ignored; a parameter file holds [parameters] only")
     return params
 
 
@@ -88,7 +91,7 @@ def error_exit_code(exc: LoweringError | AnalysisError) -> int:
 def interrupted_exit_code(terminated: bool) -> int:
     """Print what stopped the run on stderr; the exit code: 143 for SIGTERM, 130 for Ctrl-C."""
     if terminated:
-        print(f"terminated (SIGTERM): {UNCHANGED}; a checkpoint is kept to resume from", file=sys.stderr)
+        print(f"terminated (SIGTERM): {UNCHANGED}", file=sys.stderr)
         return TERMINATED_EXIT
     print(f"interrupted: {UNCHANGED}", file=sys.stderr)
     return 130

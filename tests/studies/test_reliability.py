@@ -422,3 +422,9 @@ def test_sigterm_writes_nothing_says_so_and_exits_143(earlier, monkeypatch, caps
     err = capsys.readouterr().err
     assert "terminated (SIGTERM): nothing written; an earlier result in --out is unchanged" in err
     assert intact(earlier) and signal.getsignal(signal.SIGTERM) is before
+
+
+def test_a_value_outside_the_parameters_table_is_refused(tmp_path, capsys):
+    (tmp_path / "p.toml").write_text("k_c = 1.0e8\n\n[parameters]\nm_b = 6000.0\n")
+    assert paper_baseline.main(["--params", str(tmp_path / "p.toml"), "--out", str(tmp_path / "o")]) == 2
+    assert "'k_c' is outside the [parameters] table, where it would be ignored" in capsys.readouterr().err
