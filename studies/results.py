@@ -84,7 +84,8 @@ def checked_out(out: Path, study: str) -> Path:
     writer = marker_study(out) if out.is_dir() else None
     if writer is not None and writer != study:
         raise OutputFolderError(f"--out {out}: holds a result of the {writer} study (its {MARKER} says so), which "
-                                f"a {study} result would replace: give the {study} study a different --out")
+                                f"a result of the {study} study would replace: give the {study} study a different "
+                                "--out")
     existing = next(p for p in out.parents if p.exists())  # nothing is created before the run succeeds
     if not existing.is_dir():
         raise OutputFolderError(f"--out {out}: {existing} is a file, not a folder")
