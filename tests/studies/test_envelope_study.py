@@ -102,18 +102,22 @@ def test_start_limits_are_where_the_hand_balance_reaches_the_tension_limit():
 
 
 def test_the_site_class_schedule_is_written_reloads_and_lands_each_corner(tmp_path):
+    """End to end on a small class: robust_schedule.json loads back checked, with summary.json's operating range and
+    gust limit, and lands each corner as the study says; every gusty site summary.json counts as passing has every
+    figure within its limit, held included; the report's count is summary.json's."""
     out = tmp_path / "envelope"
     assert envelope.main(["--winds", "0", "--slopes", "0", "--grounds", "rigid", "--class-head-wind", "4",
                           "--class-tail-wind", "0", "--class-slopes", "0", "0", "--class-grounds", "rigid",
                           "--gusts", "3", "--serial", "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
-    site = summary["site_class"]
+    site, limits = summary["site_class"], summary["limits"]
     assert [c["name"] for c in site["corners"]] == ["wind +0 m/s, slope 0°, rigid", "wind -4 m/s, slope 0°, rigid"]
     assert all(c["passed"] for c in site["corners"]) and len(site["gusts"]) == 3
-    # the file a PLC would load, reloaded and re-simulated here: the study's figures again
+    # the file a PLC would load, reloaded checked and re-simulated here: the study's figures again
+    schedule = TriggeredSchedule.from_json(out / "robust_schedule.json")
+    assert schedule.to_dict() == site["schedule"]
     saved = json.loads((out / "robust_schedule.json").read_text())
-    schedule = TriggeredSchedule(np.array(saved["t_s"]), np.array(saved["drum_speed_rad_s"]),
-                                 saved["trigger_angle_rad"], saved["stop_deceleration_rad_s2"], DEFAULT, Limits())
+    assert saved["operating_range"] == site["operating_range"] and saved["gust_limit"] == site["gust_limit"]
     for corner in site["corners"]:
         lowering = MinimumTimeLowering(site_parameters(DEFAULT, corner["wind_speed_m_s"], 0.0, "rigid"))
         _, verification = verify_triggered(lowering, schedule)
@@ -121,7 +125,11 @@ def test_the_site_class_schedule_is_written_reloads_and_lands_each_corner(tmp_pa
         assert verification.lowering_time_s == pytest.approx(corner["lowering_time_s"], abs=1e-9)
         # one schedule costs little against the corner's own optimum
         assert abs(corner["lowering_time_s"] - corner["own_optimum_s"]) < 0.005 * corner["own_optimum_s"]
+    for g in site["gusts"]:
+        assert g["passed"] == _within_limits(g, limits) == (g["failed"] == []), g
     report = (out / "report.md").read_text()
+    passed = sum(g["passed"] for g in site["gusts"])
+    assert f"**every limit holds on {passed} of 3**" in report
     assert "## One schedule for a site class" in report and "](site_class.png)" in report
     assert (out / "site_class.png").stat().st_size > 1000
 
@@ -259,22 +267,3 @@ def test_report_numbers_print_zero_without_a_sign_and_lists_read_as_prose():
     assert [listing(["rigid"]), listing(["rigid", "soft"]), listing(["soft", "firm", "rigid"])] == \
         ["rigid", "rigid and soft", "soft, firm and rigid"]
 
-
-def test_the_written_summary_report_and_plc_file_agree(tmp_path):
-    """End to end on a small class: robust_schedule.json loads back checked, with summary.json's operating range and
-    gust limit; every gusty site summary.json counts as passing has every figure within its limit, held included;
-    the report's count is summary.json's."""
-    out = tmp_path / "envelope"
-    assert envelope.main(["--winds", "0", "--slopes", "0", "--grounds", "rigid", "--class-head-wind", "4",
-                          "--class-tail-wind", "0", "--class-slopes", "0", "0", "--class-grounds", "rigid",
-                          "--gusts", "3", "--serial", "--out", str(out)]) == 0
-    summary = json.loads((out / "summary.json").read_text())
-    site, limits = summary["site_class"], summary["limits"]
-    loaded = TriggeredSchedule.from_json(out / "robust_schedule.json")
-    assert loaded.to_dict() == site["schedule"]
-    saved = json.loads((out / "robust_schedule.json").read_text())
-    assert saved["operating_range"] == site["operating_range"] and saved["gust_limit"] == site["gust_limit"]
-    for g in site["gusts"]:
-        assert g["passed"] == _within_limits(g, limits) == (g["failed"] == []), g
-    passed = sum(g["passed"] for g in site["gusts"])
-    assert f"**every limit holds on {passed} of 3**" in (out / "report.md").read_text()
