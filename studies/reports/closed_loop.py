@@ -96,7 +96,8 @@ def report(summary: dict, figures: list[str]) -> str:
                   "whatever the drive does."]
     lines += interlock_lines(cases, LABELS)
     lines += ["", "## The worst bridge of each case", "",
-              "The bridge with the largest landing error; `failed` lists every check its verification broke "
+              "The bridge with the largest landing error among those the interlock let start; `failed` lists every "
+              "check its verification broke "
               "(end_reached: beyond the optimiser's 1 mrad).", ""]
     for case, records in cases.items():
         worst = _worst(records)
@@ -119,7 +120,8 @@ def _nmpc_counts(summary: dict) -> str:
 
 
 def _worst(records: list[dict]) -> dict | None:
-    scored = [r for r in records if r.get("end_error_rad") is not None]
+    """The started run with the largest landing error (a refused start never lowered the span)."""
+    scored = [r for r in _started(records) if r.get("end_error_rad") is not None]
     return max(scored, key=lambda r: abs(r["end_error_rad"])) if scored else None
 
 
@@ -130,7 +132,7 @@ def plot_landing(summary: dict, out: Path) -> str:
     band = 1e3 * summary["landing_rad"]
     ax.axvspan(-band, band, color="0.9", label="±0.1° of horizontal")
     for case, records in summary["cases"].items():
-        errors = [1e3 * r["end_error_rad"] for r in records if r.get("end_error_rad") is not None]
+        errors = [1e3 * r["end_error_rad"] for r in _started(records) if r.get("end_error_rad") is not None]
         if errors:
             ax.hist(errors, bins=40, histtype="step", label=LABELS.get(case, case))
     ax.set_xlabel("span above horizontal when the drum stops [mrad]")

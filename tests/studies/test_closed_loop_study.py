@@ -54,3 +54,12 @@ def test_bad_flags_are_refused_before_any_work(tmp_path, capsys, flags, message)
         closed_loop.main(flags + ["--out", str(tmp_path / "c")])
     assert exit_.value.code == 2
     assert message in capsys.readouterr().err and not (tmp_path / "c").exists()
+
+
+def test_the_worst_bridge_is_one_the_interlock_let_start():
+    """A refused start never lowered the span: its 'landing error' is the whole start angle, not a landing."""
+    from studies.reports.closed_loop import _worst
+    refused = {"interlock_refused": True, "end_error_rad": 1.324, "overrides": {}}
+    started = [{"interlock_refused": False, "end_error_rad": e, "overrides": {}} for e in (2e-4, -9e-4)]
+    assert _worst([refused, *started]) is started[1]
+    assert _worst([refused]) is None
