@@ -56,7 +56,7 @@ class ClosedLoopTask:
 
     Returns landed (within LANDING_RAD with the drum stopped), end_error_rad, stopped, lowering_time_s (None
     if not landed), residual_sway_rad, sway_ok, slack, overload_ok, tension_ok, peak_tension_N,
-    overload_N (the largest |T − T_static|), braking_ok, log (the faults the supervision saw: t_s, sensor,
+    overload_N (the largest |T − T_static|), braking_ok, log (the faults the safety layer saw: t_s, sensor,
     fault), failed (the limits broken); for the NMPC also own_optimum_s (the OCP on the bridge's true
     parameters; None if it has none), replans, replans_dropped, replan_median_s, replan_max_s and factors (the
     EKF's at its last re-plan).

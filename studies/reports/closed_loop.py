@@ -169,7 +169,7 @@ def fault_lines(runs: list[dict], limits: dict) -> list[str]:
              f"{len(runs)} runs with one injected fault (instrument, kind and instant drawn; a load-pin spike of "
              "50 kN, 100 encoder counts lost), split over the automation cases. Safe: never slack, the stop within "
              "the brake limit, and the tension within its limit or no higher than at the start (heavy bridges "
-             f"start above it), within the verification's {100 * VERIFY_TOLERANCE:g} %. Named: the supervision's first log entry is that fault.", ""]
+             f"start above it), within the verification's {100 * VERIFY_TOLERANCE:g} %. Named: the safety layer's first log entry is that fault.", ""]
     rows = []
     started = _started(runs)
     for (sensor, kind) in sorted({(r["fault"]["sensor"], r["fault"]["kind"]) for r in started}):
