@@ -22,8 +22,8 @@ import numpy as np
 from dynamics.drive import drum_speed_from_engine_rpm, engine_rpm_from_drum_speed
 from dynamics.parameters import Parameters
 from ocp import Limits, LoweringSolution
-from ocp.schedule import (AT_REST_RAD_S, LOAD_TOLERANCE, FollowableSchedule, ScheduleError, check_columns_agree,
-                          read_csv_table, table_breaches, write_csv)
+from ocp.schedule import (AT_REST_RAD_S, LOAD_TOLERANCE, MAX_DURATION_S, FollowableSchedule, ScheduleError,
+                          check_columns_agree, read_csv_table, table_breaches, write_csv)
 
 from .errors import DesignError
 
@@ -280,8 +280,11 @@ _JSON_ARRAYS = ("span_angle_rad", "drum_speed_rad_s", "engine_rpm", "start_t_s",
 
 def _breaches(drum_speed_rad_s: np.ndarray, start_t_s: np.ndarray, start_drum_speed_rad_s: np.ndarray,
               params: Parameters, limits: Limits, tolerance: float) -> list[str]:
-    """The angle table's and the start ramp's breaches of the engine limits (the ramp only on time)."""
-    return (table_breaches(None, drum_speed_rad_s, params, limits, tolerance)
+    """The angle table's and the start ramp's breaches of the engine limits (the ramp only on time), and a start
+    ramp longer than any schedule may last (MAX_DURATION_S)."""
+    too_long = ([f"start ramp row {start_t_s.size}: t_s {start_t_s[-1]:.6g} s, longer than {MAX_DURATION_S:g} s"]
+                if start_t_s[-1] > MAX_DURATION_S else [])
+    return (too_long + table_breaches(None, drum_speed_rad_s, params, limits, tolerance)
             + table_breaches(start_t_s, start_drum_speed_rad_s, params, limits, tolerance, "start ramp "))
 
 

@@ -46,8 +46,7 @@ def check_counts(parser: argparse.ArgumentParser, counts: list[tuple[str, int, i
 def runs_bound(runs_per_unit: int = 1) -> tuple[int, str]:
     """The most of a count whose every unit costs `runs_per_unit` runs of a sweep, and why (`MAX_RUNS`)."""
     per = f", {runs_per_unit} runs each" if runs_per_unit > 1 else ""
-    return MAX_RUNS // runs_per_unit, (f"at most {MAX_RUNS} runs a sweep{per}: a day's work of a workstation; "
-                                       "split a larger study over --seed")
+    return MAX_RUNS // runs_per_unit, (f"at most {MAX_RUNS} runs a sweep{per}: a day's work of a workstation")
 
 
 def with_checkpoint(parser: argparse.ArgumentParser, args: argparse.Namespace) -> argparse.Namespace:

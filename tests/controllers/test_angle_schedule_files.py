@@ -127,6 +127,7 @@ def _scaled(data: dict, factor: float) -> None:
     (lambda d: d["limits"].update(engine_rpm_max=1000.0), ["row 1:", "above engine_rpm_max = 1000 rpm"]),
     (lambda d: d.update(span_angle_rad=d["span_angle_rad"][::-1]), ["row 2:", "decrease strictly"]),
     (lambda d: d.pop("engine_rpm"), ["not an angle schedule"]),
+    (lambda d: d.update(start_t_s=[t * 1e6 for t in d["start_t_s"]]), ["start ramp row", "longer than 3600 s"]),
 ])
 def test_the_issue_s_unsafe_json_tables_are_refused(tmp_path, edit, words):
     angle_schedule(1800.0, 50, 500.0, 0.05).to_json(tmp_path / "s.json")
