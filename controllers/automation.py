@@ -149,7 +149,10 @@ class AutomationDrive:
             raise DesignError(f"schedule: an AngleSchedule (AngleSchedule.from_solution, from_json), got "
                               f"{type(self.schedule).__name__}")
         self.faults = check_loop_inputs(self.simulator, self.sensors, ANGLE_LAW_INSTRUMENTS, self.actuator, self.seed,
-                                        self.faults, self.compiled_code)
+                                        self.faults, self.compiled_code, self.operating_range)
+        if self.gains is not None and not isinstance(self.gains, GainSchedule):
+            raise DesignError(f"gains: a GainSchedule (controllers.design_schedule) or None (no damping loop), got "
+                              f"{self.gains!r}")
         self.result: LoopResult | None = None
 
     @property

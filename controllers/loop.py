@@ -27,8 +27,8 @@ from .actuators import Actuator, check_actuator
 from .errors import DesignError, check_flag, check_number, check_whole_number
 from .faults import Fault, FaultEvent, fault_tuple
 from .instruments import Instruments, Sensor, check_sensors, signal_function
-from .safety import (PRESTART_INSTRUMENTS, PRESTART_WINDOW_S, READING_INSTRUMENTS, InterlockDecision, SafetyConfig,
-                     SafetyLayer, reading_vector)
+from .safety import (PRESTART_INSTRUMENTS, PRESTART_WINDOW_S, READING_INSTRUMENTS, InterlockDecision, OperatingRange,
+                     SafetyConfig, SafetyLayer, reading_vector)
 
 __all__ = ["ClosedLoop", "Controller", "LoopResult", "Prestart", "Tick", "check_loop_inputs", "interlock_decision",
            "run_prestart"]
@@ -146,9 +146,11 @@ class LoopResult:
 
 
 def check_loop_inputs(plant: Simulator, sensors: dict[str, Sensor], read: tuple[str, ...], actuator: Actuator,
-                      seed: int, faults, compiled_code: bool | None = None) -> tuple[Fault, ...]:
+                      seed: int, faults, compiled_code: bool | None = None,
+                      operating_range: OperatingRange = OperatingRange()) -> tuple[Fault, ...]:
     """Refuse a loop's parts before any run: the plant, the instruments it reads (the pre-start interlock's
-    too), the drive, the noise seed, the faults and the compiled-code choice, each named with what is allowed.
+    too), the drive, the noise seed, the faults, the compiled-code choice and the operating range, each named
+    with what is allowed.
 
     Parameters
     ----------
@@ -166,6 +168,8 @@ def check_loop_inputs(plant: Simulator, sensors: dict[str, Sensor], read: tuple[
         The faults injected.
     compiled_code : bool or None
         `dynamics.compiled.function`'s choice: true, false or None (a string is not a choice).
+    operating_range : OperatingRange
+        The sites the schedule was made for (the interlock's range).
 
     Returns
     -------
@@ -179,6 +183,9 @@ def check_loop_inputs(plant: Simulator, sensors: dict[str, Sensor], read: tuple[
     check_whole_number("seed", seed, 0)
     if compiled_code is not None:
         check_flag("compiled_code", compiled_code)
+    if not isinstance(operating_range, OperatingRange):
+        raise DesignError(f"operating_range: an OperatingRange (controllers.OperatingRange; its default: no limit), "
+                          f"got {operating_range!r}")
     return fault_tuple(faults)
 
 

@@ -531,7 +531,7 @@ class NmpcDrive:
             raise DesignError(f"design: a LoweringSolution (MinimumTimeLowering(...).solve()), got "
                               f"{type(self.design).__name__}")
         self.faults = check_loop_inputs(self.simulator, self.sensors, INSTRUMENTS + NmpcController.instruments,
-                                        self.actuator, self.seed, self.faults)
+                                        self.actuator, self.seed, self.faults, operating_range=self.operating_range)
         if self.tuning is not None:
             check_sensors(self.tuning, INSTRUMENTS, self.simulator.variant)
         if self.site is not None:

@@ -271,8 +271,10 @@ def _without(name):
     (dict(seed=-1), r"seed \[-\]: a whole number ≥ 0, got -1"),
     (dict(seed=1.5), r"seed \[-\]: a whole number ≥ 0, got 1.5"),
     (dict(compiled_code="no"), r"compiled_code: must be true or false, got 'no'"),
+    (dict(gains="x"), r"gains: a GainSchedule \(controllers.design_schedule\) or None"),
+    (dict(operating_range=None), r"operating_range: an OperatingRange"),
 ], ids=["one-fault", "not-a-fault", "no-drum-speed", "no-anemometer", "actuator-name", "negative-seed", "float-seed",
-        "compiled-code-string"])
+        "compiled-code-string", "gains-string", "no-operating-range"])
 def test_bad_drive_parts_are_refused_at_construction_by_name(angle_schedule, options, message):
     parts = dict(actuator=ENGINE) | options
     with pytest.raises(DesignError, match=message):
