@@ -31,6 +31,7 @@ deleted (`checked_checkpoint`, `remove_checkpoint`).
 """
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import importlib.metadata
@@ -88,8 +89,26 @@ _CLUSTER_SETTINGS: tuple[tuple[str, object], ...] = (
     ("distributed.admin.tick.interval", "1s"),
     ("distributed.admin.system-monitor.interval", "1s"),
     ("distributed.worker.memory.monitor-interval", "1s"),
+    ("distributed.worker.preload", ["analysis.worker_signals"]),  # the workers ignore Ctrl-C: this process has it
 )
 
+
+
+@contextlib.contextmanager
+def _signals_deferred() -> Iterator[list[int]]:
+    """SIGINT and SIGTERM recorded, not acted on, inside the block (in the main thread; elsewhere nothing changes):
+    Dask cannot always close a half-started cluster. Yields the signals received, for the caller to raise again."""
+    received: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield received
+        return
+    previous = {sig: signal.signal(sig, lambda number, frame: received.append(number))
+                for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield received
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 @dataclass
 class Record:
@@ -344,22 +363,24 @@ class Runner:
         import dask
         from distributed import Client, LocalCluster
         if self.scheduler is None:
-            # the worker processes inherit an ignored SIGINT: Ctrl-C interrupts this process, which closes the
-            # cluster, instead of every worker printing its own traceback
-            ignoring = threading.current_thread() is threading.main_thread()
-            previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if ignoring else None
             # the workers inherit this process's environment: without the trim threshold (an earlier cluster's
             # nanny may have put it there), which is given back once they are started
             trim = os.environ.pop(_TRIM_VARIABLE, None)
             try:
-                with dask.config.set(dict(_CLUSTER_SETTINGS)):
-                    self._cluster = LocalCluster(n_workers=self.n_workers, threads_per_worker=1, processes=True,
-                                                 dashboard_address=None, silence_logs=logging.ERROR)
+                with _signals_deferred() as received, dask.config.set(dict(_CLUSTER_SETTINGS)):
+                    try:
+                        self._cluster = LocalCluster(n_workers=self.n_workers, threads_per_worker=1, processes=True,
+                                                     dashboard_address=None, silence_logs=logging.ERROR)
+                    except Exception:  # its workers killed by the signal (to the process group) as they started
+                        if not received:
+                            raise
             finally:
                 if trim is not None:
                     os.environ[_TRIM_VARIABLE] = trim
-                if ignoring:
-                    signal.signal(signal.SIGINT, previous)
+            if received:  # Ctrl-C (or SIGTERM) while the workers started: honoured now, with the cluster closed
+                self.__exit__()
+                signal.raise_signal(received[0])
+                return self.__enter__()  # the signal was to be ignored
             self.client = Client(self._cluster)
         else:
             try:

@@ -1,6 +1,7 @@
 """The batch runner: every item ends as a record, failures keep their inputs, checkpoints resume."""
 import json
 import os
+import signal
 import socket
 import threading
 
@@ -287,3 +288,23 @@ def test_a_checkpoint_from_before_the_marker_is_recognised_and_run_afresh(tmp_pa
     assert result.resumed == 0 and sorted(CALLS) == list(range(10)) and (folder / CHECKPOINT_MARKER).is_file()
     remove_checkpoint(folder)
     assert not folder.exists()
+
+
+def _sigint_handler() -> str:
+    return repr(signal.getsignal(signal.SIGINT))
+
+
+def test_ctrl_c_while_the_workers_start_is_honoured_once_they_have_and_the_workers_ignore_it():
+    """A SIGINT during the cluster's start is neither lost nor acted on inside Dask's start (which cannot always be
+    closed half-way): it interrupts as the start ends, with the cluster closed; the workers themselves ignore it."""
+    with Runner(None, n_workers=1) as runner:
+        assert runner.client.run(_sigint_handler) and set(runner.client.run(_sigint_handler).values()) == {
+            repr(signal.SIG_IGN)}
+    timer = threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGINT))
+    timer.start()
+    runner = Runner(None, n_workers=1)
+    with pytest.raises(KeyboardInterrupt):
+        with runner:
+            pytest.fail("the interrupt was lost")
+    timer.join()
+    assert runner.client is None and runner._cluster is None
