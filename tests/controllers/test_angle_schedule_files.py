@@ -129,7 +129,7 @@ def _scaled(data: dict, factor: float) -> None:
     (lambda d: d.pop("engine_rpm"), ["not an angle schedule"]),
     (lambda d: d.update(start_t_s=[t * 1e6 for t in d["start_t_s"]]), ["start ramp row", "longer than 3600 s"]),
 ])
-def test_the_issue_s_unsafe_json_tables_are_refused(tmp_path, edit, words):
+def test_unsafe_json_tables_are_refused_naming_the_row(tmp_path, edit, words):
     angle_schedule(1800.0, 50, 500.0, 0.05).to_json(tmp_path / "s.json")
     data = json.loads((tmp_path / "s.json").read_text())
     edit(data)

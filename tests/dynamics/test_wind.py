@@ -132,7 +132,7 @@ def test_a_feedback_law_takes_a_wind_series_as_a_table_does():
      ["(start_s + duration_s) / dt_s", "4,000,211 samples", "start_s + duration_s ≤ 100000 s fits"]),
 ])
 def test_a_wind_series_too_large_for_memory_is_refused_before_it_is_made(make, words):
-    """Sizes inside each argument's range whose series would not fit (the issue's day at 0.1 ms took 24 GB):
+    """Sizes inside each argument's range whose series would not fit (a day at 0.1 ms would take tens of GB):
     refused with what would fit. These are small enough that code without the check returns a series."""
     with pytest.raises(WindError) as info:
         make()
