@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import json
 import math
 import time
 from pathlib import Path
@@ -28,10 +29,11 @@ from dynamics.wind import Turbulence, WindSeries, turbulent_wind
 from ocp import VERIFY_TOLERANCE, Limits, MinimumTimeLowering, SolveFailed
 from ocp.constraints import ConstraintReport
 from ocp.robust import RobustLowering, RobustSolution, TriggeredSchedule, verify_triggered
+from ocp.schedule import ScheduleError
 
 from .envelope import SiteTask, site_parameters, start_tension_N
 
-__all__ = ["SiteClass", "GustTask", "gusty_start", "held_reports", "gust_head_limit", "operating_range", "precheck_corners", "DesignRound", "design_schedule", "check_site_class", "DESIGN_ROUNDS", "GUST_SPIN_UP_S", "SITE_CLASS_SLOPE_LIMIT_DEG", "SITE_CLASS_WIND_LIMIT_M_S"]
+__all__ = ["SiteClass", "GustTask", "gusty_start", "held_reports", "gust_head_limit", "operating_range", "load_robust_schedule", "precheck_corners", "DesignRound", "design_schedule", "check_site_class", "DESIGN_ROUNDS", "GUST_SPIN_UP_S", "SITE_CLASS_SLOPE_LIMIT_DEG", "SITE_CLASS_WIND_LIMIT_M_S"]
 
 SITE_CLASS_WIND_LIMIT_M_S = 25.0  # the envelope grid's range of mean winds
 SITE_CLASS_SLOPE_LIMIT_DEG = math.degrees(0.2)  # Parameters.slope_rad's range
@@ -383,6 +385,44 @@ def operating_range(site_class: SiteClass, gust_limit: dict) -> dict:
     span = OperatingRange.of_site_class(narrowed)
     return {**dataclasses.asdict(span), "source": f"{span.source}; {gusts}", "grounds": list(site_class.grounds)}
 
+
+
+def load_robust_schedule(path: str | Path) -> tuple[TriggeredSchedule, OperatingRange, tuple[str, ...]]:
+    """A site class's robust_schedule.json as a PLC loads it: the schedule (`TriggeredSchedule.from_json`'s checks)
+    and the sites it may start on, which must be its class narrowed by its gust limit (`operating_range`).
+
+    Parameters
+    ----------
+    path : str or Path
+        The file written by the envelope study.
+
+    Returns
+    -------
+    tuple
+        The schedule, its `controllers.OperatingRange` (the pre-start interlock's) and its grounds. A range that is
+        not its class's narrowed by the file's gust limit (a widened head wind, a missing field) raises
+        ScheduleError naming the file and the field.
+    """
+    schedule = TriggeredSchedule.from_json(path)
+    data = json.loads(Path(path).read_text(encoding="utf-8"))
+    try:
+        site_class = SiteClass(**{**data["site_class"], "grounds": tuple(data["site_class"]["grounds"]),
+                                  "turbulence": Turbulence(**data["site_class"]["turbulence"])})
+        stated, expected = data["operating_range"], operating_range(site_class, data["gust_limit"])
+        fields = ("head_wind_max_m_s", "tail_wind_max_m_s", "slope_min_rad", "slope_max_rad")
+        stated_values = {name: float(stated[name]) for name in fields}
+        grounds = tuple(stated["grounds"])
+    except (KeyError, TypeError, ValueError, InputError) as exc:
+        raise ScheduleError(f"{path}: site_class, gust_limit or operating_range missing or malformed "
+                            f"({type(exc).__name__}: {exc})") from exc
+    for name in fields:
+        if not math.isclose(stated_values[name], expected[name], rel_tol=1e-9, abs_tol=1e-12):
+            raise ScheduleError(f"{path}: operating_range.{name} {stated_values[name]:g} is not its site class's "
+                                f"narrowed by its gust limit ({expected[name]:g}); correct or drop the edit")
+    if grounds != tuple(expected["grounds"]):
+        raise ScheduleError(f"{path}: operating_range.grounds {list(grounds)} are not its site class's "
+                            f"{expected['grounds']}")
+    return schedule, OperatingRange(**{name: stated_values[name] for name in fields}, source=stated["source"]), grounds
 
 def precheck_corners(site_class: SiteClass, base: Parameters, limits: Limits) -> None:
     """Refuse a class with a corner whose start or end alone breaks a limit, before any work.

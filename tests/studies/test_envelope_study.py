@@ -8,9 +8,10 @@ import pytest
 from controllers import SENSORS
 from controllers.safety import PRESTART_WINDOW_S, measurement_uncertainty
 from dynamics import DEFAULT, Simulator
-from ocp import Limits, MinimumTimeLowering
+from ocp import Limits, MinimumTimeLowering, ScheduleError
 from ocp.robust import TriggeredSchedule, verify_triggered
 from robustness.envelope import allowed_winds, feasible_wind_ranges, site_parameters
+from robustness.site_class import load_robust_schedule
 from studies import envelope
 
 
@@ -118,6 +119,12 @@ def test_the_site_class_schedule_is_written_reloads_and_lands_each_corner(tmp_pa
     assert schedule.to_dict() == site["schedule"]
     saved = json.loads((out / "robust_schedule.json").read_text())
     assert saved["operating_range"] == site["operating_range"] and saved["gust_limit"] == site["gust_limit"]
+    _, span, grounds = load_robust_schedule(out / "robust_schedule.json")
+    assert span.head_wind_max_m_s == site["operating_range"]["head_wind_max_m_s"] and grounds == ("rigid",)
+    saved["operating_range"]["head_wind_max_m_s"] = 30.0  # a range wider than the class and its gust limit
+    (tmp_path / "widened.json").write_text(json.dumps(saved))
+    with pytest.raises(ScheduleError, match="operating_range.head_wind_max_m_s 30 is not its site class's"):
+        load_robust_schedule(tmp_path / "widened.json")
     for corner in site["corners"]:
         lowering = MinimumTimeLowering(site_parameters(DEFAULT, corner["wind_speed_m_s"], 0.0, "rigid"))
         _, verification = verify_triggered(lowering, schedule)
