@@ -47,6 +47,9 @@ def test_a_followable_angle_schedule_round_trips_through_json_and_csv(tmp_path, 
     np.testing.assert_array_equal(table.start_t_s, schedule.start_t_s)
 
 
+#: An edit of a row's engine rpm [rpm] well beyond the 0.1 % the loaders allow (of 1800 rpm, or of the top speed).
+EDIT_RPM = 50.0
+
 def _corrupt_json(data: dict, kind: str, row: int) -> list[str]:
     """Corrupt a to_json file's data in place; the words the refusal must hold."""
     speed, rpm = data["drum_speed_rad_s"], data["engine_rpm"]
@@ -57,7 +60,7 @@ def _corrupt_json(data: dict, kind: str, row: int) -> list[str]:
         data["start_t_s"] = [t / 20 for t in data["start_t_s"]]
         return ["start ramp rows 1-2", "engine_rpm_rate_max = 500 rpm/s"]
     if kind == "edited":  # engine rpm edited by hand, the drum speed (the JSON's truth) left
-        rpm[row] *= 0.5
+        rpm[row] += EDIT_RPM
         return [f"row {row + 1}:", "disagrees with drum_speed_rad_s"]
     if kind == "hoist":
         speed[row], rpm[row] = -1.0, -1.0 / PER_RPM
@@ -86,7 +89,8 @@ def _corrupt_csv(lines: list[str], kind: str, row: int) -> tuple[list[str], list
     if kind == "overspeed":
         speed, rpm, words = f"{3 * 1800.0 * PER_RPM:.9f}", "5400.0000", ["engine_rpm_max = 1800 rpm"]
     elif kind == "edited":  # engine rpm (the CSV's truth) edited, the drum speed left
-        rpm, words = f"{float(rpm) * 0.5 + 1.0:.4f}", ["disagrees with engine_rpm"]
+        edited = float(rpm) - EDIT_RPM if float(rpm) >= EDIT_RPM else float(rpm) + EDIT_RPM  # no overspeed
+        rpm, words = f"{edited:.4f}", ["disagrees with engine_rpm"]
     elif kind == "hoist":
         speed, rpm, words = f"{-300.0 * PER_RPM:.9f}", "-300.0000", ["hoist"]
     else:
