@@ -23,7 +23,8 @@ from dynamics.drive import drum_speed_from_engine_rpm, engine_rpm_from_drum_spee
 from dynamics.parameters import Parameters
 from ocp import Limits, LoweringSolution
 from ocp.schedule import (AT_REST_RAD_S, LOAD_TOLERANCE, MAX_DURATION_S, FollowableSchedule, ScheduleError,
-                          check_columns_agree, read_csv_table, table_breaches, write_csv)
+                          check_columns_agree, check_stated_engine_rpm, read_csv_table, table_breaches,
+                          write_csv)
 
 from .errors import DesignError
 
@@ -234,10 +235,8 @@ class AngleSchedule(FollowableSchedule):
         for name, values in arrays.items():
             _check_finite(path, name, values)
         speed, stated = arrays["drum_speed_rad_s"], arrays["engine_rpm"]
-        if stated.shape != speed.shape:
-            raise ScheduleError(f"{path}: engine_rpm has {stated.size} entries, drum_speed_rad_s {speed.size}")
-        check_columns_agree(str(path), "drum_speed_rad_s", engine_rpm_from_drum_speed(speed, params), stated,
-                            "engine_rpm", max(limits.engine_rpm_max, 1.0))
+        check_stated_engine_rpm(str(path), engine_rpm_from_drum_speed(speed, params), stated, limits.engine_rpm_max,
+                                "drum_speed_rad_s")
         return _checked(path, arrays["span_angle_rad"], speed, arrays["start_t_s"], arrays["start_drum_speed_rad_s"],
                         ratio, params, limits)
 

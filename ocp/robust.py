@@ -45,7 +45,7 @@ from .limits import Limits
 from .lowering import MinimumTimeLowering
 from .run_check import VERIFY_TOLERANCE, Verification
 from .schedule import (LOAD_TOLERANCE, MAX_DURATION_S, FollowableSchedule, RpmSchedule, ScheduleError,
-                       check_columns_agree, ramp_breaches, row_name, table_breaches)
+                       check_stated_engine_rpm, ramp_breaches, read_json_object, row_name, table_breaches)
 
 __all__ = ["ROBUST_LANDING_RAD", "CREEP_LIMIT_S", "TriggeredSchedule", "TriggeredRun", "run_triggered", "verify_triggered",
            "RobustLowering", "RobustSolution"]
@@ -234,7 +234,8 @@ class TriggeredSchedule(FollowableSchedule):
             drum_speed_rad_s and stop_deceleration_rad_s2 (the source of truth), or a schedule no drive should follow
             (`check_followable`) raises ScheduleError naming the file and the row or field.
         """
-        data = _json_file(path)
+        data = read_json_object(path, "a triggered schedule", "give a robust_schedule.json as the envelope study "
+                                "writes it")
         try:
             schedule = cls(np.array(data["t_s"], dtype=float), np.array(data["drum_speed_rad_s"], dtype=float),
                            float(data["trigger_angle_rad"]), float(data["stop_deceleration_rad_s2"]),
@@ -245,11 +246,8 @@ class TriggeredSchedule(FollowableSchedule):
         except (KeyError, TypeError, ValueError, InputError) as exc:
             raise ScheduleError(f"{path}: not a triggered schedule written by TriggeredSchedule.to_json "
                                 f"({type(exc).__name__}: {exc})") from exc
-        if stated["engine_rpm"].shape != schedule.t_s.shape:
-            raise ScheduleError(f"{path}: engine_rpm has {stated['engine_rpm'].size} entries, t_s {schedule.t_s.size}")
         # drum_speed_rad_s and stop_deceleration_rad_s2 are the source of truth; the derived entries must agree
-        check_columns_agree(str(path), "drum_speed_rad_s", schedule.engine_rpm, stated["engine_rpm"], "engine_rpm",
-                            max(schedule.limits.engine_rpm_max, 1.0))
+        check_stated_engine_rpm(str(path), schedule.engine_rpm, stated["engine_rpm"], schedule.limits.engine_rpm_max)
         for name, derived, truth in (("hold_speed_rad_s", schedule.hold_speed_rad_s, "drum_speed_rad_s's last row"),
                                      ("ramp_duration_s", schedule.ramp_duration_s,
                                       "hold_speed_rad_s / stop_deceleration_rad_s2")):
@@ -258,20 +256,6 @@ class TriggeredSchedule(FollowableSchedule):
                                     "drum_speed_rad_s and stop_deceleration_rad_s2 are the source of truth: correct or "
                                     "drop the edit")
         return schedule.check_followable(str(path))
-
-
-def _json_file(path: str | Path) -> dict:
-    """A schedule file's JSON object; an unreadable file or one that is not a JSON object raises ScheduleError."""
-    try:
-        data = json.loads(Path(path).read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ScheduleError(f"{path}: cannot read the schedule file ({getattr(exc, 'strerror', None) or exc})") from exc
-    except json.JSONDecodeError as exc:
-        raise ScheduleError(f"{path}: not JSON ({exc.msg}, line {exc.lineno}); give a robust_schedule.json as the "
-                            "envelope study writes it") from exc
-    if not isinstance(data, dict):
-        raise ScheduleError(f"{path}: not a triggered schedule (a JSON {type(data).__name__}, expected an object)")
-    return data
 
 
 @dataclass(frozen=True)

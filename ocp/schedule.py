@@ -241,6 +241,62 @@ def check_columns_agree(source: str, authoritative: str, truth: np.ndarray, stat
                             f"correct or drop the edit")
 
 
+def check_stated_engine_rpm(source: str, engine_rpm: np.ndarray, stated: np.ndarray, scale_rpm: float,
+                            counted: str = "t_s") -> None:
+    """A JSON schedule's engine_rpm column must have a row per drum speed and say what the drum speed (its source
+    of truth) gives, within LOAD_TOLERANCE of scale_rpm.
+
+    Parameters
+    ----------
+    source : str
+        The file, for the message.
+    engine_rpm : ndarray
+        The engine speeds [rpm] the drum speeds give.
+    stated : ndarray
+        The engine speeds [rpm] the file states.
+    scale_rpm : float
+        The magnitude [rpm] the tolerance is relative to (the limits' engine_rpm_max).
+    counted : str
+        The column whose length engine_rpm's must match, for the message.
+
+    Raises
+    ------
+    ScheduleError
+        Naming the file and the first row that disagrees.
+    """
+    if stated.shape != engine_rpm.shape:
+        raise ScheduleError(f"{source}: engine_rpm has {stated.size} entries, {counted} {engine_rpm.size}")
+    check_columns_agree(source, "drum_speed_rad_s", engine_rpm, stated, "engine_rpm", max(scale_rpm, 1.0))
+
+
+def read_json_object(path: str | Path, what: str, hint: str) -> dict:
+    """A schedule file's JSON object; an unreadable file, or one that is not a JSON object, raises ScheduleError.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    what : str
+        What the file should be, for the message ("a schedule file").
+    hint : str
+        What to give instead of a file that is not JSON.
+
+    Returns
+    -------
+    dict
+        The file's object.
+    """
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScheduleError(f"{path}: cannot read the schedule file ({getattr(exc, 'strerror', None) or exc})") from exc
+    except json.JSONDecodeError as exc:
+        raise ScheduleError(f"{path}: not JSON ({exc.msg}, line {exc.lineno}); {hint}") from exc
+    if not isinstance(data, dict):
+        raise ScheduleError(f"{path}: not {what} (a JSON {type(data).__name__}, expected an object)")
+    return data
+
+
 class FollowableSchedule:
     """A schedule a drive may follow only if its `limit_breaches` (the subclass's) finds none."""
 
@@ -451,15 +507,7 @@ class RpmSchedule(FollowableSchedule):
             The schedule; a malformed file, an engine_rpm that disagrees with drum_speed_rad_s (the source of
             truth) or a schedule no drive should follow (`check_followable`) raises ScheduleError.
         """
-        try:
-            text = Path(path).read_text(encoding="utf-8")
-        except (OSError, UnicodeDecodeError) as exc:
-            raise ScheduleError(f"{path}: cannot read the schedule file ({getattr(exc, 'strerror', None) or exc})") from exc
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise ScheduleError(f"{path}: not JSON ({exc.msg}, line {exc.lineno}); give the .json twin of an exported "
-                                "schedule") from exc
+        data = read_json_object(path, "a schedule file", "give the .json twin of an exported schedule")
         try:
             schedule = cls(np.array(data["t_s"], dtype=float), np.array(data["drum_speed_rad_s"], dtype=float),
                            Parameters.defaults().replace(**data["parameters"]), Limits().replace(**data["limits"]),
@@ -467,11 +515,7 @@ class RpmSchedule(FollowableSchedule):
             stated_rpm = np.array(data["engine_rpm"], dtype=float)
         except (OSError, KeyError, TypeError, ValueError) as exc:
             raise ScheduleError(f"{path}: not a schedule file ({type(exc).__name__}: {exc})") from exc
-        if stated_rpm.shape != schedule.t_s.shape:
-            raise ScheduleError(f"{path}: engine_rpm has {stated_rpm.size} entries, t_s {schedule.t_s.size}")
-        # drum_speed_rad_s is the source of truth of a JSON schedule; engine_rpm must agree with it
-        check_columns_agree(str(path), "drum_speed_rad_s", schedule.engine_rpm, stated_rpm, "engine_rpm",
-                            max(schedule.limits.engine_rpm_max, 1.0))
+        check_stated_engine_rpm(str(path), schedule.engine_rpm, stated_rpm, schedule.limits.engine_rpm_max)
         return schedule.check_followable(str(path))
 
     @classmethod
