@@ -125,6 +125,8 @@ class AutomationDrive:
         The sites the schedule was made for, the interlock's range (default: unbounded).
     compiled_code : bool or None
         `dynamics.compiled.function`'s choice for the law, the safety layer and the signals.
+    compiled_loop : bool or None
+        `ClosedLoop.compiled_loop`: who ticks the loop (None: C where it can, False: Python, True: C).
 
     Attributes
     ----------
@@ -142,6 +144,7 @@ class AutomationDrive:
     faults: tuple[Fault, ...] = ()
     operating_range: OperatingRange = field(default_factory=OperatingRange)
     compiled_code: bool | None = None
+    compiled_loop: bool | None = None
 
     def __post_init__(self) -> None:
         check_number("sample_time_s", "s", self.sample_time_s, 0.0, 1.0, low_open=True)
@@ -198,7 +201,8 @@ class AutomationDrive:
         controller = AngleScheduleController(self.schedule, self.gains, self.lag_s, self.sample_time_s,
                                              self.compiled_code)
         return ClosedLoop(self.simulator, self.sensors, None, controller, self.safety(), self.actuator, self.seed,
-                          self.faults, self.sample_time_s, compiled_code=self.compiled_code)
+                          self.faults, self.sample_time_s, compiled_code=self.compiled_code,
+                          compiled_loop=self.compiled_loop)
 
 
 def verify_automation(drive, wind: WindSeries | None = None, initial_state: np.ndarray | None = None,

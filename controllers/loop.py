@@ -297,6 +297,10 @@ class ClosedLoop:
         How long the interlock reads at rest [s].
     compiled_code : bool or None
         `dynamics.compiled.function`'s choice for the signals and the safety layer.
+    compiled_loop : bool or None
+        Who ticks the loop in `run`, by the same policy: None: C (`controllers.compiled_loop`, the same result bit
+        for bit, ~20x faster) where it can run this loop (its parts compiled, an angle-schedule law, no estimator
+        or the EKF), else Python; False: Python (`feedback_law`, the reference); True: C or SimulationError.
     """
 
     plant: Simulator
@@ -310,11 +314,14 @@ class ClosedLoop:
     sample_time_s: float = 0.005
     prestart_window_s: float = PRESTART_WINDOW_S
     compiled_code: bool | None = None
+    compiled_loop: bool | None = None
     result: LoopResult | None = field(default=None, init=False)
 
     def __post_init__(self) -> None:
         check_number("sample_time_s", "s", self.sample_time_s, 0.0, 1.0, low_open=True)
         check_number("prestart_window_s", "s", self.prestart_window_s, 0.0, 600.0, low_open=True)
+        if self.compiled_loop is not None:
+            check_flag("compiled_loop", self.compiled_loop)
         self.faults = check_loop_inputs(self.plant, self.sensors, self._names(), self.actuator, self.seed, self.faults,
                                         self.compiled_code)
 
@@ -402,6 +409,10 @@ class ClosedLoop:
             The run, its tick record, the log and the interlock's decision (also kept as `result`).
         """
         check_number("horizon_s", "s", horizon_s, 0.0, math.inf, low_open=True, high_open=True)
+        from .compiled_loop import CompiledLoop, uses_compiled_loop  # it builds on this module
+
+        if uses_compiled_loop(self):
+            return CompiledLoop(self).run(horizon_s, wind, initial_state, prestart)
         law, layer = self.feedback_law(prestart)
         refused = layer.refuses_start()
         run = run_schedule(self.plant, law, SWAY_WINDOW_S if refused else horizon_s, initial_state, wind)

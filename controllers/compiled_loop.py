@@ -1,0 +1,553 @@
+"""The closed loop ticked in C (controllers/native/closed_loop.c): the same run as `ClosedLoop.run`'s Python ticks,
+bit for bit, ~20x faster.
+
+Everything of a tick runs in C: the plant's true signals, the instruments (sample clocks, noise, quantisation,
+faults, delay queues), the readings, the estimator's step (optional: the EKF of `controllers.nmpc.FilterInTheLoop`),
+the controller's law (`controllers.plc.AngleScheduleController`), the safety layer and its log, the drive and DOP853
+over the sample (dynamics/native/dop853.c, compiled into the same library). The generated functions are the very
+libraries the Python runner calls (`dynamics.compiled`), the instruments' noise is the same numbers (pre-drawn from
+the same seeded generators: the instruments sample on clocks that do not depend on the state), so the run, the
+tick record and the log are the Python runner's.
+
+`CompiledLoop` runs a `ClosedLoop` in segments: `begin` (the pre-start window, in C, and the interlock's decision),
+`advance` (the lowering's ticks up to a time; the state stays in its structures, so Python may act between two
+segments, as an NMPC's re-plan will), `finish` (the `LoopResult`); `run` does the three. `ClosedLoop(...,
+compiled_loop=...)` chooses it by `dynamics.compiled`'s policy (`uses_compiled_loop`).
+"""
+from __future__ import annotations
+
+import ctypes
+import math
+from functools import lru_cache
+from importlib import resources
+
+import casadi as ca
+import numpy as np
+
+from dynamics import ccache, compiled, dop853
+from dynamics.compiled import NativeFunction, load_library
+from dynamics.drive import RPM_TO_RAD_S
+from dynamics.errors import SimulationError, ValidationError
+from dynamics.model import N_STATE, PARAMETER_NAMES, STATE_INDEX, STATE_NAMES
+from dynamics.simulate import Trajectory
+from dynamics.wind import WindSeries
+from ocp.evaluation import SWAY_WINDOW_S, ScheduleRun
+
+from .actuators import BRAKE_ENGAGE_RAD_S
+from .estimation import ESTIMATED, INSTRUMENTS, step_function
+from .faults import FaultEvent
+from .instruments import signal_function
+from .loop import ClosedLoop, LoopResult, Prestart
+from .nmpc import FilterInTheLoop
+from .plc import AngleScheduleController
+from .safety import _FLAGS, INTERLOCK_RULES, PRESTART_INSTRUMENTS, READING_INSTRUMENTS, SUPERVISED, SafetyLayer, \
+    initial_memory, safety_function
+
+__all__ = ["CompiledLoop", "uses_compiled_loop", "unsupported"]
+
+_MAX_ARGS, _MAX_FAULTS, _QUEUE, _MAX_INSTRUMENTS, _MAX_MEASURED = 32, 8, 64, 16, 16  # as closed_loop.c
+_FAULT_CODES = {"freeze": 0, "stuck": 0, "dropout": 1, "spike": 2, "lost_counts": 3}
+_FAILURES = {1: f"more than {dop853.MAX_STEPS} steps in a sample", 2: "the step size fell below round-off",
+             3: "the model's right-hand side or outputs are not finite", 4: "bad arguments (a bug)",
+             5: "the rows are full (a bug)", 6: "a generated function failed", 7: "the pre-drawn noise ran out (a bug)",
+             8: "an instrument's delay queue overflowed", 9: "the records are full (a bug)"}
+_LOG = [(sensor, fault) for sensor, fault in SUPERVISED] + [(instrument, f"interlock: {rule}")
+                                                             for rule, instrument in INTERLOCK_RULES]
+_c_double_p = ctypes.POINTER(ctypes.c_double)
+
+
+class _Part(ctypes.Structure):
+    """A generated function as the C code calls it (dop853.c `function`)."""
+
+    _fields_ = [("eval", ctypes.c_void_p), ("iw", ctypes.POINTER(ctypes.c_longlong)), ("w", _c_double_p)]
+
+
+class _Model(ctypes.Structure):
+    _fields_ = [("rhs", _Part), ("outputs", _Part), ("events", _Part), ("n_state", ctypes.c_int),
+                ("n_outputs", ctypes.c_int), ("p", _c_double_p)]
+
+
+class _Options(ctypes.Structure):
+    _fields_ = [("rtol", ctypes.c_double), ("atol", ctypes.c_double), ("start", dop853.Stepper),
+                ("max_steps", ctypes.c_long)]
+
+
+class _Instrument(ctypes.Structure):
+    _fields_ = [("sample_time_s", ctypes.c_double), ("noise_std", ctypes.c_double), ("resolution", ctypes.c_double),
+                ("delay_s", ctypes.c_double), ("n_faults", ctypes.c_int), ("kind", ctypes.c_int * _MAX_FAULTS),
+                ("start_s", ctypes.c_double * _MAX_FAULTS), ("magnitude", ctypes.c_double * _MAX_FAULTS),
+                ("next_sample_s", ctypes.c_double), ("head", ctypes.c_int), ("size", ctypes.c_int),
+                ("queue_t", ctypes.c_double * _QUEUE), ("queue_v", ctypes.c_double * _QUEUE),
+                ("queue_ok", ctypes.c_int * _QUEUE), ("delivered", ctypes.c_double), ("delivered_ok", ctypes.c_int),
+                ("held", ctypes.c_double * _MAX_FAULTS), ("held_ok", ctypes.c_int * _MAX_FAULTS),
+                ("faulty_samples", ctypes.c_long * _MAX_FAULTS), ("shown", ctypes.c_int), ("value", ctypes.c_double),
+                ("ok", ctypes.c_int), ("fresh", ctypes.c_int)]
+
+
+class _Bank(ctypes.Structure):
+    _fields_ = [("n", ctypes.c_int), ("at", ctypes.POINTER(_Instrument)), ("normals", _c_double_p),
+                ("n_normals", ctypes.c_long), ("next_normal", ctypes.c_long),
+                ("slot", ctypes.c_int * len(READING_INSTRUMENTS))]
+
+
+class _Ticks(ctypes.Structure):
+    _fields_ = [("capacity", ctypes.c_long), ("written", ctypes.c_long), ("t_s", _c_double_p),
+                ("readings", _c_double_p), ("command", _c_double_p), ("safe", _c_double_p), ("drive", _c_double_p)]
+
+
+class _Log(ctypes.Structure):
+    _fields_ = [("n_flags", ctypes.c_int), ("flag_at", ctypes.POINTER(ctypes.c_int)), ("capacity", ctypes.c_long),
+                ("written", ctypes.c_long), ("t_s", _c_double_p), ("flag", ctypes.POINTER(ctypes.c_int))]
+
+
+class _Estimator(ctypes.Structure):
+    _fields_ = [("step", _Part), ("n_z", ctypes.c_int), ("n_measured", ctypes.c_int),
+                ("measured", ctypes.c_int * _MAX_MEASURED), ("p", _c_double_p), ("ratio_at", ctypes.c_int),
+                ("design_ratio", ctypes.c_double)]
+
+
+class _Loop(ctypes.Structure):
+    _fields_ = [("plant", ctypes.POINTER(_Model)), ("tolerances", ctypes.POINTER(_Options)), ("signals", _Part),
+                ("signal_p", _c_double_p), ("law", _Part), ("law_config", _c_double_p), ("n_law_memory", ctypes.c_int),
+                ("safety", _Part), ("safety_config", _c_double_p), ("n_safety_memory", ctypes.c_int),
+                ("ekf", _Estimator), ("tick_s", ctypes.c_double), ("horizon_s", ctypes.c_double),
+                ("output_dt_s", ctypes.c_double), ("n_offsets", ctypes.c_long), ("offsets", _c_double_p),
+                ("t_out", _c_double_p), ("n_knots", ctypes.c_long), ("knots", _c_double_p),
+                ("integral", _c_double_p), ("wind_index", ctypes.c_int), ("n_p", ctypes.c_int),
+                ("parametric", _Part), ("p", _c_double_p), ("engine_path", ctypes.c_int),
+                ("speed_index", ctypes.c_int), ("design_ratio", ctypes.c_double), ("plant_ratio", ctypes.c_double),
+                ("time_constant_s", ctypes.c_double), ("top_rad_s", ctypes.c_double),
+                ("limit_rad_s2", ctypes.c_double), ("brake_rad_s", ctypes.c_double),
+                ("rpm_to_rad_s", ctypes.c_double)]
+
+
+class _State(ctypes.Structure):
+    _fields_ = [("t", ctypes.c_double), ("x", ctypes.c_double * 32), ("next", dop853.Stepper),
+                ("sent", ctypes.c_double), ("memory", _c_double_p), ("ekf_memory", _c_double_p),
+                ("ratio", ctypes.c_double)]
+
+
+class _Prestart(ctypes.Structure):
+    _fields_ = [("signals", _Part), ("p", _c_double_p), ("states", _c_double_p), ("stride", ctypes.c_long),
+                ("wind_m_s", _c_double_p), ("wind_at", ctypes.c_int), ("safety", _Part),
+                ("safety_config", _c_double_p), ("n_safety_memory", ctypes.c_int), ("n_ticks", ctypes.c_long),
+                ("tick_s", ctypes.c_double)]
+
+
+@lru_cache(maxsize=1)
+def _library() -> ctypes.CDLL:
+    """The loop's library (the DOP853 driver and the loop in one translation unit), compiled or cached, loaded once."""
+    text = (resources.files("dynamics") / "native" / "dop853.c").read_text() + "\n" + (
+        resources.files("controllers") / "native" / "closed_loop.c").read_text()
+    lib = load_library(ccache.library("tmm3m_closed_loop", {"closed_loop.c": text}))
+    lib.tmm3m_loop_prestart.restype = lib.tmm3m_loop_run.restype = ctypes.c_int
+    lib.tmm3m_loop_prestart.argtypes = [ctypes.POINTER(_Prestart), ctypes.POINTER(_Bank), _c_double_p,
+                                        ctypes.POINTER(_Ticks), ctypes.POINTER(_Log)]
+    lib.tmm3m_loop_run.argtypes = [ctypes.POINTER(_Loop), ctypes.POINTER(_Bank), ctypes.POINTER(_State),
+                                   ctypes.POINTER(_Ticks), ctypes.POINTER(_Log), ctypes.c_void_p,
+                                   ctypes.c_double]
+    return lib
+
+
+class _Native:
+    """A generated function's entry in its loaded library (the `NativeFunction`'s), with work arrays of its own."""
+
+    def __init__(self, native: NativeFunction) -> None:
+        if not isinstance(native, NativeFunction):
+            raise SimulationError(f"{native.name}: evaluated by CasADi (no C compiler, nothing cached)")
+        lib, name = native._library, native.name  # the very library the Python runner calls
+        sizes = [ctypes.c_longlong() for _ in range(4)]
+        getattr(lib, f"{name}_work")(*(ctypes.byref(v) for v in sizes))
+        sz_arg, sz_res, sz_iw, sz_w = (int(v.value) for v in sizes)
+        if max(sz_arg, sz_res) > _MAX_ARGS:
+            raise SimulationError(f"{name}: {sz_arg} arguments, {sz_res} results; the C loop takes {_MAX_ARGS}")
+        self.iw, self.w = np.zeros(max(sz_iw, 1), dtype=np.int64), np.zeros(max(sz_w, 1))
+        self.part = _Part(ctypes.cast(getattr(lib, name), ctypes.c_void_p).value,
+                          self.iw.ctypes.data_as(ctypes.POINTER(ctypes.c_longlong)), self.w.ctypes.data_as(_c_double_p))
+        self._library = lib
+
+
+_NATIVES: dict[str, NativeFunction] = {}
+
+
+def _native(f: ca.Function) -> _Native:
+    """A CasADi function's generated C (`dynamics.compiled.function`'s, outputs stacked), built once per process."""
+    if f.name() not in _NATIVES:
+        native = compiled.function(f, True)
+        _NATIVES[f.name()] = native
+    return _Native(_NATIVES[f.name()])
+
+
+def _signals(loop: ClosedLoop, names: tuple[str, ...]):
+    """The true signals the instruments read, the very call the Python runner makes (`signal_function`)."""
+    return signal_function(loop.plant.variant, tuple(loop.sensors[n].signal for n in names), loop.compiled_code)
+
+
+def _compiled(model: dop853.CompiledFunction) -> tuple[_Part, list]:
+    """A model function of `dynamics.dop853` as the C code calls it, and the work arrays to keep alive."""
+    iw, w = np.zeros(max(model.sz_iw, 1), dtype=np.int64), np.zeros(max(model.sz_w, 1))
+    return _Part(model.address, iw.ctypes.data_as(ctypes.POINTER(ctypes.c_longlong)), w.ctypes.data_as(_c_double_p)), \
+        [iw, w]
+
+
+def _pointer(array: np.ndarray) -> ctypes.POINTER:
+    return array.ctypes.data_as(_c_double_p)
+
+
+def unsupported(loop: ClosedLoop) -> str | None:
+    """Why the C runner cannot run a loop (None: it can): its parts, its instruments, or no compiled code here.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+        The loop.
+
+    Returns
+    -------
+    str or None
+        The reason, naming what it would need.
+    """
+    if loop.compiled_code is False:
+        return "the loop's parts are evaluated by CasADi (compiled_code=False); the C loop runs their generated C"
+    if not isinstance(loop.controller, AngleScheduleController):
+        return f"controller {type(loop.controller).__name__}: the C loop runs the angle-schedule law (AngleScheduleController)"
+    if loop.estimator is not None and not isinstance(loop.estimator, FilterInTheLoop):
+        return f"estimator {type(loop.estimator).__name__}: the C loop steps a FilterInTheLoop's generated EKF step"
+    if loop.plant.method != "dop853":
+        return f"the plant simulates with {loop.plant.method}: the C loop integrates with DOP853 (a C compiler)"
+    names = loop._names()
+    if max(len(names), len(PRESTART_INSTRUMENTS)) > _MAX_INSTRUMENTS:
+        return f"{len(names)} instruments: the C loop reads at most {_MAX_INSTRUMENTS}"
+    for name in names + PRESTART_INSTRUMENTS:
+        sensor = loop.sensors[name]  # samples are a tick apart at least, and a sample time less a tick
+        if int(sensor.delay_s / max(loop.sample_time_s, sensor.sample_time_s - loop.sample_time_s)) + 3 > _QUEUE:
+            return f"{name}: a delay of {loop.sensors[name].delay_s} s holds more samples than the C loop's {_QUEUE}"
+        if sum(f.sensor == name for f in loop.faults) > _MAX_FAULTS:
+            return f"{name}: more than {_MAX_FAULTS} faults"
+    try:
+        _library()
+        for read in (names, PRESTART_INSTRUMENTS):
+            _Native(_signals(loop, read))
+        _native(loop.controller.function), _native(safety_function())
+    except SimulationError as exc:
+        return str(exc)
+    return None
+
+
+def uses_compiled_loop(loop: ClosedLoop) -> bool:
+    """Whether a loop runs in C, by its `compiled_loop` choice (`dynamics.compiled`'s policy).
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+        The loop: compiled_loop None: C where it can run (`unsupported`); False: the Python runner; True: C or
+        SimulationError.
+
+    Returns
+    -------
+    bool
+        True: run it with `CompiledLoop`.
+
+    Raises
+    ------
+    SimulationError
+        If compiled_loop is True and the C runner cannot run it, saying why.
+    """
+    if loop.compiled_loop is False:
+        return False
+    reason = unsupported(loop)
+    if reason is not None and loop.compiled_loop:
+        raise SimulationError(f"compiled_loop=True: {reason}")
+    return reason is None
+
+
+def _noise_count(sensors, t_last_s: float) -> int:
+    """How many normals instruments sampling up to t_last_s draw at most (a sample per sample time, one more)."""
+    return sum(int((t_last_s + 1e-12) / s.sample_time_s) + 2 for s in sensors if s.noise_std > 0)
+
+
+class _Instruments:
+    """A set of instruments in C, in their noise order, with its faults and its pre-drawn normals."""
+
+    def __init__(self, sensors: dict, names: tuple[str, ...], seed, faults, t_last_s: float) -> None:
+        self.names = tuple(names)
+        self.array = (_Instrument * len(names))()
+        for instrument, name in zip(self.array, names):
+            s = sensors[name]
+            instrument.sample_time_s, instrument.noise_std = s.sample_time_s, s.noise_std
+            instrument.resolution, instrument.delay_s = s.resolution, s.delay_s
+            own = sorted((f for f in faults if f.sensor == name), key=lambda f: f.start_s)
+            instrument.n_faults = len(own)
+            for k, fault in enumerate(own):
+                instrument.kind[k], instrument.start_s[k] = _FAULT_CODES[fault.kind], fault.start_s
+                instrument.magnitude[k] = fault.magnitude
+        self.normals = np.random.default_rng(seed).standard_normal(
+            _noise_count([sensors[n] for n in names], t_last_s))
+        self.bank = _Bank(len(names), self.array, _pointer(self.normals), self.normals.size, 0)
+        for j, instrument in enumerate(READING_INSTRUMENTS.values()):
+            self.bank.slot[j] = self.names.index(instrument) if instrument in self.names else -1
+
+
+class _Records:
+    """The tick records and the safety layer's log, as C arrays from power-on."""
+
+    def __init__(self, capacity: int) -> None:
+        self.t_s, self.command, self.safe, self.drive = (np.zeros(capacity) for _ in range(4))
+        self.readings = np.zeros((capacity, 3 * len(READING_INSTRUMENTS)))
+        self.ticks = _Ticks(capacity, 0, *(_pointer(a) for a in (self.t_s, self.readings, self.command, self.safe,
+                                                                  self.drive)))
+        self.flag_at = np.ascontiguousarray(_FLAGS, dtype=np.intc)
+        self.log_t_s, self.log_flag = np.zeros(len(_LOG)), np.zeros(len(_LOG), dtype=np.intc)
+        self.log = _Log(len(_LOG), self.flag_at.ctypes.data_as(ctypes.POINTER(ctypes.c_int)), len(_LOG), 0,
+                        _pointer(self.log_t_s), self.log_flag.ctypes.data_as(ctypes.POINTER(ctypes.c_int)))
+
+    def as_dict(self) -> dict[str, np.ndarray]:
+        """By name, as `LoopResult.ticks`."""
+        n = self.ticks.written
+        return {"t_s": self.t_s[:n].copy(), "readings": self.readings[:n].copy(),
+                "command_rad_s": self.command[:n].copy(), "safe_command_rad_s": self.safe[:n].copy(),
+                "drive_command": self.drive[:n].copy()}
+
+    def events(self) -> list[FaultEvent]:
+        """The log's entries so far."""
+        return [FaultEvent(float(t), *_LOG[f]) for t, f in zip(self.log_t_s[:self.log.written],
+                                                               self.log_flag[:self.log.written])]
+
+
+def _check(status: int, where: str) -> None:
+    if status != 0:
+        reason = _FAILURES.get(status, f"status {status}")
+        raise SimulationError(f"the C loop failed in {where}: {reason}")
+
+
+class CompiledLoop:
+    """A `ClosedLoop` run in C, in segments: `begin`, `advance` (as often as wanted), `finish`; or `run`.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+        The loop's parts (its controller an `AngleScheduleController`, its estimator None or a
+        `FilterInTheLoop`: `unsupported`).
+
+    Raises
+    ------
+    SimulationError
+        If the C runner cannot run the loop (`unsupported`).
+    """
+
+    def __init__(self, loop: ClosedLoop) -> None:
+        reason = unsupported(loop)
+        if reason is not None:
+            raise SimulationError(reason)
+        self.loop = loop
+        self._lib = _library()
+
+    def run(self, horizon_s: float, wind: WindSeries | None = None, initial_state: np.ndarray | None = None,
+            prestart: Prestart | None = None) -> LoopResult:
+        """The whole run, as `ClosedLoop.run` (its arguments).
+
+        Parameters
+        ----------
+        horizon_s : float
+            How long the lowering is simulated [s].
+        wind : WindSeries or None
+            A changing wind from t = 0 (None: the bridge's steady wind).
+        initial_state : ndarray or None
+            The state at t = 0 (None: the static start).
+        prestart : Prestart or None
+            The held bridge before t = 0 (None: at rest in the static start).
+
+        Returns
+        -------
+        LoopResult
+            The Python runner's result.
+        """
+        self.begin(horizon_s, wind, initial_state, prestart)
+        self.advance(math.inf)
+        return self.finish()
+
+    def begin(self, horizon_s: float, wind: WindSeries | None = None, initial_state: np.ndarray | None = None,
+              prestart: Prestart | None = None) -> None:
+        """Tick the pre-start window, decide the start, and set up the lowering at t = 0 (a refused start is held
+        for the sway window only).
+
+        Parameters
+        ----------
+        horizon_s : float
+            How long the lowering is simulated [s].
+        wind : WindSeries or None
+            A changing wind from t = 0 (None: the bridge's steady wind).
+        initial_state : ndarray or None
+            The state at t = 0 (None: the static start).
+        prestart : Prestart or None
+            The held bridge before t = 0 (None: at rest in the static start).
+        """
+        loop, plant, h = self.loop, self.loop.plant, self.loop.sample_time_s
+        x0 = _initial_state(plant, initial_state, wind)
+        self.layer = SafetyLayer(loop.safety, loop.compiled_code)
+        n_pre = int(round(loop.prestart_window_s / h))
+        self._records = _Records(n_pre + int(math.ceil(max(horizon_s, SWAY_WINDOW_S) / h)) + 2)
+        self._prestart(prestart, n_pre)
+        self.horizon_s = SWAY_WINDOW_S if self.layer.refuses_start() else float(horizon_s)
+        self._lowering(x0, wind)
+
+    def _prestart(self, prestart: Prestart | None, n: int) -> None:
+        """The pre-start window in C (`controllers.loop.run_prestart`): the safety layer's memory and log after it."""
+        loop, plant, h = self.loop, self.loop.plant, self.loop.sample_time_s
+        bank = _Instruments(loop.sensors, PRESTART_INSTRUMENTS, np.random.SeedSequence([loop.seed, 1]),
+                            [f for f in loop.faults if f.start_s == 0.0], (n - 1) * h)
+        signals = _Native(_signals(loop, PRESTART_INSTRUMENTS))
+        safety = _native(safety_function())
+        if prestart is None:
+            states, stride, wind = np.ascontiguousarray(plant.start.state, dtype=float), 0, None
+        else:
+            t = (np.arange(n) - n) * h
+            states = np.ascontiguousarray(np.column_stack([np.interp(t, prestart.t_s, prestart.states[:, j])
+                                                           for j in range(prestart.states.shape[1])]))
+            stride = N_STATE
+            wind = None if prestart.wind_m_s is None else np.interp(t, prestart.t_s, prestart.wind_m_s)
+        p = np.ascontiguousarray(plant.start.parameter_vector, dtype=float)
+        config = self.layer.config.vector()
+        memory = initial_memory()
+        c = _Prestart(signals.part, _pointer(p), _pointer(states), stride, None if wind is None else _pointer(wind),
+                      PRESTART_INSTRUMENTS.index("anemometer"), safety.part, _pointer(config), memory.size, n, h)
+        _check(self._lib.tmm3m_loop_prestart(ctypes.byref(c), ctypes.byref(bank.bank), _pointer(memory),
+                                             ctypes.byref(self._records.ticks), ctypes.byref(self._records.log)),
+               "the pre-start window")
+        self.layer.memory, self.layer.log = memory, self._records.events()
+
+    def _lowering(self, x0: np.ndarray, wind: WindSeries | None) -> None:
+        """The lowering's structures at t = 0: instruments, parts, drive, plant, state."""
+        loop, plant, h, T = self.loop, self.loop.plant, self.loop.sample_time_s, self.horizon_s
+        controller, estimator = loop.controller, loop.estimator
+        names = loop._names()
+        self._bank = _Instruments(loop.sensors, names, loop.seed, loop.faults, T)
+        self._signals = _Native(_signals(loop, names))
+        self._law, self._safety = _native(controller.function), _native(safety_function())
+        controller.reset()
+        self._law_config = np.ascontiguousarray(controller.config, dtype=float)
+        self._safety_config = self.layer.config.vector()
+        self._memory = np.concatenate([controller.memory, self.layer.memory])
+        self._signal_p = np.ascontiguousarray(plant.start.parameter_vector, dtype=float)
+        ekf = self._estimator(names)
+        model = dop853.compiled_model(plant.variant, plant.params.paper_site) if wind is None else \
+            dop853.compiled_model(plant.variant, False)
+        self._p = model.extend(np.ascontiguousarray(plant.start.parameter_vector, dtype=float))
+        rhs, keep_rhs = _compiled(model.rhs)
+        outputs, keep_outputs = _compiled(model.outputs)
+        parametric, keep_parametric = _compiled(model.parametric)
+        self._keep = keep_rhs + keep_outputs + keep_parametric
+        self._model = _Model(rhs, outputs, _Part(None, None, None), N_STATE, model.n_outputs, _pointer(self._p))
+        tol = plant.tolerances
+        self._options = _Options(tol.rtol, tol.atol, dop853.Stepper(), dop853.MAX_STEPS)
+        self._offsets = np.ascontiguousarray(dop853.output_grid(np.array([0.0, h]), tol.output_dt_s))
+        self._t_out = np.zeros(self._offsets.size + 2)
+        n_ticks = int(math.ceil(T / h)) + 1
+        self._rows = dop853.Rows(n_ticks * self._offsets.size + 2, model.n_outputs)
+        self._knots, self._integral = _wind_integral(wind, T)
+        top, limit = loop.actuator.drum_limits(plant.params.transmission_ratio)
+        self._c = _Loop(
+            ctypes.pointer(self._model), ctypes.pointer(self._options), self._signals.part, _pointer(self._signal_p),
+            self._law.part, _pointer(self._law_config), controller.memory.size, self._safety.part,
+            _pointer(self._safety_config), self.layer.memory.size, ekf, h, T, tol.output_dt_s, self._offsets.size,
+            _pointer(self._offsets), _pointer(self._t_out), self._knots.size, _pointer(self._knots),
+            _pointer(self._integral), PARAMETER_NAMES.index("wind_speed_m_s"), self._signal_p.size, parametric,
+            _pointer(self._p), int(loop.actuator.engine_path), STATE_INDEX["drum_speed_rad_s"],
+            controller.design_transmission_ratio, plant.params.transmission_ratio, loop.actuator.time_constant_s,
+            top, limit, BRAKE_ENGAGE_RAD_S, RPM_TO_RAD_S)
+        self._state = _State(0.0)
+        self._state.x[:N_STATE] = x0
+        self._state.memory = _pointer(self._memory)
+        self._state.ekf_memory = _pointer(self._ekf_memory)
+
+    def _estimator(self, names: tuple[str, ...]) -> _Estimator:
+        """The estimator's C view (none: step NULL) and its memory [z; vec P] from its reset."""
+        estimator = self.loop.estimator
+        if estimator is None:
+            self._ekf_memory = np.zeros(1)
+            return _Estimator(_Part(None, None, None))
+        estimator.reset()
+        f = estimator.filter
+        if f.compiled is False:
+            raise SimulationError("the estimator's filter steps in Python (compiled=False): the C loop steps its "
+                                  "generated step (step_function)")
+        self._ekf_memory = np.concatenate([f.z, f.P.ravel(order="F")])
+        self._ekf_step = _native(step_function(f.variant, float(f.dt_s), f.drive, f.Q, f.R, f.delays))
+        self._ekf_p = np.ascontiguousarray(f.design_parameters, dtype=float)
+        c = _Estimator(self._ekf_step.part, f.z.size, len(INSTRUMENTS))
+        for k, name in enumerate(INSTRUMENTS):
+            read = estimator.actuator.engine_path or name != "engine_tachometer"
+            c.measured[k] = names.index(name) if read else -1
+        c.p, c.ratio_at = _pointer(self._ekf_p), N_STATE + ESTIMATED.index("transmission_ratio")
+        c.design_ratio = estimator.design_transmission_ratio
+        return c
+
+    @property
+    def t_s(self) -> float:
+        """The plant's time [s]: where the next segment begins."""
+        return float(self._state.t)
+
+    @property
+    def state(self) -> np.ndarray:
+        """The plant's state at `t_s` (a copy)."""
+        return np.array(self._state.x[:N_STATE])
+
+    def advance(self, until_s: float) -> None:
+        """Tick the lowering from `t_s` while a tick's time is before until_s and the horizon.
+
+        Parameters
+        ----------
+        until_s : float
+            The segment's end [s] (inf: to the horizon).
+        """
+        _check(self._lib.tmm3m_loop_run(ctypes.byref(self._c), ctypes.byref(self._bank.bank),
+                                        ctypes.byref(self._state), ctypes.byref(self._records.ticks),
+                                        ctypes.byref(self._records.log), ctypes.addressof(self._rows.c), float(until_s)),
+               f"the lowering at t = {self.t_s:.6g} s")
+
+    def finish(self) -> LoopResult:
+        """The run so far as the Python runner's `LoopResult`; the loop's controller, estimator and `result` as it
+        leaves them.
+
+        Returns
+        -------
+        LoopResult
+            The run (its trajectory to `t_s`), the tick record, the log and the interlock's decision.
+        """
+        loop, plant = self.loop, self.loop.plant
+        n_law = loop.controller.memory.size
+        loop.controller.memory = self._memory[:n_law].copy()
+        self.layer.memory, self.layer.log = self._memory[n_law:].copy(), self._records.events()
+        if loop.estimator is not None:
+            n = loop.estimator.filter.z.size
+            loop.estimator.filter.z = self._ekf_memory[:n].copy()
+            loop.estimator.filter.P = self._ekf_memory[n:].reshape(n, n, order="F").copy()
+        path = dop853.Path.of([self._rows], -1)
+        outputs = {name: path.outputs[i] for i, name in enumerate(plant.model.output_names)}
+        trajectory = Trajectory(path.t_s, path.states, path.drum_acceleration_rad_s2, outputs, plant.params,
+                                plant.variant, None, plant.start)
+        loop.result = LoopResult(ScheduleRun.of(trajectory), self._records.as_dict(), list(self.layer.log),
+                                 self.layer.decision)
+        return loop.result
+
+
+def _initial_state(plant, initial_state: np.ndarray | None, wind: WindSeries | None) -> np.ndarray:
+    """The state at t = 0 with the drum at rest, refused as `Simulator.run` refuses it."""
+    x0 = plant.start.state.copy() if initial_state is None else np.array(initial_state, dtype=float)
+    if x0.shape != (N_STATE,) or not np.all(np.isfinite(x0)):
+        raise ValidationError(f"initial_state: {N_STATE} finite numbers {STATE_NAMES}, got shape {x0.shape}")
+    if wind is not None and not isinstance(wind, WindSeries):
+        raise ValidationError(f"wind: a dynamics.WindSeries or None, got {wind!r}")
+    x0[STATE_INDEX["drum_speed_rad_s"]] = 0.0
+    return x0
+
+
+def _wind_integral(wind: WindSeries | None, t_max_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """The wind series' knots and integral (`dynamics.dop853.follow_law`'s, for its mean over a sample); empty:
+    steady."""
+    if wind is None:
+        return np.zeros(0), np.zeros(0)
+    knots = np.concatenate([wind.t_s, [max(t_max_s, float(wind.t_s[-1])) + 1.0]])
+    values = np.concatenate([wind.speed_m_s, wind.speed_m_s[-1:]])
+    integral = np.concatenate([[0.0], np.cumsum(0.5 * (values[1:] + values[:-1]) * np.diff(knots))])
+    return np.ascontiguousarray(knots, dtype=float), np.ascontiguousarray(integral, dtype=float)
