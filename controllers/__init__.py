@@ -33,6 +33,7 @@ from .plc import AngleScheduleController, CompiledPlc
 from .evaluation import case_row, decay_time_s, dynamic_tension_N, robustness_case, start_static_tension_N
 from .linearise import (LINEAR_STATES, MODE_NAMES, OUTPUTS, Linearizer, Mode, OperatingPoint, design_path_rad,
                         lowest_design_angle_rad)
+from .compiled_loop import CompiledLoop, CompiledRunner
 from .nmpc import NMPC_PERIOD_S, FilterInTheLoop, NmpcController, NmpcDrive, Plan, Replan, ShrinkingHorizonPlanner, \
     estimator_for
 from .safety import InterlockDecision, OperatingRange, SafetyConfig, SafetyLayer
@@ -40,7 +41,7 @@ from .shaping import Shaper, zv_shaper, zvd_shaper
 
 __all__ = [
     "Actuator", "ACTUATORS", "ANGLE_CSV_HEADER", "ANGLE_ROWS", "AngleSchedule", "AngleScheduleController",
-    "AUTOMATION_TAIL_S", "AutomationDrive", "case_row", "ClosedLoop", "interlock_decision", "CompiledPlc", "FilterInTheLoop", "Instrument",
+    "AUTOMATION_TAIL_S", "AutomationDrive", "case_row", "ClosedLoop", "CompiledLoop", "CompiledRunner", "interlock_decision", "CompiledPlc", "FilterInTheLoop", "Instrument",
     "Instruments", "InterlockDecision", "LoopResult", "NmpcController", "OperatingRange", "Prestart", "SafetyConfig",
     "SafetyLayer", "controller", "CONTROLLERS", "damped_loop", "DampedDrive", "decay_time_s",
     "design_path_rad", "design_point", "design_schedule", "DesignError", "DesignFailure", "DesignPoint",

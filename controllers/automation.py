@@ -26,7 +26,8 @@ from .actuators import Actuator
 from .angle_schedule import AngleSchedule
 from .damped_drive import SAMPLE_TIME_S
 from .damping import GainSchedule
-from .errors import DesignError, check_number
+from .compiled_loop import CompiledRunner
+from .errors import DesignError, check_flag, check_number
 from .faults import Fault, FaultEvent
 from .instruments import SENSORS, Sensor
 from .loop import ClosedLoop, LoopResult, Prestart, check_loop_inputs
@@ -126,7 +127,9 @@ class AutomationDrive:
     compiled_code : bool or None
         `dynamics.compiled.function`'s choice for the law, the safety layer and the signals.
     compiled_loop : bool or None
-        `ClosedLoop.compiled_loop`: who ticks the loop (None: C where it can, False: Python, True: C).
+        Who ticks the loop, by the same policy (`controllers.compiled_loop.CompiledRunner`): None: C where it can
+        run (the same result, several times faster), else Python; False: Python (the reference); True: C or
+        SimulationError.
 
     Attributes
     ----------
@@ -153,6 +156,8 @@ class AutomationDrive:
                               f"{type(self.schedule).__name__}")
         self.faults = check_loop_inputs(self.simulator, self.sensors, ANGLE_LAW_INSTRUMENTS, self.actuator, self.seed,
                                         self.faults, self.compiled_code, self.operating_range)
+        if self.compiled_loop is not None:
+            check_flag("compiled_loop", self.compiled_loop)
         if self.gains is not None and not isinstance(self.gains, GainSchedule):
             raise DesignError(f"gains: a GainSchedule (controllers.design_schedule) or None (no damping loop), got "
                               f"{self.gains!r}")
@@ -191,7 +196,7 @@ class AutomationDrive:
                              self.operating_range, 0.0, self.sample_time_s, ANGLE_LAW_INSTRUMENTS)
 
     def closed_loop(self) -> ClosedLoop:
-        """The loop's parts: the bridge, its instruments, the angle law, the safety layer, the drive.
+        """The loop's parts: the bridge, its instruments, the angle law, the safety layer, the drive, its runner.
 
         Returns
         -------
@@ -202,7 +207,7 @@ class AutomationDrive:
                                              self.compiled_code)
         return ClosedLoop(self.simulator, self.sensors, None, controller, self.safety(), self.actuator, self.seed,
                           self.faults, self.sample_time_s, compiled_code=self.compiled_code,
-                          compiled_loop=self.compiled_loop)
+                          runner=CompiledRunner(self.compiled_loop))
 
 
 def verify_automation(drive, wind: WindSeries | None = None, initial_state: np.ndarray | None = None,

@@ -1,5 +1,5 @@
 """The closed loop ticked in C (controllers/native/closed_loop.c): the same run as `ClosedLoop.run`'s Python ticks,
-bit for bit, ~20x faster.
+bit for bit, several times faster (DOP853 over each 5 ms sample is then most of the time).
 
 Everything of a tick runs in C: the plant's true signals, the instruments (sample clocks, noise, quantisation,
 faults, delay queues), the readings, the estimator's step (optional: the EKF of `controllers.nmpc.FilterInTheLoop`),
@@ -11,13 +11,14 @@ tick record and the log are the Python runner's.
 
 `CompiledLoop` runs a `ClosedLoop` in segments: `begin` (the pre-start window, in C, and the interlock's decision),
 `advance` (the lowering's ticks up to a time; the state stays in its structures, so Python may act between two
-segments, as an NMPC's re-plan will), `finish` (the `LoopResult`); `run` does the three. `ClosedLoop(...,
-compiled_loop=...)` chooses it by `dynamics.compiled`'s policy (`uses_compiled_loop`).
+segments, as an NMPC's re-plan will), `finish` (the `LoopResult`); `run` does the three. `CompiledRunner` is it as
+a `ClosedLoop`'s runner, by `dynamics.compiled`'s policy (`AutomationDrive` sets it: C by default where it can run).
 """
 from __future__ import annotations
 
 import ctypes
 import math
+from dataclasses import dataclass
 from functools import lru_cache
 from importlib import resources
 
@@ -38,12 +39,11 @@ from .estimation import ESTIMATED, INSTRUMENTS, step_function
 from .faults import FaultEvent
 from .instruments import signal_function
 from .loop import ClosedLoop, LoopResult, Prestart
-from .nmpc import FilterInTheLoop
 from .plc import AngleScheduleController
 from .safety import _FLAGS, INTERLOCK_RULES, PRESTART_INSTRUMENTS, READING_INSTRUMENTS, SUPERVISED, SafetyLayer, \
     initial_memory, safety_function
 
-__all__ = ["CompiledLoop", "uses_compiled_loop", "unsupported"]
+__all__ = ["CompiledLoop", "CompiledRunner", "unsupported"]
 
 _MAX_ARGS, _MAX_FAULTS, _QUEUE, _MAX_INSTRUMENTS, _MAX_MEASURED = 32, 8, 64, 16, 16  # as closed_loop.c
 _FAULT_CODES = {"freeze": 0, "stuck": 0, "dropout": 1, "spike": 2, "lost_counts": 3}
@@ -211,6 +211,8 @@ def unsupported(loop: ClosedLoop) -> str | None:
         return "the loop's parts are evaluated by CasADi (compiled_code=False); the C loop runs their generated C"
     if not isinstance(loop.controller, AngleScheduleController):
         return f"controller {type(loop.controller).__name__}: the C loop runs the angle-schedule law (AngleScheduleController)"
+    from .nmpc import FilterInTheLoop  # the NMPC's module builds on the automation's, which builds on this one
+
     if loop.estimator is not None and not isinstance(loop.estimator, FilterInTheLoop):
         return f"estimator {type(loop.estimator).__name__}: the C loop steps a FilterInTheLoop's generated EKF step"
     if loop.plant.method != "dop853":
@@ -234,31 +236,67 @@ def unsupported(loop: ClosedLoop) -> str | None:
     return None
 
 
-def uses_compiled_loop(loop: ClosedLoop) -> bool:
-    """Whether a loop runs in C, by its `compiled_loop` choice (`dynamics.compiled`'s policy).
+@dataclass(frozen=True)
+class CompiledRunner:
+    """The C ticks as a `ClosedLoop`'s runner, by `dynamics.compiled`'s policy.
 
     Parameters
     ----------
-    loop : ClosedLoop
-        The loop: compiled_loop None: C where it can run (`unsupported`); False: the Python runner; True: C or
-        SimulationError.
-
-    Returns
-    -------
-    bool
-        True: run it with `CompiledLoop`.
-
-    Raises
-    ------
-    SimulationError
-        If compiled_loop is True and the C runner cannot run it, saying why.
+    compiled : bool or None
+        None: C where it can run the loop (`unsupported`), else the Python ticks; True: C or SimulationError;
+        False: the Python ticks (the reference).
     """
-    if loop.compiled_loop is False:
-        return False
-    reason = unsupported(loop)
-    if reason is not None and loop.compiled_loop:
-        raise SimulationError(f"compiled_loop=True: {reason}")
-    return reason is None
+
+    compiled: bool | None = None
+
+    def runs(self, loop: ClosedLoop) -> bool:
+        """Whether a loop runs in C.
+
+        Parameters
+        ----------
+        loop : ClosedLoop
+            The loop.
+
+        Returns
+        -------
+        bool
+            True: its ticks run in C.
+
+        Raises
+        ------
+        SimulationError
+            If compiled is True and the C runner cannot run the loop, saying why.
+        """
+        if self.compiled is False:
+            return False
+        reason = unsupported(loop)
+        if reason is not None and self.compiled:
+            raise SimulationError(f"compiled_loop=True: {reason}")
+        return reason is None
+
+    def __call__(self, loop: ClosedLoop, horizon_s: float, wind: WindSeries | None = None,
+                 initial_state: np.ndarray | None = None, prestart: Prestart | None = None) -> LoopResult | None:
+        """The loop's run in C (`CompiledLoop.run`), or None where it does not run in C (`runs`).
+
+        Parameters
+        ----------
+        loop : ClosedLoop
+            The loop.
+        horizon_s : float
+            How long the lowering is simulated [s].
+        wind : WindSeries or None
+            A changing wind from t = 0 (None: the bridge's steady wind).
+        initial_state : ndarray or None
+            The state at t = 0 (None: the static start).
+        prestart : Prestart or None
+            The held bridge before t = 0 (None: at rest in the static start).
+
+        Returns
+        -------
+        LoopResult or None
+            The Python runner's result; None: run the Python ticks.
+        """
+        return CompiledLoop(loop).run(horizon_s, wind, initial_state, prestart) if self.runs(loop) else None
 
 
 def _noise_count(sensors, t_last_s: float) -> int:
@@ -368,8 +406,9 @@ class CompiledLoop:
 
     def begin(self, horizon_s: float, wind: WindSeries | None = None, initial_state: np.ndarray | None = None,
               prestart: Prestart | None = None) -> None:
-        """Tick the pre-start window, decide the start, and set up the lowering at t = 0 (a refused start is held
-        for the sway window only).
+        """Tick the pre-start window, decide the start and set up the lowering at t = 0 (a refused one: held).
+
+        A refused start is simulated for the sway window only, as the Python runner does.
 
         Parameters
         ----------
@@ -443,7 +482,7 @@ class CompiledLoop:
         self._offsets = np.ascontiguousarray(dop853.output_grid(np.array([0.0, h]), tol.output_dt_s))
         self._t_out = np.zeros(self._offsets.size + 2)
         n_ticks = int(math.ceil(T / h)) + 1
-        self._rows = dop853.Rows(n_ticks * self._offsets.size + 2, model.n_outputs)
+        self._rows = dop853.Rows(n_ticks * (self._offsets.size - 1) + self._offsets.size + 2, model.n_outputs)
         self._knots, self._integral = _wind_integral(wind, T)
         top, limit = loop.actuator.drum_limits(plant.params.transmission_ratio)
         self._c = _Loop(
@@ -506,8 +545,9 @@ class CompiledLoop:
                f"the lowering at t = {self.t_s:.6g} s")
 
     def finish(self) -> LoopResult:
-        """The run so far as the Python runner's `LoopResult`; the loop's controller, estimator and `result` as it
-        leaves them.
+        """The run so far as the Python runner's `LoopResult`, the loop's parts left as its Python ticks leave them.
+
+        The controller's and the estimator's state and the loop's `result` are set.
 
         Returns
         -------

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import NamedTuple, Protocol
+from typing import Callable, NamedTuple, Protocol
 
 import numpy as np
 
@@ -297,10 +297,11 @@ class ClosedLoop:
         How long the interlock reads at rest [s].
     compiled_code : bool or None
         `dynamics.compiled.function`'s choice for the signals and the safety layer.
-    compiled_loop : bool or None
-        Who ticks the loop in `run`, by the same policy: None: C (`controllers.compiled_loop`, the same result bit
-        for bit, ~20x faster) where it can run this loop (its parts compiled, an angle-schedule law, no estimator
-        or the EKF), else Python; False: Python (`feedback_law`, the reference); True: C or SimulationError.
+    runner : callable or None
+        Another runner of the whole loop in place of the Python ticks, e.g. `controllers.compiled_loop.CompiledRunner`
+        (the ticks in C, the same result): ``runner(loop, horizon_s, wind, initial_state, prestart)`` returns the
+        `LoopResult`, or None for a loop it cannot run (the Python ticks run it then); None: the Python ticks (the
+        reference, `feedback_law`).
     """
 
     plant: Simulator
@@ -314,14 +315,15 @@ class ClosedLoop:
     sample_time_s: float = 0.005
     prestart_window_s: float = PRESTART_WINDOW_S
     compiled_code: bool | None = None
-    compiled_loop: bool | None = None
+    runner: Callable | None = None
     result: LoopResult | None = field(default=None, init=False)
 
     def __post_init__(self) -> None:
         check_number("sample_time_s", "s", self.sample_time_s, 0.0, 1.0, low_open=True)
         check_number("prestart_window_s", "s", self.prestart_window_s, 0.0, 600.0, low_open=True)
-        if self.compiled_loop is not None:
-            check_flag("compiled_loop", self.compiled_loop)
+        if self.runner is not None and not callable(self.runner):
+            raise DesignError(f"runner: None (the Python ticks) or a callable runner of the loop (controllers."
+                              f"compiled_loop.CompiledRunner), got {self.runner!r}")
         self.faults = check_loop_inputs(self.plant, self.sensors, self._names(), self.actuator, self.seed, self.faults,
                                         self.compiled_code)
 
@@ -409,10 +411,11 @@ class ClosedLoop:
             The run, its tick record, the log and the interlock's decision (also kept as `result`).
         """
         check_number("horizon_s", "s", horizon_s, 0.0, math.inf, low_open=True, high_open=True)
-        from .compiled_loop import CompiledLoop, uses_compiled_loop  # it builds on this module
-
-        if uses_compiled_loop(self):
-            return CompiledLoop(self).run(horizon_s, wind, initial_state, prestart)
+        if self.runner is not None:
+            result = self.runner(self, horizon_s, wind, initial_state, prestart)
+            if result is not None:
+                self.result = result
+                return result
         law, layer = self.feedback_law(prestart)
         refused = layer.refuses_start()
         run = run_schedule(self.plant, law, SWAY_WINDOW_S if refused else horizon_s, initial_state, wind)
