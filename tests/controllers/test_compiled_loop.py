@@ -119,19 +119,23 @@ def test_a_run_in_segments_is_the_run_in_one(schedule):
     assert_same_result(pieces.finish(), whole, state_tolerance=0.0)
 
 
-def test_the_c_loop_steps_the_ekf_as_the_python_loop(schedule):
-    """With the filter in the loop the engine's rpm comes from the ratio it estimates: the same run and estimate."""
-    drive = AutomationDrive(Simulator(ODD), schedule, ENGINE, seed=8)
+@pytest.mark.parametrize("actuator", [ENGINE, HYDRAULIC], ids=lambda a: a.name)
+def test_the_c_loop_steps_the_ekf_as_the_python_loop(schedule, actuator):
+    """With the filter in the loop (the engine's rpm from the ratio it estimates; the hydraulic drive's filter
+    without the tachometer): the same run and estimate."""
+    drive = AutomationDrive(Simulator(ODD), schedule, actuator, seed=8)
     results, loops = [], []
     for choice in (False, True):
-        estimator = FilterInTheLoop(Simulator(DEFAULT), ENGINE, SENSORS, DEFAULT.transmission_ratio)
+        estimator = FilterInTheLoop(Simulator(DEFAULT), actuator, SENSORS, DEFAULT.transmission_ratio)
         loop = dataclasses.replace(drive.closed_loop(), estimator=estimator, runner=CompiledRunner(True) if choice else None)
         results.append(loop.run(4.0))
         loops.append(loop)
     assert_same_result(results[1], results[0])
     np.testing.assert_array_equal(loops[1].estimator.filter.z, loops[0].estimator.filter.z)
     np.testing.assert_array_equal(loops[1].estimator.filter.P, loops[0].estimator.filter.P)
-    assert loops[0].estimator.transmission_ratio != DEFAULT.transmission_ratio  # it did estimate
+    start = np.r_[Simulator(DEFAULT).start.state, np.ones(4)]
+    assert np.max(np.abs(loops[0].estimator.filter.z - start)[:10]) > 1e-3  # it did estimate: the drum turned
+    assert (loops[0].estimator.transmission_ratio != DEFAULT.transmission_ratio) == actuator.engine_path
 
 
 def test_the_automation_runs_in_c_by_default_and_python_on_request(schedule):
