@@ -40,8 +40,8 @@ def measure_closed_loop(repeats: int = 5) -> dict:
         loop run alone, without the limits' check [s]), default_lowering_s (S [s]), angle_lowering_over_default
         (angle_lowering_s / S), statistic (what was timed).
     """
-    from controllers import HYDRAULIC, AngleSchedule, AutomationDrive, CompiledLoop, design_schedule, \
-        verify_automation
+    from controllers import (HYDRAULIC, AngleSchedule, AutomationDrive, CompiledLoop, design_schedule,
+                             verify_automation)
     from controllers.linearise import Linearizer
     from dynamics.drive import SpeedTable, drum_speed_from_engine_rpm
     from dynamics.model import PAPER_VARIANT

@@ -24,9 +24,9 @@ from ocp.constraints import drum_limits
 
 from .actuators import Actuator
 from .angle_schedule import AngleSchedule
+from .compiled_loop import CompiledRunner
 from .damped_drive import SAMPLE_TIME_S
 from .damping import GainSchedule
-from .compiled_loop import CompiledRunner
 from .errors import DesignError, check_flag, check_number
 from .faults import Fault, FaultEvent
 from .instruments import SENSORS, Sensor

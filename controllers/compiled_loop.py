@@ -40,12 +40,13 @@ from .faults import FaultEvent
 from .instruments import signal_function
 from .loop import ClosedLoop, LoopResult, Prestart
 from .plc import AngleScheduleController
-from .safety import _FLAGS, INTERLOCK_RULES, PRESTART_INSTRUMENTS, READING_INSTRUMENTS, SUPERVISED, SafetyLayer, \
-    initial_memory, safety_function
+from .safety import (_FLAGS, INTERLOCK_RULES, PRESTART_INSTRUMENTS, READING_INSTRUMENTS, SUPERVISED, SafetyLayer,
+                     initial_memory, safety_function)
 
 __all__ = ["CompiledLoop", "CompiledRunner", "unsupported"]
 
 _MAX_ARGS, _MAX_FAULTS, _QUEUE, _MAX_INSTRUMENTS, _MAX_MEASURED = 32, 8, 64, 16, 16  # as closed_loop.c
+_MAX_STATE = 32  # as dop853.c
 _FAULT_CODES = {"freeze": 0, "stuck": 0, "dropout": 1, "spike": 2, "lost_counts": 3}
 _FAILURES = {1: f"more than {dop853.MAX_STEPS} steps in a sample", 2: "the step size fell below round-off",
              3: "the model's right-hand side or outputs are not finite", 4: "bad arguments (a bug)",
@@ -122,7 +123,7 @@ class _Loop(ctypes.Structure):
 
 
 class _State(ctypes.Structure):
-    _fields_ = [("t", ctypes.c_double), ("x", ctypes.c_double * 32), ("next", dop853.Stepper),
+    _fields_ = [("t", ctypes.c_double), ("x", ctypes.c_double * _MAX_STATE), ("next", dop853.Stepper),
                 ("sent", ctypes.c_double), ("memory", _c_double_p), ("ekf_memory", _c_double_p),
                 ("ratio", ctypes.c_double)]
 
@@ -424,8 +425,8 @@ class CompiledLoop:
         loop, plant, h = self.loop, self.loop.plant, self.loop.sample_time_s
         x0 = _initial_state(plant, initial_state, wind)
         self.layer = SafetyLayer(loop.safety, loop.compiled_code)
-        n_pre = int(round(loop.prestart_window_s / h))
-        self._records = _Records(n_pre + int(math.ceil(max(horizon_s, SWAY_WINDOW_S) / h)) + 2)
+        n_pre = round(loop.prestart_window_s / h)
+        self._records = _Records(n_pre + math.ceil(max(horizon_s, SWAY_WINDOW_S) / h) + 2)
         self._prestart(prestart, n_pre)
         self.horizon_s = SWAY_WINDOW_S if self.layer.refuses_start() else float(horizon_s)
         self._lowering(x0, wind)
@@ -458,7 +459,7 @@ class CompiledLoop:
     def _lowering(self, x0: np.ndarray, wind: WindSeries | None) -> None:
         """The lowering's structures at t = 0: instruments, parts, drive, plant, state."""
         loop, plant, h, T = self.loop, self.loop.plant, self.loop.sample_time_s, self.horizon_s
-        controller, estimator = loop.controller, loop.estimator
+        controller = loop.controller
         names = loop._names()
         self._bank = _Instruments(loop.sensors, names, loop.seed, loop.faults, T)
         self._signals = _Native(_signals(loop, names))
@@ -481,7 +482,7 @@ class CompiledLoop:
         self._options = _Options(tol.rtol, tol.atol, dop853.Stepper(), dop853.MAX_STEPS)
         self._offsets = np.ascontiguousarray(dop853.output_grid(np.array([0.0, h]), tol.output_dt_s))
         self._t_out = np.zeros(self._offsets.size + 2)
-        n_ticks = int(math.ceil(T / h)) + 1
+        n_ticks = math.ceil(T / h) + 1
         self._rows = dop853.Rows(n_ticks * (self._offsets.size - 1) + self._offsets.size + 2, model.n_outputs)
         self._knots, self._integral = _wind_integral(wind, T)
         top, limit = loop.actuator.drum_limits(plant.params.transmission_ratio)

@@ -12,8 +12,9 @@ to dynamics' `FeedbackLaw` is `ClosedLoop.feedback_law`, in this one place.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable, NamedTuple, Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from controllers import ENGINE, HYDRAULIC, SENSORS, AngleSchedule, AutomationDrive, ClosedLoop, DesignError, Fault, \
-    GainSchedule, OperatingRange, verify_automation
+from controllers import (ENGINE, HYDRAULIC, SENSORS, AngleSchedule, AutomationDrive, DesignError, Fault, GainSchedule,
+                         OperatingRange, verify_automation)
 from controllers.compiled_loop import CompiledLoop, CompiledRunner, unsupported
 from controllers.damping import design_schedule
 from controllers.linearise import Linearizer
@@ -112,10 +112,15 @@ def test_a_run_in_segments_is_the_run_in_one(schedule):
     whole = CompiledLoop(drive.closed_loop()).run(6.0, wind=discrete_gust(1.0, 2.0, 0.5))
     pieces = CompiledLoop(drive.closed_loop())
     pieces.begin(6.0, wind=discrete_gust(1.0, 2.0, 0.5))
+    states = []
     for until_s in (2.0, 3.333):
         pieces.advance(until_s)
         assert until_s <= pieces.t_s + 1e-9 < until_s + drive.sample_time_s
+        states.append((pieces.t_s, pieces.state))
     pieces.advance(math.inf)
+    tr = whole.run.trajectory
+    for t_s, x in states:  # where a segment ended, the state it handed back is the run's
+        np.testing.assert_array_equal(x, tr.states[np.searchsorted(tr.t_s, t_s)])
     assert_same_result(pieces.finish(), whole, state_tolerance=0.0)
 
 
