@@ -58,7 +58,8 @@ def measure_closed_loop(repeats: int = 5) -> dict:
     paper = Simulator(DEFAULT, PAPER_VARIANT)
     table = SpeedTable.constant(drum_speed_from_engine_rpm(1400.0, DEFAULT))
     cases = {"c": lambda: verify_automation(drives["c"]), "python": lambda: verify_automation(drives["python"]),
-             "c_loop": lambda: CompiledLoop(base.closed_loop()).run(base.horizon_s), "default": lambda: paper.run(table)}
+             "c_loop": lambda: CompiledLoop(base.closed_loop()).run(base.horizon_s),
+             "default": lambda: paper.run(table)}
     samples: dict[str, list[float]] = {name: [] for name in cases}
     for case in cases.values():
         case()  # warm-up

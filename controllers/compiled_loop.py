@@ -211,7 +211,8 @@ def unsupported(loop: ClosedLoop) -> str | None:
     if loop.compiled_code is False:
         return "the loop's parts are evaluated by CasADi (compiled_code=False); the C loop runs their generated C"
     if not isinstance(loop.controller, AngleScheduleController):
-        return f"controller {type(loop.controller).__name__}: the C loop runs the angle-schedule law (AngleScheduleController)"
+        return (f"controller {type(loop.controller).__name__}: the C loop runs the angle-schedule law "
+                "(AngleScheduleController)")
     from .nmpc import FilterInTheLoop  # the NMPC's module builds on the automation's, which builds on this one
 
     if loop.estimator is not None and not isinstance(loop.estimator, FilterInTheLoop):
@@ -540,9 +541,10 @@ class CompiledLoop:
         until_s : float
             The segment's end [s] (inf: to the horizon).
         """
+        records = self._records
         _check(self._lib.tmm3m_loop_run(ctypes.byref(self._c), ctypes.byref(self._bank.bank),
-                                        ctypes.byref(self._state), ctypes.byref(self._records.ticks),
-                                        ctypes.byref(self._records.log), ctypes.addressof(self._rows.c), float(until_s)),
+                                        ctypes.byref(self._state), ctypes.byref(records.ticks),
+                                        ctypes.byref(records.log), ctypes.addressof(self._rows.c), float(until_s)),
                f"the lowering at t = {self.t_s:.6g} s")
 
     def finish(self) -> LoopResult:

@@ -132,7 +132,8 @@ def test_the_c_loop_steps_the_ekf_as_the_python_loop(schedule, actuator):
     results, loops = [], []
     for choice in (False, True):
         estimator = FilterInTheLoop(Simulator(DEFAULT), actuator, SENSORS, DEFAULT.transmission_ratio)
-        loop = dataclasses.replace(drive.closed_loop(), estimator=estimator, runner=CompiledRunner(True) if choice else None)
+        runner = CompiledRunner(True) if choice else None
+        loop = dataclasses.replace(drive.closed_loop(), estimator=estimator, runner=runner)
         results.append(loop.run(4.0))
         loops.append(loop)
     assert_same_result(results[1], results[0])
@@ -195,7 +196,8 @@ def test_a_whole_lowering_in_c_is_the_python_one(schedule, gains, actuator):
     if actuator is HYDRAULIC:
         drive, run = AutomationDrive(Simulator(DEFAULT), schedule, HYDRAULIC, gains=gains, seed=1), {}
     else:
-        drive = AutomationDrive(Simulator(ODD), schedule, ENGINE, seed=3, faults=(Fault("load_pin", "spike", 45.0, 3e4),))
+        drive = AutomationDrive(Simulator(ODD), schedule, ENGINE, seed=3,
+                                faults=(Fault("load_pin", "spike", 45.0, 3e4),))
         run = {"wind": turbulent_wind(3.0, Turbulence(), 140.0, seed=2), "prestart": _swaying_prestart()}
     python_drive, c_drive = (dataclasses.replace(drive, compiled_loop=choice) for choice in (False, True))
     verify_automation(python_drive, **run)
