@@ -18,7 +18,7 @@ from dynamics import compiled
 from dynamics.errors import SimulationError
 from dynamics.model import STATE_INDEX
 from dynamics.parameters import DEFAULT
-from dynamics.simulate import Simulator
+from dynamics.simulate import Simulator, Tolerances
 from dynamics.wind import Turbulence, discrete_gust, turbulent_wind
 
 pytestmark = pytest.mark.skipif(not compiled.available(), reason="the C loop needs a C compiler")
@@ -178,6 +178,8 @@ def test_a_loop_the_c_runner_cannot_run_is_named_and_runs_in_python(schedule):
     assert loop.run(0.05).ticks["command_rad_s"].size > 0  # the Python ticks ran it
     with pytest.raises(SimulationError, match="controller Hold"):
         CompiledLoop(loop)
+    adams = dataclasses.replace(parts, plant=Simulator(DEFAULT, tolerances=Tolerances(method="adams")))
+    assert "simulates with adams" in unsupported(adams)
     with pytest.raises(DesignError, match="runner"):
         dataclasses.replace(parts, runner="c")
 
