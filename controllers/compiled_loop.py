@@ -1,5 +1,6 @@
 """The closed loop ticked in C (controllers/native/closed_loop.c): the same run as `ClosedLoop.run`'s Python ticks,
-bit for bit, several times faster (DOP853 over each 5 ms sample is then most of the time).
+bit for bit, ~10x faster: DOP853 over each 5 ms sample (one step, 13 evaluations of the model) is then ~80 % of
+the time (bench/closed_loop.py).
 
 Everything of a tick runs in C: the plant's true signals, the instruments (sample clocks, noise, quantisation,
 faults, delay queues), the readings, the estimator's step (optional: the EKF of `controllers.nmpc.FilterInTheLoop`),
@@ -11,7 +12,9 @@ tick record and the log are the Python runner's.
 
 `CompiledLoop` runs a `ClosedLoop` in segments: `begin` (the pre-start window, in C, and the interlock's decision),
 `advance` (the lowering's ticks up to a time; the state stays in its structures, so Python may act between two
-segments, as an NMPC's re-plan will), `finish` (the `LoopResult`); `run` does the three. `CompiledRunner` is it as
+segments, as an NMPC's re-plan will: a controller whose step is a generated function (t, readings, memory, config)
+-> (command, done, memory') fits the law's slot), `finish` (the `LoopResult`); `run` does the three. The run's stops
+are `ocp.evaluation.run_schedule`'s: none but the horizon (a refused start: the sway window). `CompiledRunner` is it as
 a `ClosedLoop`'s runner, by `dynamics.compiled`'s policy (`AutomationDrive` sets it: C by default where it can run).
 """
 from __future__ import annotations
