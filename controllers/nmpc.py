@@ -18,7 +18,6 @@ that ends short is followed by a creep to horizontal (`CREEP_RAD_S`).
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -29,18 +28,25 @@ from dynamics.model import N_STATE, PARAMETER_NAMES, STATE_INDEX, state
 from dynamics.parameters import SITE_FIELDS, Parameters
 from dynamics.simulate import Simulator
 from ocp import Limits, LoweringSolution, MinimumTimeLowering
-from ocp.collocation import CollocationSolution, graded_fractions
+from ocp.collocation import CollocationSolution
 from ocp.constraints import drum_limits
 
 from .actuators import Actuator
 from .angle_schedule import AngleSchedule
 from .automation import AUTOMATION_TAIL_S, safety_config
 from .damped_drive import SAMPLE_TIME_S
-from .errors import DesignError, check_number, check_whole_number
-from .estimation import ESTIMATED, INSTRUMENTS, MEASURED, ExtendedKalmanFilter, predictor
+from .errors import DesignError, check_number
+from .estimation import (
+    ESTIMATED,
+    INSTRUMENTS,
+    MEASURED,
+    ExtendedKalmanFilter,
+    predictor,
+)
 from .faults import Fault, FaultEvent
 from .instruments import SENSORS, Sensor, check_sensors
 from .loop import ClosedLoop, LoopResult, Tick, check_loop_inputs
+from .replan import NMPC_INTERVALS, NMPC_MAX_ITERATIONS, ShrinkingHorizonPlanner
 from .safety import OperatingRange, SafetyLayer
 
 __all__ = ["CREEP_RAD_S", "LAST_REPLAN_S", "NMPC_INTERVALS", "NMPC_MAX_ITERATIONS", "NMPC_PERIOD_S", "REPLAN_BUDGETS",
@@ -49,10 +55,6 @@ __all__ = ["CREEP_RAD_S", "LAST_REPLAN_S", "NMPC_INTERVALS", "NMPC_MAX_ITERATION
 
 #: The re-plan period [s]: the issue asks ≥ 1 Hz; a re-plan is solved during the period it is made for.
 NMPC_PERIOD_S = 1.0
-#: Collocation intervals of a re-plan (graded, Radau 3): the coarsest mesh whose plans keep every limit.
-NMPC_INTERVALS = 30
-#: IPOPT iterations a re-plan may take: a shifted plan converges in ~10; one that needs more is dropped.
-NMPC_MAX_ITERATIONS = 40
 #: No re-plan takes over later than this before the plan's end [s]: the last stretch is the plan's own stop.
 LAST_REPLAN_S = 1.0
 #: The tracking loop's gain [1/s] on the drum encoder's error against the plan's drum angle (a third of the
@@ -171,71 +173,6 @@ class Replan:
     used: bool
     remaining_s: float
     reason: str = "used"
-
-
-class ShrinkingHorizonPlanner:
-    """The minimum-time problem from any state on any estimated bridge: one NLP for every re-plan.
-
-    Parameters
-    ----------
-    design : MinimumTimeLowering
-        The design bridge's problem on the re-plans' mesh (its intervals): its limits, constraints and scales
-        (the numbers change per re-plan).
-    max_iterations : int
-        IPOPT iterations a re-plan may take, ≥ 1.
-    budget_s : float or None
-        The wall time a re-plan may take [s] (IPOPT stops there: the re-plan is dropped); None: no limit.
-    """
-
-    def __init__(self, design: MinimumTimeLowering, max_iterations: int = NMPC_MAX_ITERATIONS,
-                 budget_s: float | None = None) -> None:
-        check_whole_number("max_iterations", max_iterations, 1)
-        if budget_s is not None:
-            check_number("budget_s", "s", budget_s, 0.0, 10.0, low_open=True)
-        self.design, self.max_iterations, self.budget_s = design, int(max_iterations), budget_s
-        self.problem = self.design.problem()
-        self.transcription = self.design.transcription(graded_fractions(self.design.intervals))
-        self.transcription.solver_for(False, self.max_iterations, budget_s)  # built now, not inside a period
-
-    def solve(self, start_s: float, x0: np.ndarray, parameter_vector: np.ndarray, transmission_ratio: float,
-              previous: Plan) -> CollocationSolution:
-        """The rest of the lowering from x0 at start_s, warm-started from `previous` shifted to start_s.
-
-        Parameters
-        ----------
-        start_s : float
-            When the plan takes over [s].
-        x0 : ndarray
-            The (predicted) state then; its drum speed is kept within the drive's range.
-        parameter_vector : ndarray
-            The estimated bridge (`controllers.estimation.bridge_parameters`).
-        transmission_ratio : float
-            Its estimated ratio [-] (the engine's limits at the drum).
-        previous : Plan
-            The plan being followed.
-
-        Returns
-        -------
-        CollocationSolution
-            IPOPT's answer, converged or not (its success).
-        """
-        speed_max, accel_max = drum_limits(self.design.limits,
-                                           self.design.params.replace(transmission_ratio=transmission_ratio))
-        x0 = np.array(x0, dtype=float)
-        speed = STATE_INDEX["drum_speed_rad_s"]
-        x0[speed] = min(max(x0[speed], 0.0), speed_max)
-        x_upper = self.problem.x_upper.copy()
-        x_upper[speed] = speed_max
-        offset = start_s - previous.start_s
-        remaining = max(previous.collocation.final_time_s - offset, 0.2)
-        problem = dataclasses.replace(self.problem, parameters=np.asarray(parameter_vector, dtype=float), x0=x0,
-                                      x_upper=x_upper, u_lower=np.array([-accel_max]), u_upper=np.array([accel_max]),
-                                      time_bounds_s=(0.2 * remaining, 3.0 * remaining + 5.0))
-        old = previous.collocation
-        guess = self.transcription.guess_from(problem, remaining, lambda t: old.sample(t + offset),
-                                              lambda t: old.control(t + offset))
-        return self.transcription.solve(guess, problem, max_iterations=self.max_iterations,
-                                        max_wall_time_s=self.budget_s)
 
 
 def estimator_for(simulator: Simulator, actuator: Actuator, sensors: dict[str, Sensor],
