@@ -7,15 +7,23 @@ block costs milliseconds. Each block's Jacobian and Lagrangian Hessian are diffe
 SX, mapped over the copies, and scattered (duplicates summed) into the global sparse matrices by a
 constant matrix. The result is what IPOPT's `jac_g`, `grad_f` and `hess_lag` options take.
 
+With `compiled`, the Jacobian and the Hessian of one copy of each block run as generated C (one library per
+set of blocks, built once and kept in the disk cache of `dynamics.ccache`): the maps over the copies then
+call machine code instead of CasADi's virtual machine, for a solver called many times on one NLP.
+
 Physics-free: the blocks are any CasADi functions.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Sequence
 
 import casadi as ca
 import numpy as np
+
+from dynamics import ccache
+from dynamics.errors import SimulationError
 
 __all__ = ["Block", "BlockNlp"]
 
@@ -56,6 +64,22 @@ class _Local:
     jacobian_pattern: ca.Sparsity
     hessian: ca.Function  # (z, *args, lam) -> nonzeros of d²(lam·r)/dz²
     hessian_pattern: ca.Sparsity
+
+
+def _compiled(locals_: list[_Local], stem: str, required: bool) -> list[_Local]:
+    """The blocks' Jacobians and Hessians as generated C in one cached library (the blocks themselves stay SX: the
+    solver's own derivatives of them, e.g. with respect to the parameters, need them); the SX functions where no
+    library can be built and `required` is false (SimulationError if it is true)."""
+    functions = [f for loc in locals_ for f in (loc.jacobian, loc.hessian)]
+    try:
+        path = str(ccache.casadi_library(stem, functions))
+    except SimulationError:
+        if required:
+            raise
+        return list(locals_)
+    native = [ca.external(f.name(), path) for f in functions]
+    return [dataclasses.replace(loc, jacobian=native[2 * k], hessian=native[2 * k + 1])
+            for k, loc in enumerate(locals_)]
 
 
 def _local(block: Block) -> _Local:
@@ -109,6 +133,11 @@ class BlockNlp:
         The parameter vector (a symbol) the blocks' args depend on.
     blocks : sequence of Block
         The constraint blocks (their rows tile 0 .. n_g-1, each row once) and the objective terms.
+    compiled : bool or None
+        The blocks' derivatives as generated C (`dynamics.compiled`'s policy): None where a compiler or the cached
+        library is found, else CasADi's evaluation; True: C or SimulationError; False: CasADi's evaluation.
+    name : str
+        The compiled library's name stem.
 
     Raises
     ------
@@ -116,8 +145,13 @@ class BlockNlp:
         If the constraint rows do not cover every row exactly once.
     """
 
-    def __init__(self, w: ca.MX, p: ca.MX, blocks: Sequence[Block]) -> None:
+    def __init__(self, w: ca.MX, p: ca.MX, blocks: Sequence[Block], compiled: bool | None = False,
+                 name: str = "nlp_blocks") -> None:
         n_w = w.shape[0]
+        derivatives = [_local(b) for b in blocks]
+        if compiled is not False:
+            derivatives = _compiled(derivatives, name, compiled is True)
+        locals_ = {id(b): loc for b, loc in zip(blocks, derivatives)}
         constraints = [b for b in blocks if b.rows is not None]
         objective = [b for b in blocks if b.rows is None]
         rows = np.concatenate([b.rows.ravel() for b in constraints])
@@ -125,7 +159,6 @@ class BlockNlp:
         if not np.array_equal(np.sort(rows), np.arange(n_g)):
             raise ValueError("the constraint blocks' rows must cover 0 .. n_g-1, each exactly once")
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", n_g)
-        locals_ = {id(b): _local(b) for b in blocks}
 
         def gathered(b: Block) -> ca.MX:
             return ca.reshape(w[b.variables.ravel().tolist()], b.variables.shape[1], b.copies)

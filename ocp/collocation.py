@@ -471,9 +471,13 @@ class RadauTranscription:
         The mesh: interval lengths as fractions of T (sum 1).
     degree : int
         Radau points per interval d.
+    compiled : bool or None
+        Its blocks' derivatives as generated C (`BlockNlp`; built once per structure and kept on disk):
+        for an NLP solved many times, as a controller's re-plans; False (the default): CasADi's evaluation.
     """
 
-    def __init__(self, problem: MinimumTimeProblem, fractions: np.ndarray, degree: int = 3) -> None:
+    def __init__(self, problem: MinimumTimeProblem, fractions: np.ndarray, degree: int = 3,
+                 compiled: bool | None = False) -> None:
         t_build = time.perf_counter()
         self.fractions, self.degree = np.asarray(fractions, dtype=float), int(degree)
         self.tau, C = radau_coefficients(degree)
@@ -488,7 +492,8 @@ class RadauTranscription:
         P = ca.MX.sym("P", n_p + nx + nu)  # model parameters, state scales, control scales
         w = ca.MX.sym("w", 1 + nx * (N + 1) + nx * d * N + nu * N)  # T, node states, collocation states, controls
         layout = variable_layout(nx, nu, N, d)
-        self._blocks = BlockNlp(w, P, transcription_blocks(problem, C, self.fractions, P, layout))
+        self._blocks = BlockNlp(w, P, transcription_blocks(problem, C, self.fractions, P, layout), compiled,
+                                "collocation_blocks")
         self._n_eq = nx * d * N + nx * N
         self._n_term = problem.terminal.size1_out(0)
         self._path_slices = [(name, slice(self._n_eq + k * d * N, self._n_eq + (k + 1) * d * N))
@@ -618,6 +623,50 @@ class RadauTranscription:
         same_mesh = previous.fractions.shape == self.fractions.shape and np.array_equal(previous.fractions,
                                                                                         self.fractions)
         return lam if same_mesh else None
+
+    def shifted_multipliers(self, previous: CollocationSolution, offset_s: float, final_time_s: float
+                            ) -> Multipliers | None:
+        """A solution's multipliers moved with its primal guess: the rest of it from offset_s on, over final_time_s.
+
+        Each interval of the new horizon takes the multipliers of the old interval its midpoint falls in (its
+        collocation, continuity and path rows and its variables' bounds); the terminal rows keep theirs and T's
+        bound none. For a re-plan a little later on the same mesh (a receding horizon), a primal-dual warm start.
+
+        Parameters
+        ----------
+        previous : CollocationSolution
+            The solution, on this transcription's mesh.
+        offset_s : float
+            How far into it the new horizon starts [s].
+        final_time_s : float
+            The new horizon's guessed length [s].
+
+        Returns
+        -------
+        Multipliers or None
+            The moved multipliers; None if previous was solved on another mesh.
+        """
+        lam = self.warm_multipliers(previous)
+        if lam is None:
+            return None
+        nx, nu, N, d = self.shape
+        cum = np.concatenate([[0.0], np.cumsum(self.fractions)])
+        middle = offset_s + final_time_s * 0.5 * (cum[:-1] + cum[1:])
+        old = np.clip(np.searchsorted(previous.t_nodes_s, middle, side="right") - 1, 0, N - 1)  # (N,)
+        node, point, control = variable_layout(nx, nu, N, d)
+        lam_x = np.zeros_like(lam.lam_x)
+        nodes_from = np.concatenate([old, [N]])
+        lam_x[node.ravel()] = lam.lam_x[node[nodes_from].ravel()]
+        points = point.reshape(N, d * nx)
+        lam_x[points.ravel()] = lam.lam_x[points[old].ravel()]
+        lam_x[control.ravel()] = lam.lam_x[control[old].ravel()]
+        rows = [np.arange(nx * d * N).reshape(N, d * nx), nx * d * N + np.arange(nx * N).reshape(N, nx)]
+        for k in range(len(self.path_names)):
+            rows.append(self._n_eq + k * d * N + np.arange(d * N).reshape(N, d))
+        lam_g = lam.lam_g.copy()  # the terminal rows keep theirs
+        for r in rows:
+            lam_g[r.ravel()] = lam.lam_g[r[old].ravel()]
+        return Multipliers(lam_x, lam_g, lam.lam_p)
 
     def solve(self, guess: np.ndarray, problem: MinimumTimeProblem, multipliers: Multipliers | None = None,
               max_iterations: int | None = None, max_wall_time_s: float | None = None) -> CollocationSolution:

@@ -308,21 +308,24 @@ class MinimumTimeLowering:
             path=tuple(self.constraints.values()), time_bounds_s=(0.5 * bound, 6.0 * bound), control_smoothing=1e-3,
         )
 
-    def transcription(self, fractions: np.ndarray) -> RadauTranscription:
+    def transcription(self, fractions: np.ndarray, compiled: bool | None = False) -> RadauTranscription:
         """The NLP on this mesh, shared by every problem of the same variant and switches (any parameters).
 
         Parameters
         ----------
         fractions : ndarray
             The mesh: interval lengths as fractions of T (sum 1).
+        compiled : bool or None
+            Its derivatives as generated C (`RadauTranscription`): for an NLP solved many times on one mesh.
 
         Returns
         -------
         RadauTranscription
             The NLP, from TRANSCRIPTIONS or built now.
         """
-        key = (self.variant, self.disabled, self.degree, np.round(fractions, 12).tobytes())
-        return TRANSCRIPTIONS.get(key, lambda: RadauTranscription(self.problem(), fractions, self.degree))
+        key = (self.variant, self.disabled, self.degree, np.round(fractions, 12).tobytes(), compiled)
+        return TRANSCRIPTIONS.get(key, lambda: RadauTranscription(self.problem(), fractions, self.degree,
+                                                                  compiled))
 
     # --- warm starts ---
     def trapezoid_table(self) -> SpeedTable:

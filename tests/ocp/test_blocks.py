@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from dynamics import DEFAULT
+from dynamics import compiled as compiled_code
 from ocp import MinimumTimeLowering, RadauTranscription, graded_fractions
 from ocp import collocation
 from ocp.blocks import Block, BlockNlp
@@ -46,6 +47,24 @@ def test_toy_chain_with_a_shared_variable_matches_whole_graph_ad():
               Block(cost, pairs)]
     nlp = BlockNlp(w, p, blocks)
     _assert_same_derivatives(nlp, w, p, np.linspace(0.3, 1.1, n + 1), np.array([0.4, -2.0]), seed=1)
+
+
+@pytest.mark.skipif(not compiled_code.available(), reason="no C compiler: the derivatives run interpreted")
+def test_compiled_block_derivatives_match_whole_graph_ad():
+    """The same toy chain with its blocks' Jacobian and Hessian as generated C."""
+    n = 5
+    w, p = ca.MX.sym("w", n + 1), ca.MX.sym("p", 2)
+    z, a = ca.SX.sym("z", 3), ca.SX.sym("a", 2)
+    link = ca.Function("link", [z, a], [ca.vertcat(z[0] * ca.cos(z[1]) + a[1] * z[2] ** 3, ca.exp(z[0] - z[2]))])
+    pairs = 1 + np.column_stack([np.arange(n - 1), np.arange(1, n)])
+    cost = ca.Function("cost", [z[:2]], [z[0] ** 2 * ca.sin(z[1])])
+    rows = np.arange(2 * (n - 1)).reshape(n - 1, 2)
+    blocks = [Block(link, np.hstack([np.zeros((n - 1, 1), int), pairs]), (p,), rows),
+              Block(cost, pairs)]
+    nlp = BlockNlp(w, p, blocks, compiled=True, name="test_blocks")
+    assert {"link_jac", "link_hess"} <= {f.name() for f in nlp.hess_lag.find_functions() + nlp.jac_g.find_functions()
+                                         if f.class_name() == "External"}
+    _assert_same_derivatives(nlp, w, p, np.linspace(0.2, 0.9, n + 1), np.array([0.3, 1.5]), seed=4)
 
 
 def test_rows_must_tile_the_constraints():
