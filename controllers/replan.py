@@ -4,22 +4,44 @@ bridge, one NLP for every re-plan, warm-started from the plan it replaces shifte
 from __future__ import annotations
 
 import dataclasses
+from typing import NamedTuple
 
 import numpy as np
 
 from dynamics.model import STATE_INDEX
 from ocp import MinimumTimeLowering
-from ocp.collocation import CollocationSolution, graded_fractions
+from ocp.collocation import (
+    CollocationSolution,
+    MinimumTimeProblem,
+    Multipliers,
+    graded_fractions,
+)
 from ocp.constraints import drum_limits
 
-from .errors import check_number, check_whole_number
+from .errors import DesignError, check_number, check_whole_number
 
-__all__ = ["NMPC_INTERVALS", "NMPC_MAX_ITERATIONS", "ShrinkingHorizonPlanner"]
+__all__ = ["NMPC_INTERVALS", "NMPC_MAX_ITERATIONS", "PLAN_FEASIBILITY_TOL", "WARM_STARTS", "ReplanInputs",
+           "ShrinkingHorizonPlanner"]
 
 #: Collocation intervals of a re-plan (graded, Radau 3): the coarsest mesh whose plans keep every limit.
 NMPC_INTERVALS = 30
 #: IPOPT iterations a re-plan may take: a shifted plan converges in ~10; one that needs more is dropped.
 NMPC_MAX_ITERATIONS = 40
+#: The largest scaled constraint violation of a plan taken over without IPOPT's convergence [-]: on the NLP's
+#: scales, 10 N of tension (scale 100 kN), 5 µm of a displacement (0.05 m), 1e-6 rad of the landing (1e-2): far
+#: inside what the run's check allows, so a feasible plan is followed even where optimality was not proven.
+PLAN_FEASIBILITY_TOL = 1e-4
+#: How a re-plan starts (`ShrinkingHorizonPlanner.warm_start`).
+WARM_STARTS = ("primal-dual", "primal")
+
+
+class ReplanInputs(NamedTuple):
+    """What one re-plan gives its solver: the problem's numbers, the primal guess and the multipliers to start from
+    (None: a primal-only start)."""
+
+    problem: MinimumTimeProblem
+    guess: np.ndarray
+    multipliers: Multipliers | None
 
 
 class ShrinkingHorizonPlanner:
@@ -34,17 +56,28 @@ class ShrinkingHorizonPlanner:
         IPOPT iterations a re-plan may take, ≥ 1.
     budget_s : float or None
         The wall time a re-plan may take [s] (IPOPT stops there: the re-plan is dropped); None: no limit.
+    compiled : bool or None
+        The NLP's derivatives as generated C (`ocp.RadauTranscription`; the same iterates, a third less time);
+        None: where a compiler or the cached library is found.
+    warm_start : str
+        "primal-dual": from the plan's variables and multipliers, both shifted in time (`RadauTranscription.
+        shifted_multipliers`), half the iterations; "primal": from its variables only.
     """
 
     def __init__(self, design: MinimumTimeLowering, max_iterations: int = NMPC_MAX_ITERATIONS,
-                 budget_s: float | None = None) -> None:
+                 budget_s: float | None = None, compiled: bool | None = None, warm_start: str = "primal-dual") -> None:
         check_whole_number("max_iterations", max_iterations, 1)
         if budget_s is not None:
             check_number("budget_s", "s", budget_s, 0.0, 10.0, low_open=True)
+        if warm_start not in WARM_STARTS:
+            raise DesignError(f"warm_start: one of {WARM_STARTS}, got {warm_start!r}")
         self.design, self.max_iterations, self.budget_s = design, int(max_iterations), budget_s
+        self.warm_start = warm_start
         self.problem = self.design.problem()
-        self.transcription = self.design.transcription(graded_fractions(self.design.intervals))
-        self.transcription.solver_for(False, self.max_iterations, budget_s)  # built now, not inside a period
+        self.transcription = self.design.transcription(graded_fractions(self.design.intervals), compiled)
+        for warm in (False, True):  # built now, not inside a period
+            self.transcription.solver_for(warm, self.max_iterations, budget_s)
+        self._reference: CollocationSolution | None = None
 
     def solve(self, start_s: float, x0: np.ndarray, parameter_vector: np.ndarray, transmission_ratio: float,
               previous) -> CollocationSolution:
@@ -68,6 +101,24 @@ class ShrinkingHorizonPlanner:
         CollocationSolution
             IPOPT's answer, converged or not (its success).
         """
+        inputs = self.inputs(start_s, x0, parameter_vector, transmission_ratio, previous)
+        return self.transcription.solve(inputs.guess, inputs.problem, inputs.multipliers,
+                                        max_iterations=self.max_iterations, max_wall_time_s=self.budget_s)
+
+    def inputs(self, start_s: float, x0: np.ndarray, parameter_vector: np.ndarray, transmission_ratio: float,
+               previous) -> ReplanInputs:
+        """The numbers one re-plan solves with (`solve`'s arguments), for its solver or a stored re-plan.
+
+        Parameters
+        ----------
+        start_s, x0, parameter_vector, transmission_ratio, previous
+            As `solve`'s.
+
+        Returns
+        -------
+        ReplanInputs
+            The problem, the guess and the multipliers.
+        """
         speed_max, accel_max = drum_limits(self.design.limits,
                                            self.design.params.replace(transmission_ratio=transmission_ratio))
         x0 = np.array(x0, dtype=float)
@@ -83,5 +134,38 @@ class ShrinkingHorizonPlanner:
         old = previous.collocation
         guess = self.transcription.guess_from(problem, remaining, lambda t: old.sample(t + offset),
                                               lambda t: old.control(t + offset))
-        return self.transcription.solve(guess, problem, max_iterations=self.max_iterations,
-                                        max_wall_time_s=self.budget_s)
+        multipliers = None
+        if self.warm_start == "primal-dual":
+            multipliers = self.transcription.shifted_multipliers(self._dual_source(old), offset, remaining)
+        return ReplanInputs(problem, guess, multipliers)
+
+    def _dual_source(self, plan: CollocationSolution) -> CollocationSolution:
+        """The plan if it was solved on the re-plans' mesh; else (the design's optimum, on its own mesh) the design
+        problem solved once on this mesh from it, whose multipliers stand in."""
+        if self.transcription.warm_multipliers(plan) is not None:
+            return plan
+        if self._reference is None or self._reference.final_time_s != plan.final_time_s:
+            guess = self.transcription.guess_from(self.problem, plan.final_time_s, plan.sample, plan.control)
+            self._reference = self.transcription.solve(guess, self.problem)
+        return self._reference
+
+    @staticmethod
+    def acceptable(solution: CollocationSolution) -> bool:
+        """Whether a re-plan may take over: converged, or stopped at its iterations on a feasible plan.
+
+        Feasible: every constraint within `PLAN_FEASIBILITY_TOL` (the plan is safe to follow; only its optimality
+        is not proven). A re-plan stopped by its wall time is late and never taken.
+
+        Parameters
+        ----------
+        solution : CollocationSolution
+            The re-plan's answer.
+
+        Returns
+        -------
+        bool
+            It may take over.
+        """
+        stopped = solution.status == "Maximum_Iterations_Exceeded"
+        feasible = np.isfinite(solution.final_time_s) and solution.constraint_violation <= PLAN_FEASIBILITY_TOL
+        return bool(solution.success or (stopped and feasible))
