@@ -15,11 +15,13 @@ results.json is then left as it was.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import datetime
 import json
 import os
 import platform
 import statistics
+import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -515,40 +517,111 @@ def bench_plc(args: argparse.Namespace) -> dict:
             "statistic": f"mean over {ticks} ticks (best of 3 for the CasADi steps); one whole lowering each"}
 
 
-NMPC_TARGET_MEDIAN_S = 0.1  # the issue's aim for a re-plan's median; every re-plan must end within its period
+#: The real-time targets of a re-plan, in units of the yardstick S measured in the same run (issue 20).
+REPLAN_TARGET_MEDIAN_S_UNITS, REPLAN_TARGET_MAX_S_UNITS = 2.0, 6.0
+
+
+def yardstick_s(repeats: int) -> float:
+    """S: the median wall time of one default 1400-rpm lowering (the `simulation` headline), in this run."""
+    from dynamics.drive import SpeedTable, drum_speed_from_engine_rpm
+    from dynamics.model import PAPER_VARIANT
+    from dynamics.parameters import DEFAULT
+    from dynamics.simulate import Simulator
+
+    simulator = Simulator(DEFAULT, PAPER_VARIANT)
+    drive = SpeedTable.constant(drum_speed_from_engine_rpm(1400.0, DEFAULT))
+    simulator.run(drive)
+    return statistics.median(timed(lambda: simulator.run(drive))[0] for _ in range(max(repeats, 5)))
+
+
+@contextlib.contextmanager
+def busy_core():
+    """Another process spinning on a core for the duration: a controller must keep its period whatever its
+    neighbour does, so the real-time figures are measured with the second core taken."""
+    spinner = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        yield
+    finally:
+        spinner.kill()
+        spinner.wait()
+
+
+def _spread(times: list[float]) -> dict:
+    import numpy as np
+
+    values = np.asarray(times, dtype=float)
+    return {"median_s": float(np.median(values)), "p95_s": float(np.percentile(values, 95)),
+            "max_s": float(values.max())}
 
 
 @benchmark("nmpc")
 def bench_nmpc(args: argparse.Namespace) -> dict:
-    """The shrinking-horizon NMPC: every re-plan of one lowering of the odd bridge (ratio −1 %, k_c −30 %; engine
-    path, noisy instruments, the EKF in the loop): median, 95th percentile and maximum wall time, iterations,
-    dropped re-plans; and the whole lowering's wall time."""
+    """The shrinking-horizon NMPC's re-plans with the second core busy: one lowering of the odd bridge (ratio
+    −1 %, k_c −30 %; engine path, noisy instruments, the EKF) as a controller runs it (each re-plan bounded by its
+    period's wall time), then every re-plan of it replayed, interleaved, by IPOPT as it was (primal start,
+    interpreted derivatives), IPOPT as it is (primal-dual start, compiled derivatives) and FATROP; the targets in
+    units of the yardstick S of the same run."""
     import numpy as np
 
     from controllers import ENGINE, verify_automation
     from controllers.nmpc import NMPC_PERIOD_S, NmpcDrive
+    from controllers.replan import ShrinkingHorizonPlanner
     from dynamics.parameters import DEFAULT
     from dynamics.simulate import Simulator
     from ocp import MinimumTimeLowering
+    from replan_peers import FatropReplan
 
     design = MinimumTimeLowering(DEFAULT).solve()
     odd = DEFAULT.replace(transmission_ratio=0.99 * DEFAULT.transmission_ratio, k_c=0.7 * DEFAULT.k_c)
     drive = NmpcDrive(Simulator(odd), design, ENGINE, seed=1)
-    start = time.perf_counter()
-    run, verification = verify_automation(drive)
-    lowering_s = time.perf_counter() - start
-    times = np.array([r.solve_time_s for r in drive.replans])
-    median = float(np.median(times))
-    if times.max() > NMPC_PERIOD_S:  # the hard rule; the median's aim is reported (the VM's noise is ~20 %)
-        raise BenchmarkError(f"a re-plan took {1e3 * times.max():.0f} ms, beyond the {NMPC_PERIOD_S:g} s period")
-    return {"replan_median_s": median, "replan_p95_s": float(np.percentile(times, 95)),
-            "replan_max_s": float(times.max()), "replans": int(times.size),
-            "replans_dropped": int(sum(not r.used for r in drive.replans)),
+    planner, calls = drive.planner, []
+    solve = planner.solve
+    planner.solve = lambda *call: calls.append(call) or solve(*call)  # the re-plans, to replay them
+    mesh = MinimumTimeLowering(drive.model_params, design.schedule.limits, intervals=drive.intervals)
+    peers = {"ipopt_primal_interpreted": ShrinkingHorizonPlanner(mesh, drive.max_iterations, None, False, "primal"),
+             "ipopt_primal_dual_compiled": ShrinkingHorizonPlanner(mesh, drive.max_iterations, None, None)}
+    fatrop = FatropReplan(planner.problem, planner.transcription.fractions, max_iterations=drive.max_iterations)
+    with busy_core():
+        S = yardstick_s(args.repeats)
+        lowering_s, (run, verification) = timed(lambda: verify_automation(drive))
+        replayed = {name: [] for name in [*peers, "fatrop"]}
+        for call in calls:
+            for name, peer in peers.items():
+                elapsed, solution = timed(lambda peer=peer: peer.solve(*call))
+                replayed[name].append((elapsed, solution.iterations, peer.acceptable(solution),
+                                       solution.final_time_s))
+            inputs = planner.inputs(*call)
+            replayed["fatrop"].append(fatrop.solve(inputs.problem, inputs.guess))
+    if not verification.passed:
+        raise BenchmarkError(f"the NMPC lowering failed its check: {verification.failed}")
+    reference = np.array([r[3] for r in replayed["ipopt_primal_interpreted"]])
+    side_by_side = {}
+    for name, rows in replayed.items():
+        times, iterations, ok, final = (np.array(column) for column in zip(*rows))
+        both = ok & np.array([r[2] for r in replayed["ipopt_primal_interpreted"]])
+        difference = float(np.max(np.abs(final[both] - reference[both]), initial=0.0))
+        if difference > 1e-3:
+            raise BenchmarkError(f"{name}'s re-plans end {difference:.2e} s from IPOPT's: not the same problem")
+        side_by_side[name] = {**_spread(times), "iterations_median": float(np.median(iterations)),
+                              "iterations_max": int(iterations.max()), "not_taken": int((~ok).sum()),
+                              "final_time_difference_max_s": difference}
+    times = [r.solve_time_s for r in drive.replans]
+    spread = _spread(times)
+    dropped = int(sum(not r.used for r in drive.replans))
+    targets = {"median_within_2S": spread["median_s"] <= REPLAN_TARGET_MEDIAN_S_UNITS * S,
+               "max_within_6S": spread["max_s"] <= REPLAN_TARGET_MAX_S_UNITS * S, "none_dropped": dropped == 0}
+    return {"solver": "ipopt", "warm_start": planner.warm_start,
+            "compiled_derivatives": planner.transcription.compiled,
+            "replan_median_s": spread["median_s"], "replan_p95_s": spread["p95_s"], "replan_max_s": spread["max_s"],
+            "replans": len(times), "replans_dropped": dropped, "loaded": True, "yardstick_s": S,
+            "replan_median_over_S": spread["median_s"] / S, "replan_max_over_S": spread["max_s"] / S,
+            "targets": targets, "targets_met": all(targets.values()), "period_s": NMPC_PERIOD_S,
             "iterations_median": float(np.median([r.iterations for r in drive.replans])),
-            "period_s": NMPC_PERIOD_S, "target_median_s": NMPC_TARGET_MEDIAN_S,
-            "median_within_target": bool(median <= NMPC_TARGET_MEDIAN_S), "lowering_wall_s": lowering_s,
-            "lowering_time_s": run.stop_time_s, "landed": bool(verification.passed),
-            "statistic": "every re-plan of one lowering (wall time of the re-plan: guess, numbers, IPOPT)"}
+            "lowering_wall_s": lowering_s, "lowering_time_s": run.stop_time_s, "landed": bool(verification.passed),
+            "side_by_side": side_by_side, "fatrop_build_s": fatrop.build_time_s,
+            "statistic": "the second core spinning throughout; the lowering's own re-plans (wall time of each: "
+                         "guess, numbers, solver) and every one of them replayed by each solver, interleaved; S the "
+                         "median of warm default lowerings in the same run"}
 
 
 def main(argv: list[str] | None = None) -> int:
