@@ -25,8 +25,10 @@ __all__ = ["NMPC_INTERVALS", "NMPC_MAX_ITERATIONS", "PLAN_FEASIBILITY_TOL", "WAR
 
 #: Collocation intervals of a re-plan (graded, Radau 3): the coarsest mesh whose plans keep every limit.
 NMPC_INTERVALS = 30
-#: IPOPT iterations a re-plan may take: a shifted plan converges in ~10; one that needs more is dropped.
-NMPC_MAX_ITERATIONS = 40
+#: IPOPT iterations a re-plan may take: a primal-dual start from the shifted plan converges in ~6 (19 of 20 within
+#: 12 on the bench lowering); the cap bounds the worst case's time, and a plan stopped there on a feasible point
+#: is taken (`ShrinkingHorizonPlanner.acceptable`).
+NMPC_MAX_ITERATIONS = 20
 #: The largest scaled constraint violation of a plan taken over without IPOPT's convergence [-]: on the NLP's
 #: scales, 10 N of tension (scale 100 kN), 5 µm of a displacement (0.05 m), 1e-6 rad of the landing (1e-2): far
 #: inside what the run's check allows, so a feasible plan is followed even where optimality was not proven.

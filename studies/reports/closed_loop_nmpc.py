@@ -36,8 +36,9 @@ def nmpc_lines(summary: dict, labels: dict[str, str]) -> list[str]:
              "Own optimum: the minimum-time OCP solved on the bridge's true parameters (its site's mean wind, slope "
              "and ground included; on the hydraulic drive, which has no transmission, the design's drum limits), "
              "re-simulated; excess: the NMPC's drum stop over it. Re-plan: the wall time of one "
-             f"re-plan (the budget is its {NMPC_PERIOD_S:g} s period; a dropped re-plan did not converge in "
-             f"{NMPC_MAX_ITERATIONS} IPOPT iterations or within its period, or its filter had diverged). "
+             f"re-plan (the budget is its {NMPC_PERIOD_S:g} s period; a dropped re-plan neither converged nor stopped "
+             f"on a feasible plan in {NMPC_MAX_ITERATIONS} IPOPT iterations, or overran its period, or its filter "
+             "had diverged). "
              "Estimate: the EKF's factor at its last re-plan against the bridge's own.", ""]
     rows = []
     for case, records in cases.items():
