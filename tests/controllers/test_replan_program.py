@@ -95,6 +95,7 @@ def test_the_program_plans_as_the_planner_does(planner, replan, program, tmp_pat
     native = read_replan_outputs(tmp_path / "outputs.bin", planner, inputs)
     python = planner.solve(*replan)
     assert python.success and native.success and native.status == python.status
+    assert planner.acceptable(native)
     assert native.iterations == python.iterations and f"after {python.iterations} iterations" in report
     assert native.final_time_s == pytest.approx(python.final_time_s, abs=1e-6)
     np.testing.assert_allclose(native.x_nodes, python.x_nodes, rtol=0, atol=1e-6)
