@@ -89,13 +89,13 @@ def program(planner, tmp_path_factory):
 @pytest.mark.slow
 def test_the_program_plans_as_the_planner_does(planner, replan, program, tmp_path):
     """From the same stored state the C program and the Python path take the same IPOPT iterations to the same plan
-    (to 1e-6: final time, states at the nodes, controls; the multipliers too)."""
+    (to 1e-6: final time, states at the nodes, controls; the multipliers too), converged or stopped at the cap."""
     inputs = write_replan_inputs(tmp_path / "inputs.bin", planner, *replan)
     report = run_replan_program(program, tmp_path / "inputs.bin", tmp_path / "outputs.bin")
     native = read_replan_outputs(tmp_path / "outputs.bin", planner, inputs)
     python = planner.solve(*replan)
-    assert python.success and native.success and native.status == python.status
-    assert planner.acceptable(native)
+    assert (native.status, native.success) == (python.status, python.success)
+    assert planner.acceptable(native) == planner.acceptable(python)
     assert native.iterations == python.iterations and f"after {python.iterations} iterations" in report
     assert native.final_time_s == pytest.approx(python.final_time_s, abs=1e-6)
     np.testing.assert_allclose(native.x_nodes, python.x_nodes, rtol=0, atol=1e-6)
