@@ -41,6 +41,8 @@ MEASURED = ("centroid_angle_rad", "phi_rad", "drum_angle_rad", "tension_N", "eng
 #: The instruments (`controllers.SENSORS`) that read them, in the same order.
 INSTRUMENTS = ("span_inclinometer", "chassis_inclinometer", "drum_encoder", "load_pin", "engine_tachometer")
 _SUBSTEPS = 2  # RK4 steps per tick
+_STEPS: dict[str, ca.Function] = {}  # step_function's, by name
+_CALLS: dict[tuple[str, bool | None], object] = {}  # their fast calls, by name and compiled-code choice
 _RATIO = PARAMETER_NAMES.index("transmission_ratio")
 
 
@@ -123,9 +125,21 @@ def step_function(variant: ModelVariant, dt_s: float, drive: Actuator | None, Q:
     Returns
     -------
     casadi.Function
-        The step, named by a hash of its numbers (its compiled library is cached under that name).
+        The step, named by a hash of its numbers (its compiled library is cached under that name); built once
+        per process for the same numbers (a filter on every run of a loop asks for it again).
     """
-    predict, measure = _functions(variant, float(dt_s), drive)
+    key = repr((variant, float(dt_s), drive, np.asarray(Q).tobytes(), np.asarray(R).tobytes(),
+                np.asarray(delays_s, dtype=float).tobytes())).encode()
+    name = "ekf_step_" + hashlib.sha1(key).hexdigest()[:12]
+    if name not in _STEPS:
+        _STEPS[name] = _step_function(name, variant, float(dt_s), drive, Q, R, delays_s)
+    return _STEPS[name]
+
+
+def _step_function(name: str, variant: ModelVariant, dt_s: float, drive: Actuator | None, Q: np.ndarray,
+                   R: np.ndarray, delays_s: np.ndarray) -> ca.Function:
+    """`step_function`'s CasADi function, built."""
+    predict, measure = _functions(variant, dt_s, drive)
     n, m = N_STATE + len(ESTIMATED), len(MEASURED)
     n_p = model_for(variant).p_sym.shape[0]
     z, vec_P, u = ca.SX.sym("z", n), ca.SX.sym("P", n * n), ca.SX.sym("u")
@@ -142,10 +156,16 @@ def step_function(variant: ModelVariant, dt_s: float, drive: Actuator | None, Q:
     z_next = z_pred + K @ (fresh * (y - h))
     P_next = (ca.DM.eye(n) - K @ H) @ P
     P_next = 0.5 * (P_next + P_next.T)
-    key = repr((variant, float(dt_s), drive, np.asarray(Q).tobytes(), np.asarray(R).tobytes(),
-                np.asarray(delays_s, dtype=float).tobytes())).encode()
-    name = "ekf_step_" + hashlib.sha1(key).hexdigest()[:12]
     return ca.Function(name, [z, vec_P, u, y, fresh, p], [ca.vertcat(z_next, ca.vec(P_next))])
+
+
+def _step_call(step: ca.Function, compiled: bool | None):
+    """The step's fast call by `dynamics.compiled.function`'s choice, made once per process (a run's filter is new,
+    its generated library the same: it is not generated and loaded again on every run)."""
+    key = (step.name(), compiled)
+    if key not in _CALLS:
+        _CALLS[key] = compiled_code.function(step, compiled)
+    return _CALLS[key]
 
 
 @lru_cache(maxsize=8)
@@ -228,7 +248,7 @@ class ExtendedKalmanFilter:
         self.z = np.concatenate([np.asarray(self.x0, dtype=float), np.ones(len(ESTIMATED))])
         self.P = np.array(self.P0, dtype=float)
         self._predict, self._measure = _functions(self.variant, float(self.dt_s), self.drive)
-        self._native = None if self.compiled is False else compiled_code.function(
+        self._native = None if self.compiled is False else _step_call(
             step_function(self.variant, float(self.dt_s), self.drive, self.Q, self.R, self.delays), self.compiled)
 
     @property
