@@ -4,18 +4,24 @@ the time (bench/closed_loop.py).
 
 Everything of a tick runs in C: the plant's true signals, the instruments (sample clocks, noise, quantisation,
 faults, delay queues), the readings, the estimator's step (optional: the EKF of `controllers.nmpc.FilterInTheLoop`),
-the controller's law (`controllers.plc.AngleScheduleController`), the safety layer and its log, the drive and DOP853
-over the sample (dynamics/native/dop853.c, compiled into the same library). The generated functions are the very
+the controller's law (`controllers.plc.AngleScheduleController`'s, or `controllers.nmpc.NmpcController`'s tracking
+law), the safety layer and its log, the drive and DOP853 over the sample (dynamics/native/dop853.c, compiled into
+the same library). The generated functions are the very
 libraries the Python runner calls (`dynamics.compiled`), the instruments' noise is the same numbers (pre-drawn from
 the same seeded generators: the instruments sample on clocks that do not depend on the state), so the run, the
 tick record and the log are the Python runner's.
 
 `CompiledLoop` runs a `ClosedLoop` in segments: `begin` (the pre-start window, in C, and the interlock's decision),
 `advance` (the lowering's ticks up to a time; the state stays in its structures, so Python may act between two
-segments, as an NMPC's re-plan will: a controller whose step is a generated function (t, readings, memory, config)
--> (command, done, memory') fits the law's slot), `finish` (the `LoopResult`); `run` does the three. The run's stops
+segments), `finish` (the `LoopResult`); `run` does the three. The NMPC acts between segments: its rules (takeover,
+drop, whether a re-plan is due) run in Python at each tick they act at, before the tick, on the safety latches the
+last tick left (a tick that sets one ends a segment); its re-plan after the tick, on the estimate after the tick's
+update; between, C ticks its tracking law (a generated function (t, readings, memory, config) -> (command, done,
+memory') in the law's slot) with its plan's values at each tick as the law's config rows (`NmpcController`'s
+`begin_tick`, `replan`, `acts_at`, `law_config`: the Python runner's step is the same four). The run's stops
 are `ocp.evaluation.run_schedule`'s: none but the horizon (a refused start: the sway window). `CompiledRunner` is it as
-a `ClosedLoop`'s runner, by `dynamics.compiled`'s policy (`AutomationDrive` sets it: C by default where it can run).
+a `ClosedLoop`'s runner, by `dynamics.compiled`'s policy (`AutomationDrive` and `NmpcDrive` set it: C by default
+where it can run).
 """
 from __future__ import annotations
 
@@ -43,13 +49,24 @@ from .faults import FaultEvent
 from .instruments import signal_function
 from .loop import ClosedLoop, LoopResult, Prestart
 from .plc import AngleScheduleController
-from .safety import (_FLAGS, INTERLOCK_RULES, PRESTART_INSTRUMENTS, READING_INSTRUMENTS, SUPERVISED, SafetyLayer,
-                     initial_memory, safety_function)
+from .safety import (
+    _FLAGS,
+    _INDEX,
+    INTERLOCK_RULES,
+    PRESTART_INSTRUMENTS,
+    READING_INSTRUMENTS,
+    SUPERVISED,
+    SafetyLayer,
+    initial_memory,
+    safety_function,
+)
 
 __all__ = ["CompiledLoop", "CompiledRunner", "unsupported"]
 
 _MAX_ARGS, _MAX_FAULTS, _QUEUE, _MAX_INSTRUMENTS, _MAX_MEASURED = 32, 8, 64, 16, 16  # as closed_loop.c
 _MAX_STATE = 32  # as dop853.c
+_MAX_LATCHES = 4  # as closed_loop.c
+_LATCHES = ("landed", "tripped")  # the safety layer's latches a controller's rules read (SafetyLayer.landed, tripped)
 _FAULT_CODES = {"freeze": 0, "stuck": 0, "dropout": 1, "spike": 2, "lost_counts": 3}
 _FAILURES = {1: f"more than {dop853.MAX_STEPS} steps in a sample", 2: "the step size fell below round-off",
              3: "the model's right-hand side or outputs are not finite", 4: "bad arguments (a bug)",
@@ -112,7 +129,8 @@ class _Estimator(ctypes.Structure):
 
 class _Loop(ctypes.Structure):
     _fields_ = [("plant", ctypes.POINTER(_Model)), ("tolerances", ctypes.POINTER(_Options)), ("signals", _Part),
-                ("signal_p", _c_double_p), ("law", _Part), ("law_config", _c_double_p), ("n_law_memory", ctypes.c_int),
+                ("signal_p", _c_double_p), ("law", _Part), ("law_config", _c_double_p), ("law_rows", ctypes.c_long),
+                ("law_width", ctypes.c_int), ("n_law_memory", ctypes.c_int),
                 ("safety", _Part), ("safety_config", _c_double_p), ("n_safety_memory", ctypes.c_int),
                 ("ekf", _Estimator), ("tick_s", ctypes.c_double), ("horizon_s", ctypes.c_double),
                 ("output_dt_s", ctypes.c_double), ("n_offsets", ctypes.c_long), ("offsets", _c_double_p),
@@ -122,13 +140,14 @@ class _Loop(ctypes.Structure):
                 ("speed_index", ctypes.c_int), ("design_ratio", ctypes.c_double), ("plant_ratio", ctypes.c_double),
                 ("time_constant_s", ctypes.c_double), ("top_rad_s", ctypes.c_double),
                 ("limit_rad_s2", ctypes.c_double), ("brake_rad_s", ctypes.c_double),
-                ("rpm_to_rad_s", ctypes.c_double)]
+                ("rpm_to_rad_s", ctypes.c_double), ("n_latches", ctypes.c_int),
+                ("latch_at", ctypes.c_int * _MAX_LATCHES)]
 
 
 class _State(ctypes.Structure):
     _fields_ = [("t", ctypes.c_double), ("x", ctypes.c_double * _MAX_STATE), ("next", dop853.Stepper),
                 ("sent", ctypes.c_double), ("memory", _c_double_p), ("ekf_memory", _c_double_p),
-                ("ratio", ctypes.c_double)]
+                ("ratio", ctypes.c_double), ("law_row", ctypes.c_long)]
 
 
 class _Prestart(ctypes.Structure):
@@ -211,15 +230,20 @@ def unsupported(loop: ClosedLoop) -> str | None:
     str or None
         The reason, naming what it would need.
     """
+    from .nmpc import (  # the NMPC's module builds on the automation's, on this one
+        FilterInTheLoop,
+        NmpcController,
+    )
+
     if loop.compiled_code is False:
         return "the loop's parts are evaluated by CasADi (compiled_code=False); the C loop runs their generated C"
-    if not isinstance(loop.controller, AngleScheduleController):
+    if not isinstance(loop.controller, (AngleScheduleController, NmpcController)):
         return (f"controller {type(loop.controller).__name__}: the C loop runs the angle-schedule law "
-                "(AngleScheduleController)")
-    from .nmpc import FilterInTheLoop  # the NMPC's module builds on the automation's, which builds on this one
-
+                "(AngleScheduleController) and the NMPC's tracking law (NmpcController)")
     if loop.estimator is not None and not isinstance(loop.estimator, FilterInTheLoop):
         return f"estimator {type(loop.estimator).__name__}: the C loop steps a FilterInTheLoop's generated EKF step"
+    if isinstance(loop.controller, NmpcController) and loop.estimator is None:
+        return "controller NmpcController without an estimator: its re-plans start from a FilterInTheLoop's estimate"
     if loop.plant.method != "dop853":
         return f"the plant simulates with {loop.plant.method}: the C loop integrates with DOP853 (a C compiler)"
     names = loop._names()
@@ -369,8 +393,8 @@ class CompiledLoop:
     Parameters
     ----------
     loop : ClosedLoop
-        The loop's parts (its controller an `AngleScheduleController`, its estimator None or a
-        `FilterInTheLoop`: `unsupported`).
+        The loop's parts (its controller an `AngleScheduleController` or an `NmpcController`, its estimator None or a
+        `FilterInTheLoop`, the NMPC's a `FilterInTheLoop`: `unsupported`).
 
     Raises
     ------
@@ -469,9 +493,12 @@ class CompiledLoop:
         self._signals = _Native(_signals(loop, names))
         self._law, self._safety = _native(controller.function), _native(safety_function())
         controller.reset()
-        self._law_config = np.ascontiguousarray(controller.config, dtype=float)
+        self._replanning = not isinstance(controller, AngleScheduleController)  # the NMPC: rows of its plan's values
+        self._law_config = np.zeros(0) if self._replanning else np.ascontiguousarray(controller.config, dtype=float)
+        latches = (ctypes.c_int * _MAX_LATCHES)(*(_INDEX[name] for name in _LATCHES))
         self._safety_config = self.layer.config.vector()
         self._memory = np.concatenate([controller.memory, self.layer.memory])
+        self.layer.memory = self._memory[controller.memory.size:]  # a view the C ticks write: the rules read latches
         self._signal_p = np.ascontiguousarray(plant.start.parameter_vector, dtype=float)
         ekf = self._estimator(names)
         model = dop853.compiled_model(plant.variant, plant.params.paper_site) if wind is None else \
@@ -492,13 +519,14 @@ class CompiledLoop:
         top, limit = loop.actuator.drum_limits(plant.params.transmission_ratio)
         self._c = _Loop(
             ctypes.pointer(self._model), ctypes.pointer(self._options), self._signals.part, _pointer(self._signal_p),
-            self._law.part, _pointer(self._law_config), controller.memory.size, self._safety.part,
+            self._law.part, _pointer(self._law_config), 0, self._law_config.size, controller.memory.size,
+            self._safety.part,
             _pointer(self._safety_config), self.layer.memory.size, ekf, h, T, tol.output_dt_s, self._offsets.size,
             _pointer(self._offsets), _pointer(self._t_out), self._knots.size, _pointer(self._knots),
             _pointer(self._integral), PARAMETER_NAMES.index("wind_speed_m_s"), self._signal_p.size, parametric,
             _pointer(self._p), int(loop.actuator.engine_path), STATE_INDEX["drum_speed_rad_s"],
             controller.design_transmission_ratio, plant.params.transmission_ratio, loop.actuator.time_constant_s,
-            top, limit, BRAKE_ENGAGE_RAD_S, RPM_TO_RAD_S)
+            top, limit, BRAKE_ENGAGE_RAD_S, RPM_TO_RAD_S, len(_LATCHES) if self._replanning else 0, latches)
         self._state = _State(0.0)
         self._state.x[:N_STATE] = x0
         self._state.memory = _pointer(self._memory)
@@ -539,16 +567,65 @@ class CompiledLoop:
     def advance(self, until_s: float) -> None:
         """Tick the lowering from `t_s` while a tick's time is before until_s and the horizon.
 
+        An NMPC's ticks (`controllers.nmpc.NmpcController`) go in segments between the ticks its rules act at: its
+        rules before such a tick (on the safety latches the last tick left), its re-plan after it (on the estimate
+        after the tick's update), its plan's values at each tick of a segment as its law's config rows.
+
         Parameters
         ----------
         until_s : float
             The segment's end [s] (inf: to the horizon).
         """
+        if self._replanning:
+            self._replanning_ticks(min(float(until_s), self.horizon_s))
+        else:
+            self._ticks(until_s)
+
+    def _ticks(self, until_s: float, rows: np.ndarray | None = None) -> None:
+        """The C ticks from `t_s` to until_s and the horizon; with the law's config rows, one a tick and as many
+        ticks at most (a tick that sets a safety latch ends them)."""
+        if rows is not None:
+            self._law_rows = np.ascontiguousarray(rows, dtype=float)
+            self._c.law_config = _pointer(self._law_rows)
+            self._c.law_rows, self._c.law_width = self._law_rows.shape
+            self._state.law_row = 0
         records = self._records
         _check(self._lib.tmm3m_loop_run(ctypes.byref(self._c), ctypes.byref(self._bank.bank),
                                         ctypes.byref(self._state), ctypes.byref(records.ticks),
                                         ctypes.byref(records.log), ctypes.addressof(self._rows.c), float(until_s)),
                f"the lowering at t = {self.t_s:.6g} s")
+
+    def _replanning_ticks(self, end_s: float) -> None:
+        """An NMPC's ticks to end_s: at each segment's first tick its rules, then the C ticks of its plan to the next
+        tick the rules act at (one tick if a re-plan is due: it is made after that tick, on its estimate)."""
+        controller = self.loop.controller
+        while self.t_s < end_s - 1e-12:
+            t_s = self.t_s
+            due = controller.begin_tick(t_s, self.layer)
+            self._ticks(math.inf, controller.law_config(self._segment_times(end_s, controller.acts_at, due)))
+            if due:
+                self._hand_back_estimate()
+                controller.replan(t_s, self.loop.estimator)
+
+    def _segment_times(self, end_s: float, acts_at, single: bool) -> np.ndarray:
+        """The ticks' times from `t_s` (as C counts them: a tick on, the last at the horizon) to end_s, the first
+        after it that acts_at, or (single) the first alone."""
+        h, t = self.loop.sample_time_s, self.t_s
+        times = [t]
+        while not single:
+            t = min(t + h, self.horizon_s)
+            if t >= end_s - 1e-12 or acts_at(t):
+                break
+            times.append(t)
+        return np.array(times)
+
+    def _hand_back_estimate(self) -> None:
+        """The estimator's filter (z, P) as the C ticks have left it."""
+        estimator = self.loop.estimator
+        if estimator is not None:
+            n = estimator.filter.z.size
+            estimator.filter.z = self._ekf_memory[:n].copy()
+            estimator.filter.P = self._ekf_memory[n:].reshape(n, n, order="F").copy()
 
     def finish(self) -> LoopResult:
         """The run so far as the Python runner's `LoopResult`, the loop's parts left as its Python ticks leave them.
@@ -564,10 +641,7 @@ class CompiledLoop:
         n_law = loop.controller.memory.size
         loop.controller.memory = self._memory[:n_law].copy()
         self.layer.memory, self.layer.log = self._memory[n_law:].copy(), self._records.events()
-        if loop.estimator is not None:
-            n = loop.estimator.filter.z.size
-            loop.estimator.filter.z = self._ekf_memory[:n].copy()
-            loop.estimator.filter.P = self._ekf_memory[n:].reshape(n, n, order="F").copy()
+        self._hand_back_estimate()
         path = dop853.Path.of([self._rows], -1)
         outputs = {name: path.outputs[i] for i, name in enumerate(plant.model.output_names)}
         trajectory = Trajectory(path.t_s, path.states, path.drum_acceleration_rad_s2, outputs, plant.params,

@@ -15,15 +15,23 @@ placed on it is the filter's and the re-plans' model. The end is the span angle'
 horizontal the command is zero and the holding brake sets (the latch reads ahead by the inclinometer's delay
 only: a plan that still asks for speed at horizontal would coast on the drive's lag until the brake sets); a plan
 that ends short is followed by a creep to horizontal (`CREEP_RAD_S`).
+
+The loop ticks in C by default (`NmpcDrive.compiled_loop`, `controllers.compiled_loop`), the same run as the Python
+ticks: the tracking law is one generated function both runners tick (`tracking_law_function`), the rules and the
+re-plans (`NmpcController`) are Python's, called between the C loop's segments at the ticks they act at.
 """
 from __future__ import annotations
 
+import hashlib
 import math
 import time
 from dataclasses import dataclass, field
+from functools import lru_cache
 
+import casadi as ca
 import numpy as np
 
+from dynamics import compiled
 from dynamics.model import N_STATE, PARAMETER_NAMES, STATE_INDEX, state
 from dynamics.parameters import SITE_FIELDS, Parameters
 from dynamics.simulate import Simulator
@@ -34,8 +42,9 @@ from ocp.constraints import drum_limits
 from .actuators import Actuator
 from .angle_schedule import AngleSchedule
 from .automation import AUTOMATION_TAIL_S, safety_config
+from .compiled_loop import CompiledRunner
 from .damped_drive import SAMPLE_TIME_S
-from .errors import DesignError, check_number
+from .errors import DesignError, check_flag, check_number
 from .estimation import (
     ESTIMATED,
     INSTRUMENTS,
@@ -47,11 +56,11 @@ from .faults import Fault, FaultEvent
 from .instruments import SENSORS, Sensor, check_sensors
 from .loop import ClosedLoop, LoopResult, Tick, check_loop_inputs
 from .replan import NMPC_INTERVALS, NMPC_MAX_ITERATIONS, ShrinkingHorizonPlanner
-from .safety import OperatingRange, SafetyLayer
+from .safety import READING_INSTRUMENTS, OperatingRange, SafetyLayer, split_readings
 
 __all__ = ["CREEP_RAD_S", "LAST_REPLAN_S", "NMPC_INTERVALS", "NMPC_MAX_ITERATIONS", "NMPC_PERIOD_S", "REPLAN_BUDGETS",
-           "TRACKING_GAIN_PER_S", "FilterInTheLoop", "NmpcController", "NmpcDrive", "NmpcState", "Plan", "Replan",
-           "ShrinkingHorizonPlanner", "estimator_for"]
+           "TRACKING_CONFIG", "TRACKING_GAIN_PER_S", "FilterInTheLoop", "NmpcController", "NmpcDrive", "NmpcState",
+           "Plan", "Replan", "ShrinkingHorizonPlanner", "estimator_for", "tracking_law_function"]
 
 #: The re-plan period [s]: the issue asks ≥ 1 Hz; a re-plan is solved during the period it is made for.
 NMPC_PERIOD_S = 1.0
@@ -72,7 +81,11 @@ REPLAN_BUDGETS = {
     "iterations": "at its IPOPT iterations only, whatever the wall time: a seed gives the same run (reproducible "
                   "studies), though a slow computer's plans would come later than their period on a real controller",
 }
+#: The tracking law's config at a tick (`NmpcController.law_config`, `tracking_law_function`): how far ahead the plan
+#: is read (the drive's lag) [s], the plan's end [s], its drum speed that far ahead [rad/s], its drum angle [rad].
+TRACKING_CONFIG = ("lead_s", "plan_end_s", "speed_ahead_rad_s", "angle_rad")
 _RATIO_INDEX = PARAMETER_NAMES.index("transmission_ratio")
+_RULE_TOLERANCE_S = 1e-9  # a tick this close before a takeover or a re-plan time is at it (the ticks' sums round)
 
 
 @dataclass(frozen=True)
@@ -95,37 +108,40 @@ class Plan:
         """When its drum stops [s]."""
         return self.start_s + self.collocation.final_time_s
 
-    def drum_speed_rad_s(self, t_s: float) -> float:
-        """The planned drum speed at a time (0 after the end).
+    def drum_speed_rad_s(self, t_s: float | np.ndarray) -> float | np.ndarray:
+        """The planned drum speed at a time or times (0 after the end).
 
         Parameters
         ----------
-        t_s : float
-            The time [s].
+        t_s : float or ndarray
+            The time(s) [s].
 
         Returns
         -------
-        float
-            The planned drum speed [rad/s].
+        float or ndarray
+            The planned drum speed(s) [rad/s], one for each time (each the number a single time gives).
         """
         coll = self.collocation
-        return float(np.interp(t_s - self.start_s, coll.t_nodes_s, state(coll.x_nodes, "drum_speed_rad_s"),
-                               right=0.0))
+        speed = np.interp(np.asarray(t_s, dtype=float) - self.start_s, coll.t_nodes_s,
+                          state(coll.x_nodes, "drum_speed_rad_s"), right=0.0)
+        return float(speed) if np.ndim(t_s) == 0 else speed
 
-    def drum_angle_rad(self, t_s: float) -> float:
-        """The planned drum angle at a time (held after the end).
+    def drum_angle_rad(self, t_s: float | np.ndarray) -> float | np.ndarray:
+        """The planned drum angle at a time or times (held after the end).
 
         Parameters
         ----------
-        t_s : float
-            The time [s].
+        t_s : float or ndarray
+            The time(s) [s].
 
         Returns
         -------
-        float
-            The planned drum angle [rad].
+        float or ndarray
+            The planned drum angle(s) [rad], one for each time (each the number a single time gives).
         """
-        return float(self.collocation.sample(np.array([t_s - self.start_s]))[0, STATE_INDEX["drum_angle_rad"]])
+        t = np.atleast_1d(np.asarray(t_s, dtype=float))
+        angle = self.collocation.sample(t - self.start_s)[:, STATE_INDEX["drum_angle_rad"]]
+        return float(angle[0]) if np.ndim(t_s) == 0 else angle
 
     def accelerations(self, t_s: np.ndarray) -> np.ndarray:
         """The planned drum accelerations at times (0 after the end).
@@ -295,8 +311,66 @@ class NmpcState:
     estimates: list[tuple[float, dict[str, float]]] = field(default_factory=list)
 
 
+def tracking_law_function() -> ca.Function:
+    """The tracking loop's law as one CasADi function (t, readings, memory, config) -> (command, done, memory'),
+    the signature of the angle law (`controllers.plc.angle_law_function`): the one law both runners tick, the
+    Python ticks through `dynamics.compiled.function`, the C loop in its law's slot.
+
+    The plan comes in the config (`TRACKING_CONFIG`, `NmpcController.law_config`). The command [rad/s]: after the
+    plan's end the creep (`CREEP_RAD_S`); before, the planned speed read ahead by the drive's lag, plus
+    `TRACKING_GAIN_PER_S` times the drum encoder's error against the planned angle where the encoder reads and the
+    plan asks for speed, floored at the creep within a lag of the plan's end, else at zero. Never done (the landing
+    is the safety layer's latch); no memory (the plan is the controller's).
+
+    Returns
+    -------
+    casadi.Function
+        ``tmm3m_nmpc_tracking_law``: the command, done (0) and the (empty) memory.
+    """
+    t, readings = ca.SX.sym("t"), ca.SX.sym("readings", 3 * len(READING_INSTRUMENTS))
+    memory, config = ca.SX.sym("memory", 0), ca.SX.sym("config", len(TRACKING_CONFIG))
+    lead_s, end_s, speed_ahead, angle = ca.vertsplit(config)
+    encoder, valid, _ = split_readings(readings)["encoder"]
+    tracked = ca.if_else(ca.logic_and(valid > 0.5, speed_ahead > 0.0),
+                         speed_ahead + TRACKING_GAIN_PER_S * (angle - encoder), speed_ahead)
+    floor = ca.if_else(end_s - t < lead_s, CREEP_RAD_S, 0.0)
+    command = ca.if_else(t >= end_s, CREEP_RAD_S, ca.fmax(tracked, floor))
+    return ca.Function("tmm3m_nmpc_tracking_law", [t, readings, memory, config], [command, ca.SX(0.0), memory],
+                       ["t", "readings", "memory", "config"], ["command", "done", "memory_next"])
+
+
+@lru_cache(maxsize=1)
+def _tracking_law():
+    """The tracking law's function and its fast call (generated C where a compiler is found), built once."""
+    f = tracking_law_function()
+    return f, compiled.function(f)
+
+
+@lru_cache(maxsize=4)
+def _prediction(variant, steps: int):
+    """The prediction over a period (`predictor`: steps ticks, one parameter vector) as a fast call (x, a, p) ->
+    x after them: generated C where a compiler is found (~10x CasADi's evaluation of the fold, once a re-plan)."""
+    fold = predictor(variant, SAMPLE_TIME_S, steps)
+    x, a = ca.MX.sym("x", N_STATE), ca.MX.sym("a", 1, steps)
+    p = ca.MX.sym("p", fold.size1_in(2))
+    name = f"tmm3m_nmpc_prediction_{steps}_{hashlib.sha1(repr(variant).encode()).hexdigest()[:12]}"
+    return compiled.function(ca.Function(name, [x, a, p], [fold(x, a, p)]))
+
+
+def _reached(t_s: float, when_s: float) -> bool:
+    """A tick at t_s is at or after a time of the rules (a takeover, a re-plan): to `_RULE_TOLERANCE_S`."""
+    return t_s >= when_s - _RULE_TOLERANCE_S
+
+
 class NmpcController:
     """The shrinking-horizon NMPC as the loop's controller: re-plans once a period, tracks the plan every tick.
+
+    A tick is the rules (`begin_tick`: the takeover, the drop, whether a re-plan is due), the re-plan if due
+    (`replan`, on the estimate after the tick's update; it takes over a period later, so the tick's command does
+    not depend on it) and the tracking law (`tracking_law_function` on the plan's values, `law_config`). `step`
+    does the three for the Python ticks; the C loop (`controllers.compiled_loop.CompiledLoop`) ticks the law in C on
+    `law_config`'s rows and calls the rules and the re-plans between its segments, at the ticks they act at
+    (`acts_at`): the same rules, the same run.
 
     Parameters
     ----------
@@ -320,8 +394,10 @@ class NmpcController:
                  period_s: float, variant, design_transmission_ratio: float) -> None:
         self.design, self.planner, self.actuator, self.period_s = design, planner, actuator, period_s
         self.design_transmission_ratio = design_transmission_ratio
-        self.steps = int(round(period_s / SAMPLE_TIME_S))
-        self.predict = predictor(variant, SAMPLE_TIME_S, self.steps)
+        self.steps = round(period_s / SAMPLE_TIME_S)
+        self.predict = _prediction(variant, self.steps)
+        self.function, self._law = _tracking_law()
+        self.memory = np.zeros(0)  # the law's: none (the plan is the controller's state)
         self.state = NmpcState(Plan(0.0, design.collocation), None, period_s)
 
     def reset(self) -> None:
@@ -336,7 +412,7 @@ class NmpcController:
         tick : Tick
             The readings.
         estimator : FilterInTheLoop
-            The filter (its estimate the re-plans' start and bridge).
+            The filter, updated on the tick (its estimate the re-plans' start and bridge).
         safety : SafetyLayer
             The safety layer as it left the last tick (no re-plan once landed or tripped).
 
@@ -345,46 +421,110 @@ class NmpcController:
         tuple of float and bool
             The command and False.
         """
-        s, t = self.state, tick.t_s
-        if s.pending is not None and t >= s.pending.start_s - 1e-9:
+        if self.begin_tick(tick.t_s, safety):
+            self.replan(tick.t_s, estimator)
+        out = self._law(tick.t_s, tick.vector, self.memory, self.law_config(np.array([tick.t_s]))[0])
+        return float(out[0]), False
+
+    def begin_tick(self, t_s: float, safety: SafetyLayer) -> bool:
+        """The NMPC's rules at a tick, before its command: the takeover, the drop, whether a re-plan is due.
+
+        The pending plan takes over at its start; once the safety layer has tripped the pending plan is dropped,
+        and no re-plan is made once tripped or landed; else a re-plan is due once a period, unless the plan ends
+        within `LAST_REPLAN_S` of its takeover.
+
+        Parameters
+        ----------
+        t_s : float
+            The tick [s].
+        safety : SafetyLayer
+            The safety layer as it left the last tick (its latches).
+
+        Returns
+        -------
+        bool
+            A re-plan is due at this tick (`replan`, after the estimator's update on it).
+        """
+        s = self.state
+        if s.pending is not None and _reached(t_s, s.pending.start_s):
             s.plan, s.pending = s.pending, None
         if safety.tripped:
-            s.pending = None
-        elif t >= s.next_s - 1e-9 and not safety.landed:
-            s.next_s += self.period_s
-            if s.plan.end_s - (t + self.period_s) >= LAST_REPLAN_S:
-                s.pending = self._replan(t, estimator, s.plan)
-        plan, lead_s = s.plan, self.actuator.time_constant_s
-        if t >= plan.end_s:
-            return CREEP_RAD_S, False
-        v = plan.drum_speed_rad_s(t + lead_s)
-        encoder = tick.readings["drum_encoder"][0]
-        if encoder is not None and v > 0.0:
-            v += TRACKING_GAIN_PER_S * (plan.drum_angle_rad(t) - encoder)
-        return max(v, CREEP_RAD_S if plan.end_s - t < lead_s else 0.0), False
+            s.pending, s.next_s = None, math.inf
+            return False
+        if safety.landed:
+            s.next_s = math.inf
+        if not _reached(t_s, s.next_s):
+            return False
+        s.next_s += self.period_s
+        return s.plan.end_s - (t_s + self.period_s) >= LAST_REPLAN_S
 
-    def _replan(self, t: float, estimator: FilterInTheLoop, plan: Plan) -> Plan | None:
-        """Start a re-plan from the estimate at t for the takeover a period later; the plan, or None if dropped."""
-        s, start, z = self.state, t + self.period_s, estimator.z
+    def acts_at(self, t_s: float) -> bool:
+        """Whether the rules change anything at a tick (a takeover, a re-plan's time), the safety latches as now.
+
+        Parameters
+        ----------
+        t_s : float
+            The tick [s].
+
+        Returns
+        -------
+        bool
+            `begin_tick` must run at this tick; between such ticks it changes nothing.
+        """
+        s = self.state
+        return _reached(t_s, s.next_s) or (s.pending is not None and _reached(t_s, s.pending.start_s))
+
+    def law_config(self, t_s: np.ndarray) -> np.ndarray:
+        """The tracking law's config at ticks, from the plan followed (`TRACKING_CONFIG`).
+
+        Parameters
+        ----------
+        t_s : ndarray
+            The ticks' times [s] (no takeover among them but at the first).
+
+        Returns
+        -------
+        ndarray
+            One row a tick: the drive's lag, the plan's end, its speed a lag ahead, its drum angle.
+        """
+        plan, lead_s = self.state.plan, self.actuator.time_constant_s
+        t = np.asarray(t_s, dtype=float)
+        return np.column_stack([np.full(t.size, lead_s), np.full(t.size, plan.end_s),
+                                plan.drum_speed_rad_s(t + lead_s), plan.drum_angle_rad(t)])
+
+    def replan(self, t_s: float, estimator: FilterInTheLoop) -> None:
+        """Make the re-plan due at a tick, from the estimate after the tick's update: pending if used, logged.
+
+        It is for the takeover a period later; a diverged filter's or a dropped one leaves no pending plan.
+
+        Parameters
+        ----------
+        t_s : float
+            The tick [s].
+        estimator : FilterInTheLoop
+            The filter (its estimate the start and the bridge).
+        """
+        s, start, z, plan = self.state, t_s + self.period_s, estimator.z, self.state.plan
         if not np.all(np.isfinite(z)):  # a diverged filter: no re-plan on it
-            s.replans.append(Replan(t, 0, 0.0, False, False, math.nan, "filter diverged"))
-            return None
+            s.replans.append(Replan(t_s, 0, 0.0, False, False, math.nan, "filter diverged"))
+            s.pending = None
+            return
         ekf = estimator.filter
         p_hat = ekf.parameter_vector
-        a = plan.accelerations(t + SAMPLE_TIME_S * np.arange(self.steps))
+        a = plan.accelerations(t_s + SAMPLE_TIME_S * np.arange(self.steps))
         x_now = z[:N_STATE].copy()  # the drum as the tracking loop keeps it: on the plan's speed, from where it is
-        x_now[STATE_INDEX["drum_speed_rad_s"]] = plan.drum_speed_rad_s(t)
-        x_pred = np.array(self.predict(x_now, a[None, :], p_hat)).ravel()
+        x_now[STATE_INDEX["drum_speed_rad_s"]] = plan.drum_speed_rad_s(t_s)
+        x_pred = self.predict(x_now, a, p_hat)
         ratio = float(p_hat[_RATIO_INDEX])
         wall = time.perf_counter()
         solution = self.planner.solve(start, x_pred, p_hat, ratio, plan)
         elapsed = time.perf_counter() - wall
         used = solution.success and (self.planner.budget_s is None or elapsed <= self.planner.budget_s)
-        s.replans.append(Replan(t, solution.iterations, elapsed, solution.success, used,
+        s.replans.append(Replan(t_s, solution.iterations, elapsed, solution.success, used,
                                 solution.final_time_s if solution.success else math.nan,
                                 "used" if used else "not converged"))
-        s.estimates.append((t, ekf.factors))
-        return Plan(start, solution) if used else None
+        s.estimates.append((t_s, ekf.factors))
+        s.pending = Plan(start, solution) if used else None
 
 
 @dataclass
@@ -424,6 +564,10 @@ class NmpcDrive:
     replan_budget : str
         How a re-plan is bounded (`REPLAN_BUDGETS`): "wall_time" (a real controller's, the default) or "iterations"
         (a seed gives the same run).
+    compiled_loop : bool or None
+        Who ticks the loop (`controllers.compiled_loop.CompiledRunner`): None: C where it can run (the same run, the
+        re-plans in Python between its segments), else Python; False: Python (the reference); True: C or
+        SimulationError.
 
     Attributes
     ----------
@@ -444,6 +588,7 @@ class NmpcDrive:
     site: Parameters | None = None
     operating_range: OperatingRange = field(default_factory=OperatingRange)
     replan_budget: str = "wall_time"
+    compiled_loop: bool | None = None
 
     def __post_init__(self) -> None:
         self._check()
@@ -464,6 +609,8 @@ class NmpcDrive:
                               f"{self.period_s!r}")
         if self.replan_budget not in REPLAN_BUDGETS:
             raise DesignError(f"replan_budget: one of {tuple(REPLAN_BUDGETS)}, got {self.replan_budget!r}")
+        if self.compiled_loop is not None:
+            check_flag("compiled_loop", self.compiled_loop)
         if not isinstance(self.design, LoweringSolution):
             raise DesignError(f"design: a LoweringSolution (MinimumTimeLowering(...).solve()), got "
                               f"{type(self.design).__name__}")
@@ -505,7 +652,7 @@ class NmpcDrive:
         return [] if self.result is None else self.result.log
 
     def closed_loop(self) -> ClosedLoop:
-        """The loop's parts: the bridge, its instruments, the filter, the NMPC, the safety layer, the drive.
+        """The loop's parts: the bridge, instruments, filter, NMPC, safety layer, drive and runner.
 
         The safety layer latches the landing read ahead by the inclinometer's delay (a plan that still asks for
         speed at horizontal would coast on the drive's lag until the brake sets), and stops at the design's
@@ -525,7 +672,7 @@ class NmpcDrive:
         estimator = FilterInTheLoop(sim_design, self.actuator, self.sensors if self.tuning is None else self.tuning,
                                     design.transmission_ratio)
         return ClosedLoop(self.simulator, self.sensors, estimator, self.controller, safety, self.actuator, self.seed,
-                          self.faults, SAMPLE_TIME_S)
+                          self.faults, SAMPLE_TIME_S, runner=CompiledRunner(self.compiled_loop))
 
 
 def _check_site(site: Parameters, design: Parameters) -> None:

@@ -19,7 +19,10 @@
  *
  * A run is entered in segments: tmm3m_loop_prestart ticks the pre-start window (the drum held, the safety layer
  * alone), tmm3m_loop_run the lowering's ticks up to a time; every state lives in the caller's structures, so a run
- * returns to Python between segments (an NMPC's re-plan) and goes on exactly as one call would.
+ * returns to Python between segments (an NMPC's re-plan) and goes on exactly as one call would. A law whose config
+ * changes from tick to tick (the NMPC's tracking law: its plan's values at each tick, computed by Python) takes
+ * one row a tick, the segment as long as its rows; such a segment also ends on a tick that sets a safety latch
+ * (landed, tripped), so that Python's rules see it at the next tick.
  */
 
 #define MAX_ARGS 32          /* the most argument and result pointers a generated function asks for (sz_arg) */
@@ -30,6 +33,7 @@
 #define MAX_INSTRUMENTS 16
 #define MAX_MEMORY 1024      /* the controller's and the safety layer's memories with their outputs */
 #define MAX_MEASURED 16      /* an estimator's measurements */
+#define MAX_LATCHES 4        /* the safety layer's latches a segment may end on */
 
 /* Status codes after dop853.c's (0-5). */
 #define PART_FAILED 6        /* a generated function returned an error */
@@ -105,7 +109,9 @@ typedef struct {
     function signals;                       /* (x, p) -> the instruments' true signals */
     const double *signal_p;
     function law;                           /* (t, readings, memory, config) -> [command, done, memory'] */
-    const double *law_config;
+    const double *law_config;               /* the law's config; with law_rows > 0, one row of law_width a tick */
+    long law_rows;                          /* 0: the same config every tick; else the segment's ticks, at most */
+    int law_width;
     int n_law_memory;
     function safety;                        /* (t, readings, command, done, memory, config) -> [command, memory'] */
     const double *safety_config;
@@ -122,6 +128,8 @@ typedef struct {
     double *p;                              /* the extended vector (plant->p, writable) */
     int engine_path, speed_index;
     double design_ratio, plant_ratio, time_constant_s, top_rad_s, limit_rad_s2, brake_rad_s, rpm_to_rad_s;
+    int n_latches;                          /* the safety layer's latches whose rise ends a segment (0: none) */
+    int latch_at[MAX_LATCHES];              /* their positions in its memory */
 } loop;
 
 /* A lowering's state between segments. */
@@ -133,6 +141,7 @@ typedef struct {
     double *memory;                         /* the law's, then the safety layer's */
     double *ekf_memory;                     /* the estimator's [z; vec P] */
     double ratio;                           /* the ratio the command is turned into rpm with (the estimator's) */
+    long law_row;                           /* the law's config row of the next tick (law_rows > 0) */
 } loop_state;
 
 /* The pre-start window: the drum held, the safety layer alone on the interlock's instruments. */
@@ -336,7 +345,8 @@ static int tick(const loop *L, bank *b, loop_state *s, ticks *rec, events_log *l
     pack(b, vector);
     if (L->ekf.step.eval != NULL && (status = estimate(L, b, s, t)) != OK) return status;
     if (L->ekf.step.eval == NULL) s->ratio = L->design_ratio;
-    const double *law_arg[6] = {&t, vector, s->memory, L->law_config};
+    const double *config = L->law_rows > 0 ? L->law_config + s->law_row++ * L->law_width : L->law_config;
+    const double *law_arg[6] = {&t, vector, s->memory, config};
     if ((status = call(&L->law, law_arg, 4, law_out)) != OK) return status;
     done = law_out[1] > 0.5 ? 1.0 : 0.0;
     const double *safety_arg[6] = {&t, vector, law_out, &done, safety_memory, L->safety_config};
@@ -380,16 +390,29 @@ static int tick(const loop *L, bank *b, loop_state *s, ticks *rec, events_log *l
     return OK;
 }
 
-/* Tick the lowering from s->t while the tick's time is before until_s and the horizon (a segment [t, until_s)). */
+/* Whether a tick set one of the latches (its safety memory before, the state's after). */
+static int latch_rose(const loop *L, const double *before, const loop_state *s) {
+    const double *after = s->memory + L->n_law_memory;
+    for (int i = 0; i < L->n_latches; i++)
+        if (after[L->latch_at[i]] > 0.5 && before[L->latch_at[i]] < 0.5) return 1;
+    return 0;
+}
+
+/* Tick the lowering from s->t while the tick's time is before until_s and the horizon (a segment [t, until_s)),
+ * and while the law has config rows (law_rows > 0: one a tick); a tick that sets a latch ends the segment (the
+ * caller's rules see it at the next tick, as a controller's step sees the safety layer the last tick left). */
 EXPORT int tmm3m_loop_run(const loop *L, bank *b, loop_state *s, ticks *rec, events_log *log, rows *out,
                           double until_s) {
+    double before[MAX_MEMORY];
     if (b->n > MAX_INSTRUMENTS || L->n_law_memory + 2 > MAX_MEMORY || L->n_safety_memory + 1 > MAX_MEMORY
         || L->plant->n_state > MAX_STATE || L->ekf.n_z + L->ekf.n_z * L->ekf.n_z > MAX_MEMORY
-        || L->ekf.n_measured > MAX_MEASURED)
+        || L->ekf.n_measured > MAX_MEASURED || L->n_latches > MAX_LATCHES || L->law_rows < 0)
         return BAD_ARGUMENTS;
-    while (s->t < L->horizon_s - 1e-12 && s->t < until_s - 1e-12) {
+    while (s->t < L->horizon_s - 1e-12 && s->t < until_s - 1e-12 && (L->law_rows == 0 || s->law_row < L->law_rows)) {
+        if (L->n_latches > 0) memcpy(before, s->memory + L->n_law_memory, sizeof(double) * L->n_safety_memory);
         int status = tick(L, b, s, rec, log, out);
         if (status != OK) return status;
+        if (latch_rose(L, before, s)) break;
     }
     return OK;
 }

@@ -7,8 +7,18 @@ import math
 import numpy as np
 import pytest
 
-from controllers import (ENGINE, HYDRAULIC, SENSORS, AngleSchedule, AutomationDrive, DesignError, Fault, GainSchedule,
-                         OperatingRange, verify_automation)
+from controllers import (
+    ENGINE,
+    HYDRAULIC,
+    SENSORS,
+    AngleSchedule,
+    AutomationDrive,
+    DesignError,
+    Fault,
+    GainSchedule,
+    OperatingRange,
+    verify_automation,
+)
 from controllers.compiled_loop import CompiledLoop, CompiledRunner, unsupported
 from controllers.damping import design_schedule
 from controllers.linearise import Linearizer

@@ -195,7 +195,7 @@ def test_the_safety_layer_names_a_fault_and_stops_safely(design, sensor, kind, s
 @pytest.mark.slow
 def test_on_honest_instruments_the_safety_layer_raises_no_alarm_and_it_lands(design):
     drive = NmpcDrive(Simulator(ODD), design, ENGINE, seed=5)
-    run, verification = verify_automation(drive)
+    _, verification = verify_automation(drive)
     assert drive.log == []
     assert abs(verification.worst["end_reached"].worst_value) <= LANDING_RAD
 
@@ -236,16 +236,16 @@ def test_on_a_sloped_site_blind_no_re_plan_converges_and_it_overshoots(design):
 
 
 @pytest.mark.parametrize("options, message", [
-    (dict(site=DEFAULT.replace(k_c=0.7 * DEFAULT.k_c, slope_rad=0.05)),
+    ({"site": DEFAULT.replace(k_c=0.7 * DEFAULT.k_c, slope_rad=0.05)},
      r"site: another bridge than the design's \(k_c differ\); .* only in the site: slope_rad"),
-    (dict(site="level"), r"site: the design bridge's Parameters"),
-    (dict(faults=dataclasses.replace), r"faults: a tuple of Fault"),
-    (dict(seed=-1), r"seed \[-\]: a whole number ≥ 0"),
-    (dict(actuator="hydraulic"), r"actuator: an Actuator"),
-    (dict(replan_budget="none"), r"replan_budget: one of \('wall_time', 'iterations'\)"),
+    ({"site": "level"}, r"site: the design bridge's Parameters"),
+    ({"faults": dataclasses.replace}, r"faults: a tuple of Fault"),
+    ({"seed": -1}, r"seed \[-\]: a whole number ≥ 0"),
+    ({"actuator": "hydraulic"}, r"actuator: an Actuator"),
+    ({"replan_budget": "none"}, r"replan_budget: one of \('wall_time', 'iterations'\)"),
 ], ids=["other-bridge", "site-name", "faults", "seed", "actuator-name", "budget"])
 def test_bad_parts_are_refused_at_construction_by_name(design, options, message):
-    parts = dict(actuator=ENGINE) | options
+    parts = {"actuator": ENGINE} | options
     with pytest.raises(DesignError, match=message):
         NmpcDrive(Simulator(ODD), design, **parts)
 
@@ -275,7 +275,7 @@ def test_with_an_iteration_budget_a_seed_gives_the_same_run(design):
 def test_with_an_iteration_budget_a_slow_computer_drops_no_re_plan(design, monkeypatch):
     """Each re-plan made to seem to take 2 s of wall time (longer than its period): on the wall-time budget every
     one is dropped; on the iteration budget they are used as on a fast computer."""
-    import controllers.nmpc as nmpc
+    from controllers import nmpc
 
     ticks = iter(range(0, 10 ** 6, 2))
     monkeypatch.setattr(nmpc.time, "perf_counter", lambda: float(next(ticks)))
@@ -283,3 +283,13 @@ def test_with_an_iteration_budget_a_slow_computer_drops_no_re_plan(design, monke
     _, on_iterations = _first_seconds(design, 2.5, replan_budget="iterations")
     assert on_wall_time and not any(r.used for r in on_wall_time)
     assert on_iterations and all(r.used for r in on_iterations)
+
+
+def test_a_new_run_s_filter_reuses_its_generated_step(design):
+    """The EKF's generated step is made once per design, drive and tuning: a new run's filter (`FilterInTheLoop.reset`,
+    on every run) neither builds nor generates and loads it again (that cost ~0.5 s a run)."""
+    estimator = NmpcDrive(Simulator(ODD), design, ENGINE).closed_loop().estimator
+    estimator.reset()
+    first = estimator.filter
+    estimator.reset()
+    assert estimator.filter is not first and estimator.filter._native is first._native

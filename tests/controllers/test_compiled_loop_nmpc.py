@@ -1,0 +1,145 @@
+"""The NMPC on the C loop (controllers.compiled_loop) is its Python runner's run: the same states, tick record,
+safety log, re-plans (iterations, use, remaining time) and estimates, on both drives, with noisy instruments and a
+fault; in segments; and who ticks it is the compiled-code policy's choice (`NmpcDrive.compiled_loop`)."""
+import dataclasses
+import math
+from typing import NamedTuple
+
+import numpy as np
+import pytest
+
+from controllers import ENGINE, HYDRAULIC, DesignError, Fault, verify_automation
+from controllers.compiled_loop import CompiledLoop, CompiledRunner, unsupported
+from controllers.nmpc import NmpcDrive
+from dynamics import compiled
+from dynamics.errors import SimulationError
+from dynamics.parameters import DEFAULT
+from dynamics.simulate import Simulator
+
+from .test_compiled_loop import assert_same_result
+
+pytestmark = pytest.mark.skipif(not compiled.available(), reason="the C loop needs a C compiler")
+
+#: The bench's bridge: its ratio 1 % low, its cable 30 % softer than the design's.
+ODD = DEFAULT.replace(transmission_ratio=0.99 * DEFAULT.transmission_ratio, k_c=0.7 * DEFAULT.k_c)
+#: Three re-plans (at 1, 2 and 3 s), two of them taken over.
+SHORT_S = 3.6
+#: A load-pin spike at 2.5 s: the safety layer trips between the re-plan at 2 s and its takeover at 3 s.
+SPIKE = Fault("load_pin", "spike", 2.5, 50e3)
+#: IPOPT iterations a re-plan may take here: enough for them to be taken over (the first, from the design's mesh,
+#: takes ~25 on the hydraulic drive), so that the short runs exercise takeovers and a drop.
+ITERATIONS = 40
+
+
+@pytest.fixture(scope="module")
+def design(nominal_optimum):
+    return nominal_optimum[1]
+
+
+class Run(NamedTuple):
+    """A run of an NMPC drive: its result, re-plans, estimates, filter and controller state at the end."""
+
+    result: object
+    replans: list
+    estimates: list
+    z: np.ndarray
+    P: np.ndarray
+    state: object
+
+
+def _run(drive: NmpcDrive, compiled_loop: bool, horizon_s: float | None = None, **run) -> Run:
+    """The drive run by the Python ticks (False) or the C loop (True): a whole lowering (`verify_automation`), or
+    the loop's run to horizon_s."""
+    drive = dataclasses.replace(drive, compiled_loop=compiled_loop)  # its own planner: no state shared
+    loop = drive.closed_loop()
+    if horizon_s is None:
+        verify_automation(drive, **run)
+        result = drive.result
+    else:
+        result = loop.run(horizon_s, **run)
+    assert loop.runner.runs(loop) == compiled_loop
+    return Run(result, drive.replans, drive.estimates, loop.estimator.filter.z, loop.estimator.filter.P,
+               drive.controller.state)
+
+
+def assert_same_nmpc_run(c: Run, python: Run) -> None:
+    """The C loop's NMPC run is the Python runner's: the loop's result, every re-plan but its wall time, every
+    estimate, the filter's end and the plan followed."""
+    assert_same_result(c.result, python.result)
+    assert len(c.replans) == len(python.replans)
+    for ours, theirs in zip(c.replans, python.replans):  # NaN remaining_s where not converged: assert_equal's NaN
+        np.testing.assert_equal(dataclasses.astuple(dataclasses.replace(ours, solve_time_s=0.0)),
+                                dataclasses.astuple(dataclasses.replace(theirs, solve_time_s=0.0)))
+    assert c.estimates == python.estimates
+    np.testing.assert_array_equal(c.z, python.z)
+    np.testing.assert_array_equal(c.P, python.P)
+    assert c.state.plan.start_s == python.state.plan.start_s and c.state.next_s == python.state.next_s
+    assert (c.state.pending is None) == (python.state.pending is None)
+
+
+@pytest.mark.parametrize("actuator, faults", [(ENGINE, ()), (HYDRAULIC, (SPIKE,))], ids=["engine", "hydraulic-spike"])
+def test_the_c_loop_runs_the_nmpc_as_the_python_loop_over_its_first_re_plans(design, actuator, faults):
+    """Noisy instruments, the EKF in the loop, three re-plans on the iteration budget (reproducible): the same run.
+    With the spike the safety layer trips between a re-plan and its takeover: that plan is dropped in both."""
+    drive = NmpcDrive(Simulator(ODD), design, actuator, seed=3, faults=faults, max_iterations=ITERATIONS,
+                      replan_budget="iterations")
+    python, c = (_run(drive, choice, SHORT_S) for choice in (False, True))
+    assert_same_nmpc_run(c, python)
+    assert len(python.replans) == (2 if faults else 3)  # no re-plan after the trip
+    assert sum(r.used for r in python.replans) >= 2
+    if faults:  # the plan of the re-plan at 1 s is followed to the end: the one of 2 s was dropped
+        assert [(e.sensor, e.fault) for e in python.result.log] == [("load_pin", "spike")]
+        assert python.state.plan.start_s == pytest.approx(2.0) and python.state.pending is None
+        ticks = python.result.ticks  # the safety layer's controlled stop overrides the plan's command
+        assert ticks["safe_command_rad_s"][-1] < ticks["command_rad_s"][-1]
+    else:
+        assert python.result.log == [] and python.state.plan.start_s == pytest.approx(3.0)
+
+
+def test_the_nmpc_in_segments_is_the_nmpc_in_one_run(design):
+    """Python may stop the C loop anywhere (between a re-plan's tick and its takeover, at a re-plan's time): the run
+    goes on as one."""
+    drive = NmpcDrive(Simulator(ODD), design, HYDRAULIC, seed=4, max_iterations=ITERATIONS, replan_budget="iterations")
+    whole = _run(drive, True, SHORT_S)
+    pieces = CompiledLoop(drive.closed_loop())
+    pieces.begin(SHORT_S)
+    for until_s in (0.4, 1.0, 1.0025, 2.5, math.inf):
+        pieces.advance(until_s)
+    pieces.finish()
+    assert_same_nmpc_run(Run(pieces.loop.result, drive.replans, drive.estimates, pieces.loop.estimator.filter.z,
+                             pieces.loop.estimator.filter.P, drive.controller.state), whole)
+
+
+def test_the_nmpc_runs_in_c_by_default_and_python_on_request(design):
+    drive = NmpcDrive(Simulator(DEFAULT), design, HYDRAULIC)
+    loop = drive.closed_loop()
+    assert loop.runner.runs(loop)
+    assert not CompiledRunner(False).runs(loop)
+    interpreted = dataclasses.replace(loop, compiled_code=False)
+    assert not CompiledRunner().runs(interpreted)  # CasADi-evaluated parts: the Python ticks
+    with pytest.raises(SimulationError, match=r"compiled_loop=True: .*compiled_code=False"):
+        CompiledRunner(True).runs(interpreted)
+    blind = dataclasses.replace(loop, estimator=None)
+    assert "NmpcController without an estimator" in unsupported(blind)
+    with pytest.raises(DesignError, match="compiled_loop"):
+        dataclasses.replace(drive, compiled_loop="c")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("actuator, faults", [(ENGINE, ()), (HYDRAULIC, (Fault("load_pin", "freeze", 20.0),))],
+                         ids=["engine-bench", "hydraulic-freeze"])
+def test_a_whole_nmpc_lowering_in_c_is_the_python_one(design, actuator, faults):
+    """The acceptance: whole lowerings (the bench's: the odd bridge on the engine path, seed 1, the default re-plans;
+    and the hydraulic drive with a frozen load pin at 20 s), states within 1e-9, the same record, log, re-plans and
+    estimates."""
+    iterations = {"max_iterations": ITERATIONS} if faults else {}
+    drive = NmpcDrive(Simulator(ODD), design, actuator, seed=1, faults=faults, replan_budget="iterations",
+                      **iterations)
+    python, c = (_run(drive, choice) for choice in (False, True))
+    assert_same_nmpc_run(c, python)
+    assert python.result.run.stop_time_s is not None
+    if faults:
+        first = python.result.log[0]
+        assert first.fault == "freeze" and all(r.t_s <= first.t_s for r in python.replans)
+    else:
+        assert python.result.log == [] and len(python.replans) >= 45
