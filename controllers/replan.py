@@ -63,7 +63,9 @@ class ShrinkingHorizonPlanner:
         None: where a compiler or the cached library is found.
     warm_start : str
         "primal-dual": from the plan's variables and multipliers, both shifted in time (`RadauTranscription.
-        shifted_multipliers`), half the iterations; "primal": from its variables only.
+        shifted_multipliers`; a plan on another mesh, the design's optimum, has none), about half the iterations;
+        one that stops at its iterations on an infeasible point is run again from the variables only;
+        "primal": from the plan's variables only.
     """
 
     def __init__(self, design: MinimumTimeLowering, max_iterations: int = NMPC_MAX_ITERATIONS,
@@ -79,7 +81,6 @@ class ShrinkingHorizonPlanner:
         self.transcription = self.design.transcription(graded_fractions(self.design.intervals), compiled)
         for warm in (False, True):  # built now, not inside a period
             self.transcription.solver_for(warm, self.max_iterations, budget_s)
-        self._reference: CollocationSolution | None = None
 
     def solve(self, start_s: float, x0: np.ndarray, parameter_vector: np.ndarray, transmission_ratio: float,
               previous) -> CollocationSolution:
@@ -101,11 +102,18 @@ class ShrinkingHorizonPlanner:
         Returns
         -------
         CollocationSolution
-            IPOPT's answer, converged or not (its success).
+            IPOPT's answer, converged or not (its success); its iterations those of both runs if it ran twice.
         """
         inputs = self.inputs(start_s, x0, parameter_vector, transmission_ratio, previous)
-        return self.transcription.solve(inputs.guess, inputs.problem, inputs.multipliers,
-                                        max_iterations=self.max_iterations, max_wall_time_s=self.budget_s)
+        solution = self.transcription.solve(inputs.guess, inputs.problem, inputs.multipliers,
+                                            max_iterations=self.max_iterations, max_wall_time_s=self.budget_s)
+        if inputs.multipliers is not None and solution.status == "Maximum_Iterations_Exceeded" \
+                and not self.acceptable(solution):  # multipliers too far off (a jump in the estimate): primal only
+            first = solution.iterations
+            solution = self.transcription.solve(inputs.guess, inputs.problem, max_iterations=self.max_iterations,
+                                                max_wall_time_s=self.budget_s)
+            solution.iterations += first
+        return solution
 
     def inputs(self, start_s: float, x0: np.ndarray, parameter_vector: np.ndarray, transmission_ratio: float,
                previous) -> ReplanInputs:
@@ -137,19 +145,10 @@ class ShrinkingHorizonPlanner:
         guess = self.transcription.guess_from(problem, remaining, lambda t: old.sample(t + offset),
                                               lambda t: old.control(t + offset))
         multipliers = None
-        if self.warm_start == "primal-dual":
-            multipliers = self.transcription.shifted_multipliers(self._dual_source(old), offset, remaining)
+        if self.warm_start == "primal-dual":  # None where the plan is not on this mesh (the design's optimum)
+            multipliers = self.transcription.shifted_multipliers(old, offset, remaining)
         return ReplanInputs(problem, guess, multipliers)
 
-    def _dual_source(self, plan: CollocationSolution) -> CollocationSolution:
-        """The plan if it was solved on the re-plans' mesh; else (the design's optimum, on its own mesh) the design
-        problem solved once on this mesh from it, whose multipliers stand in."""
-        if self.transcription.warm_multipliers(plan) is not None:
-            return plan
-        if self._reference is None or self._reference.final_time_s != plan.final_time_s:
-            guess = self.transcription.guess_from(self.problem, plan.final_time_s, plan.sample, plan.control)
-            self._reference = self.transcription.solve(guess, self.problem)
-        return self._reference
 
     @staticmethod
     def acceptable(solution: CollocationSolution) -> bool:

@@ -33,11 +33,16 @@ def planner(request):
 
 @pytest.fixture(scope="module")
 def replan(nominal_optimum):
-    """A re-plan's arguments: the design optimum's state 10 s in, on the perturbed bridge."""
+    """A re-plan's arguments on the perturbed bridge, a period after the plan it replaces (the design optimum
+    re-planned on the coarse mesh at 9 s, as the controller would), from that plan's state at 10 s."""
     _, design = nominal_optimum
-    x10 = design.collocation.sample(np.array([10.0]))[0]
-    return (10.0, x10, bridge_parameters(design.parameter_vector, FACTORS), DEFAULT.transmission_ratio,
-            Plan(0.0, design.collocation))
+    bridge = bridge_parameters(design.parameter_vector, FACTORS)
+    first = ShrinkingHorizonPlanner(MinimumTimeLowering(DEFAULT, intervals=30), warm_start="primal")
+    x9 = design.collocation.sample(np.array([9.0]))[0]
+    previous = Plan(9.0, first.solve(9.0, x9, bridge, DEFAULT.transmission_ratio, Plan(0.0, design.collocation)))
+    assert previous.collocation.success
+    x10 = previous.collocation.sample(np.array([1.0]))[0]
+    return 10.0, x10, bridge, DEFAULT.transmission_ratio, previous
 
 
 def test_the_inputs_file_holds_what_the_planner_gives_ipopt_and_bad_files_are_named(planner, replan, tmp_path):
