@@ -66,17 +66,17 @@ class _Local:
     hessian_pattern: ca.Sparsity
 
 
-def _compiled(locals_: list[_Local], stem: str, required: bool) -> list[_Local]:
+def _compiled(locals_: list[_Local], stem: str, required: bool) -> list[_Local] | None:
     """The blocks' Jacobians and Hessians as generated C in one cached library (the blocks themselves stay SX: the
     solver's own derivatives of them, e.g. with respect to the parameters, need them); the SX functions where no
-    library can be built and `required` is false (SimulationError if it is true)."""
+    library can be built and `required` is false: None (SimulationError if it is true)."""
     functions = [f for loc in locals_ for f in (loc.jacobian, loc.hessian)]
     try:
         path = str(ccache.casadi_library(stem, functions))
     except SimulationError:
         if required:
             raise
-        return list(locals_)
+        return None
     native = [ca.external(f.name(), path) for f in functions]
     return [dataclasses.replace(loc, jacobian=native[2 * k], hessian=native[2 * k + 1])
             for k, loc in enumerate(locals_)]
@@ -149,8 +149,9 @@ class BlockNlp:
                  name: str = "nlp_blocks") -> None:
         n_w = w.shape[0]
         derivatives = [_local(b) for b in blocks]
-        if compiled is not False:
-            derivatives = _compiled(derivatives, name, compiled is True)
+        native = None if compiled is False else _compiled(derivatives, name, compiled is True)
+        self.compiled = native is not None  # the derivatives run as generated C
+        derivatives = derivatives if native is None else native
         locals_ = {id(b): loc for b, loc in zip(blocks, derivatives)}
         constraints = [b for b in blocks if b.rows is not None]
         objective = [b for b in blocks if b.rows is None]

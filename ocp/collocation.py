@@ -494,6 +494,7 @@ class RadauTranscription:
         layout = variable_layout(nx, nu, N, d)
         self._blocks = BlockNlp(w, P, transcription_blocks(problem, C, self.fractions, P, layout), compiled,
                                 "collocation_blocks")
+        self.compiled = self._blocks.compiled  # its derivatives run as generated C
         self._n_eq = nx * d * N + nx * N
         self._n_term = problem.terminal.size1_out(0)
         self._path_slices = [(name, slice(self._n_eq + k * d * N, self._n_eq + (k + 1) * d * N))
