@@ -8,7 +8,7 @@ from typing import NamedTuple
 import numpy as np
 import pytest
 
-from controllers import ENGINE, HYDRAULIC, DesignError, Fault, verify_automation
+from controllers import ENGINE, HYDRAULIC, DesignError, Fault
 from controllers.compiled_loop import CompiledLoop, CompiledRunner, unsupported
 from controllers.nmpc import NmpcDrive
 from dynamics import compiled
@@ -47,16 +47,12 @@ class Run(NamedTuple):
     state: object
 
 
-def _run(drive: NmpcDrive, compiled_loop: bool, horizon_s: float | None = None, **run) -> Run:
-    """The drive run by the Python ticks (False) or the C loop (True): a whole lowering (`verify_automation`), or
-    the loop's run to horizon_s."""
+def _run(drive: NmpcDrive, compiled_loop: bool, horizon_s: float | None = None) -> Run:
+    """The drive run by the Python ticks (False) or the C loop (True) to horizon_s (None: a whole lowering, to the
+    drive's horizon as `verify_automation` runs it)."""
     drive = dataclasses.replace(drive, compiled_loop=compiled_loop)  # its own planner: no state shared
     loop = drive.closed_loop()
-    if horizon_s is None:
-        verify_automation(drive, **run)
-        result = drive.result
-    else:
-        result = loop.run(horizon_s, **run)
+    result = loop.run(drive.horizon_s if horizon_s is None else horizon_s)
     assert loop.runner.runs(loop) == compiled_loop
     return Run(result, drive.replans, drive.estimates, loop.estimator.filter.z, loop.estimator.filter.P,
                drive.controller.state)
