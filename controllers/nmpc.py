@@ -175,11 +175,13 @@ class Replan:
     converged : bool
         IPOPT converged.
     used : bool
-        It took over (converged within its period).
+        It took over: `ShrinkingHorizonPlanner.acceptable` (converged, or stopped at its iterations on a feasible
+        plan), within its period.
     remaining_s : float
-        The lowering time it planned from its takeover [s] (NaN if not converged).
+        The lowering time it planned from its takeover [s] (NaN if not acceptable).
     reason : str
-        "used", "not converged" (in its iterations or its period's wall time) or "filter diverged".
+        "used", "not converged" (neither converged nor stopped feasible, in its iterations or its period's wall
+        time), "late" (acceptable but after its period) or "filter diverged".
     """
 
     t_s: float
@@ -519,10 +521,11 @@ class NmpcController:
         wall = time.perf_counter()
         solution = self.planner.solve(start, x_pred, p_hat, ratio, plan)
         elapsed = time.perf_counter() - wall
-        used = solution.success and (self.planner.budget_s is None or elapsed <= self.planner.budget_s)
+        taken = self.planner.acceptable(solution)  # converged, or stopped at its iterations on a feasible plan
+        used = taken and (self.planner.budget_s is None or elapsed <= self.planner.budget_s)
         s.replans.append(Replan(t_s, solution.iterations, elapsed, solution.success, used,
-                                solution.final_time_s if solution.success else math.nan,
-                                "used" if used else "not converged"))
+                                solution.final_time_s if taken else math.nan,
+                                "used" if used else ("late" if taken else "not converged")))
         s.estimates.append((t_s, ekf.factors))
         s.pending = Plan(start, solution) if used else None
 

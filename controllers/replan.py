@@ -80,7 +80,7 @@ class ShrinkingHorizonPlanner:
         self.problem = self.design.problem()
         self.transcription = self.design.transcription(graded_fractions(self.design.intervals), compiled)
         for warm in (False, True):  # built now, not inside a period
-            self.transcription.solver_for(warm, self.max_iterations, budget_s)
+            self.transcription.solver_for(warm, self.max_iterations, budget_s, receding=True)
 
     def solve(self, start_s: float, x0: np.ndarray, parameter_vector: np.ndarray, transmission_ratio: float,
               previous) -> CollocationSolution:
@@ -106,7 +106,8 @@ class ShrinkingHorizonPlanner:
         """
         inputs = self.inputs(start_s, x0, parameter_vector, transmission_ratio, previous)
         solution = self.transcription.solve(inputs.guess, inputs.problem, inputs.multipliers,
-                                            max_iterations=self.max_iterations, max_wall_time_s=self.budget_s)
+                                            max_iterations=self.max_iterations, max_wall_time_s=self.budget_s,
+                                            receding=True)
         if inputs.multipliers is not None and solution.status == "Maximum_Iterations_Exceeded" \
                 and not self.acceptable(solution):  # multipliers too far off (a jump in the estimate): primal only
             first = solution.iterations

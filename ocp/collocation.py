@@ -30,7 +30,7 @@ from .blocks import Block, BlockNlp
 
 __all__ = ["PathConstraint", "MinimumTimeProblem", "NlpData", "Multipliers", "CollocationSolution",
            "RadauTranscription", "radau_coefficients", "collocation_residuals", "graded_fractions",
-           "envelope_derivative", "IPOPT_OPTIONS", "WARM_START_OPTIONS"]
+           "envelope_derivative", "IPOPT_OPTIONS", "RECEDING_WARM_START_OPTIONS", "WARM_START_OPTIONS"]
 
 #: IPOPT's settings for every transcription (quiet; adaptive barrier; 800 iterations at most; MUMPS with the
 #: AMD ordering, which factorises this banded KKT system ~25 % faster than the default, same iterates).
@@ -42,6 +42,11 @@ IPOPT_OPTIONS = {"print_level": 0, "sb": "yes", "tol": 1e-7, "acceptable_tol": 1
 #: A warm start that needs more than 60 iterations is not warm: it stops and the caller starts cold.
 WARM_START_OPTIONS = {"warm_start_init_point": "yes", "mu_init": 1e-6, "warm_start_bound_push": 1e-9,
                       "warm_start_mult_bound_push": 1e-9, "warm_start_slack_bound_push": 1e-9, "max_iter": 60}
+#: The same for a receding horizon (a re-plan from the plan it replaces, shifted in time): the shift moves the
+#: active set, so a moderate barrier and push (the re-plans' worst cases took 11 iterations where the
+#: neighbour's options took 16, the medians equal; docs/real_time.md).
+RECEDING_WARM_START_OPTIONS = {**WARM_START_OPTIONS, "mu_init": 1e-4, "warm_start_bound_push": 1e-3,
+                               "warm_start_mult_bound_push": 1e-3, "warm_start_slack_bound_push": 1e-3}
 
 
 class StructureError(InputError):
@@ -509,7 +514,8 @@ class RadauTranscription:
                    **self._blocks.solver_options}
         return ca.nlpsol("min_time", "ipopt", self._nlp, options)
 
-    def solver_for(self, warm: bool, max_iterations: int | None, max_wall_time_s: float | None = None) -> ca.Function:
+    def solver_for(self, warm: bool, max_iterations: int | None, max_wall_time_s: float | None = None,
+                   receding: bool = False) -> ca.Function:
         """The IPOPT solver for a cold or a primal-dual warm start, with an iteration cap (built once each).
 
         Parameters
@@ -520,15 +526,18 @@ class RadauTranscription:
             The iteration cap; None: `IPOPT_OPTIONS`' 800.
         max_wall_time_s : float or None
             IPOPT gives up after this wall time [s] (a real-time budget); None: none.
+        receding : bool
+            A warm start from the same problem's earlier solution shifted in time (`RECEDING_WARM_START_OPTIONS`).
 
         Returns
         -------
         casadi.Function
             The solver; a controller builds it before its first real-time solve.
         """
-        key = (warm, max_iterations, max_wall_time_s)
+        key = (warm, max_iterations, max_wall_time_s, warm and receding)
         if key not in self._solvers:
-            options = {**IPOPT_OPTIONS, **(WARM_START_OPTIONS if warm else {})}
+            warm_options = RECEDING_WARM_START_OPTIONS if receding else WARM_START_OPTIONS
+            options = {**IPOPT_OPTIONS, **(warm_options if warm else {})}
             if max_iterations is not None:
                 options["max_iter"] = min(options["max_iter"], max_iterations)
             if max_wall_time_s is not None:
@@ -670,7 +679,8 @@ class RadauTranscription:
         return Multipliers(lam_x, lam_g, lam.lam_p)
 
     def solve(self, guess: np.ndarray, problem: MinimumTimeProblem, multipliers: Multipliers | None = None,
-              max_iterations: int | None = None, max_wall_time_s: float | None = None) -> CollocationSolution:
+              max_iterations: int | None = None, max_wall_time_s: float | None = None,
+              receding: bool = False) -> CollocationSolution:
         """Run IPOPT from a guess (see guess_from*) on the numbers of `problem`.
 
         With multipliers, a primal-dual warm start (`WARM_START_OPTIONS`, at most 60 iterations); a caller
@@ -688,6 +698,8 @@ class RadauTranscription:
             Give up after this many IPOPT iterations (fewer than `IPOPT_OPTIONS`' 800); None: no cap.
         max_wall_time_s : float or None
             Give up after this wall time [s]; None: no limit.
+        receding : bool
+            The multipliers are the same problem's earlier ones shifted in time (`shifted_multipliers`).
 
         Returns
         -------
@@ -699,7 +711,7 @@ class RadauTranscription:
         arguments = dict(x0=guess, p=data.p, lbx=data.lbx, ubx=data.ubx, lbg=data.lbg, ubg=data.ubg)
         t0 = time.perf_counter()
         warm_started = multipliers is not None
-        solver = self.solver_for(warm_started, max_iterations, max_wall_time_s)
+        solver = self.solver_for(warm_started, max_iterations, max_wall_time_s, receding)
         if warm_started:
             arguments.update(lam_x0=multipliers.lam_x, lam_g0=multipliers.lam_g)
         with keyboard_interrupts():  # IPOPT would report Ctrl-C as an ordinary failure
