@@ -55,7 +55,8 @@ class ShrinkingHorizonPlanner:
         The design bridge's problem on the re-plans' mesh (its intervals): its limits, constraints and scales
         (the numbers change per re-plan).
     max_iterations : int
-        IPOPT iterations a re-plan may take, ≥ 1.
+        IPOPT iterations a re-plan may take from a primal-dual start, ≥ 1; from a primal one (the first re-plan,
+        from the design's optimum on its own mesh) twice as many (`iteration_cap`).
     budget_s : float or None
         The wall time a re-plan may take [s] (IPOPT stops there: the re-plan is dropped); None: no limit.
     compiled : bool or None
@@ -80,7 +81,7 @@ class ShrinkingHorizonPlanner:
         self.problem = self.design.problem()
         self.transcription = self.design.transcription(graded_fractions(self.design.intervals), compiled)
         for warm in (False, True):  # built now, not inside a period
-            self.transcription.solver_for(warm, self.max_iterations, budget_s, receding=True)
+            self.transcription.solver_for(warm, self.iteration_cap(warm), budget_s, receding=True)
 
     def solve(self, start_s: float, x0: np.ndarray, parameter_vector: np.ndarray, transmission_ratio: float,
               previous) -> CollocationSolution:
@@ -105,16 +106,31 @@ class ShrinkingHorizonPlanner:
             IPOPT's answer, converged or not (its success); its iterations those of both runs if it ran twice.
         """
         inputs = self.inputs(start_s, x0, parameter_vector, transmission_ratio, previous)
+        warm = inputs.multipliers is not None
         solution = self.transcription.solve(inputs.guess, inputs.problem, inputs.multipliers,
-                                            max_iterations=self.max_iterations, max_wall_time_s=self.budget_s,
+                                            max_iterations=self.iteration_cap(warm), max_wall_time_s=self.budget_s,
                                             receding=True)
-        if inputs.multipliers is not None and solution.status == "Maximum_Iterations_Exceeded" \
-                and not self.acceptable(solution):  # multipliers too far off (a jump in the estimate): primal only
-            first = solution.iterations
-            solution = self.transcription.solve(inputs.guess, inputs.problem, max_iterations=self.max_iterations,
+        if warm and solution.status == "Maximum_Iterations_Exceeded" and not self.acceptable(solution):
+            first = solution.iterations  # multipliers too far off (a jump in the estimate): primal only
+            solution = self.transcription.solve(inputs.guess, inputs.problem, max_iterations=self.iteration_cap(False),
                                                 max_wall_time_s=self.budget_s)
             solution.iterations += first
         return solution
+
+    def iteration_cap(self, warm: bool) -> int:
+        """IPOPT's iterations for a re-plan: `max_iterations` from a primal-dual start, twice that from a primal one.
+
+        Parameters
+        ----------
+        warm : bool
+            A primal-dual start.
+
+        Returns
+        -------
+        int
+            The cap.
+        """
+        return self.max_iterations if warm else 2 * self.max_iterations
 
     def inputs(self, start_s: float, x0: np.ndarray, parameter_vector: np.ndarray, transmission_ratio: float,
                previous) -> ReplanInputs:

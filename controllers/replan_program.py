@@ -99,7 +99,7 @@ def _solver(planner: ShrinkingHorizonPlanner, warm: bool):
     """The IPOPT solver of the planner's re-plans (its mesh, iteration cap and budget) on a transcription whose
     blocks are CasADi's SX (the planner's own may call compiled derivatives, which cannot be generated)."""
     transcription = planner.design.transcription(planner.transcription.fractions, False)
-    return transcription.solver_for(warm, planner.max_iterations, planner.budget_s, receding=True)
+    return transcription.solver_for(warm, planner.iteration_cap(warm), planner.budget_s, receding=True)
 
 
 def build_replan_program(planner: ShrinkingHorizonPlanner, folder: str | os.PathLike,

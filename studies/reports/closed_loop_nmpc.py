@@ -37,7 +37,8 @@ def nmpc_lines(summary: dict, labels: dict[str, str]) -> list[str]:
              "and ground included; on the hydraulic drive, which has no transmission, the design's drum limits), "
              "re-simulated; excess: the NMPC's drum stop over it. Re-plan: the wall time of one "
              f"re-plan (the budget is its {NMPC_PERIOD_S:g} s period; a dropped re-plan neither converged nor stopped "
-             f"on a feasible plan in {NMPC_MAX_ITERATIONS} IPOPT iterations, or overran its period, or its filter "
+             f"on a feasible plan in {NMPC_MAX_ITERATIONS} IPOPT iterations ({2 * NMPC_MAX_ITERATIONS} from the design's "
+             "plan), or overran its period, or its filter "
              "had diverged). "
              "Estimate: the EKF's factor at its last re-plan against the bridge's own.", ""]
     rows = []
