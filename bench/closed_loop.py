@@ -18,10 +18,10 @@ from collections.abc import Callable
 
 import numpy as np
 
-__all__ = ["measure_closed_loop", "measure_nmpc_lowering"]
+__all__ = ["default_lowering", "measure_closed_loop", "measure_nmpc_lowering"]
 
 
-def _default_lowering() -> Callable[[], object]:
+def default_lowering() -> Callable[[], object]:
     """One default lowering S: bench/run.py's simulation case (the paper's model at a constant 1400 rpm)."""
     from dynamics.drive import SpeedTable, drum_speed_from_engine_rpm
     from dynamics.model import PAPER_VARIANT
@@ -95,7 +95,7 @@ def measure_closed_loop(repeats: int = 5) -> dict:
     drives = {"c": dataclasses.replace(base, compiled_loop=True),
               "python": dataclasses.replace(base, compiled_loop=False)}
     cases = {"c": lambda: verify_automation(drives["c"]), "python": lambda: verify_automation(drives["python"]),
-             "c_loop": lambda: CompiledLoop(base.closed_loop()).run(base.horizon_s), "default": _default_lowering()}
+             "c_loop": lambda: CompiledLoop(base.closed_loop()).run(base.horizon_s), "default": default_lowering()}
     median = {name: statistics.median(values) for name, values in _interleaved(cases, repeats).items()}
     c, python = (drives[name].result.run.trajectory for name in ("c", "python"))
     ticks = drives["c"].result.ticks["t_s"].size
@@ -149,7 +149,7 @@ def measure_nmpc_lowering(repeats: int = 3) -> dict:
         verify_automation(drives["c"])
         totals_s.append(sum(replans_s))
 
-    cases = {"c": c_lowering, "python": lambda: verify_automation(drives["python"]), "default": _default_lowering()}
+    cases = {"c": c_lowering, "python": lambda: verify_automation(drives["python"]), "default": default_lowering()}
     median = {name: statistics.median(values) for name, values in _interleaved(cases, repeats).items()}
     c, python = (drives[name].result.run.trajectory for name in ("c", "python"))
     replan_s = statistics.median(totals_s[1:])  # the warm-up's aside

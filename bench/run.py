@@ -523,15 +523,11 @@ REPLAN_TARGET_MEDIAN_S_UNITS, REPLAN_TARGET_MAX_S_UNITS = 2.0, 6.0
 
 def yardstick_s(repeats: int) -> float:
     """S: the median wall time of one default 1400-rpm lowering (the `simulation` headline), in this run."""
-    from dynamics.drive import SpeedTable, drum_speed_from_engine_rpm
-    from dynamics.model import PAPER_VARIANT
-    from dynamics.parameters import DEFAULT
-    from dynamics.simulate import Simulator
+    from closed_loop import default_lowering
 
-    simulator = Simulator(DEFAULT, PAPER_VARIANT)
-    drive = SpeedTable.constant(drum_speed_from_engine_rpm(1400.0, DEFAULT))
-    simulator.run(drive)
-    return statistics.median(timed(lambda: simulator.run(drive))[0] for _ in range(max(repeats, 5)))
+    lowering = default_lowering()
+    lowering()
+    return statistics.median(timed(lowering)[0] for _ in range(max(repeats, 5)))
 
 
 @contextlib.contextmanager
@@ -587,7 +583,7 @@ def bench_nmpc(args: argparse.Namespace) -> dict:
         replayed = {name: [] for name in [*peers, "fatrop"]}
         for call in calls:
             for name, peer in peers.items():
-                elapsed, solution = timed(lambda peer=peer: peer.solve(*call))
+                elapsed, solution = timed(lambda peer=peer, call=call: peer.solve(*call))
                 replayed[name].append((elapsed, solution.iterations, peer.acceptable(solution),
                                        solution.final_time_s))
             inputs = planner.inputs(*call)
@@ -624,10 +620,62 @@ def bench_nmpc(args: argparse.Namespace) -> dict:
                          "median of warm default lowerings in the same run"}
 
 
+STUDY_TARGET_S = 600.0  # the full closed-loop study on 2 cores (issue 20)
+
+
+def _full_study_s() -> float:
+    """Wall time of the full closed-loop study (`make closed-loop`: every case, the faults) into a scratch folder."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as scratch:
+        start = time.perf_counter()
+        done = subprocess.run([sys.executable, str(ROOT / "studies" / "closed_loop.py"), "--out", scratch], check=False,
+                              capture_output=True, text=True)
+        elapsed = time.perf_counter() - start
+        if done.returncode != 0:
+            raise BenchmarkError(f"the closed-loop study failed ({done.returncode}): {done.stderr[-500:]}")
+    return elapsed
+
+
+@benchmark("closed_loop")
+def bench_closed_loop(args: argparse.Namespace) -> dict:
+    """The closed loop ticked in C against the Python runner (bench/closed_loop.py): a whole automated lowering
+    and a whole NMPC lowering each way, the states' largest difference, the yardstick S of the same rounds; and,
+    with --full-study, the full closed-loop study's wall time (else the last one measured is kept)."""
+    from closed_loop import measure_closed_loop, measure_nmpc_lowering
+
+    angle = measure_closed_loop(max(3, args.repeats // 2))
+    nmpc = measure_nmpc_lowering()
+    for name, difference in (("angle", angle["max_state_difference"]), ("nmpc", nmpc["nmpc_max_state_difference"])):
+        if difference > 1e-9:
+            raise BenchmarkError(f"the {name} lowering in C is {difference:.2e} from the Python runner's (≤ 1e-9)")
+    S = angle["default_lowering_s"]
+    previous = load_results().get("closed_loop", {})
+    study_s = _full_study_s() if args.full_study else previous.get("study_s")
+    measured_at = (datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds") if args.full_study
+                   else previous.get("study_measured_at"))
+    targets = {"angle_lowering_within_10S": angle["angle_lowering_s"] <= 10.0 * S,
+               "nmpc_lowering_within_200S": nmpc["nmpc_lowering_s"] <= 200.0 * nmpc["default_lowering_s"],
+               "study_within_10_min": None if study_s is None else study_s <= STUDY_TARGET_S}
+    return {"angle_lowering_s": angle["angle_lowering_s"], "nmpc_lowering_s": nmpc["nmpc_lowering_s"],
+            "python_reference_s": angle["python_reference_s"],
+            "nmpc_python_reference_s": nmpc["nmpc_python_reference_s"],
+            "max_state_difference": max(angle["max_state_difference"], nmpc["nmpc_max_state_difference"]),
+            "study_s": study_s, "study_measured_at": measured_at, "yardstick_s": S,
+            "angle_lowering_over_S": angle["angle_lowering_s"] / S,
+            "nmpc_lowering_over_S": nmpc["nmpc_lowering_s"] / nmpc["default_lowering_s"],
+            "nmpc_replan_total_s": nmpc["replan_total_s"], "targets": targets,
+            "angle": angle, "nmpc": nmpc,
+            "statistic": "medians of interleaved rounds (bench/closed_loop.py); study_s one run of "
+                         "studies/closed_loop.py (every case) with nothing else running"}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("names", nargs="*", help=f"benchmarks to run (default all: {', '.join(BENCHMARKS)})")
     parser.add_argument("--repeats", type=int, default=7, help="warm runs per timing (median)")
+    parser.add_argument("--full-study", action="store_true",
+                        help="closed_loop: also time the full closed-loop study (about ten minutes or more)")
     args = parser.parse_args(argv)
     names = args.names or list(BENCHMARKS)
     unknown = [n for n in names if n not in BENCHMARKS]
