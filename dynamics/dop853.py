@@ -582,7 +582,7 @@ def follow_table_in_wind(integrator: Integrator, x0: np.ndarray, edges: np.ndarr
 
 
 def follow_law(integrator: Integrator, x0: np.ndarray, law, sample_time_s: float, t_max_s: float,
-               dt: float, wind: tuple[np.ndarray, np.ndarray, int] | None = None) -> Path:
+               dt: float, wind: tuple[np.ndarray, np.ndarray, int] | None = None, finished=None) -> Path:
     """Integrate a sampled feedback law: one call of the driver per sample, the controller's state carried over;
     in a changing wind, its entry of p held over each sample at the series' exact mean over the sample.
 
@@ -603,11 +603,14 @@ def follow_law(integrator: Integrator, x0: np.ndarray, law, sample_time_s: float
     wind : tuple or None
         (sample times [s], speeds [m/s], the wind's entry of p) of a wind series (linear between its samples,
         held after the last); None: p's own wind.
+    finished : callable or None
+        (t [s], state) at the end of each sample -> whether the run ends there (`FeedbackLaw.finished`); None: it
+        runs to the horizon.
 
     Returns
     -------
     Path
-        The rows up to the horizon or the first event.
+        The rows up to the horizon, the first event or the sample the run finished at.
     """
     if wind is not None:  # the series' integral, for its mean over each sample
         wind_t, wind_v, wind_index = wind
@@ -634,6 +637,8 @@ def follow_law(integrator: Integrator, x0: np.ndarray, law, sample_time_s: float
         if result.event >= 0:
             return Path.of(blocks, result.event)
         x, t, stepper = integrator.x_end.copy(), t_next, result.next
+        if finished is not None and finished(t, x):
+            break
     return Path.of(blocks, -1)
 
 

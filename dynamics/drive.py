@@ -135,6 +135,9 @@ class FeedbackLaw:
         Drum speed at t = 0 [rad/s].
     sample_time_s : float
         Sample time of the law [s], > 0.
+    finished : callable or None
+        (t [s], state vector) at the end of each sample -> whether the run ends there, before the horizon (e.g.
+        a closed loop whose figures are complete: `controllers.loop.SettledEnd`); None: it runs to the horizon.
 
     Raises
     ------
@@ -145,6 +148,7 @@ class FeedbackLaw:
     law: Callable[[float, np.ndarray], float]
     initial_speed_rad_s: float
     sample_time_s: float = 0.01
+    finished: Callable[[float, np.ndarray], bool] | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.sample_time_s) and self.sample_time_s > 0):

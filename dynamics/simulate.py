@@ -271,6 +271,8 @@ class Simulator:
             wind: WindSeries | None = None) -> Trajectory:
         """Simulate until the first of the terminal `events` (default: the span horizontal) or t_max_s.
 
+        A feedback law may end the run at a sample before (`FeedbackLaw.finished`).
+
         Parameters
         ----------
         drive : SpeedTable or FeedbackLaw
@@ -337,7 +339,8 @@ class Simulator:
         if isinstance(drive, FeedbackLaw):
             path = dop853.follow_law(integrator, x0, drive.law, drive.sample_time_s, t_max_s, tol.output_dt_s,
                                      None if wind is None else (wind.t_s, wind.speed_m_s,
-                                                                PARAMETER_NAMES.index("wind_speed_m_s")))
+                                                                PARAMETER_NAMES.index("wind_speed_m_s")),
+                                     drive.finished)
         elif wind is not None:
             edges = _table_edges(drive, t_max_s, tol.chunk_s)
             path = dop853.follow_table_in_wind(integrator, x0, edges, drive.acceleration(edges[:-1]), wind.t_s,
@@ -380,6 +383,8 @@ class Simulator:
                 t_next = min(t + h, t_max_s)
                 yield t, t_next, float(drive.law(t, state["x"].copy()))
                 t = t_next
+                if drive.finished is not None and drive.finished(t, state["x"]):
+                    return
 
         return self._run_pieces(pieces(), x, watch, state)
 

@@ -1,13 +1,15 @@
 """Simulation: CasADi against an independent scipy integration, drives, slack, and the end condition."""
+import dataclasses
+
 import numpy as np
 import pytest
 
 from dynamics.drive import (DriveError, FeedbackLaw, SpeedTable, drum_speed_from_engine_rpm,
                             engine_rpm_from_drum_speed)
-from dynamics.model import PAPER_VARIANT, ModelVariant
+from dynamics.model import PAPER_VARIANT, STATE_INDEX, ModelVariant
 from dynamics.parameters import DEFAULT
 from dynamics.errors import ValidationError
-from dynamics.simulate import SPAN_HORIZONTAL, TIGHT, Event, SimulationError, Simulator
+from dynamics.simulate import SPAN_HORIZONTAL, TIGHT, Event, SimulationError, Simulator, Tolerances
 from dynamics import paper_equations as printed
 
 SPEED_1400 = drum_speed_from_engine_rpm(1400.0, DEFAULT)
@@ -51,6 +53,29 @@ def test_feedback_law_is_sampled_and_held():
     trajectory = Simulator(DEFAULT, ModelVariant(unilateral=False)).run(law)
     assert trajectory.reached_end
     assert trajectory.drum_speed_rad_s[-1] == pytest.approx(1.0, abs=1e-9)
+
+
+@pytest.mark.parametrize("method", ["dop853", "adams"])
+def test_a_feedback_law_that_says_it_has_finished_ends_the_run_at_that_sample(method):
+    """`FeedbackLaw.finished` is asked at each sample's end with its time and state: the run ends at the first
+    sample it says so (here once the drum has turned 0.3 rad), on DOP853 and on CVODES, and not before."""
+    seen = []
+
+    def finished(t, x):
+        seen.append(t)
+        return x[STATE_INDEX["drum_angle_rad"]] - start >= 0.3
+
+    sim = Simulator(DEFAULT, tolerances=Tolerances(method=method))
+    start = sim.start.state[STATE_INDEX["drum_angle_rad"]]
+    law = FeedbackLaw(lambda t, x: 0.5, initial_speed_rad_s=0.0, sample_time_s=0.05, finished=finished)
+    trajectory = sim.run(law, t_max_s=10.0, events=())
+    turned = trajectory["drum_angle_rad"] - start
+    assert trajectory.t_s[-1] == pytest.approx(seen[-1]) == pytest.approx(1.1)  # 0.25 t² ≥ 0.3 first at 1.1 s
+    assert turned[-1] >= 0.3 > np.interp(seen[-2], trajectory.t_s, turned)
+    assert seen == pytest.approx(0.05 * np.arange(1, 23))
+    full = sim.run(dataclasses.replace(law, finished=None), t_max_s=10.0, events=())
+    assert full.t_s[-1] == pytest.approx(10.0)
+    np.testing.assert_array_equal(full.states[:trajectory.t_s.size], trajectory.states)
 
 
 def test_unilateral_cable_never_pushes_bilateral_does():
