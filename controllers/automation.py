@@ -170,7 +170,10 @@ class AutomationDrive:
 
     @property
     def horizon_s(self) -> float:
-        """How long a run is simulated [s]: the start ramp, a minute and the tail (a slow bridge still lands)."""
+        """How long a run is simulated at most [s]: the start ramp, a minute and the tail (a slow bridge lands).
+
+        A settled run ends before (`controllers.loop.SettledEnd`).
+        """
         return float(self.schedule.start_t_s[-1]) + 60.0 + AUTOMATION_TAIL_S
 
     @property
@@ -211,8 +214,12 @@ class AutomationDrive:
 
 
 def verify_automation(drive, wind: WindSeries | None = None, initial_state: np.ndarray | None = None,
-                      prestart: Prestart | None = None) -> tuple[ScheduleRun, Verification]:
-    """Run a drive's closed loop on its bridge until well past the schedule's time and check every limit there.
+                      prestart: Prestart | None = None,
+                      end_when_settled: bool = True) -> tuple[ScheduleRun, Verification]:
+    """Run a drive's closed loop on its bridge until its figures are complete and check every limit there.
+
+    The run ends once settled (`controllers.loop.SettledEnd`), at the latest at the drive's horizon, well past the
+    schedule's time.
 
     The drive's schedule is checked against the limits it was made for, and the run's drum against the drive's
     speed and ramp: the engine path's are the limits' engine_rpm_max and engine_rpm_rate_max, a hydraulic drive's
@@ -229,6 +236,9 @@ def verify_automation(drive, wind: WindSeries | None = None, initial_state: np.n
         The state at t = 0, the drum at rest (e.g. after a spin-up in gusts); None: the static start.
     prestart : Prestart or None
         The held bridge before t = 0 (the interlock's window); None: at rest in the static start.
+    end_when_settled : bool
+        True: the run ends once settled (`controllers.loop.SettledEnd`: latched, the drum at rest past the sway
+        window); False: it runs to the drive's horizon_s (the same stop, window, landing and sway).
 
     Returns
     -------
@@ -238,7 +248,7 @@ def verify_automation(drive, wind: WindSeries | None = None, initial_state: np.n
         the drive's breaches are its `engine_problems`.
     """
     loop = drive.closed_loop()
-    drive.result = loop.run(drive.horizon_s, wind, initial_state, prestart)
+    drive.result = loop.run(drive.horizon_s, wind, initial_state, prestart, end_when_settled)
     run = drive.result.run
     stop = run.stop_time_s if run.stop_time_s is not None else math.inf
     params = drive.simulator.params

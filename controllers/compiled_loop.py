@@ -18,10 +18,10 @@ drop, whether a re-plan is due) run in Python at each tick they act at, before t
 last tick left (a tick that sets one ends a segment); its re-plan after the tick, on the estimate after the tick's
 update; between, C ticks its tracking law (a generated function (t, readings, memory, config) -> (command, done,
 memory') in the law's slot) with its plan's values at each tick as the law's config rows (`NmpcController`'s
-`begin_tick`, `replan`, `acts_at`, `law_config`: the Python runner's step is the same four). The run's stops
-are `ocp.evaluation.run_schedule`'s: none but the horizon (a refused start: the sway window). `CompiledRunner` is it as
-a `ClosedLoop`'s runner, by `dynamics.compiled`'s policy (`AutomationDrive` and `NmpcDrive` set it: C by default
-where it can run).
+`begin_tick`, `replan`, `acts_at`, `law_config`: the Python runner's step is the same four). The run stops at the
+horizon (a refused start: the sway window), or once settled, at the tick the Python runner's `SettledEnd` ends it
+(`finished`). `CompiledRunner` is it as a `ClosedLoop`'s runner, by `dynamics.compiled`'s policy (`AutomationDrive`
+and `NmpcDrive` set it: C by default where it can run).
 """
 from __future__ import annotations
 
@@ -41,9 +41,10 @@ from dynamics.errors import SimulationError, ValidationError
 from dynamics.model import N_STATE, PARAMETER_NAMES, STATE_INDEX, STATE_NAMES
 from dynamics.simulate import Trajectory
 from dynamics.wind import WindSeries
-from ocp.evaluation import SWAY_WINDOW_S, ScheduleRun
+from ocp.evaluation import _AT_REST, SWAY_WINDOW_S, ScheduleRun
 
 from .actuators import BRAKE_ENGAGE_RAD_S
+from .errors import check_flag
 from .estimation import ESTIMATED, INSTRUMENTS, step_function
 from .faults import FaultEvent
 from .instruments import signal_function
@@ -141,13 +142,15 @@ class _Loop(ctypes.Structure):
                 ("time_constant_s", ctypes.c_double), ("top_rad_s", ctypes.c_double),
                 ("limit_rad_s2", ctypes.c_double), ("brake_rad_s", ctypes.c_double),
                 ("rpm_to_rad_s", ctypes.c_double), ("n_latches", ctypes.c_int),
-                ("latch_at", ctypes.c_int * _MAX_LATCHES)]
+                ("latch_at", ctypes.c_int * _MAX_LATCHES), ("n_end_latches", ctypes.c_int), ("rest_s", ctypes.c_double),
+                ("at_rest", ctypes.c_double)]
 
 
 class _State(ctypes.Structure):
     _fields_ = [("t", ctypes.c_double), ("x", ctypes.c_double * _MAX_STATE), ("next", dop853.Stepper),
                 ("sent", ctypes.c_double), ("memory", _c_double_p), ("ekf_memory", _c_double_p),
-                ("ratio", ctypes.c_double), ("law_row", ctypes.c_long)]
+                ("ratio", ctypes.c_double), ("law_row", ctypes.c_long), ("top_speed", ctypes.c_double),
+                ("rest_since", ctypes.c_double), ("finished", ctypes.c_int)]
 
 
 class _Prestart(ctypes.Structure):
@@ -304,7 +307,8 @@ class CompiledRunner:
         return reason is None
 
     def __call__(self, loop: ClosedLoop, horizon_s: float, wind: WindSeries | None = None,
-                 initial_state: np.ndarray | None = None, prestart: Prestart | None = None) -> LoopResult | None:
+                 initial_state: np.ndarray | None = None, prestart: Prestart | None = None,
+                 end_when_settled: bool = True) -> LoopResult | None:
         """The loop's run in C (`CompiledLoop.run`), or None where it does not run in C (`runs`).
 
         Parameters
@@ -319,13 +323,17 @@ class CompiledRunner:
             The state at t = 0 (None: the static start).
         prestart : Prestart or None
             The held bridge before t = 0 (None: at rest in the static start).
+        end_when_settled : bool
+            True: end once settled (`controllers.loop.SettledEnd`); False: run to horizon_s.
 
         Returns
         -------
         LoopResult or None
             The Python runner's result; None: run the Python ticks.
         """
-        return CompiledLoop(loop).run(horizon_s, wind, initial_state, prestart) if self.runs(loop) else None
+        if not self.runs(loop):
+            return None
+        return CompiledLoop(loop).run(horizon_s, wind, initial_state, prestart, end_when_settled)
 
 
 def _noise_count(sensors, t_last_s: float) -> int:
@@ -410,8 +418,8 @@ class CompiledLoop:
         self._lib = _library()
 
     def run(self, horizon_s: float, wind: WindSeries | None = None, initial_state: np.ndarray | None = None,
-            prestart: Prestart | None = None) -> LoopResult:
-        """The whole run, as `ClosedLoop.run` (its arguments).
+            prestart: Prestart | None = None, end_when_settled: bool = True) -> LoopResult:
+        """The whole run, as `ClosedLoop.run` (its arguments): to the horizon, or until settled.
 
         Parameters
         ----------
@@ -423,21 +431,24 @@ class CompiledLoop:
             The state at t = 0 (None: the static start).
         prestart : Prestart or None
             The held bridge before t = 0 (None: at rest in the static start).
+        end_when_settled : bool
+            True: end once settled (`controllers.loop.SettledEnd`); False: run to horizon_s.
 
         Returns
         -------
         LoopResult
             The Python runner's result.
         """
-        self.begin(horizon_s, wind, initial_state, prestart)
+        self.begin(horizon_s, wind, initial_state, prestart, end_when_settled)
         self.advance(math.inf)
         return self.finish()
 
     def begin(self, horizon_s: float, wind: WindSeries | None = None, initial_state: np.ndarray | None = None,
-              prestart: Prestart | None = None) -> None:
+              prestart: Prestart | None = None, end_when_settled: bool = True) -> None:
         """Tick the pre-start window, decide the start and set up the lowering at t = 0 (a refused one: held).
 
-        A refused start is simulated for the sway window only, as the Python runner does.
+        A refused start is simulated for the sway window only, as the Python runner does; a started one to the
+        horizon or (end_when_settled) until it has settled (`controllers.loop.SettledEnd`, the same tick).
 
         Parameters
         ----------
@@ -449,15 +460,19 @@ class CompiledLoop:
             The state at t = 0 (None: the static start).
         prestart : Prestart or None
             The held bridge before t = 0 (None: at rest in the static start).
+        end_when_settled : bool
+            True: end once settled; False: run to horizon_s.
         """
+        check_flag("end_when_settled", end_when_settled)
         loop, plant, h = self.loop, self.loop.plant, self.loop.sample_time_s
         x0 = _initial_state(plant, initial_state, wind)
         self.layer = SafetyLayer(loop.safety, loop.compiled_code)
         n_pre = round(loop.prestart_window_s / h)
         self._records = _Records(n_pre + math.ceil(max(horizon_s, SWAY_WINDOW_S) / h) + 2)
         self._prestart(prestart, n_pre)
-        self.horizon_s = SWAY_WINDOW_S if self.layer.refuses_start() else float(horizon_s)
-        self._lowering(x0, wind)
+        refused = self.layer.refuses_start()
+        self.horizon_s = SWAY_WINDOW_S if refused else float(horizon_s)
+        self._lowering(x0, wind, end_when_settled and not refused)
 
     def _prestart(self, prestart: Prestart | None, n: int) -> None:
         """The pre-start window in C (`controllers.loop.run_prestart`): the safety layer's memory and log after it."""
@@ -484,8 +499,9 @@ class CompiledLoop:
                "the pre-start window")
         self.layer.memory, self.layer.log = memory, self._records.events()
 
-    def _lowering(self, x0: np.ndarray, wind: WindSeries | None) -> None:
-        """The lowering's structures at t = 0: instruments, parts, drive, plant, state."""
+    def _lowering(self, x0: np.ndarray, wind: WindSeries | None, end_when_settled: bool) -> None:
+        """The lowering's structures at t = 0: instruments, parts, drive, plant, state (the settled end's rule on
+        if end_when_settled)."""
         loop, plant, h, T = self.loop, self.loop.plant, self.loop.sample_time_s, self.horizon_s
         controller = loop.controller
         names = loop._names()
@@ -526,8 +542,10 @@ class CompiledLoop:
             _pointer(self._integral), PARAMETER_NAMES.index("wind_speed_m_s"), self._signal_p.size, parametric,
             _pointer(self._p), int(loop.actuator.engine_path), STATE_INDEX["drum_speed_rad_s"],
             controller.design_transmission_ratio, plant.params.transmission_ratio, loop.actuator.time_constant_s,
-            top, limit, BRAKE_ENGAGE_RAD_S, RPM_TO_RAD_S, len(_LATCHES) if self._replanning else 0, latches)
+            top, limit, BRAKE_ENGAGE_RAD_S, RPM_TO_RAD_S, len(_LATCHES) if self._replanning else 0, latches,
+            len(_LATCHES) if end_when_settled else 0, loop.settled_rest_s, _AT_REST)
         self._state = _State(0.0)
+        self._state.rest_since = math.nan
         self._state.x[:N_STATE] = x0
         self._state.memory = _pointer(self._memory)
         self._state.ekf_memory = _pointer(self._ekf_memory)
@@ -560,12 +578,17 @@ class CompiledLoop:
         return float(self._state.t)
 
     @property
+    def finished(self) -> bool:
+        """The run has settled (`controllers.loop.SettledEnd`): no tick is left."""
+        return bool(self._state.finished)
+
+    @property
     def state(self) -> np.ndarray:
         """The plant's state at `t_s` (a copy)."""
         return np.array(self._state.x[:N_STATE])
 
     def advance(self, until_s: float) -> None:
-        """Tick the lowering from `t_s` while a tick's time is before until_s and the horizon.
+        """Tick the lowering from `t_s` while a tick's time is before until_s and the horizon, unless `finished`.
 
         An NMPC's ticks (`controllers.nmpc.NmpcController`) go in segments between the ticks its rules act at: its
         rules before such a tick (on the safety latches the last tick left), its re-plan after it (on the estimate
@@ -599,7 +622,7 @@ class CompiledLoop:
         """An NMPC's ticks to end_s: at each segment's first tick its rules, then the C ticks of its plan to the next
         tick the rules act at (one tick if a re-plan is due: it is made after that tick, on its estimate)."""
         controller = self.loop.controller
-        while self.t_s < end_s - 1e-12:
+        while self.t_s < end_s - 1e-12 and not self.finished:
             t_s = self.t_s
             due = controller.begin_tick(t_s, self.layer)
             self._ticks(math.inf, controller.law_config(self._segment_times(end_s, controller.acts_at, due)))

@@ -8,12 +8,17 @@ it, and the drive turns it into the drum's acceleration (`Actuator.plant_rad_s2`
 engine path, where the command is engine rpm through the ratio the automation believes). Before t = 0 the drum
 is held for the pre-start window while the safety layer's interlock reads its instruments at rest. The adapter
 to dynamics' `FeedbackLaw` is `ClosedLoop.feedback_law`, in this one place.
+
+A run ends once its figures are complete (`SettledEnd`): the safety layer latched (landed, or tripped into its
+controlled stop; the latches never release, the drum is held for good) and the drum at rest for the sway window
+and a few output samples, so `ocp.evaluation.ScheduleRun` finds the stop and the window it finds on the run to the
+horizon. The C runner (`controllers.compiled_loop`) ends at the same tick by the same rule.
 """
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import NamedTuple, Protocol
 
 import numpy as np
@@ -22,7 +27,7 @@ from dynamics.drive import RPM_TO_RAD_S, FeedbackLaw
 from dynamics.model import STATE_INDEX
 from dynamics.simulate import Simulator, Trajectory
 from dynamics.wind import WindSeries
-from ocp.evaluation import SWAY_WINDOW_S, ScheduleRun, run_schedule
+from ocp.evaluation import _AT_REST, SWAY_WINDOW_S, ScheduleRun, run_schedule
 
 from .actuators import Actuator, check_actuator
 from .errors import DesignError, check_flag, check_number, check_whole_number
@@ -31,8 +36,10 @@ from .instruments import Instruments, Sensor, check_sensors, signal_function
 from .safety import (PRESTART_INSTRUMENTS, PRESTART_WINDOW_S, READING_INSTRUMENTS, InterlockDecision, OperatingRange,
                      SafetyConfig, SafetyLayer, reading_vector)
 
-__all__ = ["ClosedLoop", "Controller", "LoopResult", "Prestart", "Tick", "check_loop_inputs", "interlock_decision",
-           "run_prestart"]
+__all__ = ["END_MARGIN_SAMPLES", "ClosedLoop", "Controller", "LoopResult", "Prestart", "SettledEnd", "Tick",
+           "check_loop_inputs", "interlock_decision", "run_prestart"]
+
+END_MARGIN_SAMPLES = 3  # a settled run goes on this many output samples past the sway window after the drum's rest
 
 
 class Tick(NamedTuple):
@@ -269,6 +276,56 @@ def interlock_decision(plant: Simulator, sensors: dict[str, Sensor], safety: Saf
     return layer.decision, list(layer.log)
 
 
+class SettledEnd:
+    """Whether a closed-loop run's figures are complete at the end of a sample (`FeedbackLaw.finished`).
+
+    Complete: the safety layer has latched (landed, or tripped into its controlled stop: the latches never release
+    and the drum is held for good) and the drum has been at rest since a time t_rest with t ≥ t_rest + rest_s. At
+    rest as `ocp.evaluation.ScheduleRun` has it: its speed at most ScheduleRun's fraction of the largest speed, here
+    the largest at a sample's end so far (no more than the run's, so the drum is at rest by ScheduleRun's measure
+    too; the speed is linear over a sample, its drive acceleration held). With rest_s past the sway window, the run
+    holds every sample ScheduleRun's stop and window read, and they are the same as on the run to the horizon.
+    The C runner (controllers/native/closed_loop.c `settled`) is this rule, operation for operation.
+
+    Parameters
+    ----------
+    layer : SafetyLayer
+        The run's safety layer (its latches as the sample's tick left them).
+    rest_s : float
+        How long the drum must have been at rest [s] (`ClosedLoop.settled_rest_s`).
+    speed_index : int
+        The drum speed's entry of the state.
+    """
+
+    def __init__(self, layer: SafetyLayer, rest_s: float, speed_index: int = STATE_INDEX["drum_speed_rad_s"]) -> None:
+        self.layer, self.rest_s, self.speed_index = layer, float(rest_s), speed_index
+        self.top_speed_rad_s = 0.0  # the largest |drum speed| at a sample's end so far
+        self.rest_since_s = math.nan  # since when the drum has been at rest (nan: turning)
+
+    def __call__(self, t_s: float, x: np.ndarray) -> bool:
+        """Whether the run ends at the end of a sample.
+
+        Parameters
+        ----------
+        t_s : float
+            The sample's end [s].
+        x : ndarray
+            The state there.
+
+        Returns
+        -------
+        bool
+            True: the figures are complete, the run ends here.
+        """
+        speed = abs(float(x[self.speed_index]))
+        self.top_speed_rad_s = max(self.top_speed_rad_s, speed)
+        if speed > _AT_REST * max(self.top_speed_rad_s, 1e-12):
+            self.rest_since_s = math.nan
+        elif math.isnan(self.rest_since_s):
+            self.rest_since_s = t_s
+        return (self.layer.landed or self.layer.tripped) and t_s >= self.rest_since_s + self.rest_s
+
+
 @dataclass
 class ClosedLoop:
     """The closed loop's parts: run it with `run`.
@@ -300,9 +357,9 @@ class ClosedLoop:
         `dynamics.compiled.function`'s choice for the signals and the safety layer.
     runner : callable or None
         Another runner of the whole loop in place of the Python ticks, e.g. `controllers.compiled_loop.CompiledRunner`
-        (the ticks in C, the same result): ``runner(loop, horizon_s, wind, initial_state, prestart)`` returns the
-        `LoopResult`, or None for a loop it cannot run (the Python ticks run it then); None: the Python ticks (the
-        reference, `feedback_law`).
+        (the ticks in C, the same result): ``runner(loop, horizon_s, wind, initial_state, prestart,
+        end_when_settled)`` (`run`'s arguments) returns the `LoopResult`, or None for a loop it cannot run (the
+        Python ticks run it then); None: the Python ticks (the reference, `feedback_law`).
     """
 
     plant: Simulator
@@ -327,6 +384,14 @@ class ClosedLoop:
                               f"compiled_loop.CompiledRunner), got {self.runner!r}")
         self.faults = check_loop_inputs(self.plant, self.sensors, self._names(), self.actuator, self.seed, self.faults,
                                         self.compiled_code)
+
+    @property
+    def settled_rest_s(self) -> float:
+        """How long [s] the drum must be at rest for a settled run to end (`SettledEnd`).
+
+        The sway window and `END_MARGIN_SAMPLES` of the plant's output spacing.
+        """
+        return SWAY_WINDOW_S + END_MARGIN_SAMPLES * self.plant.tolerances.output_dt_s
 
     def _names(self) -> tuple[str, ...]:
         """The instruments read in the loop: the estimator's first, in its order, then the controller's."""
@@ -392,8 +457,12 @@ class ClosedLoop:
         return FeedbackLaw(law, initial_speed_rad_s=0.0, sample_time_s=h), layer
 
     def run(self, horizon_s: float, wind: WindSeries | None = None, initial_state: np.ndarray | None = None,
-            prestart: Prestart | None = None) -> LoopResult:
-        """Run the loop from power-on to horizon_s (a refused start is held for the sway window only).
+            prestart: Prestart | None = None, end_when_settled: bool = True) -> LoopResult:
+        """Run the loop from power-on to horizon_s or until settled (a refused start: the sway window only).
+
+        A settled run (`SettledEnd`: the safety layer latched, the drum at rest for `settled_rest_s`) ends there, at
+        about half the ticks: its stop, window, landing and sway are those of the run to the horizon. What is read
+        past the window (a check over the whole trajectory, the log) misses the held tail after the end.
 
         Parameters
         ----------
@@ -405,6 +474,8 @@ class ClosedLoop:
             The state at t = 0 (None: the static start).
         prestart : Prestart or None
             The held bridge before t = 0 (None: at rest in the static start).
+        end_when_settled : bool
+            True: end once settled; False: run to horizon_s (what a settled end is checked against).
 
         Returns
         -------
@@ -412,13 +483,16 @@ class ClosedLoop:
             The run, its tick record, the log and the interlock's decision (also kept as `result`).
         """
         check_number("horizon_s", "s", horizon_s, 0.0, math.inf, low_open=True, high_open=True)
+        check_flag("end_when_settled", end_when_settled)
         if self.runner is not None:
-            result = self.runner(self, horizon_s, wind, initial_state, prestart)
+            result = self.runner(self, horizon_s, wind, initial_state, prestart, end_when_settled)
             if result is not None:
                 self.result = result
                 return result
         law, layer = self.feedback_law(prestart)
         refused = layer.refuses_start()
+        if end_when_settled and not refused:
+            law = replace(law, finished=SettledEnd(layer, self.settled_rest_s))
         run = run_schedule(self.plant, law, SWAY_WINDOW_S if refused else horizon_s, initial_state, wind)
         ticks = {name: np.array(values) for name, values in self._ticks.items()}
         self.result = LoopResult(run, ticks, list(layer.log), layer.decision)

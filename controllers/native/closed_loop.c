@@ -23,6 +23,10 @@
  * changes from tick to tick (the NMPC's tracking law: its plan's values at each tick, computed by Python) takes
  * one row a tick, the segment as long as its rows; such a segment also ends on a tick that sets a safety latch
  * (landed, tripped), so that Python's rules see it at the next tick.
+ *
+ * A settled run ends before the horizon (controllers/loop.py SettledEnd, the Python runner's rule, operation for
+ * operation): after the tick where the safety layer has latched (landed or tripped) and the drum has been at rest
+ * (|speed| at most a fraction of the largest at a tick's end so far) for rest_s; the state says it has finished.
  */
 
 #define MAX_ARGS 32          /* the most argument and result pointers a generated function asks for (sz_arg) */
@@ -130,6 +134,9 @@ typedef struct {
     double design_ratio, plant_ratio, time_constant_s, top_rad_s, limit_rad_s2, brake_rad_s, rpm_to_rad_s;
     int n_latches;                          /* the safety layer's latches whose rise ends a segment (0: none) */
     int latch_at[MAX_LATCHES];              /* their positions in its memory */
+    int n_end_latches;                      /* latch_at's first: one set ends a settled run (0: to the horizon) */
+    double rest_s;                          /* how long the drum must have been at rest then [s] */
+    double at_rest;                         /* at rest: |speed| <= at_rest x the largest so far */
 } loop;
 
 /* A lowering's state between segments. */
@@ -142,6 +149,9 @@ typedef struct {
     double *ekf_memory;                     /* the estimator's [z; vec P] */
     double ratio;                           /* the ratio the command is turned into rpm with (the estimator's) */
     long law_row;                           /* the law's config row of the next tick (law_rows > 0) */
+    double top_speed;                       /* the largest |drum speed| at a tick's end so far [rad/s] */
+    double rest_since;                      /* since when [s] the drum has been at rest (NAN: turning) */
+    int finished;                           /* the run has settled: no more ticks */
 } loop_state;
 
 /* The pre-start window: the drum held, the safety layer alone on the interlock's instruments. */
@@ -398,20 +408,37 @@ static int latch_rose(const loop *L, const double *before, const loop_state *s) 
     return 0;
 }
 
+/* Whether the run's figures are complete after a tick (controllers/loop.py SettledEnd): a latch set and the drum
+ * at rest for rest_s. */
+static int settled(const loop *L, loop_state *s) {
+    const double *safety_memory = s->memory + L->n_law_memory;
+    double speed = fabs(s->x[L->speed_index]);
+    int latched = 0;
+    s->top_speed = fmax(s->top_speed, speed);
+    if (speed > L->at_rest * fmax(s->top_speed, 1e-12)) s->rest_since = NAN;
+    else if (isnan(s->rest_since)) s->rest_since = s->t;
+    for (int i = 0; i < L->n_end_latches; i++) latched = latched || safety_memory[L->latch_at[i]] > 0.5;
+    return latched && s->t >= s->rest_since + L->rest_s;
+}
+
 /* Tick the lowering from s->t while the tick's time is before until_s and the horizon (a segment [t, until_s)),
  * and while the law has config rows (law_rows > 0: one a tick); a tick that sets a latch ends the segment (the
- * caller's rules see it at the next tick, as a controller's step sees the safety layer the last tick left). */
+ * caller's rules see it at the next tick, as a controller's step sees the safety layer the last tick left), a tick
+ * after which the run has settled ends the run (n_end_latches > 0). */
 EXPORT int tmm3m_loop_run(const loop *L, bank *b, loop_state *s, ticks *rec, events_log *log, rows *out,
                           double until_s) {
     double before[MAX_MEMORY];
     if (b->n > MAX_INSTRUMENTS || L->n_law_memory + 2 > MAX_MEMORY || L->n_safety_memory + 1 > MAX_MEMORY
         || L->plant->n_state > MAX_STATE || L->ekf.n_z + L->ekf.n_z * L->ekf.n_z > MAX_MEMORY
-        || L->ekf.n_measured > MAX_MEASURED || L->n_latches > MAX_LATCHES || L->law_rows < 0)
+        || L->ekf.n_measured > MAX_MEASURED || L->n_latches > MAX_LATCHES || L->n_end_latches > MAX_LATCHES
+        || L->law_rows < 0)
         return BAD_ARGUMENTS;
-    while (s->t < L->horizon_s - 1e-12 && s->t < until_s - 1e-12 && (L->law_rows == 0 || s->law_row < L->law_rows)) {
+    while (!s->finished && s->t < L->horizon_s - 1e-12 && s->t < until_s - 1e-12
+           && (L->law_rows == 0 || s->law_row < L->law_rows)) {
         if (L->n_latches > 0) memcpy(before, s->memory + L->n_law_memory, sizeof(double) * L->n_safety_memory);
         int status = tick(L, b, s, rec, log, out);
         if (status != OK) return status;
+        if (L->n_end_latches > 0) s->finished = settled(L, s);
         if (latch_rose(L, before, s)) break;
     }
     return OK;
