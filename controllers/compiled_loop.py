@@ -143,7 +143,7 @@ class _Loop(ctypes.Structure):
                 ("limit_rad_s2", ctypes.c_double), ("brake_rad_s", ctypes.c_double),
                 ("rpm_to_rad_s", ctypes.c_double), ("n_latches", ctypes.c_int),
                 ("latch_at", ctypes.c_int * _MAX_LATCHES), ("n_end_latches", ctypes.c_int), ("rest_s", ctypes.c_double),
-                ("at_rest", ctypes.c_double)]
+                ("at_rest", ctypes.c_double), ("not_before_s", ctypes.c_double)]
 
 
 class _State(ctypes.Structure):
@@ -543,7 +543,7 @@ class CompiledLoop:
             _pointer(self._p), int(loop.actuator.engine_path), STATE_INDEX["drum_speed_rad_s"],
             controller.design_transmission_ratio, plant.params.transmission_ratio, loop.actuator.time_constant_s,
             top, limit, BRAKE_ENGAGE_RAD_S, RPM_TO_RAD_S, len(_LATCHES) if self._replanning else 0, latches,
-            len(_LATCHES) if end_when_settled else 0, loop.settled_rest_s, _AT_REST)
+            len(_LATCHES) if end_when_settled else 0, loop.settled_rest_s, _AT_REST, loop.settled_not_before_s)
         self._state = _State(0.0)
         self._state.rest_since = math.nan
         self._state.x[:N_STATE] = x0

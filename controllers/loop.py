@@ -280,7 +280,8 @@ class SettledEnd:
     """Whether a closed-loop run's figures are complete at the end of a sample (`FeedbackLaw.finished`).
 
     Complete: the safety layer has latched (landed, or tripped into its controlled stop: the latches never release
-    and the drum is held for good) and the drum has been at rest since a time t_rest with t ≥ t_rest + rest_s. At
+    and the drum is held for good), the drum has been at rest since a time t_rest with t ≥ t_rest + rest_s, and
+    t ≥ not_before_s (a fault injected late is still seen). At
     rest as `ocp.evaluation.ScheduleRun` has it: its speed at most ScheduleRun's fraction of the largest speed, here
     the largest at a sample's end so far (no more than the run's, so the drum is at rest by ScheduleRun's measure
     too; the speed is linear over a sample, its drive acceleration held). With rest_s past the sway window, the run
@@ -293,12 +294,17 @@ class SettledEnd:
         The run's safety layer (its latches as the sample's tick left them).
     rest_s : float
         How long the drum must have been at rest [s] (`ClosedLoop.settled_rest_s`).
+    not_before_s : float
+        The run ends no earlier [s] (`ClosedLoop.settled_not_before_s`: a fault injected after the landing is
+        still seen and logged).
     speed_index : int
         The drum speed's entry of the state.
     """
 
-    def __init__(self, layer: SafetyLayer, rest_s: float, speed_index: int = STATE_INDEX["drum_speed_rad_s"]) -> None:
+    def __init__(self, layer: SafetyLayer, rest_s: float, not_before_s: float = 0.0,
+                 speed_index: int = STATE_INDEX["drum_speed_rad_s"]) -> None:
         self.layer, self.rest_s, self.speed_index = layer, float(rest_s), speed_index
+        self.not_before_s = float(not_before_s)
         self.top_speed_rad_s = 0.0  # the largest |drum speed| at a sample's end so far
         self.rest_since_s = math.nan  # since when the drum has been at rest (nan: turning)
 
@@ -323,7 +329,8 @@ class SettledEnd:
             self.rest_since_s = math.nan
         elif math.isnan(self.rest_since_s):
             self.rest_since_s = t_s
-        return (self.layer.landed or self.layer.tripped) and t_s >= self.rest_since_s + self.rest_s
+        return ((self.layer.landed or self.layer.tripped) and t_s >= self.rest_since_s + self.rest_s
+                and t_s >= self.not_before_s)
 
 
 @dataclass
@@ -392,6 +399,14 @@ class ClosedLoop:
         The sway window and `END_MARGIN_SAMPLES` of the plant's output spacing.
         """
         return SWAY_WINDOW_S + END_MARGIN_SAMPLES * self.plant.tolerances.output_dt_s
+
+    @property
+    def settled_not_before_s(self) -> float:
+        """The earliest time [s] a settled run ends: its last injected fault's start and `settled_rest_s`.
+
+        A fault that begins after the landing is then seen and logged as on the run to the horizon; 0 without faults.
+        """
+        return max((f.start_s + self.settled_rest_s for f in self.faults), default=0.0)
 
     def _names(self) -> tuple[str, ...]:
         """The instruments read in the loop: the estimator's first, in its order, then the controller's."""
@@ -492,7 +507,7 @@ class ClosedLoop:
         law, layer = self.feedback_law(prestart)
         refused = layer.refuses_start()
         if end_when_settled and not refused:
-            law = replace(law, finished=SettledEnd(layer, self.settled_rest_s))
+            law = replace(law, finished=SettledEnd(layer, self.settled_rest_s, self.settled_not_before_s))
         run = run_schedule(self.plant, law, SWAY_WINDOW_S if refused else horizon_s, initial_state, wind)
         ticks = {name: np.array(values) for name, values in self._ticks.items()}
         self.result = LoopResult(run, ticks, list(layer.log), layer.decision)

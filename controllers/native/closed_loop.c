@@ -137,6 +137,7 @@ typedef struct {
     int n_end_latches;                      /* latch_at's first: one set ends a settled run (0: to the horizon) */
     double rest_s;                          /* how long the drum must have been at rest then [s] */
     double at_rest;                         /* at rest: |speed| <= at_rest x the largest so far */
+    double not_before_s;                    /* a settled run ends no earlier [s] (its last fault's start + rest_s) */
 } loop;
 
 /* A lowering's state between segments. */
@@ -408,8 +409,8 @@ static int latch_rose(const loop *L, const double *before, const loop_state *s) 
     return 0;
 }
 
-/* Whether the run's figures are complete after a tick (controllers/loop.py SettledEnd): a latch set and the drum
- * at rest for rest_s. */
+/* Whether the run's figures are complete after a tick (controllers/loop.py SettledEnd): a latch set, the drum
+ * at rest for rest_s, and not before not_before_s. */
 static int settled(const loop *L, loop_state *s) {
     const double *safety_memory = s->memory + L->n_law_memory;
     double speed = fabs(s->x[L->speed_index]);
@@ -418,7 +419,7 @@ static int settled(const loop *L, loop_state *s) {
     if (speed > L->at_rest * fmax(s->top_speed, 1e-12)) s->rest_since = NAN;
     else if (isnan(s->rest_since)) s->rest_since = s->t;
     for (int i = 0; i < L->n_end_latches; i++) latched = latched || safety_memory[L->latch_at[i]] > 0.5;
-    return latched && s->t >= s->rest_since + L->rest_s;
+    return latched && s->t >= s->rest_since + L->rest_s && s->t >= L->not_before_s;
 }
 
 /* Tick the lowering from s->t while the tick's time is before until_s and the horizon (a segment [t, until_s)),

@@ -131,6 +131,20 @@ def test_a_settled_nmpc_run_has_the_figures_of_the_run_to_the_horizon(design, fa
     assert settled[0].landed == (not faults)
 
 
+@pytest.mark.parametrize("compiled_loop", [pytest.param(True, marks=needs_c), False], ids=["c", "python"])
+def test_a_fault_after_the_landing_is_logged_as_on_the_run_to_the_horizon(schedule, compiled_loop):
+    """A load-pin spike 10 s after the drum's stop: the settled run waits for it and logs it."""
+    landed = AutomationDrive(Simulator(DEFAULT), schedule, HYDRAULIC, seed=1, compiled_loop=compiled_loop)
+    stop_s = verify_automation(landed)[0].stop_time_s
+    late = Fault("load_pin", "spike", round(stop_s + 10.0, 2), 50e3)
+    drive = dataclasses.replace(landed, faults=(late,))
+    settled, full = _both_ends(drive)
+    _same_figures(settled, full)
+    assert [(e.sensor, e.fault) for e in settled[2].log] == [("load_pin", "spike")]
+    t_end = settled[0].trajectory.t_s[-1]
+    assert late.start_s + SWAY_WINDOW_S <= t_end < full[0].trajectory.t_s[-1] - 20.0
+
+
 @needs_c
 def test_both_runners_end_a_settled_run_at_the_same_tick(schedule):
     """A trip soon after the start: the C runner ends where the Python runner does, bit for bit."""
