@@ -17,6 +17,7 @@ written, the library is built in a temporary folder removed at exit.
 from __future__ import annotations
 
 import atexit
+import contextlib
 import hashlib
 import os
 import shutil
@@ -110,20 +111,42 @@ def library(stem: str, sources: dict[str, str]) -> Path:
     if compiler is None:
         raise SimulationError(f"compiling {stem} needs a C compiler, but none of $CC, cc, gcc, clang is on PATH "
                               f"and {folder} holds no library built earlier for these sources")
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        scratch = Path(tempfile.mkdtemp(prefix=f".{stem}-", dir=folder))
-    except OSError:  # an unwritable cache: build for this process only
-        folder = Path(tempfile.mkdtemp(prefix="tmm3m_native_"))
-        atexit.register(shutil.rmtree, folder, True)
-        scratch = Path(tempfile.mkdtemp(dir=folder))
-    try:
-        built = _compile(compiler, stem, sources, scratch)
-        final = folder / f"{stem}-{source_key}-{compiler.key}-{_digest(built.read_bytes())}.so"
-        os.replace(built, final)
-    finally:
-        shutil.rmtree(scratch, ignore_errors=True)
+    with _compiling(folder, f"{stem}-{source_key}-{compiler.key}"):
+        cached = _cached(folder, f"{stem}-{source_key}-{compiler.key}-*.so")  # built meanwhile by another process
+        if cached is not None:
+            return cached
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            scratch = Path(tempfile.mkdtemp(prefix=f".{stem}-", dir=folder))
+        except OSError:  # an unwritable cache: build for this process only
+            folder = Path(tempfile.mkdtemp(prefix="tmm3m_native_"))
+            atexit.register(shutil.rmtree, folder, True)
+            scratch = Path(tempfile.mkdtemp(dir=folder))
+        try:
+            built = _compile(compiler, stem, sources, scratch)
+            final = folder / f"{stem}-{source_key}-{compiler.key}-{_digest(built.read_bytes())}.so"
+            os.replace(built, final)
+        finally:
+            shutil.rmtree(scratch, ignore_errors=True)
     return final
+
+
+@contextlib.contextmanager
+def _compiling(folder: Path, key: str):
+    """Hold a lock on compiling one library in the cache folder, so that processes asking for it at once (test or
+    Dask workers) build it once and the others wait and load it; no lock where the folder or flock is missing."""
+    try:
+        import fcntl
+
+        lock = folder / f".{key}.lock"
+        folder.mkdir(parents=True, exist_ok=True)
+        lock.touch()
+    except (ImportError, OSError):
+        yield
+        return
+    with open(lock, "a") as handle:  # closing it releases the lock
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        yield
 
 
 def casadi_library(stem: str, functions: list) -> Path:

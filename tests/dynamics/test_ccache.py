@@ -29,7 +29,7 @@ def test_a_library_is_compiled_once_and_found_again(cache):
     assert ccache.library("seven", SOURCE) == first
     other = ccache.library("seven", {"seven.c": SOURCE["seven.c"] + "int eight(void) { return 8; }\n"})
     assert other != first  # other sources, another library
-    assert not [p for p in cache.iterdir() if p.name.startswith(".")]  # no scratch left behind
+    assert not [p for p in cache.iterdir() if p.name.startswith(".") and p.suffix != ".lock"]  # no scratch left
 
 
 @pytest.mark.parametrize("damage", ["truncated", "garbage"])
