@@ -11,9 +11,9 @@ so that a cached library is found again by any process (Dask workers, tests, lat
 loaded for other sources, and a damaged file (its bytes no longer match its name) is deleted and rebuilt
 rather than loaded. A library is compiled in a temporary folder inside the cache folder and moved into
 place with one rename, so no process ever sees a half-written file; processes that ask for the same library at
-once take turns on a lock file beside it (`.<stem>-<sources hash>-<compiler hash>.lock`), so it is built once. Without a compiler, a library built
-earlier for the same sources and flags (by any compiler) is still used. If the cache folder cannot be
-written, the library is built in a temporary folder removed at exit.
+once take turns on a lock file beside it (`.<stem>-<sources hash>-<compiler hash>.lock`), so it is built once.
+Without a compiler, a library built earlier for the same sources and flags (by any compiler) is still used. If
+the cache folder cannot be written, the library is built in a temporary folder removed at exit.
 """
 from __future__ import annotations
 
