@@ -18,11 +18,9 @@ compiler and the casadi package's folder (its IPOPT library is found there at ru
 """
 from __future__ import annotations
 
-import atexit
 import os
 import shutil
 import subprocess
-import tempfile
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -163,37 +161,19 @@ def _with_multipliers_fixed(text: str, n_variables: int) -> str:
 
 def _cached_program(sources: dict[str, str], flags: list[str], libraries: list[str]) -> Path:
     """The program compiled from the sources (the driver last, which includes the solver), from the cache of
-    dynamics/ccache.py or compiled into it (in a scratch folder, moved into place with one rename)."""
-    stem = "tmm3m_replan"
-    source_key = ccache._digest("\0".join([*flags, *libraries, *(f"{n}\0{t}" for n, t in sources.items())]).encode())
-    compiler = ccache.find_compiler()
-    cache = ccache.cache_folder()
-    cached = ccache._cached(cache, f"{stem}-{source_key}-{compiler.key if compiler else '*'}-*.program")
-    if cached is not None:
-        return cached
-    if compiler is None:
-        raise SimulationError("building the re-plan program needs a C compiler, but none of $CC, cc, gcc, clang is "
-                              f"on PATH and {cache} holds no program built earlier for these sources")
-    try:
-        cache.mkdir(parents=True, exist_ok=True)
-        scratch = Path(tempfile.mkdtemp(prefix=f".{stem}-", dir=cache))
-    except OSError:  # an unwritable cache: build for this process only
-        cache = Path(tempfile.mkdtemp(prefix="tmm3m_replan_"))
-        atexit.register(shutil.rmtree, cache, True)
-        scratch = Path(tempfile.mkdtemp(dir=cache))
-    try:
+    dynamics/ccache.py or built into it (`ccache.cached_build`: the same rules as the libraries)."""
+
+    def build(compiler, scratch: Path) -> Path:
         for name, text in sources.items():
             (scratch / name).write_text(text)
         cmd = [compiler.path, *flags, _DRIVER_SOURCE, "-o", PROGRAM_NAME, *libraries]
         result = subprocess.run(cmd, cwd=scratch, capture_output=True, text=True, check=False)
         if result.returncode != 0:
             raise SimulationError(f"compiling the re-plan program failed ({' '.join(cmd)}):\n{result.stderr[-2000:]}")
-        built = scratch / PROGRAM_NAME
-        final = cache / f"{stem}-{source_key}-{compiler.key}-{ccache._digest(built.read_bytes())}.program"
-        os.replace(built, final)
-    finally:
-        shutil.rmtree(scratch, ignore_errors=True)
-    return final
+        return scratch / PROGRAM_NAME
+
+    key = [*flags, *libraries, *(f"{n}\0{t}" for n, t in sources.items())]
+    return ccache.cached_build("tmm3m_replan", key, ".program", build)
 
 
 def write_replan_inputs(path: str | os.PathLike, planner: ShrinkingHorizonPlanner, start_s: float, x0: np.ndarray,

@@ -24,6 +24,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
@@ -103,17 +104,49 @@ def library(stem: str, sources: dict[str, str]) -> Path:
     SimulationError
         If the library is not cached and no C compiler is found, or the compile fails.
     """
-    source_key = _digest("\0".join([*FLAGS, *(f"{name}\0{text}" for name, text in sources.items())]).encode())
+    key = [*FLAGS, *(f"{name}\0{text}" for name, text in sources.items())]
+    return cached_build(stem, key, ".so", lambda compiler, scratch: _compile(compiler, stem, sources, scratch))
+
+
+def cached_build(stem: str, key: list[str], suffix: str, build: Callable[[Compiler, Path], Path]) -> Path:
+    """A file built by the C compiler (a library, a program), taken from the disk cache or built into it.
+
+    The cache's rules for every build: named `<stem>-<key hash>-<compiler hash>-<content hash><suffix>`, found
+    again by any process, built once at a time (a lock), in a scratch folder and moved into place with one rename;
+    without a compiler, one built earlier for the same key by any compiler is used.
+
+    Parameters
+    ----------
+    stem : str
+        The file's name stem.
+    key : list of str
+        What the file is built from (its sources, flags, libraries): its hash names it.
+    suffix : str
+        The file's suffix (".so", ".program").
+    build : callable
+        (compiler, scratch folder) -> the built file, in the scratch folder (SimulationError if it fails).
+
+    Returns
+    -------
+    Path
+        The file, complete and verified.
+
+    Raises
+    ------
+    SimulationError
+        If it is not cached and no C compiler is found, or the build fails.
+    """
+    source_key = _digest("\0".join(key).encode())
     compiler = find_compiler()
     folder = cache_folder()
-    cached = _cached(folder, f"{stem}-{source_key}-{compiler.key if compiler else '*'}-*.so")
+    cached = _cached(folder, f"{stem}-{source_key}-{compiler.key if compiler else '*'}-*{suffix}")
     if cached is not None:
         return cached
     if compiler is None:
         raise SimulationError(f"compiling {stem} needs a C compiler, but none of $CC, cc, gcc, clang is on PATH "
-                              f"and {folder} holds no library built earlier for these sources")
+                              f"and {folder} holds no build made earlier for these sources")
     with _compiling(folder, f"{stem}-{source_key}-{compiler.key}"):
-        cached = _cached(folder, f"{stem}-{source_key}-{compiler.key}-*.so")  # built meanwhile by another process
+        cached = _cached(folder, f"{stem}-{source_key}-{compiler.key}-*{suffix}")  # built meanwhile by another
         if cached is not None:
             return cached
         try:
@@ -124,8 +157,8 @@ def library(stem: str, sources: dict[str, str]) -> Path:
             atexit.register(shutil.rmtree, folder, True)
             scratch = Path(tempfile.mkdtemp(dir=folder))
         try:
-            built = _compile(compiler, stem, sources, scratch)
-            final = folder / f"{stem}-{source_key}-{compiler.key}-{_digest(built.read_bytes())}.so"
+            built = build(compiler, scratch)
+            final = folder / f"{stem}-{source_key}-{compiler.key}-{_digest(built.read_bytes())}{suffix}"
             os.replace(built, final)
         finally:
             shutil.rmtree(scratch, ignore_errors=True)
