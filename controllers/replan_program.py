@@ -29,7 +29,7 @@ import numpy as np
 
 from dynamics import ccache
 from dynamics.errors import SimulationError
-from ocp.collocation import CollocationSolution, Multipliers, NlpData, variable_layout
+from ocp.collocation import CollocationSolution, Multipliers, NlpData
 
 from .replan import ShrinkingHorizonPlanner
 
@@ -311,7 +311,6 @@ def read_replan_outputs(path: str | os.PathLike, planner: ShrinkingHorizonPlanne
         If the file is missing, of another format or version, or not of these inputs' sizes.
     """
     transcription = planner.transcription
-    nx, nu, N, d = transcription.shape
     data = inputs.data
     raw = _read(path)
     if raw[:8] != _OUTPUTS_MAGIC:
@@ -327,21 +326,8 @@ def read_replan_outputs(path: str | os.PathLike, planner: ShrinkingHorizonPlanne
     sizes = [n_w, 1, ng, n_w, ng, n_p]
     w, f, g, lam_x, lam_g, lam_p = np.split(_words(raw, start + _WORD_BYTES, int(sum(sizes)), "<f8", path),
                                             np.cumsum(sizes)[:-1])
-    n_parameters = transcription.n_parameters
-    x_scale, u_scale = data.p[n_parameters:n_parameters + nx], data.p[n_parameters + nx:]
-    node, point, control = variable_layout(nx, nu, N, d)
-    n_eq = nx * d * N + nx * N
-    path_values = {name_k: g[n_eq + k * d * N:n_eq + (k + 1) * d * N].reshape(N, d) * scale
-                   for k, (name_k, scale) in enumerate(zip(transcription.path_names, transcription.path_scales))}
-    violation = float(max(np.max(data.lbg - g, initial=0.0), np.max(g - data.ubg, initial=0.0),
-                          np.max(data.lbx - w, initial=0.0), np.max(w - data.ubx, initial=0.0)))
-    return CollocationSolution(
-        final_time_s=float(w[0]), fractions=transcription.fractions, tau=transcription.tau,
-        x_nodes=w[node] * x_scale, x_colloc=w[point].reshape(N, d, nx) * x_scale, u=w[control] * u_scale,
-        success=bool(success), status=name, iterations=int(iterations), solve_time_s=solve_time_s,
-        build_time_s=transcription.build_time_s, constraint_violation=violation, path_values=path_values,
-        objective=float(f[0]), w=w, data=data, multipliers=Multipliers(lam_x, lam_g, lam_p),
-        warm_started=inputs.warm)
+    return transcription.solution(w, g, float(f[0]), Multipliers(lam_x, lam_g, lam_p), data, bool(success), name,
+                                  int(iterations), solve_time_s, inputs.warm)
 
 
 def _read(path) -> bytes:

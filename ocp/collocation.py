@@ -706,7 +706,6 @@ class RadauTranscription:
         CollocationSolution
             IPOPT's answer, whether or not it converged (see its success and status).
         """
-        nx, nu, N, d = self.shape
         data = self.data(problem)
         arguments = dict(x0=guess, p=data.p, lbx=data.lbx, ubx=data.ubx, lbg=data.lbg, ubg=data.ubg)
         t0 = time.perf_counter()
@@ -719,22 +718,47 @@ class RadauTranscription:
         stats = solver.stats()
         iterations = int(stats["iter_count"])
         solve_time = time.perf_counter() - t0
-        w = np.array(result["x"]).ravel()
-        g = np.array(result["g"]).ravel()
-        i = 1
-        x_nodes = w[i:i + nx * (N + 1)].reshape(N + 1, nx) * problem.x_scale; i += nx * (N + 1)
-        x_colloc = w[i:i + nx * d * N].reshape(N, d, nx) * problem.x_scale; i += nx * d * N
-        u = w[i:i + nu * N].reshape(N, nu) * problem.u_scale
+        multipliers = Multipliers(*(np.array(result[k]).ravel() for k in ("lam_x", "lam_g", "lam_p")))
+        return self.solution(np.array(result["x"]).ravel(), np.array(result["g"]).ravel(), float(result["f"]),
+                             multipliers, data, bool(stats["success"]), str(stats["return_status"]), iterations,
+                             solve_time, warm_started)
+
+    def solution(self, w: np.ndarray, g: np.ndarray, objective: float, multipliers: Multipliers, data: NlpData,
+                 success: bool, status: str, iterations: int, solve_time_s: float,
+                 warm_started: bool) -> CollocationSolution:
+        """A solver's answer on this NLP (its variables, constraints and multipliers) as a `CollocationSolution`.
+
+        Parameters
+        ----------
+        w, g : ndarray
+            The scaled variables and the constraints at the answer.
+        objective : float
+            The objective there [s].
+        multipliers : Multipliers
+            The multipliers there.
+        data : NlpData
+            The numbers it was solved with (the scales are in its parameters).
+        success, status, iterations, solve_time_s, warm_started
+            The solver's outcome, as `CollocationSolution` keeps them.
+
+        Returns
+        -------
+        CollocationSolution
+            The answer in physical units, with its constraint violation and path values.
+        """
+        nx, nu, N, d = self.shape
+        n_p = self.n_parameters
+        x_scale, u_scale = data.p[n_p:n_p + nx], data.p[n_p + nx:]
+        node, point, control = variable_layout(nx, nu, N, d)
         violation = float(max(np.max(data.lbg - g, initial=0.0), np.max(g - data.ubg, initial=0.0),
                               np.max(data.lbx - w, initial=0.0), np.max(w - data.ubx, initial=0.0)))
         path_values = {name: g[s].reshape(N, d) * scale for (name, s), scale in zip(self._path_slices, self.path_scales)}
-        solution_multipliers = Multipliers(*(np.array(result[k]).ravel() for k in ("lam_x", "lam_g", "lam_p")))
         return CollocationSolution(
-            final_time_s=float(w[0]), fractions=self.fractions, tau=self.tau, x_nodes=x_nodes, x_colloc=x_colloc,
-            u=u, success=bool(stats["success"]), status=str(stats["return_status"]),
-            iterations=iterations, solve_time_s=solve_time, build_time_s=self.build_time_s,
-            constraint_violation=violation, path_values=path_values, objective=float(result["f"]), w=w,
-            data=data, multipliers=solution_multipliers, warm_started=warm_started)
+            final_time_s=float(w[0]), fractions=self.fractions, tau=self.tau, x_nodes=w[node] * x_scale,
+            x_colloc=w[point].reshape(N, d, nx) * x_scale, u=w[control] * u_scale, success=success, status=status,
+            iterations=iterations, solve_time_s=solve_time_s, build_time_s=self.build_time_s,
+            constraint_violation=violation, path_values=path_values, objective=objective, w=w, data=data,
+            multipliers=multipliers, warm_started=warm_started)
 
 
 def envelope_derivative(solution: CollocationSolution, plus: NlpData, minus: NlpData, step: float) -> float:
