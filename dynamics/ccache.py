@@ -84,7 +84,7 @@ def cache_folder() -> Path:
     return Path(base) / "tmm3m-lowering"
 
 
-def library(stem: str, sources: dict[str, str]) -> Path:
+def library(stem: str, sources: dict[str, str], headers: dict[str, str] | None = None) -> Path:
     """A shared library compiled from C sources, taken from the disk cache or compiled into it.
 
     Parameters
@@ -93,6 +93,8 @@ def library(stem: str, sources: dict[str, str]) -> Path:
         The library's name stem (letters, digits, underscores).
     sources : dict of str to str
         C file names (as they are compiled, in order) to their text.
+    headers : dict of str to str or None
+        Files the sources include (written beside them, not compiled on their own), names to text.
 
     Returns
     -------
@@ -104,8 +106,11 @@ def library(stem: str, sources: dict[str, str]) -> Path:
     SimulationError
         If the library is not cached and no C compiler is found, or the compile fails.
     """
+    headers = headers or {}
     key = [*FLAGS, *(f"{name}\0{text}" for name, text in sources.items())]
-    return cached_build(stem, key, ".so", lambda compiler, scratch: _compile(compiler, stem, sources, scratch))
+    key += [f"include {name}\0{text}" for name, text in headers.items()]  # none: the key of before
+    return cached_build(stem, key, ".so", lambda compiler, scratch: _compile(compiler, stem, sources, scratch,
+                                                                             headers))
 
 
 def cached_build(stem: str, key: list[str], suffix: str, build: Callable[[Compiler, Path], Path]) -> Path:
@@ -203,17 +208,37 @@ def casadi_library(stem: str, functions: list) -> Path:
     SimulationError
         If the library is not cached and no C compiler is found, or the compile fails.
     """
+    return library(stem, {f"{stem}.c": casadi_source(stem, functions)})
+
+
+def casadi_source(stem: str, functions: list) -> str:
+    """The C code CasADi generates for functions, as the cache's libraries are built from.
+
+    Parameters
+    ----------
+    stem : str
+        The C file's name stem.
+    functions : list of casadi.Function
+        The functions (exported under their names, CasADi's C API with casadi_int = long long).
+
+    Returns
+    -------
+    str
+        The C source.
+    """
     import casadi as ca
 
     gen = ca.CodeGenerator(f"{stem}.c", {"casadi_int": "long long int", "casadi_real": "double"})
     for f in functions:
         gen.add(f)
-    return library(stem, {f"{stem}.c": gen.dump()})
+    return gen.dump()
 
 
-def _compile(compiler: Compiler, stem: str, sources: dict[str, str], folder: Path) -> Path:
-    """Compile sources in folder (relative names, so the output does not depend on the folder)."""
-    for name, text in sources.items():
+def _compile(compiler: Compiler, stem: str, sources: dict[str, str], folder: Path,
+             headers: dict[str, str] | None = None) -> Path:
+    """Compile sources in folder, the headers beside them (relative names, so the output does not depend on the
+    folder)."""
+    for name, text in {**(headers or {}), **sources}.items():
         (folder / name).write_text(text)
     cmd = [compiler.path, *FLAGS, *sources, "-o", f"{stem}.so", "-lm"]
     result = subprocess.run(cmd, cwd=folder, capture_output=True, text=True)

@@ -222,6 +222,29 @@ def compiled_model(variant: ModelVariant, paper_site: bool = False) -> CompiledM
     SimulationError
         If the library is not cached and cannot be compiled.
     """
+    prefix = _prefix(variant) + ("_paper_site" if paper_site else "")
+    rhs, outputs, parametric = model_functions(variant, paper_site)
+    lib = _load(ccache.casadi_library(prefix, [rhs, outputs, parametric]))
+    return CompiledModel(_function(lib, rhs.name(), 3), _function(lib, outputs.name(), 3), outputs.size1_out(0),
+                         _function(lib, parametric.name(), 1), parametric.size1_out(0))
+
+
+def model_functions(variant: ModelVariant, paper_site: bool = False) -> tuple[ca.Function, ca.Function, ca.Function]:
+    """The CasADi functions `compiled_model` compiles: the right-hand side, the outputs and the parametric part.
+
+    Parameters
+    ----------
+    variant : ModelVariant
+        The model variant.
+    paper_site : bool
+        Specialise on the paper's level, rigid, windless site (`compiled_model`).
+
+    Returns
+    -------
+    tuple of casadi.Function
+        rhs (x, u, P) -> xdot, outputs (x, u, P) -> y (`LoweringModel.output_names`) and parametric p -> e, P being
+        the extended parameter vector [p; e] (`CompiledModel.extend`).
+    """
     m = model_for(variant)
     prefix = _prefix(variant) + ("_paper_site" if paper_site else "")
     xdot, y = m.xdot_expr, m.outputs(m.x_sym, m.u_sym, m.p_sym)
@@ -236,9 +259,7 @@ def compiled_model(variant: ModelVariant, paper_site: bool = False) -> CompiledM
     rhs = ca.Function(f"{prefix}_rhs", [m.x_sym, m.u_sym, hoisted.extended], [ca.cse(xdot)])
     outputs = ca.Function(f"{prefix}_outputs", [m.x_sym, m.u_sym, hoisted.extended], [ca.cse(y)])
     parametric = ca.Function(f"{prefix}_parametric", [m.p_sym], [hoisted.parametric])
-    lib = _load(ccache.casadi_library(prefix, [rhs, outputs, parametric]))
-    return CompiledModel(_function(lib, rhs.name(), 3), _function(lib, outputs.name(), 3), outputs.size1_out(0),
-                         _function(lib, parametric.name(), 1), parametric.size1_out(0))
+    return rhs, outputs, parametric
 
 
 @lru_cache(maxsize=16)

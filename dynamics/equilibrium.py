@@ -79,9 +79,28 @@ def start_state(model: LoweringModel, params: Parameters) -> StartState:
 
 @lru_cache(maxsize=8)
 def _start_solver(model: LoweringModel) -> ca.Function:
-    """Newton on the static forces at the start, scaled to O(1): the chassis rows by the total weight, the span
-    row (consistent cable: it fixes the pre-stretch, the 4th unknown) by the span's moment; p is the parameter
-    vector. Built once per model (a simulator is built for every bridge of a sweep)."""
+    """Newton on `start_residual`; p is the parameter vector. Built once per model (a simulator is built for every
+    bridge of a sweep)."""
+    return ca.rootfinder("start", "newton", start_residual(model), {"abstol": 1e-13, "show_eval_warnings": False})
+
+
+def start_residual(model: LoweringModel) -> ca.Function:
+    """The static start's residual, the equations `start_state` solves by Newton, scaled to O(1).
+
+    The chassis rows by the span's weight, the span row (consistent cable: it fixes the pre-stretch, the 4th
+    unknown) by the span's moment; the paper's cable has no 4th unknown (its row is z[3] itself).
+
+    Parameters
+    ----------
+    model : LoweringModel
+        The model.
+
+    Returns
+    -------
+    casadi.Function
+        (z, p) -> the 4 scaled rows; z = (q [m], y [m], phi [rad], pre-stretch [m]), p the parameter vector
+        (its last entry, the pre-stretch, read by the paper's cable only).
+    """
     z = ca.SX.sym("z", 4)
     p_sym = model.p_sym
     consistent = model.cable == "consistent"
@@ -89,8 +108,7 @@ def _start_solver(model: LoweringModel) -> ca.Function:
     forces = model.static_force(coords, ca.vertcat(p_sym[:-1], z[3] if consistent else p_sym[-1]))
     weight = _param(p_sym, "m_b") * _param(p_sym, "gravity_m_s2")
     rows = ca.vertcat(forces[0:3] / weight, forces[3] / (weight * _param(p_sym, "l5")) if consistent else z[3])
-    return ca.rootfinder("start", "newton", ca.Function("g", [z, p_sym], [rows]),
-                         {"abstol": 1e-13, "show_eval_warnings": False})
+    return ca.Function("g", [z, p_sym], [rows])
 
 
 def end_state(model: LoweringModel, start: StartState) -> np.ndarray:
