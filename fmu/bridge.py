@@ -61,6 +61,10 @@ _OUTPUTS = {  # name -> (unit, description)
     "drum_speed_rad_s": ("rad/s", "the drum speed"),
     "engine_rpm": ("rpm", "the engine speed, the drum speed through transmission_ratio: the tachometer's"),
     "span_hinge_angle_rad": ("rad", "the span's angle at its hinge, omega (the hinge encoder's)"),
+    "centroid_angle_rad": ("rad", "the span's centroid line above horizontal, phi + omega - gamma1 - gamma5: the span "
+                                  "inclinometer's true signal"),
+    "span_wind_m_s": ("m/s", "the wind at the span over the last step (the wind input's mean over it): the "
+                             "anemometer's true signal"),
 }
 _FLAGS = {
     "cable_slack": "the cable would be in compression (tension_linear_N < 0): slack for a real cable",
@@ -119,7 +123,7 @@ def _local_names() -> tuple[list[str], list[str]]:
     """The states and the model's outputs that are local variables (those not already an output)."""
     m = model_for(DEFAULT_VARIANT)
     states = [s for s in STATE_NAMES if s not in _OUTPUTS]
-    return states, [o for o in m.output_names if o != "tension_N"]
+    return states, [o for o in m.output_names if o != "tension_N" and o not in _OUTPUTS]
 
 
 def _variables() -> tuple[Variable, ...]:
@@ -166,11 +170,13 @@ def _functions() -> tuple[list[ca.Function], list[str]]:
     signals = {"span_angle_rad": end, "chassis_pitch_rad": x[STATE_INDEX["phi_rad"]] + slope,
                "cable_tension_N": named["tension_N"], "drum_angle_rad": x[STATE_INDEX["drum_angle_rad"]],
                "drum_speed_rad_s": speed, "engine_rpm": speed * ratio / RPM_TO_RAD_S,
-               "span_hinge_angle_rad": x[STATE_INDEX["omega_rad"]]}
+               "span_hinge_angle_rad": x[STATE_INDEX["omega_rad"]], "centroid_angle_rad": named["centroid_angle_rad"],
+               "span_wind_m_s": p[PARAMETER_NAMES.index("wind_speed_m_s")]}
     states, model_outputs = _local_names()
     signals.update({s: x[STATE_INDEX[s]] for s in states})
     signals.update({o: named[o] for o in model_outputs})
-    signal_function = ca.Function(f"{MODEL_IDENTIFIER}_signals", [x, u, p], [ca.densify(ca.cse(ca.vertcat(*signals.values())))])
+    signal_function = ca.Function(f"{MODEL_IDENTIFIER}_signals", [x, u, p],
+                                  [ca.densify(ca.cse(ca.vertcat(*signals.values())))])
     return [rhs, outputs, parametric, start, signal_function, span_end], list(signals)
 
 
@@ -194,7 +200,8 @@ def bridge_spec() -> Spec:
                "N_SIGNALS": len(signal_names), "PARAMETER_WIND": PARAMETER_NAMES.index("wind_speed_m_s"),
                "WORK_IW": max(max(f.sz_iw() for f in functions), 1), "WORK_W": max(max(f.sz_w() for f in functions), 1),
                "RTOL": tolerances.rtol, "ATOL": tolerances.atol, "MAX_STEPS": dop853.MAX_STEPS,
-               "START_PRESTRETCH_GUESS": _PRESTRETCH_GUESS_M, "CONSISTENT_CABLE": int(DEFAULT_VARIANT.cable == "consistent"),
+               "START_PRESTRETCH_GUESS": _PRESTRETCH_GUESS_M,
+               "CONSISTENT_CABLE": int(DEFAULT_VARIANT.cable == "consistent"),
                "MODEL_RHS": rhs.name(), "MODEL_OUTPUTS": outputs.name(), "MODEL_PARAMETRIC": parametric.name(),
                "MODEL_START": start.name(), "MODEL_SIGNALS": signals.name(), "MODEL_SPAN_END": span_end.name(),
                **{x_names[name]: index for name, index in states.items()},

@@ -31,7 +31,7 @@ CAUSALITIES: tuple[str, ...] = ("parameter", "calculatedParameter", "input", "ou
 _ROLES = {("parameter", "fixed"): "p", ("parameter", "tunable"): "t", ("input", "continuous"): "i",
           ("input", "discrete"): "i", ("calculatedParameter", "fixed"): "c", ("output", "continuous"): "o",
           ("output", "discrete"): "o", ("local", "continuous"): "l", ("local", "discrete"): "l"}
-_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\[[0-9]+\])?")  # an array's entries: name[1], name[2], ...
 _FMI2_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 
 
@@ -42,7 +42,8 @@ class Variable:
     Parameters
     ----------
     name : str
-        Its name (a C identifier: the C table names it VR_<name>).
+        Its name: a C identifier, or one with an index for an array's entry (name[1]; the C table names it
+        VR_name_1).
     type : {"Real", "Integer", "Boolean"}
         Its base type.
     causality : {"parameter", "calculatedParameter", "input", "output", "local"}
@@ -59,6 +60,8 @@ class Variable:
         The allowed range (an infinite bound: none); a value outside is refused with a message naming it.
     low_open : bool
         The range excludes low.
+    infinite : bool
+        ±inf is a value it may take (a limit that is not there), within the range.
     """
 
     name: str
@@ -71,10 +74,11 @@ class Variable:
     low: float = -math.inf
     high: float = math.inf
     low_open: bool = False
+    infinite: bool = False
 
     def __post_init__(self) -> None:
         if not _NAME.fullmatch(self.name):
-            raise ValueError(f"name: a C identifier, got {self.name!r}")
+            raise ValueError(f"name: a C identifier, or one with an index as name[1], got {self.name!r}")
         if self.type not in TYPES:
             raise ValueError(f"{self.name}: type one of {TYPES}, got {self.type!r}")
         if (self.causality, self.variability) not in _ROLES:
@@ -85,6 +89,11 @@ class Variable:
             raise ValueError(f"{self.name}: a parameter or an input has a start value, nothing else has")
 
     @property
+    def c_name(self) -> str:
+        """The name in C (the generated header's VR_<c_name>): name[3] is name_3."""
+        return self.name.replace("[", "_").replace("]", "")
+
+    @property
     def role(self) -> str:
         """The C shell's role letter: p fixed parameter, t tunable, i input, c calculated, o output, l local."""
         return _ROLES[(self.causality, self.variability)]
@@ -92,8 +101,8 @@ class Variable:
     @property
     def allowed(self) -> str:
         """'name [unit], allowed (low, high]': what a refused value's message says (as `dynamics.validated`)."""
-        left = "(" if self.low_open or math.isinf(self.low) else "["
-        right = ")" if math.isinf(self.high) else "]"
+        left = "(" if self.low_open or (math.isinf(self.low) and not self.infinite) else "["
+        right = ")" if math.isinf(self.high) and not self.infinite else "]"
         unit = self.unit or "-"
         return f"{self.name} [{unit}], allowed {left}{self.low}, {self.high}{right}"
 
@@ -186,6 +195,8 @@ def _number(value: float, type_: str) -> str:
         return "true" if value else "false"
     if type_ == "Integer":
         return str(int(value))
+    if math.isinf(value):
+        return "INF" if value > 0 else "-INF"  # xs:double's spelling
     return repr(float(value))
 
 
@@ -208,7 +219,7 @@ def model_description(spec: Spec, guid: str) -> str:
     lines = ['<?xml version="1.0" encoding="UTF-8"?>',
              f'<fmiModelDescription fmiVersion="2.0" modelName="{spec.model_identifier}" guid="{guid}"',
              f'  description={quoteattr(spec.description)} generationTool="tmm3m-lowering fmu.builder"',
-             '  variableNamingConvention="flat" numberOfEventIndicators="0">',
+             '  variableNamingConvention="structured" numberOfEventIndicators="0">',
              f'  <CoSimulation modelIdentifier="{spec.model_identifier}" canHandleVariableCommunicationStepSize="true"',
              '    canInterpolateInputs="true" maxOutputDerivativeOrder="0" canGetAndSetFMUstate="true"',
              '    canSerializeFMUstate="true" canNotUseMemoryManagementFunctions="true">',
@@ -257,9 +268,9 @@ def _c_string(text: str) -> str:
 def variable_header(spec: Spec, guid: str) -> str:
     """The generated C header of an FMU's variables, which the C shell (native/fmi2_shell.c) reads.
 
-    Per base type: N_<TYPE>, VR_<name> (the value reference), <TYPE>_START, _LOW, _HIGH, _LOW_OPEN, _ROLE (what may be
-    set when) and _ALLOWED (the message naming the variable, its unit and range); MODEL_IDENTIFIER, MODEL_GUID and
-    the spec's extra defines.
+    Per base type: N_<TYPE>, VR_<name> (the value reference), <TYPE>_START, _LOW, _HIGH, _LOW_OPEN, _INFINITE (±inf
+    allowed), _ROLE (what may be set when) and _ALLOWED (the message naming the variable, its unit and range);
+    MODEL_IDENTIFIER, MODEL_GUID and the spec's extra defines.
 
     Parameters
     ----------
@@ -282,13 +293,14 @@ def variable_header(spec: Spec, guid: str) -> str:
         group = spec.of_type(type_)
         upper = type_.upper()
         out.append(f"#define N_{upper} {len(group)}")
-        out += [f"#define VR_{v.name} {i}" for i, v in enumerate(group)]
+        out += [f"#define VR_{v.c_name} {i}" for i, v in enumerate(group)]
         if not group:
             continue
         rows = {"START": ("double", [_c_number(v.start or 0.0) for v in group]),
                 "LOW": ("double", [_c_number(v.low) for v in group]),
                 "HIGH": ("double", [_c_number(v.high) for v in group]),
                 "LOW_OPEN": ("char", [str(int(v.low_open)) for v in group]),
+                "INFINITE": ("char", [str(int(v.infinite)) for v in group]),
                 "ROLE": ("char", [f"'{v.role}'" for v in group]),
                 "ALLOWED": ("char *const", [_c_string(v.allowed) for v in group])}
         for key, (c_type, values) in rows.items():

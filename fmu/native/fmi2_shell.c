@@ -6,7 +6,8 @@
  * variables) and model_work (scratch memory), includes this file, and then defines the two hooks:
  *
  *     static fmi2Status model_initialise(component *c);                 leaving the initialisation mode
- *     static fmi2Status model_step(component *c, double t, double h);   one communication step from t
+ *     static fmi2Status model_step(component *c, double t, double h);   one communication step from t (the
+ *                                                                       importer's communication point)
  *
  * Everything an FMU state is (the variables, the inputs' derivatives, the time, the phase, model_state) is in
  * component.d, which get/set FMU state copy and serialisation writes as bytes: no pointers inside.
@@ -89,8 +90,9 @@ static int settable(component *c, char role, const char *allowed) {
 }
 
 /* Whether a value is within its range (as dynamics.validated checks a quantity); else the error is logged. */
-static int in_range(component *c, double value, double low, double high, char low_open, const char *allowed) {
-    if (!isfinite(value)) {
+static int in_range(component *c, double value, double low, double high, char low_open, char infinite,
+                    const char *allowed) {
+    if (isnan(value) || (isinf(value) && !infinite)) {
         log_message(c, fmi2Error, "logStatusError", "%s: got %g, which is not finite", allowed, value);
         return 0;
     }
@@ -156,13 +158,14 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component instance) {
     if (c->d.phase != INITIALISATION) return fail(c, "%s", "fmi2ExitInitializationMode: not in initialisation");
     for (int i = 0; i < N_REAL; i++)
         if ((REAL_ROLE[i] == 'p' || REAL_ROLE[i] == 't' || REAL_ROLE[i] == 'i')
-            && !in_range(c, c->d.real[i], REAL_LOW[i], REAL_HIGH[i], REAL_LOW_OPEN[i], REAL_ALLOWED[i]))
+            && !in_range(c, c->d.real[i], REAL_LOW[i], REAL_HIGH[i], REAL_LOW_OPEN[i], REAL_INFINITE[i],
+                         REAL_ALLOWED[i]))
             return fmi2Error;
 #if N_INTEGER > 0
     for (int i = 0; i < N_INTEGER; i++)
         if ((INTEGER_ROLE[i] == 'p' || INTEGER_ROLE[i] == 't' || INTEGER_ROLE[i] == 'i')
             && !in_range(c, c->d.integer[i], INTEGER_LOW[i], INTEGER_HIGH[i], INTEGER_LOW_OPEN[i],
-                         INTEGER_ALLOWED[i]))
+                         0, INTEGER_ALLOWED[i]))
             return fmi2Error;
 #endif
     status = model_initialise(c);
@@ -217,7 +220,8 @@ fmi2Status fmi2SetReal(fmi2Component instance, const fmi2ValueReference vr[], si
     for (size_t k = 0; k < nvr; k++) {
         if (vr[k] >= N_REAL) return fail(c, "%s", "fmi2SetReal: unknown value reference");
         if (!settable(c, REAL_ROLE[vr[k]], REAL_ALLOWED[vr[k]])
-            || !in_range(c, value[k], REAL_LOW[vr[k]], REAL_HIGH[vr[k]], REAL_LOW_OPEN[vr[k]], REAL_ALLOWED[vr[k]]))
+            || !in_range(c, value[k], REAL_LOW[vr[k]], REAL_HIGH[vr[k]], REAL_LOW_OPEN[vr[k]], REAL_INFINITE[vr[k]],
+                         REAL_ALLOWED[vr[k]]))
             return fmi2Error;
         c->d.real[vr[k]] = value[k];
     }
@@ -232,7 +236,7 @@ fmi2Status fmi2SetInteger(fmi2Component instance, const fmi2ValueReference vr[],
 #if N_INTEGER > 0
         if (!settable(c, INTEGER_ROLE[vr[k]], INTEGER_ALLOWED[vr[k]])
             || !in_range(c, value[k], INTEGER_LOW[vr[k]], INTEGER_HIGH[vr[k]], INTEGER_LOW_OPEN[vr[k]],
-                         INTEGER_ALLOWED[vr[k]]))
+                         0, INTEGER_ALLOWED[vr[k]]))
             return fmi2Error;
         c->d.integer[vr[k]] = value[k];
 #endif
@@ -351,12 +355,12 @@ fmi2Status fmi2DoStep(fmi2Component instance, fmi2Real currentCommunicationPoint
                  currentCommunicationPoint, c->d.time);
         return fail(c, "%s", at);
     }
-    status = model_step(c, c->d.time, communicationStepSize);
+    status = model_step(c, currentCommunicationPoint, communicationStepSize);
     if (status != fmi2OK) {
         c->d.phase = FAILED;
         return status;
     }
-    c->d.time += communicationStepSize;
+    c->d.time = currentCommunicationPoint + communicationStepSize;
     memset(c->d.real_derivative, 0, sizeof c->d.real_derivative);
     return fmi2OK;
 }

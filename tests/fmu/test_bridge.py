@@ -129,19 +129,25 @@ def _open(fmu, messages=None):
 
 
 def test_the_outputs_are_the_instruments_true_signals(bridge_fmu):
+    bridge = DEFAULT.replace(slope_rad=0.04, wind_speed_m_s=6.0, end_centroid_angle_rad=0.01)
     fmu, vr = _open(bridge_fmu)
+    fmu.setReal([vr[n] for n in ("slope_rad", "wind_speed_m_s", "end_centroid_angle_rad")],
+                [bridge.slope_rad, bridge.wind_speed_m_s, bridge.end_centroid_angle_rad])
     fmu.setupExperiment(startTime=0.0)
     fmu.enterInitializationMode()
     fmu.exitInitializationMode()
     for k in range(300):
         fmu.doStep(k * 0.01, 0.01)
     x = np.array(fmu.getReal([vr[n] for n in STATE_NAMES]))
-    start = start_state(model_for(DEFAULT_VARIANT), DEFAULT)
-    truth = signal_function(DEFAULT_VARIANT, ("centroid_angle_rad", "phi_rad", "tension_N", "drum_angle_rad",
-                                              "drum_speed_rad_s", "engine_rpm", "omega_rad"), False)(x, start.parameter_vector)
-    names = ["span_angle_rad", "chassis_pitch_rad", "cable_tension_N", "drum_angle_rad", "drum_speed_rad_s",
-             "engine_rpm", "span_hinge_angle_rad"]
+    start = start_state(model_for(DEFAULT_VARIANT), bridge)
+    truth = signal_function(DEFAULT_VARIANT, ("centroid_angle_rad", "chassis_pitch_rad", "tension_N", "drum_angle_rad",
+                                              "drum_speed_rad_s", "engine_rpm", "omega_rad", "wind_speed_m_s"), False)
+    truth = truth(x, start.parameter_vector)
+    names = ["centroid_angle_rad", "chassis_pitch_rad", "cable_tension_N", "drum_angle_rad", "drum_speed_rad_s",
+             "engine_rpm", "span_hinge_angle_rad", "span_wind_m_s"]
     assert np.allclose(fmu.getReal([vr[n] for n in names]), truth, rtol=1e-12, atol=1e-12)
+    span_angle = fmu.getReal([vr["span_angle_rad"]])[0]
+    assert span_angle == pytest.approx(truth[0] - bridge.end_centroid_angle_rad, rel=1e-12)
     fmu.terminate()
     fmu.freeInstance()
 
