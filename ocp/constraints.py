@@ -115,7 +115,21 @@ class NamedConstraint(PathConstraint):
         ConstraintReport
             The constraint's report on it.
         """
-        values = self.values(trajectory)
+        return self.report_of(self.values(trajectory))
+
+    def report_of(self, values: np.ndarray) -> ConstraintReport:
+        """Worst value, bounds, least margin and relative violation of the constrained quantity's values.
+
+        Parameters
+        ----------
+        values : ndarray
+            The values at a trajectory's samples (`values`), in unit.
+
+        Returns
+        -------
+        ConstraintReport
+            The constraint's report on them.
+        """
         margins = self.margins(values)
         return ConstraintReport(self.name, float(values[np.argmin(margins)]), self.lower, self.upper, self.unit,
                                 float(np.min(margins)), self.relative_violation(values))

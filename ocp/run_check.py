@@ -8,13 +8,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 
 from dynamics.drive import RPM_TO_RAD_S
 from dynamics.equilibrium import end_state
 from dynamics.model import DEFAULT_VARIANT, STATE_INDEX, ModelVariant
 from dynamics.parameters import Parameters
-from dynamics.simulate import TIGHT, Simulator, Trajectory
+from dynamics.simulate import TIGHT, Simulator, Trajectory, evaluate_rows
 
 from .constraints import (ConstraintReport, NamedConstraint, brake_tension_limit_N, largest_static_load_torque_Nm,
                           drum_limits, path_constraints)
@@ -95,6 +96,28 @@ class RunCheck:
         brake = brake_tension_limit_N(limits, self.static_load_torque_Nm, params)
         self.constraints: dict[str, NamedConstraint] = {
             n: c for n, c in path_constraints(self.model, limits, brake).items() if n not in self.disabled}
+        x, u, p = self.model.x_sym, self.model.u_sym, self.model.p_sym
+        self._values = ca.Function("run_check_constraints", [x, u, p],
+                                   [ca.vertcat(*(c.fn(x, u, p) for c in self.constraints.values()))])
+
+    def constraint_values(self, trajectory: Trajectory) -> dict[str, np.ndarray]:
+        """Every checked constraint's quantity along a trajectory, the model's outputs evaluated once for all.
+
+        Parameters
+        ----------
+        trajectory : Trajectory
+            A run on this bridge.
+
+        Returns
+        -------
+        dict of str to ndarray
+            By constraint name, the values at the trajectory's samples, each in its unit (`NamedConstraint.values`).
+        """
+        if not self.constraints:
+            return {}
+        rows = evaluate_rows(self._values, trajectory.states, trajectory.drum_acceleration_rad_s2,
+                             trajectory.start.parameter_vector)
+        return {name: rows[:, k] for k, name in enumerate(self.constraints)}
 
     def verify(self, run: ScheduleRun, duration_s: float, engine_problems: list[str] = (),
                drive_limits: tuple[float, float] | None = None) -> Verification:
@@ -119,7 +142,8 @@ class RunCheck:
         Verification
             Each constraint's report; the lowering time is duration_s if the span landed, else inf.
         """
-        worst = {name: c.report(run.trajectory) for name, c in self.constraints.items()}
+        values = self.constraint_values(run.trajectory)
+        worst = {name: c.report_of(values[name]) for name, c in self.constraints.items()}
         end_error = run.end_error_rad if run.end_error_rad is not None else math.inf
         worst["end_reached"] = ConstraintReport(
             "end_reached", end_error, -END_ANGLE_TOLERANCE_RAD, END_ANGLE_TOLERANCE_RAD, "rad",
