@@ -21,7 +21,8 @@ from .angle_schedule import AngleSchedule
 from .damping import GainSchedule
 from .safety import READING_INSTRUMENTS, SafetyConfig, initial_memory, safety_function, split_readings
 
-__all__ = ["ANGLE_LAW_INSTRUMENTS", "LAW_MEMORY", "AngleScheduleController", "CompiledPlc", "angle_law_function",
+__all__ = ["ANGLE_LAW_INSTRUMENTS", "LAW_MEMORY", "LAW_TABLE_COLUMNS", "LAW_TABLE_CONFIG", "AngleScheduleController",
+           "CompiledPlc", "angle_law_function", "angle_law_table_function", "law_table_config", "law_table_sizes",
            "plc_function"]
 
 #: The instruments the angle law's loop reads, in the order they draw their noise.
@@ -36,6 +37,47 @@ def _table(name: str, x: np.ndarray, y: np.ndarray):
     x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
     f = ca.interpolant(name, "linear", [x], y)
     return lambda v: f(ca.fmin(ca.fmax(v, float(x[0])), float(x[-1])))
+
+
+def _symbolic_table(name: str, x: ca.SX, y: ca.SX):
+    """`_table` with its points symbolic (CasADi's parametric interpolant), held outside its range the same way."""
+    f = ca.interpolant(name, "linear", [x.numel()], 1)
+    return lambda v: f(ca.fmin(ca.fmax(v, x[0]), x[-1]), x, y)
+
+
+def _law_graph(t, rd, m, lag_s, sample_time_s, end_angle_rad, span_per_drum, ramp, table, gains):
+    """The law's expressions: (command, done, memory') from a tick's symbols and its tables.
+
+    ramp(t) and table(angle ahead) are the start ramp and the angle table; gains None, or (omega low, omega high,
+    log gain(omega), washout(omega)) of the damping loop."""
+    mem = dict(zip(LAW_MEMORY, ca.vertsplit(m)))
+    r = split_readings(rd)
+    valid = {tag: r[tag][1] > 0.5 for tag in r}
+    speed = ca.if_else(valid["speed"], r["speed"][0], 0.0)
+    above = r["angle"][0] - end_angle_rad
+    ahead = above - span_per_drum * ca.fmax(speed * lag_s, 0.0)
+    scheduled = ca.if_else(ahead > 0.0, ca.fmin(ramp(t), table(ahead)), 0.0)
+    feed = ca.if_else(valid["angle"], scheduled, 0.0)
+    done = ca.logic_and(valid["angle"], scheduled == 0.0)
+    command, new = feed, dict(mem)
+    if gains is not None:
+        omega_low, omega_high, log_gain, washout_of = gains
+        tension = r["tension"][0]
+        w = ca.fmin(ca.fmax(r["hinge"][0], omega_low), omega_high)
+        gain = ca.exp(log_gain(w))
+        washout = washout_of(w)
+        active = ca.logic_and(valid["tension"], feed > 0.0)
+        last = ca.if_else(mem["filter_has_last"], mem["filter_last"], tension)
+        high_pass = (mem["high_pass"] + tension - last) / (1.0 + washout * sample_time_s)
+        new["high_pass"] = ca.if_else(active, high_pass, mem["high_pass"])
+        new["filter_last"] = ca.if_else(active, tension, mem["filter_last"])
+        new["filter_has_last"] = ca.logic_or(mem["filter_has_last"], active)
+        command = ca.if_else(active, ca.fmax(feed + gain * high_pass, 0.0), feed)
+    return command, done, ca.vertcat(*(new[n] for n in LAW_MEMORY))
+
+
+def _law_symbols():
+    return (ca.SX.sym("t"), ca.SX.sym("readings", 3 * len(READING_INSTRUMENTS)), ca.SX.sym("memory", len(LAW_MEMORY)))
 
 
 def angle_law_function(schedule: AngleSchedule, gains: GainSchedule | None) -> ca.Function:
@@ -56,37 +98,108 @@ def angle_law_function(schedule: AngleSchedule, gains: GainSchedule | None) -> c
         the drive's lag plus the inclinometer's delay [s]; sample_time_s: the tick, the washout's backward Euler
         step [s]).
     """
-    t, rd = ca.SX.sym("t"), ca.SX.sym("readings", 3 * len(READING_INSTRUMENTS))
-    m = ca.SX.sym("memory", len(LAW_MEMORY))
+    t, rd, m = _law_symbols()
     c = ca.SX.sym("config", 2)
-    lag_s, sample_time_s = c[0], c[1]
-    mem = dict(zip(LAW_MEMORY, ca.vertsplit(m)))
-    r = split_readings(rd)
-    valid = {tag: r[tag][1] > 0.5 for tag in r}
-    speed = ca.if_else(valid["speed"], r["speed"][0], 0.0)
-    above = r["angle"][0] - schedule.params.end_centroid_angle_rad
-    ahead = above - schedule.span_per_drum_rad_rad * ca.fmax(speed * lag_s, 0.0)
-    ramp = _table("plc_start_ramp", schedule.start_t_s, schedule.start_drum_speed_rad_s)(t)
-    table = _table("plc_angle_table", schedule.span_angle_rad[::-1], schedule.drum_speed_rad_s[::-1])(ahead)
-    scheduled = ca.if_else(ahead > 0.0, ca.fmin(ramp, table), 0.0)
-    feed = ca.if_else(valid["angle"], scheduled, 0.0)
-    done = ca.logic_and(valid["angle"], scheduled == 0.0)
-    command, new = feed, dict(mem)
-    if gains is not None:
-        tension = r["tension"][0]
-        w = ca.fmin(ca.fmax(r["hinge"][0], float(gains.omega_rad[0])), float(gains.omega_rad[-1]))
-        gain = ca.exp(_table("plc_log_gain", gains.omega_rad, np.log(gains.gain_rad_s_per_N))(w))
-        washout = _table("plc_washout", gains.omega_rad, gains.washout_rad_s)(w)
-        active = ca.logic_and(valid["tension"], feed > 0.0)
-        last = ca.if_else(mem["filter_has_last"], mem["filter_last"], tension)
-        high_pass = (mem["high_pass"] + tension - last) / (1.0 + washout * sample_time_s)
-        new["high_pass"] = ca.if_else(active, high_pass, mem["high_pass"])
-        new["filter_last"] = ca.if_else(active, tension, mem["filter_last"])
-        new["filter_has_last"] = ca.logic_or(mem["filter_has_last"], active)
-        command = ca.if_else(active, ca.fmax(feed + gain * high_pass, 0.0), feed)
-    return ca.Function(f"tmm3m_angle_law_{_fingerprint(schedule, gains)}", [t, rd, m, c],
-                       [command, done, ca.vertcat(*(new[n] for n in LAW_MEMORY))],
+    ramp = _table("plc_start_ramp", schedule.start_t_s, schedule.start_drum_speed_rad_s)
+    table = _table("plc_angle_table", schedule.span_angle_rad[::-1], schedule.drum_speed_rad_s[::-1])
+    damping = None if gains is None else (
+        float(gains.omega_rad[0]), float(gains.omega_rad[-1]),
+        _table("plc_log_gain", gains.omega_rad, np.log(gains.gain_rad_s_per_N)),
+        _table("plc_washout", gains.omega_rad, gains.washout_rad_s))
+    command, done, memory = _law_graph(t, rd, m, c[0], c[1], schedule.params.end_centroid_angle_rad,
+                                       schedule.span_per_drum_rad_rad, ramp, table, damping)
+    return ca.Function(f"tmm3m_angle_law_{_fingerprint(schedule, gains)}", [t, rd, m, c], [command, done, memory],
                        ["t", "readings", "memory", "config"], ["command", "done", "memory_next"])
+
+
+def law_table_sizes(schedule: AngleSchedule, gains: GainSchedule | None) -> tuple[int, int, int]:
+    """The rows of a schedule's start ramp, angle table and gain table (0: no damping loop).
+
+    Parameters
+    ----------
+    schedule : AngleSchedule
+        The angle-indexed schedule.
+    gains : GainSchedule or None
+        The damping loop's gains; None: none.
+
+    Returns
+    -------
+    tuple of int
+        (ramp rows, angle-table rows, gain rows), what `angle_law_table_function` is built for.
+    """
+    return schedule.start_t_s.size, schedule.span_angle_rad.size, 0 if gains is None else gains.omega_rad.size
+
+
+#: The entries of `angle_law_table_function`'s config before its tables, and each table's columns in order.
+LAW_TABLE_CONFIG = ("lag_s", "sample_time_s", "end_centroid_angle_rad", "span_per_drum_rad_rad")
+LAW_TABLE_COLUMNS = {"ramp": ("start_t_s", "start_drum_speed_rad_s"), "angle": ("span_angle_rad", "drum_speed_rad_s"),
+                     "gains": ("omega_rad", "log_gain_rad_s_per_N", "washout_rad_s")}
+
+
+def angle_law_table_function(n_ramp: int, n_angle: int, n_gains: int) -> ca.Function:
+    """The angle law with its tables in its config instead of in its code: one generated code for every schedule of
+    these sizes (a PLC whose recipe is loaded as parameters).
+
+    Parameters
+    ----------
+    n_ramp, n_angle, n_gains : int
+        The rows of the start ramp, the angle table and the gain table (0: no damping loop), `law_table_sizes`.
+
+    Returns
+    -------
+    casadi.Function
+        (t, readings, memory, config) -> (command, done, memory') as `angle_law_function`; config is
+        `LAW_TABLE_CONFIG`, then the tables' columns (`LAW_TABLE_COLUMNS`; the angle table by increasing angle),
+        `law_table_config` builds it.
+    """
+    t, rd, m = _law_symbols()
+    columns = [(name, column) for name, n in (("ramp", n_ramp), ("angle", n_angle), ("gains", n_gains)) if n
+               for column in LAW_TABLE_COLUMNS[name]]
+    sizes = {"ramp": n_ramp, "angle": n_angle, "gains": n_gains}
+    c = ca.SX.sym("config", len(LAW_TABLE_CONFIG) + sum(sizes[name] for name, _ in columns))
+    head = dict(zip(LAW_TABLE_CONFIG, ca.vertsplit(c[:len(LAW_TABLE_CONFIG)])))
+    data, at = {}, len(LAW_TABLE_CONFIG)
+    for name, column in columns:
+        data[column], at = c[at:at + sizes[name]], at + sizes[name]
+    ramp = _symbolic_table("plc_start_ramp", data["start_t_s"], data["start_drum_speed_rad_s"])
+    table = _symbolic_table("plc_angle_table", data["span_angle_rad"], data["drum_speed_rad_s"])
+    damping = None if not n_gains else (
+        data["omega_rad"][0], data["omega_rad"][-1],
+        _symbolic_table("plc_log_gain", data["omega_rad"], data["log_gain_rad_s_per_N"]),
+        _symbolic_table("plc_washout", data["omega_rad"], data["washout_rad_s"]))
+    command, done, memory = _law_graph(t, rd, m, head["lag_s"], head["sample_time_s"], head["end_centroid_angle_rad"],
+                                       head["span_per_drum_rad_rad"], ramp, table, damping)
+    return ca.Function(f"tmm3m_angle_law_tables_{n_ramp}_{n_angle}_{n_gains}", [t, rd, m, c], [command, done, memory],
+                       ["t", "readings", "memory", "config"], ["command", "done", "memory_next"])
+
+
+def law_table_config(schedule: AngleSchedule, gains: GainSchedule | None, lag_s: float,
+                     sample_time_s: float) -> dict[str, np.ndarray]:
+    """`angle_law_table_function`'s config by name: `LAW_TABLE_CONFIG`'s numbers and the tables' columns.
+
+    Parameters
+    ----------
+    schedule : AngleSchedule
+        The angle-indexed schedule.
+    gains : GainSchedule or None
+        The damping loop's gains; None: none.
+    lag_s, sample_time_s : float
+        As `AngleScheduleController`.
+
+    Returns
+    -------
+    dict of str to ndarray
+        In the config's order (concatenated, it is the config vector).
+    """
+    out = {"lag_s": np.array([lag_s]), "sample_time_s": np.array([sample_time_s]),
+           "end_centroid_angle_rad": np.array([schedule.params.end_centroid_angle_rad]),
+           "span_per_drum_rad_rad": np.array([schedule.span_per_drum_rad_rad]),
+           "start_t_s": schedule.start_t_s, "start_drum_speed_rad_s": schedule.start_drum_speed_rad_s,
+           "span_angle_rad": schedule.span_angle_rad[::-1], "drum_speed_rad_s": schedule.drum_speed_rad_s[::-1]}
+    if gains is not None:
+        out.update({"omega_rad": gains.omega_rad, "log_gain_rad_s_per_N": np.log(gains.gain_rad_s_per_N),
+                    "washout_rad_s": gains.washout_rad_s})
+    return {name: np.asarray(value, dtype=float) for name, value in out.items()}
 
 
 def _fingerprint(schedule: AngleSchedule, gains: GainSchedule | None) -> str:

@@ -32,7 +32,8 @@ from .errors import DesignError, check_number
 from .faults import FROZEN_SAMPLES, INDEX_TOLERANCE_COUNTS, NO_READING, SPIKE_N, TURNING_RAD_S, FaultEvent
 from .instruments import Sensor
 
-__all__ = ["CONFIG_FIELDS", "COVERAGE_FACTOR", "INTERLOCK_RULES", "PRESTART_INSTRUMENTS", "PRESTART_WINDOW_S", "READING_INSTRUMENTS",
+__all__ = ["CONFIG_FIELDS", "COVERAGE_FACTOR", "INTERLOCK_RULES", "MEMORY_FIELDS", "PRESTART_INSTRUMENTS",
+           "PRESTART_WINDOW_S", "READING_INSTRUMENTS",
            "SUPERVISED", "InterlockDecision", "OperatingRange", "SafetyConfig", "SafetyLayer", "measurement_uncertainty",
            "no_reading_timeout_s", "reading_vector", "safety_function", "split_readings"]
 
@@ -71,6 +72,9 @@ _MEMORY = ("landed", "tripped", "trip_t", "trip_v", "next_index_turn") + tuple(
     f"rule_{rule}" for rule, _ in INTERLOCK_RULES) + tuple(f"margin_{m}" for m in _MARGINS) + (
     "measured_tension_N", "measured_wind_m_s", "measured_slope_rad") + tuple(f"read_{tag}" for tag in READING_INSTRUMENTS)
 _INDEX = {name: k for k, name in enumerate(_MEMORY)}
+#: The safety layer's state, entry by entry (`initial_memory`): its latches, the checks' memory, the flags
+#: seen_<instrument>_<fault> of `SUPERVISED` and rule_<rule> of `INTERLOCK_RULES`, the interlock's means.
+MEMORY_FIELDS: tuple[str, ...] = _MEMORY
 _FLAGS = np.array([_INDEX[f"seen_{s}_{f}"] for s, f in SUPERVISED] + [_INDEX[f"rule_{r}"] for r, _ in INTERLOCK_RULES])
 #: The safety function's config input: `SafetyConfig`'s numbers, its operating range's four.
 CONFIG_FIELDS = ("end_angle_rad", "latch_lead_rad_per_rad_s", "encoder_age_s", "drum_start_rad", "stop_decel_rad_s2",

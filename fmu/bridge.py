@@ -25,7 +25,7 @@ from pathlib import Path
 
 import casadi as ca
 
-from controllers.actuators import BRAKE_ENGAGE_RAD_S, ENGINE, ENGINE_RATED_RPM, HYDRAULIC
+from controllers.actuators import BRAKE_ENGAGE_RAD_S, ENGINE, ENGINE_RATED_RPM, HYDRAULIC, Actuator
 from dynamics import ccache, dop853
 from dynamics.drive import RPM_TO_RAD_S, drum_speed_from_engine_rpm
 from dynamics.equilibrium import start_residual
@@ -36,7 +36,8 @@ from ocp.limits import Limits
 
 from .builder import Spec, Variable, build, native_source
 
-__all__ = ["DRIVE_KINDS", "MODEL_IDENTIFIER", "PAPER_ENGINE_RPM", "bridge_spec", "build_bridge"]
+__all__ = ["DRIVE_KINDS", "INSTRUMENT_OUTPUTS", "MODEL_IDENTIFIER", "PAPER_ENGINE_RPM", "bridge_spec", "build_bridge",
+           "start_values"]
 
 MODEL_IDENTIFIER = "tmm3m_bridge"
 #: The paper's constant engine speed (section 2.2.4): the inputs' start values, so the FMU alone lowers as the paper.
@@ -66,11 +67,43 @@ _OUTPUTS = {  # name -> (unit, description)
     "span_wind_m_s": ("m/s", "the wind at the span over the last step (the wind input's mean over it): the "
                              "anemometer's true signal"),
 }
+#: The output that carries each signal an instrument reads (`controllers.Sensor.signal`): what to connect to a PLC.
+INSTRUMENT_OUTPUTS = {"centroid_angle_rad": "centroid_angle_rad", "tension_N": "cable_tension_N",
+                      "drum_speed_rad_s": "drum_speed_rad_s", "drum_angle_rad": "drum_angle_rad",
+                      "omega_rad": "span_hinge_angle_rad", "wind_speed_m_s": "span_wind_m_s",
+                      "chassis_pitch_rad": "chassis_pitch_rad", "engine_rpm": "engine_rpm"}
 _FLAGS = {
     "cable_slack": "the cable would be in compression (tension_linear_N < 0): slack for a real cable",
     "cable_over_tension": "cable_tension_N above tension_max_N",
     "span_horizontal": "the span has reached its end (span_angle_rad crossed 0) at least once",
 }
+
+
+def start_values(params: Parameters, actuator: Actuator | None = None) -> dict[str, float]:
+    """The bridge FMU's start values for a bridge and a drive: every `Parameters` field (the wind as the wind
+    input), and for an actuator its drive kind (engine or hydraulic lag) with its lag and limit.
+
+    Parameters
+    ----------
+    params : Parameters
+        The bridge.
+    actuator : controllers.Actuator or None
+        The drive; None: the ideal drum-speed drive (drive_kind 0).
+
+    Returns
+    -------
+    dict of str to float
+        Variable name to value, for `fmpy.simulate_fmu(start_values=...)` or `fmu.cosim.co_simulate`.
+    """
+    values = {**params.to_dict(), "drive_kind": 0}
+    if actuator is not None:
+        if actuator.engine_path:
+            values.update(drive_kind=2, engine_time_constant_s=actuator.time_constant_s,
+                          engine_rpm_rate_max=actuator.engine_rpm_rate_max)
+        else:
+            values.update(drive_kind=3, hydraulic_time_constant_s=actuator.time_constant_s,
+                          hydraulic_drum_accel_max_rad_s2=actuator.drum_accel_max_rad_s2)
+    return values
 
 
 def _parameter_variables() -> list[Variable]:

@@ -1,0 +1,140 @@
+"""tmm3m_plc.fmu in a loop with tmm3m_bridge.fmu (FMPy, 5 ms, the PLC stepped first) against the Python closed loop
+with noise-free instruments: the same landing error within 1e-6 rad and the same stop within one tick, on the
+engine path and on the hydraulic drive with its damping loop, with a dropout of the load pin; its parametric law
+against the generated law with its tables in its code; bad tables and ticks refused."""
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from controllers.actuators import ENGINE, HYDRAULIC
+from controllers.angle_schedule import AngleSchedule
+from controllers.automation import AutomationDrive
+from controllers.damping import GainSchedule
+from controllers.faults import Fault
+from controllers.instruments import SENSORS
+from controllers.plc import angle_law_function, angle_law_table_function, law_table_config, law_table_sizes
+from dynamics import DEFAULT, Simulator
+from dynamics.drive import drum_speed_from_engine_rpm
+from ocp import Limits
+
+fmpy = pytest.importorskip("fmpy")
+from fmpy.validation import validate_fmu  # noqa: E402
+
+from fmu import build_plc  # noqa: E402
+from fmu.plc import co_simulated_loop  # noqa: E402
+
+TICK_S = 0.005
+LANDING_RAD = 1e-6  # the issue's acceptance: the same landing error within 1e-6 rad
+#: Noise-free instruments: no noise, resolution or delay, a sample every tick (every reading is the true signal).
+PERFECT = {k: dataclasses.replace(s, noise_std=0.0, resolution=0.0, delay_s=0.0, sample_time_s=TICK_S)
+           for k, s in SENSORS.items()}
+#: The automation tests' bridge: a transmission ratio 1 % low and a cable 30 % softer than designed for.
+ODD = DEFAULT.replace(transmission_ratio=DEFAULT.transmission_ratio * 0.99, k_c=DEFAULT.k_c * 0.7)
+
+
+def _schedule() -> AngleSchedule:
+    """A plain angle schedule (no optimisation): 1400 rpm, slowing linearly from 0.2 rad to a creep at 0.01 rad,
+    which it keeps to 1e-5 rad above horizontal (0 at horizontal, as every angle table ends)."""
+    top = float(drum_speed_from_engine_rpm(1400.0, DEFAULT))
+    angle = np.concatenate([np.linspace(1.4, 0.2, 20), np.linspace(0.2, 0.002, 40)[1:], [1e-5, 0.0]])
+    speed = np.interp(angle, [0.0, 1e-5, 0.01, 0.2, 1.4], [0.0, 0.15, 0.15, top, top])
+    return AngleSchedule(angle, speed, np.array([0.0, 2.0]), np.array([0.0, top]), 0.02, DEFAULT, Limits())
+
+
+#: The damping loop's gains on the load pin (plain figures, not a design: the loop is what is compared).
+GAINS = GainSchedule(np.array([0.2, 0.8, 1.5]), np.array([1e-6, 2e-6, 1e-6]), np.array([0.5, 0.5, 0.5]))
+
+
+def _drive(actuator, gains, schedule=None, faults=()):
+    return AutomationDrive(Simulator(ODD), schedule or _schedule(), actuator, gains, sensors=PERFECT,
+                           sample_time_s=TICK_S, faults=faults)
+
+
+def _compare(bridge_fmu, tmp_path, drive, signals=None):
+    python = drive.closed_loop().run(drive.horizon_s)
+    assert python.run.stop_time_s is not None
+    plc_fmu = build_plc(drive, tmp_path)
+    run, record = co_simulated_loop(bridge_fmu, plc_fmu, ODD, drive.actuator,
+                                    float(python.run.trajectory.t_s[-1]), TICK_S, signals)
+    assert abs(run.stop_time_s - python.run.stop_time_s) <= TICK_S + 1e-9, (run.stop_time_s, python.run.stop_time_s)
+    assert abs(run.end_error_rad - python.run.end_error_rad) <= LANDING_RAD, (run.end_error_rad,
+                                                                              python.run.end_error_rad)
+    return python, record
+
+
+def test_fmpy_validates_the_plc_fmu(tmp_path):
+    assert validate_fmu(str(build_plc(_drive(HYDRAULIC, GAINS), tmp_path))) == []
+
+
+@pytest.mark.parametrize("actuator, gains", [(ENGINE, None), (HYDRAULIC, GAINS)], ids=["engine", "hydraulic"])
+def test_the_fmu_loop_lands_as_the_python_loop(bridge_fmu, tmp_path, actuator, gains):
+    python, record = _compare(bridge_fmu, tmp_path, _drive(actuator, gains))
+    assert record["plc.landed"][-1] and not record["plc.tripped"][-1] and not record["plc.refused"][-1]
+    assert not python.log
+
+
+def test_a_load_pin_dropout_stops_both_loops_alike(bridge_fmu, tmp_path):
+    drive = _drive(HYDRAULIC, GAINS, faults=(Fault("load_pin", "dropout", 20.0),))
+    python, record = _compare(bridge_fmu, tmp_path, drive, {"plc.load_pin_valid": lambda t: t < 20.0})
+    assert [(e.sensor, e.fault) for e in python.log] == [("load_pin", "dropout")]
+    tripped = record["time"][np.argmax(record["plc.tripped"] > 0.5)]
+    assert record["plc.fault_load_pin_dropout"][-1] and tripped == pytest.approx(python.log[0].t_s + TICK_S)
+
+
+def test_the_law_with_its_tables_as_config_is_the_law_with_them_in_its_code():
+    schedule, rng = _schedule(), np.random.default_rng(1)
+    for gains in (None, GAINS):
+        coded = angle_law_function(schedule, gains)
+        tabled = angle_law_table_function(*law_table_sizes(schedule, gains))
+        config = np.concatenate(list(law_table_config(schedule, gains, 0.025, TICK_S).values()))
+        for _ in range(500):
+            readings = np.zeros(24)
+            readings[0::3] = rng.uniform(-0.1, 1.6, 8) * np.array([1, 2e5, 1, 60, 60, 1, 10, 0.05])
+            readings[1::3] = rng.random(8) > 0.1
+            readings[2::3] = 1.0
+            memory = np.array([rng.random() > 0.5, rng.uniform(0, 2e5), rng.uniform(-1e4, 1e4)])
+            t = rng.uniform(-1.0, 80.0)
+            a = [np.array(v).ravel() for v in coded(t, readings, memory, [0.025, TICK_S])]
+            b = [np.array(v).ravel() for v in tabled(t, readings, memory, config)]
+            for x, y in zip(a, b):
+                np.testing.assert_array_equal(x, y)
+
+
+def _messages_of_a_bad_start(fmu_path, name, value):
+    from fmpy import simulate_fmu
+
+    messages = []
+    with pytest.raises(Exception):
+        simulate_fmu(str(fmu_path), start_time=-PRESTART, stop_time=0.0, output_interval=TICK_S,
+                     start_values={name: value}, logger=lambda env, inst, status, cat, text:
+                     messages.append(text.decode()))
+    return messages
+
+
+PRESTART = 0.05
+
+
+def test_a_table_that_does_not_increase_and_a_wrong_tick_are_refused(tmp_path):
+    plc = build_plc(_drive(HYDRAULIC, GAINS), tmp_path)
+    messages = _messages_of_a_bad_start(plc, "span_angle_rad[3]", 5.0)
+    assert any("span_angle_rad[4] =" in m and "must increase" in m for m in messages), messages
+    messages = _messages_of_a_bad_start(plc, "sample_time_s", 0.004)
+    assert any("ticks every sample_time_s = 0.004" in m for m in messages), messages
+    messages = _messages_of_a_bad_start(plc, "stop_decel_rad_s2", -1.0)
+    assert any(m.startswith("stop_decel_rad_s2 [rad/s^2], allowed (0.0, inf): got -1") for m in messages), messages
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("actuator", [ENGINE, HYDRAULIC], ids=lambda a: a.name)
+def test_the_optimum_as_the_plc_runs_it(bridge_fmu, tmp_path, nominal_optimum, actuator):
+    from controllers.damping import design_schedule
+    from controllers.linearise import Linearizer
+
+    _, solution = nominal_optimum
+    schedule = AngleSchedule.from_solution(solution)
+    gains = None if actuator.engine_path else design_schedule(
+        Linearizer(DEFAULT), float(np.max(solution.schedule.drum_speed_rad_s)), HYDRAULIC)[0]
+    python, record = _compare(bridge_fmu, tmp_path, _drive(actuator, gains, schedule))
+    assert record["plc.landed"][-1] and abs(python.run.end_error_rad) < math.radians(0.1)
