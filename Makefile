@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 export MPLBACKEND := Agg
 
-.PHONY: study baseline damping sensitivity envelope closed-loop test test-all bench clean
+.PHONY: study baseline damping sensitivity envelope closed-loop fmu test test-all bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -30,6 +30,9 @@ envelope: $(STAMP)
 
 closed-loop: $(STAMP)
 	$(PY) studies/closed_loop.py
+
+fmu: $(STAMP)
+	$(PY) studies/virtual_commissioning.py
 
 test: $(STAMP)
 	$(PY) -m pytest -q -n auto
