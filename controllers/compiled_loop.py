@@ -124,7 +124,8 @@ class _Log(ctypes.Structure):
 
 class _Estimator(ctypes.Structure):
     _fields_ = [("step", _Part), ("n_z", ctypes.c_int), ("n_measured", ctypes.c_int),
-                ("measured", ctypes.c_int * _MAX_MEASURED), ("p", _c_double_p), ("ratio_at", ctypes.c_int),
+                ("measured", ctypes.c_int * _MAX_MEASURED), ("p", _c_double_p), ("Q", _c_double_p),
+                ("R", _c_double_p), ("delays_s", _c_double_p), ("ratio_at", ctypes.c_int),
                 ("design_ratio", ctypes.c_double)]
 
 
@@ -562,13 +563,16 @@ class CompiledLoop:
             raise SimulationError("the estimator's filter steps in Python (compiled=False): the C loop steps its "
                                   "generated step (step_function)")
         self._ekf_memory = np.concatenate([f.z, f.P.ravel(order="F")])
-        self._ekf_step = _native(step_function(f.variant, float(f.dt_s), f.drive, f.Q, f.R, f.delays))
+        self._ekf_step = _native(step_function(f.variant, float(f.dt_s), f.drive))
         self._ekf_p = np.ascontiguousarray(f.design_parameters, dtype=float)
+        self._ekf_tuning = [np.ravel(f.Q, order="F").astype(float), np.ravel(f.R, order="F").astype(float),
+                            np.ascontiguousarray(f.delays, dtype=float)]  # the step's inputs after p, kept alive
         c = _Estimator(self._ekf_step.part, f.z.size, len(INSTRUMENTS))
         for k, name in enumerate(INSTRUMENTS):
             read = estimator.actuator.engine_path or name != "engine_tachometer"
             c.measured[k] = names.index(name) if read else -1
         c.p, c.ratio_at = _pointer(self._ekf_p), N_STATE + ESTIMATED.index("transmission_ratio")
+        c.Q, c.R, c.delays_s = (_pointer(a) for a in self._ekf_tuning)
         c.design_ratio = estimator.design_transmission_ratio
         return c
 

@@ -102,12 +102,13 @@ def _functions(variant: ModelVariant, dt_s: float, drive: Actuator | None) -> tu
     return predict, measure
 
 
-def step_function(variant: ModelVariant, dt_s: float, drive: Actuator | None, Q: np.ndarray, R: np.ndarray,
-                  delays_s: np.ndarray) -> ca.Function:
-    """One whole filter step as one CasADi function (for C): (z, vec P, u, y, fresh, p) -> [z⁺; vec P⁺].
+def step_function(variant: ModelVariant, dt_s: float, drive: Actuator | None) -> ca.Function:
+    """One whole filter step as one CasADi function (for C): (z, vec P, u, y, fresh, p, vec Q, vec R, delays_s) ->
+    [z⁺; vec P⁺].
 
     The readings without a new sample are masked (fresh 0: their rows of H and their innovations are zero, their
-    R a 1 on the diagonal), which is the Python step's selection of the fresh rows; vec is column-major.
+    R a 1 on the diagonal), which is the Python step's selection of the fresh rows; vec is column-major. The
+    filter's tuning (Q, R, the instruments' delays) is an input, so that every tuning runs the one compiled library.
 
     Parameters
     ----------
@@ -117,46 +118,42 @@ def step_function(variant: ModelVariant, dt_s: float, drive: Actuator | None, Q:
         The tick [s].
     drive : Actuator or None
         The drive whose command u is (None: u is the drum acceleration).
-    Q, R : ndarray
-        The process and measurement noise covariances (`ExtendedKalmanFilter`).
-    delays_s : ndarray
-        The instruments' delays [s] (`MEASURED` order).
 
     Returns
     -------
     casadi.Function
-        The step, named by a hash of its numbers (its compiled library is cached under that name); built once
-        per process for the same numbers (a filter on every run of a loop asks for it again).
+        The step, named by a hash of the variant, tick and drive (its compiled library is cached under that name);
+        built once per process for them (a filter on every run of a loop asks for it again).
     """
-    key = repr((variant, float(dt_s), drive, np.asarray(Q).tobytes(), np.asarray(R).tobytes(),
-                np.asarray(delays_s, dtype=float).tobytes())).encode()
+    key = repr((variant, float(dt_s), drive)).encode()
     name = "ekf_step_" + hashlib.sha1(key).hexdigest()[:12]
     if name not in _STEPS:
-        _STEPS[name] = _step_function(name, variant, float(dt_s), drive, Q, R, delays_s)
+        _STEPS[name] = _step_function(name, variant, float(dt_s), drive)
     return _STEPS[name]
 
 
-def _step_function(name: str, variant: ModelVariant, dt_s: float, drive: Actuator | None, Q: np.ndarray,
-                   R: np.ndarray, delays_s: np.ndarray) -> ca.Function:
+def _step_function(name: str, variant: ModelVariant, dt_s: float, drive: Actuator | None) -> ca.Function:
     """`step_function`'s CasADi function, built."""
     predict, measure = _functions(variant, dt_s, drive)
     n, m = N_STATE + len(ESTIMATED), len(MEASURED)
     n_p = model_for(variant).p_sym.shape[0]
     z, vec_P, u = ca.SX.sym("z", n), ca.SX.sym("P", n * n), ca.SX.sym("u")
     y, fresh, p = ca.SX.sym("y", m), ca.SX.sym("fresh", m), ca.SX.sym("p", n_p)
+    vec_Q, vec_R, delays_s = ca.SX.sym("Q", n * n), ca.SX.sym("R", m * m), ca.SX.sym("delays_s", m)
     z_pred, F = predict(z, u, p)
-    P = F @ ca.reshape(vec_P, n, n) @ F.T + ca.DM(Q)
+    P = F @ ca.reshape(vec_P, n, n) @ F.T + ca.reshape(vec_Q, n, n)
     h, H = measure(z_pred, p)
-    h = h - ca.DM(delays_s) * (H @ (z_pred - z)) / dt_s
+    h = h - delays_s * (H @ (z_pred - z)) / dt_s
     M = ca.diag(fresh)
     H = M @ H
-    S = H @ P @ H.T + M @ ca.DM(R) @ M + ca.diag(1 - fresh)
+    S = H @ P @ H.T + M @ ca.reshape(vec_R, m, m) @ M + ca.diag(1 - fresh)
     D = ca.diag(1.0 / ca.sqrt(ca.diag(S)))  # S equilibrated: the instruments' scales differ by 1e12
     K = (D @ ca.solve(D @ S @ D, D @ H @ P)).T
     z_next = z_pred + K @ (fresh * (y - h))
     P_next = (ca.DM.eye(n) - K @ H) @ P
     P_next = 0.5 * (P_next + P_next.T)
-    return ca.Function(name, [z, vec_P, u, y, fresh, p], [ca.vertcat(z_next, ca.vec(P_next))])
+    return ca.Function(name, [z, vec_P, u, y, fresh, p, vec_Q, vec_R, delays_s],
+                       [ca.vertcat(z_next, ca.vec(P_next))])
 
 
 def _step_call(step: ca.Function, compiled: bool | None):
@@ -249,7 +246,7 @@ class ExtendedKalmanFilter:
         self.P = np.array(self.P0, dtype=float)
         self._predict, self._measure = _functions(self.variant, float(self.dt_s), self.drive)
         self._native = None if self.compiled is False else _step_call(
-            step_function(self.variant, float(self.dt_s), self.drive, self.Q, self.R, self.delays), self.compiled)
+            step_function(self.variant, float(self.dt_s), self.drive), self.compiled)
 
     @property
     def factors(self) -> dict[str, float]:
@@ -281,7 +278,8 @@ class ExtendedKalmanFilter:
             fresh = ~np.isnan(y)
             n = self.z.size
             out = self._native(self.z, self.P.ravel(order="F"), u, np.where(fresh, y, 0.0), fresh.astype(float),
-                               self.design_parameters)
+                               self.design_parameters, np.ravel(self.Q, order="F"), np.ravel(self.R, order="F"),
+                               self.delays)
             self.z, self.P = out[:n], out[n:].reshape(n, n, order="F")
             return self.z
         z, F = self._predict(self.z, u, self.design_parameters)

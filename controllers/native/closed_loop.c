@@ -95,13 +95,16 @@ typedef struct {
     int *flag;
 } events_log;
 
-/* An optional estimator (the EKF's generated step (z, vec P, u, y, fresh, p) -> [z+; vec P+]). */
+/* An optional estimator (the EKF's generated step (z, vec P, u, y, fresh, p, vec Q, vec R, delays_s) ->
+ * [z+; vec P+]). */
 typedef struct {
     function step;                          /* eval NULL: no estimator */
     int n_z;                                /* entries of z (its memory: [z; vec P], P column-major) */
     int n_measured;
     int measured[MAX_MEASURED];             /* the instrument of each measurement, -1: never read */
     const double *p;                        /* the model's parameters it runs on */
+    const double *Q, *R;                    /* its tuning: the noise covariances, column-major (n_z², n_measured²) */
+    const double *delays_s;                 /* and the instruments' delays [s] (n_measured) */
     int ratio_at;                           /* the transmission ratio's factor in z */
     double design_ratio;                    /* the ratio that factor scales */
 } estimator;
@@ -313,8 +316,9 @@ static int estimate(const loop *L, const bank *b, loop_state *s, double t) {
             y[k] = use ? m->value : 0.0;
             fresh[k] = use ? 1.0 : 0.0;
         }
-        const double *arg[6] = {s->ekf_memory, s->ekf_memory + e->n_z, &s->sent, y, fresh, e->p};
-        int status = call(&e->step, arg, 6, out);
+        const double *arg[9] = {s->ekf_memory, s->ekf_memory + e->n_z, &s->sent, y, fresh, e->p, e->Q, e->R,
+                                e->delays_s};
+        int status = call(&e->step, arg, 9, out);
         if (status != OK) return status;
         memcpy(s->ekf_memory, out, sizeof(double) * (e->n_z + e->n_z * e->n_z));
     }

@@ -121,3 +121,27 @@ def test_the_filter_generated_to_c_equals_the_python_one_on_a_lowering(lowering,
         a, b = python.step(tr.drum_acceleration_rad_s2[k], y), native.step(tr.drum_acceleration_rad_s2[k], y)
     np.testing.assert_allclose(b, a, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(native.P, python.P, rtol=1e-7, atol=1e-15)
+
+
+def test_filters_tuned_differently_step_one_generated_step_each_as_its_python_filter(lowering):
+    """The tuning (Q, R, the instruments' delays) is the generated step's input: two tunings run the one compiled
+    step, and each gives its own Python filter's estimate and covariance over a second of a noisy lowering."""
+    tr, design, _ = lowering
+    correlated = np.diag((3.0 * NOISE) ** 2) + 1e-3 * np.outer(NOISE, NOISE)
+    tunings = [(Q, np.diag(NOISE ** 2), None), (4.0 * Q, correlated, np.array([0.0, 0.01, 0.0, 0.02, 0.0]))]
+    pairs = []
+    for q, r, delays_s in tunings:
+        args = (DEFAULT_VARIANT, design.start.parameter_vector, design.start.state, P0, q, r, 0.005)
+        pairs.append((ExtendedKalmanFilter(*args, delays_s=delays_s),
+                      ExtendedKalmanFilter(*args, delays_s=delays_s, compiled=True)))
+    assert pairs[0][1]._native is pairs[1][1]._native
+    rng = np.random.default_rng(5)
+    for k in range(1, 200):
+        y = _readings(tr, k) + rng.normal(0.0, NOISE)
+        for filters in pairs:
+            for ekf in filters:
+                ekf.step(tr.drum_acceleration_rad_s2[k], y)
+    for python, native in pairs:
+        np.testing.assert_allclose(native.z, python.z, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(native.P, python.P, rtol=1e-7, atol=1e-15)
+    assert np.max(np.abs(pairs[0][0].z - pairs[1][0].z)) > 1e-9  # the tunings' estimates differ
