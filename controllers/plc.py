@@ -137,8 +137,9 @@ LAW_TABLE_COLUMNS = {"ramp": ("start_t_s", "start_drum_speed_rad_s"), "angle": (
 
 
 def angle_law_table_function(n_ramp: int, n_angle: int, n_gains: int) -> ca.Function:
-    """The angle law with its tables in its config instead of in its code: one generated code for every schedule of
-    these sizes (a PLC whose recipe is loaded as parameters).
+    """The angle law with its tables in its config instead of in its code (`angle_law_function`'s graph).
+
+    One generated code serves every schedule of these sizes: a PLC whose recipe is loaded as parameters.
 
     Parameters
     ----------

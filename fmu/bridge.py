@@ -80,8 +80,10 @@ _FLAGS = {
 
 
 def start_values(params: Parameters, actuator: Actuator | None = None) -> dict[str, float]:
-    """The bridge FMU's start values for a bridge and a drive: every `Parameters` field (the wind as the wind
-    input), and for an actuator its drive kind (engine or hydraulic lag) with its lag and limit.
+    """The bridge FMU's start values for a bridge and a drive.
+
+    Every `Parameters` field (the wind as the wind input), and for an actuator its drive kind (engine or hydraulic
+    lag) with its lag and limit.
 
     Parameters
     ----------

@@ -83,8 +83,9 @@ def reading_names() -> dict[str, tuple[str, str, str]]:
 
 
 def loop_connections(bridge: str = "bridge", plc: str = "plc") -> list[tuple[str, str]]:
-    """The closed loop's wiring for `fmu.cosim.co_simulate`: each reading from the bridge output its instrument
-    reads (`fmu.bridge.INSTRUMENT_OUTPUTS`), both commands back to the bridge.
+    """The closed loop's wiring for `fmu.cosim.co_simulate`: the readings from the bridge, the commands back.
+
+    Each reading comes from the bridge output its instrument reads (`fmu.bridge.INSTRUMENT_OUTPUTS`).
 
     Parameters
     ----------
@@ -103,8 +104,10 @@ def loop_connections(bridge: str = "bridge", plc: str = "plc") -> list[tuple[str
 
 def co_simulated_loop(bridge_fmu: Path, plc_fmu: Path, params: Parameters, actuator: Actuator, horizon_s: float,
                       tick_s: float, signals: dict | None = None) -> tuple[ScheduleRun, dict[str, np.ndarray]]:
-    """The bridge FMU and the PLC FMU in a loop (`fmu.cosim.co_simulate`, the PLC stepped first), from the
-    pre-start window to horizon_s, and the run as the Python loop's (`ocp.ScheduleRun` of the bridge's states).
+    """The bridge FMU and the PLC FMU in a loop, and the run as the Python loop's (an `ocp.ScheduleRun`).
+
+    `fmu.cosim.co_simulate` from the pre-start window to horizon_s, the PLC stepped first; the run is made of the
+    bridge's states from t = 0.
 
     Parameters
     ----------
