@@ -130,6 +130,8 @@ class Spec:
         The default experiment's communication step [s].
     stop_time_s : float
         The default experiment's stop time [s].
+    start_time_s : float
+        The default experiment's start time [s].
     """
 
     model_identifier: str
@@ -140,6 +142,7 @@ class Spec:
     defines: dict[str, int | float | str] = field(default_factory=dict)
     step_size_s: float = 0.01
     stop_time_s: float = 100.0
+    start_time_s: float = 0.0
 
     def __post_init__(self) -> None:
         names = [v.name for v in self.variables]
@@ -226,7 +229,8 @@ def model_description(spec: Spec, guid: str) -> str:
              '    <SourceFiles>', *(f'      <File name="{name}"/>' for name in spec.sources), '    </SourceFiles>',
              '  </CoSimulation>', '  <UnitDefinitions>', *(f'    <Unit name={quoteattr(u)}/>' for u in units),
              '  </UnitDefinitions>',
-             f'  <DefaultExperiment startTime="0.0" stopTime="{spec.stop_time_s!r}" stepSize="{spec.step_size_s!r}"/>',
+             f'  <DefaultExperiment startTime="{spec.start_time_s!r}" stopTime="{spec.stop_time_s!r}"'
+             f' stepSize="{spec.step_size_s!r}"/>',
              '  <ModelVariables>']
     reference = {}
     for type_ in TYPES:

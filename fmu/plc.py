@@ -239,7 +239,8 @@ def plc_spec(drive: AutomationDrive) -> Spec:
                 sources={f"{MODEL_IDENTIFIER}.c": native_source(f"{MODEL_IDENTIFIER}.c"),
                          f"{MODEL_IDENTIFIER}_step.c": ccache.casadi_source(f"{MODEL_IDENTIFIER}_step", [step])},
                 headers={"fmi2_shell.c": native_source("fmi2_shell.c"), f"{MODEL_IDENTIFIER}_tables.h": tables},
-                defines=defines, step_size_s=drive.sample_time_s, stop_time_s=drive.horizon_s)
+                defines=defines, step_size_s=drive.sample_time_s, stop_time_s=drive.horizon_s,
+                start_time_s=-PRESTART_WINDOW_S)
 
 
 def build_plc(drive: AutomationDrive, out: Path) -> Path:

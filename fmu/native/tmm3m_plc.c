@@ -33,7 +33,7 @@ static void update_outputs(component *c, double command) {
 
 static fmi2Status model_initialise(component *c) {
     char text[256];
-    for (int g = 0; g < N_GRID_FIRST; g++)
+    for (int g = 0; g < N_GRID_FIRST; g++)  /* a table's rows have consecutive value references (fmu/plc.py) */
         for (int k = 1; k < GRID_ROWS[g]; k++)
             if (!(c->d.real[GRID_FIRST[g] + k] > c->d.real[GRID_FIRST[g] + k - 1])) {
                 snprintf(text, sizeof text, "%s[%d] = %.17g after %s[%d] = %.17g: the table's points must increase",
