@@ -15,7 +15,7 @@ from controllers.damping import GainSchedule
 from controllers.faults import Fault
 from controllers.instruments import SENSORS
 from controllers.plc import angle_law_function, angle_law_table_function, law_table_config, law_table_sizes
-from dynamics import DEFAULT, Simulator
+from dynamics import DEFAULT, Simulator, compiled
 from dynamics.drive import drum_speed_from_engine_rpm
 from ocp import Limits
 
@@ -25,6 +25,7 @@ from fmpy.validation import validate_fmu  # noqa: E402
 from fmu import build_plc  # noqa: E402
 from fmu.plc import co_simulated_loop  # noqa: E402
 
+needs_c = pytest.mark.skipif(not compiled.available(), reason="the FMU's binary needs a C compiler")
 TICK_S = 0.005
 LANDING_RAD = 1e-6  # the acceptance: the same landing error within 1e-6 rad
 #: Noise-free instruments: no noise, resolution or delay, a sample every tick (every reading is the true signal).
@@ -64,6 +65,7 @@ def _compare(bridge_fmu, tmp_path, drive, signals=None):
     return python, record
 
 
+@needs_c
 def test_fmpy_validates_the_plc_fmu(tmp_path):
     assert validate_fmu(str(build_plc(_drive(HYDRAULIC, GAINS), tmp_path))) == []
 
@@ -116,6 +118,7 @@ def _messages_of_a_bad_start(fmu_path, name, value):
 PRESTART = 0.05
 
 
+@needs_c
 def test_a_table_that_does_not_increase_and_a_wrong_tick_are_refused(tmp_path):
     plc = build_plc(_drive(HYDRAULIC, GAINS), tmp_path)
     messages = _messages_of_a_bad_start(plc, "span_angle_rad[3]", 5.0)
