@@ -9,9 +9,10 @@ parameters and the start as numbers) for every re-plan, warm-started from the pl
 A re-plan that does not converge, or not within its period, is dropped: the controller keeps the plan it has
 (never nothing) and logs it (`Replan`). No re-plan starts when the plan it would replace ends less than
 `LAST_REPLAN_S` after the takeover. Underneath, every 5 ms tick: the plan's drum speed read ahead by the drive's
-lag, plus the drum encoder's error against the plan's drum angle (`TRACKING_GAIN_PER_S`); on the engine path the
-command is an engine rpm through the estimated ratio. On a surveyed site (`NmpcDrive.site`) the design bridge
-placed on it is the filter's and the re-plans' model. The end is the span angle's: once the measured span is
+lag, plus the drum encoder's error against the plan's drum angle (`TRACKING_GAIN_PER_S`), that catch-up never past
+the engine's top speed through the ratio believed at the last re-plan; on the engine path the command is an engine
+rpm through the estimated ratio. On a surveyed site (`NmpcDrive.site`) the design bridge placed on it is the
+filter's and the re-plans' model. The end is the span angle's: once the measured span is
 horizontal the command is zero and the holding brake sets (the latch reads ahead by the inclinometer's delay
 only: a plan that still asks for speed at horizontal would coast on the drive's lag until the brake sets); a plan
 that ends short is followed by a creep to horizontal (`CREEP_RAD_S`).
@@ -82,8 +83,9 @@ REPLAN_BUDGETS = {
                   "studies), though a slow computer's plans would come later than their period on a real controller",
 }
 #: The tracking law's config at a tick (`NmpcController.law_config`, `tracking_law_function`): how far ahead the plan
-#: is read (the drive's lag) [s], the plan's end [s], its drum speed that far ahead [rad/s], its drum angle [rad].
-TRACKING_CONFIG = ("lead_s", "plan_end_s", "speed_ahead_rad_s", "angle_rad")
+#: is read (the drive's lag) [s], the plan's end [s], its drum speed that far ahead [rad/s], its drum angle [rad], the
+#: top drum speed the command may ask [rad/s] (`NmpcController.top_speed_rad_s`).
+TRACKING_CONFIG = ("lead_s", "plan_end_s", "speed_ahead_rad_s", "angle_rad", "top_speed_rad_s")
 _RATIO_INDEX = PARAMETER_NAMES.index("transmission_ratio")
 _RULE_TOLERANCE_S = 1e-9  # a tick this close before a takeover or a re-plan time is at it (the ticks' sums round)
 
@@ -300,6 +302,12 @@ class NmpcState:
         A re-plan that takes over at its start.
     next_s : float
         When the next re-plan starts [s].
+    top_speed_rad_s : float
+        The command's top drum speed [rad/s] before top_from_s (`NmpcController.top_speed_rad_s`).
+    next_top_speed_rad_s : float
+        The command's top drum speed [rad/s] from top_from_s on: the one of the last re-plan's ratio.
+    top_from_s : float
+        When next_top_speed_rad_s takes over [s]: the last re-plan's takeover time.
     replans : list of Replan
         The run's re-plans.
     estimates : list of tuple
@@ -309,6 +317,9 @@ class NmpcState:
     plan: Plan
     pending: Plan | None
     next_s: float
+    top_speed_rad_s: float
+    next_top_speed_rad_s: float
+    top_from_s: float
     replans: list[Replan] = field(default_factory=list)
     estimates: list[tuple[float, dict[str, float]]] = field(default_factory=list)
 
@@ -321,8 +332,10 @@ def tracking_law_function() -> ca.Function:
     The plan comes in the config (`TRACKING_CONFIG`, `NmpcController.law_config`). The command [rad/s]: after the
     plan's end the creep (`CREEP_RAD_S`); before, the planned speed read ahead by the drive's lag, plus
     `TRACKING_GAIN_PER_S` times the drum encoder's error against the planned angle where the encoder reads and the
-    plan asks for speed, floored at the creep within a lag of the plan's end, else at zero. Never done (the landing
-    is the safety layer's latch); no memory (the plan is the controller's).
+    plan asks for speed, the catch-up cut at the top speed (a drum behind a plan at its top speed is not run past the
+    engine's limit; a plan's own speed above it, made on another ratio, is followed), floored at the creep within a
+    lag of the plan's end, else at zero. Never done (the landing is the safety layer's latch); no memory (the plan is
+    the controller's).
 
     Returns
     -------
@@ -331,12 +344,12 @@ def tracking_law_function() -> ca.Function:
     """
     t, readings = ca.SX.sym("t"), ca.SX.sym("readings", 3 * len(READING_INSTRUMENTS))
     memory, config = ca.SX.sym("memory", 0), ca.SX.sym("config", len(TRACKING_CONFIG))
-    lead_s, end_s, speed_ahead, angle = ca.vertsplit(config)
+    lead_s, end_s, speed_ahead, angle, top = ca.vertsplit(config)
     encoder, valid, _ = split_readings(readings)["encoder"]
     tracked = ca.if_else(ca.logic_and(valid > 0.5, speed_ahead > 0.0),
                          speed_ahead + TRACKING_GAIN_PER_S * (angle - encoder), speed_ahead)
     floor = ca.if_else(end_s - t < lead_s, CREEP_RAD_S, 0.0)
-    command = ca.if_else(t >= end_s, CREEP_RAD_S, ca.fmax(tracked, floor))
+    command = ca.if_else(t >= end_s, CREEP_RAD_S, ca.fmax(ca.fmin(tracked, ca.fmax(top, speed_ahead)), floor))
     return ca.Function("tmm3m_nmpc_tracking_law", [t, readings, memory, config], [command, ca.SX(0.0), memory],
                        ["t", "readings", "memory", "config"], ["command", "done", "memory_next"])
 
@@ -400,11 +413,33 @@ class NmpcController:
         self.predict = _prediction(variant, self.steps)
         self.function, self._law = _tracking_law()
         self.memory = np.zeros(0)  # the law's: none (the plan is the controller's state)
-        self.state = NmpcState(Plan(0.0, design.collocation), None, period_s)
+        self.reset()
 
     def reset(self) -> None:
-        """A new run: the design's optimum the plan, the first re-plan a period from the start."""
-        self.state = NmpcState(Plan(0.0, self.design.collocation), None, self.period_s)
+        """A new run: the design's optimum the plan, the first re-plan a period from the start, the top speed the
+        design ratio's."""
+        top = self.top_speed_rad_s(self.design_transmission_ratio)
+        self.state = NmpcState(Plan(0.0, self.design.collocation), None, self.period_s, top, top, math.inf)
+
+    def top_speed_rad_s(self, transmission_ratio: float) -> float:
+        """The top drum speed the tracking law may ask [rad/s]: on the engine path the limits' engine_rpm_max through
+        the ratio the loop turns the command into engine rpm with; a hydraulic drive's own top speed clips it (its
+        runs are checked against that), so none.
+
+        Parameters
+        ----------
+        transmission_ratio : float
+            The ratio the automation believes [-].
+
+        Returns
+        -------
+        float
+            The top speed [rad/s] (inf on a hydraulic drive).
+        """
+        if not self.actuator.engine_path:
+            return math.inf
+        limits = self.design.schedule.limits
+        return drum_limits(limits, self.design.schedule.params.replace(transmission_ratio=transmission_ratio))[0]
 
     def step(self, tick: Tick, estimator: FilterInTheLoop, safety: SafetyLayer) -> tuple[float, bool]:
         """The drum-speed command [rad/s] for one tick (never done: the landing is the safety layer's latch).
@@ -487,17 +522,20 @@ class NmpcController:
         Returns
         -------
         ndarray
-            One row a tick: the drive's lag, the plan's end, its speed a lag ahead, its drum angle.
+            One row a tick: the drive's lag, the plan's end, its speed a lag ahead, its drum angle, the top speed.
         """
-        plan, lead_s = self.state.plan, self.actuator.time_constant_s
+        s, lead_s = self.state, self.actuator.time_constant_s
         t = np.asarray(t_s, dtype=float)
-        return np.column_stack([np.full(t.size, lead_s), np.full(t.size, plan.end_s),
-                                plan.drum_speed_rad_s(t + lead_s), plan.drum_angle_rad(t)])
+        top = np.where(_reached(t, s.top_from_s), s.next_top_speed_rad_s, s.top_speed_rad_s)
+        return np.column_stack([np.full(t.size, lead_s), np.full(t.size, s.plan.end_s),
+                                s.plan.drum_speed_rad_s(t + lead_s), s.plan.drum_angle_rad(t), top])
 
     def replan(self, t_s: float, estimator: FilterInTheLoop) -> None:
         """Make the re-plan due at a tick, from the estimate after the tick's update: pending if used, logged.
 
-        It is for the takeover a period later; a diverged filter's or a dropped one leaves no pending plan.
+        It is for the takeover a period later; a diverged filter's or a dropped one leaves no pending plan. The top
+        speed of the ratio the loop believes now takes over then too, whether the re-plan is used or not (a plan
+        followed on past its re-plans is not run past the engine's limit by an old ratio).
 
         Parameters
         ----------
@@ -507,6 +545,9 @@ class NmpcController:
             The filter (its estimate the start and the bridge).
         """
         s, start, z, plan = self.state, t_s + self.period_s, estimator.z, self.state.plan
+        if _reached(t_s, s.top_from_s):
+            s.top_speed_rad_s = s.next_top_speed_rad_s
+        s.next_top_speed_rad_s, s.top_from_s = self.top_speed_rad_s(estimator.transmission_ratio), start
         if not np.all(np.isfinite(z)):  # a diverged filter: no re-plan on it
             s.replans.append(Replan(t_s, 0, 0.0, False, False, math.nan, "filter diverged"))
             s.pending = None
