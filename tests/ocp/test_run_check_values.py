@@ -3,7 +3,14 @@ trajectory): its reports are those of each constraint evaluated on its own (`Nam
 automated lowerings landed and tripped, on the engine path and the hydraulic drive, with constraints switched off."""
 import pytest
 
-from controllers import ENGINE, HYDRAULIC, AngleSchedule, AutomationDrive, Fault, verify_automation
+from controllers import (
+    ENGINE,
+    HYDRAULIC,
+    AngleSchedule,
+    AutomationDrive,
+    Fault,
+    verify_automation,
+)
 from dynamics.parameters import DEFAULT
 from dynamics.simulate import Simulator
 from ocp import RunCheck
