@@ -99,7 +99,8 @@ def loop_connections(bridge: str = "bridge", plc: str = "plc") -> list[tuple[str
     """
     wires = [(f"{bridge}.{INSTRUMENT_OUTPUTS[SENSORS[READING_INSTRUMENTS[tag]].signal]}", f"{plc}.{value}")
              for tag, (value, _, _) in reading_names().items()]
-    return wires + [(f"{plc}.{name}", f"{bridge}.{name}") for name in ("drum_speed_command_rad_s", "engine_rpm_command")]
+    commands = ("drum_speed_command_rad_s", "engine_rpm_command")
+    return wires + [(f"{plc}.{name}", f"{bridge}.{name}") for name in commands]
 
 
 def co_simulated_loop(bridge_fmu: Path, plc_fmu: Path, params: Parameters, actuator: Actuator, horizon_s: float,
