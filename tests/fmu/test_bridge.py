@@ -68,6 +68,13 @@ def input_derivatives(monkeypatch):
     monkeypatch.setattr(simulation.Input, "__init__", init)
 
 
+@pytest.mark.parametrize("dt_s", [0.001, 1.0])
+def test_the_lowering_time_does_not_depend_on_the_communication_step(bridge_fmu, dt_s):
+    trajectory = Simulator(DEFAULT).run(SpeedTable.constant(drum_speed_from_engine_rpm(PAPER_RPM, DEFAULT)))
+    t_fmu = float(_run(bridge_fmu, 70.0, dt_s)["span_horizontal_time_s"][-1])
+    assert abs(t_fmu - trajectory.lowering_time_s) <= TIME_RTOL * trajectory.lowering_time_s
+
+
 def test_a_start_ramp_given_with_its_derivative(bridge_fmu, input_derivatives):
     top = float(drum_speed_from_engine_rpm(PAPER_RPM, DEFAULT))
     trajectory = Simulator(DEFAULT).run(SpeedTable(np.array([0.0, 5.0]), np.array([0.0, top])))
