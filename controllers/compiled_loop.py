@@ -45,7 +45,7 @@ from ocp.evaluation import _AT_REST, SWAY_WINDOW_S, ScheduleRun
 
 from .actuators import BRAKE_ENGAGE_RAD_S
 from .errors import check_flag
-from .estimation import ESTIMATED, INSTRUMENTS, step_function
+from .estimation import ESTIMATED, INSTRUMENTS
 from .faults import FaultEvent
 from .instruments import signal_function
 from .loop import ClosedLoop, LoopResult, Prestart
@@ -563,7 +563,7 @@ class CompiledLoop:
             raise SimulationError("the estimator's filter steps in Python (compiled=False): the C loop steps its "
                                   "generated step (step_function)")
         self._ekf_memory = np.concatenate([f.z, f.P.ravel(order="F")])
-        self._ekf_step = _native(step_function(f.variant, float(f.dt_s), f.drive))
+        self._ekf_step = _Native(f._native)  # the filter's own generated step (`step_function`)
         self._ekf_p = np.ascontiguousarray(f.design_parameters, dtype=float)
         self._ekf_tuning = [np.ravel(f.Q, order="F").astype(float), np.ravel(f.R, order="F").astype(float),
                             np.ascontiguousarray(f.delays, dtype=float)]  # the step's inputs after p, kept alive

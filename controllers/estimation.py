@@ -31,7 +31,8 @@ from dynamics.simulate import model_for
 from .actuators import Actuator
 from .errors import DesignError, check_whole_number
 
-__all__ = ["ESTIMATED", "INSTRUMENTS", "MEASURED", "ExtendedKalmanFilter", "bridge_parameters", "predictor", "step_function"]
+__all__ = ["ESTIMATED", "INSTRUMENTS", "MEASURED", "STEP_OPTIMISATION", "ExtendedKalmanFilter", "bridge_parameters",
+           "predictor", "step_function"]
 
 #: The parameter factors the filter estimates, after the 10 states (the pre-tension is k_c·Δl0).
 ESTIMATED = ("k_c", "span_mass", "pretension", "transmission_ratio")
@@ -44,6 +45,10 @@ _SUBSTEPS = 2  # RK4 steps per tick
 _STEPS: dict[str, ca.Function] = {}  # step_function's, by name
 _CALLS: dict[tuple[str, bool | None], object] = {}  # their fast calls, by name and compiled-code choice
 _RATIO = PARAMETER_NAMES.index("transmission_ratio")
+#: The generated step's C optimisation level: its compile is one straight-line function, most of it gcc's register
+#: allocation, half as long at -O1 as at the other libraries' -O3 and the step as fast within a few % (measured on
+#: the project's VM, docs/real_time.md).
+STEP_OPTIMISATION = "-O1"
 
 
 def bridge_parameters(design_parameters, factors):
@@ -157,11 +162,12 @@ def _step_function(name: str, variant: ModelVariant, dt_s: float, drive: Actuato
 
 
 def _step_call(step: ca.Function, compiled: bool | None):
-    """The step's fast call by `dynamics.compiled.function`'s choice, made once per process (a run's filter is new,
-    its generated library the same: it is not generated and loaded again on every run)."""
+    """The step's fast call by `dynamics.compiled.function`'s choice (its C at `STEP_OPTIMISATION`), made once per
+    process (a run's filter is new, its generated library the same: it is not generated and loaded again on every
+    run)."""
     key = (step.name(), compiled)
     if key not in _CALLS:
-        _CALLS[key] = compiled_code.function(step, compiled)
+        _CALLS[key] = compiled_code.function(step, compiled, STEP_OPTIMISATION)
     return _CALLS[key]
 
 

@@ -1,9 +1,10 @@
 """C compilation of the simulator's native code, and the on-disk cache of the compiled libraries.
 
 A library is built from C sources (the hand-written DOP853 driver, or CasADi-generated model code) with
-the first of $CC, cc, gcc, clang on PATH and `FLAGS`, and kept in the cache folder: $TMM3M_CACHE_DIR,
-else $XDG_CACHE_HOME/tmm3m-lowering, else ~/.cache/tmm3m-lowering. A library's file name carries a hash of
-its sources and flags, a hash of the compiler (its path and version line) and a hash of its own bytes:
+the first of $CC, cc, gcc, clang on PATH and `FLAGS` (at another of `OPTIMISATIONS` where asked), and kept in the
+cache folder: $TMM3M_CACHE_DIR, else $XDG_CACHE_HOME/tmm3m-lowering, else ~/.cache/tmm3m-lowering. A library's
+file name carries a hash of its sources and flags, a hash of the compiler (its path and version line) and a hash
+of its own bytes:
 
     <stem>-<sources hash>-<compiler hash>-<content hash>.so
 
@@ -39,6 +40,8 @@ CACHE_ENV = "TMM3M_CACHE_DIR"
 # on IEEE NaN and infinity checks, and results would change.
 FLAGS: tuple[str, ...] = ("-O3", "-fno-math-errno", "-fPIC", "-shared", "-fvisibility=hidden",
                           "-DGCC_HASCLASSVISIBILITY")
+#: The optimisation levels a library may be built at instead of FLAGS' own (its first flag).
+OPTIMISATIONS = ("-O0", "-O1", "-O2", "-O3", "-Os")
 _HASH_DIGITS = 16
 
 
@@ -84,7 +87,8 @@ def cache_folder() -> Path:
     return Path(base) / "tmm3m-lowering"
 
 
-def library(stem: str, sources: dict[str, str], headers: dict[str, str] | None = None) -> Path:
+def library(stem: str, sources: dict[str, str], headers: dict[str, str] | None = None,
+            optimisation: str | None = None) -> Path:
     """A shared library compiled from C sources, taken from the disk cache or compiled into it.
 
     Parameters
@@ -95,6 +99,8 @@ def library(stem: str, sources: dict[str, str], headers: dict[str, str] | None =
         C file names (as they are compiled, in order) to their text.
     headers : dict of str to str or None
         Files the sources include (written beside them, not compiled on their own), names to text.
+    optimisation : str or None
+        An `OPTIMISATIONS` level instead of FLAGS' own (None: FLAGS as they are).
 
     Returns
     -------
@@ -107,10 +113,20 @@ def library(stem: str, sources: dict[str, str], headers: dict[str, str] | None =
         If the library is not cached and no C compiler is found, or the compile fails.
     """
     headers = headers or {}
-    key = [*FLAGS, *(f"{name}\0{text}" for name, text in sources.items())]
+    flags = _flags(optimisation)
+    key = [*flags, *(f"{name}\0{text}" for name, text in sources.items())]
     key += [f"include {name}\0{text}" for name, text in headers.items()]  # none: the key of before
     return cached_build(stem, key, ".so", lambda compiler, scratch: _compile(compiler, stem, sources, scratch,
-                                                                             headers))
+                                                                             headers, flags))
+
+
+def _flags(optimisation: str | None) -> tuple[str, ...]:
+    """FLAGS at an optimisation level (None: as they are); a level not in `OPTIMISATIONS` is refused."""
+    if optimisation is None:
+        return FLAGS
+    if optimisation not in OPTIMISATIONS:
+        raise SimulationError(f"optimisation: one of {', '.join(OPTIMISATIONS)}, got {optimisation!r}")
+    return (optimisation, *FLAGS[1:])
 
 
 def cached_build(stem: str, key: list[str], suffix: str, build: Callable[[Compiler, Path], Path]) -> Path:
@@ -188,7 +204,7 @@ def _compiling(folder: Path, key: str):
         yield
 
 
-def casadi_library(stem: str, functions: list) -> Path:
+def casadi_library(stem: str, functions: list, optimisation: str | None = None) -> Path:
     """A shared library of CasADi functions: their generated C code, compiled or taken from the cache.
 
     Parameters
@@ -197,6 +213,8 @@ def casadi_library(stem: str, functions: list) -> Path:
         The library's name stem, also the C file's.
     functions : list of casadi.Function
         The functions (exported under their names, CasADi's C API with casadi_int = long long).
+    optimisation : str or None
+        An `OPTIMISATIONS` level instead of FLAGS' own (None: FLAGS as they are).
 
     Returns
     -------
@@ -208,7 +226,7 @@ def casadi_library(stem: str, functions: list) -> Path:
     SimulationError
         If the library is not cached and no C compiler is found, or the compile fails.
     """
-    return library(stem, {f"{stem}.c": casadi_source(stem, functions)})
+    return library(stem, {f"{stem}.c": casadi_source(stem, functions)}, optimisation=optimisation)
 
 
 def casadi_source(stem: str, functions: list) -> str:
@@ -235,12 +253,12 @@ def casadi_source(stem: str, functions: list) -> str:
 
 
 def _compile(compiler: Compiler, stem: str, sources: dict[str, str], folder: Path,
-             headers: dict[str, str] | None = None) -> Path:
+             headers: dict[str, str] | None = None, flags: tuple[str, ...] = FLAGS) -> Path:
     """Compile sources in folder, the headers beside them (relative names, so the output does not depend on the
     folder)."""
     for name, text in {**(headers or {}), **sources}.items():
         (folder / name).write_text(text)
-    cmd = [compiler.path, *FLAGS, *sources, "-o", f"{stem}.so", "-lm"]
+    cmd = [compiler.path, *flags, *sources, "-o", f"{stem}.so", "-lm"]
     result = subprocess.run(cmd, cwd=folder, capture_output=True, text=True)
     if result.returncode != 0:
         raise SimulationError(f"compiling {stem} failed ({' '.join(cmd)}):\n{result.stderr[-2000:]}")

@@ -50,6 +50,8 @@ class NativeFunction:
     ----------
     function : casadi.Function
         The function; its name names the library in the cache.
+    optimisation : str or None
+        Its library's optimisation level (`ccache.OPTIMISATIONS`; None: `ccache.FLAGS`' own).
 
     Raises
     ------
@@ -57,9 +59,9 @@ class NativeFunction:
         If it cannot be compiled (no C compiler and not cached): use the CasADi function then.
     """
 
-    def __init__(self, function) -> None:
+    def __init__(self, function, optimisation: str | None = None) -> None:
         name = function.name()
-        lib = load_library(ccache.casadi_library(name, [function]))
+        lib = load_library(ccache.casadi_library(name, [function], optimisation))
         sizes = [ctypes.c_longlong() for _ in range(4)]
         getattr(lib, f"{name}_work")(*(ctypes.byref(v) for v in sizes))
         sz_arg, sz_res, sz_iw, sz_w = (max(int(v.value), 1) for v in sizes)  # the calls inside need scratch
@@ -97,7 +99,8 @@ def available() -> bool:
     return ccache.find_compiler() is not None
 
 
-def function(f: ca.Function, compiled: bool | None = None) -> Callable[..., np.ndarray]:
+def function(f: ca.Function, compiled: bool | None = None,
+             optimisation: str | None = None) -> Callable[..., np.ndarray]:
     """The function as a fast call with one flat output: the policy of this module.
 
     Parameters
@@ -108,6 +111,8 @@ def function(f: ca.Function, compiled: bool | None = None) -> Callable[..., np.n
     compiled : bool or None
         None: generated C where it can be built or is cached, else CasADi's evaluation; True: generated C or
         SimulationError; False: CasADi's evaluation (the reference the C is tested against).
+    optimisation : str or None
+        The generated C's optimisation level (`ccache.OPTIMISATIONS`; None: `ccache.FLAGS`' own).
 
     Returns
     -------
@@ -120,7 +125,7 @@ def function(f: ca.Function, compiled: bool | None = None) -> Callable[..., np.n
     if compiled is False:
         return _Interpreted(f)
     try:
-        return NativeFunction(f)
+        return NativeFunction(f, optimisation)
     except SimulationError:
         if compiled:
             raise

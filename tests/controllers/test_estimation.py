@@ -8,7 +8,12 @@ import pytest
 
 from controllers import HYDRAULIC, SENSORS, AngleSchedule, AutomationDrive
 from controllers.errors import DesignError
-from controllers.estimation import ExtendedKalmanFilter
+from controllers.estimation import (
+    STEP_OPTIMISATION,
+    ExtendedKalmanFilter,
+    step_function,
+)
+from dynamics import ccache
 from dynamics.model import DEFAULT_VARIANT
 from dynamics.parameters import DEFAULT
 from dynamics.simulate import Simulator, Tolerances
@@ -145,3 +150,13 @@ def test_filters_tuned_differently_step_one_generated_step_each_as_its_python_fi
         np.testing.assert_allclose(native.z, python.z, rtol=1e-9, atol=1e-12)
         np.testing.assert_allclose(native.P, python.P, rtol=1e-7, atol=1e-15)
     assert np.max(np.abs(pairs[0][0].z - pairs[1][0].z)) > 1e-9  # the tunings' estimates differ
+
+
+def test_the_generated_step_is_built_at_its_own_optimisation_level(lowering):
+    """The filter's compiled step is the library built at `STEP_OPTIMISATION`, not at the other libraries' flags."""
+    _, design, _ = lowering
+    native = ExtendedKalmanFilter(DEFAULT_VARIANT, design.start.parameter_vector, design.start.state, P0, Q,
+                                  np.diag(NOISE ** 2), 0.005, compiled=True)._native
+    step = step_function(DEFAULT_VARIANT, 0.005, None)
+    assert STEP_OPTIMISATION != ccache.FLAGS[0]
+    assert native._library._name == str(ccache.casadi_library(step.name(), [step], STEP_OPTIMISATION))

@@ -32,6 +32,15 @@ def test_a_library_is_compiled_once_and_found_again(cache):
     assert not [p for p in cache.iterdir() if p.name.startswith(".") and p.suffix != ".lock"]  # no scratch left
 
 
+def test_a_library_at_another_optimisation_level_is_another_library_and_a_bad_level_is_refused(cache):
+    default = ccache.library("seven", SOURCE)
+    assert ccache.library("seven", SOURCE, optimisation=ccache.FLAGS[0]) == default  # FLAGS' own level: the same
+    low = ccache.library("seven", SOURCE, optimisation="-O1")
+    assert low != default and _seven(low) == 7
+    with pytest.raises(SimulationError, match=r"optimisation: one of -O0, .*, got '-O9'"):
+        ccache.library("seven", SOURCE, optimisation="-O9")
+
+
 @pytest.mark.parametrize("damage", ["truncated", "garbage"])
 def test_a_damaged_library_is_rebuilt_not_loaded(cache, damage):
     path = ccache.library("seven", SOURCE)
