@@ -11,17 +11,19 @@ import pytest
 from .docstrings import docstring_problems, public_api
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("dynamics", "ocp", "controllers", "analysis", "robustness")
+PACKAGES = ("dynamics", "ocp", "controllers", "analysis", "robustness", "fmu")
 PROJECT = PACKAGES + ("studies", "bench", "tests")
 #: who may import whom (top-level packages): dynamics ← ocp ← controllers ← robustness ← studies; analysis
-#: imports none of the project and only robustness and the studies use it.
+#: imports none of the project and only robustness and the studies use it; fmu packs dynamics and controllers
+#: into FMUs for the studies.
 ALLOWED = {
     "dynamics": set(),
     "analysis": set(),
     "ocp": {"dynamics"},
     "controllers": {"dynamics", "ocp"},
     "robustness": {"dynamics", "ocp", "controllers", "analysis"},
-    "studies": {"dynamics", "ocp", "controllers", "analysis", "robustness"},
+    "fmu": {"dynamics", "ocp", "controllers"},
+    "studies": {"dynamics", "ocp", "controllers", "analysis", "robustness", "fmu"},
 }
 STUDY_MAX_LINES = 200
 

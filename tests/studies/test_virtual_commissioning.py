@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from dynamics import ccache
+from dynamics import ccache, compiled
 from dynamics.errors import SimulationError
 
 
@@ -19,7 +19,10 @@ def test_without_a_compiler_the_build_says_so(tmp_path, monkeypatch):
 
 
 @pytest.mark.slow
-def test_make_fmu_writes_both_fmus_and_their_checks(bridge_fmu, tmp_path):
+def test_make_fmu_writes_both_fmus_and_their_checks(tmp_path):
+    pytest.importorskip("fmpy")
+    if not compiled.available():
+        pytest.skip("the FMUs' binaries need a C compiler")
     from studies.virtual_commissioning import main
 
     out = tmp_path / "fmu"
