@@ -113,7 +113,7 @@ class ShrinkingHorizonPlanner:
         if warm and solution.status == "Maximum_Iterations_Exceeded" and not self.acceptable(solution):
             first = solution.iterations  # multipliers too far off (a jump in the estimate): primal only
             solution = self.transcription.solve(inputs.guess, inputs.problem, max_iterations=self.iteration_cap(False),
-                                                max_wall_time_s=self.budget_s)
+                                                max_wall_time_s=self.budget_s, receding=True)
             solution.iterations += first
         return solution
 

@@ -42,7 +42,7 @@ PROGRAM_NAME = "replan"
 _SOLVER_SOURCE = "replan_solver.c"
 _DRIVER_SOURCE = "replan_main.c"
 _CFLAGS = ("-O2", "-fno-math-errno")
-_INPUTS_MAGIC, _OUTPUTS_MAGIC, _VERSION = b"TMM3MRPI", b"TMM3MRPO", 1
+_INPUTS_MAGIC, _OUTPUTS_MAGIC, _VERSION = b"TMM3MRPI", b"TMM3MRPO", 2
 _STATUS_NAME_BYTES = 48
 _WORD_BYTES = 8
 
@@ -133,7 +133,7 @@ def build_replan_program(planner: ShrinkingHorizonPlanner, folder: str | os.Path
     solver = _solver(planner, warm)
     gen = ca.CodeGenerator(_SOLVER_SOURCE, {"casadi_int": "long long int", "casadi_real": "double"})
     gen.add(solver)
-    sources = {_SOLVER_SOURCE: _with_multipliers_fixed(gen.dump(), solver.size1_in("x0")),
+    sources = {_SOLVER_SOURCE: gen.dump(),
                _DRIVER_SOURCE: (resources.files("controllers") / "native" / _DRIVER_SOURCE).read_text()}
     flags = [*_CFLAGS, f"-DREPLAN_FUNCTION={solver.name()}", f"-DREPLAN_WARM={int(warm)}", f"-I{include}", "-I."]
     libraries = [f"-L{library}", "-lipopt", f"-Wl,-rpath,{library}", "-lm"]
@@ -145,18 +145,6 @@ def build_replan_program(planner: ShrinkingHorizonPlanner, folder: str | os.Path
     target = out / PROGRAM_NAME
     shutil.copy2(program, target)
     return target
-
-
-def _with_multipliers_fixed(text: str, n_variables: int) -> str:
-    """The generated solver with its multipliers computed as CasADi's Python path does.
-
-    CasADi 3.8.2's generated IPOPT solver evaluates the Lagrangian's gradient after the solve (calc_lam_x,
-    calc_lam_p) into the constraints' multipliers, where the variables' belong: lam_g's first entries are
-    overwritten, lam_x keeps IPOPT's bound multipliers with their sign flipped and lam_p is computed from the
-    overwritten lam_g. Pointing that output at lam_x gives CasADi's lam_x = -∇ₓL, lam_g and lam_p (tested).
-    """
-    wrong = f"d->res[2] = d_nlp.lam+{n_variables};"
-    return text.replace(wrong, "d->res[2] = d_nlp.lam;") if text.count(wrong) == 1 else text
 
 
 def _cached_program(sources: dict[str, str], flags: list[str], libraries: list[str]) -> Path:
@@ -323,10 +311,10 @@ def read_replan_outputs(path: str | os.PathLike, planner: ShrinkingHorizonPlanne
     start = 64 + _STATUS_NAME_BYTES
     name = raw[64:start].split(b"\0", 1)[0].decode("ascii", "replace")
     solve_time_s = float(_words(raw, start, 1, "<f8", path)[0])
-    sizes = [n_w, 1, ng, n_w, ng, n_p]
-    w, f, g, lam_x, lam_g, lam_p = np.split(_words(raw, start + _WORD_BYTES, int(sum(sizes)), "<f8", path),
+    sizes = [n_w, 1, ng, n_w, ng]
+    w, f, g, lam_x, lam_g = np.split(_words(raw, start + _WORD_BYTES, int(sum(sizes)), "<f8", path),
                                             np.cumsum(sizes)[:-1])
-    return transcription.solution(w, g, float(f[0]), Multipliers(lam_x, lam_g, lam_p), data, bool(success), name,
+    return transcription.solution(w, g, float(f[0]), Multipliers(lam_x, lam_g, np.full(n_p, np.nan)), data, bool(success), name,
                                   int(iterations), solve_time_s, inputs.warm)
 
 

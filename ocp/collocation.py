@@ -44,9 +44,12 @@ WARM_START_OPTIONS = {"warm_start_init_point": "yes", "mu_init": 1e-6, "warm_sta
                       "warm_start_mult_bound_push": 1e-9, "warm_start_slack_bound_push": 1e-9, "max_iter": 60}
 #: The same for a receding horizon (a re-plan from the plan it replaces, shifted in time): the shift moves the
 #: active set, so a moderate barrier and push (the re-plans' worst cases took 11 iterations where the
-#: neighbour's options took 16, the medians equal; docs/real_time.md).
+#: neighbour's options took 16, the medians equal; docs/real_time.md). From a start that close, MUMPS needs
+#: neither its permutation nor its scaling of the KKT system and IPOPT no residual check of each step (the
+#: same iterates to ~1e-8, each cheaper; docs/real_time.md).
 RECEDING_WARM_START_OPTIONS = {**WARM_START_OPTIONS, "mu_init": 1e-4, "warm_start_bound_push": 1e-3,
-                               "warm_start_mult_bound_push": 1e-3, "warm_start_slack_bound_push": 1e-3}
+                               "warm_start_mult_bound_push": 1e-3, "warm_start_slack_bound_push": 1e-3,
+                               "mumps_permuting_scaling": 0, "mumps_scaling": 0, "fast_step_computation": "yes"}
 
 
 class StructureError(InputError):
@@ -509,9 +512,9 @@ class RadauTranscription:
         self._solvers: dict[tuple, ca.Function] = {(False, None, None): self.solver}
         self.build_time_s = time.perf_counter() - t_build
 
-    def _solver(self, ipopt_options: dict) -> ca.Function:
-        options = {"print_time": False, "calc_lam_x": True, "calc_lam_p": True, "ipopt": dict(ipopt_options),
-                   **self._blocks.solver_options}
+    def _solver(self, ipopt_options: dict, gradient_multipliers: bool = True) -> ca.Function:
+        options = {"print_time": False, "calc_lam_x": gradient_multipliers, "calc_lam_p": gradient_multipliers,
+                   "ipopt": dict(ipopt_options), **self._blocks.solver_options}
         return ca.nlpsol("min_time", "ipopt", self._nlp, options)
 
     def solver_for(self, warm: bool, max_iterations: int | None, max_wall_time_s: float | None = None,
@@ -527,14 +530,15 @@ class RadauTranscription:
         max_wall_time_s : float or None
             IPOPT gives up after this wall time [s] (a real-time budget); None: none.
         receding : bool
-            A warm start from the same problem's earlier solution shifted in time (`RECEDING_WARM_START_OPTIONS`).
+            For a re-plan: a warm start from the same problem's earlier solution shifted in time
+            (`RECEDING_WARM_START_OPTIONS`), and multipliers that only warm-start the next re-plan (`solve`).
 
         Returns
         -------
         casadi.Function
             The solver; a controller builds it before its first real-time solve.
         """
-        key = (warm, max_iterations, max_wall_time_s, warm and receding)
+        key = (warm, max_iterations, max_wall_time_s, receding)
         if key not in self._solvers:
             warm_options = RECEDING_WARM_START_OPTIONS if receding else WARM_START_OPTIONS
             options = {**IPOPT_OPTIONS, **(warm_options if warm else {})}
@@ -542,7 +546,7 @@ class RadauTranscription:
                 options["max_iter"] = min(options["max_iter"], max_iterations)
             if max_wall_time_s is not None:
                 options["max_wall_time"] = float(max_wall_time_s)
-            self._solvers[key] = self._solver(options)
+            self._solvers[key] = self._solver(options, gradient_multipliers=not receding)
         return self._solvers[key]
 
     def data(self, problem: MinimumTimeProblem) -> NlpData:
@@ -699,7 +703,9 @@ class RadauTranscription:
         max_wall_time_s : float or None
             Give up after this wall time [s]; None: no limit.
         receding : bool
-            The multipliers are the same problem's earlier ones shifted in time (`shifted_multipliers`).
+            A re-plan (`solver_for`): the multipliers given are the same problem's earlier ones shifted in time
+            (`shifted_multipliers`), those returned IPOPT's own bound multipliers as lam_x and no lam_p (NaN), where
+            otherwise lam_x = -∇ₓL and lam_p = -∇ₚL are evaluated after the solve (for `envelope_derivative`).
 
         Returns
         -------

@@ -15,20 +15,18 @@
  *
  * Both files are little-endian, 8-byte words (controllers/replan_program.py writes and reads them):
  *
- *     INPUTS:  "TMM3MRPI", int64 version (1), nx, ng, np, warm (0: a cold start, 1: a primal-dual warm start),
+ *     INPUTS:  "TMM3MRPI", int64 version (2), nx, ng, np, warm (0: a cold start, 1: a primal-dual warm start),
  *              then float64 x0[nx] (the guess), p[np], lbx[nx], ubx[nx], lbg[ng], ubg[ng],
  *              and, for a warm start, lam_x0[nx], lam_g0[ng]; nothing after.
- *     OUTPUTS: "TMM3MRPO", int64 version (1), nx, ng, np, status (IPOPT's ApplicationReturnStatus),
+ *     OUTPUTS: "TMM3MRPO", int64 version (2), nx, ng, np, status (IPOPT's ApplicationReturnStatus),
  *              iterations, success (1: converged, acceptable or feasible point, as CasADi counts success),
  *              char status_name[48] (NUL-padded), float64 solve_time_s (wall time of the solver call),
- *              then float64 x[nx], f, g[ng], lam_x[nx], lam_g[ng], lam_p[np] (CasADi's signs).
+ *              then float64 x[nx], f, g[ng], lam_x[nx] (IPOPT's bound multipliers), lam_g[ng] (CasADi's signs);
+ *              a re-plan's solver computes no lam_p (ocp/collocation.py solve, receding), so none is written.
  *
  * Exit status: 0 when the solver ran (whatever IPOPT's status: it is in OUTPUTS and on stdout), 2 for bad usage
  * or inputs (a missing or unreadable file, another format, sizes or start than this solver's), 3 when OUTPUTS
  * cannot be written, 1 when the solver itself fails (out of memory, an evaluation error). Messages go to stderr.
- *
- * replan_program.py corrects one line of the generated solver (CasADi 3.8.2 writes the Lagrangian's gradient,
- * lam_x, over lam_g after the solve: _with_multipliers_fixed), so that x, lam_x, lam_g and lam_p are CasADi's.
  *
  * The iteration count is IPOPT's last iteration number (CasADi's stats["iter_count"]): the generated code keeps
  * no count, so IpoptSolve is wrapped to install an intermediate callback that records it.
@@ -54,11 +52,12 @@
 #define CONCAT(a, b) CONCAT_(a, b)
 #define SOLVER(suffix) CONCAT(REPLAN_FUNCTION, suffix)
 
-#define FORMAT_VERSION 1
+#define FORMAT_VERSION 2
 #define HEADER_WORDS 5       /* after the magic: version, nx, ng, np, warm */
 #define STATUS_NAME_BYTES 48
 #define N_IN 8               /* x0, p, lbx, ubx, lbg, ubg, lam_x0, lam_g0 */
-#define N_OUT 6              /* x, f, g, lam_x, lam_g, lam_p */
+#define N_OUT 6              /* x, f, g, lam_x, lam_g, lam_p (empty: not computed) */
+#define N_WRITTEN 5          /* all but lam_p */
 
 #define EXIT_INPUT 2
 #define EXIT_OUTPUT 3
@@ -153,7 +152,7 @@ int main(int argc, char** argv) {
     }
     if (header[0] != FORMAT_VERSION) {
         fclose(in);
-        return fail(EXIT_INPUT, in_path, "another version of the inputs format than this program's (1)");
+        return fail(EXIT_INPUT, in_path, "another version of the inputs format than this program's (2)");
     }
     if (header[1] != nx || header[2] != ng || header[3] != np) {
         fprintf(stderr, "replan: %s: sizes nx=%lld ng=%lld np=%lld, but this solver's are nx=%lld ng=%lld "
@@ -220,7 +219,7 @@ int main(int argc, char** argv) {
     int bad = fwrite("TMM3MRPO", 1, 8, out) != 8 || fwrite(out_header, sizeof(int64_t), 7, out) != 7
               || fwrite(name, 1, STATUS_NAME_BYTES, out) != STATUS_NAME_BYTES
               || fwrite(&solve_time_s, sizeof(double), 1, out) != 1;
-    for (int i = 0; i < N_OUT && !bad; ++i)
+    for (int i = 0; i < N_WRITTEN && !bad; ++i)
         bad = fwrite(outputs[i], sizeof(double), (size_t) out_sizes[i], out) != (size_t) out_sizes[i];
     if (fclose(out) != 0 || bad) return fail(EXIT_OUTPUT, out_path, "writing failed (disk full?)");
     printf("%s after %lld iterations in %.6f s: final time %.6f s\n", name, (long long) last_iteration,

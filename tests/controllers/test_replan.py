@@ -63,6 +63,33 @@ def test_compiled_derivatives_take_the_interpreted_iterates(first_plan):
     np.testing.assert_allclose(native.w, interpreted.w, atol=1e-7)
 
 
+def _reference(planner, t_s, x, bridge, previous):
+    """The same re-plan solved as the design problems are: from the same guess, IPOPT's design options (no warm
+    start, 800 iterations, the Lagrangian's gradient as the multipliers)."""
+    inputs = planner.inputs(t_s, x, MinimumTimeLowering(bridge).p_vec, bridge.transmission_ratio, previous)
+    return planner.transcription.solve(inputs.guess, inputs.problem)
+
+
+@pytest.mark.parametrize("when", ["first", "6 s", "30 s", "5 s before the end"])
+def test_a_replan_ends_where_the_design_options_solve_of_it_does(design, first_plan, when):
+    """The re-plan's solver (its receding warm-start options, IPOPT's bound multipliers) finds the optimum the design
+    problems' solver finds from the same guess: final time within 1e-6 s, controls within 1e-5 of their largest;
+    on the first re-plan (a primal start from the design's optimum on its own mesh), and a period after a plan."""
+    planner = _planner(compiled=False)
+    if when == "first":
+        previous, t_s, bridge = Plan(0.0, design.collocation), 1.0, DEFAULT
+    else:
+        t_s = first_plan.end_s - 5.0 if when.endswith("end") else float(when.split()[0])
+        previous, bridge = Plan(t_s - 1.0, _replan_at(planner, first_plan, t_s - 1.0)), ODD
+    x = previous.collocation.sample(np.array([t_s - previous.start_s]))[0] * (1.0 + 1e-4)
+    replan = planner.solve(t_s, x, MinimumTimeLowering(bridge).p_vec, bridge.transmission_ratio, previous)
+    reference = _reference(planner, t_s, x, bridge, previous)
+    assert replan.success and reference.success
+    assert replan.warm_started == (when != "first")
+    assert replan.final_time_s == pytest.approx(reference.final_time_s, abs=1e-6)
+    np.testing.assert_allclose(replan.u, reference.u, atol=1e-5 * np.abs(reference.u).max())
+
+
 def test_a_plan_is_taken_over_if_converged_or_stopped_feasible(first_plan):
     planner = _planner(compiled=False, max_iterations=2)
     stopped = _replan_at(planner, first_plan, 6.0)

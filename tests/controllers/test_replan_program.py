@@ -60,7 +60,7 @@ def test_the_inputs_file_holds_what_the_planner_gives_ipopt_and_bad_files_are_na
         assert np.array_equal(back.lam_g0, expected.multipliers.lam_g)
     raw = path.read_bytes()
     for damaged, message in ((raw[:-8], "shorter"), (raw + b"\0" * 8, "longer"), (b"JUNK" + raw[4:], "not a re-plan"),
-                             (raw[:8] + (2).to_bytes(8, "little") + raw[16:], "version 2")):
+                             (raw[:8] + (3).to_bytes(8, "little") + raw[16:], "version 3")):
         path.write_bytes(damaged)
         with pytest.raises(SimulationError, match=message):
             read_replan_inputs(path)
@@ -105,7 +105,8 @@ def test_the_program_plans_as_the_planner_does(planner, replan, program, tmp_pat
     assert native.final_time_s == pytest.approx(python.final_time_s, abs=1e-6)
     np.testing.assert_allclose(native.x_nodes, python.x_nodes, rtol=0, atol=1e-6)
     np.testing.assert_allclose(native.u, python.u, rtol=0, atol=1e-6)
-    for name in ("lam_x", "lam_g", "lam_p"):
+    assert np.isnan(native.multipliers.lam_p).all() and np.isnan(python.multipliers.lam_p).all()  # none computed
+    for name in ("lam_x", "lam_g"):
         ours, theirs = getattr(native.multipliers, name), getattr(python.multipliers, name)
         np.testing.assert_allclose(ours, theirs, rtol=1e-6, atol=1e-6 * np.max(np.abs(theirs)))
     assert native.warm_started == python.warm_started
