@@ -132,6 +132,12 @@ class Spec:
         The default experiment's stop time [s].
     start_time_s : float
         The default experiment's start time [s].
+    variable_step : bool
+        Any communication step is taken (canHandleVariableCommunicationStepSize); False for an FMU that steps
+        at one fixed step only, as a PLC at its tick.
+    interpolates_inputs : bool
+        The Real inputs' first derivatives are used over a step (canInterpolateInputs); False for an FMU that
+        samples its inputs at the communication point.
     """
 
     model_identifier: str
@@ -143,12 +149,18 @@ class Spec:
     step_size_s: float = 0.01
     stop_time_s: float = 100.0
     start_time_s: float = 0.0
+    variable_step: bool = True
+    interpolates_inputs: bool = True
 
     def __post_init__(self) -> None:
         names = [v.name for v in self.variables]
         repeated = sorted({n for n in names if names.count(n) > 1})
         if repeated:
             raise ValueError(f"variables: names given twice: {repeated}")
+        # structured naming: name[k] is an entry of the array name, which an importer builds (a Modelica array)
+        both = sorted({n.split("[")[0] for n in names if "[" in n} & set(names))
+        if both:
+            raise ValueError(f"variables: names both a scalar and an array (name and name[k]): {both}")
 
     def of_type(self, type_: str) -> list[Variable]:
         """The variables of one base type, in order: their index is their value reference.
@@ -219,12 +231,15 @@ def model_description(spec: Spec, guid: str) -> str:
         The XML text.
     """
     units = sorted({v.unit for v in spec.variables if v.unit})
+    flag = {True: "true", False: "false"}
     lines = ['<?xml version="1.0" encoding="UTF-8"?>',
              f'<fmiModelDescription fmiVersion="2.0" modelName="{spec.model_identifier}" guid="{guid}"',
              f'  description={quoteattr(spec.description)} generationTool="tmm3m-lowering fmu.builder"',
              '  variableNamingConvention="structured" numberOfEventIndicators="0">',
-             f'  <CoSimulation modelIdentifier="{spec.model_identifier}" canHandleVariableCommunicationStepSize="true"',
-             '    canInterpolateInputs="true" maxOutputDerivativeOrder="0" canGetAndSetFMUstate="true"',
+             f'  <CoSimulation modelIdentifier="{spec.model_identifier}"'
+             f' canHandleVariableCommunicationStepSize="{flag[spec.variable_step]}"',
+             f'    canInterpolateInputs="{flag[spec.interpolates_inputs]}" maxOutputDerivativeOrder="0"'
+             ' canGetAndSetFMUstate="true"',
              '    canSerializeFMUstate="true" canNotUseMemoryManagementFunctions="true">',
              '    <SourceFiles>', *(f'      <File name="{name}"/>' for name in spec.sources), '    </SourceFiles>',
              '  </CoSimulation>', '  <UnitDefinitions>', *(f'    <Unit name={quoteattr(u)}/>' for u in units),

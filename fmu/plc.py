@@ -37,7 +37,8 @@ from .bridge import INSTRUMENT_OUTPUTS
 from .builder import Spec, Variable, build, native_source
 from .cosim import co_simulate, loop_ticks
 
-__all__ = ["MODEL_IDENTIFIER", "build_plc", "co_simulated_loop", "loop_connections", "plc_spec", "reading_names"]
+__all__ = ["MODEL_IDENTIFIER", "TABLE_PREFIX", "build_plc", "co_simulated_loop", "loop_connections", "plc_spec",
+           "reading_names"]
 
 MODEL_IDENTIFIER = "tmm3m_plc"
 _UNIT_SUFFIX = {"rad": "rad", "N": "N", "rad/s": "rad_s", "m/s": "m_s"}
@@ -68,6 +69,9 @@ _TABLE_UNITS = {"start_t_s": "s", "start_drum_speed_rad_s": "rad/s", "span_angle
                 "drum_speed_rad_s": "rad/s", "omega_rad": "rad", "log_gain_rad_s_per_N": None, "washout_rad_s": "rad/s"}
 #: The tables' columns that must increase (the interpolation's points), checked at initialisation.
 _GRIDS = ("start_t_s", "span_angle_rad", "omega_rad")
+#: A table column's FMU parameters are TABLE_PREFIX + column + [k]: apart from the readings' inputs of the same
+#: name (drum_speed_rad_s), which structured naming would make one variable (an importer's array and scalar).
+TABLE_PREFIX = "table_"
 
 
 def reading_names() -> dict[str, tuple[str, str, str]]:
@@ -166,6 +170,11 @@ def _flags() -> list[tuple[str, str, str]]:
     return flags
 
 
+def _on_a_tick(time_s: float, tick_s: float) -> float:
+    """The first tick at or after time_s [s] (the PLC takes no other communication step)."""
+    return tick_s * math.ceil(time_s / tick_s - 1e-9)
+
+
 def _c_array(c_type: str, name: str, values: list[str]) -> str:
     """A C array with its size as N_<name> (a define)."""
     return f"#define N_{name} {len(values)}\nstatic const {c_type} {name}[N_{name}] = {{{', '.join(values)}}};"
@@ -192,10 +201,10 @@ def plc_spec(drive: AutomationDrive) -> Spec:
     config_names = list(LAW_TABLE_CONFIG)
     for column in (c for group in LAW_TABLE_COLUMNS.values() for c in group if c in law):
         for k, value in enumerate(law[column], start=1):
-            parameters.append(Variable(f"{column}[{k}]", "Real", "parameter", "fixed", f"row {k} of the table "
-                                       f"column {column} (controllers.plc.LAW_TABLE_COLUMNS)", _TABLE_UNITS[column],
-                                       float(value)))
-            config_names.append(f"{column}[{k}]")
+            parameters.append(Variable(f"{TABLE_PREFIX}{column}[{k}]", "Real", "parameter", "fixed",
+                                       f"row {k} of the table column {column} (controllers.plc.LAW_TABLE_COLUMNS)",
+                                       _TABLE_UNITS[column], float(value)))
+            config_names.append(f"{TABLE_PREFIX}{column}[{k}]")
     parameters += [_config_variable(name, value) for name, value in safety.items()]
     config_names += list(safety)
     ratio = drive.schedule.params.transmission_ratio
@@ -230,9 +239,9 @@ def plc_spec(drive: AutomationDrive) -> Spec:
         _c_array("int", "FLAG_MEMORY", [str(len(LAW_MEMORY) + MEMORY_FIELDS.index(m)) for _, m, _ in flags]),
         *(_c_array("int", f"{kind}_VR", [vr[names[i]] for names in readings])
           for i, kind in enumerate(("READING", "VALID", "FRESH"))),
-        _c_array("int", "GRID_FIRST", [vr[f"{g}[1]"] for g in grids]),
+        _c_array("int", "GRID_FIRST", [vr[f"{TABLE_PREFIX}{g}[1]"] for g in grids]),
         _c_array("int", "GRID_ROWS", [str(law[g].size) for g in grids]),
-        _c_array("char *const", "GRID_NAME", [f'"{g}"' for g in grids]), ""])
+        _c_array("char *const", "GRID_NAME", [f'"{TABLE_PREFIX}{g}"' for g in grids]), ""])
     defines = {"PLC_STEP": step.name(), "SZ_ARG": max(step.sz_arg(), 4), "SZ_RES": max(step.sz_res(), 1),
                "WORK_IW": max(step.sz_iw(), 1), "WORK_W": max(step.sz_w(), 1), "RPM_TO_RAD_S": RPM_TO_RAD_S}
     return Spec(MODEL_IDENTIFIER, "TMM-3M span lowering: the PLC's angle law through its safety layer (tmm3m-lowering)",
@@ -240,8 +249,9 @@ def plc_spec(drive: AutomationDrive) -> Spec:
                 sources={f"{MODEL_IDENTIFIER}.c": native_source(f"{MODEL_IDENTIFIER}.c"),
                          f"{MODEL_IDENTIFIER}_step.c": ccache.casadi_source(f"{MODEL_IDENTIFIER}_step", [step])},
                 headers={"fmi2_shell.c": native_source("fmi2_shell.c"), f"{MODEL_IDENTIFIER}_tables.h": tables},
-                defines=defines, step_size_s=drive.sample_time_s, stop_time_s=drive.horizon_s,
-                start_time_s=-PRESTART_WINDOW_S)
+                defines=defines, step_size_s=drive.sample_time_s,
+                stop_time_s=_on_a_tick(drive.horizon_s, drive.sample_time_s),
+                start_time_s=-PRESTART_WINDOW_S, variable_step=False, interpolates_inputs=False)
 
 
 def build_plc(drive: AutomationDrive, out: Path) -> Path:

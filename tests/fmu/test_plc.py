@@ -4,6 +4,9 @@ engine path and on the hydraulic drive with its damping loop, with a dropout of 
 against the generated law with its tables in its code; bad tables and ticks refused."""
 import dataclasses
 import math
+import re
+import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -67,10 +70,20 @@ def _compare(bridge_fmu, tmp_path, drive, signals=None):
 
 @needs_c
 def test_fmpy_validates_the_plc_fmu(tmp_path):
-    assert validate_fmu(str(build_plc(_drive(HYDRAULIC, GAINS), tmp_path))) == []
+    from fmpy import read_model_description
+
+    plc = build_plc(_drive(HYDRAULIC, GAINS), tmp_path)
+    assert validate_fmu(str(plc)) == []
+    # it refuses any step but its tick and samples its inputs: an importer must not assume otherwise
+    description = read_model_description(str(plc))
+    co_simulation, experiment = description.coSimulation, description.defaultExperiment
+    assert not co_simulation.canHandleVariableCommunicationStepSize and not co_simulation.canInterpolateInputs
+    ticks = (float(experiment.stopTime) - float(experiment.startTime)) / float(experiment.stepSize)
+    assert ticks == pytest.approx(round(ticks), abs=1e-6)  # its default experiment ends on a tick
 
 
-@pytest.mark.parametrize("actuator, gains", [(ENGINE, None), (HYDRAULIC, GAINS)], ids=["engine", "hydraulic"])
+@pytest.mark.parametrize("actuator, gains", [pytest.param(ENGINE, None, id="engine", marks=pytest.mark.slow),
+                                             pytest.param(HYDRAULIC, GAINS, id="hydraulic")])
 def test_the_fmu_loop_lands_as_the_python_loop(bridge_fmu, tmp_path, actuator, gains):
     python, record = _compare(bridge_fmu, tmp_path, _drive(actuator, gains))
     assert record["plc.landed"][-1] and not record["plc.tripped"][-1] and not record["plc.refused"][-1]
@@ -83,6 +96,24 @@ def test_a_load_pin_dropout_stops_both_loops_alike(bridge_fmu, tmp_path):
     assert [(e.sensor, e.fault) for e in python.log] == [("load_pin", "dropout")]
     tripped = record["time"][np.argmax(record["plc.tripped"] > 0.5)]
     assert record["plc.fault_load_pin_dropout"][-1] and tripped == pytest.approx(python.log[0].t_s + TICK_S)
+
+
+def test_the_docs_fmpy_only_loop_is_the_co_simulation(bridge_fmu, tmp_path, monkeypatch, capsys):
+    """docs/virtual_commissioning.md's loop in FMPy alone, run as written on FMUs where it looks for them."""
+    drive = _drive(HYDRAULIC, GAINS)
+    folder = tmp_path / "results" / "fmu"
+    plc_fmu = build_plc(drive, folder)
+    shutil.copy(bridge_fmu, folder / bridge_fmu.name)
+    doc = (Path(__file__).parents[2] / "docs" / "virtual_commissioning.md").read_text()
+    block = re.search(r"```python\n(.*?)```", doc, re.S).group(1)
+    monkeypatch.chdir(tmp_path)
+    namespace = {}
+    exec(block, namespace)
+    assert "landed (the PLC's latch) at" in capsys.readouterr().out
+    _, record = co_simulated_loop(bridge_fmu, plc_fmu, DEFAULT, HYDRAULIC, namespace["landed_at_s"], TICK_S)
+    first = np.argmax(record["plc.landed"] > 0.5)
+    assert record["plc.landed"][first] and namespace["landed_at_s"] == record["time"][first]
+    assert namespace["span_angle_rad"] == record["bridge.centroid_angle_rad"][first]  # end_centroid_angle_rad 0
 
 
 def test_the_law_with_its_tables_as_config_is_the_law_with_them_in_its_code():
@@ -121,8 +152,8 @@ PRESTART = 0.05
 @needs_c
 def test_a_table_that_does_not_increase_and_a_wrong_tick_are_refused(tmp_path):
     plc = build_plc(_drive(HYDRAULIC, GAINS), tmp_path)
-    messages = _messages_of_a_bad_start(plc, "span_angle_rad[3]", 5.0)
-    assert any("span_angle_rad[4] =" in m and "must increase" in m for m in messages), messages
+    messages = _messages_of_a_bad_start(plc, "table_span_angle_rad[3]", 5.0)
+    assert any("table_span_angle_rad[4] =" in m and "must increase" in m for m in messages), messages
     messages = _messages_of_a_bad_start(plc, "sample_time_s", 0.004)
     assert any("ticks every sample_time_s = 0.004" in m for m in messages), messages
     messages = _messages_of_a_bad_start(plc, "stop_decel_rad_s2", -1.0)
