@@ -54,11 +54,13 @@ class FmuResult:
 
 def parse(argv: list[str] | None = None) -> Config:
     """The command line as a Config; a bad parameter file raises its ParameterError."""
-    args = base_parser("fmu", __doc__.splitlines()[0]).parse_args(argv)
+    parser = base_parser("fmu", __doc__.splitlines()[0])
+    parser.prog = "studies/virtual_commissioning.py"  # its results are results/fmu/ (`make fmu`), its file this one
+    args = parser.parse_args(argv)
     return Config(load_parameters(args.params), args.out)
 
 
-def _drive(params: Parameters, sensors=None) -> AutomationDrive:
+def _drive(params: Parameters) -> AutomationDrive:
     """The hydraulic drive with its damping loop on the bridge's minimum-time optimum, on its angle schedule."""
     progress("the minimum-time optimum and its damping loop")
     solution = MinimumTimeLowering(params).solve()
@@ -66,7 +68,7 @@ def _drive(params: Parameters, sensors=None) -> AutomationDrive:
         warnings.simplefilter("ignore", RuntimeWarning)
         gains, _ = design_schedule(Linearizer(params), float(np.max(solution.schedule.drum_speed_rad_s)), HYDRAULIC)
     return AutomationDrive(Simulator(params), AngleSchedule.from_solution(solution), HYDRAULIC, gains,
-                           sensors=sensors or dict(SENSORS), sample_time_s=TICK_S)
+                           sensors=dict(SENSORS), sample_time_s=TICK_S)
 
 
 def _paper_lowering(bridge: Path, params: Parameters) -> dict:
@@ -100,8 +102,17 @@ def _loop(bridge: Path, params: Parameters, drive: AutomationDrive, scratch: Pat
 
 
 def run(config: Config) -> FmuResult:
-    """Build both FMUs, then check them with FMPy where it is installed."""
+    """Build both FMUs, then check them with FMPy where it is installed (the scratch folder removed on failure)."""
     built = Path(tempfile.mkdtemp(prefix="tmm3m_fmu_"))
+    try:
+        return _built_and_checked(config, built)
+    except BaseException:
+        shutil.rmtree(built, ignore_errors=True)
+        raise
+
+
+def _built_and_checked(config: Config, built: Path) -> FmuResult:
+    """`run` into its scratch folder."""
     progress("building tmm3m_bridge.fmu")
     bridge = build_bridge(built)
     drive = _drive(config.params)

@@ -204,3 +204,27 @@ def test_a_bad_value_is_refused_naming_it_its_unit_and_range(bridge_fmu):
         fmu.exitInitializationMode()
     assert "omega0_rad + gamma6 [rad], allowed < pi" in messages[-1]
     fmu.freeInstance()
+
+
+def _initialised(fmu):
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+
+
+def test_a_failed_step_is_an_error_with_the_integrators_message_and_reset_starts_again(bridge_fmu):
+    messages = []
+    fmu, vr = _open(bridge_fmu, messages)
+    _initialised(fmu)
+    first = _advance(fmu, vr, 0.0, 100)
+    # a step far past the lowering: the span swings on past its end until DOP853's step budget is spent
+    with pytest.raises(Exception, match="fmi2DoStep failed"):
+        fmu.doStep(1.0, 1e5)
+    assert messages[-1].startswith("the integrator failed: DOP853 stopped at t = "), messages[-1]
+    with pytest.raises(Exception):  # the instance is failed: no step until a reset
+        fmu.doStep(1.0, 0.01)
+    fmu.reset()
+    _initialised(fmu)
+    assert np.array_equal(_advance(fmu, vr, 0.0, 100), first)
+    fmu.terminate()
+    fmu.freeInstance()

@@ -1,6 +1,7 @@
 """`make fmu` (studies/virtual_commissioning.py): its output contract, and a build without a C compiler that says
 so."""
 import json
+import tempfile
 
 import pytest
 
@@ -16,6 +17,13 @@ def test_without_a_compiler_the_build_says_so(tmp_path, monkeypatch):
     with pytest.raises(SimulationError, match="compiling tmm3m_bridge needs a C compiler, but none of"):
         build_bridge(tmp_path)
     assert not (tmp_path / "tmm3m_bridge.fmu").exists()
+    from studies.virtual_commissioning import main
+
+    scratch = tmp_path / "scratch"
+    scratch.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))
+    assert main(["--out", str(tmp_path / "fmu")]) == 3  # make fmu: a failed computation, nothing written
+    assert not (tmp_path / "fmu").exists() and not list(scratch.iterdir())
 
 
 @pytest.mark.slow
