@@ -5,7 +5,10 @@
  * The FMU's own C file includes its variable table, defines model_state (what its FMU state holds besides the
  * variables) and model_work (scratch memory), includes this file, and then defines the two hooks:
  *
- *     static fmi2Status model_initialise(component *c);                 leaving the initialisation mode
+ *     static fmi2Status model_initialise(component *c);                 the calculated values (the start, the
+ *                                                                       outputs) of the values set: in the
+ *                                                                       initialisation mode when first got after
+ *                                                                       a change, and leaving it
  *     static fmi2Status model_step(component *c, double t, double h);   one communication step from t (the
  *                                                                       importer's communication point)
  *
@@ -36,6 +39,7 @@ typedef struct {
     fmi2Boolean boolean[AT_LEAST_ONE(N_BOOLEAN)];
     double time;
     int phase;
+    int stale;  /* a value was set since the calculated values were (model_initialise) */
     model_state m;
 } fmu_data;
 
@@ -49,6 +53,7 @@ typedef struct component {
 
 static fmi2Status model_initialise(component *c);
 static fmi2Status model_step(component *c, double t, double h);
+static fmi2Status calculated(component *c);
 
 /* A message to the importer's logger: errors and warnings always, the rest when debug logging is on.  The text
  * is passed as the message itself (importers that format it would read a % as a directive: none is written). */
@@ -77,6 +82,7 @@ static void set_starts(component *c) {
     for (int i = 0; i < N_BOOLEAN; i++) c->d.boolean[i] = BOOLEAN_START[i] != 0.0;
 #endif
     c->d.phase = INSTANTIATED;
+    c->d.stale = 1;
 }
 
 /* Whether a variable of this role may be set in the current phase; else the error is logged. */
@@ -156,6 +162,16 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component instance) {
     component *c = instance;
     fmi2Status status;
     if (c->d.phase != INITIALISATION) return fail(c, "%s", "fmi2ExitInitializationMode: not in initialisation");
+    status = calculated(c);
+    c->d.phase = status == fmi2OK ? STEPPING : FAILED;
+    return status;
+}
+
+/* In the initialisation mode, the calculated values (the start, the outputs: the InitialUnknowns) of the values set
+ * so far, when first asked for after a change and at its end; the values set are checked against their ranges. */
+static fmi2Status calculated(component *c) {
+    fmi2Status status;
+    if (c->d.phase != INITIALISATION || !c->d.stale) return fmi2OK;
     for (int i = 0; i < N_REAL; i++)
         if ((REAL_ROLE[i] == 'p' || REAL_ROLE[i] == 't' || REAL_ROLE[i] == 'i')
             && !in_range(c, c->d.real[i], REAL_LOW[i], REAL_HIGH[i], REAL_LOW_OPEN[i], REAL_INFINITE[i],
@@ -169,7 +185,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component instance) {
             return fmi2Error;
 #endif
     status = model_initialise(c);
-    c->d.phase = status == fmi2OK ? STEPPING : FAILED;
+    if (status == fmi2OK) c->d.stale = 0;
     return status;
 }
 
@@ -185,6 +201,7 @@ fmi2Status fmi2Reset(fmi2Component instance) {
 
 fmi2Status fmi2GetReal(fmi2Component instance, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
     component *c = instance;
+    if (calculated(c) != fmi2OK) return fmi2Error;
     for (size_t k = 0; k < nvr; k++) {
         if (vr[k] >= N_REAL) return fail(c, "%s", "fmi2GetReal: unknown value reference");
         value[k] = c->d.real[vr[k]];
@@ -194,6 +211,7 @@ fmi2Status fmi2GetReal(fmi2Component instance, const fmi2ValueReference vr[], si
 
 fmi2Status fmi2GetInteger(fmi2Component instance, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[]) {
     component *c = instance;
+    if (calculated(c) != fmi2OK) return fmi2Error;
     for (size_t k = 0; k < nvr; k++) {
         if (vr[k] >= N_INTEGER) return fail(c, "%s", "fmi2GetInteger: unknown value reference");
         value[k] = c->d.integer[vr[k]];
@@ -203,6 +221,7 @@ fmi2Status fmi2GetInteger(fmi2Component instance, const fmi2ValueReference vr[],
 
 fmi2Status fmi2GetBoolean(fmi2Component instance, const fmi2ValueReference vr[], size_t nvr, fmi2Boolean value[]) {
     component *c = instance;
+    if (calculated(c) != fmi2OK) return fmi2Error;
     for (size_t k = 0; k < nvr; k++) {
         if (vr[k] >= N_BOOLEAN) return fail(c, "%s", "fmi2GetBoolean: unknown value reference");
         value[k] = c->d.boolean[vr[k]];
@@ -224,6 +243,7 @@ fmi2Status fmi2SetReal(fmi2Component instance, const fmi2ValueReference vr[], si
                          REAL_ALLOWED[vr[k]]))
             return fmi2Error;
         c->d.real[vr[k]] = value[k];
+        c->d.stale = 1;
     }
     return fmi2OK;
 }
@@ -239,6 +259,7 @@ fmi2Status fmi2SetInteger(fmi2Component instance, const fmi2ValueReference vr[],
                          0, INTEGER_ALLOWED[vr[k]]))
             return fmi2Error;
         c->d.integer[vr[k]] = value[k];
+        c->d.stale = 1;
 #endif
     }
     return fmi2OK;
@@ -252,6 +273,7 @@ fmi2Status fmi2SetBoolean(fmi2Component instance, const fmi2ValueReference vr[],
 #if N_BOOLEAN > 0
         if (!settable(c, BOOLEAN_ROLE[vr[k]], BOOLEAN_ALLOWED[vr[k]])) return fmi2Error;
         c->d.boolean[vr[k]] = value[k] != fmi2False;
+        c->d.stale = 1;
 #endif
     }
     return fmi2OK;

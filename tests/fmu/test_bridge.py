@@ -217,14 +217,32 @@ def test_a_failed_step_is_an_error_with_the_integrators_message_and_reset_starts
     fmu, vr = _open(bridge_fmu, messages)
     _initialised(fmu)
     first = _advance(fmu, vr, 0.0, 100)
-    # a step far past the lowering: the span swings on past its end until DOP853's step budget is spent
+    # a command in its range (any finite speed) that the model cannot follow: its right-hand side overflows
+    fmu.setReal([vr["drum_speed_command_rad_s"]], [1e300])
     with pytest.raises(Exception, match="fmi2DoStep failed"):
-        fmu.doStep(1.0, 1e5)
+        fmu.doStep(1.0, 0.01)
     assert messages[-1].startswith("the integrator failed: DOP853 stopped at t = "), messages[-1]
     with pytest.raises(Exception):  # the instance is failed: no step until a reset
         fmu.doStep(1.0, 0.01)
     fmu.reset()
     _initialised(fmu)
     assert np.array_equal(_advance(fmu, vr, 0.0, 100), first)
+    fmu.terminate()
+    fmu.freeInstance()
+
+
+def test_the_initial_unknowns_follow_the_values_set_in_the_initialisation_mode(bridge_fmu):
+    fmu, vr = _open(bridge_fmu)
+    names = ["prestretch_m", "q_m", "span_angle_rad", "cable_tension_N"]
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    designed = fmu.getReal([vr[n] for n in names])  # as an importer initialising a loop asks for them
+    fmu.setReal([vr["k_c"]], [0.7 * DEFAULT.k_c])
+    softer = fmu.getReal([vr[n] for n in names])
+    fmu.exitInitializationMode()
+    assert fmu.getReal([vr[n] for n in names]) == softer
+    for bridge, values in ((DEFAULT, designed), (DEFAULT.replace(k_c=0.7 * DEFAULT.k_c), softer)):
+        start = start_state(model_for(DEFAULT_VARIANT), bridge)
+        assert np.allclose(values[:2], [start.prestretch_m, start.state[0]], rtol=1e-11, atol=1e-14)
     fmu.terminate()
     fmu.freeInstance()
