@@ -29,6 +29,7 @@
 
 #define AT_LEAST_ONE(n) ((n) > 0 ? (n) : 1)
 #define SERIAL_MAGIC 0x464d5553u  /* "FMUS" */
+#define TIME_TOLERANCE 1e-9       /* relative (to 1 s at least): a doStep's point this close to the FMU's time is it */
 
 enum phase { INSTANTIATED, INITIALISATION, STEPPING, TERMINATED, FAILED };
 
@@ -372,7 +373,7 @@ fmi2Status fmi2DoStep(fmi2Component instance, fmi2Real currentCommunicationPoint
     if (c->d.phase != STEPPING) return fail(c, "%s", "fmi2DoStep: not initialised, terminated or failed");
     if (!(communicationStepSize >= 0.0) || !isfinite(communicationStepSize))
         return fail(c, "%s", "fmi2DoStep: the communication step must be >= 0");
-    if (fabs(currentCommunicationPoint - c->d.time) > 1e-9 * fmax(1.0, fabs(c->d.time))) {
+    if (fabs(currentCommunicationPoint - c->d.time) > TIME_TOLERANCE * fmax(1.0, fabs(c->d.time))) {
         snprintf(at, sizeof at, "fmi2DoStep: from t = %.17g s, but the FMU is at t = %.17g s",
                  currentCommunicationPoint, c->d.time);
         return fail(c, "%s", at);
