@@ -246,3 +246,14 @@ def test_the_initial_unknowns_follow_the_values_set_in_the_initialisation_mode(b
         assert np.allclose(values[:2], [start.prestretch_m, start.state[0]], rtol=1e-11, atol=1e-14)
     fmu.terminate()
     fmu.freeInstance()
+
+
+def test_the_limit_flags_are_the_tension_against_its_limits(bridge_fmu):
+    # paid out at three times the paper's speed the cable goes slack; the peaks pass a lowered limit
+    speed = 3.0 * float(drum_speed_from_engine_rpm(PAPER_RPM, DEFAULT))
+    result = simulate_fmu(str(bridge_fmu), stop_time=3.0, output_interval=0.01,
+                          start_values={"drum_speed_command_rad_s": speed, "tension_max_N": 1.2e5},
+                          output=["cable_tension_N", "tension_linear_N", "cable_slack", "cable_over_tension"])
+    slack, over = result["tension_linear_N"] < 0.0, result["cable_tension_N"] > 1.2e5
+    assert slack.any() and over.any() and not (slack & over).any()
+    assert np.array_equal(result["cable_slack"], slack) and np.array_equal(result["cable_over_tension"], over)
