@@ -8,6 +8,7 @@ FMPy is a test dependency: it is imported when a co-simulation runs.
 """
 from __future__ import annotations
 
+import shutil
 from collections.abc import Callable
 from pathlib import Path
 
@@ -87,17 +88,32 @@ def co_simulate(fmus: dict[str, Path], connections: list[tuple[str, str]], times
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
 
-    instances, variables = {}, {}
-    for name, path in fmus.items():
-        folder = extract(str(path))
-        description = read_model_description(folder)
-        fmu = FMU2Slave(guid=description.guid, unzipDirectory=folder,
-                        modelIdentifier=description.coSimulation.modelIdentifier, instanceName=name)
-        fmu.instantiate()
-        fmu.setupExperiment(startTime=float(times[0]))
-        instances[name] = fmu
-        variables[name] = {v.name: v for v in description.modelVariables}
-    for name, values in (start_values or {}).items():
+    instances, variables, folders = {}, {}, []
+    try:
+        for name, path in fmus.items():
+            folders.append(extract(str(path)))
+            description = read_model_description(folders[-1])
+            fmu = FMU2Slave(guid=description.guid, unzipDirectory=folders[-1],
+                            modelIdentifier=description.coSimulation.modelIdentifier, instanceName=name)
+            fmu.instantiate()
+            instances[name] = fmu
+            variables[name] = {v.name: v for v in description.modelVariables}
+            fmu.setupExperiment(startTime=float(times[0]))
+        wanted, rows = _stepped(instances, variables, connections, times, start_values or {}, record or {},
+                                signals or {})
+    finally:  # the instances freed and their folders removed, also when an FMU refused a call
+        for fmu in instances.values():
+            fmu.freeInstance()
+        for folder in folders:
+            shutil.rmtree(folder, ignore_errors=True)
+    table = np.array(rows, dtype=float).reshape(len(rows), len(wanted))
+    return {"time": np.asarray(times, dtype=float), **{key: table[:, j] for j, (key, _, _) in enumerate(wanted)}}
+
+
+def _stepped(instances, variables, connections, times, start_values, record, signals):
+    """`co_simulate` on instantiated FMUs: the start values, the wiring, the initialisation and the steps; the
+    recorded (name, getter, value reference) and the rows recorded."""
+    for name, values in start_values.items():
         for variable, value in values.items():
             v = variables[name][variable]
             _setter(instances[name], v)([v.valueReference], [value])
@@ -105,11 +121,10 @@ def co_simulate(fmus: dict[str, Path], connections: list[tuple[str, str]], times
     for source, target in connections:
         (s_fmu, s_var), (t_fmu, t_var) = source.split(".", 1), target.split(".", 1)
         s, t = variables[s_fmu][s_var], variables[t_fmu][t_var]
-        links.setdefault(t_fmu, []).append((instances[s_fmu], _getter(instances[s_fmu], s), s.valueReference,
+        links.setdefault(t_fmu, []).append((_getter(instances[s_fmu], s), s.valueReference,
                                             _setter(instances[t_fmu], t), t.valueReference))
-
     external = {}
-    for key, function in (signals or {}).items():
+    for key, function in signals.items():
         name, variable = key.split(".", 1)
         v = variables[name][variable]
         external.setdefault(name, []).append((function, _setter(instances[name], v), v.valueReference))
@@ -117,7 +132,7 @@ def co_simulate(fmus: dict[str, Path], connections: list[tuple[str, str]], times
     def exchange(name, t):
         for function, put, vr in external.get(name, ()):
             put([vr], [function(t)])
-        for _, get, source_vr, put, target_vr in links.get(name, ()):
+        for get, source_vr, put, target_vr in links.get(name, ()):
             put([target_vr], get([source_vr]))
 
     for name, fmu in instances.items():
@@ -125,7 +140,7 @@ def co_simulate(fmus: dict[str, Path], connections: list[tuple[str, str]], times
         exchange(name, float(times[0]))
         fmu.exitInitializationMode()
     wanted = [(f"{name}.{v}", _getter(instances[name], variables[name][v]), variables[name][v].valueReference)
-              for name, names in (record or {}).items() for v in names]
+              for name, names in record.items() for v in names]
     rows = [[get([vr])[0] for _, get, vr in wanted]]
     for t0, t1 in zip(times[:-1], times[1:]):
         for name, fmu in instances.items():
@@ -134,6 +149,4 @@ def co_simulate(fmus: dict[str, Path], connections: list[tuple[str, str]], times
         rows.append([get([vr])[0] for _, get, vr in wanted])
     for fmu in instances.values():
         fmu.terminate()
-        fmu.freeInstance()
-    table = np.array(rows, dtype=float).reshape(len(rows), len(wanted))
-    return {"time": np.asarray(times, dtype=float), **{key: table[:, j] for j, (key, _, _) in enumerate(wanted)}}
+    return wanted, rows

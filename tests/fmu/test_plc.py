@@ -150,6 +150,23 @@ PRESTART = 0.05
 
 
 @needs_c
+def test_a_refused_co_simulation_frees_its_fmus_and_removes_their_folders(tmp_path, monkeypatch):
+    import tempfile
+
+    from fmu import co_simulate
+
+    plc = build_plc(_drive(HYDRAULIC, GAINS), tmp_path)
+    scratch = tmp_path / "scratch"
+    scratch.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))  # where FMPy extracts
+    with pytest.raises(Exception, match="fmi2DoStep failed"):
+        co_simulate({"plc": plc}, [], np.array([-0.01, -0.005, -0.001]))  # the last step is not the PLC's tick
+    assert not list(scratch.iterdir())
+    out = co_simulate({"plc": plc}, [], np.array([-0.01, -0.005, 0.0]), record={"plc": ["start_decided"]})
+    assert list(out["plc.start_decided"]) == [0.0, 0.0, 0.0] and not list(scratch.iterdir())
+
+
+@needs_c
 def test_a_table_that_does_not_increase_and_a_wrong_tick_are_refused(tmp_path):
     plc = build_plc(_drive(HYDRAULIC, GAINS), tmp_path)
     messages = _messages_of_a_bad_start(plc, "table_span_angle_rad[3]", 5.0)
