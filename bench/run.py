@@ -581,6 +581,8 @@ def bench_nmpc(args: argparse.Namespace) -> dict:
         S = yardstick_s(args.repeats)
         lowering_s, (run, verification) = timed(lambda: verify_automation(drive))
         replayed = {name: [] for name in [*peers, "fatrop"]}
+        for peer in peers.values():  # as the controller's planner was before its run (`prepare`)
+            peer.prepare(calls[0][4])
         for call in calls:
             for name, peer in peers.items():
                 elapsed, solution = timed(lambda peer=peer, call=call: peer.solve(*call))

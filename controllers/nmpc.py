@@ -420,6 +420,7 @@ class NmpcController:
         design ratio's."""
         top = self.top_speed_rad_s(self.design_transmission_ratio)
         self.state = NmpcState(Plan(0.0, self.design.collocation), None, self.period_s, top, top, math.inf)
+        self.planner.prepare(self.state.plan)  # the first re-plan's warm start, before the run
 
     def top_speed_rad_s(self, transmission_ratio: float) -> float:
         """The top drum speed the tracking law may ask [rad/s]: on the engine path the limits' engine_rpm_max through

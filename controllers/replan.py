@@ -82,6 +82,26 @@ class ShrinkingHorizonPlanner:
         self.transcription = self.design.transcription(graded_fractions(self.design.intervals), compiled)
         for warm in (False, True):  # built now, not inside a period
             self.transcription.solver_for(warm, self.iteration_cap(warm), budget_s, receding=True)
+        self._stand_in: tuple | None = None  # (a plan on another mesh, its problem solved on this mesh): `prepare`
+
+    def prepare(self, plan) -> None:
+        """Before a run: the re-plans' problem solved on this mesh from the start of a plan on another mesh (the
+        design's optimum), so that the first re-plan from that plan starts primal-dual like every later one.
+
+        The stand-in only warm-starts re-plans from `plan` (`inputs`); the plan followed is still `plan`. Nothing is
+        solved for a primal planner, a plan on this mesh, or a plan prepared before.
+
+        Parameters
+        ----------
+        plan : controllers.nmpc.Plan
+            The plan a run starts on.
+        """
+        stale = self._stand_in is None or self._stand_in[0] is not plan.collocation
+        if self.warm_start != "primal-dual" or not stale or self.transcription.warm_multipliers(plan.collocation) is not None:
+            return
+        solution = self.solve(plan.start_s, plan.collocation.x_nodes[0], self.design.p_vec,
+                              self.design.params.transmission_ratio, plan)
+        self._stand_in = (plan.collocation, solution) if self.acceptable(solution) else None
 
     def solve(self, start_s: float, x0: np.ndarray, parameter_vector: np.ndarray, transmission_ratio: float,
               previous) -> CollocationSolution:
@@ -153,6 +173,8 @@ class ShrinkingHorizonPlanner:
         x0[speed] = min(max(x0[speed], 0.0), speed_max)
         x_upper = self.problem.x_upper.copy()
         x_upper[speed] = speed_max
+        if self._stand_in is not None and previous.collocation is self._stand_in[0]:  # `prepare`'s, on this mesh
+            previous = dataclasses.replace(previous, collocation=self._stand_in[1])
         offset = start_s - previous.start_s
         remaining = max(previous.collocation.final_time_s - offset, 0.2)
         problem = dataclasses.replace(self.problem, parameters=np.asarray(parameter_vector, dtype=float), x0=x0,

@@ -90,6 +90,26 @@ def test_a_replan_ends_where_the_design_options_solve_of_it_does(design, first_p
     np.testing.assert_allclose(replan.u, reference.u, atol=1e-5 * np.abs(reference.u).max())
 
 
+def test_a_prepared_planner_s_first_replan_starts_primal_dual_and_ends_where_the_cold_one_does(design):
+    """`prepare` solves the re-plans' problem from the design optimum's start on the re-plans' mesh before the run:
+    the first re-plan from the design optimum (on its own mesh) then starts from that stand-in's variables and
+    multipliers, in fewer iterations, at the cold start's optimum; a second `prepare` of the same plan solves
+    nothing."""
+    start = Plan(0.0, design.collocation)
+    cold, prepared = _planner(compiled=False), _planner(compiled=False)
+    prepared.prepare(start)
+    stand_in = prepared._stand_in[1]
+    assert stand_in.success and stand_in.fractions.size == prepared.design.intervals
+    prepared.prepare(start)
+    assert prepared._stand_in[1] is stand_in
+    x1 = design.collocation.sample(np.array([1.0]))[0] * (1.0 + 1e-4)
+    first = [p.solve(1.0, x1, MinimumTimeLowering(ODD).p_vec, ODD.transmission_ratio, start) for p in (cold, prepared)]
+    assert not first[0].warm_started and first[1].warm_started
+    assert first[0].success and first[1].success and first[1].iterations < first[0].iterations
+    assert first[1].final_time_s == pytest.approx(first[0].final_time_s, abs=1e-6)
+    np.testing.assert_allclose(first[1].u, first[0].u, atol=1e-5 * np.abs(first[0].u).max())
+
+
 def test_a_plan_is_taken_over_if_converged_or_stopped_feasible(first_plan):
     planner = _planner(compiled=False, max_iterations=2)
     stopped = _replan_at(planner, first_plan, 6.0)
