@@ -416,16 +416,19 @@ class NmpcController:
         self.reset()
 
     def reset(self) -> None:
-        """A new run: the design's optimum the plan, the first re-plan a period from the start, the top speed the
-        design ratio's."""
+        """A new run: the design's optimum the plan, the first re-plan a period from the start.
+
+        The tracking law's top speed is the design ratio's until a re-plan brings another ratio.
+        """
         top = self.top_speed_rad_s(self.design_transmission_ratio)
         self.state = NmpcState(Plan(0.0, self.design.collocation), None, self.period_s, top, top, math.inf)
         self.planner.prepare(self.state.plan)  # the first re-plan's warm start, before the run
 
     def top_speed_rad_s(self, transmission_ratio: float) -> float:
-        """The top drum speed the tracking law may ask [rad/s]: on the engine path the limits' engine_rpm_max through
-        the ratio the loop turns the command into engine rpm with; a hydraulic drive's own top speed clips it (its
-        runs are checked against that), so none.
+        """The top drum speed the tracking law may ask [rad/s].
+
+        On the engine path the limits' engine_rpm_max through the ratio the loop turns the command into engine rpm
+        with; a hydraulic drive's own top speed clips it (its runs are checked against that), so none.
 
         Parameters
         ----------
