@@ -40,6 +40,14 @@ class StartState:
     static_residual: np.ndarray  # generalised static forces on (q, y, phi, omega) at the start
 
 
+
+#: Newton's start for the pre-stretch Δl0 [m] (the consistent cable's 4th unknown): the design bridge's is 0.068 m.
+START_PRESTRETCH_GUESS_M = 0.05
+#: Newton's tolerance on the scaled static residual [-] (O(1) rows: ~1e-13 of the span's moment is at rounding).
+START_ABSTOL = 1e-13
+#: The chassis rows' residual a start may keep, over the span's weight [-]: far above Newton's, far below a load.
+CHASSIS_BALANCE = 1e-6
+
 def start_state(model: LoweringModel, params: Parameters) -> StartState:
     """Solve the static equilibrium at omega0 with the drum at phi0 and everything at rest.
 
@@ -63,7 +71,7 @@ def start_state(model: LoweringModel, params: Parameters) -> StartState:
     solver = _start_solver(model)
     consistent = model.cable == "consistent"
     p_num = parameter_vector(params)
-    guess = [0.0, 0.0, 0.0, 0.05 if consistent else 0.0]
+    guess = [0.0, 0.0, 0.0, START_PRESTRETCH_GUESS_M if consistent else 0.0]
     try:
         sol = np.array(solver(guess, p_num)).ravel()
     except RuntimeError as exc:
@@ -72,7 +80,7 @@ def start_state(model: LoweringModel, params: Parameters) -> StartState:
     p_full = parameter_vector(params, prestretch)
     state = _rest(sol[0:3], params.omega0_rad, params.phi0)
     residual = np.array(model.static_force(np.r_[state[:N_FREE], params.phi0], p_full)).ravel()
-    if np.max(np.abs(residual[:3])) > 1e-6 * params.m_b * params.gravity_m_s2:
+    if np.max(np.abs(residual[:3])) > CHASSIS_BALANCE * params.m_b * params.gravity_m_s2:
         raise EquilibriumError(f"chassis rows did not balance: residual {residual[:3]} N")
     return StartState(state, p_full, prestretch, residual)
 
@@ -81,7 +89,8 @@ def start_state(model: LoweringModel, params: Parameters) -> StartState:
 def _start_solver(model: LoweringModel) -> ca.Function:
     """Newton on `start_residual`; p is the parameter vector. Built once per model (a simulator is built for every
     bridge of a sweep)."""
-    return ca.rootfinder("start", "newton", start_residual(model), {"abstol": 1e-13, "show_eval_warnings": False})
+    return ca.rootfinder("start", "newton", start_residual(model),
+                         {"abstol": START_ABSTOL, "show_eval_warnings": False})
 
 
 def start_residual(model: LoweringModel) -> ca.Function:
@@ -168,7 +177,8 @@ def _rest_state(model: LoweringModel, start: StartState, span_angle) -> np.ndarr
     forces = model.static_force(ca.vertcat(z[0], z[1], z[2], omega, z[3]), p)
     weight = _param(p, "m_b") * _param(p, "gravity_m_s2")
     rows = ca.vertcat(forces[0:3] / weight, forces[3] / (weight * _param(p, "l5")))
-    solver = ca.rootfinder("rest", "newton", ca.Function("g", [z, p], [rows]), {"abstol": 1e-13, "show_eval_warnings": False})
+    solver = ca.rootfinder("rest", "newton", ca.Function("g", [z, p], [rows]),
+                           {"abstol": START_ABSTOL, "show_eval_warnings": False})
     guess = np.r_[start.state[0:3], start.state[STATE_INDEX["drum_angle_rad"]]]
     try:
         sol = np.array(solver(guess, start.parameter_vector)).ravel()

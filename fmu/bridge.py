@@ -28,7 +28,7 @@ import casadi as ca
 from controllers.actuators import BRAKE_ENGAGE_RAD_S, ENGINE, ENGINE_RATED_RPM, HYDRAULIC, Actuator
 from dynamics import ccache, dop853
 from dynamics.drive import RPM_TO_RAD_S, drum_speed_from_engine_rpm
-from dynamics.equilibrium import start_residual
+from dynamics.equilibrium import CHASSIS_BALANCE, START_ABSTOL, START_PRESTRETCH_GUESS_M, start_residual
 from dynamics.model import DEFAULT_VARIANT, N_STATE, PARAMETER_NAMES, STATE_INDEX, STATE_NAMES, model_for
 from dynamics.parameters import DEFAULT, Parameters
 from dynamics.simulate import Tolerances
@@ -50,8 +50,6 @@ DRIVE_KINDS: dict[int, tuple[str, str]] = {
     3: ("DRIVE_HYDRAULIC_LAG", "drum_speed_command_rad_s through the hydraulic drive's lag and limit "
                                "(controllers.HYDRAULIC)"),
 }
-#: The static start's guess of the pre-stretch [m] (dynamics.equilibrium.start_state's).
-_PRESTRETCH_GUESS_M = 0.05
 _OUTPUTS = {  # name -> (unit, description)
     "span_angle_rad": ("rad", "the span's centroid line above its end angle end_centroid_angle_rad (0 at the end: "
                               "the simulator's SPAN_HORIZONTAL); the span inclinometer's true signal less the end"),
@@ -235,7 +233,8 @@ def bridge_spec() -> Spec:
                "N_SIGNALS": len(signal_names), "PARAMETER_WIND": PARAMETER_NAMES.index("wind_speed_m_s"),
                "WORK_IW": max(max(f.sz_iw() for f in functions), 1), "WORK_W": max(max(f.sz_w() for f in functions), 1),
                "RTOL": tolerances.rtol, "ATOL": tolerances.atol, "MAX_STEPS": dop853.MAX_STEPS,
-               "START_PRESTRETCH_GUESS": _PRESTRETCH_GUESS_M,
+               "START_PRESTRETCH_GUESS": START_PRESTRETCH_GUESS_M, "START_ABSTOL": START_ABSTOL,
+               "CHASSIS_BALANCE": CHASSIS_BALANCE,
                "CONSISTENT_CABLE": int(DEFAULT_VARIANT.cable == "consistent"),
                "MODEL_RHS": rhs.name(), "MODEL_OUTPUTS": outputs.name(), "MODEL_PARAMETRIC": parametric.name(),
                "MODEL_START": start.name(), "MODEL_SIGNALS": signals.name(), "MODEL_SPAN_END": span_end.name(),

@@ -22,9 +22,7 @@
 
 #define RPM_TO_RAD_S (2.0 * M_PI / 60.0)
 #define START_ITERATIONS 1000   /* Newton iterations for the static start: CasADi newton's max_iter default */
-#define START_ABSTOL 1e-13      /* on the scaled residual, as dynamics.equilibrium's rootfinder */
 #define START_STEP_TOL 1e-12    /* CasADi Newton's abstolStep */
-#define CHASSIS_BALANCE 1e-6    /* the chassis rows' residual a start may keep, over the span's weight */
 
 typedef int (*generated)(const double **arg, double **res, long long *iw, double *w, int mem);
 extern int MODEL_RHS(const double **arg, double **res, long long *iw, double *w, int mem);
