@@ -40,13 +40,13 @@ class StartState:
     static_residual: np.ndarray  # generalised static forces on (q, y, phi, omega) at the start
 
 
-
 #: Newton's start for the pre-stretch Δl0 [m] (the consistent cable's 4th unknown): the design bridge's is 0.068 m.
 START_PRESTRETCH_GUESS_M = 0.05
 #: Newton's tolerance on the scaled static residual [-] (O(1) rows: ~1e-13 of the span's moment is at rounding).
 START_ABSTOL = 1e-13
 #: The chassis rows' residual a start may keep, over the span's weight [-]: far above Newton's, far below a load.
 CHASSIS_BALANCE = 1e-6
+
 
 def start_state(model: LoweringModel, params: Parameters) -> StartState:
     """Solve the static equilibrium at omega0 with the drum at phi0 and everything at rest.
