@@ -134,7 +134,6 @@ def test_a_run_in_segments_is_the_run_in_one(schedule):
     assert_same_result(pieces.finish(), whole, state_tolerance=0.0)
 
 
-@pytest.mark.slow  # compiling the filter's step for its tuning takes ~50 s on an empty cache
 @pytest.mark.parametrize("actuator", [ENGINE, HYDRAULIC], ids=lambda a: a.name)
 def test_the_c_loop_steps_the_ekf_as_the_python_loop(schedule, actuator):
     """With the filter in the loop (the engine's rpm from the ratio it estimates; the hydraulic drive's filter
