@@ -23,6 +23,7 @@ from ocp import (SWAY_WINDOW_S, EngineRpmSchedule, InfeasibleLimits, LoweringSol
 
 from .cases import CONTROLLER_CYCLE_S
 from .envelope import site_parameters
+from .margins import run_margins
 from .site_class import SiteClass, gusty_start
 
 __all__ = ["CLOSED_LOOP_CASES", "CLOSED_LOOP_RANGE", "CLOSED_LOOP_SITES", "FAULT_MAGNITUDES", "LANDING_RAD", "NMPC_CASES", "ClosedLoopTask",
@@ -57,7 +58,7 @@ class ClosedLoopTask:
     Returns landed (within LANDING_RAD with the drum stopped), end_error_rad, stopped, lowering_time_s (None
     if not landed), residual_sway_rad, sway_ok, slack, overload_ok, tension_ok, peak_tension_N,
     overload_N (the largest |T − T_static|), braking_ok, log (the faults the safety layer saw: t_s, sensor,
-    fault), failed (the limits broken); for the NMPC also own_optimum_s (the OCP on the bridge's true
+    fault), failed (the limits broken), refused, margin, margins and binding (`robustness.margins.run_margins`); for the NMPC also own_optimum_s (the OCP on the bridge's true
     parameters; None if it has none), replans, replans_dropped, replan_median_s, replan_max_s and factors (the
     EKF's at its last re-plan).
 
@@ -77,6 +78,8 @@ class ClosedLoopTask:
         The gusts of an item with a site.
     design : LoweringSolution or None
         The nominal optimum (for the NMPC cases: its first plan and its problem).
+    replan_budget : str
+        How the NMPC's re-plans are bounded (`controllers.nmpc.REPLAN_BUDGETS`): "iterations" replays a run exactly.
     """
 
     case: str
@@ -86,6 +89,7 @@ class ClosedLoopTask:
     gains: GainSchedule
     turbulence: Turbulence = Turbulence()
     design: LoweringSolution | None = None
+    replan_budget: str = "wall_time"
 
     def simulate(self, item: dict) -> tuple[ScheduleRun, Verification, object]:
         """The case's run on the item's bridge, its verification and its drive.
@@ -122,7 +126,7 @@ class ClosedLoopTask:
                 surveyed = site_parameters(self.base, site["wind_speed_m_s"], site["slope_deg"], site["ground"])
                 design = MinimumTimeLowering(surveyed, self.design.schedule.limits).solve()
             drive = NmpcDrive(sim, design, actuator, seed=int(item["seed"]), site=surveyed,
-                              operating_range=CLOSED_LOOP_RANGE)
+                              operating_range=CLOSED_LOOP_RANGE, replan_budget=self.replan_budget)
         else:
             faults = () if item.get("fault") is None else (Fault(**item["fault"]),)
             drive = AutomationDrive(sim, self.angle, actuator, gains=None if actuator is ENGINE else self.gains,
@@ -134,8 +138,13 @@ class ClosedLoopTask:
         events = [] if drive is None else drive.log
         log = [{"t_s": e.t_s, "sensor": e.sensor, "fault": e.fault} for e in events]
         decision = None if drive is None else drive.result.decision
+        refused = bool(decision is not None and decision.refused)
+        own = None if drive is None or drive.actuator.engine_path else drive.actuator.drum_limits(
+            run.trajectory.params.transmission_ratio)
         return {**run_figures(run, verification, LANDING_RAD), "log": log,
-                "interlock_refused": bool(decision is not None and decision.refused),
+                **run_margins(run, verification, self.angle.limits if drive is None else drive.limits, LANDING_RAD,
+                              own, refused),
+                "interlock_refused": refused,
                 "interlock_reason": "" if decision is None else decision.describe(),
                 **(_nmpc_figures(drive, run.trajectory.params, self.angle.limits) if isinstance(drive, NmpcDrive) else {})}
 

@@ -1,0 +1,103 @@
+"""The closed loop's robustness margin against the run check's own pass/fail, on runs that fail each requirement
+(each limit tightened in turn, past the middle of the runs' figures, the landing too, and faults that end in the
+safety layer's controlled stop)."""
+import dataclasses
+
+import numpy as np
+import pytest
+
+from analysis import uniform_samples
+from dynamics.parameters import DEFAULT
+from ocp import MinimumTimeLowering, RunCheck, run_figures
+from robustness import FACTORS, item_maker
+from robustness.closed_loop import CLOSED_LOOP_SITES, LANDING_RAD, closed_loop_tasks
+from robustness.margins import MARGIN_REQUIREMENTS, run_margins
+
+#: Each requirement's pass in the check's own words: the record's flags and failed list.
+PASSES = {"landing": lambda f: f["landed"], "slack": lambda f: "slack" not in f["failed"],
+          "overload": lambda f: f["overload_ok"], "braking": lambda f: f["braking_ok"],
+          "residual_sway": lambda f: f["sway_ok"], "engine": lambda f: "engine" not in f["failed"]}
+
+
+@pytest.fixture(scope="module")
+def tasks():
+    return closed_loop_tasks(MinimumTimeLowering(DEFAULT).solve())
+
+
+@pytest.fixture(scope="module")
+def runs(tasks):
+    """(run, the drive's own drum limits, the schedule's breaches) of every drive on a few drawn bridges and
+    sites, and two faults the safety layer stops the drum on."""
+    make = item_maker(FACTORS, DEFAULT)
+    items = [{**make(row), "seed": k, "site": site} for k, (row, site) in
+             enumerate(zip(uniform_samples(FACTORS, 5, 7), CLOSED_LOOP_SITES.gust_items(5, 7)))]
+    faults = [{**items[0], "fault": {"sensor": "load_pin", "kind": "dropout", "start_s": 20.0}},
+              {**items[1], "fault": {"sensor": "span_inclinometer", "kind": "stuck", "start_s": 30.0}}]
+    out = []
+    for case, item in ([(c, i) for c in ("time_schedule", "angle_engine", "angle_hydraulic") for i in items]
+                       + [("angle_engine", faults[0]), ("angle_hydraulic", faults[1])]):
+        run, verification, drive = tasks[case].simulate(item)
+        if drive is not None and drive.result.decision is not None and drive.result.decision.refused:
+            continue
+        own = None if drive is None or drive.actuator.engine_path else drive.actuator.drum_limits(
+            run.trajectory.params.transmission_ratio)
+        out.append((run, own))
+    return out
+
+
+def _checked(run, own, limits, landing_rad=LANDING_RAD):
+    """The record's figures and the margins of a run checked against limits."""
+    stop = run.stop_time_s if run.stop_time_s is not None else np.inf
+    verification = RunCheck(run.trajectory.params, limits).verify(run, stop, [], own)
+    return run_figures(run, verification, landing_rad), run_margins(run, verification, limits, landing_rad, own)
+
+
+def _tightened(runs, base):
+    """One Limits per requirement, its limit moved past the middle of the runs' figures (a landing tolerance
+    too), so that some runs break it and some keep it."""
+    figures = [_checked(run, own, base)[0] for run, own in runs]
+    middle = lambda key: float(np.median([f[key] for f in figures if f[key] is not None]))  # noqa: E731
+    rpm = float(np.median([np.max(run.trajectory.engine_rpm) for run, own in runs if own is None]))  # engine path
+    return [(dataclasses.replace(base, slack_threshold_N=middle("min_tension_N")), LANDING_RAD),
+            (dataclasses.replace(base, overload_max_N=middle("overload_N")), LANDING_RAD),
+            (dataclasses.replace(base, brake_factor=1.0), LANDING_RAD),
+            (dataclasses.replace(base, residual_sway_max_rad=middle("residual_sway_rad")), LANDING_RAD),
+            (dataclasses.replace(base, tension_max_N=middle("peak_tension_N")), LANDING_RAD),
+            (dataclasses.replace(base, engine_rpm_max=0.98 * rpm), LANDING_RAD),
+            (base, float(np.median([abs(f["end_error_rad"]) for f in figures])))]
+
+
+def test_each_margin_has_the_sign_of_its_own_check_and_the_least_that_of_the_whole(runs, tasks):
+    base = tasks["angle_engine"].angle.limits
+    seen = {name: set() for name in MARGIN_REQUIREMENTS}
+    for limits, landing_rad in [(base, LANDING_RAD), *_tightened(runs, base)]:
+        for run, own in runs:
+            figures, margins = _checked(run, own, limits, landing_rad)
+            assert set(margins["margins"]) == set(MARGIN_REQUIREMENTS) and not margins["refused"]
+            for name, passes in PASSES.items():
+                assert (margins["margins"][name] >= 0.0) == passes(figures), (name, margins, figures)
+                seen[name].add(passes(figures))
+            # the tension against the larger of its limit and the tension at rest at the start
+            over = figures["peak_tension_N"] > max(limits.tension_max_N, figures["start_tension_N"])
+            assert (margins["margins"]["tension"] < 0.0) == over
+            assert figures["tension_ok"] or figures["start_tension_N"] > limits.tension_max_N or over
+            seen["tension"].add(not over)
+            # the whole: failed, less the optimiser's 1 mrad end check and a tension no higher than at the start
+            broken = set(figures["failed"]) - {"end_reached"} - (set() if over else {"tension"})
+            assert (margins["margin"] < 0.0) == bool(broken or not figures["landed"]), (margins, figures)
+            assert margins["margin"] == margins["margins"][margins["binding"]] == min(margins["margins"].values())
+            if figures["slack"]:  # the cable in compression is below any threshold
+                assert margins["margins"]["slack"] < 0.0
+            if not figures["landed"] and figures["stopped"]:  # how far from horizontal it stopped, normalised
+                assert margins["margins"]["landing"] == pytest.approx(
+                    1.0 - abs(figures["end_error_rad"]) / landing_rad, rel=1e-12)
+    assert {n: s for n, s in seen.items() if s != {True, False}} == {}  # each kind passed and failed
+
+
+def test_a_refused_start_has_no_margin_and_a_bad_tolerance_is_refused(runs, tasks):
+    run, own = runs[0]
+    verification = RunCheck(run.trajectory.params, tasks["angle_engine"].angle.limits).verify(run, 1.0, [], own)
+    assert run_margins(run, verification, tasks["angle_engine"].angle.limits, LANDING_RAD, own, refused=True) == {
+        "refused": True, "margin": None, "margins": None, "binding": None}
+    with pytest.raises(ValueError, match=r"landing_rad \[rad\], allowed \(0, inf\)"):
+        run_margins(run, verification, tasks["angle_engine"].angle.limits, 0.0)
