@@ -97,7 +97,8 @@ class ShrinkingHorizonPlanner:
             The plan a run starts on.
         """
         stale = self._stand_in is None or self._stand_in[0] is not plan.collocation
-        if self.warm_start != "primal-dual" or not stale or self.transcription.warm_multipliers(plan.collocation) is not None:
+        on_mesh = self.transcription.warm_multipliers(plan.collocation) is not None
+        if self.warm_start != "primal-dual" or not stale or on_mesh:
             return
         solution = self.solve(plan.start_s, plan.collocation.x_nodes[0], self.design.p_vec,
                               self.design.params.transmission_ratio, plan)

@@ -313,9 +313,10 @@ def read_replan_outputs(path: str | os.PathLike, planner: ShrinkingHorizonPlanne
     solve_time_s = float(_words(raw, start, 1, "<f8", path)[0])
     sizes = [n_w, 1, ng, n_w, ng]
     w, f, g, lam_x, lam_g = np.split(_words(raw, start + _WORD_BYTES, int(sum(sizes)), "<f8", path),
-                                            np.cumsum(sizes)[:-1])
-    return transcription.solution(w, g, float(f[0]), Multipliers(lam_x, lam_g, np.full(n_p, np.nan)), data, bool(success), name,
-                                  int(iterations), solve_time_s, inputs.warm)
+                                     np.cumsum(sizes)[:-1])
+    multipliers = Multipliers(lam_x, lam_g, np.full(n_p, np.nan))  # no lam_p: a re-plan computes none
+    return transcription.solution(w, g, float(f[0]), multipliers, data, bool(success), name, int(iterations),
+                                  solve_time_s, inputs.warm)
 
 
 def _read(path) -> bytes:

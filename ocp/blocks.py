@@ -7,9 +7,11 @@ block costs milliseconds. Each block's Jacobian and Lagrangian Hessian are diffe
 SX, mapped over the copies, and scattered (duplicates summed) into the global sparse matrices by a
 constant matrix. The result is what IPOPT's `jac_g`, `grad_f` and `hess_lag` options take.
 
-With `compiled`, the Jacobian and the Hessian of one copy of each block run as generated C (one library per
-set of blocks, built once and kept in the disk cache of `dynamics.ccache`): the maps over the copies then
-call machine code instead of CasADi's virtual machine, for a solver called many times on one NLP.
+With `compiled`, each block, its Jacobian and its Hessian run as generated C (one library per set of blocks,
+built once and kept in the disk cache of `dynamics.ccache`): the maps over the copies then call machine code
+instead of CasADi's virtual machine, for a solver called many times on one NLP. The objective and constraints
+stay CasADi expressions as well (`f`, `g`: what a solver differentiates itself); `evaluation` computes them
+from the generated blocks, for a solver that takes every derivative from here.
 
 Physics-free: the blocks are any CasADi functions.
 """
@@ -66,11 +68,11 @@ class _Local:
     hessian_pattern: ca.Sparsity
 
 
-def _compiled(locals_: list[_Local], stem: str, required: bool) -> list[_Local] | None:
-    """The blocks' Jacobians and Hessians as generated C in one cached library (the blocks themselves stay SX: the
-    solver's own derivatives of them, e.g. with respect to the parameters, need them); the SX functions where no
-    library can be built and `required` is false: None (SimulationError if it is true)."""
-    functions = [f for loc in locals_ for f in (loc.jacobian, loc.hessian)]
+def _compiled(blocks: Sequence[Block], locals_: list[_Local], stem: str, required: bool
+              ) -> tuple[list[ca.Function], list[_Local]] | None:
+    """The blocks, their Jacobians and Hessians as generated C in one cached library: (the blocks, their
+    derivatives); None where no library can be built and `required` is false (SimulationError if it is true)."""
+    functions = [f for b, loc in zip(blocks, locals_) for f in (b.fn, loc.jacobian, loc.hessian)]
     try:
         path = str(ccache.casadi_library(stem, functions))
     except SimulationError:
@@ -78,8 +80,8 @@ def _compiled(locals_: list[_Local], stem: str, required: bool) -> list[_Local] 
             raise
         return None
     native = [ca.external(f.name(), path) for f in functions]
-    return [dataclasses.replace(loc, jacobian=native[2 * k], hessian=native[2 * k + 1])
-            for k, loc in enumerate(locals_)]
+    return native[::3], [dataclasses.replace(loc, jacobian=native[3 * k + 1], hessian=native[3 * k + 2])
+                         for k, loc in enumerate(locals_)]
 
 
 def _local(block: Block) -> _Local:
@@ -134,8 +136,8 @@ class BlockNlp:
     blocks : sequence of Block
         The constraint blocks (their rows tile 0 .. n_g-1, each row once) and the objective terms.
     compiled : bool or None
-        The blocks' derivatives as generated C (`dynamics.compiled`'s policy): None where a compiler or the cached
-        library is found, else CasADi's evaluation; True: C or SimulationError; False: CasADi's evaluation.
+        The blocks and their derivatives as generated C (`dynamics.compiled`'s policy): None where a compiler or the
+        cached library is found, else CasADi's evaluation; True: C or SimulationError; False: CasADi's evaluation.
     name : str
         The compiled library's name stem.
 
@@ -149,9 +151,10 @@ class BlockNlp:
                  name: str = "nlp_blocks") -> None:
         n_w = w.shape[0]
         derivatives = [_local(b) for b in blocks]
-        native = None if compiled is False else _compiled(derivatives, name, compiled is True)
-        self.compiled = native is not None  # the derivatives run as generated C
-        derivatives = derivatives if native is None else native
+        native = None if compiled is False else _compiled(blocks, derivatives, name, compiled is True)
+        self.compiled = native is not None  # the blocks and their derivatives run as generated C
+        functions = [b.fn for b in blocks] if native is None else native[0]
+        derivatives = derivatives if native is None else native[1]
         locals_ = {id(b): loc for b, loc in zip(blocks, derivatives)}
         constraints = [b for b in blocks if b.rows is not None]
         objective = [b for b in blocks if b.rows is None]
@@ -164,10 +167,15 @@ class BlockNlp:
         def gathered(b: Block) -> ca.MX:
             return ca.reshape(w[b.variables.ravel().tolist()], b.variables.shape[1], b.copies)
 
-        values = {id(b): b.fn.map(b.copies)(gathered(b), *b.args) for b in blocks}
         order = np.argsort(rows)
-        g = ca.vertcat(*[ca.vec(values[id(b)]) for b in constraints])[order.tolist()]
-        f = sum(ca.sum2(values[id(b)]) for b in objective)
+
+        def assembled(fns: Sequence[ca.Function]) -> tuple[ca.MX, ca.MX]:
+            values = {id(b): fn.map(b.copies)(gathered(b), *b.args) for b, fn in zip(blocks, fns)}
+            return (sum(ca.sum2(values[id(b)]) for b in objective),
+                    ca.vertcat(*[ca.vec(values[id(b)]) for b in constraints])[order.tolist()])
+
+        f, g = assembled([b.fn for b in blocks])
+        f_evaluated, g_evaluated = (f, g) if native is None else assembled(functions)
 
         jacobian, gradient, hessian = _Scatter((n_g, n_w)), _Scatter((n_w, 1)), _Scatter((n_w, n_w))
         jac_values, grad_values, hess_values = [], [], []
@@ -190,9 +198,11 @@ class BlockNlp:
             hess_values.append(ca.vec(loc.hessian.map(b.copies)(z, *b.args, lam)))
 
         self.f, self.g = f, g
-        self.jac_g = ca.Function("block_jac_g", [w, p], [g, jacobian.matrix(ca.vertcat(*jac_values))],
+        self.evaluation = ca.Function("block_nlp", [w, p], [f_evaluated, g_evaluated], ["x", "p"], ["f", "g"])
+        self.jac_g = ca.Function("block_jac_g", [w, p], [g_evaluated, jacobian.matrix(ca.vertcat(*jac_values))],
                                  ["x", "p"], ["g", "jac_g_x"])
-        self.grad_f = ca.Function("block_grad_f", [w, p], [f, ca.densify(gradient.matrix(ca.vertcat(*grad_values)))],
+        self.grad_f = ca.Function("block_grad_f", [w, p],
+                                  [f_evaluated, ca.densify(gradient.matrix(ca.vertcat(*grad_values)))],
                                   ["x", "p"], ["f", "grad_f_x"])
         self.hess_lag = ca.Function("block_hess_lag", [w, p, lam_f, lam_g],
                                     [hessian.matrix(ca.vertcat(*hess_values))],

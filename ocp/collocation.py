@@ -513,9 +513,12 @@ class RadauTranscription:
         self.build_time_s = time.perf_counter() - t_build
 
     def _solver(self, ipopt_options: dict, gradient_multipliers: bool = True) -> ca.Function:
+        """IPOPT on this NLP with the blocks' derivatives; without gradient multipliers CasADi differentiates
+        nothing itself, so the objective and constraints may be evaluated by the generated blocks."""
         options = {"print_time": False, "calc_lam_x": gradient_multipliers, "calc_lam_p": gradient_multipliers,
-                   "ipopt": dict(ipopt_options), **self._blocks.solver_options}
-        return ca.nlpsol("min_time", "ipopt", self._nlp, options)
+                   "no_nlp_grad": not gradient_multipliers, "ipopt": dict(ipopt_options), **self._blocks.solver_options}
+        nlp = self._nlp if gradient_multipliers else self._blocks.evaluation
+        return ca.nlpsol("min_time", "ipopt", nlp, options)
 
     def solver_for(self, warm: bool, max_iterations: int | None, max_wall_time_s: float | None = None,
                    receding: bool = False) -> ca.Function:

@@ -64,7 +64,14 @@ def test_compiled_block_derivatives_match_whole_graph_ad():
     nlp = BlockNlp(w, p, blocks, compiled=True, name="test_blocks")
     assert {"link_jac", "link_hess"} <= {f.name() for f in nlp.hess_lag.find_functions() + nlp.jac_g.find_functions()
                                          if f.class_name() == "External"}
-    _assert_same_derivatives(nlp, w, p, np.linspace(0.2, 0.9, n + 1), np.array([0.3, 1.5]), seed=4)
+    w0, p0 = np.linspace(0.2, 0.9, n + 1), np.array([0.3, 1.5])
+    _assert_same_derivatives(nlp, w, p, w0, p0, seed=4)
+    # the objective and constraints evaluated by the generated blocks: CasADi's expressions' values
+    assert {"link", "cost"} <= {f.name() for f in nlp.evaluation.find_functions() if f.class_name() == "External"}
+    f, g = nlp.evaluation(w0, p0)
+    want_f, want_g = ca.Function("want", [w, p], [nlp.f, nlp.g])(w0, p0)
+    assert float(f) == pytest.approx(float(want_f), rel=1e-13)
+    np.testing.assert_allclose(np.array(g).ravel(), np.array(want_g).ravel(), rtol=1e-13, atol=1e-15)
 
 
 def test_rows_must_tile_the_constraints():
