@@ -294,17 +294,25 @@ def _sigint_handler() -> str:
     return repr(signal.getsignal(signal.SIGINT))
 
 
-def test_ctrl_c_while_the_workers_start_is_honoured_once_they_have_and_the_workers_ignore_it():
+def test_ctrl_c_while_the_workers_start_is_honoured_once_they_have_and_the_workers_ignore_it(monkeypatch):
     """A SIGINT during the cluster's start is neither lost nor acted on inside Dask's start (which cannot always be
     closed half-way): it interrupts as the start ends, with the cluster closed; the workers themselves ignore it."""
+    import distributed
+
     with Runner(None, n_workers=1) as runner:
         assert runner.client.run(_sigint_handler) and set(runner.client.run(_sigint_handler).values()) == {
             repr(signal.SIG_IGN)}
-    timer = threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGINT))
-    timer.start()
+    start, started = distributed.LocalCluster, []
+
+    def interrupted_start(*args, **kwargs):  # the Ctrl-C arrives as the workers start, whatever the machine's speed
+        os.kill(os.getpid(), signal.SIGINT)
+        started.append(start(*args, **kwargs))  # not reached if the interrupt is acted on inside the start
+        return started[-1]
+
+    monkeypatch.setattr(distributed, "LocalCluster", interrupted_start)
     runner = Runner(None, n_workers=1)
     with pytest.raises(KeyboardInterrupt):
         with runner:
             pytest.fail("the interrupt was lost")
-    timer.join()
+    assert started and started[0].status.name == "closed", "the start was cut, or its cluster left running"
     assert runner.client is None and runner._cluster is None
