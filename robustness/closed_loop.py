@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers import (ENGINE, FAULT_KINDS, HYDRAULIC, AngleSchedule, AutomationDrive, Fault, GainSchedule,
-                         OperatingRange, Prestart, design_schedule, verify_automation)
+from controllers import (ENGINE, FAULT_KINDS, HYDRAULIC, AngleSchedule, AutomationDrive, DesignError, Fault,
+                         GainSchedule, OperatingRange, Prestart, design_schedule, verify_automation)
 from controllers.linearise import Linearizer
 from controllers.nmpc import NmpcDrive
 from dynamics.parameters import Parameters
@@ -72,8 +72,8 @@ class ClosedLoopTask:
         The optimum's table (for "time_schedule").
     angle : AngleSchedule
         The angle-indexed schedule (for the automation cases).
-    gains : GainSchedule
-        The damping loop's gains (for "angle_hydraulic").
+    gains : GainSchedule or None
+        The damping loop's gains (for "angle_hydraulic"; None for the other cases).
     turbulence : Turbulence
         The gusts of an item with a site.
     design : LoweringSolution or None
@@ -86,7 +86,7 @@ class ClosedLoopTask:
     base: Parameters
     schedule: EngineRpmSchedule
     angle: AngleSchedule
-    gains: GainSchedule
+    gains: GainSchedule | None
     turbulence: Turbulence = Turbulence()
     design: LoweringSolution | None = None
     replan_budget: str = "wall_time"
@@ -165,7 +165,8 @@ def _nmpc_figures(drive: NmpcDrive, params: Parameters, limits) -> dict:
             "factors": drive.estimates[-1][1] if drive.estimates else None}
 
 
-def closed_loop_tasks(solution: LoweringSolution) -> dict[str, ClosedLoopTask]:
+def closed_loop_tasks(solution: LoweringSolution, cases: tuple[str, ...] = tuple(CLOSED_LOOP_CASES)
+                      ) -> dict[str, ClosedLoopTask]:
     """Every case's task, built on the nominal optimum (its schedule, its angle-indexed schedule, the damping
     loop designed on the nominal bridge at the schedule's top speed).
 
@@ -173,21 +174,29 @@ def closed_loop_tasks(solution: LoweringSolution) -> dict[str, ClosedLoopTask]:
     ----------
     solution : LoweringSolution
         The nominal minimum-time optimum.
+    cases : tuple of str
+        The cases wanted (keys of CLOSED_LOOP_CASES; default all): the damping loop is designed only for
+        "angle_hydraulic".
 
     Returns
     -------
     dict of str to ClosedLoopTask
         By case name (CLOSED_LOOP_CASES order).
     """
+    unknown = sorted(set(cases) - set(CLOSED_LOOP_CASES))
+    if unknown:
+        raise DesignError(f"cases: each one of {', '.join(CLOSED_LOOP_CASES)}, got {unknown}")
     base = solution.schedule.params
-    top = float(np.max(solution.schedule.drum_speed_rad_s))
-    with warnings.catch_warnings():  # python-control's margins warn on the loops' NaN crossings, harmlessly
-        warnings.simplefilter("ignore", RuntimeWarning)
-        gains, _ = design_schedule(Linearizer(base), top, HYDRAULIC)
+    gains = None
+    if "angle_hydraulic" in cases:
+        top = float(np.max(solution.schedule.drum_speed_rad_s))
+        with warnings.catch_warnings():  # python-control's margins warn on the loops' NaN crossings, harmlessly
+            warnings.simplefilter("ignore", RuntimeWarning)
+            gains, _ = design_schedule(Linearizer(base), top, HYDRAULIC)
     angle = AngleSchedule.from_solution(solution)
     table = EngineRpmSchedule.of(solution.schedule, CONTROLLER_CYCLE_S)
     return {case: ClosedLoopTask(case, base, table, angle, gains, CLOSED_LOOP_SITES.turbulence,
-                                 solution if case in NMPC_CASES else None) for case in CLOSED_LOOP_CASES}
+                                 solution if case in NMPC_CASES else None) for case in CLOSED_LOOP_CASES if case in cases}
 
 
 def fault_items(items: list[dict], seed: int) -> list[dict]:

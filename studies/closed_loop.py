@@ -9,6 +9,9 @@ intervals, the worst bridges), landing.png, worst.png and angle_schedule.json/.c
 interrupted run resumes from <out>.checkpoint/ (removed when the study finishes; a folder there that is not a
 checkpoint is refused, never deleted).
 
+With --case FILE (a case file, robustness.replay) it runs that one case instead and writes summary.json (case:
+the run's record with its margin) and report.md; an NMPC case bounds its re-plans by their iterations (replays).
+
 The study draws the sites itself (or runs on the paper's site with --no-sites) and runs on the default limits:
 a --params file that sets the site, or has a [limits] table, is refused. Each case is given once.
 """
@@ -17,6 +20,7 @@ from __future__ import annotations
 import sys
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 from analysis import DEFAULT_WORKERS, Runner, run_batch, uniform_samples
 from dynamics.parameters import Parameters
@@ -24,6 +28,7 @@ from ocp import MinimumTimeLowering
 from robustness import FACTORS, item_maker
 from robustness.closed_loop import (CLOSED_LOOP_CASES, CLOSED_LOOP_SITES, LANDING_RAD, NMPC_CASES, closed_loop_tasks,
                                     fault_items)
+from robustness.replay import REPLAY_BUDGET, read_case, replay
 from studies.batch_options import (add_batch_options, check_counts, finish_checkpoint, fresh_checkpoint, runs_bound,
                                    with_checkpoint)
 from studies.common import base_parser, finite, load_parameters, progress, refuse_site, study_main
@@ -54,8 +59,17 @@ def parse(argv):
                              "in robustness.closed_loop.CLOSED_LOOP_SITES)")
     parser.add_argument("--cases", nargs="+", choices=list(CLOSED_LOOP_CASES), default=list(CLOSED_LOOP_CASES),
                         help="the cases to run, each once (default all)")
+    parser.add_argument("--case", type=Path, metavar="FILE",
+                        help="run only this case file (robustness.replay: a case, bridge, site, seeds, fault)")
     add_batch_options(parser, DEFAULT_WORKERS)
     args = parser.parse_args(argv)
+    shaping = {"--quick": args.quick, "--bridges": args.bridges is not None, "--faults": args.faults is not None,
+               "--nmpc-bridges": args.nmpc_bridges is not None, "--no-sites": args.no_sites,
+               "--params": args.params is not None, "--cases": args.cases != list(CLOSED_LOOP_CASES),
+               "--seed": args.seed != SEED}
+    given = [flag for flag, set_ in shaping.items() if set_]
+    if args.case is not None and given:
+        parser.error(f"--case runs its file's one case: {', '.join(given)} would be ignored; give --case alone")
     args.bridges = BRIDGES["quick" if args.quick else "full"] if args.bridges is None else args.bridges
     args.faults = FAULT_RUNS["quick" if args.quick else "full"] if args.faults is None else args.faults
     given = args.nmpc_bridges
@@ -85,6 +99,8 @@ class ClosedLoopResult:
 def run(args) -> ClosedLoopResult:
     """The nominal optimum, then every case's Monte Carlo batch over the same bridges."""
     t_start = time.perf_counter()
+    if args.case is not None:
+        return run_case(args.case, t_start)
     params: Parameters = load_parameters(args.params)
     refuse_site(params, args.params, "the closed-loop study draws the sites itself (robustness.closed_loop."
                                      "CLOSED_LOOP_SITES), or runs on the paper's site with --no-sites: give the "
@@ -122,6 +138,15 @@ def run(args) -> ClosedLoopResult:
         "sites": None if args.no_sites else {"class": CLOSED_LOOP_SITES.describe()},
         "descriptions": {c: CLOSED_LOOP_CASES[c] for c in args.cases}, "elapsed_s": time.perf_counter() - t_start,
     }), tasks["angle_engine"].angle, tasks)
+
+def run_case(path: Path, t_start: float) -> ClosedLoopResult:
+    """The case file's one run (its NMPC re-plans bounded by their iterations, so that it replays exactly)."""
+    case = read_case(path)
+    progress(f"case {path}: {case.case}")
+    record = {"controller": case.case, **replay(case)}
+    return ClosedLoopResult(finite({"case": record, "case_file": str(path), "replan_budget": REPLAY_BUDGET,
+                                    "parameters": case.base.to_dict(), "landing_rad": LANDING_RAD,
+                                    "elapsed_s": time.perf_counter() - t_start}), None, {})
 
 def main(argv: list[str] | None = None) -> int:
     return study_main("closed_loop", argv, parse, run, render, finish=finish_checkpoint)

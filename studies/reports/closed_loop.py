@@ -8,6 +8,7 @@ import numpy as np
 from analysis import probability, quantiles
 from ocp import VERIFY_TOLERANCE
 from studies.common import markdown_table, write_json
+from studies.reports.closed_loop_case import case_report
 from studies.reports.closed_loop_interlock import interlock_lines
 from studies.reports.closed_loop_nmpc import nmpc_lines
 from studies.reports.text import number
@@ -23,6 +24,10 @@ LABELS = {"time_schedule": "(a) time schedule, open loop", "angle_engine": "(b) 
 def render(result, out: Path) -> None:
     """summary.json, angle_schedule.json/.csv, landing.png, worst.png and report.md into `out`."""
     summary = result.summary
+    if "case" in summary:  # one case replayed: its record and a short report
+        write_json(out / "summary.json", summary)
+        (out / "report.md").write_text(case_report(summary, LABELS))
+        return
     result.angle_schedule.to_json(out / "angle_schedule.json")
     result.angle_schedule.to_csv(out / "angle_schedule.csv")
     figures = [plot_landing(summary, out), plot_worst(summary, result.tasks, out)]
@@ -72,18 +77,22 @@ def report(summary: dict, figures: list[str]) -> str:
         t = f["time_s"]
         landed = sum(r.get("lowering_time_s") is not None for r in records)
         refused = len(records) - f["n"]
+        least = min((r for r in _started(records) if r.get("margin") is not None), key=lambda r: r["margin"], default=None)
         rows.append([LABELS.get(case, case), str(refused), _p(f["not_landed"]), _p(f["slack"]), _p(f["overload_ok"]),
                      _p(f["tension_ok"]), "—" if t is None else
-                     f"{t['p50']:.2f} s ({t['min']:.2f}-{t['max']:.2f}; {landed} bridges)"])
+                     f"{t['p50']:.2f} s ({t['min']:.2f}-{t['max']:.2f}; {landed} bridges)",
+                     "—" if least is None else f"{least['margin']:+.3f} ({least['binding']})"])
     lines.append(markdown_table(["case", "refused at the start", "not landed (of the started)", "slack (failures)", "overload within its limit",
-                                 "tension within its limit", "lowering time of the landed, median (range)"], rows))
+                                 "tension within its limit", "lowering time of the landed, median (range)",
+                                 "least margin (binding)"], rows))
     lines += ["", "Counts with 95 % Wilson intervals. Not landed: the drum did not stop with the span within "
               f"±{landing_deg:.1f}° of horizontal (the automation's requirement, wider than the optimiser's 1 mrad "
               "`end_reached` check) or its residual sway beyond the limit. The lowering time is the drum's stop, over "
               "the bridges that landed. The landing error is the span's centroid line above horizontal when the drum "
               "stops: negative is past horizontal. Refused at the start: the pre-start interlock kept the brake set "
               "(controllers.safety; the open-loop time schedule has none); the other columns count the started "
-              "bridges."]
+              "bridges. Least margin: the smallest of the started runs' robustness margins (each requirement's "
+              "(allowed − value) / scale, ≥ 0 iff it holds; docs/rare_failures.md) and the requirement it is."]
     if summary.get("sites"):
         lines += ["", f"Sites: {summary['sites']['class']}; each bridge held 30 s in its gusts before it starts "
                       "(robustness.site_class.gusty_start)."]

@@ -8,20 +8,15 @@ import pytest
 
 from analysis import uniform_samples
 from dynamics.parameters import DEFAULT
-from ocp import MinimumTimeLowering, RunCheck, run_figures
+from ocp import RunCheck, run_figures
 from robustness import FACTORS, item_maker
-from robustness.closed_loop import CLOSED_LOOP_SITES, LANDING_RAD, closed_loop_tasks
+from robustness.closed_loop import CLOSED_LOOP_SITES, LANDING_RAD
 from robustness.margins import MARGIN_REQUIREMENTS, run_margins
 
 #: Each requirement's pass in the check's own words: the record's flags and failed list.
 PASSES = {"landing": lambda f: f["landed"], "slack": lambda f: "slack" not in f["failed"],
           "overload": lambda f: f["overload_ok"], "braking": lambda f: f["braking_ok"],
           "residual_sway": lambda f: f["sway_ok"], "engine": lambda f: "engine" not in f["failed"]}
-
-
-@pytest.fixture(scope="module")
-def tasks():
-    return closed_loop_tasks(MinimumTimeLowering(DEFAULT).solve())
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +31,7 @@ def runs(tasks):
     out = []
     for case, item in ([(c, i) for c in ("time_schedule", "angle_engine", "angle_hydraulic") for i in items]
                        + [("angle_engine", faults[0]), ("angle_hydraulic", faults[1])]):
-        run, verification, drive = tasks[case].simulate(item)
+        run, _, drive = tasks[case].simulate(item)
         if drive is not None and drive.result.decision is not None and drive.result.decision.refused:
             continue
         own = None if drive is None or drive.actuator.engine_path else drive.actuator.drum_limits(
@@ -56,7 +51,7 @@ def _tightened(runs, base):
     """One Limits per requirement, its limit moved past the middle of the runs' figures (a landing tolerance
     too), so that some runs break it and some keep it."""
     figures = [_checked(run, own, base)[0] for run, own in runs]
-    middle = lambda key: float(np.median([f[key] for f in figures if f[key] is not None]))  # noqa: E731
+    middle = lambda key: float(np.median([f[key] for f in figures if f[key] is not None]))
     rpm = float(np.median([np.max(run.trajectory.engine_rpm) for run, own in runs if own is None]))  # engine path
     return [(dataclasses.replace(base, slack_threshold_N=middle("min_tension_N")), LANDING_RAD),
             (dataclasses.replace(base, overload_max_N=middle("overload_N")), LANDING_RAD),

@@ -1,0 +1,218 @@
+"""One closed-loop run as a case file, and its replay: the controller case, the bridge, the site and its gusts,
+the instruments' noise seed and at most one instrument fault, in JSON (docs/rare_failures.md gives the format).
+
+A case replays the run exactly: the same nominal optimum and tasks (`closed_loop_tasks`), and for the NMPC its
+re-plans bounded by their iterations (`REPLAY_BUDGET`), never by the wall time.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from controllers.errors import check_number, check_whole_number
+from controllers.faults import Fault
+from dynamics.errors import InputError
+from dynamics.ground import GROUNDS
+from dynamics.parameters import DEFAULT, Parameters
+from ocp import MinimumTimeLowering
+
+from .closed_loop import CLOSED_LOOP_CASES, closed_loop_tasks
+from .ranges import FACTORS, item_maker
+
+__all__ = ["CASE_FORMAT", "CASE_VERSION", "REPLAY_BUDGET", "CaseError", "ClosedLoopCase", "read_case", "replay",
+           "write_case"]
+
+CASE_FORMAT = "tmm3m-lowering closed-loop case"
+CASE_VERSION = 1
+#: How a replayed NMPC's re-plans are bounded (`controllers.nmpc.REPLAN_BUDGETS`): by their iterations, so that a
+#: case gives the same run on any computer at any load.
+REPLAY_BUDGET = "iterations"
+#: The cases whose instruments take an injected fault (the automation's; the time schedule has none, the NMPC's
+#: faults are not drawn by the study).
+FAULT_CASES = ("angle_engine", "angle_hydraulic")
+_KEYS = ("format", "version", "case", "parameters", "bridge", "site", "seed", "fault")
+_SITE_KEYS = ("wind_speed_m_s", "slope_deg", "ground", "seed")
+_RANGES = {f.name: f.metadata for f in dataclasses.fields(Parameters)}  # each parameter's unit and allowed range
+
+
+class CaseError(InputError):
+    """A case file is unreadable or a field of it is missing, unknown or out of range: the message names it."""
+
+
+@dataclass(frozen=True)
+class ClosedLoopCase:
+    """One closed-loop run: its controller case, its nominal bridge and the batch item `ClosedLoopTask` takes.
+
+    Parameters
+    ----------
+    case : str
+        A key of CLOSED_LOOP_CASES.
+    base : Parameters
+        The nominal bridge the study ran on (its optimum is the schedules').
+    item : dict
+        {"x", "overrides", "seed"} and optionally "site" and "fault" (`ClosedLoopTask`).
+    """
+
+    case: str
+    base: Parameters
+    item: dict
+
+    def to_dict(self) -> dict:
+        """The case file's content."""
+        return {"format": CASE_FORMAT, "version": CASE_VERSION, "case": self.case,
+                "parameters": self.base.to_dict(), "bridge": {k: self.item[k] for k in ("x", "overrides") if k in self.item},
+                "site": self.item.get("site"), "seed": self.item["seed"], "fault": self.item.get("fault")}
+
+
+def write_case(path: Path | str, case: str, item: dict, base: Parameters = DEFAULT) -> ClosedLoopCase:
+    """Write one run as a case file (checked as `read_case` checks it, before anything is written).
+
+    Parameters
+    ----------
+    path : Path or str
+        The JSON file.
+    case : str
+        The controller case (a key of CLOSED_LOOP_CASES).
+    item : dict
+        The run's batch item or its record (its x, overrides, seed, site and fault are read).
+    base : Parameters
+        The nominal bridge the study ran on.
+
+    Returns
+    -------
+    ClosedLoopCase
+        The case written.
+    """
+    data = {"format": CASE_FORMAT, "version": CASE_VERSION, "case": case, "parameters": base.to_dict(),
+            "bridge": {k: item[k] for k in ("x", "overrides") if k in item}, "site": item.get("site"),
+            "seed": item.get("seed"), "fault": item.get("fault")}
+    parsed = _parse(data, str(path))
+    Path(path).write_text(json.dumps(parsed.to_dict(), indent=2) + "\n", encoding="utf-8")
+    return parsed
+
+
+def read_case(path: Path | str) -> ClosedLoopCase:
+    """Read and check a case file.
+
+    Parameters
+    ----------
+    path : Path or str
+        The JSON file.
+
+    Returns
+    -------
+    ClosedLoopCase
+        Its case; a bad file raises CaseError naming the field, its unit and its allowed range.
+    """
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise CaseError(f"case file {path}: not a readable JSON file ({exc})") from None
+    return _parse(data, str(path))
+
+
+def replay(case: ClosedLoopCase) -> dict:
+    """Run a case: the nominal optimum on its base bridge, its case's task (NMPC re-plans within REPLAY_BUDGET).
+
+    Parameters
+    ----------
+    case : ClosedLoopCase
+        The case.
+
+    Returns
+    -------
+    dict
+        The item and the task's record (`ClosedLoopTask`: landed, failed, refused, margin, margins, binding, ...).
+    """
+    task = closed_loop_tasks(MinimumTimeLowering(case.base).solve(), (case.case,))[case.case]
+    return {**case.item, **dataclasses.replace(task, replan_budget=REPLAY_BUDGET)(case.item)}
+
+
+def _parse(data, where: str) -> ClosedLoopCase:
+    """The case of a file's content; CaseError names the first bad field."""
+    def bad(field: str, why: str) -> CaseError:
+        return CaseError(f"case file {where}: {field}: {why}")
+
+    def checked(prefix: str, check, *args, **kwargs):
+        try:
+            return check(*args, **kwargs)
+        except InputError as exc:
+            raise CaseError(f"case file {where}: {prefix}{exc}") from None
+
+    if not isinstance(data, dict):
+        raise bad("(top level)", f"a JSON object with {', '.join(_KEYS)}, got {type(data).__name__}")
+    _keys(data, _KEYS, ("parameters", "site", "fault"), "", bad)
+    if data["format"] != CASE_FORMAT:
+        raise bad("format", f"{CASE_FORMAT!r}, got {data['format']!r}")
+    if data["version"] != CASE_VERSION:
+        raise bad("version", f"{CASE_VERSION} (the only format this toolkit reads), got {data['version']!r}")
+    case = data["case"]
+    if case not in CLOSED_LOOP_CASES:
+        raise bad("case", f"one of {', '.join(CLOSED_LOOP_CASES)}, got {case!r}")
+    parameters = data.get("parameters") or {}
+    if not isinstance(parameters, dict):
+        raise bad("parameters", f"an object of Parameters fields (the nominal bridge), got {parameters!r}")
+    base = checked("parameters: ", DEFAULT.replace, **parameters)
+    item = {"seed": checked("", check_whole_number, "seed", data["seed"], 0)}
+    bridge = data["bridge"]
+    if not isinstance(bridge, dict) or not bridge or set(bridge) - {"x", "overrides"}:
+        raise bad("bridge", f"an object with x (the factors) and/or overrides (parameters), got {bridge!r}")
+    made = None
+    if "x" in bridge:
+        item["x"] = _factors(bridge["x"], checked, bad)
+        made = item_maker(FACTORS, base)([item["x"][f.name] for f in FACTORS])["overrides"]
+    overrides = bridge.get("overrides", made)
+    if not isinstance(overrides, dict):
+        raise bad("bridge.overrides", f"an object of Parameters fields and values, got {overrides!r}")
+    checked("bridge.overrides: ", base.replace, **overrides)
+    if made is not None and (set(overrides) != set(made)
+                             or any(not math.isclose(overrides[k], v, rel_tol=1e-9) for k, v in made.items())):
+        raise bad("bridge.overrides", f"not those its x makes on the nominal bridge ({made})")
+    item["overrides"] = {k: float(v) for k, v in overrides.items()}
+    if data.get("site") is not None:
+        item["site"] = _site(data["site"], checked, bad)
+    if data.get("fault") is not None:
+        if case not in FAULT_CASES:
+            raise bad("fault", f"only the cases {', '.join(FAULT_CASES)} take an instrument fault; {case} has none")
+        fault = data["fault"]
+        if not isinstance(fault, dict):
+            raise bad("fault", f"an object with sensor, kind, start_s [s] and magnitude [N or counts], got {fault!r}")
+        _keys(fault, ("sensor", "kind", "start_s", "magnitude"), ("magnitude",), "fault.", bad)
+        item["fault"] = dataclasses.asdict(checked("fault.", Fault, **fault))
+    return ClosedLoopCase(case, base, item)
+
+
+def _keys(data: dict, keys: tuple[str, ...], optional: tuple[str, ...], prefix: str, bad) -> None:
+    """Refuse a missing or an unknown key, naming it."""
+    missing = [k for k in keys if k not in data and k not in optional]
+    unknown = sorted(set(data) - set(keys))
+    if missing or unknown:
+        field = (missing or unknown)[0]
+        raise bad(f"{prefix}{field}", "missing" if missing else f"unknown (the fields: {', '.join(keys)})")
+
+
+def _factors(x, checked, bad) -> dict:
+    """The factors' values, every factor given and each within its sampled range."""
+    names = [f.name for f in FACTORS]
+    if not isinstance(x, dict) or set(x) != set(names):
+        raise bad("bridge.x", f"an object with every factor ({', '.join(names)}), got {x!r}")
+    return {f.name: checked("", check_number, f"bridge.x.{f.name}", f.unit, x[f.name], f.low, f.high)
+            for f in FACTORS}
+
+
+def _site(site, checked, bad) -> dict:
+    """The site: steady wind, slope, ground and gust seed, each within the bridge's range."""
+    if not isinstance(site, dict):
+        raise bad("site", f"null or an object with {', '.join(_SITE_KEYS)}, got {site!r}")
+    _keys(site, _SITE_KEYS, (), "site.", bad)
+    if site["ground"] not in GROUNDS:
+        raise bad("site.ground", f"one of {', '.join(sorted(GROUNDS))}, got {site['ground']!r}")
+    wind, slope = (_RANGES[name] for name in ("wind_speed_m_s", "slope_rad"))
+    return {"wind_speed_m_s": checked("", check_number, "site.wind_speed_m_s", "m/s", site["wind_speed_m_s"],
+                                      wind["low"], wind["high"]),
+            "slope_deg": checked("", check_number, "site.slope_deg", "°", site["slope_deg"],
+                                 math.degrees(slope["low"]), math.degrees(slope["high"])),
+            "ground": site["ground"], "seed": checked("", check_whole_number, "site.seed", site["seed"], 0)}
