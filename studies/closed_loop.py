@@ -148,8 +148,13 @@ def run_case(path: Path, t_start: float) -> ClosedLoopResult:
                                     "parameters": case.base.to_dict(), "landing_rad": LANDING_RAD,
                                     "elapsed_s": time.perf_counter() - t_start}), None, {})
 
+def finish(args) -> None:
+    """After a batch, its checkpoint is deleted; a case run leaves an interrupted batch's checkpoint as it was."""
+    if args.case is None:
+        finish_checkpoint(args)
+
 def main(argv: list[str] | None = None) -> int:
-    return study_main("closed_loop", argv, parse, run, render, finish=finish_checkpoint)
+    return study_main("closed_loop", argv, parse, run, render, finish=finish)
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -89,6 +89,17 @@ def test_each_margin_has_the_sign_of_its_own_check_and_the_least_that_of_the_who
     assert {n: s for n, s in seen.items() if s != {True, False}} == {}  # each kind passed and failed
 
 
+def test_a_drum_that_never_stops_is_short_of_a_landing_by_at_least_a_tolerance(runs, tasks):
+    """The run as if its drum had never stopped (no stop index): no landing and no sway window."""
+    run, own = runs[0]
+    turning = dataclasses.replace(run, stop_index=None, window=slice(0, run.trajectory.t_s.size))
+    figures, margins = _checked(turning, own, tasks["angle_engine"].angle.limits)
+    tr = run.trajectory
+    short = -1.0 - abs(tr["centroid_angle_rad"][-1] - tr.params.end_centroid_angle_rad) / LANDING_RAD
+    assert not figures["landed"] and not figures["sway_ok"] and margins["margin"] < 0.0
+    assert margins["margins"]["landing"] == margins["margins"]["residual_sway"] == pytest.approx(short, rel=1e-12)
+
+
 def test_a_refused_start_has_no_margin_and_a_bad_tolerance_is_refused(runs, tasks):
     run, own = runs[0]
     verification = RunCheck(run.trajectory.params, tasks["angle_engine"].angle.limits).verify(run, 1.0, [], own)

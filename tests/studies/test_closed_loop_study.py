@@ -110,9 +110,12 @@ def test_an_angle_schedule_run_with_a_fault_replays_to_its_margin(tmp_path, task
 
 
 def test_an_angle_schedule_run_without_a_fault_replays_to_its_margin(tmp_path, tasks):
+    (tmp_path / "out.checkpoint").mkdir()  # an interrupted batch's: a case run leaves it
+    (tmp_path / "out.checkpoint" / ".tmm3m-checkpoint").write_text("")
     item = case_item(1, site=False)
     replayed = _replayed(tmp_path, "angle_hydraulic", item, tasks["angle_hydraulic"](item))
     assert "site" not in replayed and replayed.get("fault") is None
+    assert (tmp_path / "out.checkpoint" / ".tmm3m-checkpoint").exists()
 
 
 @pytest.mark.slow
