@@ -4,7 +4,9 @@ ranges: the uncertain factors (`Factor`, `FACTORS`) and the batch items they mak
 drives a study runs on many bridges (`baseline_case`, `schedule_cases`) and the outputs of one run
 (`evaluate`, `CaseTask`). optimum: the minimum-time optimum as batch tasks (`solve_optimum`, `ResolveTask`).
 monte_carlo: event probabilities of a sampled batch (`robustness`). local: elasticities at the nominal
-bridge, used as a submodule (``local.simulated_case``, ``local.optimum``). The sampling, batches and
+bridge, used as a submodule (``local.simulated_case``, ``local.optimum``). Also as submodules: margins (a
+closed-loop run's robustness margin, ``margins.run_margins``) and replay (one closed-loop run as a case file,
+``replay.write_case``, ``replay.read_case``, ``replay.replay``). The sampling, batches and
 statistics are `analysis`'s, which samples any object with .name, .low, .high.
 
 >>> import robustness
