@@ -85,10 +85,10 @@ class ShrinkingHorizonPlanner:
         self._stand_in: tuple | None = None  # (a plan on another mesh, its problem solved on this mesh): `prepare`
 
     def prepare(self, plan) -> None:
-        """Before a run: the re-plans' problem solved on this mesh from the start of a plan on another mesh (the
-        design's optimum), so that the first re-plan from that plan starts primal-dual like every later one.
+        """Before a run: the re-plans' problem solved on this mesh from the start of a plan on another mesh.
 
-        The stand-in only warm-starts re-plans from `plan` (`inputs`); the plan followed is still `plan`. Nothing is
+        The plan is the design's optimum; solved on this mesh, the first re-plan from it starts primal-dual like every
+        later one. The stand-in only warm-starts re-plans from `plan` (`inputs`); the plan followed is still `plan`. Nothing is
         solved for a primal planner, a plan on this mesh, or a plan prepared before.
 
         Parameters
