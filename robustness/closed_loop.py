@@ -26,8 +26,8 @@ from .envelope import site_parameters
 from .margins import run_margins
 from .site_class import SiteClass, gusty_start
 
-__all__ = ["CLOSED_LOOP_CASES", "CLOSED_LOOP_RANGE", "CLOSED_LOOP_SITES", "FAULT_MAGNITUDES", "LANDING_RAD", "NMPC_CASES", "ClosedLoopTask",
-           "closed_loop_tasks", "fault_items"]
+__all__ = ["CLOSED_LOOP_CASES", "CLOSED_LOOP_RANGE", "CLOSED_LOOP_SITES", "FAULT_MAGNITUDES", "LANDING_RAD",
+           "NMPC_CASES", "ClosedLoopTask", "closed_loop_tasks", "fault_items"]
 
 #: The automation's landing requirement: the span within ±0.1° of horizontal with the drum stopped.
 LANDING_RAD = math.radians(0.1)
@@ -55,12 +55,12 @@ class ClosedLoopTask:
     """A batch task: one case on one bridge; item {"overrides": {...}, "seed": int (the instruments' noise)} and
     optionally "site" {"wind_speed_m_s", "slope_deg", "ground", "seed" (its gusts)}, "fault" (`Fault`'s fields).
 
-    Returns landed (within LANDING_RAD with the drum stopped), end_error_rad, stopped, lowering_time_s (None
+    Returns landed (within landing_rad with the drum stopped), end_error_rad, stopped, lowering_time_s (None
     if not landed), residual_sway_rad, sway_ok, slack, overload_ok, tension_ok, peak_tension_N,
     overload_N (the largest |T − T_static|), braking_ok, log (the faults the safety layer saw: t_s, sensor,
-    fault), failed (the limits broken), refused, margin, margins and binding (`robustness.margins.run_margins`); for the NMPC also own_optimum_s (the OCP on the bridge's true
-    parameters; None if it has none), replans, replans_dropped, replan_median_s, replan_max_s and factors (the
-    EKF's at its last re-plan).
+    fault), failed (the limits broken), refused, margin, margins and binding (`robustness.margins.run_margins`);
+    for the NMPC also own_optimum_s (the OCP on the bridge's true parameters; None if it has none), replans,
+    replans_dropped, replan_median_s, replan_max_s and factors (the EKF's at its last re-plan).
 
     Parameters
     ----------
@@ -80,6 +80,8 @@ class ClosedLoopTask:
         The nominal optimum (for the NMPC cases: its first plan and its problem).
     replan_budget : str
         How the NMPC's re-plans are bounded (`controllers.nmpc.REPLAN_BUDGETS`): "iterations" replays a run exactly.
+    landing_rad : float
+        The landing requirement [rad]: |span above horizontal| when the drum stops (a case file states its own).
     """
 
     case: str
@@ -90,6 +92,7 @@ class ClosedLoopTask:
     turbulence: Turbulence = Turbulence()
     design: LoweringSolution | None = None
     replan_budget: str = "wall_time"
+    landing_rad: float = LANDING_RAD
 
     def simulate(self, item: dict) -> tuple[ScheduleRun, Verification, object]:
         """The case's run on the item's bridge, its verification and its drive.
@@ -141,9 +144,9 @@ class ClosedLoopTask:
         refused = bool(decision is not None and decision.refused)
         own = None if drive is None or drive.actuator.engine_path else drive.actuator.drum_limits(
             run.trajectory.params.transmission_ratio)
-        return {**run_figures(run, verification, LANDING_RAD), "log": log,
-                **run_margins(run, verification, self.angle.limits if drive is None else drive.limits, LANDING_RAD,
-                              own, refused),
+        return {**run_figures(run, verification, self.landing_rad), "log": log,
+                **run_margins(run, verification, self.angle.limits if drive is None else drive.limits,
+                              self.landing_rad, own, refused),
                 "interlock_refused": refused,
                 "interlock_reason": "" if decision is None else decision.describe(),
                 **(_nmpc_figures(drive, run.trajectory.params, self.angle.limits) if isinstance(drive, NmpcDrive) else {})}

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from controllers.instruments import SENSORS
 from dynamics.drive import RPM_TO_RAD_S
 from dynamics.errors import InputError
 from ocp import ScheduleRun, Verification
@@ -35,8 +36,9 @@ MARGIN_REQUIREMENTS = {
               "1 at the limit, where the drive runs by design",
 }
 #: The least scale [N] of the slack margin: a zero slack threshold (which Limits allows) would divide by zero;
-#: the load pin's accuracy (0.5 % of its 250 kN full scale, docs/automation.md) is the smallest tension that means.
-SLACK_SCALE_MIN_N = 1250.0
+#: the load pin's accuracy (0.5 % of its 250 kN full scale, `controllers.instruments.SENSORS`, docs/automation.md)
+#: is the smallest tension that means anything.
+SLACK_SCALE_MIN_N = SENSORS["load_pin"].accuracy
 
 
 def engine_margin(run: ScheduleRun, limits: Limits, drive_limits: tuple[float, float] | None = None) -> float:

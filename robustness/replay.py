@@ -1,15 +1,18 @@
 """One closed-loop run as a case file, and its replay: the controller case, the bridge, the site and its gusts,
-the instruments' noise seed and at most one instrument fault, in JSON (docs/rare_failures.md gives the format).
+the instruments' noise seed and at most one instrument fault, with the limits, the gusts' turbulence and the
+landing tolerance the study ran on, in JSON (docs/rare_failures.md gives the format).
 
-A case replays the run exactly: the same nominal optimum and tasks (`closed_loop_tasks`), and for the NMPC its
-re-plans bounded by their iterations (`REPLAY_BUDGET`), never by the wall time.
+A case replays the run exactly: the same nominal optimum (on the file's bridge and limits) and tasks
+(`closed_loop_tasks`), and for the NMPC its re-plans bounded by their iterations (`REPLAY_BUDGET`), never by the
+wall time; a study default changed later does not change a written case.
 """
 from __future__ import annotations
 
 import dataclasses
 import json
 import math
-from dataclasses import dataclass
+import os
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from controllers.errors import check_number, check_whole_number
@@ -17,9 +20,10 @@ from controllers.faults import Fault
 from dynamics.errors import InputError
 from dynamics.ground import GROUNDS
 from dynamics.parameters import DEFAULT, Parameters
-from ocp import MinimumTimeLowering
+from dynamics.wind import Turbulence
+from ocp import Limits, MinimumTimeLowering
 
-from .closed_loop import CLOSED_LOOP_CASES, closed_loop_tasks
+from .closed_loop import CLOSED_LOOP_CASES, CLOSED_LOOP_SITES, LANDING_RAD, closed_loop_tasks
 from .ranges import FACTORS, item_maker
 
 __all__ = ["CASE_FORMAT", "CASE_VERSION", "REPLAY_BUDGET", "CaseError", "ClosedLoopCase", "read_case", "replay",
@@ -33,7 +37,11 @@ REPLAY_BUDGET = "iterations"
 #: The cases whose instruments take an injected fault (the automation's; the time schedule has none, the NMPC's
 #: faults are not drawn by the study).
 FAULT_CASES = ("angle_engine", "angle_hydraulic")
-_KEYS = ("format", "version", "case", "parameters", "bridge", "site", "seed", "fault")
+_KEYS = ("format", "version", "case", "parameters", "limits", "turbulence", "landing_rad", "bridge", "site", "seed",
+         "fault")
+#: The keys a case file may leave out: the paper's bridge, the study's limits, turbulence and landing tolerance
+#: of today's code, no site, no fault (`write_case` always writes them).
+_OPTIONAL = ("parameters", "limits", "turbulence", "landing_rad", "site", "fault")
 _SITE_KEYS = ("wind_speed_m_s", "slope_deg", "ground", "seed")
 _RANGES = {f.name: f.metadata for f in dataclasses.fields(Parameters)}  # each parameter's unit and allowed range
 
@@ -54,21 +62,40 @@ class ClosedLoopCase:
         The nominal bridge the study ran on (its optimum is the schedules').
     item : dict
         {"x", "overrides", "seed"} and optionally "site" and "fault" (`ClosedLoopTask`).
+    limits : Limits
+        The limits the study ran on (its optimum's and every run's check).
+    turbulence : Turbulence
+        The turbulence a site's gusts are drawn with (the study's site class's).
+    landing_rad : float
+        The landing requirement [rad] (|span above horizontal| when the drum stops).
     """
 
     case: str
     base: Parameters
     item: dict
+    limits: Limits = field(default_factory=Limits)
+    turbulence: Turbulence = CLOSED_LOOP_SITES.turbulence
+    landing_rad: float = LANDING_RAD
 
     def to_dict(self) -> dict:
         """The case file's content."""
-        return {"format": CASE_FORMAT, "version": CASE_VERSION, "case": self.case,
-                "parameters": self.base.to_dict(), "bridge": {k: self.item[k] for k in ("x", "overrides") if k in self.item},
-                "site": self.item.get("site"), "seed": self.item["seed"], "fault": self.item.get("fault")}
+        return _content(self.case, self.item, self.base, self.limits, self.turbulence, self.landing_rad)
 
 
-def write_case(path: Path | str, case: str, item: dict, base: Parameters = DEFAULT) -> ClosedLoopCase:
-    """Write one run as a case file (checked as `read_case` checks it, before anything is written).
+def _content(case: str, item: dict, base: Parameters, limits: Limits, turbulence: Turbulence,
+             landing_rad: float) -> dict:
+    """A case file's content from a run's item (or record) and what the study ran it on."""
+    return {"format": CASE_FORMAT, "version": CASE_VERSION, "case": case, "parameters": base.to_dict(),
+            "limits": limits.to_dict(), "turbulence": turbulence.to_dict(), "landing_rad": landing_rad,
+            "bridge": {k: item[k] for k in ("x", "overrides") if k in item}, "site": item.get("site"),
+            "seed": item.get("seed"), "fault": item.get("fault")}
+
+
+def write_case(path: Path | str, case: str, item: dict, base: Parameters = DEFAULT, limits: Limits = Limits(),
+               turbulence: Turbulence = CLOSED_LOOP_SITES.turbulence, landing_rad: float = LANDING_RAD
+               ) -> ClosedLoopCase:
+    """Write one run as a case file (checked as `read_case` checks it before anything is written; the file appears
+    whole or not at all).
 
     Parameters
     ----------
@@ -80,17 +107,27 @@ def write_case(path: Path | str, case: str, item: dict, base: Parameters = DEFAU
         The run's batch item or its record (its x, overrides, seed, site and fault are read).
     base : Parameters
         The nominal bridge the study ran on.
+    limits : Limits
+        The limits the study ran on (the closed-loop study: the defaults).
+    turbulence : Turbulence
+        The turbulence of the site's gusts (the closed-loop study: `CLOSED_LOOP_SITES`').
+    landing_rad : float
+        The landing requirement [rad] (the closed-loop study: `LANDING_RAD`).
 
     Returns
     -------
     ClosedLoopCase
         The case written.
     """
-    data = {"format": CASE_FORMAT, "version": CASE_VERSION, "case": case, "parameters": base.to_dict(),
-            "bridge": {k: item[k] for k in ("x", "overrides") if k in item}, "site": item.get("site"),
-            "seed": item.get("seed"), "fault": item.get("fault")}
-    parsed = _parse(data, str(path))
-    Path(path).write_text(json.dumps(parsed.to_dict(), indent=2) + "\n", encoding="utf-8")
+    parsed = _parse(_content(case, item, base, limits, turbulence, landing_rad), str(path))
+    path = Path(path)
+    scratch = path.with_name(f".{path.name}.partial")
+    try:
+        scratch.write_text(json.dumps(parsed.to_dict(), indent=2) + "\n", encoding="utf-8")
+        os.replace(scratch, path)
+    except BaseException:
+        scratch.unlink(missing_ok=True)
+        raise
     return parsed
 
 
@@ -127,8 +164,10 @@ def replay(case: ClosedLoopCase) -> dict:
     dict
         The item and the task's record (`ClosedLoopTask`: landed, failed, refused, margin, margins, binding, ...).
     """
-    task = closed_loop_tasks(MinimumTimeLowering(case.base).solve(), (case.case,))[case.case]
-    return {**case.item, **dataclasses.replace(task, replan_budget=REPLAY_BUDGET)(case.item)}
+    task = closed_loop_tasks(MinimumTimeLowering(case.base, case.limits).solve(), (case.case,))[case.case]
+    task = dataclasses.replace(task, replan_budget=REPLAY_BUDGET, turbulence=case.turbulence,
+                               landing_rad=case.landing_rad)
+    return {**case.item, **task(case.item)}
 
 
 def _parse(data, where: str) -> ClosedLoopCase:
@@ -144,10 +183,10 @@ def _parse(data, where: str) -> ClosedLoopCase:
 
     if not isinstance(data, dict):
         raise bad("(top level)", f"a JSON object with {', '.join(_KEYS)}, got {type(data).__name__}")
-    _keys(data, _KEYS, ("parameters", "site", "fault"), "", bad)
+    _keys(data, _KEYS, _OPTIONAL, "", bad)
     if data["format"] != CASE_FORMAT:
         raise bad("format", f"{CASE_FORMAT!r}, got {data['format']!r}")
-    if data["version"] != CASE_VERSION:
+    if type(data["version"]) is not int or data["version"] != CASE_VERSION:
         raise bad("version", f"{CASE_VERSION} (the only format this toolkit reads), got {data['version']!r}")
     case = data["case"]
     if case not in CLOSED_LOOP_CASES:
@@ -156,6 +195,10 @@ def _parse(data, where: str) -> ClosedLoopCase:
     if not isinstance(parameters, dict):
         raise bad("parameters", f"an object of Parameters fields (the nominal bridge), got {parameters!r}")
     base = checked("parameters: ", DEFAULT.replace, **parameters)
+    limits = _table(data, "limits", Limits(), checked, bad)
+    turbulence = _table(data, "turbulence", CLOSED_LOOP_SITES.turbulence, checked, bad)
+    landing_rad = data.get("landing_rad", LANDING_RAD)
+    checked("", check_number, "landing_rad", "rad", landing_rad, 0.0, math.pi / 2, low_open=True)
     item = {"seed": checked("", check_whole_number, "seed", data["seed"], 0)}
     bridge = data["bridge"]
     if not isinstance(bridge, dict) or not bridge or set(bridge) - {"x", "overrides"}:
@@ -182,7 +225,17 @@ def _parse(data, where: str) -> ClosedLoopCase:
             raise bad("fault", f"an object with sensor, kind, start_s [s] and magnitude [N or counts], got {fault!r}")
         _keys(fault, ("sensor", "kind", "start_s", "magnitude"), ("magnitude",), "fault.", bad)
         item["fault"] = dataclasses.asdict(checked("fault.", Fault, **fault))
-    return ClosedLoopCase(case, base, item)
+    return ClosedLoopCase(case, base, item, limits, turbulence, float(landing_rad))
+
+
+def _table(data: dict, key: str, default, checked, bad):
+    """A Limits or Turbulence from its object of fields (each field checked by its class), or the default."""
+    values = data.get(key)
+    if values is None:
+        return default
+    if not isinstance(values, dict):
+        raise bad(key, f"an object of {type(default).__name__} fields, got {values!r}")
+    return checked(f"{key}: ", default.replace, **values)
 
 
 def _keys(data: dict, keys: tuple[str, ...], optional: tuple[str, ...], prefix: str, bad) -> None:

@@ -145,7 +145,8 @@ def run_case(path: Path, t_start: float) -> ClosedLoopResult:
     progress(f"case {path}: {case.case}")
     record = {"controller": case.case, **replay(case)}
     return ClosedLoopResult(finite({"case": record, "case_file": str(path), "replan_budget": REPLAY_BUDGET,
-                                    "parameters": case.base.to_dict(), "landing_rad": LANDING_RAD,
+                                    "parameters": case.base.to_dict(), "limits": case.limits.to_dict(),
+                                    "turbulence": case.turbulence.to_dict(), "landing_rad": case.landing_rad,
                                     "elapsed_s": time.perf_counter() - t_start}), None, {})
 
 def finish(args) -> None:

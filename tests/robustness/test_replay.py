@@ -1,13 +1,16 @@
 """Case files: a bad field refused by name, with its unit and range; a case written, read and written again is the
-same (the replay itself is tested through the study, tests/studies/test_closed_loop_study.py)."""
+same, with the limits, turbulence and landing tolerance it was written with (the replay itself is tested through
+the study, tests/studies/test_closed_loop_study.py)."""
 import json
 
 import pytest
 
 from analysis import uniform_samples
 from dynamics.parameters import DEFAULT
+from dynamics.wind import Turbulence
+from ocp import Limits
 from robustness import FACTORS, item_maker
-from robustness.closed_loop import CLOSED_LOOP_SITES
+from robustness.closed_loop import CLOSED_LOOP_SITES, LANDING_RAD
 from robustness.replay import CaseError, read_case, write_case
 
 
@@ -26,6 +29,13 @@ def _good() -> dict:
 
 @pytest.mark.parametrize("change, message", [
     (lambda d: d.update(version=2), "version: 1"),
+    (lambda d: d.update(version=True), "version: 1"),
+    (lambda d: d.update(format="a case"), "format: 'tmm3m-lowering closed-loop case'"),
+    (lambda d: d.update(limits={"tension_max_N": -1.0}), "limits: tension_max_N [N], allowed (0.0, inf): got -1.0"),
+    (lambda d: d.update(limits={"colour": 1.0}), "limits: unknown limit(s) ['colour']"),
+    (lambda d: d.update(limits=[1.0]), "limits: an object of Limits fields"),
+    (lambda d: d.update(turbulence={"intensity": 2.0}), "turbulence: intensity [-], allowed (0.0, 1.0]: got 2.0"),
+    (lambda d: d.update(landing_rad=0.0), "landing_rad [rad], allowed (0, 1.5708]: got 0.0"),
     (lambda d: d.update(case="nmpc"), "case: one of time_schedule, angle_engine"),
     (lambda d: d.pop("seed"), "seed: missing"),
     (lambda d: d.update(seed=-1), "seed [-]: a whole number ≥ 0, got -1"),
@@ -55,12 +65,18 @@ def test_a_case_file_round_trips_and_write_case_refuses_a_bad_item_before_writin
     path = tmp_path / "good.json"
     path.write_text(json.dumps(_good()))
     case = read_case(path)
-    assert case.item["overrides"] == item_maker(FACTORS, DEFAULT)([case_item(0)["x"][f.name] for f in FACTORS])["overrides"]
+    made = item_maker(FACTORS, DEFAULT)([case_item(0)["x"][f.name] for f in FACTORS])["overrides"]
+    assert case.item["overrides"] == made
+    assert (case.limits, case.turbulence, case.landing_rad) == (Limits(), CLOSED_LOOP_SITES.turbulence, LANDING_RAD)
     again = write_case(tmp_path / "again.json", case.case, case.item, case.base)
     assert read_case(tmp_path / "again.json") == again == case
+    own = (Limits(tension_max_N=150e3), Turbulence(intensity=0.1), 2 * LANDING_RAD)  # what another study ran on
+    written = write_case(tmp_path / "own.json", case.case, case.item, case.base, *own)
+    assert (written.limits, written.turbulence, written.landing_rad) == own
+    assert read_case(tmp_path / "own.json") == written
     with pytest.raises(CaseError, match="seed"):
         write_case(tmp_path / "never.json", "angle_engine", {"overrides": {}})
-    assert not (tmp_path / "never.json").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["again.json", "good.json", "own.json"]  # nothing partial
     (tmp_path / "not.json").write_text("{")
     with pytest.raises(CaseError, match="not a readable JSON file"):
         read_case(tmp_path / "not.json")

@@ -8,15 +8,20 @@ import pytest
 from controllers import AngleSchedule
 from dynamics.parameters import DEFAULT
 from ocp import MinimumTimeLowering
-from robustness.closed_loop import closed_loop_tasks
+from robustness.closed_loop import LANDING_RAD, closed_loop_tasks
 from robustness.replay import REPLAY_BUDGET, write_case
 from studies import closed_loop
 from tests.robustness.test_replay import case_item
 
 
 @pytest.fixture(scope="module")
-def tasks():
-    return closed_loop_tasks(MinimumTimeLowering(DEFAULT).solve())
+def solution():
+    return MinimumTimeLowering(DEFAULT).solve()
+
+
+def _task(solution, case: str):
+    """The study's task of one case (only angle_hydraulic's designs the damping loop, the costly part)."""
+    return closed_loop_tasks(solution, (case,))[case]
 
 
 def test_two_bridges_write_the_contract_and_the_angle_schedule_lands_them(tmp_path):
@@ -84,10 +89,11 @@ def test_the_worst_bridge_is_one_the_interlock_let_start():
     assert _worst([refused]) is None
 
 
-def _replayed(tmp_path, case: str, item: dict, original: dict) -> dict:
-    """The study's --case run of the item's case file, checked against the original run's record."""
+def _replayed(tmp_path, case: str, item: dict, original: dict, **study) -> dict:
+    """The study's --case run of the item's case file (`write_case`'s study keywords), checked against the
+    original run's record."""
     path = tmp_path / "case.json"
-    write_case(path, case, item)
+    write_case(path, case, item, **study)
     assert closed_loop.main(["--case", str(path), "--out", str(tmp_path / "out")]) == 0
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     replayed = summary["case"]
@@ -103,25 +109,29 @@ def _replayed(tmp_path, case: str, item: dict, original: dict) -> dict:
     return replayed
 
 
-def test_an_angle_schedule_run_with_a_fault_replays_to_its_margin(tmp_path, tasks):
-    item = {**case_item(0), "fault": {"sensor": "load_pin", "kind": "spike", "start_s": 25.0, "magnitude": 50e3}}
-    replayed = _replayed(tmp_path, "angle_engine", item, tasks["angle_engine"](item))
-    assert replayed["fault"] == item["fault"] and replayed["log"]  # the safety layer saw it again
-
-
-def test_an_angle_schedule_run_without_a_fault_replays_to_its_margin(tmp_path, tasks):
+def test_an_angle_schedule_run_with_a_fault_replays_to_its_margin(tmp_path, solution):
+    """On a site, with a fault and the case file's own landing tolerance (twice the study's: a replay that took
+    the study's instead would give another landing margin)."""
     (tmp_path / "out.checkpoint").mkdir()  # an interrupted batch's: a case run leaves it
     (tmp_path / "out.checkpoint" / ".tmm3m-checkpoint").write_text("")
-    item = case_item(1, site=False)
-    replayed = _replayed(tmp_path, "angle_hydraulic", item, tasks["angle_hydraulic"](item))
-    assert "site" not in replayed and replayed.get("fault") is None
+    item = {**case_item(0), "fault": {"sensor": "load_pin", "kind": "spike", "start_s": 25.0, "magnitude": 50e3}}
+    original = dataclasses.replace(_task(solution, "angle_engine"), landing_rad=2 * LANDING_RAD)(item)
+    replayed = _replayed(tmp_path, "angle_engine", item, original, landing_rad=2 * LANDING_RAD)
+    assert replayed["fault"] == item["fault"] and replayed["log"]  # the safety layer saw it again
     assert (tmp_path / "out.checkpoint" / ".tmm3m-checkpoint").exists()
 
 
 @pytest.mark.slow
-def test_an_nmpc_run_replays_to_its_margin(tmp_path, tasks):
+def test_an_angle_schedule_run_without_a_fault_replays_to_its_margin(tmp_path, solution):
+    item = case_item(1, site=False)
+    replayed = _replayed(tmp_path, "angle_hydraulic", item, _task(solution, "angle_hydraulic")(item))
+    assert "site" not in replayed and replayed.get("fault") is None
+
+
+@pytest.mark.slow
+def test_an_nmpc_run_replays_to_its_margin(tmp_path, solution):
     item = case_item(2)
-    original = dataclasses.replace(tasks["nmpc_engine"], replan_budget=REPLAY_BUDGET)(item)
+    original = dataclasses.replace(_task(solution, "nmpc_engine"), replan_budget=REPLAY_BUDGET)(item)
     assert original["replans"] > 0
     _replayed(tmp_path, "nmpc_engine", item, original)
 
