@@ -19,7 +19,7 @@ from controllers.errors import check_number, check_whole_number
 from controllers.faults import Fault
 from dynamics.errors import InputError
 from dynamics.ground import GROUNDS
-from dynamics.parameters import DEFAULT, Parameters
+from dynamics.parameters import DEFAULT, SITE_FIELDS, Parameters
 from dynamics.wind import Turbulence
 from ocp import Limits, MinimumTimeLowering
 
@@ -91,7 +91,7 @@ def _content(case: str, item: dict, base: Parameters, limits: Limits, turbulence
             "seed": item.get("seed"), "fault": item.get("fault")}
 
 
-def write_case(path: Path | str, case: str, item: dict, base: Parameters = DEFAULT, limits: Limits = Limits(),
+def write_case(path: Path | str, case: str, item: dict, base: Parameters = DEFAULT, limits: Limits | None = None,
                turbulence: Turbulence = CLOSED_LOOP_SITES.turbulence, landing_rad: float = LANDING_RAD
                ) -> ClosedLoopCase:
     """Write one run as a case file (checked as `read_case` checks it before anything is written; the file appears
@@ -107,8 +107,8 @@ def write_case(path: Path | str, case: str, item: dict, base: Parameters = DEFAU
         The run's batch item or its record (its x, overrides, seed, site and fault are read).
     base : Parameters
         The nominal bridge the study ran on.
-    limits : Limits
-        The limits the study ran on (the closed-loop study: the defaults).
+    limits : Limits or None
+        The limits the study ran on; None: the defaults (the closed-loop study's).
     turbulence : Turbulence
         The turbulence of the site's gusts (the closed-loop study: `CLOSED_LOOP_SITES`').
     landing_rad : float
@@ -119,7 +119,7 @@ def write_case(path: Path | str, case: str, item: dict, base: Parameters = DEFAU
     ClosedLoopCase
         The case written.
     """
-    parsed = _parse(_content(case, item, base, limits, turbulence, landing_rad), str(path))
+    parsed = _parse(_content(case, item, base, limits or Limits(), turbulence, landing_rad), str(path))
     path = Path(path)
     scratch = path.with_name(f".{path.name}.partial")
     try:
@@ -195,6 +195,9 @@ def _parse(data, where: str) -> ClosedLoopCase:
     if not isinstance(parameters, dict):
         raise bad("parameters", f"an object of Parameters fields (the nominal bridge), got {parameters!r}")
     base = checked("parameters: ", DEFAULT.replace, **parameters)
+    if not base.paper_site:
+        raise bad("parameters", "the nominal bridge on the paper's level, rigid, windless site (its "
+                                f"{', '.join(SITE_FIELDS)} 0): the case's site is its site field")
     limits = _table(data, "limits", Limits(), checked, bad)
     turbulence = _table(data, "turbulence", CLOSED_LOOP_SITES.turbulence, checked, bad)
     landing_rad = data.get("landing_rad", LANDING_RAD)
@@ -211,6 +214,10 @@ def _parse(data, where: str) -> ClosedLoopCase:
     if not isinstance(overrides, dict):
         raise bad("bridge.overrides", f"an object of Parameters fields and values, got {overrides!r}")
     checked("bridge.overrides: ", base.replace, **overrides)
+    on_site = sorted(set(overrides) & set(SITE_FIELDS))
+    if on_site:
+        raise bad("bridge.overrides", f"the bridge's parameters, not its site ({', '.join(on_site)}): the case's "
+                                      "site is its site field")
     if made is not None and (set(overrides) != set(made)
                              or any(not math.isclose(overrides[k], v, rel_tol=1e-9) for k, v in made.items())):
         raise bad("bridge.overrides", f"not those its x makes on the nominal bridge ({made})")

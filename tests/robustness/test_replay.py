@@ -44,6 +44,8 @@ def _good() -> dict:
     (lambda d: d["bridge"].update(overrides={"k_c": 1.0}), "bridge.overrides: not those its x makes"),
     (lambda d: d["bridge"].update(x=None, overrides={"m_b": -5.0}), "bridge.x: an object with every factor"),
     (lambda d: d.update(bridge={"overrides": {"m_b": -5.0}}), "bridge.overrides: m_b [kg], allowed"),
+    (lambda d: d.update(bridge={"overrides": {"slope_rad": 0.05}}), "bridge.overrides: the bridge's parameters, not"),
+    (lambda d: d.update(parameters={"wind_speed_m_s": 3.0}), "parameters: the nominal bridge on the paper's level"),
     (lambda d: d["site"].update(slope_deg=20.0), "site.slope_deg [°], allowed [-11.4592, 11.4592]: got 20.0"),
     (lambda d: d["site"].update(wind_speed_m_s="calm"), "site.wind_speed_m_s [m/s], allowed [-40, 40]"),
     (lambda d: d["site"].update(ground="ice"), "site.ground: one of"),
