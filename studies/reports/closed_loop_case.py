@@ -1,6 +1,8 @@
 """report.md of one closed-loop case replayed from its case file (`studies/closed_loop.py --case`)."""
 from __future__ import annotations
 
+import math
+
 from studies.common import markdown_table
 from studies.reports.text import number
 
@@ -19,7 +21,8 @@ def case_report(summary: dict, labels: dict) -> str:
                 f"ground, gust seed {site['seed']}")
              + f"; noise seed {case['seed']}; "
              + ("no fault" if fault is None else f"fault: {fault['sensor']} {fault['kind']} at {fault['start_s']:.3f} s")
-             + f". NMPC re-plans bounded by their {summary['replan_budget']} (a case replays exactly).", ""]
+             + f". Landing within ±{math.degrees(summary['landing_rad']):.3f}°, the limits in summary.json; NMPC "
+               f"re-plans bounded by their {summary['replan_budget']} (a case replays exactly).", ""]
     if case["refused"]:
         return "\n".join(lines + [f"Refused at the start (no margin): {case['interlock_reason']}"]) + "\n"
     end = case.get("end_error_rad")
