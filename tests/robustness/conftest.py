@@ -1,4 +1,6 @@
-"""The closed-loop study's tasks on the nominal optimum, built once for the margin and replay tests."""
+"""The closed-loop study's tasks on the nominal optimum, built once for the margin tests."""
+import dataclasses
+
 import pytest
 
 from dynamics.parameters import DEFAULT
@@ -8,4 +10,7 @@ from robustness.closed_loop import closed_loop_tasks
 
 @pytest.fixture(scope="session")
 def tasks():
-    return closed_loop_tasks(MinimumTimeLowering(DEFAULT).solve())
+    """The time schedule, the angle schedule on the engine path, and on the hydraulic drive without its damping
+    loop: the margins read the drive's own drum limits, not its damping, and the loop's design takes seconds."""
+    tasks = closed_loop_tasks(MinimumTimeLowering(DEFAULT).solve(), ("time_schedule", "angle_engine"))
+    return {**tasks, "angle_hydraulic": dataclasses.replace(tasks["angle_engine"], case="angle_hydraulic")}
