@@ -304,15 +304,21 @@ def test_ctrl_c_while_the_workers_start_is_honoured_once_they_have_and_the_worke
             repr(signal.SIG_IGN)}
     start, started = distributed.LocalCluster, []
 
-    def interrupted_start(*args, **kwargs):  # the Ctrl-C arrives as the workers start, whatever the machine's speed
-        os.kill(os.getpid(), signal.SIGINT)
+    def interrupted_start(*args, **kwargs):  # the Ctrl-C arrives as the first start runs, whatever the machine's speed
+        if not started:
+            os.kill(os.getpid(), signal.SIGINT)
         started.append(start(*args, **kwargs))  # not reached if the interrupt is acted on inside the start
         return started[-1]
 
     monkeypatch.setattr(distributed, "LocalCluster", interrupted_start)
+    # a Ctrl-C raises here as in a terminal's Python (a pytest-xdist worker ignores SIGINT)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     runner = Runner(None, n_workers=1)
-    with pytest.raises(KeyboardInterrupt):
-        with runner:
-            pytest.fail("the interrupt was lost")
-    assert started and started[0].status.name == "closed", "the start was cut, or its cluster left running"
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            with runner:
+                pytest.fail("the interrupt was lost")
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert len(started) == 1 and started[0].status.name == "closed", "the start was cut, or its cluster left running"
     assert runner.client is None and runner._cluster is None
