@@ -4,11 +4,16 @@ bridge, one NLP for every re-plan, warm-started from the plan it replaces shifte
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import math
+from functools import lru_cache
 from typing import NamedTuple
 
+import casadi as ca
 import numpy as np
 
-from dynamics.model import STATE_INDEX
+from dynamics import compiled as compiled_code
+from dynamics.model import N_STATE, STATE_INDEX
 from ocp import MinimumTimeLowering
 from ocp.collocation import (
     CollocationSolution,
@@ -18,7 +23,9 @@ from ocp.collocation import (
 )
 from ocp.constraints import drum_limits
 
+from .damped_drive import SAMPLE_TIME_S
 from .errors import DesignError, check_number, check_whole_number
+from .estimation import predictor
 
 __all__ = ["NMPC_INTERVALS", "NMPC_MAX_ITERATIONS", "PLAN_FEASIBILITY_TOL", "WARM_STARTS", "ReplanInputs",
            "ShrinkingHorizonPlanner"]
@@ -35,6 +42,19 @@ NMPC_MAX_ITERATIONS = 20
 PLAN_FEASIBILITY_TOL = 1e-4
 #: How a re-plan starts (`ShrinkingHorizonPlanner.warm_start`).
 WARM_STARTS = ("primal-dual", "primal")
+#: Controller ticks of one call of the simulated guess's compiled RK4 (`ShrinkingHorizonPlanner.simulated_guess`):
+#: one second's, so a plan of any length is a few dozen calls of one generated function.
+_GUESS_STEPS = round(1.0 / SAMPLE_TIME_S)
+
+
+@lru_cache(maxsize=4)
+def _simulation(variant, steps: int):
+    """`steps` controller ticks of the filter's RK4 from x with the drum accelerations a, every tick's state:
+    (x, a, p) -> the states after each tick, tick-major (generated C where a compiler is found)."""
+    tick = predictor(variant, SAMPLE_TIME_S, 1)
+    x, a, p = ca.MX.sym("x", N_STATE), ca.MX.sym("a", 1, steps), ca.MX.sym("p", tick.size1_in(2))
+    name = f"tmm3m_replan_guess_{steps}_{hashlib.sha1(repr(variant).encode()).hexdigest()[:12]}"
+    return compiled_code.function(ca.Function(name, [x, a, p], [ca.vec(tick.mapaccum(steps)(x, a, p))]))
 
 
 class ReplanInputs(NamedTuple):
@@ -65,8 +85,8 @@ class ShrinkingHorizonPlanner:
     warm_start : str
         "primal-dual": from the plan's variables and multipliers, both shifted in time (`RadauTranscription.
         shifted_multipliers`; a plan on another mesh, the design's optimum, has none), about half the iterations;
-        one that stops at its iterations on an infeasible point is run again from the variables only;
-        "primal": from the plan's variables only.
+        one that ends neither converged nor feasible (nor late) is run again from `simulated_guess` without
+        multipliers; "primal": from the plan's variables only.
     """
 
     def __init__(self, design: MinimumTimeLowering, max_iterations: int = NMPC_MAX_ITERATIONS,
@@ -82,6 +102,7 @@ class ShrinkingHorizonPlanner:
         self.transcription = self.design.transcription(graded_fractions(self.design.intervals), compiled)
         for warm in (False, True):  # built now, not inside a period
             self.transcription.solver_for(warm, self.iteration_cap(warm), budget_s, receding=True)
+        self._simulate = _simulation(self.design.variant, _GUESS_STEPS)
         self._stand_in: tuple | None = None  # (a plan on another mesh, its problem solved on this mesh): `prepare`
 
     def prepare(self, plan) -> None:
@@ -131,12 +152,53 @@ class ShrinkingHorizonPlanner:
         solution = self.transcription.solve(inputs.guess, inputs.problem, inputs.multipliers,
                                             max_iterations=self.iteration_cap(warm), max_wall_time_s=self.budget_s,
                                             receding=True)
-        if warm and solution.status == "Maximum_Iterations_Exceeded" and not self.acceptable(solution):
-            first = solution.iterations  # multipliers too far off (a jump in the estimate): primal only
-            solution = self.transcription.solve(inputs.guess, inputs.problem, max_iterations=self.iteration_cap(False),
+        if warm and not self.acceptable(solution) and solution.status != "Maximum_WallTime_Exceeded":
+            first = solution.iterations  # the plan's states do not fit the estimate (a jump in it): its own guess
+            old, offset, remaining = self._shifted(start_s, previous)
+            guess = self.simulated_guess(inputs.problem, old, offset, remaining)
+            solution = self.transcription.solve(guess, inputs.problem, max_iterations=self.iteration_cap(False),
                                                 max_wall_time_s=self.budget_s, receding=True)
             solution.iterations += first
         return solution
+
+    def simulated_guess(self, problem: MinimumTimeProblem, old: CollocationSolution, offset_s: float,
+                        final_time_s: float) -> np.ndarray:
+        """The plan's drum accelerations from offset_s on, simulated on the re-plan's bridge from its start: a guess
+        that satisfies the re-plan's own model where the plan's states, made on another bridge, do not.
+
+        The filter's RK4 over controller ticks (`predictor`), the drum at rest after the plan's end; the controls
+        are the plan's.
+
+        Parameters
+        ----------
+        problem : MinimumTimeProblem
+            The re-plan's problem (its start, its bridge, its scales).
+        old : CollocationSolution
+            The plan's solution.
+        offset_s : float
+            How far into it the re-plan starts [s].
+        final_time_s : float
+            The guessed final time [s].
+
+        Returns
+        -------
+        ndarray
+            The scaled variable vector.
+        """
+        steps = _GUESS_STEPS
+        calls = max(math.ceil(final_time_s / (steps * SAMPLE_TIME_S)), 1)
+        t_s = SAMPLE_TIME_S * np.arange(calls * steps + 1)
+        accelerations = np.where(t_s[:-1] < final_time_s, old.control(t_s[:-1] + offset_s)[:, 0], 0.0)
+        states = [np.asarray(problem.x0, dtype=float)[None, :]]
+        for k in range(calls):
+            block = self._simulate(states[-1][-1], accelerations[k * steps:(k + 1) * steps], problem.parameters)
+            states.append(block.reshape(steps, N_STATE))
+        states = np.vstack(states)
+
+        def x_of_t(t):
+            return np.column_stack([np.interp(t, t_s, states[:, k]) for k in range(N_STATE)])
+
+        return self.transcription.guess_from(problem, final_time_s, x_of_t, lambda t: old.control(t + offset_s))
 
     def iteration_cap(self, warm: bool) -> int:
         """IPOPT's iterations for a re-plan: `max_iterations` from a primal-dual start, twice that from a primal one.
@@ -174,14 +236,10 @@ class ShrinkingHorizonPlanner:
         x0[speed] = min(max(x0[speed], 0.0), speed_max)
         x_upper = self.problem.x_upper.copy()
         x_upper[speed] = speed_max
-        if self._stand_in is not None and previous.collocation is self._stand_in[0]:  # `prepare`'s, on this mesh
-            previous = dataclasses.replace(previous, collocation=self._stand_in[1])
-        offset = start_s - previous.start_s
-        remaining = max(previous.collocation.final_time_s - offset, 0.2)
+        old, offset, remaining = self._shifted(start_s, previous)
         problem = dataclasses.replace(self.problem, parameters=np.asarray(parameter_vector, dtype=float), x0=x0,
                                       x_upper=x_upper, u_lower=np.array([-accel_max]), u_upper=np.array([accel_max]),
                                       time_bounds_s=(0.2 * remaining, 3.0 * remaining + 5.0))
-        old = previous.collocation
         guess = self.transcription.guess_from(problem, remaining, lambda t: old.sample(t + offset),
                                               lambda t: old.control(t + offset))
         multipliers = None
@@ -189,6 +247,13 @@ class ShrinkingHorizonPlanner:
             multipliers = self.transcription.shifted_multipliers(old, offset, remaining)
         return ReplanInputs(problem, guess, multipliers)
 
+    def _shifted(self, start_s: float, previous) -> tuple[CollocationSolution, float, float]:
+        """The plan a re-plan at start_s starts from (`prepare`'s stand-in for the design's optimum), how far into it
+        [s] and the rest of it [s] (at least 0.2 s)."""
+        if self._stand_in is not None and previous.collocation is self._stand_in[0]:  # `prepare`'s, on this mesh
+            previous = dataclasses.replace(previous, collocation=self._stand_in[1])
+        offset = start_s - previous.start_s
+        return previous.collocation, offset, max(previous.collocation.final_time_s - offset, 0.2)
 
     @staticmethod
     def acceptable(solution: CollocationSolution) -> bool:

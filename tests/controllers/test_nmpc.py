@@ -226,13 +226,15 @@ def test_on_a_surveyed_sloped_site_it_re_plans_and_lands():
 
 
 @pytest.mark.slow
-def test_on_a_sloped_site_blind_no_re_plan_converges_and_it_overshoots(design):
-    """With the calm, level design as its model on the same site, no re-plan converges and the design's plan
-    overshoots horizontal beyond 0.1°: the survey is needed."""
-    blind = NmpcDrive(Simulator(_sloped_bridge()), design, ENGINE, seed=5)
+def test_on_a_sloped_site_blind_the_first_re_plans_start_from_their_own_guess_and_it_lands(design):
+    """With the calm, level design as its model on the same site, the first re-plans' warm starts (the level plan's
+    states) do not fit the estimate: they are run again from the plan simulated on it, used, and the span lands
+    within ±0.1°."""
+    blind = NmpcDrive(Simulator(_sloped_bridge()), design, ENGINE, seed=5, replan_budget="iterations")
     _, blind_verification = verify_automation(blind)
-    assert not any(r.used for r in blind.replans)
-    assert abs(blind_verification.worst["end_reached"].worst_value) > LANDING_RAD
+    assert blind.replans[0].iterations > blind.planner.iteration_cap(True)
+    assert all(r.used for r in blind.replans)
+    assert abs(blind_verification.worst["end_reached"].worst_value) <= LANDING_RAD
 
 
 @pytest.mark.parametrize("options, message", [
