@@ -163,10 +163,10 @@ class ShrinkingHorizonPlanner:
 
     def simulated_guess(self, problem: MinimumTimeProblem, old: CollocationSolution, offset_s: float,
                         final_time_s: float) -> np.ndarray:
-        """The plan's drum accelerations from offset_s on, simulated on the re-plan's bridge from its start: a guess
-        that satisfies the re-plan's own model where the plan's states, made on another bridge, do not.
+        """The plan's drum accelerations from offset_s on, simulated on the re-plan's bridge from its start.
 
-        The filter's RK4 over controller ticks (`predictor`), the drum at rest after the plan's end; the controls
+        A guess that satisfies the re-plan's own model where the plan's states, made on another bridge, do not: the
+        filter's RK4 over controller ticks (`predictor`), the drum at rest after the plan's end; the controls
         are the plan's.
 
         Parameters
