@@ -23,8 +23,8 @@ from .evaluation import END_ANGLE_TOLERANCE_RAD, ScheduleRun
 from .limits import Limits
 from .schedule import ramp_breaches, rpm_breaches
 
-__all__ = ["DRIVE_TOLERANCE", "VERIFY_TOLERANCE", "RunCheck", "Verification", "drive_breaches", "run_figures",
-           "tension_figures"]
+__all__ = ["DRIVE_TOLERANCE", "VERIFY_TOLERANCE", "RunCheck", "Verification", "drive_breaches", "drive_limits_rpm",
+           "run_figures", "tension_figures"]
 
 VERIFY_TOLERANCE = 0.01  # re-simulated constraints must hold within 1 % of their limit
 #: How far [-] a run's drum speed and acceleration may exceed the drive's limits: the re-simulated constraints'
@@ -184,13 +184,36 @@ def drive_breaches(trajectory: Trajectory, limits: Limits, drive_limits: tuple[f
         engine_rpm_max = 1800 rpm"); empty if the drive kept its limits.
     """
     own = drive_limits is not None
-    top_rad_s, accel_rad_s2 = drive_limits if own else drum_limits(limits, trajectory.params)
-    per_rad_s = trajectory.params.transmission_ratio / RPM_TO_RAD_S  # engine rpm per drum rad/s
+    top_rpm, ramp_rpm_s, per_rad_s = drive_limits_rpm(trajectory, limits, drive_limits)
     at = lambda i: f"t = {trajectory.t_s[i]:.3f} s"  # noqa: E731
-    return (rpm_breaches(trajectory.engine_rpm, top_rad_s * per_rad_s, tolerance, at,
+    return (rpm_breaches(trajectory.engine_rpm, top_rpm, tolerance, at,
                          "the drive's top speed" if own else "engine_rpm_max")
-            + ramp_breaches(trajectory.drum_acceleration_rad_s2 * per_rad_s, accel_rad_s2 * per_rad_s, tolerance, at,
+            + ramp_breaches(trajectory.drum_acceleration_rad_s2 * per_rad_s, ramp_rpm_s, tolerance, at,
                             "the drive's acceleration limit" if own else "engine_rpm_rate_max"))
+
+
+def drive_limits_rpm(trajectory: Trajectory, limits: Limits,
+                     drive_limits: tuple[float, float] | None = None) -> tuple[float, float, float]:
+    """A run's drive limits as the engine sees them: top speed [rpm], ramp [rpm/s] and rpm per drum rad/s.
+
+    Parameters
+    ----------
+    trajectory : Trajectory
+        The run (its bridge's transmission ratio).
+    limits : Limits
+        The limits (the engine's).
+    drive_limits : tuple of float or None
+        (top drum speed [rad/s], largest drum acceleration [rad/s²]) of a drive with limits of its own; None:
+        the engine's (`ocp.constraints.drum_limits`).
+
+    Returns
+    -------
+    tuple of float
+        (top speed [rpm], ramp [rpm/s], engine rpm per drum rad/s [rpm·s/rad]).
+    """
+    top_rad_s, accel_rad_s2 = drive_limits if drive_limits is not None else drum_limits(limits, trajectory.params)
+    per_rad_s = trajectory.params.transmission_ratio / RPM_TO_RAD_S
+    return top_rad_s * per_rad_s, accel_rad_s2 * per_rad_s, per_rad_s
 
 
 def tension_figures(trajectory: Trajectory, window: slice = slice(None)) -> dict:

@@ -10,12 +10,10 @@ from __future__ import annotations
 import numpy as np
 
 from controllers.instruments import SENSORS
-from dynamics.drive import RPM_TO_RAD_S
 from dynamics.errors import InputError
 from ocp import ScheduleRun, Verification
-from ocp.constraints import drum_limits
 from ocp.limits import Limits
-from ocp.run_check import DRIVE_TOLERANCE
+from ocp.run_check import DRIVE_TOLERANCE, drive_limits_rpm
 
 __all__ = ["MARGIN_REQUIREMENTS", "SLACK_SCALE_MIN_N", "engine_margin", "run_margins"]
 
@@ -62,9 +60,7 @@ def engine_margin(run: ScheduleRun, limits: Limits, drive_limits: tuple[float, f
         ≥ 0 iff no breach.
     """
     trajectory = run.trajectory
-    top_rad_s, accel_rad_s2 = drive_limits if drive_limits is not None else drum_limits(limits, trajectory.params)
-    per_rad_s = trajectory.params.transmission_ratio / RPM_TO_RAD_S  # engine rpm per drum rad/s, as drive_breaches
-    top_rpm, ramp_rpm_s = top_rad_s * per_rad_s, accel_rad_s2 * per_rad_s
+    top_rpm, ramp_rpm_s, per_rad_s = drive_limits_rpm(trajectory, limits, drive_limits)
     largest = [(top_rpm, float(np.max(trajectory.engine_rpm))),
                (ramp_rpm_s, float(np.max(np.abs(trajectory.drum_acceleration_rad_s2 * per_rad_s))))]
     return min((limit * (1 + DRIVE_TOLERANCE) - value) / (limit * DRIVE_TOLERANCE) for limit, value in largest)

@@ -39,8 +39,8 @@ REPLAY_BUDGET = "iterations"
 FAULT_CASES = ("angle_engine", "angle_hydraulic")
 _KEYS = ("format", "version", "case", "parameters", "limits", "turbulence", "landing_rad", "bridge", "site", "seed",
          "fault")
-#: The keys a case file may leave out: the paper's bridge, the study's limits, turbulence and landing tolerance
-#: of today's code, no site, no fault (`write_case` always writes them).
+#: The keys a case file may leave out, read then as the paper's bridge, the study's limits, turbulence and landing
+#: tolerance, no site and no fault (`write_case` always writes them).
 _OPTIONAL = ("parameters", "limits", "turbulence", "landing_rad", "site", "fault")
 _SITE_KEYS = ("wind_speed_m_s", "slope_deg", "ground", "seed")
 _RANGES = {f.name: f.metadata for f in dataclasses.fields(Parameters)}  # each parameter's unit and allowed range
