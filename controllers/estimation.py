@@ -45,9 +45,8 @@ _SUBSTEPS = 2  # RK4 steps per tick
 _STEPS: dict[str, ca.Function] = {}  # step_function's, by name
 _CALLS: dict[tuple[str, bool | None], object] = {}  # their fast calls, by name and compiled-code choice
 _RATIO = PARAMETER_NAMES.index("transmission_ratio")
-#: The generated step's C optimisation level: its compile is one straight-line function, most of it gcc's register
-#: allocation, half as long at -O1 as at the other libraries' -O3 and the step as fast within a few % (measured on
-#: the project's VM, docs/real_time.md).
+#: The generated step's C optimisation level: it is one long straight-line function whose compile is mostly gcc's
+#: register allocation, which -O1 cuts while the step runs about as fast as at -O3 (docs/real_time.md).
 STEP_OPTIMISATION = "-O1"
 
 

@@ -1,7 +1,7 @@
 """The NMPC's tracking law never runs the engine past the limits' engine_rpm_max to catch up on its plan: the drum
 falls behind a plan that starts at the engine's ramp limit, and a plan at its top speed is then followed at the top
 speed the ratio the loop believes allows (the plan's own speed is never cut). Where the first re-plans are not taken
-(IPOPT's primal start not converged, or dropped under load), the catch-up used to ask up to 3 % past it."""
+(IPOPT's primal start not converged, or dropped under load), an uncut catch-up would ask past it."""
 import math
 
 import numpy as np
