@@ -1,0 +1,185 @@
+"""The closed loop's rare-failure problem: its random inputs as a point of the unit hypercube, for the physics-free
+searches and estimates of `analysis` (`falsify`, `subset_simulation`), and what the study reports on them.
+
+A point u in [0, 1]^d is one closed-loop run (`RareFailureSpace.item`): the bridge factors of `FACTORS` (uniform
+over their ranges, as the closed-loop study draws them), the site of `CLOSED_LOOP_SITES` (mean wind and slope
+uniform, the ground one of the class's, the gusts' seed), the instruments' noise seed and, for the search, one
+fault (an instrument and kind of `FAULT_KINDS`, uniform, at an instant uniform over `FAULT_WINDOW_S`). Discrete
+inputs (seeds, ground, fault kind) are a coordinate's floor: any u is a valid run, and a small move of u either
+keeps the choice or draws another one. The run's figure is its robustness margin (`robustness.margins`): < 0 is a
+failure, None a start the interlock refused (a refusal, not a failure).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from controllers import FAULT_KINDS, DesignError
+from dynamics.parameters import DEFAULT, Parameters
+
+from .closed_loop import CLOSED_LOOP_SITES, FAULT_MAGNITUDES, NMPC_CASES, ClosedLoopTask
+from .ranges import FACTORS, Factor, item_maker
+from .replay import REPLAY_BUDGET
+from .site_class import SiteClass
+
+__all__ = ["FAULT_WINDOW_S", "SEED_SPAN", "SINGLE_FAULTS", "TWO_FAULTS", "RareFailureSpace", "degraded_rows", "replayable"]
+
+#: The instants a fault is injected at [s]: from a second after the start to the end of a nominal lowering (the
+#: closed-loop study's `fault_items` window).
+FAULT_WINDOW_S = (1.0, 56.0)
+#: Seeds are drawn from 0 to this (numpy's and the gusts' generators take any of them).
+SEED_SPAN = 2 ** 31 - 1
+#: Every single fault the instruments can have: (instrument, kind), in `FAULT_KINDS` order.
+SINGLE_FAULTS = tuple((sensor, kind) for sensor, kinds in FAULT_KINDS.items() for kind in kinds)
+#: Two faults at once, on different instruments (the degraded modes' limit: these must end in a safe stop): the two
+#: instruments the angle law's substitutes lean on each other for, and each with the encoder.
+TWO_FAULTS = ((("load_pin", "dropout"), ("span_inclinometer", "dropout")),
+              (("span_inclinometer", "stuck"), ("drum_encoder", "lost_counts")),
+              (("load_pin", "freeze"), ("drum_encoder", "lost_counts")))
+_SITE = ("wind_speed", "slope", "ground", "gust_seed", "noise_seed")
+_FAULT = ("fault_kind", "fault_start")
+_NOT_LIMITS = ("landing", "slack")  # the margins that are not a limit of the cable or the drive
+
+
+def _choice(u: float, n: int) -> int:
+    """The index of n equally likely choices that u in [0, 1] falls in."""
+    return min(int(u * n), n - 1)
+
+
+@dataclass(frozen=True)
+class RareFailureSpace:
+    """The closed loop's random inputs as the unit hypercube: `item` turns a point into a closed-loop run.
+
+    Parameters
+    ----------
+    base : Parameters
+        The nominal bridge the factors move (on the paper's level, rigid, windless site).
+    factors : tuple of Factor
+        The bridge factors, each uniform over its range.
+    sites : SiteClass
+        The sites: mean wind and slope uniform over the class, its grounds equally likely, a gust seed.
+    fault : bool
+        Each run has one instrument fault (the search over the automation's faults); False: none.
+    """
+
+    base: Parameters = DEFAULT
+    factors: tuple[Factor, ...] = FACTORS
+    sites: SiteClass = CLOSED_LOOP_SITES
+    fault: bool = False
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The coordinates' names, in order."""
+        return tuple(f.name for f in self.factors) + _SITE + (_FAULT if self.fault else ())
+
+    @property
+    def dimension(self) -> int:
+        """The number of coordinates."""
+        return len(self.names)
+
+    def item(self, u) -> dict:
+        """The closed-loop run (a `ClosedLoopTask` item) at a point of the unit hypercube.
+
+        Parameters
+        ----------
+        u : array_like
+            The point, `dimension` numbers in [0, 1].
+
+        Returns
+        -------
+        dict
+            {"x", "overrides", "seed", "site"} and, with `fault`, "fault" (`controllers.Fault`'s fields).
+        """
+        u = np.asarray(u, dtype=float)
+        if u.shape != (self.dimension,) or not np.all((u >= 0.0) & (u <= 1.0)):
+            raise DesignError(f"u [-]: {self.dimension} numbers in [0, 1] ({', '.join(self.names)}), got {u!r}")
+        n = len(self.factors)
+        row = [f.low + x * (f.high - f.low) for f, x in zip(self.factors, u[:n])]
+        wind, slope, ground, gust, noise = u[n:n + len(_SITE)]
+        s = self.sites
+        site = {"wind_speed_m_s": float(-s.head_wind_m_s + wind * (s.head_wind_m_s + s.tail_wind_m_s)),
+                "slope_deg": float(s.slope_min_deg + slope * (s.slope_max_deg - s.slope_min_deg)),
+                "ground": s.grounds[_choice(ground, len(s.grounds))], "seed": _choice(gust, SEED_SPAN)}
+        item = {**item_maker(self.factors, self.base)(np.array(row)), "seed": _choice(noise, SEED_SPAN), "site": site}
+        if self.fault:
+            kind, start = u[n + len(_SITE):]
+            sensor, name = SINGLE_FAULTS[_choice(kind, len(SINGLE_FAULTS))]
+            first, last = FAULT_WINDOW_S
+            item["fault"] = {"sensor": sensor, "kind": name, "start_s": float(first + start * (last - first)),
+                             "magnitude": FAULT_MAGNITUDES.get(name, 0.0)}
+        return item
+
+    def describe(self) -> list[dict]:
+        """Each coordinate: its name and what u maps to (for the summary).
+
+        Returns
+        -------
+        list of dict
+            {"name", "maps_to"} in coordinate order.
+        """
+        s = self.sites
+        out = [{"name": f.name, "maps_to": f"{f.kind} factor {f.range_label()}"} for f in self.factors]
+        out += [{"name": "wind_speed", "maps_to": f"mean wind {-s.head_wind_m_s:+g} to {s.tail_wind_m_s:+g} m/s"},
+                {"name": "slope", "maps_to": f"slope {s.slope_min_deg:+g} to {s.slope_max_deg:+g}°"},
+                {"name": "ground", "maps_to": f"one of {', '.join(s.grounds)}"},
+                {"name": "gust_seed", "maps_to": f"the gusts' seed, 0 to {SEED_SPAN - 1}"},
+                {"name": "noise_seed", "maps_to": f"the instruments' noise seed, 0 to {SEED_SPAN - 1}"}]
+        if self.fault:
+            out += [{"name": "fault_kind", "maps_to": "one of " + ", ".join(f"{a} {b}" for a, b in SINGLE_FAULTS)},
+                    {"name": "fault_start", "maps_to": f"{FAULT_WINDOW_S[0]:g} to {FAULT_WINDOW_S[1]:g} s"}]
+        return out
+
+
+def replayable(task: ClosedLoopTask) -> ClosedLoopTask:
+    """The task with its NMPC re-plans bounded by their iterations: a run gives the same margin on any computer,
+    so a search's checkpoint resumes and its worst case replays from its file.
+
+    Parameters
+    ----------
+    task : ClosedLoopTask
+        A closed-loop case's task.
+
+    Returns
+    -------
+    ClosedLoopTask
+        The same with `REPLAY_BUDGET` (unchanged for the cases without re-plans).
+    """
+    return dataclasses.replace(task, replan_budget=REPLAY_BUDGET) if task.case in NMPC_CASES else task
+
+
+def degraded_rows(records: list[dict]) -> list[dict]:
+    """The degraded-mode matrix: for each fault and drive, how its runs ended.
+
+    Parameters
+    ----------
+    records : list of dict
+        Closed-loop records, each with "case", "fault" (one fault's fields, or "faults": several), "landed",
+        "slack", "margin", "margins" and "mode" (the safety layer's mode at the end).
+
+    Returns
+    -------
+    list of dict
+        {fault, drive, runs, landed_fraction, slack_runs, over_limit_runs, mode, worst_margin}: mode the mode
+        most of the runs ended in; slack runs went slack or below the slack threshold; over-limit runs have a margin other than the landing's and the slack's < 0.
+    """
+    groups: dict[tuple[str, str], list[dict]] = {}
+    for r in records:
+        faults = r.get("faults") or [r["fault"]]
+        name = " + ".join(f"{f['sensor']} {f['kind']}" for f in faults)
+        groups.setdefault((name, r["case"].removeprefix("angle_")), []).append(r)
+    rows = []
+    for (fault, drive), runs in groups.items():
+        modes = [str(r.get("mode")) for r in runs]
+        margins = [r["margin"] for r in runs if r.get("margin") is not None]
+        rows.append({"fault": fault, "drive": drive, "runs": len(runs),
+                     "landed_fraction": sum(bool(r["landed"]) for r in runs) / len(runs),
+                     "slack_runs": sum(bool(r["slack"]) or (r.get("margins") or {}).get("slack", 0.0) < 0.0
+                                       for r in runs),
+                     "over_limit_runs": sum(any(m < 0.0 for name, m in (r.get("margins") or {}).items()
+                                                if name not in _NOT_LIMITS) for r in runs),
+                     "mode": max(set(modes), key=modes.count),
+                     "worst_margin": min(margins) if margins else math.nan})
+    return rows

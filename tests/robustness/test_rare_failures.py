@@ -1,0 +1,93 @@
+"""The rare-failure space against the closed-loop study's own draws and the case file's checks, and the
+degraded-mode matrix's counts against hand counts."""
+import json
+
+import numpy as np
+import pytest
+
+from controllers import FAULT_KINDS, DesignError
+from dynamics.parameters import DEFAULT
+from robustness import FACTORS, item_maker
+from robustness.closed_loop import CLOSED_LOOP_SITES, FAULT_MAGNITUDES
+from robustness.rare_failures import (FAULT_WINDOW_S, SINGLE_FAULTS, RareFailureSpace, degraded_rows,
+                                      replayable)
+from robustness.replay import REPLAY_BUDGET, read_case, write_case
+
+
+def test_the_corners_of_the_cube_are_the_ends_of_every_range():
+    space = RareFailureSpace(fault=True)
+    low, high = space.item(np.zeros(space.dimension)), space.item(np.ones(space.dimension))
+    s = CLOSED_LOOP_SITES
+    assert low["x"] == {f.name: f.low for f in FACTORS} and high["x"] == pytest.approx({f.name: f.high for f in FACTORS})
+    assert low["overrides"] == item_maker(FACTORS, DEFAULT)(np.array([f.low for f in FACTORS]))["overrides"]
+    assert (low["site"]["wind_speed_m_s"], high["site"]["wind_speed_m_s"]) == pytest.approx((-s.head_wind_m_s,
+                                                                                              s.tail_wind_m_s))
+    assert (low["site"]["slope_deg"], high["site"]["slope_deg"]) == pytest.approx((s.slope_min_deg, s.slope_max_deg))
+    assert (low["site"]["ground"], high["site"]["ground"]) == (s.grounds[0], s.grounds[-1])
+    assert (low["fault"]["start_s"], high["fault"]["start_s"]) == FAULT_WINDOW_S
+    assert (low["fault"]["sensor"], low["fault"]["kind"]) == SINGLE_FAULTS[0]
+    assert (high["fault"]["sensor"], high["fault"]["kind"]) == SINGLE_FAULTS[-1]
+
+
+def test_every_fault_and_ground_is_equally_likely():
+    space = RareFailureSpace(fault=True)
+    rng = np.random.default_rng(3)
+    draws = [space.item(u) for u in rng.random((6000, space.dimension))]
+    faults = [(d["fault"]["sensor"], d["fault"]["kind"]) for d in draws]
+    assert set(faults) == {(s, k) for s, kinds in FAULT_KINDS.items() for k in kinds}
+    for choice in set(faults):  # 1000 expected each; 5 sigma of a binomial is ~150
+        assert abs(faults.count(choice) - 1000) < 150
+    for d in draws:
+        assert d["fault"]["magnitude"] == FAULT_MAGNITUDES.get(d["fault"]["kind"], 0.0)
+    grounds = [d["site"]["ground"] for d in draws]
+    assert {g: grounds.count(g) for g in CLOSED_LOOP_SITES.grounds} == pytest.approx(
+        {g: 6000 / len(CLOSED_LOOP_SITES.grounds) for g in CLOSED_LOOP_SITES.grounds}, rel=0.1)
+
+
+def test_every_point_is_a_case_the_case_file_accepts(tmp_path):
+    """The case file checks each field against its own unit and range: a drawn point never breaks one."""
+    space = RareFailureSpace(fault=True)
+    for k, u in enumerate(np.random.default_rng(4).random((40, space.dimension))):
+        item = space.item(u)
+        path = tmp_path / f"c{k}.json"
+        write_case(path, "angle_engine", item)
+        back = read_case(path)
+        assert back.item["site"] == item["site"] and back.item["fault"] == item["fault"]
+        assert json.loads(path.read_text())["seed"] == item["seed"]
+
+
+def test_a_point_outside_the_cube_names_the_coordinates():
+    space = RareFailureSpace()
+    with pytest.raises(DesignError, match=r"u \[-\]: 11 numbers in \[0, 1\] \(k_c, m_b"):
+        space.item(np.full(space.dimension, 1.5))
+    with pytest.raises(DesignError, match="11 numbers"):
+        space.item(np.zeros(3))
+
+
+def test_replayable_bounds_only_the_nmpc_by_its_iterations(tasks):
+    angle = tasks["angle_engine"]
+    assert replayable(angle) is angle
+    nmpc = replayable(type(angle)(**{**angle.__dict__, "case": "nmpc_engine"}))
+    assert nmpc.replan_budget == REPLAY_BUDGET
+
+
+def test_the_degraded_matrix_counts_by_hand():
+    def record(case, fault, landed, slack, margins, mode):
+        return {"case": case, "fault": fault, "landed": landed, "slack": slack, "margins": margins,
+                "margin": None if margins is None else min(margins.values()), "mode": mode}
+    pin = {"sensor": "load_pin", "kind": "dropout", "start_s": 10.0}
+    rows = degraded_rows([
+        record("angle_engine", pin, True, False, {"landing": 0.5, "slack": 0.2, "tension": 0.1}, "load_pin_lost"),
+        record("angle_engine", pin, False, True, {"landing": -1.0, "slack": -0.1, "tension": 0.1}, "load_pin_lost"),
+        record("angle_engine", pin, True, False, {"landing": 0.4, "slack": 0.3, "braking": -0.01}, "stopped"),
+        record("angle_hydraulic", pin, True, False, {"landing": 0.4, "slack": 0.3, "tension": 0.2}, "load_pin_lost"),
+        {**record("angle_hydraulic", None, False, False, {"landing": -3.0, "slack": 0.3, "tension": 0.2}, "stopped"),
+         "faults": [pin, {"sensor": "span_inclinometer", "kind": "dropout", "start_s": 10.0}]}])
+    by = {(r["fault"], r["drive"]): r for r in rows}
+    engine = by[("load_pin dropout", "engine")]
+    assert engine["runs"] == 3 and engine["landed_fraction"] == pytest.approx(2 / 3)
+    assert (engine["slack_runs"], engine["over_limit_runs"], engine["mode"]) == (1, 1, "load_pin_lost")
+    assert engine["worst_margin"] == -1.0
+    assert by[("load_pin dropout", "hydraulic")]["runs"] == 1
+    two = by[("load_pin dropout + span_inclinometer dropout", "hydraulic")]
+    assert (two["landed_fraction"], two["mode"], two["over_limit_runs"]) == (0.0, "stopped", 0)
