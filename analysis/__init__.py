@@ -1,4 +1,4 @@
-"""Physics-free analysis machinery: batches on Dask, sampling, local and global sensitivity, Monte Carlo.
+"""Physics-free analysis machinery: batches on Dask, sampling, sensitivity, Monte Carlo, falsification, rare events.
 
 It runs whatever picklable task a study hands it (item dict -> outputs dict) and imports nothing of the
 project (not dynamics, ocp, controllers or studies): a factor is any object with ``.name``, ``.low`` and
@@ -18,18 +18,24 @@ from .batch import (CHECKPOINT_MARKER, DEFAULT_CHUNK, DEFAULT_WORKERS, MAX_WORKE
                     SERIAL, Pending, Record, Runner, SweepResult, Task, check_scheduler, checked_checkpoint,
                     code_version, fingerprint, max_workers, remove_checkpoint, run_batch)
 from .errors import AnalysisError, RunnerStateError
+from .falsification import (FALSIFICATION_METHODS, MIN_BUDGET, PENALTY_STEP, FalsificationResult, falsify,
+                            monte_carlo_worst)
 from .global_sensitivity import CONF_LEVEL, METHODS, RESAMPLES, GlobalResult, morris_indices, run_global, sobol_indices
 from .local import central_elasticities, normaliser, step_items, top
 from .monte_carlo import (MonteCarloResult, event_probabilities, probability, quantiles, run_monte_carlo,
                           wilson_interval)
+from .rare_events import (MIN_PER_LEVEL, RareEventResult, crude_monte_carlo, intervals_agree, subset_cov,
+                          subset_simulation)
 from .sampling import MORRIS_LEVELS, check_problem, morris_samples, salib_problem, sobol_samples, uniform_samples
 
 __all__ = [
-    "AnalysisError", "CHECKPOINT_MARKER", "CONF_LEVEL", "DEFAULT_CHUNK", "DEFAULT_WORKERS", "GlobalResult",
-    "MAX_WORKERS_PER_CORE", "METHODS", "MORRIS_LEVELS", "MonteCarloResult", "Pending", "RESAMPLES", "Record",
+    "AnalysisError", "CHECKPOINT_MARKER", "CONF_LEVEL", "DEFAULT_CHUNK", "DEFAULT_WORKERS", "FALSIFICATION_METHODS",
+    "FalsificationResult", "GlobalResult", "MAX_WORKERS_PER_CORE", "METHODS", "MIN_BUDGET", "MIN_PER_LEVEL",
+    "MORRIS_LEVELS", "MonteCarloResult", "PENALTY_STEP", "Pending", "RESAMPLES", "RareEventResult", "Record",
     "Runner", "RunnerStateError", "SCHEDULER_TIMEOUT_S", "SERIAL", "SweepResult", "Task", "central_elasticities",
-    "check_problem", "check_scheduler", "checked_checkpoint", "code_version", "event_probabilities", "fingerprint",
-    "max_workers", "morris_indices", "morris_samples", "normaliser", "probability", "quantiles",
-    "remove_checkpoint", "run_batch", "run_global", "run_monte_carlo", "salib_problem", "sobol_indices",
-    "sobol_samples", "step_items", "top", "uniform_samples", "wilson_interval",
+    "check_problem", "check_scheduler", "checked_checkpoint", "code_version", "crude_monte_carlo",
+    "event_probabilities", "falsify", "fingerprint", "intervals_agree", "max_workers", "monte_carlo_worst",
+    "morris_indices", "morris_samples", "normaliser", "probability", "quantiles", "remove_checkpoint", "run_batch",
+    "run_global", "run_monte_carlo", "salib_problem", "sobol_indices", "sobol_samples", "step_items", "subset_cov",
+    "subset_simulation", "top", "uniform_samples", "wilson_interval",
 ]

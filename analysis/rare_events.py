@@ -1,0 +1,371 @@
+"""Small failure probabilities: subset simulation (OpenTURNS) and crude Monte Carlo over the unit hypercube.
+
+The event is ``task(to_item(u))[key] < threshold`` with u uniform on [0, 1)^dimension. A value None (a
+refused start) is no failure: it counts as safe (+inf in the level statistics) and is counted in
+`RareEventResult.refusals`, so the probability is of the whole space, refusals included. A task's exception
+is counted in `RareEventResult.errors` and counted as a failure (−inf): an unknown outcome is not taken as
+safe, so the estimate is conservative.
+
+Subset simulation (Au & Beck 2001) writes P as P(F_1) · P(F_2 | F_1) ··· with intermediate thresholds, each
+the p0-quantile of its level's N values, down to `threshold`. It runs OpenTURNS' ``SubsetSampling`` (modified
+Metropolis, component-wise, in standard normal space; ``setBlockSize(p0·N)``, so that each block is one step
+of all p0·N Markov chains): every block OpenTURNS asks for is one batch ``<name>_b<k>`` of `run_batch`, so it
+runs on Dask and a re-run with the same seed replays the checkpointed batches. The estimate's coefficient of
+variation is Au & Beck's eq. 28-29, δ² = Σ_i (1 + γ_i)(1 − p_i)/(p_i N) with γ_1 = 0 (`subset_cov`).
+
+Coordinates that the item maps to discrete choices (a seed = floor(u · 2^31), a fault kind) keep the
+conditional sampling valid: the chains still leave the conditional distribution invariant, but a proposal
+that moves such a coordinate jumps to an unrelated case, which is more often rejected, so the chains mix
+more slowly and γ is larger (a wider interval, never a biased one).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import openturns as ot
+
+from .batch import Runner, Task
+from .errors import AnalysisError
+from .falsification import UnitCubeEvaluations, _integer, check_search, unit_cube_samples
+from .monte_carlo import _Z, wilson_interval
+
+__all__ = ["MIN_PER_LEVEL", "PROPOSAL_RANGE", "RareEventResult", "crude_monte_carlo", "intervals_agree",
+           "lognormal_interval", "subset_cov", "subset_simulation"]
+
+#: The fewest samples per level: ten chains of one step at p0 = 0.1 would leave the level statistics to
+#: a handful of samples.
+MIN_PER_LEVEL = 10
+#: Width of the uniform proposal of each standard-normal coordinate (OpenTURNS' default,
+#: ``SubsetSampling-DefaultProposalRange``; Au & Beck 2001 find widths of 1-2 standard deviations efficient).
+PROPOSAL_RANGE = 2.0
+#: The largest u passed to a task: standard-normal coordinates beyond ±8.3 map to u = 1.0 in double
+#: precision, and [0, 1) keeps a mapping such as floor(u · 2^31) in range.
+_U_MAX = float(np.nextafter(1.0, 0.0))
+
+
+@dataclass(frozen=True)
+class RareEventResult:
+    """An estimate of P(task(to_item(u))[key] < threshold) for uniform u, with every evaluation.
+
+    Parameters
+    ----------
+    method : str
+        ``"subset_simulation"`` or ``"monte_carlo"``.
+    probability : float
+        The estimate. For subset simulation that did not converge, the product over the levels run so far:
+        the estimate of P(value < the last level's threshold), an upper bound of the event's.
+    cov : float
+        The estimate's coefficient of variation; inf when no sample failed.
+    ci95 : tuple of float
+        (low, high): Wilson's for Monte Carlo, the lognormal one of `lognormal_interval` for subset
+        simulation ((0, its high) when it did not converge).
+    simulations : int
+        Task evaluations run.
+    levels : tuple of float
+        The intermediate thresholds, in the key's unit; the last is `threshold` when converged.
+    converged : bool
+        True if a level reached `threshold` (always True for Monte Carlo).
+    samples : numpy.ndarray
+        (simulations, dimension) points of the unit cube, in evaluation order.
+    values : numpy.ndarray
+        (simulations,) the output's values; NaN for refused and failed evaluations.
+    refusals : int
+        Evaluations whose value was None, counted as safe.
+    errors : int
+        Evaluations whose task raised or whose outputs had no numeric value, counted as failures.
+    error_messages : tuple of str
+        Their messages, in evaluation order.
+    worst_u : numpy.ndarray or None
+        The point of the least value (None if no evaluation had one).
+    worst_value : float or None
+        The least value.
+    worst_outputs : dict or None
+        The task's outputs there.
+    """
+
+    method: str
+    probability: float
+    cov: float
+    ci95: tuple[float, float]
+    simulations: int
+    levels: tuple[float, ...]
+    converged: bool
+    samples: np.ndarray
+    values: np.ndarray
+    refusals: int
+    errors: int
+    error_messages: tuple[str, ...]
+    worst_u: np.ndarray | None
+    worst_value: float | None
+    worst_outputs: dict | None
+
+
+def _result(method: str, probability: float, cov: float, ci95: tuple[float, float], levels: tuple[float, ...],
+            converged: bool, dimension: int, runs: UnitCubeEvaluations) -> RareEventResult:
+    worst_u, worst_value, worst_outputs, _ = runs.worst()
+    return RareEventResult(method, float(probability), float(cov), (float(ci95[0]), float(ci95[1])), runs.count,
+                           tuple(float(x) for x in levels), converged, runs.sample_array(dimension),
+                           np.asarray(runs.values, dtype=float), int(sum(runs.refused)), int(sum(runs.errored)),
+                           tuple(runs.error_messages), worst_u, worst_value, worst_outputs)
+
+
+def _level_values(runs: UnitCubeEvaluations, values: np.ndarray, start: int) -> np.ndarray:
+    """The values the level statistics use: refusals +inf (safe), errors −inf (failed)."""
+    refused = np.asarray(runs.refused[start:], dtype=bool)
+    errored = np.asarray(runs.errored[start:], dtype=bool)
+    return np.where(refused, math.inf, np.where(errored, -math.inf, values))
+
+
+def _check_threshold(threshold: object) -> float:
+    if isinstance(threshold, bool) or not isinstance(threshold, (int, float, np.integer, np.floating)) \
+            or not math.isfinite(threshold):
+        raise AnalysisError(f"threshold: the event's bound on the key's value (a failure is value < threshold, "
+                            f"in the key's unit), must be a finite number, got {threshold!r}")
+    return float(threshold)
+
+
+def lognormal_interval(probability: float, cov: float) -> tuple[float, float]:
+    """95 % interval of a positive estimate from its coefficient of variation, taken as lognormal.
+
+    Parameters
+    ----------
+    probability : float
+        The estimate, ≥ 0.
+    cov : float
+        Its coefficient of variation δ, ≥ 0 (inf allowed).
+
+    Returns
+    -------
+    tuple of float
+        p · exp(∓ z σ) with σ² = ln(1 + δ²) and z the two-sided 95 % normal quantile; (0, 1) if p = 0 or δ is
+        not finite.
+    """
+    if probability <= 0.0 or not math.isfinite(cov):
+        return 0.0, 1.0
+    sigma = math.sqrt(math.log1p(cov * cov))
+    return probability * math.exp(-_Z * sigma), min(1.0, probability * math.exp(_Z * sigma))
+
+
+def subset_cov(conditional: list[float], gammas: list[float], n_per_level: int) -> float:
+    """Coefficient of variation of a subset-simulation estimate (Au & Beck 2001, eqs. 28-29).
+
+    Parameters
+    ----------
+    conditional : list of float
+        Each level's probability: P(F_1), then P(F_i | F_i-1).
+    gammas : list of float
+        Each level's chain-correlation factor γ_i (0 for the first, independent, level).
+    n_per_level : int
+        Samples per level N.
+
+    Returns
+    -------
+    float
+        sqrt(Σ (1 + γ_i)(1 − p_i)/(p_i N)), upper-bounding the product's c.o.v. as Au & Beck do (the levels'
+        estimates are correlated, and taken as uncorrelated); inf if a level's probability is 0.
+    """
+    if any(p <= 0.0 for p in conditional):
+        return math.inf
+    return math.sqrt(sum((1.0 + g) * (1.0 - p) / (p * n_per_level) for p, g in zip(conditional, gammas)))
+
+
+class _Blocks:
+    """OpenTURNS' ``func_sample``: each block of points one batch, until the simulation budget is spent."""
+
+    def __init__(self, runs: UnitCubeEvaluations, n_per_level: int, chains: int, max_simulations: int) -> None:
+        self.runs, self.n_per_level, self.chains, self.max_simulations = runs, n_per_level, chains, max_simulations
+        self.blocks = 0
+        self.spent = False
+        self.failure: BaseException | None = None
+
+    def __call__(self, points) -> np.ndarray:
+        """The level values of a block; nothing is run once a level would exceed the budget."""
+        points = np.minimum(np.asarray(points, dtype=float), _U_MAX)
+        starts_level = (self.blocks * self.chains) % self.n_per_level == 0
+        if self.spent or self.failure is not None or (
+                starts_level and self.runs.count + self.n_per_level > self.max_simulations):
+            self.spent = self.spent or self.failure is None
+            return np.full((len(points), 1), math.inf)  # never used: the stop callback ends the run first
+        state = ot.RandomGenerator.GetState()  # a task run in this process must not move the draws
+        try:
+            start = self.runs.count
+            values = self.runs.run(f"{self.runs.name}_b{self.blocks}", points)
+        except BaseException as exc:  # noqa: BLE001 - raised again after OpenTURNS returns
+            self.failure = exc
+            return np.full((len(points), 1), math.inf)
+        finally:
+            ot.RandomGenerator.SetState(state)
+        self.blocks += 1
+        return _level_values(self.runs, values, start).reshape(-1, 1)
+
+    def stop(self) -> bool:
+        """Whether OpenTURNS must stop (the budget is spent, or a batch raised).
+
+        Returns
+        -------
+        bool
+            True to stop.
+        """
+        return self.spent or self.failure is not None
+
+
+def subset_simulation(runner: Runner, name: str, task: Task, dimension: int, to_item: Callable[[np.ndarray], dict],
+                      *, n_per_level: int = 1000, p0: float = 0.1, max_simulations: int = 20000, seed: int,
+                      key: str = "margin", threshold: float = 0.0, checkpoint: Path | None = None,
+                      progress: Callable[[str], None] | None = None, context: object = None) -> RareEventResult:
+    """P(task(to_item(u))[key] < threshold), u uniform, by subset simulation (OpenTURNS' ``SubsetSampling``).
+
+    Parameters
+    ----------
+    runner : Runner
+        Where the batches run.
+    name : str
+        The estimate's name; its batches are ``<name>_b<k>`` (k-th block OpenTURNS asks for).
+    task : callable
+        item -> dict of outputs, picklable; ``outputs[key]`` None means a refused start (counted as safe).
+    dimension : int
+        Coordinates of the unit hypercube, ≥ 1.
+    to_item : callable
+        Point u of [0, 1)^dimension (numpy array) -> the task's item (JSON-able dict).
+    n_per_level : int
+        Samples per level N, ≥ `MIN_PER_LEVEL`; p0 · N chains must divide it (1000 at p0 = 0.1: 100 chains of
+        10 steps, Au & Beck's choice).
+    p0 : float
+        The levels' conditional probability, in (0, 0.5] (0.1: Au & Beck 2001, Zuev et al. 2012 find
+        0.1-0.3 near optimal).
+    max_simulations : int
+        Task evaluations allowed, ≥ n_per_level; a level that would exceed it is not started, and the
+        result says it did not converge.
+    seed : int
+        Seed of OpenTURNS' generator, in [0, 2^32 − 1]: the same seed draws the same points.
+    key : str
+        The output compared with the threshold.
+    threshold : float
+        A failure is value < threshold [the key's unit].
+    checkpoint : Path, optional
+        Folder of the batches' checkpoints: a re-run with the same arguments reads them back.
+    progress : callable, optional
+        Called with lines of progress text.
+    context : object, optional
+        Whatever else the task's outputs depend on, for the checkpoints' fingerprints.
+
+    Returns
+    -------
+    RareEventResult
+        Method ``"subset_simulation"``.
+    """
+    dimension = check_search(task, dimension, to_item, seed, key)
+    threshold = _check_threshold(threshold)
+    n_per_level = _integer("n_per_level", n_per_level, MIN_PER_LEVEL, meaning=" (samples per level)")
+    if isinstance(p0, bool) or not isinstance(p0, (int, float, np.floating)) or not 0.0 < p0 <= 0.5:
+        raise AnalysisError(f"p0: the levels' conditional probability, must be in (0, 0.5], got {p0!r}")
+    chains = round(p0 * n_per_level)
+    if chains < 1 or abs(p0 * n_per_level - chains) > 1e-9 or n_per_level % chains:
+        raise AnalysisError(f"p0: p0 · n_per_level must be a whole number of Markov chains that divides "
+                            f"n_per_level = {n_per_level} (e.g. p0 = 0.1 with 1000), got p0 = {p0!r}")
+    max_simulations = _integer("max_simulations", max_simulations, n_per_level,
+                               meaning=" (task evaluations, at least one level of n_per_level)")
+    runs = UnitCubeEvaluations(runner, name, task, to_item, key, context, checkpoint, progress)
+    blocks = _Blocks(runs, n_per_level, chains, max_simulations)
+    function = ot.PythonFunction(dimension, 1, func_sample=blocks)
+    vector = ot.CompositeRandomVector(function, ot.RandomVector(ot.JointDistribution([ot.Uniform(0.0, 1.0)] * dimension)))
+    algorithm = ot.SubsetSampling(ot.ThresholdEvent(vector, ot.Less(), threshold), PROPOSAL_RANGE,
+                                  float(np.nextafter(chains / n_per_level, 1.0)))  # OpenTURNS truncates p0 · N
+    algorithm.setBlockSize(chains)
+    algorithm.setMaximumOuterSampling(n_per_level // chains)
+    algorithm.setStopCallback(blocks.stop)
+    ot.RandomGenerator.SetSeed(seed)
+    try:
+        algorithm.run()
+    except Exception:  # noqa: BLE001 - OpenTURNS' "user stopped simulation": the levels so far are kept
+        if blocks.failure is not None:
+            raise blocks.failure from None
+        if not blocks.spent:
+            raise
+    if blocks.failure is not None:
+        raise blocks.failure
+    steps = list(algorithm.getProbabilityEstimatePerStep())
+    levels = list(algorithm.getThresholdPerStep())[:len(steps)]
+    converged = not blocks.spent
+    if converged and (not levels or levels[-1] != threshold):
+        levels.append(threshold)  # every sample of the last level failed: OpenTURNS ends without recording it
+    conditional = [steps[0]] + [b / a if a > 0 else 0.0 for a, b in zip(steps, steps[1:])]
+    gammas = [0.0] + list(algorithm.getGammaPerStep())[1:len(steps)]
+    probability = steps[-1] if steps else 0.0
+    cov = subset_cov(conditional, gammas, n_per_level)
+    low, high = lognormal_interval(probability, cov)
+    if not converged:
+        low = 0.0
+    if progress:
+        progress(f"{name}: subset simulation, {runs.count} runs, {len(steps)} levels, P = {probability:.3g}, "
+                 f"c.o.v. {cov:.3g}{'' if converged else ', not converged (budget spent)'}")
+    return _result("subset_simulation", probability, cov, (low, high), tuple(levels), converged, dimension, runs)
+
+
+def crude_monte_carlo(runner: Runner, name: str, task: Task, dimension: int, to_item: Callable[[np.ndarray], dict],
+                      *, n: int, seed: int, key: str = "margin", threshold: float = 0.0,
+                      checkpoint: Path | None = None, progress: Callable[[str], None] | None = None,
+                      context: object = None) -> RareEventResult:
+    """P(task(to_item(u))[key] < threshold), u uniform, by n independent draws run as one batch.
+
+    Parameters
+    ----------
+    runner : Runner
+        Where the batch runs.
+    name : str
+        The batch's name (its checkpoint file).
+    task : callable
+        item -> dict of outputs, picklable; ``outputs[key]`` None means a refused start (counted as safe).
+    dimension : int
+        Coordinates of the unit hypercube, ≥ 1.
+    to_item : callable
+        Point u of [0, 1)^dimension -> the task's item.
+    n : int
+        Draws, ≥ 1.
+    seed : int
+        Seed of the draws, in [0, 2^32 − 1].
+    key : str
+        The output compared with the threshold.
+    threshold : float
+        A failure is value < threshold [the key's unit].
+    checkpoint : Path, optional
+        Folder of the batch's checkpoint.
+    progress : callable, optional
+        Called with lines of progress text.
+    context : object, optional
+        Whatever else the task's outputs depend on, for the checkpoint's fingerprint.
+
+    Returns
+    -------
+    RareEventResult
+        Method ``"monte_carlo"``: p = failures / n, c.o.v. sqrt((1 − p)/(n p)), Wilson's 95 % interval.
+    """
+    dimension = check_search(task, dimension, to_item, seed, key)
+    threshold = _check_threshold(threshold)
+    n = _integer("n", n, 1, meaning=" (uniform draws)")
+    runs = UnitCubeEvaluations(runner, name, task, to_item, key, context, checkpoint, progress)
+    values = _level_values(runs, runs.run(name, unit_cube_samples(dimension, n, seed)), 0)
+    failures = int(np.sum(values < threshold))
+    p = failures / n
+    cov = math.sqrt((1.0 - p) / (n * p)) if failures else math.inf
+    return _result("monte_carlo", p, cov, wilson_interval(failures, n), (threshold,), True, dimension, runs)
+
+
+def intervals_agree(a: RareEventResult, b: RareEventResult) -> bool:
+    """Whether two estimates' 95 % intervals overlap (a validation of one method by the other).
+
+    Parameters
+    ----------
+    a, b : RareEventResult
+        The two estimates.
+
+    Returns
+    -------
+    bool
+        True if the intervals share a point.
+    """
+    return a.ci95[0] <= b.ci95[1] and b.ci95[0] <= a.ci95[1]
