@@ -24,8 +24,8 @@ from .global_sensitivity import CONF_LEVEL, METHODS, RESAMPLES, GlobalResult, mo
 from .local import central_elasticities, normaliser, step_items, top
 from .monte_carlo import (MonteCarloResult, event_probabilities, probability, quantiles, run_monte_carlo,
                           wilson_interval)
-from .rare_events import (MIN_PER_LEVEL, RareEventResult, crude_monte_carlo, intervals_agree, subset_cov,
-                          subset_simulation)
+from .rare_events import (MIN_PER_LEVEL, RareEventResult, crude_monte_carlo, intervals_agree, lognormal_interval,
+                          subset_cov, subset_simulation)
 from .sampling import MORRIS_LEVELS, check_problem, morris_samples, salib_problem, sobol_samples, uniform_samples
 
 __all__ = [
@@ -34,8 +34,8 @@ __all__ = [
     "MORRIS_LEVELS", "MonteCarloResult", "PENALTY_STEP", "Pending", "RESAMPLES", "RareEventResult", "Record",
     "Runner", "RunnerStateError", "SCHEDULER_TIMEOUT_S", "SERIAL", "SweepResult", "Task", "central_elasticities",
     "check_problem", "check_scheduler", "checked_checkpoint", "code_version", "crude_monte_carlo",
-    "event_probabilities", "falsify", "fingerprint", "intervals_agree", "max_workers", "monte_carlo_worst",
-    "morris_indices", "morris_samples", "normaliser", "probability", "quantiles", "remove_checkpoint", "run_batch",
-    "run_global", "run_monte_carlo", "salib_problem", "sobol_indices", "sobol_samples", "step_items", "subset_cov",
-    "subset_simulation", "top", "uniform_samples", "wilson_interval",
+    "event_probabilities", "falsify", "fingerprint", "intervals_agree", "lognormal_interval", "max_workers",
+    "monte_carlo_worst", "morris_indices", "morris_samples", "normaliser", "probability", "quantiles",
+    "remove_checkpoint", "run_batch", "run_global", "run_monte_carlo", "salib_problem", "sobol_indices",
+    "sobol_samples", "step_items", "subset_cov", "subset_simulation", "top", "uniform_samples", "wilson_interval",
 ]

@@ -32,8 +32,7 @@ from .batch import Runner, Task, run_batch
 from .errors import AnalysisError
 from .sampling import uniform_samples
 
-__all__ = ["FALSIFICATION_METHODS", "FalsificationResult", "MIN_BUDGET", "MIN_GENERATIONS", "MIN_POPULATION",
-           "PENALTY_STEP", "falsify", "monte_carlo_worst"]
+__all__ = ["FALSIFICATION_METHODS", "FalsificationResult", "MIN_BUDGET", "PENALTY_STEP", "falsify", "monte_carlo_worst"]
 
 #: The search methods of `falsify`.
 FALSIFICATION_METHODS = ("differential_evolution", "dual_annealing")
@@ -278,34 +277,29 @@ def _result(method: str, budget: int, dimension: int, runs: UnitCubeEvaluations)
                                tuple(runs.error_messages), best_u, best_value, best_outputs, found_after)
 
 
-class _Stop(Exception):
-    """The search ends: its budget is spent, or an evaluation raised (kept in `_Objective.failure`)."""
-
-
 class _Objective:
     """The optimiser's objective: batches of points evaluated, refusals and errors penalised."""
 
     def __init__(self, runs: UnitCubeEvaluations, budget: int, prefix: str) -> None:
         self.runs, self.budget, self.prefix = runs, budget, prefix
         self.batches = 0
-        self.failure: BaseException | None = None
         self.largest = -math.inf
 
+    def penalty(self) -> float:
+        """What a refused or failed evaluation is worth to the optimiser: `PENALTY_STEP` above the largest value."""
+        return (self.largest if math.isfinite(self.largest) else 0.0) + PENALTY_STEP
+
     def penalised(self, points: np.ndarray) -> np.ndarray:
-        """The values of a batch, refusals and errors replaced by the penalty (`PENALTY_STEP`)."""
+        """The values of a batch, refusals and errors replaced by the penalty; once the budget is spent, the
+        penalty without running anything (dual annealing's local search may ask beyond its ``maxfun``)."""
         points = np.clip(np.atleast_2d(points), 0.0, 1.0)
         if self.runs.count + len(points) > self.budget:
-            raise _Stop()
-        try:
-            values = self.runs.run(f"{self.runs.name}_{self.prefix}{self.batches}", points)
-        except BaseException as exc:  # scipy turns a ValueError inside its map into a RuntimeError: keep it
-            self.failure = exc
-            raise _Stop() from exc
+            return np.full(len(points), self.penalty())
+        values = self.runs.run(f"{self.runs.name}_{self.prefix}{self.batches}", points)
         self.batches += 1
         if np.isfinite(values).any():
             self.largest = max(self.largest, float(np.nanmax(values[np.isfinite(values)])))
-        penalty = (self.largest if math.isfinite(self.largest) else 0.0) + PENALTY_STEP
-        return np.where(np.isnan(values), penalty, values)
+        return np.where(np.isnan(values), self.penalty(), values)
 
     def map(self, func: Callable, rows) -> list[float]:
         """scipy's map-like ``workers``: a generation's members as one batch (`func` is not called).
@@ -406,22 +400,17 @@ def falsify(runner: Runner, name: str, task: Task, dimension: int, to_item: Call
     if method == "differential_evolution":
         objective = _Objective(runs, budget, "g")
         members = population_size(dimension, budget)
-        start = qmc.LatinHypercube(d=dimension, rng=np.random.default_rng(seed)).random(members)
+        start = qmc.LatinHypercube(d=dimension, seed=np.random.default_rng(seed)).random(members)
         try:
             differential_evolution(objective.one, bounds, maxiter=budget // members - 1, init=start, tol=0.0,
                                    polish=False, updating="deferred", workers=objective.map,
-                                   rng=np.random.default_rng(seed))
-        except _Stop:
-            if objective.failure is not None:
-                raise objective.failure from None
+                                   seed=np.random.default_rng(seed))
+        except RuntimeError as exc:  # scipy's wrapping of a ValueError raised in its map: an AnalysisError of ours
+            if not isinstance(exc.__cause__, AnalysisError):
+                raise
+            raise AnalysisError(str(exc.__cause__)) from exc.__cause__
     else:
-        objective = _Objective(runs, budget, "e")
-        try:
-            dual_annealing(objective.one, bounds, maxfun=budget,
-                           rng=np.random.default_rng(seed))
-        except _Stop:
-            if objective.failure is not None:
-                raise objective.failure from None
+        dual_annealing(_Objective(runs, budget, "e").one, bounds, maxfun=budget, seed=np.random.default_rng(seed))
     if progress:
         best = runs.worst()[1]
         progress(f"{name}: {method}, {runs.count} of {budget} evaluations, least {key} {best}")

@@ -33,7 +33,7 @@ from .errors import AnalysisError
 from .falsification import UnitCubeEvaluations, _integer, check_search, unit_cube_samples
 from .monte_carlo import _Z, wilson_interval
 
-__all__ = ["MIN_PER_LEVEL", "PROPOSAL_RANGE", "RareEventResult", "crude_monte_carlo", "intervals_agree",
+__all__ = ["MIN_PER_LEVEL", "RareEventResult", "crude_monte_carlo", "intervals_agree",
            "lognormal_interval", "subset_cov", "subset_simulation"]
 
 #: The fewest samples per level: ten chains of one step at p0 = 0.1 would leave the level statistics to
@@ -180,37 +180,32 @@ class _Blocks:
         self.runs, self.n_per_level, self.chains, self.max_simulations = runs, n_per_level, chains, max_simulations
         self.blocks = 0
         self.spent = False
-        self.failure: BaseException | None = None
 
     def __call__(self, points) -> np.ndarray:
         """The level values of a block; nothing is run once a level would exceed the budget."""
         points = np.minimum(np.asarray(points, dtype=float), _U_MAX)
         starts_level = (self.blocks * self.chains) % self.n_per_level == 0
-        if self.spent or self.failure is not None or (
-                starts_level and self.runs.count + self.n_per_level > self.max_simulations):
-            self.spent = self.spent or self.failure is None
+        if self.spent or (starts_level and self.runs.count + self.n_per_level > self.max_simulations):
+            self.spent = True
             return np.full((len(points), 1), math.inf)  # never used: the stop callback ends the run first
         state = ot.RandomGenerator.GetState()  # a task run in this process must not move the draws
         try:
             start = self.runs.count
             values = self.runs.run(f"{self.runs.name}_b{self.blocks}", points)
-        except BaseException as exc:  # noqa: BLE001 - raised again after OpenTURNS returns
-            self.failure = exc
-            return np.full((len(points), 1), math.inf)
-        finally:
+        finally:  # OpenTURNS passes an exception raised here on to the caller of run() unchanged
             ot.RandomGenerator.SetState(state)
         self.blocks += 1
         return _level_values(self.runs, values, start).reshape(-1, 1)
 
     def stop(self) -> bool:
-        """Whether OpenTURNS must stop (the budget is spent, or a batch raised).
+        """Whether OpenTURNS must stop: the budget is spent.
 
         Returns
         -------
         bool
             True to stop.
         """
-        return self.spent or self.failure is not None
+        return self.spent
 
 
 def subset_simulation(runner: Runner, name: str, task: Task, dimension: int, to_item: Callable[[np.ndarray], dict],
@@ -272,7 +267,8 @@ def subset_simulation(runner: Runner, name: str, task: Task, dimension: int, to_
     runs = UnitCubeEvaluations(runner, name, task, to_item, key, context, checkpoint, progress)
     blocks = _Blocks(runs, n_per_level, chains, max_simulations)
     function = ot.PythonFunction(dimension, 1, func_sample=blocks)
-    vector = ot.CompositeRandomVector(function, ot.RandomVector(ot.JointDistribution([ot.Uniform(0.0, 1.0)] * dimension)))
+    unit_cube = ot.JointDistribution([ot.Uniform(0.0, 1.0)] * dimension)
+    vector = ot.CompositeRandomVector(function, ot.RandomVector(unit_cube))
     algorithm = ot.SubsetSampling(ot.ThresholdEvent(vector, ot.Less(), threshold), PROPOSAL_RANGE,
                                   float(np.nextafter(chains / n_per_level, 1.0)))  # OpenTURNS truncates p0 · N
     algorithm.setBlockSize(chains)
@@ -281,13 +277,9 @@ def subset_simulation(runner: Runner, name: str, task: Task, dimension: int, to_
     ot.RandomGenerator.SetSeed(seed)
     try:
         algorithm.run()
-    except Exception:  # noqa: BLE001 - OpenTURNS' "user stopped simulation": the levels so far are kept
-        if blocks.failure is not None:
-            raise blocks.failure from None
+    except RuntimeError:  # OpenTURNS' "user stopped simulation" when the budget is spent: the levels so far count
         if not blocks.spent:
             raise
-    if blocks.failure is not None:
-        raise blocks.failure
     steps = list(algorithm.getProbabilityEstimatePerStep())
     levels = list(algorithm.getThresholdPerStep())[:len(steps)]
     converged = not blocks.spent

@@ -102,6 +102,16 @@ def test_a_checkpointed_search_resumes_after_an_interruption_and_replays_without
         assert (result.best_value, result.found_after) == (reference.best_value, reference.found_after)
 
 
+@pytest.mark.parametrize("method, damaged", [("differential_evolution", "s_g3"), ("dual_annealing", "s_e7")])
+def test_a_damaged_checkpoint_is_an_analysis_error(tmp_path, method, damaged):
+    with Runner("serial") as runner:
+        falsify(runner, "s", well, 2, to_item, budget=100, seed=2, method=method, checkpoint=tmp_path)
+        path = tmp_path / f"{damaged}.jsonl"
+        path.write_text(path.read_text().replace('"margin": ', '"margin": 1', 1))
+        with pytest.raises(AnalysisError, match=f"{damaged}.jsonl: line 2"):
+            falsify(runner, "s", well, 2, to_item, budget=100, seed=2, method=method, checkpoint=tmp_path)
+
+
 @pytest.mark.parametrize("method, budget", [("differential_evolution", 1200), ("dual_annealing", 400)])
 def test_refusals_and_errors_are_counted_kept_and_do_not_stop_the_search(method, budget):
     with Runner("serial") as runner:
