@@ -32,6 +32,7 @@ from .faults import Fault, FaultEvent
 from .instruments import SENSORS, Sensor
 from .loop import ClosedLoop, LoopResult, Prestart, check_loop_inputs
 from .plc import ANGLE_LAW_INSTRUMENTS, AngleScheduleController
+from .redundancy import INCLINOMETER_LOST_SPEED_FRACTION, LOAD_PIN_LOST_SPEED_FRACTION, RedundancyConfig
 from .safety import OperatingRange, SafetyConfig
 
 __all__ = ["AUTOMATION_TAIL_S", "AutomationDrive", "rest_pitch_rad", "safety_config", "verify_automation"]
@@ -62,7 +63,8 @@ def _counts_per_turn(encoder: Sensor) -> int:
 
 def safety_config(plant: Simulator, design: Simulator, limits: Limits, sensors: dict[str, Sensor],
                   stop_decel_rad_s2: float, operating_range: OperatingRange, latch_lead_rad_per_rad_s: float = 0.0,
-                  sample_time_s: float = SAMPLE_TIME_S, read: tuple[str, ...] = ()) -> SafetyConfig:
+                  sample_time_s: float = SAMPLE_TIME_S, read: tuple[str, ...] = (),
+                  redundancy: RedundancyConfig | None = None) -> SafetyConfig:
     """The safety layer's configuration for a controller of the design bridge running on a plant.
 
     Parameters
@@ -85,6 +87,8 @@ def safety_config(plant: Simulator, design: Simulator, limits: Limits, sensors: 
         The tick [s].
     read : tuple of str
         The instruments the loop reads: each is needed from the start (`SafetyConfig.with_reading_timeouts`).
+    redundancy : RedundancyConfig or None
+        The degraded modes; None: not fail-operational (every fault stops).
 
     Returns
     -------
@@ -96,7 +100,8 @@ def safety_config(plant: Simulator, design: Simulator, limits: Limits, sensors: 
         encoder_age_s=sample_time_s + sensors["drum_encoder"].delay_s,
         drum_start_rad=float(state(plant.start.state, "drum_angle_rad")), stop_decel_rad_s2=stop_decel_rad_s2,
         counts_per_turn=_counts_per_turn(sensors["drum_encoder"]), tension_max_N=limits.tension_max_N,
-        operating_range=operating_range, rest_pitch_rad=rest_pitch_rad(design)).with_instruments(
+        operating_range=operating_range, rest_pitch_rad=rest_pitch_rad(design),
+        redundancy=RedundancyConfig() if redundancy is None else redundancy).with_instruments(
         sensors).with_reading_timeouts(sensors, read, sample_time_s)
 
 
@@ -170,11 +175,12 @@ class AutomationDrive:
 
     @property
     def horizon_s(self) -> float:
-        """How long a run is simulated at most [s]: the start ramp, a minute and the tail (a slow bridge lands).
+        """How long a run is simulated at most [s]: the start ramp, a minute at the slowest degraded mode's speed
+        and the tail (a slow bridge lands).
 
         A settled run ends before (`controllers.loop.SettledEnd`).
         """
-        return float(self.schedule.start_t_s[-1]) + 60.0 + AUTOMATION_TAIL_S
+        return float(self.schedule.start_t_s[-1]) + 60.0 / INCLINOMETER_LOST_SPEED_FRACTION + AUTOMATION_TAIL_S
 
     @property
     def log(self) -> list[FaultEvent]:
@@ -187,16 +193,23 @@ class AutomationDrive:
         return self.actuator.time_constant_s + self.sensors["span_inclinometer"].delay_s
 
     def safety(self) -> SafetyConfig:
-        """The safety layer's configuration: the controlled stop at the schedule's own ramp limit.
+        """The safety layer's configuration: fail-operational, the controlled stop at the schedule's own ramp limit.
+
+        The degraded modes' speed limits are fractions of the schedule's top speed (without the load pin only where
+        the law has a damping loop).
 
         Returns
         -------
         SafetyConfig
             For this bridge, schedule and instruments.
         """
+        top = float(np.max(self.schedule.drum_speed_rad_s))
+        redundancy = RedundancyConfig.of_design(
+            self.schedule.params, self.sensors, top,
+            math.inf if self.gains is None else LOAD_PIN_LOST_SPEED_FRACTION, INCLINOMETER_LOST_SPEED_FRACTION)
         return safety_config(self.simulator, Simulator(self.schedule.params, self.simulator.variant), self.limits,
                              self.sensors, drum_limits(self.schedule.limits, self.simulator.params)[1],
-                             self.operating_range, 0.0, self.sample_time_s, ANGLE_LAW_INSTRUMENTS)
+                             self.operating_range, 0.0, self.sample_time_s, ANGLE_LAW_INSTRUMENTS, redundancy)
 
     def closed_loop(self) -> ClosedLoop:
         """The loop's parts: the bridge, its instruments, the angle law, the safety layer, the drive, its runner.

@@ -54,12 +54,14 @@ from .safety import (
     _FLAGS,
     _INDEX,
     INTERLOCK_RULES,
+    MODE_EVENTS,
     PRESTART_INSTRUMENTS,
     READING_INSTRUMENTS,
     SUPERVISED,
     SafetyLayer,
     initial_memory,
     safety_function,
+    supervisor_function,
 )
 
 __all__ = ["CompiledLoop", "CompiledRunner", "unsupported"]
@@ -74,7 +76,7 @@ _FAILURES = {1: f"more than {dop853.MAX_STEPS} steps in a sample", 2: "the step 
              5: "the rows are full (a bug)", 6: "a generated function failed", 7: "the pre-drawn noise ran out (a bug)",
              8: "an instrument's delay queue overflowed", 9: "the records are full (a bug)"}
 _LOG = [(sensor, fault) for sensor, fault in SUPERVISED] + [(instrument, f"interlock: {rule}")
-                                                             for rule, instrument in INTERLOCK_RULES]
+                                                             for rule, instrument in INTERLOCK_RULES] + list(MODE_EVENTS)
 _c_double_p = ctypes.POINTER(ctypes.c_double)
 
 
@@ -114,7 +116,8 @@ class _Bank(ctypes.Structure):
 
 class _Ticks(ctypes.Structure):
     _fields_ = [("capacity", ctypes.c_long), ("written", ctypes.c_long), ("t_s", _c_double_p),
-                ("readings", _c_double_p), ("command", _c_double_p), ("safe", _c_double_p), ("drive", _c_double_p)]
+                ("readings", _c_double_p), ("supervised", _c_double_p), ("command", _c_double_p),
+                ("safe", _c_double_p), ("drive", _c_double_p)]
 
 
 class _Log(ctypes.Structure):
@@ -134,7 +137,7 @@ class _Loop(ctypes.Structure):
                 ("signal_p", _c_double_p), ("law", _Part), ("law_config", _c_double_p), ("law_rows", ctypes.c_long),
                 ("law_width", ctypes.c_int), ("n_law_memory", ctypes.c_int),
                 ("safety", _Part), ("safety_config", _c_double_p), ("n_safety_memory", ctypes.c_int),
-                ("ekf", _Estimator), ("tick_s", ctypes.c_double), ("horizon_s", ctypes.c_double),
+                ("supervisor", _Part), ("ekf", _Estimator), ("tick_s", ctypes.c_double), ("horizon_s", ctypes.c_double),
                 ("output_dt_s", ctypes.c_double), ("n_offsets", ctypes.c_long), ("offsets", _c_double_p),
                 ("t_out", _c_double_p), ("n_knots", ctypes.c_long), ("knots", _c_double_p),
                 ("integral", _c_double_p), ("wind_index", ctypes.c_int), ("n_p", ctypes.c_int),
@@ -263,7 +266,7 @@ def unsupported(loop: ClosedLoop) -> str | None:
         _library()
         for read in (names, PRESTART_INSTRUMENTS):
             _Native(_signals(loop, read))
-        _native(loop.controller.function), _native(safety_function())
+        _native(loop.controller.function), _native(safety_function()), _native(supervisor_function())
     except SimulationError as exc:
         return str(exc)
     return None
@@ -370,8 +373,9 @@ class _Records:
     def __init__(self, capacity: int) -> None:
         self.t_s, self.command, self.safe, self.drive = (np.zeros(capacity) for _ in range(4))
         self.readings = np.zeros((capacity, 3 * len(READING_INSTRUMENTS)))
-        self.ticks = _Ticks(capacity, 0, *(_pointer(a) for a in (self.t_s, self.readings, self.command, self.safe,
-                                                                  self.drive)))
+        self.supervised = np.zeros((capacity, 3 * len(READING_INSTRUMENTS)))
+        self.ticks = _Ticks(capacity, 0, *(_pointer(a) for a in (self.t_s, self.readings, self.supervised, self.command,
+                                                                  self.safe, self.drive)))
         self.flag_at = np.ascontiguousarray(_FLAGS, dtype=np.intc)
         self.log_t_s, self.log_flag = np.zeros(len(_LOG)), np.zeros(len(_LOG), dtype=np.intc)
         self.log = _Log(len(_LOG), self.flag_at.ctypes.data_as(ctypes.POINTER(ctypes.c_int)), len(_LOG), 0,
@@ -381,6 +385,7 @@ class _Records:
         """By name, as `LoopResult.ticks`."""
         n = self.ticks.written
         return {"t_s": self.t_s[:n].copy(), "readings": self.readings[:n].copy(),
+                "supervised": self.supervised[:n].copy(),
                 "command_rad_s": self.command[:n].copy(), "safe_command_rad_s": self.safe[:n].copy(),
                 "drive_command": self.drive[:n].copy()}
 
@@ -509,6 +514,7 @@ class CompiledLoop:
         self._bank = _Instruments(loop.sensors, names, loop.seed, loop.faults, T)
         self._signals = _Native(_signals(loop, names))
         self._law, self._safety = _native(controller.function), _native(safety_function())
+        self._supervisor = _native(supervisor_function())
         controller.reset()
         self._replanning = not isinstance(controller, AngleScheduleController)  # the NMPC: rows of its plan's values
         self._law_config = np.zeros(0) if self._replanning else np.ascontiguousarray(controller.config, dtype=float)
@@ -538,7 +544,7 @@ class CompiledLoop:
             ctypes.pointer(self._model), ctypes.pointer(self._options), self._signals.part, _pointer(self._signal_p),
             self._law.part, _pointer(self._law_config), 0, self._law_config.size, controller.memory.size,
             self._safety.part,
-            _pointer(self._safety_config), self.layer.memory.size, ekf, h, T, tol.output_dt_s, self._offsets.size,
+            _pointer(self._safety_config), self.layer.memory.size, self._supervisor.part, ekf, h, T, tol.output_dt_s, self._offsets.size,
             _pointer(self._offsets), _pointer(self._t_out), self._knots.size, _pointer(self._knots),
             _pointer(self._integral), PARAMETER_NAMES.index("wind_speed_m_s"), self._signal_p.size, parametric,
             _pointer(self._p), int(loop.actuator.engine_path), STATE_INDEX["drum_speed_rad_s"],
@@ -674,7 +680,7 @@ class CompiledLoop:
         trajectory = Trajectory(path.t_s, path.states, path.drum_acceleration_rad_s2, outputs, plant.params,
                                 plant.variant, None, plant.start)
         loop.result = LoopResult(ScheduleRun.of(trajectory), self._records.as_dict(), list(self.layer.log),
-                                 self.layer.decision)
+                                 self.layer.decision, self.layer.mode)
         return loop.result
 
 

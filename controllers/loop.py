@@ -3,7 +3,8 @@ layer and the drive, ticked at the controller's period, returning one result wit
 
 Every tick (`ClosedLoop.run`): the plant's true signals are read by the instruments the controller and the
 estimator need (`controllers.instruments`), the estimator (if any) updates on them and on the command last sent,
-the controller proposes a drum-speed command, the safety layer (`controllers.safety`) passes it on or overrides
+the safety layer's supervisor gives the controller its readings (in a degraded mode a lost instrument's substitute,
+`controllers.safety.supervisor_function`), the controller proposes a drum-speed command, the safety layer (`controllers.safety`) passes it on or overrides
 it, and the drive turns it into the drum's acceleration (`Actuator.plant_rad_s2`, the bridge's own ratio on the
 engine path, where the command is engine rpm through the ratio the automation believes). Before t = 0 the drum
 is held for the pre-start window while the safety layer's interlock reads its instruments at rest. The adapter
@@ -127,17 +128,21 @@ class LoopResult:
     ticks : dict of str to ndarray
         By name, one value a tick from power-on (pre-start ticks at t < 0): ``t_s``, ``command_rad_s`` (the
         controller's), ``safe_command_rad_s`` (after the safety layer), ``drive_command`` (what the drive got:
-        engine rpm on the engine path, else rad/s), ``readings`` (rows of `reading_vector`).
+        engine rpm on the engine path, else rad/s), ``readings`` (rows of `reading_vector`), ``supervised`` (the
+        readings the controller got: `controllers.safety.supervisor_function`'s).
     log : list of FaultEvent
-        The faults and refusals the safety layer saw.
+        The faults and refusals the safety layer saw, and the modes it entered.
     decision : InterlockDecision
         The pre-start interlock's decision.
+    mode : str
+        The safety layer's mode at the end (`controllers.redundancy.MODES`).
     """
 
     run: ScheduleRun
     ticks: dict[str, np.ndarray]
     log: list[FaultEvent]
     decision: InterlockDecision
+    mode: str = "nominal"
 
     def __getitem__(self, name: str) -> np.ndarray:
         """A tick signal by name, or a reading by its tag (`READING_INSTRUMENTS`: its value column)."""
@@ -417,11 +422,13 @@ class ClosedLoop:
         """Step the safety layer through the pre-start window with the drum held, recording its ticks."""
         for t, vector in run_prestart(layer, self.plant, self.sensors, self.seed, self.faults, prestart,
                                       self.sample_time_s, self.prestart_window_s, self.compiled_code):
-            self._record(t, vector, 0.0, 0.0, 0.0)
+            self._record(t, vector, vector, 0.0, 0.0, 0.0)
 
-    def _record(self, t: float, vector: np.ndarray, command: float, safe: float, drive: float) -> None:
+    def _record(self, t: float, vector: np.ndarray, supervised: np.ndarray, command: float, safe: float,
+                drive: float) -> None:
         self._ticks["t_s"].append(t)
         self._ticks["readings"].append(vector)
+        self._ticks["supervised"].append(supervised)
         self._ticks["command_rad_s"].append(command)
         self._ticks["safe_command_rad_s"].append(safe)
         self._ticks["drive_command"].append(drive)
@@ -441,7 +448,7 @@ class ClosedLoop:
         tuple of FeedbackLaw and SafetyLayer
             The drum acceleration as a function of time and state, and the run's safety layer.
         """
-        self._ticks = {name: [] for name in ("t_s", "readings", "command_rad_s", "safe_command_rad_s",
+        self._ticks = {name: [] for name in ("t_s", "readings", "supervised", "command_rad_s", "safe_command_rad_s",
                                              "drive_command")}
         p, params = self.plant.start.parameter_vector, self.plant.params
         layer = SafetyLayer(self.safety, self.compiled_code)
@@ -461,12 +468,13 @@ class ClosedLoop:
             tick = Tick(t, readings, reading_vector(readings))
             if estimator is not None:
                 estimator.step(t, sent[0], tick)
-            command, done = controller.step(tick, estimator, layer)
+            supervised = layer.supervise(t, tick.vector)
+            command, done = controller.step(Tick(t, readings, supervised), estimator, layer)
             safe = layer.step(t, tick.vector, command, done)
             ratio = controller.design_transmission_ratio if estimator is None else estimator.transmission_ratio
             drive = safe * ratio / RPM_TO_RAD_S if engine else safe
             sent[0] = drive
-            self._record(t, tick.vector, command, safe, drive)
+            self._record(t, tick.vector, supervised, command, safe, drive)
             return self.actuator.plant_rad_s2(drive, x[speed_index], params.transmission_ratio, h)
 
         return FeedbackLaw(law, initial_speed_rad_s=0.0, sample_time_s=h), layer
@@ -510,5 +518,5 @@ class ClosedLoop:
             law = replace(law, finished=SettledEnd(layer, self.settled_rest_s, self.settled_not_before_s))
         run = run_schedule(self.plant, law, SWAY_WINDOW_S if refused else horizon_s, initial_state, wind)
         ticks = {name: np.array(values) for name, values in self._ticks.items()}
-        self.result = LoopResult(run, ticks, list(layer.log), layer.decision)
+        self.result = LoopResult(run, ticks, list(layer.log), layer.decision, layer.mode)
         return self.result

@@ -19,14 +19,17 @@ from dynamics.compiled import NativeFunction
 
 from .angle_schedule import AngleSchedule
 from .damping import GainSchedule
-from .safety import READING_INSTRUMENTS, SafetyConfig, initial_memory, safety_function, split_readings
+from .safety import (READING_INSTRUMENTS, SafetyConfig, initial_memory, safety_function, split_readings,
+                     supervisor_function)
 
 __all__ = ["ANGLE_LAW_INSTRUMENTS", "LAW_MEMORY", "LAW_TABLE_COLUMNS", "LAW_TABLE_CONFIG", "AngleScheduleController",
            "CompiledPlc", "angle_law_function", "angle_law_table_function", "law_table_config", "law_table_sizes",
            "plc_function"]
 
-#: The instruments the angle law's loop reads, in the order they draw their noise.
-ANGLE_LAW_INSTRUMENTS = ("span_inclinometer", "load_pin", "drum_speed", "drum_encoder", "drum_index", "hinge_encoder")
+#: The instruments the angle law's loop reads, in the order they draw their noise (the chassis inclinometer for the
+#: safety layer's substitute of the span angle, `controllers.redundancy`).
+ANGLE_LAW_INSTRUMENTS = ("span_inclinometer", "load_pin", "drum_speed", "drum_encoder", "drum_index", "hinge_encoder",
+                         "chassis_level")
 #: The law's state: the damping loop's washout filter.
 LAW_MEMORY = ("filter_has_last", "filter_last", "high_pass")
 
@@ -225,10 +228,10 @@ def _law(schedule: AngleSchedule, gains: GainSchedule | None, compiled_code: boo
     return _LAWS[key]
 
 
-def plc_function(law: ca.Function, safety: ca.Function) -> ca.Function:
+def plc_function(law: ca.Function, safety: ca.Function, supervisor: ca.Function) -> ca.Function:
     """The law through the safety layer as one function (t, readings, memory, config) -> [command; memory'] (the
     law's memory then the safety layer's; the law's config then the safety layer's): what the target runs each
-    tick.
+    tick. The law gets the supervisor's readings (a lost instrument's substitute), the safety layer the raw ones.
 
     Parameters
     ----------
@@ -236,6 +239,8 @@ def plc_function(law: ca.Function, safety: ca.Function) -> ca.Function:
         `angle_law_function`.
     safety : casadi.Function
         `controllers.safety.safety_function`.
+    supervisor : casadi.Function
+        `controllers.safety.supervisor_function`.
 
     Returns
     -------
@@ -246,7 +251,8 @@ def plc_function(law: ca.Function, safety: ca.Function) -> ca.Function:
     n_law, n_config = law.nnz_in(2), law.nnz_in(3)
     m = ca.SX.sym("memory", n_law + safety.nnz_in(4))
     c = ca.SX.sym("config", n_config + safety.nnz_in(5))
-    command, done, law_next = law(t, rd, m[:n_law], c[:n_config])
+    supervised = supervisor(t, rd, m[n_law:], c[n_config:])
+    command, done, law_next = law(t, supervised, m[:n_law], c[:n_config])
     out, safety_next = safety(t, rd, command, done, m[n_law:], c[n_config:])
     return ca.Function(f"tmm3m_plc_step_{law.name().rsplit('_', 1)[-1]}", [t, rd, m, c],
                        [ca.vertcat(out, law_next, safety_next)], ["t", "readings", "memory", "config"], ["step"])
@@ -336,7 +342,7 @@ class CompiledPlc:
 
     def __init__(self, schedule: AngleSchedule, gains: GainSchedule | None, lag_s: float, sample_time_s: float,
                  safety: SafetyConfig) -> None:
-        self.function = plc_function(angle_law_function(schedule, gains), safety_function())
+        self.function = plc_function(angle_law_function(schedule, gains), safety_function(), supervisor_function())
         self._call = NativeFunction(self.function)
         self.config = np.concatenate([[lag_s, sample_time_s], safety.vector()])
         self.memory = np.concatenate([np.zeros(len(LAW_MEMORY)), initial_memory()])

@@ -8,8 +8,14 @@ It holds, in order of authority:
   start (the drum stays held for good) when the measured start tension is over the limit less its uncertainty,
   the mean wind or the slope is outside the loaded schedule's `OperatingRange` less theirs, or an instrument
   gave no reading (`INTERLOCK_RULES`; each refusal logged with its margin);
-- **the fault checks** of `controllers.faults` (dropout, frozen, spike, lost counts, no reading since the start)
-  and the **controlled stop** they trip: the drum ramped to rest from its speed at the trip at `SafetyConfig.stop_decel_rad_s2`, then held;
+- **the fault checks** of `controllers.faults` (dropout, frozen, spike, lost counts, no reading since the start);
+- **the degraded modes** (`controllers.redundancy.MODES`), where the configuration is fail-operational: one lost
+  instrument (the load pin, the span inclinometer or the drum encoder) is replaced by its substitute in the
+  readings the controller gets (`supervisor_function`, the same graph), the drum's speed limited in its mode
+  (ramped down at `SafetyConfig.stop_decel_rad_s2`), the last command held at the tick the fault is seen;
+- **the controlled stop**: on two lost instruments, a substitute that fails its consistency check, an instrument
+  silent since the start, or any fault where the configuration is not fail-operational: the drum ramped to rest
+  from its speed at the trip at `SafetyConfig.stop_decel_rad_s2`, then held;
 - **the landing latch**: once the measured span is horizontal (read ahead by the inclinometer's delay where the
   controller asks for it), or the controller says its feed has ended, the command is zero for good;
 - no command without a span angle. The holding brake then sets on the zero command (`Actuator.plant_rad_s2`).
@@ -31,11 +37,13 @@ from dynamics import compiled
 from .errors import DesignError, check_number
 from .faults import FROZEN_SAMPLES, INDEX_TOLERANCE_COUNTS, NO_READING, SPIKE_N, TURNING_RAD_S, FaultEvent
 from .instruments import Sensor
+from .redundancy import (CALIBRATION, MODES, REDUNDANCY_FIELDS, RedundancyConfig, calibration_update,
+                         initial_calibration, landing_sigma_rad, substitute_angle_rad)
 
-__all__ = ["CONFIG_FIELDS", "COVERAGE_FACTOR", "INTERLOCK_RULES", "MEMORY_FIELDS", "PRESTART_INSTRUMENTS",
+__all__ = ["CONFIG_FIELDS", "COVERAGE_FACTOR", "INTERLOCK_RULES", "MEMORY_FIELDS", "MODE_EVENTS", "PRESTART_INSTRUMENTS",
            "PRESTART_WINDOW_S", "READING_INSTRUMENTS",
            "SUPERVISED", "InterlockDecision", "OperatingRange", "SafetyConfig", "SafetyLayer", "measurement_uncertainty",
-           "no_reading_timeout_s", "reading_vector", "safety_function", "split_readings"]
+           "no_reading_timeout_s", "reading_vector", "safety_function", "split_readings", "supervisor_function"]
 
 #: The readings every controller tick carries, by the instrument that gives them (each: value, valid, fresh).
 READING_INSTRUMENTS: dict[str, str] = {
@@ -70,17 +78,25 @@ _MEMORY = ("landed", "tripped", "trip_t", "trip_v", "next_index_turn") + tuple(
     "decided", "refused", "n_tension", "sum_tension", "n_wind", "sum_wind", "n_chassis", "sum_chassis") + tuple(
     f"delivered_{name}" for name in PRESTART_INSTRUMENTS) + tuple(
     f"rule_{rule}" for rule, _ in INTERLOCK_RULES) + tuple(f"margin_{m}" for m in _MARGINS) + (
-    "measured_tension_N", "measured_wind_m_s", "measured_slope_rad") + tuple(f"read_{tag}" for tag in READING_INSTRUMENTS)
+    "measured_tension_N", "measured_wind_m_s", "measured_slope_rad") + tuple(f"read_{tag}" for tag in READING_INSTRUMENTS) + (
+    "mode", "mode_t", "mode_v", "last_command", "encoder_offset_rad", "cal_started") + CALIBRATION + (
+    "innovation_mean",) + tuple(f"mode_{name}" for name in MODES[1:])
 _INDEX = {name: k for k, name in enumerate(_MEMORY)}
 #: The safety layer's state, entry by entry (`initial_memory`): its latches, the checks' memory, the flags
 #: seen_<instrument>_<fault> of `SUPERVISED` and rule_<rule> of `INTERLOCK_RULES`, the interlock's means.
 MEMORY_FIELDS: tuple[str, ...] = _MEMORY
-_FLAGS = np.array([_INDEX[f"seen_{s}_{f}"] for s, f in SUPERVISED] + [_INDEX[f"rule_{r}"] for r, _ in INTERLOCK_RULES])
+#: The degraded modes by the instrument whose loss they are.
+_LOST_BY = {"load_pin_lost": "load_pin", "inclinometer_lost": "span_inclinometer", "encoder_lost": "drum_encoder"}
+#: The log's entries of the modes entered, in `MODES` order after nominal: (instrument, fault).
+MODE_EVENTS = (("load_pin", "degraded: load_pin_lost"), ("span_inclinometer", "degraded: inclinometer_lost"),
+               ("drum_encoder", "degraded: encoder_lost"), ("safety_layer", "controlled stop"))
+_FLAGS = np.array([_INDEX[f"seen_{s}_{f}"] for s, f in SUPERVISED] + [_INDEX[f"rule_{r}"] for r, _ in INTERLOCK_RULES]
+                  + [_INDEX[f"mode_{name}"] for name in MODES[1:]])
 #: The safety function's config input: `SafetyConfig`'s numbers, its operating range's four.
 CONFIG_FIELDS = ("end_angle_rad", "latch_lead_rad_per_rad_s", "encoder_age_s", "drum_start_rad", "stop_decel_rad_s2",
                  "counts_per_turn", "tension_max_N", "rest_pitch_rad", "tension_uncertainty_N", "wind_uncertainty_m_s",
                  "slope_uncertainty_rad", "head_wind_max_m_s", "tail_wind_max_m_s", "slope_min_rad", "slope_max_rad") + tuple(
-    f"no_reading_timeout_{tag}_s" for tag in READING_INSTRUMENTS)
+    f"no_reading_timeout_{tag}_s" for tag in READING_INSTRUMENTS) + REDUNDANCY_FIELDS
 
 
 def measurement_uncertainty(sensor: Sensor, window_s: float) -> float:
@@ -206,6 +222,8 @@ class SafetyConfig:
     reading_timeouts_s : tuple of (str, float)
         The instruments the loop needs, each with how long after the start it may give no valid reading [s]
         (`no_reading_timeout_s`; `with_reading_timeouts`); an instrument not named is not needed.
+    redundancy : RedundancyConfig
+        The degraded modes (default: not fail-operational, every fault stops).
     """
 
     end_angle_rad: float
@@ -221,8 +239,11 @@ class SafetyConfig:
     wind_uncertainty_m_s: float = 0.0
     slope_uncertainty_rad: float = 0.0
     reading_timeouts_s: tuple[tuple[str, float], ...] = ()
+    redundancy: RedundancyConfig = field(default_factory=RedundancyConfig)
 
     def __post_init__(self) -> None:
+        if not isinstance(self.redundancy, RedundancyConfig):
+            raise DesignError(f"redundancy: a controllers.redundancy.RedundancyConfig, got {self.redundancy!r}")
         check_number("stop_decel_rad_s2", "rad/s²", self.stop_decel_rad_s2, 0.0, math.inf, low_open=True,
                      high_open=True)
         check_number("latch_lead_rad_per_rad_s", "s", self.latch_lead_rad_per_rad_s, 0.0, 1.0)
@@ -250,6 +271,7 @@ class SafetyConfig:
         timeouts = dict(self.reading_timeouts_s)
         values.update({f"no_reading_timeout_{tag}_s": timeouts.get(instrument, math.inf)
                        for tag, instrument in READING_INSTRUMENTS.items()})
+        values.update(zip(REDUNDANCY_FIELDS, self.redundancy.vector()))
         return np.array([float(values[name]) for name in CONFIG_FIELDS])
 
     def with_instruments(self, sensors: dict[str, Sensor], window_s: float = PRESTART_WINDOW_S) -> "SafetyConfig":
@@ -349,6 +371,64 @@ def initial_memory() -> np.ndarray:
     return m
 
 
+def _symbols():
+    """The safety layer's inputs as symbols, and its config and memory by name."""
+    t, rd = ca.SX.sym("t"), ca.SX.sym("readings", 3 * len(READING_INSTRUMENTS))
+    m = ca.SX.sym("memory", len(_MEMORY))
+    c = ca.SX.sym("config", len(CONFIG_FIELDS))
+    return t, rd, m, c, _SymbolicConfig(dict(zip(CONFIG_FIELDS, ca.vertsplit(c)))), \
+        {name: m[i] for i, name in enumerate(_MEMORY)}
+
+
+def _calibration(k, mem) -> list:
+    """The calibration the memory holds, or the prior before its first sample."""
+    prior = initial_calibration(k)
+    return [ca.if_else(mem["cal_started"] > 0.5, mem[name], value) for name, value in zip(CALIBRATION, prior)]
+
+
+def _supervised(t, r, mem, k) -> tuple[dict, dict]:
+    """The readings the controller gets in the mode the memory holds (the lost instrument's substitute in its
+    place), and the substitute's pieces: (readings by tag, {drum_rad, substitute_valid})."""
+    mode = mem["mode"]
+    valid = {tag: r[tag][1] > 0.5 for tag in r}
+    drum = r["encoder"][0] + ca.if_else(mem["seen_drum_encoder_lost_counts"] > 0.5, mem["encoder_offset_rad"], 0.0)
+    usable = ca.logic_and(ca.logic_and(valid["encoder"], valid["tension"]), valid["chassis"])
+    angle = substitute_angle_rad(k, _calibration(k, mem), drum - k.drum_start_rad, r["tension"][0], r["chassis"][0],
+                                 mem["measured_slope_rad"])
+    out = dict(r)
+    out["encoder"] = (drum, r["encoder"][1], r["encoder"][2])
+    inclinometer_lost = mode == MODES.index("inclinometer_lost")
+    flag = ca.if_else(usable, 1.0, 0.0)
+    out["angle"] = tuple(ca.if_else(inclinometer_lost, sub, raw) for sub, raw in
+                         zip((ca.if_else(usable, angle, 0.0), flag, flag), r["angle"]))
+    pin_lost = mode == MODES.index("load_pin_lost")  # no load pin: the law runs without its damping loop
+    out["tension"] = tuple(ca.if_else(pin_lost, 0.0, raw) for raw in r["tension"])
+    return out, {"drum_rad": drum, "substitute_valid": usable}
+
+
+def _vector(readings: dict) -> ca.SX:
+    """The readings by tag packed as `reading_vector` packs them."""
+    return ca.vertcat(*(v for tag in READING_INSTRUMENTS for v in readings[tag]))
+
+
+@lru_cache(maxsize=1)
+def supervisor_function() -> ca.Function:
+    """The readings the controller gets, in the safety layer's mode: (t, readings, memory, config) -> readings.
+
+    Of the memory the last tick left and this tick's readings (the safety function computes the same from the
+    same graph): in a degraded mode the lost instrument's substitute in its place.
+
+    Returns
+    -------
+    casadi.Function
+        ``tmm3m_supervisor``: the readings (`reading_vector`'s layout).
+    """
+    t, rd, m, c, k, mem = _symbols()
+    readings, _ = _supervised(t, split_readings(rd), mem, k)
+    return ca.Function("tmm3m_supervisor", [t, rd, m, c], [_vector(readings)], ["t", "readings", "memory", "config"],
+                       ["supervised"])
+
+
 @lru_cache(maxsize=1)
 def safety_function() -> ca.Function:
     """The safety layer as one CasADi function (t, readings, command, done, memory, config) -> (command, memory').
@@ -362,14 +442,11 @@ def safety_function() -> ca.Function:
         (1: its feed has ended), memory (`initial_memory`), config (`CONFIG_FIELDS`); the command passed on
         [rad/s] and the new memory.
     """
-    t, rd, u, done = ca.SX.sym("t"), ca.SX.sym("readings", 3 * len(READING_INSTRUMENTS)), ca.SX.sym("u"), \
-        ca.SX.sym("done")
-    m = ca.SX.sym("memory", len(_MEMORY))
-    c = ca.SX.sym("config", len(CONFIG_FIELDS))
-    k = _SymbolicConfig(dict(zip(CONFIG_FIELDS, ca.vertsplit(c))))
-    mem = {name: m[i] for i, name in enumerate(_MEMORY)}
+    t, rd, m, c, k, mem = _symbols()
+    u, done = ca.SX.sym("u"), ca.SX.sym("done")
     new = dict(mem)
     r = split_readings(rd)
+    supervised, substitute = _supervised(t, r, mem, k)
     valid = {tag: r[tag][1] > 0.5 for tag in r}
     fresh = {tag: ca.logic_and(r[tag][2] > 0.5, valid[tag]) for tag in r}
     speed = ca.if_else(valid["speed"], r["speed"][0], 0.0)
@@ -432,33 +509,89 @@ def safety_function() -> ca.Function:
     index = r["index"][0]
     passed = ca.logic_and(ca.logic_and(running, valid["encoder"]),
                           index - k.drum_start_rad >= mem["next_index_turn"] * turn)
-    off = (ca.fabs(r["encoder"][0] - index) - ca.fabs(speed * k.encoder_age_s)) * k.counts_per_turn / turn
+    age = ca.fabs(speed * k.encoder_age_s)
+    off = (ca.fabs(r["encoder"][0] - index) - age) * k.counts_per_turn / turn
     new["next_index_turn"] = ca.if_else(passed, mem["next_index_turn"] + 1, mem["next_index_turn"])
+    lost_counts = mem["seen_drum_encoder_lost_counts"] > 0.5
     seen[("drum_encoder", "lost_counts")] = ca.logic_or(seen[("drum_encoder", "lost_counts")],
                                                         ca.logic_and(passed, off > INDEX_TOLERANCE_COUNTS))
+    # the encoder's substitute: re-referenced at every index mark once it lost counts, and checked there first
+    substitute_off = (ca.fabs(substitute["drum_rad"] - index) - age) * k.counts_per_turn / turn
+    encoder_inconsistent = ca.logic_and(ca.logic_and(passed, lost_counts), substitute_off > INDEX_TOLERANCE_COUNTS)
+    new["encoder_offset_rad"] = ca.if_else(ca.logic_and(passed, seen[("drum_encoder", "lost_counts")]),
+                                           index - r["encoder"][0], mem["encoder_offset_rad"])
     for tag, instrument in READING_INSTRUMENTS.items():  # no valid reading since the start (a refusal names it)
         read = ca.logic_or(mem[f"read_{tag}"], ca.logic_and(running, valid[tag]))
         new[f"read_{tag}"] = read
         late = t > getattr(k, f"no_reading_timeout_{tag}_s")
         seen[(instrument, NO_READING)] = ca.logic_or(
             seen[(instrument, NO_READING)], ca.logic_and(ca.logic_and(late, ca.logic_not(read)), ca.logic_not(refused)))
-    tripped = ca.logic_or(mem["tripped"], sum(seen.values()) > 0)
+
+    # the mode: one lost instrument degrades it (fail-operational), else a controlled stop
+    lost = {}
+    for name, sensor in _LOST_BY.items():
+        lost[name] = 0
+        for s, f in SUPERVISED:
+            if s == sensor and f != NO_READING:
+                lost[name] = ca.logic_or(lost[name], seen[(s, f)])
+    n_lost = sum(ca.if_else(flag, 1.0, 0.0) for flag in lost.values())
+    silent = sum(ca.if_else(seen[(s, f)], 1.0, 0.0) for s, f in SUPERVISED if f == NO_READING) > 0
+    calibration = _calibration(k, mem)
+    spread = k.consistency_sigmas * ca.sqrt(k.innovation_alpha / (2.0 - k.innovation_alpha))
+    substitute_ok = ca.logic_and(ca.logic_and(mem["cal_started"] > 0.5, ca.fabs(mem["innovation_mean"]) <= spread),
+                                 ca.logic_and(landing_sigma_rad(k, calibration) <= k.landing_sigma_max_rad,
+                                              substitute["substitute_valid"]))
+    inconsistent = ca.logic_or(ca.logic_and(lost["inclinometer_lost"], ca.logic_not(substitute_ok)),
+                               encoder_inconsistent)
+    stop_now = ca.logic_or(ca.logic_or(silent, n_lost > 1.5),
+                           ca.logic_or(ca.logic_and(n_lost > 0.5, k.fail_operational < 0.5), inconsistent))
+    tripped = ca.logic_or(mem["tripped"], stop_now)
+    mode = ca.if_else(tripped, MODES.index("stopped"), ca.if_else(
+        lost["load_pin_lost"], MODES.index("load_pin_lost"), ca.if_else(
+            lost["inclinometer_lost"], MODES.index("inclinometer_lost"),
+            ca.if_else(lost["encoder_lost"], MODES.index("encoder_lost"), MODES.index("nominal")))))
+    changed = mode != mem["mode"]
+    new["mode"] = mode
+    new["mode_t"] = ca.if_else(changed, t, mem["mode_t"])
+    new["mode_v"] = ca.if_else(changed, mem["last_command"], mem["mode_v"])
+    for name in MODES[1:]:
+        entered = ca.logic_and(mode == MODES.index(name), k.fail_operational > 0.5)
+        new[f"mode_{name}"] = ca.logic_or(mem[f"mode_{name}"], entered)
+    limit = ca.if_else(mode == MODES.index("load_pin_lost"), k.load_pin_lost_speed_rad_s, ca.if_else(
+        mode == MODES.index("inclinometer_lost"), k.inclinometer_lost_speed_rad_s, ca.inf))
+    cap = ca.fmax(limit, new["mode_v"] - k.stop_decel_rad_s2 * (t - new["mode_t"]))
+
+    # the calibration of the inclinometer's substitute, on healthy samples only (a repeated one may be stuck)
+    healthy = ca.logic_and(ca.logic_or(mode == MODES.index("nominal"), mode == MODES.index("encoder_lost")),
+                           ca.logic_and(ca.logic_and(running, fresh["angle"]), new["angle_repeats"] == 0.0))
+    healthy = ca.logic_and(healthy, ca.logic_and(substitute["substitute_valid"], ca.logic_not(mem["landed"])))
+    drum_then = substitute["drum_rad"] - k.drum_start_rad - speed * k.angle_lag_s
+    updated, innovation = calibration_update(k, calibration, r["angle"][0], drum_then, r["tension"][0],
+                                             r["chassis"][0], mem["measured_slope_rad"])
+    for name, before_value, after_value in zip(CALIBRATION, calibration, updated):
+        new[name] = ca.if_else(healthy, after_value, before_value)
+    new["cal_started"] = ca.logic_or(mem["cal_started"], healthy)
+    new["innovation_mean"] = ca.if_else(healthy, (1.0 - k.innovation_alpha) * mem["innovation_mean"]
+                                        + k.innovation_alpha * innovation, mem["innovation_mean"])
 
     # the landing latch, the controlled stop, no command without an angle; nothing before the start or if refused
-    above = ca.if_else(valid["angle"], r["angle"][0] - k.end_angle_rad, ca.inf)
+    angle, angle_valid = supervised["angle"][0], supervised["angle"][1] > 0.5
+    above = ca.if_else(angle_valid, angle - k.end_angle_rad, ca.inf)
     landed = ca.logic_or(mem["landed"], ca.logic_and(above <= speed * k.latch_lead_rad_per_rad_s, t > 0.0))
     start_trip = ca.logic_and(tripped, ca.logic_not(mem["tripped"]))
     trip_t = ca.if_else(start_trip, t, mem["trip_t"])
     trip_v = ca.if_else(start_trip, speed, mem["trip_v"])
     ramp = ca.fmax(trip_v - k.stop_decel_rad_s2 * (t - trip_t), 0.0)
-    stop = ca.logic_or(ca.logic_or(landed, ca.logic_not(valid["angle"])), tripped)
-    command = ca.if_else(stop, 0.0, u)
+    stop = ca.logic_or(ca.logic_or(landed, ca.logic_not(angle_valid)), tripped)
+    degraded_now = ca.logic_and(changed, ca.logic_not(tripped))  # the fault's reading reaches no drive: hold
+    command = ca.if_else(stop, 0.0, ca.if_else(degraded_now, mem["last_command"], ca.fmin(u, cap)))
     stopping = ca.logic_and(tripped, ca.logic_not(landed))
     command = ca.if_else(stopping, ramp, command)
     held = ca.logic_or(ca.logic_not(running), refused)
     command = ca.if_else(held, 0.0, command)
+    new["last_command"] = command
     ended = ca.if_else(tripped, ramp == 0.0, done > 0.5)
-    landed = ca.logic_or(landed, ca.logic_and(ca.logic_and(ca.logic_and(t > 0.0, valid["angle"]), ended),
+    landed = ca.logic_or(landed, ca.logic_and(ca.logic_and(ca.logic_and(t > 0.0, angle_valid), ended),
                                               ca.logic_not(held)))
     new.update({"landed": landed, "tripped": tripped, "trip_t": trip_t, "trip_v": trip_v})
     new.update({f"seen_{s}_{f}": seen[(s, f)] for s, f in SUPERVISED})
@@ -523,6 +656,12 @@ def _call(compiled_code: bool | None):
     return compiled.function(safety_function(), compiled_code)
 
 
+@lru_cache(maxsize=3)
+def _supervise(compiled_code: bool | None):
+    """The supervisor function's fast call (one per process and policy)."""
+    return compiled.function(supervisor_function(), compiled_code)
+
+
 class SafetyLayer:
     """The safety layer on one run: `step` once a tick, its log the faults and refusals it saw.
 
@@ -536,7 +675,7 @@ class SafetyLayer:
 
     def __init__(self, config: SafetyConfig, compiled_code: bool | None = None) -> None:
         self.config, self.function = config, safety_function()
-        self._call = _call(compiled_code)
+        self._call, self._supervise = _call(compiled_code), _supervise(compiled_code)
         self._config = config.vector()
         self.memory = initial_memory()
         self.log: list[FaultEvent] = []
@@ -565,6 +704,23 @@ class SafetyLayer:
         self.memory = out[1:]
         return float(out[0])
 
+    def supervise(self, t_s: float, readings: np.ndarray) -> np.ndarray:
+        """The readings the controller gets this tick, in the mode the last tick left (`supervisor_function`).
+
+        Parameters
+        ----------
+        t_s : float
+            The tick [s].
+        readings : ndarray
+            The tick's readings (`reading_vector`).
+
+        Returns
+        -------
+        ndarray
+            The same layout, the lost instrument's substitute in its place.
+        """
+        return np.asarray(self._supervise(t_s, readings, self.memory, self._config), dtype=float).ravel()
+
     def refuses_start(self) -> bool:
         """Whether the interlock will refuse the start, from the pre-start so far (a dry step at t = 0).
 
@@ -587,6 +743,10 @@ class SafetyLayer:
             j = _INDEX[f"rule_{rule}"]
             if memory[j] > 0.5 and self.memory[j] < 0.5:
                 self.log.append(FaultEvent(float(t_s), instrument, f"interlock: {rule}"))
+        for name, (instrument, what) in zip(MODES[1:], MODE_EVENTS):
+            j = _INDEX[f"mode_{name}"]
+            if memory[j] > 0.5 and self.memory[j] < 0.5:
+                self.log.append(FaultEvent(float(t_s), instrument, what))
 
     def _flag(self, name: str) -> bool:
         return bool(self.memory[_INDEX[name]] > 0.5)
@@ -598,7 +758,8 @@ class SafetyLayer:
 
     @property
     def tripped(self) -> bool:
-        """A fault was seen: a controlled stop, then hold."""
+        """The controlled stop was tripped (two lost instruments, a failed substitute, a silent instrument, or any
+        fault where not fail-operational): the drum ramped to rest, then held."""
         return self._flag("tripped")
 
     @property
@@ -607,9 +768,14 @@ class SafetyLayer:
         return self._flag("refused")
 
     @property
+    def mode(self) -> str:
+        """The mode (`controllers.redundancy.MODES`): nominal, a degraded one, or stopped."""
+        return MODES[int(round(self.memory[_INDEX["mode"]]))]
+
+    @property
     def faults(self) -> list[FaultEvent]:
         """The instrument faults seen (the log without the interlock's refusals)."""
-        return [e for e in self.log if not e.fault.startswith("interlock")]
+        return [e for e in self.log if not e.fault.startswith("interlock") and (e.sensor, e.fault) not in MODE_EVENTS]
 
     @property
     def decision(self) -> InterlockDecision | None:

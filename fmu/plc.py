@@ -23,8 +23,9 @@ from controllers.automation import AutomationDrive
 from controllers.instruments import SENSORS
 from controllers.plc import (LAW_MEMORY, LAW_TABLE_COLUMNS, LAW_TABLE_CONFIG, angle_law_table_function,
                              law_table_config, law_table_sizes, plc_function)
+from controllers.redundancy import FIELD_SPECS, MODES
 from controllers.safety import (CONFIG_FIELDS, INTERLOCK_RULES, MEMORY_FIELDS, PRESTART_WINDOW_S,
-                                READING_INSTRUMENTS, SUPERVISED, initial_memory, safety_function)
+                                READING_INSTRUMENTS, SUPERVISED, initial_memory, safety_function, supervisor_function)
 from dynamics import ccache
 from dynamics.drive import RPM_TO_RAD_S
 from dynamics.equilibrium import start_state
@@ -153,6 +154,10 @@ def _config_variable(name: str, value: float) -> Variable:
     if name.startswith("no_reading_timeout_"):
         unit, low, high, low_open, infinite, doc = ("s", 0.0, math.inf, True, True, "how long after the start the "
                                                     "instrument may give no valid reading (inf: not needed)")
+    elif name in FIELD_SPECS:  # the degraded modes' (controllers.redundancy)
+        unit, low, high, doc = FIELD_SPECS[name]
+        unit = None if unit == "-" else unit
+        low_open, infinite = False, high == math.inf
     else:
         unit, low, high, low_open, infinite, doc = _CONFIG[name]
     return Variable(name, "Real", "parameter", "fixed", doc, unit, float(value), low, high, low_open, infinite)
@@ -167,6 +172,8 @@ def _flags() -> list[tuple[str, str, str]]:
     flags += [(f"fault_{s}_{f}", f"seen_{s}_{f}", f"the fault checks saw {f} on {s}") for s, f in SUPERVISED]
     flags += [(f"interlock_{rule}", f"rule_{rule}", f"the interlock's rule {rule} ({instrument}) refused the start")
               for rule, instrument in INTERLOCK_RULES]
+    flags += [(f"mode_{name}", f"mode_{name}", f"the safety layer entered the mode {name} (controllers.redundancy)")
+              for name in MODES[1:]]
     return flags
 
 
@@ -194,7 +201,7 @@ def plc_spec(drive: AutomationDrive) -> Spec:
         What `fmu.builder.build` compiles and zips.
     """
     sizes = law_table_sizes(drive.schedule, drive.gains)
-    step = plc_function(angle_law_table_function(*sizes), safety_function())
+    step = plc_function(angle_law_table_function(*sizes), safety_function(), supervisor_function())
     law = law_table_config(drive.schedule, drive.gains, drive.lag_s, drive.sample_time_s)
     safety = dict(zip(CONFIG_FIELDS, drive.safety().vector()))
     parameters = [_config_variable(name, law[name][0]) for name in LAW_TABLE_CONFIG]

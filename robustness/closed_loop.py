@@ -15,6 +15,7 @@ from controllers import (ENGINE, FAULT_KINDS, HYDRAULIC, AngleSchedule, Automati
                          GainSchedule, OperatingRange, Prestart, design_schedule, verify_automation)
 from controllers.linearise import Linearizer
 from controllers.nmpc import NmpcDrive
+from controllers.redundancy import INCLINOMETER_LOST_LANDING_RAD
 from dynamics.parameters import Parameters
 from dynamics.simulate import Simulator
 from dynamics.wind import Turbulence
@@ -27,10 +28,14 @@ from .margins import run_margins
 from .site_class import SiteClass, gusty_start
 
 __all__ = ["CLOSED_LOOP_CASES", "CLOSED_LOOP_RANGE", "CLOSED_LOOP_SITES", "FAULT_MAGNITUDES", "LANDING_RAD",
-           "NMPC_CASES", "ClosedLoopTask", "closed_loop_tasks", "fault_items"]
+           "MODE_LANDING_FACTORS", "NMPC_CASES", "ClosedLoopTask", "closed_loop_tasks", "fault_items",
+           "mode_landing_rad"]
 
 #: The automation's landing requirement: the span within ±0.1° of horizontal with the drum stopped.
 LANDING_RAD = math.radians(0.1)
+#: The landing tolerance of a run that ended in a degraded mode, as a multiple of the study's: the span
+#: inclinometer's substitute supports `controllers.redundancy.INCLINOMETER_LOST_LANDING_RAD` (docs/degraded_modes.md).
+MODE_LANDING_FACTORS = {"inclinometer_lost": INCLINOMETER_LOST_LANDING_RAD / LANDING_RAD}
 #: The sites the comparison draws: the envelope's default class with its head wind at the gusty-wind limit the
 #: envelope found (5.8 m/s mean: above it head-wind gusts push the span towards the cable's dead centre).
 CLOSED_LOOP_SITES = SiteClass(head_wind_m_s=5.5)
@@ -55,7 +60,9 @@ class ClosedLoopTask:
     """A batch task: one case on one bridge; item {"overrides": {...}, "seed": int (the instruments' noise)} and
     optionally "site" {"wind_speed_m_s", "slope_deg", "ground", "seed" (its gusts)}, "fault" (`Fault`'s fields).
 
-    Returns landed (within landing_rad with the drum stopped), end_error_rad, stopped, lowering_time_s (None
+    Returns mode (the safety layer's at the end, `controllers.redundancy.MODES`; "nominal" for the time schedule),
+    landing_tolerance_rad (the tolerance the run is judged by: `mode_landing_rad`), landed (within it with the drum
+    stopped), end_error_rad, stopped, lowering_time_s (None
     if not landed), residual_sway_rad, sway_ok, slack, overload_ok, tension_ok, peak_tension_N,
     overload_N (the largest |T − T_static|), braking_ok, log (the faults the safety layer saw: t_s, sensor,
     fault), failed (the limits broken), refused, margin, margins and binding (`robustness.margins.run_margins`);
@@ -144,12 +151,33 @@ class ClosedLoopTask:
         refused = bool(decision is not None and decision.refused)
         own = None if drive is None or drive.actuator.engine_path else drive.actuator.drum_limits(
             run.trajectory.params.transmission_ratio)
-        return {**run_figures(run, verification, self.landing_rad), "log": log,
+        mode = "nominal" if drive is None else drive.result.mode
+        landing_rad = mode_landing_rad(mode, self.landing_rad)
+        return {**run_figures(run, verification, landing_rad), "log": log, "mode": mode,
+                "landing_tolerance_rad": landing_rad,
                 **run_margins(run, verification, self.angle.limits if drive is None else drive.limits,
-                              self.landing_rad, own, refused),
+                              landing_rad, own, refused),
                 "interlock_refused": refused,
                 "interlock_reason": "" if decision is None else decision.describe(),
                 **(_nmpc_figures(drive, run.trajectory.params, self.angle.limits) if isinstance(drive, NmpcDrive) else {})}
+
+
+def mode_landing_rad(mode: str, landing_rad: float) -> float:
+    """The landing tolerance [rad] a run is judged by in the mode it ended in (`MODE_LANDING_FACTORS`).
+
+    Parameters
+    ----------
+    mode : str
+        The safety layer's mode at the end (`controllers.redundancy.MODES`).
+    landing_rad : float
+        The study's (or the case file's) landing tolerance [rad].
+
+    Returns
+    -------
+    float
+        The tolerance [rad].
+    """
+    return landing_rad * MODE_LANDING_FACTORS.get(mode, 1.0)
 
 
 def _nmpc_figures(drive: NmpcDrive, params: Parameters, limits) -> dict:

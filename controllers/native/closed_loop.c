@@ -12,8 +12,9 @@
  * quantisation rounding half to even, its faults in time order, the delay queue, sample-and-hold and the fresh
  * flag: controllers/instruments.py Instrument.read and controllers/faults.py Fault.apply), the readings packed
  * (controllers/safety.py reading_vector), optionally an estimator's step (the EKF's generated step: its estimate
- * gives the transmission ratio the command is turned into engine rpm with), the controller's generated law, the
- * safety layer's generated function (its flags that rise are logged), the drive command and the actuator's drum
+ * gives the transmission ratio the command is turned into engine rpm with), the safety layer's generated supervisor
+ * (the readings the law gets: a lost instrument's substitute in a degraded mode), the controller's generated law on
+ * them, the safety layer's generated function (its flags that rise are logged), the drive command and the actuator's drum
  * acceleration (controllers/actuators.py Actuator.plant_rad_s2), then DOP853 over the sample (dynamics/dop853.py
  * follow_law: a wind series' mean over the sample set in the parameters first).
  *
@@ -83,7 +84,7 @@ typedef struct {
 /* One value a tick, from power-on. */
 typedef struct {
     long capacity, written;
-    double *t_s, *readings, *command, *safe, *drive;  /* readings: N_READINGS a tick */
+    double *t_s, *readings, *supervised, *command, *safe, *drive;  /* readings, supervised: N_READINGS a tick */
 } ticks;
 
 /* The safety layer's log: the flags (positions in its memory, in log order) and each rise seen. */
@@ -123,6 +124,7 @@ typedef struct {
     function safety;                        /* (t, readings, command, done, memory, config) -> [command, memory'] */
     const double *safety_config;
     int n_safety_memory;
+    function supervisor;                    /* (t, readings, memory, config) -> the readings the law gets */
     estimator ekf;
     double tick_s, horizon_s, output_dt_s;
     long n_offsets;                         /* a whole sample's output grid, from its start */
@@ -264,8 +266,8 @@ static void pack(const bank *b, double *vector) {
 }
 
 /* Record a tick; log the safety flags that rose from memory `before` to `after` (SafetyLayer._log). */
-static int record(ticks *rec, events_log *log, double t, const double *vector, double command, double safe,
-                  double drive, const double *before, const double *after) {
+static int record(ticks *rec, events_log *log, double t, const double *vector, const double *supervised,
+                  double command, double safe, double drive, const double *before, const double *after) {
     for (int f = 0; f < log->n_flags; f++) {
         int j = log->flag_at[f];
         if (after[j] > 0.5 && before[j] < 0.5) {
@@ -278,6 +280,7 @@ static int record(ticks *rec, events_log *log, double t, const double *vector, d
     long i = rec->written++;
     rec->t_s[i] = t;
     memcpy(rec->readings + N_READINGS * i, vector, sizeof(double) * N_READINGS);
+    memcpy(rec->supervised + N_READINGS * i, supervised, sizeof(double) * N_READINGS);
     rec->command[i] = command;
     rec->safe[i] = safe;
     rec->drive[i] = drive;
@@ -298,7 +301,7 @@ EXPORT int tmm3m_loop_prestart(const prestart *P, bank *b, double *memory, ticks
         pack(b, vector);
         const double *safety_arg[6] = {&t, vector, &zero, &zero, memory, P->safety_config};
         if ((status = call(&P->safety, safety_arg, 6, out)) != OK) return status;
-        if ((status = record(rec, log, t, vector, 0.0, 0.0, 0.0, memory, out + 1)) != OK) return status;
+        if ((status = record(rec, log, t, vector, vector, 0.0, 0.0, 0.0, memory, out + 1)) != OK) return status;
         memcpy(memory, out + 1, sizeof(double) * P->n_safety_memory);
     }
     return OK;
@@ -352,6 +355,7 @@ static double interp(double x, const double *knots, const double *values, long n
 /* One tick of the lowering from s->t: readings, estimator, law, safety layer, drive, DOP853 over the sample. */
 static int tick(const loop *L, bank *b, loop_state *s, ticks *rec, events_log *log, rows *out) {
     double t = s->t, t_next = fmin(t + L->tick_s, L->horizon_s), truth[MAX_INSTRUMENTS], vector[N_READINGS];
+    double supervised[N_READINGS];
     double law_out[MAX_MEMORY], safety_out[MAX_MEMORY], done, x_end[MAX_STATE];
     double *safety_memory = s->memory + L->n_law_memory;
     const double *arg[6] = {s->x, L->signal_p};
@@ -361,7 +365,9 @@ static int tick(const loop *L, bank *b, loop_state *s, ticks *rec, events_log *l
     if (L->ekf.step.eval != NULL && (status = estimate(L, b, s, t)) != OK) return status;
     if (L->ekf.step.eval == NULL) s->ratio = L->design_ratio;
     const double *config = L->law_rows > 0 ? L->law_config + s->law_row++ * L->law_width : L->law_config;
-    const double *law_arg[6] = {&t, vector, s->memory, config};
+    const double *supervisor_arg[6] = {&t, vector, safety_memory, L->safety_config};
+    if ((status = call(&L->supervisor, supervisor_arg, 4, supervised)) != OK) return status;
+    const double *law_arg[6] = {&t, supervised, s->memory, config};
     if ((status = call(&L->law, law_arg, 4, law_out)) != OK) return status;
     done = law_out[1] > 0.5 ? 1.0 : 0.0;
     const double *safety_arg[6] = {&t, vector, law_out, &done, safety_memory, L->safety_config};
@@ -369,7 +375,8 @@ static int tick(const loop *L, bank *b, loop_state *s, ticks *rec, events_log *l
     double safe = safety_out[0];
     double drive = L->engine_path ? safe * s->ratio / L->rpm_to_rad_s : safe;
     s->sent = drive;
-    if ((status = record(rec, log, t, vector, law_out[0], safe, drive, safety_memory, safety_out + 1)) != OK)
+    if ((status = record(rec, log, t, vector, supervised, law_out[0], safe, drive, safety_memory, safety_out + 1))
+        != OK)
         return status;
     memcpy(s->memory, law_out + 2, sizeof(double) * L->n_law_memory);
     memcpy(safety_memory, safety_out + 1, sizeof(double) * L->n_safety_memory);

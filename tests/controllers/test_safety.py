@@ -118,7 +118,7 @@ def test_an_instrument_silent_since_the_start_is_named_and_the_drum_holds(schedu
     ticks = list(_silent_from_start(config, silent))
     layer = ticks[-1][1]
     assert not layer.refused
-    assert [(e.sensor, e.fault) for e in layer.log] == [(silent, NO_READING)]
+    assert [(e.sensor, e.fault) for e in layer.log] == [(silent, NO_READING), ("safety_layer", "controlled stop")]
     tripped_s = layer.log[0].t_s
     assert timeout_s < tripped_s <= timeout_s + TICK_S + 1e-12
     assert all(command == 0.0 for t, _, command in ticks if t >= tripped_s)
@@ -140,9 +140,10 @@ def test_the_no_reading_rule_is_the_same_in_python_and_in_the_generated_c(schedu
 
 
 def test_with_every_instrument_delivering_no_reading_fault_and_an_unneeded_one_may_be_silent(schedule):
-    """The anemometer and the chassis level are the interlock's only: silent in the lowering, no fault."""
+    """The anemometer is the interlock's only: silent in the lowering, no fault (the chassis level is the angle
+    law's too, for the span angle's substitute)."""
     config = AutomationDrive(Simulator(DEFAULT), schedule, ENGINE).safety()
-    for silent in (None, "anemometer", "chassis_level"):
+    for silent in (None, "anemometer"):
         *_, (_, layer, command) = _silent_from_start(config, silent)
         assert layer.log == [] and not layer.tripped and command == 1.0
 

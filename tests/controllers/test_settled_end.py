@@ -30,6 +30,9 @@ from .test_compiled_loop import assert_same_result
 SPIKE = Fault("load_pin", "spike", 25.0, 50e3)
 #: A load-pin spike soon after the start: a short run to the settled end.
 EARLY_SPIKE = Fault("load_pin", "spike", 2.5, 50e3)
+#: Two instruments lost at once: the automation's controlled stop (one alone degrades its mode and lands).
+TWO_LOST = (SPIKE, Fault("span_inclinometer", "dropout", 25.0))
+EARLY_TWO_LOST = (EARLY_SPIKE, Fault("span_inclinometer", "dropout", 2.5))
 needs_c = pytest.mark.skipif(not compiled.available(), reason="the C loop needs a C compiler")
 
 
@@ -107,7 +110,7 @@ def _ended_early(settled, full, horizon_s: float, output_dt_s: float) -> None:
 
 
 @pytest.mark.parametrize("compiled_loop", [pytest.param(True, marks=needs_c), False], ids=["c", "python"])
-@pytest.mark.parametrize("faults", [(), (SPIKE,)], ids=["landed", "tripped"])
+@pytest.mark.parametrize("faults", [(), TWO_LOST], ids=["landed", "tripped"])
 def test_a_settled_automation_run_has_the_figures_of_the_run_to_the_horizon(schedule, faults, compiled_loop):
     drive = AutomationDrive(Simulator(DEFAULT), schedule, HYDRAULIC, seed=1, faults=faults,
                             compiled_loop=compiled_loop)
@@ -115,7 +118,10 @@ def test_a_settled_automation_run_has_the_figures_of_the_run_to_the_horizon(sche
     _same_figures(settled, full)
     _ended_early(settled, full, drive.horizon_s, drive.simulator.tolerances.output_dt_s)
     if faults:  # tripped into the controlled stop, short of horizontal
-        assert [(e.sensor, e.fault) for e in settled[2].log] == [("load_pin", "spike")] and not settled[0].landed
+        assert [(e.sensor, e.fault) for e in settled[2].log] == [
+            ("load_pin", "spike"), ("load_pin", "degraded: load_pin_lost"), ("span_inclinometer", "dropout"),
+            ("safety_layer", "controlled stop")]  # the spike seen a tick before the dropout
+        assert not settled[0].landed and settled[2].mode == "stopped"
     else:
         assert settled[0].landed and settled[2].log == []
 
@@ -140,7 +146,8 @@ def test_a_fault_after_the_landing_is_logged_as_on_the_run_to_the_horizon(schedu
     drive = dataclasses.replace(landed, faults=(late,))
     settled, full = _both_ends(drive)
     _same_figures(settled, full)
-    assert [(e.sensor, e.fault) for e in settled[2].log] == [("load_pin", "spike")]
+    assert [(e.sensor, e.fault) for e in settled[2].log] == [("load_pin", "spike"),
+                                                              ("load_pin", "degraded: load_pin_lost")]
     t_end = settled[0].trajectory.t_s[-1]
     assert late.start_s + SWAY_WINDOW_S <= t_end < full[0].trajectory.t_s[-1] - 20.0
 
@@ -148,7 +155,7 @@ def test_a_fault_after_the_landing_is_logged_as_on_the_run_to_the_horizon(schedu
 @needs_c
 def test_both_runners_end_a_settled_run_at_the_same_tick(schedule):
     """A trip soon after the start: the C runner ends where the Python runner does, bit for bit."""
-    drive = AutomationDrive(Simulator(DEFAULT), schedule, HYDRAULIC, seed=2, faults=(EARLY_SPIKE,))
+    drive = AutomationDrive(Simulator(DEFAULT), schedule, HYDRAULIC, seed=2, faults=EARLY_TWO_LOST)
     python, c = (dataclasses.replace(drive, compiled_loop=choice).closed_loop().run(drive.horizon_s)
                  for choice in (False, True))
     assert_same_result(c, python, state_tolerance=0.0)
