@@ -9,7 +9,8 @@ import pytest
 from scipy.integrate import quad
 from scipy.stats import norm
 
-from analysis import AnalysisError, RareEventResult, Runner, crude_monte_carlo, intervals_agree, subset_simulation
+from analysis import (AnalysisError, RareEventResult, Runner, crude_monte_carlo, falsify, intervals_agree,
+                      subset_simulation)
 from analysis.rare_events import lognormal_interval, subset_cov
 
 
@@ -26,7 +27,7 @@ def linear(item, beta, calls=None):
 
 
 def four_branch(item, k=7.0):
-    """The four-branch series system (Waarts 2000; Echard, Gayton & Lemaire 2011, Struct. Safety 33, eq. 13)."""
+    """The four-branch series system (Waarts 2000; Echard, Gayton & Lemaire 2011, Structural Safety 33)."""
     x1, x2 = norm.ppf(np.array(item["u"]))
     return {"margin": float(min(3.0 + 0.1 * (x1 - x2) ** 2 - (x1 + x2) / math.sqrt(2.0),
                                 3.0 + 0.1 * (x1 - x2) ** 2 + (x1 + x2) / math.sqrt(2.0),
@@ -148,6 +149,20 @@ def test_a_checkpointed_estimate_resumes_after_an_interruption_and_replays_witho
         np.testing.assert_array_equal(result.samples, reference.samples)
         assert (result.probability, result.cov, result.levels) == (reference.probability, reference.cov,
                                                                    reference.levels)
+
+
+@pytest.mark.slow
+def test_on_a_local_dask_cluster_the_search_and_the_estimate_are_the_serial_ones():
+    task = functools.partial(linear, beta=norm.isf(1e-3))
+    results = {}
+    for scheduler in ("serial", None):
+        with Runner(scheduler) as runner:
+            results[scheduler] = (subset_simulation(runner, "ss", task, 3, to_item, n_per_level=200, seed=4),
+                                  falsify(runner, "de", task, 3, to_item, budget=100, seed=4))
+    for serial, cluster in zip(results["serial"], results[None]):
+        np.testing.assert_array_equal(serial.samples, cluster.samples)
+        np.testing.assert_array_equal(serial.values, cluster.values)
+    assert results["serial"][0].probability == results[None][0].probability
 
 
 def test_a_damaged_checkpoint_is_an_analysis_error(tmp_path):
