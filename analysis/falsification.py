@@ -42,10 +42,10 @@ MIN_BUDGET = 10
 #: The smallest population of differential evolution (scipy needs at least 5 members).
 MIN_POPULATION = 5
 #: Generations the population is sized for: 15 members per dimension (scipy's default) unless the budget
-#: would then allow fewer than this many generations (Storn & Price 1997 run tens of generations at least).
+#: would then allow fewer than this many, which would leave a near-random sample with little to evolve.
 MIN_GENERATIONS = 10
 #: What a refused or failed evaluation costs the optimiser above the largest finite value seen so far
-#: [the key's unit]: a value no worse than a safe case, so the search neither seeks nor stalls on them.
+#: [the key's unit]: worse than every case seen, so the search neither seeks them nor stalls on them.
 PENALTY_STEP = 1.0
 #: The largest seed (seeds are unsigned 32-bit integers, as OpenTURNS' generator takes them).
 MAX_SEED = 2**32 - 1
