@@ -12,7 +12,8 @@ It holds, in order of authority:
 - **the degraded modes** (`controllers.redundancy.MODES`), where the configuration is fail-operational: one lost
   instrument (the load pin, the span inclinometer or the drum encoder) is replaced by its substitute in the
   readings the controller gets (`supervisor_function`, the same graph), the drum's speed limited in its mode
-  (ramped down at `SafetyConfig.stop_decel_rad_s2`), the last command held at the tick the fault is seen;
+  (the command ramped from the last one towards it at `SafetyConfig.stop_decel_rad_s2`, up or down: a lost
+  damping loop's correction is not a step), the last command held at the tick the fault is seen;
 - **the controlled stop**: on two lost instruments, a substitute that fails its consistency check, an instrument
   silent since the start, or any fault where the configuration is not fail-operational: the drum ramped to rest
   from its speed at the trip at `SafetyConfig.stop_decel_rad_s2`, then held;
@@ -559,7 +560,11 @@ def safety_function() -> ca.Function:
         new[f"mode_{name}"] = ca.logic_or(mem[f"mode_{name}"], entered)
     limit = ca.if_else(mode == MODES.index("load_pin_lost"), k.load_pin_lost_speed_rad_s, ca.if_else(
         mode == MODES.index("inclinometer_lost"), k.inclinometer_lost_speed_rad_s, ca.inf))
-    cap = ca.fmax(limit, new["mode_v"] - k.stop_decel_rad_s2 * (t - new["mode_t"]))
+    ramped = k.stop_decel_rad_s2 * (t - new["mode_t"])  # from the last command towards the mode's limit
+    towards = ca.if_else(new["mode_v"] >= limit, ca.fmax(limit, new["mode_v"] - ramped),
+                         ca.fmin(limit, new["mode_v"] + ramped))
+    degraded = ca.logic_and(mode != MODES.index("nominal"), ca.logic_not(tripped))
+    cap = ca.if_else(degraded, towards, ca.inf)
 
     # the calibration of the inclinometer's substitute, on healthy samples only (a repeated one may be stuck)
     healthy = ca.logic_and(ca.logic_or(mode == MODES.index("nominal"), mode == MODES.index("encoder_lost")),

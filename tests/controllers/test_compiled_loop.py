@@ -216,3 +216,22 @@ def test_a_whole_lowering_in_c_is_the_python_one(schedule, gains, actuator):
     verify_automation(c_drive, **run)
     assert_same_result(c_drive.result, python_drive.result)
     assert python_drive.result.run.stop_time_s is not None
+
+
+@pytest.mark.parametrize("actuator, faults, mode", [
+    (HYDRAULIC, (Fault("load_pin", "dropout", 15.0),), "load_pin_lost"),
+    (ENGINE, (Fault("span_inclinometer", "stuck", 20.0),), "inclinometer_lost"),
+    (ENGINE, (Fault("drum_encoder", "lost_counts", 10.0, 100.0),), "encoder_lost"),
+    (HYDRAULIC, (Fault("load_pin", "spike", 20.0, 5e4), Fault("span_inclinometer", "dropout", 30.0)), "stopped"),
+], ids=["load_pin_lost", "inclinometer_lost", "encoder_lost", "stopped"])
+def test_a_whole_lowering_in_each_degraded_mode_in_c_is_the_python_one(schedule, actuator, faults, mode):
+    """Each mode's whole lowering on the odd bridge (the damping loop's gains on the hydraulic drive): the C loop's
+    states within 1e-9 of the Python loop's, the same record (the supervised readings too), log and mode."""
+    drive = AutomationDrive(Simulator(ODD), schedule, actuator, gains=GAINS if actuator is HYDRAULIC else None,
+                            seed=4, faults=faults)
+    python_drive, c_drive = (dataclasses.replace(drive, compiled_loop=choice) for choice in (False, True))
+    verify_automation(python_drive)
+    verify_automation(c_drive)
+    assert_same_result(c_drive.result, python_drive.result)
+    assert python_drive.result.mode == c_drive.result.mode == mode
+    assert any(e.fault.startswith("degraded") for e in python_drive.result.log)

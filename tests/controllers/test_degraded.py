@@ -1,0 +1,254 @@
+"""The safety layer's degraded modes: one lost instrument lands on its substitute within every limit, two stop
+safely, the faulty reading never reaches the drive, the substitute span angle tracks the true one, and the
+calibration's recursion is the batch least squares it stands for."""
+import dataclasses
+import math
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from analysis import uniform_samples
+from controllers.actuators import ENGINE, HYDRAULIC
+from controllers.instruments import SENSORS
+from controllers.angle_schedule import AngleSchedule
+from controllers.automation import AutomationDrive, verify_automation
+from controllers.faults import Fault
+from controllers.loop import Prestart
+from controllers.redundancy import (CALIBRATION, INCLINOMETER_LOST_LANDING_RAD, RedundancyConfig, calibration_update,
+                                    initial_calibration)
+from controllers.safety import MODE_EVENTS, MODES
+from dynamics import compiled
+from dynamics.parameters import DEFAULT
+from dynamics.simulate import Simulator
+from robustness import FACTORS, item_maker
+from robustness.closed_loop import CLOSED_LOOP_SITES, FAULT_MAGNITUDES, closed_loop_tasks
+from robustness.envelope import site_parameters
+from robustness.margins import run_margins
+from robustness.site_class import gusty_start
+
+pytestmark = pytest.mark.skipif(not compiled.available(), reason="the runs tick in C (a C compiler)")
+
+#: The study's draw of bridges and sites (studies/closed_loop.py SEED).
+SEED = 20261215
+#: The mode each single instrument's faults degrade to.
+MODE_OF = {"load_pin": "load_pin_lost", "span_inclinometer": "inclinometer_lost", "drum_encoder": "encoder_lost"}
+KINDS = [("load_pin", "freeze"), ("load_pin", "dropout"), ("load_pin", "spike"), ("span_inclinometer", "stuck"),
+         ("span_inclinometer", "dropout"), ("drum_encoder", "lost_counts")]
+#: The loss instants of the matrix: over the whole lowering, the last just before the nominal landing (56.6 s).
+INSTANTS_S = (2.0, 15.0, 30.0, 45.0, 55.0, 56.2)
+#: The span inclinometer's substitute is refused before its calibration supports the landing tolerance
+#: (docs/degraded_modes.md): its matrix starts after that, on the slower damped hydraulic drive too.
+INCLINOMETER_INSTANTS_S = (5.0, 15.0, 30.0, 45.0, 55.0, 56.2)
+#: The safe stop's requirements (the margins of a run that does not land: never slack, no overload or braking
+#: breach, the tension within its limit or no higher than at the start).
+SAFE_STOP = ("slack", "overload", "braking", "tension")
+
+
+@pytest.fixture(scope="module")
+def tasks(nominal_optimum):
+    return closed_loop_tasks(nominal_optimum[1], ("angle_engine", "angle_hydraulic"))
+
+
+def _items(n: int) -> list[dict]:
+    """The study's first n drawn bridges and sites."""
+    make = item_maker(FACTORS, DEFAULT)
+    return [{**make(row), "seed": k, "site": site} for k, (row, site) in
+            enumerate(zip(uniform_samples(FACTORS, n, SEED), CLOSED_LOOP_SITES.gust_items(n, SEED)))]
+
+
+def _started(task) -> dict:
+    """The first of the study's drawn bridges and sites the interlock lets start."""
+    return next(i for i in _items(4) if not task({**i, "fault": None})["interlock_refused"])
+
+
+def _fault(sensor: str, kind: str, start_s: float) -> dict:
+    return {"sensor": sensor, "kind": kind, "start_s": start_s, "magnitude": FAULT_MAGNITUDES.get(kind, 0.0)}
+
+
+def _lands_in_its_mode(record: dict, sensor: str, kind: str) -> None:
+    """Landed within every limit (margin ≥ 0) in the fault's mode, the log naming the fault, then the mode."""
+    mode = MODE_OF[sensor]
+    assert record["mode"] == mode and record["landed"], (record["mode"], record["end_error_rad"])
+    assert record["margin"] >= 0.0, (record["binding"], record["margins"])
+    events = [(e["sensor"], e["fault"]) for e in record["log"]]
+    assert events[0] == (sensor, kind) and events[1] == MODE_EVENTS[MODES.index(mode) - 1], events
+
+
+@pytest.mark.parametrize("case, sensor, kind, start_s", [
+    ("angle_engine", "span_inclinometer", "stuck", 30.0), ("angle_engine", "drum_encoder", "lost_counts", 15.0),
+    ("angle_hydraulic", "load_pin", "dropout", 2.0), ("angle_hydraulic", "span_inclinometer", "dropout", 55.0)])
+def test_one_lost_instrument_lands_in_its_mode_within_every_limit(tasks, case, sensor, kind, start_s):
+    item = _started(tasks[case])
+    _lands_in_its_mode(tasks[case]({**item, "fault": _fault(sensor, kind, start_s)}), sensor, kind)
+
+
+@pytest.mark.parametrize("case", ["angle_engine", "angle_hydraulic"])
+def test_two_lost_instruments_stop_safely(tasks, case):
+    """A load-pin dropout and a stuck inclinometer at once: the controlled stop, never slack, no breach."""
+    item = _started(tasks[case])
+    faults = (Fault("load_pin", "dropout", 20.0), Fault("span_inclinometer", "stuck", 20.0))
+    _, _, landed = tasks[case].simulate({**item, "fault": None})
+    drive = dataclasses.replace(landed, faults=faults)
+    run, verification = verify_automation(drive, *_site_start(tasks[case], item))
+    assert not drive.result.refused and drive.result.mode == "stopped", [(e.sensor, e.fault) for e in drive.log]
+    assert ("safety_layer", "controlled stop") in [(e.sensor, e.fault) for e in drive.log]
+    margins = run_margins(run, verification, drive.limits, INCLINOMETER_LOST_LANDING_RAD,
+                          None if drive.actuator.engine_path else
+                          drive.actuator.drum_limits(run.trajectory.params.transmission_ratio))["margins"]
+    assert margins["landing"] < 0.0  # short of horizontal: a stop, not a landing
+    assert all(margins[name] >= 0.0 for name in SAFE_STOP), margins
+
+
+def _site_start(task, item):
+    """(wind, initial state, prestart) of an item's site, as the task runs it."""
+    site = item["site"]
+    params = site_parameters(task.base.replace(**item["overrides"]), site["wind_speed_m_s"], site["slope_deg"],
+                             site["ground"])
+    held, wind, record = gusty_start(Simulator(params), site["wind_speed_m_s"], task.turbulence, int(site["seed"]),
+                                     float(task.angle.start_t_s[-1]) + 120.0)
+    return wind, held.states[-1], Prestart.held(held, record)
+
+
+@pytest.fixture(scope="module")
+def schedule(nominal_optimum):
+    return AngleSchedule.from_solution(nominal_optimum[1])
+
+
+def test_the_faulty_reading_never_reaches_the_drive_and_the_damping_loop_goes_without_a_step(tasks):
+    """Hydraulic drive with its damping loop, the load pin lost early (its correction largest): at the tick the
+    fault is seen the last command is held; after it the command never rises faster than the schedule's ramp."""
+    task = tasks["angle_hydraulic"]
+    drive = AutomationDrive(Simulator(DEFAULT), task.angle, HYDRAULIC, gains=task.gains, seed=1,
+                            faults=(Fault("load_pin", "spike", 2.0, 50e3),))
+    verify_automation(drive)
+    result, decel = drive.result, drive.safety().stop_decel_rad_s2
+    seen = next(e.t_s for e in result.log if e.fault == "spike")
+    t, safe = result["t_s"], result["safe_command_rad_s"]
+    k = int(np.flatnonzero(t == seen)[0])
+    assert safe[k] == safe[k - 1]  # held
+    after = (t > seen) & (t < seen + 5.0)
+    assert np.max(np.diff(safe)[after[1:]]) <= decel * 0.005 * (1 + 1e-9)
+    assert result.mode == "load_pin_lost"
+    assert np.all(result.ticks["supervised"][t > seen, 4] == 0.0)  # the law gets no load pin: no damping loop
+
+
+def test_the_substitute_span_angle_tracks_the_true_one(schedule):
+    """On the odd and the nominal bridge the inclinometer lost at 15 s: the angle the law gets (the substitute)
+    is within the degraded tolerance's share of the true centroid angle to the landing (test_degraded's slow
+    matrix does the drawn bridges and sites)."""
+    odd = DEFAULT.replace(transmission_ratio=DEFAULT.transmission_ratio * 0.99, k_c=DEFAULT.k_c * 0.7)
+    for params in (DEFAULT, odd):
+        _substitute_tracks(AutomationDrive(Simulator(params), schedule, ENGINE, seed=2,
+                                           faults=(Fault("span_inclinometer", "dropout", 15.0),)))
+
+
+def _substitute_tracks(drive, wind=None, start=None, prestart=None) -> float:
+    """The substitute's largest error [rad] against the true centroid angle from the loss to the drum's stop,
+    checked within half the degraded tolerance (the other half is the latch's own: docs/degraded_modes.md)."""
+    run, _ = verify_automation(drive, wind, start, prestart)
+    result = drive.result
+    assert result.mode == "inclinometer_lost"
+    lost = next(e.t_s for e in result.log if e.sensor == "span_inclinometer")
+    t = result["t_s"]
+    during = (t > lost) & (t <= run.stop_time_s)
+    true = np.interp(t[during], run.trajectory.t_s, run.trajectory["centroid_angle_rad"])
+    error = np.abs(result.ticks["supervised"][during, 0] - true)
+    assert np.max(error) <= INCLINOMETER_LOST_LANDING_RAD / 2, np.max(error)
+    return float(np.max(error))
+
+
+def test_a_substitute_that_fails_its_check_stops(schedule):
+    """The inclinometer lost at 1 s (its calibration not yet able to support the landing) and an encoder that
+    loses counts again after its re-reference: each a controlled stop, safe."""
+    for faults in ((Fault("span_inclinometer", "dropout", 1.0),),
+                   (Fault("drum_encoder", "lost_counts", 5.0, 100.0), Fault("drum_encoder", "lost_counts", 25.0, 100.0))):
+        drive = AutomationDrive(Simulator(DEFAULT), schedule, ENGINE, seed=1, faults=faults)
+        run, verification = verify_automation(drive)
+        assert drive.result.mode == "stopped" and drive.log[-1].fault == "controlled stop", drive.log
+        assert not run.trajectory.slack[run.window].any()
+        assert all(verification.worst[name].relative_violation == 0.0 for name in ("overload", "braking", "slack"))
+
+
+def test_without_fail_operational_every_fault_stops_as_before(schedule):
+    """The NMPC's configuration (not fail-operational): one lost instrument is the controlled stop, unlogged as a
+    mode (its log the fault alone)."""
+    drive = AutomationDrive(Simulator(DEFAULT), schedule, ENGINE, seed=1, faults=(Fault("load_pin", "dropout", 20.0),))
+    loop = drive.closed_loop()
+    loop.safety = dataclasses.replace(loop.safety, redundancy=RedundancyConfig())
+    result = loop.run(drive.horizon_s)
+    assert result.mode == "stopped" and [(e.sensor, e.fault) for e in result.log] == [("load_pin", "dropout")]
+
+
+def test_the_calibration_recursion_is_the_batch_weighted_least_squares_with_its_prior():
+    """calibration_update over samples equals the normal equations (prior information plus each sample's
+    regressor over its variance), solved by numpy."""
+    params = DEFAULT
+    k = RedundancyConfig.of_design(params, SENSORS, 1.2, 0.75, 0.75)
+    sym = [ca.SX.sym(n) for n in ("angle", "drum", "tension", "chassis", "slope")]
+    cal = ca.SX.sym("cal", len(CALIBRATION))
+    new, _ = calibration_update(k, ca.vertsplit(cal), *sym)
+    step = ca.Function("step", [cal, *sym], [ca.vertcat(*new)])
+    rng = np.random.default_rng(0)
+    state = np.array(initial_calibration(k), dtype=float)
+    prior = np.diag(1.0 / np.array([k.length_prior_m, k.compliance_prior_rel, k.angle_prior_rad]) ** 2)
+    info, rhs = prior.copy(), np.zeros(3)
+    for _ in range(200):
+        beta = rng.uniform(1.9, 3.1)
+        omega = beta - k.cable_gamma6_rad
+        chassis, slope = rng.normal(0.0, 0.01), 0.02
+        angle = omega + chassis - k.centroid_offset_rad - slope
+        tension, drum = rng.uniform(2e4, 1.5e5), rng.uniform(0.0, 60.0)
+        state = np.array(step(state, angle, drum, tension, chassis, slope)).ravel()
+        length = math.sqrt(k.cable_l6_m ** 2 + k.cable_l4_m ** 2 + 2 * k.cable_l4_m * k.cable_l6_m * math.cos(beta))
+        lever = k.cable_l4_m * k.cable_l6_m * math.sin(beta) / length
+        stretch = k.compliance_m_N * tension
+        phi = np.array([1.0, stretch, -lever])
+        variance = lever ** 2 * (k.angle_noise_rad ** 2 + k.chassis_noise_rad ** 2) + (
+            k.compliance_m_N * k.tension_noise_N) ** 2 + k.model_error_m ** 2
+        info += np.outer(phi, phi) / variance
+        rhs += phi * (length - k.drum_radius_m * drum - stretch) / variance
+    np.testing.assert_allclose(state[:3], np.linalg.solve(info, rhs), rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(state[3:].reshape(3, 3), np.linalg.inv(info), rtol=1e-5, atol=1e-14)
+
+
+@pytest.mark.slow
+def test_the_degraded_matrix_lands_every_single_fault_within_every_limit(tasks):
+    """Every single-instrument fault kind at instants over the whole lowering, on both drives, on the study's
+    first drawn bridges and sites: landed in its mode, margin ≥ 0. Prints the matrix's figures
+    (docs/degraded_modes.md): runs, landed, the worst margin per fault kind and drive."""
+    figures = {}
+    for case in ("angle_engine", "angle_hydraulic"):
+        for item in _items(8):
+            if tasks[case]({**item, "fault": None})["interlock_refused"]:
+                continue
+            for sensor, kind in KINDS:
+                for start_s in INCLINOMETER_INSTANTS_S if sensor == "span_inclinometer" else INSTANTS_S:
+                    record = tasks[case]({**item, "fault": _fault(sensor, kind, start_s)})
+                    row = figures.setdefault((case, sensor, kind), [0, 0, math.inf, 0.0])
+                    row[0] += 1
+                    row[1] += bool(record["landed"] and record["mode"] == MODE_OF[sensor])
+                    row[2] = min(row[2], record["margin"])
+                    row[3] = max(row[3], abs(record["end_error_rad"] or math.inf))
+                    _lands_in_its_mode(record, sensor, kind)
+    for (case, sensor, kind), (runs, landed, worst, error) in sorted(figures.items()):
+        print(f"{case} {sensor} {kind}: {runs} runs, {landed} landed, worst margin {worst:.3f}, "
+              f"largest |landing error| {error * 1e3:.3f} mrad")
+
+
+@pytest.mark.slow
+def test_the_substitute_tracks_the_true_angle_on_the_drawn_bridges(tasks):
+    """The substitute's error to the landing, on the study's first drawn bridges and sites, both drives, lost at
+    instants over the lowering: within half the degraded tolerance. Prints the largest."""
+    worst = {}
+    for case in ("angle_engine", "angle_hydraulic"):
+        task = tasks[case]
+        for item in _items(8):
+            if task({**item, "fault": None})["interlock_refused"]:
+                continue
+            for start_s in INCLINOMETER_INSTANTS_S:
+                _, _, drive = task.simulate({**item, "fault": _fault("span_inclinometer", "dropout", start_s)})
+                error = _substitute_tracks(drive, *_site_start(task, item))
+                worst[case, start_s] = max(worst.get((case, start_s), 0.0), error)
+    for (case, start_s), error in sorted(worst.items()):
+        print(f"{case} lost at {start_s} s: the substitute within {error * 1e3:.3f} mrad of the true angle")
