@@ -133,10 +133,19 @@ def _faulty_run(schedule, actuator, fault, at_s):
     drive = AutomationDrive(Simulator(DEFAULT), schedule, actuator, faults=(dataclasses.replace(fault, start_s=at_s),),
                             seed=11)
     run, verification = verify_automation(drive)
-    return drive.log, run, verification
+    return drive.log, run, verification, drive.result.mode
 
 
-def _check_safe_stop(log, run, verification, fault, at_s, within_s):
+#: The mode one lost instrument degrades the safety layer to (controllers.redundancy.MODES).
+MODE_OF = {"load_pin": "load_pin_lost", "span_inclinometer": "inclinometer_lost", "drum_encoder": "encoder_lost"}
+#: Before this [s] the span inclinometer's substitute cannot yet support the landing: its loss stops
+#: (docs/degraded_modes.md).
+CALIBRATING_S = 5.0
+
+
+def _check_named_and_safe(log, run, verification, mode, fault, at_s, within_s):
+    """Named in time, then landed in its degraded mode (or, the inclinometer lost while its substitute is still
+    calibrating, stopped), within the tension, slack and brake limits."""
     tr = run.trajectory
     drum = tr["drum_angle_rad"]
     if not log and fault.kind == "lost_counts":  # seen at the next index mark: the drum stopped before it
@@ -149,6 +158,10 @@ def _check_safe_stop(log, run, verification, fault, at_s, within_s):
     for name in ("tension", "slack", "braking"):
         assert verification.worst[name].relative_violation == 0.0, (fault, name)
     assert not run.trajectory.slack.any()
+    if mode == "stopped":
+        assert fault.sensor == "span_inclinometer" and at_s < CALIBRATING_S, (fault, at_s, log)
+    else:
+        assert mode == MODE_OF[fault.sensor] and abs(run.end_error_rad) <= LANDING_RAD, (fault, mode)
 
 
 #: By default every rule of the fault checks once (a dropout, a jump, a frozen reading, lost counts); every fault
@@ -160,8 +173,8 @@ DEFAULT_FAULTS = [p if (p[0].sensor, p[0].kind) in {("load_pin", "dropout"), ("l
 
 @pytest.mark.parametrize("fault, within_s", DEFAULT_FAULTS,
                          ids=lambda f: f"{f.sensor}-{f.kind}" if isinstance(f, Fault) else "")
-def test_each_fault_is_named_in_time_and_the_drum_stops_safely(angle_schedule, fault, within_s):
-    _check_safe_stop(*_faulty_run(angle_schedule, HYDRAULIC, fault, 25.0), fault, 25.0, within_s)
+def test_each_fault_is_named_in_time_and_the_drum_lands_in_its_mode(angle_schedule, fault, within_s):
+    _check_named_and_safe(*_faulty_run(angle_schedule, HYDRAULIC, fault, 25.0), fault, 25.0, within_s)
 
 
 @pytest.mark.slow
@@ -169,8 +182,7 @@ def test_each_fault_is_named_in_time_and_the_drum_stops_safely(angle_schedule, f
 @pytest.mark.parametrize("at_s", [2.0, 12.0, 40.0, 54.0])
 @pytest.mark.parametrize("fault, within_s", FAULTS, ids=lambda f: f"{f.sensor}-{f.kind}" if isinstance(f, Fault) else "")
 def test_every_fault_at_every_stage_on_both_drives(angle_schedule, actuator, at_s, fault, within_s):
-    log, run, verification = _faulty_run(angle_schedule, actuator, fault, at_s)
-    _check_safe_stop(log, run, verification, fault, at_s, within_s)
+    _check_named_and_safe(*_faulty_run(angle_schedule, actuator, fault, at_s), fault, at_s, within_s)
 
 
 def test_no_false_alarm_on_noisy_honest_instruments(angle_schedule):
@@ -193,7 +205,7 @@ def test_the_generated_c_plc_is_the_law_and_safety_layer_of_the_loop(angle_sched
                                 compiled_code=compiled_code)
         runs[compiled_code] = verify_automation(drive)[0], drive.result
     (python, python_result), (c, c_result) = runs[False], runs[True]
-    assert c_result.log == python_result.log and len(c_result.log) == len(faults)
+    assert c_result.log == python_result.log and len(c_result.log) == 2 * len(faults)  # the fault, its mode
     assert c.stop_time_s == python.stop_time_s
     np.testing.assert_allclose(c.trajectory.states, python.trajectory.states, rtol=0, atol=1e-9)
     loop = AutomationDrive(Simulator(ODD), angle_schedule, HYDRAULIC, gains=gains, seed=4, faults=faults)
@@ -230,10 +242,12 @@ def test_a_freeze_from_power_on_holds_the_first_reading(sensor, kind, start):
 
 @pytest.mark.parametrize("fault", [Fault("load_pin", "freeze", 0.0), Fault("span_inclinometer", "stuck", 0.0)],
                          ids=lambda f: f"{f.sensor}-{f.kind}")
-def test_a_freeze_from_power_on_is_named_once_the_drum_turns_and_the_drum_stops_safely(angle_schedule, fault):
-    log, run, verification = _faulty_run(angle_schedule, HYDRAULIC, fault, 0.0)
+def test_a_freeze_from_power_on_is_named_once_the_drum_turns_and_the_drum_is_safe(angle_schedule, fault):
+    """The frozen load pin lands on the law without its damping loop; the stuck inclinometer stops (its substitute
+    has no healthy reading to calibrate on)."""
+    log, run, verification, mode = _faulty_run(angle_schedule, HYDRAULIC, fault, 0.0)
     turning_s = float(run.trajectory.t_s[np.argmax(run.trajectory.drum_speed_rad_s > 0.05)])
-    _check_safe_stop(log, run, verification, fault, 0.0, turning_s + 0.5)
+    _check_named_and_safe(log, run, verification, mode, fault, 0.0, turning_s + 0.5)
 
 
 def test_two_faults_on_one_instrument_both_act_in_time_order():

@@ -35,11 +35,13 @@ SEED = 20261215
 MODE_OF = {"load_pin": "load_pin_lost", "span_inclinometer": "inclinometer_lost", "drum_encoder": "encoder_lost"}
 KINDS = [("load_pin", "freeze"), ("load_pin", "dropout"), ("load_pin", "spike"), ("span_inclinometer", "stuck"),
          ("span_inclinometer", "dropout"), ("drum_encoder", "lost_counts")]
-#: The loss instants of the matrix: over the whole lowering, the last just before the nominal landing (56.6 s).
-INSTANTS_S = (2.0, 15.0, 30.0, 45.0, 55.0, 56.2)
+#: The loss instants of the matrix over the whole lowering (and `BEFORE_LANDING_S` before each run's landing).
+INSTANTS_S = (2.0, 15.0, 30.0, 45.0, 55.0)
 #: The span inclinometer's substitute is refused before its calibration supports the landing tolerance
 #: (docs/degraded_modes.md): its matrix starts after that, on the slower damped hydraulic drive too.
-INCLINOMETER_INSTANTS_S = (5.0, 15.0, 30.0, 45.0, 55.0, 56.2)
+INCLINOMETER_INSTANTS_S = (5.0, 15.0, 30.0, 45.0, 55.0)
+#: The last loss instant: this long before the run's own landing without a fault [s].
+BEFORE_LANDING_S = 0.5
 #: The safe stop's requirements (the margins of a run that does not land: never slack, no overload or braking
 #: breach, the tension within its limit or no higher than at the start).
 SAFE_STOP = ("slack", "overload", "braking", "tension")
@@ -220,10 +222,12 @@ def test_the_degraded_matrix_lands_every_single_fault_within_every_limit(tasks):
     figures = {}
     for case in ("angle_engine", "angle_hydraulic"):
         for item in _items(8):
-            if tasks[case]({**item, "fault": None})["interlock_refused"]:
+            honest = tasks[case]({**item, "fault": None})
+            if honest["interlock_refused"]:
                 continue
+            last_s = honest["lowering_time_s"] - BEFORE_LANDING_S
             for sensor, kind in KINDS:
-                for start_s in INCLINOMETER_INSTANTS_S if sensor == "span_inclinometer" else INSTANTS_S:
+                for start_s in (INCLINOMETER_INSTANTS_S if sensor == "span_inclinometer" else INSTANTS_S) + (last_s,):
                     record = tasks[case]({**item, "fault": _fault(sensor, kind, start_s)})
                     row = figures.setdefault((case, sensor, kind), [0, 0, math.inf, 0.0])
                     row[0] += 1
@@ -244,11 +248,13 @@ def test_the_substitute_tracks_the_true_angle_on_the_drawn_bridges(tasks):
     for case in ("angle_engine", "angle_hydraulic"):
         task = tasks[case]
         for item in _items(8):
-            if task({**item, "fault": None})["interlock_refused"]:
+            honest = task({**item, "fault": None})
+            if honest["interlock_refused"]:
                 continue
-            for start_s in INCLINOMETER_INSTANTS_S:
+            for start_s in INCLINOMETER_INSTANTS_S + (honest["lowering_time_s"] - BEFORE_LANDING_S,):
                 _, _, drive = task.simulate({**item, "fault": _fault("span_inclinometer", "dropout", start_s)})
                 error = _substitute_tracks(drive, *_site_start(task, item))
-                worst[case, start_s] = max(worst.get((case, start_s), 0.0), error)
-    for (case, start_s), error in sorted(worst.items()):
-        print(f"{case} lost at {start_s} s: the substitute within {error * 1e3:.3f} mrad of the true angle")
+                at = "just before the landing" if start_s not in INCLINOMETER_INSTANTS_S else f"at {start_s} s"
+                worst[case, at] = max(worst.get((case, at), 0.0), error)
+    for (case, at), error in sorted(worst.items()):
+        print(f"{case} lost {at}: the substitute within {error * 1e3:.3f} mrad of the true angle")
