@@ -20,9 +20,10 @@ import casadi as ca
 from .errors import check_flag, check_number
 from .instruments import Sensor
 
-__all__ = ["CALIBRATION", "CONSISTENCY_SIGMAS", "INCLINOMETER_LOST_LANDING_RAD", "INCLINOMETER_LOST_SPEED_FRACTION", "INNOVATION_TIME_CONSTANT_S",
-           "LANDING_SIGMA_MAX_RAD", "LOAD_PIN_LOST_SPEED_FRACTION", "MODEL_ERROR_M", "MODES", "REDUNDANCY_FIELDS", "FIELD_SPECS", "RedundancyConfig", "cable_length_m", "calibration_update", "initial_calibration",
-           "landing_sigma_rad", "substitute_angle_rad"]
+__all__ = ["CALIBRATION", "CONSISTENCY_SIGMAS", "FIELD_SPECS", "INCLINOMETER_LOST_LANDING_RAD",
+           "INCLINOMETER_LOST_SPEED_FRACTION", "INNOVATION_TIME_CONSTANT_S", "LANDING_SIGMA_MAX_RAD",
+           "LOAD_PIN_LOST_SPEED_FRACTION", "MODEL_ERROR_M", "MODES", "REDUNDANCY_FIELDS", "RedundancyConfig",
+           "cable_length_m", "calibration_update", "initial_calibration", "landing_sigma_rad", "substitute_angle_rad"]
 
 #: The safety layer's modes, by their code in its memory (`controllers.safety.MEMORY_FIELDS` "mode").
 MODES = ("nominal", "load_pin_lost", "inclinometer_lost", "encoder_lost", "stopped")
@@ -247,8 +248,9 @@ def substitute_angle_rad(k, cal, drum_rad, tension_N, chassis_rad, slope_rad):
 def calibration_update(k, cal, angle_rad, drum_rad, tension_N, chassis_rad, slope_rad):
     """One recursive least-squares step of the calibration on a healthy sample, and its normalised innovation.
 
-    The regression: L(ω̂ + γ6) − R_t·drum − T/k_c = c + (T/k_c)·κ − lever·ε, with ω̂ = θ − chassis + γ1 + γ5 + slope
-    from the readings; its noise the readings' (the angles' through the lever, the tension's through 1/k_c).
+    The regression: L(ω̂ + γ6) − R_t·drum − T/k_c = c + (T/k_c)·κ − lever·ε, with ω̂ = θ − chassis + γ1 + γ5
+    + slope from the readings; its noise the readings' (the angles' through the lever, the tension's through
+    1/k_c) and the model's own (`MODEL_ERROR_M`).
 
     Parameters
     ----------

@@ -164,7 +164,8 @@ def test_a_substitute_that_fails_its_check_stops(schedule):
     """The inclinometer lost at 1 s (its calibration not yet able to support the landing) and an encoder that
     loses counts again after its re-reference: each a controlled stop, safe."""
     for faults in ((Fault("span_inclinometer", "dropout", 1.0),),
-                   (Fault("drum_encoder", "lost_counts", 5.0, 100.0), Fault("drum_encoder", "lost_counts", 25.0, 100.0))):
+                   (Fault("drum_encoder", "lost_counts", 5.0, 100.0),
+                    Fault("drum_encoder", "lost_counts", 25.0, 100.0))):
         drive = AutomationDrive(Simulator(DEFAULT), schedule, ENGINE, seed=1, faults=faults)
         run, verification = verify_automation(drive)
         assert drive.result.mode == "stopped" and drive.log[-1].fault == "controlled stop", drive.log

@@ -90,12 +90,26 @@ def test_the_fmu_loop_lands_as_the_python_loop(bridge_fmu, tmp_path, actuator, g
     assert not python.log
 
 
-def test_a_load_pin_dropout_stops_both_loops_alike(bridge_fmu, tmp_path):
+def test_a_load_pin_dropout_degrades_both_loops_alike(bridge_fmu, tmp_path):
+    """One lost instrument: both land on the law without its damping loop, the mode entered at the same tick."""
     drive = _drive(HYDRAULIC, GAINS, faults=(Fault("load_pin", "dropout", 20.0),))
     python, record = _compare(bridge_fmu, tmp_path, drive, {"plc.load_pin_valid": lambda t: t < 20.0})
-    assert [(e.sensor, e.fault) for e in python.log] == [("load_pin", "dropout")]
+    assert [(e.sensor, e.fault) for e in python.log] == [("load_pin", "dropout"),
+                                                         ("load_pin", "degraded: load_pin_lost")]
+    assert python.mode == "load_pin_lost" and record["plc.landed"][-1] and not record["plc.tripped"][-1]
+    entered = record["time"][np.argmax(record["plc.mode_load_pin_lost"] > 0.5)]
+    assert record["plc.fault_load_pin_dropout"][-1] and entered == pytest.approx(python.log[1].t_s + TICK_S)
+
+
+def test_two_lost_instruments_stop_both_loops_alike(bridge_fmu, tmp_path):
+    """The load pin, then the span inclinometer: both loops make the controlled stop at the same tick."""
+    drive = _drive(HYDRAULIC, GAINS, faults=(Fault("load_pin", "dropout", 20.0),
+                                             Fault("span_inclinometer", "dropout", 30.0)))
+    python, record = _compare(bridge_fmu, tmp_path, drive, {"plc.load_pin_valid": lambda t: t < 20.0,
+                                                             "plc.span_inclinometer_valid": lambda t: t < 30.0})
+    assert python.mode == "stopped" and python.log[-1].fault == "controlled stop"
     tripped = record["time"][np.argmax(record["plc.tripped"] > 0.5)]
-    assert record["plc.fault_load_pin_dropout"][-1] and tripped == pytest.approx(python.log[0].t_s + TICK_S)
+    assert record["plc.mode_stopped"][-1] and tripped == pytest.approx(python.log[-1].t_s + TICK_S)
 
 
 def test_the_docs_fmpy_only_loop_is_the_co_simulation(bridge_fmu, tmp_path, monkeypatch, capsys):
