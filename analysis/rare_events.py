@@ -33,12 +33,15 @@ from .errors import AnalysisError
 from .falsification import UnitCubeEvaluations, _integer, check_search, unit_cube_samples
 from .monte_carlo import _Z, wilson_interval
 
-__all__ = ["MIN_PER_LEVEL", "RareEventResult", "crude_monte_carlo", "intervals_agree",
+__all__ = ["MIN_CHAINS", "MIN_PER_LEVEL", "RareEventResult", "crude_monte_carlo", "intervals_agree",
            "lognormal_interval", "subset_cov", "subset_simulation"]
 
-#: The fewest samples per level: ten chains of one step at p0 = 0.1 would leave the level statistics to
-#: a handful of samples.
-MIN_PER_LEVEL = 10
+#: The least Markov chains a level runs (p0 · N): the chains' correlation factor γ (Au & Beck 2001, eq. 29) is
+#: estimated across them, and from one or a few chains it can come out below −1, a negative variance that
+#: OpenTURNS refuses mid-run.
+MIN_CHAINS = 10
+#: The fewest samples per level: `MIN_CHAINS` chains at the largest p0, 0.5.
+MIN_PER_LEVEL = 2 * MIN_CHAINS
 #: Width of the uniform proposal of each standard-normal coordinate (OpenTURNS' default,
 #: ``SubsetSampling-DefaultProposalRange``; Au & Beck 2001 find widths of 1-2 standard deviations efficient).
 PROPOSAL_RANGE = 2.0
@@ -227,7 +230,7 @@ def subset_simulation(runner: Runner, name: str, task: Task, dimension: int, to_
     to_item : callable
         Point u of [0, 1)^dimension (numpy array) -> the task's item (JSON-able dict).
     n_per_level : int
-        Samples per level N, ≥ `MIN_PER_LEVEL`; p0 · N chains must divide it (1000 at p0 = 0.1: 100 chains of
+        Samples per level N, ≥ `MIN_PER_LEVEL`; p0 · N chains, at least `MIN_CHAINS`, must divide it (1000 at p0 = 0.1: 100 chains of
         10 steps, Au & Beck's choice).
     p0 : float
         The levels' conditional probability, in (0, 0.5] (0.1: Au & Beck 2001, Zuev et al. 2012 find
@@ -259,7 +262,10 @@ def subset_simulation(runner: Runner, name: str, task: Task, dimension: int, to_
     if isinstance(p0, bool) or not isinstance(p0, (int, float, np.floating)) or not 0.0 < p0 <= 0.5:
         raise AnalysisError(f"p0: the levels' conditional probability, must be in (0, 0.5], got {p0!r}")
     chains = round(p0 * n_per_level)
-    if chains < 1 or abs(p0 * n_per_level - chains) > 1e-9 or n_per_level % chains:
+    if chains < MIN_CHAINS:
+        raise AnalysisError(f"n_per_level: p0 · n_per_level Markov chains, at least {MIN_CHAINS} (their correlation "
+                            f"factor is estimated across chains), got {p0!r} · {n_per_level} = {p0 * n_per_level:g}")
+    if abs(p0 * n_per_level - chains) > 1e-9 or n_per_level % chains:
         raise AnalysisError(f"p0: p0 · n_per_level must be a whole number of Markov chains that divides "
                             f"n_per_level = {n_per_level} (e.g. p0 = 0.1 with 1000), got p0 = {p0!r}")
     max_simulations = _integer("max_simulations", max_simulations, n_per_level,

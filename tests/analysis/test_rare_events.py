@@ -224,6 +224,7 @@ def test_cov_and_interval_formulas():
 
 @pytest.mark.parametrize("change, match", [
     ({"p0": 0.0}, "p0"), ({"p0": 0.6}, "p0"), ({"p0": 0.3}, "p0"), ({"n_per_level": 5}, "n_per_level"),
+    ({"n_per_level": 50}, "at least 10 .*chains"),
     ({"max_simulations": 500}, "max_simulations"), ({"seed": 1.0}, "seed"), ({"seed": "1"}, "seed"),
     ({"threshold": math.nan}, "threshold"), ({"dimension": 0}, "dimension"),
 ])
