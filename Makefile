@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 export MPLBACKEND := Agg
 
-.PHONY: study baseline damping sensitivity envelope closed-loop fmu test test-all bench clean
+.PHONY: study baseline damping sensitivity envelope closed-loop rare-failures fmu test test-all bench clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -30,6 +30,9 @@ envelope: $(STAMP)
 
 closed-loop: $(STAMP)
 	$(PY) studies/closed_loop.py
+
+rare-failures: $(STAMP)
+	$(PY) studies/rare_failures.py
 
 fmu: $(STAMP)
 	$(PY) studies/virtual_commissioning.py

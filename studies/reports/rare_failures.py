@@ -1,0 +1,148 @@
+"""summary.json, report.md, the worst cases' case files and the figures of the rare-failure study
+(results/rare_failures/)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from robustness.replay import write_case
+from studies.common import markdown_table, write_json
+from studies.plotting import figure, kN, limit_line, save
+from studies.reports.closed_loop import LABELS
+from studies.reports.text import number
+
+__all__ = ["render", "report"]
+
+
+def render(result, out: Path) -> None:
+    """The case files, the figures, summary.json and report.md into `out`."""
+    summary = result.summary
+    (out / "cases").mkdir()
+    for row in summary["controllers"]:
+        if row["worst_case"]["case_file"] is None:
+            continue
+        task = result.tasks[row["name"]]
+        write_case(out / row["worst_case"]["case_file"], row["name"], result.worst_items[row["name"]], result.base,
+                   task.angle.limits, task.turbulence, task.landing_rad)
+    figures = [plot_margins(summary, out), plot_search(summary, out), plot_worst(result, out)]
+    write_json(out / "summary.json", summary)
+    (out / "report.md").write_text(report(summary, figures))
+
+
+def _label(name: str) -> str:
+    return LABELS.get(name, name)
+
+
+def plot_margins(summary: dict, out: Path) -> str:
+    """The margin's distribution over the random inputs (subset simulation's first level: plain draws)."""
+    fig, axes = figure(1, 1, width=7.0, height=3.6)
+    ax = axes[0, 0]
+    for row in summary["controllers"]:
+        values = np.asarray(row["margins_sampled"], dtype=float)
+        if values.size:
+            ax.hist(values, bins=40, histtype="step", lw=1.1, label=f"{_label(row['name'])} ({values.size} runs)")
+    ax.axvline(0.0, color="crimson", lw=1.0, label="failure: margin < 0")
+    ax.set_xlabel("robustness margin (least of the normalised margins) [-]")
+    ax.set_ylabel("runs")
+    ax.set_title("the margin over drawn bridges, sites, gusts and noise")
+    ax.legend(fontsize=7)
+    return save(fig, out / "margins.png")
+
+
+def plot_search(summary: dict, out: Path) -> str:
+    """The least margin found so far against the runs spent: the search beside a plain Monte Carlo."""
+    fig, axes = figure(1, 1, width=7.0, height=3.6)
+    ax = axes[0, 0]
+    for k, row in enumerate(summary["controllers"]):
+        colour = f"C{k}"
+        search, mc = row["search"]["running_minimum"], row["search"]["monte_carlo_running_minimum"]
+        ax.plot(np.arange(1, len(search) + 1), search, color=colour, lw=1.2, label=f"{_label(row['name'])}: search")
+        ax.plot(np.arange(1, len(mc) + 1), mc, color=colour, lw=0.9, ls="--", label="  Monte Carlo, same runs")
+    ax.axhline(0.0, color="crimson", lw=0.8)
+    ax.set_xlabel("runs")
+    ax.set_ylabel("least margin so far [-]")
+    ax.set_title("the margin over the search")
+    ax.legend(fontsize=7)
+    return save(fig, out / "search.png")
+
+
+def plot_worst(result, out: Path) -> str:
+    """Each controller's worst case re-simulated: the span above horizontal, the tension and the drum speed."""
+    fig, axes = figure(3, 1, width=8.0, height=7.5)
+    limits = result.summary["limits"]
+    for row in result.summary["controllers"]:
+        if result.worst_items[row["name"]] is None:
+            continue
+        run = result.tasks[row["name"]].simulate(result.worst_items[row["name"]])[0]
+        tr = run.trajectory
+        label = f"{_label(row['name'])} (margin {row['worst_case']['margin']:+.3f})"
+        axes[0, 0].plot(tr.t_s, np.degrees(tr["centroid_angle_rad"] - tr.params.end_centroid_angle_rad), lw=0.9,
+                        label=label)
+        axes[1, 0].plot(tr.t_s, kN(tr.tension_N), lw=0.9)
+        axes[2, 0].plot(tr.t_s, tr["drum_speed_rad_s"], lw=0.9)
+    axes[0, 0].set_ylabel("span above\nhorizontal [°]")
+    axes[0, 0].legend(fontsize=7)
+    axes[1, 0].set_ylabel("tension [kN]")
+    limit_line(axes[1, 0], limits["tension_max_N"] / 1e3, "tension limit")
+    axes[2, 0].set_ylabel("drum speed [rad/s]")
+    axes[2, 0].set_xlabel("time [s]")
+    axes[0, 0].set_title("the worst case found for each controller")
+    return save(fig, out / "worst_case.png")
+
+
+def _num(value: float | None, spec: str) -> str:
+    """A number of the summary, "—" where it is None (not finite)."""
+    return "—" if value is None else number(value, spec)
+
+
+def _ci(ci) -> str:
+    return f"{_num(ci[0], '.2e')} – {_num(ci[1], '.2e')}"
+
+
+def report(summary: dict, figures: list[str]) -> str:
+    """report.md: the probability table, the worst cases, the validation and the degraded-mode matrix."""
+    rows = summary["controllers"]
+    lines = ["# Rare failures of the closed loop", "",
+             f"Seed {summary['seed']}, {summary['budget']} budgets, {summary['runner']}, {summary['elapsed_s']:.0f} s. "
+             "A failure is a run whose robustness margin (the least of its normalised margins: landing, slack, "
+             "overload, braking, residual sway, tension, engine; docs/rare_failures.md) is below 0. A start the "
+             "interlock refused is a refusal, counted apart, not a failure.", "",
+             "## Failure probabilities", "",
+             "P(margin < 0) over the random inputs (bridge factors, site, gusts, noise; no fault) by subset "
+             "simulation. Not converged: the levels did not reach 0 within the runs allowed, so the probability "
+             "is below the product of the levels reached (an upper bound).", ""]
+    lines.append(markdown_table(
+        ["controller", "P(margin < 0)", "CoV", "95 % interval", "runs", "levels", "converged", "refusals"],
+        [[_label(r["name"]), _num(r["probability"], ".2e"), _num(r["cov"], ".2f"), _ci(r["ci95"]), r["simulations"],
+          ", ".join(f"{v:.3f}" for v in r["levels"]) or "—", "yes" if r["converged"] else "no",
+          r["interlock_refusals"]] for r in rows]))
+    lines += ["", "## Worst cases", "",
+              "The least margin a global search found (differential evolution over the unit hypercube of the inputs, "
+              "with one instrument fault for the angle schedule) beside the least of a plain Monte Carlo with as many "
+              "runs. Each worst case is a case file: `python studies/closed_loop.py --case FILE --out DIR` replays it.",
+              ""]
+    lines.append(markdown_table(
+        ["controller", "least margin", "binding", "found by", "after runs", "search's least", "Monte Carlo's least",
+         "case file"],
+        [[_label(r["name"]), _num(w["margin"], "+.4f"), w["binding"] or "—", w["found_by"], w["found_after"],
+          _num(w["search_margin"], "+.4f"), _num(r["monte_carlo_worst_margin"], "+.4f"), w["case_file"]]
+         for r in rows for w in [r["worst_case"]]]))
+    v = summary["validation"]
+    lines += ["", "## Validation", "",
+              f"On {v['case']}: crude Monte Carlo {_num(v['crude_mc_probability'], '.3e')} (95 % {_ci(v['crude_mc_ci95'])}, "
+              f"{v['crude_mc_simulations']} runs), subset simulation {_num(v['rare_event_probability'], '.3e')} "
+              f"(95 % {_ci(v['rare_event_ci95'])}, {v['rare_event_simulations']} runs): the intervals "
+              f"{'overlap' if v['agree'] else 'do NOT overlap'}.", "",
+              "## Degraded modes", "",
+              "Every single instrument fault at instants over the lowering on both drives, and two faults at once. "
+              "A single fault must land (within ±0.1°, or the degraded mode's tolerance) within every limit; two "
+              "faults must stop safely (never slack, within every limit).", ""]
+    lines.append(markdown_table(
+        ["fault", "drive", "runs", "landed", "slack runs", "over-limit runs", "mode", "least margin"],
+        [[d["fault"], d["drive"], d.get("runs", "—"), "—" if "landed_fraction" not in d else f"{100 * d['landed_fraction']:.0f} %",
+          d.get("slack_runs", "—"), d.get("over_limit_runs", "—"), d.get("mode", d.get("error", "—")),
+          _num(d.get("worst_margin"), "+.3f")]
+         for d in summary["degraded"]]))
+    lines += ["", "## Figures", ""] + [f"![{Path(f).stem}]({Path(f).name})" for f in figures]
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,67 @@
+"""`make rare-failures` (studies/rare_failures.py) on small budgets: its output contract, its worst case replayed
+from the case file it wrote (the same margin), and its bad flags."""
+import json
+
+import pytest
+
+import studies.rare_failures as study
+
+#: The least budgets: searches of 12 runs, two levels of 10 chains (p0 = 0.5), the validation's one level of 100.
+TINY = {"search": {"angle": 12, "nmpc": 4}, "level": {"angle": 20, "nmpc": 20}, "p0": {"angle": 0.5, "nmpc": 0.5},
+        "simulations": {"angle": 40, "nmpc": 20}, "validation_mc": 20, "validation_level": 100,
+        "validation_simulations": 100, "degraded_instants": 1, "degraded_bridges": 1}
+CONTROLLER_KEYS = {"name", "method", "probability", "cov", "simulations", "interlock_refusals", "worst_case",
+                   "monte_carlo_worst_margin"}
+
+
+SLOW = pytest.mark.slow  # the study runs every part: ~200 closed-loop runs
+
+
+@pytest.fixture(scope="module")
+def written(tmp_path_factory):
+    out = tmp_path_factory.mktemp("rare") / "rare_failures"
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setitem(study.BUDGETS, "quick", TINY)
+        assert study.main(["--quick", "--serial", "--controllers", "angle_engine", "--out", str(out)]) == 0
+    return out, json.loads((out / "summary.json").read_text())
+
+
+@SLOW
+def test_the_summary_follows_its_contract(written):
+    out, summary = written
+    assert {"controllers", "degraded", "validation", "seed"} <= set(summary)
+    (row,) = summary["controllers"]
+    assert CONTROLLER_KEYS <= set(row) and row["name"] == "angle_engine"
+    assert {"margin", "case_file", "found_after"} <= set(row["worst_case"])
+    assert row["worst_case"]["margin"] <= min(row["worst_case"]["search_margin"], row["monte_carlo_worst_margin"])
+    assert {"case", "crude_mc_probability", "crude_mc_ci95", "rare_event_probability", "rare_event_ci95",
+            "agree"} <= set(summary["validation"])
+    faults = {(d["fault"], d["drive"]) for d in summary["degraded"]}
+    assert ("load_pin dropout", "engine") in faults and ("load_pin dropout + span_inclinometer dropout",
+                                                         "hydraulic") in faults
+    for d in summary["degraded"]:
+        assert {"fault", "drive", "runs", "landed_fraction", "slack_runs", "over_limit_runs", "mode"} <= set(d)
+    assert {p.name for p in out.iterdir()} >= {"summary.json", "report.md", "margins.png", "worst_case.png",
+                                               "search.png", "cases"}
+    assert "## Degraded modes" in (out / "report.md").read_text()
+
+
+@SLOW
+def test_the_worst_case_replays_with_the_same_margin(written, tmp_path):
+    from studies.closed_loop import main as closed_loop
+
+    out, summary = written
+    worst = summary["controllers"][0]["worst_case"]
+    assert closed_loop(["--case", str(out / worst["case_file"]), "--out", str(tmp_path / "replay")]) == 0
+    replayed = json.loads((tmp_path / "replay" / "summary.json").read_text())["case"]
+    assert replayed["margin"] == pytest.approx(worst["margin"], abs=1e-6)
+
+
+@pytest.mark.parametrize("flags, message", [
+    (["--controllers", "angle_engine", "angle_engine"], "angle_engine given more than once"),
+    (["--seed", "-1"], "--seed: at least 0"), (["--controllers", "pid"], "invalid choice: 'pid'")])
+def test_bad_flags_are_refused_before_any_work(flags, message, capsys, tmp_path):
+    with pytest.raises(SystemExit) as exit_:
+        study.main(flags + ["--out", str(tmp_path / "out")])
+    assert exit_.value.code == 2 and message in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
