@@ -58,7 +58,8 @@ NMPC_CASES = ("nmpc_engine", "nmpc_hydraulic")
 @dataclass(frozen=True)
 class ClosedLoopTask:
     """A batch task: one case on one bridge; item {"overrides": {...}, "seed": int (the instruments' noise)} and
-    optionally "site" {"wind_speed_m_s", "slope_deg", "ground", "seed" (its gusts)}, "fault" (`Fault`'s fields).
+    optionally "site" {"wind_speed_m_s", "slope_deg", "ground", "seed" (its gusts)}, "fault" (`Fault`'s fields) or
+    "faults" (a list of them, at once).
 
     Returns mode (the safety layer's at the end, `controllers.redundancy.MODES`; "nominal" for the time schedule),
     landing_tolerance_rad (the tolerance the run is judged by: `mode_landing_rad`), landed (within it with the drum
@@ -66,7 +67,8 @@ class ClosedLoopTask:
     if not landed), residual_sway_rad, sway_ok, slack, overload_ok, tension_ok, peak_tension_N,
     overload_N (the largest |T − T_static|), braking_ok, log (the faults the safety layer saw: t_s, sensor,
     fault), failed (the limits broken), refused, margin, margins and binding (`robustness.margins.run_margins`);
-    for the NMPC also own_optimum_s (the OCP on the bridge's true parameters; None if it has none), replans,
+    for the NMPC also own_optimum_s (the OCP on the bridge's true parameters; None if it has none or
+    `own_optimum` is False), replans,
     replans_dropped, replan_median_s, replan_max_s and factors (the EKF's at its last re-plan).
 
     Parameters
@@ -89,6 +91,8 @@ class ClosedLoopTask:
         How the NMPC's re-plans are bounded (`controllers.nmpc.REPLAN_BUDGETS`): "iterations" replays a run exactly.
     landing_rad : float
         The landing requirement [rad]: |span above horizontal| when the drum stops (a case file states its own).
+    own_optimum : bool
+        Solve each NMPC bridge's own optimum for the time comparison (False: a study that needs only the margin).
     """
 
     case: str
@@ -100,6 +104,7 @@ class ClosedLoopTask:
     design: LoweringSolution | None = None
     replan_budget: str = "wall_time"
     landing_rad: float = LANDING_RAD
+    own_optimum: bool = True
 
     def simulate(self, item: dict) -> tuple[ScheduleRun, Verification, object]:
         """The case's run on the item's bridge, its verification and its drive.
@@ -138,7 +143,7 @@ class ClosedLoopTask:
             drive = NmpcDrive(sim, design, actuator, seed=int(item["seed"]), site=surveyed,
                               operating_range=CLOSED_LOOP_RANGE, replan_budget=self.replan_budget)
         else:
-            faults = () if item.get("fault") is None else (Fault(**item["fault"]),)
+            faults = tuple(Fault(**f) for f in item.get("faults") or ([item["fault"]] if item.get("fault") else []))
             drive = AutomationDrive(sim, self.angle, actuator, gains=None if actuator is ENGINE else self.gains,
                                     seed=int(item["seed"]), faults=faults, operating_range=CLOSED_LOOP_RANGE)
         return (*verify_automation(drive, wind, start, prestart), drive)
@@ -159,7 +164,8 @@ class ClosedLoopTask:
                               landing_rad, own, refused),
                 "interlock_refused": refused,
                 "interlock_reason": "" if decision is None else decision.describe(),
-                **(_nmpc_figures(drive, run.trajectory.params, self.angle.limits) if isinstance(drive, NmpcDrive) else {})}
+                **(_nmpc_figures(drive, run.trajectory.params, self.angle.limits, self.own_optimum)
+                   if isinstance(drive, NmpcDrive) else {})}
 
 
 def mode_landing_rad(mode: str, landing_rad: float) -> float:
@@ -180,15 +186,17 @@ def mode_landing_rad(mode: str, landing_rad: float) -> float:
     return landing_rad * MODE_LANDING_FACTORS.get(mode, 1.0)
 
 
-def _nmpc_figures(drive: NmpcDrive, params: Parameters, limits) -> dict:
-    """The NMPC's re-plans, its last estimate and the bridge's own optimum (None where the OCP has none). A
-    hydraulic drive has no transmission: its drum's limits are the design's, on its own optimum too."""
+def _nmpc_figures(drive: NmpcDrive, params: Parameters, limits, own_optimum: bool) -> dict:
+    """The NMPC's re-plans, its last estimate and the bridge's own optimum (None where the OCP has none, or not
+    asked for). A hydraulic drive has no transmission: its drum's limits are the design's, on its own optimum too."""
     if not drive.actuator.engine_path:
         params = params.replace(transmission_ratio=drive.design.schedule.params.transmission_ratio)
-    try:
-        own = MinimumTimeLowering(params, limits).solve(max_iterations=300).lowering_time_s
-    except (InfeasibleLimits, SolveFailed):
-        own = None
+    own = None
+    if own_optimum:
+        try:
+            own = MinimumTimeLowering(params, limits).solve(max_iterations=300).lowering_time_s
+        except (InfeasibleLimits, SolveFailed):
+            pass
     times = [r.solve_time_s for r in drive.replans]
     return {"own_optimum_s": own if own is not None and math.isfinite(own) else None, "replans": len(times),
             "replans_dropped": sum(not r.used for r in drive.replans),

@@ -134,8 +134,9 @@ class RareFailureSpace:
 
 
 def replayable(task: ClosedLoopTask) -> ClosedLoopTask:
-    """The task with its NMPC re-plans bounded by their iterations: a run gives the same margin on any computer,
-    so a search's checkpoint resumes and its worst case replays from its file.
+    """The task with its NMPC re-plans bounded by their iterations, without the bridge's own optimum: a run gives
+    the same margin on any computer, so a search's checkpoint resumes and its worst case replays from its file,
+    and its time is not compared with an optimum.
 
     Parameters
     ----------
@@ -145,9 +146,10 @@ def replayable(task: ClosedLoopTask) -> ClosedLoopTask:
     Returns
     -------
     ClosedLoopTask
-        The same with `REPLAY_BUDGET` (unchanged for the cases without re-plans).
+        The same with `REPLAY_BUDGET` and no own optimum (unchanged for the cases without re-plans).
     """
-    return dataclasses.replace(task, replan_budget=REPLAY_BUDGET) if task.case in NMPC_CASES else task
+    return dataclasses.replace(task, replan_budget=REPLAY_BUDGET, own_optimum=False) if task.case in NMPC_CASES \
+        else task
 
 
 def degraded_rows(records: list[dict]) -> list[dict]:

@@ -68,7 +68,7 @@ def test_replayable_bounds_only_the_nmpc_by_its_iterations(tasks):
     angle = tasks["angle_engine"]
     assert replayable(angle) is angle
     nmpc = replayable(type(angle)(**{**angle.__dict__, "case": "nmpc_engine"}))
-    assert nmpc.replan_budget == REPLAY_BUDGET
+    assert nmpc.replan_budget == REPLAY_BUDGET and not nmpc.own_optimum
 
 
 def test_the_degraded_matrix_counts_by_hand():
