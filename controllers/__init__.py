@@ -5,7 +5,8 @@ law, input shaping, and the nonlinear check of each on dynamics' simulator (`Dam
 
 The automation, as a closed loop of parts (`ClosedLoop`): instruments (`Sensor`, `Instrument`), an estimator
 (the extended Kalman filter), a controller (the angle-schedule law of the PLC, or the shrinking-horizon NMPC),
-the safety layer defined once (pre-start interlock, fault checks, controlled stop, landing latch) and the drive.
+the safety layer defined once (pre-start interlock, fault checks, degraded modes on one lost instrument,
+controlled stop, landing latch) and the drive.
 
 >>> import controllers as ctl
 >>> import dynamics as dyn
@@ -36,6 +37,7 @@ from .linearise import (LINEAR_STATES, MODE_NAMES, OUTPUTS, Linearizer, Mode, Op
 from .compiled_loop import CompiledLoop, CompiledRunner
 from .nmpc import NMPC_PERIOD_S, FilterInTheLoop, NmpcController, NmpcDrive, Plan, Replan, ShrinkingHorizonPlanner, \
     estimator_for
+from .redundancy import MODES, RedundancyConfig
 from .safety import InterlockDecision, OperatingRange, SafetyConfig, SafetyLayer
 from .shaping import Shaper, zv_shaper, zvd_shaper
 
@@ -48,7 +50,7 @@ __all__ = [
     "drive_for", "dynamic_tension_N", "ENGINE", "ENGINE_RATED_RPM", "ESTIMATED", "estimator_for",
     "ExtendedKalmanFilter", "Fault", "FAULT_KINDS", "FaultEvent", "GainSchedule", "HYDRAULIC", "is_stable",
     "LINEAR_STATES", "Linearizer", "loop_transfer", "lowest_design_angle_rad", "MEASURED",
-    "MIN_PHASE_MARGIN_DEG", "Mode", "MODE_NAMES", "NMPC_PERIOD_S", "NmpcDrive", "OperatingPoint", "OUTPUTS", "Plan",
+    "MIN_PHASE_MARGIN_DEG", "Mode", "MODE_NAMES", "MODES", "RedundancyConfig", "NMPC_PERIOD_S", "NmpcDrive", "OperatingPoint", "OUTPUTS", "Plan",
     "plant", "Replan", "robustness_case", "SAMPLE_TIME_S", "schedule_angles_rad", "SCHEDULE_TOP_BELOW_START_RAD",
     "ScheduleDesign", "Sensor", "SENSORS", "Shaper", "ShrinkingHorizonPlanner",
     "start_static_tension_N", "verify_automation", "zv_shaper", "zvd_shaper",

@@ -73,9 +73,9 @@ _FIELDS = {
     "centroid_offset_rad": ("rad", -math.pi, math.pi, "γ1 + γ5: the centroid line against the hinge angle"),
     "compliance_m_N": ("m/N", 0.0, math.inf, "the design cable's compliance 1/k_c (dynamics.Parameters)"),
     "compliance_prior_rel": ("-", 0.0, math.inf, "the compliance's prior 1σ, relative: k_c's ±30 % "
-                             "(robustness.FACTORS)"),
-    "angle_prior_rad": ("rad", 0.0, math.inf, "the hinge angle offset's prior 1σ: γ6's ±2 mrad (robustness.FACTORS) "
-                        "and the rest pitch's spread"),
+                             "(robustness.FACTORS) as 1σ, wider than the range's own 0.17: a prior that never binds"),
+    "angle_prior_rad": ("rad", 0.0, math.inf, "the hinge angle offset's prior 1σ: γ6's ±2 mrad uniform (1σ 1.15 "
+                        "mrad, robustness.FACTORS) and the rest pitch's spread: 1.5 mrad"),
     "length_prior_m": ("m", 0.0, math.inf, "the length constant's prior 1σ: unknown before the first sample "
                        "(3 m: more than the cable's whole change of length)"),
     "angle_noise_rad": ("rad", 0.0, math.inf, "the span inclinometer's noise 1σ (controllers.SENSORS)"),
@@ -197,7 +197,13 @@ class RedundancyConfig:
                    innovation_alpha=min(incl.sample_time_s / INNOVATION_TIME_CONSTANT_S, 1.0))
 
     def vector(self) -> list[float]:
-        """The numbers in `REDUNDANCY_FIELDS` order."""
+        """The numbers the safety function's config takes.
+
+        Returns
+        -------
+        list of float
+            In `REDUNDANCY_FIELDS` order (fail_operational as 0 or 1).
+        """
         return [float(getattr(self, name)) for name in REDUNDANCY_FIELDS]
 
 

@@ -42,9 +42,10 @@ INSTANTS_S = (2.0, 15.0, 30.0, 45.0, 55.0)
 INCLINOMETER_INSTANTS_S = (6.0, 15.0, 30.0, 45.0, 55.0)
 #: The last loss instant: this long before the run's own landing without a fault [s].
 BEFORE_LANDING_S = 0.5
-#: The faults a check cannot see while the drum creeps to its stop (a frozen reading is suspicious only with the
-#: drum turning, `controllers.faults.TURNING_RAD_S`): then unseen, and the run lands on the frozen reading's law.
-UNSEEN_AT_CREEP = ("freeze", "stuck")
+#: The faults a check cannot see just before the stop: a frozen reading is suspicious only with the drum turning
+#: (`controllers.faults.TURNING_RAD_S`), lost counts only at the next index mark, which a stopping drum may not
+#: reach; then unseen, and the run lands as without them (the landing uses neither).
+UNSEEN_NEAR_THE_STOP = ("freeze", "stuck", "lost_counts")
 #: The safe stop's requirements (the margins of a run that does not land: never slack, no overload or braking
 #: breach, the tension within its limit or no higher than at the start).
 SAFE_STOP = ("slack", "overload", "braking", "tension")
@@ -74,7 +75,7 @@ def _fault(sensor: str, kind: str, start_s: float) -> dict:
 def _lands_in_its_mode(record: dict, sensor: str, kind: str) -> None:
     """Landed within every limit (margin ≥ 0) in the fault's mode, the log naming the fault, then the mode."""
     mode = MODE_OF[sensor]
-    if not record["log"] and kind in UNSEEN_AT_CREEP:  # frozen while the drum creeps to its stop: not suspicious
+    if not record["log"] and kind in UNSEEN_NEAR_THE_STOP:
         assert record["mode"] == "nominal" and record["landed"] and record["margin"] >= 0.0
         return
     assert record["mode"] == mode and record["landed"], (record["mode"], record["end_error_rad"])
