@@ -13,6 +13,7 @@ from controllers.actuators import ENGINE, HYDRAULIC
 from controllers.instruments import SENSORS
 from controllers.angle_schedule import AngleSchedule
 from controllers.automation import AutomationDrive, verify_automation
+from controllers.errors import DesignError
 from controllers.faults import Fault
 from controllers.loop import Prestart
 from controllers.redundancy import (CALIBRATION, INCLINOMETER_LOST_LANDING_RAD, RedundancyConfig, calibration_update,
@@ -267,3 +268,20 @@ def test_the_substitute_tracks_the_true_angle_on_the_drawn_bridges(tasks):
                 worst[case, at] = max(worst.get((case, at), 0.0), error)
     for (case, at), error in sorted(worst.items()):
         print(f"{case} lost {at}: the substitute within {error * 1e3:.3f} mrad of the true angle")
+
+
+@pytest.mark.parametrize("fields, message", [
+    ({"compliance_prior_rel": -0.1}, r"compliance_prior_rel \[-\], allowed \[0, inf\)"),
+    ({"inclinometer_lost_speed_rad_s": -1.0}, r"inclinometer_lost_speed_rad_s \[rad/s\], allowed \[0, inf\]"),
+    ({"cable_l4_m": 0.0}, r"cable_l4_m \[m\], allowed \(0, inf\)"),
+    ({"fail_operational": 1}, r"fail_operational: must be true or false"),
+])
+def test_a_bad_redundancy_configuration_is_refused_by_name(fields, message):
+    with pytest.raises(DesignError, match=message):
+        RedundancyConfig(**fields)
+
+
+def test_a_safety_configuration_takes_only_a_redundancy_configuration(schedule):
+    config = AutomationDrive(Simulator(DEFAULT), schedule, ENGINE).safety()
+    with pytest.raises(DesignError, match=r"redundancy: a controllers.redundancy.RedundancyConfig"):
+        dataclasses.replace(config, redundancy=0.75)
