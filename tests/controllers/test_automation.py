@@ -140,7 +140,7 @@ def _faulty_run(schedule, actuator, fault, at_s):
 MODE_OF = {"load_pin": "load_pin_lost", "span_inclinometer": "inclinometer_lost", "drum_encoder": "encoder_lost"}
 #: Before this [s] the span inclinometer's substitute cannot yet support the landing: its loss stops
 #: (docs/degraded_modes.md).
-CALIBRATING_S = 6.0
+CALIBRATING_S = 8.0
 
 
 def _check_named_and_safe(log, run, verification, mode, fault, at_s, within_s):

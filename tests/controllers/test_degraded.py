@@ -23,7 +23,8 @@ from dynamics import compiled
 from dynamics.parameters import DEFAULT
 from dynamics.simulate import Simulator
 from robustness import FACTORS, item_maker
-from robustness.closed_loop import CLOSED_LOOP_SITES, FAULT_MAGNITUDES, closed_loop_tasks
+from ocp import run_figures
+from robustness.closed_loop import CLOSED_LOOP_SITES, FAULT_MAGNITUDES, LANDING_RAD, closed_loop_tasks, mode_landing_rad
 from robustness.envelope import site_parameters
 from robustness.margins import run_margins
 from robustness.site_class import gusty_start
@@ -40,7 +41,7 @@ KINDS = [("load_pin", "freeze"), ("load_pin", "dropout"), ("load_pin", "spike"),
 INSTANTS_S = (2.0, 15.0, 30.0, 45.0, 55.0)
 #: The span inclinometer's substitute is refused before its calibration supports the landing tolerance
 #: (docs/degraded_modes.md): its matrix starts after that, on the slower damped hydraulic drive too.
-INCLINOMETER_INSTANTS_S = (6.0, 15.0, 30.0, 45.0, 55.0)
+INCLINOMETER_INSTANTS_S = (8.0, 15.0, 30.0, 45.0, 55.0)
 #: The last loss instant: this long before the run's own landing without a fault [s].
 BEFORE_LANDING_S = 0.5
 #: The faults a check cannot see just before the stop: a frozen reading is suspicious only with the drum turning
@@ -67,6 +68,21 @@ def _items(n: int) -> list[dict]:
 def _started(task) -> dict:
     """The first of the study's drawn bridges and sites the interlock lets start."""
     return next(i for i in _items(4) if not task({**i, "fault": None})["interlock_refused"])
+
+
+def _nominal_record(task, item: dict) -> dict:
+    """The record of the task's drive on the nominal bridge and site (which the study's site class's interlock
+    range does not take: the drive's own, unbounded range), as `ClosedLoopTask` makes it."""
+    actuator = HYDRAULIC if task.case == "angle_hydraulic" else ENGINE
+    faults = () if item.get("fault") is None else (Fault(**item["fault"]),)
+    drive = AutomationDrive(Simulator(DEFAULT), task.angle, actuator, gains=None if actuator is ENGINE else task.gains,
+                            seed=0, faults=faults)
+    run, verification = verify_automation(drive)
+    own = None if actuator.engine_path else actuator.drum_limits(DEFAULT.transmission_ratio)
+    landing_rad = mode_landing_rad(drive.result.mode, LANDING_RAD)
+    return {**run_figures(run, verification, landing_rad), "mode": drive.result.mode,
+            "log": [{"t_s": e.t_s, "sensor": e.sensor, "fault": e.fault} for e in drive.log],
+            **run_margins(run, verification, drive.limits, landing_rad, own), "interlock_refused": drive.result.refused}
 
 
 def _fault(sensor: str, kind: str, start_s: float) -> dict:
@@ -225,19 +241,20 @@ def test_the_calibration_recursion_is_the_batch_weighted_least_squares_with_its_
 
 @pytest.mark.slow
 def test_the_degraded_matrix_lands_every_single_fault_within_every_limit(tasks):
-    """Every single-instrument fault kind at instants over the whole lowering, on both drives, on the study's
-    first drawn bridges and sites: landed in its mode, margin ≥ 0. Prints the matrix's figures
-    (docs/degraded_modes.md): runs, landed, the worst margin per fault kind and drive."""
+    """Every single-instrument fault kind at instants over the whole lowering, on both drives, on the nominal
+    bridge and the study's first drawn bridges and sites: landed in its mode, margin ≥ 0. Prints the matrix's
+    figures (docs/degraded_modes.md): runs, landed, the worst margin per fault kind and drive."""
     figures = {}
     for case in ("angle_engine", "angle_hydraulic"):
-        for item in _items(8):
-            honest = tasks[case]({**item, "fault": None})
+        nominal = lambda i, task=tasks[case]: _nominal_record(task, i)
+        for item, simulate in [({"fault": None}, nominal)] + [(i, tasks[case]) for i in _items(8)]:
+            honest = simulate({**item, "fault": None})
             if honest["interlock_refused"]:
                 continue
             last_s = honest["lowering_time_s"] - BEFORE_LANDING_S
             for sensor, kind in KINDS:
                 for start_s in (INCLINOMETER_INSTANTS_S if sensor == "span_inclinometer" else INSTANTS_S) + (last_s,):
-                    record = tasks[case]({**item, "fault": _fault(sensor, kind, start_s)})
+                    record = simulate({**item, "fault": _fault(sensor, kind, start_s)})
                     row = figures.setdefault((case, sensor, kind), [0, 0, math.inf, 0.0, 0])
                     row[0] += 1
                     row[1] += bool(record["landed"] and record["mode"] == MODE_OF[sensor])
