@@ -17,6 +17,7 @@ import math
 from dataclasses import dataclass, fields
 
 import casadi as ca
+
 from .errors import check_flag, check_number
 from .instruments import Sensor
 
@@ -43,12 +44,12 @@ CONSISTENCY_SIGMAS = 4.0
 #: enough to average the noise, short enough to see a model that has stopped fitting before the loss).
 INNOVATION_TIME_CONSTANT_S = 0.5
 #: The drum's speed limit without the load pin, as a fraction of the schedule's top speed, where the law has a
-#: damping loop: its undamped dynamic tension grows with the speed (the hydraulic drive's 15 rad/s² servo excites
-#: the span-cable mode the loop damped, docs/automation.md); 0.75 keeps it within the overload limit
-#: (docs/degraded_modes.md).
+#: damping loop: a precaution, the undamped dynamic tension being ~10 kN against ~1 kN damped (docs/automation.md);
+#: on the drawn bridges the undamped law keeps the overload limit at full speed too (docs/degraded_modes.md).
 LOAD_PIN_LOST_SPEED_FRACTION = 0.75
 #: The drum's speed limit on the substitute span angle, as a fraction of the schedule's top speed: a slower approach
-#: lands closer on an estimate that is less certain than the instrument (docs/degraded_modes.md).
+#: on an estimate less certain than the instrument; 0.5 took a loss at 15 s 37 s longer, 0.75 takes 12 s with the
+#: same landing errors (docs/degraded_modes.md).
 INCLINOMETER_LOST_SPEED_FRACTION = 0.75
 #: The cable model's own error 1σ [m] beside the readings' noise: its damping force b_c·ṡ, the load pin's and the
 #: inclinometer's different delays and the span's sway make the innovations on the design bridge's start transient
