@@ -15,8 +15,9 @@ from dynamics.parameters import DEFAULT
 from dynamics.simulate import Simulator
 from ocp import RunCheck
 
-#: A load-pin spike in mid-lowering: the safety layer trips into its controlled stop.
-SPIKE = Fault("load_pin", "spike", 25.0, 50e3)
+#: A load-pin spike and a span-inclinometer dropout in mid-lowering: two lost instruments, the safety layer trips
+#: into its controlled stop (one alone degrades its mode and lands, docs/degraded_modes.md).
+TRIPPED = (Fault("load_pin", "spike", 25.0, 50e3), Fault("span_inclinometer", "dropout", 25.0))
 
 
 @pytest.fixture(scope="module")
@@ -24,7 +25,7 @@ def schedule(nominal_optimum):
     return AngleSchedule.from_solution(nominal_optimum[1])
 
 
-@pytest.fixture(scope="module", params=[(ENGINE, ()), (HYDRAULIC, ()), (ENGINE, (SPIKE,)), (HYDRAULIC, (SPIKE,))],
+@pytest.fixture(scope="module", params=[(ENGINE, ()), (HYDRAULIC, ()), (ENGINE, TRIPPED), (HYDRAULIC, TRIPPED)],
                 ids=["engine-landed", "hydraulic-landed", "engine-tripped", "hydraulic-tripped"])
 def lowering(request, schedule):
     actuator, faults = request.param
