@@ -587,9 +587,9 @@ def safety_function() -> ca.Function:
     trip_t = ca.if_else(start_trip, t, mem["trip_t"])
     trip_v = ca.if_else(start_trip, speed, mem["trip_v"])
     ramp = ca.fmax(trip_v - k.stop_decel_rad_s2 * (t - trip_t), 0.0)
-    stop = ca.logic_or(ca.logic_or(landed, ca.logic_not(angle_valid)), tripped)
     degraded_now = ca.logic_and(changed, ca.logic_not(tripped))  # the fault's reading reaches no drive: hold
-    command = ca.if_else(stop, 0.0, ca.if_else(degraded_now, mem["last_command"], ca.fmin(u, cap)))
+    command = ca.if_else(degraded_now, mem["last_command"], ca.if_else(angle_valid, ca.fmin(u, cap), 0.0))
+    command = ca.if_else(ca.logic_or(landed, tripped), 0.0, command)
     stopping = ca.logic_and(tripped, ca.logic_not(landed))
     command = ca.if_else(stopping, ramp, command)
     held = ca.logic_or(ca.logic_not(running), refused)

@@ -302,3 +302,21 @@ def test_a_safety_configuration_takes_only_a_redundancy_configuration(schedule):
     config = AutomationDrive(Simulator(DEFAULT), schedule, ENGINE).safety()
     with pytest.raises(DesignError, match=r"redundancy: a controllers.redundancy.RedundancyConfig"):
         dataclasses.replace(config, redundancy=0.75)
+
+
+def test_the_reduced_speed_is_reached_on_the_schedules_ramp_never_a_step(schedule):
+    """The span inclinometer lost at 15 s at the top speed: the command ramps down to 0.75 of it at the schedule's
+    deceleration (no step), then holds there."""
+    drive = AutomationDrive(Simulator(DEFAULT), schedule, ENGINE, seed=1,
+                            faults=(Fault("span_inclinometer", "dropout", 15.0),))
+    verify_automation(drive)
+    result, config = drive.result, drive.safety()
+    t, safe = result["t_s"], result["safe_command_rad_s"]
+    lost = next(e.t_s for e in result.log if e.fault == "dropout")
+    top = float(np.max(schedule.drum_speed_rad_s))
+    ramp_s = (top - config.redundancy.inclinometer_lost_speed_rad_s) / config.stop_decel_rad_s2
+    after = (t >= lost) & (t < lost + ramp_s + 5.0)
+    assert np.max(np.abs(np.diff(safe[after]))) <= config.stop_decel_rad_s2 * drive.sample_time_s * (1 + 1e-9)
+    held = (t > lost + ramp_s + 0.1) & (t < lost + ramp_s + 5.0)
+    np.testing.assert_allclose(safe[held], config.redundancy.inclinometer_lost_speed_rad_s, rtol=1e-12)
+    assert config.redundancy.inclinometer_lost_speed_rad_s == pytest.approx(0.75 * top, rel=1e-12)
