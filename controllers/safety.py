@@ -41,7 +41,8 @@ from .instruments import Sensor
 from .redundancy import (CALIBRATION, MODES, REDUNDANCY_FIELDS, RedundancyConfig, calibration_update,
                          initial_calibration, landing_sigma_rad, substitute_angle_rad)
 
-__all__ = ["CONFIG_FIELDS", "COVERAGE_FACTOR", "INTERLOCK_RULES", "MEMORY_FIELDS", "MODE_EVENTS", "PRESTART_INSTRUMENTS",
+__all__ = ["CONFIG_FIELDS", "COVERAGE_FACTOR", "INTERLOCK_RULES", "MEMORY_FIELDS", "MODE_EVENTS",
+           "PRESTART_INSTRUMENTS",
            "PRESTART_WINDOW_S", "READING_INSTRUMENTS",
            "SUPERVISED", "InterlockDecision", "OperatingRange", "SafetyConfig", "SafetyLayer", "measurement_uncertainty",
            "no_reading_timeout_s", "reading_vector", "safety_function", "split_readings", "supervisor_function"]
@@ -387,7 +388,7 @@ def _calibration(k, mem) -> list:
     return [ca.if_else(mem["cal_started"] > 0.5, mem[name], value) for name, value in zip(CALIBRATION, prior)]
 
 
-def _supervised(t, r, mem, k) -> tuple[dict, dict]:
+def _supervised(r, mem, k) -> tuple[dict, dict]:
     """The readings the controller gets in the mode the memory holds (the lost instrument's substitute in its
     place), and the substitute's pieces: (readings by tag, {drum_rad, substitute_valid})."""
     mode = mem["mode"]
@@ -425,7 +426,7 @@ def supervisor_function() -> ca.Function:
         ``tmm3m_supervisor``: the readings (`reading_vector`'s layout).
     """
     t, rd, m, c, k, mem = _symbols()
-    readings, _ = _supervised(t, split_readings(rd), mem, k)
+    readings, _ = _supervised(split_readings(rd), mem, k)
     return ca.Function("tmm3m_supervisor", [t, rd, m, c], [_vector(readings)], ["t", "readings", "memory", "config"],
                        ["supervised"])
 
@@ -447,7 +448,7 @@ def safety_function() -> ca.Function:
     u, done = ca.SX.sym("u"), ca.SX.sym("done")
     new = dict(mem)
     r = split_readings(rd)
-    supervised, substitute = _supervised(t, r, mem, k)
+    supervised, substitute = _supervised(r, mem, k)
     valid = {tag: r[tag][1] > 0.5 for tag in r}
     fresh = {tag: ca.logic_and(r[tag][2] > 0.5, valid[tag]) for tag in r}
     speed = ca.if_else(valid["speed"], r["speed"][0], 0.0)
