@@ -680,7 +680,7 @@ class CompiledLoop:
         trajectory = Trajectory(path.t_s, path.states, path.drum_acceleration_rad_s2, outputs, plant.params,
                                 plant.variant, None, plant.start)
         loop.result = LoopResult(ScheduleRun.of(trajectory), self._records.as_dict(), list(self.layer.log),
-                                 self.layer.decision, self.layer.mode)
+                                 self.layer.decision, self.layer.mode, self.layer.landing_tolerance_rad)
         return loop.result
 
 

@@ -136,13 +136,16 @@ class LoopResult:
         The pre-start interlock's decision.
     mode : str
         The safety layer's mode at the end (`controllers.redundancy.MODES`).
+    landing_tolerance_rad : float
+        The landing tolerance [rad] the run's span angle supported (`SafetyLayer.landing_tolerance_rad`).
     """
 
     run: ScheduleRun
     ticks: dict[str, np.ndarray]
     log: list[FaultEvent]
     decision: InterlockDecision
-    mode: str = "nominal"
+    mode: str
+    landing_tolerance_rad: float
 
     def __getitem__(self, name: str) -> np.ndarray:
         """A tick signal by name, or a reading by its tag (`READING_INSTRUMENTS`: its value column)."""
@@ -518,5 +521,6 @@ class ClosedLoop:
             law = replace(law, finished=SettledEnd(layer, self.settled_rest_s, self.settled_not_before_s))
         run = run_schedule(self.plant, law, SWAY_WINDOW_S if refused else horizon_s, initial_state, wind)
         ticks = {name: np.array(values) for name, values in self._ticks.items()}
-        self.result = LoopResult(run, ticks, list(layer.log), layer.decision, layer.mode)
+        self.result = LoopResult(run, ticks, list(layer.log), layer.decision, layer.mode,
+                                 layer.landing_tolerance_rad)
         return self.result

@@ -21,8 +21,9 @@ import casadi as ca
 from .errors import check_flag, check_number
 from .instruments import Sensor
 
-__all__ = ["CALIBRATION", "CONSISTENCY_SIGMAS", "FIELD_SPECS", "INCLINOMETER_LOST_LANDING_RAD",
-           "INCLINOMETER_LOST_SPEED_FRACTION", "INNOVATION_TIME_CONSTANT_S", "LANDING_SIGMA_MAX_RAD",
+__all__ = ["CALIBRATION", "CONSISTENCY_SIGMAS", "FIELD_SPECS", "INCLINOMETER_LOST_LANDING_MAX_RAD",
+           "INCLINOMETER_LOST_LANDING_RAD", "INCLINOMETER_LOST_SPEED_FRACTION", "INNOVATION_TIME_CONSTANT_S",
+           "LANDING_SIGMAS",
            "LOAD_PIN_LOST_SPEED_FRACTION", "MODEL_ERROR_M", "MODES", "REDUNDANCY_FIELDS", "RedundancyConfig",
            "cable_length_m", "calibration_update", "initial_calibration", "landing_sigma_rad", "substitute_angle_rad"]
 
@@ -32,10 +33,17 @@ MODES = ("nominal", "load_pin_lost", "inclinometer_lost", "encoder_lost", "stopp
 #: the hinge angle's offset [rad]; then the covariance's nine entries (row-major).
 CALIBRATION = ("cal_length_m", "cal_compliance_rel", "cal_angle_rad") + tuple(
     f"cal_P{i}{j}" for i in range(3) for j in range(3))
-#: The landing tolerance [rad] of a run that lost its span inclinometer and landed on the substitute: the same
-#: ±0.1° as the nominal (docs/degraded_modes.md: the substitute's worst landing error over the drawn bridges,
-#: sites and loss instants, with the latch's own, stays inside it).
+#: The least landing tolerance [rad] of a run that lost its span inclinometer and landed on the substitute: the
+#: nominal ±0.1° (a calibration that has seen the span turn supports it: docs/degraded_modes.md).
 INCLINOMETER_LOST_LANDING_RAD = math.radians(0.1)
+#: The substitute's landing tolerance in units of the calibration's 1σ at the landing (`landing_sigma_rad`): 4σ, a
+#: landing error beyond it with probability 6e-5 on a Gaussian calibration error (as `CONSISTENCY_SIGMAS`).
+LANDING_SIGMAS = 4.0
+#: The widest landing tolerance [rad] the substitute may latch; beyond it an inclinometer loss stops: 0.5°, above
+#: the 4σ of a loss at 1 s on both drives over the bridge ranges and the site class (at most 0.455°); at the far end
+#: of the 10.5 m span, 92 mm of height, which the crew trims by inching the winch in sight of it (an assumption:
+#: docs/degraded_modes.md).
+INCLINOMETER_LOST_LANDING_MAX_RAD = math.radians(0.5)
 #: The consistency check's threshold: the innovations' moving mean in units of its own standard deviation (4σ:
 #: a false stop with probability 6e-5 at a loss on white innovations; Bar-Shalom et al., Estimation with
 #: Applications to Tracking and Navigation, 2001, §5.4: the normalised innovation test).
@@ -52,12 +60,10 @@ LOAD_PIN_LOST_SPEED_FRACTION = 0.75
 #: same landing errors (docs/degraded_modes.md).
 INCLINOMETER_LOST_SPEED_FRACTION = 0.75
 #: The cable model's own error 1σ [m] beside the readings' noise: its damping force b_c·ṡ, the load pin's and the
-#: inclinometer's different delays and the span's sway make the innovations on the design bridge's start transient
-#: as large as the readings' noise there, where the lever arm is short (docs/degraded_modes.md).
-MODEL_ERROR_M = 0.5e-3
-#: The calibration's 1σ at the landing [rad] above which the substitute is refused: a quarter of the ±0.1°
-#: tolerance, so that 4σ of the calibration stays within it (docs/degraded_modes.md gives the figures).
-LANDING_SIGMA_MAX_RAD = math.radians(0.1) / 4
+#: inclinometer's different delays and the span's sway, not white over the start transient where the lever arm is
+#: short; 0.5 mm (the innovations' size there) let a loss at 3 s land at 3.96σ, 1 mm keeps the 4σ landing
+#: tolerance above every landing error (docs/degraded_modes.md).
+MODEL_ERROR_M = 1.0e-3
 
 #: Each configuration number: (unit, low, high, what it is and why; its source).
 _FIELDS = {
@@ -76,7 +82,8 @@ _FIELDS = {
     "compliance_prior_rel": ("-", 0.0, math.inf, "the compliance's prior 1σ, relative: k_c's ±30 % "
                              "(robustness.FACTORS) as 1σ, wider than the range's own 0.17: a prior that never binds"),
     "angle_prior_rad": ("rad", 0.0, math.inf, "the hinge angle offset's prior 1σ: γ6's ±2 mrad uniform (1σ 1.15 "
-                        "mrad, robustness.FACTORS) and the rest pitch's spread: 1.5 mrad"),
+                        "mrad, robustness.FACTORS) and the site's rest pitch: 2 mrad, the offsets losses at 1 s "
+                        "landed with reaching 4.7 mrad over the drawn bridges and sites (docs/degraded_modes.md)"),
     "length_prior_m": ("m", 0.0, math.inf, "the length constant's prior 1σ: unknown before the first sample "
                        "(3 m: more than the cable's whole change of length)"),
     "angle_noise_rad": ("rad", 0.0, math.inf, "the span inclinometer's noise 1σ (controllers.SENSORS)"),
@@ -88,8 +95,12 @@ _FIELDS = {
     "landing_beta_rad": ("rad", 0.0, math.pi, "the design's hinge angle β at horizontal (the substitute's "
                          "landing sensitivity)"),
     "landing_tension_N": ("N", 0.0, math.inf, "the design's static tension at horizontal (ditto)"),
-    "landing_sigma_max_rad": ("rad", 0.0, math.inf, "the calibration's 1σ at the landing above which the substitute "
-                              "is not used (docs/degraded_modes.md)"),
+    "landing_sigmas": ("-", 0.0, math.inf, "the substitute's landing tolerance in units of the calibration's 1σ at "
+                       "the landing (LANDING_SIGMAS)"),
+    "landing_tolerance_min_rad": ("rad", 0.0, math.inf, "the least landing tolerance on the substitute: the "
+                                  "nominal (INCLINOMETER_LOST_LANDING_RAD)"),
+    "landing_tolerance_max_rad": ("rad", 0.0, math.inf, "the widest landing tolerance the substitute may latch; "
+                                  "beyond it a loss stops (INCLINOMETER_LOST_LANDING_MAX_RAD)"),
     "innovation_alpha": ("-", 0.0, 1.0, "the innovations' moving mean's weight per sample (tick/time constant)"),
     "consistency_sigmas": ("-", 0.0, math.inf, "the consistency check's threshold (CONSISTENCY_SIGMAS)"),
 }
@@ -121,8 +132,10 @@ class RedundancyConfig:
         The span inclinometer's delay less the encoder's [s].
     landing_beta_rad, landing_tension_N : float
         The design's hinge angle and static tension at horizontal.
-    landing_sigma_max_rad : float
-        The calibration's 1σ at the landing [rad] above which the substitute is refused (a stop).
+    landing_sigmas : float
+        The substitute's landing tolerance in units of the calibration's 1σ at the landing [-].
+    landing_tolerance_min_rad, landing_tolerance_max_rad : float
+        The least and the widest landing tolerance [rad] the substitute latches; wider than the widest: a stop.
     innovation_alpha : float
         The innovations' moving mean's weight per sample [-].
     consistency_sigmas : float
@@ -139,7 +152,7 @@ class RedundancyConfig:
     centroid_offset_rad: float = 0.0
     compliance_m_N: float = 0.0
     compliance_prior_rel: float = 0.3
-    angle_prior_rad: float = 0.0015
+    angle_prior_rad: float = 0.002
     length_prior_m: float = 3.0
     angle_noise_rad: float = 0.0
     chassis_noise_rad: float = 0.0
@@ -148,7 +161,9 @@ class RedundancyConfig:
     angle_lag_s: float = 0.0
     landing_beta_rad: float = math.pi / 2
     landing_tension_N: float = 0.0
-    landing_sigma_max_rad: float = 0.0
+    landing_sigmas: float = LANDING_SIGMAS
+    landing_tolerance_min_rad: float = INCLINOMETER_LOST_LANDING_RAD
+    landing_tolerance_max_rad: float = INCLINOMETER_LOST_LANDING_MAX_RAD
     innovation_alpha: float = 0.01
     consistency_sigmas: float = CONSISTENCY_SIGMAS
 
@@ -194,7 +209,7 @@ class RedundancyConfig:
                    angle_noise_rad=incl.noise_std, chassis_noise_rad=sensors["chassis_level"].noise_std,
                    tension_noise_N=sensors["load_pin"].noise_std, model_error_m=MODEL_ERROR_M,
                    angle_lag_s=max(incl.delay_s - sensors["drum_encoder"].delay_s, 0.0), landing_beta_rad=beta,
-                   landing_tension_N=tension, landing_sigma_max_rad=LANDING_SIGMA_MAX_RAD,
+                   landing_tension_N=tension,
                    innovation_alpha=min(incl.sample_time_s / INNOVATION_TIME_CONSTANT_S, 1.0))
 
     def vector(self) -> list[float]:

@@ -13,7 +13,9 @@ It holds, in order of authority:
   instrument (the load pin, the span inclinometer or the drum encoder) is replaced by its substitute in the
   readings the controller gets (`supervisor_function`, the same graph), the drum's speed limited in its mode
   (the command ramped from the last one towards it at `SafetyConfig.stop_decel_rad_s2`, up or down: a lost
-  damping loop's correction is not a step), the last command held at the tick the fault is seen;
+  damping loop's correction is not a step), the last command held at the tick the fault is seen; a span
+  inclinometer's loss latches the landing tolerance its substitute's calibration supports (memory
+  ``landing_tolerance_rad``: the nominal until then), and stops where that is wider than the configured widest;
 - **the controlled stop**: on two lost instruments, a substitute that fails its consistency check, an instrument
   silent since the start, or any fault where the configuration is not fail-operational: the drum ramped to rest
   from its speed at the trip at `SafetyConfig.stop_decel_rad_s2`, then held;
@@ -82,7 +84,7 @@ _MEMORY = ("landed", "tripped", "trip_t", "trip_v", "next_index_turn") + tuple(
     f"rule_{rule}" for rule, _ in INTERLOCK_RULES) + tuple(f"margin_{m}" for m in _MARGINS) + (
     "measured_tension_N", "measured_wind_m_s", "measured_slope_rad") + tuple(f"read_{tag}" for tag in READING_INSTRUMENTS) + (
     "mode", "mode_t", "mode_v", "last_command", "encoder_offset_rad", "cal_started") + CALIBRATION + (
-    "innovation_mean",) + tuple(f"mode_{name}" for name in MODES[1:])
+    "innovation_mean", "landing_tolerance_rad") + tuple(f"mode_{name}" for name in MODES[1:])
 _INDEX = {name: k for k, name in enumerate(_MEMORY)}
 #: The safety layer's state, entry by entry (`initial_memory`): its latches, the checks' memory, the flags
 #: seen_<instrument>_<fault> of `SUPERVISED` and rule_<rule> of `INTERLOCK_RULES`, the interlock's means.
@@ -540,9 +542,9 @@ def safety_function() -> ca.Function:
     silent = sum(ca.if_else(seen[(s, f)], 1.0, 0.0) for s, f in SUPERVISED if f == NO_READING) > 0
     calibration = _calibration(k, mem)
     spread = k.consistency_sigmas * ca.sqrt(k.innovation_alpha / (2.0 - k.innovation_alpha))
+    supported = ca.fmax(k.landing_tolerance_min_rad, k.landing_sigmas * landing_sigma_rad(k, calibration))
     substitute_ok = ca.logic_and(ca.logic_and(mem["cal_started"] > 0.5, ca.fabs(mem["innovation_mean"]) <= spread),
-                                 ca.logic_and(landing_sigma_rad(k, calibration) <= k.landing_sigma_max_rad,
-                                              substitute["substitute_valid"]))
+                                 ca.logic_and(supported <= k.landing_tolerance_max_rad, substitute["substitute_valid"]))
     inconsistent = ca.logic_or(ca.logic_and(lost["inclinometer_lost"], ca.logic_not(substitute_ok)),
                                encoder_inconsistent)
     stop_now = ca.logic_or(ca.logic_or(silent, n_lost > 1.5),
@@ -556,6 +558,10 @@ def safety_function() -> ca.Function:
     new["mode"] = mode
     new["mode_t"] = ca.if_else(changed, t, mem["mode_t"])
     new["mode_v"] = ca.if_else(changed, mem["last_command"], mem["mode_v"])
+    # the landing tolerance the span angle supports: the nominal, latched wider at an inclinometer loss
+    new["landing_tolerance_rad"] = ca.if_else(ca.logic_and(changed, mode == MODES.index("inclinometer_lost")),
+                                              supported, ca.fmax(mem["landing_tolerance_rad"],
+                                                                 k.landing_tolerance_min_rad))
     for name in MODES[1:]:
         entered = ca.logic_and(mode == MODES.index(name), k.fail_operational > 0.5)
         new[f"mode_{name}"] = ca.logic_or(mem[f"mode_{name}"], entered)
@@ -772,6 +778,12 @@ class SafetyLayer:
     def refused(self) -> bool:
         """The interlock refused the start."""
         return self._flag("refused")
+
+    @property
+    def landing_tolerance_rad(self) -> float:
+        """The landing tolerance [rad] the run's span angle supports: the nominal, or the one latched at an
+        inclinometer loss from the substitute's calibration."""
+        return float(self.memory[_INDEX["landing_tolerance_rad"]])
 
     @property
     def mode(self) -> str:

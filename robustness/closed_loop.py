@@ -28,14 +28,10 @@ from .margins import run_margins
 from .site_class import SiteClass, gusty_start
 
 __all__ = ["CLOSED_LOOP_CASES", "CLOSED_LOOP_RANGE", "CLOSED_LOOP_SITES", "FAULT_MAGNITUDES", "LANDING_RAD",
-           "MODE_LANDING_FACTORS", "NMPC_CASES", "ClosedLoopTask", "closed_loop_tasks", "fault_items",
-           "mode_landing_rad"]
+           "NMPC_CASES", "ClosedLoopTask", "closed_loop_tasks", "fault_items", "run_landing_rad"]
 
 #: The automation's landing requirement: the span within ±0.1° of horizontal with the drum stopped.
 LANDING_RAD = math.radians(0.1)
-#: The landing tolerance of a run that ended in a degraded mode, as a multiple of the study's: the span
-#: inclinometer's substitute supports `controllers.redundancy.INCLINOMETER_LOST_LANDING_RAD` (docs/degraded_modes.md).
-MODE_LANDING_FACTORS = {"inclinometer_lost": INCLINOMETER_LOST_LANDING_RAD / LANDING_RAD}
 #: The sites the comparison draws: the envelope's default class with its head wind at the gusty-wind limit the
 #: envelope found (5.8 m/s mean: above it head-wind gusts push the span towards the cable's dead centre).
 CLOSED_LOOP_SITES = SiteClass(head_wind_m_s=5.5)
@@ -62,7 +58,8 @@ class ClosedLoopTask:
     "faults" (a list of them, at once).
 
     Returns mode (the safety layer's at the end, `controllers.redundancy.MODES`; "nominal" for the time schedule),
-    landing_tolerance_rad (the tolerance the run is judged by: `mode_landing_rad`), landed (within it with the drum
+    landing_tolerance_rad (the tolerance the run is judged by: `run_landing_rad` of the one its safety layer
+    latched), landed (within it with the drum
     stopped), end_error_rad, stopped, lowering_time_s (None
     if not landed), residual_sway_rad, sway_ok, slack, overload_ok, tension_ok, peak_tension_N,
     overload_N (the largest |T − T_static|), braking_ok, log (the faults the safety layer saw: t_s, sensor,
@@ -157,7 +154,8 @@ class ClosedLoopTask:
         own = None if drive is None or drive.actuator.engine_path else drive.actuator.drum_limits(
             run.trajectory.params.transmission_ratio)
         mode = "nominal" if drive is None else drive.result.mode
-        landing_rad = mode_landing_rad(mode, self.landing_rad)
+        landing_rad = run_landing_rad(INCLINOMETER_LOST_LANDING_RAD if drive is None
+                                      else drive.result.landing_tolerance_rad, self.landing_rad)
         return {**run_figures(run, verification, landing_rad), "log": log, "mode": mode,
                 "landing_tolerance_rad": landing_rad,
                 **run_margins(run, verification, self.angle.limits if drive is None else drive.limits,
@@ -168,22 +166,23 @@ class ClosedLoopTask:
                    if isinstance(drive, NmpcDrive) else {})}
 
 
-def mode_landing_rad(mode: str, landing_rad: float) -> float:
-    """The landing tolerance [rad] a run is judged by in the mode it ended in (`MODE_LANDING_FACTORS`).
+def run_landing_rad(supported_rad: float, landing_rad: float) -> float:
+    """The landing tolerance [rad] a run is judged by: the study's, widened by as much as the run's safety layer
+    latched a wider one than its nominal (`controllers.redundancy.INCLINOMETER_LOST_LANDING_RAD`).
 
     Parameters
     ----------
-    mode : str
-        The safety layer's mode at the end (`controllers.redundancy.MODES`).
+    supported_rad : float
+        The landing tolerance the run's span angle supported (`LoopResult.landing_tolerance_rad`) [rad].
     landing_rad : float
         The study's (or the case file's) landing tolerance [rad].
 
     Returns
     -------
     float
-        The tolerance [rad].
+        The tolerance [rad]: landing_rad where nothing wider was latched.
     """
-    return landing_rad * MODE_LANDING_FACTORS.get(mode, 1.0)
+    return landing_rad * max(supported_rad / INCLINOMETER_LOST_LANDING_RAD, 1.0)
 
 
 def _nmpc_figures(drive: NmpcDrive, params: Parameters, limits, own_optimum: bool) -> dict:

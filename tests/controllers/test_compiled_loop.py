@@ -23,6 +23,7 @@ from controllers.compiled_loop import CompiledLoop, CompiledRunner, unsupported
 from controllers.damping import design_schedule
 from controllers.linearise import Linearizer
 from controllers.loop import Prestart
+from controllers.redundancy import INCLINOMETER_LOST_LANDING_RAD
 from controllers.nmpc import FilterInTheLoop
 from dynamics import compiled
 from dynamics.errors import SimulationError
@@ -221,12 +222,14 @@ def test_a_whole_lowering_in_c_is_the_python_one(schedule, gains, actuator):
 @pytest.mark.parametrize("actuator, faults, mode", [
     (HYDRAULIC, (Fault("load_pin", "dropout", 15.0),), "load_pin_lost"),
     (ENGINE, (Fault("span_inclinometer", "stuck", 20.0),), "inclinometer_lost"),
+    (HYDRAULIC, (Fault("span_inclinometer", "dropout", 1.5),), "inclinometer_lost"),
     (ENGINE, (Fault("drum_encoder", "lost_counts", 10.0, 100.0),), "encoder_lost"),
     (HYDRAULIC, (Fault("load_pin", "spike", 20.0, 5e4), Fault("span_inclinometer", "dropout", 30.0)), "stopped"),
-], ids=["load_pin_lost", "inclinometer_lost", "encoder_lost", "stopped"])
+], ids=["load_pin_lost", "inclinometer_lost", "inclinometer_lost_early", "encoder_lost", "stopped"])
 def test_a_whole_lowering_in_each_degraded_mode_in_c_is_the_python_one(schedule, actuator, faults, mode):
     """Each mode's whole lowering on the odd bridge (the damping loop's gains on the hydraulic drive): the C loop's
-    states within 1e-9 of the Python loop's, the same record (the supervised readings too), log and mode."""
+    states within 1e-9 of the Python loop's, the same record (the supervised readings too), log, mode and latched
+    landing tolerance (an early inclinometer loss latches a wider one)."""
     drive = AutomationDrive(Simulator(ODD), schedule, actuator, gains=GAINS if actuator is HYDRAULIC else None,
                             seed=4, faults=faults)
     python_drive, c_drive = (dataclasses.replace(drive, compiled_loop=choice) for choice in (False, True))
@@ -235,3 +238,6 @@ def test_a_whole_lowering_in_each_degraded_mode_in_c_is_the_python_one(schedule,
     assert_same_result(c_drive.result, python_drive.result)
     assert python_drive.result.mode == c_drive.result.mode == mode
     assert any(e.fault.startswith("degraded") for e in python_drive.result.log)
+    assert c_drive.result.landing_tolerance_rad == pytest.approx(python_drive.result.landing_tolerance_rad, rel=1e-9)
+    early = faults[0].start_s < 2.0
+    assert (python_drive.result.landing_tolerance_rad > INCLINOMETER_LOST_LANDING_RAD) == early

@@ -16,15 +16,15 @@ from controllers.automation import AutomationDrive, verify_automation
 from controllers.errors import DesignError
 from controllers.faults import Fault
 from controllers.loop import Prestart
-from controllers.redundancy import (CALIBRATION, INCLINOMETER_LOST_LANDING_RAD, RedundancyConfig, calibration_update,
-                                    initial_calibration)
+from controllers.redundancy import (CALIBRATION, INCLINOMETER_LOST_LANDING_MAX_RAD, INCLINOMETER_LOST_LANDING_RAD,
+                                    RedundancyConfig, calibration_update, initial_calibration)
 from controllers.safety import MODE_EVENTS, MODES
 from dynamics import compiled
 from dynamics.parameters import DEFAULT
 from dynamics.simulate import Simulator
 from robustness import FACTORS, item_maker
 from ocp import run_figures
-from robustness.closed_loop import CLOSED_LOOP_SITES, FAULT_MAGNITUDES, LANDING_RAD, closed_loop_tasks, mode_landing_rad
+from robustness.closed_loop import CLOSED_LOOP_SITES, FAULT_MAGNITUDES, LANDING_RAD, closed_loop_tasks, run_landing_rad
 from robustness.envelope import site_parameters
 from robustness.margins import run_margins
 from robustness.site_class import gusty_start
@@ -39,9 +39,12 @@ KINDS = [("load_pin", "freeze"), ("load_pin", "dropout"), ("load_pin", "spike"),
          ("span_inclinometer", "dropout"), ("drum_encoder", "lost_counts")]
 #: The loss instants of the matrix over the whole lowering (and `BEFORE_LANDING_S` before each run's landing).
 INSTANTS_S = (2.0, 15.0, 30.0, 45.0, 55.0)
-#: The span inclinometer's substitute is refused before its calibration supports the landing tolerance
-#: (docs/degraded_modes.md): its matrix starts after that, on the slower damped hydraulic drive too.
-INCLINOMETER_INSTANTS_S = (8.0, 15.0, 30.0, 45.0, 55.0)
+#: The span inclinometer's loss instants: from the study's first fault instant (1 s,
+#: `robustness.rare_failures.FAULT_WINDOW_S`), where the substitute latches a wider landing tolerance, to the end.
+INCLINOMETER_INSTANTS_S = (1.0, 2.0, 3.0, 5.0, 8.0, 15.0, 30.0, 45.0, 55.0)
+#: The estimate is honest: every landing error at most this fraction of the tolerance its run latched (a 4σ
+#: tolerance whose landing errors stay within 3.2σ; docs/degraded_modes.md gives the ratios measured).
+HONEST_RATIO_MAX = 0.8
 #: The last loss instant: this long before the run's own landing without a fault [s].
 BEFORE_LANDING_S = 0.5
 #: The faults a check cannot see just before the stop: a frozen reading is suspicious only with the drum turning
@@ -79,8 +82,9 @@ def _nominal_record(task, item: dict) -> dict:
                             seed=0, faults=faults)
     run, verification = verify_automation(drive)
     own = None if actuator.engine_path else actuator.drum_limits(DEFAULT.transmission_ratio)
-    landing_rad = mode_landing_rad(drive.result.mode, LANDING_RAD)
+    landing_rad = run_landing_rad(drive.result.landing_tolerance_rad, LANDING_RAD)
     return {**run_figures(run, verification, landing_rad), "mode": drive.result.mode,
+            "landing_tolerance_rad": landing_rad,
             "log": [{"t_s": e.t_s, "sensor": e.sensor, "fault": e.fault} for e in drive.log],
             **run_margins(run, verification, drive.limits, landing_rad, own), "interlock_refused": drive.result.refused}
 
@@ -90,7 +94,8 @@ def _fault(sensor: str, kind: str, start_s: float) -> dict:
 
 
 def _lands_in_its_mode(record: dict, sensor: str, kind: str) -> None:
-    """Landed within every limit (margin ≥ 0) in the fault's mode, the log naming the fault, then the mode."""
+    """Landed within every limit (margin ≥ 0, the landing's within the run's own tolerance) in the fault's mode,
+    the log naming the fault, then the mode."""
     mode = MODE_OF[sensor]
     if not record["log"] and kind in UNSEEN_NEAR_THE_STOP:
         assert record["mode"] == "nominal" and record["landed"] and record["margin"] >= 0.0
@@ -171,7 +176,7 @@ def test_the_substitute_span_angle_tracks_the_true_one(schedule):
 
 def _substitute_tracks(drive, wind=None, start=None, prestart=None) -> float:
     """The substitute's largest error [rad] against the true centroid angle at the ticks from the loss to the
-    drum's stop (its noise included), checked within the degraded tolerance."""
+    drum's stop (its noise included), checked within the landing tolerance its run latched."""
     run, _ = verify_automation(drive, wind, start, prestart)
     result = drive.result
     assert result.mode == "inclinometer_lost"
@@ -180,21 +185,49 @@ def _substitute_tracks(drive, wind=None, start=None, prestart=None) -> float:
     during = (t > lost) & (t <= run.stop_time_s)
     true = np.interp(t[during], run.trajectory.t_s, run.trajectory["centroid_angle_rad"])
     error = np.abs(result.ticks["supervised"][during, 0] - true)
-    assert np.max(error) <= INCLINOMETER_LOST_LANDING_RAD, np.max(error)
+    assert np.max(error) <= result.landing_tolerance_rad, (np.max(error), result.landing_tolerance_rad)
     return float(np.max(error))
 
 
+def _stops_safely(drive) -> None:
+    """The controlled stop, logged last, never slack, no overload or braking breach."""
+    run, verification = verify_automation(drive)
+    assert drive.result.mode == "stopped" and drive.log[-1].fault == "controlled stop", drive.log
+    assert not run.trajectory.slack[run.window].any()
+    assert all(verification.worst[name].relative_violation == 0.0 for name in ("overload", "braking", "slack"))
+
+
 def test_a_substitute_that_fails_its_check_stops(schedule):
-    """The inclinometer lost at 1 s (its calibration not yet able to support the landing) and an encoder that
-    loses counts again after its re-reference: each a controlled stop, safe."""
-    for faults in ((Fault("span_inclinometer", "dropout", 1.0),),
+    """The inclinometer lost at 0.1 s (before the span has moved: its calibration's 4σ at the landing wider than
+    `INCLINOMETER_LOST_LANDING_MAX_RAD`) and an encoder that loses counts again after its re-reference: each a
+    controlled stop, safe."""
+    for faults in ((Fault("span_inclinometer", "dropout", 0.1),),
                    (Fault("drum_encoder", "lost_counts", 5.0, 100.0),
                     Fault("drum_encoder", "lost_counts", 25.0, 100.0))):
-        drive = AutomationDrive(Simulator(DEFAULT), schedule, ENGINE, seed=1, faults=faults)
-        run, verification = verify_automation(drive)
-        assert drive.result.mode == "stopped" and drive.log[-1].fault == "controlled stop", drive.log
-        assert not run.trajectory.slack[run.window].any()
-        assert all(verification.worst[name].relative_violation == 0.0 for name in ("overload", "braking", "slack"))
+        _stops_safely(AutomationDrive(Simulator(DEFAULT), schedule, ENGINE, seed=1, faults=faults))
+
+
+@pytest.mark.parametrize("actuator", [ENGINE, HYDRAULIC], ids=["engine", "hydraulic"])
+def test_an_early_inclinometer_loss_lands_within_the_wider_tolerance_its_estimate_latched(tasks, actuator):
+    """Lost at 1.5 s, before the calibration supports ±0.1°: the safety layer latches 4σ of its calibration at the
+    landing, wider than the nominal and within the widest, the record is judged by it, and the true landing error
+    is within it with room (`HONEST_RATIO_MAX`); the widest made the nominal, the same loss stops."""
+    task = tasks["angle_engine" if actuator is ENGINE else "angle_hydraulic"]
+    item = {"fault": _fault("span_inclinometer", "dropout", 1.5)}
+    record = _nominal_record(task, item)
+    _lands_in_its_mode(record, "span_inclinometer", "dropout")
+    tolerance = record["landing_tolerance_rad"]
+    assert INCLINOMETER_LOST_LANDING_RAD < tolerance <= INCLINOMETER_LOST_LANDING_MAX_RAD
+    assert abs(record["end_error_rad"]) <= HONEST_RATIO_MAX * tolerance, (record["end_error_rad"], tolerance)
+    assert record["margins"]["landing"] == pytest.approx(1.0 - abs(record["end_error_rad"]) / tolerance, rel=1e-12)
+    drive = AutomationDrive(Simulator(DEFAULT), task.angle, actuator, gains=None if actuator is ENGINE else task.gains,
+                            seed=0, faults=(Fault(**item["fault"]),))
+    loop = drive.closed_loop()
+    redundancy = dataclasses.replace(loop.safety.redundancy, landing_tolerance_max_rad=INCLINOMETER_LOST_LANDING_RAD)
+    loop.safety = dataclasses.replace(loop.safety, redundancy=redundancy)
+    result = loop.run(drive.horizon_s)
+    assert result.mode == "stopped" and result.log[-1].fault == "controlled stop", result.log
+    assert result.landing_tolerance_rad == INCLINOMETER_LOST_LANDING_RAD
 
 
 def test_without_fail_operational_every_fault_stops_as_before(schedule):
@@ -244,7 +277,7 @@ def test_the_degraded_matrix_lands_every_single_fault_within_every_limit(tasks):
     """Every single-instrument fault kind at instants over the whole lowering, on both drives, on the nominal
     bridge and the study's first drawn bridges and sites: landed in its mode, margin ≥ 0. Prints the matrix's
     figures (docs/degraded_modes.md): runs, landed, the worst margin per fault kind and drive."""
-    figures = {}
+    figures, honest = {}, {}
     for case in ("angle_engine", "angle_hydraulic"):
         nominal = lambda i, task=tasks[case]: _nominal_record(task, i)
         for item, simulate in [({"fault": None}, nominal)] + [(i, tasks[case]) for i in _items(8)]:
@@ -262,9 +295,18 @@ def test_the_degraded_matrix_lands_every_single_fault_within_every_limit(tasks):
                     row[3] = max(row[3], abs(record["end_error_rad"] or math.inf))
                     row[4] += not record["log"]
                     _lands_in_its_mode(record, sensor, kind)
+                    if record["mode"] == "inclinometer_lost":
+                        at = start_s if start_s in INCLINOMETER_INSTANTS_S else "before the landing"
+                        ratio = abs(record["end_error_rad"]) / record["landing_tolerance_rad"]
+                        best = honest.setdefault((case, at), [0.0, 0.0])
+                        best[:] = max(best[0], ratio), max(best[1], record["landing_tolerance_rad"])
     for (case, sensor, kind), (runs, landed, worst, error, unseen) in sorted(figures.items()):
         print(f"{case} {sensor} {kind}: {runs} runs, {landed} landed in the mode, {unseen} unseen (landed), worst "
               f"margin {worst:.3f}, largest |landing error| {error * 1e3:.3f} mrad")
+    for (case, at), (ratio, tolerance) in sorted(honest.items(), key=str):
+        print(f"{case} span inclinometer lost at {at}: widest latched tolerance {tolerance * 1e3:.3f} mrad, worst "
+              f"|landing error| / tolerance {ratio:.3f}")
+    assert max(ratio for ratio, _ in honest.values()) <= HONEST_RATIO_MAX  # the estimate is honest, with room
 
 
 @pytest.mark.slow

@@ -10,6 +10,7 @@ from analysis import uniform_samples
 from dynamics.parameters import DEFAULT
 from ocp import RunCheck, run_figures
 from robustness import FACTORS, item_maker
+from controllers.redundancy import INCLINOMETER_LOST_LANDING_RAD
 from robustness.closed_loop import CLOSED_LOOP_SITES, LANDING_RAD
 from robustness.margins import MARGIN_REQUIREMENTS, run_margins
 
@@ -22,17 +23,20 @@ PASSES = {"landing": lambda f: f["landed"], "slack": lambda f: "slack" not in f[
 @pytest.fixture(scope="module")
 def runs(tasks):
     """(run, the drive's own drum limits, the schedule's breaches) of every drive on a few drawn bridges and
-    sites, two faults the safety layer stops the drum on (the span inclinometer lost before its substitute is
-    calibrated) and one it lands on in a degraded mode (its record's landing tolerance the mode's)."""
+    sites, two faults the safety layer stops the drum on (two instruments lost at once) and two it lands on in a
+    degraded mode (the span inclinometer lost early and late)."""
     make = item_maker(FACTORS, DEFAULT)
     items = [{**make(row), "seed": k, "site": site} for k, (row, site) in
              enumerate(zip(uniform_samples(FACTORS, 5, 7), CLOSED_LOOP_SITES.gust_items(5, 7)))]
-    faults = [{**items[0], "fault": {"sensor": "span_inclinometer", "kind": "dropout", "start_s": 1.0}},
-              {**items[1], "fault": {"sensor": "span_inclinometer", "kind": "stuck", "start_s": 1.5}},
+    two = [{"sensor": "load_pin", "kind": "dropout", "start_s": 5.0},
+           {"sensor": "span_inclinometer", "kind": "stuck", "start_s": 5.0}]
+    faults = [{**items[0], "faults": two}, {**items[1], "faults": two},
+              {**items[2], "fault": {"sensor": "span_inclinometer", "kind": "dropout", "start_s": 1.5}},
               {**items[2], "fault": {"sensor": "span_inclinometer", "kind": "dropout", "start_s": 30.0}}]
     out = []
     for case, item in ([(c, i) for c in ("time_schedule", "angle_engine", "angle_hydraulic") for i in items]
-                       + [("angle_engine", faults[0]), ("angle_hydraulic", faults[1]), ("angle_engine", faults[2])]):
+                       + [("angle_engine", faults[0]), ("angle_hydraulic", faults[1]), ("angle_hydraulic", faults[2]),
+                          ("angle_engine", faults[3])]):
         run, _, drive = tasks[case].simulate(item)
         if drive is not None and drive.result.decision is not None and drive.result.decision.refused:
             continue
@@ -111,20 +115,23 @@ def test_a_refused_start_has_no_margin_and_a_bad_tolerance_is_refused(runs, task
         run_margins(run, verification, tasks["angle_engine"].angle.limits, 0.0)
 
 
-def test_a_run_in_a_degraded_mode_is_judged_by_its_modes_landing_tolerance(tasks, monkeypatch):
-    """The record's mode and tolerance: a run that lost its span inclinometer is judged by the mode's tolerance
-    (here made twice the study's, so that the record's landing margin shows which one it used)."""
-    from robustness import closed_loop
-
-    monkeypatch.setitem(closed_loop.MODE_LANDING_FACTORS, "inclinometer_lost", 2.0)
+def test_a_run_in_a_degraded_mode_is_judged_by_the_tolerance_its_safety_layer_latched(tasks):
+    """The record's mode and tolerance: a run that lost its span inclinometer at 1.5 s is judged by the wider
+    tolerance its safety layer latched (`LoopResult.landing_tolerance_rad`), a run without a fault by the study's;
+    a case file's own landing tolerance (here twice the study's) widens both alike."""
     make = item_maker(FACTORS, DEFAULT)
     items = [{**make(row), "seed": k, "site": site} for k, (row, site) in
              enumerate(zip(uniform_samples(FACTORS, 5, 7), CLOSED_LOOP_SITES.gust_items(5, 7)))]
-    item = next(i for i in items if not tasks["angle_engine"]({**i, "fault": None})["interlock_refused"])
-    lost = tasks["angle_engine"]({**item, "fault": {"sensor": "span_inclinometer", "kind": "dropout",
-                                                    "start_s": 30.0}})
-    honest = tasks["angle_engine"]({**item, "fault": None})
+    task = tasks["angle_engine"]
+    item = next(i for i in items if not task({**i, "fault": None})["interlock_refused"])
+    early = {**item, "fault": {"sensor": "span_inclinometer", "kind": "dropout", "start_s": 1.5}}
+    lost, honest = task(early), task({**item, "fault": None})
+    latched = task.simulate(early)[2].result.landing_tolerance_rad
     assert (lost["mode"], honest["mode"]) == ("inclinometer_lost", "nominal")
-    assert lost["landing_tolerance_rad"] == 2.0 * LANDING_RAD and honest["landing_tolerance_rad"] == LANDING_RAD
-    assert lost["margins"]["landing"] == pytest.approx(1.0 - abs(lost["end_error_rad"]) / (2.0 * LANDING_RAD),
-                                                       rel=1e-12)
+    assert latched > INCLINOMETER_LOST_LANDING_RAD
+    assert lost["landing_tolerance_rad"] == pytest.approx(latched, rel=1e-12)
+    assert honest["landing_tolerance_rad"] == LANDING_RAD
+    assert lost["margins"]["landing"] == pytest.approx(1.0 - abs(lost["end_error_rad"]) / latched, rel=1e-12)
+    wide = dataclasses.replace(task, landing_rad=2.0 * LANDING_RAD)
+    assert wide(early)["landing_tolerance_rad"] == pytest.approx(2.0 * latched, rel=1e-12)
+    assert wide({**item, "fault": None})["landing_tolerance_rad"] == 2.0 * LANDING_RAD
