@@ -175,10 +175,10 @@ class AutomationDrive:
 
     @property
     def horizon_s(self) -> float:
-        """How long a run is simulated at most [s]: the start ramp, a minute at the slowest degraded mode's speed
-        and the tail (a slow bridge lands).
+        """How long a run is simulated at most [s]: the start ramp, the slowest mode's minute and the tail.
 
-        A settled run ends before (`controllers.loop.SettledEnd`).
+        A minute at the slowest degraded mode's speed; the tail lets a slow bridge land. A settled run ends before
+        (`controllers.loop.SettledEnd`).
         """
         return float(self.schedule.start_t_s[-1]) + 60.0 / INCLINOMETER_LOST_SPEED_FRACTION + AUTOMATION_TAIL_S
 

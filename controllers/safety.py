@@ -770,8 +770,10 @@ class SafetyLayer:
 
     @property
     def tripped(self) -> bool:
-        """The controlled stop was tripped (two lost instruments, a failed substitute, a silent instrument, or any
-        fault where not fail-operational): the drum ramped to rest, then held."""
+        """The controlled stop was tripped: the drum ramped to rest, then held.
+
+        On two lost instruments, a failed substitute, a silent instrument, or any fault where not fail-operational.
+        """
         return self._flag("tripped")
 
     @property
@@ -781,8 +783,10 @@ class SafetyLayer:
 
     @property
     def landing_tolerance_rad(self) -> float:
-        """The landing tolerance [rad] the run's span angle supports: the nominal, or the one latched at an
-        inclinometer loss from the substitute's calibration."""
+        """The landing tolerance [rad] the run's span angle supports.
+
+        The nominal, or the one latched at an inclinometer loss from the substitute's calibration.
+        """
         return float(self.memory[_INDEX["landing_tolerance_rad"]])
 
     @property

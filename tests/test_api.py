@@ -249,7 +249,8 @@ def test_study_files_are_short():
 CLOSED_LOOP_LAYERS = {
     "instruments": {"errors"},
     "faults": {"errors"},
-    "safety": {"errors", "faults", "instruments"},
+    "redundancy": {"errors", "instruments"},
+    "safety": {"errors", "faults", "instruments", "redundancy"},
     "loop": {"actuators", "errors", "faults", "instruments", "safety"},
     "plc": {"angle_schedule", "damping", "safety"},
 }
