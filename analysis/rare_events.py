@@ -71,7 +71,9 @@ class RareEventResult:
     levels : tuple of float
         The intermediate thresholds, in the key's unit; the last is `threshold` when converged.
     converged : bool
-        True if a level reached `threshold` (always True for Monte Carlo).
+        True if a level reached `threshold` (always True for Monte Carlo); False when the budget was spent or
+        the levels stalled (OpenTURNS stops when a level's threshold does not move below the last: the values
+        have a floor above `threshold`).
     samples : numpy.ndarray
         (simulations, dimension) points of the unit cube, in evaluation order.
     values : numpy.ndarray
@@ -288,9 +290,14 @@ def subset_simulation(runner: Runner, name: str, task: Task, dimension: int, to_
             raise
     steps = list(algorithm.getProbabilityEstimatePerStep())
     levels = list(algorithm.getThresholdPerStep())[:len(steps)]
-    converged = not blocks.spent
-    if converged and (not levels or levels[-1] != threshold):
-        levels.append(threshold)  # every sample of the last level failed: OpenTURNS ends without recording it
+    converged = not blocks.spent and bool(levels) and levels[-1] == threshold
+    if not blocks.spent and not converged and runs.count == (len(steps) + 1) * n_per_level:
+        # OpenTURNS ran a level it did not record: either every sample of it failed (its conditional probability
+        # is 1), or its threshold did not move below the last (a floor of the values above `threshold`: stalled)
+        start = runs.count - n_per_level
+        converged = bool(np.all(_level_values(runs, np.asarray(runs.values[start:], dtype=float), start) < threshold))
+        if converged:
+            levels.append(threshold)
     conditional = [steps[0]] + [b / a if a > 0 else 0.0 for a, b in zip(steps, steps[1:])]
     gammas = [0.0] + list(algorithm.getGammaPerStep())[1:len(steps)]
     probability = steps[-1] if steps else 0.0
@@ -300,7 +307,7 @@ def subset_simulation(runner: Runner, name: str, task: Task, dimension: int, to_
         low = 0.0
     if progress:
         progress(f"{name}: subset simulation, {runs.count} runs, {len(steps)} levels, P = {probability:.3g}, "
-                 f"c.o.v. {cov:.3g}{'' if converged else ', not converged (budget spent)'}")
+                 f"c.o.v. {cov:.3g}{'' if converged else ', not converged: ' + ('budget spent' if blocks.spent else 'levels stalled')}")
     return _result("subset_simulation", probability, cov, (low, high), tuple(levels), converged, dimension, runs)
 
 

@@ -238,3 +238,18 @@ def test_bad_arguments_are_refused_before_any_run(change, match):
         crude_monte_carlo(runner, "bad", functools.partial(linear, beta=3.0, calls=calls), 2, to_item, n=0, seed=0)
     assert calls == []
     assert isinstance(RareEventResult, type)
+
+
+def test_levels_stalled_on_a_floor_above_the_threshold_are_not_convergence():
+    """Values with a floor above 0 (a start refused above its limit keeps the margin ≥ 0.011) never fail: the
+    levels creep down to the floor and OpenTURNS stops; that is no estimate of P(value < 0), only a bound."""
+    def floored(item):
+        u = item["u"]
+        return {"margin": None if u[2] < 0.23 else 0.011 + u[0] ** 3 * u[1]}
+
+    with Runner("serial") as runner:
+        for seed in range(4):
+            result = subset_simulation(runner, "floor", floored, 3, to_item, n_per_level=150, max_simulations=750,
+                                       seed=seed)
+            assert not result.converged and np.nanmin(result.values) >= 0.011
+            assert result.levels[-1] >= 0.011 and result.ci95[0] == 0.0
