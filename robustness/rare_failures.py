@@ -25,7 +25,8 @@ from .ranges import FACTORS, Factor, item_maker
 from .replay import REPLAY_BUDGET
 from .site_class import SiteClass
 
-__all__ = ["FAULT_WINDOW_S", "SEED_SPAN", "SINGLE_FAULTS", "TWO_FAULTS", "RareFailureSpace", "degraded_rows", "replayable"]
+__all__ = ["FAULT_WINDOW_S", "SEED_SPAN", "SINGLE_FAULTS", "TWO_FAULTS", "RareFailureSpace", "degraded_items",
+           "degraded_rows", "replayable"]
 
 #: The instants a fault is injected at [s]: from a second after the start to the end of a nominal lowering (the
 #: closed-loop study's `fault_items` window).
@@ -150,6 +151,37 @@ def replayable(task: ClosedLoopTask) -> ClosedLoopTask:
     """
     return dataclasses.replace(task, replan_budget=REPLAY_BUDGET, own_optimum=False) if task.case in NMPC_CASES \
         else task
+
+
+def degraded_items(space: RareFailureSpace, bridges: int, instants: int, seed: int) -> list[dict]:
+    """The degraded-mode matrix's runs: drawn bridges and sites, each single fault and each pair of `TWO_FAULTS`
+    (both at once) at instants evenly over `FAULT_WINDOW_S`.
+
+    Parameters
+    ----------
+    space : RareFailureSpace
+        Where the bridges, sites and seeds are drawn (its own fault coordinates unused).
+    bridges : int
+        Bridges (with their sites and seeds), ≥ 1.
+    instants : int
+        Fault instants, ≥ 1 (1: the window's start).
+    seed : int
+        Seed of the draw.
+
+    Returns
+    -------
+    list of dict
+        `ClosedLoopTask` items with "fault" (one) or "faults" (two).
+    """
+    rng = np.random.default_rng(seed)
+    faultless = dataclasses.replace(space, fault=False)
+    drawn = [faultless.item(rng.random(faultless.dimension)) for _ in range(bridges)]
+
+    def fault(sensor: str, kind: str, t_s: float) -> dict:
+        return {"sensor": sensor, "kind": kind, "start_s": float(t_s), "magnitude": FAULT_MAGNITUDES.get(kind, 0.0)}
+    times = np.linspace(*FAULT_WINDOW_S, instants) if instants > 1 else np.array(FAULT_WINDOW_S[:1])
+    return [{**b, "fault": fault(s, k, t)} for b in drawn for s, k in SINGLE_FAULTS for t in times] + [
+        {**b, "faults": [fault(s, k, t) for s, k in pair]} for b in drawn for pair in TWO_FAULTS for t in times]
 
 
 def degraded_rows(records: list[dict]) -> list[dict]:

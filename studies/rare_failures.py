@@ -56,8 +56,8 @@ CONTROLLERS = ("angle_engine", "angle_hydraulic", "nmpc_engine")
 FAULTED = ("angle_engine", "angle_hydraulic")  # the controllers whose search includes one instrument fault
 #: The runs of each part by controller kind (angle schedule: ~0.15 s a run, NMPC: ~3 s).
 BUDGETS = {
-    "quick": {"search": {"angle": 150, "nmpc": 24}, "level": {"angle": 150, "nmpc": 50}, "p0": {"angle": 0.1, "nmpc": 0.2},
-              "simulations": {"angle": 750, "nmpc": 50}, "validation_mc": 600, "validation_level": 150,
+    "quick": {"search": {"angle": 150, "nmpc": 12}, "level": {"angle": 150, "nmpc": 20}, "p0": {"angle": 0.1, "nmpc": 0.5},
+              "simulations": {"angle": 750, "nmpc": 20}, "validation_mc": 600, "validation_level": 150,
               "validation_simulations": 600, "degraded_instants": 3, "degraded_bridges": 1},
     "full": {"search": {"angle": 2000, "nmpc": 200}, "level": {"angle": 2000, "nmpc": 200}, "p0": {"angle": 0.1, "nmpc": 0.1},
              "simulations": {"angle": 20000, "nmpc": 1000}, "validation_mc": 5000, "validation_level": 500,
@@ -115,8 +115,12 @@ def _controller(runner, name, task, budget, seed, checkpoint, base) -> tuple[dic
     found = [r for r in (search, mc) if r.best_value is not None]  # None: every run refused or failed
     worst = min(found, key=lambda r: r.best_value) if found else search
     worst_item = RareFailureSpace(base, fault=name in FAULTED).item(worst.best_u) if found else None
+    rare = {} if ss.worst_u is None else {"rare": space.item(ss.worst_u)}
     return {"name": name, "method": ss.method, "probability": ss.probability, "cov": ss.cov,
             "ci95": list(ss.ci95), "converged": ss.converged, "levels": list(ss.levels),
+            "probability_of_margin_below": ss.levels[-1] if ss.levels else None,
+            "rare_event_worst": {"margin": ss.worst_value, "binding": (ss.worst_outputs or {}).get("binding"),
+                                 "case_file": f"cases/{name}_rare_worst.json" if rare else None},
             "simulations": ss.simulations, "interlock_refusals": ss.refusals, "errors": ss.errors,
             "worst_case": {"margin": worst.best_value, "case_file": f"cases/{name}_worst.json" if found else None,
                            "found_by": worst.method, "found_after": worst.found_after,
@@ -126,21 +130,15 @@ def _controller(runner, name, task, budget, seed, checkpoint, base) -> tuple[dic
             "search": {"running_minimum": search.running_minimum().tolist(),
                        "monte_carlo_running_minimum": mc.running_minimum().tolist(),
                        "refusals": search.refusals, "errors": search.errors},
-            "margins_sampled": [float(v) for v in ss.values[:budget["level"][kind]] if np.isfinite(v)]}, worst_item
+            "margins_sampled": [float(v) for v in ss.values[:budget["level"][kind]] if np.isfinite(v)]}, \
+        {"worst": worst_item, **rare}
 
 
 def _degraded(runner, tasks, base, budget, seed, checkpoint) -> list[dict]:
     """Every single fault at instants over the lowering on both drives, and two faults at once: how each ended."""
-    space = RareFailureSpace(base)
-    rng = np.random.default_rng(seed)
-    bridges = [space.item(rng.random(space.dimension)) for _ in range(budget["degraded_bridges"])]
-    instants = np.linspace(2.0, 55.0, budget["degraded_instants"])
+    items = degraded_items(RareFailureSpace(base), budget["degraded_bridges"], budget["degraded_instants"], seed)
     records = []
     for case in FAULTED:
-        items = [{**b, "fault": {"sensor": s, "kind": k, "start_s": float(t), "magnitude": FAULT_MAGNITUDES.get(k, 0.0)}}
-                 for b in bridges for s, k in SINGLE_FAULTS for t in instants]
-        items += [{**b, "faults": [{"sensor": s, "kind": k, "start_s": float(t), "magnitude": FAULT_MAGNITUDES.get(k, 0.0)}
-                                   for s, k in pair]} for b in bridges for pair in TWO_FAULTS for t in instants]
         sweep = run_batch(runner, f"degraded_{case}", tasks[case], items, checkpoint=checkpoint,
                           context={"case": case, "degraded": True}, chunk_size=2, progress=progress)
         records += [{**r.inputs, "case": case, **(r.outputs or {"error": r.error})} for r in sweep.records]

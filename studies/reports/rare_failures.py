@@ -20,11 +20,11 @@ def render(result, out: Path) -> None:
     summary = result.summary
     (out / "cases").mkdir()
     for row in summary["controllers"]:
-        if row["worst_case"]["case_file"] is None:
-            continue
         task = result.tasks[row["name"]]
-        write_case(out / row["worst_case"]["case_file"], row["name"], result.worst_items[row["name"]], result.base,
-                   task.angle.limits, task.turbulence, task.landing_rad)
+        for which, worst in (("worst", row["worst_case"]), ("rare", row["rare_event_worst"])):
+            if worst["case_file"] is not None:
+                write_case(out / worst["case_file"], row["name"], result.worst_items[row["name"]][which], result.base,
+                           task.angle.limits, task.turbulence, task.landing_rad)
     figures = [plot_margins(summary, out), plot_search(summary, out), plot_worst(result, out)]
     write_json(out / "summary.json", summary)
     (out / "report.md").write_text(report(summary, figures))
@@ -60,6 +60,7 @@ def plot_search(summary: dict, out: Path) -> str:
         ax.plot(np.arange(1, len(search) + 1), search, color=colour, lw=1.2, label=f"{_label(row['name'])}: search")
         ax.plot(np.arange(1, len(mc) + 1), mc, color=colour, lw=0.9, ls="--", label="  Monte Carlo, same runs")
     ax.axhline(0.0, color="crimson", lw=0.8)
+    ax.set_yscale("symlog", linthresh=0.1)  # a landing missed by degrees is hundreds below 0; a near miss is 0.01
     ax.set_xlabel("runs")
     ax.set_ylabel("least margin so far [-]")
     ax.set_title("the margin over the search")
@@ -69,12 +70,12 @@ def plot_search(summary: dict, out: Path) -> str:
 
 def plot_worst(result, out: Path) -> str:
     """Each controller's worst case re-simulated: the span above horizontal, the tension and the drum speed."""
-    fig, axes = figure(3, 1, width=8.0, height=7.5)
+    fig, axes = figure(3, 1, width=8.0, height=6.5)
     limits = result.summary["limits"]
     for row in result.summary["controllers"]:
-        if result.worst_items[row["name"]] is None:
+        if result.worst_items[row["name"]]["worst"] is None:
             continue
-        run = result.tasks[row["name"]].simulate(result.worst_items[row["name"]])[0]
+        run = result.tasks[row["name"]].simulate(result.worst_items[row["name"]]["worst"])[0]
         tr = run.trajectory
         label = f"{_label(row['name'])} (margin {row['worst_case']['margin']:+.3f})"
         axes[0, 0].plot(tr.t_s, np.degrees(tr["centroid_angle_rad"] - tr.params.end_centroid_angle_rad), lw=0.9,
@@ -110,13 +111,18 @@ def report(summary: dict, figures: list[str]) -> str:
              "interlock refused is a refusal, counted apart, not a failure.", "",
              "## Failure probabilities", "",
              "P(margin < 0) over the random inputs (bridge factors, site, gusts, noise; no fault) by subset "
-             "simulation. Not converged: the levels did not reach 0 within the runs allowed, so the probability "
-             "is below the product of the levels reached (an upper bound).", ""]
+             "simulation. Not converged: the levels did not reach 0 within the runs allowed, or stalled on a floor "
+             "of the margin above 0, so the estimate is of P(margin < the last level), an upper bound. The least "
+             "margin seen is the estimate's worst run (its case file is cases/<controller>_rare_worst.json).", ""]
     lines.append(markdown_table(
-        ["controller", "P(margin < 0)", "CoV", "95 % interval", "runs", "levels", "converged", "refusals"],
-        [[_label(r["name"]), _num(r["probability"], ".2e"), _num(r["cov"], ".2f"), _ci(r["ci95"]), r["simulations"],
-          ", ".join(f"{v:.3f}" for v in r["levels"]) or "—", "yes" if r["converged"] else "no",
-          r["interlock_refusals"]] for r in rows]))
+        ["controller", "P(margin < 0)", "CoV", "95 % interval", "runs", "levels", "converged", "refusals",
+         "least margin seen"],
+        [[_label(r["name"]), _num(r["probability"], ".2e") if r["converged"] else
+          f"≤ {_num(r['probability'], '.2e')} (P(margin < {_num(r['probability_of_margin_below'], '.4f')}))",
+          _num(r["cov"], ".2f"), _ci(r["ci95"]), r["simulations"],
+          ", ".join(f"{v:.4f}" for v in r["levels"]) or "—", "yes" if r["converged"] else "no",
+          r["interlock_refusals"], f"{_num(r['rare_event_worst']['margin'], '+.4f')} "
+          f"({r['rare_event_worst']['binding'] or '—'})"] for r in rows]))
     lines += ["", "## Worst cases", "",
               "The least margin a global search found (differential evolution over the unit hypercube of the inputs, "
               "with one instrument fault for the angle schedule) beside the least of a plain Monte Carlo with as many "

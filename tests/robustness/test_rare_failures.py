@@ -9,7 +9,8 @@ from controllers import FAULT_KINDS, DesignError
 from dynamics.parameters import DEFAULT
 from robustness import FACTORS, item_maker
 from robustness.closed_loop import CLOSED_LOOP_SITES, FAULT_MAGNITUDES
-from robustness.rare_failures import (FAULT_WINDOW_S, SINGLE_FAULTS, RareFailureSpace, degraded_rows,
+from robustness.rare_failures import (FAULT_WINDOW_S, SINGLE_FAULTS, TWO_FAULTS, RareFailureSpace, degraded_items,
+                                      degraded_rows,
                                       replayable)
 from robustness.replay import REPLAY_BUDGET, read_case, write_case
 
@@ -91,3 +92,17 @@ def test_the_degraded_matrix_counts_by_hand():
     assert by[("load_pin dropout", "hydraulic")]["runs"] == 1
     two = by[("load_pin dropout + span_inclinometer dropout", "hydraulic")]
     assert (two["landed_fraction"], two["mode"], two["over_limit_runs"]) == (0.0, "stopped", 0)
+
+
+def test_the_degraded_matrix_has_every_fault_and_pair_at_every_instant():
+    items = degraded_items(RareFailureSpace(fault=True), 2, 3, seed=5)
+    singles = [i for i in items if "fault" in i]
+    pairs = [i for i in items if "faults" in i]
+    assert len(singles) == 2 * len(SINGLE_FAULTS) * 3 and len(pairs) == 2 * len(TWO_FAULTS) * 3
+    assert {i["fault"]["start_s"] for i in singles} == {1.0, 28.5, 56.0} == set(np.linspace(*FAULT_WINDOW_S, 3))
+    assert {(i["fault"]["sensor"], i["fault"]["kind"]) for i in singles} == set(SINGLE_FAULTS)
+    for item in pairs:
+        a, b = item["faults"]
+        assert a["start_s"] == b["start_s"] and a["sensor"] != b["sensor"]
+    assert len({json.dumps(i["site"], sort_keys=True) for i in items}) == 2  # two bridges, each on its own site
+    assert degraded_items(RareFailureSpace(), 1, 1, seed=5)[0]["fault"]["start_s"] == FAULT_WINDOW_S[0]
