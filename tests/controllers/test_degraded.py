@@ -277,7 +277,7 @@ def test_the_degraded_matrix_lands_every_single_fault_within_every_limit(tasks):
     """Every single-instrument fault kind at instants over the whole lowering, on both drives, on the nominal
     bridge and the study's first drawn bridges and sites: landed in its mode, margin ≥ 0. Prints the matrix's
     figures (docs/degraded_modes.md): runs, landed, the worst margin per fault kind and drive."""
-    figures, honest = {}, {}
+    figures, ratios = {}, {}
     for case in ("angle_engine", "angle_hydraulic"):
         nominal = lambda i, task=tasks[case]: _nominal_record(task, i)
         for item, simulate in [({"fault": None}, nominal)] + [(i, tasks[case]) for i in _items(8)]:
@@ -298,15 +298,15 @@ def test_the_degraded_matrix_lands_every_single_fault_within_every_limit(tasks):
                     if record["mode"] == "inclinometer_lost":
                         at = start_s if start_s in INCLINOMETER_INSTANTS_S else "before the landing"
                         ratio = abs(record["end_error_rad"]) / record["landing_tolerance_rad"]
-                        best = honest.setdefault((case, at), [0.0, 0.0])
+                        best = ratios.setdefault((case, at), [0.0, 0.0])
                         best[:] = max(best[0], ratio), max(best[1], record["landing_tolerance_rad"])
     for (case, sensor, kind), (runs, landed, worst, error, unseen) in sorted(figures.items()):
         print(f"{case} {sensor} {kind}: {runs} runs, {landed} landed in the mode, {unseen} unseen (landed), worst "
               f"margin {worst:.3f}, largest |landing error| {error * 1e3:.3f} mrad")
-    for (case, at), (ratio, tolerance) in sorted(honest.items(), key=str):
+    for (case, at), (ratio, tolerance) in sorted(ratios.items(), key=lambda row: (row[0][0], str(row[0][1]).zfill(5))):
         print(f"{case} span inclinometer lost at {at}: widest latched tolerance {tolerance * 1e3:.3f} mrad, worst "
               f"|landing error| / tolerance {ratio:.3f}")
-    assert max(ratio for ratio, _ in honest.values()) <= HONEST_RATIO_MAX  # the estimate is honest, with room
+    assert max(ratio for ratio, _ in ratios.values()) <= HONEST_RATIO_MAX  # the estimate is honest, with room
 
 
 @pytest.mark.slow
