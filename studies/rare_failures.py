@@ -15,40 +15,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from analysis import (
-    DEFAULT_WORKERS,
-    Runner,
-    crude_monte_carlo,
-    falsify,
-    intervals_agree,
-    monte_carlo_worst,
-    run_batch,
-    subset_simulation,
-)
+from analysis import (DEFAULT_WORKERS, Runner, crude_monte_carlo, falsify, intervals_agree, monte_carlo_worst,
+                      run_batch, subset_simulation)
 from ocp import MinimumTimeLowering
-from robustness.closed_loop import FAULT_MAGNITUDES, closed_loop_tasks
-from robustness.rare_failures import (
-    SINGLE_FAULTS,
-    TWO_FAULTS,
-    RareFailureSpace,
-    degraded_rows,
-    replayable,
-)
-from studies.batch_options import (
-    add_batch_options,
-    check_counts,
-    finish_checkpoint,
-    fresh_checkpoint,
-    with_checkpoint,
-)
-from studies.common import (
-    base_parser,
-    finite,
-    load_parameters,
-    progress,
-    refuse_site,
-    study_main,
-)
+from robustness.closed_loop import closed_loop_tasks
+from robustness.rare_failures import RareFailureSpace, degraded_items, degraded_rows, replayable
+from studies.batch_options import add_batch_options, check_counts, finish_checkpoint, fresh_checkpoint, with_checkpoint
+from studies.common import base_parser, finite, load_parameters, progress, refuse_site, study_main
 from studies.reports.rare_failures import render
 
 SEED = 20261221
