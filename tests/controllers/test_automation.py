@@ -133,19 +133,20 @@ def _faulty_run(schedule, actuator, fault, at_s):
     drive = AutomationDrive(Simulator(DEFAULT), schedule, actuator, faults=(dataclasses.replace(fault, start_s=at_s),),
                             seed=11)
     run, verification = verify_automation(drive)
-    return drive.log, run, verification, drive.result.mode
+    return drive.log, run, verification, drive.result.mode, drive.result.landing_tolerance_rad
 
 
 #: The mode one lost instrument degrades the safety layer to (controllers.redundancy.MODES).
 MODE_OF = {"load_pin": "load_pin_lost", "span_inclinometer": "inclinometer_lost", "drum_encoder": "encoder_lost"}
-#: Before this [s] the span inclinometer's substitute cannot yet support the landing: its loss stops
+#: Before this [s] the span has hardly moved and the span inclinometer's substitute may not support even the widest
+#: landing tolerance (`controllers.redundancy.INCLINOMETER_LOST_LANDING_MAX_RAD`): its loss may stop
 #: (docs/degraded_modes.md).
-CALIBRATING_S = 8.0
+CALIBRATING_S = 1.0
 
 
-def _check_named_and_safe(log, run, verification, mode, fault, at_s, within_s):
-    """Named in time, then landed in its degraded mode (or, the inclinometer lost while its substitute is still
-    calibrating, stopped), within the tension, slack and brake limits."""
+def _check_named_and_safe(log, run, verification, mode, tolerance_rad, fault, at_s, within_s):
+    """Named in time, then landed in its degraded mode within the landing tolerance its safety layer latched (or,
+    the inclinometer lost before the span has moved, stopped), within the tension, slack and brake limits."""
     tr = run.trajectory
     drum = tr["drum_angle_rad"]
     if not log and fault.kind == "lost_counts":  # seen at the next index mark: the drum stopped before it
@@ -161,7 +162,8 @@ def _check_named_and_safe(log, run, verification, mode, fault, at_s, within_s):
     if mode == "stopped":
         assert fault.sensor == "span_inclinometer" and at_s < CALIBRATING_S, (fault, at_s, log)
     else:
-        assert mode == MODE_OF[fault.sensor] and abs(run.end_error_rad) <= LANDING_RAD, (fault, mode)
+        assert mode == MODE_OF[fault.sensor] and abs(run.end_error_rad) <= tolerance_rad, (fault, mode)
+        assert tolerance_rad == LANDING_RAD or fault.sensor == "span_inclinometer"
 
 
 #: By default every rule of the fault checks once (a dropout, a jump, a frozen reading, lost counts); every fault
@@ -245,9 +247,9 @@ def test_a_freeze_from_power_on_holds_the_first_reading(sensor, kind, start):
 def test_a_freeze_from_power_on_is_named_once_the_drum_turns_and_the_drum_is_safe(angle_schedule, fault):
     """The frozen load pin lands on the law without its damping loop; the stuck inclinometer stops (its substitute
     has no healthy reading to calibrate on)."""
-    log, run, verification, mode = _faulty_run(angle_schedule, HYDRAULIC, fault, 0.0)
+    log, run, verification, mode, tolerance_rad = _faulty_run(angle_schedule, HYDRAULIC, fault, 0.0)
     turning_s = float(run.trajectory.t_s[np.argmax(run.trajectory.drum_speed_rad_s > 0.05)])
-    _check_named_and_safe(log, run, verification, mode, fault, 0.0, turning_s + 0.5)
+    _check_named_and_safe(log, run, verification, mode, tolerance_rad, fault, 0.0, turning_s + 0.5)
 
 
 def test_two_faults_on_one_instrument_both_act_in_time_order():
