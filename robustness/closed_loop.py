@@ -27,8 +27,8 @@ from .envelope import site_parameters
 from .margins import run_margins
 from .site_class import SiteClass, gusty_start
 
-__all__ = ["CLOSED_LOOP_CASES", "CLOSED_LOOP_RANGE", "CLOSED_LOOP_SITES", "FAULT_MAGNITUDES", "LANDING_RAD",
-           "NMPC_CASES", "ClosedLoopTask", "closed_loop_tasks", "fault_items", "run_landing_rad"]
+__all__ = ["CLOSED_LOOP_CASES", "CLOSED_LOOP_RANGE", "CLOSED_LOOP_SITES", "FAULT_MAGNITUDES", "FAULT_WINDOW_S",
+           "LANDING_RAD", "NMPC_CASES", "ClosedLoopTask", "closed_loop_tasks", "fault_items", "run_landing_rad"]
 
 #: The automation's landing requirement: the span within ±0.1° of horizontal with the drum stopped.
 LANDING_RAD = math.radians(0.1)
@@ -39,6 +39,8 @@ CLOSED_LOOP_SITES = SiteClass(head_wind_m_s=5.5)
 CLOSED_LOOP_RANGE = OperatingRange.of_site_class(CLOSED_LOOP_SITES)
 #: The injected faults' sizes: a load-pin spike [N], encoder counts lost [-].
 FAULT_MAGNITUDES = {"spike": 50e3, "lost_counts": 100.0}
+#: The instants a fault is injected at [s]: from a second after the start to the end of a nominal lowering.
+FAULT_WINDOW_S = (1.0, 56.0)
 CLOSED_LOOP_CASES = {
     "time_schedule": "the optimum's engine-rpm table followed open loop on time (10 ms cycle), ideal drive",
     "angle_engine": "the angle-indexed schedule on measured signals, engine path (0.35 s lag)",
@@ -239,7 +241,7 @@ def closed_loop_tasks(solution: LoweringSolution, cases: tuple[str, ...] = tuple
 
 def fault_items(items: list[dict], seed: int) -> list[dict]:
     """The items with one fault each: an instrument and fault kind drawn uniformly (`FAULT_KINDS`), at an
-    instant drawn uniformly over the lowering (1-56 s), sized by FAULT_MAGNITUDES.
+    instant drawn uniformly over the lowering (FAULT_WINDOW_S), sized by FAULT_MAGNITUDES.
 
     Parameters
     ----------
@@ -258,6 +260,6 @@ def fault_items(items: list[dict], seed: int) -> list[dict]:
     out = []
     for item in items:
         sensor, kind = kinds[int(rng.integers(len(kinds)))]
-        out.append({**item, "fault": {"sensor": sensor, "kind": kind, "start_s": float(rng.uniform(1.0, 56.0)),
+        out.append({**item, "fault": {"sensor": sensor, "kind": kind, "start_s": float(rng.uniform(*FAULT_WINDOW_S)),
                                       "magnitude": FAULT_MAGNITUDES.get(kind, 0.0)}})
     return out

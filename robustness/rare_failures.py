@@ -20,17 +20,14 @@ import numpy as np
 from controllers import FAULT_KINDS, DesignError
 from dynamics.parameters import DEFAULT, Parameters
 
-from .closed_loop import CLOSED_LOOP_SITES, FAULT_MAGNITUDES, NMPC_CASES, ClosedLoopTask
+from .closed_loop import CLOSED_LOOP_SITES, FAULT_MAGNITUDES, FAULT_WINDOW_S, NMPC_CASES, ClosedLoopTask
 from .ranges import FACTORS, Factor, item_maker
 from .replay import REPLAY_BUDGET
 from .site_class import SiteClass
 
-__all__ = ["FAULT_WINDOW_S", "SEED_SPAN", "SINGLE_FAULTS", "TWO_FAULTS", "RareFailureSpace", "degraded_items",
+__all__ = ["SEED_SPAN", "SINGLE_FAULTS", "TWO_FAULTS", "RareFailureSpace", "degraded_items",
            "degraded_rows", "replayable"]
 
-#: The instants a fault is injected at [s]: from a second after the start to the end of a nominal lowering (the
-#: closed-loop study's `fault_items` window).
-FAULT_WINDOW_S = (1.0, 56.0)
 #: Seeds are drawn from 0 to this (numpy's and the gusts' generators take any of them).
 SEED_SPAN = 2 ** 31 - 1
 #: Every single fault the instruments can have: (instrument, kind), in `FAULT_KINDS` order.

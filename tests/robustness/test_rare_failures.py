@@ -8,8 +8,8 @@ import pytest
 from controllers import FAULT_KINDS, DesignError
 from dynamics.parameters import DEFAULT
 from robustness import FACTORS, item_maker
-from robustness.closed_loop import CLOSED_LOOP_SITES, FAULT_MAGNITUDES
-from robustness.rare_failures import (FAULT_WINDOW_S, SINGLE_FAULTS, TWO_FAULTS, RareFailureSpace, degraded_items,
+from robustness.closed_loop import CLOSED_LOOP_SITES, FAULT_MAGNITUDES, FAULT_WINDOW_S
+from robustness.rare_failures import (SINGLE_FAULTS, TWO_FAULTS, RareFailureSpace, degraded_items,
                                       degraded_rows,
                                       replayable)
 from robustness.replay import REPLAY_BUDGET, read_case, write_case
