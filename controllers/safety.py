@@ -579,7 +579,7 @@ def safety_function() -> ca.Function:
     healthy = ca.logic_and(healthy, ca.logic_and(substitute["substitute_valid"], ca.logic_not(mem["landed"])))
     drum_then = substitute["drum_rad"] - k.drum_start_rad - speed * k.angle_lag_s
     updated, innovation = calibration_update(k, calibration, r["angle"][0], drum_then, r["tension"][0],
-                                             r["chassis"][0], mem["measured_slope_rad"])
+                                             r["chassis"][0], new["measured_slope_rad"])
     for name, before_value, after_value in zip(CALIBRATION, calibration, updated):
         new[name] = ca.if_else(healthy, after_value, before_value)
     new["cal_started"] = ca.logic_or(mem["cal_started"], healthy)

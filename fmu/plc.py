@@ -138,7 +138,7 @@ def co_simulated_loop(bridge_fmu: Path, plc_fmu: Path, params: Parameters, actua
     from .bridge import start_values
 
     record = {"bridge": list(STATE_NAMES) + ["centroid_angle_rad", "drum_acceleration_rad_s2"],
-              "plc": ["drum_speed_command_rad_s"] + [name for name, _, _ in _flags()]}
+              "plc": ["drum_speed_command_rad_s", "landing_tolerance_rad"] + [name for name, _, _ in _flags()]}
     out = co_simulate({"plc": plc_fmu, "bridge": bridge_fmu}, loop_connections(),
                       loop_ticks(tick_s, PRESTART_WINDOW_S, horizon_s),
                       {"bridge": start_values(params, actuator)}, record, signals)
@@ -232,7 +232,9 @@ def plc_spec(drive: AutomationDrive) -> Spec:
     outputs = [Variable("drum_speed_command_rad_s", "Real", "output", "discrete", "the command to the drive, at the "
                         "drum, of the last tick", "rad/s"),
                Variable("engine_rpm_command", "Real", "output", "discrete", "the same as engine rpm through "
-                        "design_transmission_ratio (the engine path's command)", "rpm")]
+                        "design_transmission_ratio (the engine path's command)", "rpm"),
+               Variable("landing_tolerance_rad", "Real", "output", "discrete", "the landing tolerance the span angle "
+                        "supports: the nominal until a span-inclinometer loss latches a wider one", "rad")]
     outputs += [Variable(name, "Boolean", "output", "discrete", doc) for name, _, doc in flags]
     memory = np.concatenate([np.zeros(len(LAW_MEMORY)), initial_memory()])  # the law's, then the safety layer's
     vr = {v.name: f"VR_{v.c_name}" for v in parameters + inputs + outputs}
@@ -244,6 +246,7 @@ def plc_spec(drive: AutomationDrive) -> Spec:
         _c_array("double", "MEMORY_START", ["NAN" if math.isnan(v) else repr(float(v)) for v in memory]),
         _c_array("int", "FLAG_VR", [vr[n] for n, _, _ in flags]),
         _c_array("int", "FLAG_MEMORY", [str(len(LAW_MEMORY) + MEMORY_FIELDS.index(m)) for _, m, _ in flags]),
+        _c_array("int", "TOLERANCE_MEMORY", [str(len(LAW_MEMORY) + MEMORY_FIELDS.index("landing_tolerance_rad"))]),
         *(_c_array("int", f"{kind}_VR", [vr[names[i]] for names in readings])
           for i, kind in enumerate(("READING", "VALID", "FRESH"))),
         _c_array("int", "GRID_FIRST", [vr[f"{TABLE_PREFIX}{g}[1]"] for g in grids]),

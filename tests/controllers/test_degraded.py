@@ -362,3 +362,13 @@ def test_the_reduced_speed_is_reached_on_the_schedules_ramp_never_a_step(schedul
     held = (t > lost + ramp_s + 0.1) & (t < lost + ramp_s + 5.0)
     np.testing.assert_allclose(safe[held], config.redundancy.inclinometer_lost_speed_rad_s, rtol=1e-12)
     assert config.redundancy.inclinometer_lost_speed_rad_s == pytest.approx(0.75 * top, rel=1e-12)
+
+
+def test_an_inclinometer_sampled_on_the_start_tick_still_has_its_substitute(schedule):
+    """Instruments sampled every tick (noise-free, no delay): the inclinometer's first sample falls on the start
+    tick, where the interlock decides the slope the calibration needs; the substitute is still calibrated."""
+    every_tick = {k: dataclasses.replace(s, noise_std=0.0, resolution=0.0, delay_s=0.0, sample_time_s=0.005)
+                  for k, s in SENSORS.items()}
+    drive = AutomationDrive(Simulator(DEFAULT), schedule, ENGINE, sensors=every_tick,
+                            faults=(Fault("span_inclinometer", "dropout", 20.0),))
+    _substitute_tracks(drive)

@@ -101,6 +101,17 @@ def test_a_load_pin_dropout_degrades_both_loops_alike(bridge_fmu, tmp_path):
     assert record["plc.fault_load_pin_dropout"][-1] and entered == pytest.approx(python.log[1].t_s + TICK_S)
 
 
+def test_an_early_inclinometer_loss_latches_the_same_tolerance_in_both_loops(bridge_fmu, tmp_path):
+    """Lost before the calibration is sharp: both land on the substitute, judged by the same latched tolerance."""
+    drive = _drive(HYDRAULIC, GAINS, faults=(Fault("span_inclinometer", "dropout", 1.5),))
+    python, record = _compare(bridge_fmu, tmp_path, drive, {"plc.span_inclinometer_valid": lambda t: t < 1.5})
+    assert python.mode == "inclinometer_lost" and record["plc.landed"][-1]
+    before = (record["time"] > 0.0) & (record["time"] < 1.5)
+    assert record["plc.landing_tolerance_rad"][before] == pytest.approx(math.radians(0.1), rel=1e-12)
+    assert python.landing_tolerance_rad > math.radians(0.1)
+    assert record["plc.landing_tolerance_rad"][-1] == pytest.approx(python.landing_tolerance_rad, rel=1e-12)
+
+
 def test_two_lost_instruments_stop_both_loops_alike(bridge_fmu, tmp_path):
     """The load pin, then the span inclinometer: both loops make the controlled stop at the same tick."""
     drive = _drive(HYDRAULIC, GAINS, faults=(Fault("load_pin", "dropout", 20.0),
