@@ -65,48 +65,59 @@ INCLINOMETER_LOST_SPEED_FRACTION = 0.75
 #: tolerance above every landing error (docs/degraded_modes.md).
 MODEL_ERROR_M = 1.0e-3
 
-#: Each configuration number: (unit, low, high, what it is and why; its source).
+#: Each configuration number: (unit, low, high, low end open, infinity allowed, what it is and why; its source).
+#: The ends are the one definition `RedundancyConfig` checks and the PLC FMU's parameters refuse outside
+#: (`fmu.plc`): a weight, a threshold or a factor that 0 would switch off is open at 0.
 _FIELDS = {
-    "fail_operational": ("-", 0.0, 1.0, "1: one lost instrument degrades the mode (its substitute); 0: every "
-                         "fault stops (the NMPC: its filter would read the failed instrument)"),
-    "load_pin_lost_speed_rad_s": ("rad/s", 0.0, math.inf, "the drum's speed limit without the load pin (inf: none): "
-                                  "the hydraulic drive's dynamic tension undamped (docs/degraded_modes.md)"),
-    "inclinometer_lost_speed_rad_s": ("rad/s", 0.0, math.inf, "the drum's speed limit on the substitute angle: a "
-                                      "slower approach to the landing (docs/degraded_modes.md)"),
-    "cable_l4_m": ("m", 0.0, math.inf, "the design's hinge-to-span-anchor length l4 (dynamics.Parameters)"),
-    "cable_l6_m": ("m", 0.0, math.inf, "the design's hinge-to-sheave length l6 (dynamics.Parameters)"),
-    "cable_gamma6_rad": ("rad", -math.pi, math.pi, "the design's angle H-F-G2 (dynamics.Parameters)"),
-    "drum_radius_m": ("m", 0.0, math.inf, "the design's drum radius R_t (dynamics.Parameters)"),
-    "centroid_offset_rad": ("rad", -math.pi, math.pi, "γ1 + γ5: the centroid line against the hinge angle"),
-    "compliance_m_N": ("m/N", 0.0, math.inf, "the design cable's compliance 1/k_c (dynamics.Parameters)"),
-    "compliance_prior_rel": ("-", 0.0, math.inf, "the compliance's prior 1σ, relative: k_c's ±30 % "
+    "fail_operational": ("-", 0.0, 1.0, False, False, "1: one lost instrument degrades the mode (its substitute); "
+                         "0: every fault stops (the NMPC: its filter would read the failed instrument)"),
+    "load_pin_lost_speed_rad_s": ("rad/s", 0.0, math.inf, False, True, "the drum's speed limit without the load pin "
+                                  "(inf: none): the hydraulic drive's dynamic tension undamped "
+                                  "(docs/degraded_modes.md)"),
+    "inclinometer_lost_speed_rad_s": ("rad/s", 0.0, math.inf, False, True, "the drum's speed limit on the substitute "
+                                      "angle: a slower approach to the landing (docs/degraded_modes.md)"),
+    "cable_l4_m": ("m", 0.0, math.inf, True, False, "the design's hinge-to-span-anchor length l4 "
+                   "(dynamics.Parameters)"),
+    "cable_l6_m": ("m", 0.0, math.inf, True, False, "the design's hinge-to-sheave length l6 (dynamics.Parameters)"),
+    "cable_gamma6_rad": ("rad", -math.pi, math.pi, False, False, "the design's angle H-F-G2 (dynamics.Parameters)"),
+    "drum_radius_m": ("m", 0.0, math.inf, True, False, "the design's drum radius R_t (dynamics.Parameters)"),
+    "centroid_offset_rad": ("rad", -math.pi, math.pi, False, False, "γ1 + γ5: the centroid line against the hinge "
+                            "angle"),
+    "compliance_m_N": ("m/N", 0.0, math.inf, False, False, "the design cable's compliance 1/k_c (dynamics.Parameters)"),
+    "compliance_prior_rel": ("-", 0.0, math.inf, False, False, "the compliance's prior 1σ, relative: k_c's ±30 % "
                              "(robustness.FACTORS) as 1σ, wider than the range's own 0.17: a prior that never binds"),
-    "angle_prior_rad": ("rad", 0.0, math.inf, "the hinge angle offset's prior 1σ: γ6's ±2 mrad uniform (1σ 1.15 "
-                        "mrad, robustness.FACTORS) and the site's rest pitch: 2 mrad, the offsets losses at 1 s "
-                        "landed with reaching 4.7 mrad over the drawn bridges and sites (docs/degraded_modes.md)"),
-    "length_prior_m": ("m", 0.0, math.inf, "the length constant's prior 1σ: unknown before the first sample "
-                       "(3 m: more than the cable's whole change of length)"),
-    "angle_noise_rad": ("rad", 0.0, math.inf, "the span inclinometer's noise 1σ (controllers.SENSORS)"),
-    "chassis_noise_rad": ("rad", 0.0, math.inf, "the chassis inclinometer's noise 1σ (controllers.SENSORS)"),
-    "tension_noise_N": ("N", 0.0, math.inf, "the load pin's noise 1σ (controllers.SENSORS)"),
-    "model_error_m": ("m", 0.0, math.inf, "the cable model's own error 1σ in length, beside the readings' noise "
-                      "(MODEL_ERROR_M)"),
-    "angle_lag_s": ("s", 0.0, 1.0, "the span inclinometer's delay less the encoder's: the drum read back by it"),
-    "landing_beta_rad": ("rad", 0.0, math.pi, "the design's hinge angle β at horizontal (the substitute's "
-                         "landing sensitivity)"),
-    "landing_tension_N": ("N", 0.0, math.inf, "the design's static tension at horizontal (ditto)"),
-    "landing_sigmas": ("-", 0.0, math.inf, "the substitute's landing tolerance in units of the calibration's 1σ at "
-                       "the landing (LANDING_SIGMAS)"),
-    "landing_tolerance_min_rad": ("rad", 0.0, math.inf, "the least landing tolerance on the substitute: the "
-                                  "nominal (INCLINOMETER_LOST_LANDING_RAD)"),
-    "landing_tolerance_max_rad": ("rad", 0.0, math.inf, "the widest landing tolerance the substitute may latch; "
-                                  "beyond it a loss stops (INCLINOMETER_LOST_LANDING_MAX_RAD)"),
-    "innovation_alpha": ("-", 0.0, 1.0, "the innovations' moving mean's weight per sample (tick/time constant)"),
-    "consistency_sigmas": ("-", 0.0, math.inf, "the consistency check's threshold (CONSISTENCY_SIGMAS)"),
+    "angle_prior_rad": ("rad", 0.0, math.inf, False, False, "the hinge angle offset's prior 1σ: γ6's ±2 mrad "
+                        "uniform (1σ 1.15 mrad, robustness.FACTORS) and the site's rest pitch: 2 mrad, the offsets "
+                        "losses at 1 s landed with reaching 4.7 mrad over the drawn bridges and sites "
+                        "(docs/degraded_modes.md)"),
+    "length_prior_m": ("m", 0.0, math.inf, False, False, "the length constant's prior 1σ: unknown before the first "
+                       "sample (3 m: more than the cable's whole change of length)"),
+    "angle_noise_rad": ("rad", 0.0, math.inf, False, False, "the span inclinometer's noise 1σ (controllers.SENSORS)"),
+    "chassis_noise_rad": ("rad", 0.0, math.inf, False, False, "the chassis inclinometer's noise 1σ "
+                          "(controllers.SENSORS)"),
+    "tension_noise_N": ("N", 0.0, math.inf, False, False, "the load pin's noise 1σ (controllers.SENSORS)"),
+    "model_error_m": ("m", 0.0, math.inf, False, False, "the cable model's own error 1σ in length, beside the "
+                      "readings' noise (MODEL_ERROR_M)"),
+    "angle_lag_s": ("s", 0.0, 1.0, False, False, "the span inclinometer's delay less the encoder's: the drum read "
+                    "back by it"),
+    "landing_beta_rad": ("rad", 0.0, math.pi, False, False, "the design's hinge angle β at horizontal (the "
+                         "substitute's landing sensitivity)"),
+    "landing_tension_N": ("N", 0.0, math.inf, False, False, "the design's static tension at horizontal (ditto)"),
+    "landing_sigmas": ("-", 0.0, math.inf, True, False, "the substitute's landing tolerance in units of the "
+                       "calibration's 1σ at the landing (LANDING_SIGMAS; 0 would latch the least whatever the "
+                       "calibration)"),
+    "landing_tolerance_min_rad": ("rad", 0.0, math.inf, False, False, "the least landing tolerance on the "
+                                  "substitute: the nominal (INCLINOMETER_LOST_LANDING_RAD)"),
+    "landing_tolerance_max_rad": ("rad", 0.0, math.inf, False, False, "the widest landing tolerance the substitute "
+                                  "may latch; beyond it a loss stops (INCLINOMETER_LOST_LANDING_MAX_RAD)"),
+    "innovation_alpha": ("-", 0.0, 1.0, True, False, "the innovations' moving mean's weight per sample (tick/time "
+                         "constant; 0 would hold the mean at 0 and pass every substitute)"),
+    "consistency_sigmas": ("-", 0.0, math.inf, True, False, "the consistency check's threshold "
+                           "(CONSISTENCY_SIGMAS)"),
 }
 #: The redundancy's numbers in the safety function's config (`controllers.safety.CONFIG_FIELDS`), in order.
 REDUNDANCY_FIELDS: tuple[str, ...] = tuple(_FIELDS)
-#: Each field's unit, allowed range and one-line reason (the PLC FMU's parameter descriptions).
+#: Each field's unit, allowed range (its ends) and one-line reason (the PLC FMU's parameters).
 FIELD_SPECS = dict(_FIELDS)
 
 
@@ -172,10 +183,9 @@ class RedundancyConfig:
         for f in fields(self):
             if f.name == "fail_operational":
                 continue
-            unit, low, high, _ = _FIELDS[f.name]
-            positive = f.name in ("cable_l4_m", "cable_l6_m", "drum_radius_m")
-            check_number(f.name, unit, getattr(self, f.name), low, high, low_open=positive,
-                         high_open=high == math.inf and not f.name.endswith("speed_rad_s"))
+            unit, low, high, low_open, infinite, _ = _FIELDS[f.name]
+            check_number(f.name, unit, getattr(self, f.name), low, high, low_open=low_open,
+                         high_open=high == math.inf and not infinite)
 
     @classmethod
     def of_design(cls, params, sensors: dict[str, Sensor], top_speed_rad_s: float,

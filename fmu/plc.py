@@ -154,10 +154,9 @@ def _config_variable(name: str, value: float) -> Variable:
     if name.startswith("no_reading_timeout_"):
         unit, low, high, low_open, infinite, doc = ("s", 0.0, math.inf, True, True, "how long after the start the "
                                                     "instrument may give no valid reading (inf: not needed)")
-    elif name in FIELD_SPECS:  # the degraded modes' (controllers.redundancy)
-        unit, low, high, doc = FIELD_SPECS[name]
+    elif name in FIELD_SPECS:  # the degraded modes' (controllers.redundancy: the ends RedundancyConfig checks)
+        unit, low, high, low_open, infinite, doc = FIELD_SPECS[name]
         unit = None if unit == "-" else unit
-        low_open, infinite = False, high == math.inf
     else:
         unit, low, high, low_open, infinite, doc = _CONFIG[name]
     return Variable(name, "Real", "parameter", "fixed", doc, unit, float(value), low, high, low_open, infinite)

@@ -333,6 +333,8 @@ def test_the_substitute_tracks_the_true_angle_on_the_drawn_bridges(tasks):
     ({"compliance_prior_rel": -0.1}, r"compliance_prior_rel \[-\], allowed \[0, inf\)"),
     ({"inclinometer_lost_speed_rad_s": -1.0}, r"inclinometer_lost_speed_rad_s \[rad/s\], allowed \[0, inf\]"),
     ({"cable_l4_m": 0.0}, r"cable_l4_m \[m\], allowed \(0, inf\)"),
+    ({"innovation_alpha": 0.0}, r"innovation_alpha \[-\], allowed \(0, 1\]"),  # 0: the mean never moves
+    ({"landing_sigmas": 0.0}, r"landing_sigmas \[-\], allowed \(0, inf\)"),  # 0: the least whatever the fit
     ({"fail_operational": 1}, r"fail_operational: must be true or false"),
 ])
 def test_a_bad_redundancy_configuration_is_refused_by_name(fields, message):

@@ -15,9 +15,11 @@ from controllers.actuators import ENGINE, HYDRAULIC
 from controllers.angle_schedule import AngleSchedule
 from controllers.automation import AutomationDrive
 from controllers.damping import GainSchedule
+from controllers.errors import DesignError
 from controllers.faults import Fault
 from controllers.instruments import SENSORS
 from controllers.plc import angle_law_function, angle_law_table_function, law_table_config, law_table_sizes
+from controllers.redundancy import RedundancyConfig
 from dynamics import DEFAULT, Simulator, compiled
 from dynamics.drive import drum_speed_from_engine_rpm
 from ocp import Limits
@@ -200,6 +202,19 @@ def test_a_table_that_does_not_increase_and_a_wrong_tick_are_refused(tmp_path):
     assert any("ticks every sample_time_s = 0.004" in m for m in messages), messages
     messages = _messages_of_a_bad_start(plc, "stop_decel_rad_s2", -1.0)
     assert any(m.startswith("stop_decel_rad_s2 [rad/s^2], allowed (0.0, inf): got -1") for m in messages), messages
+
+
+@needs_c
+def test_the_degraded_modes_parameters_are_refused_where_their_python_configuration_refuses_them(tmp_path):
+    """A length of 0, a moving-mean weight or a landing factor of 0 (which would pass every substitute) and an
+    infinite compliance: RedundancyConfig refuses each, and so does the PLC FMU at its start, naming it."""
+    plc = build_plc(_drive(HYDRAULIC, GAINS), tmp_path)
+    for name, value in (("cable_l4_m", 0.0), ("innovation_alpha", 0.0), ("landing_sigmas", 0.0),
+                        ("compliance_m_N", math.inf)):
+        with pytest.raises(DesignError, match=rf"^{name} \["):
+            RedundancyConfig(**{name: value})
+        messages = _messages_of_a_bad_start(plc, name, value)
+        assert any(m.startswith(f"{name} [") and "allowed" in m for m in messages), (name, messages)
 
 
 @pytest.mark.slow
