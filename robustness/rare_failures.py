@@ -40,6 +40,10 @@ TWO_FAULTS = ((("load_pin", "dropout"), ("span_inclinometer", "dropout")),
 _SITE = ("wind_speed", "slope", "ground", "gust_seed", "noise_seed")
 _FAULT = ("fault_kind", "fault_start")
 _NOT_LIMITS = ("landing", "slack")  # the margins that are not a limit of the cable or the drive
+#: A controlled stop is judged by the safe-stop requirements (the closed-loop study's fault table: never slack,
+#: the brake limit, the tension), with the cable's dynamic load: its residual sway is the landed span's
+#: requirement, not a limit of a span held on the brake mid-air.
+_NOT_STOP_LIMITS = _NOT_LIMITS + ("residual_sway",)
 
 
 def _choice(u: float, n: int) -> int:
@@ -194,7 +198,8 @@ def degraded_rows(records: list[dict]) -> list[dict]:
     -------
     list of dict
         {fault, drive, runs, landed_fraction, slack_runs, over_limit_runs, mode, worst_margin}: mode the mode
-        most of the runs ended in; slack runs went slack or below the slack threshold; over-limit runs have a margin other than the landing's and the slack's < 0.
+        most of the runs ended in; slack runs went slack or below the slack threshold; over-limit runs have a
+        margin other than the landing's and the slack's < 0 (of a stop, nor its residual sway's).
     """
     groups: dict[tuple[str, str], list[dict]] = {}
     for r in records:
@@ -209,8 +214,9 @@ def degraded_rows(records: list[dict]) -> list[dict]:
                      "landed_fraction": sum(bool(r["landed"]) for r in runs) / len(runs),
                      "slack_runs": sum(bool(r["slack"]) or (r.get("margins") or {}).get("slack", 0.0) < 0.0
                                        for r in runs),
-                     "over_limit_runs": sum(any(m < 0.0 for name, m in (r.get("margins") or {}).items()
-                                                if name not in _NOT_LIMITS) for r in runs),
+                     "over_limit_runs": sum(any(m < 0.0 for name, m in (r.get("margins") or {}).items() if name
+                                                not in (_NOT_STOP_LIMITS if r.get("mode") == "stopped" else _NOT_LIMITS))
+                                            for r in runs),
                      "mode": max(set(modes), key=modes.count),
                      "worst_margin": min(margins) if margins else math.nan})
     return rows

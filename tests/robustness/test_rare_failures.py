@@ -82,7 +82,8 @@ def test_the_degraded_matrix_counts_by_hand():
         record("angle_engine", pin, False, True, {"landing": -1.0, "slack": -0.1, "tension": 0.1}, "load_pin_lost"),
         record("angle_engine", pin, True, False, {"landing": 0.4, "slack": 0.3, "braking": -0.01}, "stopped"),
         record("angle_hydraulic", pin, True, False, {"landing": 0.4, "slack": 0.3, "tension": 0.2}, "load_pin_lost"),
-        {**record("angle_hydraulic", None, False, False, {"landing": -3.0, "slack": 0.3, "tension": 0.2}, "stopped"),
+        {**record("angle_hydraulic", None, False, False, {"landing": -3.0, "slack": 0.3, "tension": 0.2,
+                                                         "residual_sway": -0.2}, "stopped"),
          "faults": [pin, {"sensor": "span_inclinometer", "kind": "dropout", "start_s": 10.0}]}])
     by = {(r["fault"], r["drive"]): r for r in rows}
     engine = by[("load_pin dropout", "engine")]
