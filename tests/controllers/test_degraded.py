@@ -329,6 +329,39 @@ def test_the_substitute_tracks_the_true_angle_on_the_drawn_bridges(tasks):
         print(f"{case} lost {at}: the substitute within {error * 1e3:.3f} mrad of the true angle")
 
 
+#: Span-inclinometer losses before the study's first fault instant (1 s), after the span has begun to turn: the
+#: calibration has seen a few tenths of a second of it, the latched tolerance is near the widest.
+EARLY_INSTANTS_S = (0.6, 0.7, 0.8, 0.9)
+
+
+@pytest.mark.slow
+def test_an_inclinometer_lost_before_the_studys_window_lands_honestly_or_stops_safely(tasks):
+    """Lost at 0.6-0.9 s on the study's first 24 drawn bridges and sites, both drives: each run lands in its mode
+    within the tolerance it latched (|landing error| at most `HONEST_RATIO_MAX` of it, margin ≥ 0), or makes the
+    controlled stop within every safe-stop limit (its tolerance then the nominal). Prints, per drive and instant,
+    the runs, the stops, the widest tolerance latched and the worst |landing error| / tolerance."""
+    for case in ("angle_engine", "angle_hydraulic"):
+        task = tasks[case]
+        for start_s in EARLY_INSTANTS_S:
+            runs, stops, widest, worst = 0, 0, 0.0, 0.0
+            for item in _items(24):
+                if task({**item, "fault": None})["interlock_refused"]:
+                    continue
+                record = task({**item, "fault": _fault("span_inclinometer", "dropout", start_s)})
+                runs += 1
+                if record["mode"] == "stopped":
+                    stops += 1
+                    assert record["landing_tolerance_rad"] == LANDING_RAD, record["landing_tolerance_rad"]
+                    assert all(record["margins"][name] >= 0.0 for name in SAFE_STOP), record["margins"]
+                    continue
+                _lands_in_its_mode(record, "span_inclinometer", "dropout")
+                ratio = abs(record["end_error_rad"]) / record["landing_tolerance_rad"]
+                assert ratio <= HONEST_RATIO_MAX, (case, start_s, item["seed"], ratio)
+                widest, worst = max(widest, record["landing_tolerance_rad"]), max(worst, ratio)
+            print(f"{case} span inclinometer lost at {start_s} s: {runs} runs, {stops} stopped, widest latched "
+                  f"{widest * 1e3:.3f} mrad, worst |landing error| / tolerance {worst:.3f}")
+
+
 @pytest.mark.parametrize("fields, message", [
     ({"compliance_prior_rel": -0.1}, r"compliance_prior_rel \[-\], allowed \[0, inf\)"),
     ({"inclinometer_lost_speed_rad_s": -1.0}, r"inclinometer_lost_speed_rad_s \[rad/s\], allowed \[0, inf\]"),
