@@ -18,7 +18,7 @@ from controllers.faults import Fault
 from controllers.loop import Prestart
 from controllers.redundancy import (CALIBRATION, INCLINOMETER_LOST_LANDING_MAX_RAD, INCLINOMETER_LOST_LANDING_RAD,
                                     RedundancyConfig, calibration_update, initial_calibration)
-from controllers.safety import MODE_EVENTS, MODES
+from controllers.safety import MODE_EVENTS, MODES, READING_INSTRUMENTS
 from dynamics import compiled
 from dynamics.parameters import DEFAULT
 from dynamics.simulate import Simulator
@@ -161,7 +161,9 @@ def test_the_faulty_reading_never_reaches_the_drive_and_the_damping_loop_goes_wi
     after = (t > seen) & (t < seen + 5.0)
     assert np.max(np.diff(safe)[after[1:]]) <= decel * 0.005 * (1 + 1e-9)
     assert result.mode == "load_pin_lost"
-    assert np.all(result.ticks["supervised"][t > seen, 4] == 0.0)  # the law gets no load pin: no damping loop
+    tension = 3 * list(READING_INSTRUMENTS).index("tension")  # its value, valid and fresh (`reading_vector`)
+    assert np.all(result.ticks["supervised"][t > seen, tension:tension + 3] == 0.0)  # no load pin: no damping loop
+    assert np.all(result.ticks["readings"][t > seen + 0.1, tension + 1] == 1.0)  # though the spike's pin reads on
 
 
 def test_the_substitute_span_angle_tracks_the_true_one(schedule):
