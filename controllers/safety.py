@@ -547,8 +547,9 @@ def safety_function() -> ca.Function:
                                  ca.logic_and(supported <= k.landing_tolerance_max_rad, substitute["substitute_valid"]))
     inconsistent = ca.logic_or(ca.logic_and(lost["inclinometer_lost"], ca.logic_not(substitute_ok)),
                                encoder_inconsistent)
+    fail_operational = k.fail_operational > 0.5  # one threshold for the stop and the mode latches
     stop_now = ca.logic_or(ca.logic_or(silent, n_lost > 1.5),
-                           ca.logic_or(ca.logic_and(n_lost > 0.5, k.fail_operational < 0.5), inconsistent))
+                           ca.logic_or(ca.logic_and(n_lost > 0.5, ca.logic_not(fail_operational)), inconsistent))
     tripped = ca.logic_or(mem["tripped"], stop_now)
     mode = ca.if_else(tripped, MODES.index("stopped"), ca.if_else(
         lost["load_pin_lost"], MODES.index("load_pin_lost"), ca.if_else(
@@ -563,7 +564,7 @@ def safety_function() -> ca.Function:
                                               supported, ca.fmax(mem["landing_tolerance_rad"],
                                                                  k.landing_tolerance_min_rad))
     for name in MODES[1:]:
-        entered = ca.logic_and(mode == MODES.index(name), k.fail_operational > 0.5)
+        entered = ca.logic_and(mode == MODES.index(name), fail_operational)
         new[f"mode_{name}"] = ca.logic_or(mem[f"mode_{name}"], entered)
     limit = ca.if_else(mode == MODES.index("load_pin_lost"), k.load_pin_lost_speed_rad_s, ca.if_else(
         mode == MODES.index("inclinometer_lost"), k.inclinometer_lost_speed_rad_s, ca.inf))

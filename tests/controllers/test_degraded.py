@@ -18,7 +18,8 @@ from controllers.faults import Fault
 from controllers.loop import Prestart
 from controllers.redundancy import (CALIBRATION, INCLINOMETER_LOST_LANDING_MAX_RAD, INCLINOMETER_LOST_LANDING_RAD,
                                     RedundancyConfig, calibration_update, initial_calibration)
-from controllers.safety import MODE_EVENTS, MODES, READING_INSTRUMENTS
+from controllers.safety import (CONFIG_FIELDS, MEMORY_FIELDS, MODE_EVENTS, MODES, READING_INSTRUMENTS,
+                                initial_memory, safety_function)
 from dynamics import compiled
 from dynamics.parameters import DEFAULT
 from dynamics.simulate import Simulator
@@ -409,3 +410,24 @@ def test_an_inclinometer_sampled_on_the_start_tick_still_has_its_substitute(sche
     drive = AutomationDrive(Simulator(DEFAULT), schedule, ENGINE, sensors=every_tick,
                             faults=(Fault("span_inclinometer", "dropout", 20.0),))
     _substitute_tracks(drive)
+
+
+@pytest.mark.parametrize("fail_operational", [0.0, 0.5, 1.0])
+def test_one_threshold_reads_fail_operational_for_the_stop_and_the_mode_latches(schedule, fail_operational):
+    """The PLC FMU takes fail_operational as a number in [0, 1]: one lost load pin either degrades the mode and
+    latches it, or stops and latches nothing, never degrades unlatched (0.5 as 0: not fail-operational)."""
+    config = AutomationDrive(Simulator(DEFAULT), schedule, ENGINE).safety().vector()
+    config[CONFIG_FIELDS.index("fail_operational")] = fail_operational
+    memory = initial_memory()
+    for name in ("decided", "seen_load_pin_dropout", "angle_has", "tension_has", "cal_started"):
+        memory[MEMORY_FIELDS.index(name)] = 1.0
+    memory[MEMORY_FIELDS.index("measured_slope_rad")] = 0.0
+    readings = np.zeros(3 * len(READING_INSTRUMENTS))
+    for k, tag in enumerate(READING_INSTRUMENTS):
+        readings[3 * k:3 * k + 3] = (0.5, 1.0, 0.0)
+    _, after = safety_function()(1.0, readings, 0.5, 0.0, memory, config)
+    after = np.asarray(after).ravel()
+    mode = MODES[int(after[MEMORY_FIELDS.index("mode")])]
+    latched = after[MEMORY_FIELDS.index(f"mode_{mode}")] > 0.5 if mode != "nominal" else False
+    assert mode == ("load_pin_lost" if fail_operational == 1.0 else "stopped"), mode
+    assert latched == (fail_operational == 1.0), (mode, latched)
