@@ -496,8 +496,9 @@ def bench_plc(args: argparse.Namespace) -> dict:
         loop = drive.closed_loop()
         law, layer = loop.controller, SafetyLayer(loop.safety, False)
         start = time.perf_counter()
-        for i in range(ticks):
-            command, done = law.step(Tick(0.005 * i, {}, readings[i]), None, layer)
+        for i in range(ticks):  # as the loop ticks: the supervisor, the law on its readings, the safety layer
+            supervised = layer.supervise(0.005 * i, readings[i])
+            command, done = law.step(Tick(0.005 * i, {}, supervised), None, layer)
             layer.step(0.005 * i, readings[i], command, done)
         drive.compiled_code = None
         return (time.perf_counter() - start) / ticks * 1e6
