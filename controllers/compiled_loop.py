@@ -57,6 +57,7 @@ from .safety import (
     MODE_EVENTS,
     PRESTART_INSTRUMENTS,
     READING_INSTRUMENTS,
+    STOP_EVENTS,
     SUPERVISED,
     SafetyLayer,
     initial_memory,
@@ -76,7 +77,7 @@ _FAILURES = {1: f"more than {dop853.MAX_STEPS} steps in a sample", 2: "the step 
              5: "the rows are full (a bug)", 6: "a generated function failed", 7: "the pre-drawn noise ran out (a bug)",
              8: "an instrument's delay queue overflowed", 9: "the records are full (a bug)"}
 _LOG = [(sensor, fault) for sensor, fault in SUPERVISED] + [(instrument, f"interlock: {rule}")
-                                                             for rule, instrument in INTERLOCK_RULES] + list(MODE_EVENTS)
+                                                             for rule, instrument in INTERLOCK_RULES] + list(MODE_EVENTS) + list(STOP_EVENTS)
 _c_double_p = ctypes.POINTER(ctypes.c_double)
 
 

@@ -2,8 +2,8 @@
 entry of one seen (`FaultEvent`), and the thresholds of the checks the safety layer (`controllers.safety`)
 runs every tick to see them:
 
-Faults: a load pin that freezes, drops out or spikes; an inclinometer that sticks or drops out; a drum encoder
-that loses counts. The checks:
+Faults: a load pin that freezes, drops out or spikes; an inclinometer (the span's or the chassis's) that sticks or
+drops out; a drum encoder that loses counts. The checks:
 
 - **dropout**: an instrument that has delivered stops delivering (the PLC sees no valid value);
 - **freeze / stuck**: a noisy instrument repeats the very same reading for `FROZEN_SAMPLES` of its samples
@@ -27,7 +27,7 @@ __all__ = ["FAULT_KINDS", "FROZEN_SAMPLES", "INDEX_TOLERANCE_COUNTS", "NO_READIN
 
 #: The faults each instrument can have.
 FAULT_KINDS = {"load_pin": ("freeze", "dropout", "spike"), "span_inclinometer": ("stuck", "dropout"),
-               "drum_encoder": ("lost_counts",)}
+               "drum_encoder": ("lost_counts",), "chassis_level": ("stuck", "dropout")}
 FROZEN_SAMPLES = 20  # consecutive identical readings of a noisy instrument, with the drum turning
 SPIKE_N = 20e3  # a load-pin jump between two of its samples no cable dynamics makes (they make < 3 kN)
 INDEX_TOLERANCE_COUNTS = 2  # the encoder's count at the index mark may be off by this beyond the drum's turn

@@ -28,7 +28,7 @@ __all__ = ["CALIBRATION", "CONSISTENCY_SIGMAS", "FIELD_SPECS", "INCLINOMETER_LOS
            "cable_length_m", "calibration_update", "initial_calibration", "landing_sigma_rad", "substitute_angle_rad"]
 
 #: The safety layer's modes, by their code in its memory (`controllers.safety.MEMORY_FIELDS` "mode").
-MODES = ("nominal", "load_pin_lost", "inclinometer_lost", "encoder_lost", "stopped")
+MODES = ("nominal", "load_pin_lost", "inclinometer_lost", "encoder_lost", "chassis_lost", "stopped")
 #: The calibration's parameters: the cable's length constant [m], its compliance relative to the design's [-] and
 #: the hinge angle's offset [rad]; then the covariance's nine entries (row-major).
 CALIBRATION = ("cal_length_m", "cal_compliance_rel", "cal_angle_rad") + tuple(

@@ -8,17 +8,19 @@ It holds, in order of authority:
   start (the drum stays held for good) when the measured start tension is over the limit less its uncertainty,
   the mean wind or the slope is outside the loaded schedule's `OperatingRange` less theirs, or an instrument
   gave no reading (`INTERLOCK_RULES`; each refusal logged with its margin);
-- **the fault checks** of `controllers.faults` (dropout, frozen, spike, lost counts, no reading since the start);
+- **the fault checks** of `controllers.faults` (dropout, frozen, spike, lost counts, no reading since the start;
+  the span and the chassis inclinometers by one check);
 - **the degraded modes** (`controllers.redundancy.MODES`), where the configuration is fail-operational: one lost
   instrument (the load pin, the span inclinometer or the drum encoder) is replaced by its substitute in the
-  readings the controller gets (`supervisor_function`, the same graph), the drum's speed limited in its mode
+  readings the controller gets (the chassis inclinometer, which only the span angle's substitute reads, by none) (`supervisor_function`, the same graph), the drum's speed limited in its mode
   (the command ramped from the last one towards it at `SafetyConfig.stop_decel_rad_s2`, up or down: a lost
   damping loop's correction is not a step), the last command held at the tick the fault is seen; a span
   inclinometer's loss latches the landing tolerance its substitute's calibration supports (memory
   ``landing_tolerance_rad``: the nominal until then), and stops where that is wider than the configured widest;
 - **the controlled stop**: on two lost instruments, a substitute that fails its consistency check, an instrument
   silent since the start, or any fault where the configuration is not fail-operational: the drum ramped to rest
-  from its speed at the trip at `SafetyConfig.stop_decel_rad_s2`, then held;
+  from its speed at the trip at `SafetyConfig.stop_decel_rad_s2`, then held; a failed substitute's check is
+  logged after the stop (`STOP_EVENTS`);
 - **the landing latch**: once the measured span is horizontal (read ahead by the inclinometer's delay where the
   controller asks for it), or the controller says its feed has ended, the command is zero for good;
 - no command without a span angle. The holding brake then sets on the zero command (`Actuator.plant_rad_s2`).
@@ -45,7 +47,7 @@ from .redundancy import (CALIBRATION, MODES, REDUNDANCY_FIELDS, RedundancyConfig
 
 __all__ = ["CONFIG_FIELDS", "COVERAGE_FACTOR", "INTERLOCK_RULES", "MEMORY_FIELDS", "MODE_EVENTS",
            "PRESTART_INSTRUMENTS",
-           "PRESTART_WINDOW_S", "READING_INSTRUMENTS",
+           "PRESTART_WINDOW_S", "READING_INSTRUMENTS", "STOP_CHECKS", "STOP_EVENTS",
            "SUPERVISED", "InterlockDecision", "OperatingRange", "SafetyConfig", "SafetyLayer", "measurement_uncertainty",
            "no_reading_timeout_s", "reading_vector", "safety_function", "split_readings", "supervisor_function"]
 
@@ -63,7 +65,8 @@ COVERAGE_FACTOR = 2.0
 #: The faults the checks flag, in the order of their flags in the state: an instrument's own faults, then, for
 #: every instrument of the readings, no valid reading since the start (`no_reading_timeout_s`).
 SUPERVISED = (("span_inclinometer", "dropout"), ("span_inclinometer", "stuck"), ("load_pin", "dropout"),
-              ("load_pin", "freeze"), ("load_pin", "spike"), ("drum_encoder", "lost_counts")) + tuple(
+              ("load_pin", "freeze"), ("load_pin", "spike"), ("drum_encoder", "lost_counts"),
+              ("chassis_level", "dropout"), ("chassis_level", "stuck")) + tuple(
     (name, NO_READING) for name in READING_INSTRUMENTS.values())
 #: The interlock's rules: (name, the instrument whose reading decides it).
 INTERLOCK_RULES = (("start_tension", "load_pin"), ("head_wind", "anemometer"), ("tail_wind", "anemometer"),
@@ -75,7 +78,19 @@ _INFINITE = (math.inf, -math.inf)
 _MARGINS = ("start_tension", "head_wind", "tail_wind", "slope_falling", "slope_rising")
 _MARGIN_UNITS = {"start_tension": "N", "head_wind": "m/s", "tail_wind": "m/s", "slope_falling": "rad",
                  "slope_rising": "rad"}
-_CHECKED = ("angle", "tension")  # the instruments whose readings are checked for dropouts and freezes
+#: The readings checked for dropouts and freezes (and spikes): (tag, instrument, its frozen fault, spike checked).
+_CHECKS = (("angle", "span_inclinometer", "stuck", False), ("tension", "load_pin", "freeze", True),
+           ("chassis", "chassis_level", "stuck", False))
+_CHECKED = tuple(tag for tag, _, _, _ in _CHECKS)
+#: The failed substitute checks a stop logs after "controlled stop", by their memory latch stop_<name>:
+#: (instrument, entry) of the span angle's checks (a)-(d) and the encoder's at the index mark.
+STOP_CHECKS = {"no_calibration": ("span_inclinometer", "stop: substitute not calibrated"),
+                "innovations": ("span_inclinometer", "stop: substitute inconsistent with the last readings"),
+                "landing_tolerance": ("span_inclinometer", "stop: substitute's landing tolerance over the widest"),
+                "substitute_readings": ("span_inclinometer", "stop: substitute's instruments not delivering"),
+                "index_mark": ("drum_encoder", "stop: re-referenced encoder off at the index mark")}
+#: The log's entries of a stop's failed substitute check (instrument, entry), in their flags' order.
+STOP_EVENTS = tuple(STOP_CHECKS.values())
 _MEMORY = ("landed", "tripped", "trip_t", "trip_v", "next_index_turn") + tuple(
     f"{tag}_{what}" for tag in _CHECKED for what in ("has", "last", "repeats")) + tuple(
     f"seen_{s}_{f}" for s, f in SUPERVISED) + (
@@ -84,18 +99,21 @@ _MEMORY = ("landed", "tripped", "trip_t", "trip_v", "next_index_turn") + tuple(
     f"rule_{rule}" for rule, _ in INTERLOCK_RULES) + tuple(f"margin_{m}" for m in _MARGINS) + (
     "measured_tension_N", "measured_wind_m_s", "measured_slope_rad") + tuple(f"read_{tag}" for tag in READING_INSTRUMENTS) + (
     "mode", "mode_t", "mode_v", "last_command", "encoder_offset_rad", "cal_started") + CALIBRATION + (
-    "innovation_mean", "landing_tolerance_rad") + tuple(f"mode_{name}" for name in MODES[1:])
+    "innovation_mean", "landing_tolerance_rad") + tuple(f"mode_{name}" for name in MODES[1:]) + tuple(
+    f"stop_{name}" for name in STOP_CHECKS)
 _INDEX = {name: k for k, name in enumerate(_MEMORY)}
 #: The safety layer's state, entry by entry (`initial_memory`): its latches, the checks' memory, the flags
 #: seen_<instrument>_<fault> of `SUPERVISED` and rule_<rule> of `INTERLOCK_RULES`, the interlock's means.
 MEMORY_FIELDS: tuple[str, ...] = _MEMORY
 #: The degraded modes by the instrument whose loss they are.
-_LOST_BY = {"load_pin_lost": "load_pin", "inclinometer_lost": "span_inclinometer", "encoder_lost": "drum_encoder"}
+_LOST_BY = {"load_pin_lost": "load_pin", "inclinometer_lost": "span_inclinometer", "encoder_lost": "drum_encoder",
+            "chassis_lost": "chassis_level"}
 #: The log's entries of the modes entered, in `MODES` order after nominal: (instrument, fault).
 MODE_EVENTS = (("load_pin", "degraded: load_pin_lost"), ("span_inclinometer", "degraded: inclinometer_lost"),
-               ("drum_encoder", "degraded: encoder_lost"), ("safety_layer", "controlled stop"))
+               ("drum_encoder", "degraded: encoder_lost"), ("chassis_level", "degraded: chassis_lost"),
+               ("safety_layer", "controlled stop"))
 _FLAGS = np.array([_INDEX[f"seen_{s}_{f}"] for s, f in SUPERVISED] + [_INDEX[f"rule_{r}"] for r, _ in INTERLOCK_RULES]
-                  + [_INDEX[f"mode_{name}"] for name in MODES[1:]])
+                  + [_INDEX[f"mode_{name}"] for name in MODES[1:]] + [_INDEX[f"stop_{name}"] for name in STOP_CHECKS])
 #: The safety function's config input: `SafetyConfig`'s numbers, its operating range's four.
 CONFIG_FIELDS = ("end_angle_rad", "latch_lead_rad_per_rad_s", "encoder_age_s", "drum_start_rad", "stop_decel_rad_s2",
                  "counts_per_turn", "tension_max_N", "rest_pitch_rad", "tension_uncertainty_N", "wind_uncertainty_m_s",
@@ -492,8 +510,7 @@ def safety_function() -> ca.Function:
 
     # the fault checks, on the loop's readings only
     seen = {key: mem[f"seen_{key[0]}_{key[1]}"] for key in SUPERVISED}
-    for tag, sensor, frozen_name, spike in (("angle", "span_inclinometer", "stuck", False),
-                                            ("tension", "load_pin", "freeze", True)):
+    for tag, sensor, frozen_name, spike in _CHECKS:
         value, has = r[tag][0], mem[f"{tag}_has"]
         dropout = ca.logic_and(running, ca.logic_and(ca.logic_not(valid[tag]), has))
         compare = ca.logic_and(ca.logic_and(running, fresh[tag]), has)
@@ -543,18 +560,22 @@ def safety_function() -> ca.Function:
     calibration = _calibration(k, mem)
     spread = k.consistency_sigmas * ca.sqrt(k.innovation_alpha / (2.0 - k.innovation_alpha))
     supported = ca.fmax(k.landing_tolerance_min_rad, k.landing_sigmas * landing_sigma_rad(k, calibration))
-    substitute_ok = ca.logic_and(ca.logic_and(mem["cal_started"] > 0.5, ca.fabs(mem["innovation_mean"]) <= spread),
-                                 ca.logic_and(supported <= k.landing_tolerance_max_rad, substitute["substitute_valid"]))
-    inconsistent = ca.logic_or(ca.logic_and(lost["inclinometer_lost"], ca.logic_not(substitute_ok)),
-                               encoder_inconsistent)
+    checks = {"no_calibration": mem["cal_started"] > 0.5, "innovations": ca.fabs(mem["innovation_mean"]) <= spread,
+              "landing_tolerance": supported <= k.landing_tolerance_max_rad,
+              "substitute_readings": substitute["substitute_valid"]}  # (a)-(d): the substitute passes
+    failed = {name: ca.logic_and(lost["inclinometer_lost"], ca.logic_not(ok)) for name, ok in checks.items()}
+    failed["index_mark"] = encoder_inconsistent
+    inconsistent = 0
+    for why in failed.values():
+        inconsistent = ca.logic_or(inconsistent, why)
     fail_operational = k.fail_operational > 0.5  # one threshold for the stop and the mode latches
-    stop_now = ca.logic_or(ca.logic_or(silent, n_lost > 1.5),
-                           ca.logic_or(ca.logic_and(n_lost > 0.5, ca.logic_not(fail_operational)), inconsistent))
+    faulted = ca.logic_or(ca.logic_or(silent, n_lost > 1.5), ca.logic_and(n_lost > 0.5, ca.logic_not(fail_operational)))
+    stop_now = ca.logic_or(faulted, inconsistent)
     tripped = ca.logic_or(mem["tripped"], stop_now)
-    mode = ca.if_else(tripped, MODES.index("stopped"), ca.if_else(
-        lost["load_pin_lost"], MODES.index("load_pin_lost"), ca.if_else(
-            lost["inclinometer_lost"], MODES.index("inclinometer_lost"),
-            ca.if_else(lost["encoder_lost"], MODES.index("encoder_lost"), MODES.index("nominal")))))
+    mode = MODES.index("nominal")
+    for name in reversed(tuple(_LOST_BY)):  # one lost instrument: its mode
+        mode = ca.if_else(lost[name], MODES.index(name), mode)
+    mode = ca.if_else(tripped, MODES.index("stopped"), mode)
     changed = mode != mem["mode"]
     new["mode"] = mode
     new["mode_t"] = ca.if_else(changed, t, mem["mode_t"])
@@ -592,6 +613,9 @@ def safety_function() -> ca.Function:
     above = ca.if_else(angle_valid, angle - k.end_angle_rad, ca.inf)
     landed = ca.logic_or(mem["landed"], ca.logic_and(above <= speed * k.latch_lead_rad_per_rad_s, t > 0.0))
     start_trip = ca.logic_and(tripped, ca.logic_not(mem["tripped"]))
+    checked_stop = ca.logic_and(start_trip, ca.logic_not(faulted))  # a stop no logged fault explains
+    for name, why in failed.items():  # why the stop: the substitute's failed check
+        new[f"stop_{name}"] = ca.logic_or(mem[f"stop_{name}"], ca.logic_and(checked_stop, why))
     trip_t = ca.if_else(start_trip, t, mem["trip_t"])
     trip_v = ca.if_else(start_trip, speed, mem["trip_v"])
     ramp = ca.fmax(trip_v - k.stop_decel_rad_s2 * (t - trip_t), 0.0)
@@ -756,8 +780,10 @@ class SafetyLayer:
             j = _INDEX[f"rule_{rule}"]
             if memory[j] > 0.5 and self.memory[j] < 0.5:
                 self.log.append(FaultEvent(float(t_s), instrument, f"interlock: {rule}"))
-        for name, (instrument, what) in zip(MODES[1:], MODE_EVENTS):
-            j = _INDEX[f"mode_{name}"]
+        for flag, (instrument, what) in zip([f"mode_{name}" for name in MODES[1:]] + [f"stop_{name}" for name in
+                                                                                    STOP_CHECKS],
+                                            MODE_EVENTS + STOP_EVENTS):
+            j = _INDEX[flag]
             if memory[j] > 0.5 and self.memory[j] < 0.5:
                 self.log.append(FaultEvent(float(t_s), instrument, what))
 
@@ -798,7 +824,8 @@ class SafetyLayer:
     @property
     def faults(self) -> list[FaultEvent]:
         """The instrument faults seen (the log without the interlock's refusals)."""
-        return [e for e in self.log if not e.fault.startswith("interlock") and (e.sensor, e.fault) not in MODE_EVENTS]
+        return [e for e in self.log if not e.fault.startswith("interlock")
+                and (e.sensor, e.fault) not in MODE_EVENTS + STOP_EVENTS]
 
     @property
     def decision(self) -> InterlockDecision | None:

@@ -25,7 +25,7 @@ from controllers.plc import (LAW_MEMORY, LAW_TABLE_COLUMNS, LAW_TABLE_CONFIG, an
                              law_table_config, law_table_sizes, plc_function)
 from controllers.redundancy import FIELD_SPECS, MODES
 from controllers.safety import (CONFIG_FIELDS, INTERLOCK_RULES, MEMORY_FIELDS, PRESTART_WINDOW_S,
-                                READING_INSTRUMENTS, SUPERVISED, initial_memory, safety_function, supervisor_function)
+                                READING_INSTRUMENTS, STOP_CHECKS, SUPERVISED, initial_memory, safety_function, supervisor_function)
 from dynamics import ccache
 from dynamics.drive import RPM_TO_RAD_S
 from dynamics.equilibrium import start_state
@@ -173,6 +173,8 @@ def _flags() -> list[tuple[str, str, str]]:
               for rule, instrument in INTERLOCK_RULES]
     flags += [(f"mode_{name}", f"mode_{name}", f"the safety layer entered the mode {name} (controllers.redundancy)")
               for name in MODES[1:]]
+    flags += [(f"stop_{name}", f"stop_{name}", f"the controlled stop's reason: {what} ({instrument})")
+              for name, (instrument, what) in STOP_CHECKS.items()]
     return flags
 
 

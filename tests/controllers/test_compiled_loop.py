@@ -224,8 +224,11 @@ def test_a_whole_lowering_in_c_is_the_python_one(schedule, gains, actuator):
     (ENGINE, (Fault("span_inclinometer", "stuck", 20.0),), "inclinometer_lost"),
     (HYDRAULIC, (Fault("span_inclinometer", "dropout", 1.5),), "inclinometer_lost"),
     (ENGINE, (Fault("drum_encoder", "lost_counts", 10.0, 100.0),), "encoder_lost"),
+    (ENGINE, (Fault("chassis_level", "stuck", 20.0),), "chassis_lost"),
     (HYDRAULIC, (Fault("load_pin", "spike", 20.0, 5e4), Fault("span_inclinometer", "dropout", 30.0)), "stopped"),
-], ids=["load_pin_lost", "inclinometer_lost", "inclinometer_lost_early", "encoder_lost", "stopped"])
+    (ENGINE, (Fault("span_inclinometer", "dropout", 15.0), Fault("chassis_level", "dropout", 16.0)), "stopped"),
+], ids=["load_pin_lost", "inclinometer_lost", "inclinometer_lost_early", "encoder_lost", "chassis_lost", "stopped",
+        "stopped_on_the_substitutes_chassis_level"])
 def test_a_whole_lowering_in_each_degraded_mode_in_c_is_the_python_one(schedule, actuator, faults, mode):
     """Each mode's whole lowering on the odd bridge (the damping loop's gains on the hydraulic drive): the C loop's
     states within 1e-9 of the Python loop's, the same record (the supervised readings too), log, mode and latched

@@ -14,11 +14,11 @@ from controllers.instruments import SENSORS
 from controllers.angle_schedule import AngleSchedule
 from controllers.automation import AutomationDrive, verify_automation
 from controllers.errors import DesignError
-from controllers.faults import Fault
+from controllers.faults import FAULT_KINDS, Fault
 from controllers.loop import Prestart
 from controllers.redundancy import (CALIBRATION, INCLINOMETER_LOST_LANDING_MAX_RAD, INCLINOMETER_LOST_LANDING_RAD,
                                     RedundancyConfig, calibration_update, initial_calibration)
-from controllers.safety import (CONFIG_FIELDS, MEMORY_FIELDS, MODE_EVENTS, MODES, READING_INSTRUMENTS,
+from controllers.safety import (CONFIG_FIELDS, MEMORY_FIELDS, MODE_EVENTS, MODES, READING_INSTRUMENTS, STOP_CHECKS,
                                 initial_memory, safety_function)
 from dynamics import compiled
 from dynamics.parameters import DEFAULT
@@ -35,9 +35,10 @@ pytestmark = pytest.mark.skipif(not compiled.available(), reason="the runs tick 
 #: The study's draw of bridges and sites (studies/closed_loop.py SEED).
 SEED = 20261215
 #: The mode each single instrument's faults degrade to.
-MODE_OF = {"load_pin": "load_pin_lost", "span_inclinometer": "inclinometer_lost", "drum_encoder": "encoder_lost"}
-KINDS = [("load_pin", "freeze"), ("load_pin", "dropout"), ("load_pin", "spike"), ("span_inclinometer", "stuck"),
-         ("span_inclinometer", "dropout"), ("drum_encoder", "lost_counts")]
+MODE_OF = {"load_pin": "load_pin_lost", "span_inclinometer": "inclinometer_lost", "drum_encoder": "encoder_lost",
+           "chassis_level": "chassis_lost"}
+#: Every single-instrument fault the instruments can have.
+KINDS = [(sensor, kind) for sensor, kinds in FAULT_KINDS.items() for kind in kinds]
 #: The loss instants of the matrix over the whole lowering (and `BEFORE_LANDING_S` before each run's landing).
 INSTANTS_S = (2.0, 15.0, 30.0, 45.0, 55.0)
 #: The span inclinometer's loss instants: from the study's first fault instant (1 s,
@@ -192,10 +193,13 @@ def _substitute_tracks(drive, wind=None, start=None, prestart=None) -> float:
     return float(np.max(error))
 
 
-def _stops_safely(drive) -> None:
-    """The controlled stop, logged last, never slack, no overload or braking breach."""
+def _stops_safely(drive, why: tuple = ()) -> None:
+    """The controlled stop, logged last but for why (the failed checks' `STOP_CHECKS`), never slack, no overload or
+    braking breach."""
     run, verification = verify_automation(drive)
-    assert drive.result.mode == "stopped" and drive.log[-1].fault == "controlled stop", drive.log
+    events = [(e.sensor, e.fault) for e in drive.log]
+    assert drive.result.mode == "stopped" and events[len(events) - len(why) - 1:] == [
+        ("safety_layer", "controlled stop"), *why], events
     assert not run.trajectory.slack[run.window].any()
     assert all(verification.worst[name].relative_violation == 0.0 for name in ("overload", "braking", "slack"))
 
@@ -203,11 +207,39 @@ def _stops_safely(drive) -> None:
 def test_a_substitute_that_fails_its_check_stops(schedule):
     """The inclinometer lost at 0.1 s (before the span has moved: its calibration's 4σ at the landing wider than
     `INCLINOMETER_LOST_LANDING_MAX_RAD`) and an encoder that loses counts again after its re-reference: each a
-    controlled stop, safe."""
-    for faults in ((Fault("span_inclinometer", "dropout", 0.1),),
-                   (Fault("drum_encoder", "lost_counts", 5.0, 100.0),
-                    Fault("drum_encoder", "lost_counts", 25.0, 100.0))):
-        _stops_safely(AutomationDrive(Simulator(DEFAULT), schedule, ENGINE, seed=1, faults=faults))
+    controlled stop, safe, the failed check logged after it."""
+    for faults, why in (((Fault("span_inclinometer", "dropout", 0.1),), "landing_tolerance"),
+                        ((Fault("drum_encoder", "lost_counts", 5.0, 100.0),
+                          Fault("drum_encoder", "lost_counts", 25.0, 100.0)), "index_mark")):
+        _stops_safely(AutomationDrive(Simulator(DEFAULT), schedule, ENGINE, seed=1, faults=faults),
+                      (STOP_CHECKS[why],))
+
+
+@pytest.mark.parametrize("faults", [
+    (Fault("span_inclinometer", "dropout", 15.0), Fault("chassis_level", "stuck", 16.0)),
+    (Fault("chassis_level", "dropout", 15.0), Fault("span_inclinometer", "stuck", 20.0))],
+    ids=["chassis_stuck_after_the_inclinometer", "inclinometer_stuck_after_the_chassis"])
+def test_a_chassis_level_lost_with_the_span_inclinometer_stops_safely(schedule, faults):
+    """The span angle's substitute reads the chassis inclinometer: losing both, in either order, is two lost
+    instruments, each fault logged, the controlled stop, safe (the first case landed 7.2 mrad past horizontal in
+    inclinometer_lost before the chassis level was supervised)."""
+    drive = AutomationDrive(Simulator(DEFAULT), schedule, ENGINE, seed=0, faults=faults)
+    _stops_safely(drive)
+    logged = [(e.sensor, e.fault) for e in drive.log if (e.sensor, e.fault) not in MODE_EVENTS]
+    assert logged == [(f.sensor, f.kind) for f in faults], logged
+
+
+@pytest.mark.parametrize("actuator", [ENGINE, HYDRAULIC], ids=["engine", "hydraulic"])
+@pytest.mark.parametrize("kind", FAULT_KINDS["chassis_level"])
+def test_a_chassis_level_lost_alone_lands_in_its_mode_as_nominal(tasks, actuator, kind):
+    """The angle law does not read the chassis inclinometer: lost alone, the lowering lands in chassis_lost within
+    every limit and the nominal tolerance, at the nominal run's speed (no limit in that mode)."""
+    task = tasks["angle_engine" if actuator is ENGINE else "angle_hydraulic"]
+    record = _nominal_record(task, {"fault": _fault("chassis_level", kind, 15.0)})
+    _lands_in_its_mode(record, "chassis_level", kind)
+    assert record["landing_tolerance_rad"] == LANDING_RAD
+    honest = _nominal_record(task, {"fault": None})
+    assert record["lowering_time_s"] == pytest.approx(honest["lowering_time_s"], abs=0.05)
 
 
 @pytest.mark.parametrize("actuator", [ENGINE, HYDRAULIC], ids=["engine", "hydraulic"])
@@ -229,7 +261,8 @@ def test_an_early_inclinometer_loss_lands_within_the_wider_tolerance_its_estimat
     redundancy = dataclasses.replace(loop.safety.redundancy, landing_tolerance_max_rad=INCLINOMETER_LOST_LANDING_RAD)
     loop.safety = dataclasses.replace(loop.safety, redundancy=redundancy)
     result = loop.run(drive.horizon_s)
-    assert result.mode == "stopped" and result.log[-1].fault == "controlled stop", result.log
+    assert result.mode == "stopped" and [(e.sensor, e.fault) for e in result.log[-2:]] == [
+        ("safety_layer", "controlled stop"), STOP_CHECKS["landing_tolerance"]], result.log
     assert result.landing_tolerance_rad == INCLINOMETER_LOST_LANDING_RAD
 
 

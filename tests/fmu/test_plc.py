@@ -103,6 +103,19 @@ def test_a_load_pin_dropout_degrades_both_loops_alike(bridge_fmu, tmp_path):
     assert record["plc.fault_load_pin_dropout"][-1] and entered == pytest.approx(python.log[1].t_s + TICK_S)
 
 
+def test_a_chassis_level_dropout_degrades_both_loops_alike(bridge_fmu, tmp_path):
+    """The chassis inclinometer lost: both land in chassis_lost, its fault flag and mode output set at the tick
+    the Python loop logs them."""
+    drive = _drive(HYDRAULIC, GAINS, faults=(Fault("chassis_level", "dropout", 20.0),))
+    python, record = _compare(bridge_fmu, tmp_path, drive, {"plc.chassis_level_valid": lambda t: t < 20.0})
+    assert [(e.sensor, e.fault) for e in python.log] == [("chassis_level", "dropout"),
+                                                         ("chassis_level", "degraded: chassis_lost")]
+    assert python.mode == "chassis_lost" and record["plc.landed"][-1] and not record["plc.tripped"][-1]
+    for output in ("plc.fault_chassis_level_dropout", "plc.mode_chassis_lost"):
+        assert record["time"][np.argmax(record[output] > 0.5)] == pytest.approx(python.log[1].t_s + TICK_S)
+    assert not record["plc.fault_chassis_level_stuck"][-1] and not record["plc.mode_stopped"][-1]
+
+
 def test_an_early_inclinometer_loss_latches_the_same_tolerance_in_both_loops(bridge_fmu, tmp_path):
     """Lost before the calibration is sharp: both land on the substitute, judged by the same latched tolerance."""
     drive = _drive(HYDRAULIC, GAINS, faults=(Fault("span_inclinometer", "dropout", 1.5),))
