@@ -32,10 +32,12 @@ __all__ = ["SEED_SPAN", "SINGLE_FAULTS", "TWO_FAULTS", "RareFailureSpace", "degr
 SEED_SPAN = 2 ** 31 - 1
 #: Every single fault the instruments can have: (instrument, kind), in `FAULT_KINDS` order.
 SINGLE_FAULTS = tuple((sensor, kind) for sensor, kinds in FAULT_KINDS.items() for kind in kinds)
-#: Two faults at once, on different instruments (the degraded modes' limit: these must end in a safe stop): the two
-#: instruments the angle law's substitutes lean on each other for, and each with the encoder.
+#: Two faults at once, on different instruments (the degraded modes' limit: these must end in a safe stop): the span
+#: inclinometer with each instrument its substitute leans on (the load pin, the encoder, the chassis inclinometer),
+#: and the load pin with the encoder.
 TWO_FAULTS = ((("load_pin", "dropout"), ("span_inclinometer", "dropout")),
               (("span_inclinometer", "stuck"), ("drum_encoder", "lost_counts")),
+              (("span_inclinometer", "dropout"), ("chassis_level", "stuck")),
               (("load_pin", "freeze"), ("drum_encoder", "lost_counts")))
 _SITE = ("wind_speed", "slope", "ground", "gust_seed", "noise_seed")
 _FAULT = ("fault_kind", "fault_start")

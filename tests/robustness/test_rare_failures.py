@@ -36,8 +36,9 @@ def test_every_fault_and_ground_is_equally_likely():
     draws = [space.item(u) for u in rng.random((6000, space.dimension))]
     faults = [(d["fault"]["sensor"], d["fault"]["kind"]) for d in draws]
     assert set(faults) == {(s, k) for s, kinds in FAULT_KINDS.items() for k in kinds}
-    for choice in set(faults):  # 1000 expected each; 5 sigma of a binomial is ~150
-        assert abs(faults.count(choice) - 1000) < 150
+    expected = 6000 / len(SINGLE_FAULTS)
+    for choice in set(faults):  # 5 sigma of a binomial is within 5·√expected
+        assert abs(faults.count(choice) - expected) < 5 * expected ** 0.5
     for d in draws:
         assert d["fault"]["magnitude"] == FAULT_MAGNITUDES.get(d["fault"]["kind"], 0.0)
     grounds = [d["site"]["ground"] for d in draws]
