@@ -173,7 +173,7 @@ def _flags() -> list[tuple[str, str, str]]:
               for rule, instrument in INTERLOCK_RULES]
     flags += [(f"mode_{name}", f"mode_{name}", f"the safety layer entered the mode {name} (controllers.redundancy)")
               for name in MODES[1:]]
-    flags += [(f"stop_{name}", f"stop_{name}", f"the controlled stop's reason: {what} ({instrument})")
+    flags += [(f"stop_{name}", f"stop_{name}", f"the controlled stop's reason, logged as {what!r} ({instrument})")
               for name, (instrument, what) in STOP_CHECKS.items()]
     return flags
 
