@@ -24,8 +24,8 @@ from .global_sensitivity import CONF_LEVEL, METHODS, RESAMPLES, GlobalResult, mo
 from .local import central_elasticities, normaliser, step_items, top
 from .monte_carlo import (MonteCarloResult, event_probabilities, probability, quantiles, run_monte_carlo,
                           wilson_interval)
-from .rare_events import (MIN_CHAINS, MIN_PER_LEVEL, RareEventResult, crude_monte_carlo, intervals_agree, lognormal_interval,
-                          subset_cov, subset_simulation)
+from .rare_events import (MIN_CHAINS, MIN_PER_LEVEL, RareEventResult, crude_monte_carlo, intervals_agree,
+                          lognormal_interval, subset_cov, subset_simulation)
 from .sampling import MORRIS_LEVELS, check_problem, morris_samples, salib_problem, sobol_samples, uniform_samples
 
 __all__ = [
