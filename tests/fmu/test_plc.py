@@ -103,6 +103,7 @@ def test_a_load_pin_dropout_degrades_both_loops_alike(bridge_fmu, tmp_path):
     assert record["plc.fault_load_pin_dropout"][-1] and entered == pytest.approx(python.log[1].t_s + TICK_S)
 
 
+@pytest.mark.slow  # the FMU path of a mode is the load pin's test; chassis_lost in C against Python is test_compiled_loop's
 def test_a_chassis_level_dropout_degrades_both_loops_alike(bridge_fmu, tmp_path):
     """The chassis inclinometer lost: both land in chassis_lost, its fault flag and mode output set at the tick
     the Python loop logs them."""
