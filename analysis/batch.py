@@ -13,8 +13,8 @@ stays cached in its worker process) and run on
   measure what the cluster gains and for quick tests).
 
 Every item ends as a `Record`: its outputs, or the error it raised with its inputs (an item's exception
-is caught inside the task, so one bad item never loses its chunk; a task lost with its worker marks each
-of its items failed). Records are appended, chunk by chunk as they complete, to
+is caught inside the task, so one bad item never loses its chunk; a task lost with its worker is submitted
+again, `LOST_TASK_RETRIES` times, before it marks each of its items failed). Records are appended, chunk by chunk as they complete, to
 `<checkpoint>/<sweep>.jsonl`, whose first line is a fingerprint of the sweep (its items, its context and
 the code version, `code_version`); a rerun with the same fingerprint skips the items that completed there,
 so an interrupted study resumes from what it has written. Failed items are run again on a resume (and
@@ -64,6 +64,10 @@ DEFAULT_CHUNK = 25
 MAX_WORKERS_PER_CORE = 4
 #: How long a scheduler address is given to answer a connection before any work [s].
 SCHEDULER_TIMEOUT_S = 3.0
+#: A chunk whose Dask task is lost (its worker killed, the scheduler forgot it) is submitted again this many times
+#: before its items are marked failed: the loss is the cluster's, not the items', and an estimate that counts a
+#: failed item as a failed run must not count it.
+LOST_TASK_RETRIES = 1
 #: The file that marks a folder as a checkpoint folder this package wrote.
 CHECKPOINT_MARKER = ".tmm3m-checkpoint"
 #: The project's packages whose source is the code version (`code_version`), beside this package.
@@ -436,7 +440,8 @@ class Runner:
         -------
         iterator of (int, list of dict or str)
             (chunk number, its result dicts ``{"index", "outputs", "error"}``) in completion order; a chunk
-            lost with its Dask task yields an error text instead of its results.
+            lost with its Dask task is submitted again (`LOST_TASK_RETRIES`), then yields an error text instead of
+            its results.
         """
         if self.serial:
             for k, chunk in enumerate(chunks):
@@ -446,15 +451,25 @@ class Runner:
         from distributed import as_completed
         task_ref = self.client.scatter(task, broadcast=True, hash=False)
         futures = {self.client.submit(_run_chunk, task_ref, chunk, pure=False): k for k, chunk in enumerate(chunks)}
+        tries = dict.fromkeys(range(len(chunks)), 0)
         try:
-            for future in as_completed(futures):
+            completed = as_completed(futures)
+            for future in completed:
                 k = futures[future]
                 try:
-                    yield k, future.result()
+                    result = future.result()
                 except Exception as exc:  # noqa: BLE001 - a worker died or the task was lost
-                    yield k, f"task lost ({type(exc).__name__}: {exc})"
+                    if tries[k] < LOST_TASK_RETRIES:
+                        tries[k] += 1
+                        # the task itself, not its scattered copy: that may have been lost with the worker
+                        again = self.client.submit(_run_chunk, task, chunks[k], pure=False)
+                        futures[again] = k
+                        completed.add(again)
+                        continue
+                    result = f"task lost ({type(exc).__name__}: {exc})"
                 finally:
                     future.release()
+                yield k, result
         finally:
             for future in futures:
                 future.cancel()

@@ -1,6 +1,7 @@
 """The batch runner: every item ends as a record, failures keep their inputs, checkpoints resume."""
 import json
 import os
+from pathlib import Path
 import signal
 import socket
 import threading
@@ -322,3 +323,24 @@ def test_ctrl_c_while_the_workers_start_is_honoured_once_they_have_and_the_worke
         signal.signal(signal.SIGINT, previous)
     assert len(started) == 1 and started[0].status.name == "closed", "the start was cut, or its cluster left running"
     assert runner.client is None and runner._cluster is None
+
+
+def _dies_once(item):
+    """Kills its worker process the first time it runs (a marker file says it has), then returns its item."""
+    marker = Path(item["marker"])
+    if not marker.exists():
+        marker.write_text("died")
+        os._exit(1)
+    return {"i": item["i"]}
+
+
+def test_a_chunk_lost_with_its_worker_is_run_again_not_failed(tmp_path, monkeypatch):
+    """The scheduler set to give up on a task at its first killed worker (allowed-failures 0): the chunk is
+    submitted again and its items complete; only a second loss would mark them failed."""
+    import dask
+
+    monkeypatch.setenv(TRIM, "65536")
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
+        with Runner(n_workers=1, chunk_size=1) as runner:
+            result = run_batch(runner, "dies", _dies_once, [{"i": 1, "marker": str(tmp_path / "m")}])
+    assert [r.outputs for r in result.records] == [{"i": 1}] and (tmp_path / "m").exists(), result.records
