@@ -74,20 +74,20 @@ def _kind(controller: str) -> str:
 def _controller(runner, name, task, budget, seed, checkpoint, base) -> tuple[dict, dict | None]:
     """One controller: its search and a Monte Carlo with the same runs, its failure probability."""
     kind = _kind(name)
-    space = RareFailureSpace(base, fault=name in FAULTED)
-    common = {"checkpoint": checkpoint, "progress": progress}
-    progress(f"{name}: search ({budget['search'][kind]} runs over {space.dimension} inputs)")
-    search = falsify(runner, f"{name}_search", task, space.dimension, space.item, budget=budget["search"][kind],
-                     seed=seed, **common)
-    mc = monte_carlo_worst(runner, f"{name}_mc", task, space.dimension, space.item, n=budget["search"][kind],
-                           seed=seed + 1, **common)
+    searched = RareFailureSpace(base, fault=name in FAULTED)
     space = RareFailureSpace(base)  # the probability: over the random inputs, without a fault
+    common = {"checkpoint": checkpoint, "progress": progress}
+    progress(f"{name}: search ({budget['search'][kind]} runs over {searched.dimension} inputs)")
+    search = falsify(runner, f"{name}_search", task, searched.dimension, searched.item,
+                     budget=budget["search"][kind], seed=seed, **common)
+    mc = monte_carlo_worst(runner, f"{name}_mc", task, searched.dimension, searched.item, n=budget["search"][kind],
+                           seed=seed + 1, **common)
     progress(f"{name}: subset simulation ({budget['level'][kind]} a level, at most {budget['simulations'][kind]})")
     ss = subset_simulation(runner, f"{name}_ss", task, space.dimension, space.item, n_per_level=budget["level"][kind],
                            p0=budget["p0"][kind], max_simulations=budget["simulations"][kind], seed=seed + 2, **common)
     found = [r for r in (search, mc) if r.best_value is not None]  # None: every run refused or failed
     worst = min(found, key=lambda r: r.best_value) if found else search
-    worst_item = RareFailureSpace(base, fault=name in FAULTED).item(worst.best_u) if found else None
+    worst_item = searched.item(worst.best_u) if found else None
     rare = {} if ss.worst_u is None else {"rare": space.item(ss.worst_u)}
     return {"name": name, "method": ss.method, "probability": ss.probability, "cov": ss.cov,
             "ci95": list(ss.ci95), "converged": ss.converged, "levels": list(ss.levels),
