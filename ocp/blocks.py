@@ -27,7 +27,7 @@ import numpy as np
 from dynamics import ccache
 from dynamics.errors import SimulationError
 
-__all__ = ["Block", "BlockNlp"]
+__all__ = ["Block", "BlockNlp", "Derivatives"]
 
 
 @dataclass(frozen=True)
@@ -45,12 +45,16 @@ class Block:
     rows : ndarray or None
         (K, nr) rows of the constraint vector that each copy's r fills; None: an objective term
         (r scalar, summed over the copies).
+    derivatives : Derivatives or None
+        The copy's Jacobian and Hessian, given (for an fn that SX cannot differentiate: an implicit function);
+        None: differentiated from fn in SX.
     """
 
     fn: ca.Function
     variables: np.ndarray
     args: tuple = ()
     rows: np.ndarray | None = None
+    derivatives: Derivatives | None = None
 
     @property
     def copies(self) -> int:
@@ -59,7 +63,7 @@ class Block:
 
 
 @dataclass(frozen=True)
-class _Local:
+class Derivatives:
     """One block's derivatives of one copy: Jacobian and Hessian nonzeros as functions, and their patterns."""
 
     jacobian: ca.Function  # (z, *args) -> nonzeros of dr/dz
@@ -68,8 +72,8 @@ class _Local:
     hessian_pattern: ca.Sparsity
 
 
-def _compiled(blocks: Sequence[Block], locals_: list[_Local], stem: str, required: bool
-              ) -> tuple[list[ca.Function], list[_Local]] | None:
+def _compiled(blocks: Sequence[Block], locals_: list[Derivatives], stem: str, required: bool
+              ) -> tuple[list[ca.Function], list[Derivatives]] | None:
     """The blocks, their Jacobians and Hessians as generated C in one cached library: (the blocks, their
     derivatives); None where no library can be built and `required` is false (SimulationError if it is true)."""
     functions = [f for b, loc in zip(blocks, locals_) for f in (b.fn, loc.jacobian, loc.hessian)]
@@ -84,7 +88,9 @@ def _compiled(blocks: Sequence[Block], locals_: list[_Local], stem: str, require
                          for k, loc in enumerate(locals_)]
 
 
-def _local(block: Block) -> _Local:
+def _local(block: Block) -> Derivatives:
+    if block.derivatives is not None:
+        return block.derivatives
     fn = block.fn
     z = ca.SX.sym("z", fn.size1_in(0))
     args = [ca.SX.sym(f"a{i}", fn.sparsity_in(i)) for i in range(1, fn.n_in())]
@@ -93,8 +99,8 @@ def _local(block: Block) -> _Local:
     jac = ca.jacobian(r, z)
     hess = ca.hessian(ca.dot(lam, r), z)[0]
     name = fn.name()
-    return _Local(ca.Function(f"{name}_jac", [z, *args], [jac.nz[:]]), jac.sparsity(),
-                  ca.Function(f"{name}_hess", [z, *args, lam], [hess.nz[:]]), hess.sparsity())
+    return Derivatives(ca.Function(f"{name}_jac", [z, *args], [jac.nz[:]]), jac.sparsity(),
+                       ca.Function(f"{name}_hess", [z, *args, lam], [hess.nz[:]]), hess.sparsity())
 
 
 class _Scatter:
