@@ -1,0 +1,449 @@
+"""The minimum-time NLP in condensed (multiple-shooting) Radau form: each interval's collocation states solved inside
+the interval by Newton's method, the NLP's variables only the node states, the controls and T.
+
+The discretisation is `ocp.collocation`'s (the same collocation equations, scales, path constraints at the Radau
+points, terminal conditions and objective), so the optimum is the full-space NLP's to solver tolerance; only the
+collocation states are no longer IPOPT's variables but the root Z(y) of G(Z; y) = 0 for the interval's
+y = (T, x_k, u_k). The bounds on the states become constraints at the collocation points. An interval is one block
+(`ocp.blocks`) whose value runs CasADi's `fast_newton` (generated C) from a guess of Z, and whose Jacobian and
+Lagrangian Hessian are the implicit function's, by the implicit-function theorem on SX expressions given the root:
+
+    Z_y = -G_Z⁻¹ G_y,  ∇²(λᵀr) = Wᵀ ∇²(λᵀr + νᵀG) W with W = [Z_y; I] and G_Zᵀ ν = -r_Zᵀ λ,
+
+all of it generated to C with the other blocks.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from dynamics import ccache
+from dynamics.errors import keyboard_interrupts
+
+from .blocks import Block, BlockNlp, Derivatives
+from .collocation import (
+    IPOPT_OPTIONS,
+    RECEDING_WARM_START_OPTIONS,
+    StructureError,
+    CollocationSolution,
+    MinimumTimeProblem,
+    Multipliers,
+    NlpData,
+    collocation_residuals,
+    problem_numbers,
+    radau_coefficients,
+    variable_layout,
+)
+
+__all__ = ["NEWTON_TOLERANCE", "NEWTON_ITERATIONS", "MAX_SLOTS", "CondensedTranscription", "interval_block",
+           "interval_library", "interval_pieces", "take_slots"]
+
+#: The inner Newton's stopping tolerance on its step in the collocation states, scaled [-]: it converges
+#: quadratically, so the root is then known to ~1e-20, and the residual reaches its rounding floor (~1e-11); far
+#: below IPOPT's tolerance (1e-7) on the same rows of the full-space NLP, so the two optima agree.
+NEWTON_TOLERANCE = 1e-10
+#: The inner Newton's iterations at most: from the shifted plan's collocation states it converges in 3; a root not
+#: found in these is an evaluation error for IPOPT (it shortens its step).
+NEWTON_ITERATIONS = 12
+
+
+def interval_pieces(problem: MinimumTimeProblem, C: np.ndarray, bounded: np.ndarray) -> list[ca.Function]:
+    """The SX pieces the interval's C driver (native/condensed_interval.c) is built from, dense outputs.
+
+    z = (T, x_k, u_k, x_{k+1}) scaled, y its first 1 + nx + nu entries; Z the d collocation states scaled;
+    q = (the interval's fraction of T, p, x_scale, u_scale); r(Z, z) = (x_{k+1} − Z_d, each path constraint / its
+    scale at each point, each bounded state at each point).
+
+    Parameters
+    ----------
+    problem : MinimumTimeProblem
+        The problem (its functions and sizes).
+    C : ndarray
+        Radau differentiation coefficients (`radau_coefficients`).
+    bounded : ndarray
+        Indices of the states with a finite bound (constraints at the collocation points).
+
+    Returns
+    -------
+    list of casadi.Function
+        cond_newton (Z, z, q) -> (G, G_Z); cond_outputs (Z, z, q) -> r; cond_first (Z, z, q) -> (G_y, r_Z, r_z);
+        cond_second (Z, z, q, λ, ν) -> the Hessian of λᵀr + νᵀG in (Z, y).
+    """
+    nx, nu, d = problem.x0.size, problem.u_scale.size, C.shape[0] - 1
+    n_p = problem.parameters.size
+    Z, z = ca.SX.sym("Z", nx * d), ca.SX.sym("z", 1 + 2 * nx + nu)
+    q = ca.SX.sym("q", 1 + n_p + nx + nu)
+    frac, ps, xs, us = q[0], q[1:1 + n_p], q[1 + n_p:1 + n_p + nx], q[1 + n_p + nx:]
+    y = z[:1 + nx + nu]
+    T, x, u, x_next = z[0], z[1:1 + nx], z[1 + nx:1 + nx + nu], z[1 + nx + nu:]
+    points = ca.reshape(Z, nx, d)
+    X = ca.horzcat(x, points) * ca.repmat(xs, 1, d + 1)
+    G = collocation_residuals(C, X, frac * T, lambda xx: problem.dynamics(xx, u * us, ps), xs)
+    rows = [x_next - points[:, d - 1]]
+    for c in problem.path:
+        rows.append(ca.vertcat(*[c.fn(X[:, j + 1], u * us, ps) / c.scale for j in range(d)]))
+    rows += [points[int(i), :].T for i in bounded]
+    r = ca.vertcat(*rows)
+    lam, nu_ = ca.SX.sym("lam", r.shape[0]), ca.SX.sym("nu", Z.shape[0])
+    hessian = ca.hessian(ca.dot(lam, r) + ca.dot(nu_, G), ca.vertcat(Z, y))[0]
+    dense = ca.densify
+    return [ca.Function("cond_newton", [Z, z, q], [G, dense(ca.jacobian(G, Z))]),
+            ca.Function("cond_outputs", [Z, z, q], [r]),
+            ca.Function("cond_first", [Z, z, q], [dense(ca.jacobian(G, y)), dense(ca.jacobian(r, Z)),
+                                                    dense(ca.jacobian(r, z))]),
+            ca.Function("cond_second", [Z, z, q, lam, nu_], [dense(hessian)])]
+
+
+#: Intervals whose inner solves the C driver keeps at once (its slots: each interval of each transcription in a
+#: process has its own root and factors); 512 is 17 re-plan transcriptions of 30 intervals.
+MAX_SLOTS = 512
+_slots_taken = [0]
+_DRIVER = Path(__file__).with_name("native") / "condensed_interval.c"
+#: The driver's exported functions (condensed_<name>).
+INTERVAL_FUNCTIONS = ("value", "root", "jacobian", "adjoint", "hessian")
+
+
+def interval_sources(problem: MinimumTimeProblem, C: np.ndarray, bounded: np.ndarray
+                     ) -> tuple[dict[str, str], dict[str, str]]:
+    """The C sources of the interval's inner Newton solve and its implicit derivatives: the generated pieces
+    (`interval_pieces`) and the driver (native/condensed_interval.c), and the header of their sizes.
+
+    Parameters
+    ----------
+    problem, C, bounded
+        As `interval_pieces`'.
+
+    Returns
+    -------
+    tuple of dict
+        The sources and the headers (`dynamics.ccache.library`'s).
+    """
+    pieces = interval_pieces(problem, C, bounded)
+    newton, outputs, first, second = pieces
+    nz, nq, nc, nr = (newton.nnz_in(1), newton.nnz_in(2), newton.nnz_in(0), outputs.nnz_out(0))
+    ny = first.size2_out(0)
+    sizes = {"NZ": nz, "NQ": nq, "NC": nc, "NR": nr, "NY": ny, "NW": ny + nc,
+             "SZ_IW": max(f.sz_iw() for f in pieces), "SZ_W": max(f.sz_w() for f in pieces), "MAX_SLOTS": MAX_SLOTS,
+             "NEWTON_TOLERANCE": repr(NEWTON_TOLERANCE), "NEWTON_ITERATIONS": NEWTON_ITERATIONS}
+    header = "".join(f"#define {name} {value}\n" for name, value in sizes.items())
+    return ({"condensed_parts.c": ccache.casadi_source("condensed_parts", pieces),
+             "condensed_interval.c": _DRIVER.read_text()}, {"condensed_sizes.h": header})
+
+
+def interval_library(problem: MinimumTimeProblem, C: np.ndarray, bounded: np.ndarray) -> dict[str, ca.Function]:
+    """The interval's inner Newton solve and its implicit derivatives as compiled C (built once, kept on disk).
+
+    Parameters
+    ----------
+    problem, C, bounded
+        As `interval_pieces`'.
+
+    Returns
+    -------
+    dict of str to casadi.Function
+        External functions of (z, q, Zg, slot[, λ]): "value" -> r, "root" -> Z, "jacobian" -> dr/dz (dense),
+        "adjoint" -> ν, "hessian" -> d²(λᵀr)/dz² (dense).
+
+    Raises
+    ------
+    dynamics.errors.SimulationError
+        If the library is not cached and cannot be compiled.
+    """
+    sources, headers = interval_sources(problem, C, bounded)
+    path = ccache.library("condensed_interval", sources, headers=headers)
+    return {name: ca.external(f"condensed_{name}", str(path)) for name in INTERVAL_FUNCTIONS}
+
+
+def take_slots(count: int) -> int:
+    """The first of `count` slots of the C driver for one transcription's intervals (ValueError when full)."""
+    first = _slots_taken[0]
+    if first + count > MAX_SLOTS:
+        raise ValueError(f"the condensed intervals' C driver keeps {MAX_SLOTS} intervals; {first} are taken")
+    _slots_taken[0] += count
+    return first
+
+
+def interval_block(functions: dict[str, ca.Function], variables: np.ndarray, q: ca.MX, guess: ca.MX, slots: ca.DM,
+                   rows: np.ndarray, nx: int) -> Block:
+    """The intervals as one block of `BlockNlp`: each copy's z = (T, x_k, u_k, x_{k+1}) at `variables`, its
+    outputs at `rows`, its constants q, the guess of its collocation states and its slot as columns.
+
+    The derivatives' patterns are the structural ones: every output depends on (T, x_k, u_k), only the continuity
+    rows (the first nx) on x_{k+1}, as its identity; only (T, x_k, u_k) have second derivatives.
+    """
+    nr, nz = functions["jacobian"].size_out(0)
+    ny = nz - nx
+    jacobian_mask = np.zeros((nr, nz), bool)
+    jacobian_mask[:, :ny] = True
+    jacobian_mask[np.arange(nx), ny + np.arange(nx)] = True
+    hessian_mask = np.zeros((nz, nz), bool)
+    hessian_mask[:ny, :ny] = True
+    z, q_, guess_, slot, lam = (ca.MX.sym(name, *functions["hessian"].size_in(i))
+                                for i, name in enumerate(("z", "q", "guess", "slot", "lam")))
+    patterns, wrapped = [], []
+    for name, mask, extra in (("jacobian", jacobian_mask, []), ("hessian", hessian_mask, [lam])):
+        pattern = ca.sparsify(ca.DM(mask.astype(float))).sparsity()
+        rows_, cols = (np.array(a) for a in pattern.get_triplet())
+        dense = ca.vec(functions[name](z, q_, guess_, slot, *extra))  # column-major
+        wrapped.append(ca.Function(f"interval_{name}", [z, q_, guess_, slot, *extra],
+                                   [dense[(cols * mask.shape[0] + rows_).tolist()]]))
+        patterns.append(pattern)
+    derivatives = Derivatives(wrapped[0], patterns[0], wrapped[1], patterns[1])
+    return Block(functions["value"], variables, (q, guess, slots), rows, derivatives)
+
+
+class CondensedTranscription:
+    """The condensed NLP of a full-space transcription's problem structure and mesh, solved in its layout.
+
+    w = [T, node states (N+1, nx), controls (N, nu)] scaled; g = for each interval (continuity x_{k+1} − Z_d, the
+    path constraints at its points, the bounded states at its points), then the terminal conditions. A solve takes
+    and returns the full-space layout (`RadauTranscription`'s guess, multipliers and `CollocationSolution`, its
+    collocation states the inner solve's), so the two are interchangeable.
+
+    Parameters
+    ----------
+    full : RadauTranscription
+        The full-space transcription (its mesh, its problem structure; it evaluates the reconstructed plan).
+    problem : MinimumTimeProblem
+        A problem of its structure (its numbers are not kept; which states are bounded is).
+    """
+
+    def __init__(self, full, problem: MinimumTimeProblem) -> None:
+        t_build = time.perf_counter()
+        self.full = full
+        self.fractions, self.tau = full.fractions, full.tau
+        nx, nu, N, d = self.shape = full.shape
+        _, C = radau_coefficients(d)
+        self.bounded = self._bounded(problem)
+        self.functions = interval_library(problem, C, self.bounded)
+        self.slot0 = take_slots(N)
+        n_p = problem.parameters.size
+        nr = self.functions["value"].size1_out(0)
+        self.n_rows = nr
+
+        P = ca.MX.sym("P", n_p + nx + nu + N * d * nx)  # the full NLP's parameters, then the guess of Z
+        w = ca.MX.sym("w", 1 + nx * (N + 1) + nu * N)
+        node = 1 + nx * np.arange(N + 1)[:, None] + np.arange(nx)
+        control = 1 + nx * (N + 1) + nu * np.arange(N)[:, None] + np.arange(nu)
+        self._node, self._control = node, control
+        q = ca.vertcat(ca.DM(self.fractions).T, ca.repmat(P[:n_p + nx + nu], 1, N))
+        guess = ca.reshape(P[n_p + nx + nu:], d * nx, N)
+        slots = ca.DM(self.slot0 + np.arange(N)).T
+        variables = np.hstack([np.zeros((N, 1), int), node[:-1], control, node[1:]])
+        stage_rows = nr * np.arange(N)[:, None] + np.arange(nr)
+        blocks = [interval_block(self.functions, variables, q, guess, slots, stage_rows, nx)]
+        blocks += _end_blocks(problem, P[:n_p], P[n_p:n_p + nx], node[-1:], nr * N, np.zeros((1, 1), int), control)
+        z = ca.reshape(w[variables.ravel().tolist()], variables.shape[1], N)
+        lam_stage = ca.MX.sym("lam_stage", nr, N)
+        extra = [ca.Function("condensed_nlp_root", [w, P], [self.functions["root"].map(N)(z, q, guess, slots)]),
+                 ca.Function("condensed_nlp_adjoint", [w, P, lam_stage],
+                             [self.functions["adjoint"].map(N)(z, q, guess, slots, lam_stage)])]
+        self._nlp, self._derivatives, native = compiled_nlp("condensed_nlp", w, P, blocks, extra,
+                                                            interval_sources(problem, C, self.bounded))
+        self._root, self._adjoint = native["condensed_nlp_root"], native["condensed_nlp_adjoint"]
+        self._maps(problem)
+        self._solvers: dict[tuple, ca.Function] = {}
+        self.build_time_s = time.perf_counter() - t_build
+
+    def _bounded(self, problem: MinimumTimeProblem) -> np.ndarray:
+        return np.flatnonzero(np.isfinite(problem.x_lower) | np.isfinite(problem.x_upper))
+
+    def _maps(self, problem: MinimumTimeProblem) -> None:
+        """Where each condensed variable and row is in the full-space NLP: x_from (condensed variable -> full
+        variable); rows from a full row (g_from ≥ 0) or a full variable's bound (x_bound_from ≥ 0)."""
+        nx, nu, N, d = self.shape
+        node, point, control = variable_layout(nx, nu, N, d)
+        self.x_from = np.concatenate([[0], node.ravel(), control.ravel()])
+        n_coll, n_eq = nx * d * N, nx * d * N + nx * N
+        g_from, x_bound_from = [], []
+        for k in range(N):
+            g_from += list(n_coll + k * nx + np.arange(nx))
+            x_bound_from += [-1] * nx
+            for c in range(len(problem.path)):
+                g_from += list(n_eq + c * d * N + k * d + np.arange(d))
+                x_bound_from += [-1] * d
+            for i in self.bounded:
+                g_from += [-1] * d
+                x_bound_from += list(point[k * d + np.arange(d), i])
+        n_term = problem.terminal.size1_out(0)
+        g_from += list(n_eq + len(problem.path) * d * N + np.arange(n_term))
+        x_bound_from += [-1] * n_term
+        self.g_from, self.x_bound_from = np.array(g_from), np.array(x_bound_from)
+        self.point = point
+
+    def data(self, problem: MinimumTimeProblem, guess: np.ndarray) -> tuple[NlpData, NlpData]:
+        """The full-space numbers of a problem and the condensed ones (the guess's collocation states in p)."""
+        if not np.array_equal(self._bounded(problem), self.bounded):
+            raise StructureError("a problem with other bounded states cannot reuse this condensed transcription")
+        full = self.full.data(problem)
+        from_g, from_x = self.g_from >= 0, self.x_bound_from >= 0
+        lbg, ubg = np.empty(self.g_from.size), np.empty(self.g_from.size)
+        for bound, (g_bound, x_bound) in ((lbg, (full.lbg, full.lbx)), (ubg, (full.ubg, full.ubx))):
+            bound[from_g] = g_bound[self.g_from[from_g]]
+            bound[from_x] = x_bound[self.x_bound_from[from_x]]
+        p = np.concatenate([full.p, guess[self.point.ravel()]])
+        return full, NlpData(p, full.lbx[self.x_from], full.ubx[self.x_from], lbg, ubg)
+
+    def multipliers_from_full(self, lam: Multipliers) -> Multipliers:
+        """Full-space multipliers in the condensed layout (the collocation rows' are the inner solve's own)."""
+        from_g, from_x = self.g_from >= 0, self.x_bound_from >= 0
+        lam_g = np.zeros(self.g_from.size)
+        lam_g[from_g] = lam.lam_g[self.g_from[from_g]]
+        lam_g[from_x] = lam.lam_x[self.x_bound_from[from_x]]
+        return Multipliers(lam.lam_x[self.x_from], lam_g, lam.lam_p)
+
+    def solver_for(self, warm: bool, max_iterations: int | None, max_wall_time_s: float | None = None
+                   ) -> ca.Function:
+        """IPOPT on the condensed NLP with the re-plans' options (`RECEDING_WARM_START_OPTIONS` when warm)."""
+        key = (warm, max_iterations, max_wall_time_s)
+        if key not in self._solvers:
+            options = {**IPOPT_OPTIONS, **(RECEDING_WARM_START_OPTIONS if warm else {})}
+            if max_iterations is not None:
+                options["max_iter"] = min(options["max_iter"], max_iterations)
+            if max_wall_time_s is not None:
+                options["max_wall_time"] = float(max_wall_time_s)
+            self._solvers[key] = ca.nlpsol("min_time_condensed", "ipopt", self._nlp, {
+                "print_time": False, "calc_lam_x": False, "calc_lam_p": False, "no_nlp_grad": True,
+                "ipopt": options, **self._derivatives})
+        return self._solvers[key]
+
+    def solve(self, guess: np.ndarray, problem: MinimumTimeProblem, multipliers: Multipliers | None = None,
+              max_iterations: int | None = None, max_wall_time_s: float | None = None) -> CollocationSolution:
+        """IPOPT on the condensed NLP from a full-space guess (and multipliers), answered in the full-space layout.
+
+        Parameters
+        ----------
+        guess : ndarray
+            The full-space scaled variable vector (`RadauTranscription.guess_from`); its collocation states start
+            the inner Newton solves.
+        problem : MinimumTimeProblem
+            A problem of this structure.
+        multipliers : Multipliers or None
+            Full-space multipliers to start from (`RadauTranscription.shifted_multipliers`); None: a primal start.
+        max_iterations : int or None
+            IPOPT's cap; None: `IPOPT_OPTIONS`' 800.
+        max_wall_time_s : float or None
+            IPOPT's wall-time limit [s]; None: none.
+
+        Returns
+        -------
+        CollocationSolution
+            The plan in the full-space layout: the collocation states the inner solve's at the answer, the
+            constraint violation over the full-space constraints, multipliers of every full-space row.
+        """
+        full, data = self.data(problem, guess)
+        warm = multipliers is not None
+        solver = self.solver_for(warm, max_iterations, max_wall_time_s)
+        arguments = dict(x0=guess[self.x_from], p=data.p, lbx=data.lbx, ubx=data.ubx, lbg=data.lbg, ubg=data.ubg)
+        if warm:
+            start = self.multipliers_from_full(multipliers)
+            arguments.update(lam_x0=start.lam_x, lam_g0=start.lam_g)
+        t0 = time.perf_counter()
+        with keyboard_interrupts():
+            result = solver(**arguments)
+        stats = solver.stats()
+        w_c = np.array(result["x"]).ravel()
+        lam_c = Multipliers(np.array(result["lam_x"]).ravel(), np.array(result["lam_g"]).ravel(),
+                            np.full(full.p.size, np.nan))
+        w, lam = self.to_full(w_c, data.p, lam_c, guess)
+        solve_time = time.perf_counter() - t0
+        g = np.array(self.full._blocks.evaluation(w, full.p)[1]).ravel()
+        return self.full.solution(w, g, float(result["f"]), lam, full, bool(stats["success"]),
+                                  str(stats["return_status"]), int(stats["iter_count"]), solve_time, warm)
+
+    def to_full(self, w_c: np.ndarray, p: np.ndarray, lam_c: Multipliers, guess: np.ndarray
+                ) -> tuple[np.ndarray, Multipliers]:
+        """A condensed answer in the full-space layout: the inner solve's collocation states, the collocation
+        rows' multipliers its adjoint."""
+        nx, nu, N, d = self.shape
+        w = np.zeros(guess.size)
+        w[self.x_from] = w_c
+        w[self.point.ravel()] = np.array(self._root(w_c, p)).T.ravel()
+        nu_ = np.array(self._adjoint(w_c, p, lam_c.lam_g[:self.n_rows * N].reshape(N, self.n_rows).T))
+        lam_x = np.zeros(guess.size)
+        lam_x[self.x_from] = lam_c.lam_x
+        lam_g = np.zeros(self.full.solver.size1_in("lam_g0"))
+        from_g, from_x = self.g_from >= 0, self.x_bound_from >= 0
+        lam_g[self.g_from[from_g]] = lam_c.lam_g[from_g]
+        lam_x[self.x_bound_from[from_x]] = lam_c.lam_g[from_x]
+        lam_g[:nx * d * N] = nu_.T.ravel()
+        return w, Multipliers(lam_x, lam_g, lam_c.lam_p)
+
+
+def compiled_nlp(stem: str, w: ca.MX, P: ca.MX, blocks: list[Block], extra: list[ca.Function],
+                 interval: tuple[dict[str, str], dict[str, str]]) -> tuple[ca.Function, dict, dict]:
+    """An NLP of blocks with condensed intervals, its derivatives (and extra functions of it) as one compiled library.
+
+    Parameters
+    ----------
+    stem : str
+        The library's name stem, also the prefix of its functions' names.
+    w, P : casadi.MX
+        The variables and the parameters.
+    blocks : list of Block
+        The NLP's blocks (`BlockNlp`), the intervals' calling the driver's functions.
+    extra : list of casadi.Function
+        More functions of the same graph, compiled with it (looked up by their names).
+    interval : tuple of dict
+        The intervals' sources and headers (`interval_sources`).
+
+    Returns
+    -------
+    tuple
+        The NLP as a function (x, p) -> (f, g), the derivative options of `nlpsol` (jac_g, grad_f, hess_lag),
+        and the compiled functions by name (and "f", the objective as a CasADi function, which a solver that
+        differentiates the NLP itself differentiates with the compiled g).
+    """
+    nlp = BlockNlp(w, P, blocks, compiled=False, name=f"{stem}_blocks")
+    lam_f, lam_g = nlp.hess_lag.mx_in(2), nlp.hess_lag.mx_in(3)
+    _, jac_g = nlp.jac_g(w, P)
+    triu = nlp.hess_lag(w, P, lam_f, lam_g)
+    functions = [ca.Function(f"{stem}_fg", [w, P], [nlp.f, nlp.g]),
+                 ca.Function(f"{stem}_jac_g", [w, P], nlp.jac_g(w, P)),
+                 ca.Function(f"{stem}_grad_f", [w, P], nlp.grad_f(w, P)),
+                 ca.Function(f"{stem}_hess_lag", [w, P, lam_f, lam_g], [triu]), *extra]
+    # the constraints and their derivatives under the names CasADi looks for in an external's library (jac_<g>,
+    # adj1_<g>, jac_adj1_<g>), for a solver that differentiates the NLP itself (with f as an expression): nothing
+    # is differentiated in p, and the Hessian's block is the only second derivative (in w)
+    n_w, n_p, n_g = w.shape[0], P.shape[0], nlp.g.shape[0]
+    g_out, x_bar, p_bar = ca.MX.sym("g", n_g), ca.MX.sym("x_bar", n_w), ca.MX.sym("p_bar", n_p)
+    triu_g = nlp.hess_lag(w, P, 0.0, lam_g)
+    functions += [ca.Function(f"{stem}_g", [w, P], [nlp.g]),
+                  ca.Function(f"jac_{stem}_g", [w, P, g_out], [jac_g, ca.MX(n_g, n_p)]),
+                  ca.Function(f"adj1_{stem}_g", [w, P, g_out, lam_g], [ca.mtimes(jac_g.T, lam_g), ca.MX(n_p, 1)]),
+                  ca.Function(f"jac_adj1_{stem}_g", [w, P, g_out, lam_g, x_bar, p_bar],
+                              [triu_g + triu_g.T - ca.diag(ca.diag(triu_g)), ca.MX(n_w, n_p), ca.MX(n_w, n_g),
+                               ca.MX(n_w, n_g), ca.MX(n_p, n_w), ca.MX(n_p, n_p), ca.MX(n_p, n_g), ca.MX(n_p, n_g)])]
+    sources, headers = interval
+    path = str(ccache.library(stem, {**sources, f"{stem}.c": ccache.casadi_source(stem, functions)}, headers=headers))
+    native = {f.name(): ca.external(f.name(), path) for f in functions}
+    x, p = ca.MX.sym("x", w.shape[0]), ca.MX.sym("p", P.shape[0])
+    lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", nlp.g.shape[0])
+    derivatives = {
+        "jac_g": ca.Function("jac_g", [x, p], native[f"{stem}_jac_g"](x, p), ["x", "p"], ["g", "jac_g_x"]),
+        "grad_f": ca.Function("grad_f", [x, p], native[f"{stem}_grad_f"](x, p), ["x", "p"], ["f", "grad_f_x"]),
+        "hess_lag": ca.Function("hess_lag", [x, p, lam_f, lam_g], [native[f"{stem}_hess_lag"](x, p, lam_f, lam_g)],
+                                ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])}
+    fg = ca.Function("nlp", [x, p], native[f"{stem}_fg"](x, p), ["x", "p"], ["f", "g"])
+    native["f"] = ca.Function(f"{stem}_f", [w, P], [nlp.f])
+    return fg, derivatives, native
+
+
+def _end_blocks(problem: MinimumTimeProblem, ps: ca.MX, xs: ca.MX, last_node: np.ndarray, first_row: int,
+                final_time: np.ndarray, control: np.ndarray) -> list[Block]:
+    """The terminal conditions (rows from first_row), the final time and the control smoothing as blocks."""
+    nx, nu = problem.x0.size, problem.u_scale.size
+    p_sym, xs_sym, xN = ca.SX.sym("p", problem.parameters.size), ca.SX.sym("xs", nx), ca.SX.sym("xN", nx)
+    terminal = problem.terminal(xN * xs_sym, p_sym) / ca.DM(problem.terminal_scale)
+    blocks = [Block(ca.Function("terminal", [xN, p_sym, xs_sym], [terminal]), last_node, (ps, xs),
+                    first_row + np.arange(terminal.shape[0])[None, :])]
+    T = ca.SX.sym("T")
+    blocks.append(Block(ca.Function("final_time", [T], [T]), final_time))
+    if control.shape[0] > 1:
+        du = ca.SX.sym("du", 2 * nu)
+        smoothing = problem.control_smoothing * ca.sumsqr(du[nu:] - du[:nu])
+        blocks.append(Block(ca.Function("smoothing", [du], [smoothing]), np.hstack([control[:-1], control[1:]])))
+    return blocks

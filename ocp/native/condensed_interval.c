@@ -1,0 +1,301 @@
+/* One interval of the condensed Radau NLP (ocp/condensed.py): its collocation states Z solved from G(Z; y) = 0 by
+ * Newton's method, the interval's outputs r(Z, z), their Jacobian and the Lagrangian Hessian of the implicit
+ * function, as CasADi external functions (the C API CasADi generates: arg, res, iw, w, mem).
+ *
+ * z = (T, x_k, u_k, x_{k+1}) scaled, its first NY entries y = (T, x_k, u_k) are what Z depends on; q the
+ * interval's constants (its mesh fraction, the model parameters, the scales); Zg the guess of Z; slot the
+ * interval's number. The residual's pieces come from CasADi-generated SX functions (cond_newton, cond_outputs,
+ * cond_first, cond_second, compiled beside this file; the sizes in condensed_sizes.h):
+ *
+ *   Z_y = -G_Z^-1 G_y,   J = r_z + r_Z Z_y (on y's columns),
+ *   G_Z^T nu = -r_Z^T lam,   H = W^T Hess_{(Z,y)}(lam^T r + nu^T G) W,  W = [Z_y; I].
+ *
+ * Each slot keeps its last root and the LU factors of G_Z there: the value, the Jacobian and the Hessian at one
+ * point (what an interior-point iteration asks for) run Newton once, and a new point starts Newton from the slot's
+ * last root while the constants are unchanged (within one NLP solve), else from Zg. A root not found within
+ * NEWTON_ITERATIONS (or a singular G_Z) returns 1: the solver sees an evaluation error and shortens its step.
+ */
+#include <math.h>
+#include <string.h>
+
+#include "condensed_sizes.h"
+
+typedef long long int casadi_int;
+typedef double casadi_real;
+#define EXPORT __attribute__((visibility("default")))
+
+int cond_newton(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int cond_outputs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int cond_first(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+int cond_second(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
+
+typedef struct {
+    int valid, converged, sensitive; /* sensitive: Zy, rZ, rz hold the first derivatives at Z */
+    double z[NZ], q[NQ], Z[NC], LU[NC * NC], Zy[NC * NY], rZ[NR * NC], rz[NR * NZ];
+    int piv[NC];
+} Slot;
+
+static Slot slots[MAX_SLOTS];
+static casadi_int iw_[SZ_IW + 1];
+static double w_[SZ_W + 1];
+static const double zeros_[NZ + NQ + NC + NR + 1];
+
+/* LU with partial pivoting of the n x n column-major A in place (P A = L U); 1 if singular. */
+static int lu(double* A, int* piv, int n) {
+    for (int k = 0; k < n; ++k) {
+        int p = k;
+        for (int i = k + 1; i < n; ++i)
+            if (fabs(A[i + k * n]) > fabs(A[p + k * n])) p = i;
+        if (!(fabs(A[p + k * n]) > 0.0)) return 1;
+        piv[k] = p;
+        if (p != k)
+            for (int j = 0; j < n; ++j) {
+                double t = A[k + j * n];
+                A[k + j * n] = A[p + j * n];
+                A[p + j * n] = t;
+            }
+        double inv = 1.0 / A[k + k * n];
+        for (int i = k + 1; i < n; ++i) A[i + k * n] *= inv;
+        for (int j = k + 1; j < n; ++j) {
+            double a = A[k + j * n];
+            if (a != 0.0)
+                for (int i = k + 1; i < n; ++i) A[i + j * n] -= A[i + k * n] * a;
+        }
+    }
+    return 0;
+}
+
+/* A x = b, b overwritten by x. */
+static void lu_solve(const double* LU, const int* piv, double* b, int n) {
+    for (int k = 0; k < n; ++k) {
+        double t = b[k];
+        b[k] = b[piv[k]];
+        b[piv[k]] = t;
+    }
+    for (int k = 0; k < n; ++k)
+        for (int i = k + 1; i < n; ++i) b[i] -= LU[i + k * n] * b[k];
+    for (int k = n - 1; k >= 0; --k) {
+        b[k] /= LU[k + k * n];
+        for (int i = 0; i < k; ++i) b[i] -= LU[i + k * n] * b[k];
+    }
+}
+
+/* A^T x = b, b overwritten by x. */
+static void lu_solve_transposed(const double* LU, const int* piv, double* b, int n) {
+    for (int k = 0; k < n; ++k) {
+        double s = b[k];
+        for (int i = 0; i < k; ++i) s -= LU[i + k * n] * b[i];
+        b[k] = s / LU[k + k * n];
+    }
+    for (int k = n - 1; k >= 0; --k) {
+        double s = b[k];
+        for (int i = k + 1; i < n; ++i) s -= LU[i + k * n] * b[i];
+        b[k] = s;
+    }
+    for (int k = n - 1; k >= 0; --k) {
+        double t = b[k];
+        b[k] = b[piv[k]];
+        b[piv[k]] = t;
+    }
+}
+
+/* Newton from Z (in place) on the slot's LU buffer, until a step is at most NEWTON_TOLERANCE: 0 if converged, the
+ * LU factors of G_Z kept (at the point before the last step, which moved Z by no more than the tolerance). */
+static int newton(Slot* s, double* Z, const double* z, const double* q) {
+    double G[NC];
+    const double* arg[3] = {Z, z, q};
+    double* res[2] = {G, s->LU};
+    for (int it = 0; it <= NEWTON_ITERATIONS; ++it) {
+        if (cond_newton(arg, res, iw_, w_, 0) || lu(s->LU, s->piv, NC)) return 1;
+        lu_solve(s->LU, s->piv, G, NC);
+        double step = 0.0;
+        for (int i = 0; i < NC; ++i) {
+            double a = fabs(G[i]);
+            if (!(a <= step)) step = isnan(a) ? INFINITY : a;
+            Z[i] -= G[i];
+        }
+        if (step <= NEWTON_TOLERANCE) return 0;
+        if (!isfinite(step)) return 1;
+    }
+    return 1;
+}
+
+/* The slot's root at (z, q): cached, else Newton from its last root moved by its sensitivities (same q; or
+ * unmoved if it has none) or from Zg. 0 if found. */
+static int root(int k, const double* z, const double* q, const double* Zg) {
+    if (k < 0 || k >= MAX_SLOTS) return 1;
+    Slot* s = &slots[k];
+    int same_q = s->valid && !memcmp(s->q, q, sizeof s->q);
+    if (same_q && !memcmp(s->z, z, sizeof s->z)) return !s->converged;
+    double Z[NC];
+    memcpy(Z, same_q ? s->Z : Zg, sizeof Z);
+    if (same_q && s->sensitive)
+        for (int c = 0; c < NY; ++c) {
+            double dy = z[c] - s->z[c];
+            if (dy != 0.0)
+                for (int i = 0; i < NC; ++i) Z[i] += s->Zy[i + c * NC] * dy;
+        }
+    int failed = newton(s, Z, z, q);
+    if (failed && same_q) {
+        memcpy(Z, Zg, sizeof Z);
+        failed = newton(s, Z, z, q);
+    }
+    memcpy(s->Z, Z, sizeof Z);
+    memcpy(s->z, z, sizeof s->z);
+    memcpy(s->q, q, sizeof s->q);
+    s->valid = 1;
+    s->sensitive = 0;
+    s->converged = !failed;
+    return failed;
+}
+
+static const double* given(const double* a) { return a ? a : zeros_; }
+
+#define INPUTS                                                                 \
+    const double *z = given(arg[0]), *q = given(arg[1]), *Zg = given(arg[2]); \
+    int k = (int)given(arg[3])[0];                                             \
+    if (root(k, z, q, Zg)) return 1;                                           \
+    Slot* s = &slots[k];
+
+/* The sensitivities Z_y (NC x NY) and the first-derivative pieces r_Z, r_z at the slot's root, kept in it. */
+static int first(Slot* s, const double* z, const double* q) {
+    if (s->sensitive) return 0;
+    const double* arg[3] = {s->Z, z, q};
+    double* res[3] = {s->Zy, s->rZ, s->rz};
+    if (cond_first(arg, res, iw_, w_, 0)) return 1; /* Zy holds G_y here */
+    for (int c = 0; c < NY; ++c) {
+        double* col = s->Zy + c * NC;
+        lu_solve(s->LU, s->piv, col, NC);
+        for (int i = 0; i < NC; ++i) col[i] = -col[i];
+    }
+    s->sensitive = 1;
+    return 0;
+}
+
+EXPORT int condensed_value(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+    INPUTS
+    if (!res[0]) return 0;
+    const double* a[3] = {s->Z, z, q};
+    return cond_outputs(a, res, iw_, w_, 0);
+}
+
+EXPORT int condensed_root(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+    INPUTS
+    if (res[0]) memcpy(res[0], s->Z, sizeof s->Z);
+    return 0;
+}
+
+EXPORT int condensed_jacobian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+    INPUTS
+    if (!res[0]) return 0;
+    if (first(s, z, q)) return 1;
+    const double *Zy = s->Zy, *rZ = s->rZ;
+    double* J = res[0];
+    memcpy(J, s->rz, sizeof s->rz);
+    for (int j = 0; j < NC; ++j) /* r_Z is sparse: each row picks a point's states */
+        for (int i = 0; i < NR; ++i) {
+            double a = rZ[i + j * NR];
+            if (a != 0.0)
+                for (int c = 0; c < NY; ++c) J[i + c * NR] += a * Zy[j + c * NC];
+        }
+    return 0;
+}
+
+/* nu from G_Z^T nu = -r_Z^T lam. */
+static void adjoint(Slot* s, const double* rZ, const double* lam, double* nu) {
+    for (int j = 0; j < NC; ++j) {
+        double t = 0.0;
+        for (int i = 0; i < NR; ++i) t -= rZ[i + j * NR] * lam[i];
+        nu[j] = t;
+    }
+    lu_solve_transposed(s->LU, s->piv, nu, NC);
+}
+
+EXPORT int condensed_adjoint(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+    INPUTS
+    if (!res[0]) return 0;
+    if (first(s, z, q)) return 1;
+    adjoint(s, s->rZ, given(arg[4]), res[0]);
+    return 0;
+}
+
+EXPORT int condensed_hessian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+    INPUTS
+    static double nu[NC], Hf[NW * NW], HW[NW * NY];
+    if (!res[0]) return 0;
+    const double* lam = given(arg[4]);
+    if (first(s, z, q)) return 1;
+    const double* Zy = s->Zy;
+    adjoint(s, s->rZ, lam, nu);
+    const double* a[5] = {s->Z, z, q, lam, nu};
+    double* r[1] = {Hf};
+    if (cond_second(a, r, iw_, w_, 0)) return 1;
+    for (int c = 0; c < NY; ++c) /* HW = Hf W */
+        for (int i = 0; i < NW; ++i) HW[i + c * NW] = Hf[i + (NC + c) * NW];
+    for (int j = 0; j < NC; ++j) /* Hf is sparse: the points' states are coupled only through T and u */
+        for (int i = 0; i < NW; ++i) {
+            double a = Hf[i + j * NW];
+            if (a != 0.0)
+                for (int c = 0; c < NY; ++c) HW[i + c * NW] += a * Zy[j + c * NC];
+        }
+    double* H = res[0];
+    memset(H, 0, sizeof(double) * NZ * NZ);
+    for (int c = 0; c < NY; ++c)
+        for (int a2 = 0; a2 <= c; ++a2) {  /* W^T HW, symmetric */
+            double t1 = HW[NC + a2 + c * NW], t2 = HW[NC + c + a2 * NW];
+            for (int j = 0; j < NC; ++j) {
+                t1 += Zy[j + a2 * NC] * HW[j + c * NW];
+                t2 += Zy[j + c * NC] * HW[j + a2 * NW];
+            }
+            H[a2 + c * NZ] = H[c + a2 * NZ] = 0.5 * (t1 + t2);
+        }
+    return 0;
+}
+
+/* CasADi's external-function interface of the five functions: their inputs (z, q, Zg, slot[, lam]) and
+ * outputs, all dense. */
+static const casadi_int* dense(casadi_int rows, casadi_int cols) {
+    static casadi_int buffers[16][3 + NZ + 1 + NR * NZ + NZ * NZ];
+    static int used = 0;
+    for (int b = 0; b < used; ++b)
+        if (buffers[b][0] == rows && buffers[b][1] == cols) return buffers[b];
+    casadi_int* sp = buffers[used++];
+    sp[0] = rows;
+    sp[1] = cols;
+    for (casadi_int c = 0; c <= cols; ++c) sp[2 + c] = c * rows;
+    for (casadi_int c = 0; c < cols; ++c)
+        for (casadi_int r = 0; r < rows; ++r) sp[2 + cols + 1 + c * rows + r] = r;
+    return sp;
+}
+
+static const casadi_int* input_sparsity(casadi_int i) {
+    switch (i) {
+        case 0: return dense(NZ, 1);
+        case 1: return dense(NQ, 1);
+        case 2: return dense(NC, 1);
+        case 3: return dense(1, 1);
+        case 4: return dense(NR, 1);
+        default: return 0;
+    }
+}
+
+static int work(casadi_int* sz_arg, casadi_int* sz_res, casadi_int* sz_iw, casadi_int* sz_w) {
+    if (sz_arg) *sz_arg = 5;
+    if (sz_res) *sz_res = 1;
+    if (sz_iw) *sz_iw = 0;
+    if (sz_w) *sz_w = 0;
+    return 0;
+}
+
+#define INTERFACE(name, inputs, rows, cols)                                                              \
+    EXPORT casadi_int name##_n_in(void) { return inputs; }                                                 \
+    EXPORT casadi_int name##_n_out(void) { return 1; }                                                     \
+    EXPORT const casadi_int* name##_sparsity_in(casadi_int i) { return i < inputs ? input_sparsity(i) : 0; } \
+    EXPORT const casadi_int* name##_sparsity_out(casadi_int i) { return i == 0 ? dense(rows, cols) : 0; }  \
+    EXPORT int name##_work(casadi_int* a, casadi_int* r, casadi_int* iw, casadi_int* w) { return work(a, r, iw, w); }
+
+INTERFACE(condensed_value, 4, NR, 1)
+INTERFACE(condensed_root, 4, NC, 1)
+INTERFACE(condensed_jacobian, 4, NR, NZ)
+INTERFACE(condensed_adjoint, 5, NC, 1)
+INTERFACE(condensed_hessian, 5, NZ, NZ)
