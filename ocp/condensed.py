@@ -38,7 +38,7 @@ from .collocation import (
     variable_layout,
 )
 
-__all__ = ["NEWTON_TOLERANCE", "NEWTON_ITERATIONS", "MAX_SLOTS", "CondensedTranscription", "interval_block",
+__all__ = ["INNER_SOLVE_FAILED", "NEWTON_TOLERANCE", "NEWTON_ITERATIONS", "MAX_SLOTS", "CondensedTranscription", "interval_block",
            "interval_library", "interval_pieces", "take_slots"]
 
 #: The inner Newton's stopping tolerance on its step in the collocation states, scaled [-]: it converges
@@ -48,6 +48,9 @@ NEWTON_TOLERANCE = 1e-10
 #: The inner Newton's iterations at most: from the shifted plan's collocation states it converges in 3; a root not
 #: found in these is an evaluation error for IPOPT (it shortens its step).
 NEWTON_ITERATIONS = 12
+#: The status of a condensed solve whose last point has no inner root (its plan keeps the guess's collocation
+#: states, so its full-space constraint violation shows it and it is never taken).
+INNER_SOLVE_FAILED = "Inner_Solve_Failed"
 
 
 def interval_pieces(problem: MinimumTimeProblem, C: np.ndarray, bounded: np.ndarray) -> list[ca.Function]:
@@ -97,8 +100,9 @@ def interval_pieces(problem: MinimumTimeProblem, C: np.ndarray, bounded: np.ndar
             ca.Function("cond_second", [Z, z, q, lam, nu_], [dense(hessian)])]
 
 
-#: Intervals whose inner solves the C driver keeps at once (its slots: each interval of each transcription in a
-#: process has its own root and factors); 512 is 17 re-plan transcriptions of 30 intervals.
+#: Intervals whose inner solves the C driver keeps at once (its slots: each interval of a transcription has its own
+#: root and factors); 512 is 17 re-plan transcriptions of 30 intervals. Slots are reused after that: a slot keeps a
+#: root only for the very numbers it was found for, so sharing one costs time, never correctness.
 MAX_SLOTS = 512
 _slots_taken = [0]
 _DRIVER = Path(__file__).with_name("native") / "condensed_interval.c"
@@ -158,10 +162,12 @@ def interval_library(problem: MinimumTimeProblem, C: np.ndarray, bounded: np.nda
 
 
 def take_slots(count: int) -> int:
-    """The first of `count` slots of the C driver for one transcription's intervals (ValueError when full)."""
+    """The first of `count` consecutive slots of the C driver for one transcription's intervals (`MAX_SLOTS`)."""
+    if count > MAX_SLOTS:
+        raise ValueError(f"intervals: at most {MAX_SLOTS} (the condensed intervals' C driver's slots), got {count}")
+    if _slots_taken[0] + count > MAX_SLOTS:
+        _slots_taken[0] = 0
     first = _slots_taken[0]
-    if first + count > MAX_SLOTS:
-        raise ValueError(f"the condensed intervals' C driver keeps {MAX_SLOTS} intervals; {first} are taken")
     _slots_taken[0] += count
     return first
 
@@ -348,11 +354,18 @@ class CondensedTranscription:
         w_c = np.array(result["x"]).ravel()
         lam_c = Multipliers(np.array(result["lam_x"]).ravel(), np.array(result["lam_g"]).ravel(),
                             np.full(full.p.size, np.nan))
-        w, lam = self.to_full(w_c, data.p, lam_c, guess)
+        success, status = bool(stats["success"]), str(stats["return_status"])
+        try:
+            w, lam = self.to_full(w_c, data.p, lam_c, guess)
+        except RuntimeError:  # no inner root at IPOPT's last point (it stopped on evaluation errors)
+            w, lam = guess.copy(), Multipliers(np.zeros(guess.size), np.zeros(self.full.solver.size1_in("lam_g0")),
+                                               lam_c.lam_p)
+            w[self.x_from] = w_c
+            success, status = False, INNER_SOLVE_FAILED
         solve_time = time.perf_counter() - t0
         g = np.array(self.full._blocks.evaluation(w, full.p)[1]).ravel()
-        return self.full.solution(w, g, float(result["f"]), lam, full, bool(stats["success"]),
-                                  str(stats["return_status"]), int(stats["iter_count"]), solve_time, warm)
+        return self.full.solution(w, g, float(result["f"]), lam, full, success, status, int(stats["iter_count"]),
+                                  solve_time, warm)
 
     def to_full(self, w_c: np.ndarray, p: np.ndarray, lam_c: Multipliers, guess: np.ndarray
                 ) -> tuple[np.ndarray, Multipliers]:

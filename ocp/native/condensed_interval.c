@@ -12,7 +12,8 @@
  *
  * Each slot keeps its last root and the LU factors of G_Z there: the value, the Jacobian and the Hessian at one
  * point (what an interior-point iteration asks for) run Newton once, and a new point starts Newton from the slot's
- * last root while the constants are unchanged (within one NLP solve), else from Zg. A root not found within
+ * last root moved by its sensitivities while the constants and the guess are unchanged (within one NLP solve),
+ * else from Zg. A root not found within
  * NEWTON_ITERATIONS (or a singular G_Z) returns 1: the solver sees an evaluation error and shortens its step.
  */
 #include <math.h>
@@ -31,7 +32,7 @@ int cond_second(const casadi_real** arg, casadi_real** res, casadi_int* iw, casa
 
 typedef struct {
     int valid, converged, sensitive; /* sensitive: Zy, rZ, rz hold the first derivatives at Z */
-    double z[NZ], q[NQ], Z[NC], LU[NC * NC], Zy[NC * NY], rZ[NR * NC], rz[NR * NZ];
+    double z[NZ], q[NQ], Zg[NC], Z[NC], LU[NC * NC], Zy[NC * NY], rZ[NR * NC], rz[NR * NZ];
     int piv[NC];
 } Slot;
 
@@ -120,29 +121,31 @@ static int newton(Slot* s, double* Z, const double* z, const double* q) {
     return 1;
 }
 
-/* The slot's root at (z, q): cached, else Newton from its last root moved by its sensitivities (same q; or
- * unmoved if it has none) or from Zg. 0 if found. */
+/* The slot's root at (z, q) from the guess Zg: cached, else Newton from the slot's last root moved by its
+ * sensitivities (when it was found from the same q and Zg: within one NLP solve), else from Zg. 0 if found. A root is
+ * only ever reused for the same guess: the collocation equations may have other roots far from the guess. */
 static int root(int k, const double* z, const double* q, const double* Zg) {
     if (k < 0 || k >= MAX_SLOTS) return 1;
     Slot* s = &slots[k];
-    int same_q = s->valid && !memcmp(s->q, q, sizeof s->q);
-    if (same_q && !memcmp(s->z, z, sizeof s->z)) return !s->converged;
+    int same = s->valid && !memcmp(s->q, q, sizeof s->q) && !memcmp(s->Zg, Zg, sizeof s->Zg);
+    if (same && !memcmp(s->z, z, sizeof s->z)) return !s->converged;
     double Z[NC];
-    memcpy(Z, same_q ? s->Z : Zg, sizeof Z);
-    if (same_q && s->sensitive)
+    memcpy(Z, same ? s->Z : Zg, sizeof Z);
+    if (same && s->sensitive)
         for (int c = 0; c < NY; ++c) {
             double dy = z[c] - s->z[c];
             if (dy != 0.0)
                 for (int i = 0; i < NC; ++i) Z[i] += s->Zy[i + c * NC] * dy;
         }
     int failed = newton(s, Z, z, q);
-    if (failed && same_q) {
+    if (failed && same) {
         memcpy(Z, Zg, sizeof Z);
         failed = newton(s, Z, z, q);
     }
     memcpy(s->Z, Z, sizeof Z);
     memcpy(s->z, z, sizeof s->z);
     memcpy(s->q, q, sizeof s->q);
+    memcpy(s->Zg, Zg, sizeof s->Zg);
     s->valid = 1;
     s->sensitive = 0;
     s->converged = !failed;
