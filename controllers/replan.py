@@ -21,14 +21,15 @@ from ocp.collocation import (
     Multipliers,
     graded_fractions,
 )
+from ocp.condensed import CondensedTranscription
 from ocp.constraints import drum_limits
 
 from .damped_drive import SAMPLE_TIME_S
 from .errors import DesignError, check_number, check_whole_number
 from .estimation import predictor
 
-__all__ = ["NMPC_INTERVALS", "NMPC_MAX_ITERATIONS", "PLAN_FEASIBILITY_TOL", "WARM_STARTS", "ReplanInputs",
-           "ShrinkingHorizonPlanner"]
+__all__ = ["FORMULATIONS", "NMPC_INTERVALS", "NMPC_MAX_ITERATIONS", "PLAN_FEASIBILITY_TOL", "WARM_STARTS",
+           "ReplanInputs", "ShrinkingHorizonPlanner"]
 
 #: Collocation intervals of a re-plan (graded, Radau 3): the coarsest mesh whose plans keep every limit.
 NMPC_INTERVALS = 30
@@ -42,6 +43,10 @@ NMPC_MAX_ITERATIONS = 20
 PLAN_FEASIBILITY_TOL = 1e-4
 #: How a re-plan starts (`ShrinkingHorizonPlanner.warm_start`).
 WARM_STARTS = ("primal-dual", "primal")
+#: The NLP a re-plan's IPOPT solves (`ShrinkingHorizonPlanner.formulation`): "full-space", the collocation states
+#: among its variables (`ocp.RadauTranscription`); "condensed", each interval's collocation states by an inner
+#: Newton solve (`ocp.condensed.CondensedTranscription`): the same discretisation and optimum.
+FORMULATIONS = ("full-space", "condensed")
 #: Controller ticks of one call of the simulated guess's compiled RK4 (`ShrinkingHorizonPlanner.simulated_guess`):
 #: one second's, so a plan of any length is a few dozen calls of one generated function.
 _GUESS_STEPS = round(1.0 / SAMPLE_TIME_S)
@@ -87,21 +92,34 @@ class ShrinkingHorizonPlanner:
         shifted_multipliers`; a plan on another mesh, the design's optimum, has none), about half the iterations;
         one that ends neither converged nor feasible (nor late) is run again from `simulated_guess` without
         multipliers; "primal": from the plan's variables only.
+    formulation : str
+        One of `FORMULATIONS`: the NLP IPOPT solves; either way a re-plan's answer is the full-space
+        `CollocationSolution` (the condensed one's collocation states its inner solve's), judged by `acceptable` on the
+        full-space constraints. "condensed" needs a C compiler (or its cached library).
     """
 
     def __init__(self, design: MinimumTimeLowering, max_iterations: int = NMPC_MAX_ITERATIONS,
-                 budget_s: float | None = None, compiled: bool | None = None, warm_start: str = "primal-dual") -> None:
+                 budget_s: float | None = None, compiled: bool | None = None, warm_start: str = "primal-dual",
+                 formulation: str = "full-space") -> None:
         check_whole_number("max_iterations", max_iterations, 1)
         if budget_s is not None:
             check_number("budget_s", "s", budget_s, 0.0, 10.0, low_open=True)
         if warm_start not in WARM_STARTS:
             raise DesignError(f"warm_start: one of {WARM_STARTS}, got {warm_start!r}")
+        if formulation not in FORMULATIONS:
+            raise DesignError(f"formulation: one of {FORMULATIONS}, got {formulation!r}")
         self.design, self.max_iterations, self.budget_s = design, int(max_iterations), budget_s
         self.warm_start = warm_start
         self.problem = self.design.problem()
         self.transcription = self.design.transcription(graded_fractions(self.design.intervals), compiled)
+        self.formulation = formulation
+        self.condensed = (CondensedTranscription(self.transcription, self.problem) if formulation == "condensed"
+                          else None)
         for warm in (False, True):  # built now, not inside a period
-            self.transcription.solver_for(warm, self.iteration_cap(warm), budget_s, receding=True)
+            if self.condensed is None:
+                self.transcription.solver_for(warm, self.iteration_cap(warm), budget_s, receding=True)
+            else:
+                self.condensed.solver_for(warm, self.iteration_cap(warm), budget_s)
         self._simulate = _simulation(self.design.variant, _GUESS_STEPS)
         self._stand_in: tuple | None = None  # (a plan on another mesh, its problem solved on this mesh): `prepare`
 
@@ -149,17 +167,23 @@ class ShrinkingHorizonPlanner:
         """
         inputs = self.inputs(start_s, x0, parameter_vector, transmission_ratio, previous)
         warm = inputs.multipliers is not None
-        solution = self.transcription.solve(inputs.guess, inputs.problem, inputs.multipliers,
-                                            max_iterations=self.iteration_cap(warm), max_wall_time_s=self.budget_s,
-                                            receding=True)
+        solution = self._solve_nlp(inputs.guess, inputs.problem, inputs.multipliers)
         if warm and not self.acceptable(solution) and solution.status != "Maximum_WallTime_Exceeded":
             first = solution.iterations  # the plan's states do not fit the estimate (a jump in it): its own guess
             old, offset, remaining = self._shifted(start_s, previous)
             guess = self.simulated_guess(inputs.problem, old, offset, remaining)
-            solution = self.transcription.solve(guess, inputs.problem, max_iterations=self.iteration_cap(False),
-                                                max_wall_time_s=self.budget_s, receding=True)
+            solution = self._solve_nlp(guess, inputs.problem, None)
             solution.iterations += first
         return solution
+
+    def _solve_nlp(self, guess: np.ndarray, problem: MinimumTimeProblem, multipliers: Multipliers | None
+                   ) -> CollocationSolution:
+        """IPOPT on the planner's formulation from a guess (and multipliers), with the re-plans' cap and budget."""
+        cap = self.iteration_cap(multipliers is not None)
+        if self.condensed is not None:
+            return self.condensed.solve(guess, problem, multipliers, max_iterations=cap, max_wall_time_s=self.budget_s)
+        return self.transcription.solve(guess, problem, multipliers, max_iterations=cap,
+                                        max_wall_time_s=self.budget_s, receding=True)
 
     def simulated_guess(self, problem: MinimumTimeProblem, old: CollocationSolution, offset_s: float,
                         final_time_s: float) -> np.ndarray:

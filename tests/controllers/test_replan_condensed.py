@@ -1,0 +1,117 @@
+"""The NMPC's re-plan on the condensed NLP (`formulation="condensed"`): the same plans as the full-space NLP (final time,
+controls, its collocation states those of today's collocation equations), an answer of the same shape with the
+full-space multipliers for the next shift, and a failing re-plan refused as today's."""
+import numpy as np
+import pytest
+
+from controllers.errors import DesignError
+from controllers.nmpc import Plan
+from controllers.replan import PLAN_FEASIBILITY_TOL, ShrinkingHorizonPlanner
+from dynamics import compiled
+from dynamics.parameters import DEFAULT
+from ocp import MinimumTimeLowering
+
+pytestmark = pytest.mark.skipif(not compiled.available(), reason="no C compiler: the condensed intervals are C")
+
+ODD = DEFAULT.replace(transmission_ratio=0.99 * DEFAULT.transmission_ratio, k_c=0.7 * DEFAULT.k_c)
+
+
+def _planner(**options) -> ShrinkingHorizonPlanner:
+    return ShrinkingHorizonPlanner(MinimumTimeLowering(DEFAULT, intervals=30), **options)
+
+
+@pytest.fixture(scope="module")
+def planners():
+    """Today's planner (full-space, interpreted derivatives: the reference) and the condensed one."""
+    return _planner(compiled=False), _planner(formulation="condensed")
+
+
+@pytest.fixture(scope="module")
+def first_plan(nominal_optimum, planners):
+    """The plan a controller follows after its first re-plan: the optimum re-planned on the coarse mesh at 1 s."""
+    design = nominal_optimum[1]
+    x1 = design.collocation.sample(np.array([1.0]))[0]
+    solution = planners[0].solve(1.0, x1, design.parameter_vector, DEFAULT.transmission_ratio,
+                                 Plan(0.0, design.collocation))
+    assert solution.success
+    return Plan(1.0, solution)
+
+
+def _replan(planner, plan: Plan, t_s: float, bridge=ODD):
+    """A re-plan at t_s from the plan's state there, nudged (an estimate is never the plan), on an odd bridge."""
+    x = plan.collocation.sample(np.array([t_s - plan.start_s]))[0] * (1.0 + 1e-4)
+    return planner.solve(t_s, x, MinimumTimeLowering(bridge).p_vec, bridge.transmission_ratio, plan)
+
+
+@pytest.mark.parametrize("when", ["first", "30 s", "5 s before the end"])
+def test_a_condensed_replan_is_today_s(nominal_optimum, planners, first_plan, when):
+    """The first re-plan (from the design's optimum on its own mesh, a primal start), a mid one and one near the end
+    (each a period after a plan, primal-dual): final time within 1e-6 s, controls within 1e-5 of their largest; the
+    condensed answer's collocation states satisfy today's collocation equations (its full-space constraint
+    violation), its multipliers are the full-space NLP's, of the same shape."""
+    full, condensed = planners
+    if when == "first":
+        previous, t_s, bridge = Plan(0.0, nominal_optimum[1].collocation), 1.0, DEFAULT
+    else:
+        t_s = first_plan.end_s - 5.0 if when.endswith("end") else float(when.split()[0])
+        previous, bridge = Plan(t_s - 1.0, _replan(full, first_plan, t_s - 1.0)), ODD
+    today = _replan(full, previous, t_s, bridge)
+    replan = _replan(condensed, previous, t_s, bridge)
+    assert today.success and replan.success
+    assert replan.warm_started == today.warm_started == (when != "first")
+    assert replan.final_time_s == pytest.approx(today.final_time_s, abs=1e-6)
+    np.testing.assert_allclose(replan.u, today.u, atol=1e-5 * np.abs(today.u).max())
+    assert replan.constraint_violation <= 1e-7
+    assert replan.x_colloc.shape == today.x_colloc.shape and replan.w.shape == today.w.shape
+    np.testing.assert_allclose(replan.x_colloc, today.x_colloc, atol=1e-4 * np.abs(today.x_colloc).max())
+    for mine, theirs in ((replan.multipliers.lam_g, today.multipliers.lam_g),
+                         (replan.multipliers.lam_x, today.multipliers.lam_x)):
+        assert mine.shape == theirs.shape
+        np.testing.assert_allclose(mine, theirs, atol=1e-3 * np.abs(theirs).max())
+
+
+def test_the_next_condensed_replan_starts_from_its_shifted_multipliers(planners, first_plan):
+    """A condensed plan is followed like today's: the next re-plan starts primal-dual from it, in few iterations."""
+    condensed = planners[1]
+    plan = Plan(6.0, _replan(condensed, first_plan, 6.0))
+    following = _replan(condensed, plan, 7.0)
+    assert following.success and following.warm_started and following.iterations <= 12
+
+
+def test_a_failing_condensed_replan_is_refused_as_today_s(first_plan):
+    """Capped at one iteration (and two for the run again from the simulated guess), neither converges: both end at
+    their caps and neither plan is taken (the controller drops and logs it "not converged")."""
+    replans = [_replan(_planner(max_iterations=1, **options), first_plan, 6.0)
+               for options in ({"compiled": False}, {"formulation": "condensed"})]
+    for replan in replans:
+        assert not replan.success and replan.status == "Maximum_Iterations_Exceeded"
+        assert replan.iterations == 3
+        assert replan.constraint_violation > PLAN_FEASIBILITY_TOL
+        assert not ShrinkingHorizonPlanner.acceptable(replan)
+
+
+def test_an_unknown_formulation_is_refused_by_name():
+    with pytest.raises(DesignError, match="formulation: one of"):
+        _planner(formulation="sparse")
+
+
+@pytest.mark.slow
+def test_fatrop_on_the_condensed_nlp_ends_where_the_planner_does(planners, first_plan):
+    """The bench's FATROP peer on the condensed NLP (stage order, 12 states and 1 control a stage) finds the IPOPT
+    re-plan's final time within 1e-5 s at the start, the middle and near the end of a lowering."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
+    from replan_condensed import FatropCondensedReplan
+
+    full = planners[0]
+    fatrop = FatropCondensedReplan(full.problem, full.transcription.fractions, max_iterations=40)
+    for t_s in (6.0, 30.0, first_plan.end_s - 5.0):
+        previous = Plan(t_s - 1.0, _replan(full, first_plan, t_s - 1.0))
+        x = previous.collocation.sample(np.array([t_s - previous.start_s]))[0] * (1.0 + 1e-4)
+        call = (t_s, x, MinimumTimeLowering(ODD).p_vec, ODD.transmission_ratio, previous)
+        inputs = full.inputs(*call)
+        _, _, converged, final_time_s = fatrop.solve(inputs.problem, inputs.guess)
+        assert converged
+        assert final_time_s == pytest.approx(full.solve(*call).final_time_s, abs=1e-5)
