@@ -556,8 +556,8 @@ def bench_nmpc(args: argparse.Namespace) -> dict:
     """The shrinking-horizon NMPC's re-plans with the second core busy: one lowering of the odd bridge (ratio
     −1 %, k_c −30 %; engine path, noisy instruments, the EKF) as a controller runs it (each re-plan bounded by its
     period's wall time), then every re-plan of it replayed, interleaved, by IPOPT as it was (primal start,
-    interpreted derivatives), IPOPT as it is (primal-dual start, compiled derivatives) and FATROP; the targets in
-    units of the yardstick S of the same run."""
+    interpreted derivatives), IPOPT as it is (primal-dual start, compiled derivatives), FATROP, and IPOPT and FATROP
+    on the condensed NLP (`ocp.condensed`); the targets in units of the yardstick S of the same run."""
     import numpy as np
 
     from controllers import ENGINE, verify_automation
@@ -566,6 +566,7 @@ def bench_nmpc(args: argparse.Namespace) -> dict:
     from dynamics.parameters import DEFAULT
     from dynamics.simulate import Simulator
     from ocp import MinimumTimeLowering
+    from replan_condensed import FatropCondensedReplan
     from replan_peers import FatropReplan
 
     design = MinimumTimeLowering(DEFAULT).solve()
@@ -576,12 +577,16 @@ def bench_nmpc(args: argparse.Namespace) -> dict:
     planner.solve = lambda *call: calls.append(call) or solve(*call)  # the re-plans, to replay them
     mesh = MinimumTimeLowering(drive.model_params, design.schedule.limits, intervals=drive.intervals)
     peers = {"ipopt_primal_interpreted": ShrinkingHorizonPlanner(mesh, drive.max_iterations, None, False, "primal"),
-             "ipopt_primal_dual_compiled": ShrinkingHorizonPlanner(mesh, drive.max_iterations, None, None)}
+             "ipopt_primal_dual_compiled": ShrinkingHorizonPlanner(mesh, drive.max_iterations, None, None),
+             "ipopt_condensed": ShrinkingHorizonPlanner(mesh, drive.max_iterations, None, None,
+                                                        formulation="condensed")}
     fatrop = FatropReplan(planner.problem, planner.transcription.fractions, max_iterations=drive.max_iterations)
+    fatrop_condensed = FatropCondensedReplan(planner.problem, planner.transcription.fractions,
+                                             max_iterations=drive.max_iterations)
     with busy_core():
         S = yardstick_s(args.repeats)
         lowering_s, (run, verification) = timed(lambda: verify_automation(drive))
-        replayed = {name: [] for name in [*peers, "fatrop"]}
+        replayed = {name: [] for name in [*peers, "fatrop", "fatrop_condensed"]}
         for peer in peers.values():  # as the controller's planner was before its run (`prepare`)
             peer.prepare(calls[0][4])
         for call in calls:
@@ -591,6 +596,7 @@ def bench_nmpc(args: argparse.Namespace) -> dict:
                                        solution.final_time_s))
             inputs = planner.inputs(*call)
             replayed["fatrop"].append(fatrop.solve(inputs.problem, inputs.guess))
+            replayed["fatrop_condensed"].append(fatrop_condensed.solve(inputs.problem, inputs.guess))
     if not verification.passed:
         raise BenchmarkError(f"the NMPC lowering failed its check: {verification.failed}")
     reference = np.array([r[3] for r in replayed["ipopt_primal_interpreted"]])
@@ -618,6 +624,7 @@ def bench_nmpc(args: argparse.Namespace) -> dict:
             "iterations_median": float(np.median([r.iterations for r in drive.replans])),
             "lowering_wall_s": lowering_s, "lowering_time_s": run.stop_time_s, "landed": bool(verification.passed),
             "side_by_side": side_by_side, "fatrop_build_s": fatrop.build_time_s,
+            "fatrop_condensed_build_s": fatrop_condensed.build_time_s,
             "statistic": "the second core spinning throughout; the lowering's own re-plans (wall time of each: "
                          "guess, numbers, solver) and every one of them replayed by each solver, interleaved; S the "
                          "median of warm default lowerings in the same run"}
