@@ -45,7 +45,7 @@ _SUBSTEPS = 2  # RK4 steps per tick
 _STEPS: dict[str, ca.Function] = {}  # step_function's, by name
 _CALLS: dict[tuple[str, bool | None], object] = {}  # their fast calls, by name and compiled-code choice
 _RATIO = PARAMETER_NAMES.index("transmission_ratio")
-#: The generated step's C optimisation level: it is one long straight-line function whose compile is mostly gcc's
+#: The generated step's C optimisation level: its update is long straight-line code whose compile is mostly gcc's
 #: register allocation, which -O1 cuts while the step runs about as fast as at -O3 (docs/real_time.md).
 STEP_OPTIMISATION = "-O1"
 
@@ -87,22 +87,53 @@ def _rk4(rate, x, h: float, substeps: int):
 
 
 @lru_cache(maxsize=8)
-def _functions(variant: ModelVariant, dt_s: float, drive: Actuator | None) -> tuple[ca.Function, ca.Function]:
+def _functions(variant: ModelVariant, dt_s: float, drive: Actuator | None, symbols: type = ca.SX
+               ) -> tuple[ca.Function, ca.Function]:
     """(z, u, p) -> (z⁺, ∂z⁺/∂z) and (z, p) -> (y, ∂y/∂z), p the design bridge's parameter vector; u the drum
-    acceleration (drive None) or the drive's command."""
-    m = model_for(variant)
-    z, u, p = ca.SX.sym("z", N_STATE + len(ESTIMATED)), ca.SX.sym("u"), ca.SX.sym("p", m.p_sym.shape[0])
-    x, theta = z[:N_STATE], z[N_STATE:]
-    p_bridge = bridge_parameters(p, [theta[i] for i in range(len(ESTIMATED))])
+    acceleration (drive None) or the drive's command.
 
+    Of SX symbols, ∂z⁺/∂z is CasADi's AD of the inlined RK4 (the fastest in CasADi's interpreter). Of MX, the same
+    RK4 integrates the variational equations beside the state, each stage calling the model's rate and its
+    Jacobians as functions: for an explicit Runge-Kutta method that is the derivative of its map exactly, and its
+    generated C is the rate, its Jacobians and small dense products instead of one straight-line expansion.
+    """
+    m = model_for(variant)
+    n_theta, n_p = len(ESTIMATED), m.p_sym.shape[0]
+    s, a_sx, theta_sx, p_sx = ca.SX.sym("s", N_STATE), ca.SX.sym("a"), ca.SX.sym("theta", n_theta), ca.SX.sym("p", n_p)
+    p_bridge = bridge_parameters(p_sx, [theta_sx[i] for i in range(n_theta)])
+    rate_sx = m.ode(s, a_sx, p_bridge)
+    rate = ca.Function("ekf_rate", [s, a_sx, theta_sx, p_sx], [rate_sx])
+    z, u, p = symbols.sym("z", N_STATE + n_theta), symbols.sym("u"), symbols.sym("p", n_p)
+    x, theta = z[:N_STATE], z[N_STATE:]
+    ratio = bridge_parameters(p, [theta[i] for i in range(n_theta)])[_RATIO]
     # the drive's acceleration is the one of the tick's start, held over the tick (as the sampled plant holds it)
-    a = u if drive is None else drive.drum_acceleration_rad_s2(u, x[STATE_INDEX["drum_speed_rad_s"]], p_bridge[_RATIO])
-    z_next = ca.vertcat(_rk4(lambda state: m.ode(state, a, p_bridge), x, dt_s / _SUBSTEPS, _SUBSTEPS), theta)
-    out = m.output_expressions(x, 0.0, p_bridge)
-    y = ca.vertcat(out["centroid_angle_rad"], x[STATE_INDEX["phi_rad"]], x[STATE_INDEX["drum_angle_rad"]],
-                   out["tension_N"], x[STATE_INDEX["drum_speed_rad_s"]] * p_bridge[_RATIO] / RPM_TO_RAD_S)
-    predict = ca.Function("ekf_predict", [z, u, p], [z_next, ca.jacobian(z_next, z)])
-    measure = ca.Function("ekf_measure", [z, p], [y, ca.jacobian(y, z)])
+    a = u if drive is None else drive.drum_acceleration_rad_s2(u, x[STATE_INDEX["drum_speed_rad_s"]], ratio)
+    h = dt_s / _SUBSTEPS
+    if symbols is ca.SX:
+        x_next = _rk4(lambda state: rate(state, a, theta, p), x, h, _SUBSTEPS)
+        F = ca.jacobian(ca.vertcat(x_next, theta), z)
+    else:
+        n_z = N_STATE + n_theta
+        w_sx, held_sx = ca.SX.sym("w", N_STATE * (1 + n_z)), ca.SX.sym("held", 1 + n_theta, n_z)
+        rate_w = ca.substitute(rate_sx, s, w_sx[:N_STATE])
+        S = ca.reshape(w_sx[N_STATE:], N_STATE, n_z)
+        sensitivity = (ca.jacobian(rate_w, w_sx[:N_STATE]) @ S
+                       + ca.jacobian(rate_w, ca.vertcat(a_sx, theta_sx)) @ held_sx)
+        # w = [state; vec ∂state/∂z] -> its rate, held = [∂a/∂z; ∂θ/∂z]
+        variational = ca.Function("ekf_variational", [w_sx, a_sx, theta_sx, p_sx, held_sx],
+                                  [ca.vertcat(rate_w, ca.vec(sensitivity))])
+        held = ca.vertcat(ca.jacobian(a, z), ca.horzcat(ca.MX(n_theta, N_STATE), ca.MX.eye(n_theta)))
+        start = ca.vertcat(x, ca.vec(ca.horzcat(ca.MX.eye(N_STATE), ca.MX(N_STATE, n_theta))))
+        w = _rk4(lambda state: variational(state, a, theta, p, held), start, h, _SUBSTEPS)
+        x_next = w[:N_STATE]
+        F = ca.vertcat(ca.reshape(w[N_STATE:], N_STATE, n_z), held[1:, :])
+    z_next = ca.vertcat(x_next, theta)
+    out = m.output_expressions(s, 0.0, p_bridge)
+    y = ca.vertcat(out["centroid_angle_rad"], s[STATE_INDEX["phi_rad"]], s[STATE_INDEX["drum_angle_rad"]],
+                   out["tension_N"], s[STATE_INDEX["drum_speed_rad_s"]] * p_bridge[_RATIO] / RPM_TO_RAD_S)
+    z_sx = ca.vertcat(s, theta_sx)
+    predict = ca.Function("ekf_predict", [z, u, p], [z_next, F])
+    measure = ca.Function("ekf_measure", [z_sx, p_sx], [y, ca.jacobian(y, z_sx)])
     return predict, measure
 
 
@@ -137,14 +168,15 @@ def step_function(variant: ModelVariant, dt_s: float, drive: Actuator | None) ->
 
 
 def _step_function(name: str, variant: ModelVariant, dt_s: float, drive: Actuator | None) -> ca.Function:
-    """`step_function`'s CasADi function, built."""
-    predict, measure = _functions(variant, dt_s, drive)
+    """`step_function`'s CasADi function, built: the prediction (MX, `_functions`) and the update as one SX
+    function (a few hundred dense products, faster as straight-line code than as MX's loops)."""
+    predict, measure = _functions(variant, dt_s, drive, ca.MX)
     n, m = N_STATE + len(ESTIMATED), len(MEASURED)
     n_p = model_for(variant).p_sym.shape[0]
     z, vec_P, u = ca.SX.sym("z", n), ca.SX.sym("P", n * n), ca.SX.sym("u")
     y, fresh, p = ca.SX.sym("y", m), ca.SX.sym("fresh", m), ca.SX.sym("p", n_p)
     vec_Q, vec_R, delays_s = ca.SX.sym("Q", n * n), ca.SX.sym("R", m * m), ca.SX.sym("delays_s", m)
-    z_pred, F = predict(z, u, p)
+    z_pred, F = ca.SX.sym("z_pred", n), ca.SX.sym("F", n, n)
     P = F @ ca.reshape(vec_P, n, n) @ F.T + ca.reshape(vec_Q, n, n)
     h, H = measure(z_pred, p)
     h = h - delays_s * (H @ (z_pred - z)) / dt_s
@@ -156,8 +188,11 @@ def _step_function(name: str, variant: ModelVariant, dt_s: float, drive: Actuato
     z_next = z_pred + K @ (fresh * (y - h))
     P_next = (ca.DM.eye(n) - K @ H) @ P
     P_next = 0.5 * (P_next + P_next.T)
-    return ca.Function(name, [z, vec_P, u, y, fresh, p, vec_Q, vec_R, delays_s],
-                       [ca.vertcat(z_next, ca.vec(P_next))])
+    inputs = [z, vec_P, u, y, fresh, p, vec_Q, vec_R, delays_s]
+    update = ca.Function("ekf_update", [*inputs, z_pred, F], [ca.vertcat(z_next, ca.vec(P_next))])
+    mx_inputs = [ca.MX.sym(f"i{k}", v.sparsity()) for k, v in enumerate(inputs)]
+    predicted, jacobian = predict(mx_inputs[0], mx_inputs[2], mx_inputs[5])
+    return ca.Function(name, mx_inputs, [update(*mx_inputs, predicted, ca.densify(jacobian))])
 
 
 def _step_call(step: ca.Function, compiled: bool | None):

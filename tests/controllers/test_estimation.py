@@ -6,11 +6,14 @@ import math
 import numpy as np
 import pytest
 
-from controllers import HYDRAULIC, SENSORS, AngleSchedule, AutomationDrive
+import casadi as ca
+
+from controllers import ENGINE, HYDRAULIC, SENSORS, AngleSchedule, AutomationDrive
 from controllers.errors import DesignError
 from controllers.estimation import (
     STEP_OPTIMISATION,
     ExtendedKalmanFilter,
+    _functions,
     step_function,
 )
 from dynamics import ccache
@@ -160,3 +163,21 @@ def test_the_generated_step_is_built_at_its_own_optimisation_level(lowering):
     step = step_function(DEFAULT_VARIANT, 0.005, None)
     assert STEP_OPTIMISATION != ccache.FLAGS[0]
     assert native._library._name == str(ccache.casadi_library(step.name(), [step], STEP_OPTIMISATION))
+
+
+@pytest.mark.parametrize("drive", [None, ENGINE, HYDRAULIC], ids=["acceleration", "engine", "hydraulic"])
+def test_the_generated_step_s_variational_jacobian_is_the_ad_jacobian_of_the_tick(lowering, drive):
+    """The generated step's prediction (RK4 of the state and its variational equations, MX calling the rate's
+    Jacobians) gives CasADi's AD of the inlined RK4 tick (SX): the same state and ∂z⁺/∂z to rounding, at states of a
+    lowering, with the drive's command where it saturates (the top speed, the acceleration limit) and where not."""
+    tr, design, _ = lowering
+    by_sx, by_mx = (_functions(DEFAULT_VARIANT, 0.005, drive, symbols)[0] for symbols in (ca.SX, ca.MX))
+    p = design.start.parameter_vector
+    commands = [0.5] if drive is None else ([400.0, 1400.0, 2600.0] if drive.engine_path else [-0.05, 0.2, 5.0])
+    for k in (10, tr.t_s.size // 2, tr.t_s.size - 10):
+        z = np.concatenate([tr.states[k], [0.8, 1.1, 0.9, 1.02]])
+        for u in commands:
+            (x_sx, F_sx), (x_mx, F_mx) = by_sx(z, u, p), by_mx(z, u, p)
+            np.testing.assert_allclose(np.array(x_mx), np.array(x_sx), rtol=1e-13, atol=1e-13)
+            F_sx, F_mx = np.array(ca.densify(F_sx)), np.array(ca.densify(F_mx))
+            np.testing.assert_allclose(F_mx, F_sx, rtol=1e-10, atol=1e-10 * np.abs(F_sx).max())
