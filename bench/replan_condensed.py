@@ -18,7 +18,13 @@ import numpy as np
 
 from ocp.blocks import Block
 from ocp.collocation import MinimumTimeProblem, radau_coefficients, variable_layout
-from ocp.condensed import compiled_nlp, interval_block, interval_library, interval_sources, take_slots
+from ocp.condensed import (
+    compiled_nlp,
+    interval_block,
+    interval_library,
+    interval_sources,
+    take_slots,
+)
 
 __all__ = ["FATROP_RECEDING_OPTIONS", "FatropCondensedReplan"]
 
@@ -119,14 +125,14 @@ class FatropCondensedReplan:
                    "fatrop": {"print_level": 0, "tolerance": 1e-7, "max_iter": int(max_iterations),
                               **FATROP_RECEDING_OPTIONS}}
         self.solver = ca.nlpsol("replan_fatrop_condensed", "fatrop", {"x": w, "p": P, "f": f, "g": g}, options)
-        self._layout = (x_at, T_at, carried, u_at, rows, nr)
+        self._layout = (x_at, T_at, carried, u_at, rows)
         self.build_time_s = time.perf_counter() - t0
 
     def solve(self, problem: MinimumTimeProblem, guess: np.ndarray) -> tuple[float, int, bool, float]:
         """FATROP from a re-plan's primal guess (`RadauTranscription` layout): (wall time [s], iterations,
         converged, final time [s])."""
         nx, nu, N, d = self.shape
-        x_at, T_at, carried, u_at, rows, nr = self._layout
+        x_at, T_at, carried, u_at, _ = self._layout
         node, point, control = variable_layout(nx, nu, N, d)
         w0 = np.zeros(self.solver.size1_in("x0"))
         w0[x_at.ravel()] = guess[node.ravel()]
@@ -142,8 +148,8 @@ class FatropCondensedReplan:
 
     def _numbers(self, problem: MinimumTimeProblem, points: np.ndarray) -> tuple[np.ndarray, ...]:
         """The NLP parameters and the bounds in stage order."""
-        nx, nu, N, d = self.shape
-        x_at, T_at, carried, u_at, rows, nr = self._layout
+        _, _, N, d = self.shape
+        x_at, T_at, _, u_at, rows = self._layout
         lbg, ubg = np.zeros(len(self.kinds)), np.zeros(len(self.kinds))
         stage_lo = [np.full(d, c.lower / c.scale) for c in problem.path]
         stage_hi = [np.full(d, c.upper / c.scale) for c in problem.path]

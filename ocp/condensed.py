@@ -27,19 +27,27 @@ from .blocks import Block, BlockNlp, Derivatives
 from .collocation import (
     IPOPT_OPTIONS,
     RECEDING_WARM_START_OPTIONS,
-    StructureError,
     CollocationSolution,
     MinimumTimeProblem,
     Multipliers,
     NlpData,
+    StructureError,
     collocation_residuals,
-    problem_numbers,
     radau_coefficients,
     variable_layout,
 )
 
-__all__ = ["INNER_SOLVE_FAILED", "NEWTON_TOLERANCE", "NEWTON_ITERATIONS", "MAX_SLOTS", "CondensedTranscription", "interval_block",
-           "interval_library", "interval_pieces", "take_slots"]
+__all__ = [
+    "INNER_SOLVE_FAILED",
+    "MAX_SLOTS",
+    "NEWTON_ITERATIONS",
+    "NEWTON_TOLERANCE",
+    "CondensedTranscription",
+    "interval_block",
+    "interval_library",
+    "interval_pieces",
+    "take_slots",
+]
 
 #: The inner Newton's stopping tolerance on its step in the collocation states, scaled [-]: it converges
 #: quadratically, so the root is then known to ~1e-20, and the residual reaches its rounding floor (~1e-11); far
@@ -126,7 +134,7 @@ def interval_sources(problem: MinimumTimeProblem, C: np.ndarray, bounded: np.nda
         The sources and the headers (`dynamics.ccache.library`'s).
     """
     pieces = interval_pieces(problem, C, bounded)
-    newton, outputs, first, second = pieces
+    newton, outputs, first, _ = pieces
     nz, nq, nc, nr = (newton.nnz_in(1), newton.nnz_in(2), newton.nnz_in(0), outputs.nnz_out(0))
     ny = first.size2_out(0)
     sizes = {"NZ": nz, "NQ": nq, "NC": nc, "NR": nr, "NY": ny, "NW": ny + nc,
@@ -343,7 +351,8 @@ class CondensedTranscription:
         full, data = self.data(problem, guess)
         warm = multipliers is not None
         solver = self.solver_for(warm, max_iterations, max_wall_time_s)
-        arguments = dict(x0=guess[self.x_from], p=data.p, lbx=data.lbx, ubx=data.ubx, lbg=data.lbg, ubg=data.ubg)
+        arguments = {"x0": guess[self.x_from], "p": data.p, "lbx": data.lbx, "ubx": data.ubx, "lbg": data.lbg,
+                     "ubg": data.ubg}
         if warm:
             start = self.multipliers_from_full(multipliers)
             arguments.update(lam_x0=start.lam_x, lam_g0=start.lam_g)
@@ -371,7 +380,7 @@ class CondensedTranscription:
                 ) -> tuple[np.ndarray, Multipliers]:
         """A condensed answer in the full-space layout: the inner solve's collocation states, the collocation
         rows' multipliers its adjoint."""
-        nx, nu, N, d = self.shape
+        nx, _, N, d = self.shape
         w = np.zeros(guess.size)
         w[self.x_from] = w_c
         w[self.point.ravel()] = np.array(self._root(w_c, p)).T.ravel()

@@ -11,10 +11,9 @@ from dynamics import compiled
 from dynamics.parameters import DEFAULT
 from ocp import MinimumTimeLowering
 
+from .test_replan import ODD, _replan_at
+
 pytestmark = pytest.mark.skipif(not compiled.available(), reason="no C compiler: the condensed intervals are C")
-
-ODD = DEFAULT.replace(transmission_ratio=0.99 * DEFAULT.transmission_ratio, k_c=0.7 * DEFAULT.k_c)
-
 
 def _planner(**options) -> ShrinkingHorizonPlanner:
     return ShrinkingHorizonPlanner(MinimumTimeLowering(DEFAULT, intervals=30), **options)
@@ -37,12 +36,6 @@ def first_plan(nominal_optimum, planners):
     return Plan(1.0, solution)
 
 
-def _replan(planner, plan: Plan, t_s: float, bridge=ODD):
-    """A re-plan at t_s from the plan's state there, nudged (an estimate is never the plan), on an odd bridge."""
-    x = plan.collocation.sample(np.array([t_s - plan.start_s]))[0] * (1.0 + 1e-4)
-    return planner.solve(t_s, x, MinimumTimeLowering(bridge).p_vec, bridge.transmission_ratio, plan)
-
-
 @pytest.mark.parametrize("when", ["first", "30 s", "5 s before the end"])
 def test_a_condensed_replan_is_today_s(nominal_optimum, planners, first_plan, when):
     """The first re-plan (from the design's optimum on its own mesh, a primal start), a mid one and one near the end
@@ -54,9 +47,9 @@ def test_a_condensed_replan_is_today_s(nominal_optimum, planners, first_plan, wh
         previous, t_s, bridge = Plan(0.0, nominal_optimum[1].collocation), 1.0, DEFAULT
     else:
         t_s = first_plan.end_s - 5.0 if when.endswith("end") else float(when.split()[0])
-        previous, bridge = Plan(t_s - 1.0, _replan(full, first_plan, t_s - 1.0)), ODD
-    today = _replan(full, previous, t_s, bridge)
-    replan = _replan(condensed, previous, t_s, bridge)
+        previous, bridge = Plan(t_s - 1.0, _replan_at(full, first_plan, t_s - 1.0)), ODD
+    today = _replan_at(full, previous, t_s, bridge)
+    replan = _replan_at(condensed, previous, t_s, bridge)
     assert today.success and replan.success
     assert replan.warm_started == today.warm_started == (when != "first")
     assert replan.final_time_s == pytest.approx(today.final_time_s, abs=1e-6)
@@ -73,15 +66,15 @@ def test_a_condensed_replan_is_today_s(nominal_optimum, planners, first_plan, wh
 def test_the_next_condensed_replan_starts_from_its_shifted_multipliers(planners, first_plan):
     """A condensed plan is followed like today's: the next re-plan starts primal-dual from it, in few iterations."""
     condensed = planners[1]
-    plan = Plan(6.0, _replan(condensed, first_plan, 6.0))
-    following = _replan(condensed, plan, 7.0)
+    plan = Plan(6.0, _replan_at(condensed, first_plan, 6.0))
+    following = _replan_at(condensed, plan, 7.0)
     assert following.success and following.warm_started and following.iterations <= 12
 
 
 def test_a_failing_condensed_replan_is_refused_as_today_s(first_plan):
     """Capped at one iteration (and two for the run again from the simulated guess), neither converges: both end at
     their caps and neither plan is taken (the controller drops and logs it "not converged")."""
-    replans = [_replan(_planner(max_iterations=1, **options), first_plan, 6.0)
+    replans = [_replan_at(_planner(max_iterations=1, **options), first_plan, 6.0)
                for options in ({"compiled": False}, {"formulation": "condensed"})]
     for replan in replans:
         assert not replan.success and replan.status == "Maximum_Iterations_Exceeded"
@@ -108,7 +101,7 @@ def test_fatrop_on_the_condensed_nlp_ends_where_the_planner_does(planners, first
     full = planners[0]
     fatrop = FatropCondensedReplan(full.problem, full.transcription.fractions, max_iterations=40)
     for t_s in (6.0, 30.0, first_plan.end_s - 5.0):
-        previous = Plan(t_s - 1.0, _replan(full, first_plan, t_s - 1.0))
+        previous = Plan(t_s - 1.0, _replan_at(full, first_plan, t_s - 1.0))
         x = previous.collocation.sample(np.array([t_s - previous.start_s]))[0] * (1.0 + 1e-4)
         call = (t_s, x, MinimumTimeLowering(ODD).p_vec, ODD.transmission_ratio, previous)
         inputs = full.inputs(*call)

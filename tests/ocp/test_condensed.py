@@ -10,7 +10,12 @@ import pytest
 from dynamics import compiled
 from dynamics.parameters import DEFAULT
 from ocp import MinimumTimeLowering
-from ocp.collocation import StructureError, radau_coefficients, transcription_blocks, variable_layout
+from ocp.collocation import (
+    StructureError,
+    radau_coefficients,
+    transcription_blocks,
+    variable_layout,
+)
 from ocp.condensed import interval_library, take_slots
 
 pytestmark = pytest.mark.skipif(not compiled.available(), reason="no C compiler: the condensed intervals are C")
@@ -20,7 +25,7 @@ pytestmark = pytest.mark.skipif(not compiled.available(), reason="no C compiler:
 def interval(nominal_optimum):
     """The intervals' functions on the re-plans' problem, and one interval of the design optimum as a point:
     z = (T, x_k, u_k, x_{k+1}) and q scaled, the guess of Z moved off the optimum's collocation states."""
-    lowering, design = nominal_optimum
+    design = nominal_optimum[1]
     problem = MinimumTimeLowering(DEFAULT, intervals=30).problem()
     _, C = radau_coefficients(3)
     bounded = np.flatnonzero(np.isfinite(problem.x_lower) | np.isfinite(problem.x_upper))
@@ -45,7 +50,7 @@ def _reference(problem, C, bounded):
     blocks = {b.fn.name(): b.fn for b in transcription_blocks(problem, C, np.ones(1), P, layout)}
     Z, z, q = ca.SX.sym("Z", nx * d), ca.SX.sym("z", 1 + 2 * nx + nu), ca.SX.sym("q", 1 + n_p + nx + nu)
     frac, ps, xs, us = q[0], q[1:1 + n_p], q[1 + n_p:1 + n_p + nx], q[1 + n_p + nx:]
-    T, x, u, x_next = z[0], z[1:1 + nx], z[1 + nx:1 + nx + nu], z[1 + nx + nu:]
+    T, x, u = z[0], z[1:1 + nx], z[1 + nx:1 + nx + nu]
     residual = blocks["interval"](ca.vertcat(T, x, Z, u), frac, ps, xs, us)
     newton = ca.rootfinder("reference", "newton", ca.Function("G", [Z, ca.vertcat(z, q)], [residual]),
                            {"abstol": 1e-13, "abstolStep": 1e-14, "max_iter": 50})
