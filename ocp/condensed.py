@@ -3,14 +3,15 @@ the interval by Newton's method, the NLP's variables only the node states, the c
 
 The discretisation is `ocp.collocation`'s (the same collocation equations, scales, path constraints at the Radau
 points, terminal conditions and objective), so the optimum is the full-space NLP's to solver tolerance; only the
-collocation states are no longer IPOPT's variables but the root Z(y) of G(Z; y) = 0 for the interval's
+collocation states are no longer the solver's variables but the root Z(y) of G(Z; y) = 0 for the interval's
 y = (T, x_k, u_k). The bounds on the states become constraints at the collocation points. An interval is one block
-(`ocp.blocks`) whose value runs CasADi's `fast_newton` (generated C) from a guess of Z, and whose Jacobian and
-Lagrangian Hessian are the implicit function's, by the implicit-function theorem on SX expressions given the root:
+(`ocp.blocks`) whose value, Jacobian and Lagrangian Hessian run in a small C driver (native/condensed_interval.c):
+Newton on the generated residual and its Jacobian, then the implicit-function theorem,
 
     Z_y = -G_Z⁻¹ G_y,  ∇²(λᵀr) = Wᵀ ∇²(λᵀr + νᵀG) W with W = [Z_y; I] and G_Zᵀ ν = -r_Zᵀ λ,
 
-all of it generated to C with the other blocks.
+and the whole NLP (its blocks, their assembly) is generated to C with it, in one library (CasADi's own
+`rootfinder` runs in its interpreter, and its derivatives' generated code is too large to compile in reasonable time).
 """
 from __future__ import annotations
 
@@ -43,18 +44,22 @@ __all__ = [
     "NEWTON_ITERATIONS",
     "NEWTON_TOLERANCE",
     "CondensedTranscription",
+    "compiled_nlp",
     "interval_block",
     "interval_library",
     "interval_pieces",
+    "interval_sources",
     "take_slots",
 ]
 
 #: The inner Newton's stopping tolerance on its step in the collocation states, scaled [-]: it converges
-#: quadratically, so the root is then known to ~1e-20, and the residual reaches its rounding floor (~1e-11); far
-#: below IPOPT's tolerance (1e-7) on the same rows of the full-space NLP, so the two optima agree.
+#: quadratically, so the root is then known far better, and the residual is at its rounding floor (~1e-11; a
+#: residual tolerance could not be met everywhere); far below IPOPT's tolerance (1e-7) on the same rows of the
+#: full-space NLP, so the two optima agree.
 NEWTON_TOLERANCE = 1e-10
-#: The inner Newton's iterations at most: from the shifted plan's collocation states it converges in 3; a root not
-#: found in these is an evaluation error for IPOPT (it shortens its step).
+#: The inner Newton's iterations at most: from the shifted plan's collocation states it converges in 3, from the
+#: last root moved by its sensitivities in 2; a root not found in these is an evaluation error for the solver (it
+#: shortens its step).
 NEWTON_ITERATIONS = 12
 #: The status of a condensed solve whose last point has no inner root (its plan keeps the guess's collocation
 #: states, so its full-space constraint violation shows it and it is never taken).
@@ -228,7 +233,7 @@ class CondensedTranscription:
     def __init__(self, full, problem: MinimumTimeProblem) -> None:
         t_build = time.perf_counter()
         self.full = full
-        self.fractions, self.tau = full.fractions, full.tau
+        self.fractions = full.fractions
         nx, nu, N, d = self.shape = full.shape
         _, C = radau_coefficients(d)
         self.bounded = self._bounded(problem)
@@ -242,7 +247,6 @@ class CondensedTranscription:
         w = ca.MX.sym("w", 1 + nx * (N + 1) + nu * N)
         node = 1 + nx * np.arange(N + 1)[:, None] + np.arange(nx)
         control = 1 + nx * (N + 1) + nu * np.arange(N)[:, None] + np.arange(nu)
-        self._node, self._control = node, control
         q = ca.vertcat(ca.DM(self.fractions).T, ca.repmat(P[:n_p + nx + nu], 1, N))
         guess = ca.reshape(P[n_p + nx + nu:], d * nx, N)
         slots = ca.DM(self.slot0 + np.arange(N)).T
