@@ -15,6 +15,7 @@ from .test_replan import ODD, _replan_at
 
 pytestmark = pytest.mark.skipif(not compiled.available(), reason="no C compiler: the condensed intervals are C")
 
+
 def _planner(**options) -> ShrinkingHorizonPlanner:
     return ShrinkingHorizonPlanner(MinimumTimeLowering(DEFAULT, intervals=30), **options)
 
@@ -36,6 +37,7 @@ def first_plan(nominal_optimum, planners):
     return Plan(1.0, solution)
 
 
+@pytest.mark.slow  # the formulation is not the planner's default: `make test-all`
 @pytest.mark.parametrize("when", ["first", "30 s", "5 s before the end"])
 def test_a_condensed_replan_is_today_s(nominal_optimum, planners, first_plan, when):
     """The first re-plan (from the design's optimum on its own mesh, a primal start), a mid one and one near the end
@@ -63,6 +65,7 @@ def test_a_condensed_replan_is_today_s(nominal_optimum, planners, first_plan, wh
         np.testing.assert_allclose(mine, theirs, atol=1e-3 * np.abs(theirs).max())
 
 
+@pytest.mark.slow  # the formulation is not the planner's default: `make test-all`
 def test_the_next_condensed_replan_starts_from_its_shifted_multipliers(planners, first_plan):
     """A condensed plan is followed like today's: the next re-plan starts primal-dual from it, in few iterations."""
     condensed = planners[1]
@@ -71,6 +74,7 @@ def test_the_next_condensed_replan_starts_from_its_shifted_multipliers(planners,
     assert following.success and following.warm_started and following.iterations <= 12
 
 
+@pytest.mark.slow  # the formulation is not the planner's default: `make test-all`
 def test_a_failing_condensed_replan_is_refused_as_today_s(first_plan):
     """Capped at one iteration (and two for the run again from the simulated guess), neither converges: both end at
     their caps and neither plan is taken (the controller drops and logs it "not converged")."""
