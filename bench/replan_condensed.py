@@ -28,9 +28,9 @@ from ocp.condensed import (
 
 __all__ = ["FATROP_RECEDING_OPTIONS", "FatropCondensedReplan"]
 
-#: FATROP's barrier and push off the bounds from a re-plan's primal guess (the shifted plan, near the optimum): on
-#: the bench lowering's re-plans 8-12 iterations where its defaults (mu_init 1e-1) take 14-22, the same optima
-#: (FATROP takes no multipliers to start from; bench/run.py nmpc).
+#: FATROP's barrier and push off the bounds from a re-plan's primal guess (the shifted plan, near the optimum): fewer
+#: iterations than its defaults (mu_init 1e-1) to the same optima (FATROP takes no multipliers to start from;
+#: measured in docs/real_time.md, third round).
 FATROP_RECEDING_OPTIONS = {"mu_init": 1e-4, "bound_push": 1e-3}
 
 

@@ -92,8 +92,8 @@ def _functions(variant: ModelVariant, dt_s: float, drive: Actuator | None, symbo
     """(z, u, p) -> (z⁺, ∂z⁺/∂z) and (z, p) -> (y, ∂y/∂z), p the design bridge's parameter vector; u the drum
     acceleration (drive None) or the drive's command.
 
-    Of SX symbols, ∂z⁺/∂z is CasADi's AD of the inlined RK4 (the fastest in CasADi's interpreter). Of MX, the same
-    RK4 integrates the variational equations beside the state, each stage calling the model's rate and its
+    Of SX symbols, ∂z⁺/∂z is CasADi's AD of the inlined RK4 (what CasADi's interpreter evaluates fastest). Of MX,
+    the same RK4 integrates the variational equations beside the state, each stage calling the model's rate and its
     Jacobians as functions: for an explicit Runge-Kutta method that is the derivative of its map exactly, and its
     generated C is the rate, its Jacobians and small dense products instead of one straight-line expansion.
     """

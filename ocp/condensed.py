@@ -53,13 +53,13 @@ __all__ = [
 ]
 
 #: The inner Newton's stopping tolerance on its step in the collocation states, scaled [-]: it converges
-#: quadratically, so the root is then known far better, and the residual is at its rounding floor (~1e-11; a
-#: residual tolerance could not be met everywhere); far below IPOPT's tolerance (1e-7) on the same rows of the
-#: full-space NLP, so the two optima agree.
+#: quadratically, so the root is then known far better and the residual is at its rounding floor (a residual
+#: tolerance cannot be met at every point); far below IPOPT's tolerance (1e-7) on the same rows of the full-space
+#: NLP, so the two optima agree (docs/real_time.md, third round).
 NEWTON_TOLERANCE = 1e-10
-#: The inner Newton's iterations at most: from the shifted plan's collocation states it converges in 3, from the
-#: last root moved by its sensitivities in 2; a root not found in these is an evaluation error for the solver (it
-#: shortens its step).
+#: The inner Newton's iterations at most, several times what a start from the shifted plan's collocation states or
+#: from the last root moved by its sensitivities needs; a root not found in these is an evaluation error for the
+#: solver (it shortens its step).
 NEWTON_ITERATIONS = 12
 #: The status of a condensed solve whose last point has no inner root (its plan keeps the guess's collocation
 #: states, so its full-space constraint violation shows it and it is never taken).
@@ -114,8 +114,9 @@ def interval_pieces(problem: MinimumTimeProblem, C: np.ndarray, bounded: np.ndar
 
 
 #: Intervals whose inner solves the C driver keeps at once (its slots: each interval of a transcription has its own
-#: root and factors); 512 is 17 re-plan transcriptions of 30 intervals. Slots are reused after that: a slot keeps a
-#: root only for the very numbers it was found for, so sharing one costs time, never correctness.
+#: root and factors), a dozen and more re-plan transcriptions of 30 intervals. Slots are reused after that: a slot
+#: keeps a root only for the very numbers it was found for, so sharing one costs time, never correctness. One
+#: solve of a transcription at a time (the slots are shared by a process's threads; the scratch is each thread's).
 MAX_SLOTS = 512
 _slots_taken = [0]
 _DRIVER = Path(__file__).with_name("native") / "condensed_interval.c"

@@ -37,8 +37,10 @@ typedef struct {
 } Slot;
 
 static Slot slots[MAX_SLOTS];
-static casadi_int iw_[SZ_IW + 1];
-static double w_[SZ_W + 1];
+/* the generated pieces' and the Hessian's scratch, one per thread: two threads' calls never share it (the slots are
+ * shared: one solve of a transcription at a time) */
+static _Thread_local casadi_int iw_[SZ_IW + 1];
+static _Thread_local double w_[SZ_W + 1];
 static const double zeros_[NZ + NQ + NC + NR + 1];
 
 /* LU with partial pivoting of the n x n column-major A in place (P A = L U); 1 if singular. */
@@ -224,7 +226,7 @@ EXPORT int condensed_adjoint(const casadi_real** arg, casadi_real** res, casadi_
 
 EXPORT int condensed_hessian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
     INPUTS
-    static double nu[NC], Hf[NW * NW], HW[NW * NY];
+    static _Thread_local double nu[NC], Hf[NW * NW], HW[NW * NY];
     if (!res[0]) return 0;
     const double* lam = given(arg[4]);
     if (first(s, z, q)) return 1;
@@ -258,8 +260,8 @@ EXPORT int condensed_hessian(const casadi_real** arg, casadi_real** res, casadi_
 /* CasADi's external-function interface of the five functions: their inputs (z, q, Zg, slot[, lam]) and
  * outputs, all dense. */
 static const casadi_int* dense(casadi_int rows, casadi_int cols) {
-    static casadi_int buffers[16][3 + NZ + 1 + NR * NZ + NZ * NZ];
-    static int used = 0;
+    static _Thread_local casadi_int buffers[16][3 + NZ + 1 + NR * NZ + NZ * NZ];
+    static _Thread_local int used = 0;
     for (int b = 0; b < used; ++b)
         if (buffers[b][0] == rows && buffers[b][1] == cols) return buffers[b];
     casadi_int* sp = buffers[used++];

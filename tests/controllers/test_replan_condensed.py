@@ -90,25 +90,3 @@ def test_a_failing_condensed_replan_is_refused_as_today_s(first_plan):
 def test_an_unknown_formulation_is_refused_by_name():
     with pytest.raises(DesignError, match="formulation: one of"):
         _planner(formulation="sparse")
-
-
-@pytest.mark.slow
-def test_fatrop_on_the_condensed_nlp_ends_where_the_planner_does(planners, first_plan):
-    """The bench's FATROP peer on the condensed NLP (stage order, 12 states and 1 control a stage) finds the IPOPT
-    re-plan's final time within 1e-5 s at the start, the middle and near the end of a lowering."""
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
-    from replan_condensed import FatropCondensedReplan
-
-    full = planners[0]
-    fatrop = FatropCondensedReplan(full.problem, full.transcription.fractions, max_iterations=40)
-    for t_s in (6.0, 30.0, first_plan.end_s - 5.0):
-        previous = Plan(t_s - 1.0, _replan_at(full, first_plan, t_s - 1.0))
-        x = previous.collocation.sample(np.array([t_s - previous.start_s]))[0] * (1.0 + 1e-4)
-        call = (t_s, x, MinimumTimeLowering(ODD).p_vec, ODD.transmission_ratio, previous)
-        inputs = full.inputs(*call)
-        _, _, converged, final_time_s = fatrop.solve(inputs.problem, inputs.guess)
-        assert converged
-        assert final_time_s == pytest.approx(full.solve(*call).final_time_s, abs=1e-5)

@@ -136,6 +136,7 @@ def test_the_adjoint_is_the_collocation_rows_multiplier(interval):
     assert np.abs(np.array(gradient(Z))).max() <= 1e-9 * max(np.abs(nu).max(), 1.0)
 
 
+@pytest.mark.slow  # it builds a condensed planner's NLP library (~25 s on an empty cache)
 def test_a_problem_with_other_bounded_states_is_refused(nominal_optimum):
     from controllers.replan import ShrinkingHorizonPlanner
 
@@ -145,3 +146,24 @@ def test_a_problem_with_other_bounded_states_is_refused(nominal_optimum):
     other = dataclasses.replace(problem, x_lower=-free, x_upper=free)  # the drum speed no longer bounded
     with pytest.raises(StructureError, match="bounded states"):
         planner.condensed.data(other, np.zeros(planner.transcription.solver.size1_in("x0")))
+
+
+def test_threads_on_their_own_slots_give_the_results_of_one(interval):
+    """Two threads evaluating the Hessian of two slots at once get what one thread gets: the pieces' scratch is
+    each thread's own (the slots are the only shared state, one a thread here)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    _, _, _, functions, z, q, guess, _ = interval
+    lam = np.cos(np.arange(functions["value"].size1_out(0)))
+    points = [z, z * (1.0 + 1e-6)]
+
+    def hessians(i, slot):  # a fresh slot each time: a slot's next Newton starts from its last root
+        return [np.array(functions["hessian"](points[i] * (1.0 + 1e-9 * (r % 7)), q, guess, slot, lam))
+                for r in range(200)]
+
+    alone = [hessians(i, float(take_slots(1))) for i in (0, 1)]
+    with ThreadPoolExecutor(2) as pool:
+        together = list(pool.map(hessians, [0, 1], [float(take_slots(1)) for _ in range(2)]))
+    for one, two in zip(alone, together):
+        for a, b in zip(one, two):
+            np.testing.assert_array_equal(b, a)
