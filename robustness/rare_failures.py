@@ -21,13 +21,16 @@ from controllers import FAULT_KINDS, DesignError
 from dynamics.parameters import DEFAULT, Parameters
 
 from .closed_loop import CLOSED_LOOP_SITES, FAULT_MAGNITUDES, FAULT_WINDOW_S, NMPC_CASES, ClosedLoopTask
+from .margins import MARGIN_REQUIREMENTS
 from .ranges import FACTORS, Factor, item_maker
 from .replay import REPLAY_BUDGET
 from .site_class import SiteClass
 
-__all__ = ["SEED_SPAN", "SINGLE_FAULTS", "TWO_FAULTS", "RareFailureSpace", "degraded_items",
-           "degraded_rows", "replayable"]
+__all__ = ["REQUIREMENT_MARGIN", "SEED_SPAN", "SINGLE_FAULTS", "TWO_FAULTS", "RareFailureSpace", "RequirementMargin",
+           "degraded_items", "degraded_rows", "replayable"]
 
+#: The output `RequirementMargin` adds to a run's record: one requirement's margin, None for a refused start.
+REQUIREMENT_MARGIN = "requirement_margin"
 #: Seeds are drawn from 0 to this (numpy's and the gusts' generators take any of them).
 SEED_SPAN = 2 ** 31 - 1
 #: Every single fault the instruments can have: (instrument, kind), in `FAULT_KINDS` order.
@@ -154,6 +157,34 @@ def replayable(task: ClosedLoopTask) -> ClosedLoopTask:
     """
     return dataclasses.replace(task, replan_budget=REPLAY_BUDGET, own_optimum=False) if task.case in NMPC_CASES \
         else task
+
+
+@dataclass(frozen=True)
+class RequirementMargin:
+    """A closed-loop task whose record also carries one requirement's margin as `REQUIREMENT_MARGIN`: the event
+    "this requirement fails" for a rare-event estimate, apart from the run's least margin (where requirements that
+    cannot fail, as the tension at the interlock's floor, can fill a subset simulation's levels).
+
+    Parameters
+    ----------
+    task : ClosedLoopTask
+        The task (`replayable`'s, for a search or an estimate).
+    requirement : str
+        One of `robustness.margins.MARGIN_REQUIREMENTS`.
+    """
+
+    task: ClosedLoopTask
+    requirement: str
+
+    def __post_init__(self) -> None:
+        if self.requirement not in MARGIN_REQUIREMENTS:
+            raise DesignError(f"requirement: one of {', '.join(MARGIN_REQUIREMENTS)}, got {self.requirement!r}")
+
+    def __call__(self, item: dict) -> dict:
+        """The task's record with `REQUIREMENT_MARGIN`: the requirement's margin, None where the start was refused."""
+        record = self.task(item)
+        refused = record.get("margin") is None
+        return {**record, REQUIREMENT_MARGIN: None if refused else record["margins"][self.requirement]}
 
 
 def degraded_items(space: RareFailureSpace, bridges: int, instants: int, seed: int) -> list[dict]:

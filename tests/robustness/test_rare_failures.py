@@ -9,9 +9,9 @@ from controllers import FAULT_KINDS, DesignError
 from dynamics.parameters import DEFAULT
 from robustness import FACTORS, item_maker
 from robustness.closed_loop import CLOSED_LOOP_SITES, FAULT_MAGNITUDES, FAULT_WINDOW_S
-from robustness.rare_failures import (SINGLE_FAULTS, TWO_FAULTS, RareFailureSpace, degraded_items,
-                                      degraded_rows,
-                                      replayable)
+from robustness.margins import MARGIN_REQUIREMENTS
+from robustness.rare_failures import (REQUIREMENT_MARGIN, SINGLE_FAULTS, TWO_FAULTS, RareFailureSpace,
+                                      RequirementMargin, degraded_items, degraded_rows, replayable)
 from robustness.replay import REPLAY_BUDGET, read_case, write_case
 
 
@@ -108,3 +108,18 @@ def test_the_degraded_matrix_has_every_fault_and_pair_at_every_instant():
         assert a["start_s"] == b["start_s"] and a["sensor"] != b["sensor"]
     assert len({json.dumps(i["site"], sort_keys=True) for i in items}) == 2  # two bridges, each on its own site
     assert degraded_items(RareFailureSpace(), 1, 1, seed=5)[0]["fault"]["start_s"] == FAULT_WINDOW_S[0]
+
+
+def test_a_requirement_s_margin_is_the_run_s_own_and_none_for_a_refused_start(tasks):
+    """On a real run of the angle schedule, each requirement's `REQUIREMENT_MARGIN` is the record's margin of it (the
+    least of them the run's margin); a refused start gives None; an unknown requirement is refused by name."""
+    task = replayable(tasks["angle_engine"])
+    item = RareFailureSpace().item(np.full(RareFailureSpace().dimension, 0.5))
+    record = task(item)
+    assert record["margin"] is not None
+    values = {name: RequirementMargin(task, name)(item)[REQUIREMENT_MARGIN] for name in MARGIN_REQUIREMENTS}
+    assert values == record["margins"] and min(values.values()) == record["margin"]
+    refused = RequirementMargin(lambda _: {"margin": None, "margins": None}, "overload")({})
+    assert refused[REQUIREMENT_MARGIN] is None
+    with pytest.raises(DesignError, match="requirement: one of landing"):
+        RequirementMargin(task, "stress")
