@@ -24,16 +24,16 @@ from .global_sensitivity import CONF_LEVEL, METHODS, RESAMPLES, GlobalResult, mo
 from .local import central_elasticities, normaliser, step_items, top
 from .monte_carlo import (MonteCarloResult, event_probabilities, probability, quantiles, run_monte_carlo,
                           wilson_interval)
-from .rare_events import (MIN_CHAINS, MIN_PER_LEVEL, RareEventResult, crude_monte_carlo, intervals_agree,
-                          lognormal_interval, subset_cov, subset_simulation)
+from .rare_events import (COUNT_CONSISTENCY_LEVEL, MIN_CHAINS, MIN_PER_LEVEL, RareEventResult, counts_consistent,
+                          crude_monte_carlo, intervals_agree, lognormal_interval, subset_cov, subset_simulation)
 from .sampling import MORRIS_LEVELS, check_problem, morris_samples, salib_problem, sobol_samples, uniform_samples
 
 __all__ = [
-    "AnalysisError", "CHECKPOINT_MARKER", "CONF_LEVEL", "DEFAULT_CHUNK", "DEFAULT_WORKERS", "FALSIFICATION_METHODS",
+    "AnalysisError", "CHECKPOINT_MARKER", "CONF_LEVEL", "COUNT_CONSISTENCY_LEVEL", "DEFAULT_CHUNK", "DEFAULT_WORKERS", "FALSIFICATION_METHODS",
     "FalsificationResult", "GlobalResult", "MAX_WORKERS_PER_CORE", "METHODS", "MIN_BUDGET", "MIN_CHAINS", "MIN_PER_LEVEL",
     "MORRIS_LEVELS", "MonteCarloResult", "PENALTY_STEP", "Pending", "RESAMPLES", "RareEventResult", "Record",
     "Runner", "RunnerStateError", "SCHEDULER_TIMEOUT_S", "SERIAL", "SweepResult", "Task", "central_elasticities",
-    "check_problem", "check_scheduler", "checked_checkpoint", "code_version", "crude_monte_carlo",
+    "check_problem", "check_scheduler", "checked_checkpoint", "code_version", "counts_consistent", "crude_monte_carlo",
     "event_probabilities", "falsify", "fingerprint", "intervals_agree", "lognormal_interval", "max_workers",
     "monte_carlo_worst", "morris_indices", "morris_samples", "normaliser", "probability", "quantiles",
     "remove_checkpoint", "run_batch", "run_global", "run_monte_carlo", "salib_problem", "sobol_indices",

@@ -33,8 +33,12 @@ from .errors import AnalysisError
 from .falsification import UnitCubeEvaluations, _integer, check_search, unit_cube_samples
 from .monte_carlo import _Z, wilson_interval
 
-__all__ = ["MIN_CHAINS", "MIN_PER_LEVEL", "RareEventResult", "crude_monte_carlo", "intervals_agree",
-           "lognormal_interval", "subset_cov", "subset_simulation"]
+__all__ = ["COUNT_CONSISTENCY_LEVEL", "MIN_CHAINS", "MIN_PER_LEVEL", "RareEventResult", "counts_consistent",
+           "crude_monte_carlo", "intervals_agree", "lognormal_interval", "subset_cov", "subset_simulation"]
+
+#: The tail probability below which a count of failures is taken to contradict an estimate (`counts_consistent`):
+#: one chance in a thousand that the estimate is right and the runs were that unlucky.
+COUNT_CONSISTENCY_LEVEL = 1e-3
 
 #: The least Markov chains a level runs (p0 · N): the chains' correlation factor γ (Au & Beck 2001, eq. 29) is
 #: estimated across them, and from one or a few chains it can come out below −1, a negative variance that
@@ -374,3 +378,35 @@ def intervals_agree(a: RareEventResult, b: RareEventResult) -> bool:
         True if the intervals share a point.
     """
     return a.ci95[0] <= b.ci95[1] and b.ci95[0] <= a.ci95[1]
+
+
+def counts_consistent(probability: float, failures: int, runs: int,
+                      level: float = COUNT_CONSISTENCY_LEVEL) -> bool:
+    """Whether `failures` in `runs` plain runs is a plausible count for the estimate `probability` (binomial tail).
+
+    The chance of at least that many failures must be at least `level`. A check of an estimate against plain runs it did not use: subset simulation whose levels followed one region of
+    the inputs can miss another that plain Monte Carlo happens to hit, and its own c.o.v. does not show it.
+
+    Parameters
+    ----------
+    probability : float
+        The estimate, in [0, 1].
+    failures : int
+        Failures counted, 0 to runs.
+    runs : int
+        Independent runs they were counted in, ≥ 0.
+    level : float
+        The tail probability below which the count contradicts the estimate, in (0, 1).
+
+    Returns
+    -------
+    bool
+        False when P(at least `failures` | probability) < level.
+    """
+    from scipy.stats import binom
+
+    if not (0.0 <= probability <= 1.0) or not (0 < level < 1):
+        raise AnalysisError(f"probability in [0, 1] and level in (0, 1), got {probability!r} and {level!r}")
+    runs = _integer("runs", runs, 0)
+    failures = _integer("failures", failures, 0, runs, f" (of {runs} runs)")
+    return failures == 0 or float(binom.sf(failures - 1, runs, probability)) >= level

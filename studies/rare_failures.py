@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from analysis import (DEFAULT_WORKERS, Runner, crude_monte_carlo, falsify, intervals_agree, monte_carlo_worst,
-                      run_batch, subset_simulation)
+from analysis import (DEFAULT_WORKERS, Runner, counts_consistent, crude_monte_carlo, falsify, intervals_agree,
+                      monte_carlo_worst, run_batch, subset_simulation)
 from ocp import MinimumTimeLowering
 from robustness.closed_loop import closed_loop_tasks
 from robustness.rare_failures import RareFailureSpace, degraded_items, degraded_rows, replayable
@@ -89,6 +89,8 @@ def _controller(runner, name, task, budget, seed, checkpoint, base) -> tuple[dic
     worst = min(found, key=lambda r: r.best_value) if found else search
     worst_item = searched.item(worst.best_u) if found else None
     rare = {} if ss.worst_u is None else {"rare": space.item(ss.worst_u)}
+    started = mc.values[np.isfinite(mc.values)]  # the plain runs the estimate did not use (a refused start: NaN)
+    failures = int(np.sum(started < 0.0))
     return {"name": name, "method": ss.method, "probability": ss.probability, "cov": ss.cov,
             "ci95": list(ss.ci95), "converged": ss.converged, "levels": list(ss.levels),
             "probability_of_margin_below": ss.levels[-1] if ss.levels else None,
@@ -99,7 +101,9 @@ def _controller(runner, name, task, budget, seed, checkpoint, base) -> tuple[dic
                            "found_by": worst.method, "found_after": worst.found_after,
                            "binding": (worst.best_outputs or {}).get("binding"),
                            "search_margin": search.best_value, "evaluations": search.evaluations},
-            "monte_carlo_worst_margin": mc.best_value,
+            "monte_carlo_worst_margin": mc.best_value, "monte_carlo_failures": failures,
+            "monte_carlo_started": int(started.size),
+            "consistent_with_monte_carlo": counts_consistent(ss.probability, failures, int(started.size)),
             "search": {"running_minimum": search.running_minimum().tolist(),
                        "monte_carlo_running_minimum": mc.running_minimum().tolist(),
                        "refusals": search.refusals, "errors": search.errors},

@@ -123,6 +123,12 @@ def report(summary: dict, figures: list[str]) -> str:
           ", ".join(f"{v:.4f}" for v in r["levels"]) or "—", "yes" if r["converged"] else "no",
           r["interlock_refusals"], f"{_num(r['rare_event_worst']['margin'], '+.4f')} "
           f"({r['rare_event_worst']['binding'] or '—'})"] for r in rows]))
+    for r in rows:
+        if not r["consistent_with_monte_carlo"]:
+            lines += ["", f"**{_label(r['name'])}: not to be signed.** Its plain Monte Carlo (the worst cases' runs, "
+                          f"with a fault) saw {r['monte_carlo_failures']} failures in {r['monte_carlo_started']} "
+                          f"started runs, which this estimate makes improbable: a failure region its levels did not "
+                          "follow (docs/rare_failures.md, the full run), or failures the faults cause."]
     lines += ["", "## Worst cases", "",
               "The least margin a global search found (differential evolution over the unit hypercube of the inputs, "
               "with one instrument fault for the angle schedule) beside the least of a plain Monte Carlo with as many "

@@ -9,7 +9,8 @@ import pytest
 from scipy.integrate import quad
 from scipy.stats import norm
 
-from analysis import (AnalysisError, RareEventResult, Runner, crude_monte_carlo, falsify, intervals_agree,
+from analysis import (COUNT_CONSISTENCY_LEVEL, AnalysisError, RareEventResult, Runner, counts_consistent,
+                      crude_monte_carlo, falsify, intervals_agree,
                       subset_simulation)
 from analysis.rare_events import lognormal_interval, subset_cov
 
@@ -253,3 +254,25 @@ def test_levels_stalled_on_a_floor_above_the_threshold_are_not_convergence():
                                        seed=seed)
             assert not result.converged and np.nanmin(result.values) >= 0.011
             assert result.levels[-1] >= 0.011 and result.ci95[0] == 0.0
+
+
+def _tail(p, k, n):
+    """P(at least k of n) for a binomial, summed by hand."""
+    return 1.0 - sum(math.comb(n, j) * p ** j * (1 - p) ** (n - j) for j in range(k))
+
+
+@pytest.mark.parametrize("p, k, n", [(9.05e-11, 1, 3161), (3.69e-4, 1, 3161), (3.69e-4, 6, 3161), (3.69e-4, 7, 3161),
+                                     (0.02, 3, 100), (0.5, 0, 10)])
+def test_a_count_contradicts_an_estimate_when_its_binomial_tail_is_below_the_level(p, k, n):
+    """The verdict is the hand-summed binomial tail against the level: one failure in ~3000 runs contradicts 9e-11
+    and not 3.7e-4; six do not contradict 3.7e-4 (tail 1.3e-3), seven do (2.1e-4); no failure contradicts nothing."""
+    assert counts_consistent(p, k, n) == (k == 0 or _tail(p, k, n) >= COUNT_CONSISTENCY_LEVEL)
+    assert not counts_consistent(9.05e-11, 1, 3161) and counts_consistent(3.69e-4, 6, 3161)
+    assert not counts_consistent(3.69e-4, 7, 3161)
+
+
+@pytest.mark.parametrize("args, match", [((1.5, 1, 10), "probability in"), ((0.1, 11, 10), "failures"),
+                                         ((0.1, -1, 10), "failures"), ((0.1, 1, 10, 0.0), "level in")])
+def test_bad_counts_are_refused_by_name(args, match):
+    with pytest.raises(AnalysisError, match=match):
+        counts_consistent(*args)

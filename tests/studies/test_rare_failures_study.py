@@ -5,6 +5,7 @@ import json
 import pytest
 
 import studies.rare_failures as study
+from analysis import counts_consistent
 
 #: The least budgets: searches of 12 runs, two levels of 10 chains (p0 = 0.5), the validation's one level of 100.
 TINY = {"search": {"angle": 12, "nmpc": 4}, "level": {"angle": 20, "nmpc": 20}, "p0": {"angle": 0.5, "nmpc": 0.5},
@@ -34,6 +35,9 @@ def test_the_summary_follows_its_contract(written):
     assert CONTROLLER_KEYS <= set(row) and row["name"] == "angle_engine"
     assert {"margin", "case_file", "found_after"} <= set(row["worst_case"])
     assert row["worst_case"]["margin"] <= min(row["worst_case"]["search_margin"], row["monte_carlo_worst_margin"])
+    assert 0 <= row["monte_carlo_failures"] <= row["monte_carlo_started"] <= TINY["search"]["angle"]
+    assert row["consistent_with_monte_carlo"] == counts_consistent(row["probability"], row["monte_carlo_failures"],
+                                                                   row["monte_carlo_started"])
     assert {"case", "crude_mc_probability", "crude_mc_ci95", "rare_event_probability", "rare_event_ci95",
             "agree"} <= set(summary["validation"])
     faults = {(d["fault"], d["drive"]) for d in summary["degraded"]}
@@ -65,3 +69,17 @@ def test_bad_flags_are_refused_before_any_work(flags, message, capsys, tmp_path)
         study.main(flags + ["--out", str(tmp_path / "out")])
     assert exit_.value.code == 2 and message in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+@SLOW
+def test_an_estimate_its_monte_carlo_contradicts_is_flagged_in_the_report(written):
+    """A controller whose plain runs saw failures its estimate makes improbable is marked not to be signed, with the
+    counts; one they do not contradict is not."""
+    from studies.reports.rare_failures import report
+
+    _, summary = written
+    flagged = {**summary, "controllers": [{**summary["controllers"][0], "consistent_with_monte_carlo": False,
+                                           "monte_carlo_failures": 3, "monte_carlo_started": 11}]}
+    assert ("not to be signed" in report(summary, [])) == (not summary["controllers"][0]["consistent_with_monte_carlo"])
+    text = report(flagged, [])
+    assert "not to be signed" in text and "saw 3 failures in 11 started runs" in text
