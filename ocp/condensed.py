@@ -433,8 +433,9 @@ def compiled_nlp(stem: str, w: ca.MX, P: ca.MX, blocks: list[Block], extra: list
                  ca.Function(f"{stem}_grad_f", [w, P], nlp.grad_f(w, P)),
                  ca.Function(f"{stem}_hess_lag", [w, P, lam_f, lam_g], [triu]), *extra]
     # the constraints and their derivatives under the names CasADi looks for in an external's library (jac_<g>,
-    # adj1_<g>, jac_adj1_<g>), for a solver that differentiates the NLP itself (with f as an expression): nothing
-    # is differentiated in p, and the Hessian's block is the only second derivative (in w)
+    # adj1_<g>, jac_adj1_<g>), for a solver that differentiates the NLP itself (with f as an expression). They serve
+    # its Lagrangian Hessian only: the blocks it does not read (every one in p, the adjoint's in g and λ) are zeros,
+    # not those derivatives, so these functions are not for a sensitivity or any other use
     n_w, n_p, n_g = w.shape[0], P.shape[0], nlp.g.shape[0]
     g_out, x_bar, p_bar = ca.MX.sym("g", n_g), ca.MX.sym("x_bar", n_w), ca.MX.sym("p_bar", n_p)
     triu_g = nlp.hess_lag(w, P, 0.0, lam_g)
