@@ -173,7 +173,8 @@ def test_the_generated_step_s_variational_jacobian_is_the_ad_jacobian_of_the_tic
     tr, design, _ = lowering
     by_sx, by_mx = (_functions(DEFAULT_VARIANT, 0.005, drive, symbols)[0] for symbols in (ca.SX, ca.MX))
     p = design.start.parameter_vector
-    commands = [0.5] if drive is None else ([400.0, 1400.0, 2600.0] if drive.engine_path else [-0.05, 0.2, 5.0])
+    drum_acceleration_rad_s2, engine_rpm, drum_speed_rad_s = [0.5], [400.0, 1400.0, 2600.0], [-0.05, 0.2, 5.0]
+    commands = drum_acceleration_rad_s2 if drive is None else (engine_rpm if drive.engine_path else drum_speed_rad_s)
     for k in (10, tr.t_s.size // 2, tr.t_s.size - 10):
         z = np.concatenate([tr.states[k], [0.8, 1.1, 0.9, 1.02]])
         for u in commands:
