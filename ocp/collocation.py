@@ -30,7 +30,8 @@ from .blocks import Block, BlockNlp
 
 __all__ = ["PathConstraint", "MinimumTimeProblem", "NlpData", "Multipliers", "CollocationSolution",
            "RadauTranscription", "radau_coefficients", "collocation_residuals", "graded_fractions",
-           "envelope_derivative", "IPOPT_OPTIONS", "RECEDING_WARM_START_OPTIONS", "WARM_START_OPTIONS"]
+           "envelope_derivative", "capped_ipopt_options", "IPOPT_OPTIONS", "RECEDING_WARM_START_OPTIONS",
+           "WARM_START_OPTIONS"]
 
 #: IPOPT's settings for every transcription (quiet; adaptive barrier; 800 iterations at most; MUMPS with the
 #: AMD ordering, which factorises this banded KKT system ~25 % faster than the default, same iterates).
@@ -296,6 +297,31 @@ class CollocationSolution:
         return self.u[k]
 
 
+def capped_ipopt_options(start_options: dict, max_iterations: int | None, max_wall_time_s: float | None) -> dict:
+    """IPOPT's options for a solve: `IPOPT_OPTIONS` with a start's options, an iteration cap and a wall-time budget.
+
+    Parameters
+    ----------
+    start_options : dict
+        The start's IPOPT options (a warm start's; {} for a cold one).
+    max_iterations : int or None
+        The iteration cap (at most `IPOPT_OPTIONS`' own); None: that one.
+    max_wall_time_s : float or None
+        IPOPT gives up after this wall time [s]; None: no budget.
+
+    Returns
+    -------
+    dict
+        The options.
+    """
+    options = {**IPOPT_OPTIONS, **start_options}
+    if max_iterations is not None:
+        options["max_iter"] = min(options["max_iter"], max_iterations)
+    if max_wall_time_s is not None:
+        options["max_wall_time"] = float(max_wall_time_s)
+    return options
+
+
 def radau_coefficients(degree: int) -> tuple[np.ndarray, np.ndarray]:
     """Radau points τ_1..τ_d and C with C[r, j] = dℓ_r/dτ at τ_j (ℓ over 0, τ_1..τ_d)."""
     tau = np.array(ca.collocation_points(degree, "radau"))
@@ -544,11 +570,7 @@ class RadauTranscription:
         key = (warm, max_iterations, max_wall_time_s, receding)
         if key not in self._solvers:
             warm_options = RECEDING_WARM_START_OPTIONS if receding else WARM_START_OPTIONS
-            options = {**IPOPT_OPTIONS, **(warm_options if warm else {})}
-            if max_iterations is not None:
-                options["max_iter"] = min(options["max_iter"], max_iterations)
-            if max_wall_time_s is not None:
-                options["max_wall_time"] = float(max_wall_time_s)
+            options = capped_ipopt_options(warm_options if warm else {}, max_iterations, max_wall_time_s)
             self._solvers[key] = self._solver(options, gradient_multipliers=not receding)
         return self._solvers[key]
 

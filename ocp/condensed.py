@@ -26,13 +26,13 @@ from dynamics.errors import keyboard_interrupts
 
 from .blocks import Block, BlockNlp, Derivatives
 from .collocation import (
-    IPOPT_OPTIONS,
     RECEDING_WARM_START_OPTIONS,
     CollocationSolution,
     MinimumTimeProblem,
     Multipliers,
     NlpData,
     StructureError,
+    capped_ipopt_options,
     collocation_residuals,
     radau_coefficients,
     variable_layout,
@@ -319,11 +319,8 @@ class CondensedTranscription:
         """IPOPT on the condensed NLP with the re-plans' options (`RECEDING_WARM_START_OPTIONS` when warm)."""
         key = (warm, max_iterations, max_wall_time_s)
         if key not in self._solvers:
-            options = {**IPOPT_OPTIONS, **(RECEDING_WARM_START_OPTIONS if warm else {})}
-            if max_iterations is not None:
-                options["max_iter"] = min(options["max_iter"], max_iterations)
-            if max_wall_time_s is not None:
-                options["max_wall_time"] = float(max_wall_time_s)
+            options = capped_ipopt_options(RECEDING_WARM_START_OPTIONS if warm else {}, max_iterations,
+                                           max_wall_time_s)
             self._solvers[key] = ca.nlpsol("min_time_condensed", "ipopt", self._nlp, {
                 "print_time": False, "calc_lam_x": False, "calc_lam_p": False, "no_nlp_grad": True,
                 "ipopt": options, **self._derivatives})
