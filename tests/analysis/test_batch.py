@@ -295,6 +295,19 @@ def _sigint_handler() -> str:
     return repr(signal.getsignal(signal.SIGINT))
 
 
+def test_importing_the_worker_preload_leaves_this_process_s_ctrl_c_alone():
+    """Only Dask's hook in a worker ignores SIGINT: a test or tool that imports the module keeps its Ctrl-C."""
+    import importlib
+
+    import analysis.worker_signals
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)  # as in a terminal, not a background job
+    try:
+        importlib.reload(analysis.worker_signals)
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def test_ctrl_c_while_the_workers_start_is_honoured_once_they_have_and_the_workers_ignore_it(monkeypatch):
     """A SIGINT during the cluster's start is neither lost nor acted on inside Dask's start (which cannot always be
     closed half-way): it interrupts as the start ends, with the cluster closed; the workers themselves ignore it."""
