@@ -113,12 +113,21 @@ class UnitCubeEvaluations:
         Folder of the checkpoints.
     progress : callable or None
         Called with lines of progress text.
+    component : str, optional
+        When given, ``outputs[key]`` is a dict (or None for a refusal) and the value is its entry `component`:
+        one component of a series system.
+    shared : dict, optional
+        Records by point (``point.tobytes()`` -> (ok, outputs, error)), read before running a point and filled
+        with every point run: evaluations shared between estimates of one task (a series system's components).
     """
 
     def __init__(self, runner: Runner, name: str, task: Task, to_item: Callable[[np.ndarray], dict], key: str,
-                 context: object, checkpoint: Path | None, progress: Callable[[str], None] | None) -> None:
+                 context: object, checkpoint: Path | None, progress: Callable[[str], None] | None,
+                 component: str | None = None, shared: dict | None = None) -> None:
         self.runner, self.name, self.task, self.to_item, self.key = runner, name, task, to_item, key
         self.context, self.checkpoint, self.progress = context, checkpoint, progress
+        self.component, self.shared = component, {} if shared is None else shared
+        self.fresh = 0  # evaluations run here, not read from `shared`
         self.points: list[np.ndarray] = []
         self.values: list[float] = []
         self.outputs: list[dict | None] = []
@@ -142,20 +151,25 @@ class UnitCubeEvaluations:
             (m,) values of `key`.
         """
         points = np.atleast_2d(np.asarray(points, dtype=float))
-        sweep = run_batch(self.runner, batch, self.task, [self.to_item(u) for u in points],
-                          context={"key": self.key, "context": self.context}, checkpoint=self.checkpoint,
-                          progress=self.progress)
+        fresh = [u for u in points if u.tobytes() not in self.shared]
+        if fresh:
+            sweep = run_batch(self.runner, batch, self.task, [self.to_item(u) for u in fresh],
+                              context={"key": self.key, "context": self.context}, checkpoint=self.checkpoint,
+                              progress=self.progress)
+            self.shared.update((u.tobytes(), (r.ok, r.outputs, r.error)) for u, r in zip(fresh, sweep.records))
+            self.fresh += len(fresh)
         values = np.full(len(points), np.nan)
-        for k, (u, record) in enumerate(zip(points, sweep.records)):
-            value, why = (None, record.error) if not record.ok else self._value(record.outputs)
-            refused = record.ok and why is None and value is None
+        for k, u in enumerate(points):
+            ok, outputs, error = self.shared[u.tobytes()]
+            value, why = (None, error) if not ok else self._value(outputs)
+            refused = ok and why is None and value is None
             if why is not None:
                 self.error_messages.append(why)
             elif not refused:
                 values[k] = value
             self.points.append(u)
             self.values.append(values[k])
-            self.outputs.append(record.outputs)
+            self.outputs.append(outputs)
             self.refused.append(refused)
             self.errored.append(why is not None)
         return values
@@ -165,6 +179,10 @@ class UnitCubeEvaluations:
         if not isinstance(outputs, dict) or self.key not in outputs:
             return None, f"outputs have no {self.key!r}"
         value = outputs[self.key]
+        if self.component is not None and value is not None:
+            if not isinstance(value, dict) or self.component not in value:
+                return None, f"outputs[{self.key!r}] has no {self.component!r}"
+            value = value[self.component]
         if value is None:
             return None, None
         if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \

@@ -94,6 +94,10 @@ class RareEventResult:
         The least value.
     worst_outputs : dict or None
         The task's outputs there.
+    stop : str
+        Why the levels ended: ``"threshold"`` (converged), ``"budget"`` (spent), ``"stalled"`` (a level's
+        threshold did not move: the values have a floor above `threshold`) or ``"floor"`` (the estimate of
+        P(value < the last level's threshold) reached the probability floor asked for: an upper bound).
     """
 
     method: str
@@ -111,15 +115,16 @@ class RareEventResult:
     worst_u: np.ndarray | None
     worst_value: float | None
     worst_outputs: dict | None
+    stop: str = "threshold"
 
 
 def _result(method: str, probability: float, cov: float, ci95: tuple[float, float], levels: tuple[float, ...],
-            converged: bool, dimension: int, runs: UnitCubeEvaluations) -> RareEventResult:
+            stop: str, dimension: int, runs: UnitCubeEvaluations) -> RareEventResult:
     worst_u, worst_value, worst_outputs, _ = runs.worst()
     return RareEventResult(method, float(probability), float(cov), (float(ci95[0]), float(ci95[1])), runs.count,
-                           tuple(float(x) for x in levels), converged, runs.sample_array(dimension),
+                           tuple(float(x) for x in levels), stop == "threshold", runs.sample_array(dimension),
                            np.asarray(runs.values, dtype=float), int(sum(runs.refused)), int(sum(runs.errored)),
-                           tuple(runs.error_messages), worst_u, worst_value, worst_outputs)
+                           tuple(runs.error_messages), worst_u, worst_value, worst_outputs, stop)
 
 
 def _level_values(runs: UnitCubeEvaluations, values: np.ndarray, start: int) -> np.ndarray:
@@ -219,8 +224,9 @@ class _Blocks:
 
 def subset_simulation(runner: Runner, name: str, task: Task, dimension: int, to_item: Callable[[np.ndarray], dict],
                       *, n_per_level: int = 1000, p0: float = 0.1, max_simulations: int = 20000, seed: int,
-                      key: str = "margin", threshold: float = 0.0, checkpoint: Path | None = None,
-                      progress: Callable[[str], None] | None = None, context: object = None) -> RareEventResult:
+                      key: str = "margin", threshold: float = 0.0, probability_floor: float = 0.0,
+                      checkpoint: Path | None = None, progress: Callable[[str], None] | None = None,
+                      context: object = None) -> RareEventResult:
     """P(task(to_item(u))[key] < threshold), u uniform, by subset simulation (OpenTURNS' ``SubsetSampling``).
 
     Parameters
@@ -250,6 +256,9 @@ def subset_simulation(runner: Runner, name: str, task: Task, dimension: int, to_
         The output compared with the threshold.
     threshold : float
         A failure is value < threshold [the key's unit].
+    probability_floor : float
+        In [0, 1): the levels stop once their estimate of P(value < the level's threshold) is at or below it
+        (an upper bound of the event's; OpenTURNS' minimum probability); 0 runs them to the threshold.
     checkpoint : Path, optional
         Folder of the batches' checkpoints: a re-run with the same arguments reads them back.
     progress : callable, optional
@@ -264,6 +273,30 @@ def subset_simulation(runner: Runner, name: str, task: Task, dimension: int, to_
     """
     dimension = check_search(task, dimension, to_item, seed, key)
     threshold = _check_threshold(threshold)
+    chains = check_levels(n_per_level, p0)
+    max_simulations = _integer("max_simulations", max_simulations, n_per_level,
+                               meaning=" (task evaluations, at least one level of n_per_level)")
+    check_probability_floor(probability_floor)
+    runs = UnitCubeEvaluations(runner, name, task, to_item, key, context, checkpoint, progress)
+    return run_subset_simulation(runs, dimension, n_per_level, chains, max_simulations, seed, threshold,
+                                 probability_floor)
+
+
+def check_levels(n_per_level: object, p0: object) -> int:
+    """Subset simulation's samples per level and conditional probability, checked; the number of chains.
+
+    Parameters
+    ----------
+    n_per_level : object
+        Must be an integer ≥ `MIN_PER_LEVEL`.
+    p0 : object
+        Must be in (0, 0.5], with p0 · n_per_level a whole number ≥ `MIN_CHAINS` of chains dividing it.
+
+    Returns
+    -------
+    int
+        p0 · n_per_level, the Markov chains of a level.
+    """
     n_per_level = _integer("n_per_level", n_per_level, MIN_PER_LEVEL, meaning=" (samples per level)")
     if isinstance(p0, bool) or not isinstance(p0, (int, float, np.floating)) or not 0.0 < p0 <= 0.5:
         raise AnalysisError(f"p0: the levels' conditional probability, must be in (0, 0.5], got {p0!r}")
@@ -274,9 +307,59 @@ def subset_simulation(runner: Runner, name: str, task: Task, dimension: int, to_
     if abs(p0 * n_per_level - chains) > 1e-9 or n_per_level % chains:
         raise AnalysisError(f"p0: p0 · n_per_level must be a whole number of Markov chains that divides "
                             f"n_per_level = {n_per_level} (e.g. p0 = 0.1 with 1000), got p0 = {p0!r}")
-    max_simulations = _integer("max_simulations", max_simulations, n_per_level,
-                               meaning=" (task evaluations, at least one level of n_per_level)")
-    runs = UnitCubeEvaluations(runner, name, task, to_item, key, context, checkpoint, progress)
+    return chains
+
+
+def check_probability_floor(probability_floor: object) -> float:
+    """The probability below which subset simulation's levels stop, checked: a number in [0, 1).
+
+    Parameters
+    ----------
+    probability_floor : object
+        The floor asked for.
+
+    Returns
+    -------
+    float
+        The floor; an AnalysisError names it if it is not a number in [0, 1).
+    """
+    if isinstance(probability_floor, bool) or not isinstance(probability_floor, (int, float, np.floating)) \
+            or not 0.0 <= probability_floor < 1.0:
+        raise AnalysisError(f"probability_floor: the estimate below which the levels stop (an upper bound), must "
+                            f"be a number in [0, 1), got {probability_floor!r}")
+    return float(probability_floor)
+
+
+def run_subset_simulation(runs: UnitCubeEvaluations, dimension: int, n_per_level: int, chains: int,
+                          max_simulations: int, seed: int, threshold: float,
+                          probability_floor: float) -> RareEventResult:
+    """Subset simulation on evaluations already set up (checked arguments; `subset_simulation` is the front end).
+
+    Parameters
+    ----------
+    runs : UnitCubeEvaluations
+        The task's evaluations: the batches are ``<runs.name>_b<k>``; points in ``runs.shared`` are read back.
+    dimension : int
+        Coordinates of the unit hypercube.
+    n_per_level : int
+        Samples per level.
+    chains : int
+        Markov chains per level (p0 · n_per_level, from `check_levels`).
+    max_simulations : int
+        Evaluations allowed, those read back from ``runs.shared`` included.
+    seed : int
+        Seed of OpenTURNS' generator: the same seed (and n_per_level/chains) draws the same first level.
+    threshold : float
+        A failure is value < threshold.
+    probability_floor : float
+        The levels stop once their estimate is at or below it (0: no floor).
+
+    Returns
+    -------
+    RareEventResult
+        Method ``"subset_simulation"``.
+    """
+    name, progress = runs.name, runs.progress
     blocks = _Blocks(runs, n_per_level, chains, max_simulations)
     function = ot.PythonFunction(dimension, 1, func_sample=blocks)
     unit_cube = ot.JointDistribution([ot.Uniform(0.0, 1.0)] * dimension)
@@ -286,33 +369,43 @@ def subset_simulation(runner: Runner, name: str, task: Task, dimension: int, to_
     algorithm.setBlockSize(chains)
     algorithm.setMaximumOuterSampling(n_per_level // chains)
     algorithm.setStopCallback(blocks.stop)
+    if probability_floor > 0.0:  # OpenTURNS stops below its minimum: at or below the floor
+        algorithm.setMinimumProbability(float(np.nextafter(probability_floor, 1.0)))
     ot.RandomGenerator.SetSeed(seed)
+    floored = False
     try:
         algorithm.run()
-    except RuntimeError:  # OpenTURNS' "user stopped simulation" when the budget is spent: the levels so far count
-        if not blocks.spent:
+    except RuntimeError:  # "user stopped simulation" (the budget) or "probability estimate too small" (the floor)
+        steps = list(algorithm.getProbabilityEstimatePerStep())
+        floored = not blocks.spent and bool(steps) and steps[-1] <= probability_floor
+        if not (blocks.spent or floored):
             raise
     steps = list(algorithm.getProbabilityEstimatePerStep())
     levels = list(algorithm.getThresholdPerStep())[:len(steps)]
     converged = not blocks.spent and bool(levels) and levels[-1] == threshold
-    if not blocks.spent and not converged and runs.count == (len(steps) + 1) * n_per_level:
+    if not blocks.spent and not converged and not floored and runs.count == (len(steps) + 1) * n_per_level:
         # OpenTURNS ran a level it did not record: either every sample of it failed (its conditional probability
         # is 1), or its threshold did not move below the last (a floor of the values above `threshold`: stalled)
         start = runs.count - n_per_level
         converged = bool(np.all(_level_values(runs, np.asarray(runs.values[start:], dtype=float), start) < threshold))
         if converged:
             levels.append(threshold)
+    stop = "threshold" if converged else "budget" if blocks.spent else "floor" if floored else "stalled"
     conditional = [steps[0]] + [b / a if a > 0 else 0.0 for a, b in zip(steps, steps[1:])]
     gammas = [0.0] + list(algorithm.getGammaPerStep())[1:len(steps)]
     probability = steps[-1] if steps else 0.0
     cov = subset_cov(conditional, gammas, n_per_level)
-    low, high = lognormal_interval(probability, cov)
+    if probability == 0.0 and len(steps) == 1:  # no value below the first level's threshold: a plain sample's bound
+        low, high = wilson_interval(0, n_per_level)
+    else:
+        low, high = lognormal_interval(probability, cov)
     if not converged:
         low = 0.0
     if progress:
+        why = {"budget": "budget spent", "stalled": "levels stalled", "floor": f"below the floor {probability_floor:g}"}
         progress(f"{name}: subset simulation, {runs.count} runs, {len(steps)} levels, P = {probability:.3g}, "
-                 f"c.o.v. {cov:.3g}{'' if converged else ', not converged: ' + ('budget spent' if blocks.spent else 'levels stalled')}")
-    return _result("subset_simulation", probability, cov, (low, high), tuple(levels), converged, dimension, runs)
+                 f"c.o.v. {cov:.3g}{'' if converged else ', not converged: ' + why[stop]}")
+    return _result("subset_simulation", probability, cov, (low, high), tuple(levels), stop, dimension, runs)
 
 
 def crude_monte_carlo(runner: Runner, name: str, task: Task, dimension: int, to_item: Callable[[np.ndarray], dict],
@@ -361,7 +454,7 @@ def crude_monte_carlo(runner: Runner, name: str, task: Task, dimension: int, to_
     failures = int(np.sum(values < threshold))
     p = failures / n
     cov = math.sqrt((1.0 - p) / (n * p)) if failures else math.inf
-    return _result("monte_carlo", p, cov, wilson_interval(failures, n), (threshold,), True, dimension, runs)
+    return _result("monte_carlo", p, cov, wilson_interval(failures, n), (threshold,), "threshold", dimension, runs)
 
 
 def intervals_agree(a: RareEventResult, b: RareEventResult) -> bool:

@@ -144,8 +144,11 @@ def test_a_checkpointed_estimate_resumes_after_an_interruption_and_replays_witho
                                     3, to_item, checkpoint=tmp_path, **kwargs)
         replay = subset_simulation(runner, "ss", functools.partial(linear, beta=norm.isf(1e-4), calls=replay_calls),
                                    3, to_item, checkpoint=tmp_path, **kwargs)
-    # 20 chains: batches of 20; the batch interrupted midway is run again whole (its chunk was never written)
-    assert len(resumed_calls) == reference.simulations - 450 // 20 * 20 and replay_calls == []
+    # 20 chains: batches of 20; the batch interrupted midway is run again whole (its chunk was never written); a
+    # point OpenTURNS asks for again (a chain's seed) is read back, not run
+    written = 450 // 20 * 20
+    seen = {u.tobytes() for u in reference.samples[:written]}
+    assert len(resumed_calls) == len({u.tobytes() for u in reference.samples[written:]} - seen) and replay_calls == []
     for result in (resumed, replay):
         np.testing.assert_array_equal(result.samples, reference.samples)
         assert (result.probability, result.cov, result.levels) == (reference.probability, reference.cov,

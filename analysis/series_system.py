@@ -1,0 +1,229 @@
+"""The failure probability of a series system: P(some component's value < threshold), one subset simulation per
+component, their first level shared.
+
+A run fails when any of its components does: P(∪ F_r) lies between the largest P(F_r) and their sum. Subset
+simulation on the least of the components' values is one estimate of it, but where one component has a floor
+just above the threshold (values that crowd near it and never cross), that component fills every level's seeds
+and the chains never reach another component's failure region: the estimate is biased low and its c.o.v. does
+not show it (Au & Wang 2014, *Engineering Risk Assessment with Subset Simulation*, ch. 5). One subset simulation
+per component follows each region on its own.
+
+Two passes over the components, every evaluation carrying every component's value (the outputs' ``key`` is a
+dict by component), every point run once (`UnitCubeEvaluations`' shared records):
+
+1. **Screening**, each component at ``screen_per_level`` a level, all from the same seed, so that they share
+   their first level (one plain sample). A component's levels end at the threshold (it can fail: estimated), at
+   the probability floor (bounded: P(value < that level's threshold) below the floor), stalled (its values have
+   a floor above the threshold), or at its share of the budget.
+2. **Refinement**: each component whose screening reached the threshold again at ``n_per_level`` a level, the
+   same seed (its first ``screen_per_level`` points are the screening's), largest estimate first (it weighs
+   most in the sum), each only if what is left of the budget pays as many levels as its screening took; its
+   estimate replaces the screening's when it reaches the threshold.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .batch import Runner, Task
+from .errors import AnalysisError
+from .falsification import UnitCubeEvaluations, _integer, check_search
+from .rare_events import (RareEventResult, _check_threshold, check_levels, check_probability_floor,
+                          lognormal_interval, run_subset_simulation)
+
+__all__ = ["SeriesResult", "series_subset_simulation"]
+
+
+@dataclass(frozen=True)
+class SeriesResult:
+    """P(some component fails) of a series system, with each component's estimate.
+
+    Parameters
+    ----------
+    components : dict
+        Component name -> its `RareEventResult` (the refined one where it replaced the screening's).
+    screening : dict
+        Component name -> its screening `RareEventResult`.
+    refined : tuple of str
+        The components whose estimate is the refinement's.
+    probability : float
+        The sum of the components' estimates: the series system's upper bound (an unconverged component counts
+        with its bound).
+    probability_low : float
+        The largest estimate of a component that reached the threshold: the system's lower bound (0 if none).
+    cov : float
+        Coefficient of variation of `probability`, the components taken as independent: sqrt(Σ (p_r δ_r)²) / Σ p_r.
+    ci95 : tuple of float
+        (low, high): the lognormal interval of `probability`, its low end at least the largest component's low.
+    simulations : int
+        Task evaluations run, each point once.
+    resolved : bool
+        True if every component either reached the threshold or was bounded below the probability floor.
+    refusals : int
+        Evaluations (each point once) whose ``outputs[key]`` was None: refused starts, counted as safe.
+    errors : int
+        Evaluations whose task raised, counted as failures.
+    worst_u : numpy.ndarray or None
+        The point of the least value of any component (None if no evaluation had one).
+    worst_value : float or None
+        That value: the least of its components'.
+    worst_outputs : dict or None
+        The task's outputs there.
+    """
+
+    components: dict[str, RareEventResult]
+    screening: dict[str, RareEventResult]
+    refined: tuple[str, ...]
+    probability: float
+    probability_low: float
+    cov: float
+    ci95: tuple[float, float]
+    simulations: int
+    resolved: bool
+    refusals: int
+    errors: int
+    worst_u: np.ndarray | None
+    worst_value: float | None
+    worst_outputs: dict | None
+
+
+def _check_components(components: object) -> tuple[str, ...]:
+    if isinstance(components, str) or not components or \
+            not all(isinstance(c, str) and c for c in components) or len(set(components)) != len(components):
+        raise AnalysisError(f"components: the names of the series system's components (entries of the outputs' "
+                            f"key), each once, at least one, got {components!r}")
+    return tuple(components)
+
+
+def _combined(components: dict[str, RareEventResult]) -> tuple[float, float, float, tuple[float, float]]:
+    """(sum, largest converged, c.o.v. of the sum, interval) of the components' estimates."""
+    total = sum(r.probability for r in components.values())
+    low = max((r.probability for r in components.values() if r.converged), default=0.0)
+    variance = sum((r.probability * r.cov) ** 2 for r in components.values() if r.probability > 0.0)
+    cov = math.sqrt(variance) / total if total > 0.0 else math.inf
+    ci_low, ci_high = lognormal_interval(total, cov)
+    return total, low, cov, (max(ci_low, max((r.ci95[0] for r in components.values()), default=0.0)), ci_high)
+
+
+def _worst(shared: dict, key: str, components: tuple[str, ...]) -> tuple[np.ndarray | None, float | None,
+                                                                          dict | None]:
+    """The evaluation whose least component value is the least of all (refused and failed ones left out)."""
+    best = (None, None, None)
+    for point, (ok, outputs, _) in shared.items():
+        values = outputs.get(key) if ok and isinstance(outputs, dict) else None
+        if isinstance(values, dict) and all(isinstance(values.get(c), (int, float)) for c in components):
+            value = float(min(values[c] for c in components))
+            if best[1] is None or value < best[1]:
+                best = (np.frombuffer(point, dtype=float).copy(), value, outputs)
+    return best
+
+
+def series_subset_simulation(runner: Runner, name: str, task: Task, dimension: int,
+                             to_item: Callable, components, *, key: str = "margins",
+                             screen_per_level: int = 500, n_per_level: int = 2000, p0: float = 0.1,
+                             max_simulations: int = 20000, probability_floor: float = 1e-5, seed: int,
+                             threshold: float = 0.0, checkpoint: Path | None = None,
+                             progress: Callable[[str], None] | None = None,
+                             context: object = None) -> SeriesResult:
+    """P(some component of task(to_item(u))[key] < threshold), u uniform, by one subset simulation a component.
+
+    Parameters
+    ----------
+    runner : Runner
+        Where the batches run.
+    name : str
+        The estimate's name; a component's batches are ``<name>_<component>_b<k>`` (screening) and
+        ``<name>_<component>_refined_b<k>``.
+    task : callable
+        item -> dict of outputs, picklable; ``outputs[key]`` a dict by component, or None for a refused start
+        (counted as safe).
+    dimension : int
+        Coordinates of the unit hypercube, ≥ 1.
+    to_item : callable
+        Point u of [0, 1)^dimension -> the task's item.
+    components : sequence of str
+        The components, each an entry of ``outputs[key]``.
+    key : str
+        The output holding the components' values.
+    screen_per_level : int
+        Samples per level of the screening (`subset_simulation`'s n_per_level, with p0); at most n_per_level.
+    n_per_level : int
+        Samples per level of the refinement.
+    p0 : float
+        The levels' conditional probability, in (0, 0.5].
+    max_simulations : int
+        Task evaluations allowed in all, ≥ screen_per_level (the shared first level; more levels as the
+        budget allows, shared equally by the components' screenings).
+    probability_floor : float
+        In [0, 1): a component's levels stop once their estimate is at or below it (its bound); 0 runs each to the
+        threshold or the budget.
+    seed : int
+        Seed of every component's levels, in [0, 2^32 − 1].
+    threshold : float
+        A component fails when its value < threshold [the values' unit].
+    checkpoint : Path, optional
+        Folder of the batches' checkpoints.
+    progress : callable, optional
+        Called with lines of progress text.
+    context : object, optional
+        Whatever else the outputs depend on, for the checkpoints' fingerprints.
+
+    Returns
+    -------
+    SeriesResult
+        The components' estimates and the system's bounds.
+    """
+    dimension = check_search(task, dimension, to_item, seed, key)
+    components = _check_components(components)
+    threshold = _check_threshold(threshold)
+    screen_chains = check_levels(screen_per_level, p0)
+    chains = check_levels(n_per_level, p0)
+    if n_per_level < screen_per_level:
+        raise AnalysisError(f"n_per_level: the refinement's samples per level, at least the screening's "
+                            f"screen_per_level = {screen_per_level}, got {n_per_level}")
+    max_simulations = _integer("max_simulations", max_simulations, screen_per_level,
+                               meaning=" (task evaluations in all, at least the shared first level)")
+    probability_floor = check_probability_floor(probability_floor)
+    shared: dict = {}
+
+    def evaluations(label: str, component: str) -> UnitCubeEvaluations:
+        return UnitCubeEvaluations(runner, f"{name}_{label}", task, to_item, key, context, checkpoint, progress,
+                                   component, shared)
+
+    spent = 0
+    screening = {}
+    for k, component in enumerate(components):
+        first_level = screen_per_level if k == 0 else 0  # paid once: the later components read it back
+        share = (max_simulations - spent - first_level) // (len(components) - k)
+        runs = evaluations(component, component)
+        screening[component] = run_subset_simulation(runs, dimension, screen_per_level, screen_chains,
+                                                     screen_per_level + share, seed, threshold, probability_floor)
+        spent += runs.fresh
+    estimates = dict(screening)
+    refined = []
+    candidates = sorted((c for c in components if screening[c].converged), key=lambda c: -screening[c].probability)
+    for component in candidates:
+        cost = len(screening[component].levels) * n_per_level - screen_per_level  # as many levels as it took
+        if cost > max_simulations - spent:
+            continue
+        runs = evaluations(f"{component}_refined", component)
+        result = run_subset_simulation(runs, dimension, n_per_level, chains,
+                                       screen_per_level + max_simulations - spent, seed, threshold, 0.0)
+        spent += runs.fresh
+        if result.converged:
+            estimates[component], refined = result, refined + [component]
+    probability, low, cov, ci95 = _combined(estimates)
+    resolved = all(r.converged or (r.stop == "floor" and r.probability < probability_floor)
+                   for r in estimates.values())
+    if progress:
+        progress(f"{name}: series system of {len(components)}, {spent} runs, P between {low:.3g} and "
+                 f"{probability:.3g} (c.o.v. {cov:.3g}), refined: {', '.join(refined) or 'none'}")
+    refusals = sum(1 for ok, outputs, _ in shared.values() if ok and isinstance(outputs, dict)
+                   and key in outputs and outputs[key] is None)
+    errors = sum(1 for ok, _, _ in shared.values() if not ok)
+    return SeriesResult(estimates, screening, tuple(refined), probability, low, cov, ci95, spent, resolved,
+                        refusals, errors, *_worst(shared, key, components))

@@ -1,0 +1,83 @@
+"""The series-system estimate against a closed form: two independent linear components that can fail and a
+"shell" whose values reach down to just above the threshold and never cross it; the first level shared, every
+point run once; bad arguments refused before any run."""
+import functools
+import math
+
+import numpy as np
+import pytest
+from scipy.stats import norm
+
+from analysis import AnalysisError, Runner, series_subset_simulation
+
+P_A, P_B = 1e-3, 1e-4
+SHELL_FLOOR = 0.01
+
+
+def to_item(u):
+    return {"u": [float(v) for v in u]}
+
+
+def system(item, calls=None):
+    """a fails with P_A (first coordinate), b with P_B (second), the shell never: its values crowd onto 0.01."""
+    if calls is not None:
+        calls.append(tuple(item["u"]))
+    z = norm.ppf(np.array(item["u"]))
+    margins = {"a": float(norm.isf(P_A) - z[0]), "b": float(norm.isf(P_B) - z[1]),
+               "shell": SHELL_FLOOR + 0.5 * item["u"][2]}
+    return {"margins": margins, "margin": min(margins.values())}
+
+
+def test_the_series_estimate_meets_the_closed_form_and_bounds_the_component_that_cannot_fail():
+    exact = 1.0 - (1.0 - P_A) * (1.0 - P_B)  # a and b independent, the shell never fails
+    calls = []
+    with Runner("serial") as runner:
+        result = series_subset_simulation(runner, "sys", functools.partial(system, calls=calls), 3, to_item,
+                                          ("a", "b", "shell"), seed=3)
+    assert result.components["a"].converged and result.components["b"].converged
+    shell = result.components["shell"]
+    assert shell.stop == "floor" and shell.probability <= 1e-5 and shell.levels[-1] > 0.0  # a bound, above 0
+    # the largest refined first; what is left does not pay the second's levels, whose screening stays
+    assert result.resolved and result.refined == ("a",) and result.components["b"] is result.screening["b"]
+    assert abs(math.log(result.probability / exact)) <= 3.0 * result.cov and result.cov <= 0.3
+    assert result.ci95[0] <= exact <= result.ci95[1]
+    assert result.probability_low == max(result.components[c].probability for c in ("a", "b"))
+    # every point run once: the first level is shared by the screenings and starts each refinement
+    assert len(calls) == len(set(calls)) == result.simulations <= 20000
+    assert result.refusals == result.errors == 0
+    worst = system(to_item(result.worst_u))
+    estimates = list(result.screening.values()) + [result.components["a"]]
+    assert result.worst_value == worst["margin"] == min(np.nanmin(r.values) for r in estimates)
+    first = result.screening["a"].samples[:500]
+    for c in ("b", "shell"):
+        np.testing.assert_array_equal(result.screening[c].samples[:500], first)
+    np.testing.assert_array_equal(result.components["a"].samples[:500], first)
+
+
+def test_a_component_missing_from_the_outputs_is_an_error_counted_as_a_failure_and_a_refusal_is_safe():
+    def task(item):
+        if item["u"][0] < 0.25:
+            return {"margins": None}  # a refused start
+        return {"margins": {"a": float(norm.isf(0.2) - norm.ppf(item["u"][1]))}}
+
+    with Runner("serial") as runner:
+        result = series_subset_simulation(runner, "r", task, 2, to_item, ("a", "b"), screen_per_level=100,
+                                          n_per_level=100, max_simulations=1000, probability_floor=0.0, seed=1)
+    a, b = result.components["a"], result.components["b"]
+    assert a.refusals == b.refusals == result.refusals > 0 and a.errors == 0 and result.errors == 0
+    assert b.errors == b.simulations - b.refusals and "has no 'b'" in b.error_messages[0]
+    assert abs(a.probability - 0.75 * 0.2) < 0.1
+
+
+@pytest.mark.parametrize("kwargs, named", [
+    ({"components": ()}, "components"), ({"components": ("a", "a")}, "components"),
+    ({"components": "ab"}, "components"), ({"n_per_level": 200, "screen_per_level": 500}, "n_per_level"),
+    ({"max_simulations": 499}, "max_simulations"), ({"probability_floor": 1.0}, "probability_floor"),
+    ({"p0": 0.7}, "p0"), ({"key": ""}, "key"), ({"threshold": math.nan}, "threshold"),
+])
+def test_bad_arguments_are_refused_naming_the_parameter_before_any_run(kwargs, named):
+    calls = []
+    arguments = {"components": ("a", "b", "shell"), "seed": 1, **kwargs}
+    with Runner("serial") as runner, pytest.raises(AnalysisError, match=named):
+        series_subset_simulation(runner, "bad", functools.partial(system, calls=calls), 3, to_item, **arguments)
+    assert calls == []
