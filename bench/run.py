@@ -557,7 +557,8 @@ def bench_nmpc(args: argparse.Namespace) -> dict:
     −1 %, k_c −30 %; engine path, noisy instruments, the EKF) as a controller runs it (each re-plan bounded by its
     period's wall time), then every re-plan of it replayed, interleaved, by IPOPT as it was (primal start,
     interpreted derivatives), IPOPT as it is (primal-dual start, compiled derivatives), FATROP, and IPOPT and FATROP
-    on the condensed NLP (`ocp.condensed`); the targets in units of the yardstick S of the same run."""
+    on the condensed NLP (the planner's `formulation="condensed"`, `solver="fatrop"`); the targets in units of the
+    yardstick S of the same run."""
     import numpy as np
 
     from controllers import ENGINE, verify_automation
@@ -566,7 +567,6 @@ def bench_nmpc(args: argparse.Namespace) -> dict:
     from dynamics.parameters import DEFAULT
     from dynamics.simulate import Simulator
     from ocp import MinimumTimeLowering
-    from replan_condensed import FatropCondensedReplan
     from replan_peers import FatropReplan
 
     design = MinimumTimeLowering(DEFAULT).solve()
@@ -579,14 +579,14 @@ def bench_nmpc(args: argparse.Namespace) -> dict:
     peers = {"ipopt_primal_interpreted": ShrinkingHorizonPlanner(mesh, drive.max_iterations, None, False, "primal"),
              "ipopt_primal_dual_compiled": ShrinkingHorizonPlanner(mesh, drive.max_iterations, None, None),
              "ipopt_condensed": ShrinkingHorizonPlanner(mesh, drive.max_iterations, None, None,
-                                                        formulation="condensed")}
+                                                        formulation="condensed"),
+             "fatrop_condensed": ShrinkingHorizonPlanner(mesh, drive.max_iterations, None, None,
+                                                         formulation="condensed", solver="fatrop")}
     fatrop = FatropReplan(planner.problem, planner.transcription.fractions, max_iterations=drive.max_iterations)
-    fatrop_condensed = FatropCondensedReplan(planner.problem, planner.transcription.fractions,
-                                             max_iterations=drive.max_iterations)
     with busy_core():
         S = yardstick_s(args.repeats)
         lowering_s, (run, verification) = timed(lambda: verify_automation(drive))
-        replayed = {name: [] for name in [*peers, "fatrop", "fatrop_condensed"]}
+        replayed = {name: [] for name in [*peers, "fatrop"]}
         for peer in peers.values():  # as the controller's planner was before its run (`prepare`)
             peer.prepare(calls[0][4])
         for call in calls:
@@ -596,26 +596,27 @@ def bench_nmpc(args: argparse.Namespace) -> dict:
                                        solution.final_time_s))
             inputs = planner.inputs(*call)
             replayed["fatrop"].append(fatrop.solve(inputs.problem, inputs.guess))
-            replayed["fatrop_condensed"].append(fatrop_condensed.solve(inputs.problem, inputs.guess))
     if not verification.passed:
         raise BenchmarkError(f"the NMPC lowering failed its check: {verification.failed}")
-    reference = np.array([r[3] for r in replayed["ipopt_primal_interpreted"]])
     side_by_side = {}
     for name, rows in replayed.items():
         times, iterations, ok, final = (np.array(column) for column in zip(*rows))
-        both = ok & np.array([r[2] for r in replayed["ipopt_primal_interpreted"]])
-        difference = float(np.max(np.abs(final[both] - reference[both]), initial=0.0))
-        if difference > 1e-3:
-            raise BenchmarkError(f"{name}'s re-plans end {difference:.2e} s from IPOPT's: not the same problem")
+        differences = {}
+        for key, reference in (("", "ipopt_primal_interpreted"), ("_to_ipopt_as_it_is", "ipopt_primal_dual_compiled")):
+            both = ok & np.array([r[2] for r in replayed[reference]])
+            differences[f"final_time_difference{key}_max_s"] = float(np.max(np.abs(
+                final[both] - np.array([r[3] for r in replayed[reference]])[both]), initial=0.0))
+        if differences["final_time_difference_max_s"] > 1e-3:
+            raise BenchmarkError(f"{name}'s re-plans end {differences['final_time_difference_max_s']:.2e} s from "
+                                 "IPOPT's: not the same problem")
         side_by_side[name] = {**_spread(times), "iterations_median": float(np.median(iterations)),
-                              "iterations_max": int(iterations.max()), "not_taken": int((~ok).sum()),
-                              "final_time_difference_max_s": difference}
+                              "iterations_max": int(iterations.max()), "not_taken": int((~ok).sum()), **differences}
     times = [r.solve_time_s for r in drive.replans]
     spread = _spread(times)
     dropped = int(sum(not r.used for r in drive.replans))
     targets = {"median_within_2S": spread["median_s"] <= REPLAN_TARGET_MEDIAN_S_UNITS * S,
                "max_within_6S": spread["max_s"] <= REPLAN_TARGET_MAX_S_UNITS * S, "none_dropped": dropped == 0}
-    return {"solver": "ipopt", "warm_start": planner.warm_start,
+    return {"solver": planner.solver, "formulation": planner.formulation, "warm_start": planner.warm_start,
             "compiled_derivatives": planner.transcription.compiled,
             "replan_median_s": spread["median_s"], "replan_p95_s": spread["p95_s"], "replan_max_s": spread["max_s"],
             "replans": len(times), "replans_dropped": dropped, "loaded": True, "yardstick_s": S,
@@ -624,7 +625,7 @@ def bench_nmpc(args: argparse.Namespace) -> dict:
             "iterations_median": float(np.median([r.iterations for r in drive.replans])),
             "lowering_wall_s": lowering_s, "lowering_time_s": run.stop_time_s, "landed": bool(verification.passed),
             "side_by_side": side_by_side, "fatrop_build_s": fatrop.build_time_s,
-            "fatrop_condensed_build_s": fatrop_condensed.build_time_s,
+            "fatrop_condensed_build_s": peers["fatrop_condensed"].condensed.build_time_s,
             "statistic": "the second core spinning throughout; the lowering's own re-plans (wall time of each: "
                          "guess, numbers, solver) and every one of them replayed by each solver, interleaved; S the "
                          "median of warm default lowerings in the same run"}

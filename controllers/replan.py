@@ -22,13 +22,14 @@ from ocp.collocation import (
     graded_fractions,
 )
 from ocp.condensed import CondensedTranscription
+from ocp.condensed_fatrop import FatropCondensedTranscription
 from ocp.constraints import drum_limits
 
 from .damped_drive import SAMPLE_TIME_S
 from .errors import DesignError, check_number, check_whole_number
 from .estimation import predictor
 
-__all__ = ["FORMULATIONS", "NMPC_INTERVALS", "NMPC_MAX_ITERATIONS", "PLAN_FEASIBILITY_TOL", "WARM_STARTS",
+__all__ = ["FORMULATIONS", "NMPC_INTERVALS", "NMPC_MAX_ITERATIONS", "PLAN_FEASIBILITY_TOL", "SOLVERS", "WARM_STARTS",
            "ReplanInputs", "ShrinkingHorizonPlanner"]
 
 #: Collocation intervals of a re-plan (graded, Radau 3): the coarsest mesh whose plans keep every limit.
@@ -43,10 +44,14 @@ NMPC_MAX_ITERATIONS = 20
 PLAN_FEASIBILITY_TOL = 1e-4
 #: How a re-plan starts (`ShrinkingHorizonPlanner.warm_start`).
 WARM_STARTS = ("primal-dual", "primal")
-#: The NLP a re-plan's IPOPT solves (`ShrinkingHorizonPlanner.formulation`): "full-space", the collocation states
-#: among its variables (`ocp.RadauTranscription`); "condensed", each interval's collocation states by an inner
-#: Newton solve (`ocp.condensed.CondensedTranscription`): the same discretisation and optimum.
+#: The NLP a re-plan solves (`ShrinkingHorizonPlanner.formulation`): "full-space", the collocation states among its
+#: variables (`ocp.RadauTranscription`); "condensed", each interval's collocation states by an inner Newton solve
+#: (`ocp.condensed.CondensedTranscription`): the same discretisation and optimum.
 FORMULATIONS = ("full-space", "condensed")
+#: The re-plan's solver (`ShrinkingHorizonPlanner.solver`): "ipopt" on either formulation; "fatrop", the
+#: structure-exploiting interior point, on the condensed one in its stage order
+#: (`ocp.condensed_fatrop.FatropCondensedTranscription`: its stages a dozen variables, where the full space's have 43).
+SOLVERS = ("ipopt", "fatrop")
 #: Controller ticks of one call of the simulated guess's compiled RK4 (`ShrinkingHorizonPlanner.simulated_guess`):
 #: one second's, so a plan of any length is a few dozen calls of one generated function.
 _GUESS_STEPS = round(1.0 / SAMPLE_TIME_S)
@@ -80,10 +85,11 @@ class ShrinkingHorizonPlanner:
         The design bridge's problem on the re-plans' mesh (its intervals): its limits, constraints and scales
         (the numbers change per re-plan).
     max_iterations : int
-        IPOPT iterations a re-plan may take from a primal-dual start, ≥ 1; from a primal one (the first re-plan,
+        Solver iterations a re-plan may take from a primal-dual start, ≥ 1; from a primal one (the first re-plan,
         from the design's optimum on its own mesh) twice as many (`iteration_cap`).
     budget_s : float or None
-        The wall time a re-plan may take [s] (IPOPT stops there: the re-plan is dropped); None: no limit.
+        The wall time a re-plan may take [s] (IPOPT stops there, FATROP's is judged after its call: the re-plan is
+        dropped); None: no limit.
     compiled : bool or None
         The NLP's derivatives as generated C (`ocp.RadauTranscription`; the same iterates, a third less time);
         None: where a compiler or the cached library is found.
@@ -93,14 +99,18 @@ class ShrinkingHorizonPlanner:
         one that ends neither converged nor feasible (nor late) is run again from `simulated_guess` without
         multipliers; "primal": from the plan's variables only.
     formulation : str
-        One of `FORMULATIONS`: the NLP IPOPT solves; either way a re-plan's answer is the full-space
+        One of `FORMULATIONS`: the NLP the solver solves; either way a re-plan's answer is the full-space
         `CollocationSolution` (the condensed one's collocation states its inner solve's), judged by `acceptable` on the
         full-space constraints. "condensed" needs a C compiler (or its cached library).
+    solver : str
+        One of `SOLVERS`. "fatrop" solves the condensed formulation only; it starts from the primal guess alone (its
+        interface takes no multipliers; the cap is still `iteration_cap` of the planner's start) and cannot be stopped
+        on time: a re-plan that took longer than `budget_s` is late, as IPOPT's stopped there is.
     """
 
     def __init__(self, design: MinimumTimeLowering, max_iterations: int = NMPC_MAX_ITERATIONS,
                  budget_s: float | None = None, compiled: bool | None = None, warm_start: str = "primal-dual",
-                 formulation: str = "full-space") -> None:
+                 formulation: str = "full-space", solver: str = "ipopt") -> None:
         check_whole_number("max_iterations", max_iterations, 1)
         if budget_s is not None:
             check_number("budget_s", "s", budget_s, 0.0, 10.0, low_open=True)
@@ -108,13 +118,17 @@ class ShrinkingHorizonPlanner:
             raise DesignError(f"warm_start: one of {WARM_STARTS}, got {warm_start!r}")
         if formulation not in FORMULATIONS:
             raise DesignError(f"formulation: one of {FORMULATIONS}, got {formulation!r}")
+        if solver not in SOLVERS:
+            raise DesignError(f"solver: one of {SOLVERS}, got {solver!r}")
+        if solver == "fatrop" and formulation != "condensed":
+            raise DesignError(f"solver: 'fatrop' solves the condensed formulation only, got formulation {formulation!r}")
         self.design, self.max_iterations, self.budget_s = design, int(max_iterations), budget_s
         self.warm_start = warm_start
         self.problem = self.design.problem()
         self.transcription = self.design.transcription(graded_fractions(self.design.intervals), compiled)
-        self.formulation = formulation
-        self.condensed = (CondensedTranscription(self.transcription, self.problem) if formulation == "condensed"
-                          else None)
+        self.formulation, self.solver = formulation, solver
+        condensed = FatropCondensedTranscription if solver == "fatrop" else CondensedTranscription
+        self.condensed = condensed(self.transcription, self.problem) if formulation == "condensed" else None
         for warm in (False, True):  # built now, not inside a period
             if self.condensed is None:
                 self.transcription.solver_for(warm, self.iteration_cap(warm), budget_s, receding=True)
@@ -163,7 +177,7 @@ class ShrinkingHorizonPlanner:
         Returns
         -------
         CollocationSolution
-            IPOPT's answer, converged or not (its success); its iterations those of both runs if it ran twice.
+            The solver's answer, converged or not (its success); its iterations those of both runs if it ran twice.
         """
         inputs = self.inputs(start_s, x0, parameter_vector, transmission_ratio, previous)
         warm = inputs.multipliers is not None
@@ -178,7 +192,8 @@ class ShrinkingHorizonPlanner:
 
     def _solve_nlp(self, guess: np.ndarray, problem: MinimumTimeProblem, multipliers: Multipliers | None
                    ) -> CollocationSolution:
-        """IPOPT on the planner's formulation from a guess (and multipliers), with the re-plans' cap and budget."""
+        """The planner's solver on its formulation from a guess (and multipliers), with the re-plans' cap and
+        budget."""
         cap = self.iteration_cap(multipliers is not None)
         if self.condensed is not None:
             return self.condensed.solve(guess, problem, multipliers, max_iterations=cap, max_wall_time_s=self.budget_s)
@@ -225,7 +240,8 @@ class ShrinkingHorizonPlanner:
         return self.transcription.guess_from(problem, final_time_s, x_of_t, lambda t: old.control(t + offset_s))
 
     def iteration_cap(self, warm: bool) -> int:
-        """IPOPT's iterations for a re-plan: `max_iterations` from a primal-dual start, twice that from a primal one.
+        """The solver's iterations for a re-plan: `max_iterations` from a primal-dual start, twice that from a primal
+        one.
 
         Parameters
         ----------

@@ -233,17 +233,32 @@ class CondensedTranscription:
 
     def __init__(self, full, problem: MinimumTimeProblem) -> None:
         t_build = time.perf_counter()
+        self._setup(full, problem)
+        nx, _, N, _ = self.shape
+        w, P, q, guess, slots, variables, node, control = self._symbols
+        stage_rows = self.n_rows * np.arange(N)[:, None] + np.arange(self.n_rows)
+        blocks = [interval_block(self.functions, variables, q, guess, slots, stage_rows, nx)]
+        n_p = problem.parameters.size
+        blocks += _end_blocks(problem, P[:n_p], P[n_p:n_p + nx], node[-1:], self.n_rows * N, np.zeros((1, 1), int),
+                              control)
+        self._nlp, self._derivatives, native = compiled_nlp("condensed_nlp", w, P, blocks,
+                                                            self._inner_functions("condensed_nlp"), self._sources)
+        self._root, self._adjoint = native["condensed_nlp_root"], native["condensed_nlp_adjoint"]
+        self._solvers: dict[tuple, ca.Function] = {}
+        self.build_time_s = time.perf_counter() - t_build
+
+    def _setup(self, full, problem: MinimumTimeProblem) -> None:
+        """The intervals' library and slots, the condensed NLP's symbols and its maps to the full space."""
         self.full = full
         self.fractions = full.fractions
         nx, nu, N, d = self.shape = full.shape
         _, C = radau_coefficients(d)
         self.bounded = self._bounded(problem)
         self.functions = interval_library(problem, C, self.bounded)
+        self._sources = interval_sources(problem, C, self.bounded)
         self.slot0 = take_slots(N)
         n_p = problem.parameters.size
-        nr = self.functions["value"].size1_out(0)
-        self.n_rows = nr
-
+        self.n_rows = self.functions["value"].size1_out(0)
         P = ca.MX.sym("P", n_p + nx + nu + N * d * nx)  # the full NLP's parameters, then the guess of Z
         w = ca.MX.sym("w", 1 + nx * (N + 1) + nu * N)
         node = 1 + nx * np.arange(N + 1)[:, None] + np.arange(nx)
@@ -252,20 +267,19 @@ class CondensedTranscription:
         guess = ca.reshape(P[n_p + nx + nu:], d * nx, N)
         slots = ca.DM(self.slot0 + np.arange(N)).T
         variables = np.hstack([np.zeros((N, 1), int), node[:-1], control, node[1:]])
-        stage_rows = nr * np.arange(N)[:, None] + np.arange(nr)
-        blocks = [interval_block(self.functions, variables, q, guess, slots, stage_rows, nx)]
-        blocks += _end_blocks(problem, P[:n_p], P[n_p:n_p + nx], node[-1:], nr * N, np.zeros((1, 1), int), control)
-        z = ca.reshape(w[variables.ravel().tolist()], variables.shape[1], N)
-        lam_stage = ca.MX.sym("lam_stage", nr, N)
-        extra = [ca.Function("condensed_nlp_root", [w, P], [self.functions["root"].map(N)(z, q, guess, slots)]),
-                 ca.Function("condensed_nlp_adjoint", [w, P, lam_stage],
-                             [self.functions["adjoint"].map(N)(z, q, guess, slots, lam_stage)])]
-        self._nlp, self._derivatives, native = compiled_nlp("condensed_nlp", w, P, blocks, extra,
-                                                            interval_sources(problem, C, self.bounded))
-        self._root, self._adjoint = native["condensed_nlp_root"], native["condensed_nlp_adjoint"]
+        self._symbols = (w, P, q, guess, slots, variables, node, control)
         self._maps(problem)
-        self._solvers: dict[tuple, ca.Function] = {}
-        self.build_time_s = time.perf_counter() - t_build
+
+    def _inner_functions(self, stem: str) -> list[ca.Function]:
+        """The inner solves' roots and adjoints at a condensed point (w, P), on this transcription's slots, compiled
+        with its NLP (`to_full`)."""
+        _, _, N, _ = self.shape
+        w, P, q, guess, slots, variables, _, _ = self._symbols
+        z = ca.reshape(w[variables.ravel().tolist()], variables.shape[1], N)
+        lam_stage = ca.MX.sym("lam_stage", self.n_rows, N)
+        return [ca.Function(f"{stem}_root", [w, P], [self.functions["root"].map(N)(z, q, guess, slots)]),
+                ca.Function(f"{stem}_adjoint", [w, P, lam_stage],
+                            [self.functions["adjoint"].map(N)(z, q, guess, slots, lam_stage)])]
 
     def _bounded(self, problem: MinimumTimeProblem) -> np.ndarray:
         return np.flatnonzero(np.isfinite(problem.x_lower) | np.isfinite(problem.x_upper))
@@ -362,21 +376,47 @@ class CondensedTranscription:
         with keyboard_interrupts():
             result = solver(**arguments)
         stats = solver.stats()
-        w_c = np.array(result["x"]).ravel()
         lam_c = Multipliers(np.array(result["lam_x"]).ravel(), np.array(result["lam_g"]).ravel(),
                             np.full(full.p.size, np.nan))
-        success, status = bool(stats["success"]), str(stats["return_status"])
+        return self.answer(np.array(result["x"]).ravel(), float(result["f"]), lam_c, guess, full, data,
+                           (bool(stats["success"]), str(stats["return_status"]), int(stats["iter_count"])), t0, warm)
+
+    def answer(self, w_c: np.ndarray, objective: float, lam_c: Multipliers, guess: np.ndarray, full: NlpData,
+               data: NlpData, outcome: tuple[bool, str, int], t0: float, warm: bool) -> CollocationSolution:
+        """A solver's condensed answer as the full-space `CollocationSolution` (`to_full`), its constraints evaluated
+        in the full space; a point without inner roots keeps the guess's collocation states and is a failure.
+
+        Parameters
+        ----------
+        w_c, objective, lam_c
+            The condensed variables, objective and multipliers at the answer.
+        guess : ndarray
+            The full-space guess the solve started from.
+        full, data : NlpData
+            The full-space and the condensed numbers (`data`).
+        outcome : tuple
+            The solver's success, status and iterations.
+        t0 : float
+            `time.perf_counter()` when the solve began (the answer's solve time runs to now).
+        warm : bool
+            The solve started from multipliers.
+
+        Returns
+        -------
+        CollocationSolution
+            The plan.
+        """
+        success, status, iterations = outcome
         try:
             w, lam = self.to_full(w_c, data.p, lam_c, guess)
-        except RuntimeError:  # no inner root at IPOPT's last point (it stopped on evaluation errors)
+        except RuntimeError:  # no inner root at the solver's last point (it stopped on evaluation errors)
             w, lam = guess.copy(), Multipliers(np.zeros(guess.size), np.zeros(self.full.solver.size1_in("lam_g0")),
                                                lam_c.lam_p)
             w[self.x_from] = w_c
             success, status = False, INNER_SOLVE_FAILED
         solve_time = time.perf_counter() - t0
         g = np.array(self.full._blocks.evaluation(w, full.p)[1]).ravel()
-        return self.full.solution(w, g, float(result["f"]), lam, full, success, status, int(stats["iter_count"]),
-                                  solve_time, warm)
+        return self.full.solution(w, g, objective, lam, full, success, status, iterations, solve_time, warm)
 
     def to_full(self, w_c: np.ndarray, p: np.ndarray, lam_c: Multipliers, guess: np.ndarray
                 ) -> tuple[np.ndarray, Multipliers]:
