@@ -462,8 +462,8 @@ def intervals_agree(a: RareEventResult, b: RareEventResult) -> bool:
 
     Parameters
     ----------
-    a, b : RareEventResult
-        The two estimates.
+    a, b : RareEventResult or SeriesResult
+        The two estimates (anything with a ``ci95`` (low, high)).
 
     Returns
     -------

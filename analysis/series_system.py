@@ -51,8 +51,8 @@ class SeriesResult:
     refined : tuple of str
         The components whose estimate is the refinement's.
     probability : float
-        The sum of the components' estimates: the series system's upper bound (an unconverged component counts
-        with its bound).
+        The sum of the components' estimates, at most 1: the series system's upper bound (an unconverged
+        component counts with its bound).
     probability_low : float
         The largest estimate of a component that reached the threshold: the system's lower bound (0 if none).
     cov : float
@@ -101,7 +101,7 @@ def _check_components(components: object) -> tuple[str, ...]:
 
 def _combined(components: dict[str, RareEventResult]) -> tuple[float, float, float, tuple[float, float]]:
     """(sum, largest converged, c.o.v. of the sum, interval) of the components' estimates."""
-    total = sum(r.probability for r in components.values())
+    total = min(1.0, sum(r.probability for r in components.values()))
     low = max((r.probability for r in components.values() if r.converged), default=0.0)
     variance = sum((r.probability * r.cov) ** 2 for r in components.values() if r.probability > 0.0)
     cov = math.sqrt(variance) / total if total > 0.0 else math.inf

@@ -16,9 +16,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from analysis import (DEFAULT_WORKERS, Runner, counts_consistent, crude_monte_carlo, falsify, intervals_agree,
-                      monte_carlo_worst, run_batch, subset_simulation)
+                      monte_carlo_worst, run_batch, series_subset_simulation)
 from ocp import MinimumTimeLowering
 from robustness.closed_loop import closed_loop_tasks
+from robustness.margins import MARGIN_REQUIREMENTS
 from robustness.rare_failures import RareFailureSpace, degraded_items, degraded_rows, replayable
 from studies.batch_options import add_batch_options, check_counts, finish_checkpoint, fresh_checkpoint, with_checkpoint
 from studies.common import base_parser, finite, load_parameters, progress, refuse_site, study_main
@@ -28,14 +29,20 @@ SEED = 20261221
 CONTROLLERS = ("angle_engine", "angle_hydraulic", "nmpc_engine")
 FAULTED = ("angle_engine", "angle_hydraulic")  # the controllers whose search includes one instrument fault
 #: The runs of each part by controller kind (angle schedule: ~0.15 s a run, NMPC: ~3 s).
+#: "screen" and "level": the series estimate's samples a level, of each requirement's screening and of the
+#: refinement of those that reach 0 (analysis.series_subset_simulation); "simulations": its runs in all.
 BUDGETS = {
-    "quick": {"search": {"angle": 150, "nmpc": 12}, "level": {"angle": 150, "nmpc": 20}, "p0": {"angle": 0.1, "nmpc": 0.5},
-              "simulations": {"angle": 750, "nmpc": 20}, "validation_mc": 600, "validation_level": 150,
-              "validation_simulations": 600, "degraded_instants": 3, "degraded_bridges": 1},
-    "full": {"search": {"angle": 2000, "nmpc": 200}, "level": {"angle": 2000, "nmpc": 200}, "p0": {"angle": 0.1, "nmpc": 0.1},
-             "simulations": {"angle": 20000, "nmpc": 1000}, "validation_mc": 5000, "validation_level": 500,
-             "validation_simulations": 2500, "degraded_instants": 8, "degraded_bridges": 4},
+    "quick": {"search": {"angle": 150, "nmpc": 12}, "screen": {"angle": 100, "nmpc": 20},
+              "level": {"angle": 150, "nmpc": 20}, "p0": {"angle": 0.1, "nmpc": 0.5},
+              "simulations": {"angle": 1000, "nmpc": 20}, "validation_mc": 600, "validation_screen": 100,
+              "validation_level": 150, "validation_simulations": 1000, "degraded_instants": 3, "degraded_bridges": 1},
+    "full": {"search": {"angle": 2000, "nmpc": 200}, "screen": {"angle": 500, "nmpc": 100},
+             "level": {"angle": 2000, "nmpc": 200}, "p0": {"angle": 0.1, "nmpc": 0.1},
+             "simulations": {"angle": 20000, "nmpc": 1000}, "validation_mc": 5000, "validation_screen": 200,
+             "validation_level": 500, "validation_simulations": 2500, "degraded_instants": 8, "degraded_bridges": 4},
 }
+#: The estimate's resolution: a requirement whose levels' estimate reaches it is reported as bounded by it.
+PROBABILITY_FLOOR = 1e-5
 #: The case made to fail often: the angle schedule on the engine path, with every requirement tightened by this
 #: much of its scale (a failure is margin < VALIDATION_MARGIN), so that crude Monte Carlo sees ~1 % failures.
 VALIDATION = ("angle_engine", 0.03)
@@ -82,18 +89,24 @@ def _controller(runner, name, task, budget, seed, checkpoint, base) -> tuple[dic
                      budget=budget["search"][kind], seed=seed, **common)
     mc = monte_carlo_worst(runner, f"{name}_mc", task, searched.dimension, searched.item, n=budget["search"][kind],
                            seed=seed + 1, **common)
-    progress(f"{name}: subset simulation ({budget['level'][kind]} a level, at most {budget['simulations'][kind]})")
-    ss = subset_simulation(runner, f"{name}_ss", task, space.dimension, space.item, n_per_level=budget["level"][kind],
-                           p0=budget["p0"][kind], max_simulations=budget["simulations"][kind], seed=seed + 2, **common)
+    progress(f"{name}: subset simulation by requirement ({budget['screen'][kind]} a level, "
+             f"{budget['level'][kind]} refined, at most {budget['simulations'][kind]})")
+    ss = series_subset_simulation(runner, f"{name}_ss", task, space.dimension, space.item, MARGIN_REQUIREMENTS,
+                                  screen_per_level=budget["screen"][kind], n_per_level=budget["level"][kind],
+                                  p0=budget["p0"][kind], max_simulations=budget["simulations"][kind],
+                                  probability_floor=PROBABILITY_FLOOR, seed=seed + 2, **common)
     found = [r for r in (search, mc) if r.best_value is not None]  # None: every run refused or failed
     worst = min(found, key=lambda r: r.best_value) if found else search
     worst_item = searched.item(worst.best_u) if found else None
     rare = {} if ss.worst_u is None else {"rare": space.item(ss.worst_u)}
     started = mc.values[np.isfinite(mc.values)]  # the plain runs the estimate did not use (a refused start: NaN)
     failures = int(np.sum(started < 0.0))
-    return {"name": name, "method": ss.method, "probability": ss.probability, "cov": ss.cov,
-            "ci95": list(ss.ci95), "converged": ss.converged, "levels": list(ss.levels),
-            "probability_of_margin_below": ss.levels[-1] if ss.levels else None,
+    first = np.min([r.values[:budget["screen"][kind]] for r in ss.screening.values()], axis=0)  # NaN: refused
+    return {"name": name, "method": "subset_simulation", "estimate": "series", "probability": ss.probability,
+            "probability_low": ss.probability_low, "cov": ss.cov, "ci95": list(ss.ci95), "converged": ss.resolved,
+            "requirements": [{"requirement": c, "probability": r.probability, "cov": r.cov, "ci95": list(r.ci95),
+                              "stop": r.stop, "levels": list(r.levels), "simulations": r.simulations,
+                              "refined": c in ss.refined} for c, r in ss.components.items()],
             "rare_event_worst": {"margin": ss.worst_value, "binding": (ss.worst_outputs or {}).get("binding"),
                                  "case_file": f"cases/{name}_rare_worst.json" if rare else None},
             "simulations": ss.simulations, "interlock_refusals": ss.refusals, "errors": ss.errors,
@@ -107,7 +120,7 @@ def _controller(runner, name, task, budget, seed, checkpoint, base) -> tuple[dic
             "search": {"running_minimum": search.running_minimum().tolist(),
                        "monte_carlo_running_minimum": mc.running_minimum().tolist(),
                        "refusals": search.refusals, "errors": search.errors},
-            "margins_sampled": [float(v) for v in ss.values[:budget["level"][kind]] if np.isfinite(v)]}, \
+            "margins_sampled": [float(v) for v in first if np.isfinite(v)]}, \
         {"worst": worst_item, **rare}
 
 
@@ -127,13 +140,13 @@ def _validation(runner, task, base, budget, seed, checkpoint) -> dict:
     """Subset simulation against crude Monte Carlo where failures are frequent enough for both."""
     case, margin = VALIDATION
     space = RareFailureSpace(base)
-    common = {"key": "margin", "threshold": margin, "checkpoint": checkpoint, "progress": progress}
+    common = {"threshold": margin, "checkpoint": checkpoint, "progress": progress}
     progress(f"validation on {case}, margin < {margin}")
     mc = crude_monte_carlo(runner, "validation_mc", task, space.dimension, space.item, n=budget["validation_mc"],
-                           seed=seed + 3, **common)
-    ss = subset_simulation(runner, "validation_ss", task, space.dimension, space.item,
-                           n_per_level=budget["validation_level"], max_simulations=budget["validation_simulations"],
-                           seed=seed + 4, **common)
+                           seed=seed + 3, key="margin", **common)
+    ss = series_subset_simulation(runner, "validation_ss", task, space.dimension, space.item, MARGIN_REQUIREMENTS,
+                                  screen_per_level=budget["validation_screen"], n_per_level=budget["validation_level"],
+                                  max_simulations=budget["validation_simulations"], seed=seed + 4, **common)
     return {"case": f"{case}, every requirement tightened by {margin} of its scale (margin < {margin})",
             "crude_mc_probability": mc.probability, "crude_mc_ci95": list(mc.ci95), "crude_mc_simulations": mc.simulations,
             "rare_event_probability": ss.probability, "rare_event_ci95": list(ss.ci95),
@@ -162,7 +175,8 @@ def run(args) -> RareFailureResult:
     return RareFailureResult(finite({
         "seed": args.seed, "budget": "quick" if args.quick else "full", "budgets": args.budget, "runner": description,
         "parameters": params.to_dict(), "limits": solution.schedule.limits.to_dict(),
-        "space": RareFailureSpace(params, fault=True).describe(), "controllers": controllers,
+        "space": RareFailureSpace(params, fault=True).describe(), "probability_floor": PROBABILITY_FLOOR,
+        "controllers": controllers,
         "validation": validation, "degraded": degraded, "elapsed_s": time.perf_counter() - t_start}),
         tasks, worst_items, params)
 

@@ -30,6 +30,10 @@ def render(result, out: Path) -> None:
     (out / "report.md").write_text(report(summary, figures))
 
 
+#: How a requirement's levels ended (`analysis.RareEventResult.stop`), in the report's words.
+_STOPS = {"threshold": "reached 0", "floor": "at the floor", "stalled": "stalled", "budget": "budget spent"}
+
+
 def _label(name: str) -> str:
     return LABELS.get(name, name)
 
@@ -110,19 +114,30 @@ def report(summary: dict, figures: list[str]) -> str:
              "overload, braking, residual sway, tension, engine; docs/rare_failures.md) is below 0. A start the "
              "interlock refused is a refusal, counted apart, not a failure.", "",
              "## Failure probabilities", "",
-             "P(margin < 0) over the random inputs (bridge factors, site, gusts, noise; no fault) by subset "
-             "simulation. Not converged: the levels did not reach 0 within the runs allowed, or stalled on a floor "
-             "of the margin above 0, so the estimate is of P(margin < the last level), an upper bound. The least "
-             "margin seen is the estimate's worst run (its case file is cases/<controller>_rare_worst.json).", ""]
+             "P(margin < 0) over the random inputs (bridge factors, site, gusts, noise; no fault): a run fails when "
+             "any requirement does, so P lies between the largest requirement's probability and their sum. Each "
+             "requirement has its own subset simulation (one on the least margin follows the requirement that crowds "
+             "nearest 0, such as the tension at the interlock's threshold, and misses the others: "
+             "docs/rare_failures.md): a screening of every requirement from one shared plain first level, then the "
+             "requirements that reached 0 again with more samples a level. The table's P is the sum (a "
+             "requirement not reaching 0 counts with its bound); resolved: every requirement either reached 0 or was "
+             f"bounded at or below {summary['probability_floor']:g}. The least margin seen is the estimate's worst run (its case "
+             "file is cases/<controller>_rare_worst.json).", ""]
     lines.append(markdown_table(
-        ["controller", "P(margin < 0)", "CoV", "95 % interval", "runs", "levels", "converged", "refusals",
-         "least margin seen"],
-        [[_label(r["name"]), _num(r["probability"], ".2e") if r["converged"] else
-          f"≤ {_num(r['probability'], '.2e')} (P(margin < {_num(r['probability_of_margin_below'], '.4f')}))",
-          _num(r["cov"], ".2f"), _ci(r["ci95"]), r["simulations"],
-          ", ".join(f"{v:.4f}" for v in r["levels"]) or "—", "yes" if r["converged"] else "no",
-          r["interlock_refusals"], f"{_num(r['rare_event_worst']['margin'], '+.4f')} "
-          f"({r['rare_event_worst']['binding'] or '—'})"] for r in rows]))
+        ["controller", "P(margin < 0)", "largest requirement", "CoV", "95 % interval", "runs", "resolved",
+         "refusals", "least margin seen"],
+        [[_label(r["name"]), _num(r["probability"], ".2e"), _num(r["probability_low"], ".2e"), _num(r["cov"], ".2f"),
+          _ci(r["ci95"]), r["simulations"], "yes" if r["converged"] else "no", r["interlock_refusals"],
+          f"{_num(r['rare_event_worst']['margin'], '+.4f')} ({r['rare_event_worst']['binding'] or '—'})"]
+         for r in rows]))
+    lines += ["", "By requirement (how its levels ended: reached 0; at or below the floor, P(margin < the last level) "
+                  "bounds it; stalled, its margins have a floor above 0 that the levels could not pass; budget spent):",
+              ""]
+    lines.append(markdown_table(
+        ["controller", "requirement", "P", "CoV", "95 % interval", "levels ended", "last level", "runs", "refined"],
+        [[_label(r["name"]), q["requirement"], _num(q["probability"], ".2e"), _num(q["cov"], ".2f"), _ci(q["ci95"]),
+          _STOPS[q["stop"]], _num(q["levels"][-1] if q["levels"] else None, ".4f"), q["simulations"],
+          "yes" if q["refined"] else "no"] for r in rows for q in r["requirements"]]))
     for r in rows:
         if not r["consistent_with_monte_carlo"]:
             lines += ["", f"**{_label(r['name'])}: not to be signed.** Its plain Monte Carlo (the worst cases' runs, "

@@ -6,11 +6,14 @@ import pytest
 
 import studies.rare_failures as study
 from analysis import counts_consistent
+from robustness.margins import MARGIN_REQUIREMENTS
 
-#: The least budgets: searches of 12 runs, two levels of 10 chains (p0 = 0.5), the validation's one level of 100.
-TINY = {"search": {"angle": 12, "nmpc": 4}, "level": {"angle": 20, "nmpc": 20}, "p0": {"angle": 0.5, "nmpc": 0.5},
-        "simulations": {"angle": 40, "nmpc": 20}, "validation_mc": 20, "validation_level": 100,
-        "validation_simulations": 100, "degraded_instants": 1, "degraded_bridges": 1}
+#: The least budgets: searches of 12 runs, the estimate's shared first level of 10 chains (p0 = 0.5) and one more
+#: level for two requirements, the validation's first level of 100.
+TINY = {"search": {"angle": 12, "nmpc": 4}, "screen": {"angle": 20, "nmpc": 20}, "level": {"angle": 20, "nmpc": 20},
+        "p0": {"angle": 0.5, "nmpc": 0.5}, "simulations": {"angle": 60, "nmpc": 20}, "validation_mc": 20,
+        "validation_screen": 100, "validation_level": 100, "validation_simulations": 100, "degraded_instants": 1,
+        "degraded_bridges": 1}
 CONTROLLER_KEYS = {"name", "method", "probability", "cov", "simulations", "interlock_refusals", "worst_case",
                    "monte_carlo_worst_margin"}
 
@@ -34,6 +37,9 @@ def test_the_summary_follows_its_contract(written):
     (row,) = summary["controllers"]
     assert CONTROLLER_KEYS <= set(row) and row["name"] == "angle_engine"
     assert {"margin", "case_file", "found_after"} <= set(row["worst_case"])
+    assert [q["requirement"] for q in row["requirements"]] == list(MARGIN_REQUIREMENTS)
+    assert row["probability"] == pytest.approx(min(1.0, sum(q["probability"] for q in row["requirements"])))
+    assert row["simulations"] <= TINY["simulations"]["angle"] and "## Failure probabilities" in (out / "report.md").read_text()
     assert row["worst_case"]["margin"] <= min(row["worst_case"]["search_margin"], row["monte_carlo_worst_margin"])
     assert 0 <= row["monte_carlo_failures"] <= row["monte_carlo_started"] <= TINY["search"]["angle"]
     assert row["consistent_with_monte_carlo"] == counts_consistent(row["probability"], row["monte_carlo_failures"],
