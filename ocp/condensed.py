@@ -121,7 +121,7 @@ MAX_SLOTS = 512
 _slots_taken = [0]
 _DRIVER = Path(__file__).with_name("native") / "condensed_interval.c"
 #: The driver's exported functions (condensed_<name>).
-INTERVAL_FUNCTIONS = ("value", "root", "jacobian", "adjoint", "hessian")
+INTERVAL_FUNCTIONS = ("value", "root", "jacobian", "adjoint", "hessian", "vjp")
 
 
 def interval_sources(problem: MinimumTimeProblem, C: np.ndarray, bounded: np.ndarray
@@ -163,7 +163,7 @@ def interval_library(problem: MinimumTimeProblem, C: np.ndarray, bounded: np.nda
     -------
     dict of str to casadi.Function
         External functions of (z, q, Zg, slot[, λ]): "value" -> r, "root" -> Z, "jacobian" -> dr/dz (dense),
-        "adjoint" -> ν, "hessian" -> d²(λᵀr)/dz² (dense).
+        "adjoint" -> ν, "hessian" -> d²(λᵀr)/dz² (dense), "vjp" -> (dr/dz)ᵀλ.
 
     Raises
     ------
@@ -242,7 +242,8 @@ class CondensedTranscription:
         blocks += _end_blocks(problem, P[:n_p], P[n_p:n_p + nx], node[-1:], self.n_rows * N, np.zeros((1, 1), int),
                               control)
         self._nlp, self._derivatives, native = compiled_nlp("condensed_nlp", w, P, blocks,
-                                                            self._inner_functions("condensed_nlp"), self._sources)
+                                                            self._inner_functions("condensed_nlp"), self._sources,
+                                                            self.functions["vjp"])
         self._root, self._adjoint = native["condensed_nlp_root"], native["condensed_nlp_adjoint"]
         self._solvers: dict[tuple, ca.Function] = {}
         self.build_time_s = time.perf_counter() - t_build
@@ -438,7 +439,7 @@ class CondensedTranscription:
 
 
 def compiled_nlp(stem: str, w: ca.MX, P: ca.MX, blocks: list[Block], extra: list[ca.Function],
-                 interval: tuple[dict[str, str], dict[str, str]]) -> tuple[ca.Function, dict, dict]:
+                 interval: tuple[dict[str, str], dict[str, str]], vjp: ca.Function) -> tuple[ca.Function, dict, dict]:
     """An NLP of blocks with condensed intervals, its derivatives (and extra functions of it) as one compiled library.
 
     Parameters
@@ -453,6 +454,8 @@ def compiled_nlp(stem: str, w: ca.MX, P: ca.MX, blocks: list[Block], extra: list
         More functions of the same graph, compiled with it (looked up by their names).
     interval : tuple of dict
         The intervals' sources and headers (`interval_sources`).
+    vjp : casadi.Function
+        The intervals' product (dr/dz)ᵀλ (`interval_library`'s "vjp"), for the blocks whose derivatives are given.
 
     Returns
     -------
@@ -478,10 +481,11 @@ def compiled_nlp(stem: str, w: ca.MX, P: ca.MX, blocks: list[Block], extra: list
     triu_g = nlp.hess_lag(w, P, 0.0, lam_g)
     functions += [ca.Function(f"{stem}_g", [w, P], [nlp.g]),
                   ca.Function(f"jac_{stem}_g", [w, P, g_out], [jac_g, ca.MX(n_g, n_p)]),
-                  ca.Function(f"adj1_{stem}_g", [w, P, g_out, lam_g], [ca.mtimes(jac_g.T, lam_g), ca.MX(n_p, 1)]),
+                  ca.Function(f"adj1_{stem}_g", [w, P, g_out, lam_g],
+                              [_transposed_jacobian_times(blocks, w, lam_g, vjp), ca.MX(n_p, 1)]),
                   ca.Function(f"jac_adj1_{stem}_g", [w, P, g_out, lam_g, x_bar, p_bar],
-                              [triu_g + triu_g.T - ca.diag(ca.diag(triu_g)), ca.MX(n_w, n_p), ca.MX(n_w, n_g),
-                               ca.MX(n_w, n_g), ca.MX(n_p, n_w), ca.MX(n_p, n_p), ca.MX(n_p, n_g), ca.MX(n_p, n_g)])]
+                              [_symmetric(triu_g), ca.MX(n_w, n_p), ca.MX(n_w, n_g), ca.MX(n_w, n_g), ca.MX(n_p, n_w),
+                               ca.MX(n_p, n_p), ca.MX(n_p, n_g), ca.MX(n_p, n_g)])]
     sources, headers = interval
     path = str(ccache.library(stem, {**sources, f"{stem}.c": ccache.casadi_source(stem, functions)}, headers=headers))
     native = {f.name(): ca.external(f.name(), path) for f in functions}
@@ -495,6 +499,39 @@ def compiled_nlp(stem: str, w: ca.MX, P: ca.MX, blocks: list[Block], extra: list
     fg = ca.Function("nlp", [x, p], native[f"{stem}_fg"](x, p), ["x", "p"], ["f", "g"])
     native["f"] = ca.Function(f"{stem}_f", [w, P], [nlp.f])
     return fg, derivatives, native
+
+
+def _transposed_jacobian_times(blocks: list[Block], w: ca.MX, lam_g: ca.MX, vjp: ca.Function) -> ca.MX:
+    """(dg/dw)ᵀλ of the constraint blocks, each copy's product summed into its variables: the intervals' by the driver
+    from the sensitivities kept in its slots (`vjp`), the others' by SX's reverse mode; no Jacobian is formed."""
+    products, columns = [], []
+    for b in blocks:
+        if b.rows is None:
+            continue
+        fn = vjp
+        if b.derivatives is None:
+            z = ca.SX.sym("z", b.fn.size1_in(0))
+            args = [ca.SX.sym(f"a{i}", b.fn.sparsity_in(i)) for i in range(1, b.fn.n_in())]
+            r = b.fn(z, *args)
+            lam = ca.SX.sym("lam", r.shape[0])
+            fn = ca.Function(f"{b.fn.name()}_vjp", [z, *args, lam], [ca.jtimes(r, z, lam, True)])
+        z = ca.reshape(w[b.variables.ravel().tolist()], b.variables.shape[1], b.copies)
+        lam = ca.reshape(lam_g[b.rows.ravel().tolist()], b.rows.shape[1], b.copies)
+        products.append(ca.vec(fn.map(b.copies)(z, *b.args, lam)))  # copy by copy, as b.variables' rows
+        columns.append(b.variables.ravel())
+    into = np.concatenate(columns)
+    summing = ca.DM(ca.Sparsity.triplet(w.shape[0], into.size, into.tolist(), list(range(into.size))), 1.0)
+    return ca.mtimes(summing, ca.vertcat(*products))
+
+
+def _symmetric(triu: ca.MX) -> ca.MX:
+    """The symmetric matrix of an upper triangle, each nonzero gathered from the triangle's (one gather, where
+    triu + triuᵀ - diag is three sparse operations)."""
+    pattern = triu.sparsity()
+    position = {ij: k for k, ij in enumerate(zip(*pattern.get_triplet()))}
+    both = pattern + pattern.T
+    source = [position[min(i, j), max(i, j)] for i, j in zip(*both.get_triplet())]
+    return ca.sparsity_cast(triu.nz[source], both)
 
 
 def _end_blocks(problem: MinimumTimeProblem, ps: ca.MX, xs: ca.MX, last_node: np.ndarray, first_row: int,

@@ -206,6 +206,28 @@ EXPORT int condensed_jacobian(const casadi_real** arg, casadi_real** res, casadi
     return 0;
 }
 
+/* lam^T dr/dz = lam^T r_z + (lam^T r_Z) Z_y (on y's columns): the Jacobian's transpose times lam, from the
+ * sensitivities kept in the slot, without forming the Jacobian. */
+EXPORT int condensed_vjp(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+    INPUTS
+    if (!res[0]) return 0;
+    if (first(s, z, q)) return 1;
+    const double *lam = given(arg[4]), *Zy = s->Zy, *rZ = s->rZ, *rz = s->rz;
+    double* v = res[0];
+    for (int c = 0; c < NZ; ++c) {
+        double t = 0.0;
+        for (int i = 0; i < NR; ++i) t += rz[i + c * NR] * lam[i];
+        v[c] = t;
+    }
+    for (int j = 0; j < NC; ++j) {
+        double a = 0.0;
+        for (int i = 0; i < NR; ++i) a += rZ[i + j * NR] * lam[i];
+        if (a != 0.0)
+            for (int c = 0; c < NY; ++c) v[c] += a * Zy[j + c * NC];
+    }
+    return 0;
+}
+
 /* nu from G_Z^T nu = -r_Z^T lam. */
 static void adjoint(Slot* s, const double* rZ, const double* lam, double* nu) {
     for (int j = 0; j < NC; ++j) {
@@ -257,7 +279,7 @@ EXPORT int condensed_hessian(const casadi_real** arg, casadi_real** res, casadi_
     return 0;
 }
 
-/* CasADi's external-function interface of the five functions: their inputs (z, q, Zg, slot[, lam]) and
+/* CasADi's external-function interface of the six functions: their inputs (z, q, Zg, slot[, lam]) and
  * outputs, all dense. */
 static const casadi_int* dense(casadi_int rows, casadi_int cols) {
     static _Thread_local casadi_int buffers[16][3 + NZ + 1 + NR * NZ + NZ * NZ];
@@ -303,4 +325,5 @@ INTERFACE(condensed_value, 4, NR, 1)
 INTERFACE(condensed_root, 4, NC, 1)
 INTERFACE(condensed_jacobian, 4, NR, NZ)
 INTERFACE(condensed_adjoint, 5, NC, 1)
+INTERFACE(condensed_vjp, 5, NZ, 1)
 INTERFACE(condensed_hessian, 5, NZ, NZ)

@@ -91,6 +91,20 @@ def test_the_jacobian_is_the_implicit_function_s(interval):
     np.testing.assert_allclose(J, J_fd, atol=1e-6 * np.abs(J).max())
 
 
+def test_the_vector_jacobian_product_is_the_implicit_function_s(interval):
+    """(dr/dz)ᵀλ against CasADi's reverse-mode AD through its rootfinder, at a new point and at the point whose
+    sensitivities the slot already holds (the product then reuses them)."""
+    problem, C, bounded, functions, z, q, guess, slot = interval
+    lam = np.cos(np.arange(functions["value"].size1_out(0)))
+    reference = _reference(problem, C, bounded)
+    zm = ca.MX.sym("z", z.size)
+    adjoint = ca.Function("v", [zm], [ca.jtimes(reference(guess, zm, q)[1], zm, ca.DM(lam), True)])
+    for point in (z * (1.0 + 1e-7), z * (1.0 + 1e-7)):
+        expected = np.array(adjoint(point)).ravel()
+        np.testing.assert_allclose(np.array(functions["vjp"](point, q, guess, slot, lam)).ravel(), expected,
+                                   atol=1e-8 * np.abs(expected).max())
+
+
 def test_the_hessian_is_the_implicit_function_s(interval):
     """d²(λᵀr)/dz² against CasADi's second-order AD through its rootfinder and against central differences of
     λᵀ(dr/dz)."""
