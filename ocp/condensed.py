@@ -186,7 +186,7 @@ def take_slots(count: int) -> int:
     return first
 
 
-def interval_block(functions: dict[str, ca.Function], variables: np.ndarray, q: ca.MX, guess: ca.MX, slots: ca.DM,
+def interval_block(functions: dict[str, ca.Function], variables: np.ndarray, q: ca.MX, guess: ca.MX, slots: ca.MX,
                    rows: np.ndarray, nx: int) -> Block:
     """The intervals as one block of `BlockNlp`: each copy's z = (T, x_k, u_k, x_{k+1}) at `variables`, its
     outputs at `rows`, its constants q, the guess of its collocation states and its slot as columns.
@@ -258,18 +258,24 @@ class CondensedTranscription:
         self.functions = interval_library(problem, C, self.bounded)
         self._sources = interval_sources(problem, C, self.bounded)
         self.slot0 = take_slots(N)
-        n_p = problem.parameters.size
         self.n_rows = self.functions["value"].size1_out(0)
-        P = ca.MX.sym("P", n_p + nx + nu + N * d * nx)  # the full NLP's parameters, then the guess of Z
+        P = ca.MX.sym("P", problem.parameters.size + nx + nu + N * d * nx + 1)
         w = ca.MX.sym("w", 1 + nx * (N + 1) + nu * N)
         node = 1 + nx * np.arange(N + 1)[:, None] + np.arange(nx)
         control = 1 + nx * (N + 1) + nu * np.arange(N)[:, None] + np.arange(nu)
-        q = ca.vertcat(ca.DM(self.fractions).T, ca.repmat(P[:n_p + nx + nu], 1, N))
-        guess = ca.reshape(P[n_p + nx + nu:], d * nx, N)
-        slots = ca.DM(self.slot0 + np.arange(N)).T
         variables = np.hstack([np.zeros((N, 1), int), node[:-1], control, node[1:]])
-        self._symbols = (w, P, q, guess, slots, variables, node, control)
+        self._symbols = (w, P, *self._interval_arguments(P, problem.parameters.size), variables, node, control)
         self._maps(problem)
+
+    def _interval_arguments(self, P: ca.MX, n_p: int) -> tuple[ca.MX, ca.MX, ca.MX]:
+        """The intervals' constants q, guesses of Z and slots from the condensed NLP's parameters P = (the full NLP's
+        parameters, the guess of Z, the first slot): the slots are numbers of the solve, not of the generated code, so
+        every transcription of a structure shares one library."""
+        nx, nu, N, d = self.shape
+        q = ca.vertcat(ca.DM(self.fractions).T, ca.repmat(P[:n_p + nx + nu], 1, N))
+        guess = ca.reshape(P[n_p + nx + nu:n_p + nx + nu + N * d * nx], d * nx, N)
+        slots = P[n_p + nx + nu + N * d * nx] + ca.DM(np.arange(N)).T
+        return q, guess, slots
 
     def _inner_functions(self, stem: str) -> list[ca.Function]:
         """The inner solves' roots and adjoints at a condensed point (w, P), on this transcription's slots, compiled
@@ -309,7 +315,8 @@ class CondensedTranscription:
         self.point = point
 
     def data(self, problem: MinimumTimeProblem, guess: np.ndarray) -> tuple[NlpData, NlpData]:
-        """The full-space numbers of a problem and the condensed ones (the guess's collocation states in p)."""
+        """The full-space numbers of a problem and the condensed ones (the guess's collocation states and the first
+        slot in p)."""
         if not np.array_equal(self._bounded(problem), self.bounded):
             raise StructureError("a problem with other bounded states cannot reuse this condensed transcription")
         full = self.full.data(problem)
@@ -318,7 +325,7 @@ class CondensedTranscription:
         for bound, (g_bound, x_bound) in ((lbg, (full.lbg, full.lbx)), (ubg, (full.ubg, full.ubx))):
             bound[from_g] = g_bound[self.g_from[from_g]]
             bound[from_x] = x_bound[self.x_bound_from[from_x]]
-        p = np.concatenate([full.p, guess[self.point.ravel()]])
+        p = np.concatenate([full.p, guess[self.point.ravel()], [self.slot0]])
         return full, NlpData(p, full.lbx[self.x_from], full.ubx[self.x_from], lbg, ubg)
 
     def multipliers_from_full(self, lam: Multipliers) -> Multipliers:

@@ -51,8 +51,8 @@ class FatropCondensedTranscription(CondensedTranscription):
     def __init__(self, full, problem: MinimumTimeProblem) -> None:
         t_build = time.perf_counter()
         self._setup(full, problem)
-        nx, nu, N, d = self.shape
-        _, P_c, _, _, slots, _, _, _ = self._symbols
+        nx, nu, N, _ = self.shape
+        P_c = self._symbols[1]
         nr, n_p = self.n_rows, problem.parameters.size
         # stage k: x_k, T_k, (u_{k-1} from k = 1), u_k; the last stage x_N, T_N, u_{N-1}
         sizes = [nx + 1 + (nu if k else 0) + (nu if k < N else 0) for k in range(N + 1)]
@@ -82,8 +82,7 @@ class FatropCondensedTranscription(CondensedTranscription):
                 rows["terminal", k] = take("terminal", n_term)
             ng.append((nx if k == 0 else 0) + (nr - nx if k < N else n_term))
 
-        q = ca.vertcat(ca.DM(self.fractions).T, ca.repmat(P[:n_p + nx + nu], 1, N))
-        guess = ca.reshape(P[n_p + nx + nu:P_c.shape[0]], d * nx, N)
+        q, guess, slots = self._interval_arguments(P, n_p)
         variables = np.hstack([T_at[:N, None], x_at[:N], u_at, x_at[1:]])
         interval_rows = np.vstack([np.concatenate([rows["gap", k][:nx], rows["stage", k]]) for k in range(N)])
         blocks = [interval_block(self.functions, variables, q, guess, slots, interval_rows, nx)]
@@ -104,7 +103,7 @@ class FatropCondensedTranscription(CondensedTranscription):
         blocks.append(Block(ca.Function("smoothing", [du], [problem.control_smoothing * ca.sumsqr(du[nu:] - du[:nu])]),
                             np.hstack([carried[:N - 1], u_at[1:]])))
         _, _, native = compiled_nlp("condensed_fatrop", w, P, blocks, self._inner_functions("condensed_fatrop"),
-                                    self._sources)
+                                    self._sources, self.functions["vjp"])
         self._root, self._adjoint = native["condensed_fatrop_root"], native["condensed_fatrop_adjoint"]
         f, g = native["f"](w, P), native["condensed_fatrop_g"](w, P)  # g by the library's jac_ and adj1_ functions
         self._nlp = {"x": w, "p": P, "f": f, "g": g}
