@@ -21,7 +21,8 @@ from .blocks import Block
 from .collocation import MinimumTimeProblem, Multipliers
 from .condensed import CondensedTranscription, compiled_nlp, interval_block
 
-__all__ = ["FATROP_RECEDING_OPTIONS", "FATROP_STATUS", "FATROP_TOLERANCE", "FatropCondensedTranscription"]
+__all__ = ["FAILED", "FATROP_RECEDING_OPTIONS", "FATROP_STATUS", "FATROP_TOLERANCE", "LATE",
+           "FatropCondensedTranscription"]
 
 #: FATROP's barrier and push off the bounds from a re-plan's primal guess (the shifted plan, near the optimum): fewer
 #: iterations than its defaults (mu_init 1e-1) to the same optima (docs/real_time.md, third round). FATROP takes no
@@ -35,6 +36,9 @@ FATROP_STATUS = {0: "Solve_Succeeded", 1: "Maximum_Iterations_Exceeded", 2: "Sol
                  3: "Infeasible_Problem_Detected", 4: "Restoration_Failed", 5: "Error_In_Step_Computation"}
 #: The status of a solve that ran past its wall time (FATROP has no wall-time limit: it is judged after the call).
 LATE = "Maximum_WallTime_Exceeded"
+#: The status of a solve FATROP ended by an exception (an evaluation error where it cannot shorten its step, as at its
+#: start): the answer is the guess, never taken.
+FAILED = "FATROP_Exception"
 
 
 class FatropCondensedTranscription(CondensedTranscription):
@@ -198,14 +202,19 @@ class FatropCondensedTranscription(CondensedTranscription):
         mapped = self.row_from >= 0
         lbg[mapped], ubg[mapped] = data.lbg[self.row_from[mapped]], data.ubg[self.row_from[mapped]]
         p = np.concatenate([data.p, problem.x0 / problem.x_scale])
+        x0 = guess[self.x_from][self.from_c]
         t0 = time.perf_counter()
-        with keyboard_interrupts():
-            result = solver(x0=guess[self.x_from][self.from_c], p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        try:
+            with keyboard_interrupts():
+                result = solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+            flag = int(solver.stats()["return_status"])
+            status = FATROP_STATUS.get(flag, f"FATROP_return_flag_{flag}")
+        except RuntimeError:
+            flag, status = -1, FAILED
+            result = {"x": x0, "f": np.nan, "lam_x": np.zeros(x0.size), "lam_g": np.zeros(lbg.size)}
         late = max_wall_time_s is not None and time.perf_counter() - t0 > max_wall_time_s
-        stats = solver.stats()
-        flag = int(stats["return_status"])
         success = flag in (0, 2) and not late
-        status = LATE if late else FATROP_STATUS.get(flag, f"FATROP_return_flag_{flag}")
+        status = LATE if late else status
         w = np.array(result["x"]).ravel()
         lam_x, lam_g = np.array(result["lam_x"]).ravel(), np.array(result["lam_g"]).ravel()
         lam_x_c = np.zeros(self.x_from.size)
@@ -215,4 +224,4 @@ class FatropCondensedTranscription(CondensedTranscription):
         lam_g_c[self.row_from[mapped]] = lam_g[mapped]
         lam_c = Multipliers(lam_x_c, lam_g_c, np.full(full.p.size, np.nan))
         return self.answer(w[self.c_at], float(result["f"]), lam_c, guess, full, data,
-                           (success, status, int(stats["iter_count"])), t0, multipliers is not None)
+                           (success, status, int(solver.stats().get("iter_count", 0))), t0, multipliers is not None)

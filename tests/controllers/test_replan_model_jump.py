@@ -27,13 +27,16 @@ def _speed_table(solution) -> SpeedTable:
     return SpeedTable(t, solution.x_nodes[:, SPEED])
 
 
-@pytest.fixture(scope="module")
-def jump(nominal_optimum):
-    """The stiff bridge's state after the design's plan for START_S, and the planner that re-plans it."""
+@pytest.fixture(scope="module", params=["ipopt", "fatrop"])
+def jump(nominal_optimum, request):
+    """The stiff bridge's state after the design's plan for START_S, and the planner that re-plans it (IPOPT on the
+    full-space NLP, FATROP on the condensed one)."""
     design = nominal_optimum[1].collocation
     t = np.linspace(0.0, START_S + 0.5, 400)
     run = Simulator(STIFF).run(SpeedTable(t, design.sample(t)[:, SPEED]), t_max_s=START_S, events=())
-    planner = ShrinkingHorizonPlanner(MinimumTimeLowering(DEFAULT, intervals=30))
+    formulation = "condensed" if request.param == "fatrop" else "full-space"
+    planner = ShrinkingHorizonPlanner(MinimumTimeLowering(DEFAULT, intervals=30), formulation=formulation,
+                                      solver=request.param)
     plan = Plan(0.0, design)
     planner.prepare(plan)
     return planner, plan, run.states[-1]
