@@ -1,0 +1,116 @@
+"""The NMPC's re-plan by FATROP on the condensed NLP (`solver="fatrop"`): the plans of IPOPT on the full-space NLP
+(final time, controls, the collocation states of today's collocation equations, the constraints' multipliers for the
+next shift), and the guard of today's re-plan: its iteration cap, its wall-time budget, a failed re-plan not taken."""
+import numpy as np
+import pytest
+
+from controllers.errors import DesignError
+from controllers.nmpc import Plan
+from controllers.replan import PLAN_FEASIBILITY_TOL, ShrinkingHorizonPlanner
+from dynamics import compiled
+from dynamics.parameters import DEFAULT
+from ocp import MinimumTimeLowering
+from ocp.condensed_fatrop import LATE
+
+from .test_replan import ODD, _replan_at
+
+pytestmark = pytest.mark.skipif(not compiled.available(), reason="no C compiler: the condensed intervals are C")
+
+
+def _planner(**options) -> ShrinkingHorizonPlanner:
+    return ShrinkingHorizonPlanner(MinimumTimeLowering(DEFAULT, intervals=30), **options)
+
+
+def _fatrop(**options) -> ShrinkingHorizonPlanner:
+    return _planner(formulation="condensed", solver="fatrop", **options)
+
+
+@pytest.fixture(scope="module")
+def planners():
+    """IPOPT on the full-space NLP with interpreted derivatives (the reference) and FATROP on the condensed one."""
+    return _planner(formulation="full-space", solver="ipopt", compiled=False), _fatrop()
+
+
+@pytest.fixture(scope="module")
+def first_plan(nominal_optimum, planners):
+    """The plan a controller follows after its first re-plan: the optimum re-planned on the coarse mesh at 1 s."""
+    design = nominal_optimum[1]
+    x1 = design.collocation.sample(np.array([1.0]))[0]
+    solution = planners[0].solve(1.0, x1, design.parameter_vector, DEFAULT.transmission_ratio,
+                                 Plan(0.0, design.collocation))
+    assert solution.success
+    return Plan(1.0, solution)
+
+
+@pytest.mark.parametrize("when", ["first", "30 s", "5 s before the end"])
+def test_a_fatrop_replan_is_ipopt_s(nominal_optimum, planners, first_plan, when):
+    """The first re-plan (from the design's optimum on its own mesh), a mid one and one near the end (each a period
+    after a plan): final time within 1e-6 s, controls within 1e-5 of their largest, its collocation states satisfy
+    today's collocation equations (the full-space constraint violation); the constraints' multipliers are the
+    full-space NLP's (the bounds' are not unique where a bounded end state is also a terminal condition)."""
+    full, fatrop = planners
+    if when == "first":
+        previous, t_s, bridge = Plan(0.0, nominal_optimum[1].collocation), 1.0, DEFAULT
+    else:
+        t_s = first_plan.end_s - 5.0 if when.endswith("end") else float(when.split()[0])
+        previous, bridge = Plan(t_s - 1.0, _replan_at(full, first_plan, t_s - 1.0)), ODD
+    today = _replan_at(full, previous, t_s, bridge)
+    replan = _replan_at(fatrop, previous, t_s, bridge)
+    assert today.success and replan.success and replan.status == "Solve_Succeeded"
+    assert replan.warm_started == today.warm_started == (when != "first")
+    assert replan.final_time_s == pytest.approx(today.final_time_s, abs=1e-6)
+    np.testing.assert_allclose(replan.u, today.u, atol=1e-5 * np.abs(today.u).max())
+    assert replan.constraint_violation <= 1e-7
+    assert replan.w.shape == today.w.shape and replan.multipliers.lam_x.shape == today.multipliers.lam_x.shape
+    np.testing.assert_allclose(replan.x_colloc, today.x_colloc, atol=1e-4 * np.abs(today.x_colloc).max())
+    theirs = today.multipliers.lam_g
+    np.testing.assert_allclose(replan.multipliers.lam_g, theirs, atol=1e-3 * np.abs(theirs).max())
+
+
+def test_the_next_fatrop_replan_starts_from_its_plan(planners, first_plan):
+    """A FATROP plan is followed like today's: the next re-plan starts from it shifted (the multipliers too, for a
+    solver that takes them) and converges within the primal-dual start's cap."""
+    fatrop = planners[1]
+    plan = Plan(6.0, _replan_at(fatrop, first_plan, 6.0))
+    following = _replan_at(fatrop, plan, 7.0)
+    assert following.success and following.warm_started
+    assert following.iterations <= fatrop.iteration_cap(True)
+
+
+def test_a_fatrop_replan_stops_at_the_planner_s_cap(planners, first_plan):
+    """FATROP takes one step more than its own max_iter: the planner's cap is what it takes."""
+    fatrop = planners[1]
+    inputs = fatrop.inputs(6.0, first_plan.collocation.sample(np.array([5.0]))[0] * (1.0 + 1e-4),
+                           MinimumTimeLowering(ODD).p_vec, ODD.transmission_ratio, first_plan)
+    for cap in (2, 3):
+        stopped = fatrop.condensed.solve(inputs.guess, inputs.problem, inputs.multipliers, max_iterations=cap)
+        assert (stopped.status, stopped.iterations, stopped.success) == ("Maximum_Iterations_Exceeded", cap, False)
+
+
+def test_a_failing_fatrop_replan_is_refused_as_ipopt_s(first_plan):
+    """Capped at one iteration (and two for the run again from the simulated guess), neither solver converges: both
+    end at their caps on an infeasible plan and neither is taken (the controller drops and logs it "not
+    converged")."""
+    replans = [_replan_at(_planner(max_iterations=1, **options), first_plan, 6.0)
+               for options in ({"compiled": False}, {"formulation": "condensed", "solver": "fatrop"})]
+    for replan in replans:
+        assert not replan.success and replan.status == "Maximum_Iterations_Exceeded"
+        assert replan.iterations <= 3
+        assert replan.constraint_violation > PLAN_FEASIBILITY_TOL
+        assert not ShrinkingHorizonPlanner.acceptable(replan)
+
+
+def test_a_fatrop_replan_over_its_budget_is_late_and_not_run_again(first_plan):
+    """FATROP cannot be stopped on time: a re-plan that took longer than its budget is late (not taken, as IPOPT's
+    stopped there) and, late, is not run again from the simulated guess."""
+    planner = _fatrop(budget_s=1e-4)
+    replan = _replan_at(planner, first_plan, 6.0)
+    assert replan.status == LATE and not replan.success and not planner.acceptable(replan)
+    assert replan.iterations <= planner.iteration_cap(True)
+
+
+def test_fatrop_on_the_full_space_or_an_unknown_solver_is_refused_by_name():
+    with pytest.raises(DesignError, match="solver: 'fatrop' solves the condensed formulation only"):
+        _planner(formulation="full-space", solver="fatrop")
+    with pytest.raises(DesignError, match="solver: one of"):
+        _planner(solver="hpipm")
