@@ -577,7 +577,8 @@ def bench_nmpc(args: argparse.Namespace) -> dict:
     planner.solve = lambda *call: calls.append(call) or solve(*call)  # the re-plans, to replay them
     mesh = MinimumTimeLowering(drive.model_params, design.schedule.limits, intervals=drive.intervals)
     peers = {"ipopt_primal_interpreted": ShrinkingHorizonPlanner(mesh, drive.max_iterations, None, False, "primal"),
-             "ipopt_primal_dual_compiled": ShrinkingHorizonPlanner(mesh, drive.max_iterations, None, None),
+             "ipopt_primal_dual_compiled": ShrinkingHorizonPlanner(mesh, drive.max_iterations, None, None,
+                                                                   formulation="full-space"),
              "ipopt_condensed": ShrinkingHorizonPlanner(mesh, drive.max_iterations, None, None,
                                                         formulation="condensed"),
              "fatrop_condensed": ShrinkingHorizonPlanner(mesh, drive.max_iterations, None, None,

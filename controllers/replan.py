@@ -13,6 +13,7 @@ import casadi as ca
 import numpy as np
 
 from dynamics import compiled as compiled_code
+from dynamics.errors import SimulationError
 from dynamics.model import N_STATE, STATE_INDEX
 from ocp import MinimumTimeLowering
 from ocp.collocation import (
@@ -98,24 +99,32 @@ class ShrinkingHorizonPlanner:
         shifted_multipliers`; a plan on another mesh, the design's optimum, has none), about half the iterations;
         one that ends neither converged nor feasible (nor late) is run again from `simulated_guess` without
         multipliers; "primal": from the plan's variables only.
-    formulation : str
+    formulation : str or None
         One of `FORMULATIONS`: the NLP the solver solves; either way a re-plan's answer is the full-space
         `CollocationSolution` (the condensed one's collocation states its inner solve's), judged by `acceptable` on the
-        full-space constraints. "condensed" needs a C compiler (or its cached library).
-    solver : str
-        One of `SOLVERS`. "fatrop" solves the condensed formulation only; it starts from the primal guess alone (its
-        interface takes no multipliers; the cap is still `iteration_cap` of the planner's start) and cannot be stopped
-        on time: a re-plan that took longer than `budget_s` is late, as IPOPT's stopped there is.
+        full-space constraints. "condensed" needs a C compiler (or its cached library). None, with solver None: the
+        NMPC's re-plan, "condensed" by FATROP (the fewest milliseconds to the same plans), or "full-space" by IPOPT
+        where the condensed library can be neither built nor found and with `compiled` False.
+    solver : str or None
+        One of `SOLVERS`; None: FATROP on the default formulation, IPOPT on a formulation given. "fatrop" solves the
+        condensed formulation only; it starts from the primal guess alone (its interface takes no multipliers; the cap
+        is still `iteration_cap` of the planner's start) and cannot be stopped on time: a re-plan that took longer
+        than `budget_s` is late, as IPOPT's stopped there is.
     """
 
     def __init__(self, design: MinimumTimeLowering, max_iterations: int = NMPC_MAX_ITERATIONS,
                  budget_s: float | None = None, compiled: bool | None = None, warm_start: str = "primal-dual",
-                 formulation: str = "full-space", solver: str = "ipopt") -> None:
+                 formulation: str | None = None, solver: str | None = None) -> None:
         check_whole_number("max_iterations", max_iterations, 1)
         if budget_s is not None:
             check_number("budget_s", "s", budget_s, 0.0, 10.0, low_open=True)
         if warm_start not in WARM_STARTS:
             raise DesignError(f"warm_start: one of {WARM_STARTS}, got {warm_start!r}")
+        default = formulation is None and solver is None
+        if formulation is None:
+            formulation = "condensed" if solver == "fatrop" or (solver is None and compiled is not False) else "full-space"
+        if solver is None:
+            solver = "fatrop" if default and formulation == "condensed" else "ipopt"
         if formulation not in FORMULATIONS:
             raise DesignError(f"formulation: one of {FORMULATIONS}, got {formulation!r}")
         if solver not in SOLVERS:
@@ -126,9 +135,14 @@ class ShrinkingHorizonPlanner:
         self.warm_start = warm_start
         self.problem = self.design.problem()
         self.transcription = self.design.transcription(graded_fractions(self.design.intervals), compiled)
-        self.formulation, self.solver = formulation, solver
         condensed = FatropCondensedTranscription if solver == "fatrop" else CondensedTranscription
-        self.condensed = condensed(self.transcription, self.problem) if formulation == "condensed" else None
+        try:
+            self.condensed = condensed(self.transcription, self.problem) if formulation == "condensed" else None
+        except SimulationError:  # no compiler and no cached library: the default falls back to IPOPT's full space
+            if not (default and compiled is None):
+                raise
+            formulation, solver, self.condensed = "full-space", "ipopt", None
+        self.formulation, self.solver = formulation, solver
         for warm in (False, True):  # built now, not inside a period
             if self.condensed is None:
                 self.transcription.solver_for(warm, self.iteration_cap(warm), budget_s, receding=True)

@@ -31,6 +31,7 @@ from dynamics import ccache
 from dynamics.errors import SimulationError
 from ocp.collocation import CollocationSolution, Multipliers, NlpData
 
+from .errors import DesignError
 from .replan import ShrinkingHorizonPlanner
 
 __all__ = ["PROGRAM_NAME", "NlpInputs", "build_replan_program", "read_replan_inputs", "read_replan_outputs",
@@ -125,9 +126,15 @@ def build_replan_program(planner: ShrinkingHorizonPlanner, folder: str | os.Path
     SimulationError
         If IPOPT's header or library is missing from the casadi package, no C compiler is found (and no program
         was built earlier for these sources) or the compile fails.
+    DesignError
+        If the planner's re-plans are not IPOPT's on the full-space NLP (the program's).
     """
     import casadi as ca
 
+    if (planner.formulation, planner.solver) != ("full-space", "ipopt"):
+        raise DesignError(f"planner: the re-plan program is IPOPT on the full-space NLP, this planner solves the "
+                          f"{planner.formulation} NLP by {planner.solver}: build it from ShrinkingHorizonPlanner("
+                          "..., formulation='full-space', solver='ipopt')")
     include, library = _ipopt_parts(_casadi_folder())
     warm = planner.warm_start == "primal-dual" if warm is None else bool(warm)
     solver = _solver(planner, warm)

@@ -232,7 +232,7 @@ def test_on_a_sloped_site_blind_the_first_re_plans_start_from_their_own_guess_an
     within ±0.1°."""
     blind = NmpcDrive(Simulator(_sloped_bridge()), design, ENGINE, seed=5, replan_budget="iterations")
     _, blind_verification = verify_automation(blind)
-    assert blind.replans[0].iterations > blind.planner.iteration_cap(True)
+    assert any(r.iterations > blind.planner.iteration_cap(True) for r in blind.replans[:3])
     assert all(r.used for r in blind.replans)
     assert abs(blind_verification.worst["end_reached"].worst_value) <= LANDING_RAD
 

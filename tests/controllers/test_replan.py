@@ -22,7 +22,9 @@ def design(nominal_optimum):
 
 
 def _planner(**options) -> ShrinkingHorizonPlanner:
-    return ShrinkingHorizonPlanner(MinimumTimeLowering(DEFAULT, intervals=30), **options)
+    """IPOPT on the full-space NLP (its primal-dual start, its derivatives), unless told otherwise."""
+    return ShrinkingHorizonPlanner(MinimumTimeLowering(DEFAULT, intervals=30), **{"formulation": "full-space",
+                                                                                 **options})
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,8 @@ import pytest
 from controllers.errors import DesignError
 from controllers.nmpc import Plan
 from controllers.replan import PLAN_FEASIBILITY_TOL, ShrinkingHorizonPlanner
-from dynamics import compiled
+from controllers.replan_program import build_replan_program
+from dynamics import ccache, compiled
 from dynamics.parameters import DEFAULT
 from ocp import MinimumTimeLowering
 from ocp.condensed_fatrop import LATE
@@ -114,3 +115,19 @@ def test_fatrop_on_the_full_space_or_an_unknown_solver_is_refused_by_name():
         _planner(formulation="full-space", solver="fatrop")
     with pytest.raises(DesignError, match="solver: one of"):
         _planner(solver="hpipm")
+
+
+def test_the_default_re_plan_is_fatrop_s_else_ipopt_s_on_the_full_space(monkeypatch, tmp_path):
+    """The planner's default (the NMPC's) is FATROP on the condensed NLP; with interpreted derivatives asked for, or
+    where its library can be neither built nor found, IPOPT on the full space; the re-plan program, IPOPT's on the
+    full space, refuses a FATROP planner by name."""
+    default = _planner()
+    assert (default.formulation, default.solver) == ("condensed", "fatrop")
+    interpreted = _planner(compiled=False)
+    assert (interpreted.formulation, interpreted.solver, interpreted.condensed) == ("full-space", "ipopt", None)
+    with pytest.raises(DesignError, match="the re-plan program is IPOPT on the full-space NLP"):
+        build_replan_program(default, tmp_path / "program")
+    monkeypatch.setenv(ccache.CACHE_ENV, str(tmp_path / "empty cache"))
+    monkeypatch.setattr(ccache, "find_compiler", lambda: None)
+    without = _planner()
+    assert (without.formulation, without.solver, without.condensed) == ("full-space", "ipopt", None)

@@ -26,9 +26,10 @@ FACTORS = (0.9, 1.05, 1.0, 1.0)
 
 @pytest.fixture(scope="module", params=["primal-dual", "primal"])
 def planner(request):
-    """The NMPC's planner, warm-starting from the plan's multipliers or from its variables only (a cold start of
-    IPOPT's multipliers): a program each."""
-    return ShrinkingHorizonPlanner(MinimumTimeLowering(DEFAULT, intervals=30), warm_start=request.param)
+    """The NMPC's planner on the full-space NLP by IPOPT (the program's solver), warm-starting from the plan's
+    multipliers or from its variables only (a cold start of IPOPT's multipliers): a program each."""
+    return ShrinkingHorizonPlanner(MinimumTimeLowering(DEFAULT, intervals=30), warm_start=request.param,
+                                   formulation="full-space", solver="ipopt")
 
 
 @pytest.fixture(scope="module")
@@ -37,7 +38,8 @@ def replan(nominal_optimum):
     re-planned on the coarse mesh at 9 s, as the controller would), from that plan's state at 10 s."""
     _, design = nominal_optimum
     bridge = bridge_parameters(design.parameter_vector, FACTORS)
-    first = ShrinkingHorizonPlanner(MinimumTimeLowering(DEFAULT, intervals=30), warm_start="primal")
+    first = ShrinkingHorizonPlanner(MinimumTimeLowering(DEFAULT, intervals=30), warm_start="primal",
+                                    formulation="full-space", solver="ipopt")
     x9 = design.collocation.sample(np.array([9.0]))[0]
     previous = Plan(9.0, first.solve(9.0, x9, bridge, DEFAULT.transmission_ratio, Plan(0.0, design.collocation)))
     assert previous.collocation.success
