@@ -58,7 +58,8 @@ class SeriesResult:
     cov : float
         Coefficient of variation of `probability`, the components taken as independent: sqrt(Σ (p_r δ_r)²) / Σ p_r.
     ci95 : tuple of float
-        (low, high): the lognormal interval of `probability`, its low end at least the largest component's low.
+        (low, high): the largest of the components' low ends (the system fails at least as often as each; an
+        unconverged component's is 0) and the high end of the sum's lognormal interval.
     simulations : int
         Task evaluations run, each point once.
     resolved : bool
@@ -105,8 +106,8 @@ def _combined(components: dict[str, RareEventResult]) -> tuple[float, float, flo
     low = max((r.probability for r in components.values() if r.converged), default=0.0)
     variance = sum((r.probability * r.cov) ** 2 for r in components.values() if r.probability > 0.0)
     cov = math.sqrt(variance) / total if total > 0.0 else math.inf
-    ci_low, ci_high = lognormal_interval(total, cov)
-    return total, low, cov, (max(ci_low, max((r.ci95[0] for r in components.values()), default=0.0)), ci_high)
+    return total, low, cov, (max((r.ci95[0] for r in components.values()), default=0.0),
+                             lognormal_interval(total, cov)[1])
 
 
 def _worst(shared: dict, key: str, components: tuple[str, ...]) -> tuple[np.ndarray | None, float | None,

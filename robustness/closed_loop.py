@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -27,7 +27,7 @@ from .envelope import site_parameters
 from .margins import run_margins
 from .site_class import SiteClass, gusty_start
 
-__all__ = ["CLOSED_LOOP_CASES", "CLOSED_LOOP_RANGE", "CLOSED_LOOP_SITES", "FAULT_MAGNITUDES", "FAULT_WINDOW_S",
+__all__ = ["AUTOMATION_HEAD_WIND_MAX_M_S", "CLOSED_LOOP_CASES", "CLOSED_LOOP_RANGE", "CLOSED_LOOP_SITES", "FAULT_MAGNITUDES", "FAULT_WINDOW_S",
            "LANDING_RAD", "NMPC_CASES", "ClosedLoopTask", "closed_loop_tasks", "fault_items", "run_landing_rad"]
 
 #: The automation's landing requirement: the span within ±0.1° of horizontal with the drum stopped.
@@ -35,8 +35,16 @@ LANDING_RAD = math.radians(0.1)
 #: The sites the comparison draws: the envelope's default class with its head wind at the gusty-wind limit the
 #: envelope found (5.8 m/s mean: above it head-wind gusts push the span towards the cable's dead centre).
 CLOSED_LOOP_SITES = SiteClass(head_wind_m_s=5.5)
-#: The interlock's operating range on the comparison's sites: the class the bridges are drawn from.
-CLOSED_LOOP_RANGE = OperatingRange.of_site_class(CLOSED_LOOP_SITES)
+#: The automation's strongest mean head wind [m/s] at a start (the interlock refuses a stronger one, less its
+#: measurement's uncertainty): on the class's sites the angle schedule breaks its 30 kN overload limit in head-wind
+#: gusts from a 4.27 m/s mean (engine path) and 4.43 m/s (hydraulic drive), and not at or below 4.0 m/s in ~9,600
+#: runs that subset simulation drove towards the overload (docs/rare_failures.md, the head-wind decision).
+AUTOMATION_HEAD_WIND_MAX_M_S = 4.0
+#: The interlock's operating range on the comparison's sites: the class the bridges are drawn from, its head wind
+#: limited to the automation's.
+CLOSED_LOOP_RANGE = replace(OperatingRange.of_site_class(CLOSED_LOOP_SITES),
+                            head_wind_max_m_s=AUTOMATION_HEAD_WIND_MAX_M_S,
+                            source=f"the closed-loop site class, head wind at most {AUTOMATION_HEAD_WIND_MAX_M_S} m/s")
 #: The injected faults' sizes: a load-pin spike [N], encoder counts lost [-].
 FAULT_MAGNITUDES = {"spike": 50e3, "lost_counts": 100.0}
 #: The instants a fault is injected at [s]: from a second after the start to the end of a nominal lowering.

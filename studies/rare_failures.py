@@ -41,7 +41,7 @@ BUDGETS = {
     "full": {"search": {"angle": 2000, "nmpc": 200}, "screen": {"angle": 400, "nmpc": 100},
              "level": {"angle": 2000, "nmpc": 200}, "p0": {"angle": 0.1, "nmpc": 0.1},
              "simulations": {"angle": 20000, "nmpc": 1000}, "validation_mc": 5000, "validation_screen": 200,
-             "validation_level": 500, "validation_simulations": 2500, "degraded_instants": 8, "degraded_bridges": 4},
+             "validation_level": 500, "validation_simulations": 4000, "degraded_instants": 8, "degraded_bridges": 4},
 }
 #: The estimate's resolution: a requirement whose levels' estimate reaches it is reported as bounded by it.
 PROBABILITY_FLOOR = 1e-5
@@ -151,7 +151,8 @@ def _validation(runner, task, base, budget, seed, checkpoint) -> dict:
                                   max_simulations=budget["validation_simulations"], seed=seed + 4, **common)
     return {"case": f"{case}, every requirement tightened by {margin} of its scale (margin < {margin})",
             "crude_mc_probability": mc.probability, "crude_mc_ci95": list(mc.ci95), "crude_mc_simulations": mc.simulations,
-            "rare_event_probability": ss.probability, "rare_event_ci95": list(ss.ci95),
+            "rare_event_probability": ss.probability, "rare_event_probability_low": ss.probability_low,
+            "rare_event_ci95": list(ss.ci95),
             "rare_event_simulations": ss.simulations, "agree": intervals_agree(mc, ss)}
 
 

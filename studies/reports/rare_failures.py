@@ -158,7 +158,8 @@ def report(summary: dict, figures: list[str]) -> str:
     v = summary["validation"]
     lines += ["", "## Validation", "",
               f"On {v['case']}: crude Monte Carlo {_num(v['crude_mc_probability'], '.3e')} (95 % {_ci(v['crude_mc_ci95'])}, "
-              f"{v['crude_mc_simulations']} runs), subset simulation {_num(v['rare_event_probability'], '.3e')} "
+              f"{v['crude_mc_simulations']} runs), subset simulation by requirement between "
+              f"{_num(v['rare_event_probability_low'], '.3e')} and {_num(v['rare_event_probability'], '.3e')} "
               f"(95 % {_ci(v['rare_event_ci95'])}, {v['rare_event_simulations']} runs): the intervals "
               f"{'overlap' if v['agree'] else 'do NOT overlap'}.", "",
               "## Degraded modes", "",

@@ -114,7 +114,7 @@ def test_an_angle_schedule_run_with_a_fault_replays_to_its_margin(tmp_path, solu
     the study's instead would give another landing margin)."""
     (tmp_path / "out.checkpoint").mkdir()  # an interrupted batch's: a case run leaves it
     (tmp_path / "out.checkpoint" / ".tmm3m-checkpoint").write_text("")
-    item = {**case_item(0), "fault": {"sensor": "load_pin", "kind": "spike", "start_s": 25.0, "magnitude": 50e3}}
+    item = {**case_item(2), "fault": {"sensor": "load_pin", "kind": "spike", "start_s": 25.0, "magnitude": 50e3}}
     original = dataclasses.replace(_task(solution, "angle_engine"), landing_rad=2 * LANDING_RAD)(item)
     replayed = _replayed(tmp_path, "angle_engine", item, original, landing_rad=2 * LANDING_RAD)
     assert replayed["fault"] == item["fault"] and replayed["log"]  # the safety layer saw it again
