@@ -83,6 +83,38 @@ static void lu_solve(const double* LU, const int* piv, double* b, int n) {
     }
 }
 
+/* A X = B for the m columns of B (n x m column-major, m <= NY), overwritten by X: lu_solve's operations on each
+ * column, done row by row over all columns at once (the inner loops contiguous). */
+static void lu_solve_columns(const double* LU, const int* piv, double* B, int n, int m) {
+    double T[NC * NY]; /* row-major: T[i * m + c] */
+    for (int c = 0; c < m; ++c)
+        for (int i = 0; i < n; ++i) T[i * m + c] = B[i + c * n];
+    for (int k = 0; k < n; ++k)
+        if (piv[k] != k)
+            for (int c = 0; c < m; ++c) {
+                double t = T[k * m + c];
+                T[k * m + c] = T[piv[k] * m + c];
+                T[piv[k] * m + c] = t;
+            }
+    for (int k = 0; k < n; ++k)
+        for (int i = k + 1; i < n; ++i) {
+            double l = LU[i + k * n];
+            if (l != 0.0)
+                for (int c = 0; c < m; ++c) T[i * m + c] -= l * T[k * m + c];
+        }
+    for (int k = n - 1; k >= 0; --k) {
+        double d = LU[k + k * n];
+        for (int c = 0; c < m; ++c) T[k * m + c] /= d;
+        for (int i = 0; i < k; ++i) {
+            double u = LU[i + k * n];
+            if (u != 0.0)
+                for (int c = 0; c < m; ++c) T[i * m + c] -= u * T[k * m + c];
+        }
+    }
+    for (int c = 0; c < m; ++c)
+        for (int i = 0; i < n; ++i) B[i + c * n] = T[i * m + c];
+}
+
 /* A^T x = b, b overwritten by x. */
 static void lu_solve_transposed(const double* LU, const int* piv, double* b, int n) {
     for (int k = 0; k < n; ++k) {
@@ -168,11 +200,8 @@ static int first(Slot* s, const double* z, const double* q) {
     const double* arg[3] = {s->Z, z, q};
     double* res[3] = {s->Zy, s->rZ, s->rz};
     if (cond_first(arg, res, iw_, w_, 0)) return 1; /* Zy holds G_y here */
-    for (int c = 0; c < NY; ++c) {
-        double* col = s->Zy + c * NC;
-        lu_solve(s->LU, s->piv, col, NC);
-        for (int i = 0; i < NC; ++i) col[i] = -col[i];
-    }
+    lu_solve_columns(s->LU, s->piv, s->Zy, NC, NY);
+    for (int i = 0; i < NC * NY; ++i) s->Zy[i] = -s->Zy[i];
     s->sensitive = 1;
     return 0;
 }
