@@ -46,10 +46,8 @@ class FatropCondensedTranscription(CondensedTranscription):
 
     Parameters
     ----------
-    full : RadauTranscription
-        The full-space transcription (its mesh, its problem structure; it evaluates the reconstructed plan).
-    problem : MinimumTimeProblem
-        A problem of its structure (its numbers are not kept; which states are bounded is).
+    full, problem
+        As `CondensedTranscription`'s.
     """
 
     def __init__(self, full, problem: MinimumTimeProblem) -> None:
@@ -173,11 +171,8 @@ class FatropCondensedTranscription(CondensedTranscription):
 
         Parameters
         ----------
-        guess : ndarray
-            The full-space scaled variable vector (`RadauTranscription.guess_from`); its collocation states start
-            the inner Newton solves.
-        problem : MinimumTimeProblem
-            A problem of this structure.
+        guess, problem
+            As `CondensedTranscription.solve`'s.
         multipliers : Multipliers or None
             Full-space multipliers of the start: FATROP cannot take them (a primal start either way); the answer
             records whether they were given (`CollocationSolution.warm_started`), as the planner's start.

@@ -27,15 +27,18 @@ def _planner(**options) -> ShrinkingHorizonPlanner:
                                                                                  **options})
 
 
-@pytest.fixture(scope="module")
-def first_plan(design):
+def _first_plan(design, planner) -> Plan:
     """The plan a controller follows after its first re-plan: the optimum re-planned on the coarse mesh at 1 s."""
-    planner = _planner(compiled=False)
     x1 = design.collocation.sample(np.array([1.0]))[0]
     solution = planner.solve(1.0, x1, design.parameter_vector, DEFAULT.transmission_ratio,
                              Plan(0.0, design.collocation))
     assert solution.success
     return Plan(1.0, solution)
+
+
+@pytest.fixture(scope="module")
+def first_plan(design):
+    return _first_plan(design, _planner(compiled=False))
 
 
 def _replan_at(planner, plan: Plan, t_s: float, bridge=ODD):
@@ -65,6 +68,16 @@ def test_compiled_derivatives_take_the_interpreted_iterates(first_plan):
     np.testing.assert_allclose(native.w, interpreted.w, atol=1e-7)
 
 
+def _recorded(when: str, design, planner, first_plan):
+    """A re-plan as the controller makes them, `when` it is made: "first" (from the design's optimum on its own mesh,
+    at 1 s, on the design bridge), or at "<t> s" or "5 s before the end" (a period after a plan, on the odd bridge):
+    the plan it replaces, its time [s] and its bridge."""
+    if when == "first":
+        return Plan(0.0, design.collocation), 1.0, DEFAULT
+    t_s = first_plan.end_s - 5.0 if when.endswith("end") else float(when.split()[0])
+    return Plan(t_s - 1.0, _replan_at(planner, first_plan, t_s - 1.0)), t_s, ODD
+
+
 def _reference(planner, t_s, x, bridge, previous):
     """The same re-plan solved as the design problems are: from the same guess, IPOPT's design options (no warm
     start, 800 iterations, the Lagrangian's gradient as the multipliers)."""
@@ -78,11 +91,7 @@ def test_a_replan_ends_where_the_design_options_solve_of_it_does(design, first_p
     problems' solver finds from the same guess: final time within 1e-6 s, controls within 1e-5 of their largest;
     on the first re-plan (a primal start from the design's optimum on its own mesh), and a period after a plan."""
     planner = _planner(compiled=False)
-    if when == "first":
-        previous, t_s, bridge = Plan(0.0, design.collocation), 1.0, DEFAULT
-    else:
-        t_s = first_plan.end_s - 5.0 if when.endswith("end") else float(when.split()[0])
-        previous, bridge = Plan(t_s - 1.0, _replan_at(planner, first_plan, t_s - 1.0)), ODD
+    previous, t_s, bridge = _recorded(when, design, planner, first_plan)
     x = previous.collocation.sample(np.array([t_s - previous.start_s]))[0] * (1.0 + 1e-4)
     replan = planner.solve(t_s, x, MinimumTimeLowering(bridge).p_vec, bridge.transmission_ratio, previous)
     reference = _reference(planner, t_s, x, bridge, previous)

@@ -11,7 +11,7 @@ from dynamics import compiled
 from dynamics.parameters import DEFAULT
 from ocp import MinimumTimeLowering
 
-from .test_replan import ODD, _replan_at
+from .test_replan import _first_plan, _recorded, _replan_at
 
 pytestmark = pytest.mark.skipif(not compiled.available(), reason="no C compiler: the condensed intervals are C")
 
@@ -28,13 +28,7 @@ def planners():
 
 @pytest.fixture(scope="module")
 def first_plan(nominal_optimum, planners):
-    """The plan a controller follows after its first re-plan: the optimum re-planned on the coarse mesh at 1 s."""
-    design = nominal_optimum[1]
-    x1 = design.collocation.sample(np.array([1.0]))[0]
-    solution = planners[0].solve(1.0, x1, design.parameter_vector, DEFAULT.transmission_ratio,
-                                 Plan(0.0, design.collocation))
-    assert solution.success
-    return Plan(1.0, solution)
+    return _first_plan(nominal_optimum[1], planners[0])
 
 
 @pytest.mark.slow  # the formulation is not the planner's default: `make test-all`
@@ -45,11 +39,7 @@ def test_a_condensed_replan_is_today_s(nominal_optimum, planners, first_plan, wh
     condensed answer's collocation states satisfy today's collocation equations (its full-space constraint
     violation), its multipliers are the full-space NLP's, of the same shape."""
     full, condensed = planners
-    if when == "first":
-        previous, t_s, bridge = Plan(0.0, nominal_optimum[1].collocation), 1.0, DEFAULT
-    else:
-        t_s = first_plan.end_s - 5.0 if when.endswith("end") else float(when.split()[0])
-        previous, bridge = Plan(t_s - 1.0, _replan_at(full, first_plan, t_s - 1.0)), ODD
+    previous, t_s, bridge = _recorded(when, nominal_optimum[1], full, first_plan)
     today = _replan_at(full, previous, t_s, bridge)
     replan = _replan_at(condensed, previous, t_s, bridge)
     assert today.success and replan.success

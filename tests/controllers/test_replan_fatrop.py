@@ -13,7 +13,7 @@ from dynamics.parameters import DEFAULT
 from ocp import MinimumTimeLowering
 from ocp.condensed_fatrop import LATE
 
-from .test_replan import ODD, _replan_at
+from .test_replan import ODD, _first_plan, _recorded, _replan_at
 
 pytestmark = pytest.mark.skipif(not compiled.available(), reason="no C compiler: the condensed intervals are C")
 
@@ -34,13 +34,7 @@ def planners():
 
 @pytest.fixture(scope="module")
 def first_plan(nominal_optimum, planners):
-    """The plan a controller follows after its first re-plan: the optimum re-planned on the coarse mesh at 1 s."""
-    design = nominal_optimum[1]
-    x1 = design.collocation.sample(np.array([1.0]))[0]
-    solution = planners[0].solve(1.0, x1, design.parameter_vector, DEFAULT.transmission_ratio,
-                                 Plan(0.0, design.collocation))
-    assert solution.success
-    return Plan(1.0, solution)
+    return _first_plan(nominal_optimum[1], planners[0])
 
 
 @pytest.mark.parametrize("when", ["first", "30 s", "5 s before the end"])
@@ -50,11 +44,7 @@ def test_a_fatrop_replan_is_ipopt_s(nominal_optimum, planners, first_plan, when)
     today's collocation equations (the full-space constraint violation); the constraints' multipliers are the
     full-space NLP's (the bounds' are not unique where a bounded end state is also a terminal condition)."""
     full, fatrop = planners
-    if when == "first":
-        previous, t_s, bridge = Plan(0.0, nominal_optimum[1].collocation), 1.0, DEFAULT
-    else:
-        t_s = first_plan.end_s - 5.0 if when.endswith("end") else float(when.split()[0])
-        previous, bridge = Plan(t_s - 1.0, _replan_at(full, first_plan, t_s - 1.0)), ODD
+    previous, t_s, bridge = _recorded(when, nominal_optimum[1], full, first_plan)
     today = _replan_at(full, previous, t_s, bridge)
     replan = _replan_at(fatrop, previous, t_s, bridge)
     assert today.success and replan.success and replan.status == "Solve_Succeeded"
