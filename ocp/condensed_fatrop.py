@@ -28,8 +28,8 @@ __all__ = ["FAILED", "FATROP_RECEDING_OPTIONS", "FATROP_STATUS", "FATROP_TOLERAN
 #: iterations than its defaults (mu_init 1e-1) to the same optima (docs/real_time.md, third round). FATROP takes no
 #: multipliers to start from (its C interface passes a primal guess only).
 FATROP_RECEDING_OPTIONS = {"mu_init": 1e-4, "bound_push": 1e-3}
-#: FATROP's convergence tolerance [-]: IPOPT's on the full-space NLP (`ocp.collocation.IPOPT_OPTIONS`), so that the
-#: two stop at the same optimum.
+#: FATROP's convergence tolerance [-]: a tenth of IPOPT's on the full-space NLP (`ocp.collocation.IPOPT_OPTIONS`), where
+#: the two stop at the same optimum (at IPOPT's own value FATROP stops measurably short of it; docs/real_time.md).
 FATROP_TOLERANCE = 1e-8
 #: FATROP's return flags as the statuses the planner's guard reads (IPOPT's names where IPOPT has the same outcome).
 FATROP_STATUS = {0: "Solve_Succeeded", 1: "Maximum_Iterations_Exceeded", 2: "Solved_To_Acceptable_Level",
