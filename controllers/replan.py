@@ -254,8 +254,7 @@ class ShrinkingHorizonPlanner:
         return self.transcription.guess_from(problem, final_time_s, x_of_t, lambda t: old.control(t + offset_s))
 
     def iteration_cap(self, warm: bool) -> int:
-        """The solver's iterations for a re-plan: `max_iterations` from a primal-dual start, twice that from a primal
-        one.
+        """A re-plan's iteration cap: `max_iterations` from a primal-dual start, twice that from a primal one.
 
         Parameters
         ----------
