@@ -15,10 +15,12 @@ dict by component), every point run once (`UnitCubeEvaluations`' shared records)
    their first level (one plain sample). A component's levels end at the threshold (it can fail: estimated), at
    the probability floor (bounded: P(value < that level's threshold) below the floor), stalled (its values have
    a floor above the threshold), or at its share of the budget.
-2. **Refinement**: each component whose screening reached the threshold again at ``n_per_level`` a level, the
-   same seed (its first ``screen_per_level`` points are the screening's), largest estimate first (it weighs
-   most in the sum), each only if what is left of the budget pays as many levels as its screening took; its
-   estimate replaces the screening's when it reaches the threshold.
+2. **Refinement**: each component whose screening did not end at the floor (it reached the threshold, stalled
+   or spent its share) again at ``n_per_level`` a level, the same seed (its first ``screen_per_level`` points
+   are the screening's), largest estimate first (it weighs most in the sum), each only if what is left of the
+   budget pays as many levels as its screening took (one more if it did not reach the threshold). Its estimate
+   replaces the screening's unless it spent the budget. A stall at a small N can be the chains' (a level whose
+   chains rarely move, as near a region of refused starts, repeats its values); more chains can pass it.
 """
 from __future__ import annotations
 
@@ -49,7 +51,7 @@ class SeriesResult:
     screening : dict
         Component name -> its screening `RareEventResult`.
     refined : tuple of str
-        The components whose estimate is the refinement's.
+        The components whose estimate is the refinement's (it reached the threshold, the floor or stalled).
     probability : float
         The sum of the components' estimates, at most 1: the series system's upper bound (an unconverged
         component counts with its bound).
@@ -206,16 +208,17 @@ def series_subset_simulation(runner: Runner, name: str, task: Task, dimension: i
         spent += runs.fresh
     estimates = dict(screening)
     refined = []
-    candidates = sorted((c for c in components if screening[c].converged), key=lambda c: -screening[c].probability)
+    candidates = sorted((c for c in components if screening[c].stop != "floor"),
+                        key=lambda c: -screening[c].probability)
     for component in candidates:
-        cost = len(screening[component].levels) * n_per_level - screen_per_level  # as many levels as it took
-        if cost > max_simulations - spent:
+        levels = len(screening[component].levels) + (0 if screening[component].converged else 1)
+        if levels * n_per_level - screen_per_level > max_simulations - spent:  # as many levels as it took, or one more
             continue
         runs = evaluations(f"{component}_refined", component)
         result = run_subset_simulation(runs, dimension, n_per_level, chains,
-                                       screen_per_level + max_simulations - spent, seed, threshold, 0.0)
+                                       screen_per_level + max_simulations - spent, seed, threshold, probability_floor)
         spent += runs.fresh
-        if result.converged:
+        if result.stop != "budget":
             estimates[component], refined = result, refined + [component]
     probability, low, cov, ci95 = _combined(estimates)
     resolved = all(r.converged or (r.stop == "floor" and r.probability < probability_floor)
