@@ -76,6 +76,9 @@ class SeriesResult:
         That value: the least of its components'.
     worst_outputs : dict or None
         The task's outputs there.
+    watched : dict
+        Each watched component (given, not estimated) -> the least value it had in any evaluation (None if none
+        had one).
     """
 
     components: dict[str, RareEventResult]
@@ -92,6 +95,7 @@ class SeriesResult:
     worst_u: np.ndarray | None
     worst_value: float | None
     worst_outputs: dict | None
+    watched: dict[str, float | None]
 
 
 def _check_components(components: object) -> tuple[str, ...]:
@@ -125,11 +129,19 @@ def _worst(shared: dict, key: str, components: tuple[str, ...]) -> tuple[np.ndar
     return best
 
 
+def _least(shared: dict, key: str, component: str) -> float | None:
+    """The least value of one component over every evaluation that has it."""
+    values = [outputs[key][component] for ok, outputs, _ in shared.values()
+              if ok and isinstance(outputs, dict) and isinstance(outputs.get(key), dict)
+              and isinstance(outputs[key].get(component), (int, float))]
+    return float(min(values)) if values else None
+
+
 def series_subset_simulation(runner: Runner, name: str, task: Task, dimension: int,
                              to_item: Callable, components, *, key: str = "margins",
                              screen_per_level: int = 500, n_per_level: int = 2000, p0: float = 0.1,
                              max_simulations: int = 20000, probability_floor: float = 1e-5, seed: int,
-                             threshold: float = 0.0, checkpoint: Path | None = None,
+                             threshold: float = 0.0, watched=(), checkpoint: Path | None = None,
                              progress: Callable[[str], None] | None = None,
                              context: object = None) -> SeriesResult:
     """P(some component of task(to_item(u))[key] < threshold), u uniform, by one subset simulation a component.
@@ -168,6 +180,9 @@ def series_subset_simulation(runner: Runner, name: str, task: Task, dimension: i
         Seed of every component's levels, in [0, 2^32 − 1].
     threshold : float
         A component fails when its value < threshold [the values' unit].
+    watched : sequence of str
+        Entries of ``outputs[key]`` not estimated (a component the caller knows to be held by construction, whose
+        values have no tail for the levels to follow), whose least value over every evaluation is reported.
     checkpoint : Path, optional
         Folder of the batches' checkpoints.
     progress : callable, optional
@@ -182,6 +197,10 @@ def series_subset_simulation(runner: Runner, name: str, task: Task, dimension: i
     """
     dimension = check_search(task, dimension, to_item, seed, key)
     components = _check_components(components)
+    watched = _check_components(watched) if watched else ()
+    if set(watched) & set(components):
+        raise AnalysisError(f"watched: components not estimated, none of them also in components, got "
+                            f"{sorted(set(watched) & set(components))} in both")
     threshold = _check_threshold(threshold)
     screen_chains = check_levels(screen_per_level, p0)
     chains = check_levels(n_per_level, p0)
@@ -230,4 +249,5 @@ def series_subset_simulation(runner: Runner, name: str, task: Task, dimension: i
                    and key in outputs and outputs[key] is None)
     errors = sum(1 for ok, _, _ in shared.values() if not ok)
     return SeriesResult(estimates, screening, tuple(refined), probability, low, cov, ci95, spent, resolved,
-                        refusals, errors, *_worst(shared, key, components))
+                        refusals, errors, *_worst(shared, key, components),
+                        {c: _least(shared, key, c) for c in watched})

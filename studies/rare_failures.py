@@ -20,7 +20,7 @@ from analysis import (DEFAULT_WORKERS, Runner, counts_consistent, crude_monte_ca
 from ocp import MinimumTimeLowering
 from robustness.closed_loop import closed_loop_tasks
 from robustness.margins import MARGIN_REQUIREMENTS
-from robustness.rare_failures import RareFailureSpace, degraded_items, degraded_rows, replayable
+from robustness.rare_failures import HELD_BY_THE_DRIVE, RareFailureSpace, degraded_items, degraded_rows, replayable
 from studies.batch_options import add_batch_options, check_counts, finish_checkpoint, fresh_checkpoint, with_checkpoint
 from studies.common import base_parser, finite, load_parameters, progress, refuse_site, study_main
 from studies.reports.rare_failures import render
@@ -80,6 +80,12 @@ class RareFailureResult:
 def _kind(controller: str) -> str:
     return "nmpc" if controller.startswith("nmpc") else "angle"
 
+def _requirements(name: str) -> dict:
+    """The requirements estimated for a controller and those its drive holds (watched: `HELD_BY_THE_DRIVE`)."""
+    held = HELD_BY_THE_DRIVE.get(name, ())
+    return {"components": tuple(r for r in MARGIN_REQUIREMENTS if r not in held), "watched": held}
+
+
 def _controller(runner, name, task, budget, seed, checkpoint, base) -> tuple[dict, dict | None]:
     """One controller: its search and a Monte Carlo with the same runs, its failure probability."""
     kind = _kind(name)
@@ -93,7 +99,7 @@ def _controller(runner, name, task, budget, seed, checkpoint, base) -> tuple[dic
                            seed=seed + 1, **common)
     progress(f"{name}: subset simulation by requirement ({budget['screen'][kind]} a level, "
              f"{budget['level'][kind]} refined, at most {budget['simulations'][kind]})")
-    ss = series_subset_simulation(runner, f"{name}_ss", task, space.dimension, space.item, MARGIN_REQUIREMENTS,
+    ss = series_subset_simulation(runner, f"{name}_ss", task, space.dimension, space.item, **_requirements(name),
                                   screen_per_level=budget["screen"][kind], n_per_level=budget["level"][kind],
                                   p0=budget["p0"][kind], max_simulations=budget["simulations"][kind],
                                   probability_floor=PROBABILITY_FLOOR, seed=seed + 2, **common)
@@ -109,6 +115,7 @@ def _controller(runner, name, task, budget, seed, checkpoint, base) -> tuple[dic
             "requirements": [{"requirement": c, "probability": r.probability, "cov": r.cov, "ci95": list(r.ci95),
                               "stop": r.stop, "levels": list(r.levels), "simulations": r.simulations,
                               "refined": c in ss.refined} for c, r in ss.components.items()],
+            "watched": [{"requirement": c, "least_margin": v} for c, v in ss.watched.items()],
             "rare_event_worst": {"margin": ss.worst_value, "binding": (ss.worst_outputs or {}).get("binding"),
                                  "case_file": f"cases/{name}_rare_worst.json" if rare else None},
             "simulations": ss.simulations, "interlock_refusals": ss.refusals, "errors": ss.errors,
@@ -146,7 +153,7 @@ def _validation(runner, task, base, budget, seed, checkpoint) -> dict:
     progress(f"validation on {case}, margin < {margin}")
     mc = crude_monte_carlo(runner, "validation_mc", task, space.dimension, space.item, n=budget["validation_mc"],
                            seed=seed + 3, key="margin", **common)
-    ss = series_subset_simulation(runner, "validation_ss", task, space.dimension, space.item, MARGIN_REQUIREMENTS,
+    ss = series_subset_simulation(runner, "validation_ss", task, space.dimension, space.item, **_requirements(case),
                                   screen_per_level=budget["validation_screen"], n_per_level=budget["validation_level"],
                                   max_simulations=budget["validation_simulations"], seed=seed + 4, **common)
     return {"case": f"{case}, every requirement tightened by {margin} of its scale (margin < {margin})",

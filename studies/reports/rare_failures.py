@@ -138,6 +138,10 @@ def report(summary: dict, figures: list[str]) -> str:
         [[_label(r["name"]), q["requirement"], _num(q["probability"], ".2e"), _num(q["cov"], ".2f"), _ci(q["ci95"]),
           _STOPS[q["stop"]], _num(q["levels"][-1] if q["levels"] else None, ".4f"), q["simulations"],
           "yes" if q["refined"] else "no"] for r in rows for q in r["requirements"]]))
+    held = [f"{_label(r['name'])}: {w['requirement']} (least margin over all its runs {_num(w['least_margin'], '.6f')})"
+            for r in rows for w in r["watched"]]
+    if held:
+        lines += ["", "Held by the drive, watched and not estimated (docs/rare_failures.md): " + "; ".join(held) + "."]
     for r in rows:
         if not r["consistent_with_monte_carlo"]:
             lines += ["", f"**{_label(r['name'])}: not to be signed.** Its plain Monte Carlo (the worst cases' runs, "

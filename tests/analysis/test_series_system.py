@@ -54,6 +54,15 @@ def test_the_series_estimate_meets_the_closed_form_and_bounds_the_component_that
     np.testing.assert_array_equal(result.components["a"].samples[:500], first)
 
 
+def test_a_watched_component_is_not_estimated_and_its_least_value_over_every_run_is_reported():
+    with Runner("serial") as runner:
+        result = series_subset_simulation(runner, "w", system, 3, to_item, ("a",), watched=("shell",),
+                                          screen_per_level=100, n_per_level=100, max_simulations=1000, seed=2)
+    assert set(result.components) == {"a"} and set(result.watched) == {"shell"}
+    runs = [*result.screening.values(), *result.components.values()]
+    assert result.watched["shell"] == min(system(to_item(u))["margins"]["shell"] for r in runs for u in r.samples)
+
+
 def test_a_component_missing_from_the_outputs_is_an_error_counted_as_a_failure_and_a_refusal_is_safe():
     def task(item):
         if item["u"][0] < 0.25:
@@ -73,7 +82,7 @@ def test_a_component_missing_from_the_outputs_is_an_error_counted_as_a_failure_a
     ({"components": ()}, "components"), ({"components": ("a", "a")}, "components"),
     ({"components": "ab"}, "components"), ({"n_per_level": 200, "screen_per_level": 500}, "n_per_level"),
     ({"max_simulations": 499}, "max_simulations"), ({"probability_floor": 1.0}, "probability_floor"),
-    ({"p0": 0.7}, "p0"), ({"key": ""}, "key"), ({"threshold": math.nan}, "threshold"),
+    ({"p0": 0.7}, "p0"), ({"watched": ("a",)}, "watched"), ({"key": ""}, "key"), ({"threshold": math.nan}, "threshold"),
 ])
 def test_bad_arguments_are_refused_naming_the_parameter_before_any_run(kwargs, named):
     calls = []

@@ -37,7 +37,8 @@ def test_the_summary_follows_its_contract(written):
     (row,) = summary["controllers"]
     assert CONTROLLER_KEYS <= set(row) and row["name"] == "angle_engine"
     assert {"margin", "case_file", "found_after"} <= set(row["worst_case"])
-    assert [q["requirement"] for q in row["requirements"]] == list(MARGIN_REQUIREMENTS)
+    assert [q["requirement"] for q in row["requirements"]] == [r for r in MARGIN_REQUIREMENTS if r != "engine"]
+    assert [w["requirement"] for w in row["watched"]] == ["engine"] and row["watched"][0]["least_margin"] > 0.99
     assert row["probability"] == pytest.approx(min(1.0, sum(q["probability"] for q in row["requirements"])))
     assert row["simulations"] <= TINY["simulations"]["angle"] and "## Failure probabilities" in (out / "report.md").read_text()
     assert row["worst_case"]["margin"] <= min(row["worst_case"]["search_margin"], row["monte_carlo_worst_margin"])
