@@ -21,8 +21,8 @@ from .blocks import Block
 from .collocation import MinimumTimeProblem, Multipliers
 from .condensed import CondensedTranscription, compiled_nlp, interval_block
 
-__all__ = ["FAILED", "FATROP_RECEDING_OPTIONS", "FATROP_STATUS", "FATROP_TOLERANCE", "LATE",
-           "FatropCondensedTranscription"]
+__all__ = ["FAILED", "FATROP_DEFAULT_MAX_ITER", "FATROP_RECEDING_OPTIONS", "FATROP_TOLERANCE", "LATE",
+           "FatropCondensedTranscription", "fatrop_status"]
 
 #: FATROP's barrier and push off the bounds from a re-plan's primal guess (the shifted plan, near the optimum), and how
 #: loosely each barrier problem is solved before the barrier falls (barrier_tol_factor: to 300 μ where its default, as
@@ -33,15 +33,42 @@ FATROP_RECEDING_OPTIONS = {"mu_init": 1e-4, "bound_push": 1e-3, "barrier_tol_fac
 #: FATROP's convergence tolerance [-]: a tenth of IPOPT's on the full-space NLP (`ocp.collocation.IPOPT_OPTIONS`), where
 #: the two stop at the same optimum (at IPOPT's own value FATROP stops measurably short of it; docs/real_time.md).
 FATROP_TOLERANCE = 1e-8
-#: FATROP's return flags as the statuses the planner's guard reads (IPOPT's names where IPOPT has the same outcome).
-FATROP_STATUS = {0: "Solve_Succeeded", 1: "Maximum_Iterations_Exceeded", 2: "Solved_To_Acceptable_Level",
-                 3: "Infeasible_Problem_Detected", 4: "Restoration_Failed", 5: "Error_In_Step_Computation"}
+#: FATROP's default cap on its iterations (its `max_iter` option when none is given).
+FATROP_DEFAULT_MAX_ITER = 1000
 #: The status of a solve that ran past its wall time (FATROP has no wall-time limit: it is judged after the call).
 LATE = "Maximum_WallTime_Exceeded"
 #: The status of a solve FATROP ended by an exception (an evaluation error where it cannot shorten its step, as at its
 #: start): the answer is the guess, never taken.
 FAILED = "FATROP_Exception"
 
+
+
+def fatrop_status(flag: int, iterations: int, max_iterations: int | None) -> str:
+    """FATROP's return flag as the status the planner's guard reads (IPOPT's name for the same outcome).
+
+    FATROP (1.1.8, in CasADi 3.8.2) returns 0 when it converged and 1 both at its iteration cap and when its
+    restoration phase failed; the iterations tell the two apart.
+
+    Parameters
+    ----------
+    flag : int
+        FATROP's ``return_status``.
+    iterations : int
+        Its ``iter_count``.
+    max_iterations : int or None
+        The planner's cap (FATROP's `max_iter` one fewer), None for FATROP's default.
+
+    Returns
+    -------
+    str
+        "Solve_Succeeded", "Maximum_Iterations_Exceeded", "Restoration_Failed" or "FATROP_return_flag_<flag>".
+    """
+    if flag == 0:
+        return "Solve_Succeeded"
+    cap = FATROP_DEFAULT_MAX_ITER if max_iterations is None else max(int(max_iterations) - 1, 0)
+    if flag == 1:
+        return "Maximum_Iterations_Exceeded" if iterations >= cap else "Restoration_Failed"
+    return f"FATROP_return_flag_{flag}"
 
 class FatropCondensedTranscription(CondensedTranscription):
     """The condensed NLP of a full-space transcription in FATROP's stage order, solved in the full-space layout.
@@ -204,13 +231,13 @@ class FatropCondensedTranscription(CondensedTranscription):
         try:
             with keyboard_interrupts():
                 result = solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
-            flag = int(solver.stats()["return_status"])
-            status = FATROP_STATUS.get(flag, f"FATROP_return_flag_{flag}")
+            flag, iterations = int(solver.stats()["return_status"]), int(solver.stats().get("iter_count", 0))
+            status = fatrop_status(flag, iterations, max_iterations)
         except RuntimeError:
-            flag, status = -1, FAILED
+            flag, status, iterations = -1, FAILED, 0
             result = {"x": x0, "f": np.nan, "lam_x": np.zeros(x0.size), "lam_g": np.zeros(lbg.size)}
         late = max_wall_time_s is not None and time.perf_counter() - t0 > max_wall_time_s
-        success = flag in (0, 2) and not late
+        success = flag == 0 and not late
         status = LATE if late else status
         w = np.array(result["x"]).ravel()
         lam_x, lam_g = np.array(result["lam_x"]).ravel(), np.array(result["lam_g"]).ravel()
@@ -221,4 +248,4 @@ class FatropCondensedTranscription(CondensedTranscription):
         lam_g_c[self.row_from[mapped]] = lam_g[mapped]
         lam_c = Multipliers(lam_x_c, lam_g_c, np.full(full.p.size, np.nan))
         return self.answer(w[self.c_at], float(result["f"]), lam_c, guess, full, data,
-                           (success, status, int(solver.stats().get("iter_count", 0))), t0, multipliers is not None)
+                           (success, status, iterations), t0, multipliers is not None)

@@ -121,3 +121,23 @@ def test_the_default_re_plan_is_fatrop_s_else_ipopt_s_on_the_full_space(monkeypa
     monkeypatch.setattr(ccache, "find_compiler", lambda: None)
     without = _planner()
     assert (without.formulation, without.solver, without.condensed) == ("full-space", "ipopt", None)
+
+
+def test_fatrop_s_flag_1_short_of_its_cap_is_a_failed_restoration_not_the_cap():
+    """FATROP returns 1 at its iteration cap and when its restoration fails: the iterations tell them apart (an
+    infeasible problem, x0² + x1² + 1 = 0, ends with flag 1 far below its cap)."""
+    import casadi as ca
+
+    from ocp.condensed_fatrop import fatrop_status
+
+    x = ca.MX.sym("x", 2)
+    nlp = {"x": x, "f": (x[0] - 1) ** 2 + x[1] ** 2, "g": x[0] ** 2 + x[1] ** 2 + 1.0}
+    solver = ca.nlpsol("infeasible", "fatrop", nlp, {
+        "structure_detection": "manual", "N": 0, "nx": [2], "nu": [0], "ng": [1], "equality": [True],
+        "print_time": False, "fatrop": {"print_level": 0, "max_iter": 500}})
+    solver(x0=[0.5, 0.5], lbg=0, ubg=0)
+    flag, iterations = int(solver.stats()["return_status"]), int(solver.stats()["iter_count"])
+    assert flag == 1 and iterations < 500
+    assert fatrop_status(flag, iterations, 501) == "Restoration_Failed"
+    assert fatrop_status(1, 500, 501) == "Maximum_Iterations_Exceeded"
+    assert fatrop_status(0, 12, None) == "Solve_Succeeded"
