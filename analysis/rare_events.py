@@ -40,6 +40,9 @@ __all__ = ["COUNT_CONSISTENCY_LEVEL", "MIN_CHAINS", "MIN_PER_LEVEL", "RareEventR
 #: one chance in a thousand that the estimate is right and the runs were that unlucky.
 COUNT_CONSISTENCY_LEVEL = 1e-3
 
+#: The relative tolerance of "at or below the probability floor": five levels of p0 = 0.1 give 1e-5 within a few
+#: ulps, either side, and must stop at a floor of 1e-5.
+FLOOR_RELATIVE_TOLERANCE = 1e-9
 #: The least Markov chains a level runs (p0 · N): the chains' correlation factor γ (Au & Beck 2001, eq. 29) is
 #: estimated across them, and from one or a few chains it can come out below −1, a negative variance that
 #: OpenTURNS refuses mid-run.
@@ -282,7 +285,7 @@ def subset_simulation(runner: Runner, name: str, task: Task, dimension: int, to_
                                  probability_floor)
 
 
-def check_levels(n_per_level: object, p0: object) -> int:
+def check_levels(n_per_level: object, p0: object, name: str = "n_per_level") -> int:
     """Subset simulation's samples per level and conditional probability, checked; the number of chains.
 
     Parameters
@@ -291,22 +294,24 @@ def check_levels(n_per_level: object, p0: object) -> int:
         Must be an integer ≥ `MIN_PER_LEVEL`.
     p0 : object
         Must be in (0, 0.5], with p0 · n_per_level a whole number ≥ `MIN_CHAINS` of chains dividing it.
+    name : str
+        The samples-per-level parameter's name, for the error.
 
     Returns
     -------
     int
         p0 · n_per_level, the Markov chains of a level.
     """
-    n_per_level = _integer("n_per_level", n_per_level, MIN_PER_LEVEL, meaning=" (samples per level)")
+    n_per_level = _integer(name, n_per_level, MIN_PER_LEVEL, meaning=" (samples per level)")
     if isinstance(p0, bool) or not isinstance(p0, (int, float, np.floating)) or not 0.0 < p0 <= 0.5:
         raise AnalysisError(f"p0: the levels' conditional probability, must be in (0, 0.5], got {p0!r}")
     chains = round(p0 * n_per_level)
     if chains < MIN_CHAINS:
-        raise AnalysisError(f"n_per_level: p0 · n_per_level Markov chains, at least {MIN_CHAINS} (their correlation "
+        raise AnalysisError(f"{name}: p0 · {name} Markov chains, at least {MIN_CHAINS} (their correlation "
                             f"factor is estimated across chains), got {p0!r} · {n_per_level} = {p0 * n_per_level:g}")
     if abs(p0 * n_per_level - chains) > 1e-9 or n_per_level % chains:
-        raise AnalysisError(f"p0: p0 · n_per_level must be a whole number of Markov chains that divides "
-                            f"n_per_level = {n_per_level} (e.g. p0 = 0.1 with 1000), got p0 = {p0!r}")
+        raise AnalysisError(f"p0: p0 · {name} must be a whole number of Markov chains that divides "
+                            f"{name} = {n_per_level} (e.g. p0 = 0.1 with 1000), got p0 = {p0!r}")
     return chains
 
 
@@ -369,15 +374,15 @@ def run_subset_simulation(runs: UnitCubeEvaluations, dimension: int, n_per_level
     algorithm.setBlockSize(chains)
     algorithm.setMaximumOuterSampling(n_per_level // chains)
     algorithm.setStopCallback(blocks.stop)
-    if probability_floor > 0.0:  # OpenTURNS stops below its minimum: at or below the floor
-        algorithm.setMinimumProbability(float(np.nextafter(probability_floor, 1.0)))
+    if probability_floor > 0.0:  # OpenTURNS stops below its minimum; a product of p0s lands a few ulps either side
+        algorithm.setMinimumProbability(probability_floor * (1.0 + FLOOR_RELATIVE_TOLERANCE))
     ot.RandomGenerator.SetSeed(seed)
     floored = False
     try:
         algorithm.run()
     except RuntimeError:  # "user stopped simulation" (the budget) or "probability estimate too small" (the floor)
         steps = list(algorithm.getProbabilityEstimatePerStep())
-        floored = not blocks.spent and bool(steps) and steps[-1] <= probability_floor
+        floored = not blocks.spent and bool(steps) and steps[-1] <= probability_floor * (1.0 + FLOOR_RELATIVE_TOLERANCE)
         if not (blocks.spent or floored):
             raise
     steps = list(algorithm.getProbabilityEstimatePerStep())

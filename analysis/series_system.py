@@ -59,9 +59,12 @@ class SeriesResult:
         The largest estimate of a component that reached the threshold: the system's lower bound (0 if none).
     cov : float
         Coefficient of variation of `probability`, the components taken as independent: sqrt(Σ (p_r δ_r)²) / Σ p_r.
+        They share their first level and their random stream (one seed), so correlated components' estimates are
+        correlated: a lower bound of the sum's c.o.v.
     ci95 : tuple of float
         (low, high): the largest of the components' low ends (the system fails at least as often as each; an
-        unconverged component's is 0) and the high end of the sum's lognormal interval.
+        unconverged component's is 0) and the high end of the sum's lognormal interval; the largest of several
+        95 % low ends covers with less than 95 %.
     simulations : int
         Task evaluations run, each point once.
     resolved : bool
@@ -69,7 +72,8 @@ class SeriesResult:
     refusals : int
         Evaluations (each point once) whose ``outputs[key]`` was None: refused starts, counted as safe.
     errors : int
-        Evaluations whose task raised, counted as failures.
+        Evaluations whose task raised or whose outputs lack a number for a component (or a watched one): each
+        counted as a failure by the components it leaves without a value.
     worst_u : numpy.ndarray or None
         The point of the least value of any component (None if no evaluation had one).
     worst_value : float or None
@@ -98,10 +102,10 @@ class SeriesResult:
     watched: dict[str, float | None]
 
 
-def _check_components(components: object) -> tuple[str, ...]:
+def _check_components(components: object, name: str = "components") -> tuple[str, ...]:
     if isinstance(components, str) or not components or \
             not all(isinstance(c, str) and c for c in components) or len(set(components)) != len(components):
-        raise AnalysisError(f"components: the names of the series system's components (entries of the outputs' "
+        raise AnalysisError(f"{name}: the names of the series system's components (entries of the outputs' "
                             f"key), each once, at least one, got {components!r}")
     return tuple(components)
 
@@ -127,6 +131,15 @@ def _worst(shared: dict, key: str, components: tuple[str, ...]) -> tuple[np.ndar
             if best[1] is None or value < best[1]:
                 best = (np.frombuffer(point, dtype=float).copy(), value, outputs)
     return best
+
+
+def _complete(outputs: object, key: str, names: tuple[str, ...]) -> bool:
+    """Whether a run's outputs are a refusal (``outputs[key]`` None) or have a number for every name."""
+    if not isinstance(outputs, dict) or key not in outputs:
+        return False
+    values = outputs[key]
+    return values is None or isinstance(values, dict) and all(
+        isinstance(values.get(c), (int, float)) and not isinstance(values.get(c), bool) for c in names)
 
 
 def _least(shared: dict, key: str, component: str) -> float | None:
@@ -197,12 +210,12 @@ def series_subset_simulation(runner: Runner, name: str, task: Task, dimension: i
     """
     dimension = check_search(task, dimension, to_item, seed, key)
     components = _check_components(components)
-    watched = _check_components(watched) if watched else ()
+    watched = _check_components(watched, "watched") if watched else ()
     if set(watched) & set(components):
         raise AnalysisError(f"watched: components not estimated, none of them also in components, got "
                             f"{sorted(set(watched) & set(components))} in both")
     threshold = _check_threshold(threshold)
-    screen_chains = check_levels(screen_per_level, p0)
+    screen_chains = check_levels(screen_per_level, p0, "screen_per_level")
     chains = check_levels(n_per_level, p0)
     if n_per_level < screen_per_level:
         raise AnalysisError(f"n_per_level: the refinement's samples per level, at least the screening's "
@@ -240,14 +253,13 @@ def series_subset_simulation(runner: Runner, name: str, task: Task, dimension: i
         if result.stop != "budget":
             estimates[component], refined = result, refined + [component]
     probability, low, cov, ci95 = _combined(estimates)
-    resolved = all(r.converged or (r.stop == "floor" and r.probability < probability_floor)
-                   for r in estimates.values())
+    resolved = all(r.converged or r.stop == "floor" for r in estimates.values())
     if progress:
         progress(f"{name}: series system of {len(components)}, {spent} runs, P between {low:.3g} and "
                  f"{probability:.3g} (c.o.v. {cov:.3g}), refined: {', '.join(refined) or 'none'}")
     refusals = sum(1 for ok, outputs, _ in shared.values() if ok and isinstance(outputs, dict)
                    and key in outputs and outputs[key] is None)
-    errors = sum(1 for ok, _, _ in shared.values() if not ok)
+    errors = sum(1 for ok, outputs, _ in shared.values() if not ok or not _complete(outputs, key, components + watched))
     return SeriesResult(estimates, screening, tuple(refined), probability, low, cov, ci95, spent, resolved,
                         refusals, errors, *_worst(shared, key, components),
                         {c: _least(shared, key, c) for c in watched})

@@ -206,8 +206,7 @@ class ShrinkingHorizonPlanner:
 
     def _solve_nlp(self, guess: np.ndarray, problem: MinimumTimeProblem, multipliers: Multipliers | None
                    ) -> CollocationSolution:
-        """The planner's solver on its formulation from a guess (and multipliers), with the re-plans' cap and
-        budget."""
+        """The planner's solver on its formulation from a guess (and multipliers), with the re-plans' cap, budget."""
         cap = self.iteration_cap(multipliers is not None)
         if self.condensed is not None:
             return self.condensed.solve(guess, problem, multipliers, max_iterations=cap, max_wall_time_s=self.budget_s)

@@ -36,9 +36,9 @@ LANDING_RAD = math.radians(0.1)
 #: envelope found (5.8 m/s mean: above it head-wind gusts push the span towards the cable's dead centre).
 CLOSED_LOOP_SITES = SiteClass(head_wind_m_s=5.5)
 #: The automation's strongest mean head wind [m/s] at a start (the interlock refuses a stronger one, less its
-#: measurement's uncertainty): on the class's sites the angle schedule breaks its 30 kN overload limit in head-wind
-#: gusts from a 4.27 m/s mean (engine path) and 4.43 m/s (hydraulic drive), and not at or below 4.0 m/s in ~9,600
-#: runs that subset simulation drove towards the overload (docs/rare_failures.md, the head-wind decision).
+#: measurement's uncertainty): on the class's sites the angle schedule breaks its overload limit in stronger
+#: head-wind gusts, and not below it in the runs subset simulation drove towards the overload (docs/rare_failures.md,
+#: the head-wind decision).
 AUTOMATION_HEAD_WIND_MAX_M_S = 4.0
 #: The interlock's operating range on the comparison's sites: the class the bridges are drawn from, its head wind
 #: limited to the automation's.

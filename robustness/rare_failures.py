@@ -31,8 +31,8 @@ __all__ = ["HELD_BY_THE_DRIVE", "REQUIREMENT_MARGIN", "SEED_SPAN", "SINGLE_FAULT
 
 #: The requirements a controller's drive holds by construction, watched (their least margin over every run is
 #: reported) but not estimated: on the engine path the drum runs at the engine's top speed, its command clipped
-#: there, and the engine margin is 1 less ~1e-6 in every run, so subset simulation's levels have no tail to follow
-#: and stall at the first (docs/rare_failures.md, the series estimate).
+#: there, and the engine margin sits at 1 in every run, so subset simulation's levels have no tail to follow and
+#: stall at the first (docs/rare_failures.md, the series estimate).
 HELD_BY_THE_DRIVE = {"angle_engine": ("engine",), "nmpc_engine": ("engine",)}
 
 #: The output `RequirementMargin` adds to a run's record: one requirement's margin, None for a refused start.

@@ -30,9 +30,8 @@ CONTROLLERS = ("angle_engine", "angle_hydraulic", "nmpc_engine")
 FAULTED = ("angle_engine", "angle_hydraulic")  # the controllers whose search includes one instrument fault
 #: The runs of each part by controller kind (angle schedule: ~0.15 s a run, NMPC: ~3 s).
 #: "screen" and "level": the series estimate's samples a level, of each requirement's screening and of the
-#: refinement of those that reach 0 (analysis.series_subset_simulation); "simulations": its runs in all. At full
-#: size the screenings take ~10,000 runs (seven requirements, each 5 levels to the floor or fewer), which leaves
-#: a refinement of 4 levels of 2000 (c.o.v. ~0.25 at P ~ 5e-4: docs/rare_failures.md).
+#: refinement of those whose screening did not end at the floor (analysis.series_subset_simulation); "simulations":
+#: its runs in all, sized so that the screenings leave a refinement of a few levels (docs/rare_failures.md).
 BUDGETS = {
     "quick": {"search": {"angle": 150, "nmpc": 12}, "screen": {"angle": 100, "nmpc": 20},
               "level": {"angle": 150, "nmpc": 20}, "p0": {"angle": 0.1, "nmpc": 0.5},

@@ -313,9 +313,13 @@ def test_ctrl_c_while_the_workers_start_is_honoured_once_they_have_and_the_worke
     closed half-way): it interrupts as the start ends, with the cluster closed; the workers themselves ignore it."""
     import distributed
 
-    with Runner(None, n_workers=1) as runner:
-        assert runner.client.run(_sigint_handler) and set(runner.client.run(_sigint_handler).values()) == {
-            repr(signal.SIG_IGN)}
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)  # not inherited as SIG_IGN (xdist, background)
+    try:
+        with Runner(None, n_workers=1) as runner:
+            assert runner.client.run(_sigint_handler) and set(runner.client.run(_sigint_handler).values()) == {
+                repr(signal.SIG_IGN)}
+    finally:
+        signal.signal(signal.SIGINT, previous)
     start, started = distributed.LocalCluster, []
 
     def interrupted_start(*args, **kwargs):  # the Ctrl-C arrives as the first start runs, whatever the machine's speed

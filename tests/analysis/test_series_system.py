@@ -73,7 +73,8 @@ def test_a_component_missing_from_the_outputs_is_an_error_counted_as_a_failure_a
         result = series_subset_simulation(runner, "r", task, 2, to_item, ("a", "b"), screen_per_level=100,
                                           n_per_level=100, max_simulations=1000, probability_floor=0.0, seed=1)
     a, b = result.components["a"], result.components["b"]
-    assert a.refusals == b.refusals == result.refusals > 0 and a.errors == 0 and result.errors == 0
+    assert a.refusals == b.refusals == result.refusals > 0 and a.errors == 0
+    assert result.errors == result.simulations - result.refusals  # every started run lacks b
     assert b.errors == b.simulations - b.refusals and "has no 'b'" in b.error_messages[0]
     assert abs(a.probability - 0.75 * 0.2) < 0.1
 
@@ -82,7 +83,8 @@ def test_a_component_missing_from_the_outputs_is_an_error_counted_as_a_failure_a
     ({"components": ()}, "components"), ({"components": ("a", "a")}, "components"),
     ({"components": "ab"}, "components"), ({"n_per_level": 200, "screen_per_level": 500}, "n_per_level"),
     ({"max_simulations": 499}, "max_simulations"), ({"probability_floor": 1.0}, "probability_floor"),
-    ({"p0": 0.7}, "p0"), ({"watched": ("a",)}, "watched"), ({"key": ""}, "key"), ({"threshold": math.nan}, "threshold"),
+    ({"p0": 0.7}, "p0"), ({"watched": ("a",)}, "watched"), ({"watched": "shell"}, "watched"),
+    ({"screen_per_level": 7}, "screen_per_level"), ({"key": ""}, "key"), ({"threshold": math.nan}, "threshold"),
 ])
 def test_bad_arguments_are_refused_naming_the_parameter_before_any_run(kwargs, named):
     calls = []
