@@ -14,7 +14,9 @@ def interlock_lines(cases: dict, labels: dict) -> list[str]:
     lines = ["", "## The pre-start interlock", "",
              "Before the brake releases the interlock reads the load pin, the anemometer and the chassis "
              "inclinometer at rest for 10 s and refuses a start whose tension is over the limit less its "
-             "uncertainty, or whose mean wind or slope is outside the site class less theirs (docs/automation.md).",
+             "uncertainty, or whose mean wind or slope is outside the automation's operating range less theirs (the "
+             "site class, its head wind limited to robustness.closed_loop.AUTOMATION_HEAD_WIND_MAX_M_S; "
+             "docs/automation.md).",
              ""]
     rows = []
     for case, these in refused.items():
