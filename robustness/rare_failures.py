@@ -236,21 +236,27 @@ def degraded_rows(records: list[dict]) -> list[dict]:
     Returns
     -------
     list of dict
-        {fault, drive, runs, landed_fraction, slack_runs, over_limit_runs, mode, worst_margin}: mode the mode
-        most of the runs ended in; slack runs went slack or below the slack threshold; over-limit runs have a
-        margin other than the landing's and the slack's < 0 (of a stop, nor its residual sway's).
+        {fault, drive, runs, refused, landed_fraction, slack_runs, over_limit_runs, mode, worst_margin}: runs the
+        started runs (a start the interlock refused never met its fault: counted in refused, apart); mode the mode
+        most of them ended in; slack runs went slack or below the slack threshold; over-limit runs have a margin
+        other than the landing's and the slack's < 0 (of a stop, nor its residual sway's).
     """
     groups: dict[tuple[str, str], list[dict]] = {}
+    refused: dict[tuple[str, str], int] = {}
     for r in records:
         faults = r.get("faults") or [r["fault"]]
         name = " + ".join(f"{f['sensor']} {f['kind']}" for f in faults)
-        groups.setdefault((name, r["case"].removeprefix("angle_")), []).append(r)
+        key = (name, r["case"].removeprefix("angle_"))
+        refused[key] = refused.get(key, 0) + bool(r.get("refused"))
+        groups.setdefault(key, [])
+        if not r.get("refused"):
+            groups[key].append(r)
     rows = []
     for (fault, drive), runs in groups.items():
-        modes = [str(r.get("mode")) for r in runs]
+        modes = [str(r.get("mode")) for r in runs] or ["refused"]
         margins = [r["margin"] for r in runs if r.get("margin") is not None]
-        rows.append({"fault": fault, "drive": drive, "runs": len(runs),
-                     "landed_fraction": sum(bool(r["landed"]) for r in runs) / len(runs),
+        rows.append({"fault": fault, "drive": drive, "runs": len(runs), "refused": refused[(fault, drive)],
+                     "landed_fraction": sum(bool(r["landed"]) for r in runs) / len(runs) if runs else math.nan,
                      "slack_runs": sum(bool(r["slack"]) or (r.get("margins") or {}).get("slack", 0.0) < 0.0
                                        for r in runs),
                      "over_limit_runs": sum(any(m < 0.0 for name, m in (r.get("margins") or {}).items() if name

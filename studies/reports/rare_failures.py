@@ -172,8 +172,9 @@ def report(summary: dict, figures: list[str]) -> str:
               "A single fault must land (within ±0.1°, or the degraded mode's tolerance) within every limit; two "
               "faults must stop safely (never slack, within every limit).", ""]
     lines.append(markdown_table(
-        ["fault", "drive", "runs", "landed", "slack runs", "over-limit runs", "mode", "least margin"],
-        [[d["fault"], d["drive"], d.get("runs", "—"), "—" if "landed_fraction" not in d else f"{100 * d['landed_fraction']:.0f} %",
+        ["fault", "drive", "runs started", "refused", "landed", "slack runs", "over-limit runs", "mode",
+         "least margin"],
+        [[d["fault"], d["drive"], d.get("runs", "—"), d.get("refused", "—"), "—" if d.get("landed_fraction") is None else f"{100 * d['landed_fraction']:.0f} %",
           d.get("slack_runs", "—"), d.get("over_limit_runs", "—"), d.get("mode", d.get("error", "—")),
           _num(d.get("worst_margin"), "+.3f")]
          for d in summary["degraded"]]))

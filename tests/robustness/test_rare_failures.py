@@ -83,6 +83,7 @@ def test_the_degraded_matrix_counts_by_hand():
         record("angle_engine", pin, False, True, {"landing": -1.0, "slack": -0.1, "tension": 0.1}, "load_pin_lost"),
         record("angle_engine", pin, True, False, {"landing": 0.4, "slack": 0.3, "braking": -0.01}, "stopped"),
         record("angle_hydraulic", pin, True, False, {"landing": 0.4, "slack": 0.3, "tension": 0.2}, "load_pin_lost"),
+        {**record("angle_hydraulic", pin, False, False, None, "nominal"), "refused": True},  # never met its fault
         {**record("angle_hydraulic", None, False, False, {"landing": -3.0, "slack": 0.3, "tension": 0.2,
                                                          "residual_sway": -0.2}, "stopped"),
          "faults": [pin, {"sensor": "span_inclinometer", "kind": "dropout", "start_s": 10.0}]}])
@@ -91,7 +92,9 @@ def test_the_degraded_matrix_counts_by_hand():
     assert engine["runs"] == 3 and engine["landed_fraction"] == pytest.approx(2 / 3)
     assert (engine["slack_runs"], engine["over_limit_runs"], engine["mode"]) == (1, 1, "load_pin_lost")
     assert engine["worst_margin"] == -1.0
-    assert by[("load_pin dropout", "hydraulic")]["runs"] == 1
+    hydraulic = by[("load_pin dropout", "hydraulic")]
+    assert (hydraulic["runs"], hydraulic["refused"], hydraulic["landed_fraction"]) == (1, 1, 1.0)
+    assert engine["refused"] == 0
     two = by[("load_pin dropout + span_inclinometer dropout", "hydraulic")]
     assert (two["landed_fraction"], two["mode"], two["over_limit_runs"]) == (0.0, "stopped", 0)
 
