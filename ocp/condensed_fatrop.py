@@ -191,7 +191,7 @@ class FatropCondensedTranscription(CondensedTranscription):
             if max_iterations is not None:
                 options["max_iter"] = max(int(max_iterations) - 1, 0)
             self._solvers[max_iterations] = ca.nlpsol("min_time_condensed_fatrop", "fatrop", self._nlp, {
-                **self._structure, "print_time": False, "fatrop": options})
+                **self._structure, "print_time": False, "calc_lam_p": False, "fatrop": options})  # not used
         return self._solvers[max_iterations]
 
     def solve(self, guess: np.ndarray, problem: MinimumTimeProblem, multipliers: Multipliers | None = None,
