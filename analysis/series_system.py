@@ -120,16 +120,26 @@ def _combined(components: dict[str, RareEventResult]) -> tuple[float, float, flo
                              lognormal_interval(total, cov)[1])
 
 
+def _number(value: object) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _with_numbers(shared: dict, key: str, names: tuple[str, ...]):
+    """(point, outputs, values) of every evaluation with a number for each of `names` in ``outputs[key]``."""
+    for point, (ok, outputs, _) in shared.items():
+        values = outputs.get(key) if ok and isinstance(outputs, dict) else None
+        if isinstance(values, dict) and all(_number(values.get(c)) for c in names):
+            yield point, outputs, values
+
+
 def _worst(shared: dict, key: str, components: tuple[str, ...]) -> tuple[np.ndarray | None, float | None,
                                                                           dict | None]:
     """The evaluation whose least component value is the least of all (refused and failed ones left out)."""
     best = (None, None, None)
-    for point, (ok, outputs, _) in shared.items():
-        values = outputs.get(key) if ok and isinstance(outputs, dict) else None
-        if isinstance(values, dict) and all(isinstance(values.get(c), (int, float)) for c in components):
-            value = float(min(values[c] for c in components))
-            if best[1] is None or value < best[1]:
-                best = (np.frombuffer(point, dtype=float).copy(), value, outputs)
+    for point, outputs, values in _with_numbers(shared, key, components):
+        value = float(min(values[c] for c in components))
+        if best[1] is None or value < best[1]:
+            best = (np.frombuffer(point, dtype=float).copy(), value, outputs)
     return best
 
 
@@ -138,15 +148,12 @@ def _complete(outputs: object, key: str, names: tuple[str, ...]) -> bool:
     if not isinstance(outputs, dict) or key not in outputs:
         return False
     values = outputs[key]
-    return values is None or isinstance(values, dict) and all(
-        isinstance(values.get(c), (int, float)) and not isinstance(values.get(c), bool) for c in names)
+    return values is None or isinstance(values, dict) and all(_number(values.get(c)) for c in names)
 
 
 def _least(shared: dict, key: str, component: str) -> float | None:
     """The least value of one component over every evaluation that has it."""
-    values = [outputs[key][component] for ok, outputs, _ in shared.values()
-              if ok and isinstance(outputs, dict) and isinstance(outputs.get(key), dict)
-              and isinstance(outputs[key].get(component), (int, float))]
+    values = [values[component] for _, _, values in _with_numbers(shared, key, (component,))]
     return float(min(values)) if values else None
 
 
