@@ -26,7 +26,7 @@ from .monte_carlo import (MonteCarloResult, event_probabilities, probability, qu
                           wilson_interval)
 from .rare_events import (COUNT_CONSISTENCY_LEVEL, MIN_CHAINS, MIN_PER_LEVEL, RareEventResult, counts_consistent,
                           crude_monte_carlo, intervals_agree, lognormal_interval, subset_cov, subset_simulation)
-from .series_system import SeriesResult, series_subset_simulation
+from .series_system import SeriesResult, screening_per_level, series_subset_simulation
 from .sampling import MORRIS_LEVELS, check_problem, morris_samples, salib_problem, sobol_samples, uniform_samples
 
 __all__ = [
@@ -38,5 +38,5 @@ __all__ = [
     "event_probabilities", "falsify", "fingerprint", "intervals_agree", "lognormal_interval", "max_workers",
     "monte_carlo_worst", "morris_indices", "morris_samples", "normaliser", "probability", "quantiles",
     "remove_checkpoint", "run_batch", "run_global", "run_monte_carlo", "salib_problem", "sobol_indices",
-    "series_subset_simulation", "SeriesResult", "sobol_samples", "step_items", "subset_cov", "subset_simulation", "top", "uniform_samples", "wilson_interval",
+    "screening_per_level", "series_subset_simulation", "SeriesResult", "sobol_samples", "step_items", "subset_cov", "subset_simulation", "top", "uniform_samples", "wilson_interval",
 ]

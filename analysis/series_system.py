@@ -34,10 +34,10 @@ import numpy as np
 from .batch import Runner, Task
 from .errors import AnalysisError
 from .falsification import UnitCubeEvaluations, _integer, check_search
-from .rare_events import (RareEventResult, _check_threshold, check_levels, check_probability_floor,
-                          lognormal_interval, run_subset_simulation)
+from .rare_events import (FLOOR_RELATIVE_TOLERANCE, MIN_CHAINS, RareEventResult, _check_threshold, check_levels,
+                          check_probability_floor, lognormal_interval, run_subset_simulation)
 
-__all__ = ["SeriesResult", "series_subset_simulation"]
+__all__ = ["SeriesResult", "screening_per_level", "series_subset_simulation"]
 
 
 @dataclass(frozen=True)
@@ -83,6 +83,8 @@ class SeriesResult:
     watched : dict
         Each watched component (given, not estimated) -> the least value it had in any evaluation (None if none
         had one).
+    screen_per_level : int
+        The screening's samples a level (given, or sized by `screening_per_level`).
     """
 
     components: dict[str, RareEventResult]
@@ -100,6 +102,50 @@ class SeriesResult:
     worst_value: float | None
     worst_outputs: dict | None
     watched: dict[str, float | None]
+    screen_per_level: int
+
+
+def screening_per_level(components: int, p0: float, probability_floor: float, max_simulations: int) -> int:
+    """The largest screening size a level whose levels, every component's down to the floor, fit the budget.
+
+    Each component's screening takes L = ceil(log(floor) / log(p0)) levels of N samples to reach the floor, the
+    first shared: N · (1 + components · (L − 1)) ≤ max_simulations, with p0 · N whole chains.
+
+    Parameters
+    ----------
+    components : int
+        Components estimated, ≥ 1.
+    p0 : float
+        The levels' conditional probability, in (0, 0.5].
+    probability_floor : float
+        In (0, 1): where each component's levels stop at the latest.
+    max_simulations : int
+        Task evaluations allowed in all.
+
+    Returns
+    -------
+    int
+        N, a multiple of 1/p0 chains' length; an AnalysisError names the budget if it does not pay the least N.
+    """
+    components = _integer("components", components, 1, meaning=" (components estimated)")
+    max_simulations = _integer("max_simulations", max_simulations, 1, meaning=" (task evaluations in all)")
+    if isinstance(p0, bool) or not isinstance(p0, (int, float, np.floating)) or not 0.0 < p0 <= 0.5 \
+            or abs(1.0 / p0 - round(1.0 / p0)) > 1e-9:
+        raise AnalysisError(f"p0: the levels' conditional probability, in (0, 0.5] with 1/p0 a whole chain length "
+                            f"(0.5, 0.2, 0.1, ...), got {p0!r}")
+    length = round(1.0 / p0)  # a chain's samples: N is a whole number of chains of this length
+    probability_floor = check_probability_floor(probability_floor)
+    if probability_floor <= 0.0:
+        raise AnalysisError("probability_floor: a screening sized by the budget needs a floor in (0, 1) that ends "
+                            "the levels, got 0")
+    levels = max(1, math.ceil(math.log(probability_floor * (1.0 + FLOOR_RELATIVE_TOLERANCE)) / math.log(p0)
+                              - 1e-9))
+    n = int(max_simulations // (1 + components * (levels - 1)) // length * length)
+    if round(p0 * n) < MIN_CHAINS:
+        raise AnalysisError(f"max_simulations: {components} components' screenings of {levels} levels at p0 = {p0:g} "
+                            f"need at least {MIN_CHAINS * length * (1 + components * (levels - 1))} task "
+                            f"evaluations, got {max_simulations}")
+    return n
 
 
 def _check_components(components: object, name: str = "components") -> tuple[str, ...]:
@@ -159,7 +205,7 @@ def _least(shared: dict, key: str, component: str) -> float | None:
 
 def series_subset_simulation(runner: Runner, name: str, task: Task, dimension: int,
                              to_item: Callable, components, *, key: str = "margins",
-                             screen_per_level: int = 500, n_per_level: int = 2000, p0: float = 0.1,
+                             screen_per_level: int | None = 500, n_per_level: int = 2000, p0: float = 0.1,
                              max_simulations: int = 20000, probability_floor: float = 1e-5, seed: int,
                              threshold: float = 0.0, watched=(), checkpoint: Path | None = None,
                              progress: Callable[[str], None] | None = None,
@@ -184,8 +230,9 @@ def series_subset_simulation(runner: Runner, name: str, task: Task, dimension: i
         The components, each an entry of ``outputs[key]``.
     key : str
         The output holding the components' values.
-    screen_per_level : int
+    screen_per_level : int or None
         Samples per level of the screening (`subset_simulation`'s n_per_level, with p0); at most n_per_level.
+        None: the largest whose screenings reach the floor within max_simulations (`screening_per_level`).
     n_per_level : int
         Samples per level of the refinement.
     p0 : float
@@ -222,6 +269,8 @@ def series_subset_simulation(runner: Runner, name: str, task: Task, dimension: i
         raise AnalysisError(f"watched: components not estimated, none of them also in components, got "
                             f"{sorted(set(watched) & set(components))} in both")
     threshold = _check_threshold(threshold)
+    if screen_per_level is None:
+        screen_per_level = screening_per_level(len(components), p0, probability_floor, max_simulations)
     screen_chains = check_levels(screen_per_level, p0, "screen_per_level")
     chains = check_levels(n_per_level, p0)
     if n_per_level < screen_per_level:
@@ -269,4 +318,4 @@ def series_subset_simulation(runner: Runner, name: str, task: Task, dimension: i
     errors = sum(1 for ok, outputs, _ in shared.values() if not ok or not _complete(outputs, key, components + watched))
     return SeriesResult(estimates, screening, tuple(refined), probability, low, cov, ci95, spent, resolved,
                         refusals, errors, *_worst(shared, key, components),
-                        {c: _least(shared, key, c) for c in watched})
+                        {c: _least(shared, key, c) for c in watched}, screen_per_level)

@@ -29,15 +29,15 @@ SEED = 20261221
 CONTROLLERS = ("angle_engine", "angle_hydraulic", "nmpc_engine")
 FAULTED = ("angle_engine", "angle_hydraulic")  # the controllers whose search includes one instrument fault
 #: The runs of each part by controller kind (angle schedule: ~0.15 s a run, NMPC: ~3 s).
-#: "screen" and "level": the series estimate's samples a level, of each requirement's screening and of the
-#: refinement of those whose screening did not end at the floor (analysis.series_subset_simulation); "simulations":
-#: its runs in all, sized so that the screenings leave a refinement of a few levels (docs/rare_failures.md).
+#: "screen" and "level": the series estimate's samples a level, of each requirement's screening (None: the most
+#: whose levels all reach the floor within "simulations", its runs in all) and of the refinement of those whose
+#: screening did not end at the floor (analysis.series_subset_simulation; docs/rare_failures.md).
 BUDGETS = {
     "quick": {"search": {"angle": 150, "nmpc": 12}, "screen": {"angle": 100, "nmpc": 20},
               "level": {"angle": 150, "nmpc": 20}, "p0": {"angle": 0.1, "nmpc": 0.5},
               "simulations": {"angle": 1000, "nmpc": 20}, "validation_mc": 600, "validation_screen": 100,
               "validation_level": 150, "validation_simulations": 1000, "degraded_instants": 3, "degraded_bridges": 1},
-    "full": {"search": {"angle": 2000, "nmpc": 200}, "screen": {"angle": 400, "nmpc": 100},
+    "full": {"search": {"angle": 2000, "nmpc": 200}, "screen": {"angle": None, "nmpc": 100},
              "level": {"angle": 2000, "nmpc": 200}, "p0": {"angle": 0.1, "nmpc": 0.1},
              "simulations": {"angle": 20000, "nmpc": 1000}, "validation_mc": 5000, "validation_screen": 200,
              "validation_level": 500, "validation_simulations": 4000, "degraded_instants": 8, "degraded_bridges": 4},
@@ -96,7 +96,7 @@ def _controller(runner, name, task, budget, seed, checkpoint, base) -> tuple[dic
                      budget=budget["search"][kind], seed=seed, **common)
     mc = monte_carlo_worst(runner, f"{name}_mc", task, searched.dimension, searched.item, n=budget["search"][kind],
                            seed=seed + 1, **common)
-    progress(f"{name}: subset simulation by requirement ({budget['screen'][kind]} a level, "
+    progress(f"{name}: subset simulation by requirement ({budget['screen'][kind] or 'as the budget pays'} a level, "
              f"{budget['level'][kind]} refined, at most {budget['simulations'][kind]})")
     ss = series_subset_simulation(runner, f"{name}_ss", task, space.dimension, space.item, **_requirements(name),
                                   screen_per_level=budget["screen"][kind], n_per_level=budget["level"][kind],
@@ -108,9 +108,10 @@ def _controller(runner, name, task, budget, seed, checkpoint, base) -> tuple[dic
     rare = {} if ss.worst_u is None else {"rare": space.item(ss.worst_u)}
     started = mc.values[np.isfinite(mc.values)]  # the plain runs the estimate did not use (a refused start: NaN)
     failures = int(np.sum(started < 0.0))
-    first = np.min([r.values[:budget["screen"][kind]] for r in ss.screening.values()], axis=0)  # NaN: refused
+    first = np.min([r.values[:ss.screen_per_level] for r in ss.screening.values()], axis=0)  # NaN: refused
     return {"name": name, "method": "subset_simulation", "estimate": "series", "probability": ss.probability,
             "probability_low": ss.probability_low, "cov": ss.cov, "ci95": list(ss.ci95), "converged": ss.resolved,
+            "screen_per_level": ss.screen_per_level,
             "requirements": [{"requirement": c, "probability": r.probability, "cov": r.cov, "ci95": list(r.ci95),
                               "stop": r.stop, "levels": list(r.levels), "simulations": r.simulations,
                               "refined": c in ss.refined} for c, r in ss.components.items()],

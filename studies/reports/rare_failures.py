@@ -125,10 +125,11 @@ def report(summary: dict, figures: list[str]) -> str:
              f"bounded at or below {summary['probability_floor']:g}. The least margin seen is the estimate's worst run (its case "
              "file is cases/<controller>_rare_worst.json).", ""]
     lines.append(markdown_table(
-        ["controller", "P(margin < 0)", "largest requirement", "CoV", "95 % interval", "runs", "resolved",
-         "refusals", "least margin seen"],
+        ["controller", "P(margin < 0)", "largest requirement", "CoV", "95 % interval", "runs", "screening a level",
+         "resolved", "refusals", "least margin seen"],
         [[_label(r["name"]), _num(r["probability"], ".2e"), _num(r["probability_low"], ".2e"), _num(r["cov"], ".2f"),
-          _ci(r["ci95"]), r["simulations"], "yes" if r["converged"] else "no", r["interlock_refusals"],
+          _ci(r["ci95"]), r["simulations"], r["screen_per_level"], "yes" if r["converged"] else "no",
+          r["interlock_refusals"],
           f"{_num(r['rare_event_worst']['margin'], '+.4f')} ({r['rare_event_worst']['binding'] or '—'})"]
          for r in rows]))
     lines += ["", "By requirement (how its levels ended: reached 0; at or below the floor, P(margin < the last level) "

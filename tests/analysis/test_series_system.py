@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.stats import norm
 
-from analysis import AnalysisError, Runner, series_subset_simulation
+from analysis import AnalysisError, Runner, screening_per_level, series_subset_simulation
 
 P_A, P_B = 1e-3, 1e-4
 SHELL_FLOOR = 0.01
@@ -79,7 +79,37 @@ def test_a_component_missing_from_the_outputs_is_an_error_counted_as_a_failure_a
     assert abs(a.probability - 0.75 * 0.2) < 0.1
 
 
+def _levels_to(floor, p0):
+    levels, estimate = 0, 1.0
+    while estimate > floor * (1.0 + 1e-9):
+        estimate, levels = estimate * p0, levels + 1
+    return levels
+
+
+@pytest.mark.parametrize("components, p0, floor, budget", [
+    (6, 0.1, 1e-5, 20000), (7, 0.1, 1e-5, 20000), (1, 0.1, 1e-3, 5000), (3, 0.2, 1e-4, 9999), (2, 0.5, 0.01, 700),
+])
+def test_a_screening_sized_by_the_budget_is_the_largest_whose_levels_reach_the_floor(components, p0, floor, budget):
+    n = screening_per_level(components, p0, floor, budget)
+    length = round(1 / p0)
+    cost = 1 + components * (_levels_to(floor, p0) - 1)  # levels of n: the first shared
+    assert n % length == 0 and n * cost <= budget < (n + length) * cost
+
+
+def test_a_series_estimate_without_a_screening_size_spends_its_budget_on_levels_down_to_the_floor():
+    with Runner("serial") as runner:
+        result = series_subset_simulation(runner, "auto", system, 3, to_item, ("a", "shell"), screen_per_level=None,
+                                          probability_floor=1e-3, max_simulations=2000, seed=4)
+    assert result.screen_per_level == 400  # 400 · (1 + 2 components · 2 further levels) = 2000
+    shell = result.screening["shell"]
+    assert shell.stop == "floor" and len(shell.levels) == 3 and shell.simulations == 1200
+    assert result.simulations <= 2000 and result.refined == ()  # nothing left for a refinement
+
+
 @pytest.mark.parametrize("kwargs, named", [
+    ({"screen_per_level": None, "probability_floor": 0.0}, "probability_floor"),
+    ({"screen_per_level": None, "max_simulations": 1000}, "max_simulations"),
+    ({"screen_per_level": None, "p0": 0.3}, "p0"),
     ({"components": ()}, "components"), ({"components": ("a", "a")}, "components"),
     ({"components": "ab"}, "components"), ({"n_per_level": 200, "screen_per_level": 500}, "n_per_level"),
     ({"max_simulations": 499}, "max_simulations"), ({"probability_floor": 1.0}, "probability_floor"),
