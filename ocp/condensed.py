@@ -43,6 +43,7 @@ __all__ = [
     "MAX_SLOTS",
     "NEWTON_ITERATIONS",
     "NEWTON_TOLERANCE",
+    "BufferedFunction",
     "CondensedTranscription",
     "compiled_nlp",
     "interval_block",
@@ -215,6 +216,50 @@ def interval_block(functions: dict[str, ca.Function], variables: np.ndarray, q: 
     return Block(functions["value"], variables, (q, guess, slots), rows, derivatives)
 
 
+class BufferedFunction:
+    """A CasADi function called on NumPy arrays through its function buffer (`casadi.Function.buffer`): its inputs
+    and outputs are the arrays' memory, without the conversions to and from DM, which cost more than a re-plan's
+    small compiled functions themselves. One call at a time (one buffer, one memory of the function).
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        The function.
+    outputs : sequence of str or None
+        The outputs asked for, by name (the others are not computed); None: all of them.
+    """
+
+    def __init__(self, fn: ca.Function, outputs=None) -> None:
+        self.fn = fn
+        self._buffer, self._call = fn.buffer()
+        names = fn.name_out() if outputs is None else list(outputs)
+        self._results = [np.empty(fn.nnz_out(name)) for name in names]
+        for name, result in zip(names, self._results):
+            self._buffer.set_res(fn.index_out(name), memoryview(result))
+
+    def __call__(self, *args: np.ndarray, **named: np.ndarray) -> list[np.ndarray]:
+        """The outputs asked for (copies of their nonzeros, column-major) at the inputs given by position or name
+        (each its nonzeros, column-major; an input not given is the function's default).
+
+        Raises
+        ------
+        RuntimeError
+            If the function reports a failed evaluation.
+        """
+        given = {**dict(enumerate(args)), **{self.fn.index_in(name): value for name, value in named.items()}}
+        keep = {i: np.ascontiguousarray(value, dtype=float).ravel() for i, value in given.items()}
+        for i, value in keep.items():  # the buffer holds pointers only: `keep` holds the arrays through the call
+            self._buffer.set_arg(i, memoryview(value))
+        self._call()
+        if self._buffer.ret():
+            raise RuntimeError(f"{self.fn.name()}: evaluation failed")
+        return [result.copy() for result in self._results]
+
+    def stats(self) -> dict:
+        """The function's statistics of the last call (its buffer's memory)."""
+        return self._buffer.stats()
+
+
 class CondensedTranscription:
     """The condensed NLP of a full-space transcription's problem structure and mesh, solved in its layout.
 
@@ -244,7 +289,7 @@ class CondensedTranscription:
         self._nlp, self._derivatives, native = compiled_nlp("condensed_nlp", w, P, blocks,
                                                             self._inner_functions("condensed_nlp"), self._sources,
                                                             self.functions["vjp"])
-        self._root, self._adjoint = native["condensed_nlp_root"], native["condensed_nlp_adjoint"]
+        self._root, self._adjoint = (BufferedFunction(native[f"condensed_nlp_{name}"]) for name in ("root", "adjoint"))
         self._solvers: dict[tuple, ca.Function] = {}
         self.build_time_s = time.perf_counter() - t_build
 
@@ -258,6 +303,7 @@ class CondensedTranscription:
         self.functions = interval_library(problem, C, self.bounded)
         self._sources = interval_sources(problem, C, self.bounded)
         self.slot0 = take_slots(N)
+        self._full_g = BufferedFunction(full._blocks.evaluation, ["g"])  # the answer's full-space constraints
         self.n_rows = self.functions["value"].size1_out(0)
         P = ca.MX.sym("P", problem.parameters.size + nx + nu + N * d * nx + 1)
         w = ca.MX.sym("w", 1 + nx * (N + 1) + nu * N)
@@ -423,7 +469,7 @@ class CondensedTranscription:
             w[self.x_from] = w_c
             success, status = False, INNER_SOLVE_FAILED
         solve_time = time.perf_counter() - t0
-        g = np.array(self.full._blocks.evaluation(w, full.p)[1]).ravel()
+        g = self._full_g(w, full.p)[0]
         return self.full.solution(w, g, objective, lam, full, success, status, iterations, solve_time, warm)
 
     def to_full(self, w_c: np.ndarray, p: np.ndarray, lam_c: Multipliers, guess: np.ndarray
@@ -433,15 +479,15 @@ class CondensedTranscription:
         nx, _, N, d = self.shape
         w = np.zeros(guess.size)
         w[self.x_from] = w_c
-        w[self.point.ravel()] = np.array(self._root(w_c, p)).T.ravel()
-        nu_ = np.array(self._adjoint(w_c, p, lam_c.lam_g[:self.n_rows * N].reshape(N, self.n_rows).T))
+        w[self.point.ravel()] = self._root(w_c, p)[0]  # column-major: interval by interval
+        nu_ = self._adjoint(w_c, p, lam_c.lam_g[:self.n_rows * N])[0]
         lam_x = np.zeros(guess.size)
         lam_x[self.x_from] = lam_c.lam_x
         lam_g = np.zeros(self.full.solver.size1_in("lam_g0"))
         from_g, from_x = self.g_from >= 0, self.x_bound_from >= 0
         lam_g[self.g_from[from_g]] = lam_c.lam_g[from_g]
         lam_x[self.x_bound_from[from_x]] = lam_c.lam_g[from_x]
-        lam_g[:nx * d * N] = nu_.T.ravel()
+        lam_g[:nx * d * N] = nu_
         return w, Multipliers(lam_x, lam_g, lam_c.lam_p)
 
 

@@ -19,7 +19,12 @@ from dynamics.errors import keyboard_interrupts
 
 from .blocks import Block
 from .collocation import MinimumTimeProblem, Multipliers
-from .condensed import CondensedTranscription, compiled_nlp, interval_block
+from .condensed import (
+    BufferedFunction,
+    CondensedTranscription,
+    compiled_nlp,
+    interval_block,
+)
 
 __all__ = ["FAILED", "FATROP_DEFAULT_MAX_ITER", "FATROP_RECEDING_OPTIONS", "FATROP_TOLERANCE", "LATE",
            "FatropCondensedTranscription", "fatrop_status"]
@@ -135,13 +140,13 @@ class FatropCondensedTranscription(CondensedTranscription):
                             np.hstack([carried[:N - 1], u_at[1:]])))
         _, _, native = compiled_nlp("condensed_fatrop", w, P, blocks, self._inner_functions("condensed_fatrop"),
                                     self._sources, self.functions["vjp"])
-        self._root, self._adjoint = native["condensed_fatrop_root"], native["condensed_fatrop_adjoint"]
+        self._root, self._adjoint = (BufferedFunction(native[f"condensed_fatrop_{name}"]) for name in ("root", "adjoint"))
         f, g = native["f"](w, P), native["condensed_fatrop_g"](w, P)  # g by the library's jac_ and adj1_ functions
         self._nlp = {"x": w, "p": P, "f": f, "g": g}
         self._structure = {"structure_detection": "manual", "N": N, "nx": [nx + 1] + [nx + 1 + nu] * N,
                            "nu": [nu] * N + [0], "ng": ng, "equality": [kind in ("gap", "initial") for kind in kinds]}
         self._stage_maps(x_at, T_at, carried, u_at, rows, np.array(kinds))
-        self._solvers = {}
+        self._solvers, self._buffered = {}, {}  # the solvers and their buffered calls, by their cap
         self.build_time_s = time.perf_counter() - t_build
 
     def _stage_maps(self, x_at, T_at, carried, u_at, rows, kinds) -> None:
@@ -190,8 +195,10 @@ class FatropCondensedTranscription(CondensedTranscription):
             options = {"print_level": 0, "tolerance": FATROP_TOLERANCE, **FATROP_RECEDING_OPTIONS}
             if max_iterations is not None:
                 options["max_iter"] = max(int(max_iterations) - 1, 0)
-            self._solvers[max_iterations] = ca.nlpsol("min_time_condensed_fatrop", "fatrop", self._nlp, {
+            solver = ca.nlpsol("min_time_condensed_fatrop", "fatrop", self._nlp, {
                 **self._structure, "print_time": False, "calc_lam_p": False, "fatrop": options})  # not used
+            self._solvers[max_iterations] = solver
+            self._buffered[max_iterations] = BufferedFunction(solver, ["x", "f", "lam_x", "lam_g"])
         return self._solvers[max_iterations]
 
     def solve(self, guess: np.ndarray, problem: MinimumTimeProblem, multipliers: Multipliers | None = None,
@@ -217,7 +224,8 @@ class FatropCondensedTranscription(CondensedTranscription):
             The plan in the full-space layout, as `CondensedTranscription.solve`'s.
         """
         full, data = self.data(problem, guess)
-        solver = self.solver_for(multipliers is not None, max_iterations, max_wall_time_s)
+        self.solver_for(multipliers is not None, max_iterations, max_wall_time_s)
+        call = self._buffered[max_iterations]
         x_bounds = (problem.x_lower / problem.x_scale, problem.x_upper / problem.x_scale)
         lbx, ubx = data.lbx[self.from_c], data.ubx[self.from_c]
         lbx[self.carried], ubx[self.carried] = -np.inf, np.inf  # the copies: bounded as their originals
@@ -230,22 +238,21 @@ class FatropCondensedTranscription(CondensedTranscription):
         t0 = time.perf_counter()
         try:
             with keyboard_interrupts():
-                result = solver(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
-            flag, iterations = int(solver.stats()["return_status"]), int(solver.stats().get("iter_count", 0))
+                w, objective, lam_x, lam_g = call(x0=x0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+            stats = call.stats()
+            flag, iterations = int(stats["return_status"]), int(stats.get("iter_count", 0))
             status = fatrop_status(flag, iterations, max_iterations)
         except RuntimeError:
             flag, status, iterations = -1, FAILED, 0
-            result = {"x": x0, "f": np.nan, "lam_x": np.zeros(x0.size), "lam_g": np.zeros(lbg.size)}
+            w, objective, lam_x, lam_g = x0, np.nan, np.zeros(x0.size), np.zeros(lbg.size)
         late = max_wall_time_s is not None and time.perf_counter() - t0 > max_wall_time_s
         success = flag == 0 and not late
         status = LATE if late else status
-        w = np.array(result["x"]).ravel()
-        lam_x, lam_g = np.array(result["lam_x"]).ravel(), np.array(result["lam_g"]).ravel()
         lam_x_c = np.zeros(self.x_from.size)
         np.add.at(lam_x_c, self.from_c, lam_x)  # T's bound is every stage's: their multipliers sum
         lam_x_c[self.from_c[self.first_node]] = lam_g[self.initial_rows]
         lam_g_c = np.zeros(data.lbg.size)
         lam_g_c[self.row_from[mapped]] = lam_g[mapped]
         lam_c = Multipliers(lam_x_c, lam_g_c, np.full(full.p.size, np.nan))
-        return self.answer(w[self.c_at], float(result["f"]), lam_c, guess, full, data,
+        return self.answer(w[self.c_at], float(np.squeeze(objective)), lam_c, guess, full, data,
                            (success, status, iterations), t0, multipliers is not None)
