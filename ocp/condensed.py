@@ -128,7 +128,7 @@ INTERVAL_FUNCTIONS = ("value", "root", "jacobian", "adjoint", "hessian", "vjp")
 def interval_sources(problem: MinimumTimeProblem, C: np.ndarray, bounded: np.ndarray
                      ) -> tuple[dict[str, str], dict[str, str]]:
     """The C sources of the interval's inner Newton solve and its implicit derivatives: the generated pieces
-    (`interval_pieces`) and the driver (native/condensed_interval.c), and the header of their sizes.
+    (`interval_pieces`) and the driver (native/condensed_interval.c), and the header of their sizes and sparsity.
 
     Parameters
     ----------
@@ -141,13 +141,21 @@ def interval_sources(problem: MinimumTimeProblem, C: np.ndarray, bounded: np.nda
         The sources and the headers (`dynamics.ccache.library`'s).
     """
     pieces = interval_pieces(problem, C, bounded)
-    newton, outputs, first, _ = pieces
+    newton, outputs, first, second = pieces
     nz, nq, nc, nr = (newton.nnz_in(1), newton.nnz_in(2), newton.nnz_in(0), outputs.nnz_out(0))
     ny = first.size2_out(0)
     sizes = {"NZ": nz, "NQ": nq, "NC": nc, "NR": nr, "NY": ny, "NW": ny + nc,
              "SZ_IW": max(f.sz_iw() for f in pieces), "SZ_W": max(f.sz_w() for f in pieces), "MAX_SLOTS": MAX_SLOTS,
              "NEWTON_TOLERANCE": repr(NEWTON_TOLERANCE), "NEWTON_ITERATIONS": NEWTON_ITERATIONS}
     header = "".join(f"#define {name} {value}\n" for name, value in sizes.items())
+    # the structural nonzeros of r_Z and of the Hessian's collocation columns, column by column (the driver's products
+    # run over these only)
+    r_Z, hessian = first.call(first.sx_in())[1], second.call(second.sx_in())[0]
+    for name, matrix in (("RZ", r_Z), ("HF", hessian[:, :nc])):
+        rows = [[i for i in range(matrix.size1()) if not matrix[i, j].is_zero()] for j in range(nc)]
+        starts = np.cumsum([0] + [len(r) for r in rows])
+        header += (f"static const int {name}_START[{nc + 1}] = {{{', '.join(map(str, starts))}}};\n"
+                   f"static const int {name}_ROW[{max(starts[-1], 1)}] = {{{', '.join(str(i) for r in rows for i in r) or '0'}}};\n")
     return ({"condensed_parts.c": ccache.casadi_source("condensed_parts", pieces),
              "condensed_interval.c": _DRIVER.read_text()}, {"condensed_sizes.h": header})
 

@@ -24,6 +24,17 @@
 typedef long long int casadi_int;
 typedef double casadi_real;
 #define EXPORT __attribute__((visibility("default")))
+/* The dense kernels (Newton's LU, the sensitivities' solve, the Hessian's and the products' loops) also built for
+ * AVX2 where the compiler can dispatch on the processor at load time; the same operations in the same order (no FMA
+ * contraction: AVX2 alone does not enable it), so the same results on any processor. */
+#if defined(__x86_64__) && defined(__has_attribute)
+#if __has_attribute(target_clones)
+#define WIDE __attribute__((target_clones("avx2", "default")))
+#endif
+#endif
+#ifndef WIDE
+#define WIDE
+#endif
 
 int cond_newton(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
 int cond_outputs(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem);
@@ -85,7 +96,7 @@ static void lu_solve(const double* LU, const int* piv, double* b, int n) {
 
 /* A X = B for the m columns of B (n x m column-major, m <= NY), overwritten by X: lu_solve's operations on each
  * column, done row by row over all columns at once (the inner loops contiguous). */
-static void lu_solve_columns(const double* LU, const int* piv, double* B, int n, int m) {
+WIDE static void lu_solve_columns(const double* LU, const int* piv, double* B, int n, int m) {
     double T[NC * NY]; /* row-major: T[i * m + c] */
     for (int c = 0; c < m; ++c)
         for (int i = 0; i < n; ++i) T[i * m + c] = B[i + c * n];
@@ -136,7 +147,7 @@ static void lu_solve_transposed(const double* LU, const int* piv, double* b, int
 
 /* Newton from Z (in place) on the slot's LU buffer, until a step is at most NEWTON_TOLERANCE: 0 if converged, the
  * LU factors of G_Z kept (at the point before the last step, which moved Z by no more than the tolerance). */
-static int newton(Slot* s, double* Z, const double* z, const double* q) {
+WIDE static int newton(Slot* s, double* Z, const double* z, const double* q) {
     double G[NC];
     const double* arg[3] = {Z, z, q};
     double* res[2] = {G, s->LU};
@@ -219,7 +230,7 @@ EXPORT int condensed_root(const casadi_real** arg, casadi_real** res, casadi_int
     return 0;
 }
 
-EXPORT int condensed_jacobian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+WIDE EXPORT int condensed_jacobian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
     INPUTS
     if (!res[0]) return 0;
     if (first(s, z, q)) return 1;
@@ -227,17 +238,17 @@ EXPORT int condensed_jacobian(const casadi_real** arg, casadi_real** res, casadi
     double* J = res[0];
     memcpy(J, s->rz, sizeof s->rz);
     for (int j = 0; j < NC; ++j) /* r_Z is sparse: each row picks a point's states */
-        for (int i = 0; i < NR; ++i) {
+        for (int k = RZ_START[j]; k < RZ_START[j + 1]; ++k) {
+            int i = RZ_ROW[k];
             double a = rZ[i + j * NR];
-            if (a != 0.0)
-                for (int c = 0; c < NY; ++c) J[i + c * NR] += a * Zy[j + c * NC];
+            for (int c = 0; c < NY; ++c) J[i + c * NR] += a * Zy[j + c * NC];
         }
     return 0;
 }
 
 /* lam^T dr/dz = lam^T r_z + (lam^T r_Z) Z_y (on y's columns): the Jacobian's transpose times lam, from the
  * sensitivities kept in the slot, without forming the Jacobian. */
-EXPORT int condensed_vjp(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+WIDE EXPORT int condensed_vjp(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
     INPUTS
     if (!res[0]) return 0;
     if (first(s, z, q)) return 1;
@@ -250,7 +261,7 @@ EXPORT int condensed_vjp(const casadi_real** arg, casadi_real** res, casadi_int*
     }
     for (int j = 0; j < NC; ++j) {
         double a = 0.0;
-        for (int i = 0; i < NR; ++i) a += rZ[i + j * NR] * lam[i];
+        for (int k = RZ_START[j]; k < RZ_START[j + 1]; ++k) a += rZ[RZ_ROW[k] + j * NR] * lam[RZ_ROW[k]];
         if (a != 0.0)
             for (int c = 0; c < NY; ++c) v[c] += a * Zy[j + c * NC];
     }
@@ -261,7 +272,7 @@ EXPORT int condensed_vjp(const casadi_real** arg, casadi_real** res, casadi_int*
 static void adjoint(Slot* s, const double* rZ, const double* lam, double* nu) {
     for (int j = 0; j < NC; ++j) {
         double t = 0.0;
-        for (int i = 0; i < NR; ++i) t -= rZ[i + j * NR] * lam[i];
+        for (int k = RZ_START[j]; k < RZ_START[j + 1]; ++k) t -= rZ[RZ_ROW[k] + j * NR] * lam[RZ_ROW[k]];
         nu[j] = t;
     }
     lu_solve_transposed(s->LU, s->piv, nu, NC);
@@ -275,9 +286,10 @@ EXPORT int condensed_adjoint(const casadi_real** arg, casadi_real** res, casadi_
     return 0;
 }
 
-EXPORT int condensed_hessian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
+WIDE EXPORT int condensed_hessian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
     INPUTS
-    static _Thread_local double nu[NC], Hf[NW * NW], HW[NW * NY];
+    /* row-major scratch (the inner loops over W's NY columns contiguous): Zt = Z_y^T, HWt = (Hf W)^T's rows, M = W^T Hf W */
+    static _Thread_local double nu[NC], Hf[NW * NW], Zt[NC * NY], HWt[NW * NY], M[NY * NY];
     if (!res[0]) return 0;
     const double* lam = given(arg[4]);
     if (first(s, z, q)) return 1;
@@ -286,25 +298,28 @@ EXPORT int condensed_hessian(const casadi_real** arg, casadi_real** res, casadi_
     const double* a[5] = {s->Z, z, q, lam, nu};
     double* r[1] = {Hf};
     if (cond_second(a, r, iw_, w_, 0)) return 1;
-    for (int c = 0; c < NY; ++c) /* HW = Hf W */
-        for (int i = 0; i < NW; ++i) HW[i + c * NW] = Hf[i + (NC + c) * NW];
+    for (int j = 0; j < NC; ++j)
+        for (int c = 0; c < NY; ++c) Zt[j * NY + c] = Zy[j + c * NC];
+    for (int i = 0; i < NW; ++i) /* HW = Hf W */
+        for (int c = 0; c < NY; ++c) HWt[i * NY + c] = Hf[i + (NC + c) * NW];
     for (int j = 0; j < NC; ++j) /* Hf is sparse: the points' states are coupled only through T and u */
-        for (int i = 0; i < NW; ++i) {
-            double a = Hf[i + j * NW];
-            if (a != 0.0)
-                for (int c = 0; c < NY; ++c) HW[i + c * NW] += a * Zy[j + c * NC];
+        for (int k = HF_START[j]; k < HF_START[j + 1]; ++k) {
+            int i = HF_ROW[k];
+            double h = Hf[i + j * NW];
+            for (int c = 0; c < NY; ++c) HWt[i * NY + c] += h * Zt[j * NY + c];
         }
+    for (int b = 0; b < NY; ++b) { /* M = W^T HW, each entry summed over the points' states in order */
+        double* m = M + b * NY;
+        for (int c = 0; c < NY; ++c) m[c] = HWt[(NC + b) * NY + c];
+        for (int j = 0; j < NC; ++j) {
+            double t = Zt[j * NY + b];
+            for (int c = 0; c < NY; ++c) m[c] += t * HWt[j * NY + c];
+        }
+    }
     double* H = res[0];
     memset(H, 0, sizeof(double) * NZ * NZ);
-    for (int c = 0; c < NY; ++c)
-        for (int a2 = 0; a2 <= c; ++a2) {  /* W^T HW, symmetric */
-            double t1 = HW[NC + a2 + c * NW], t2 = HW[NC + c + a2 * NW];
-            for (int j = 0; j < NC; ++j) {
-                t1 += Zy[j + a2 * NC] * HW[j + c * NW];
-                t2 += Zy[j + c * NC] * HW[j + a2 * NW];
-            }
-            H[a2 + c * NZ] = H[c + a2 * NZ] = 0.5 * (t1 + t2);
-        }
+    for (int c = 0; c < NY; ++c) /* symmetric: the mean of M and its transpose */
+        for (int b = 0; b <= c; ++b) H[b + c * NZ] = H[c + b * NZ] = 0.5 * (M[b * NY + c] + M[c * NY + b]);
     return 0;
 }
 
