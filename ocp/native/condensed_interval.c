@@ -55,7 +55,7 @@ static _Thread_local double w_[SZ_W + 1];
 static const double zeros_[NZ + NQ + NC + NR + 1];
 
 /* LU with partial pivoting of the n x n column-major A in place (P A = L U); 1 if singular. */
-static int lu(double* A, int* piv, int n) {
+WIDE static int lu(double* A, int* piv, int n) {
     for (int k = 0; k < n; ++k) {
         int p = k;
         for (int i = k + 1; i < n; ++i)
@@ -80,7 +80,7 @@ static int lu(double* A, int* piv, int n) {
 }
 
 /* A x = b, b overwritten by x. */
-static void lu_solve(const double* LU, const int* piv, double* b, int n) {
+WIDE static void lu_solve(const double* LU, const int* piv, double* b, int n) {
     for (int k = 0; k < n; ++k) {
         double t = b[k];
         b[k] = b[piv[k]];
@@ -127,7 +127,7 @@ WIDE static void lu_solve_columns(const double* LU, const int* piv, double* B, i
 }
 
 /* A^T x = b, b overwritten by x. */
-static void lu_solve_transposed(const double* LU, const int* piv, double* b, int n) {
+WIDE static void lu_solve_transposed(const double* LU, const int* piv, double* b, int n) {
     for (int k = 0; k < n; ++k) {
         double s = b[k];
         for (int i = 0; i < k; ++i) s -= LU[i + k * n] * b[i];
@@ -269,7 +269,7 @@ WIDE EXPORT int condensed_vjp(const casadi_real** arg, casadi_real** res, casadi
 }
 
 /* nu from G_Z^T nu = -r_Z^T lam. */
-static void adjoint(Slot* s, const double* rZ, const double* lam, double* nu) {
+WIDE static void adjoint(Slot* s, const double* rZ, const double* lam, double* nu) {
     for (int j = 0; j < NC; ++j) {
         double t = 0.0;
         for (int k = RZ_START[j]; k < RZ_START[j + 1]; ++k) t -= rZ[RZ_ROW[k] + j * NR] * lam[RZ_ROW[k]];
