@@ -522,8 +522,8 @@ def compiled_nlp(stem: str, w: ca.MX, P: ca.MX, blocks: list[Block], extra: list
     -------
     tuple
         The NLP as a function (x, p) -> (f, g), the derivative options of `nlpsol` (jac_g, grad_f, hess_lag),
-        and the compiled functions by name (and "f", the objective as a CasADi function, which a solver that
-        differentiates the NLP itself differentiates with the compiled g).
+        and the compiled functions by name (among them the oracle `<stem>_nlp`, whose library holds its solver's
+        nlp_f, nlp_g, nlp_grad_f, nlp_jac_g, nlp_grad and nlp_hess_l).
     """
     nlp = BlockNlp(w, P, blocks, compiled=False, name=f"{stem}_blocks")
     lam_f, lam_g = nlp.hess_lag.mx_in(2), nlp.hess_lag.mx_in(3)
@@ -533,20 +533,23 @@ def compiled_nlp(stem: str, w: ca.MX, P: ca.MX, blocks: list[Block], extra: list
                  ca.Function(f"{stem}_jac_g", [w, P], nlp.jac_g(w, P)),
                  ca.Function(f"{stem}_grad_f", [w, P], nlp.grad_f(w, P)),
                  ca.Function(f"{stem}_hess_lag", [w, P, lam_f, lam_g], [triu]), *extra]
-    # the constraints and their derivatives under the names CasADi looks for in an external's library (jac_<g>,
-    # adj1_<g>, jac_adj1_<g>), for a solver that differentiates the NLP itself (with f as an expression). They serve
-    # its Lagrangian Hessian only: the blocks it does not read (every one in p, the adjoint's in g and λ) are zeros,
-    # not those derivatives, so these functions are not for a sensitivity or any other use
-    n_w, n_p, n_g = w.shape[0], P.shape[0], nlp.g.shape[0]
-    g_out, x_bar, p_bar = ca.MX.sym("g", n_g), ca.MX.sym("x_bar", n_w), ca.MX.sym("p_bar", n_p)
-    triu_g = nlp.hess_lag(w, P, 0.0, lam_g)
-    functions += [ca.Function(f"{stem}_g", [w, P], [nlp.g]),
-                  ca.Function(f"jac_{stem}_g", [w, P, g_out], [jac_g, ca.MX(n_g, n_p)]),
-                  ca.Function(f"adj1_{stem}_g", [w, P, g_out, lam_g],
-                              [_transposed_jacobian_times(blocks, w, lam_g, vjp), ca.MX(n_p, 1)]),
-                  ca.Function(f"jac_adj1_{stem}_g", [w, P, g_out, lam_g, x_bar, p_bar],
-                              [_symmetric(triu_g), ca.MX(n_w, n_p), ca.MX(n_w, n_g), ca.MX(n_w, n_g), ca.MX(n_p, n_w),
-                               ca.MX(n_p, n_p), ca.MX(n_p, n_g), ca.MX(n_p, n_g)])]
+    # the NLP and its derivatives under the names and signatures a solver's oracle is built from (CasADi's
+    # External.factory takes them from the oracle's library instead of differentiating the NLP itself): an External
+    # oracle (`{stem}_nlp`) runs every evaluation a solver such as FATROP asks for as compiled code, with no
+    # derivative graph interpreted around it. The Lagrangian's gradient in p (nlp_grad's last output, what CasADi's
+    # lam_p is computed from) is not available from the inner solves: NaN, so that a solver asking for it cannot take
+    # it for a value
+    gradient = lam_f * nlp.grad_f(w, P)[1] + _transposed_jacobian_times(blocks, w, lam_g, vjp)
+    no_gradient_in_p = ca.MX(ca.DM.nan(P.shape[0], 1))
+    functions += [ca.Function(f"{stem}_nlp", [w, P], [nlp.f, nlp.g], ["x", "p"], ["f", "g"]),
+                  ca.Function("nlp_f", [w, P], [nlp.f], ["x", "p"], ["f"]),
+                  ca.Function("nlp_g", [w, P], [nlp.g], ["x", "p"], ["g"]),
+                  ca.Function("nlp_grad_f", [w, P], [nlp.grad_f(w, P)[1]], ["x", "p"], ["grad_f_x"]),
+                  ca.Function("nlp_jac_g", [w, P], [nlp.g, jac_g], ["x", "p"], ["g", "jac_g_x"]),
+                  ca.Function("nlp_grad", [w, P, lam_f, lam_g], [nlp.f, nlp.g, gradient, no_gradient_in_p],
+                              ["x", "p", "lam_f", "lam_g"], ["f", "g", "grad_gamma_x", "grad_gamma_p"]),
+                  ca.Function("nlp_hess_l", [w, P, lam_f, lam_g], [gradient, _symmetric(triu)],
+                              ["x", "p", "lam_f", "lam_g"], ["grad_gamma_x", "hess_gamma_x_x"])]
     sources, headers = interval
     path = str(ccache.library(stem, {**sources, f"{stem}.c": ccache.casadi_source(stem, functions)}, headers=headers))
     native = {f.name(): ca.external(f.name(), path) for f in functions}
@@ -558,7 +561,6 @@ def compiled_nlp(stem: str, w: ca.MX, P: ca.MX, blocks: list[Block], extra: list
         "hess_lag": ca.Function("hess_lag", [x, p, lam_f, lam_g], [native[f"{stem}_hess_lag"](x, p, lam_f, lam_g)],
                                 ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])}
     fg = ca.Function("nlp", [x, p], native[f"{stem}_fg"](x, p), ["x", "p"], ["f", "g"])
-    native["f"] = ca.Function(f"{stem}_f", [w, P], [nlp.f])
     return fg, derivatives, native
 
 

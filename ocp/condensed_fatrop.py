@@ -141,8 +141,7 @@ class FatropCondensedTranscription(CondensedTranscription):
         _, _, native = compiled_nlp("condensed_fatrop", w, P, blocks, self._inner_functions("condensed_fatrop"),
                                     self._sources, self.functions["vjp"])
         self._root, self._adjoint = (BufferedFunction(native[f"condensed_fatrop_{name}"]) for name in ("root", "adjoint"))
-        f, g = native["f"](w, P), native["condensed_fatrop_g"](w, P)  # g by the library's jac_ and adj1_ functions
-        self._nlp = {"x": w, "p": P, "f": f, "g": g}
+        self._nlp = native["condensed_fatrop_nlp"]  # its derivatives the library's (`compiled_nlp`)
         self._structure = {"structure_detection": "manual", "N": N, "nx": [nx + 1] + [nx + 1 + nu] * N,
                            "nu": [nu] * N + [0], "ng": ng, "equality": [kind in ("gap", "initial") for kind in kinds]}
         self._stage_maps(x_at, T_at, carried, u_at, rows, np.array(kinds))
