@@ -13,8 +13,11 @@
  * Each slot keeps its last root and the LU factors of G_Z there: the value, the Jacobian and the Hessian at one
  * point (what an interior-point iteration asks for) run Newton once, and a new point starts Newton from the slot's
  * last root moved by its sensitivities while the constants and the guess are unchanged (within one NLP solve),
- * else from Zg. A root not found within
- * NEWTON_ITERATIONS (or a singular G_Z) returns 1: the solver sees an evaluation error and shortens its step.
+ * else from Zg. Where no root is found within NEWTON_ITERATIONS (or G_Z is singular), or the model is not finite
+ * at the point (outside its domain), the value is FAILED_RESIDUAL in every row and the derivatives are zero: finite,
+ * so the solver's line search rejects the point by its infeasibility and shortens its step (FATROP, given NaNs or an
+ * evaluation error, can take the point and then loop without end on a KKT system of NaNs); the root and the
+ * adjoint, read only at a solver's answer, return 1 without a root.
  */
 #include <math.h>
 #include <string.h>
@@ -199,10 +202,30 @@ static int root(int k, const double* z, const double* q, const double* Zg) {
 
 static const double* given(const double* a) { return a ? a : zeros_; }
 
-#define INPUTS                                                                 \
-    const double *z = given(arg[0]), *q = given(arg[1]), *Zg = given(arg[2]); \
-    int k = (int)given(arg[3])[0];                                             \
-    if (root(k, z, q, Zg)) return 1;                                           \
+/* The residual [scaled] of every row where the interval has no root: far beyond any infeasibility a solver accepts. */
+#define FAILED_RESIDUAL 1e10
+
+/* out[0..size) = fill (if asked for): the answer of an evaluation at a point without a usable value. */
+static int unusable(double* out, int size, double fill) {
+    if (out)
+        for (int i = 0; i < size; ++i) out[i] = fill;
+    return 0;
+}
+
+/* out as it is if every entry is finite, else unusable. */
+static int finite_or(double* out, int size, double fill) {
+    for (int i = 0; i < size; ++i)
+        if (!isfinite(out[i])) return unusable(out, size, fill);
+    return 0;
+}
+
+/* The inputs and the slot's root; where there is none, the output of `size` is `fill` (an evaluation the solver
+ * reads), or the call fails (fill NAN: the root and the adjoint). */
+#define INPUTS(size, fill)                                                                      \
+    const double *z = given(arg[0]), *q = given(arg[1]), *Zg = given(arg[2]);                  \
+    int k = (int)given(arg[3])[0];                                                              \
+    if (k < 0 || k >= MAX_SLOTS) return 1;                                                      \
+    if (root(k, z, q, Zg)) return isnan(fill) ? 1 : unusable(res[0], (size), (fill));           \
     Slot* s = &slots[k];
 
 /* The sensitivities Z_y (NC x NY) and the first-derivative pieces r_Z, r_z at the slot's root, kept in it. */
@@ -218,20 +241,21 @@ static int first(Slot* s, const double* z, const double* q) {
 }
 
 EXPORT int condensed_value(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-    INPUTS
+    INPUTS(NR, FAILED_RESIDUAL)
     if (!res[0]) return 0;
     const double* a[3] = {s->Z, z, q};
-    return cond_outputs(a, res, iw_, w_, 0);
+    if (cond_outputs(a, res, iw_, w_, 0)) return 1;
+    return finite_or(res[0], NR, FAILED_RESIDUAL);
 }
 
 EXPORT int condensed_root(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-    INPUTS
+    INPUTS(NC, NAN)
     if (res[0]) memcpy(res[0], s->Z, sizeof s->Z);
     return 0;
 }
 
 WIDE EXPORT int condensed_jacobian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-    INPUTS
+    INPUTS(NR * NZ, 0.0)
     if (!res[0]) return 0;
     if (first(s, z, q)) return 1;
     const double *Zy = s->Zy, *rZ = s->rZ;
@@ -243,13 +267,13 @@ WIDE EXPORT int condensed_jacobian(const casadi_real** arg, casadi_real** res, c
             double a = rZ[i + j * NR];
             for (int c = 0; c < NY; ++c) J[i + c * NR] += a * Zy[j + c * NC];
         }
-    return 0;
+    return finite_or(J, NR * NZ, 0.0);
 }
 
 /* lam^T dr/dz = lam^T r_z + (lam^T r_Z) Z_y (on y's columns): the Jacobian's transpose times lam, from the
  * sensitivities kept in the slot, without forming the Jacobian. */
 WIDE EXPORT int condensed_vjp(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-    INPUTS
+    INPUTS(NZ, 0.0)
     if (!res[0]) return 0;
     if (first(s, z, q)) return 1;
     const double *lam = given(arg[4]), *Zy = s->Zy, *rZ = s->rZ, *rz = s->rz;
@@ -265,7 +289,7 @@ WIDE EXPORT int condensed_vjp(const casadi_real** arg, casadi_real** res, casadi
         if (a != 0.0)
             for (int c = 0; c < NY; ++c) v[c] += a * Zy[j + c * NC];
     }
-    return 0;
+    return finite_or(v, NZ, 0.0);
 }
 
 /* nu from G_Z^T nu = -r_Z^T lam. */
@@ -279,7 +303,7 @@ WIDE static void adjoint(Slot* s, const double* rZ, const double* lam, double* n
 }
 
 EXPORT int condensed_adjoint(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-    INPUTS
+    INPUTS(NC, NAN)
     if (!res[0]) return 0;
     if (first(s, z, q)) return 1;
     adjoint(s, s->rZ, given(arg[4]), res[0]);
@@ -287,7 +311,7 @@ EXPORT int condensed_adjoint(const casadi_real** arg, casadi_real** res, casadi_
 }
 
 WIDE EXPORT int condensed_hessian(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
-    INPUTS
+    INPUTS(NZ * NZ, 0.0)
     /* row-major scratch (the inner loops over W's NY columns contiguous): Zt = Z_y^T, HWt = (Hf W)^T's rows, M = W^T Hf W */
     static _Thread_local double nu[NC], Hf[NW * NW], Zt[NC * NY], HWt[NW * NY], M[NY * NY];
     if (!res[0]) return 0;
@@ -320,7 +344,7 @@ WIDE EXPORT int condensed_hessian(const casadi_real** arg, casadi_real** res, ca
     memset(H, 0, sizeof(double) * NZ * NZ);
     for (int c = 0; c < NY; ++c) /* symmetric: the mean of M and its transpose */
         for (int b = 0; b <= c; ++b) H[b + c * NZ] = H[c + b * NZ] = 0.5 * (M[b * NY + c] + M[c * NY + b]);
-    return 0;
+    return finite_or(H, NZ * NZ, 0.0);
 }
 
 /* CasADi's external-function interface of the six functions: their inputs (z, q, Zg, slot[, lam]) and

@@ -150,6 +150,26 @@ def test_the_adjoint_is_the_collocation_rows_multiplier(interval):
     assert np.abs(np.array(gradient(Z))).max() <= 1e-9 * max(np.abs(nu).max(), 1.0)
 
 
+def test_a_point_without_an_inner_root_answers_finite_values_a_solver_rejects(interval):
+    """Where Newton finds no root (here a NaN in the interval's time), the value is one huge residual in every row
+    and the derivatives are zero, all finite (an error or a NaN can stall FATROP's inertia correction); the root
+    and the adjoint, read at an answer, raise; the slot then finds the good point's root again."""
+    _, _, _, functions, z, q, guess, slot = interval
+    nr = functions["value"].size1_out(0)
+    lam = np.cos(np.arange(nr))
+    before = np.array(functions["value"](z, q, guess, slot)).ravel()
+    bad = z.copy()
+    bad[0] = np.nan
+    value = np.array(functions["value"](bad, q, guess, slot)).ravel()
+    assert np.all(value == value[0]) and value[0] >= 1e9 and np.isfinite(value[0])
+    for name, extra in (("jacobian", ()), ("vjp", (lam,)), ("hessian", (lam,))):
+        np.testing.assert_array_equal(np.array(functions[name](bad, q, guess, slot, *extra)), 0.0)
+    for name, extra in (("root", ()), ("adjoint", (lam,))):
+        with pytest.raises(RuntimeError):
+            functions[name](bad, q, guess, slot, *extra)
+    np.testing.assert_allclose(np.array(functions["value"](z, q, guess, slot)).ravel(), before, rtol=0, atol=1e-12)
+
+
 @pytest.mark.slow  # it builds a condensed planner's NLP library (~25 s on an empty cache)
 def test_a_problem_with_other_bounded_states_is_refused(nominal_optimum):
     from controllers.replan import ShrinkingHorizonPlanner
