@@ -141,3 +141,36 @@ def test_fatrop_s_flag_1_short_of_its_cap_is_a_failed_restoration_not_the_cap():
     assert fatrop_status(flag, iterations, 501) == "Restoration_Failed"
     assert fatrop_status(1, 500, 501) == "Maximum_Iterations_Exceeded"
     assert fatrop_status(0, 12, None) == "Solve_Succeeded"
+
+
+def test_fatrop_s_oracle_functions_are_the_nlp_s_derivatives(planners, first_plan):
+    """The compiled functions FATROP's oracle is built from, at a re-plan's start in FATROP's stage order: the
+    constraints' Jacobian and the Lagrangian's gradient and Hessian against central differences of the compiled
+    objective and constraints (and of that gradient) along a few directions; the gradient in the parameters, which
+    the inner solves do not give, is NaN (never asked: no lam_p)."""
+    condensed = planners[1].condensed
+    inputs = planners[1].inputs(6.0, first_plan.collocation.sample(np.array([7.0]))[0],
+                                MinimumTimeLowering(ODD).p_vec, ODD.transmission_ratio, first_plan)
+    _, data = condensed.data(inputs.problem, inputs.guess)
+    x = inputs.guess[condensed.x_from][condensed.from_c]
+    p = np.concatenate([data.p, inputs.problem.x0 / inputs.problem.x_scale])
+    solver = condensed.solver_for(True, planners[1].iteration_cap(True))
+    f, g, jac_g, hess_l, grad = (solver.get_function(name) for name in ("nlp_f", "nlp_g", "nlp_jac_g", "nlp_hess_l",
+                                                                          "nlp_grad"))
+    lam_g = 1e-2 * np.cos(np.arange(g.size1_out(0)))
+
+    def lagrangian(y):
+        return float(f(y, p)) + lam_g @ np.array(g(y, p)).ravel()
+
+    gradient, hessian = (np.array(m) for m in hess_l(x, p, 1.0, lam_g))
+    jacobian = np.array(jac_g(x, p)[1])
+    h = 1e-6
+    for v in np.random.default_rng(3).standard_normal((3, x.size)):
+        v /= np.linalg.norm(v)
+        dg = (np.array(g(x + h * v, p)) - np.array(g(x - h * v, p))).ravel() / (2 * h)
+        np.testing.assert_allclose(jacobian @ v, dg, atol=1e-5 * np.abs(dg).max())
+        assert gradient.ravel() @ v == pytest.approx((lagrangian(x + h * v) - lagrangian(x - h * v)) / (2 * h),
+                                                     rel=1e-5, abs=1e-7)
+        dgrad = (np.array(hess_l(x + h * v, p, 1.0, lam_g)[0]) - np.array(hess_l(x - h * v, p, 1.0, lam_g)[0]))
+        np.testing.assert_allclose(hessian @ v, dgrad.ravel() / (2 * h), atol=1e-5 * np.abs(dgrad).max() / (2 * h))
+    assert np.all(np.isnan(np.array(grad(x, p, 1.0, lam_g)[3])))

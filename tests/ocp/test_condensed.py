@@ -201,3 +201,26 @@ def test_threads_on_their_own_slots_give_the_results_of_one(interval):
     for one, two in zip(alone, together):
         for a, b in zip(one, two):
             np.testing.assert_array_equal(b, a)
+
+
+def test_a_buffered_call_is_the_function_s_call_and_a_failed_evaluation_raises(interval):
+    """BufferedFunction (the arrays' memory, no DM conversions) answers what the function's own call answers, inputs
+    by position or by name, the outputs asked for only; a failed evaluation (a root where there is none) raises as the
+    function's own call does."""
+    from ocp.condensed import BufferedFunction
+
+    _, _, _, functions, z, q, guess, slot = interval
+    lam = np.cos(np.arange(functions["value"].size1_out(0)))
+    hessian = functions["hessian"]
+    buffered = BufferedFunction(hessian)
+    expected = np.array(hessian(z, q, guess, slot, lam)).ravel(order="F")
+    np.testing.assert_array_equal(buffered(z, q, guess, slot, lam)[0], expected)
+    names = hessian.name_in()
+    np.testing.assert_array_equal(buffered(**dict(zip(names, (z, q, guess, slot, lam))))[0], expected)
+    assert buffered(z, q, guess, slot, 2.0 * lam)[0] is not buffered(z, q, guess, slot, lam)[0]  # copies
+    bad = z.copy()
+    bad[0] = np.nan
+    with pytest.raises(RuntimeError):
+        functions["root"](bad, q, guess, slot)
+    with pytest.raises(RuntimeError, match="evaluation failed"):
+        BufferedFunction(functions["root"])(bad, q, guess, slot)
