@@ -28,9 +28,9 @@ typedef long long int casadi_int;
 typedef double casadi_real;
 #define EXPORT __attribute__((visibility("default")))
 /* The dense kernels (Newton's LU, the sensitivities' solve, the Hessian's and the products' loops) also built for
- * AVX2 where the compiler can dispatch on the processor at load time; the same operations in the same order (no FMA
- * contraction: AVX2 alone does not enable it), so the same results on any processor. */
-#if defined(__x86_64__) && defined(__has_attribute)
+ * AVX2 where the compiler can dispatch on the processor at load time (x86-64 with glibc's ifunc); the same operations
+ * in the same order (no FMA contraction: AVX2 alone does not enable it), so the same results on any processor. */
+#if defined(__x86_64__) && defined(__GLIBC__) && defined(__has_attribute)
 #if __has_attribute(target_clones)
 #define WIDE __attribute__((target_clones("avx2", "default")))
 #endif
