@@ -193,7 +193,9 @@ class ShrinkingHorizonPlanner:
         CollocationSolution
             The solver's answer, converged or not (its success); its iterations those of both runs if it ran twice.
         """
-        inputs = self.inputs(start_s, x0, parameter_vector, transmission_ratio, previous)
+        # FATROP takes no multipliers: the plan's own, unshifted, only mark its start primal-dual
+        inputs = self._inputs(start_s, x0, parameter_vector, transmission_ratio, previous,
+                              shifted=self.solver != "fatrop")
         warm = inputs.multipliers is not None
         solution = self._solve_nlp(inputs.guess, inputs.problem, inputs.multipliers)
         if warm and not self.acceptable(solution) and solution.status != "Maximum_WallTime_Exceeded":
@@ -281,6 +283,12 @@ class ShrinkingHorizonPlanner:
         ReplanInputs
             The problem, the guess and the multipliers.
         """
+        return self._inputs(start_s, x0, parameter_vector, transmission_ratio, previous, shifted=True)
+
+    def _inputs(self, start_s: float, x0: np.ndarray, parameter_vector: np.ndarray, transmission_ratio: float,
+                previous, shifted: bool) -> ReplanInputs:
+        """`inputs`, its multipliers the plan's shifted in time (shifted) or as they are (for a solver that reads only
+        whether there are any)."""
         speed_max, accel_max = drum_limits(self.design.limits,
                                            self.design.params.replace(transmission_ratio=transmission_ratio))
         x0 = np.array(x0, dtype=float)
@@ -296,7 +304,8 @@ class ShrinkingHorizonPlanner:
                                               lambda t: old.control(t + offset))
         multipliers = None
         if self.warm_start == "primal-dual":  # None where the plan is not on this mesh (the design's optimum)
-            multipliers = self.transcription.shifted_multipliers(old, offset, remaining)
+            multipliers = (self.transcription.shifted_multipliers(old, offset, remaining) if shifted
+                           else self.transcription.warm_multipliers(old))
         return ReplanInputs(problem, guess, multipliers)
 
     def _shifted(self, start_s: float, previous) -> tuple[CollocationSolution, float, float]:
