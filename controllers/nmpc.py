@@ -65,8 +65,10 @@ __all__ = ["CREEP_RAD_S", "LAST_REPLAN_S", "NMPC_INTERVALS", "NMPC_MAX_ITERATION
 
 #: The re-plan period [s]: the issue asks ≥ 1 Hz; a re-plan is solved during the period it is made for.
 NMPC_PERIOD_S = 1.0
-#: No re-plan takes over later than this before the plan's end [s]: the last stretch is the plan's own stop.
-LAST_REPLAN_S = 1.0
+#: No re-plan takes over later than this before the plan's end [s]: the last stretch is the plan's own stop, its
+#: final deceleration to rest (on the design optimum, from its top drum speed, a little under this), where a re-plan
+#: has its terminal rest and sway rows and almost no time left to meet them (docs/real_time.md).
+LAST_REPLAN_S = 4.0
 #: The tracking loop's gain [1/s] on the drum encoder's error against the plan's drum angle (a third of the
 #: engine lag's corner, 1/0.35 s: the loop stays well inside the drive's bandwidth).
 TRACKING_GAIN_PER_S = 1.0

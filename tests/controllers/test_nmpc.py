@@ -9,7 +9,7 @@ import pytest
 
 from controllers import ENGINE, HYDRAULIC, SENSORS, verify_automation
 from controllers.errors import DesignError
-from controllers.nmpc import NmpcDrive, Plan, ShrinkingHorizonPlanner
+from controllers.nmpc import LAST_REPLAN_S, NmpcDrive, Plan, ShrinkingHorizonPlanner
 from dynamics.drive import FeedbackLaw
 from dynamics.model import STATE_INDEX
 from dynamics.parameters import DEFAULT
@@ -46,6 +46,14 @@ def test_a_replan_from_the_optimum_s_own_state_keeps_its_remaining_time(design):
                              Plan(0.0, design.collocation))
     assert solution.success
     assert solution.final_time_s == pytest.approx(design.collocation.final_time_s - 20.0, rel=5e-3)
+
+
+def test_the_last_re_plan_takes_over_before_the_design_plan_s_final_stop(design):
+    """LAST_REPLAN_S covers the design optimum's final deceleration: from the last instant at its top drum speed
+    (within 1 %) to rest."""
+    t_s, speed = np.asarray(design.schedule.t_s), np.asarray(design.schedule.drum_speed_rad_s)
+    stop_starts_s = t_s[np.flatnonzero(speed >= 0.99 * speed.max())[-1]]
+    assert 0.5 * LAST_REPLAN_S < t_s[-1] - stop_starts_s <= LAST_REPLAN_S
 
 
 def test_on_the_engine_path_it_lands_the_odd_bridge_within_2_percent_of_its_own_optimum(engine_run, own_optimum_s):
