@@ -138,8 +138,7 @@ def screening_per_level(components: int, p0: float, probability_floor: float, ma
     if probability_floor <= 0.0:
         raise AnalysisError("probability_floor: a screening sized by the budget needs a floor in (0, 1) that ends "
                             "the levels, got 0")
-    levels = max(1, math.ceil(math.log(probability_floor * (1.0 + FLOOR_RELATIVE_TOLERANCE)) / math.log(p0)
-                              - 1e-9))
+    levels = max(1, math.ceil(math.log(probability_floor * (1.0 + FLOOR_RELATIVE_TOLERANCE)) / math.log(p0)))
     n = int(max_simulations // (1 + components * (levels - 1)) // length * length)
     if round(p0 * n) < MIN_CHAINS:
         raise AnalysisError(f"max_simulations: {components} components' screenings of {levels} levels at p0 = {p0:g} "

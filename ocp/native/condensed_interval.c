@@ -170,10 +170,10 @@ WIDE static int newton(Slot* s, double* Z, const double* z, const double* q) {
 }
 
 /* The slot's root at (z, q) from the guess Zg: cached, else Newton from the slot's last root moved by its
- * sensitivities (when it was found from the same q and Zg: within one NLP solve), else from Zg. 0 if found. A root is
- * only ever reused for the same guess: the collocation equations may have other roots far from the guess. */
+ * sensitivities (when it was found from the same q and Zg: within one NLP solve), else from Zg; k a valid slot
+ * (INPUTS checks it). 0 if found. A root is only ever reused for the same guess: the collocation equations may have
+ * other roots far from the guess. */
 static int root(int k, const double* z, const double* q, const double* Zg) {
-    if (k < 0 || k >= MAX_SLOTS) return 1;
     Slot* s = &slots[k];
     int same = s->valid && !memcmp(s->q, q, sizeof s->q) && !memcmp(s->Zg, Zg, sizeof s->Zg);
     if (same && !memcmp(s->z, z, sizeof s->z)) return !s->converged;
