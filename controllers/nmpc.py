@@ -472,9 +472,9 @@ class NmpcController:
     def begin_tick(self, t_s: float, safety: SafetyLayer) -> bool:
         """The NMPC's rules at a tick, before its command: the takeover, the drop, whether a re-plan is due.
 
-        The pending plan takes over at its start; once the safety layer has tripped the pending plan is dropped,
-        and no re-plan is made once tripped or landed; else a re-plan is due once a period, unless the plan ends
-        within `LAST_REPLAN_S` of its takeover.
+        The pending plan takes over at its start; once the safety layer has tripped or refused the start the
+        pending plan is dropped, and no re-plan is made once tripped, refused (the drum is held) or landed; else a
+        re-plan is due once a period, unless the plan ends within `LAST_REPLAN_S` of its takeover.
 
         Parameters
         ----------
@@ -491,7 +491,7 @@ class NmpcController:
         s = self.state
         if s.pending is not None and _reached(t_s, s.pending.start_s):
             s.plan, s.pending = s.pending, None
-        if safety.tripped:
+        if safety.tripped or safety.refused:
             s.pending, s.next_s = None, math.inf
             return False
         if safety.landed:

@@ -74,8 +74,8 @@ class ClosedLoopTask:
     if not landed), residual_sway_rad, sway_ok, slack, overload_ok, tension_ok, peak_tension_N,
     overload_N (the largest |T − T_static|), braking_ok, log (the faults the safety layer saw: t_s, sensor,
     fault), failed (the limits broken), refused, margin, margins and binding (`robustness.margins.run_margins`);
-    for the NMPC also own_optimum_s (the OCP on the bridge's true parameters; None if it has none or
-    `own_optimum` is False), replans,
+    for the NMPC also own_optimum_s (the OCP on the bridge's true parameters; None if it has none, the start
+    was refused or `own_optimum` is False), replans,
     replans_dropped, replan_median_s, replan_max_s and factors (the EKF's at its last re-plan).
 
     Parameters
@@ -172,7 +172,7 @@ class ClosedLoopTask:
                               landing_rad, own, refused),
                 "interlock_refused": refused,
                 "interlock_reason": "" if decision is None else decision.describe(),
-                **(_nmpc_figures(drive, run.trajectory.params, self.angle.limits, self.own_optimum)
+                **(_nmpc_figures(drive, run.trajectory.params, self.angle.limits, self.own_optimum and not refused)
                    if isinstance(drive, NmpcDrive) else {})}
 
 

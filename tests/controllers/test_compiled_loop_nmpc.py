@@ -8,7 +8,7 @@ from typing import NamedTuple
 import numpy as np
 import pytest
 
-from controllers import ENGINE, HYDRAULIC, DesignError, Fault
+from controllers import ENGINE, HYDRAULIC, DesignError, Fault, OperatingRange
 from controllers.compiled_loop import CompiledLoop, CompiledRunner, unsupported
 from controllers.nmpc import NmpcDrive
 from dynamics import compiled
@@ -90,6 +90,17 @@ def test_the_c_loop_runs_the_nmpc_as_the_python_loop_over_its_first_re_plans(des
         assert ticks["safe_command_rad_s"][-1] < ticks["command_rad_s"][-1]
     else:
         assert python.result.log == [] and python.state.plan.start_s == pytest.approx(3.0)
+
+
+def test_a_refused_start_is_held_without_a_re_plan_in_both_runners(design):
+    """A tail-wind limit of -20 m/s refuses the start in the steady 0 m/s: the drum is held for the sway window and
+    no re-plan is made for it, by either runner."""
+    drive = NmpcDrive(Simulator(DEFAULT), design, ENGINE, seed=2, max_iterations=ITERATIONS,
+                      replan_budget="iterations", operating_range=OperatingRange(tail_wind_max_m_s=-20.0))
+    python, c = (_run(drive, choice, SHORT_S) for choice in (False, True))
+    assert_same_nmpc_run(c, python)
+    assert python.result.refused and python.replans == [] and python.state.next_s == math.inf
+    assert np.all(python.result.ticks["safe_command_rad_s"] == 0.0)
 
 
 def test_the_nmpc_in_segments_is_the_nmpc_in_one_run(design):

@@ -136,6 +136,16 @@ def test_an_nmpc_run_replays_to_its_margin(tmp_path, solution):
     _replayed(tmp_path, "nmpc_engine", item, original)
 
 
+def test_an_nmpc_bridge_refused_at_the_start_gets_neither_re_plans_nor_its_own_optimum(solution):
+    """A mean head wind of 5.5 m/s, above the automation's 4 m/s: the start is refused, so there is no lowering to
+    re-plan or to compare with the bridge's own optimum."""
+    item = case_item(2)
+    item["site"] = {**item["site"], "wind_speed_m_s": -5.5}
+    record = _task(solution, "nmpc_engine")(item)
+    assert record["interlock_refused"] and "head_wind" in record["interlock_reason"]
+    assert (record["replans"], record["own_optimum_s"], record["margin"]) == (0, None, None)
+
+
 def test_a_bad_case_file_writes_nothing_and_names_its_field(tmp_path, capsys):
     path = tmp_path / "case.json"
     write_case(path, "angle_engine", case_item(0))
