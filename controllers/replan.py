@@ -137,7 +137,7 @@ class ShrinkingHorizonPlanner:
         self.transcription = self.design.transcription(graded_fractions(self.design.intervals), compiled)
         condensed = FatropCondensedTranscription if solver == "fatrop" else CondensedTranscription
         try:
-            self.condensed = condensed(self.transcription, self.problem) if formulation == "condensed" else None
+            self.condensed = condensed.of(self.transcription, self.problem) if formulation == "condensed" else None
         except SimulationError:  # no compiler and no cached library: the default falls back to IPOPT's full space
             if not (default and compiled is None):
                 raise

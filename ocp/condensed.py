@@ -16,6 +16,7 @@ and the whole NLP (its blocks, their assembly) is generated to C with it, in one
 from __future__ import annotations
 
 import time
+from collections import OrderedDict
 from pathlib import Path
 
 import casadi as ca
@@ -268,6 +269,12 @@ class BufferedFunction:
         return self._buffer.stats()
 
 
+#: Condensed transcriptions a process keeps (`CondensedTranscription.of`): a few structures (the re-plans' mesh on a
+#: drive or two), each tens of MB at most.
+BUILT_MAX = 4
+_BUILT: OrderedDict = OrderedDict()
+
+
 class CondensedTranscription:
     """The condensed NLP of a full-space transcription's problem structure and mesh, solved in its layout.
 
@@ -342,7 +349,37 @@ class CondensedTranscription:
                 ca.Function(f"{stem}_adjoint", [w, P, lam_stage],
                             [self.functions["adjoint"].map(N)(z, q, guess, slots, lam_stage)])]
 
-    def _bounded(self, problem: MinimumTimeProblem) -> np.ndarray:
+    @classmethod
+    def of(cls, full, problem: MinimumTimeProblem) -> CondensedTranscription:
+        """The condensed transcription of a full-space one and a problem's bounded states, built once per process.
+
+        Every re-plan problem of one structure (an NMPC run builds a planner per bridge) shares it instead of
+        generating and hashing its code again. It keeps no numbers of a solve but its slots' roots; each call takes
+        fresh slots, so that a run's solves never start from roots an earlier run left (the same iterates as on a
+        transcription built for it alone).
+
+        Parameters
+        ----------
+        full, problem
+            As the constructor's.
+
+        Returns
+        -------
+        CondensedTranscription
+            Of this class, from `_BUILT` (the most recent `BUILT_MAX`) or built now.
+        """
+        key = (cls, id(full), tuple(cls._bounded(problem)))  # the value holds `full`: its id is not reused
+        if key in _BUILT:
+            _BUILT.move_to_end(key)
+            _BUILT[key].slot0 = take_slots(_BUILT[key].shape[2])
+        else:
+            _BUILT[key] = cls(full, problem)
+            while len(_BUILT) > BUILT_MAX:
+                _BUILT.popitem(last=False)
+        return _BUILT[key]
+
+    @staticmethod
+    def _bounded(problem: MinimumTimeProblem) -> np.ndarray:
         return np.flatnonzero(np.isfinite(problem.x_lower) | np.isfinite(problem.x_upper))
 
     def _maps(self, problem: MinimumTimeProblem) -> None:

@@ -11,6 +11,7 @@ from controllers.replan_program import build_replan_program
 from dynamics import ccache, compiled
 from dynamics.parameters import DEFAULT
 from ocp import MinimumTimeLowering
+from ocp import condensed
 from ocp.condensed_fatrop import LATE
 
 from .test_replan import ODD, _first_plan, _recorded, _replan_at
@@ -100,6 +101,18 @@ def test_a_fatrop_replan_over_its_budget_is_late_and_not_run_again(first_plan):
     assert replan.iterations <= planner.iteration_cap(True)
 
 
+def test_planners_of_one_structure_share_one_condensed_nlp_and_re_plan_as_a_fresh_one(planners, first_plan):
+    """A planner per bridge (each NMPC run's) takes the condensed NLP its structure already has in this process, with
+    fresh slots: the same re-plan made again by the next planner is the first one to the bit (a slot's last root of
+    the same numbers would start its Newton elsewhere)."""
+    first = _fatrop()
+    assert first.condensed is planners[1].condensed
+    once = _replan_at(first, first_plan, 7.0)
+    again = _replan_at(_fatrop(), first_plan, 7.0)
+    assert (again.iterations, again.status) == (once.iterations, once.status)
+    np.testing.assert_array_equal(again.w, once.w)
+
+
 def test_fatrop_on_the_full_space_or_an_unknown_solver_is_refused_by_name():
     with pytest.raises(DesignError, match="solver: 'fatrop' solves the condensed formulation only"):
         _planner(formulation="full-space", solver="fatrop")
@@ -119,6 +132,7 @@ def test_the_default_re_plan_is_fatrop_s_else_ipopt_s_on_the_full_space(monkeypa
         build_replan_program(default, tmp_path / "program")
     monkeypatch.setenv(ccache.CACHE_ENV, str(tmp_path / "empty cache"))
     monkeypatch.setattr(ccache, "find_compiler", lambda: None)
+    monkeypatch.setattr(condensed, "_BUILT", type(condensed._BUILT)())  # none built in this process either
     without = _planner()
     assert (without.formulation, without.solver, without.condensed) == ("full-space", "ipopt", None)
 
