@@ -382,7 +382,8 @@ class MinimumTimeLowering:
 
     # --- solving ---
     def solve(self, warm_start="trapezoid", refine: int = 3, fractions: np.ndarray | None = None,
-              progress: Callable[[str], None] | None = None, max_iterations: int | None = None) -> LoweringSolution:
+              progress: Callable[[str], None] | None = None, max_iterations: int | None = None,
+              compiled: bool | None = False) -> LoweringSolution:
         """Solve, re-simulate, refine the mesh where the re-simulation breaks a limit; raise if infeasible.
 
         Parameters
@@ -399,6 +400,10 @@ class MinimumTimeLowering:
         max_iterations : int or None
             Give up (SolveFailed) after this many IPOPT iterations per solve, ≥ 1; None: IPOPT's 800. A
             sweep over many problems caps it so that an infeasible one fails in seconds.
+        compiled : bool or None
+            The first mesh's NLP as generated C (`transcription`; None: where a compiler or its cached library is
+            found): for a study that solves many problems on one mesh. A refined mesh is each problem's own, so its
+            NLP is evaluated by CasADi.
 
         Returns
         -------
@@ -417,6 +422,8 @@ class MinimumTimeLowering:
         if max_iterations is not None and (isinstance(max_iterations, bool) or not isinstance(
                 max_iterations, (int, np.integer)) or max_iterations < 1):
             raise InputError(f"max_iterations [-]: a whole number ≥ 1 or None, got {max_iterations!r}")
+        if not (compiled is None or isinstance(compiled, bool)):
+            raise InputError(f"compiled: True, False or None (where a compiler is found), got {compiled!r}")
         issues = self.precheck()
         if issues:
             raise InfeasibleLimits(issues)
@@ -425,7 +432,7 @@ class MinimumTimeLowering:
         previous = warm_start
         problem = self.problem()
         for round_ in range(refine + 1):
-            transcription = self.transcription(fractions)
+            transcription = self.transcription(fractions, compiled if round_ == 0 else False)
             collocation = transcription.solve(self.guess(transcription, problem, previous), problem,
                                               _multipliers(transcription, previous), max_iterations)
             if not collocation.success and isinstance(previous, (LoweringSolution, CollocationSolution)):

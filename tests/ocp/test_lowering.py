@@ -8,6 +8,7 @@ from dynamics.drive import RPM_TO_RAD_S
 from dynamics.survey import highest_constant_rpm
 from dynamics.errors import InputError
 from dynamics.model import state
+from dynamics import compiled as compiled_code
 from dynamics.parameters import DEFAULT
 from ocp.feasibility import InfeasibleLimits, SolveFailed
 from ocp.limits import LimitError, Limits
@@ -188,6 +189,19 @@ def test_an_iteration_cap_makes_ipopt_give_up_and_is_validated():
     assert "Maximum_Iterations_Exceeded" in info.value.status
     with pytest.raises(InputError, match=r"max_iterations \[-\]"):
         problem.solve(max_iterations=0)
+    with pytest.raises(InputError, match=r"compiled: True, False or None .*got 'yes'"):
+        problem.solve(compiled="yes")
+
+
+@pytest.mark.skipif(not compiled_code.available(), reason="no C compiler")
+def test_the_first_mesh_solved_as_generated_c_is_the_interpreted_optimum(nominal_optimum):
+    """The same NLP evaluated by generated C: the same iterations and the optimum to IPOPT's tolerance."""
+    problem = nominal_optimum[0]
+    interpreted, native = (problem.solve(refine=0, compiled=choice) for choice in (False, True))
+    assert problem.transcription(native.collocation.fractions, True).compiled
+    assert native.iterations == interpreted.iterations
+    assert native.collocation.final_time_s == pytest.approx(interpreted.collocation.final_time_s, abs=1e-6)
+    assert native.lowering_time_s == pytest.approx(interpreted.lowering_time_s, abs=1e-6)
 
 
 def test_the_run_checks_figures_agree_with_its_constraint_reports(nominal_optimum):
