@@ -11,6 +11,7 @@ import ctypes
 from dataclasses import dataclass
 from functools import lru_cache
 from importlib import resources
+from typing import Callable
 
 import casadi as ca
 import numpy as np
@@ -186,14 +187,38 @@ class CompiledModel:
         n_p : int
             Entries of p.
         """
+        self.updater(extended, n_p)()
+
+    def updater(self, extended: np.ndarray, n_p: int) -> Callable[[], None]:
+        """`update` of one extended parameter vector as a call without arguments, its work arrays its own (a
+        wind that changes every interval recomputes e without building the call again).
+
+        Parameters
+        ----------
+        extended : ndarray
+            [p; e] (float64, contiguous), kept by reference.
+        n_p : int
+            Entries of p.
+
+        Returns
+        -------
+        callable
+            () -> None, recomputing e in place.
+        """
         if self.parametric is None:
-            return
+            return lambda: None
         f = self.parametric
         arg = (ctypes.c_void_p * 1)(extended.ctypes.data)
         res = (ctypes.c_void_p * 1)(extended.ctypes.data + n_p * extended.itemsize)
         iw, w = np.empty(max(f.sz_iw, 1), dtype=np.int64), np.empty(max(f.sz_w, 1))
-        if _CASADI_EVAL(f.address)(arg, res, iw.ctypes.data_as(_c_int_p), w.ctypes.data_as(_c_double_p), 0) != 0:
-            raise SimulationError("the model's parametric subexpressions could not be evaluated")
+        call, iw_p, w_p = _CASADI_EVAL(f.address), iw.ctypes.data_as(_c_int_p), w.ctypes.data_as(_c_double_p)
+
+        def update() -> None:
+            if call(arg, res, iw_p, w_p, 0) != 0:
+                raise SimulationError("the model's parametric subexpressions could not be evaluated")
+
+        update.keep = (extended, iw, w)  # the pointers' arrays live as long as the call
+        return update
 
 
 def _prefix(variant: ModelVariant) -> str:
@@ -350,8 +375,7 @@ class Integrator:
     def __init__(self, model: CompiledModel, p: np.ndarray, rtol: float, atol: float,
                  affine: tuple[np.ndarray, np.ndarray], general: CompiledFunction | None, n_general: int) -> None:
         self._p = model.extend(np.ascontiguousarray(p, dtype=float))  # its own copy: set_parameter changes it
-        self._n_p = np.size(p)
-        self._compiled = model
+        self._update = model.updater(self._p, np.size(p))
         rhs, keep_rhs = _work(model.rhs)
         outputs, keep_outputs = _work(model.outputs)
         events, keep_events = _work(general)
@@ -376,7 +400,7 @@ class Integrator:
             Its new value, in the parameter's unit.
         """
         self._p[index] = value
-        self._compiled.update(self._p, self._n_p)
+        self._update()
 
     def integrate(self, t0: float, x0: np.ndarray, piece_end: np.ndarray, piece_u: np.ndarray, t_out: np.ndarray,
                   rows: Rows, stepper: Stepper | None = None) -> Result:
@@ -582,20 +606,25 @@ def follow_table_in_wind(integrator: Integrator, x0: np.ndarray, edges: np.ndarr
     inner = np.where(np.abs(closest - inner) <= _COINCIDENT_S * np.maximum(1.0, np.abs(inner)), closest, inner)
     bounds = np.union1d(edges[[0, -1]], inner)  # the wind's intervals
     cuts = np.union1d(edges, inner)  # pieces of constant drum acceleration and wind
-    cut_u = piece_u[np.clip(np.searchsorted(edges, cuts[:-1], side="right") - 1, 0, piece_u.size - 1)]
+    cut_u = np.ascontiguousarray(piece_u[np.clip(np.searchsorted(edges, cuts[:-1], side="right") - 1, 0,
+                                                 piece_u.size - 1)])
     grid = output_grid(cuts, dt)
+    ends = np.ascontiguousarray(cuts[1:])
+    # interval k: the pieces first_piece[k]:first_piece[k + 1] (the bounds are among the cuts), the output times
+    # first_out[k]:first_out[k + 1] (those after its start, the first interval's from its start), its mean wind
+    first_piece = np.searchsorted(cuts[:-1], bounds)
+    first_out = np.searchsorted(grid, bounds, side="right")
+    first_out[0] = 0
+    winds = np.interp(bounds, wind_t_s, wind_m_s)
+    mean_wind = 0.5 * (winds[:-1] + winds[1:])
     blocks = [Rows(FIRST_BLOCK_ROWS, integrator.n_outputs)]
     x, stepper = np.ascontiguousarray(x0, dtype=float), None
-    for a, b in zip(bounds[:-1], bounds[1:]):
-        integrator.set_parameter(wind_index, 0.5 * float(np.interp(a, wind_t_s, wind_m_s)
-                                                         + np.interp(b, wind_t_s, wind_m_s)))
-        inside = (cuts[:-1] >= a) & (cuts[:-1] < b)
-        t_out = grid[(grid > a) & (grid <= b)] if a > edges[0] else grid[grid <= b]
+    for k, a in enumerate(bounds[:-1]):
+        integrator.set_parameter(wind_index, float(mean_wind[k]))
+        pieces, t_out = slice(first_piece[k], first_piece[k + 1]), grid[first_out[k]:first_out[k + 1]]
         if blocks[-1].free < t_out.size:
             blocks.append(Rows(max(FIRST_BLOCK_ROWS, t_out.size), integrator.n_outputs))
-        result = integrator.integrate(a, x, np.ascontiguousarray(cuts[1:][inside]),
-                                      np.ascontiguousarray(cut_u[inside]), np.ascontiguousarray(t_out),
-                                      blocks[-1], stepper)
+        result = integrator.integrate(float(a), x, ends[pieces], cut_u[pieces], t_out, blocks[-1], stepper)
         if result.event >= 0:
             return Path.of(blocks, result.event)
         x, stepper = integrator.x_end.copy(), result.next
