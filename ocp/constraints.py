@@ -22,6 +22,10 @@ from .limits import Limits
 #: the constraints a problem can switch off (the path constraints and the terminal residual sway)
 SWITCHABLE = ("tension", "slack", "overload", "braking", "residual_sway")
 TENSION_SCALE_N = 1e5  # IPOPT sees tensions in units of 100 kN
+#: The floor [rad²] of the squared sway amplitude under its square root: at rest (no offset, no rate) the root's
+#: derivative is then 0, not 0/0 = NaN, which a solver's KKT system cannot take; an amplitude of 1e-15 rad, far
+#: below every tolerance, and the same value and derivatives everywhere above it (IEEE 754 sqrt).
+SWAY_SQUARED_FLOOR_RAD2 = 1e-30
 
 
 @dataclass(frozen=True)
@@ -209,7 +213,7 @@ def sway_amplitude(out: dict, P, x: ca.SX) -> ca.SX:
     """Span-angle amplitude of the free span-cable oscillation left if the drum stops at state x.
 
     Mode about the hinge: offset δω = (T - T_static) / (k_c · lever), frequency ω_n = lever sqrt(k_c / J_F),
-    J_F = J_b + m_b l5²; amplitude sqrt(δω² + (ω̇ / ω_n)²).
+    J_F = J_b + m_b l5²; amplitude sqrt(δω² + (ω̇ / ω_n)²), its square floored (`SWAY_SQUARED_FLOOR_RAD2`).
 
     Parameters
     ----------
@@ -228,7 +232,7 @@ def sway_amplitude(out: dict, P, x: ca.SX) -> ca.SX:
     lever = out["cable_lever_arm_m"]
     offset = (out["tension_N"] - out["static_tension_N"]) / (P.k_c * lever)
     natural = lever * ca.sqrt(P.k_c / (P.J_b + P.m_b * P.l5**2))
-    return ca.sqrt(offset**2 + (state(x, "omega_rate_rad_s") / natural) ** 2)
+    return ca.sqrt(ca.fmax(offset**2 + (state(x, "omega_rate_rad_s") / natural) ** 2, SWAY_SQUARED_FLOOR_RAD2))
 
 
 def path_constraints(model: LoweringModel, limits: Limits, brake_tension_limit_N: float) -> dict[str, NamedConstraint]:
