@@ -46,8 +46,9 @@ def lowering():
     return trajectory, design, truth
 
 
-def _filter(design, R):
-    return ExtendedKalmanFilter(DEFAULT_VARIANT, design.start.parameter_vector, design.start.state, P0, Q, R, 0.005)
+def _filter(design, R, compiled: bool | None = False):
+    return ExtendedKalmanFilter(DEFAULT_VARIANT, design.start.parameter_vector, design.start.state, P0, Q, R, 0.005,
+                                compiled=compiled)
 
 
 def _readings(tr, k):
@@ -70,9 +71,10 @@ def test_noise_free_the_filter_finds_the_bridge_within_2_s(lowering):
 
 def test_with_noise_the_error_band_is_consistent(lowering):
     """With the instruments' noise, the parameters' normalised estimation error squared averages near 3 (its
-    expectation for 3 parameters) over the lowering after 10 s, and k_c ends within 2 % (its 1σ ≈ 0.3 %)."""
+    expectation for 3 parameters) over the lowering after 10 s, and k_c ends within 2 % (its 1σ ≈ 0.3 %). It steps
+    the generated step where a compiler is found (the Python step's, as the test of the generated C shows)."""
     tr, design, truth = lowering
-    ekf = _filter(design, np.diag(NOISE ** 2))
+    ekf = _filter(design, np.diag(NOISE ** 2), compiled=None)
     rng = np.random.default_rng(1)
     nees = []
     for k in range(1, tr.t_s.size):
