@@ -109,8 +109,13 @@ def _ended_early(settled, full, horizon_s: float, output_dt_s: float) -> None:
     assert t_end < horizon_s - 30.0
 
 
-@pytest.mark.parametrize("compiled_loop", [pytest.param(True, marks=needs_c), False], ids=["c", "python"])
-@pytest.mark.parametrize("faults", [(), TWO_LOST], ids=["landed", "tripped"])
+# The Python runner's landed run is slow: the landed run is the C runner's here, the Python runner's settled end the
+# tripped run's, and both runners end a settled run at the same tick (test_both_runners_end_a_settled_run_...)
+@pytest.mark.parametrize("faults, compiled_loop", [
+    pytest.param((), True, marks=needs_c, id="landed-c"),
+    pytest.param((), False, marks=pytest.mark.slow, id="landed-python"),
+    pytest.param(TWO_LOST, True, marks=needs_c, id="tripped-c"),
+    pytest.param(TWO_LOST, False, id="tripped-python")])
 def test_a_settled_automation_run_has_the_figures_of_the_run_to_the_horizon(schedule, faults, compiled_loop):
     drive = AutomationDrive(Simulator(DEFAULT), schedule, HYDRAULIC, seed=1, faults=faults,
                             compiled_loop=compiled_loop)
@@ -137,7 +142,8 @@ def test_a_settled_nmpc_run_has_the_figures_of_the_run_to_the_horizon(design, fa
     assert settled[0].landed == (not faults)
 
 
-@pytest.mark.parametrize("compiled_loop", [pytest.param(True, marks=needs_c), False], ids=["c", "python"])
+@pytest.mark.parametrize("compiled_loop", [pytest.param(True, marks=needs_c, id="c"),
+                                           pytest.param(False, marks=pytest.mark.slow, id="python")])
 def test_a_fault_after_the_landing_is_logged_as_on_the_run_to_the_horizon(schedule, compiled_loop):
     """A load-pin spike 10 s after the drum's stop: the settled run waits for it and logs it."""
     landed = AutomationDrive(Simulator(DEFAULT), schedule, HYDRAULIC, seed=1, compiled_loop=compiled_loop)
