@@ -21,8 +21,8 @@ LANDING_RAD = math.radians(0.1)
 
 
 @pytest.fixture(scope="module")
-def design():
-    return MinimumTimeLowering(DEFAULT).solve()
+def design(nominal_optimum):
+    return nominal_optimum[1]
 
 
 @pytest.fixture(scope="module")
@@ -103,7 +103,9 @@ def own_hydraulic_optimum_s():
     return MinimumTimeLowering(ODD.replace(transmission_ratio=DEFAULT.transmission_ratio)).solve().lowering_time_s
 
 
-@pytest.mark.parametrize("max_iterations", [40, 1], ids=["re-planning", "every-re-plan-fails"])
+# every re-plan failing over a whole lowering is slow: a failed re-plan keeping its plan is test_nmpc_engine_limit's
+@pytest.mark.parametrize("max_iterations", [pytest.param(40, id="re-planning"),
+                                            pytest.param(1, marks=pytest.mark.slow, id="every-re-plan-fails")])
 def test_it_recovers_a_knock_of_the_span_and_a_failed_re_plan_keeps_the_plan(design, own_hydraulic_optimum_s,
                                                                              max_iterations):
     """The span knocked up by 1.5 mrad at 50 s on the odd bridge (hydraulic drive; a knock of the state in one instant
