@@ -29,3 +29,12 @@ def nominal_optimum():
 
     problem = MinimumTimeLowering(DEFAULT, Limits())
     return problem, problem.solve()
+
+
+@pytest.fixture(scope="session")
+def angle_tasks(nominal_optimum):
+    """The closed-loop study's angle-schedule tasks on the nominal optimum (engine path; hydraulic drive with its
+    damping loop, whose design takes seconds), built once for every package that needs them; tests only read them."""
+    from robustness.closed_loop import closed_loop_tasks
+
+    return closed_loop_tasks(nominal_optimum[1], ("angle_engine", "angle_hydraulic"))

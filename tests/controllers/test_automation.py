@@ -9,10 +9,8 @@ import pytest
 from controllers.actuators import ENGINE, HYDRAULIC
 from controllers.angle_schedule import ANGLE_CSV_HEADER, AngleSchedule
 from controllers.automation import AutomationDrive, verify_automation
-from controllers.damping import design_schedule
 from controllers.errors import DesignError
 from controllers.plc import CompiledPlc
-from controllers.linearise import Linearizer
 from controllers.faults import Fault
 from controllers.instruments import SENSORS, Instrument, Sensor
 from dynamics.ccache import find_compiler
@@ -26,8 +24,8 @@ LANDING_RAD = math.radians(0.1)  # the automation's landing requirement: ±0.1°
 
 
 @pytest.fixture(scope="module")
-def optimum():
-    return MinimumTimeLowering(DEFAULT).solve()
+def optimum(nominal_optimum):
+    return nominal_optimum[1]
 
 
 @pytest.fixture(scope="module")
@@ -36,8 +34,9 @@ def angle_schedule(optimum):
 
 
 @pytest.fixture(scope="module")
-def gains(optimum):
-    return design_schedule(Linearizer(DEFAULT), float(np.max(optimum.schedule.drum_speed_rad_s)), HYDRAULIC)[0]
+def gains(angle_tasks):
+    """The damping loop designed for the optimum's top drum speed on the hydraulic drive."""
+    return angle_tasks["angle_hydraulic"].gains
 
 
 def test_the_time_schedule_stops_short_on_the_odd_bridge(optimum):

@@ -20,8 +20,6 @@ from controllers import (
     verify_automation,
 )
 from controllers.compiled_loop import CompiledLoop, CompiledRunner, unsupported
-from controllers.damping import design_schedule
-from controllers.linearise import Linearizer
 from controllers.loop import Prestart
 from controllers.redundancy import INCLINOMETER_LOST_LANDING_RAD
 from controllers.nmpc import FilterInTheLoop
@@ -196,9 +194,9 @@ def test_a_loop_the_c_runner_cannot_run_is_named_and_runs_in_python(schedule):
 
 
 @pytest.fixture(scope="module")
-def gains(nominal_optimum):
-    solution = nominal_optimum[1]
-    return design_schedule(Linearizer(DEFAULT), float(np.max(solution.schedule.drum_speed_rad_s)), HYDRAULIC)[0]
+def gains(angle_tasks):
+    """The damping loop designed for the optimum's top drum speed on the hydraulic drive."""
+    return angle_tasks["angle_hydraulic"].gains
 
 
 @pytest.mark.slow

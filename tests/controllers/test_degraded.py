@@ -25,7 +25,7 @@ from dynamics.parameters import DEFAULT
 from dynamics.simulate import Simulator
 from robustness import FACTORS, item_maker
 from ocp import run_figures
-from robustness.closed_loop import CLOSED_LOOP_SITES, FAULT_MAGNITUDES, LANDING_RAD, closed_loop_tasks, run_landing_rad
+from robustness.closed_loop import CLOSED_LOOP_SITES, FAULT_MAGNITUDES, LANDING_RAD, run_landing_rad
 from robustness.envelope import site_parameters
 from robustness.margins import run_margins
 from robustness.site_class import gusty_start
@@ -59,8 +59,8 @@ SAFE_STOP = ("slack", "overload", "braking", "tension")
 
 
 @pytest.fixture(scope="module")
-def tasks(nominal_optimum):
-    return closed_loop_tasks(nominal_optimum[1], ("angle_engine", "angle_hydraulic"))
+def tasks(angle_tasks):
+    return angle_tasks
 
 
 def _items(n: int) -> list[dict]:

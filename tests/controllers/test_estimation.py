@@ -20,7 +20,7 @@ from dynamics import ccache
 from dynamics.model import DEFAULT_VARIANT
 from dynamics.parameters import DEFAULT
 from dynamics.simulate import Simulator, Tolerances
-from ocp import MinimumTimeLowering, run_schedule
+from ocp import run_schedule
 
 P0 = np.diag(np.r_[np.full(10, 1e-4), 0.3**2, 0.1**2, 0.5**2, 0.02**2])
 Q = np.diag(np.r_[np.full(10, 1e-10), np.full(4, 1e-9)])
@@ -32,12 +32,12 @@ ODD = DEFAULT.replace(k_c=DEFAULT.k_c * 0.7, m_b=DEFAULT.m_b * 1.05, J_b=DEFAULT
 
 
 @pytest.fixture(scope="module")
-def lowering():
+def lowering(nominal_optimum):
     """The odd bridge (cable 30 % softer, span 5 % heavier) lowered by the angle schedule, a row per tick.
 
     Its static start is over 162 kN, which the interlock refuses: the schedule's tension limit is raised here so
     that the filter has a lowering to estimate on."""
-    angle = AngleSchedule.from_solution(MinimumTimeLowering(DEFAULT).solve())
+    angle = AngleSchedule.from_solution(nominal_optimum[1])
     angle = dataclasses.replace(angle, limits=angle.limits.replace(tension_max_N=200e3))
     sim = Simulator(ODD, tolerances=Tolerances(output_dt_s=0.005))
     trajectory = run_schedule(sim, AutomationDrive(sim, angle, HYDRAULIC, seed=1).closed_loop().feedback_law()[0], 60.0).trajectory

@@ -12,13 +12,12 @@ from controllers.safety import (PRESTART_INSTRUMENTS, PRESTART_WINDOW_S, SafetyL
                                 no_reading_timeout_s, reading_vector)
 from dynamics.parameters import DEFAULT
 from dynamics.simulate import Simulator
-from ocp import MinimumTimeLowering
 from robustness.envelope import site_parameters, start_tension_N
 
 
 @pytest.fixture(scope="module")
-def schedule():
-    return AngleSchedule.from_solution(MinimumTimeLowering(DEFAULT).solve())
+def schedule(nominal_optimum):
+    return AngleSchedule.from_solution(nominal_optimum[1])
 
 
 def _decision(schedule, params, **options):

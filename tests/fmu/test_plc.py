@@ -233,13 +233,8 @@ def test_the_degraded_modes_parameters_are_refused_where_their_python_configurat
 
 @pytest.mark.slow
 @pytest.mark.parametrize("actuator", [ENGINE, HYDRAULIC], ids=lambda a: a.name)
-def test_the_optimum_as_the_plc_runs_it(bridge_fmu, tmp_path, nominal_optimum, actuator):
-    from controllers.damping import design_schedule
-    from controllers.linearise import Linearizer
-
-    _, solution = nominal_optimum
-    schedule = AngleSchedule.from_solution(solution)
-    gains = None if actuator.engine_path else design_schedule(
-        Linearizer(DEFAULT), float(np.max(solution.schedule.drum_speed_rad_s)), HYDRAULIC)[0]
+def test_the_optimum_as_the_plc_runs_it(bridge_fmu, tmp_path, nominal_optimum, angle_tasks, actuator):
+    schedule = AngleSchedule.from_solution(nominal_optimum[1])
+    gains = None if actuator.engine_path else angle_tasks["angle_hydraulic"].gains  # designed at its top speed
     python, record = _compare(bridge_fmu, tmp_path, _drive(actuator, gains, schedule))
     assert record["plc.landed"][-1] and abs(python.run.end_error_rad) < math.radians(0.1)

@@ -6,8 +6,6 @@ import numpy as np
 import pytest
 
 from controllers import AngleSchedule
-from dynamics.parameters import DEFAULT
-from ocp import MinimumTimeLowering
 from robustness.closed_loop import LANDING_RAD, closed_loop_tasks
 from robustness.replay import REPLAY_BUDGET, write_case
 from studies import closed_loop
@@ -15,8 +13,8 @@ from tests.robustness.test_replay import case_item
 
 
 @pytest.fixture(scope="module")
-def solution():
-    return MinimumTimeLowering(DEFAULT).solve()
+def solution(nominal_optimum):
+    return nominal_optimum[1]
 
 
 def _task(solution, case: str):
