@@ -117,6 +117,7 @@ def test_a_chassis_level_dropout_degrades_both_loops_alike(bridge_fmu, tmp_path)
     assert not record["plc.fault_chassis_level_stuck"][-1] and not record["plc.mode_stopped"][-1]
 
 
+@pytest.mark.slow  # the FMU path of a mode is the load pin's test; the early loss's latch in C is test_compiled_loop's
 def test_an_early_inclinometer_loss_latches_the_same_tolerance_in_both_loops(bridge_fmu, tmp_path):
     """Lost before the calibration is sharp: both land on the substitute, judged by the same latched tolerance."""
     drive = _drive(HYDRAULIC, GAINS, faults=(Fault("span_inclinometer", "dropout", 1.5),))
