@@ -64,11 +64,19 @@ def test_checkpoint_of_other_settings_is_not_reused(tmp_path):
 
 
 def test_local_cluster_runs_the_batch_in_worker_processes(monkeypatch):
+    """The items run in the workers, configured as the runner says; the workers ignore Ctrl-C (Dask's hook: this
+    process handles it when they start)."""
     monkeypatch.setenv(TRIM, "65536")  # as an earlier cluster's nanny leaves it in this process
-    with Runner(n_workers=2, chunk_size=3) as runner:
-        assert runner.worker_count() == 2
-        result = run_batch(runner, "squares", square, items())
-        pids = run_batch(runner, "pids", _worker, [{}] * 8, chunk_size=1)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)  # not inherited as SIG_IGN (xdist, background)
+    try:
+        with Runner(n_workers=2, chunk_size=3) as runner:
+            assert runner.worker_count() == 2
+            result = run_batch(runner, "squares", square, items())
+            pids = run_batch(runner, "pids", _worker, [{}] * 8, chunk_size=1)
+            handlers = runner.client.run(_sigint_handler)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert len(handlers) == 2 and set(handlers.values()) == {repr(signal.SIG_IGN)}
     assert [r.outputs["y"] for r in result.records if r.ok] == [i * i for i in range(10) if i != 3]
     assert result.failures[0].inputs == {"i": 3}
     assert os.getpid() not in {r.outputs["pid"] for r in pids.records}
@@ -308,18 +316,12 @@ def test_importing_the_worker_preload_leaves_this_process_s_ctrl_c_alone():
         signal.signal(signal.SIGINT, previous)
 
 
-def test_ctrl_c_while_the_workers_start_is_honoured_once_they_have_and_the_workers_ignore_it(monkeypatch):
+def test_ctrl_c_while_the_workers_start_is_honoured_once_they_have(monkeypatch):
     """A SIGINT during the cluster's start is neither lost nor acted on inside Dask's start (which cannot always be
-    closed half-way): it interrupts as the start ends, with the cluster closed; the workers themselves ignore it."""
+    closed half-way): it interrupts as the start ends, with the cluster closed (the workers themselves ignore it:
+    test_local_cluster_runs_the_batch_in_worker_processes)."""
     import distributed
 
-    previous = signal.signal(signal.SIGINT, signal.default_int_handler)  # not inherited as SIG_IGN (xdist, background)
-    try:
-        with Runner(None, n_workers=1) as runner:
-            assert runner.client.run(_sigint_handler) and set(runner.client.run(_sigint_handler).values()) == {
-                repr(signal.SIG_IGN)}
-    finally:
-        signal.signal(signal.SIGINT, previous)
     start, started = distributed.LocalCluster, []
 
     def interrupted_start(*args, **kwargs):  # the Ctrl-C arrives as the first start runs, whatever the machine's speed
