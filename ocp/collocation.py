@@ -19,7 +19,9 @@ IPOPT in primal and dual variables.
 from __future__ import annotations
 
 import time
+from collections import OrderedDict
 from dataclasses import dataclass
+from typing import Callable
 
 import casadi as ca
 import numpy as np
@@ -31,7 +33,7 @@ from .blocks import Block, BlockNlp
 __all__ = ["PathConstraint", "MinimumTimeProblem", "NlpData", "Multipliers", "CollocationSolution",
            "RadauTranscription", "radau_coefficients", "collocation_residuals", "graded_fractions",
            "envelope_derivative", "capped_ipopt_options", "IPOPT_OPTIONS", "RECEDING_WARM_START_OPTIONS",
-           "WARM_START_OPTIONS"]
+           "WARM_START_OPTIONS", "StructureCache"]
 
 #: IPOPT's settings for every transcription (quiet; adaptive barrier; 800 iterations at most; MUMPS with the
 #: AMD ordering, which factorises this banded KKT system ~25 % faster than the default, same iterates).
@@ -51,6 +53,33 @@ WARM_START_OPTIONS = {"warm_start_init_point": "yes", "mu_init": 1e-6, "warm_sta
 RECEDING_WARM_START_OPTIONS = {**WARM_START_OPTIONS, "mu_init": 1e-4, "warm_start_bound_push": 1e-3,
                                "warm_start_mult_bound_push": 1e-3, "warm_start_slack_bound_push": 1e-3,
                                "mumps_permuting_scaling": 0, "mumps_scaling": 0, "fast_step_computation": "yes"}
+
+
+class StructureCache:
+    """The most recently used objects built for a structure (an NLP of a mesh and problem structure), by key; bounded,
+    since each may hold tens of MB.
+
+    Parameters
+    ----------
+    maxsize : int
+        The objects kept; the least recently used goes first.
+    """
+
+    def __init__(self, maxsize: int = 8) -> None:
+        self.maxsize, self._items = maxsize, OrderedDict()
+
+    def __contains__(self, key: tuple) -> bool:
+        return key in self._items
+
+    def get(self, key: tuple, build: Callable[[], object]):
+        """The object of key, built by build() if not kept (the least recently used dropped beyond maxsize)."""
+        if key in self._items:
+            self._items.move_to_end(key)
+        else:
+            self._items[key] = build()
+            while len(self._items) > self.maxsize:
+                self._items.popitem(last=False)
+        return self._items[key]
 
 
 class StructureError(InputError):

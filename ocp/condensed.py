@@ -16,7 +16,6 @@ and the whole NLP (its blocks, their assembly) is generated to C with it, in one
 from __future__ import annotations
 
 import time
-from collections import OrderedDict
 from pathlib import Path
 
 import casadi as ca
@@ -32,6 +31,7 @@ from .collocation import (
     MinimumTimeProblem,
     Multipliers,
     NlpData,
+    StructureCache,
     StructureError,
     capped_ipopt_options,
     collocation_residuals,
@@ -272,7 +272,7 @@ class BufferedFunction:
 #: Condensed transcriptions a process keeps (`CondensedTranscription.of`): a few structures (the re-plans' mesh on a
 #: drive or two), each tens of MB at most.
 BUILT_MAX = 4
-_BUILT: OrderedDict = OrderedDict()
+_BUILT = StructureCache(BUILT_MAX)
 
 
 class CondensedTranscription:
@@ -369,14 +369,11 @@ class CondensedTranscription:
             Of this class, from `_BUILT` (the most recent `BUILT_MAX`) or built now.
         """
         key = (cls, id(full), tuple(cls._bounded(problem)))  # the value holds `full`: its id is not reused
-        if key in _BUILT:
-            _BUILT.move_to_end(key)
-            _BUILT[key].slot0 = take_slots(_BUILT[key].shape[2])
-        else:
-            _BUILT[key] = cls(full, problem)
-            while len(_BUILT) > BUILT_MAX:
-                _BUILT.popitem(last=False)
-        return _BUILT[key]
+        kept = key in _BUILT
+        built = _BUILT.get(key, lambda: cls(full, problem))
+        if kept:
+            built.slot0 = take_slots(built.shape[2])
+        return built
 
     @staticmethod
     def _bounded(problem: MinimumTimeProblem) -> np.ndarray:

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Callable
 
@@ -24,7 +23,7 @@ from dynamics.model import DEFAULT_VARIANT, PARAMETER_NAMES, STATE_INDEX, STATE_
 from dynamics.parameters import DEFAULT, Parameters
 from dynamics.simulate import model_for
 
-from .collocation import (CollocationSolution, MinimumTimeProblem, Multipliers, RadauTranscription,
+from .collocation import (CollocationSolution, MinimumTimeProblem, Multipliers, RadauTranscription, StructureCache,
                           envelope_derivative, graded_fractions)
 from .constraints import (SWITCHABLE, NamedConstraint, brake_tension_limit_N, drum_limits,
                           residual_sway_rad)
@@ -44,24 +43,8 @@ STATE_SCALE = {"q_m": 0.05, "y_m": 0.05, "phi_rad": 0.03, "omega_rad": 1.0, "q_r
 _ENVELOPE_STEP = 1e-6  # relative step of the (cheap) numbers the NLP gets, for the envelope theorem
 
 
-class _Transcriptions:
-    """The most recently used NLPs by structure (variant, switches, degree, mesh); bounded: an NLP of 150
-    intervals holds tens of MB."""
-
-    def __init__(self, maxsize: int = 8) -> None:
-        self.maxsize, self._items = maxsize, OrderedDict()
-
-    def get(self, key: tuple, build: Callable[[], RadauTranscription]) -> RadauTranscription:
-        if key in self._items:
-            self._items.move_to_end(key)
-        else:
-            self._items[key] = build()
-            while len(self._items) > self.maxsize:
-                self._items.popitem(last=False)
-        return self._items[key]
-
-
-TRANSCRIPTIONS = _Transcriptions()
+#: The most recently used NLPs by structure (variant, switches, degree, mesh): an NLP of 150 intervals holds tens of MB.
+TRANSCRIPTIONS = StructureCache(maxsize=8)
 
 
 @dataclass(frozen=True)
