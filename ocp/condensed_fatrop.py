@@ -26,7 +26,7 @@ from .condensed import (
     interval_block,
 )
 
-__all__ = ["FAILED", "FATROP_DEFAULT_MAX_ITER", "FATROP_RECEDING_OPTIONS", "FATROP_TOLERANCE", "LATE",
+__all__ = ["FAILED", "FATROP_COLD_OPTIONS", "FATROP_DEFAULT_MAX_ITER", "FATROP_RECEDING_OPTIONS", "FATROP_TOLERANCE", "LATE",
            "FatropCondensedTranscription", "fatrop_status"]
 
 #: FATROP's barrier and push off the bounds from a re-plan's primal guess (the shifted plan, near the optimum), and how
@@ -38,6 +38,10 @@ FATROP_RECEDING_OPTIONS = {"mu_init": 1e-4, "bound_push": 1e-3, "barrier_tol_fac
 #: FATROP's convergence tolerance [-]: a tenth of IPOPT's on the full-space NLP (`ocp.collocation.IPOPT_OPTIONS`), where
 #: the two stop at the same optimum (at IPOPT's own value FATROP stops measurably short of it; docs/real_time.md).
 FATROP_TOLERANCE = 1e-8
+#: FATROP's options for an optimum solved cold (from a simulated guess, far from it): its own barrier start and push,
+#: and a hundredth of IPOPT's tolerance, where the two optima of a 150-interval mesh agree to 4e-8 s in T and 3e-9 in
+#: the scaled states (at a tenth they are 1.2e-6 s apart, FATROP short of IPOPT's; docs/real_time.md, seventh round).
+FATROP_COLD_OPTIONS = {"tolerance": 1e-9}
 #: FATROP's default cap on its iterations (its `max_iter` option when none is given).
 FATROP_DEFAULT_MAX_ITER = 1000
 #: The status of a solve that ran past its wall time (FATROP has no wall-time limit: it is judged after the call).
@@ -145,7 +149,7 @@ class FatropCondensedTranscription(CondensedTranscription):
         self._structure = {"structure_detection": "manual", "N": N, "nx": [nx + 1] + [nx + 1 + nu] * N,
                            "nu": [nu] * N + [0], "ng": ng, "equality": [kind in ("gap", "initial") for kind in kinds]}
         self._stage_maps(x_at, T_at, carried, u_at, rows, np.array(kinds))
-        self._solvers, self._buffered = {}, {}  # the solvers and their buffered calls, by their cap
+        self._solvers, self._buffered = {}, {}  # the solvers and their buffered calls, by (receding, cap)
         self.build_time_s = time.perf_counter() - t_build
 
     def _stage_maps(self, x_at, T_at, carried, u_at, rows, kinds) -> None:
@@ -172,9 +176,10 @@ class FatropCondensedTranscription(CondensedTranscription):
         self.initial_rows = rows["initial", 0]
         self.first_node = x_at[0]
 
-    def solver_for(self, warm: bool, max_iterations: int | None, max_wall_time_s: float | None = None
-                   ) -> ca.Function:
-        """FATROP on the stage-ordered NLP with the re-plans' options and an iteration cap (built once each).
+    def solver_for(self, warm: bool, max_iterations: int | None, max_wall_time_s: float | None = None,
+                   receding: bool = True) -> ca.Function:
+        """FATROP on the stage-ordered NLP with the re-plans' (or a cold optimum's) options and an iteration cap
+        (built once each).
 
         Parameters
         ----------
@@ -184,24 +189,29 @@ class FatropCondensedTranscription(CondensedTranscription):
         max_iterations : int or None
             The cap on FATROP's iterations (its own `max_iter` one fewer: FATROP takes one more step than it is
             allowed); None: FATROP's default.
+        receding : bool
+            A re-plan from a shifted plan (`FATROP_RECEDING_OPTIONS`); False: an optimum from a simulated guess
+            (`FATROP_COLD_OPTIONS`).
 
         Returns
         -------
         casadi.Function
             The solver.
         """
-        if max_iterations not in self._solvers:
-            options = {"print_level": 0, "tolerance": FATROP_TOLERANCE, **FATROP_RECEDING_OPTIONS}
+        key = (receding, max_iterations)
+        if key not in self._solvers:
+            options = {"print_level": 0, "tolerance": FATROP_TOLERANCE,
+                       **(FATROP_RECEDING_OPTIONS if receding else FATROP_COLD_OPTIONS)}
             if max_iterations is not None:
                 options["max_iter"] = max(int(max_iterations) - 1, 0)
             solver = ca.nlpsol("min_time_condensed_fatrop", "fatrop", self._nlp, {
                 **self._structure, "print_time": False, "calc_lam_p": False, "fatrop": options})  # not used
-            self._solvers[max_iterations] = solver
-            self._buffered[max_iterations] = BufferedFunction(solver, ["x", "f", "lam_x", "lam_g"])
-        return self._solvers[max_iterations]
+            self._solvers[key] = solver
+            self._buffered[key] = BufferedFunction(solver, ["x", "f", "lam_x", "lam_g"])
+        return self._solvers[key]
 
     def solve(self, guess: np.ndarray, problem: MinimumTimeProblem, multipliers: Multipliers | None = None,
-              max_iterations: int | None = None, max_wall_time_s: float | None = None):
+              max_iterations: int | None = None, max_wall_time_s: float | None = None, receding: bool = True):
         """FATROP on the condensed NLP from a full-space guess, answered in the full-space layout.
 
         Parameters
@@ -216,6 +226,8 @@ class FatropCondensedTranscription(CondensedTranscription):
         max_wall_time_s : float or None
             A solve that took longer [s] is late (`LATE`, not a success): FATROP cannot be stopped on time, its
             iteration cap bounds it; None: no limit.
+        receding : bool
+            A re-plan's options; False: a cold optimum's (`solver_for`).
 
         Returns
         -------
@@ -223,8 +235,8 @@ class FatropCondensedTranscription(CondensedTranscription):
             The plan in the full-space layout, as `CondensedTranscription.solve`'s.
         """
         full, data = self.data(problem, guess)
-        self.solver_for(multipliers is not None, max_iterations, max_wall_time_s)
-        call = self._buffered[max_iterations]
+        self.solver_for(multipliers is not None, max_iterations, max_wall_time_s, receding)
+        call = self._buffered[receding, max_iterations]
         x_bounds = (problem.x_lower / problem.x_scale, problem.x_upper / problem.x_scale)
         lbx, ubx = data.lbx[self.from_c], data.ubx[self.from_c]
         lbx[self.carried], ubx[self.carried] = -np.inf, np.inf  # the copies: bounded as their originals

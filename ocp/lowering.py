@@ -18,13 +18,14 @@ import casadi as ca
 import numpy as np
 
 from dynamics.drive import SpeedTable
-from dynamics.errors import InputError
+from dynamics.errors import InputError, SimulationError
 from dynamics.model import DEFAULT_VARIANT, PARAMETER_NAMES, STATE_INDEX, STATE_NAMES, ModelVariant, state
 from dynamics.parameters import DEFAULT, Parameters
 from dynamics.simulate import model_for
 
 from .collocation import (CollocationSolution, MinimumTimeProblem, Multipliers, RadauTranscription, StructureCache,
                           envelope_derivative, graded_fractions)
+from .condensed_fatrop import FatropCondensedTranscription
 from .constraints import (SWITCHABLE, NamedConstraint, brake_tension_limit_N, drum_limits,
                           residual_sway_rad)
 from .evaluation import SWAY_WINDOW_S, ScheduleRun, run_schedule
@@ -33,7 +34,7 @@ from .feasibility import Diagnosis, InfeasibleLimits, SolveFailed, diagnose_fail
 from .limits import Limits
 from .schedule import RpmSchedule
 
-__all__ = ["SWITCHABLE", "VERIFY_TOLERANCE", "Verification", "MeshRound", "LoweringSolution",
+__all__ = ["OPTIMUM_SOLVERS", "SWITCHABLE", "VERIFY_TOLERANCE", "Verification", "MeshRound", "LoweringSolution",
            "MinimumTimeLowering", "refined_fractions"]
 
 SCALING_LIMITS = Limits(engine_rpm_max=2100.0, engine_rpm_rate_max=500.0)  # fixed variable scales for IPOPT
@@ -42,6 +43,10 @@ STATE_SCALE = {"q_m": 0.05, "y_m": 0.05, "phi_rad": 0.03, "omega_rad": 1.0, "q_r
                "phi_rate_rad_s": 0.05, "omega_rate_rad_s": 0.1}
 _ENVELOPE_STEP = 1e-6  # relative step of the (cheap) numbers the NLP gets, for the envelope theorem
 
+
+#: The solvers of an optimum's first mesh: IPOPT on the full-space NLP, or FATROP on its condensed (multiple-shooting)
+#: form, generated C, falling back to IPOPT where FATROP fails or no compiler is found. Refined meshes are IPOPT's.
+OPTIMUM_SOLVERS = ("ipopt", "fatrop")
 
 #: The most recently used NLPs by structure (variant, switches, degree, mesh): an NLP of 150 intervals holds tens of MB.
 TRANSCRIPTIONS = StructureCache(maxsize=8)
@@ -62,9 +67,11 @@ class MeshRound:
     max_relative_violation : float
         The re-simulation's worst relative constraint violation [-].
     iterations : int
-        IPOPT iterations.
+        The solvers' iterations (every attempt's, a failed one's included).
     solve_time_s : float
-        Wall time of the IPOPT call [s].
+        Wall time of the solver calls [s].
+    solver : str
+        The solver whose answer it is: "ipopt", or "fatrop" (the condensed NLP, `OPTIMUM_SOLVERS`).
     """
 
     intervals: int
@@ -73,6 +80,7 @@ class MeshRound:
     max_relative_violation: float
     iterations: int
     solve_time_s: float
+    solver: str = "ipopt"
 
 
 @dataclass
@@ -366,7 +374,7 @@ class MinimumTimeLowering:
     # --- solving ---
     def solve(self, warm_start="trapezoid", refine: int = 3, fractions: np.ndarray | None = None,
               progress: Callable[[str], None] | None = None, max_iterations: int | None = None,
-              compiled: bool | None = False) -> LoweringSolution:
+              compiled: bool | None = False, solver: str = "ipopt") -> LoweringSolution:
         """Solve, re-simulate, refine the mesh where the re-simulation breaks a limit; raise if infeasible.
 
         Parameters
@@ -387,6 +395,10 @@ class MinimumTimeLowering:
             The first mesh's NLP as generated C (`transcription`; None: where a compiler or its cached library is
             found): for a study that solves many problems on one mesh. A refined mesh is each problem's own, so its
             NLP is evaluated by CasADi.
+        solver : str
+            The first mesh's solver (`OPTIMUM_SOLVERS`): "ipopt", or "fatrop" on the condensed NLP (needs compiled True
+            or None; None falls back to IPOPT where no compiler is found, and so does a FATROP solve that fails). A
+            FATROP optimum's multipliers carry no parameter gradient (`time_gradient` refuses it).
 
         Returns
         -------
@@ -407,6 +419,11 @@ class MinimumTimeLowering:
             raise InputError(f"max_iterations [-]: a whole number ≥ 1 or None, got {max_iterations!r}")
         if not (compiled is None or isinstance(compiled, bool)):
             raise InputError(f"compiled: True, False or None (where a compiler is found), got {compiled!r}")
+        if solver not in OPTIMUM_SOLVERS:
+            raise InputError(f"solver: one of {', '.join(OPTIMUM_SOLVERS)}, got {solver!r}")
+        if solver == "fatrop" and compiled is False:
+            raise InputError("compiled: True or None with solver 'fatrop' (it solves the condensed NLP, generated C), "
+                             "got False")
         issues = self.precheck()
         if issues:
             raise InfeasibleLimits(issues)
@@ -416,22 +433,19 @@ class MinimumTimeLowering:
         problem = self.problem()
         for round_ in range(refine + 1):
             transcription = self.transcription(fractions, compiled if round_ == 0 else False)
-            collocation = transcription.solve(self.guess(transcription, problem, previous), problem,
-                                              _multipliers(transcription, previous), max_iterations)
-            if not collocation.success and isinstance(previous, (LoweringSolution, CollocationSolution)):
-                total_time += collocation.solve_time_s  # a failed warm start: start cold, as without one
-                total_iter += collocation.iterations
-                collocation = transcription.solve(self.guess(transcription, problem, "trapezoid"), problem,
-                                                  max_iterations=max_iterations)
-            total_time += collocation.solve_time_s
-            total_iter += collocation.iterations
+            condensed = self._condensed(transcription, problem, compiled) if round_ == 0 and solver == "fatrop" else None
+            attempts = self._solve_mesh(transcription, condensed, problem, previous, max_iterations)
+            collocation = attempts[-1]
+            total_time += sum(a.solve_time_s for a in attempts)
+            total_iter += sum(a.iterations for a in attempts)
             if not collocation.success:
                 raise SolveFailed(diagnose_failure(self, collocation), collocation.status)
             schedule = self.schedule(collocation)
             verification = self.verify(schedule)
             history.append(MeshRound(int(fractions.size), collocation.final_time_s, verification.lowering_time_s,
-                                     verification.max_relative_violation, collocation.iterations,
-                                     collocation.solve_time_s))
+                                     verification.max_relative_violation, sum(a.iterations for a in attempts),
+                                     sum(a.solve_time_s for a in attempts),
+                                     "fatrop" if condensed is not None and len(attempts) == 1 else "ipopt"))
             if progress:
                 progress(f"mesh {fractions.size} intervals: T = {collocation.final_time_s:.3f} s, re-simulated "
                          f"{verification.lowering_time_s:.3f} s, worst violation "
@@ -442,6 +456,34 @@ class MinimumTimeLowering:
             previous = collocation
         return LoweringSolution(collocation, schedule, verification, self.kinematic_bound_s(), round_,
                                 total_time, total_iter, history, self.variant, self.p_vec)
+
+    @staticmethod
+    def _condensed(transcription: RadauTranscription, problem: MinimumTimeProblem, compiled: bool | None
+                   ) -> FatropCondensedTranscription | None:
+        """The mesh's condensed NLP for FATROP, built once per process; None where it cannot be compiled and
+        `compiled` is None (IPOPT solves the mesh instead)."""
+        try:
+            return FatropCondensedTranscription.of(transcription, problem)
+        except SimulationError:
+            if compiled is None:
+                return None
+            raise
+
+    def _solve_mesh(self, transcription: RadauTranscription, condensed: FatropCondensedTranscription | None,
+                    problem: MinimumTimeProblem, previous, max_iterations: int | None) -> list[CollocationSolution]:
+        """Every solve of one mesh, the answer last: FATROP on the condensed NLP first where given, IPOPT from the
+        same guess (and the previous solution's multipliers) where it failed or is not given, IPOPT cold from the
+        trapezoid where that warm start failed."""
+        guess = self.guess(transcription, problem, previous)
+        attempts = []
+        if condensed is not None:
+            attempts.append(condensed.solve(guess, problem, max_iterations=max_iterations, receding=False))
+        if not attempts or not attempts[-1].success:
+            attempts.append(transcription.solve(guess, problem, _multipliers(transcription, previous), max_iterations))
+        if not attempts[-1].success and isinstance(previous, (LoweringSolution, CollocationSolution)):
+            attempts.append(transcription.solve(self.guess(transcription, problem, "trapezoid"), problem,
+                                                max_iterations=max_iterations))
+        return attempts
 
     def schedule(self, collocation: CollocationSolution) -> RpmSchedule:
         """The piecewise-linear drum speed through the collocation nodes (exact: u is constant per interval).
@@ -516,6 +558,9 @@ class MinimumTimeLowering:
             dV*/dθ [s per unit of the parameter] by name.
         """
         coll = solution.collocation
+        if not np.all(np.isfinite(coll.multipliers.lam_p)):
+            raise InputError("solution: its multipliers carry no parameter gradient (a FATROP optimum); solve it with "
+                             "solver 'ipopt'")
         transcription = self.transcription(coll.fractions)
         gradient = {}
         for name in names:

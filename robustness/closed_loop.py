@@ -146,7 +146,8 @@ class ClosedLoopTask:
             design, surveyed = self.design, None
             if site is not None:
                 surveyed = site_parameters(self.base, site["wind_speed_m_s"], site["slope_deg"], site["ground"])
-                design = MinimumTimeLowering(surveyed, self.design.schedule.limits).solve(compiled=None)
+                design = MinimumTimeLowering(surveyed, self.design.schedule.limits).solve(compiled=None,
+                                                                                          solver="fatrop")
             drive = NmpcDrive(sim, design, actuator, seed=int(item["seed"]), site=surveyed,
                               operating_range=CLOSED_LOOP_RANGE, replan_budget=self.replan_budget)
         else:
@@ -203,7 +204,8 @@ def _nmpc_figures(drive: NmpcDrive, params: Parameters, limits, own_optimum: boo
     own = None
     if own_optimum:
         try:
-            own = MinimumTimeLowering(params, limits).solve(max_iterations=300, compiled=None).lowering_time_s
+            own = MinimumTimeLowering(params, limits).solve(max_iterations=300, compiled=None,
+                                                           solver="fatrop").lowering_time_s
         except (InfeasibleLimits, SolveFailed):
             pass
     times = [r.solve_time_s for r in drive.replans]

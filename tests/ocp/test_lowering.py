@@ -12,7 +12,8 @@ from dynamics import compiled as compiled_code
 from dynamics.parameters import DEFAULT
 from ocp.feasibility import InfeasibleLimits, SolveFailed
 from ocp.limits import LimitError, Limits
-from ocp.lowering import TRANSCRIPTIONS, MinimumTimeLowering
+from ocp.condensed_fatrop import FatropCondensedTranscription
+from ocp.lowering import OPTIMUM_SOLVERS, TRANSCRIPTIONS, MinimumTimeLowering
 from ocp.run_check import VERIFY_TOLERANCE
 from ocp.schedule import CSV_HEADER, RpmSchedule, ScheduleError
 
@@ -191,6 +192,10 @@ def test_an_iteration_cap_makes_ipopt_give_up_and_is_validated():
         problem.solve(max_iterations=0)
     with pytest.raises(InputError, match=r"compiled: True, False or None .*got 'yes'"):
         problem.solve(compiled="yes")
+    with pytest.raises(InputError, match=r"solver: one of ipopt, fatrop, got 'snopt'"):
+        problem.solve(solver="snopt")
+    with pytest.raises(InputError, match=r"compiled: True or None with solver 'fatrop'.*got False"):
+        problem.solve(solver="fatrop", compiled=False)
 
 
 @pytest.mark.skipif(not compiled_code.available(), reason="no C compiler")
@@ -244,3 +249,46 @@ def test_the_run_check_names_a_drum_faster_or_ramping_harder_than_its_drive(nomi
     assert check.verify(run, table.duration_s, drive_limits=(top_rad_s, accel_rad_s2)).engine_problems == []
     tight = check.verify(run, table.duration_s, drive_limits=(top_rad_s, 0.5 * accel_rad_s2)).engine_problems
     assert len(tight) == 1 and "above the drive's acceleration limit" in tight[0]
+
+
+@pytest.fixture(scope="module")
+def coarse_optima():
+    """The nominal problem on the re-plans' 30-interval mesh (its condensed library is the NMPC planner's), solved
+    by each first-mesh solver."""
+    problem = MinimumTimeLowering(DEFAULT, intervals=30)
+    return problem, {solver: problem.solve(refine=0, compiled=True, solver=solver) for solver in OPTIMUM_SOLVERS}
+
+
+@pytest.mark.skipif(not compiled_code.available(), reason="no C compiler")
+def test_fatrop_on_the_condensed_first_mesh_reaches_ipopt_s_optimum(coarse_optima):
+    """Two solvers on two formulations of one NLP: the same optimum, to IPOPT's tolerance in T and the states."""
+    problem, solutions = coarse_optima
+    ipopt, fatrop = solutions["ipopt"], solutions["fatrop"]
+    assert [r.solver for r in ipopt.history] == ["ipopt"] and [r.solver for r in fatrop.history] == ["fatrop"]
+    assert fatrop.collocation.final_time_s == pytest.approx(ipopt.collocation.final_time_s, abs=1e-7)
+    assert fatrop.lowering_time_s == pytest.approx(ipopt.lowering_time_s, abs=1e-7)
+    scale = problem.problem().x_scale
+    assert np.max(np.abs(fatrop.collocation.x_nodes - ipopt.collocation.x_nodes) / scale) < 1e-7
+    assert fatrop.verification.passed
+    with pytest.raises(InputError, match="no parameter gradient.*solver 'ipopt'"):
+        problem.time_gradient(fatrop, ("m_b",))
+
+
+@pytest.mark.skipif(not compiled_code.available(), reason="no C compiler")
+def test_a_fatrop_solve_that_fails_hands_the_mesh_to_ipopt(coarse_optima, monkeypatch):
+    """FATROP stopped at 3 iterations (far short of its optimum): IPOPT solves the same mesh from the same guess, to
+    its own optimum, and the round counts both solvers' iterations."""
+    problem, solutions = coarse_optima
+    solve = FatropCondensedTranscription.solve
+    failed = []
+
+    def capped(self, guess, problem_, multipliers=None, max_iterations=None, max_wall_time_s=None, receding=True):
+        failed.append(solve(self, guess, problem_, multipliers, 3, max_wall_time_s, receding))
+        return failed[-1]
+
+    monkeypatch.setattr(FatropCondensedTranscription, "solve", capped)
+    solution = problem.solve(refine=0, compiled=True, solver="fatrop")
+    assert len(failed) == 1 and not failed[0].success
+    assert solution.history[0].solver == "ipopt"
+    assert solution.collocation.final_time_s == solutions["ipopt"].collocation.final_time_s
+    assert solution.iterations == failed[0].iterations + solutions["ipopt"].iterations
