@@ -30,7 +30,7 @@ from .damped_drive import SAMPLE_TIME_S
 from .errors import DesignError, check_number, check_whole_number
 from .estimation import predictor
 
-__all__ = ["FORMULATIONS", "NMPC_INTERVALS", "NMPC_MAX_ITERATIONS", "PLAN_FEASIBILITY_TOL", "SOLVERS", "WARM_STARTS",
+__all__ = ["FIRST_ITERATIONS", "FORMULATIONS", "NMPC_INTERVALS", "NMPC_MAX_ITERATIONS", "PLAN_FEASIBILITY_TOL", "SOLVERS", "WARM_STARTS",
            "ReplanInputs", "ShrinkingHorizonPlanner"]
 
 #: Collocation intervals of a re-plan (graded, Radau 3): the coarsest mesh whose plans keep every limit.
@@ -39,6 +39,12 @@ NMPC_INTERVALS = 30
 #: 12 on the bench lowering); the cap bounds the worst case's time, and a plan stopped there on a feasible point
 #: is taken (`ShrinkingHorizonPlanner.acceptable`).
 NMPC_MAX_ITERATIONS = 20
+#: Iterations of a re-plan's first attempt from the shifted plan, by solver: a plan feasible there is taken (the next
+#: re-plan starts from it, so the plans are refined period by period, as in a real-time iteration scheme); one that is
+#: not is solved again, to the cap. FATROP's 6: on the bench lowering its plans end 5e-6 s (median) over the converged
+#: ones, and the closed loop lands and takes as long as with converged re-plans (docs/real_time.md, the seventh round).
+#: IPOPT's None: one attempt, to the cap (the re-plan program's).
+FIRST_ITERATIONS = {"fatrop": 6, "ipopt": None}
 #: The largest scaled constraint violation of a plan taken over without IPOPT's convergence [-]: on the NLP's
 #: scales, 10 N of tension (scale 100 kN), 5 µm of a displacement (0.05 m), 1e-6 rad of the landing (1e-2): far
 #: inside what the run's check allows, so a feasible plan is followed even where optimality was not proven.
@@ -110,12 +116,19 @@ class ShrinkingHorizonPlanner:
         condensed formulation only; it starts from the primal guess alone (its interface takes no multipliers; the cap
         is still `iteration_cap` of the planner's start) and cannot be stopped on time: a re-plan that took longer
         than `budget_s` is late, as IPOPT's stopped there is.
+    first_iterations : int or None
+        Iterations of a re-plan's first attempt from a primal-dual start, ≥ 1 (taken if feasible there, else solved
+        again to the cap from the same guess); None: the solver's `FIRST_ITERATIONS`. At or above the cap: one
+        attempt.
     """
 
     def __init__(self, design: MinimumTimeLowering, max_iterations: int = NMPC_MAX_ITERATIONS,
                  budget_s: float | None = None, compiled: bool | None = None, warm_start: str = "primal-dual",
-                 formulation: str | None = None, solver: str | None = None) -> None:
+                 formulation: str | None = None, solver: str | None = None,
+                 first_iterations: int | None = None) -> None:
         check_whole_number("max_iterations", max_iterations, 1)
+        if first_iterations is not None:
+            check_whole_number("first_iterations", first_iterations, 1)
         if budget_s is not None:
             check_number("budget_s", "s", budget_s, 0.0, 10.0, low_open=True)
         if warm_start not in WARM_STARTS:
@@ -143,11 +156,14 @@ class ShrinkingHorizonPlanner:
                 raise
             formulation, solver, self.condensed = "full-space", "ipopt", None
         self.formulation, self.solver = formulation, solver
-        for warm in (False, True):  # built now, not inside a period
-            if self.condensed is None:
-                self.transcription.solver_for(warm, self.iteration_cap(warm), budget_s, receding=True)
+        first = FIRST_ITERATIONS[solver] if first_iterations is None else int(first_iterations)
+        self.first_iterations = first if first is not None and first < self.max_iterations else None
+        caps = [(False, self.iteration_cap(False)), (True, self.iteration_cap(True))]
+        for warm, cap in caps + ([(True, self.first_iterations)] if self.first_iterations else []):
+            if self.condensed is None:  # built now, not inside a period
+                self.transcription.solver_for(warm, cap, budget_s, receding=True)
             else:
-                self.condensed.solver_for(warm, self.iteration_cap(warm), budget_s)
+                self.condensed.solver_for(warm, cap, budget_s)
         self._simulate = _simulation(self.design.variant, _GUESS_STEPS)
         self._stand_in: tuple | None = None  # (a plan on another mesh, its problem solved on this mesh): `prepare`
 
@@ -197,7 +213,12 @@ class ShrinkingHorizonPlanner:
         inputs = self._inputs(start_s, x0, parameter_vector, transmission_ratio, previous,
                               shifted=self.solver != "fatrop")
         warm = inputs.multipliers is not None
-        solution = self._solve_nlp(inputs.guess, inputs.problem, inputs.multipliers)
+        first = self.first_iterations if warm else None
+        solution = self._solve_nlp(inputs.guess, inputs.problem, inputs.multipliers, first)
+        if first is not None and not self.acceptable(solution) and solution.status != "Maximum_WallTime_Exceeded":
+            spent = solution.iterations  # not feasible at the first attempt's cap: the re-plan to its own
+            solution = self._solve_nlp(inputs.guess, inputs.problem, inputs.multipliers)
+            solution.iterations += spent
         if warm and not self.acceptable(solution) and solution.status != "Maximum_WallTime_Exceeded":
             first = solution.iterations  # the plan's states do not fit the estimate (a jump in it): its own guess
             old, offset, remaining = self._shifted(start_s, previous)
@@ -206,10 +227,11 @@ class ShrinkingHorizonPlanner:
             solution.iterations += first
         return solution
 
-    def _solve_nlp(self, guess: np.ndarray, problem: MinimumTimeProblem, multipliers: Multipliers | None
-                   ) -> CollocationSolution:
-        """The planner's solver on its formulation from a guess (and multipliers), with the re-plans' cap, budget."""
-        cap = self.iteration_cap(multipliers is not None)
+    def _solve_nlp(self, guess: np.ndarray, problem: MinimumTimeProblem, multipliers: Multipliers | None,
+                   cap: int | None = None) -> CollocationSolution:
+        """The planner's solver on its formulation from a guess (and multipliers), with a cap (None: the re-plans'
+        `iteration_cap`) and the budget."""
+        cap = self.iteration_cap(multipliers is not None) if cap is None else cap
         if self.condensed is not None:
             return self.condensed.solve(guess, problem, multipliers, max_iterations=cap, max_wall_time_s=self.budget_s)
         return self.transcription.solve(guess, problem, multipliers, max_iterations=cap,

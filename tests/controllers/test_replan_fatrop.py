@@ -6,7 +6,7 @@ import pytest
 
 from controllers.errors import DesignError
 from controllers.nmpc import Plan
-from controllers.replan import PLAN_FEASIBILITY_TOL, ShrinkingHorizonPlanner
+from controllers.replan import FIRST_ITERATIONS, NMPC_MAX_ITERATIONS, PLAN_FEASIBILITY_TOL, ShrinkingHorizonPlanner
 from controllers.replan_program import build_replan_program
 from dynamics import ccache, compiled
 from dynamics.parameters import DEFAULT
@@ -29,8 +29,10 @@ def _fatrop(**options) -> ShrinkingHorizonPlanner:
 
 @pytest.fixture(scope="module")
 def planners():
-    """IPOPT on the full-space NLP with interpreted derivatives (the reference) and FATROP on the condensed one."""
-    return _planner(formulation="full-space", solver="ipopt", compiled=False), _fatrop()
+    """IPOPT on the full-space NLP with interpreted derivatives (the reference) and FATROP on the condensed one, each
+    re-plan solved to convergence (no first attempt)."""
+    return (_planner(formulation="full-space", solver="ipopt", compiled=False),
+            _fatrop(first_iterations=NMPC_MAX_ITERATIONS))
 
 
 @pytest.fixture(scope="module")
@@ -188,3 +190,48 @@ def test_fatrop_s_oracle_functions_are_the_nlp_s_derivatives(planners, first_pla
         dgrad = (np.array(hess_l(x + h * v, p, 1.0, lam_g)[0]) - np.array(hess_l(x - h * v, p, 1.0, lam_g)[0]))
         np.testing.assert_allclose(hessian @ v, dgrad.ravel() / (2 * h), atol=1e-5 * np.abs(dgrad).max() / (2 * h))
     assert np.all(np.isnan(np.array(grad(x, p, 1.0, lam_g)[3])))
+
+
+@pytest.fixture(scope="module")
+def followed(planners, first_plan):
+    """A converged FATROP plan a re-plan replaces a period later."""
+    return Plan(6.0, _replan_at(planners[1], first_plan, 6.0))
+
+
+def test_a_warm_re_plan_takes_its_first_attempt_s_feasible_plan(nominal_optimum, planners, first_plan, followed):
+    """FATROP's first iterations from the shifted plan end on a feasible plan near the optimum: taken, stopped at the
+    first attempt's cap (3 here: this re-plan converges in 6), within the feasibility tolerance and 1 ms of the
+    converged re-plan's final time; a re-plan from a primal start (the first) has no first attempt and converges."""
+    assert _fatrop().first_iterations == FIRST_ITERATIONS["fatrop"] < NMPC_MAX_ITERATIONS
+    staged = _fatrop(first_iterations=3)
+    quick, converged = (_replan_at(planner, followed, 7.0) for planner in (staged, planners[1]))
+    assert converged.success and converged.iterations > staged.first_iterations
+    assert (quick.status, quick.iterations) == ("Maximum_Iterations_Exceeded", staged.first_iterations)
+    assert staged.acceptable(quick) and quick.constraint_violation <= PLAN_FEASIBILITY_TOL
+    assert quick.final_time_s == pytest.approx(converged.final_time_s, abs=1e-3)
+    previous, t_s, bridge = _recorded("first", nominal_optimum[1], planners[0], first_plan)
+    cold = _replan_at(staged, previous, t_s, bridge)
+    assert cold.success and not cold.warm_started
+    with pytest.raises(DesignError, match=r"first_iterations \[-\]: .*got 0"):
+        _fatrop(first_iterations=0)
+
+
+def test_a_first_attempt_that_is_not_feasible_is_solved_again_to_the_cap(planners, followed):
+    """A first attempt of one iteration (FATROP's one step) is not a feasible plan: the re-plan runs again from the
+    same guess to the cap and ends on the converged re-plan (its inner roots start where the first attempt left them:
+    equal to rounding), its iterations both attempts'."""
+    staged = _fatrop(first_iterations=1)
+    first = staged.condensed.solve(*_inputs(staged, followed, 7.0), max_iterations=1, receding=True)
+    assert first.constraint_violation > PLAN_FEASIBILITY_TOL and not staged.acceptable(first)
+    again, converged = (_replan_at(planner, followed, 7.0) for planner in (staged, planners[1]))
+    assert converged.success and again.success
+    assert again.iterations == first.iterations + converged.iterations
+    assert again.final_time_s == pytest.approx(converged.final_time_s, abs=1e-9)
+    np.testing.assert_allclose(again.w, converged.w, atol=1e-8)
+
+
+def _inputs(planner, plan: Plan, t_s: float) -> tuple:
+    """`_replan_at`'s re-plan as its solver's arguments: the guess, the problem, the multipliers."""
+    x = plan.collocation.sample(np.array([t_s - plan.start_s]))[0] * (1.0 + 1e-4)
+    inputs = planner.inputs(t_s, x, MinimumTimeLowering(ODD).p_vec, ODD.transmission_ratio, plan)
+    return inputs.guess, inputs.problem, inputs.multipliers
