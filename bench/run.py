@@ -557,8 +557,9 @@ def bench_nmpc(args: argparse.Namespace) -> dict:
     −1 %, k_c −30 %; engine path, noisy instruments, the EKF) as a controller runs it (each re-plan bounded by its
     period's wall time), then every re-plan of it replayed, interleaved, by IPOPT as it was (primal start,
     interpreted derivatives), IPOPT as it is (primal-dual start, compiled derivatives), FATROP, and IPOPT and FATROP
-    on the condensed NLP (the planner's `formulation="condensed"`, `solver="fatrop"`); the targets in units of the
-    yardstick S of the same run."""
+    on the condensed NLP (the planner's `formulation="condensed"`, `solver="fatrop"`; FATROP to convergence and as the
+    NMPC runs it, its first attempt's feasible plans taken: those end near IPOPT's, not on them); the targets in units
+    of the yardstick S of the same run."""
     import numpy as np
 
     from controllers import ENGINE, verify_automation
@@ -582,7 +583,10 @@ def bench_nmpc(args: argparse.Namespace) -> dict:
              "ipopt_condensed": ShrinkingHorizonPlanner(mesh, drive.max_iterations, None, None,
                                                         formulation="condensed"),
              "fatrop_condensed": ShrinkingHorizonPlanner(mesh, drive.max_iterations, None, None,
-                                                         formulation="condensed", solver="fatrop")}
+                                                         formulation="condensed", solver="fatrop",
+                                                         first_iterations=drive.max_iterations),
+             "fatrop_condensed_first_attempt": ShrinkingHorizonPlanner(mesh, drive.max_iterations, None, None,
+                                                                       formulation="condensed", solver="fatrop")}
     fatrop = FatropReplan(planner.problem, planner.transcription.fractions, max_iterations=drive.max_iterations)
     with busy_core():
         S = yardstick_s(args.repeats)
@@ -607,7 +611,7 @@ def bench_nmpc(args: argparse.Namespace) -> dict:
             both = ok & np.array([r[2] for r in replayed[reference]])
             differences[f"final_time_difference{key}_max_s"] = float(np.max(np.abs(
                 final[both] - np.array([r[3] for r in replayed[reference]])[both]), initial=0.0))
-        if differences["final_time_difference_max_s"] > 1e-3:
+        if differences["final_time_difference_max_s"] > 1e-3 and name != "fatrop_condensed_first_attempt":
             raise BenchmarkError(f"{name}'s re-plans end {differences['final_time_difference_max_s']:.2e} s from "
                                  "IPOPT's: not the same problem")
         side_by_side[name] = {**_spread(times), "iterations_median": float(np.median(iterations)),
