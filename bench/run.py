@@ -639,14 +639,15 @@ def bench_nmpc(args: argparse.Namespace) -> dict:
 STUDY_TARGET_S = 600.0  # the full closed-loop study on 2 cores (issue 20)
 
 
-def _full_study_s() -> float:
-    """Wall time of the full closed-loop study (`make closed-loop`: every case, the faults) into a scratch folder."""
+def _full_study_s(out: Path | None = None) -> float:
+    """Wall time of the full closed-loop study (`make closed-loop`: every case, the faults) into `out` (its results
+    kept, to read the counts of the timed run), else a scratch folder."""
     import tempfile
 
     with tempfile.TemporaryDirectory() as scratch:
         start = time.perf_counter()
-        done = subprocess.run([sys.executable, str(ROOT / "studies" / "closed_loop.py"), "--out", scratch], check=False,
-                              capture_output=True, text=True)
+        done = subprocess.run([sys.executable, str(ROOT / "studies" / "closed_loop.py"), "--out", str(out or scratch)],
+                              check=False, capture_output=True, text=True)
         elapsed = time.perf_counter() - start
         if done.returncode != 0:
             raise BenchmarkError(f"the closed-loop study failed ({done.returncode}): {done.stderr[-500:]}")
@@ -667,7 +668,7 @@ def bench_closed_loop(args: argparse.Namespace) -> dict:
             raise BenchmarkError(f"the {name} lowering in C is {difference:.2e} from the Python runner's (≤ 1e-9)")
     S = angle["default_lowering_s"]
     previous = load_results().get("closed_loop", {})
-    study_s = _full_study_s() if args.full_study else previous.get("study_s")
+    study_s = _full_study_s(args.study_out) if args.full_study else previous.get("study_s")
     measured_at = (datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds") if args.full_study
                    else previous.get("study_measured_at"))
     targets = {"angle_lowering_within_10S": angle["angle_lowering_s"] <= 10.0 * S,
@@ -691,8 +692,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("names", nargs="*", help=f"benchmarks to run (default all: {', '.join(BENCHMARKS)})")
     parser.add_argument("--repeats", type=int, default=7, help="warm runs per timing (median)")
     parser.add_argument("--full-study", action="store_true",
-                        help="closed_loop: also time the full closed-loop study (about ten minutes or more)")
+                        help="closed_loop: also time the full closed-loop study (about ten minutes)")
+    parser.add_argument("--study-out", type=Path, metavar="DIR",
+                        help="with --full-study: the study's folder (its summary and report kept), else a scratch one")
     args = parser.parse_args(argv)
+    if args.study_out is not None and not args.full_study:
+        parser.error("--study-out DIR: the full study's folder; give it with --full-study")
     names = args.names or list(BENCHMARKS)
     unknown = [n for n in names if n not in BENCHMARKS]
     if unknown:
