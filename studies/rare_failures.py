@@ -28,7 +28,7 @@ from studies.reports.rare_failures import render
 SEED = 20261221
 CONTROLLERS = ("angle_engine", "angle_hydraulic", "nmpc_engine")
 FAULTED = ("angle_engine", "angle_hydraulic")  # the controllers whose search includes one instrument fault
-#: The runs of each part by controller kind (angle schedule: ~0.15 s a run, NMPC: ~3 s).
+#: The runs of each part by controller kind (angle schedule: ~0.15 s a run, NMPC: ~1.1 s).
 #: "screen" and "level": the series estimate's samples a level, of each requirement's screening (None: the most
 #: whose levels all reach the floor within "simulations", its runs in all) and of the refinement of those whose
 #: screening did not end at the floor (analysis.series_subset_simulation; docs/rare_failures.md).
@@ -37,9 +37,9 @@ BUDGETS = {
               "level": {"angle": 150, "nmpc": 20}, "p0": {"angle": 0.1, "nmpc": 0.5},
               "simulations": {"angle": 1000, "nmpc": 20}, "validation_mc": 600, "validation_screen": 100,
               "validation_level": 150, "validation_simulations": 1000, "degraded_instants": 3, "degraded_bridges": 1},
-    "full": {"search": {"angle": 2000, "nmpc": 200}, "screen": {"angle": None, "nmpc": 100},
+    "full": {"search": {"angle": 2000, "nmpc": 200}, "screen": {"angle": None, "nmpc": None},
              "level": {"angle": 2000, "nmpc": 200}, "p0": {"angle": 0.1, "nmpc": 0.1},
-             "simulations": {"angle": 20000, "nmpc": 1000}, "validation_mc": 5000, "validation_screen": 200,
+             "simulations": {"angle": 20000, "nmpc": 4000}, "validation_mc": 5000, "validation_screen": 200,
              "validation_level": 500, "validation_simulations": 4000, "degraded_instants": 8, "degraded_bridges": 4},
 }
 #: The estimate's resolution: a requirement whose levels' estimate reaches it is reported as bounded by it.
