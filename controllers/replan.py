@@ -41,9 +41,8 @@ NMPC_INTERVALS = 30
 NMPC_MAX_ITERATIONS = 20
 #: Iterations of a re-plan's first attempt from the shifted plan, by solver: a plan feasible there is taken (the next
 #: re-plan starts from it, so the plans are refined period by period, as in a real-time iteration scheme); one that is
-#: not is solved again, to the cap. FATROP's 6: on the bench lowering its plans end 5e-6 s (median) over the converged
-#: ones, and the closed loop lands and takes as long as with converged re-plans (docs/real_time.md, the seventh round).
-#: IPOPT's None: one attempt, to the cap (the re-plan program's).
+#: not is solved again, to the cap. FATROP's 6: the fewest whose closed-loop lowerings take as long as with converged
+#: re-plans (docs/real_time.md, the eighth round). IPOPT's None: one attempt, to the cap (the re-plan program's).
 FIRST_ITERATIONS = {"fatrop": 6, "ipopt": None}
 #: The largest scaled constraint violation of a plan taken over without IPOPT's convergence [-]: on the NLP's
 #: scales, 10 N of tension (scale 100 kN), 5 µm of a displacement (0.05 m), 1e-6 rad of the landing (1e-2): far

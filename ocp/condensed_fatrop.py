@@ -40,8 +40,8 @@ FATROP_RECEDING_OPTIONS = {"mu_init": 1e-6, "bound_push": 1e-5, "barrier_tol_fac
 #: the two stop at the same optimum (at IPOPT's own value FATROP stops measurably short of it; docs/real_time.md).
 FATROP_TOLERANCE = 1e-8
 #: FATROP's options for an optimum solved cold (from a simulated guess, far from it): its own barrier start and push,
-#: and a hundredth of IPOPT's tolerance, where the two optima of a 150-interval mesh agree to 4e-8 s in T and 3e-9 in
-#: the scaled states (at a tenth they are 1.2e-6 s apart, FATROP short of IPOPT's; docs/real_time.md, seventh round).
+#: and a hundredth of IPOPT's tolerance, the loosest at which its optimum is IPOPT's to IPOPT's own accuracy (at a
+#: tenth it stops measurably short; docs/real_time.md, the seventh round).
 FATROP_COLD_OPTIONS = {"tolerance": 1e-9}
 #: FATROP's default cap on its iterations (its `max_iter` option when none is given).
 FATROP_DEFAULT_MAX_ITER = 1000
