@@ -520,6 +520,9 @@ def bench_plc(args: argparse.Namespace) -> dict:
 
 #: The real-time targets of a re-plan, in units of the yardstick S measured in the same run (issue 20).
 REPLAN_TARGET_MEDIAN_S_UNITS, REPLAN_TARGET_MAX_S_UNITS = 2.0, 6.0
+#: How far [s] a first attempt's plan (FATROP stopped at its first iterations, feasible) may end from IPOPT's converged
+#: one: a few times what the bench lowering's re-plans showed (docs/real_time.md, the eighth round).
+FIRST_ATTEMPT_BOUND_S = 1e-2
 
 
 def yardstick_s(repeats: int) -> float:
@@ -611,9 +614,10 @@ def bench_nmpc(args: argparse.Namespace) -> dict:
             both = ok & np.array([r[2] for r in replayed[reference]])
             differences[f"final_time_difference{key}_max_s"] = float(np.max(np.abs(
                 final[both] - np.array([r[3] for r in replayed[reference]])[both]), initial=0.0))
-        if differences["final_time_difference_max_s"] > 1e-3 and name != "fatrop_condensed_first_attempt":
+        bound_s = FIRST_ATTEMPT_BOUND_S if name == "fatrop_condensed_first_attempt" else 1e-3
+        if differences["final_time_difference_max_s"] > bound_s:
             raise BenchmarkError(f"{name}'s re-plans end {differences['final_time_difference_max_s']:.2e} s from "
-                                 "IPOPT's: not the same problem")
+                                 f"IPOPT's, beyond {bound_s:g} s: not the same problem")
         side_by_side[name] = {**_spread(times), "iterations_median": float(np.median(iterations)),
                               "iterations_max": int(iterations.max()), "not_taken": int((~ok).sum()), **differences}
     times = [r.solve_time_s for r in drive.replans]
@@ -698,6 +702,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.study_out is not None and not args.full_study:
         parser.error("--study-out DIR: the full study's folder; give it with --full-study")
+    if args.study_out is not None and (args.study_out.exists() or Path(f"{args.study_out}.checkpoint").exists()):
+        parser.error(f"--study-out {args.study_out}: give a folder that does not exist yet (a study there, or its "
+                     "checkpoint, would be resumed and timed short)")
     names = args.names or list(BENCHMARKS)
     unknown = [n for n in names if n not in BENCHMARKS]
     if unknown:

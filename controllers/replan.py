@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import math
+import time
 from functools import lru_cache
 from typing import NamedTuple
 
@@ -91,8 +92,9 @@ class ShrinkingHorizonPlanner:
         The design bridge's problem on the re-plans' mesh (its intervals): its limits, constraints and scales
         (the numbers change per re-plan).
     max_iterations : int
-        Solver iterations a re-plan may take from a primal-dual start, ≥ 1; from a primal one (the first re-plan,
-        from the design's optimum on its own mesh) twice as many (`iteration_cap`).
+        Solver iterations an attempt may take from a primal-dual start, ≥ 1; from a primal one (the first re-plan,
+        from the design's optimum on its own mesh, and the run from the simulated guess) twice as many
+        (`iteration_cap`). A re-plan makes up to three attempts (`solve`).
     budget_s : float or None
         The wall time a re-plan may take [s] (IPOPT stops there, FATROP's is judged after its call: the re-plan is
         dropped); None: no limit.
@@ -116,9 +118,9 @@ class ShrinkingHorizonPlanner:
         is still `iteration_cap` of the planner's start) and cannot be stopped on time: a re-plan that took longer
         than `budget_s` is late, as IPOPT's stopped there is.
     first_iterations : int or None
-        Iterations of a re-plan's first attempt from a primal-dual start, ≥ 1 (taken if feasible there, else solved
-        again to the cap from the same guess); None: the solver's `FIRST_ITERATIONS`. At or above the cap: one
-        attempt.
+        Iterations of a re-plan's first attempt from a primal-dual start, ≥ 1 (taken if feasible there; stopped there
+        short of a feasible plan, solved again to the cap from the same guess); None: the solver's
+        `FIRST_ITERATIONS`. At or above the cap: no first attempt.
     """
 
     def __init__(self, design: MinimumTimeLowering, max_iterations: int = NMPC_MAX_ITERATIONS,
@@ -206,25 +208,33 @@ class ShrinkingHorizonPlanner:
         Returns
         -------
         CollocationSolution
-            The solver's answer, converged or not (its success); its iterations those of both runs if it ran twice.
+            The solver's answer, converged or not (its success); its iterations and solve time those of every
+            attempt (the first, the run to the cap, the run from the simulated guess) it made.
         """
+        t0 = time.perf_counter()
         # FATROP takes no multipliers: the plan's own, unshifted, only mark its start primal-dual
         inputs = self._inputs(start_s, x0, parameter_vector, transmission_ratio, previous,
                               shifted=self.solver != "fatrop")
         warm = inputs.multipliers is not None
         first = self.first_iterations if warm else None
-        solution = self._solve_nlp(inputs.guess, inputs.problem, inputs.multipliers, first)
-        if first is not None and not self.acceptable(solution) and solution.status != "Maximum_WallTime_Exceeded":
-            spent = solution.iterations  # not feasible at the first attempt's cap: the re-plan to its own
-            solution = self._solve_nlp(inputs.guess, inputs.problem, inputs.multipliers)
-            solution.iterations += spent
-        if warm and not self.acceptable(solution) and solution.status != "Maximum_WallTime_Exceeded":
-            first = solution.iterations  # the plan's states do not fit the estimate (a jump in it): its own guess
+        attempts = [self._solve_nlp(inputs.guess, inputs.problem, inputs.multipliers, first)]
+        if first is not None and attempts[-1].status == "Maximum_Iterations_Exceeded" and self._again(attempts, t0):
+            attempts.append(self._solve_nlp(inputs.guess, inputs.problem, inputs.multipliers))  # stopped short of it
+        if warm and self._again(attempts, t0):  # the plan's states do not fit the estimate (a jump in it)
             old, offset, remaining = self._shifted(start_s, previous)
-            guess = self.simulated_guess(inputs.problem, old, offset, remaining)
-            solution = self._solve_nlp(guess, inputs.problem, None)
-            solution.iterations += first
+            attempts.append(self._solve_nlp(self.simulated_guess(inputs.problem, old, offset, remaining),
+                                            inputs.problem, None))
+        solution = attempts[-1]
+        solution.iterations = sum(a.iterations for a in attempts)
+        solution.solve_time_s = sum(a.solve_time_s for a in attempts)
         return solution
+
+    def _again(self, attempts: list[CollocationSolution], t0: float) -> bool:
+        """Whether a re-plan tries once more: its last attempt is not taken, and neither it nor the whole re-plan is
+        past the wall-time budget."""
+        late = attempts[-1].status == "Maximum_WallTime_Exceeded" or (
+            self.budget_s is not None and time.perf_counter() - t0 >= self.budget_s)
+        return not self.acceptable(attempts[-1]) and not late
 
     def _solve_nlp(self, guess: np.ndarray, problem: MinimumTimeProblem, multipliers: Multipliers | None,
                    cap: int | None = None) -> CollocationSolution:

@@ -127,7 +127,7 @@ def build_replan_program(planner: ShrinkingHorizonPlanner, folder: str | os.Path
         If IPOPT's header or library is missing from the casadi package, no C compiler is found (and no program
         was built earlier for these sources) or the compile fails.
     DesignError
-        If the planner's re-plans are not IPOPT's on the full-space NLP (the program's).
+        If the planner's re-plans are not IPOPT's on the full-space NLP in one attempt (the program's).
     """
     import casadi as ca
 
@@ -135,6 +135,9 @@ def build_replan_program(planner: ShrinkingHorizonPlanner, folder: str | os.Path
         raise DesignError(f"planner: the re-plan program is IPOPT on the full-space NLP, this planner solves the "
                           f"{planner.formulation} NLP by {planner.solver}: build it from ShrinkingHorizonPlanner("
                           "..., formulation='full-space', solver='ipopt')")
+    if planner.first_iterations is not None:
+        raise DesignError(f"planner: the re-plan program solves a re-plan in one attempt, this planner makes a first "
+                          f"one of {planner.first_iterations} iterations: build it with first_iterations=None")
     include, library = _ipopt_parts(_casadi_folder())
     warm = planner.warm_start == "primal-dual" if warm is None else bool(warm)
     solver = _solver(planner, warm)

@@ -270,8 +270,8 @@ class BufferedFunction:
 
 
 #: Condensed transcriptions a process keeps (`CondensedTranscription.of`): a few structures (the re-plans' mesh on a
-#: drive or two), each tens of MB at most.
-BUILT_MAX = 4
+#: drive or two, a study's optima on their first mesh by FATROP), each tens of MB at most.
+BUILT_MAX = 8
 _BUILT = StructureCache(BUILT_MAX)
 
 

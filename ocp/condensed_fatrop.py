@@ -33,7 +33,7 @@ __all__ = ["FAILED", "FATROP_COLD_OPTIONS", "FATROP_DEFAULT_MAX_ITER", "FATROP_R
 #: loosely each barrier problem is solved before the barrier falls (barrier_tol_factor: to 300 μ where its default, as
 #: IPOPT's, is 10 μ; from so close a start the barrier may fall sooner): fewer iterations than its defaults (mu_init
 #: 1e-1) to the same optima, and from a small barrier the first iterations' plans are already near them, which the
-#: re-plans' first attempt takes (`controllers.replan.FIRST_ITERATIONS`; docs/real_time.md, the fourth and seventh
+#: re-plans' first attempt takes (`controllers.replan.FIRST_ITERATIONS`; docs/real_time.md, the fourth and eighth
 #: rounds). FATROP takes no multipliers to start from (its C interface passes a primal guess only).
 FATROP_RECEDING_OPTIONS = {"mu_init": 1e-6, "bound_push": 1e-5, "barrier_tol_factor": 300.0}
 #: FATROP's convergence tolerance [-]: a tenth of IPOPT's on the full-space NLP (`ocp.collocation.IPOPT_OPTIONS`), where

@@ -25,6 +25,7 @@ from dynamics.simulate import model_for
 
 from .collocation import (CollocationSolution, MinimumTimeProblem, Multipliers, RadauTranscription, StructureCache,
                           envelope_derivative, graded_fractions)
+from .condensed import MAX_SLOTS
 from .condensed_fatrop import FatropCondensedTranscription
 from .constraints import (SWITCHABLE, NamedConstraint, brake_tension_limit_N, drum_limits,
                           residual_sway_rad)
@@ -90,7 +91,7 @@ class LoweringSolution:
     Parameters
     ----------
     collocation : CollocationSolution
-        IPOPT's answer on the last mesh.
+        The solver's answer on the last mesh (`MeshRound.solver` says whose).
     schedule : RpmSchedule
         The engine-rpm schedule through the collocation nodes.
     verification : Verification
@@ -100,9 +101,9 @@ class LoweringSolution:
     refinements : int
         Mesh refinements made.
     solve_time_s : float
-        Total IPOPT wall time over the rounds [s].
+        Total wall time of the solvers over the rounds [s].
     iterations : int
-        Total IPOPT iterations over the rounds.
+        Total iterations of the solvers over the rounds.
     history : list of MeshRound
         One entry per mesh round.
     variant : ModelVariant
@@ -389,8 +390,9 @@ class MinimumTimeLowering:
         progress : callable or None
             Called with one line per mesh round.
         max_iterations : int or None
-            Give up (SolveFailed) after this many IPOPT iterations per solve, ≥ 1; None: IPOPT's 800. A
-            sweep over many problems caps it so that an infeasible one fails in seconds.
+            Give up (SolveFailed) after this many iterations per solve, ≥ 1 (each of a mesh's solves: FATROP's
+            and IPOPT's after it); None: the solver's own (IPOPT's 800, FATROP's 1000). A sweep over many problems
+            caps it so that an infeasible one fails in seconds.
         compiled : bool or None
             The first mesh's NLP as generated C (`transcription`; None: where a compiler or its cached library is
             found): for a study that solves many problems on one mesh. A refined mesh is each problem's own, so its
@@ -428,6 +430,9 @@ class MinimumTimeLowering:
         if issues:
             raise InfeasibleLimits(issues)
         fractions = graded_fractions(self.intervals) if fractions is None else np.asarray(fractions, dtype=float)
+        if solver == "fatrop" and fractions.size > MAX_SLOTS:
+            raise InputError(f"intervals [-]: at most {MAX_SLOTS} with solver 'fatrop' (the condensed NLP's inner "
+                             f"solves), got {fractions.size}")
         history, total_time, total_iter = [], 0.0, 0
         previous = warm_start
         problem = self.problem()

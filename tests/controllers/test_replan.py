@@ -41,10 +41,15 @@ def first_plan(design):
     return _first_plan(design, _planner(compiled=False))
 
 
-def _replan_at(planner, plan: Plan, t_s: float, bridge=ODD):
-    """A re-plan at t_s from the plan's state there, nudged (an estimate is never the plan), on an odd bridge."""
+def _replan_arguments(plan: Plan, t_s: float, bridge=ODD) -> tuple:
+    """A re-plan's arguments at t_s: the plan's state there, nudged (an estimate is never the plan), an odd bridge."""
     x = plan.collocation.sample(np.array([t_s - plan.start_s]))[0] * (1.0 + 1e-4)
-    return planner.solve(t_s, x, MinimumTimeLowering(bridge).p_vec, bridge.transmission_ratio, plan)
+    return t_s, x, MinimumTimeLowering(bridge).p_vec, bridge.transmission_ratio, plan
+
+
+def _replan_at(planner, plan: Plan, t_s: float, bridge=ODD):
+    """A re-plan at t_s (`_replan_arguments`)."""
+    return planner.solve(*_replan_arguments(plan, t_s, bridge))
 
 
 @pytest.mark.parametrize("t_s", [6.0, 30.0])

@@ -14,7 +14,7 @@ from ocp import MinimumTimeLowering
 from ocp import condensed
 from ocp.condensed_fatrop import LATE
 
-from .test_replan import ODD, _first_plan, _recorded, _replan_at
+from .test_replan import ODD, _first_plan, _recorded, _replan_arguments, _replan_at
 
 pytestmark = pytest.mark.skipif(not compiled.available(), reason="no C compiler: the condensed intervals are C")
 
@@ -212,6 +212,7 @@ def test_a_warm_re_plan_takes_its_first_attempt_s_feasible_plan(nominal_optimum,
     previous, t_s, bridge = _recorded("first", nominal_optimum[1], planners[0], first_plan)
     cold = _replan_at(staged, previous, t_s, bridge)
     assert cold.success and not cold.warm_started
+    assert cold.iterations == _replan_at(planners[1], previous, t_s, bridge).iterations  # one attempt, as converged
     with pytest.raises(DesignError, match=r"first_iterations \[-\]: .*got 0"):
         _fatrop(first_iterations=0)
 
@@ -232,6 +233,5 @@ def test_a_first_attempt_that_is_not_feasible_is_solved_again_to_the_cap(planner
 
 def _inputs(planner, plan: Plan, t_s: float) -> tuple:
     """`_replan_at`'s re-plan as its solver's arguments: the guess, the problem, the multipliers."""
-    x = plan.collocation.sample(np.array([t_s - plan.start_s]))[0] * (1.0 + 1e-4)
-    inputs = planner.inputs(t_s, x, MinimumTimeLowering(ODD).p_vec, ODD.transmission_ratio, plan)
+    inputs = planner.inputs(*_replan_arguments(plan, t_s))
     return inputs.guess, inputs.problem, inputs.multipliers

@@ -48,7 +48,8 @@ def test_a_replan_on_a_stiffer_lighter_estimate_converges_and_its_plan_holds_on_
     bridge = MinimumTimeLowering(STIFF)
     replan = planner.solve(START_S, x, bridge.p_vec, STIFF.transmission_ratio, plan)
     assert replan.success and planner.acceptable(replan)
-    assert replan.iterations <= planner.iteration_cap(True) + planner.iteration_cap(False)
+    caps = (planner.first_iterations or 0) + planner.iteration_cap(True) + planner.iteration_cap(False)
+    assert replan.iterations <= caps
     # the plan re-simulated on the bridge at tight tolerance, from the same start
     tight = Simulator(STIFF, tolerances=Tolerances(rtol=1e-9, atol=1e-11))
     run = tight.run(_speed_table(replan), t_max_s=replan.final_time_s, initial_state=x, events=())
@@ -79,3 +80,23 @@ def test_the_simulated_guess_is_the_bridge_s_motion_under_the_plan(jump):
     run = tight.run(SpeedTable(breaks, speeds), t_max_s=remaining, initial_state=x, events=())
     reference = np.column_stack([np.interp(t_nodes, run.t_s, run.states[:, k]) for k in range(nx)])
     np.testing.assert_allclose(nodes / inputs.problem.x_scale, reference / inputs.problem.x_scale, atol=2e-2)
+
+
+def test_a_first_attempt_that_fails_short_of_its_cap_goes_to_the_simulated_guess(jump, monkeypatch):
+    """FATROP's first attempt on the jumped estimate ends without inner roots, not at its cap: a run to the cap from
+    the same guess would fail the same way, so the re-plan goes straight to its simulated guess, as IPOPT's one
+    attempt does."""
+    planner, plan, x = jump
+    calls, solve = [], planner._solve_nlp
+
+    def spy(guess, problem, multipliers, cap=None):
+        answer = solve(guess, problem, multipliers, cap)
+        calls.append((cap, multipliers is not None, answer.status))
+        return answer
+
+    monkeypatch.setattr(planner, "_solve_nlp", spy)
+    bridge = MinimumTimeLowering(STIFF)
+    replan = planner.solve(START_S, x, bridge.p_vec, STIFF.transmission_ratio, plan)
+    assert [call[:2] for call in calls] == [(planner.first_iterations, True), (None, False)] and replan.success
+    if planner.first_iterations is not None:
+        assert calls[0][2] != "Maximum_Iterations_Exceeded"

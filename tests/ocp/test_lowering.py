@@ -6,7 +6,7 @@ import pytest
 
 from dynamics.drive import RPM_TO_RAD_S
 from dynamics.survey import highest_constant_rpm
-from dynamics.errors import InputError
+from dynamics.errors import InputError, SimulationError
 from dynamics.model import state
 from dynamics import compiled as compiled_code
 from dynamics.parameters import DEFAULT
@@ -292,3 +292,21 @@ def test_a_fatrop_solve_that_fails_hands_the_mesh_to_ipopt(coarse_optima, monkey
     assert solution.history[0].solver == "ipopt"
     assert solution.collocation.final_time_s == solutions["ipopt"].collocation.final_time_s
     assert solution.iterations == failed[0].iterations + solutions["ipopt"].iterations
+
+
+def test_without_its_compiled_library_fatrop_s_mesh_is_ipopt_s_or_an_error_as_asked(coarse_optima, monkeypatch):
+    """No condensed library (no compiler, none cached): `compiled=None` solves the mesh by IPOPT, `compiled=True`
+    says why not; a mesh beyond the inner solves' slots is refused by name before any work."""
+    problem, solutions = coarse_optima
+
+    def no_library(full, problem_):
+        raise SimulationError("no C compiler found")
+
+    monkeypatch.setattr(FatropCondensedTranscription, "of", staticmethod(no_library))
+    solution = problem.solve(refine=0, compiled=None, solver="fatrop")
+    assert [r.solver for r in solution.history] == ["ipopt"]
+    assert solution.collocation.final_time_s == solutions["ipopt"].collocation.final_time_s
+    with pytest.raises(SimulationError, match="no C compiler"):
+        problem.solve(refine=0, compiled=True, solver="fatrop")
+    with pytest.raises(InputError, match=r"intervals \[-\]: at most 512 with solver 'fatrop'.*got 513"):
+        problem.solve(compiled=True, solver="fatrop", fractions=np.full(513, 1.0 / 513))
