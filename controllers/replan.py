@@ -31,8 +31,8 @@ from .damped_drive import SAMPLE_TIME_S
 from .errors import DesignError, check_number, check_whole_number
 from .estimation import predictor
 
-__all__ = ["FIRST_ITERATIONS", "FORMULATIONS", "NMPC_INTERVALS", "NMPC_MAX_ITERATIONS", "PLAN_FEASIBILITY_TOL", "SOLVERS", "WARM_STARTS",
-           "ReplanInputs", "ShrinkingHorizonPlanner"]
+__all__ = ["FIRST_ITERATIONS", "FORMULATIONS", "NMPC_INTERVALS", "NMPC_MAX_ITERATIONS", "PLAN_FEASIBILITY_TOL", "SOLVERS",
+           "WARM_STARTS", "ReplanInputs", "ShrinkingHorizonPlanner"]
 
 #: Collocation intervals of a re-plan (graded, Radau 3): the coarsest mesh whose plans keep every limit.
 NMPC_INTERVALS = 30

@@ -26,8 +26,8 @@ from .condensed import (
     interval_block,
 )
 
-__all__ = ["FAILED", "FATROP_COLD_OPTIONS", "FATROP_DEFAULT_MAX_ITER", "FATROP_RECEDING_OPTIONS", "FATROP_TOLERANCE", "LATE",
-           "FatropCondensedTranscription", "fatrop_status"]
+__all__ = ["FAILED", "FATROP_COLD_OPTIONS", "FATROP_DEFAULT_MAX_ITER", "FATROP_RECEDING_OPTIONS", "FATROP_TOLERANCE",
+           "LATE", "FatropCondensedTranscription", "fatrop_status"]
 
 #: FATROP's barrier and push off the bounds from a re-plan's primal guess (the shifted plan, near the optimum), and how
 #: loosely each barrier problem is solved before the barrier falls (barrier_tol_factor: to 300 μ where its default, as

@@ -438,18 +438,19 @@ class MinimumTimeLowering:
         problem = self.problem()
         for round_ in range(refine + 1):
             transcription = self.transcription(fractions, compiled if round_ == 0 else False)
-            condensed = self._condensed(transcription, problem, compiled) if round_ == 0 and solver == "fatrop" else None
+            fatrop = round_ == 0 and solver == "fatrop"
+            condensed = self._condensed(transcription, problem, compiled) if fatrop else None
             attempts = self._solve_mesh(transcription, condensed, problem, previous, max_iterations)
             collocation = attempts[-1]
-            total_time += sum(a.solve_time_s for a in attempts)
-            total_iter += sum(a.iterations for a in attempts)
+            round_time, round_iter = sum(a.solve_time_s for a in attempts), sum(a.iterations for a in attempts)
+            total_time += round_time
+            total_iter += round_iter
             if not collocation.success:
                 raise SolveFailed(diagnose_failure(self, collocation), collocation.status)
             schedule = self.schedule(collocation)
             verification = self.verify(schedule)
             history.append(MeshRound(int(fractions.size), collocation.final_time_s, verification.lowering_time_s,
-                                     verification.max_relative_violation, sum(a.iterations for a in attempts),
-                                     sum(a.solve_time_s for a in attempts),
+                                     verification.max_relative_violation, round_iter, round_time,
                                      "fatrop" if condensed is not None and len(attempts) == 1 else "ipopt"))
             if progress:
                 progress(f"mesh {fractions.size} intervals: T = {collocation.final_time_s:.3f} s, re-simulated "
