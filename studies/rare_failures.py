@@ -38,8 +38,8 @@ BUDGETS = {
               "simulations": {"angle": 1000, "nmpc": 20}, "validation_mc": 600, "validation_screen": 100,
               "validation_level": 150, "validation_simulations": 1000, "degraded_instants": 3, "degraded_bridges": 1},
     "full": {"search": {"angle": 2000, "nmpc": 200}, "screen": {"angle": None, "nmpc": None},
-             "level": {"angle": 2000, "nmpc": 200}, "p0": {"angle": 0.1, "nmpc": 0.1},
-             "simulations": {"angle": 20000, "nmpc": 4000}, "validation_mc": 5000, "validation_screen": 200,
+             "level": {"angle": 2000, "nmpc": 2000}, "p0": {"angle": 0.1, "nmpc": 0.1},
+             "simulations": {"angle": 20000, "nmpc": 20000}, "validation_mc": 5000, "validation_screen": 200,
              "validation_level": 500, "validation_simulations": 4000, "degraded_instants": 8, "degraded_bridges": 4},
 }
 #: The estimate's resolution: a requirement whose levels' estimate reaches it is reported as bounded by it.
