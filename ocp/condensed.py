@@ -120,7 +120,7 @@ def interval_pieces(problem: MinimumTimeProblem, C: np.ndarray, bounded: np.ndar
 #: keeps a root only for the very numbers it was found for, so sharing one costs time, never correctness. One
 #: solve of a transcription at a time (the slots are shared by a process's threads; the scratch is each thread's).
 MAX_SLOTS = 512
-_slots_taken = [0]
+_slots_taken = [0, 0]  # the next free slot, the takes so far
 _DRIVER = Path(__file__).with_name("native") / "condensed_interval.c"
 #: The driver's exported functions (condensed_<name>).
 INTERVAL_FUNCTIONS = ("value", "root", "jacobian", "adjoint", "hessian", "vjp")
@@ -186,14 +186,17 @@ def interval_library(problem: MinimumTimeProblem, C: np.ndarray, bounded: np.nda
 
 
 def take_slots(count: int) -> int:
-    """The first of `count` consecutive slots of the C driver for one transcription's intervals (`MAX_SLOTS`)."""
+    """The tag of the first of `count` consecutive slots of the C driver for one transcription's intervals: its
+    number (the slots wrap around after `MAX_SLOTS`) plus MAX_SLOTS times this take's, so that the driver reuses a
+    root only within the take, never one a run before the wrap left (the same iterates as on fresh slots)."""
     if count > MAX_SLOTS:
         raise ValueError(f"intervals: at most {MAX_SLOTS} (the condensed intervals' C driver's slots), got {count}")
     if _slots_taken[0] + count > MAX_SLOTS:
         _slots_taken[0] = 0
-    first = _slots_taken[0]
+    first, take = _slots_taken[0], _slots_taken[1]
     _slots_taken[0] += count
-    return first
+    _slots_taken[1] += 1
+    return first + MAX_SLOTS * take
 
 
 def interval_block(functions: dict[str, ca.Function], variables: np.ndarray, q: ca.MX, guess: ca.MX, slots: ca.MX,

@@ -4,7 +4,8 @@
  *
  * z = (T, x_k, u_k, x_{k+1}) scaled, its first NY entries y = (T, x_k, u_k) are what Z depends on; q the
  * interval's constants (its mesh fraction, the model parameters, the scales); Zg the guess of Z; slot the
- * interval's number. The residual's pieces come from CasADi-generated SX functions (cond_newton, cond_outputs,
+ * interval's slot tag: its slot's number plus MAX_SLOTS times the take it belongs to (ocp/condensed.py take_slots),
+ * so that a root is reused only within one take, never from a take the slots wrapped around from. The residual's pieces come from CasADi-generated SX functions (cond_newton, cond_outputs,
  * cond_first, cond_second, compiled beside this file; the sizes in condensed_sizes.h):
  *
  *   Z_y = -G_Z^-1 G_y,   J = r_z + r_Z Z_y (on y's columns),
@@ -46,6 +47,7 @@ int cond_second(const casadi_real** arg, casadi_real** res, casadi_int* iw, casa
 
 typedef struct {
     int valid, converged, sensitive; /* sensitive: Zy, rZ, rz hold the first derivatives at Z */
+    double taken;                    /* the take whose root the slot holds */
     double z[NZ], q[NQ], Zg[NC], Z[NC], LU[NC * NC], Zy[NC * NY], rZ[NR * NC], rz[NR * NZ];
     int piv[NC];
 } Slot;
@@ -173,9 +175,9 @@ WIDE static int newton(Slot* s, double* Z, const double* z, const double* q) {
  * sensitivities (when it was found from the same q and Zg: within one NLP solve), else from Zg; k a valid slot
  * (INPUTS checks it). 0 if found. A root is only ever reused for the same guess: the collocation equations may have
  * other roots far from the guess. */
-static int root(int k, const double* z, const double* q, const double* Zg) {
+static int root(int k, double taken, const double* z, const double* q, const double* Zg) {
     Slot* s = &slots[k];
-    int same = s->valid && !memcmp(s->q, q, sizeof s->q) && !memcmp(s->Zg, Zg, sizeof s->Zg);
+    int same = s->valid && s->taken == taken && !memcmp(s->q, q, sizeof s->q) && !memcmp(s->Zg, Zg, sizeof s->Zg);
     if (same && !memcmp(s->z, z, sizeof s->z)) return !s->converged;
     double Z[NC];
     memcpy(Z, same ? s->Z : Zg, sizeof Z);
@@ -194,6 +196,7 @@ static int root(int k, const double* z, const double* q, const double* Zg) {
     memcpy(s->z, z, sizeof s->z);
     memcpy(s->q, q, sizeof s->q);
     memcpy(s->Zg, Zg, sizeof s->Zg);
+    s->taken = taken;
     s->valid = 1;
     s->sensitive = 0;
     s->converged = !failed;
@@ -223,9 +226,10 @@ static int finite_or(double* out, int size, double fill) {
  * reads), or the call fails (fill NAN: the root and the adjoint). */
 #define INPUTS(size, fill)                                                                      \
     const double *z = given(arg[0]), *q = given(arg[1]), *Zg = given(arg[2]);                  \
-    int k = (int)given(arg[3])[0];                                                              \
-    if (k < 0 || k >= MAX_SLOTS) return 1;                                                      \
-    if (root(k, z, q, Zg)) return isnan(fill) ? 1 : unusable(res[0], (size), (fill));           \
+    double tag = given(arg[3])[0];                                                              \
+    if (!(tag >= 0.0 && tag < 9007199254740992.0) || tag != floor(tag)) return 1;               \
+    int k = (int)fmod(tag, MAX_SLOTS);                                                          \
+    if (root(k, floor(tag / MAX_SLOTS), z, q, Zg)) return isnan(fill) ? 1 : unusable(res[0], (size), (fill)); \
     Slot* s = &slots[k];
 
 /* The sensitivities Z_y (NC x NY) and the first-derivative pieces r_Z, r_z at the slot's root, kept in it. */

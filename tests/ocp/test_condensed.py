@@ -16,7 +16,7 @@ from ocp.collocation import (
     transcription_blocks,
     variable_layout,
 )
-from ocp.condensed import interval_library, take_slots
+from ocp.condensed import MAX_SLOTS, interval_library, take_slots
 
 pytestmark = pytest.mark.skipif(not compiled.available(), reason="no C compiler: the condensed intervals are C")
 
@@ -224,3 +224,27 @@ def test_a_buffered_call_is_the_function_s_call_and_a_failed_evaluation_raises(i
         functions["root"](bad, q, guess, slot)
     with pytest.raises(RuntimeError, match="evaluation failed"):
         BufferedFunction(functions["root"])(bad, q, guess, slot)
+
+
+def test_a_root_is_reused_only_within_its_take_never_after_the_slots_wrap(interval):
+    """A slot holds its last root and starts Newton from it for the same constants and guess: within one take (one
+    NLP solve's) that is the point. Once the slots wrap around, the same slot number in a new take starts from the
+    guess, as a never-used slot does, so a run's iterates never depend on an earlier run's (which they did when
+    the slot was its number alone)."""
+    _, _, _, functions, z, q, guess, _ = interval
+    moved = z + 1e-4 * np.cos(np.arange(z.size))
+
+    def root(slot: int, point: np.ndarray) -> np.ndarray:
+        return np.array(functions["root"](point, q, guess, float(slot))).ravel()
+
+    first = take_slots(1)
+    root(first, z)
+    within = root(first, moved)  # Newton from the root the slot holds
+    tag = take_slots(1)
+    while tag % MAX_SLOTS != first % MAX_SLOTS:  # the slots wrap around to the same number
+        tag = take_slots(1)
+    again = root(tag, moved)
+    fresh = root(take_slots(1), moved)
+    np.testing.assert_array_equal(again, fresh)
+    assert not np.array_equal(within, fresh)  # the start matters: a reused root would show
+    np.testing.assert_allclose(within, fresh, atol=1e-9)
