@@ -223,7 +223,7 @@ class AutomationDrive:
                                              self.compiled_code)
         return ClosedLoop(self.simulator, self.sensors, None, controller, self.safety(), self.actuator, self.seed,
                           self.faults, self.sample_time_s, compiled_code=self.compiled_code,
-                          runner=CompiledRunner(self.compiled_loop))
+                          runner=CompiledRunner(self.compiled_loop), engine_rpm_max=self.limits.engine_rpm_max)
 
 
 def verify_automation(drive, wind: WindSeries | None = None, initial_state: np.ndarray | None = None,

@@ -70,7 +70,10 @@ __all__ = ["CompiledLoop", "CompiledRunner", "unsupported"]
 _MAX_ARGS, _MAX_FAULTS, _QUEUE, _MAX_INSTRUMENTS, _MAX_MEASURED = 32, 8, 64, 16, 16  # as closed_loop.c
 _MAX_STATE = 32  # as dop853.c
 _MAX_LATCHES = 4  # as closed_loop.c
-_LATCHES = ("landed", "tripped")  # the safety layer's latches a controller's rules read (SafetyLayer.landed, tripped)
+_END_LATCHES = ("landed", "tripped")  # the safety layer's latches after which a run may settle (SafetyLayer.landed, tripped)
+#: The safety layer's memory entries whose rise ends an NMPC's segment, for its rules to read: its end latches and
+#: its mode (a degraded one's code is ≥ 1, never back to nominal's 0: the fallback's handover).
+_LATCHES = _END_LATCHES + ("mode",)
 _FAULT_CODES = {"freeze": 0, "stuck": 0, "dropout": 1, "spike": 2, "lost_counts": 3}
 _FAILURES = {1: f"more than {dop853.MAX_STEPS} steps in a sample", 2: "the step size fell below round-off",
              3: "the model's right-hand side or outputs are not finite", 4: "bad arguments (a bug)",
@@ -148,7 +151,8 @@ class _Loop(ctypes.Structure):
                 ("limit_rad_s2", ctypes.c_double), ("brake_rad_s", ctypes.c_double),
                 ("rpm_to_rad_s", ctypes.c_double), ("n_latches", ctypes.c_int),
                 ("latch_at", ctypes.c_int * _MAX_LATCHES), ("n_end_latches", ctypes.c_int), ("rest_s", ctypes.c_double),
-                ("at_rest", ctypes.c_double), ("not_before_s", ctypes.c_double)]
+                ("at_rest", ctypes.c_double), ("not_before_s", ctypes.c_double), ("estimated_ratio", ctypes.c_int),
+                ("rpm_max", ctypes.c_double)]
 
 
 class _State(ctypes.Structure):
@@ -268,6 +272,9 @@ def unsupported(loop: ClosedLoop) -> str | None:
         for read in (names, PRESTART_INSTRUMENTS):
             _Native(_signals(loop, read))
         _native(loop.controller.function), _native(safety_function()), _native(supervisor_function())
+        fallback = getattr(loop.controller, "fallback", None)
+        if fallback is not None:
+            _native(fallback.function)
     except SimulationError as exc:
         return str(exc)
     return None
@@ -518,6 +525,7 @@ class CompiledLoop:
         self._supervisor = _native(supervisor_function())
         controller.reset()
         self._replanning = not isinstance(controller, AngleScheduleController)  # the NMPC: rows of its plan's values
+        self._fallback = None  # the NMPC's fallback law in the law's slot, once it has taken over
         self._law_config = np.zeros(0) if self._replanning else np.ascontiguousarray(controller.config, dtype=float)
         latches = (ctypes.c_int * _MAX_LATCHES)(*(_INDEX[name] for name in _LATCHES))
         self._safety_config = self.layer.config.vector()
@@ -551,7 +559,8 @@ class CompiledLoop:
             _pointer(self._p), int(loop.actuator.engine_path), STATE_INDEX["drum_speed_rad_s"],
             controller.design_transmission_ratio, plant.params.transmission_ratio, loop.actuator.time_constant_s,
             top, limit, BRAKE_ENGAGE_RAD_S, RPM_TO_RAD_S, len(_LATCHES) if self._replanning else 0, latches,
-            len(_LATCHES) if end_when_settled else 0, loop.settled_rest_s, _AT_REST, loop.settled_not_before_s)
+            len(_END_LATCHES) if end_when_settled else 0, loop.settled_rest_s, _AT_REST, loop.settled_not_before_s,
+            int(loop.estimator is not None), loop.engine_rpm_max)
         self._state = _State(0.0)
         self._state.rest_since = math.nan
         self._state.x[:N_STATE] = x0
@@ -631,15 +640,31 @@ class CompiledLoop:
 
     def _replanning_ticks(self, end_s: float) -> None:
         """An NMPC's ticks to end_s: at each segment's first tick its rules, then the C ticks of its plan to the next
-        tick the rules act at (one tick if a re-plan is due: it is made after that tick, on its estimate)."""
+        tick the rules act at (one tick if a re-plan is due: it is made after that tick, on its estimate); once its
+        fallback has taken over, the fallback's law in the law's slot to end_s."""
         controller = self.loop.controller
         while self.t_s < end_s - 1e-12 and not self.finished:
             t_s = self.t_s
             due = controller.begin_tick(t_s, self.layer)
+            if controller.handed_over:
+                self._hand_over(controller.fallback)
+                self._ticks(end_s)
+                continue
             self._ticks(math.inf, controller.law_config(self._segment_times(end_s, controller.acts_at, due)))
             if due:
                 self._hand_back_estimate()
                 controller.replan(t_s, self.loop.estimator)
+
+    def _hand_over(self, fallback: AngleScheduleController) -> None:
+        """The fallback's law in the law's slot, its one config every tick (its memory is the tracking law's), the
+        command turned into rpm with the design's ratio, as the Python ticks turn it."""
+        if self._fallback is not None:
+            return
+        self._fallback = _native(fallback.function)
+        self._law_config = np.ascontiguousarray(fallback.config, dtype=float)
+        self._c.law, self._c.law_config = self._fallback.part, _pointer(self._law_config)
+        self._c.law_rows, self._c.law_width, self._state.law_row = 0, self._law_config.size, 0
+        self._c.estimated_ratio = 0
 
     def _segment_times(self, end_s: float, acts_at, single: bool) -> np.ndarray:
         """The ticks' times from `t_s` (as C counts them: a tick on, the last at the horizon) to end_s, the first

@@ -52,6 +52,14 @@ class Tick(NamedTuple):
     vector: np.ndarray
 
 
+def _drive_ratio(controller, estimator) -> float:
+    """The ratio [-] a command is turned into engine rpm with: the estimator's, or the design's where there is none
+    or the controller has handed over to a law that uses nothing of it (an NMPC's fallback)."""
+    if estimator is None or getattr(controller, "handed_over", False):
+        return controller.design_transmission_ratio
+    return estimator.transmission_ratio
+
+
 class Controller(Protocol):
     """A controller of the loop: the instruments it reads (in their noise order), a reset, a step."""
 
@@ -370,6 +378,9 @@ class ClosedLoop:
         How long the interlock reads at rest [s].
     compiled_code : bool or None
         `dynamics.compiled.function`'s choice for the signals and the safety layer.
+    engine_rpm_max : float
+        The engine-rpm setpoint's limiter [rpm] on the engine path: the drive command is never above it, whatever
+        the ratio it was turned into rpm with (a PLC's output limiter, IEC 61131-3 LIMIT); inf: none.
     runner : callable or None
         Another runner of the whole loop in place of the Python ticks, e.g. `controllers.compiled_loop.CompiledRunner`
         (the ticks in C, the same result): ``runner(loop, horizon_s, wind, initial_state, prestart,
@@ -389,11 +400,13 @@ class ClosedLoop:
     prestart_window_s: float = PRESTART_WINDOW_S
     compiled_code: bool | None = None
     runner: Callable | None = None
+    engine_rpm_max: float = math.inf
     result: LoopResult | None = field(default=None, init=False)
 
     def __post_init__(self) -> None:
         check_number("sample_time_s", "s", self.sample_time_s, 0.0, 1.0, low_open=True)
         check_number("prestart_window_s", "s", self.prestart_window_s, 0.0, 600.0, low_open=True)
+        check_number("engine_rpm_max", "rpm", self.engine_rpm_max, 0.0, math.inf, low_open=True, high_open=False)
         if self.runner is not None and not callable(self.runner):
             raise DesignError(f"runner: None (the Python ticks) or a callable runner of the loop (controllers."
                               f"compiled_loop.CompiledRunner), got {self.runner!r}")
@@ -474,8 +487,8 @@ class ClosedLoop:
             supervised = layer.supervise(t, tick.vector)
             command, done = controller.step(Tick(t, readings, supervised), estimator, layer)
             safe = layer.step(t, tick.vector, command, done)
-            ratio = controller.design_transmission_ratio if estimator is None else estimator.transmission_ratio
-            drive = safe * ratio / RPM_TO_RAD_S if engine else safe
+            drive = min(safe * _drive_ratio(controller, estimator) / RPM_TO_RAD_S, self.engine_rpm_max) if engine \
+                else safe
             sent[0] = drive
             self._record(t, tick.vector, supervised, command, safe, drive)
             return self.actuator.plant_rad_s2(drive, x[speed_index], params.transmission_ratio, h)

@@ -56,10 +56,12 @@ from .estimation import (
 from .faults import Fault, FaultEvent
 from .instruments import SENSORS, Sensor, check_sensors
 from .loop import ClosedLoop, LoopResult, Tick, check_loop_inputs
+from .plc import ANGLE_LAW_INSTRUMENTS, LAW_MEMORY, AngleScheduleController
+from .redundancy import INCLINOMETER_LOST_SPEED_FRACTION, RedundancyConfig
 from .replan import NMPC_INTERVALS, NMPC_MAX_ITERATIONS, ShrinkingHorizonPlanner
 from .safety import READING_INSTRUMENTS, OperatingRange, SafetyLayer, split_readings
 
-__all__ = ["CREEP_RAD_S", "LAST_REPLAN_S", "NMPC_INTERVALS", "NMPC_MAX_ITERATIONS", "NMPC_PERIOD_S", "REPLAN_BUDGETS",
+__all__ = ["CREEP_RAD_S", "HANDOVER_MODES", "LAST_REPLAN_S", "NMPC_INTERVALS", "NMPC_MAX_ITERATIONS", "NMPC_PERIOD_S", "REPLAN_BUDGETS",
            "TRACKING_CONFIG", "TRACKING_GAIN_PER_S", "FilterInTheLoop", "NmpcController", "NmpcDrive", "NmpcState",
            "Plan", "Replan", "ShrinkingHorizonPlanner", "estimator_for", "tracking_law_function"]
 
@@ -88,6 +90,14 @@ REPLAN_BUDGETS = {
 #: is read (the drive's lag) [s], the plan's end [s], its drum speed that far ahead [rad/s], its drum angle [rad], the
 #: top drum speed the command may ask [rad/s] (`NmpcController.top_speed_rad_s`).
 TRACKING_CONFIG = ("lead_s", "plan_end_s", "speed_ahead_rad_s", "angle_rad", "top_speed_rad_s")
+#: The degraded modes (`controllers.MODES`) in which a fail-operational NMPC hands over to its fallback, the angle law
+#: on its design's angle-indexed schedule: those that lose an instrument its filter or its tracking law reads (the
+#: filter has taken the failed instrument's samples by the time the fault is named, and its estimate starts every
+#: re-plan). The chassis inclinometer (`chassis_level`) feeds only the safety layer's substitute: on its loss the
+#: NMPC goes on.
+HANDOVER_MODES = ("load_pin_lost", "inclinometer_lost", "encoder_lost")
+#: The instruments the NMPC's own rules and law read, after its filter's: the drum speed and index mark.
+_CONTROLLER_INSTRUMENTS = ("drum_speed", "drum_index")
 _RATIO_INDEX = PARAMETER_NAMES.index("transmission_ratio")
 _RULE_TOLERANCE_S = 1e-9  # a tick this close before a takeover or a re-plan time is at it (the ticks' sums round)
 
@@ -314,6 +324,8 @@ class NmpcState:
         The run's re-plans.
     estimates : list of tuple
         (t_s, the filter's factors) at each re-plan.
+    handed_over_s : float
+        The tick the fallback took over at [s] (inf: it has not).
     """
 
     plan: Plan
@@ -324,6 +336,7 @@ class NmpcState:
     top_from_s: float
     replans: list[Replan] = field(default_factory=list)
     estimates: list[tuple[float, dict[str, float]]] = field(default_factory=list)
+    handed_over_s: float = math.inf
 
 
 def tracking_law_function() -> ca.Function:
@@ -336,16 +349,17 @@ def tracking_law_function() -> ca.Function:
     `TRACKING_GAIN_PER_S` times the drum encoder's error against the planned angle where the encoder reads and the
     plan asks for speed, the catch-up cut at the top speed (a drum behind a plan at its top speed is not run past the
     engine's limit; a plan's own speed above it, made on another ratio, is followed), floored at the creep within a
-    lag of the plan's end, else at zero. Never done (the landing is the safety layer's latch); no memory (the plan is
-    the controller's).
+    lag of the plan's end, else at zero. Never done (the landing is the safety layer's latch). Its memory is the angle
+    law's (`controllers.plc.LAW_MEMORY`), passed on unchanged: the plan is the controller's state, and the fallback
+    takes over the law's slot with the same memory.
 
     Returns
     -------
     casadi.Function
-        ``tmm3m_nmpc_tracking_law``: the command, done (0) and the (empty) memory.
+        ``tmm3m_nmpc_tracking_law``: the command, done (0) and the memory as it came.
     """
     t, readings = ca.SX.sym("t"), ca.SX.sym("readings", 3 * len(READING_INSTRUMENTS))
-    memory, config = ca.SX.sym("memory", 0), ca.SX.sym("config", len(TRACKING_CONFIG))
+    memory, config = ca.SX.sym("memory", len(LAW_MEMORY)), ca.SX.sym("config", len(TRACKING_CONFIG))
     lead_s, end_s, speed_ahead, angle, top = ca.vertsplit(config)
     encoder, valid, _ = split_readings(readings)["encoder"]
     tracked = ca.if_else(ca.logic_and(valid > 0.5, speed_ahead > 0.0),
@@ -382,7 +396,7 @@ def _reached(t_s: float, when_s: float) -> bool:
 class NmpcController:
     """The shrinking-horizon NMPC as the loop's controller: re-plans once a period, tracks the plan every tick.
 
-    A tick is the rules (`begin_tick`: the takeover, the drop, whether a re-plan is due), the re-plan if due
+    A tick is the rules (`begin_tick`: the takeover, the drop, the handover, whether a re-plan is due), the re-plan if due
     (`replan`, on the estimate after the tick's update; it takes over a period later, so the tick's command does
     not depend on it) and the tracking law (`tracking_law_function` on the plan's values, `law_config`). `step`
     does the three for the Python ticks; the C loop (`controllers.compiled_loop.CompiledLoop`) ticks the law in C on
@@ -403,18 +417,22 @@ class NmpcController:
         The model the prediction over a period uses.
     design_transmission_ratio : float
         The ratio the command is turned into engine rpm with, without an estimate [-].
+    fallback : AngleScheduleController or None
+        Fail-operational: the law that takes over once the safety layer enters one of `HANDOVER_MODES` (no re-plan
+        after); its instruments are read too. None: a fault's mode changes nothing here (the safety layer stops).
     """
 
-    instruments = ("drum_speed", "drum_index")
-
     def __init__(self, design: LoweringSolution, planner: ShrinkingHorizonPlanner, actuator: Actuator,
-                 period_s: float, variant, design_transmission_ratio: float) -> None:
+                 period_s: float, variant, design_transmission_ratio: float,
+                 fallback: AngleScheduleController | None = None) -> None:
         self.design, self.planner, self.actuator, self.period_s = design, planner, actuator, period_s
-        self.design_transmission_ratio = design_transmission_ratio
+        self.design_transmission_ratio, self.fallback = design_transmission_ratio, fallback
+        extra = () if fallback is None else tuple(n for n in fallback.instruments
+                                                  if n not in INSTRUMENTS + _CONTROLLER_INSTRUMENTS)
+        self.instruments = _CONTROLLER_INSTRUMENTS + extra  # after the filter's, in their noise order
         self.steps = round(period_s / SAMPLE_TIME_S)
         self.predict = _prediction(variant, self.steps)
         self.function, self._law = _tracking_law()
-        self.memory = np.zeros(0)  # the law's: none (the plan is the controller's state)
         self.reset()
 
     def reset(self) -> None:
@@ -423,6 +441,7 @@ class NmpcController:
         The tracking law's top speed is the design ratio's until a re-plan brings another ratio.
         """
         top = self.top_speed_rad_s(self.design_transmission_ratio)
+        self.memory = np.zeros(len(LAW_MEMORY))  # the fallback's, from rest (the tracking law passes it on)
         self.state = NmpcState(Plan(0.0, self.design.collocation), None, self.period_s, top, top, math.inf)
         self.planner.prepare(self.state.plan)  # the first re-plan's warm start, before the run
 
@@ -466,15 +485,25 @@ class NmpcController:
         """
         if self.begin_tick(tick.t_s, safety):
             self.replan(tick.t_s, estimator)
+        if self.handed_over:
+            command, done, self.memory = self.fallback.evaluate(tick.t_s, tick.vector, self.memory)
+            return command, done
         out = self._law(tick.t_s, tick.vector, self.memory, self.law_config(np.array([tick.t_s]))[0])
         return float(out[0]), False
 
+    @property
+    def handed_over(self) -> bool:
+        """The fallback has taken over (`HANDOVER_MODES`): its law ticks, no re-plan is made."""
+        return math.isfinite(self.state.handed_over_s)
+
     def begin_tick(self, t_s: float, safety: SafetyLayer) -> bool:
-        """The NMPC's rules at a tick, before its command: the takeover, the drop, whether a re-plan is due.
+        """The NMPC's rules at a tick, before its command: the takeover, the drop, the handover, the re-plan's due.
 
         The pending plan takes over at its start; once the safety layer has tripped or refused the start the
-        pending plan is dropped, and no re-plan is made once tripped, refused (the drum is held) or landed; else a
-        re-plan is due once a period, unless the plan ends within `LAST_REPLAN_S` of its takeover.
+        pending plan is dropped, and no re-plan is made once tripped, refused (the drum is held) or landed; with a
+        fallback, once the safety layer is in one of `HANDOVER_MODES` the fallback takes over for the rest of the
+        run, the pending plan dropped, no re-plan after; else a re-plan is due once a period, unless the plan ends
+        within `LAST_REPLAN_S` of its takeover.
 
         Parameters
         ----------
@@ -493,6 +522,10 @@ class NmpcController:
             s.plan, s.pending = s.pending, None
         if safety.tripped or safety.refused:
             s.pending, s.next_s = None, math.inf
+            return False
+        if self.fallback is not None and not self.handed_over and safety.mode in HANDOVER_MODES:
+            s.pending, s.next_s, s.handed_over_s = None, math.inf, t_s
+        if self.handed_over:
             return False
         if safety.landed:
             s.next_s = math.inf
@@ -603,8 +636,8 @@ class NmpcDrive:
         The instruments the filter is tuned for (its R and delays); None: `sensors` (a noise-free run gives
         perfect `sensors` and the real ones here).
     faults : tuple of Fault
-        Instrument faults injected into the run (`controllers.faults`): the safety layer names them, stops the
-        drum at the design's deceleration limit and holds it; no re-plan after.
+        Instrument faults injected into the run (`controllers.faults`): the safety layer names them and enters its
+        mode (`fail_operational`), or stops the drum at the design's deceleration limit and holds it.
     site : Parameters or None
         The design bridge as placed on the site, as surveyed before the lowering (its slope from the chassis
         inclinometer at rest, its ground, the anemometer's mean wind): the filter's and the re-plans' model;
@@ -618,6 +651,10 @@ class NmpcDrive:
         Who ticks the loop (`controllers.compiled_loop.CompiledRunner`): None: C where it can run (the same run, the
         re-plans in Python between its segments), else Python; False: Python (the reference); True: C or
         SimulationError.
+    fail_operational : bool
+        One lost instrument is a degraded mode of the safety layer (`controllers.MODES`), and in one of
+        `HANDOVER_MODES` the angle law on the design's angle-indexed schedule takes over (`fallback`) to the
+        landing, as the automation (`AutomationDrive`) does without its damping loop; False: every fault stops.
 
     Attributes
     ----------
@@ -639,6 +676,7 @@ class NmpcDrive:
     operating_range: OperatingRange = field(default_factory=OperatingRange)
     replan_budget: str = "wall_time"
     compiled_loop: bool | None = None
+    fail_operational: bool = True
 
     def __post_init__(self) -> None:
         self._check()
@@ -646,13 +684,31 @@ class NmpcDrive:
         self.planner = ShrinkingHorizonPlanner(MinimumTimeLowering(self.model_params, schedule.limits,
                                                                    intervals=self.intervals), self.max_iterations,
                                                self.period_s if self.replan_budget == "wall_time" else None)
+        self.angle_schedule = AngleSchedule.from_solution(self.design)
         self.controller = NmpcController(self.design, self.planner, self.actuator, self.period_s,
-                                         self.simulator.variant, schedule.params.transmission_ratio)
+                                         self.simulator.variant, schedule.params.transmission_ratio,
+                                         self.fallback() if self.fail_operational else None)
         self.result: LoopResult | None = None
+
+    def fallback(self) -> AngleScheduleController:
+        """The law a fail-operational NMPC hands over to: the angle law on the design's angle-indexed schedule.
+
+        It has no damping loop and reads its table ahead by the drive's lag and the inclinometer's delay
+        (`AutomationDrive.lag_s`); its tables are in its config (`angle_law_table_function`): one generated code for
+        every design.
+
+        Returns
+        -------
+        AngleScheduleController
+            The law.
+        """
+        lag_s = self.actuator.time_constant_s + self.sensors["span_inclinometer"].delay_s
+        return AngleScheduleController(self.angle_schedule, None, lag_s, SAMPLE_TIME_S, tables_in_config=True)
 
     def _check(self) -> None:
         """Refuse bad parts before the planner is built, each named with what is allowed."""
         check_number("period_s", "s", self.period_s, 0.2, 1.0)
+        check_flag("fail_operational", self.fail_operational)
         ticks = self.period_s / SAMPLE_TIME_S
         if abs(ticks - round(ticks)) > 1e-9:
             raise DesignError(f"period_s [s]: a whole number of {SAMPLE_TIME_S * 1e3:g} ms ticks in [0.2, 1], got "
@@ -664,8 +720,9 @@ class NmpcDrive:
         if not isinstance(self.design, LoweringSolution):
             raise DesignError(f"design: a LoweringSolution (MinimumTimeLowering(...).solve()), got "
                               f"{type(self.design).__name__}")
-        self.faults = check_loop_inputs(self.simulator, self.sensors, INSTRUMENTS + NmpcController.instruments,
-                                        self.actuator, self.seed, self.faults, operating_range=self.operating_range)
+        read = INSTRUMENTS + _CONTROLLER_INSTRUMENTS + (ANGLE_LAW_INSTRUMENTS if self.fail_operational else ())
+        self.faults = check_loop_inputs(self.simulator, self.sensors, tuple(dict.fromkeys(read)), self.actuator,
+                                        self.seed, self.faults, operating_range=self.operating_range)
         if self.tuning is not None:
             check_sensors(self.tuning, INSTRUMENTS, self.simulator.variant)
         if self.site is not None:
@@ -683,8 +740,12 @@ class NmpcDrive:
 
     @property
     def horizon_s(self) -> float:
-        """How long a run is simulated [s]: the design's time and the tail (a slow bridge still lands)."""
-        return float(self.design.schedule.duration_s) + AUTOMATION_TAIL_S
+        """How long a run is simulated [s]: the design's time and the tail (a slow bridge still lands).
+
+        Fail-operational, the design's time at the slowest degraded mode's speed.
+        """
+        slowest = INCLINOMETER_LOST_SPEED_FRACTION if self.fail_operational else 1.0
+        return float(self.design.schedule.duration_s) / slowest + AUTOMATION_TAIL_S
 
     @property
     def replans(self) -> list[Replan]:
@@ -706,7 +767,8 @@ class NmpcDrive:
 
         The safety layer latches the landing read ahead by the inclinometer's delay (a plan that still asks for
         speed at horizontal would coast on the drive's lag until the brake sets), and stops at the design's
-        ramp limit.
+        ramp limit; fail-operational, its degraded modes' speed limits are fractions of the angle schedule's top
+        speed (`AutomationDrive.safety`'s, without a damping loop: none without the load pin).
 
         Returns
         -------
@@ -715,14 +777,18 @@ class NmpcDrive:
         """
         design = self.design.schedule.params
         sim_design = Simulator(self.model_params, self.simulator.variant)
-        lead = self.sensors["span_inclinometer"].delay_s * _span_per_drum(self.design)
+        lead = self.sensors["span_inclinometer"].delay_s * self.angle_schedule.span_per_drum_rad_rad
+        redundancy = RedundancyConfig.of_design(design, self.sensors, float(np.max(self.angle_schedule.drum_speed_rad_s)),
+                                                math.inf, INCLINOMETER_LOST_SPEED_FRACTION) \
+            if self.fail_operational else None
         safety = safety_config(self.simulator, Simulator(design, self.simulator.variant), self.limits, self.sensors,
                                drum_limits(self.limits, design)[1], self.operating_range, lead, SAMPLE_TIME_S,
-                               INSTRUMENTS + NmpcController.instruments)
+                               INSTRUMENTS + self.controller.instruments, redundancy)
         estimator = FilterInTheLoop(sim_design, self.actuator, self.sensors if self.tuning is None else self.tuning,
                                     design.transmission_ratio)
         return ClosedLoop(self.simulator, self.sensors, estimator, self.controller, safety, self.actuator, self.seed,
-                          self.faults, SAMPLE_TIME_S, runner=CompiledRunner(self.compiled_loop))
+                          self.faults, SAMPLE_TIME_S, runner=CompiledRunner(self.compiled_loop),
+                          engine_rpm_max=self.limits.engine_rpm_max)
 
 
 def _check_site(site: Parameters, design: Parameters) -> None:
@@ -734,7 +800,3 @@ def _check_site(site: Parameters, design: Parameters) -> None:
         raise DesignError(f"site: another bridge than the design's ({', '.join(changed)} differ); the surveyed site "
                           f"may differ from the design only in the site: {', '.join(SITE_FIELDS)}")
 
-
-def _span_per_drum(design: LoweringSolution) -> float:
-    """The span's turn per drum turn near horizontal on the design optimum [rad/rad] (the latch's read-ahead)."""
-    return AngleSchedule.from_solution(design).span_per_drum_rad_rad

@@ -228,6 +228,18 @@ def _law(schedule: AngleSchedule, gains: GainSchedule | None, compiled_code: boo
     return _LAWS[key]
 
 
+_TABLE_LAWS: dict[tuple[tuple[int, int, int], bool | None], tuple[ca.Function, object]] = {}
+
+
+def _table_law(sizes: tuple[int, int, int], compiled_code: bool | None):
+    """The law with its tables in its config and its fast call, built once per table sizes and policy."""
+    key = (sizes, compiled_code)
+    if key not in _TABLE_LAWS:
+        f = angle_law_table_function(*sizes)
+        _TABLE_LAWS[key] = f, compiled.function(f, compiled_code)
+    return _TABLE_LAWS[key]
+
+
 def plc_function(law: ca.Function, safety: ca.Function, supervisor: ca.Function) -> ca.Function:
     """The law through the safety layer as one function (t, readings, memory, config) -> [command; memory'] (the
     law's memory then the safety layer's; the law's config then the safety layer's): what the target runs each
@@ -273,15 +285,22 @@ class AngleScheduleController:
         The tick [s].
     compiled_code : bool or None
         `dynamics.compiled.function`'s choice (None: C where a compiler is found).
+    tables_in_config : bool
+        The tables in the law's config (`angle_law_table_function`: one generated code for every schedule of the
+        same sizes, for a schedule made at run time) instead of in its code (`angle_law_function`).
     """
 
     instruments = ANGLE_LAW_INSTRUMENTS
 
     def __init__(self, schedule: AngleSchedule, gains: GainSchedule | None, lag_s: float, sample_time_s: float,
-                 compiled_code: bool | None = None) -> None:
+                 compiled_code: bool | None = None, tables_in_config: bool = False) -> None:
         self.schedule, self.gains, self.lag_s, self.sample_time_s = schedule, gains, lag_s, sample_time_s
-        self.function, self._call = _law(schedule, gains, compiled_code)
-        self.config = np.array([lag_s, sample_time_s], dtype=float)
+        if tables_in_config:
+            self.function, self._call = _table_law(law_table_sizes(schedule, gains), compiled_code)
+            self.config = np.concatenate(list(law_table_config(schedule, gains, lag_s, sample_time_s).values()))
+        else:
+            self.function, self._call = _law(schedule, gains, compiled_code)
+            self.config = np.array([lag_s, sample_time_s], dtype=float)
         self.memory = np.zeros(len(LAW_MEMORY))
 
     @property
@@ -315,9 +334,28 @@ class AngleScheduleController:
         tuple of float and bool
             The command and done.
         """
-        out = self._call(tick.t_s, tick.vector, self.memory, self.config)
-        self.memory = out[2:]
-        return float(out[0]), bool(out[1] > 0.5)
+        command, done, self.memory = self.evaluate(tick.t_s, tick.vector, self.memory)
+        return command, done
+
+    def evaluate(self, t_s: float, readings: np.ndarray, memory: np.ndarray) -> tuple[float, bool, np.ndarray]:
+        """The law at one tick on a given memory, which it leaves as it was (the caller keeps the law's state).
+
+        Parameters
+        ----------
+        t_s : float
+            The tick [s].
+        readings : ndarray
+            Its readings (`reading_vector`).
+        memory : ndarray
+            The law's state before the tick (`LAW_MEMORY`).
+
+        Returns
+        -------
+        tuple
+            The command [rad/s], done and the law's state after the tick.
+        """
+        out = self._call(t_s, readings, memory, self.config)
+        return float(out[0]), bool(out[1] > 0.5), np.asarray(out[2:], dtype=float)
 
 
 class CompiledPlc:

@@ -142,16 +142,16 @@ class ClosedLoopTask:
             run = run_schedule(sim, table, float(table.t_s[-1]) + SWAY_WINDOW_S, start, wind)
             return run, RunCheck(params, self.angle.limits).verify(run, float(table.t_s[-1])), None
         actuator = ENGINE if self.case.endswith("engine") else HYDRAULIC
+        faults = tuple(Fault(**f) for f in item.get("faults") or ([item["fault"]] if item.get("fault") else []))
         if self.case in NMPC_CASES:  # the site surveyed: the design bridge on it is the NMPC's model and first plan
             design, surveyed = self.design, None
             if site is not None:
                 surveyed = site_parameters(self.base, site["wind_speed_m_s"], site["slope_deg"], site["ground"])
                 design = MinimumTimeLowering(surveyed, self.design.schedule.limits).solve(compiled=None,
                                                                                           solver="fatrop")
-            drive = NmpcDrive(sim, design, actuator, seed=int(item["seed"]), site=surveyed,
+            drive = NmpcDrive(sim, design, actuator, seed=int(item["seed"]), faults=faults, site=surveyed,
                               operating_range=CLOSED_LOOP_RANGE, replan_budget=self.replan_budget)
         else:
-            faults = tuple(Fault(**f) for f in item.get("faults") or ([item["fault"]] if item.get("fault") else []))
             drive = AutomationDrive(sim, self.angle, actuator, gains=None if actuator is ENGINE else self.gains,
                                     seed=int(item["seed"]), faults=faults, operating_range=CLOSED_LOOP_RANGE)
         return (*verify_automation(drive, wind, start, prestart), drive)

@@ -236,7 +236,8 @@ def degraded_rows(records: list[dict]) -> list[dict]:
     Returns
     -------
     list of dict
-        {fault, drive, runs, refused, landed_fraction, slack_runs, over_limit_runs, mode, worst_margin}: runs the
+        {fault, controller, drive, runs, refused, landed_fraction, slack_runs, over_limit_runs, mode, worst_margin}:
+        controller "angle" or "nmpc", drive "engine" or "hydraulic" (the record's case); runs the
         started runs (a start the interlock refused never met its fault: counted in refused, apart); mode the mode
         most of them ended in; slack runs went slack or below the slack threshold; over-limit runs have a margin
         other than the landing's and the slack's < 0 (of a stop, nor its residual sway's).
@@ -246,16 +247,18 @@ def degraded_rows(records: list[dict]) -> list[dict]:
     for r in records:
         faults = r.get("faults") or [r["fault"]]
         name = " + ".join(f"{f['sensor']} {f['kind']}" for f in faults)
-        key = (name, r["case"].removeprefix("angle_"))
+        key = (name, r["case"])
         refused[key] = refused.get(key, 0) + bool(r.get("refused"))
         groups.setdefault(key, [])
         if not r.get("refused"):
             groups[key].append(r)
     rows = []
-    for (fault, drive), runs in groups.items():
+    for (fault, case), runs in groups.items():
         modes = [str(r.get("mode")) for r in runs] or ["refused"]
         margins = [r["margin"] for r in runs if r.get("margin") is not None]
-        rows.append({"fault": fault, "drive": drive, "runs": len(runs), "refused": refused[(fault, drive)],
+        controller, drive = case.split("_", 1)
+        rows.append({"fault": fault, "controller": controller, "drive": drive, "runs": len(runs),
+                     "refused": refused[(fault, case)],
                      "landed_fraction": sum(bool(r["landed"]) for r in runs) / len(runs) if runs else math.nan,
                      "slack_runs": sum(bool(r["slack"]) or (r.get("margins") or {}).get("slack", 0.0) < 0.0
                                        for r in runs),

@@ -34,9 +34,9 @@ CASE_VERSION = 1
 #: How a replayed NMPC's re-plans are bounded (`controllers.nmpc.REPLAN_BUDGETS`): by their iterations, so that a
 #: case gives the same run on any computer at any load.
 REPLAY_BUDGET = "iterations"
-#: The cases whose instruments take an injected fault (the automation's; the time schedule has none, the NMPC's
-#: faults are not drawn by the study).
-FAULT_CASES = ("angle_engine", "angle_hydraulic")
+#: The cases whose instruments take an injected fault (the automation's and the NMPC's; the time schedule reads
+#: none).
+FAULT_CASES = ("angle_engine", "angle_hydraulic", "nmpc_engine", "nmpc_hydraulic")
 _KEYS = ("format", "version", "case", "parameters", "limits", "turbulence", "landing_rad", "bridge", "site", "seed",
          "fault")
 #: The keys a case file may leave out, read then as the paper's bridge, the study's limits, turbulence and landing

@@ -27,7 +27,7 @@ from studies.reports.rare_failures import render
 
 SEED = 20261221
 CONTROLLERS = ("angle_engine", "angle_hydraulic", "nmpc_engine")
-FAULTED = ("angle_engine", "angle_hydraulic")  # the controllers whose search includes one instrument fault
+MATRIX = ("angle_engine", "angle_hydraulic")  # the degraded matrix's controllers always (an NMPC studied joins them)
 #: The runs of each part by controller kind (angle schedule: ~0.15 s a run, NMPC: ~1.1 s).
 #: "screen" and "level": the series estimate's samples a level, of each requirement's screening (None: the most
 #: whose levels all reach the floor within "simulations", its runs in all) and of the refinement of those whose
@@ -88,7 +88,7 @@ def _requirements(name: str) -> dict:
 def _controller(runner, name, task, budget, seed, checkpoint, base) -> tuple[dict, dict | None]:
     """One controller: its search and a Monte Carlo with the same runs, its failure probability."""
     kind = _kind(name)
-    searched = RareFailureSpace(base, fault=name in FAULTED)
+    searched = RareFailureSpace(base, fault=True)
     space = RareFailureSpace(base)  # the probability: over the random inputs, without a fault
     common = {"checkpoint": checkpoint, "progress": progress}
     progress(f"{name}: search ({budget['search'][kind]} runs over {searched.dimension} inputs)")
@@ -137,7 +137,7 @@ def _degraded(runner, tasks, base, budget, seed, checkpoint) -> list[dict]:
     """Every single fault at instants over the lowering on both drives, and two faults at once: how each ended."""
     items = degraded_items(RareFailureSpace(base), budget["degraded_bridges"], budget["degraded_instants"], seed)
     records = []
-    for case in FAULTED:
+    for case in tasks:
         sweep = run_batch(runner, f"degraded_{case}", tasks[case], items, checkpoint=checkpoint,
                           context={"case": case, "degraded": True}, chunk_size=2, progress=progress)
         records += [{**r.inputs, "case": case, **(r.outputs or {"error": r.error})} for r in sweep.records]
@@ -171,7 +171,7 @@ def run(args) -> RareFailureResult:
                                      "give the bridge on a level, rigid, windless site")
     progress("nominal optimum and the controllers")
     solution = MinimumTimeLowering(params).solve()
-    tasks = {c: replayable(t) for c, t in closed_loop_tasks(solution, tuple(set(args.controllers) | set(FAULTED))).items()}
+    tasks = {c: replayable(t) for c, t in closed_loop_tasks(solution, tuple(set(args.controllers) | set(MATRIX))).items()}
     fresh_checkpoint(args)
     controllers, worst_items = [], {}
     with Runner("serial" if args.serial else args.scheduler, n_workers=args.workers) as runner:
@@ -181,7 +181,8 @@ def run(args) -> RareFailureResult:
                                                  args.checkpoint, params)
             controllers.append(row)
         validation = _validation(runner, tasks[VALIDATION[0]], params, args.budget, args.seed, args.checkpoint)
-        degraded = _degraded(runner, tasks, params, args.budget, args.seed, args.checkpoint)
+        degraded = _degraded(runner, {c: t for c, t in tasks.items() if c in MATRIX or c in args.controllers}, params,
+                             args.budget, args.seed, args.checkpoint)
     return RareFailureResult(finite({
         "seed": args.seed, "budget": "quick" if args.quick else "full", "budgets": args.budget, "runner": description,
         "parameters": params.to_dict(), "limits": solution.schedule.limits.to_dict(),

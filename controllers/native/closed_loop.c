@@ -143,6 +143,9 @@ typedef struct {
     double rest_s;                          /* how long the drum must have been at rest then [s] */
     double at_rest;                         /* at rest: |speed| <= at_rest x the largest so far */
     double not_before_s;                    /* a settled run ends no earlier [s] (its last fault's start + rest_s) */
+    int estimated_ratio;                    /* 1: the command is turned into rpm with the estimator's ratio, 0:
+                                               design_ratio (no estimator, or an NMPC's fallback in the slot) */
+    double rpm_max;                         /* the engine-rpm setpoint's limiter (ClosedLoop.engine_rpm_max) */
 } loop;
 
 /* A lowering's state between segments. */
@@ -363,7 +366,7 @@ static int tick(const loop *L, bank *b, loop_state *s, ticks *rec, events_log *l
     if (status != OK || (status = read_all(b, t, truth)) != OK) return status;
     pack(b, vector);
     if (L->ekf.step.eval != NULL && (status = estimate(L, b, s, t)) != OK) return status;
-    if (L->ekf.step.eval == NULL) s->ratio = L->design_ratio;
+    if (L->ekf.step.eval == NULL || !L->estimated_ratio) s->ratio = L->design_ratio;
     const double *config = L->law_rows > 0 ? L->law_config + s->law_row++ * L->law_width : L->law_config;
     const double *supervisor_arg[6] = {&t, vector, safety_memory, L->safety_config};
     if ((status = call(&L->supervisor, supervisor_arg, 4, supervised)) != OK) return status;
@@ -373,7 +376,7 @@ static int tick(const loop *L, bank *b, loop_state *s, ticks *rec, events_log *l
     const double *safety_arg[6] = {&t, vector, law_out, &done, safety_memory, L->safety_config};
     if ((status = call(&L->safety, safety_arg, 6, safety_out)) != OK) return status;
     double safe = safety_out[0];
-    double drive = L->engine_path ? safe * s->ratio / L->rpm_to_rad_s : safe;
+    double drive = L->engine_path ? fmin(safe * s->ratio / L->rpm_to_rad_s, L->rpm_max) : safe;
     s->sent = drive;
     if ((status = record(rec, log, t, vector, supervised, law_out[0], safe, drive, safety_memory, safety_out + 1))
         != OK)

@@ -169,13 +169,14 @@ def report(summary: dict, figures: list[str]) -> str:
               f"(95 % {_ci(v['rare_event_ci95'])}, {v['rare_event_simulations']} runs): the intervals "
               f"{'overlap' if v['agree'] else 'do NOT overlap'}.", "",
               "## Degraded modes", "",
-              "Every single instrument fault at instants over the lowering on both drives, and two faults at once. "
+              "Every single instrument fault at instants over the lowering on both drives (the angle schedule's, and "
+              "the NMPC's where it is studied), and two faults at once. "
               "A single fault must land (within ±0.1°, or the degraded mode's tolerance) within every limit; two "
               "faults must stop safely (never slack, within every limit).", ""]
     lines.append(markdown_table(
-        ["fault", "drive", "runs started", "refused", "landed", "slack runs", "over-limit runs", "mode",
+        ["fault", "controller", "drive", "runs started", "refused", "landed", "slack runs", "over-limit runs", "mode",
          "least margin"],
-        [[d["fault"], d["drive"], d.get("runs", "—"), d.get("refused", "—"), "—" if d.get("landed_fraction") is None else f"{100 * d['landed_fraction']:.0f} %",
+        [[d["fault"], d.get("controller", "—"), d["drive"], d.get("runs", "—"), d.get("refused", "—"), "—" if d.get("landed_fraction") is None else f"{100 * d['landed_fraction']:.0f} %",
           d.get("slack_runs", "—"), d.get("over_limit_runs", "—"), d.get("mode", d.get("error", "—")),
           _num(d.get("worst_margin"), "+.3f")]
          for d in summary["degraded"]]))

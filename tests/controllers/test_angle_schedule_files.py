@@ -173,16 +173,18 @@ def optimum_angle_schedule(nominal_optimum):
 @pytest.mark.parametrize("actuator", [ENGINE, HYDRAULIC], ids=lambda a: a.name)
 def test_verify_automation_fails_an_overspeed_schedule(optimum_angle_schedule, actuator):
     """Built in memory (no loader to refuse it), a table 15 % over its limit is followed; the verification names
-    the schedule's breach and, on the engine path, the run's own drum speed above engine_rpm_max."""
+    the schedule's breach. On the engine path the loop's setpoint limiter holds the engine at engine_rpm_max, so the
+    run itself keeps the limit; a hydraulic drive is clipped by its own top speed."""
     nominal = optimum_angle_schedule
     fast = dataclasses.replace(nominal, drum_speed_rad_s=1.15 * nominal.drum_speed_rad_s,
                                start_drum_speed_rad_s=1.15 * nominal.start_drum_speed_rad_s)
-    _, verification = verify_automation(AutomationDrive(Simulator(DEFAULT), fast, actuator, seed=3))
+    run, verification = verify_automation(AutomationDrive(Simulator(DEFAULT), fast, actuator, seed=3))
     assert not verification.passed
     problems = verification.engine_problems
     assert any(p.startswith("row 1: engine_rpm 2070 above engine_rpm_max = 1800 rpm") for p in problems), problems
     if actuator is ENGINE:
-        assert any(p.startswith("t = ") and "above engine_rpm_max = 1800 rpm" for p in problems), problems
+        assert not any(p.startswith("t = ") and "engine_rpm_max" in p for p in problems), problems
+        assert np.max(run.trajectory.engine_rpm) <= 1800.0
 
 
 def test_verify_automation_passes_the_optimum_s_own_schedule(optimum_angle_schedule):

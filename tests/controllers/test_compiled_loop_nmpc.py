@@ -12,6 +12,7 @@ from controllers import ENGINE, HYDRAULIC, DesignError, Fault, OperatingRange
 from controllers.compiled_loop import CompiledLoop, CompiledRunner, unsupported
 from controllers.nmpc import NmpcDrive
 from dynamics import compiled
+from dynamics.drive import RPM_TO_RAD_S
 from dynamics.errors import SimulationError
 from dynamics.parameters import DEFAULT
 from dynamics.simulate import Simulator
@@ -73,21 +74,32 @@ def assert_same_nmpc_run(c: Run, python: Run) -> None:
     assert (c.state.pending is None) == (python.state.pending is None)
 
 
-@pytest.mark.parametrize("actuator, faults", [(ENGINE, ()), (HYDRAULIC, (SPIKE,))], ids=["engine", "hydraulic-spike"])
-def test_the_c_loop_runs_the_nmpc_as_the_python_loop_over_its_first_re_plans(design, actuator, faults):
+@pytest.mark.parametrize("actuator, faults, fail_operational", [(ENGINE, (), True), (HYDRAULIC, (SPIKE,), False),
+                                                                 (HYDRAULIC, (SPIKE,), True)],
+                         ids=["engine", "hydraulic-spike-stop", "hydraulic-spike-handover"])
+def test_the_c_loop_runs_the_nmpc_as_the_python_loop_over_its_first_re_plans(design, actuator, faults,
+                                                                             fail_operational):
     """Noisy instruments, the EKF in the loop, three re-plans on the iteration budget (reproducible): the same run.
-    With the spike the safety layer trips between a re-plan and its takeover: that plan is dropped in both."""
+    With the spike between a re-plan and its takeover, that plan is dropped in both, and the safety layer trips, or
+    (fail-operational) the fallback's law takes over the law's slot at the next tick in both."""
     drive = NmpcDrive(Simulator(ODD), design, actuator, seed=3, faults=faults, max_iterations=ITERATIONS,
-                      replan_budget="iterations")
+                      replan_budget="iterations", fail_operational=fail_operational)
     python, c = (_run(drive, choice, SHORT_S) for choice in (False, True))
     assert_same_nmpc_run(c, python)
-    assert len(python.replans) == (2 if faults else 3)  # no re-plan after the trip
+    assert c.state.handed_over_s == python.state.handed_over_s
+    assert len(python.replans) == (2 if faults else 3)  # no re-plan after the trip or the handover
     assert sum(r.used for r in python.replans) >= 2
-    if faults:  # the plan of the re-plan at 1 s is followed to the end: the one of 2 s was dropped
-        assert [(e.sensor, e.fault) for e in python.result.log] == [("load_pin", "spike")]
+    ticks = python.result.ticks
+    if faults:  # the plan of the re-plan at 1 s is followed until the fault: the one of 2 s was dropped
+        events = [(e.sensor, e.fault) for e in python.result.log]
         assert python.state.plan.start_s == pytest.approx(2.0) and python.state.pending is None
-        ticks = python.result.ticks  # the safety layer's controlled stop overrides the plan's command
-        assert ticks["safe_command_rad_s"][-1] < ticks["command_rad_s"][-1]
+        if fail_operational:
+            assert events == [("load_pin", "spike"), ("load_pin", "degraded: load_pin_lost")]
+            assert python.state.handed_over_s == pytest.approx(python.result.log[1].t_s + 0.005)
+            assert ticks["safe_command_rad_s"][-1] == ticks["command_rad_s"][-1] > 0.0  # the fallback's, passed on
+        else:
+            assert events == [("load_pin", "spike")] and python.state.handed_over_s == math.inf
+            assert ticks["safe_command_rad_s"][-1] < ticks["command_rad_s"][-1]  # the controlled stop overrides
     else:
         assert python.result.log == [] and python.state.plan.start_s == pytest.approx(3.0)
 
@@ -150,3 +162,20 @@ def test_a_whole_nmpc_lowering_in_c_is_the_python_one(design, actuator, faults):
         assert first.fault == "freeze" and all(r.t_s <= first.t_s for r in python.replans)
     else:
         assert python.result.log == [] and len(python.replans) >= 45
+
+
+def test_the_c_loop_limits_the_engine_setpoint_and_hands_over_as_the_python_loop(design):
+    """Lost encoder counts at 1.5 s: the setpoint limiter holds the drive command at engine_rpm_max while the filter's
+    ratio is wrong, the counts are seen at the next index mark and the fallback takes over: the same run in both,
+    the command turned into rpm with the design's ratio after the handover."""
+    fault = Fault("drum_encoder", "lost_counts", 1.5, 100.0)
+    drive = NmpcDrive(Simulator(ODD), design, ENGINE, seed=3, faults=(fault,), max_iterations=ITERATIONS,
+                      replan_budget="iterations")
+    python, c = (_run(drive, choice, 8.0) for choice in (False, True))
+    assert_same_nmpc_run(c, python)
+    ticks, rpm_max = python.result.ticks, drive.limits.engine_rpm_max
+    assert np.any(ticks["drive_command"] == rpm_max) and np.all(ticks["drive_command"] <= rpm_max)
+    after = ticks["t_s"] >= python.state.handed_over_s
+    assert python.result.mode == "encoder_lost" and np.any(after)
+    np.testing.assert_allclose(ticks["drive_command"][after], np.minimum(
+        ticks["safe_command_rad_s"][after] * DEFAULT.transmission_ratio / RPM_TO_RAD_S, rpm_max), rtol=1e-12)

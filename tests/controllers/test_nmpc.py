@@ -185,21 +185,61 @@ def test_noise_free_in_the_loop_the_filter_finds_all_four_factors_within_2_s(des
     pytest.param("span_inclinometer", "stuck", 35.0, 0.25, marks=pytest.mark.slow),
     pytest.param("load_pin", "spike", 45.0, 0.05, marks=pytest.mark.slow),
     pytest.param("span_inclinometer", "dropout", 50.0, 0.05, marks=pytest.mark.slow)])
-def test_the_safety_layer_names_a_fault_and_stops_safely(design, sensor, kind, start_s, within_s):
-    """Through the safety layer (hydraulic drive, odd bridge): the fault is the log's first entry within its
-    stated time, no re-plan is made after it, and the controlled stop keeps the cable taut, the tension and the
-    braking within their limits."""
+def test_not_fail_operational_the_safety_layer_names_a_fault_and_stops_safely(design, sensor, kind, start_s,
+                                                                               within_s):
+    """Not fail-operational, through the safety layer (hydraulic drive, odd bridge): the fault is the log's first
+    entry within its stated time, no re-plan is made after it, and the controlled stop keeps the cable taut, the
+    tension and the braking within their limits."""
     from controllers import Fault
 
     fault = Fault(sensor, kind, start_s, 50e3 if kind == "spike" else 0.0)
-    drive = NmpcDrive(Simulator(ODD), design, HYDRAULIC, seed=1, faults=(fault,))
+    drive = NmpcDrive(Simulator(ODD), design, HYDRAULIC, seed=1, faults=(fault,), fail_operational=False)
     run, verification = verify_automation(drive)
     first = drive.log[0]
     assert (first.sensor, first.fault) == (sensor, kind) and 0.0 <= first.t_s - start_s <= within_s
     assert all(r.t_s <= first.t_s for r in drive.replans)
-    assert run.stop_time_s is not None
+    assert run.stop_time_s is not None and drive.result.mode == "stopped"
     for name in ("slack", "tension", "braking"):
         assert verification.worst[name].relative_violation == 0.0, name
+
+
+@pytest.mark.parametrize("actuator, sensor, kind, start_s, magnitude, mode", [
+    (ENGINE, "load_pin", "freeze", 20.0, 0.0, "load_pin_lost"),
+    (HYDRAULIC, "span_inclinometer", "stuck", 35.0, 0.0, "inclinometer_lost"),
+    pytest.param(ENGINE, "drum_encoder", "lost_counts", 30.0, 40.0, "encoder_lost", marks=pytest.mark.slow),
+    pytest.param(HYDRAULIC, "load_pin", "spike", 45.0, 50e3, "load_pin_lost", marks=pytest.mark.slow),
+    pytest.param(ENGINE, "span_inclinometer", "dropout", 10.0, 0.0, "inclinometer_lost", marks=pytest.mark.slow)])
+def test_fail_operational_one_lost_instrument_hands_over_to_the_angle_law_and_it_lands(design, actuator, sensor, kind,
+                                                                                      start_s, magnitude, mode):
+    """One lost instrument the filter reads: the safety layer names it and enters its mode, the fallback takes over
+    at the next tick with no re-plan after, and the span lands within the tolerance the mode supports, never slack,
+    within every limit (the odd bridge)."""
+    from controllers import Fault
+
+    drive = NmpcDrive(Simulator(ODD), design, actuator, seed=1, faults=(Fault(sensor, kind, start_s, magnitude),),
+                      replan_budget="iterations")
+    run, verification = verify_automation(drive)
+    events = [(e.sensor, e.fault) for e in drive.log]
+    assert events[:2] == [(sensor, kind), (sensor, f"degraded: {mode}")] and drive.result.mode == mode
+    named = drive.log[1].t_s
+    assert drive.controller.state.handed_over_s == pytest.approx(named + 0.005)  # the tick after the mode's
+    assert drive.replans and all(r.t_s < named for r in drive.replans)
+    assert abs(verification.worst["end_reached"].worst_value) <= drive.result.landing_tolerance_rad
+    assert [k for k, v in verification.worst.items() if v.relative_violation > 0.0] == []
+
+
+def test_fail_operational_a_lost_chassis_inclinometer_changes_nothing_the_nmpc_reads(design):
+    """The chassis inclinometer feeds only the safety layer's substitute: on its loss the NMPC re-plans on, with
+    the very commands of the run without the fault."""
+    from controllers import Fault
+
+    runs = [NmpcDrive(Simulator(ODD), design, ENGINE, seed=1, faults=faults, replan_budget="iterations")
+            for faults in ((), (Fault("chassis_level", "dropout", 15.0),))]
+    for drive in runs:
+        verify_automation(drive)
+    assert runs[1].result.mode == "chassis_lost" and not runs[1].controller.handed_over
+    assert len(runs[1].replans) == len(runs[0].replans)
+    np.testing.assert_array_equal(runs[1].result.ticks["command_rad_s"], runs[0].result.ticks["command_rad_s"])
 
 
 @pytest.mark.slow

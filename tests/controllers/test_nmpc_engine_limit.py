@@ -9,6 +9,7 @@ import pytest
 
 from controllers import ENGINE, HYDRAULIC
 from controllers.nmpc import TRACKING_CONFIG, NmpcDrive, tracking_law_function
+from controllers.plc import LAW_MEMORY
 from controllers.safety import READING_INSTRUMENTS
 from dynamics.parameters import DEFAULT
 from dynamics.simulate import Simulator
@@ -31,7 +32,7 @@ def _law_command(speed_ahead_rad_s: float, angle_error_rad: float, top_rad_s: fl
     readings[3 * k:3 * k + 3] = (100.0 - angle_error_rad, 1.0, 1.0)
     config = {"lead_s": 0.35, "plan_end_s": 55.0, "speed_ahead_rad_s": speed_ahead_rad_s, "angle_rad": 100.0,
               "top_speed_rad_s": top_rad_s}
-    out = tracking_law_function()(t_s, readings, np.zeros(0), [config[name] for name in TRACKING_CONFIG])
+    out = tracking_law_function()(t_s, readings, np.zeros(len(LAW_MEMORY)), [config[name] for name in TRACKING_CONFIG])
     return float(out[0])
 
 
@@ -73,3 +74,23 @@ def test_a_plan_followed_past_failed_re_plans_keeps_the_engine_limit(design):
     behind_rad = plan_angle - trajectory["drum_angle_rad"][np.searchsorted(trajectory.t_s, 3.8)]
     assert behind_rad > 0.01  # it had fallen behind the plan on the ramp
     assert trajectory.engine_rpm.max() > 0.995 * drive.limits.engine_rpm_max  # and ran at the top speed
+
+
+def test_lost_encoder_counts_before_their_index_mark_cannot_run_the_engine_past_its_limit(design):
+    """100 counts lost at 8.86 s, seen at the next index mark ~3 s later: meanwhile the filter reads the encoder's
+    jump as another ratio and the command turned into rpm with it asks ~2007 rpm; the loop's setpoint limiter keeps
+    the engine at engine_rpm_max (the tracking law's own cut is in drum speed, through the ratio of the last
+    re-plan, so it cannot see the filter's ratio move)."""
+    from controllers import Fault
+
+    drive = NmpcDrive(Simulator(DEFAULT), design, ENGINE, seed=1, replan_budget="iterations",
+                      faults=(Fault("drum_encoder", "lost_counts", 8.86, 100.0),))
+    rpm_max, top = drive.limits.engine_rpm_max, {}
+    for limiter in (True, False):
+        loop = drive.closed_loop()
+        if not limiter:
+            loop.engine_rpm_max = math.inf
+        result = loop.run(drive.horizon_s)
+        assert result.mode == "encoder_lost"
+        top[limiter] = float(np.max(result.run.trajectory.engine_rpm))
+    assert top[False] > 1.1 * rpm_max and top[True] <= rpm_max

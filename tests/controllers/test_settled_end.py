@@ -132,14 +132,16 @@ def test_a_settled_automation_run_has_the_figures_of_the_run_to_the_horizon(sche
 
 
 @needs_c
-@pytest.mark.parametrize("faults", [pytest.param((), marks=pytest.mark.slow), (EARLY_SPIKE,)],
-                         ids=["landed", "tripped"])
-def test_a_settled_nmpc_run_has_the_figures_of_the_run_to_the_horizon(design, faults):
-    drive = NmpcDrive(Simulator(DEFAULT), design, HYDRAULIC, seed=1, faults=faults, replan_budget="iterations")
+@pytest.mark.parametrize("faults, fail_operational", [pytest.param((), True, marks=pytest.mark.slow),
+                                                      ((EARLY_SPIKE,), False), ((EARLY_SPIKE,), True)],
+                         ids=["landed", "tripped", "handed-over"])
+def test_a_settled_nmpc_run_has_the_figures_of_the_run_to_the_horizon(design, faults, fail_operational):
+    drive = NmpcDrive(Simulator(DEFAULT), design, HYDRAULIC, seed=1, faults=faults, replan_budget="iterations",
+                      fail_operational=fail_operational)
     settled, full = _both_ends(drive)
     _same_figures(settled, full)
     _ended_early(settled, full, drive.horizon_s, drive.simulator.tolerances.output_dt_s)
-    assert settled[0].landed == (not faults)
+    assert settled[0].landed == fail_operational  # the spike stops it, or the fallback lands it
 
 
 @pytest.mark.parametrize("compiled_loop", [pytest.param(True, marks=needs_c, id="c"),

@@ -86,8 +86,11 @@ def test_the_degraded_matrix_counts_by_hand():
         {**record("angle_hydraulic", pin, False, False, None, "nominal"), "refused": True},  # never met its fault
         {**record("angle_hydraulic", None, False, False, {"landing": -3.0, "slack": 0.3, "tension": 0.2,
                                                          "residual_sway": -0.2}, "stopped"),
-         "faults": [pin, {"sensor": "span_inclinometer", "kind": "dropout", "start_s": 10.0}]}])
-    by = {(r["fault"], r["drive"]): r for r in rows}
+         "faults": [pin, {"sensor": "span_inclinometer", "kind": "dropout", "start_s": 10.0}]},
+        record("nmpc_engine", pin, True, False, {"landing": 0.9, "slack": 0.3, "tension": 0.2}, "load_pin_lost")])
+    by = {(r["fault"], r["drive"]): r for r in rows if r["controller"] == "angle"}
+    (nmpc,) = [r for r in rows if r["controller"] == "nmpc"]  # the NMPC's runs apart from the angle law's
+    assert (nmpc["drive"], nmpc["runs"], nmpc["landed_fraction"], nmpc["worst_margin"]) == ("engine", 1, 1.0, 0.2)
     engine = by[("load_pin dropout", "engine")]
     assert engine["runs"] == 3 and engine["landed_fraction"] == pytest.approx(2 / 3)
     assert (engine["slack_runs"], engine["over_limit_runs"], engine["mode"]) == (1, 1, "load_pin_lost")
