@@ -70,7 +70,8 @@ __all__ = ["CompiledLoop", "CompiledRunner", "unsupported"]
 _MAX_ARGS, _MAX_FAULTS, _QUEUE, _MAX_INSTRUMENTS, _MAX_MEASURED = 32, 8, 64, 16, 16  # as closed_loop.c
 _MAX_STATE = 32  # as dop853.c
 _MAX_LATCHES = 4  # as closed_loop.c
-_END_LATCHES = ("landed", "tripped")  # the safety layer's latches after which a run may settle (SafetyLayer.landed, tripped)
+#: The safety layer's latches after which a run may settle (SafetyLayer.landed, tripped).
+_END_LATCHES = ("landed", "tripped")
 #: The safety layer's memory entries whose rise ends an NMPC's segment, for its rules to read: its end latches and
 #: its mode (a degraded one's code is ≥ 1, never back to nominal's 0: the fallback's handover).
 _LATCHES = _END_LATCHES + ("mode",)

@@ -61,9 +61,9 @@ from .redundancy import INCLINOMETER_LOST_SPEED_FRACTION, RedundancyConfig
 from .replan import NMPC_INTERVALS, NMPC_MAX_ITERATIONS, ShrinkingHorizonPlanner
 from .safety import READING_INSTRUMENTS, OperatingRange, SafetyLayer, split_readings
 
-__all__ = ["CREEP_RAD_S", "HANDOVER_MODES", "LAST_REPLAN_S", "NMPC_INTERVALS", "NMPC_MAX_ITERATIONS", "NMPC_PERIOD_S", "REPLAN_BUDGETS",
-           "TRACKING_CONFIG", "TRACKING_GAIN_PER_S", "FilterInTheLoop", "NmpcController", "NmpcDrive", "NmpcState",
-           "Plan", "Replan", "ShrinkingHorizonPlanner", "estimator_for", "tracking_law_function"]
+__all__ = ["CREEP_RAD_S", "HANDOVER_MODES", "LAST_REPLAN_S", "NMPC_INTERVALS", "NMPC_MAX_ITERATIONS", "NMPC_PERIOD_S",
+           "REPLAN_BUDGETS", "TRACKING_CONFIG", "TRACKING_GAIN_PER_S", "FilterInTheLoop", "NmpcController", "NmpcDrive",
+           "NmpcState", "Plan", "Replan", "ShrinkingHorizonPlanner", "estimator_for", "tracking_law_function"]
 
 #: The re-plan period [s]: the issue asks ≥ 1 Hz; a re-plan is solved during the period it is made for.
 NMPC_PERIOD_S = 1.0
@@ -396,8 +396,8 @@ def _reached(t_s: float, when_s: float) -> bool:
 class NmpcController:
     """The shrinking-horizon NMPC as the loop's controller: re-plans once a period, tracks the plan every tick.
 
-    A tick is the rules (`begin_tick`: the takeover, the drop, the handover, whether a re-plan is due), the re-plan if due
-    (`replan`, on the estimate after the tick's update; it takes over a period later, so the tick's command does
+    A tick is the rules (`begin_tick`: the takeover, the drop, the handover, whether a re-plan is due), the re-plan if
+    due (`replan`, on the estimate after the tick's update; it takes over a period later, so the tick's command does
     not depend on it) and the tracking law (`tracking_law_function` on the plan's values, `law_config`). `step`
     does the three for the Python ticks; the C loop (`controllers.compiled_loop.CompiledLoop`) ticks the law in C on
     `law_config`'s rows and calls the rules and the re-plans between its segments, at the ticks they act at
@@ -778,8 +778,8 @@ class NmpcDrive:
         design = self.design.schedule.params
         sim_design = Simulator(self.model_params, self.simulator.variant)
         lead = self.sensors["span_inclinometer"].delay_s * self.angle_schedule.span_per_drum_rad_rad
-        redundancy = RedundancyConfig.of_design(design, self.sensors, float(np.max(self.angle_schedule.drum_speed_rad_s)),
-                                                math.inf, INCLINOMETER_LOST_SPEED_FRACTION) \
+        top = float(np.max(self.angle_schedule.drum_speed_rad_s))
+        redundancy = RedundancyConfig.of_design(design, self.sensors, top, math.inf, INCLINOMETER_LOST_SPEED_FRACTION) \
             if self.fail_operational else None
         safety = safety_config(self.simulator, Simulator(design, self.simulator.variant), self.limits, self.sensors,
                                drum_limits(self.limits, design)[1], self.operating_range, lead, SAMPLE_TIME_S,

@@ -5,8 +5,9 @@
  * z = (T, x_k, u_k, x_{k+1}) scaled, its first NY entries y = (T, x_k, u_k) are what Z depends on; q the
  * interval's constants (its mesh fraction, the model parameters, the scales); Zg the guess of Z; slot the
  * interval's slot tag: its slot's number plus MAX_SLOTS times the take it belongs to (ocp/condensed.py take_slots),
- * so that a root is reused only within one take, never from a take the slots wrapped around from. The residual's pieces come from CasADi-generated SX functions (cond_newton, cond_outputs,
- * cond_first, cond_second, compiled beside this file; the sizes in condensed_sizes.h):
+ * so that a root is reused only within one take, never from a take the slots wrapped around from. The residual's
+ * pieces come from CasADi-generated SX functions (cond_newton, cond_outputs, cond_first, cond_second, compiled
+ * beside this file; the sizes in condensed_sizes.h):
  *
  *   Z_y = -G_Z^-1 G_y,   J = r_z + r_Z Z_y (on y's columns),
  *   G_Z^T nu = -r_Z^T lam,   H = W^T Hess_{(Z,y)}(lam^T r + nu^T G) W,  W = [Z_y; I].
