@@ -343,9 +343,10 @@ class AngleScheduleController:
         Parameters
         ----------
         t_s : float
-            The tick [s].
+            The tick's time [s].
         readings : ndarray
-            Its readings (`reading_vector`).
+            The readings the law gets (`reading_vector`: the supervisor's, a lost instrument's substitute in a
+            degraded mode).
         memory : ndarray
             The law's state before the tick (`LAW_MEMORY`).
 
