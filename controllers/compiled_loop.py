@@ -561,7 +561,7 @@ class CompiledLoop:
             controller.design_transmission_ratio, plant.params.transmission_ratio, loop.actuator.time_constant_s,
             top, limit, BRAKE_ENGAGE_RAD_S, RPM_TO_RAD_S, len(_LATCHES) if self._replanning else 0, latches,
             len(_END_LATCHES) if end_when_settled else 0, loop.settled_rest_s, _AT_REST, loop.settled_not_before_s,
-            int(loop.estimator is not None), loop.engine_rpm_max)
+            int(loop.estimator is not None), loop.setpoint_limit_rpm)
         self._state = _State(0.0)
         self._state.rest_since = math.nan
         self._state.x[:N_STATE] = x0

@@ -37,7 +37,8 @@ from .instruments import Instruments, Sensor, check_sensors, signal_function
 from .safety import (PRESTART_INSTRUMENTS, PRESTART_WINDOW_S, READING_INSTRUMENTS, InterlockDecision, OperatingRange,
                      SafetyConfig, SafetyLayer, reading_vector)
 
-__all__ = ["END_MARGIN_SAMPLES", "ClosedLoop", "Controller", "LoopResult", "Prestart", "SettledEnd", "Tick",
+__all__ = ["END_MARGIN_SAMPLES", "SETPOINT_ALLOWANCE", "ClosedLoop", "Controller", "LoopResult", "Prestart", "SettledEnd",
+           "Tick",
            "check_loop_inputs", "interlock_decision", "run_prestart"]
 
 END_MARGIN_SAMPLES = 3  # a settled run goes on this many output samples past the sway window after the drum's rest
@@ -50,6 +51,13 @@ class Tick(NamedTuple):
     t_s: float
     readings: dict
     vector: np.ndarray
+
+
+#: The setpoint limiter's allowance over engine_rpm_max [-]: the round-off of a command at the limit turned into rpm
+#: (an angle schedule's top speed is engine_rpm_max through the design's ratio, computed: ~1e-8 over it), far below
+#: the engine tachometer's 1 rpm resolution (`controllers.instruments.SENSORS`), so the limiter acts only on
+#: commands really over the limit.
+SETPOINT_ALLOWANCE = 1e-6
 
 
 def _drive_ratio(controller, estimator) -> float:
@@ -379,8 +387,9 @@ class ClosedLoop:
     compiled_code : bool or None
         `dynamics.compiled.function`'s choice for the signals and the safety layer.
     engine_rpm_max : float
-        The engine-rpm setpoint's limiter [rpm] on the engine path: the drive command is never above it, whatever
-        the ratio it was turned into rpm with (a PLC's output limiter, IEC 61131-3 LIMIT); inf: none.
+        The engine-rpm setpoint's limiter [rpm] on the engine path: the drive command is never above it (less
+        `SETPOINT_ALLOWANCE`: `setpoint_limit_rpm`), whatever the ratio it was turned into rpm with (a PLC's output
+        limiter, IEC 61131-3 LIMIT); inf: none.
     runner : callable or None
         Another runner of the whole loop in place of the Python ticks, e.g. `controllers.compiled_loop.CompiledRunner`
         (the ticks in C, the same result): ``runner(loop, horizon_s, wind, initial_state, prestart,
@@ -412,6 +421,11 @@ class ClosedLoop:
                               f"compiled_loop.CompiledRunner), got {self.runner!r}")
         self.faults = check_loop_inputs(self.plant, self.sensors, self._names(), self.actuator, self.seed, self.faults,
                                         self.compiled_code)
+
+    @property
+    def setpoint_limit_rpm(self) -> float:
+        """The engine-rpm setpoint's limit [rpm]: engine_rpm_max and its round-off allowance (`SETPOINT_ALLOWANCE`)."""
+        return self.engine_rpm_max * (1.0 + SETPOINT_ALLOWANCE)
 
     @property
     def settled_rest_s(self) -> float:
@@ -487,7 +501,7 @@ class ClosedLoop:
             supervised = layer.supervise(t, tick.vector)
             command, done = controller.step(Tick(t, readings, supervised), estimator, layer)
             safe = layer.step(t, tick.vector, command, done)
-            drive = min(safe * _drive_ratio(controller, estimator) / RPM_TO_RAD_S, self.engine_rpm_max) if engine \
+            drive = min(safe * _drive_ratio(controller, estimator) / RPM_TO_RAD_S, self.setpoint_limit_rpm) if engine \
                 else safe
             sent[0] = drive
             self._record(t, tick.vector, supervised, command, safe, drive)

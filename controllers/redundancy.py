@@ -70,7 +70,7 @@ MODEL_ERROR_M = 1.0e-3
 #: (`fmu.plc`): a weight, a threshold or a factor that 0 would switch off is open at 0.
 _FIELDS = {
     "fail_operational": ("-", 0.0, 1.0, False, False, "1: one lost instrument degrades the mode (its substitute); "
-                         "0: every fault stops (the NMPC: its filter would read the failed instrument)"),
+                         "0: every fault ends in the controlled stop"),
     "load_pin_lost_speed_rad_s": ("rad/s", 0.0, math.inf, False, True, "the drum's speed limit without the load pin "
                                   "(inf: none): the hydraulic drive's dynamic tension undamped "
                                   "(docs/degraded_modes.md)"),

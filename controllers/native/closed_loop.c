@@ -145,7 +145,7 @@ typedef struct {
     double not_before_s;                    /* a settled run ends no earlier [s] (its last fault's start + rest_s) */
     int estimated_ratio;                    /* 1: the command is turned into rpm with the estimator's ratio, 0:
                                                design_ratio (no estimator, or an NMPC's fallback in the slot) */
-    double rpm_max;                         /* the engine-rpm setpoint's limiter (ClosedLoop.engine_rpm_max) */
+    double rpm_max;                         /* the engine-rpm setpoint's limit (ClosedLoop.setpoint_limit_rpm) */
 } loop;
 
 /* A lowering's state between segments. */

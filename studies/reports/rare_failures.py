@@ -152,7 +152,7 @@ def report(summary: dict, figures: list[str]) -> str:
                           "follow (docs/rare_failures.md, the full run), or failures the faults cause."]
     lines += ["", "## Worst cases", "",
               "The least margin a global search found (differential evolution over the unit hypercube of the inputs, "
-              "with one instrument fault for the angle schedule) beside the least of a plain Monte Carlo with as many "
+              "with one instrument fault) beside the least of a plain Monte Carlo with as many "
               "runs. Each worst case is a case file: `python studies/closed_loop.py --case FILE --out DIR` replays it.",
               ""]
     lines.append(markdown_table(

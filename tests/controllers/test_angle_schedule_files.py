@@ -10,6 +10,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from controllers import ENGINE, HYDRAULIC, AngleSchedule, AutomationDrive, verify_automation
+from controllers.loop import SETPOINT_ALLOWANCE
 from dynamics import DEFAULT, RPM_TO_RAD_S, Simulator
 from ocp import Limits, ScheduleError
 
@@ -184,7 +185,7 @@ def test_verify_automation_fails_an_overspeed_schedule(optimum_angle_schedule, a
     assert any(p.startswith("row 1: engine_rpm 2070 above engine_rpm_max = 1800 rpm") for p in problems), problems
     if actuator is ENGINE:
         assert not any(p.startswith("t = ") and "engine_rpm_max" in p for p in problems), problems
-        assert np.max(run.trajectory.engine_rpm) <= 1800.0
+        assert np.max(run.trajectory.engine_rpm) <= 1800.0 * (1.0 + SETPOINT_ALLOWANCE)
 
 
 def test_verify_automation_passes_the_optimum_s_own_schedule(optimum_angle_schedule):

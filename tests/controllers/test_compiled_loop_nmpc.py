@@ -10,10 +10,12 @@ import pytest
 
 from controllers import ENGINE, HYDRAULIC, DesignError, Fault, OperatingRange
 from controllers.compiled_loop import CompiledLoop, CompiledRunner, unsupported
+from controllers.estimation import ESTIMATED
 from controllers.nmpc import NmpcDrive
 from dynamics import compiled
 from dynamics.drive import RPM_TO_RAD_S
 from dynamics.errors import SimulationError
+from dynamics.model import N_STATE
 from dynamics.parameters import DEFAULT
 from dynamics.simulate import Simulator
 
@@ -165,17 +167,20 @@ def test_a_whole_nmpc_lowering_in_c_is_the_python_one(design, actuator, faults):
 
 
 def test_the_c_loop_limits_the_engine_setpoint_and_hands_over_as_the_python_loop(design):
-    """Lost encoder counts at 1.5 s: the setpoint limiter holds the drive command at engine_rpm_max while the filter's
-    ratio is wrong, the counts are seen at the next index mark and the fallback takes over: the same run in both,
-    the command turned into rpm with the design's ratio after the handover."""
+    """Lost encoder counts at 1.5 s: the setpoint limiter holds the drive command at its limit while the filter's
+    ratio is wrong, the counts are seen at the next index mark and the fallback takes over to the landing: the same
+    run in both, the command turned into rpm with the design's ratio after the handover, not the filter's."""
     fault = Fault("drum_encoder", "lost_counts", 1.5, 100.0)
     drive = NmpcDrive(Simulator(ODD), design, ENGINE, seed=3, faults=(fault,), max_iterations=ITERATIONS,
                       replan_budget="iterations")
-    python, c = (_run(drive, choice, 8.0) for choice in (False, True))
+    python, c = (_run(drive, choice) for choice in (False, True))
     assert_same_nmpc_run(c, python)
-    ticks, rpm_max = python.result.ticks, drive.limits.engine_rpm_max
-    assert np.any(ticks["drive_command"] == rpm_max) and np.all(ticks["drive_command"] <= rpm_max)
-    after = ticks["t_s"] >= python.state.handed_over_s
-    assert python.result.mode == "encoder_lost" and np.any(after)
-    np.testing.assert_allclose(ticks["drive_command"][after], np.minimum(
-        ticks["safe_command_rad_s"][after] * DEFAULT.transmission_ratio / RPM_TO_RAD_S, rpm_max), rtol=1e-12)
+    ticks, limit = python.result.ticks, drive.closed_loop().setpoint_limit_rpm
+    assert np.any(ticks["drive_command"] == limit) and np.all(ticks["drive_command"] <= limit)
+    after = (ticks["t_s"] >= python.state.handed_over_s) & (ticks["drive_command"] < 0.99 * limit)  # not clamped
+    assert python.result.mode == "encoder_lost" and python.result.run.landed and np.sum(after) > 100
+    safe = ticks["safe_command_rad_s"][after]
+    np.testing.assert_allclose(ticks["drive_command"][after], safe * DEFAULT.transmission_ratio / RPM_TO_RAD_S,
+                               rtol=1e-12)
+    factor = python.z[N_STATE + ESTIMATED.index("transmission_ratio")]  # the filter's ratio over the design's
+    assert abs(factor - 1.0) > 1e-3  # it would have given another command

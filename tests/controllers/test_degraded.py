@@ -267,8 +267,8 @@ def test_an_early_inclinometer_loss_lands_within_the_wider_tolerance_its_estimat
 
 
 def test_without_fail_operational_every_fault_stops_as_before(schedule):
-    """The NMPC's configuration (not fail-operational): one lost instrument is the controlled stop, unlogged as a
-    mode (its log the fault alone)."""
+    """Not fail-operational (`RedundancyConfig()`, the safety layer's default): one lost instrument is the
+    controlled stop, unlogged as a mode (its log the fault alone)."""
     drive = AutomationDrive(Simulator(DEFAULT), schedule, ENGINE, seed=1, faults=(Fault("load_pin", "dropout", 20.0),))
     loop = drive.closed_loop()
     loop.safety = dataclasses.replace(loop.safety, redundancy=RedundancyConfig())
