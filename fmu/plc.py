@@ -21,6 +21,7 @@ import numpy as np
 from controllers.actuators import Actuator
 from controllers.automation import AutomationDrive
 from controllers.instruments import SENSORS
+from controllers.loop import SETPOINT_ALLOWANCE
 from controllers.plc import (LAW_MEMORY, LAW_TABLE_COLUMNS, LAW_TABLE_CONFIG, angle_law_table_function,
                              law_table_config, law_table_sizes, plc_function)
 from controllers.redundancy import FIELD_SPECS, MODES
@@ -138,7 +139,8 @@ def co_simulated_loop(bridge_fmu: Path, plc_fmu: Path, params: Parameters, actua
     from .bridge import start_values
 
     record = {"bridge": list(STATE_NAMES) + ["centroid_angle_rad", "drum_acceleration_rad_s2"],
-              "plc": ["drum_speed_command_rad_s", "landing_tolerance_rad"] + [name for name, _, _ in _flags()]}
+              "plc": ["drum_speed_command_rad_s", "engine_rpm_command", "landing_tolerance_rad"]
+              + [name for name, _, _ in _flags()]}
     out = co_simulate({"plc": plc_fmu, "bridge": bridge_fmu}, loop_connections(),
                       loop_ticks(tick_s, PRESTART_WINDOW_S, horizon_s),
                       {"bridge": start_values(params, actuator)}, record, signals)
@@ -220,6 +222,10 @@ def plc_spec(drive: AutomationDrive) -> Spec:
     parameters.append(Variable("design_transmission_ratio", "Real", "parameter", "fixed", "the design bridge's "
                                "engine-to-drum ratio: the drum-speed command as engine rpm", None, ratio, meta["low"],
                                meta["high"], meta["low_open"]))
+    parameters.append(Variable("engine_rpm_max", "Real", "parameter", "fixed", "the engine-rpm command's limiter: "
+                               "engine_rpm_command never above it, less its round-off allowance "
+                               "(controllers.ClosedLoop.engine_rpm_max, SETPOINT_ALLOWANCE)", "rpm",
+                               drive.limits.engine_rpm_max, 0.0, math.inf, True, True))
     inputs = []
     for tag, (value, valid, fresh) in reading_names().items():
         instrument = READING_INSTRUMENTS[tag]
@@ -254,7 +260,8 @@ def plc_spec(drive: AutomationDrive) -> Spec:
         _c_array("int", "GRID_ROWS", [str(law[g].size) for g in grids]),
         _c_array("char *const", "GRID_NAME", [f'"{TABLE_PREFIX}{g}"' for g in grids]), ""])
     defines = {"PLC_STEP": step.name(), "SZ_ARG": max(step.sz_arg(), 4), "SZ_RES": max(step.sz_res(), 1),
-               "WORK_IW": max(step.sz_iw(), 1), "WORK_W": max(step.sz_w(), 1), "RPM_TO_RAD_S": RPM_TO_RAD_S}
+               "WORK_IW": max(step.sz_iw(), 1), "WORK_W": max(step.sz_w(), 1), "RPM_TO_RAD_S": RPM_TO_RAD_S,
+               "SETPOINT_ALLOWANCE": SETPOINT_ALLOWANCE}
     return Spec(MODEL_IDENTIFIER, "TMM-3M span lowering: the PLC's angle law through its safety layer (tmm3m-lowering)",
                 tuple(parameters + inputs + outputs),
                 sources={f"{MODEL_IDENTIFIER}.c": native_source(f"{MODEL_IDENTIFIER}.c"),

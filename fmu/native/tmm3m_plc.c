@@ -27,7 +27,8 @@ typedef struct {
 
 static void update_outputs(component *c, double command) {
     c->d.real[VR_drum_speed_command_rad_s] = command;
-    c->d.real[VR_engine_rpm_command] = command * c->d.real[VR_design_transmission_ratio] / RPM_TO_RAD_S;
+    c->d.real[VR_engine_rpm_command] = fmin(command * c->d.real[VR_design_transmission_ratio] / RPM_TO_RAD_S,
+                                            c->d.real[VR_engine_rpm_max] * (1.0 + SETPOINT_ALLOWANCE));
     c->d.real[VR_landing_tolerance_rad] = c->d.m.memory[TOLERANCE_MEMORY[0]];
     for (int k = 0; k < N_FLAG_VR; k++) c->d.boolean[FLAG_VR[k]] = c->d.m.memory[FLAG_MEMORY[k]] > 0.5;
 }

@@ -18,10 +18,11 @@ from controllers.damping import GainSchedule
 from controllers.errors import DesignError
 from controllers.faults import Fault
 from controllers.instruments import SENSORS
+from controllers.loop import SETPOINT_ALLOWANCE
 from controllers.plc import angle_law_function, angle_law_table_function, law_table_config, law_table_sizes
 from controllers.redundancy import RedundancyConfig
 from dynamics import DEFAULT, Simulator, compiled
-from dynamics.drive import drum_speed_from_engine_rpm
+from dynamics.drive import RPM_TO_RAD_S, drum_speed_from_engine_rpm
 from ocp import Limits
 
 fmpy = pytest.importorskip("fmpy")
@@ -90,6 +91,17 @@ def test_the_fmu_loop_lands_as_the_python_loop(bridge_fmu, tmp_path, actuator, g
     python, record = _compare(bridge_fmu, tmp_path, _drive(actuator, gains))
     assert record["plc.landed"][-1] and not record["plc.tripped"][-1] and not record["plc.refused"][-1]
     assert not python.log
+
+
+def test_the_engine_rpm_limiter_clamps_both_loops_alike(bridge_fmu, tmp_path):
+    """The 1400 rpm schedule under limits of 1200 rpm (built in memory: no loader refuses it): the PLC FMU's
+    engine_rpm_command is held at the limit as the Python loop's drive command is, and both land alike."""
+    drive = _drive(ENGINE, None, dataclasses.replace(_schedule(), limits=Limits(engine_rpm_max=1200.0)))
+    python, record = _compare(bridge_fmu, tmp_path, drive)
+    limit = 1200.0 * (1.0 + SETPOINT_ALLOWANCE)
+    asked = record["plc.drum_speed_command_rad_s"] * DEFAULT.transmission_ratio / RPM_TO_RAD_S
+    assert asked.max() > 1.15 * 1200.0 and record["plc.engine_rpm_command"].max() == pytest.approx(limit, rel=1e-12)
+    assert python.ticks["drive_command"].max() == pytest.approx(limit, rel=1e-12)
 
 
 def test_a_load_pin_dropout_degrades_both_loops_alike(bridge_fmu, tmp_path):
