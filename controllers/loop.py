@@ -38,8 +38,7 @@ from .safety import (PRESTART_INSTRUMENTS, PRESTART_WINDOW_S, READING_INSTRUMENT
                      SafetyConfig, SafetyLayer, reading_vector)
 
 __all__ = ["END_MARGIN_SAMPLES", "SETPOINT_ALLOWANCE", "ClosedLoop", "Controller", "LoopResult", "Prestart", "SettledEnd",
-           "Tick",
-           "check_loop_inputs", "interlock_decision", "run_prestart"]
+           "Tick", "check_loop_inputs", "interlock_decision", "run_prestart"]
 
 END_MARGIN_SAMPLES = 3  # a settled run goes on this many output samples past the sway window after the drum's rest
 
@@ -387,9 +386,9 @@ class ClosedLoop:
     compiled_code : bool or None
         `dynamics.compiled.function`'s choice for the signals and the safety layer.
     engine_rpm_max : float
-        The engine-rpm setpoint's limiter [rpm] on the engine path: the drive command is never above it (less
-        `SETPOINT_ALLOWANCE`: `setpoint_limit_rpm`), whatever the ratio it was turned into rpm with (a PLC's output
-        limiter, IEC 61131-3 LIMIT); inf: none.
+        The engine-rpm setpoint's limiter [rpm] on the engine path: the drive command is never above it by more than
+        its round-off allowance (`SETPOINT_ALLOWANCE`: `setpoint_limit_rpm`), whatever the ratio it was turned into
+        rpm with (a PLC's output limiter, IEC 61131-3 LIMIT); inf: none.
     runner : callable or None
         Another runner of the whole loop in place of the Python ticks, e.g. `controllers.compiled_loop.CompiledRunner`
         (the ticks in C, the same result): ``runner(loop, horizon_s, wind, initial_state, prestart,

@@ -223,7 +223,7 @@ def plc_spec(drive: AutomationDrive) -> Spec:
                                "engine-to-drum ratio: the drum-speed command as engine rpm", None, ratio, meta["low"],
                                meta["high"], meta["low_open"]))
     parameters.append(Variable("engine_rpm_max", "Real", "parameter", "fixed", "the engine-rpm command's limiter: "
-                               "engine_rpm_command never above it, less its round-off allowance "
+                               "engine_rpm_command never above it by more than its round-off allowance "
                                "(controllers.ClosedLoop.engine_rpm_max, SETPOINT_ALLOWANCE)", "rpm",
                                drive.limits.engine_rpm_max, 0.0, math.inf, True, True))
     inputs = []
