@@ -10,7 +10,7 @@ from robustness.margins import MARGIN_REQUIREMENTS
 
 #: The least budgets: searches of 12 runs, the estimate's shared first level of 10 chains (p0 = 0.5) and one more
 #: level for two requirements, the validation's first level of 100.
-TINY = {"search": {"angle": 12, "nmpc": 4}, "screen": {"angle": 20, "nmpc": 20}, "level": {"angle": 20, "nmpc": 20},
+TINY = {"search": {"angle": 12, "nmpc": 12}, "screen": {"angle": 20, "nmpc": 20}, "level": {"angle": 20, "nmpc": 20},
         "p0": {"angle": 0.5, "nmpc": 0.5}, "simulations": {"angle": 60, "nmpc": 20}, "validation_mc": 20,
         "validation_screen": 100, "validation_level": 100, "validation_simulations": 100, "degraded_instants": 1,
         "degraded_bridges": 1}
@@ -66,6 +66,26 @@ def test_the_worst_case_replays_with_the_same_margin(written, tmp_path):
     assert closed_loop(["--case", str(out / worst["case_file"]), "--out", str(tmp_path / "replay")]) == 0
     replayed = json.loads((tmp_path / "replay" / "summary.json").read_text())["case"]
     assert replayed["margin"] == pytest.approx(worst["margin"], abs=1e-6)
+
+
+@SLOW
+def test_the_nmpc_is_searched_with_a_fault_and_its_degraded_matrix_lands_every_single_fault(tmp_path):
+    """The fail-operational NMPC: its search draws a fault, and its matrix rows (controller "nmpc") land every
+    single fault in its mode on the drawn bridge, never slack, within every limit; two faults stop."""
+    out = tmp_path / "rare_nmpc"
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setitem(study.BUDGETS, "quick", TINY)
+        assert study.main(["--quick", "--serial", "--controllers", "nmpc_engine", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    worst = summary["controllers"][0]["worst_case"]["case_file"]
+    assert json.loads((out / worst).read_text())["fault"]["sensor"]  # searched with a fault
+    rows = [d for d in summary["degraded"] if d.get("controller") == "nmpc"]
+    single = [d for d in rows if "+" not in d["fault"]]
+    assert len(single) == 8 and all(d["drive"] == "engine" for d in rows)
+    for d in single:
+        assert (d["runs"], d["landed_fraction"], d["slack_runs"], d["over_limit_runs"]) == (1, 1.0, 0, 0), d
+        assert d["mode"] != "stopped", d
+    assert all(d["mode"] == "stopped" and d["slack_runs"] == 0 for d in rows if "+" in d["fault"])
 
 
 @pytest.mark.parametrize("flags, message", [
