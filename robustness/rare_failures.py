@@ -30,10 +30,14 @@ __all__ = ["HELD_BY_THE_DRIVE", "REQUIREMENT_MARGIN", "SEED_SPAN", "SINGLE_FAULT
            "degraded_items", "degraded_rows", "replayable"]
 
 #: The requirements a controller's drive holds by construction, watched (their least margin over every run is
-#: reported) but not estimated: on the engine path the drum runs at the engine's top speed, its command clipped
-#: there, and the engine margin sits at 1 in every run, so subset simulation's levels have no tail to follow and
-#: stall at the first (docs/rare_failures.md, the series estimate).
-HELD_BY_THE_DRIVE = {"angle_engine": ("engine",), "nmpc_engine": ("engine",)}
+#: reported) but not estimated (docs/rare_failures.md, the series estimate). On the engine path the drum runs at the
+#: engine's top speed, its command clipped there (the loop's setpoint limiter), and the engine margin sits at 1 in
+#: every run: subset simulation's levels have no tail to follow and stall at the first. A hydraulic drive's model
+#: clips the drum's speed and acceleration at the very limits its engine margin is measured against
+#: (`controllers.Actuator.drum_acceleration_rad_s2`, `drum_limits`), so that margin is at least 1 in every run: its
+#: levels only bound a probability that is 0.
+HELD_BY_THE_DRIVE = {"angle_engine": ("engine",), "angle_hydraulic": ("engine",), "nmpc_engine": ("engine",),
+                     "nmpc_hydraulic": ("engine",)}
 
 #: The output `RequirementMargin` adds to a run's record: one requirement's margin, None for a refused start.
 REQUIREMENT_MARGIN = "requirement_margin"

@@ -135,3 +135,23 @@ def test_a_run_in_a_degraded_mode_is_judged_by_the_tolerance_its_safety_layer_la
     wide = dataclasses.replace(task, landing_rad=2.0 * LANDING_RAD)
     assert wide(early)["landing_tolerance_rad"] == pytest.approx(2.0 * latched, rel=1e-12)
     assert wide({**item, "fault": None})["landing_tolerance_rad"] == 2.0 * LANDING_RAD
+
+
+def test_a_hydraulic_drive_holds_its_engine_margin_by_construction(nominal_optimum):
+    """The drive's model clips the drum at its own top speed and acceleration, the limits its engine margin is
+    measured against: a schedule asking 1.5 times the nominal speed, above the drive's top, still runs at an engine
+    margin of at least 1 (the rare-failure estimate watches it, `HELD_BY_THE_DRIVE`)."""
+    from controllers import HYDRAULIC, AngleSchedule, AutomationDrive, verify_automation
+    from dynamics.simulate import Simulator
+    from robustness.margins import engine_margin
+    from robustness.rare_failures import HELD_BY_THE_DRIVE
+
+    nominal = AngleSchedule.from_solution(nominal_optimum[1])
+    fast = dataclasses.replace(nominal, drum_speed_rad_s=1.5 * nominal.drum_speed_rad_s,
+                               start_drum_speed_rad_s=1.5 * nominal.start_drum_speed_rad_s)
+    own = HYDRAULIC.drum_limits(DEFAULT.transmission_ratio)
+    assert np.max(fast.drum_speed_rad_s) > own[0]  # it asks past the drive's top speed
+    drive = AutomationDrive(Simulator(DEFAULT), fast, HYDRAULIC, seed=3)
+    run, _ = verify_automation(drive)
+    assert engine_margin(run, drive.limits, own) >= 1.0
+    assert HELD_BY_THE_DRIVE["angle_hydraulic"] == HELD_BY_THE_DRIVE["nmpc_hydraulic"] == ("engine",)
