@@ -14,11 +14,13 @@ tick record and the log are the Python runner's.
 `CompiledLoop` runs a `ClosedLoop` in segments: `begin` (the pre-start window, in C, and the interlock's decision),
 `advance` (the lowering's ticks up to a time; the state stays in its structures, so Python may act between two
 segments), `finish` (the `LoopResult`); `run` does the three. The NMPC acts between segments: its rules (takeover,
-drop, whether a re-plan is due) run in Python at each tick they act at, before the tick, on the safety latches the
-last tick left (a tick that sets one ends a segment); its re-plan after the tick, on the estimate after the tick's
-update; between, C ticks its tracking law (a generated function (t, readings, memory, config) -> (command, done,
-memory') in the law's slot) with its plan's values at each tick as the law's config rows (`NmpcController`'s
-`begin_tick`, `replan`, `acts_at`, `law_config`: the Python runner's step is the same four). The run stops at the
+drop, handover, whether a re-plan is due) run in Python at each tick they act at, before the tick, on the safety
+latches and mode the last tick left (a tick that sets a latch or leaves the nominal mode ends a segment); its
+re-plan after the tick, on the estimate after the tick's update; between, C ticks its tracking law (a generated
+function (t, readings, memory, config) -> (command, done, memory') in the law's slot) with its plan's values at each
+tick as the law's config rows (`NmpcController`'s `begin_tick`, `replan`, `acts_at`, `law_config`: the Python
+runner's step is the same four), or once its fallback has taken over, the fallback's law with its one config, the
+command then turned into rpm with the design's ratio. The run stops at the
 horizon (a refused start: the sway window), or once settled, at the tick the Python runner's `SettledEnd` ends it
 (`finished`). `CompiledRunner` is it as a `ClosedLoop`'s runner, by `dynamics.compiled`'s policy (`AutomationDrive`
 and `NmpcDrive` set it: C by default where it can run).

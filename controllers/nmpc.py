@@ -17,6 +17,10 @@ horizontal the command is zero and the holding brake sets (the latch reads ahead
 only: a plan that still asks for speed at horizontal would coast on the drive's lag until the brake sets); a plan
 that ends short is followed by a creep to horizontal (`CREEP_RAD_S`).
 
+Fail-operational (`NmpcDrive.fail_operational`), a lost instrument that the filter or the tracking law reads hands the
+lowering over to the angle law on the design's angle-indexed schedule (`NmpcDrive.fallback`, `HANDOVER_MODES`), in
+the safety layer's degraded mode, to the landing.
+
 The loop ticks in C by default (`NmpcDrive.compiled_loop`, `controllers.compiled_loop`), the same run as the Python
 ticks: the tracking law is one generated function both runners tick (`tracking_law_function`), the rules and the
 re-plans (`NmpcController`) are Python's, called between the C loop's segments at the ticks they act at.

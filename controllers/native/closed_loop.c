@@ -23,7 +23,8 @@
  * returns to Python between segments (an NMPC's re-plan) and goes on exactly as one call would. A law whose config
  * changes from tick to tick (the NMPC's tracking law: its plan's values at each tick, computed by Python) takes
  * one row a tick, the segment as long as its rows; such a segment also ends on a tick that sets a safety latch
- * (landed, tripped), so that Python's rules see it at the next tick.
+ * (landed, tripped) or leaves the nominal mode, so that Python's rules see it at the next tick (an NMPC's fallback
+ * then takes the law's slot with a config of its own, estimated_ratio 0).
  *
  * A settled run ends before the horizon (controllers/loop.py SettledEnd, the Python runner's rule, operation for
  * operation): after the tick where the safety layer has latched (landed or tripped) and the drum has been at rest
