@@ -500,8 +500,8 @@ class ClosedLoop:
             supervised = layer.supervise(t, tick.vector)
             command, done = controller.step(Tick(t, readings, supervised), estimator, layer)
             safe = layer.step(t, tick.vector, command, done)
-            drive = min(safe * _drive_ratio(controller, estimator) / RPM_TO_RAD_S, self.setpoint_limit_rpm) if engine \
-                else safe
+            drive = float(np.fmin(safe * _drive_ratio(controller, estimator) / RPM_TO_RAD_S, self.setpoint_limit_rpm)) \
+                if engine else safe  # fmin as the C loop's
             sent[0] = drive
             self._record(t, tick.vector, supervised, command, safe, drive)
             return self.actuator.plant_rad_s2(drive, x[speed_index], params.transmission_ratio, h)

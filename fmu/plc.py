@@ -239,7 +239,7 @@ def plc_spec(drive: AutomationDrive) -> Spec:
     outputs = [Variable("drum_speed_command_rad_s", "Real", "output", "discrete", "the command to the drive, at the "
                         "drum, of the last tick", "rad/s"),
                Variable("engine_rpm_command", "Real", "output", "discrete", "the same as engine rpm through "
-                        "design_transmission_ratio (the engine path's command)", "rpm"),
+                        "design_transmission_ratio, limited at engine_rpm_max (the engine path's command)", "rpm"),
                Variable("landing_tolerance_rad", "Real", "output", "discrete", "the landing tolerance the span angle "
                         "supports: the nominal until a span-inclinometer loss latches a wider one", "rad")]
     outputs += [Variable(name, "Boolean", "output", "discrete", doc) for name, _, doc in flags]

@@ -33,9 +33,10 @@ __all__ = ["HELD_BY_THE_DRIVE", "REQUIREMENT_MARGIN", "SEED_SPAN", "SINGLE_FAULT
 #: reported) but not estimated (docs/rare_failures.md, the series estimate). On the engine path the drum runs at the
 #: engine's top speed, its command clipped there (the loop's setpoint limiter), and the engine margin sits at 1 in
 #: every run: subset simulation's levels have no tail to follow and stall at the first. A hydraulic drive's model
-#: clips the drum's speed and acceleration at the very limits its engine margin is measured against
-#: (`controllers.Actuator.drum_acceleration_rad_s2`, `drum_limits`), so that margin is at least 1 in every run: its
-#: levels only bound a probability that is 0.
+#: clips its speed target and the drum's acceleration at the very limits its engine margin is measured against
+#: (`controllers.Actuator.drum_acceleration_rad_s2`, `drum_limits`), and its lag (25 ms) is longer than the loop's
+#: 5 ms tick, so a held acceleration never carries the drum past the top: that margin is at least 1 (to rounding) in
+#: every run, and its levels would only bound a probability that is 0.
 HELD_BY_THE_DRIVE = {"angle_engine": ("engine",), "angle_hydraulic": ("engine",), "nmpc_engine": ("engine",),
                      "nmpc_hydraulic": ("engine",)}
 

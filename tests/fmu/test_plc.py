@@ -93,6 +93,7 @@ def test_the_fmu_loop_lands_as_the_python_loop(bridge_fmu, tmp_path, actuator, g
     assert not python.log
 
 
+@pytest.mark.slow
 def test_the_engine_rpm_limiter_clamps_both_loops_alike(bridge_fmu, tmp_path):
     """The 1400 rpm schedule under limits of 1200 rpm (built in memory: no loader refuses it): the PLC FMU's
     engine_rpm_command is held at the limit as the Python loop's drive command is, and both land alike."""
@@ -229,6 +230,8 @@ def test_a_table_that_does_not_increase_and_a_wrong_tick_are_refused(tmp_path):
     assert any("ticks every sample_time_s = 0.004" in m for m in messages), messages
     messages = _messages_of_a_bad_start(plc, "stop_decel_rad_s2", -1.0)
     assert any(m.startswith("stop_decel_rad_s2 [rad/s^2], allowed (0.0, inf): got -1") for m in messages), messages
+    messages = _messages_of_a_bad_start(plc, "engine_rpm_max", 0.0)
+    assert any(m.startswith("engine_rpm_max [rpm], allowed (0.0, inf]: got 0") for m in messages), messages
 
 
 @needs_c

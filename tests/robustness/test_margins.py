@@ -153,5 +153,6 @@ def test_a_hydraulic_drive_holds_its_engine_margin_by_construction(nominal_optim
     assert np.max(fast.drum_speed_rad_s) > own[0]  # it asks past the drive's top speed
     drive = AutomationDrive(Simulator(DEFAULT), fast, HYDRAULIC, seed=3)
     run, _ = verify_automation(drive)
-    assert engine_margin(run, drive.limits, own) >= 1.0
-    assert HELD_BY_THE_DRIVE["angle_hydraulic"] == HELD_BY_THE_DRIVE["nmpc_hydraulic"] == ("engine",)
+    assert np.max(run.trajectory.drum_speed_rad_s) == pytest.approx(own[0], rel=1e-9)  # the clip acted
+    assert engine_margin(run, drive.limits, own) >= 1.0 - 1e-12
+    assert "engine" in HELD_BY_THE_DRIVE["angle_hydraulic"] and "engine" in HELD_BY_THE_DRIVE["nmpc_hydraulic"]

@@ -82,9 +82,11 @@ def test_the_nmpc_is_searched_with_a_fault_and_its_degraded_matrix_lands_every_s
     rows = [d for d in summary["degraded"] if d.get("controller") == "nmpc"]
     single = [d for d in rows if "+" not in d["fault"]]
     assert len(single) == 8 and all(d["drive"] == "engine" for d in rows)
+    modes = {"load_pin": "load_pin_lost", "span_inclinometer": "inclinometer_lost", "drum_encoder": "encoder_lost",
+             "chassis_level": "chassis_lost"}
     for d in single:
         assert (d["runs"], d["landed_fraction"], d["slack_runs"], d["over_limit_runs"]) == (1, 1.0, 0, 0), d
-        assert d["mode"] != "stopped", d
+        assert d["mode"] == modes[d["fault"].split()[0]], d
     assert all(d["mode"] == "stopped" and d["slack_runs"] == 0 for d in rows if "+" in d["fault"])
 
 
