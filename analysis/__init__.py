@@ -25,7 +25,8 @@ from .local import central_elasticities, normaliser, step_items, top
 from .monte_carlo import (MonteCarloResult, event_probabilities, probability, quantiles, run_monte_carlo,
                           wilson_interval)
 from .rare_events import (COUNT_CONSISTENCY_LEVEL, MIN_CHAINS, MIN_PER_LEVEL, RareEventResult, counts_consistent,
-                          crude_monte_carlo, intervals_agree, lognormal_interval, subset_cov, subset_simulation)
+                          crude_monte_carlo, intervals_agree, level_moves, lognormal_interval, subset_cov,
+                          subset_simulation)
 from .series_system import SeriesResult, screening_per_level, series_subset_simulation
 from .sampling import MORRIS_LEVELS, check_problem, morris_samples, salib_problem, sobol_samples, uniform_samples
 

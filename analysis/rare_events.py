@@ -34,7 +34,8 @@ from .falsification import UnitCubeEvaluations, _integer, check_search, unit_cub
 from .monte_carlo import _Z, wilson_interval
 
 __all__ = ["COUNT_CONSISTENCY_LEVEL", "MIN_CHAINS", "MIN_PER_LEVEL", "RareEventResult", "counts_consistent",
-           "crude_monte_carlo", "intervals_agree", "lognormal_interval", "subset_cov", "subset_simulation"]
+           "crude_monte_carlo", "intervals_agree", "level_moves", "lognormal_interval", "subset_cov",
+           "subset_simulation"]
 
 #: The tail probability below which a count of failures is taken to contradict an estimate (`counts_consistent`):
 #: one chance in a thousand that the estimate is right and the runs were that unlucky.
@@ -101,6 +102,9 @@ class RareEventResult:
         Why the levels ended: ``"threshold"`` (converged), ``"budget"`` (spent), ``"stalled"`` (a level's
         threshold did not move: the values have a floor above `threshold`) or ``"floor"`` (the estimate of
         P(value < the last level's threshold) reached the probability floor asked for: an upper bound).
+    moves : tuple of float
+        For subset simulation, each Markov-chain level's fraction of its samples that are new points its chains
+        moved to (`level_moves`); empty for Monte Carlo and a first level alone.
     """
 
     method: str
@@ -119,15 +123,56 @@ class RareEventResult:
     worst_value: float | None
     worst_outputs: dict | None
     stop: str = "threshold"
+    moves: tuple[float, ...] = ()
 
 
 def _result(method: str, probability: float, cov: float, ci95: tuple[float, float], levels: tuple[float, ...],
-            stop: str, dimension: int, runs: UnitCubeEvaluations) -> RareEventResult:
+            stop: str, dimension: int, runs: UnitCubeEvaluations, moves: tuple[float, ...] = ()) -> RareEventResult:
     worst_u, worst_value, worst_outputs, _ = runs.worst()
     return RareEventResult(method, float(probability), float(cov), (float(ci95[0]), float(ci95[1])), runs.count,
                            tuple(float(x) for x in levels), stop == "threshold", runs.sample_array(dimension),
                            np.asarray(runs.values, dtype=float), int(sum(runs.refused)), int(sum(runs.errored)),
-                           tuple(runs.error_messages), worst_u, worst_value, worst_outputs, stop)
+                           tuple(runs.error_messages), worst_u, worst_value, worst_outputs, stop, moves)
+
+
+def level_moves(samples: np.ndarray, values: np.ndarray, thresholds, n_per_level: int) -> tuple[float, ...]:
+    """Each Markov-chain level's fraction of new points: how far its chains moved.
+
+    A level's chains sample the region below the previous level's threshold; a candidate there is accepted, one
+    outside it is rejected and its chain repeats its point. The fraction of a level's N candidates that were
+    accepted and had not been seen before is the level's new points over N: near 1 the chains mix, near 0 they
+    repeat a few points, the level's values tie, and the chain-correlation factor behind its c.o.v. is estimated
+    from a few distinct states.
+
+    Parameters
+    ----------
+    samples : numpy.ndarray
+        (evaluations, dimension) the points in evaluation order: the first level's N, then each level's N.
+    values : numpy.ndarray
+        (evaluations,) their level values (refused +inf, failed −inf).
+    thresholds : sequence of float
+        The levels' thresholds: the k-th level's chains stay below the (k−1)-th.
+    n_per_level : int
+        Samples per level N.
+
+    Returns
+    -------
+    tuple of float
+        One fraction in [0, 1] per level after the first that ran in full and has a threshold before it.
+    """
+    samples, values = np.asarray(samples, dtype=float), np.asarray(values, dtype=float)
+    levels = min(len(values) // n_per_level - 1, len(thresholds))
+    seen = {row.tobytes() for row in samples[:n_per_level]}
+    fractions = []
+    for k in range(1, levels + 1):
+        new = 0
+        for row, value in zip(samples[k * n_per_level:(k + 1) * n_per_level],
+                              values[k * n_per_level:(k + 1) * n_per_level]):
+            point = row.tobytes()
+            new += point not in seen and value < thresholds[k - 1]
+            seen.add(point)
+        fractions.append(float(new) / n_per_level)
+    return tuple(fractions)
 
 
 def _level_values(runs: UnitCubeEvaluations, values: np.ndarray, start: int) -> np.ndarray:
@@ -410,7 +455,9 @@ def run_subset_simulation(runs: UnitCubeEvaluations, dimension: int, n_per_level
         why = {"budget": "budget spent", "stalled": "levels stalled", "floor": f"below the floor {probability_floor:g}"}
         progress(f"{name}: subset simulation, {runs.count} runs, {len(steps)} levels, P = {probability:.3g}, "
                  f"c.o.v. {cov:.3g}{'' if converged else ', not converged: ' + why[stop]}")
-    return _result("subset_simulation", probability, cov, (low, high), tuple(levels), stop, dimension, runs)
+    moves = level_moves(runs.sample_array(dimension), _level_values(runs, np.asarray(runs.values, dtype=float), 0),
+                        levels, n_per_level)
+    return _result("subset_simulation", probability, cov, (low, high), tuple(levels), stop, dimension, runs, moves)
 
 
 def crude_monte_carlo(runner: Runner, name: str, task: Task, dimension: int, to_item: Callable[[np.ndarray], dict],

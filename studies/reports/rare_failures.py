@@ -101,6 +101,11 @@ def _num(value: float | None, spec: str) -> str:
     return "—" if value is None else number(value, spec)
 
 
+def _moves(moves) -> str:
+    """A requirement's levels' fractions of new points, first Markov-chain level to last."""
+    return " / ".join(f"{m:.2f}" for m in moves) or "—"
+
+
 def _ci(ci) -> str:
     return f"{_num(ci[0], '.2e')} – {_num(ci[1], '.2e')}"
 
@@ -133,13 +138,16 @@ def report(summary: dict, figures: list[str]) -> str:
           f"{_num(r['rare_event_worst']['margin'], '+.4f')} ({r['rare_event_worst']['binding'] or '—'})"]
          for r in rows]))
     lines += ["", "By requirement (how its levels ended: reached 0; at or below the floor, P(margin < the last level) "
-                  "bounds it; stalled, its margins have a floor above 0 that the levels could not pass; budget spent):",
+                  "bounds it; stalled, its margins have a floor above 0 that the levels could not pass; budget spent). "
+                  "The chains' moves are each level's new points over its samples: near 0 its chains repeat a few "
+                  "points, and the c.o.v., estimated from their correlation, rests on those few (docs/rare_failures.md):",
               ""]
     lines.append(markdown_table(
-        ["controller", "requirement", "P", "CoV", "95 % interval", "levels ended", "last level", "runs", "refined"],
+        ["controller", "requirement", "P", "CoV", "95 % interval", "levels ended", "last level", "chains' moves",
+         "runs", "refined"],
         [[_label(r["name"]), q["requirement"], _num(q["probability"], ".2e"), _num(q["cov"], ".2f"), _ci(q["ci95"]),
-          _STOPS[q["stop"]], _num(q["levels"][-1] if q["levels"] else None, ".4f"), q["simulations"],
-          "yes" if q["refined"] else "no"] for r in rows for q in r["requirements"]]))
+          _STOPS[q["stop"]], _num(q["levels"][-1] if q["levels"] else None, ".4f"), _moves(q.get("moves", [])),
+          q["simulations"], "yes" if q["refined"] else "no"] for r in rows for q in r["requirements"]]))
     held = [f"{_label(r['name'])}: {w['requirement']} (least margin over all its runs {_num(w['least_margin'], '.6f')})"
             for r in rows for w in r["watched"]]
     if held:

@@ -279,3 +279,24 @@ def test_a_count_contradicts_an_estimate_when_its_binomial_tail_is_below_the_lev
 def test_bad_counts_are_refused_by_name(args, match):
     with pytest.raises(AnalysisError, match=match):
         counts_consistent(*args)
+
+
+def lottery(item, beta):
+    """A seed's coordinate: u picks a seed, the seed an unrelated standard normal; P(value < 0) = Φ(−β)."""
+    seed = int(item["u"][0] * 2**31)
+    return {"margin": float(beta - np.random.default_rng(seed).standard_normal())}
+
+
+def test_level_moves_show_chains_that_mix_and_chains_that_repeat_a_seed():
+    # a chain on a seed's coordinate moves only to a fresh draw that falls below the last threshold, which the
+    # k-th Markov-chain level's does with P(value < its threshold) = 0.1^k: at most 0.1, then at most 0.01
+    p, n = 1e-3, 1000
+    with Runner("serial") as runner:
+        smooth = subset_simulation(runner, "smooth", functools.partial(linear, beta=norm.isf(p)), 1, to_item,
+                                   n_per_level=n, seed=3)
+        seeded = subset_simulation(runner, "seeded", functools.partial(lottery, beta=norm.isf(p)), 1, to_item,
+                                   n_per_level=n, seed=3, max_simulations=3 * n)
+    assert len(smooth.moves) == len(smooth.levels) - 1 and min(smooth.moves) > 0.25
+    assert len(seeded.moves) == 2 and seeded.moves[0] < 0.13 and seeded.moves[1] < 0.025
+    points = {row.tobytes() for row in seeded.samples}
+    assert len(points) >= n + round(sum(seeded.moves) * n)  # each move is a point not evaluated before

@@ -39,6 +39,8 @@ def test_the_summary_follows_its_contract(written):
     assert {"margin", "case_file", "found_after"} <= set(row["worst_case"])
     assert [q["requirement"] for q in row["requirements"]] == [r for r in MARGIN_REQUIREMENTS if r != "engine"]
     assert [w["requirement"] for w in row["watched"]] == ["engine"] and row["watched"][0]["least_margin"] > 0.99
+    assert all(len(q["moves"]) <= len(q["levels"]) and all(0.0 <= m <= 1.0 for m in q["moves"])
+               for q in row["requirements"])
     assert row["probability"] == pytest.approx(min(1.0, sum(q["probability"] for q in row["requirements"])))
     assert row["simulations"] <= TINY["simulations"]["angle"] and "## Failure probabilities" in (out / "report.md").read_text()
     assert row["worst_case"]["margin"] <= min(row["worst_case"]["search_margin"], row["monte_carlo_worst_margin"])
