@@ -106,6 +106,11 @@ _RATIO_INDEX = PARAMETER_NAMES.index("transmission_ratio")
 _RULE_TOLERANCE_S = 1e-9  # a tick this close before a takeover or a re-plan time is at it (the ticks' sums round)
 
 
+def _instruments_read(fallback: tuple[str, ...] = ()) -> tuple[str, ...]:
+    """What the NMPC reads after its filter's instruments: its own, then its fallback's others (their noise order)."""
+    return _CONTROLLER_INSTRUMENTS + tuple(n for n in fallback if n not in INSTRUMENTS + _CONTROLLER_INSTRUMENTS)
+
+
 @dataclass(frozen=True)
 class Plan:
     """A plan: the collocation solution of the rest of the lowering, from start_s on.
@@ -431,9 +436,7 @@ class NmpcController:
                  fallback: AngleScheduleController | None = None) -> None:
         self.design, self.planner, self.actuator, self.period_s = design, planner, actuator, period_s
         self.design_transmission_ratio, self.fallback = design_transmission_ratio, fallback
-        extra = () if fallback is None else tuple(n for n in fallback.instruments
-                                                  if n not in INSTRUMENTS + _CONTROLLER_INSTRUMENTS)
-        self.instruments = _CONTROLLER_INSTRUMENTS + extra  # after the filter's, in their noise order
+        self.instruments = _instruments_read(() if fallback is None else fallback.instruments)
         self.steps = round(period_s / SAMPLE_TIME_S)
         self.predict = _prediction(variant, self.steps)
         self.function, self._law = _tracking_law()
@@ -724,8 +727,8 @@ class NmpcDrive:
         if not isinstance(self.design, LoweringSolution):
             raise DesignError(f"design: a LoweringSolution (MinimumTimeLowering(...).solve()), got "
                               f"{type(self.design).__name__}")
-        read = INSTRUMENTS + _CONTROLLER_INSTRUMENTS + (ANGLE_LAW_INSTRUMENTS if self.fail_operational else ())
-        self.faults = check_loop_inputs(self.simulator, self.sensors, tuple(dict.fromkeys(read)), self.actuator,
+        read = INSTRUMENTS + _instruments_read(ANGLE_LAW_INSTRUMENTS if self.fail_operational else ())
+        self.faults = check_loop_inputs(self.simulator, self.sensors, read, self.actuator,
                                         self.seed, self.faults, operating_range=self.operating_range)
         if self.tuning is not None:
             check_sensors(self.tuning, INSTRUMENTS, self.simulator.variant)
