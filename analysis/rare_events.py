@@ -409,7 +409,6 @@ def run_subset_simulation(runs: UnitCubeEvaluations, dimension: int, n_per_level
     RareEventResult
         Method ``"subset_simulation"``.
     """
-    name, progress = runs.name, runs.progress
     blocks = _Blocks(runs, n_per_level, chains, max_simulations)
     function = ot.PythonFunction(dimension, 1, func_sample=blocks)
     unit_cube = ot.JointDistribution([ot.Uniform(0.0, 1.0)] * dimension)
@@ -443,18 +442,53 @@ def run_subset_simulation(runs: UnitCubeEvaluations, dimension: int, n_per_level
     stop = "threshold" if converged else "budget" if blocks.spent else "floor" if floored else "stalled"
     conditional = [steps[0]] + [b / a if a > 0 else 0.0 for a, b in zip(steps, steps[1:])]
     gammas = [0.0] + list(algorithm.getGammaPerStep())[1:len(steps)]
-    probability = steps[-1] if steps else 0.0
+    return subset_result(runs, dimension, n_per_level, steps[-1] if steps else 0.0, conditional, gammas, levels, stop,
+                         probability_floor)
+
+
+def subset_result(runs: UnitCubeEvaluations, dimension: int, n_per_level: int, probability: float,
+                  conditional: list[float], gammas: list[float], levels: list[float], stop: str,
+                  probability_floor: float) -> RareEventResult:
+    """A subset simulation's result from its levels: the c.o.v., the interval, the chains' moves, a progress line.
+
+    Parameters
+    ----------
+    runs : UnitCubeEvaluations
+        Its evaluations, in order.
+    dimension : int
+        The length of a point.
+    n_per_level : int
+        Samples per level.
+    probability : float
+        The product of the levels' estimates.
+    conditional : list of float
+        Each level's estimate: P(F_1), then P(F_i | F_i-1).
+    gammas : list of float
+        Each level's chain-correlation factor (0 for the first).
+    levels : list of float
+        The levels' thresholds, the event's threshold last if reached.
+    stop : str
+        How the levels ended: "threshold", "floor", "stalled" or "budget".
+    probability_floor : float
+        The floor asked for (for the progress line).
+
+    Returns
+    -------
+    RareEventResult
+        Method ``"subset_simulation"``.
+    """
+    converged = stop == "threshold"
     cov = subset_cov(conditional, gammas, n_per_level)
-    if probability == 0.0 and len(steps) == 1:  # no value below the first level's threshold: a plain sample's bound
+    if probability == 0.0 and len(conditional) == 1:  # no value below the first level's threshold: a plain sample's bound
         low, high = wilson_interval(0, n_per_level)
     else:
         low, high = lognormal_interval(probability, cov)
     if not converged:
         low = 0.0
-    if progress:
+    if runs.progress:
         why = {"budget": "budget spent", "stalled": "levels stalled", "floor": f"below the floor {probability_floor:g}"}
-        progress(f"{name}: subset simulation, {runs.count} runs, {len(steps)} levels, P = {probability:.3g}, "
-                 f"c.o.v. {cov:.3g}{'' if converged else ', not converged: ' + why[stop]}")
+        runs.progress(f"{runs.name}: subset simulation, {runs.count} runs, {len(conditional)} levels, "
+                      f"P = {probability:.3g}, c.o.v. {cov:.3g}{'' if converged else ', not converged: ' + why[stop]}")
     moves = level_moves(runs.sample_array(dimension), _level_values(runs, np.asarray(runs.values, dtype=float), 0),
                         levels, n_per_level)
     return _result("subset_simulation", probability, cov, (low, high), tuple(levels), stop, dimension, runs, moves)

@@ -36,8 +36,13 @@ from .errors import AnalysisError
 from .falsification import UnitCubeEvaluations, _integer, check_search
 from .rare_events import (FLOOR_RELATIVE_TOLERANCE, MIN_CHAINS, RareEventResult, _check_threshold, check_levels,
                           check_probability_floor, lognormal_interval, run_subset_simulation)
+from .conditional_sampling import StreamPoints, _Items, check_stream_names, run_conditional_subset_simulation
 
-__all__ = ["SeriesResult", "screening_per_level", "series_subset_simulation"]
+__all__ = ["SAMPLERS", "SeriesResult", "screening_per_level", "series_subset_simulation"]
+
+#: The Markov-chain samplers of the levels: OpenTURNS' modified Metropolis on the unit cube (`subset_simulation`),
+#: or conditional sampling with Gaussian streams (`analysis.conditional_sampling`).
+SAMPLERS = ("modified_metropolis", "conditional")
 
 
 @dataclass(frozen=True)
@@ -75,7 +80,8 @@ class SeriesResult:
         Evaluations whose task raised or whose outputs lack a number for a component (or a watched one): each
         counted as a failure by the components it leaves without a value.
     worst_u : numpy.ndarray or None
-        The point of the least value of any component (None if no evaluation had one).
+        The point of the least value of any component (None if no evaluation had one): with the conditional
+        sampler a `StreamPoints` row.
     worst_value : float or None
         That value: the least of its components'.
     worst_outputs : dict or None
@@ -206,7 +212,8 @@ def series_subset_simulation(runner: Runner, name: str, task: Task, dimension: i
                              to_item: Callable, components, *, key: str = "margins",
                              screen_per_level: int | None = 500, n_per_level: int = 2000, p0: float = 0.1,
                              max_simulations: int = 20000, probability_floor: float = 1e-5, seed: int,
-                             threshold: float = 0.0, watched=(), checkpoint: Path | None = None,
+                             threshold: float = 0.0, watched=(), sampler: str = "modified_metropolis",
+                             streams=(), checkpoint: Path | None = None,
                              progress: Callable[[str], None] | None = None,
                              context: object = None) -> SeriesResult:
     """P(some component of task(to_item(u))[key] < threshold), u uniform, by one subset simulation a component.
@@ -224,7 +231,8 @@ def series_subset_simulation(runner: Runner, name: str, task: Task, dimension: i
     dimension : int
         Coordinates of the unit hypercube, ≥ 1.
     to_item : callable
-        Point u of [0, 1)^dimension -> the task's item.
+        Point u of [0, 1)^dimension -> the task's item; with the conditional sampler (u, {stream name: stream})
+        -> the item.
     components : sequence of str
         The components, each an entry of ``outputs[key]``.
     key : str
@@ -249,6 +257,10 @@ def series_subset_simulation(runner: Runner, name: str, task: Task, dimension: i
     watched : sequence of str
         Entries of ``outputs[key]`` not estimated (a component the caller knows to be held by construction, whose
         values have no tail for the levels to follow), whose least value over every evaluation is reported.
+    sampler : str
+        One of `SAMPLERS`: how each level's Markov chains move.
+    streams : sequence of str
+        With the conditional sampler, the names of the Gaussian streams among the inputs (`analysis.streams`).
     checkpoint : Path, optional
         Folder of the batches' checkpoints.
     progress : callable, optional
@@ -278,11 +290,25 @@ def series_subset_simulation(runner: Runner, name: str, task: Task, dimension: i
     max_simulations = _integer("max_simulations", max_simulations, screen_per_level,
                                meaning=" (task evaluations in all, at least the shared first level)")
     probability_floor = check_probability_floor(probability_floor)
+    if sampler not in SAMPLERS:
+        raise AnalysisError(f"sampler: one of {', '.join(SAMPLERS)}, got {sampler!r}")
+    streams = check_stream_names(streams)
+    if streams and sampler != "conditional":
+        raise AnalysisError(f"streams: only the conditional sampler moves Gaussian streams, got {streams!r} with "
+                            f"sampler {sampler!r}")
+    points = StreamPoints(dimension, streams)
     shared: dict = {}
 
     def evaluations(label: str, component: str) -> UnitCubeEvaluations:
-        return UnitCubeEvaluations(runner, f"{name}_{label}", task, to_item, key, context, checkpoint, progress,
+        items = _Items(to_item, points) if sampler == "conditional" else to_item
+        return UnitCubeEvaluations(runner, f"{name}_{label}", task, items, key, context, checkpoint, progress,
                                    component, shared)
+
+    def estimate(runs: UnitCubeEvaluations, per_level: int, chains: int, budget: int) -> RareEventResult:
+        if sampler == "conditional":
+            return run_conditional_subset_simulation(runs, points, per_level, chains, budget, seed, threshold,
+                                                     probability_floor)
+        return run_subset_simulation(runs, dimension, per_level, chains, budget, seed, threshold, probability_floor)
 
     spent = 0
     screening = {}
@@ -290,8 +316,7 @@ def series_subset_simulation(runner: Runner, name: str, task: Task, dimension: i
         first_level = screen_per_level if k == 0 else 0  # paid once: the later components read it back
         share = (max_simulations - spent - first_level) // (len(components) - k)
         runs = evaluations(component, component)
-        screening[component] = run_subset_simulation(runs, dimension, screen_per_level, screen_chains,
-                                                     screen_per_level + share, seed, threshold, probability_floor)
+        screening[component] = estimate(runs, screen_per_level, screen_chains, screen_per_level + share)
         spent += runs.fresh
     estimates = dict(screening)
     refined = []
@@ -302,8 +327,7 @@ def series_subset_simulation(runner: Runner, name: str, task: Task, dimension: i
         if levels * n_per_level - screen_per_level > max_simulations - spent:  # as many levels as it took, or one more
             continue
         runs = evaluations(f"{component}_refined", component)
-        result = run_subset_simulation(runs, dimension, n_per_level, chains,
-                                       screen_per_level + max_simulations - spent, seed, threshold, probability_floor)
+        result = estimate(runs, n_per_level, chains, screen_per_level + max_simulations - spent)
         spent += runs.fresh
         if result.stop != "budget":
             estimates[component], refined = result, refined + [component]

@@ -122,3 +122,41 @@ def test_bad_arguments_are_refused_naming_the_parameter_before_any_run(kwargs, n
     with Runner("serial") as runner, pytest.raises(AnalysisError, match=named):
         series_subset_simulation(runner, "bad", functools.partial(system, calls=calls), 3, to_item, **arguments)
     assert calls == []
+
+
+def streamed_system(item):
+    """The system with b's failure driven by one sample of a Gaussian stream instead of a coordinate."""
+    from analysis import stream_normals
+
+    z = norm.ppf(np.array(item["u"]))
+    x = stream_normals([tuple(t) for t in item["streams"]["noise"]], 8)[5]
+    margins = {"a": float(norm.isf(P_A) - z[0]), "b": float(norm.isf(P_B) - x),
+               "shell": SHELL_FLOOR + 0.5 * item["u"][1]}
+    return {"margins": margins, "margin": min(margins.values())}
+
+
+def test_with_the_conditional_sampler_a_stream_driven_component_meets_the_closed_form_and_points_are_shared():
+    exact = 1.0 - (1.0 - P_A) * (1.0 - P_B)
+
+    def to_streamed_item(u, streams):
+        return {"u": [float(v) for v in u], "streams": {k: [list(t) for t in s] for k, s in streams.items()}}
+
+    with Runner("serial") as runner:
+        result = series_subset_simulation(runner, "cs", streamed_system, 2, to_streamed_item, ("a", "b", "shell"),
+                                          sampler="conditional", streams=("noise",), seed=3)
+    assert result.components["a"].converged and result.components["b"].converged and result.resolved
+    assert result.components["shell"].stop == "floor"
+    assert abs(math.log(result.probability / exact)) <= 3.0 * result.cov and result.cov <= 0.3
+    first = result.screening["a"].samples[:500]
+    for c in ("b", "shell"):
+        np.testing.assert_array_equal(result.screening[c].samples[:500], first)
+    for c in result.refined:
+        np.testing.assert_array_equal(result.components[c].samples[:500], first)
+
+
+def test_streams_need_the_conditional_sampler_and_the_sampler_is_named():
+    with Runner("serial") as runner:
+        with pytest.raises(AnalysisError, match="streams: only the conditional sampler"):
+            series_subset_simulation(runner, "x", system, 3, to_item, ("a",), streams=("noise",), seed=1)
+        with pytest.raises(AnalysisError, match="sampler: one of modified_metropolis, conditional"):
+            series_subset_simulation(runner, "x", system, 3, to_item, ("a",), sampler="metropolis", seed=1)
