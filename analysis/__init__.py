@@ -30,13 +30,13 @@ from .rare_events import (COUNT_CONSISTENCY_LEVEL, MIN_CHAINS, MIN_PER_LEVEL, Ra
 from .series_system import SAMPLERS, SeriesResult, screening_per_level, series_subset_simulation
 from .conditional_sampling import (ACCEPTANCE_TARGET, FLOOR_SLACK_LEVELS, INITIAL_SCALE, StreamPoints,
                                    check_stream_names, conditional_subset_simulation)
-from .streams import NEGLIGIBLE_WEIGHT, SEED_SPAN, STREAM_TERMS, check_stream, moved_stream, stream_normals
+from .streams import NEGLIGIBLE_WEIGHT, SEED_SPAN, STREAM_TERMS, moved_stream
 from .sampling import MORRIS_LEVELS, check_problem, morris_samples, salib_problem, sobol_samples, uniform_samples
 
 __all__ = [
     "ACCEPTANCE_TARGET", "FLOOR_SLACK_LEVELS", "INITIAL_SCALE", "NEGLIGIBLE_WEIGHT", "SAMPLERS", "SEED_SPAN",
-    "STREAM_TERMS", "StreamPoints", "check_stream", "check_stream_names", "conditional_subset_simulation",
-    "level_moves", "moved_stream", "stream_normals",
+    "STREAM_TERMS", "StreamPoints", "check_stream_names", "conditional_subset_simulation", "level_moves",
+    "moved_stream",
     "AnalysisError", "CHECKPOINT_MARKER", "CONF_LEVEL", "COUNT_CONSISTENCY_LEVEL", "DEFAULT_CHUNK", "DEFAULT_WORKERS", "FALSIFICATION_METHODS",
     "FalsificationResult", "GlobalResult", "MAX_WORKERS_PER_CORE", "METHODS", "MIN_BUDGET", "MIN_CHAINS", "MIN_PER_LEVEL",
     "MORRIS_LEVELS", "MonteCarloResult", "PENALTY_STEP", "Pending", "RESAMPLES", "RareEventResult", "Record",

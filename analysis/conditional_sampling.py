@@ -4,13 +4,14 @@ Why a second sampler beside OpenTURNS' modified Metropolis: where a seed's coord
 record behind a landing error, a gust record), every move of that coordinate is a fresh record, accepted with the
 small probability of the region the chain is in. The chains repeat a few points, and the estimate at the floor
 comes out biased low, by a factor of 3 to 20 on a closed form (docs/rare_event_methods.md). Here such an input is
-a stream (`analysis.streams`), and each step moves it by a small step, like every other input.
+a stream (`analysis.streams`; realised by the task, `dynamics.streams`), and each step moves it by a small step,
+like every other input.
 
 The inputs are `dimension` coordinates of the unit cube, sampled as standard normals z with u = Φ(z), and the
 streams named in `streams`. Level 0 is N plain draws: z standard normal, each stream one fresh seed. Each later
 level's threshold b is its (p0·N)-th lowest value, its region {value ≤ b} (≤, so that a chain's repeated states
-tied at b stay in it), and p0·N chains of 1/p0 steps start from its p0·N lowest values. A step proposes, for every input
-at once, the conditional-sampling candidate (Papaioannou, Betz, Zwirglmaier & Straub 2015, "MCMC algorithms for
+tied at b stay in it), and p0·N chains of 1/p0 steps start from its p0·N lowest values. A step proposes, for every
+input at once, the conditional-sampling candidate (Papaioannou, Betz, Zwirglmaier & Straub 2015, "MCMC algorithms for
 subset simulation", Probabilistic Engineering Mechanics 41, alg. 4):
 
     z'_j = ρ_j z_j + √(1 − ρ_j²) ξ_j,   ρ_j = √(1 − σ_j²),   σ_j = min(1, λ σ̂_j),

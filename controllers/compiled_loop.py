@@ -42,6 +42,7 @@ from dynamics.drive import RPM_TO_RAD_S
 from dynamics.errors import SimulationError, ValidationError
 from dynamics.model import N_STATE, PARAMETER_NAMES, STATE_INDEX, STATE_NAMES
 from dynamics.simulate import Trajectory
+from dynamics.streams import noise_normals
 from dynamics.wind import WindSeries
 from ocp.evaluation import _AT_REST, SWAY_WINDOW_S, ScheduleRun
 
@@ -359,7 +360,8 @@ def _noise_count(sensors, t_last_s: float) -> int:
 class _Instruments:
     """A set of instruments in C, in their noise order, with its faults and its pre-drawn normals."""
 
-    def __init__(self, sensors: dict, names: tuple[str, ...], seed, faults, t_last_s: float) -> None:
+    def __init__(self, sensors: dict, names: tuple[str, ...], seed, faults, t_last_s: float,
+                 key: tuple[int, ...] = ()) -> None:
         self.names = tuple(names)
         self.array = (_Instrument * len(names))()
         for instrument, name in zip(self.array, names):
@@ -371,8 +373,7 @@ class _Instruments:
             for k, fault in enumerate(own):
                 instrument.kind[k], instrument.start_s[k] = _FAULT_CODES[fault.kind], fault.start_s
                 instrument.magnitude[k] = fault.magnitude
-        self.normals = np.random.default_rng(seed).standard_normal(
-            _noise_count([sensors[n] for n in names], t_last_s))
+        self.normals = noise_normals(seed, _noise_count([sensors[n] for n in names], t_last_s), key)
         self.bank = _Bank(len(names), self.array, _pointer(self.normals), self.normals.size, 0)
         for j, instrument in enumerate(READING_INSTRUMENTS.values()):
             self.bank.slot[j] = self.names.index(instrument) if instrument in self.names else -1
@@ -494,8 +495,8 @@ class CompiledLoop:
     def _prestart(self, prestart: Prestart | None, n: int) -> None:
         """The pre-start window in C (`controllers.loop.run_prestart`): the safety layer's memory and log after it."""
         loop, plant, h = self.loop, self.loop.plant, self.loop.sample_time_s
-        bank = _Instruments(loop.sensors, PRESTART_INSTRUMENTS, np.random.SeedSequence([loop.seed, 1]),
-                            [f for f in loop.faults if f.start_s == 0.0], (n - 1) * h)
+        bank = _Instruments(loop.sensors, PRESTART_INSTRUMENTS, loop.seed, [f for f in loop.faults if f.start_s == 0.0],
+                            (n - 1) * h, key=(1,))
         signals = _Native(_signals(loop, PRESTART_INSTRUMENTS))
         safety = _native(safety_function())
         if prestart is None:

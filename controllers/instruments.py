@@ -22,6 +22,7 @@ from dynamics import compiled
 from dynamics.drive import RPM_TO_RAD_S
 from dynamics.model import CABLE_LAWS, PARAMETER_NAMES, STATE_INDEX, STATE_NAMES, ModelVariant
 from dynamics.simulate import model_for
+from dynamics.streams import StreamGenerator, noise_generator
 
 from .errors import DesignError, check_number
 
@@ -90,16 +91,16 @@ class Instrument:
     ----------
     sensor : Sensor
         The instrument.
-    rng : numpy.random.Generator
-        Its noise source (seed it for a reproducible run).
+    rng : numpy.random.Generator or dynamics.streams.StreamGenerator
+        Its noise source (seed it for a reproducible run; a stream's for a sampler that moves the noise).
     faults : iterable of controllers.faults.Fault
         The faults it develops, each from its start_s on, in time order: each acts on what the earlier ones left
         (a freeze holds the last sample delivered before it; a dropout after it delivers nothing).
     """
 
-    def __init__(self, sensor: Sensor, rng: np.random.Generator, faults=()) -> None:
-        if not isinstance(rng, np.random.Generator):
-            raise DesignError(f"rng: a numpy.random.Generator, got {rng!r}")
+    def __init__(self, sensor: Sensor, rng: np.random.Generator | StreamGenerator, faults=()) -> None:
+        if not isinstance(rng, (np.random.Generator, StreamGenerator)):
+            raise DesignError(f"rng: a numpy.random.Generator or a dynamics.streams.StreamGenerator, got {rng!r}")
         self.sensor, self.rng = sensor, rng
         self.faults = tuple(sorted(faults, key=lambda f: f.start_s))
         self.fresh = False  # the last read returned a sample that had just arrived
@@ -294,18 +295,21 @@ class Instruments:
         The instruments by name.
     names : tuple of str
         Which are read, in the order they draw their noise (a run's noise depends on it).
-    seed : int
-        Seed of the noise.
+    seed : int or stream
+        Seed of the noise: a whole number, or a stream of (seed, weight) pairs (`dynamics.streams`).
     faults : iterable of Fault
         Faults injected (each into its instrument; several into one act in time order).
+    key : tuple of int
+        A sub-stream of the seed's noise (``SeedSequence([seed, *key])``): the pre-start window's is (1,).
     """
 
-    def __init__(self, sensors: dict[str, Sensor], names: tuple[str, ...], seed: int, faults=()) -> None:
+    def __init__(self, sensors: dict[str, Sensor], names: tuple[str, ...], seed, faults=(),
+                 key: tuple[int, ...] = ()) -> None:
         missing = [n for n in names if n not in sensors]
         if missing:
             raise DesignError(f"sensors: the controller reads {missing}, not among {sorted(sensors)}")
         faults = tuple(faults)
-        rng = np.random.default_rng(seed)
+        rng = noise_generator(seed, key)
         self.names = tuple(names)
         self.sensors = {n: sensors[n] for n in names}
         self.instruments = {n: Instrument(sensors[n], rng, [f for f in faults if f.sensor == n]) for n in names}

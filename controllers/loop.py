@@ -26,12 +26,14 @@ import numpy as np
 
 from dynamics.drive import RPM_TO_RAD_S, FeedbackLaw
 from dynamics.model import STATE_INDEX
+from dynamics.errors import InputError
 from dynamics.simulate import Simulator, Trajectory
+from dynamics.streams import check_noise_seed
 from dynamics.wind import WindSeries
 from ocp.evaluation import _AT_REST, SWAY_WINDOW_S, ScheduleRun, run_schedule
 
 from .actuators import Actuator, check_actuator
-from .errors import DesignError, check_flag, check_number, check_whole_number
+from .errors import DesignError, check_flag, check_number
 from .faults import Fault, FaultEvent, fault_tuple
 from .instruments import Instruments, Sensor, check_sensors, signal_function
 from .safety import (PRESTART_INSTRUMENTS, PRESTART_WINDOW_S, READING_INSTRUMENTS, InterlockDecision, OperatingRange,
@@ -193,8 +195,8 @@ def check_loop_inputs(plant: Simulator, sensors: dict[str, Sensor], read: tuple[
         The instruments the law and the estimator read.
     actuator : Actuator
         The drive.
-    seed : int
-        The noise seed, a whole number ≥ 0.
+    seed : int or stream
+        The noise seed, a whole number ≥ 0, or a stream of (seed, weight) pairs (`dynamics.streams`).
     faults : tuple of Fault
         The faults injected.
     compiled_code : bool or None
@@ -211,7 +213,10 @@ def check_loop_inputs(plant: Simulator, sensors: dict[str, Sensor], read: tuple[
         raise DesignError(f"simulator: a dynamics.Simulator of the true bridge, got {plant!r}")
     check_sensors(sensors, tuple(read) + PRESTART_INSTRUMENTS, plant.variant)
     check_actuator(actuator)
-    check_whole_number("seed", seed, 0)
+    try:
+        check_noise_seed(seed)
+    except InputError as error:
+        raise DesignError(str(error)) from None
     if compiled_code is not None:
         check_flag("compiled_code", compiled_code)
     if not isinstance(operating_range, OperatingRange):
@@ -253,8 +258,7 @@ def run_prestart(layer: SafetyLayer, plant: Simulator, sensors: dict[str, Sensor
         Each tick's time [s] (< 0) and readings (`reading_vector`).
     """
     p = plant.start.parameter_vector
-    instruments = Instruments(sensors, PRESTART_INSTRUMENTS, np.random.SeedSequence([seed, 1]),
-                              [f for f in faults if f.start_s == 0.0])
+    instruments = Instruments(sensors, PRESTART_INSTRUMENTS, seed, [f for f in faults if f.start_s == 0.0], key=(1,))
     signals = signal_function(plant.variant, instruments.signals, compiled_code)
     wind_at = instruments.names.index("anemometer")
     x0, ticks = plant.start.state, []

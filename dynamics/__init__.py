@@ -18,11 +18,15 @@ from .model import (DEFAULT_VARIANT, PAPER_VARIANT, PARAMETER_NAMES, STATE_INDEX
 from .parameters import DEFAULT, Parameters
 from .simulate import SPAN_HORIZONTAL, TIGHT, Event, Simulator, Tolerances, Trajectory, evaluate_rows, model_for
 from .stops import StopResponse, abrupt_stop
+from .streams import (StreamGenerator, check_noise_seed, check_stream, is_stream, noise_generator, noise_normals,
+                      stream_normals)
 from .survey import PAPER_RPMS, ConstantRpmCase, constant_rpm_survey, highest_constant_rpm
 from .wind import (GUST_DURATION_S, WIND_SPEED_LIMIT_M_S, Turbulence, WindSeries, discrete_gust, spectral_density,
                    steady_wind, turbulent_wind)
 
 __all__ = [
+    "StreamGenerator", "check_noise_seed", "check_stream", "is_stream", "noise_generator", "noise_normals",
+    "stream_normals",
     "CalibrationError", "ComputationError", "ConstantRpm", "ConstantRpmCase", "DEFAULT", "DEFAULT_VARIANT",
     "DriveError", "EquilibriumError", "Event", "FeedbackLaw", "InputError", "LoweringError", "LoweringModel",
     "ModelError", "ModelVariant", "PAPER_RPMS", "PAPER_VARIANT", "PARAMETER_NAMES", "ParameterError",

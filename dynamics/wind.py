@@ -14,8 +14,10 @@ from dataclasses import dataclass
 from typing import Callable, ClassVar
 
 import numpy as np
+from scipy.special import ndtr
 
-from .errors import ValidationError, WindError
+from .errors import InputError, ValidationError, WindError
+from .streams import check_noise_seed, is_stream, stream_normals
 from .validated import Validated, document_quantities, is_number, quantity, time_series
 
 __all__ = ["GUST_DURATION_S", "MAX_WIND_SAMPLES", "WIND_SPEED_LIMIT_M_S", "Turbulence", "WindSeries", "discrete_gust",
@@ -206,8 +208,10 @@ def turbulent_wind(mean_speed_m_s: float, turbulence: Turbulence, duration_s: fl
         Intensity and length scale.
     duration_s : float
         Length of the series returned [s], in (0, record_s].
-    seed : int
-        Seed of the random phases, a whole number ≥ 0 (the same seed gives the same record).
+    seed : int or stream
+        Seed of the random phases, a whole number ≥ 0 (the same seed gives the same record), or a Gaussian stream
+        of (seed, weight) pairs (`dynamics.streams`), whose standard normals x give the phases 2π Φ(x): uniform
+        too, and moved by small steps when a sampler moves the stream.
     dt_s : float
         Sample spacing [s], in (0, 1].
     record_s : float
@@ -234,7 +238,10 @@ def turbulent_wind(mean_speed_m_s: float, turbulence: Turbulence, duration_s: fl
     k = np.arange(1, (n_samples - 1) // 2 + 1)  # below the Nyquist bin, which a real FFT cannot phase
     df = 1.0 / (n_samples * dt_s)
     amplitude = np.sqrt(2.0 * spectral_density(k * df, mean_speed_m_s, turbulence) * df)
-    phase = np.random.default_rng(seed).uniform(0.0, 2 * np.pi, k.size)
+    if is_stream(seed):
+        phase = 2 * np.pi * ndtr(stream_normals(seed, k.size))
+    else:
+        phase = np.random.default_rng(seed).uniform(0.0, 2 * np.pi, k.size)
     spectrum = np.zeros(n_samples // 2 + 1, dtype=complex)
     spectrum[1:k.size + 1] = 0.5 * n_samples * amplitude * np.exp(1j * phase)  # Σ_k A_k cos(2π n_k t + φ_k) by one FFT
     gusts = np.fft.irfft(spectrum, n_samples)
@@ -296,11 +303,13 @@ def _check_speed(name: str, value) -> float:
                     lambda v: abs(v) <= WIND_SPEED_LIMIT_M_S)
 
 
-def _check_seed(seed) -> int:
-    """A random seed: a whole number ≥ 0 (Python's or numpy's), as an int."""
-    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise WindError(f"seed [-], allowed a whole number ≥ 0 (the same seed gives the same record): got {seed!r}")
-    return int(seed)
+def _check_seed(seed):
+    """A random seed: a whole number ≥ 0 (Python's or numpy's) as an int, or a checked stream."""
+    try:
+        return check_noise_seed(seed)
+    except InputError:
+        raise WindError(f"seed [-], allowed a whole number ≥ 0 (the same seed gives the same record) or a stream of "
+                        f"(seed, weight) pairs whose weights' squares sum to 1: got {seed!r}") from None
 
 
 def _check_samples(samples: int, span_name: str, span_s: float, dt_s: float) -> None:

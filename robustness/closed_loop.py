@@ -18,6 +18,7 @@ from controllers.nmpc import NmpcDrive
 from controllers.redundancy import INCLINOMETER_LOST_LANDING_RAD
 from dynamics.parameters import Parameters
 from dynamics.simulate import Simulator
+from dynamics.streams import check_noise_seed, is_stream
 from dynamics.wind import Turbulence
 from ocp import (SWAY_WINDOW_S, EngineRpmSchedule, InfeasibleLimits, LoweringSolution, MinimumTimeLowering, RunCheck,
                  ScheduleRun, SolveFailed, Verification, run_figures, run_schedule)
@@ -61,11 +62,17 @@ CLOSED_LOOP_CASES = {
 NMPC_CASES = ("nmpc_engine", "nmpc_hydraulic")
 
 
+def _seed(value):
+    """An item's seed as the drives and the gusts take it: a whole number, or a stream as a tuple of pairs."""
+    return check_noise_seed(value) if is_stream(value) else int(value)
+
+
 @dataclass(frozen=True)
 class ClosedLoopTask:
     """A batch task: one case on one bridge; item {"overrides": {...}, "seed": int (the instruments' noise)} and
     optionally "site" {"wind_speed_m_s", "slope_deg", "ground", "seed" (its gusts)}, "fault" (`Fault`'s fields) or
-    "faults" (a list of them, at once).
+    "faults" (a list of them, at once). Either seed may be a Gaussian stream, a list of [seed, weight] pairs
+    (`dynamics.streams`): what the rare-failure estimate's sampler moves.
 
     Returns mode (the safety layer's at the end, `controllers.redundancy.MODES`; "nominal" for the time schedule),
     landing_tolerance_rad (the tolerance the run is judged by: `run_landing_rad` of the one its safety layer
@@ -134,7 +141,7 @@ class ClosedLoopTask:
         sim = Simulator(params)
         start, wind, prestart = None, None, None
         if site is not None:  # held in its gusts first: the lowering starts where they put the bridge
-            held, wind, record = gusty_start(sim, site["wind_speed_m_s"], self.turbulence, int(site["seed"]),
+            held, wind, record = gusty_start(sim, site["wind_speed_m_s"], self.turbulence, _seed(site["seed"]),
                                              float(self.angle.start_t_s[-1]) + 120.0)
             start, prestart = held.states[-1], Prestart.held(held, record)
         if self.case == "time_schedule":
@@ -149,11 +156,11 @@ class ClosedLoopTask:
                 surveyed = site_parameters(self.base, site["wind_speed_m_s"], site["slope_deg"], site["ground"])
                 design = MinimumTimeLowering(surveyed, self.design.schedule.limits).solve(compiled=None,
                                                                                           solver="fatrop")
-            drive = NmpcDrive(sim, design, actuator, seed=int(item["seed"]), faults=faults, site=surveyed,
+            drive = NmpcDrive(sim, design, actuator, seed=_seed(item["seed"]), faults=faults, site=surveyed,
                               operating_range=CLOSED_LOOP_RANGE, replan_budget=self.replan_budget)
         else:
             drive = AutomationDrive(sim, self.angle, actuator, gains=None if actuator is ENGINE else self.gains,
-                                    seed=int(item["seed"]), faults=faults, operating_range=CLOSED_LOOP_RANGE)
+                                    seed=_seed(item["seed"]), faults=faults, operating_range=CLOSED_LOOP_RANGE)
         return (*verify_automation(drive, wind, start, prestart), drive)
 
     def __call__(self, item: dict) -> dict:

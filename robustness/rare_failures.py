@@ -17,8 +17,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from analysis import StreamPoints
 from controllers import FAULT_KINDS, DesignError
 from dynamics.parameters import DEFAULT, Parameters
+from dynamics.streams import check_stream
 
 from .closed_loop import CLOSED_LOOP_SITES, FAULT_MAGNITUDES, FAULT_WINDOW_S, NMPC_CASES, ClosedLoopTask
 from .margins import MARGIN_REQUIREMENTS
@@ -26,8 +28,9 @@ from .ranges import FACTORS, Factor, item_maker
 from .replay import REPLAY_BUDGET
 from .site_class import SiteClass
 
-__all__ = ["HELD_BY_THE_DRIVE", "REQUIREMENT_MARGIN", "SEED_SPAN", "SINGLE_FAULTS", "TWO_FAULTS", "RareFailureSpace", "RequirementMargin",
-           "degraded_items", "degraded_rows", "replayable"]
+__all__ = ["HELD_BY_THE_DRIVE", "REQUIREMENT_MARGIN", "SEED_SPAN", "SINGLE_FAULTS", "STREAMS", "TWO_FAULTS",
+           "RareFailureSpace", "RequirementMargin", "degraded_items", "degraded_rows", "estimate_inputs",
+           "estimate_item", "replayable"]
 
 #: The requirements a controller's drive holds by construction, watched (their least margin over every run is
 #: reported) but not estimated (docs/rare_failures.md, the series estimate). On the engine path the drum runs at the
@@ -54,6 +57,10 @@ TWO_FAULTS = ((("load_pin", "dropout"), ("span_inclinometer", "dropout")),
               (("span_inclinometer", "dropout"), ("chassis_level", "stuck")),
               (("load_pin", "freeze"), ("drum_encoder", "lost_counts")))
 _SITE = ("wind_speed", "slope", "ground", "gust_seed", "noise_seed")
+#: The Gaussian streams the rare-failure estimate moves in place of the seed coordinates (`RareFailureSpace.
+#: stream_item`): the gusts' record and the instruments' noise.
+STREAMS = ("gusts", "noise")
+_STREAM_SEEDS = ("gust_seed", "noise_seed")  # the coordinates each stream replaces, in STREAMS order
 _FAULT = ("fault_kind", "fault_start")
 _NOT_LIMITS = ("landing", "slack")  # the margins that are not a limit of the cable or the drive
 #: A controlled stop is judged by the safe-stop requirements (the closed-loop study's fault table: never slack,
@@ -130,6 +137,39 @@ class RareFailureSpace:
                              "magnitude": FAULT_MAGNITUDES.get(name, 0.0)}
         return item
 
+    @property
+    def stream_dimension(self) -> int:
+        """The coordinates beside the streams: all but the gust and noise seeds."""
+        return self.dimension - len(STREAMS)
+
+    def stream_item(self, u, streams: dict) -> dict:
+        """The closed-loop run at a point of the unit hypercube without the seed coordinates, with Gaussian streams
+        for the gusts and the noise (`analysis.conditional_sampling`'s points).
+
+        Parameters
+        ----------
+        u : array_like
+            `stream_dimension` numbers in [0, 1]: the coordinates of `names` but gust_seed and noise_seed.
+        streams : dict
+            `STREAMS` -> a stream of (seed, weight) pairs (`dynamics.streams`).
+
+        Returns
+        -------
+        dict
+            `item`'s, with the site's seed and the noise seed the streams, as lists of [seed, weight].
+        """
+        u = np.asarray(u, dtype=float)
+        if u.shape != (self.stream_dimension,):
+            names = [n for n in self.names if n not in _STREAM_SEEDS]
+            raise DesignError(f"u [-]: {self.stream_dimension} numbers in [0, 1] ({', '.join(names)}), got {u!r}")
+        full = list(u)
+        for name in _STREAM_SEEDS:
+            full.insert(self.names.index(name), 0.0)
+        item = self.item(full)
+        gusts, noise = ([[int(s), float(w)] for s, w in check_stream(streams[k], k)] for k in STREAMS)
+        item["site"]["seed"], item["seed"] = gusts, noise
+        return item
+
     def describe(self) -> list[dict]:
         """Each coordinate: its name and what u maps to (for the summary).
 
@@ -149,6 +189,42 @@ class RareFailureSpace:
             out += [{"name": "fault_kind", "maps_to": "one of " + ", ".join(f"{a} {b}" for a, b in SINGLE_FAULTS)},
                     {"name": "fault_start", "maps_to": f"{FAULT_WINDOW_S[0]:g} to {FAULT_WINDOW_S[1]:g} s"}]
         return out
+
+
+def estimate_inputs(space: RareFailureSpace) -> dict:
+    """The failure-probability estimate's inputs on a space (`analysis.series_subset_simulation`'s arguments): its
+    coordinates but the seeds, and the gusts and the noise as Gaussian streams, moved by conditional sampling.
+
+    Parameters
+    ----------
+    space : RareFailureSpace
+        The inputs.
+
+    Returns
+    -------
+    dict
+        dimension, to_item, sampler and streams.
+    """
+    return {"dimension": space.stream_dimension, "to_item": space.stream_item, "sampler": "conditional",
+            "streams": STREAMS}
+
+
+def estimate_item(space: RareFailureSpace, row: np.ndarray) -> dict:
+    """The closed-loop run at one of the estimate's points (an `analysis.StreamPoints` row of `estimate_inputs`).
+
+    Parameters
+    ----------
+    space : RareFailureSpace
+        The inputs.
+    row : numpy.ndarray
+        The point.
+
+    Returns
+    -------
+    dict
+        Its `RareFailureSpace.stream_item`.
+    """
+    return space.stream_item(*StreamPoints(space.stream_dimension, STREAMS).decode(row))
 
 
 def replayable(task: ClosedLoopTask) -> ClosedLoopTask:

@@ -20,6 +20,7 @@ from controllers.faults import Fault
 from dynamics.errors import InputError
 from dynamics.ground import GROUNDS
 from dynamics.parameters import DEFAULT, SITE_FIELDS, Parameters
+from dynamics.streams import check_stream, is_stream
 from dynamics.wind import Turbulence
 from ocp import Limits, MinimumTimeLowering
 
@@ -202,7 +203,7 @@ def _parse(data, where: str) -> ClosedLoopCase:
     turbulence = _table(data, "turbulence", CLOSED_LOOP_SITES.turbulence, checked, bad)
     landing_rad = data.get("landing_rad", LANDING_RAD)
     checked("", check_number, "landing_rad", "rad", landing_rad, 0.0, math.pi / 2, low_open=True)
-    item = {"seed": checked("", check_whole_number, "seed", data["seed"], 0)}
+    item = {"seed": checked("", _seed, "seed", data["seed"])}
     bridge = data["bridge"]
     if not isinstance(bridge, dict) or not bridge or set(bridge) - {"x", "overrides"}:
         raise bad("bridge", f"an object with x (the factors) and/or overrides (parameters), got {bridge!r}")
@@ -275,4 +276,11 @@ def _site(site, checked, bad) -> dict:
                                       wind["low"], wind["high"]),
             "slope_deg": checked("", check_number, "site.slope_deg", "°", site["slope_deg"],
                                  math.degrees(slope["low"]), math.degrees(slope["high"])),
-            "ground": site["ground"], "seed": checked("", check_whole_number, "site.seed", site["seed"], 0)}
+            "ground": site["ground"], "seed": checked("", _seed, "site.seed", site["seed"])}
+
+
+def _seed(name: str, value: object):
+    """A case's seed: a whole number ≥ 0, or a Gaussian stream (a list of [seed, weight] pairs, `dynamics.streams`)."""
+    if is_stream(value):
+        return [list(term) for term in check_stream(value, name)]
+    return check_whole_number(name, value, 0)

@@ -194,8 +194,8 @@ def gusty_start(simulator: Simulator, mean_wind_m_s: float, turbulence: Turbulen
         The mean wind [m/s].
     turbulence : Turbulence
         The gusts' intensity and length scale.
-    seed : int
-        The record's seed.
+    seed : int or stream
+        The record's seed, or a Gaussian stream of (seed, weight) pairs (`dynamics.turbulent_wind`).
     duration_s : float
         How long the lowering after the spin-up may take [s].
 

@@ -20,7 +20,8 @@ from analysis import (DEFAULT_WORKERS, Runner, counts_consistent, crude_monte_ca
 from ocp import MinimumTimeLowering
 from robustness.closed_loop import closed_loop_tasks
 from robustness.margins import MARGIN_REQUIREMENTS
-from robustness.rare_failures import HELD_BY_THE_DRIVE, RareFailureSpace, degraded_items, degraded_rows, replayable
+from robustness.rare_failures import (HELD_BY_THE_DRIVE, RareFailureSpace, degraded_items, degraded_rows,
+                                     estimate_inputs, estimate_item, replayable)
 from studies.batch_options import add_batch_options, check_counts, finish_checkpoint, fresh_checkpoint, with_checkpoint
 from studies.common import base_parser, finite, load_parameters, progress, refuse_site, study_main
 from studies.reports.rare_failures import render
@@ -29,9 +30,8 @@ SEED = 20261221
 CONTROLLERS = ("angle_engine", "angle_hydraulic", "nmpc_engine")
 MATRIX = ("angle_engine", "angle_hydraulic")  # the degraded matrix's controllers always (an NMPC studied joins them)
 #: The runs of each part by controller kind (angle schedule: ~0.15 s a run, NMPC: ~1.1 s).
-#: "screen" and "level": the series estimate's samples a level, of each requirement's screening (None: the most
-#: whose levels all reach the floor within "simulations", its runs in all) and of the refinement of those whose
-#: screening did not end at the floor (analysis.series_subset_simulation; docs/rare_failures.md).
+#: "screen"/"level": the series estimate's samples a level in each requirement's screening (None: the most whose
+#: levels all reach the floor within "simulations") and in a refinement (docs/rare_failures.md).
 BUDGETS = {
     "quick": {"search": {"angle": 150, "nmpc": 12}, "screen": {"angle": 100, "nmpc": 20},
               "level": {"angle": 150, "nmpc": 20}, "p0": {"angle": 0.1, "nmpc": 0.5},
@@ -98,20 +98,20 @@ def _controller(runner, name, task, budget, seed, checkpoint, base) -> tuple[dic
                            seed=seed + 1, **common)
     progress(f"{name}: subset simulation by requirement ({budget['screen'][kind] or 'as the budget pays'} a level, "
              f"{budget['level'][kind]} refined, at most {budget['simulations'][kind]})")
-    ss = series_subset_simulation(runner, f"{name}_ss", task, space.dimension, space.item, **_requirements(name),
+    ss = series_subset_simulation(runner, f"{name}_ss", task, **estimate_inputs(space), **_requirements(name),
                                   screen_per_level=budget["screen"][kind], n_per_level=budget["level"][kind],
                                   p0=budget["p0"][kind], max_simulations=budget["simulations"][kind],
                                   probability_floor=PROBABILITY_FLOOR, seed=seed + 2, **common)
     found = [r for r in (search, mc) if r.best_value is not None]  # None: every run refused or failed
     worst = min(found, key=lambda r: r.best_value) if found else search
     worst_item = searched.item(worst.best_u) if found else None
-    rare = {} if ss.worst_u is None else {"rare": space.item(ss.worst_u)}
+    rare = {} if ss.worst_u is None else {"rare": estimate_item(space, ss.worst_u)}
     started = mc.values[np.isfinite(mc.values)]  # the plain runs the estimate did not use (a refused start: NaN)
     failures = int(np.sum(started < 0.0))
     first = np.min([r.values[:ss.screen_per_level] for r in ss.screening.values()], axis=0)  # NaN: refused
     return {"name": name, "method": "subset_simulation", "estimate": "series", "probability": ss.probability,
             "probability_low": ss.probability_low, "cov": ss.cov, "ci95": list(ss.ci95), "converged": ss.resolved,
-            "screen_per_level": ss.screen_per_level,
+            "screen_per_level": ss.screen_per_level, "sampler": estimate_inputs(space)["sampler"],
             "requirements": [{"requirement": c, "probability": r.probability, "cov": r.cov, "ci95": list(r.ci95),
                               "stop": r.stop, "levels": list(r.levels), "moves": list(r.moves),
                               "simulations": r.simulations, "refined": c in ss.refined} for c, r in ss.components.items()],
@@ -153,7 +153,7 @@ def _validation(runner, task, base, budget, seed, checkpoint) -> dict:
     progress(f"validation on {case}, margin < {margin}")
     mc = crude_monte_carlo(runner, "validation_mc", task, space.dimension, space.item, n=budget["validation_mc"],
                            seed=seed + 3, key="margin", **common)
-    ss = series_subset_simulation(runner, "validation_ss", task, space.dimension, space.item, **_requirements(case),
+    ss = series_subset_simulation(runner, "validation_ss", task, **estimate_inputs(space), **_requirements(case),
                                   screen_per_level=budget["validation_screen"], n_per_level=budget["validation_level"],
                                   max_simulations=budget["validation_simulations"], seed=seed + 4, **common)
     return {"case": f"{case}, every requirement tightened by {margin} of its scale (margin < {margin})",

@@ -124,8 +124,9 @@ def report(summary: dict, figures: list[str]) -> str:
              "requirement has its own subset simulation (one on the least margin follows the requirement that crowds "
              "nearest 0, such as the tension at the interlock's threshold, and misses the others: "
              "docs/rare_failures.md): a screening of every requirement from one shared plain first level, then the "
-             "requirements whose screening did not end at the floor again with more samples a level. The table's P "
-             "is the sum (a "
+             "requirements whose screening did not end at the floor again with more samples a level. Their chains "
+             "move by conditional sampling, the gusts and the noise as Gaussian streams, so that a chain moves "
+             "through the records by small steps (docs/rare_event_methods.md). The table's P is the sum (a "
              "requirement not reaching 0 counts with its bound); resolved: every requirement either reached 0 or was "
              f"bounded at or below {summary['probability_floor']:g}. The least margin seen is the estimate's worst run (its case "
              "file is cases/<controller>_rare_worst.json).", ""]

@@ -10,9 +10,14 @@ from scipy.stats import norm
 
 from analysis import AnalysisError, Runner, subset_simulation
 from analysis.conditional_sampling import StreamPoints, conditional_subset_simulation
-from analysis.streams import NEGLIGIBLE_WEIGHT, STREAM_TERMS, check_stream, moved_stream, stream_normals
+from analysis.streams import NEGLIGIBLE_WEIGHT, STREAM_TERMS, moved_stream
 
 from .test_rare_events import four_branch, four_branch_probability, half_refused, linear, within_its_cov
+
+
+def stream_normals(stream, count):
+    """A stream's record by its definition, Σ weight · (seed's standard normals): the task's side, written here."""
+    return sum(w * np.random.default_rng(s).standard_normal(count) for s, w in stream)
 
 
 def to_item(u, streams):
@@ -21,7 +26,7 @@ def to_item(u, streams):
 
 def streamed(item, beta, share=0.6, sample=37):
     """g = β − (a z + √(1 − a²) x): z from the unit cube, x one sample of a stream's record; g's law is β − N(0, 1)."""
-    record = stream_normals(check_stream(item["streams"]["noise"]), sample + 1)
+    record = stream_normals(item["streams"]["noise"], sample + 1)
     return {"margin": float(beta - (share * norm.ppf(item["u"][0]) + math.sqrt(1 - share ** 2) * record[sample]))}
 
 
@@ -32,7 +37,6 @@ def seeded(item, beta, share=0.6, sample=37):
 
 
 def test_a_stream_is_a_standard_normal_record_and_a_step_moves_it_by_rho():
-    assert np.array_equal(stream_normals(((5, 1.0),), 10), np.random.default_rng(5).standard_normal(10))
     rng, stream, rho, count = np.random.default_rng(0), ((11, 1.0),), 0.8, 200_000
     for _ in range(30):
         stream = moved_stream(stream, rho, int(rng.integers(2**31)))
@@ -50,13 +54,6 @@ def test_a_step_drops_negligible_terms_and_keeps_at_most_the_cap():
     assert len(stream) == STREAM_TERMS and math.fsum(w * w for _, w in stream) == pytest.approx(1.0, abs=1e-12)
     faded = moved_stream(((1, 1e-9), (2, math.sqrt(1 - 1e-18))), 0.5, 3)
     assert [s for s, _ in faded] == [2, 3] and all(abs(w) >= NEGLIGIBLE_WEIGHT for _, w in faded)
-
-
-@pytest.mark.parametrize("stream", [(), [(1, 0.5)], [(-1, 1.0)], [(1.5, 1.0)], [(1, math.nan)], "abc",
-                                    [(1, 1.0)] * (STREAM_TERMS + 1)])
-def test_a_bad_stream_is_refused_by_name(stream):
-    with pytest.raises(AnalysisError, match=r"noise \[-\]: 1 to"):
-        check_stream(stream, "noise")
 
 
 def test_points_carry_their_streams_through_a_row():

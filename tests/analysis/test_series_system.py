@@ -126,10 +126,8 @@ def test_bad_arguments_are_refused_naming_the_parameter_before_any_run(kwargs, n
 
 def streamed_system(item):
     """The system with b's failure driven by one sample of a Gaussian stream instead of a coordinate."""
-    from analysis import stream_normals
-
     z = norm.ppf(np.array(item["u"]))
-    x = stream_normals([tuple(t) for t in item["streams"]["noise"]], 8)[5]
+    x = sum(w * np.random.default_rng(s).standard_normal(8) for s, w in item["streams"]["noise"])[5]
     margins = {"a": float(norm.isf(P_A) - z[0]), "b": float(norm.isf(P_B) - x),
                "shell": SHELL_FLOOR + 0.5 * item["u"][1]}
     return {"margins": margins, "margin": min(margins.values())}

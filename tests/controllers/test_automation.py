@@ -283,13 +283,14 @@ def _without(name):
     (dict(sensors=_without("drum_speed")), r"sensors: the loop reads \['drum_speed'\]"),
     (dict(sensors=_without("anemometer")), r"sensors: the loop reads \['anemometer'\]"),
     (dict(actuator="engine"), r"actuator: an Actuator, one of controllers.ENGINE, HYDRAULIC"),
-    (dict(seed=-1), r"seed \[-\]: a whole number ≥ 0, got -1"),
-    (dict(seed=1.5), r"seed \[-\]: a whole number ≥ 0, got 1.5"),
+    (dict(seed=-1), r"seed \[-\]: a whole number ≥ 0 or a stream of pairs \(seed, weight\), got -1"),
+    (dict(seed=1.5), r"seed \[-\]: a whole number ≥ 0 or a stream of pairs \(seed, weight\), got 1.5"),
+    (dict(seed=[[1, 0.5]]), r"seed \[-\]: a stream, .* squares sum to 0.25"),
     (dict(compiled_code="no"), r"compiled_code: must be true or false, got 'no'"),
     (dict(gains="x"), r"gains: a GainSchedule \(controllers.design_schedule\) or None"),
     (dict(operating_range=None), r"operating_range: an OperatingRange"),
 ], ids=["one-fault", "not-a-fault", "no-drum-speed", "no-anemometer", "actuator-name", "negative-seed", "float-seed",
-        "compiled-code-string", "gains-string", "no-operating-range"])
+        "unnormalised-stream", "compiled-code-string", "gains-string", "no-operating-range"])
 def test_bad_drive_parts_are_refused_at_construction_by_name(angle_schedule, options, message):
     parts = dict(actuator=ENGINE) | options
     with pytest.raises(DesignError, match=message):

@@ -104,6 +104,20 @@ def test_the_c_loop_is_the_python_loop_on_a_short_run(schedule, case):
     assert python.refused == (case == "refused-start")
 
 
+def test_with_a_gaussian_stream_for_its_noise_the_c_loop_is_the_python_loop(schedule):
+    """A stream's noise (dynamics.streams), the pre-start window's sub-stream too; a one-term stream of weight 1 is
+    its seed's noise, bit for bit."""
+    run = {"prestart": _swaying_prestart()}
+    drive = AutomationDrive(Simulator(ODD), schedule, HYDRAULIC, gains=GAINS, seed=((5, 0.6), (9, 0.8)),
+                            faults=EVERY_FAULT)
+    (python, c), _ = _both(drive, 4.0, **run)
+    assert_same_result(c, python)
+    (by_seed, _), _ = _both(dataclasses.replace(drive, seed=5), 4.0, **run)
+    (one_term, _), _ = _both(dataclasses.replace(drive, seed=((5, 1.0),)), 4.0, **run)
+    np.testing.assert_array_equal(one_term.run.trajectory.states, by_seed.run.trajectory.states)
+    assert not np.array_equal(python["tension"], by_seed["tension"])
+
+
 def test_a_reading_on_a_half_count_rounds_to_even_as_pythons_round(schedule):
     """An encoder of 1 rad counts on a drum at 2.5 rad reads 2 (half to even), in both runners."""
     coarse = dict(SENSORS, drum_encoder=dataclasses.replace(SENSORS["drum_encoder"], resolution=1.0))

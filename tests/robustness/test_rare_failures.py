@@ -129,3 +129,29 @@ def test_a_requirement_s_margin_is_the_run_s_own_and_none_for_a_refused_start(ta
     assert refused[REQUIREMENT_MARGIN] is None
     with pytest.raises(DesignError, match="requirement: one of landing"):
         RequirementMargin(task, "stress")
+
+
+def test_the_estimates_points_are_the_space_with_streams_for_the_seeds_and_their_case_files_replay(tmp_path, tasks):
+    from analysis import StreamPoints
+    from robustness.rare_failures import STREAMS, estimate_inputs, estimate_item
+
+    space = RareFailureSpace()
+    inputs = estimate_inputs(space)
+    assert inputs["dimension"] == space.dimension - 2 and inputs["streams"] == STREAMS
+    u = np.random.default_rng(6).random(inputs["dimension"])
+    streams = {"gusts": ((3, 0.6), (4, 0.8)), "noise": ((7, 1.0),)}
+    item = space.stream_item(u, streams)
+    full = list(u)
+    for name in ("gust_seed", "noise_seed"):
+        full.insert(space.names.index(name), 0.0)
+    expected = space.item(full)
+    expected["site"]["seed"], expected["seed"] = [[3, 0.6], [4, 0.8]], [[7, 1.0]]
+    assert item == expected
+    (row,) = StreamPoints(inputs["dimension"], STREAMS).encode(u[None, :], [[streams["gusts"], streams["noise"]]])
+    assert estimate_item(space, row) == item
+    path = tmp_path / "stream.json"
+    write_case(path, "angle_engine", item)
+    case = read_case(path)
+    assert case.item["seed"] == item["seed"] and case.item["site"]["seed"] == item["site"]["seed"]
+    task = tasks["angle_engine"]
+    assert task(case.item)["margin"] == task(item)["margin"]
