@@ -260,9 +260,11 @@ def run_conditional_subset_simulation(runs: UnitCubeEvaluations, points: StreamP
                              for k in range(steps)])
     block, scale = steps, INITIAL_SCALE
     probability, conditional, gammas, levels, failed_along = 1.0, [], [], [], None
+    p0 = chains / n_per_level
     while True:
         level = float(np.sort(values)[chains - 1])
-        p0 = chains / n_per_level
+        if probability_floor > 0.0 and probability * p0 ** (1.0 + FLOOR_SLACK_LEVELS) <= probability_floor:
+            level = _floor_level(values, probability_floor * (1.0 + FLOOR_RELATIVE_TOLERANCE) / probability, level)
         if level <= threshold or not math.isfinite(level) or (levels and level >= levels[-1]):
             reached = level <= threshold
             if reached:
@@ -273,8 +275,6 @@ def run_conditional_subset_simulation(runs: UnitCubeEvaluations, points: StreamP
                 levels.append(threshold)
             stop = "threshold" if reached else "stalled"
             break
-        if probability_floor > 0.0 and probability * p0 ** (1.0 + FLOOR_SLACK_LEVELS) <= probability_floor:
-            level = _floor_level(values, probability_floor * (1.0 + FLOOR_RELATIVE_TOLERANCE) / probability, level)
         conditional.append(float(np.mean(values <= level)))
         probability *= conditional[-1]
         gammas.append(0.0 if failed_along is None else _chain_gamma(failed_along(level, inclusive=True)))

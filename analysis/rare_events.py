@@ -13,10 +13,11 @@ of all p0·N Markov chains): every block OpenTURNS asks for is one batch ``<name
 runs on Dask and a re-run with the same seed replays the checkpointed batches. The estimate's coefficient of
 variation is Au & Beck's eq. 28-29, δ² = Σ_i (1 + γ_i)(1 − p_i)/(p_i N) with γ_1 = 0 (`subset_cov`).
 
-Coordinates that the item maps to discrete choices (a seed = floor(u · 2^31), a fault kind) keep the
-conditional sampling valid: the chains still leave the conditional distribution invariant, but a proposal
-that moves such a coordinate jumps to an unrelated case, which is more often rejected, so the chains mix
-more slowly and γ is larger (a wider interval, never a biased one).
+Coordinates that the item maps to discrete choices (a seed = floor(u · 2^31), a fault kind) keep the chains
+valid (they leave the conditional distribution invariant), but a proposal that moves such a coordinate jumps to
+an unrelated case, which is more often rejected. Where the tail depends on it, the chains repeat a few points,
+and at a budget's N the estimate comes out biased low (docs/rare_event_methods.md): a seeded record is better
+given as a Gaussian stream to `analysis.conditional_subset_simulation`.
 """
 from __future__ import annotations
 
