@@ -30,11 +30,11 @@ from .rare_events import (COUNT_CONSISTENCY_LEVEL, MIN_CHAINS, MIN_PER_LEVEL, Ra
 from .series_system import SAMPLERS, SeriesResult, screening_per_level, series_subset_simulation
 from .conditional_sampling import (ACCEPTANCE_TARGET, FLOOR_SLACK_LEVELS, INITIAL_SCALE, StreamPoints,
                                    check_stream_names, conditional_subset_simulation)
-from .streams import NEGLIGIBLE_WEIGHT, SEED_SPAN, STREAM_TERMS, moved_stream
+from .streams import NEGLIGIBLE_WEIGHT, STREAM_SEED_SPAN, STREAM_TERMS, moved_stream
 from .sampling import MORRIS_LEVELS, check_problem, morris_samples, salib_problem, sobol_samples, uniform_samples
 
 __all__ = [
-    "ACCEPTANCE_TARGET", "FLOOR_SLACK_LEVELS", "INITIAL_SCALE", "NEGLIGIBLE_WEIGHT", "SAMPLERS", "SEED_SPAN",
+    "ACCEPTANCE_TARGET", "FLOOR_SLACK_LEVELS", "INITIAL_SCALE", "NEGLIGIBLE_WEIGHT", "SAMPLERS", "STREAM_SEED_SPAN",
     "STREAM_TERMS", "StreamPoints", "check_stream_names", "conditional_subset_simulation", "level_moves",
     "moved_stream",
     "AnalysisError", "CHECKPOINT_MARKER", "CONF_LEVEL", "COUNT_CONSISTENCY_LEVEL", "DEFAULT_CHUNK", "DEFAULT_WORKERS", "FALSIFICATION_METHODS",

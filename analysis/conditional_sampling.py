@@ -20,10 +20,14 @@ with σ̂_j the standard deviation of the seeds' z_j (1 for a stream, moved by `
 σ = min(1, λ)). The candidate keeps the standard-normal law invariant, so it is accepted when it lies below the
 level's threshold. λ starts at 0.6 and, after each step of all chains, moves towards an acceptance of 0.44 by the
 paper's rule, log λ ← log λ + (acceptance − 0.44)/√i at the level's i-th step: their groups of chains, run one
-after the other, are here the steps of all chains, each step one batch that runs in parallel.
+after the other, are here the steps of all chains, each step one batch that runs in parallel. A chain's kernel thus
+depends on the acceptance of the step before, its own among p0·N chains': each step leaves the conditional law
+invariant, and the dependence adds a bias of the order of 1/(p0·N), which 40 seeds' mean of log P does not show
+(`tests/analysis/test_conditional_sampling.py`).
 
 The estimate, its c.o.v. (Au & Beck 2001, eqs. 28-29, the chains' correlation factor from the chains' states),
-the stops (threshold, floor, stalled, budget) and the result are those of `subset_simulation`'s.
+the stops (threshold, floor, stalled, budget) and the result are those of `subset_simulation`'s; the last level
+near the floor is this sampler's own (`FLOOR_SLACK_LEVELS`).
 """
 from __future__ import annotations
 
@@ -39,7 +43,7 @@ from .errors import AnalysisError
 from .falsification import UnitCubeEvaluations, _integer, check_search
 from .rare_events import (FLOOR_RELATIVE_TOLERANCE, RareEventResult, _check_threshold, _level_values, _U_MAX,
                           check_levels, check_probability_floor, subset_result)
-from .streams import SEED_SPAN, STREAM_TERMS, moved_stream
+from .streams import STREAM_SEED_SPAN, STREAM_TERMS, moved_stream
 
 __all__ = ["ACCEPTANCE_TARGET", "FLOOR_SLACK_LEVELS", "INITIAL_SCALE", "StreamPoints", "check_stream_names",
            "conditional_subset_simulation"]
@@ -50,7 +54,7 @@ ACCEPTANCE_TARGET = 0.44
 #: λ at the first Markov-chain level (Papaioannou et al. 2015's initial value).
 INITIAL_SCALE = 0.6
 #: A level within this fraction of a level of the probability floor is the last: its threshold is lowered to the
-#: value at which its estimate is at the floor (`_floor_level`). The chains' repeated states tie at the levels'
+#: value at which its estimate is at the floor (`_next_level`). The chains' repeated states tie at the levels'
 #: thresholds, so each estimate counts a few % over p0, and five levels of p0 = 0.1 would end just above a floor
 #: of 1e-5 and pay a sixth; a quarter of a level (p0^0.25 = 0.56 at p0 = 0.1) absorbs that.
 FLOOR_SLACK_LEVELS = 0.25
@@ -90,6 +94,8 @@ class StreamPoints:
         numpy.ndarray
             (m, size) rows.
         """
+        if any(len(stream) > STREAM_TERMS for point in states for stream in point):
+            raise AnalysisError(f"states: each stream at most STREAM_TERMS = {STREAM_TERMS} terms (a row's columns)")
         rows = np.zeros((len(u), self.size))
         rows[:, :self.dimension] = np.minimum(u, _U_MAX)
         for i, point in enumerate(states):
@@ -254,17 +260,15 @@ def run_conditional_subset_simulation(runs: UnitCubeEvaluations, points: StreamP
     first, first_seeds, rng = (np.random.default_rng([seed, k]) for k in range(3))
     steps, d, n_streams = n_per_level // chains, points.dimension, len(points.streams)
     z = first.standard_normal((n_per_level, d))
-    states = [[((int(s), 1.0),) for s in row] for row in first_seeds.integers(0, SEED_SPAN, (n_per_level, n_streams))]
+    states = [[((int(s), 1.0),) for s in row]
+              for row in first_seeds.integers(0, STREAM_SEED_SPAN, (n_per_level, n_streams))]
     values = np.concatenate([_run(runs, k, points.encode(norm.cdf(z[k * chains:(k + 1) * chains]),
                                                          states[k * chains:(k + 1) * chains]))
                              for k in range(steps)])
     block, scale = steps, INITIAL_SCALE
     probability, conditional, gammas, levels, failed_along = 1.0, [], [], [], None
-    p0 = chains / n_per_level
     while True:
-        level = float(np.sort(values)[chains - 1])
-        if probability_floor > 0.0 and probability * p0 ** (1.0 + FLOOR_SLACK_LEVELS) <= probability_floor:
-            level = _floor_level(values, probability_floor * (1.0 + FLOOR_RELATIVE_TOLERANCE) / probability, level)
+        level = _next_level(values, chains, probability, probability_floor)
         if level <= threshold or not math.isfinite(level) or (levels and level >= levels[-1]):
             reached = level <= threshold
             if reached:
@@ -293,8 +297,8 @@ def run_conditional_subset_simulation(runs: UnitCubeEvaluations, points: StreamP
             sigma = np.minimum(1.0, scale * spread)
             rho, rho_stream = np.sqrt(1.0 - sigma ** 2), math.sqrt(1.0 - min(1.0, scale) ** 2)
             candidate = rho * z + np.sqrt(1.0 - rho ** 2) * rng.standard_normal(z.shape)
-            fresh = rng.integers(0, SEED_SPAN, (chains, n_streams))
-            moved = [[moved_stream(s, rho_stream, f) if rho_stream > 0.0 else ((int(f), 1.0),)
+            fresh = rng.integers(0, STREAM_SEED_SPAN, (chains, n_streams))
+            moved = [[moved_stream(s, rho_stream, _unused(f, s, rng)) if rho_stream > 0.0 else ((int(f), 1.0),)
                       for s, f in zip(point, row)] for point, row in zip(states, fresh)]
             tried = _run(runs, block, points.encode(norm.cdf(candidate), moved))
             block += 1
@@ -318,13 +322,28 @@ def run_conditional_subset_simulation(runs: UnitCubeEvaluations, points: StreamP
                          probability_floor)
 
 
-def _floor_level(values: np.ndarray, fraction: float, level: float) -> float:
-    """The highest value at or below `level` with at most `fraction` of the values at or below it: the last level's
-    threshold, so that its estimate is at the floor although the chains' repeated states tie at `level`; `level`
-    itself if even the least value has more."""
+def _next_level(values: np.ndarray, chains: int, probability: float, probability_floor: float) -> float:
+    """A level's threshold: its `chains`-th lowest value, or, within `FLOOR_SLACK_LEVELS` of the floor, the highest
+    value with at most floor / probability of the values at or below it (so that its estimate is at the floor
+    although the chains' repeated states tie at the quantile). That value can lie below the event's threshold when
+    more values fail than the floor allows: the caller then estimates the event there."""
+    level = float(np.sort(values)[chains - 1])
+    p0 = chains / len(values)
+    if probability_floor <= 0.0 or probability * p0 ** (1.0 + FLOOR_SLACK_LEVELS) > probability_floor:
+        return level
+    limit = probability_floor * (1.0 + FLOOR_RELATIVE_TOLERANCE) / probability * len(values)
     distinct, counts = np.unique(values[values <= level], return_counts=True)
-    fits = np.cumsum(counts) <= fraction * len(values)
+    fits = np.cumsum(counts) <= limit
     return float(distinct[fits][-1]) if fits.any() else level
+
+
+def _unused(seed: int, stream, rng: np.random.Generator) -> int:
+    """A fresh seed not already among the stream's: a repeated seed would add to its own record, not an independent
+    one, and break the unit variance."""
+    taken = {s for s, _ in stream}
+    while seed in taken:
+        seed = int(rng.integers(0, STREAM_SEED_SPAN))
+    return int(seed)
 
 
 def _run(runs: UnitCubeEvaluations, block: int, rows: np.ndarray) -> np.ndarray:

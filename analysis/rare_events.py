@@ -84,7 +84,8 @@ class RareEventResult:
         the levels stalled (OpenTURNS stops when a level's threshold does not move below the last: the values
         have a floor above `threshold`).
     samples : numpy.ndarray
-        (simulations, dimension) points of the unit cube, in evaluation order.
+        (simulations, dimension) points of the unit cube, in evaluation order (`analysis.StreamPoints` rows for
+        `conditional_subset_simulation`).
     values : numpy.ndarray
         (simulations,) the output's values; NaN for refused and failed evaluations.
     refusals : int
@@ -479,7 +480,7 @@ def subset_result(runs: UnitCubeEvaluations, dimension: int, n_per_level: int, p
         Method ``"subset_simulation"``.
     """
     converged = stop == "threshold"
-    cov = subset_cov(conditional, gammas, n_per_level)
+    cov = subset_cov(conditional, gammas, n_per_level) if conditional else math.inf  # no level: no estimate
     if probability == 0.0 and len(conditional) == 1:  # no value below the first level's threshold: a plain sample's bound
         low, high = wilson_interval(0, n_per_level)
     else:

@@ -13,15 +13,15 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["NEGLIGIBLE_WEIGHT", "SEED_SPAN", "STREAM_TERMS", "moved_stream"]
+__all__ = ["NEGLIGIBLE_WEIGHT", "STREAM_SEED_SPAN", "STREAM_TERMS", "moved_stream"]
 
 #: The most terms a stream keeps: a chain adds one a move, and five levels of ten steps add at most 50.
 STREAM_TERMS = 96
 #: A term whose weight falls below this is dropped and the rest renormalised: its share of the record's variance,
 #: 1e-16, is below double precision's rounding of a unit-variance value.
 NEGLIGIBLE_WEIGHT = 1e-8
-#: Seeds are drawn in [0, SEED_SPAN): the span of the rare-failure space's seed coordinates.
-SEED_SPAN = 2**31
+#: Fresh seeds are drawn in [0, STREAM_SEED_SPAN).
+STREAM_SEED_SPAN = 2**31
 
 
 def moved_stream(stream, rho: float, seed: int) -> tuple[tuple[int, float], ...]:
@@ -37,7 +37,7 @@ def moved_stream(stream, rho: float, seed: int) -> tuple[tuple[int, float], ...]
     rho : float
         The step's correlation, in (0, 1).
     seed : int
-        The fresh seed, in [0, 2^32).
+        The fresh seed, in [0, 2^32), not among the stream's.
 
     Returns
     -------

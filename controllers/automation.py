@@ -121,8 +121,8 @@ class AutomationDrive:
         The damping loop's gains (by span angle) on the load pin; None: no damping loop.
     sensors : dict of str to Sensor
         The instruments (`SENSORS`).
-    seed : int
-        Seed of the instruments' noise.
+    seed : int or stream
+        Seed of the instruments' noise, or a Gaussian stream of (seed, weight) pairs (`dynamics.streams`).
     sample_time_s : float
         The controller's tick [s], > 0.
     faults : tuple of Fault
@@ -147,7 +147,7 @@ class AutomationDrive:
     actuator: Actuator
     gains: GainSchedule | None = None
     sensors: dict[str, Sensor] = field(default_factory=lambda: dict(SENSORS))
-    seed: int = 0
+    seed: int | tuple = 0
     sample_time_s: float = SAMPLE_TIME_S
     faults: tuple[Fault, ...] = ()
     operating_range: OperatingRange = field(default_factory=OperatingRange)

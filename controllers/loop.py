@@ -179,7 +179,7 @@ class LoopResult:
 
 
 def check_loop_inputs(plant: Simulator, sensors: dict[str, Sensor], read: tuple[str, ...], actuator: Actuator,
-                      seed: int, faults, compiled_code: bool | None = None,
+                      seed: int | tuple, faults, compiled_code: bool | None = None,
                       operating_range: OperatingRange = OperatingRange()) -> tuple[Fault, ...]:
     """Refuse a loop's parts before any run: the plant, the instruments it reads (the pre-start interlock's
     too), the drive, the noise seed, the faults, the compiled-code choice and the operating range, each named
@@ -225,8 +225,8 @@ def check_loop_inputs(plant: Simulator, sensors: dict[str, Sensor], read: tuple[
     return fault_tuple(faults)
 
 
-def run_prestart(layer: SafetyLayer, plant: Simulator, sensors: dict[str, Sensor], seed: int, faults=(),
-                 prestart: Prestart | None = None, sample_time_s: float = 0.005,
+def run_prestart(layer: SafetyLayer, plant: Simulator, sensors: dict[str, Sensor], seed: int | tuple,
+                 faults=(), prestart: Prestart | None = None, sample_time_s: float = 0.005,
                  window_s: float = PRESTART_WINDOW_S, compiled_code: bool | None = None) -> list[tuple[float, np.ndarray]]:
     """Step a safety layer through the pre-start window, the drum held, on the interlock's instruments.
 
@@ -241,8 +241,8 @@ def run_prestart(layer: SafetyLayer, plant: Simulator, sensors: dict[str, Sensor
         The true bridge.
     sensors : dict of str to Sensor
         The instruments (`PRESTART_INSTRUMENTS` among them).
-    seed : int
-        The run's noise seed.
+    seed : int or stream
+        The run's noise seed, or a Gaussian stream (`dynamics.streams`).
     faults : iterable of Fault
         The run's faults.
     prestart : Prestart or None
@@ -275,7 +275,7 @@ def run_prestart(layer: SafetyLayer, plant: Simulator, sensors: dict[str, Sensor
     return ticks
 
 
-def interlock_decision(plant: Simulator, sensors: dict[str, Sensor], safety: SafetyConfig, seed: int = 0,
+def interlock_decision(plant: Simulator, sensors: dict[str, Sensor], safety: SafetyConfig, seed: int | tuple = 0,
                        prestart: Prestart | None = None) -> tuple[InterlockDecision, list[FaultEvent]]:
     """The pre-start interlock's decision on a bridge, without running the lowering.
 
@@ -287,8 +287,8 @@ def interlock_decision(plant: Simulator, sensors: dict[str, Sensor], safety: Saf
         The instruments.
     safety : SafetyConfig
         The safety layer's configuration (the limits and the loaded schedule's range).
-    seed : int
-        The instruments' noise seed.
+    seed : int or stream
+        The instruments' noise seed, or a Gaussian stream (`dynamics.streams`).
     prestart : Prestart or None
         The held bridge (None: at rest in its static start).
 
@@ -379,8 +379,9 @@ class ClosedLoop:
         The safety layer's configuration.
     actuator : Actuator
         The drive.
-    seed : int
-        Seed of the instruments' noise (the pre-start's is drawn apart, so the run's is the same with or without).
+    seed : int or stream
+        Seed of the instruments' noise, or a Gaussian stream (`dynamics.streams`); the pre-start's is drawn apart
+        (its sub-stream), so the run's is the same with or without.
     faults : tuple of Fault
         Instrument faults injected (one at power-on, start_s 0, is there in the pre-start too).
     sample_time_s : float
@@ -406,7 +407,7 @@ class ClosedLoop:
     controller: Controller
     safety: SafetyConfig
     actuator: Actuator
-    seed: int = 0
+    seed: int | tuple = 0
     faults: tuple[Fault, ...] = ()
     sample_time_s: float = 0.005
     prestart_window_s: float = PRESTART_WINDOW_S

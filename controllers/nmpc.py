@@ -631,8 +631,8 @@ class NmpcDrive:
         The drive: the engine path or the hydraulic winch.
     sensors : dict of str to Sensor
         The instruments (`SENSORS`).
-    seed : int
-        Seed of the instruments' noise.
+    seed : int or stream
+        Seed of the instruments' noise, or a Gaussian stream of (seed, weight) pairs (`dynamics.streams`).
     period_s : float
         The re-plan period [s], in [0.2, 1] (≥ 1 Hz), a whole number of controller ticks.
     intervals : int
@@ -673,7 +673,7 @@ class NmpcDrive:
     design: LoweringSolution
     actuator: Actuator
     sensors: dict[str, Sensor] = field(default_factory=lambda: dict(SENSORS))
-    seed: int = 0
+    seed: int | tuple = 0
     period_s: float = NMPC_PERIOD_S
     intervals: int = NMPC_INTERVALS
     max_iterations: int = NMPC_MAX_ITERATIONS

@@ -66,6 +66,8 @@ def check_stream(stream: object, name: str = "seed") -> tuple[tuple[int, float],
     total = math.fsum(float(w) ** 2 for _, w in terms)
     if abs(total - 1.0) > _NORM_TOLERANCE:
         raise InputError(f"{allowed}, got weights whose squares sum to {total!r}")
+    if len({s for s, _ in terms}) != len(terms):
+        raise InputError(f"{allowed}, each seed once (a repeated seed adds to its own record), got {stream!r}")
     return tuple((int(s), float(w)) for s, w in terms)
 
 

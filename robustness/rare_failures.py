@@ -159,7 +159,7 @@ class RareFailureSpace:
             `item`'s, with the site's seed and the noise seed the streams, as lists of [seed, weight].
         """
         u = np.asarray(u, dtype=float)
-        if u.shape != (self.stream_dimension,):
+        if u.shape != (self.stream_dimension,) or not np.all((u >= 0.0) & (u <= 1.0)):
             names = [n for n in self.names if n not in _STREAM_SEEDS]
             raise DesignError(f"u [-]: {self.stream_dimension} numbers in [0, 1] ({', '.join(names)}), got {u!r}")
         full = list(u)

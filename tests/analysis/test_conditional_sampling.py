@@ -9,7 +9,7 @@ import pytest
 from scipy.stats import norm
 
 from analysis import AnalysisError, Runner, subset_simulation
-from analysis.conditional_sampling import StreamPoints, conditional_subset_simulation
+from analysis.conditional_sampling import StreamPoints, _next_level, conditional_subset_simulation
 from analysis.streams import NEGLIGIBLE_WEIGHT, STREAM_TERMS, moved_stream
 
 from .test_rare_events import four_branch, four_branch_probability, half_refused, linear, within_its_cov
@@ -88,6 +88,18 @@ def test_the_spread_of_log_p_over_seeds_matches_the_reported_cov_and_the_bias_is
     assert abs(logs.mean() - math.log(p)) <= 3.0 * spread / math.sqrt(len(logs)) + 0.5 * spread**2
 
 
+def test_a_level_lowered_to_the_floor_can_fall_below_the_threshold_and_then_the_event_is_estimated():
+    """60 of 800 values fail at a level whose product so far is 1.5e-4: the floor (1e-5) allows 53, so the level
+    lowered to it lies below 0, where P(value ≤ it) does not bound P(value < 0) = 1.5e-4 · 60/800; the caller's
+    reached-threshold branch estimates the event instead (its test: the level ≤ the threshold)."""
+    values = np.concatenate([np.linspace(-1.0, -0.01, 60), np.linspace(0.01, 5.0, 740)])
+    level = _next_level(values, 80, 1.5e-4, 1e-5)
+    assert level < 0.0 and np.sum(values <= level) <= 53
+    assert _next_level(values, 80, 1e-3, 1e-5) == np.sort(values)[79]  # far from the floor: the quantile
+    tied = np.repeat(np.linspace(0.1, 1.0, 100), 8)  # every value 8 times, as chains repeat their states
+    assert np.sum(tied <= _next_level(tied, 80, 1e-4 * 1.02, 1e-5)) * 1.02e-4 / 800 <= 1e-5 * (1 + 1e-9)
+
+
 def test_the_estimate_meets_the_four_branch_series_system():
     with Runner("serial") as runner:
         result = conditional_subset_simulation(runner, "fb", four_branch, 2, to_item, n_per_level=1000, seed=0)
@@ -159,7 +171,7 @@ def test_refusals_are_safe_errors_are_failures_and_a_floor_above_zero_stalls():
                                                 max_simulations=750, seed=1)
     assert half.refusals == int(np.sum(half.samples[:, 0] < 0.5)) > 0 and within_its_cov(half, 1e-3)
     assert broken.errors > 0 and broken.converged and within_its_cov(broken, 2e-3)
-    assert not stalled.converged and stalled.levels[-1] >= 0.011 and stalled.ci95[0] == 0.0
+    assert stalled.stop in ("stalled", "budget") and stalled.levels[-1] >= 0.011 and stalled.ci95[0] == 0.0
 
 
 @pytest.mark.parametrize("change, match", [({"streams": "noise"}, "streams"), ({"streams": ("a", "a")}, "streams"),

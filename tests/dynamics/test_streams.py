@@ -1,10 +1,12 @@
 """Gaussian streams (dynamics.streams) against their definition: a one-term stream is its seed's draws, the
 sequential draws are the block ones, a stream's record is standard normal and a sampler's step (analysis.streams)
-moves it by its correlation; a gust record from a stream keeps the spectrum's variance exactly; bad streams refused."""
+moves it by its correlation; a gust record from a stream keeps the spectrum's variance exactly and has uniform
+phases; bad streams refused."""
 import math
 
 import numpy as np
 import pytest
+from scipy.stats import kstest, uniform
 
 from analysis.streams import moved_stream
 from dynamics.errors import InputError, WindError
@@ -47,9 +49,13 @@ def test_a_gust_record_from_a_stream_has_the_spectrums_variance_and_moves_by_sma
     # every phase gives the spectrum's variance over the whole record (Parseval): the stream's record as the seed's
     assert gusts[1].var() == pytest.approx(gusts[0].var(), rel=1e-9)
     assert not np.allclose(gusts[0], gusts[1]) and np.corrcoef(gusts[1], gusts[2])[0, 1] > 0.95
+    # the stream's phases, read back from the record's spectrum, are uniform (Kolmogorov-Smirnov at 1 %)
+    phases = np.angle(np.fft.rfft(gusts[1]))[1:(gusts[1].size - 1) // 2 + 1]
+    assert kstest(phases, uniform(loc=-math.pi, scale=2 * math.pi).cdf).pvalue > 0.01
 
 
-@pytest.mark.parametrize("seed", [[], [(1, 0.5)], [(-1, 1.0)], [(1.5, 1.0)], [(1, math.nan)], [(True, 1.0)], [[1]]])
+@pytest.mark.parametrize("seed", [[], [(1, 0.5)], [(-1, 1.0)], [(1.5, 1.0)], [(1, math.nan)], [(True, 1.0)], [[1]],
+                                  [(1, 0.6), (1, 0.8)]])
 def test_a_bad_stream_is_refused_by_name(seed):
     with pytest.raises(InputError, match=r"seed \[-\]: a stream"):
         check_stream(seed)

@@ -154,4 +154,4 @@ def test_the_estimates_points_are_the_space_with_streams_for_the_seeds_and_their
     case = read_case(path)
     assert case.item["seed"] == item["seed"] and case.item["site"]["seed"] == item["site"]["seed"]
     task = tasks["angle_engine"]
-    assert task(case.item)["margin"] == task(item)["margin"]
+    assert task(case.item)["margin"] == task(item)["margin"] != task(space.item(full))["margin"]  # the seeds' 0 run
