@@ -40,9 +40,9 @@ from scipy.stats import norm
 
 from .batch import Runner, Task
 from .errors import AnalysisError
-from .falsification import UnitCubeEvaluations, _integer, check_search
-from .rare_events import (FLOOR_RELATIVE_TOLERANCE, RareEventResult, _check_threshold, _level_values, _U_MAX,
-                          check_levels, check_probability_floor, subset_result)
+from .falsification import UnitCubeEvaluations
+from .rare_events import (FLOOR_RELATIVE_TOLERANCE, RareEventResult, _level_values, _U_MAX, check_subset_arguments,
+                          subset_result)
 from .streams import STREAM_SEED_SPAN, STREAM_TERMS, moved_stream
 
 __all__ = ["ACCEPTANCE_TARGET", "FLOOR_SLACK_LEVELS", "INITIAL_SCALE", "StreamPoints", "check_stream_names",
@@ -195,13 +195,9 @@ def conditional_subset_simulation(runner: Runner, name: str, task: Task, dimensi
     RareEventResult
         Method ``"subset_simulation"``; its samples are `StreamPoints` rows.
     """
-    dimension = check_search(task, dimension, to_item, seed, key)
+    dimension, threshold, chains, max_simulations = check_subset_arguments(
+        task, dimension, to_item, seed, key, threshold, n_per_level, p0, max_simulations, probability_floor)
     points = StreamPoints(dimension, check_stream_names(streams))
-    threshold = _check_threshold(threshold)
-    chains = check_levels(n_per_level, p0)
-    max_simulations = _integer("max_simulations", max_simulations, n_per_level,
-                               meaning=" (task evaluations, at least one level of n_per_level)")
-    check_probability_floor(probability_floor)
     runs = UnitCubeEvaluations(runner, name, task, _Items(to_item, points), key, context, checkpoint, progress)
     return run_conditional_subset_simulation(runs, points, n_per_level, chains, max_simulations, seed, threshold,
                                              probability_floor)

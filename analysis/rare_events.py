@@ -321,15 +321,34 @@ def subset_simulation(runner: Runner, name: str, task: Task, dimension: int, to_
     RareEventResult
         Method ``"subset_simulation"``.
     """
+    dimension, threshold, chains, max_simulations = check_subset_arguments(
+        task, dimension, to_item, seed, key, threshold, n_per_level, p0, max_simulations, probability_floor)
+    runs = UnitCubeEvaluations(runner, name, task, to_item, key, context, checkpoint, progress)
+    return run_subset_simulation(runs, dimension, n_per_level, chains, max_simulations, seed, threshold,
+                                 probability_floor)
+
+
+def check_subset_arguments(task, dimension, to_item, seed, key, threshold, n_per_level, p0, max_simulations,
+                           probability_floor) -> tuple[int, float, int, int]:
+    """A subset simulation's arguments, checked before any run (each named with what is allowed).
+
+    Parameters
+    ----------
+    task, dimension, to_item, seed, key, threshold, n_per_level, p0, max_simulations, probability_floor
+        As `subset_simulation` takes them.
+
+    Returns
+    -------
+    tuple
+        (dimension, threshold, chains a level, max_simulations).
+    """
     dimension = check_search(task, dimension, to_item, seed, key)
     threshold = _check_threshold(threshold)
     chains = check_levels(n_per_level, p0)
     max_simulations = _integer("max_simulations", max_simulations, n_per_level,
                                meaning=" (task evaluations, at least one level of n_per_level)")
     check_probability_floor(probability_floor)
-    runs = UnitCubeEvaluations(runner, name, task, to_item, key, context, checkpoint, progress)
-    return run_subset_simulation(runs, dimension, n_per_level, chains, max_simulations, seed, threshold,
-                                 probability_floor)
+    return dimension, threshold, chains, max_simulations
 
 
 def check_levels(n_per_level: object, p0: object, name: str = "n_per_level") -> int:

@@ -1,4 +1,5 @@
-"""Conditional sampling with Gaussian streams: the streams' law and step against their definitions, the estimate
+"""Conditional sampling with Gaussian streams: a stream's step against its definition (its law and correlation:
+tests/dynamics/test_streams.py), the estimate
 against closed forms (a linear limit state, the four-branch system, a tail a stream drives, where the modified
 Metropolis on a seed's coordinate is biased low), a resume that replays, refusals and errors, bad arguments."""
 import functools
@@ -34,17 +35,6 @@ def seeded(item, beta, share=0.6, sample=37):
     """The same with the record from a seed's coordinate: the modified Metropolis's view of a stream."""
     record = np.random.default_rng(int(item["u"][1] * 2**31)).standard_normal(sample + 1)
     return {"margin": float(beta - (share * norm.ppf(item["u"][0]) + math.sqrt(1 - share ** 2) * record[sample]))}
-
-
-def test_a_stream_is_a_standard_normal_record_and_a_step_moves_it_by_rho():
-    rng, stream, rho, count = np.random.default_rng(0), ((11, 1.0),), 0.8, 200_000
-    for _ in range(30):
-        stream = moved_stream(stream, rho, int(rng.integers(2**31)))
-    record, moved = stream_normals(stream, count), stream_normals(moved_stream(stream, rho, 99), count)
-    tolerance = 4.0 / math.sqrt(count)  # four standard errors
-    assert abs(record.mean()) < tolerance and abs(record.var() - 1.0) < 4 * math.sqrt(2.0 / count)
-    assert abs(np.corrcoef(record, moved)[0, 1] - rho) < tolerance
-    assert math.fsum(w * w for _, w in stream) == pytest.approx(1.0, abs=1e-12) and len(stream) == 31
 
 
 def test_a_step_drops_negligible_terms_and_keeps_at_most_the_cap():
