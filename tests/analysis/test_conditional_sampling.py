@@ -1,7 +1,7 @@
-"""Conditional sampling with Gaussian streams: a stream's step against its definition (its law and correlation:
-tests/dynamics/test_streams.py), the estimate
-against closed forms (a linear limit state, the four-branch system, a tail a stream drives, where the modified
-Metropolis on a seed's coordinate is biased low), a resume that replays, refusals and errors, bad arguments."""
+"""Conditional sampling with Gaussian streams: a stream's step against its definition (its law and correlation are
+tests/dynamics/test_streams.py's), the estimate against closed forms (a linear limit state, the four-branch system,
+a tail a stream drives, where the modified Metropolis on a seed's coordinate is biased low), the level near the
+floor, a resume that replays, refusals and errors, bad arguments."""
 import functools
 import math
 
