@@ -154,6 +154,16 @@ def report(summary: dict, figures: list[str]) -> str:
     if held:
         lines += ["", "Held by the drive, watched and not estimated (docs/rare_failures.md): " + "; ".join(held) + "."]
     for r in rows:
+        worst = r["rare_event_worst"]
+        if worst["margin"] is not None and worst["margin"] < 0.0:
+            broken = next((q for q in r["requirements"] if q["requirement"] == worst["binding"]), None)
+            covered = broken is not None and bool(broken["levels"]) and broken["levels"][-1] > worst["margin"]
+            lines += ["", f"**{_label(r['name'])}: the estimate's runs include a failure**, margin "
+                          f"{worst['margin']:+.4f} ({worst['binding']}): `{worst['case_file']}` replays it. " + (
+                              f"It lies inside the {worst['binding']}'s estimate (its levels ended at "
+                              f"{broken['levels'][-1]:.4f}, above it): P ≤ {broken['probability']:.2e}." if covered
+                              else f"It lies outside the {worst['binding']}'s levels, which do not cover it: not "
+                                   "to be signed.")]
         if not r["consistent_with_monte_carlo"]:
             lines += ["", f"**{_label(r['name'])}: not to be signed.** Its plain Monte Carlo (the worst cases' runs, "
                           f"with a fault) saw {r['monte_carlo_failures']} failures in {r['monte_carlo_started']} "

@@ -114,3 +114,23 @@ def test_an_estimate_its_monte_carlo_contradicts_is_flagged_in_the_report(writte
     assert ("not to be signed" in report(summary, [])) == (not summary["controllers"][0]["consistent_with_monte_carlo"])
     text = report(flagged, [])
     assert "not to be signed" in text and "saw 3 failures in 11 started runs" in text
+
+
+@SLOW
+def test_a_failure_among_the_estimates_runs_is_flagged_with_whether_its_requirement_covers_it(written):
+    from studies.reports.rare_failures import report
+
+    _, summary = written
+    row = summary["controllers"][0]
+    broken = row["requirements"][0]
+
+    def with_failure(last_level):
+        requirements = [{**broken, "levels": broken["levels"][:-1] + [last_level]}] + row["requirements"][1:]
+        worst = {"margin": -0.01, "binding": broken["requirement"], "case_file": "cases/x_rare_worst.json"}
+        return report({**summary, "controllers": [{**row, "requirements": requirements, "rare_event_worst": worst}]},
+                      [])
+
+    inside, outside = with_failure(0.2), with_failure(-0.02)
+    assert "the estimate's runs include a failure" in inside and f"inside the {broken['requirement']}'s" in inside
+    assert f"outside the {broken['requirement']}'s levels" in outside and "not to be signed" in outside
+    assert ("include a failure" in report(summary, [])) == (row["rare_event_worst"]["margin"] < 0.0)
