@@ -38,8 +38,8 @@ LANDING_RAD = math.radians(0.1)
 CLOSED_LOOP_SITES = SiteClass(head_wind_m_s=5.5)
 #: The automation's strongest mean head wind [m/s] at a start (the interlock refuses a stronger one, less its
 #: measurement's uncertainty): on the class's sites the angle schedule breaks its overload limit in stronger
-#: head-wind gusts, and not below it in the runs subset simulation drove towards the overload (docs/rare_failures.md,
-#: the head-wind decision).
+#: head-wind gusts (docs/rare_failures.md, the head-wind decision, and a start at a 4.03 m/s mean its interlock's
+#: 10-s mean let through: the full run with conditional sampling).
 AUTOMATION_HEAD_WIND_MAX_M_S = 4.0
 #: The interlock's operating range on the comparison's sites: the class the bridges are drawn from, its head wind
 #: limited to the automation's.
