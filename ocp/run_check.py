@@ -217,7 +217,7 @@ def drive_limits_rpm(trajectory: Trajectory, limits: Limits,
 
 
 def tension_figures(trajectory: Trajectory, window: slice = slice(None)) -> dict:
-    """The cable's figures over a window of a run: extremes and when, slack, the largest dynamic tension.
+    """The cable's figures over a window of a run: extremes and when, slack, the start's tension.
 
     Parameters
     ----------
@@ -230,15 +230,13 @@ def tension_figures(trajectory: Trajectory, window: slice = slice(None)) -> dict
     -------
     dict
         peak_tension_N, peak_tension_time_s, min_tension_N, min_tension_time_s, min_tension_linear_N, slack (the
-        cable would be in compression: `Trajectory.slack`), overload_N (the largest |T − T_static|),
-        start_tension_N.
+        cable would be in compression: `Trajectory.slack`), start_tension_N.
     """
     t, tension = trajectory.t_s[window], trajectory.tension_N[window]
     return {"peak_tension_N": float(np.max(tension)), "peak_tension_time_s": float(t[np.argmax(tension)]),
             "min_tension_N": float(np.min(tension)), "min_tension_time_s": float(t[np.argmin(tension)]),
             "min_tension_linear_N": float(np.min(trajectory["tension_linear_N"][window])),
             "slack": bool(np.any(trajectory.slack[window])),
-            "overload_N": float(np.max(np.abs(tension - trajectory["static_tension_N"][window]))),
             "start_tension_N": float(trajectory.tension_N[0])}
 
 
@@ -260,9 +258,10 @@ def run_figures(run: ScheduleRun, verification: Verification, landing_rad: float
     -------
     dict
         landed, end_error_rad (None if it never stopped), stopped, lowering_time_s (the stop; None if not landed),
-        residual_sway_rad, sway_ok, overload_ok, tension_ok, braking_ok, failed (the limits broken; "engine": the
-        drive's speed or ramp, `Verification.engine_problems`), and
-        `tension_figures` on the run's window.
+        residual_sway_rad, sway_ok, overload_N (the largest |T − T_static| as the overload limit reads it: T_static
+        at the run's start parameters, the site's mean wind, so a gust's load counts; None if the overload is not
+        checked), overload_ok, tension_ok, braking_ok, failed (the limits broken; "engine": the drive's speed or
+        ramp, `Verification.engine_problems`), and `tension_figures` on the run's window.
     """
     worst = verification.worst
     end = worst["end_reached"].worst_value
@@ -273,7 +272,9 @@ def run_figures(run: ScheduleRun, verification: Verification, landing_rad: float
     return {"landed": bool(landed), "end_error_rad": float(end) if math.isfinite(end) else None,
             "stopped": bool(stopped), "lowering_time_s": run.stop_time_s if landed else None,
             "residual_sway_rad": verification.residual_sway_rad if stopped else None,
-            "sway_ok": held["residual_sway"], "overload_ok": held["overload"], "tension_ok": held["tension"],
+            "sway_ok": held["residual_sway"],
+            "overload_N": abs(worst["overload"].worst_value) if "overload" in worst else None,
+            "overload_ok": held["overload"], "tension_ok": held["tension"],
             "braking_ok": held["braking"],
             "failed": sorted([name for name, r in worst.items() if r.relative_violation > 0.0]
                              + (["engine"] if verification.engine_problems else [])),

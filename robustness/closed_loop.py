@@ -76,10 +76,9 @@ class ClosedLoopTask:
 
     Returns mode (the safety layer's at the end, `controllers.redundancy.MODES`; "nominal" for the time schedule),
     landing_tolerance_rad (the tolerance the run is judged by: `run_landing_rad` of the one its safety layer
-    latched), landed (within it with the drum
-    stopped), end_error_rad, stopped, lowering_time_s (None
-    if not landed), residual_sway_rad, sway_ok, slack, overload_ok, tension_ok, peak_tension_N,
-    overload_N (the largest |T − T_static|), braking_ok, log (the faults the safety layer saw: t_s, sensor,
+    latched), landed (within it with the drum stopped), end_error_rad, stopped, lowering_time_s (None if not
+    landed), residual_sway_rad, sway_ok, slack, overload_ok, tension_ok, peak_tension_N, overload_N
+    (`ocp.run_figures`: T_static at the mean wind), braking_ok, log (the faults the safety layer saw: t_s, sensor,
     fault), failed (the limits broken), refused, margin, margins and binding (`robustness.margins.run_margins`);
     for the NMPC also own_optimum_s (the OCP on the bridge's true parameters; None if it has none, the start
     was refused or `own_optimum` is False), replans,

@@ -1,6 +1,7 @@
 """The minimum-time lowering on the default limits: the acceptance figures of the problem, verified."""
 import math
 
+import casadi as ca
 import numpy as np
 import pytest
 
@@ -221,9 +222,37 @@ def test_the_run_checks_figures_agree_with_its_constraint_reports(nominal_optimu
     figures = run_figures(run, verification, math.radians(0.1))
     assert figures["landed"] and figures["lowering_time_s"] == run.stop_time_s and not figures["slack"]
     assert figures["peak_tension_N"] == pytest.approx(verification.worst["tension"].worst_value, rel=1e-9)
-    assert figures["overload_N"] == pytest.approx(abs(verification.worst["overload"].worst_value), rel=1e-9)
     assert figures["failed"] == [] and figures["tension_ok"] and figures["braking_ok"]
     assert verification.lowering_time_s == solution.schedule.duration_s
+
+
+@pytest.mark.skipif(not compiled_code.available(), reason="no C compiler")
+def test_in_gusts_the_overload_figure_is_the_limits_t_static_at_the_mean_wind(nominal_optimum):
+    """The optimum in a turbulent 4 m/s head wind: the figure overload_N is max |T − T_static| with T_static at the
+    site's mean wind (the model's outputs evaluated by hand along the run), which the overload limit and margin
+    read; the trajectory's own T_static at each instant's gust gives another figure, which the study does not use."""
+    from dynamics.model import DEFAULT_VARIANT, LoweringModel
+    from dynamics.simulate import evaluate_rows
+    from dynamics.wind import Turbulence, turbulent_wind
+    from ocp import SWAY_WINDOW_S, RunCheck, run_figures, run_schedule
+
+    problem, solution = nominal_optimum
+    head = DEFAULT.replace(wind_speed_m_s=-4.0)
+    check = RunCheck(head, problem.limits)
+    horizon = solution.schedule.duration_s + SWAY_WINDOW_S
+    wind = turbulent_wind(-4.0, Turbulence(), horizon, seed=5)
+    run = run_schedule(check.simulator, solution.schedule.speed_table(), horizon, check.x0, wind=wind)
+    figures = run_figures(run, check.verify(run, solution.schedule.duration_s), math.radians(0.1))
+
+    tr = run.trajectory
+    model = LoweringModel(DEFAULT_VARIANT)
+    static = ca.Function("static", [model.x_sym, model.u_sym, model.p_sym],
+                         [model.output_expressions(model.x_sym, model.u_sym, model.p_sym)["static_tension_N"]])
+    static_mean = evaluate_rows(static, tr.states, tr.drum_acceleration_rad_s2, tr.start.parameter_vector)[:, 0]
+    by_hand = float(np.max(np.abs(tr.tension_N - static_mean)))
+    in_the_gust = float(np.max(np.abs(tr.tension_N - tr["static_tension_N"])))
+    assert figures["overload_N"] == pytest.approx(by_hand, rel=1e-9)
+    assert abs(in_the_gust - by_hand) > 0.02 * by_hand  # the gusts' quasi-static load: the two readings differ
 
 
 def test_the_run_check_names_a_drum_faster_or_ramping_harder_than_its_drive(nominal_optimum):
