@@ -11,7 +11,7 @@ import signal
 import threading
 from typing import Iterator
 
-__all__ = ["keyboard_interrupts", "LoweringError", "InputError", "ComputationError", "ValidationError", "ParameterError",
+__all__ = ["caused_by_interrupt", "keyboard_interrupts", "LoweringError", "InputError", "ComputationError", "ValidationError", "ParameterError",
            "ModelError", "DriveError", "SimulationError", "EquilibriumError", "CalibrationError"]
 
 
@@ -59,14 +59,40 @@ class CalibrationError(ComputationError):
     """The calibration of the transmission ratio did not converge."""
 
 
+def caused_by_interrupt(exc: BaseException) -> bool:
+    """Whether an exception is a KeyboardInterrupt or was raised because of one, or while handling one.
+
+    CasADi's SWIG layer turns an interrupt that lands inside its Python code (a DM's conversion to numpy) into
+    a SystemError or a TypeError, with the KeyboardInterrupt as its cause.
+
+    Parameters
+    ----------
+    exc : BaseException
+        The exception caught.
+
+    Returns
+    -------
+    bool
+        True if a KeyboardInterrupt is in its chain of causes and contexts.
+    """
+    seen: set[int] = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ if exc.__cause__ is not None else exc.__context__
+    return False
+
+
 @contextlib.contextmanager
 def keyboard_interrupts() -> Iterator[None]:
     """Let Ctrl-C stop a CasADi solver as a KeyboardInterrupt.
 
     CasADi's IPOPT and CVODES interfaces catch the interrupt themselves and report an ordinary failure
-    ("NonIpopt_Exception_Thrown", "CV_RHSFUNC_FAIL"), which a study would take for a result. Within this
-    block a SIGINT is recorded and raised again once the solver returns. Outside the main thread (a Dask
-    worker's thread) signals cannot be handled and the block does nothing.
+    ("NonIpopt_Exception_Thrown", "CV_RHSFUNC_FAIL"), which a study would take for a result, and its SWIG
+    layer reports one inside its Python code as another error (`caused_by_interrupt`). Within this block a
+    SIGINT is recorded, and any error after it is raised as the KeyboardInterrupt. Outside the main thread (a
+    Dask worker's thread) signals cannot be handled and the block does nothing.
     """
     if threading.current_thread() is not threading.main_thread():
         yield
@@ -80,8 +106,8 @@ def keyboard_interrupts() -> Iterator[None]:
     previous = signal.signal(signal.SIGINT, handler)
     try:
         yield
-    except RuntimeError:
-        if hits:
+    except Exception as exc:
+        if hits or caused_by_interrupt(exc):
             raise KeyboardInterrupt from None
         raise
     finally:

@@ -25,7 +25,7 @@ from typing import Any, Callable, Iterator
 import numpy as np
 
 from analysis.errors import AnalysisError
-from dynamics.errors import InputError, LoweringError
+from dynamics.errors import InputError, LoweringError, caused_by_interrupt
 from studies.results import checked_out, results_folder
 from dynamics.parameters import DEFAULT, SITE_FIELDS, Parameters
 
@@ -128,27 +128,27 @@ def study_main(study: str, argv: list[str] | None, parse: Callable[[list[str] | 
 
 
 def _run_study(study, argv, parse, run, render, finish, terminated: list[int]) -> int:
-    """`study_main` inside its SIGTERM handler; a SIGTERM that a solver swallowed still writes nothing."""
+    """`study_main` in its SIGTERM handler: an interrupt a solver swallowed or reported as another error is one."""
     try:
         config = parse(argv)
         out = checked_out(config.out, study)
         result = run(config)
         if terminated:
             raise Terminated
-    except (LoweringError, AnalysisError) as exc:
-        return interrupted_exit_code(True) if terminated else error_exit_code(exc)
-    except KeyboardInterrupt:
-        return interrupted_exit_code(bool(terminated))
-    try:
-        with results_folder(out, study) as folder:
-            render(result, folder)
-    except (LoweringError, AnalysisError) as exc:
-        return interrupted_exit_code(True) if terminated else error_exit_code(exc)
-    except KeyboardInterrupt:
-        return interrupted_exit_code(bool(terminated))
-    except OSError as exc:
-        print(f"error: writing {out}: {exc}\n{UNCHANGED}", file=sys.stderr)
-        return 2
+        try:
+            with results_folder(out, study) as folder:
+                render(result, folder)
+        except OSError as exc:
+            if terminated or caused_by_interrupt(exc):
+                raise
+            print(f"error: writing {out}: {exc}\n{UNCHANGED}", file=sys.stderr)
+            return 2
+    except (Exception, KeyboardInterrupt) as exc:
+        if terminated or caused_by_interrupt(exc):
+            return interrupted_exit_code(bool(terminated))
+        if isinstance(exc, (LoweringError, AnalysisError)):
+            return error_exit_code(exc)
+        raise  # a bug: its traceback
     try:
         if finish is not None:
             finish(config)

@@ -4,9 +4,12 @@ import os
 import signal
 import threading
 
+import casadi as ca
+import numpy as np
 import pytest
 
 from dynamics import DEFAULT, ConstantRpm, Simulator, Tolerances
+from dynamics.errors import keyboard_interrupts
 from ocp import MinimumTimeLowering, graded_fractions
 
 
@@ -53,3 +56,18 @@ def test_sigterm_of_a_study_run_says_nothing_was_written(tmp_path):
     assert "terminated (SIGTERM): nothing written; an earlier result in --out is unchanged" in err
     assert "Traceback" not in err and not out.exists()
     assert {p.name for p in tmp_path.iterdir()} <= {"X.checkpoint"}
+
+
+@pytest.mark.skipif(signal.getsignal(signal.SIGINT) is signal.SIG_IGN,
+                    reason="this process was started with Ctrl-C ignored (in the background): it gets none")
+def test_ctrl_c_inside_casadis_numpy_conversion_is_a_keyboard_interrupt():
+    """A SIGINT while a DM becomes a numpy array: CasADi's SWIG layer reports it as a SystemError, which the block
+    raises as the KeyboardInterrupt."""
+    matrix = ca.DM.ones(3000, 20)  # most of each conversion's time is in CasADi's Python code
+    before = signal.getsignal(signal.SIGINT)
+    _interrupt_after(0.05)
+    with pytest.raises(KeyboardInterrupt):
+        with keyboard_interrupts():
+            for _ in range(100000):
+                np.asarray(matrix)
+    assert signal.getsignal(signal.SIGINT) is before

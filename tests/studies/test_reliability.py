@@ -358,6 +358,28 @@ def test_a_limits_table_in_a_parameter_file_is_refused(study, flags, words, tmp_
     assert words in err and not (tmp_path / "o").exists()
 
 
+def test_an_interrupt_casadi_reported_as_another_error_exits_as_an_interrupt_and_a_bug_keeps_its_traceback(
+        tmp_path, monkeypatch, capsys):
+    """CasADi's SWIG layer turns a Ctrl-C inside its Python code into a TypeError caused by the KeyboardInterrupt:
+    the study exits 130 with its message and writes nothing; a TypeError of its own is a bug and is raised."""
+    def interrupted(runner, name, task, items, **kwargs):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as exc:
+            raise TypeError("Implicit conversion of symbolic CasADi type to numeric matrix not supported.") from exc
+
+    monkeypatch.setattr(envelope, "run_batch", interrupted)
+    assert envelope.main(ENVELOPE_CALM + ["--out", str(tmp_path / "o")]) == 130
+    err = capsys.readouterr().err
+    assert "interrupted: nothing written" in err and "Traceback" not in err and not (tmp_path / "o").exists()
+
+    def bug(runner, name, task, items, **kwargs):
+        raise TypeError("a bug")
+    monkeypatch.setattr(envelope, "run_batch", bug)
+    with pytest.raises(TypeError, match="a bug"):
+        envelope.main(ENVELOPE_CALM + ["--out", str(tmp_path / "o")])
+
+
 def test_the_envelopes_limits_file_reaches_every_site(tmp_path, monkeypatch):
     (tmp_path / "lim.toml").write_text("[limits]\ntension_max_N = 170000.0\n")
     seen = []
