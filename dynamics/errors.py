@@ -11,8 +11,9 @@ import signal
 import threading
 from typing import Iterator
 
-__all__ = ["caused_by_interrupt", "keyboard_interrupts", "LoweringError", "InputError", "ComputationError", "ValidationError", "ParameterError",
-           "ModelError", "DriveError", "SimulationError", "EquilibriumError", "CalibrationError"]
+__all__ = ["caused_by_interrupt", "keyboard_interrupts", "LoweringError", "InputError", "ComputationError",
+           "ValidationError", "ParameterError", "ModelError", "DriveError", "SimulationError", "EquilibriumError",
+           "CalibrationError"]
 
 
 class LoweringError(Exception):
@@ -63,7 +64,8 @@ def caused_by_interrupt(exc: BaseException) -> bool:
     """Whether an exception is a KeyboardInterrupt or was raised because of one, or while handling one.
 
     CasADi's SWIG layer turns an interrupt that lands inside its Python code (a DM's conversion to numpy) into
-    a SystemError or a TypeError, with the KeyboardInterrupt as its cause.
+    a SystemError caused by the KeyboardInterrupt, and its `__array__` then raises a TypeError while handling that.
+    A context that was suppressed (`raise ... from None`) is not followed.
 
     Parameters
     ----------
@@ -80,7 +82,7 @@ def caused_by_interrupt(exc: BaseException) -> bool:
         if isinstance(exc, KeyboardInterrupt):
             return True
         seen.add(id(exc))
-        exc = exc.__cause__ if exc.__cause__ is not None else exc.__context__
+        exc = exc.__cause__ if exc.__cause__ is not None else (None if exc.__suppress_context__ else exc.__context__)
     return False
 
 

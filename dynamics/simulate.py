@@ -316,9 +316,10 @@ class Simulator:
                                       "wind runs anywhere: Parameters.wind_speed_m_s")
         if self.method == "dop853":
             return self._run_dop853(drive, float(t_max_s), x0, tuple(events), wind)
+        with keyboard_interrupts():  # a Ctrl-C in CasADi's conversions is still one
+            watch = [_EventWatch(self.variant, event, self.start.parameter_vector) for event in events]
         try:
             with keyboard_interrupts():  # CVODES would report Ctrl-C as a failed right-hand side
-                watch = [_EventWatch(self.variant, event, self.start.parameter_vector) for event in events]
                 if isinstance(drive, FeedbackLaw):
                     return self._run_feedback(drive, t_max_s, x0, watch)
                 return self._run_table(drive, t_max_s, x0, watch)

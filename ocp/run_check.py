@@ -258,10 +258,10 @@ def run_figures(run: ScheduleRun, verification: Verification, landing_rad: float
     -------
     dict
         landed, end_error_rad (None if it never stopped), stopped, lowering_time_s (the stop; None if not landed),
-        residual_sway_rad, sway_ok, overload_N (the largest |T − T_static| as the overload limit reads it: T_static
-        at the run's start parameters, the site's mean wind, so a gust's load counts; None if the overload is not
-        checked), overload_ok, tension_ok, braking_ok, failed (the limits broken; "engine": the drive's speed or
-        ramp, `Verification.engine_problems`), and `tension_figures` on the run's window.
+        residual_sway_rad, sway_ok, overload_N (the largest |T − T_static| as the overload limit reads it: over the
+        whole run, T_static at the run's start parameters, the site's mean wind, so a gust's load counts; None if
+        the overload is not checked), overload_ok, tension_ok, braking_ok, failed (the limits broken; "engine":
+        the drive's speed or ramp, `Verification.engine_problems`), and `tension_figures` on the run's window.
     """
     worst = verification.worst
     end = worst["end_reached"].worst_value

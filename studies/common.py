@@ -3,8 +3,8 @@ and result writing that can never lose an earlier result.
 
 Exit codes (docs/reliability.md): 0 done; 2 bad input or infeasible limits (a flag, a file, --out, a size:
 one line naming it, before any work); 3 a solver or integrator failure (with its status); 130 interrupted
-(Ctrl-C) and 143 terminated (SIGTERM, 128 + 15), both with nothing written and a sweep resuming from its
-checkpoint; 1 only for a bug (a traceback: please report it).
+(Ctrl-C) and 143 terminated (SIGTERM, 128 + 15; after one, whatever stopped the run is), both with nothing
+written and a sweep resuming from its checkpoint; 1 only for a bug (a traceback: please report it).
 
 A study that runs batches takes the options of `studies.batch_options` and keeps a checkpoint there.
 """

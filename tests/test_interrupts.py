@@ -71,3 +71,35 @@ def test_ctrl_c_inside_casadis_numpy_conversion_is_a_keyboard_interrupt():
             for _ in range(100000):
                 np.asarray(matrix)
     assert signal.getsignal(signal.SIGINT) is before
+
+
+def _raised(make):
+    try:
+        make()
+    except BaseException as exc:  # noqa: BLE001 - the test reads the chain of whatever was raised
+        return exc
+    raise AssertionError("nothing raised")
+
+
+def test_an_interrupt_is_found_through_causes_and_contexts_but_not_a_suppressed_one():
+    """SWIG's shape (a SystemError caused by the interrupt, a TypeError raised while handling it) is an interrupt;
+    an error raised `from None` while an interrupt unwinds, or one with no interrupt in its chain, is not."""
+    from dynamics.errors import caused_by_interrupt
+
+    def swig():
+        try:
+            try:
+                raise KeyboardInterrupt
+            except KeyboardInterrupt as interrupt:
+                raise SystemError("returned a result with an exception set") from interrupt
+        except SystemError:
+            raise TypeError("Implicit conversion of symbolic CasADi type to numeric matrix not supported.")
+
+    def suppressed():
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt:
+            raise ValueError("a bug in a cleanup") from None
+
+    assert caused_by_interrupt(_raised(swig)) and caused_by_interrupt(KeyboardInterrupt())
+    assert not caused_by_interrupt(_raised(suppressed)) and not caused_by_interrupt(_raised(lambda: 1 / 0))

@@ -212,7 +212,7 @@ def test_the_first_mesh_solved_as_generated_c_is_the_interpreted_optimum(nominal
 
 def test_the_run_checks_figures_agree_with_its_constraint_reports(nominal_optimum):
     """The same run read two ways: the figures from the trajectory's outputs (`run_figures`) and the named
-    constraints' CasADi reports (`RunCheck.verify`): the same peak tension and overload, the landing at the stop."""
+    constraints' CasADi reports (`RunCheck.verify`): the same peak tension, the landing at the stop."""
     from ocp import SWAY_WINDOW_S, RunCheck, run_figures, run_schedule
 
     problem, solution = nominal_optimum
