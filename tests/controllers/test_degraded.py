@@ -117,6 +117,23 @@ def test_one_lost_instrument_lands_in_its_mode_within_every_limit(tasks, case, s
 
 
 @pytest.mark.parametrize("case", ["angle_engine", "angle_hydraulic"])
+def test_a_latent_fault_from_the_release_lands_or_stops_the_span_at_its_start(tasks, case):
+    """Faults already there when the brake releases (as a latent one is): a frozen load pin and a stuck chassis
+    inclinometer land in their modes; a stuck span inclinometer, seen before the span has moved, stops with the
+    span within 0.1° of its start and every safe-stop requirement held."""
+    task = tasks[case]
+    item = _started(task)
+    for sensor, kind in (("load_pin", "freeze"), ("chassis_level", "stuck")):
+        _lands_in_its_mode(task({**item, "fault": _fault(sensor, kind, 0.0)}), sensor, kind)
+    stuck = {**item, "fault": _fault("span_inclinometer", "stuck", 0.0)}
+    record = task(stuck)
+    assert record["mode"] == "stopped" and all(record["margins"][m] >= 0.0 for m in SAFE_STOP), record["margins"]
+    run, _, _ = task.simulate(stuck)
+    angle_rad = run.trajectory["centroid_angle_rad"]
+    assert abs(angle_rad[run.stop_index] - angle_rad[0]) < math.radians(0.1)
+
+
+@pytest.mark.parametrize("case", ["angle_engine", "angle_hydraulic"])
 def test_two_lost_instruments_stop_safely(tasks, case):
     """A load-pin dropout and a stuck inclinometer at once: the controlled stop, never slack, no breach."""
     item = _started(tasks[case])
