@@ -1,7 +1,6 @@
 """The minimum-time lowering on the default limits: the acceptance figures of the problem, verified."""
 import math
 
-import casadi as ca
 import numpy as np
 import pytest
 
@@ -246,9 +245,8 @@ def test_in_gusts_the_overload_figure_is_the_limits_t_static_at_the_mean_wind(no
 
     tr = run.trajectory
     model = LoweringModel(DEFAULT_VARIANT)
-    static = ca.Function("static", [model.x_sym, model.u_sym, model.p_sym],
-                         [model.output_expressions(model.x_sym, model.u_sym, model.p_sym)["static_tension_N"]])
-    static_mean = evaluate_rows(static, tr.states, tr.drum_acceleration_rad_s2, tr.start.parameter_vector)[:, 0]
+    outputs = evaluate_rows(model.outputs, tr.states, tr.drum_acceleration_rad_s2, tr.start.parameter_vector)
+    static_mean = outputs[:, model.output_names.index("static_tension_N")]
     by_hand = float(np.max(np.abs(tr.tension_N - static_mean)))
     in_the_gust = float(np.max(np.abs(tr.tension_N - tr["static_tension_N"])))
     assert figures["overload_N"] == pytest.approx(by_hand, rel=1e-9)
