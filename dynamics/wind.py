@@ -20,8 +20,8 @@ from .errors import InputError, ValidationError, WindError
 from .streams import check_noise_seed, is_stream, stream_normals
 from .validated import Validated, document_quantities, is_number, quantity, time_series
 
-__all__ = ["GUST_DURATION_S", "MAX_WIND_SAMPLES", "WIND_SPEED_LIMIT_M_S", "Turbulence", "WindSeries", "discrete_gust",
-           "spectral_density", "steady_wind", "turbulent_wind"]
+__all__ = ["GUST_DURATION_S", "MAX_WIND_SAMPLES", "RECORD_S", "WIND_SPEED_LIMIT_M_S", "Turbulence", "WindSeries",
+           "discrete_gust", "spectral_density", "steady_wind", "turbulent_wind", "window_mean_std_m_s"]
 
 #: Largest |wind speed| a series may reach [m/s]: 40 m/s is beyond the storm state of every lifting-appliance
 #: standard (EN 13001-2 out-of-service wind); the quasi-steady plate model is not meant for more.
@@ -31,6 +31,10 @@ WIND_SPEED_LIMIT_M_S = 40.0
 #: 0.05 s spacing is 1.73 million; a few arrays of this many values take some tens of MB. A finer or longer series
 #: is refused before anything is allocated (its FFT's arrays grow with it, to tens of GB).
 MAX_WIND_SAMPLES = 2_000_000
+
+#: Length of a synthesised turbulent record [s]: EN 1991-1-4's 10-minute averaging period of the mean wind. The
+#: record repeats itself after it (its frequencies are multiples of 1 / RECORD_S).
+RECORD_S = 600.0
 
 #: EN 1991-1-4 Annex B.2: reference length scale L_t [m] at the reference height z_t [m].
 _L_T_M, _Z_T_M = 300.0, 200.0
@@ -174,6 +178,24 @@ class WindSeries:
         return WindSeries(np.concatenate([[0.0], self.t_s[later] - t0_s]),
                           np.concatenate([[float(self(t0_s))], self.speed_m_s[later]]))
 
+    def until(self, t_end_s: float) -> "WindSeries":
+        """The series' samples up to t_end_s (held after it, as every series is after its last sample).
+
+        Parameters
+        ----------
+        t_end_s : float
+            The last time kept [s], ≥ 0.
+
+        Returns
+        -------
+        WindSeries
+            The samples at t ≤ t_end_s.
+        """
+        if not 0.0 <= t_end_s < math.inf:
+            raise WindError(f"t_end_s [s], allowed [0, inf): got {t_end_s!r}")
+        keep = self.t_s <= t_end_s + 1e-9
+        return WindSeries(self.t_s[keep], self.speed_m_s[keep])
+
 
 def steady_wind(speed_m_s: float) -> WindSeries:
     """A constant wind [m/s] (signed: + from behind), held for ever.
@@ -191,8 +213,43 @@ def steady_wind(speed_m_s: float) -> WindSeries:
     return WindSeries(np.array([0.0]), np.array([float(speed_m_s)]))
 
 
+def window_mean_std_m_s(mean_speed_m_s: float, turbulence: Turbulence, window_s: float, *, dt_s: float = 0.05,
+                        record_s: float = RECORD_S) -> float:
+    """The standard deviation [m/s] of a turbulent record's mean over a window, as an estimate of its mean wind.
+
+    σ_T² = Σ_k S_v(n_k) Δn sinc²(n_k T): the variance of a T-second moving average of the record `turbulent_wind`
+    synthesises (the same frequencies n_k; each cosine's mean over T is its amplitude × sinc(n_k T)). It is 0 at
+    T = record_s, over which the record is periodic.
+
+    Parameters
+    ----------
+    mean_speed_m_s : float
+        Mean speed v_m [m/s], signed; its magnitude sets the spectrum.
+    turbulence : Turbulence
+        Intensity and length scale.
+    window_s : float
+        The averaging window T [s], in (0, record_s].
+    dt_s, record_s : float
+        The record's sample spacing and length [s], as `turbulent_wind` takes them.
+
+    Returns
+    -------
+    float
+        σ_T [m/s].
+    """
+    mean_speed_m_s = _check_speed("mean_speed_m_s", mean_speed_m_s)
+    dt_s = _checked("dt_s", "s", dt_s, "(0, 1]", lambda v: 0 < v <= 1.0)
+    record_s = _checked("record_s", "s", record_s, "[10 dt_s, 86400]", lambda v: 10 * dt_s <= v <= 86400)
+    window_s = _checked("window_s", "s", window_s, f"(0, record_s = {record_s:g}]", lambda v: 0 < v <= record_s)
+    n_samples = int(round(record_s / dt_s))
+    _check_samples(n_samples, "record_s", record_s, dt_s)
+    n = np.arange(1, (n_samples - 1) // 2 + 1) / (n_samples * dt_s)
+    density = spectral_density(n, mean_speed_m_s, turbulence)
+    return float(np.sqrt(np.sum(density * np.sinc(n * window_s) ** 2) / (n_samples * dt_s)))
+
+
 def turbulent_wind(mean_speed_m_s: float, turbulence: Turbulence, duration_s: float, *, seed: int,
-                   dt_s: float = 0.05, record_s: float = 600.0) -> WindSeries:
+                   dt_s: float = 0.05, record_s: float = RECORD_S) -> WindSeries:
     """A turbulent wind record synthesised from EN 1991-1-4's spectrum with random phases (seeded).
 
     The record is synthesised over record_s (EN 1991-1-4's 10-minute averaging period, so that it holds

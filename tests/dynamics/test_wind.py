@@ -7,8 +7,8 @@ from scipy import integrate, signal
 
 from dynamics import DEFAULT, Simulator, WindError
 from dynamics.drive import SpeedTable
-from dynamics.wind import (WIND_SPEED_LIMIT_M_S, Turbulence, WindSeries, discrete_gust, spectral_density,
-                           steady_wind, turbulent_wind)
+from dynamics.wind import (RECORD_S, WIND_SPEED_LIMIT_M_S, Turbulence, WindSeries, discrete_gust, spectral_density,
+                           steady_wind, turbulent_wind, window_mean_std_m_s)
 
 
 def test_terrain_values_are_the_standards_by_hand():
@@ -45,6 +45,34 @@ def test_record_variance_is_exactly_the_sampled_spectrum_and_the_seed_fixes_it()
     again = turbulent_wind(10.0, t, 600.0, seed=7)
     np.testing.assert_array_equal(record.speed_m_s, again.speed_m_s)
     assert not np.allclose(turbulent_wind(10.0, t, 600.0, seed=8).speed_m_s, record.speed_m_s)
+
+
+@pytest.mark.parametrize("window_s", [10.0, 300.0])
+def test_a_windows_mean_scatters_over_records_as_the_closed_form_says(window_s):
+    """400 records' 1-Hz means over the window (an anemometer's): the standard deviation's sampling error is
+    1 / √800 ≈ 3.5 %; allow 12 %."""
+    t, speed = Turbulence(), -4.0
+    means = [turbulent_wind(speed, t, window_s, seed=seed).speed_m_s[::20][:int(window_s)].mean() - speed
+             for seed in range(400)]
+    assert np.std(means) == pytest.approx(window_mean_std_m_s(speed, t, window_s), rel=0.12)
+
+
+def test_a_windows_mean_error_runs_from_the_records_variance_to_nothing_over_the_whole_record():
+    t = Turbulence()
+    k = np.arange(1, (12000 - 1) // 2 + 1)
+    variance = np.sum(spectral_density(k / RECORD_S, 4.0, t)) / RECORD_S
+    assert window_mean_std_m_s(4.0, t, 1e-6) == pytest.approx(math.sqrt(variance), rel=1e-9)
+    assert window_mean_std_m_s(-4.0, t, RECORD_S) == pytest.approx(0.0, abs=1e-12)
+    assert window_mean_std_m_s(4.0, t, 60.0) < window_mean_std_m_s(4.0, t, 10.0)
+    with pytest.raises(WindError, match=r"window_s \[s\], allowed \(0, record_s = 600\]"):
+        window_mean_std_m_s(4.0, t, 601.0)
+
+
+def test_until_keeps_the_first_samples():
+    record = turbulent_wind(4.0, Turbulence(), RECORD_S, seed=3)
+    short = record.until(150.0)
+    assert short.duration_s == pytest.approx(150.0)
+    np.testing.assert_array_equal(short.speed_m_s, turbulent_wind(4.0, Turbulence(), 150.0, seed=3).speed_m_s)
 
 
 def test_welch_spectrum_of_many_records_matches_the_target():
