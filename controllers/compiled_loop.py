@@ -51,7 +51,7 @@ from .errors import check_flag
 from .estimation import ESTIMATED, INSTRUMENTS
 from .faults import FaultEvent
 from .instruments import signal_function
-from .loop import ClosedLoop, LoopResult, Prestart
+from .loop import ClosedLoop, LoopResult, Prestart, log_wind
 from .plc import AngleScheduleController
 from .safety import (
     _FLAGS,
@@ -63,7 +63,6 @@ from .safety import (
     STOP_EVENTS,
     SUPERVISED,
     SafetyLayer,
-    initial_memory,
     safety_function,
     supervisor_function,
 )
@@ -509,7 +508,9 @@ class CompiledLoop:
             wind = None if prestart.wind_m_s is None else np.interp(t, prestart.t_s, prestart.wind_m_s)
         p = np.ascontiguousarray(plant.start.parameter_vector, dtype=float)
         config = self.layer.config.vector()
-        memory = initial_memory()
+        self.layer.log_wind(log_wind(plant, loop.sensors, loop.seed, loop.faults, prestart, loop.wind_log_s,
+                                     loop.prestart_window_s, loop.compiled_code))
+        memory = self.layer.memory.copy()
         c = _Prestart(signals.part, _pointer(p), _pointer(states), stride, None if wind is None else _pointer(wind),
                       PRESTART_INSTRUMENTS.index("anemometer"), safety.part, _pointer(config), memory.size, n, h)
         _check(self._lib.tmm3m_loop_prestart(ctypes.byref(c), ctypes.byref(bank.bank), _pointer(memory),

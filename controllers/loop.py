@@ -36,11 +36,11 @@ from .actuators import Actuator, check_actuator
 from .errors import DesignError, check_flag, check_number
 from .faults import Fault, FaultEvent, fault_tuple
 from .instruments import Instruments, Sensor, check_sensors, signal_function
-from .safety import (PRESTART_INSTRUMENTS, PRESTART_WINDOW_S, READING_INSTRUMENTS, InterlockDecision, OperatingRange,
-                     SafetyConfig, SafetyLayer, reading_vector)
+from .safety import (PRESTART_INSTRUMENTS, PRESTART_WINDOW_S, READING_INSTRUMENTS, WIND_LOG_S, InterlockDecision,
+                     OperatingRange, SafetyConfig, SafetyLayer, reading_vector)
 
 __all__ = ["END_MARGIN_SAMPLES", "SETPOINT_ALLOWANCE", "ClosedLoop", "Controller", "LoopResult", "Prestart", "SettledEnd",
-           "Tick", "check_loop_inputs", "interlock_decision", "run_prestart"]
+           "Tick", "check_loop_inputs", "interlock_decision", "log_wind", "run_prestart"]
 
 END_MARGIN_SAMPLES = 3  # a settled run goes on this many output samples past the sway window after the drum's rest
 
@@ -92,14 +92,32 @@ class Prestart:
         The states at those times, (n, 10).
     wind_m_s : ndarray or None
         The wind at the span [m/s] at those times (None: the bridge's steady wind).
+    record : WindSeries or None
+        The wind record the held run is a part of, on its own time: the anemometer logger's wind before the held
+        run (`past_wind_m_s`); None: the held run's first wind before it.
+    release_s : float
+        The brake's release on the record's time [s].
+    period_s : float or None
+        The record repeats itself after this [s] (a synthesised record: `dynamics.wind.RECORD_S`), so its end is the
+        past before its start; None: held before its first sample.
     """
 
     t_s: np.ndarray
     states: np.ndarray
     wind_m_s: np.ndarray | None = None
+    record: WindSeries | None = None
+    release_s: float = 0.0
+    period_s: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.period_s is not None:
+            check_number("period_s", "s", self.period_s, 0.0, math.inf, low_open=True, high_open=True)
+            if self.record is None or self.record.duration_s < self.period_s - float(np.diff(self.record.t_s[:2])[0]):
+                raise DesignError(f"period_s: a record that covers its period of {self.period_s:g} s, got "
+                                  f"{'none' if self.record is None else f'{self.record.duration_s:g} s'}")
 
     @classmethod
-    def held(cls, trajectory: Trajectory, wind: WindSeries | None = None) -> "Prestart":
+    def held(cls, trajectory: Trajectory, wind: WindSeries | None = None, period_s: float | None = None) -> "Prestart":
         """A held run (e.g. a spin-up in gusts) whose end is the lowering's start, and the wind it was run in.
 
         Parameters
@@ -107,7 +125,9 @@ class Prestart:
         trajectory : Trajectory
             The held run.
         wind : WindSeries or None
-            The wind it was run in, on its own time (None: steady).
+            The wind it was run in, on its own time (None: steady): a record, whose past the logger reads.
+        period_s : float or None
+            The record's period [s] (`record`'s: its end the past before its start); None: it has none.
 
         Returns
         -------
@@ -115,7 +135,29 @@ class Prestart:
             Its times shifted to end at 0.
         """
         t = trajectory.t_s - trajectory.t_s[-1]
-        return cls(t, trajectory.states, None if wind is None else np.asarray(wind(trajectory.t_s)))
+        return cls(t, trajectory.states, None if wind is None else np.asarray(wind(trajectory.t_s)), wind,
+                   float(trajectory.t_s[-1]), period_s)
+
+    def past_wind_m_s(self, t_s: np.ndarray) -> np.ndarray | None:
+        """The wind at the span [m/s] at times before the start, as far back as the anemometer's logger reads.
+
+        Parameters
+        ----------
+        t_s : ndarray
+            Times [s], ≤ 0.
+
+        Returns
+        -------
+        ndarray or None
+            The record's wind there (repeated with its period), else the held run's first; None: steady.
+        """
+        t = np.asarray(t_s, dtype=float)
+        if self.record is not None:
+            on_record = self.release_s + t
+            if self.period_s is None:
+                return self.record(on_record)
+            return np.interp(on_record, self.record.t_s, self.record.speed_m_s, period=self.period_s)
+        return None if self.wind_m_s is None else np.interp(t, self.t_s, self.wind_m_s)
 
     def at(self, t_s: float) -> tuple[np.ndarray, float | None]:
         """The state and the wind at a time, linear between samples.
@@ -225,10 +267,63 @@ def check_loop_inputs(plant: Simulator, sensors: dict[str, Sensor], read: tuple[
     return fault_tuple(faults)
 
 
+def log_wind(plant: Simulator, sensors: dict[str, Sensor], seed: int | tuple, faults=(),
+             prestart: Prestart | None = None, log_s: float = WIND_LOG_S, window_s: float = PRESTART_WINDOW_S,
+             compiled_code: bool | None = None) -> np.ndarray:
+    """The anemometer logger's readings from log_s before the start to the pre-start window, at its sample rate.
+
+    The logger reads the anemometer from power-on while the bridge is set up; the interlock's wind mean sums its
+    readings with the window's (`SafetyLayer.log_wind`). Their noise is drawn from its own stream (seed, 2), so
+    the window's and the run's are the same with or without it; a fault at power-on (start_s 0) is there already.
+
+    Parameters
+    ----------
+    plant : Simulator
+        The true bridge (its steady wind where the prestart has none).
+    sensors : dict of str to Sensor
+        The instruments (the anemometer among them).
+    seed : int or stream
+        The run's noise seed, or a Gaussian stream (`dynamics.streams`).
+    faults : iterable of Fault
+        The run's faults.
+    prestart : Prestart or None
+        The held bridge and its wind record (`Prestart.past_wind_m_s`; None: the steady wind).
+    log_s, window_s : float
+        How far before the start the log begins, and the pre-start window it ends at [s].
+    compiled_code : bool or None
+        `dynamics.compiled.function`'s choice for the steady wind's signal.
+
+    Returns
+    -------
+    ndarray
+        The readings delivered [m/s], in time order (none if log_s ≤ window_s).
+    """
+    check_number("log_s", "s", log_s, 0.0, 600.0)
+    sensor = sensors["anemometer"]
+    n = int(round((log_s - window_s) / sensor.sample_time_s))
+    if n <= 0:
+        return np.zeros(0)
+    t = -log_s + sensor.sample_time_s * np.arange(n)
+    truth = None if prestart is None else prestart.past_wind_m_s(t)
+    if truth is None:
+        steady = signal_function(plant.variant, (sensor.signal,), compiled_code)(plant.start.state,
+                                                                                 plant.start.parameter_vector)
+        truth = np.full(n, float(np.asarray(steady).ravel()[0]))
+    logger = Instruments(sensors, ("anemometer",), seed, [f for f in faults if f.start_s == 0.0], key=(2,))
+    readings = []
+    for k in range(n):  # the instrument's clock from the log's start
+        value, fresh = logger.read(k * sensor.sample_time_s, truth[k:k + 1])["anemometer"]
+        if fresh and value is not None and math.isfinite(value):
+            readings.append(value)
+    return np.array(readings)
+
+
 def run_prestart(layer: SafetyLayer, plant: Simulator, sensors: dict[str, Sensor], seed: int | tuple,
                  faults=(), prestart: Prestart | None = None, sample_time_s: float = 0.005,
-                 window_s: float = PRESTART_WINDOW_S, compiled_code: bool | None = None) -> list[tuple[float, np.ndarray]]:
-    """Step a safety layer through the pre-start window, the drum held, on the interlock's instruments.
+                 window_s: float = PRESTART_WINDOW_S, compiled_code: bool | None = None,
+                 log_s: float = WIND_LOG_S) -> list[tuple[float, np.ndarray]]:
+    """Step a safety layer through the pre-start window, the drum held, on the interlock's instruments, after the
+    anemometer logger's readings before it (`log_wind`).
 
     Their noise is drawn from its own stream (seed, 1), so a run's noise is the same with or without the window;
     a fault at power-on (start_s 0) is there already.
@@ -251,12 +346,15 @@ def run_prestart(layer: SafetyLayer, plant: Simulator, sensors: dict[str, Sensor
         The tick and the window [s].
     compiled_code : bool or None
         `dynamics.compiled.function`'s choice for the signals.
+    log_s : float
+        How far before the start the anemometer's log begins [s] (≤ window_s: no log).
 
     Returns
     -------
     list of (float, ndarray)
         Each tick's time [s] (< 0) and readings (`reading_vector`).
     """
+    layer.log_wind(log_wind(plant, sensors, seed, faults, prestart, log_s, window_s, compiled_code))
     p = plant.start.parameter_vector
     instruments = Instruments(sensors, PRESTART_INSTRUMENTS, seed, [f for f in faults if f.start_s == 0.0], key=(1,))
     signals = signal_function(plant.variant, instruments.signals, compiled_code)
@@ -388,6 +486,8 @@ class ClosedLoop:
         The tick [s].
     prestart_window_s : float
         How long the interlock reads at rest [s].
+    wind_log_s : float
+        How far before the start the anemometer's log begins [s] (`log_wind`; at most prestart_window_s: none).
     compiled_code : bool or None
         `dynamics.compiled.function`'s choice for the signals and the safety layer.
     engine_rpm_max : float
@@ -411,6 +511,7 @@ class ClosedLoop:
     faults: tuple[Fault, ...] = ()
     sample_time_s: float = 0.005
     prestart_window_s: float = PRESTART_WINDOW_S
+    wind_log_s: float = WIND_LOG_S
     compiled_code: bool | None = None
     runner: Callable | None = None
     engine_rpm_max: float = math.inf
@@ -419,6 +520,7 @@ class ClosedLoop:
     def __post_init__(self) -> None:
         check_number("sample_time_s", "s", self.sample_time_s, 0.0, 1.0, low_open=True)
         check_number("prestart_window_s", "s", self.prestart_window_s, 0.0, 600.0, low_open=True)
+        check_number("wind_log_s", "s", self.wind_log_s, 0.0, 600.0)
         check_number("engine_rpm_max", "rpm", self.engine_rpm_max, 0.0, math.inf, low_open=True, high_open=False)
         if self.runner is not None and not callable(self.runner):
             raise DesignError(f"runner: None (the Python ticks) or a callable runner of the loop (controllers."
@@ -455,7 +557,8 @@ class ClosedLoop:
     def _prestart(self, layer: SafetyLayer, prestart: Prestart | None) -> None:
         """Step the safety layer through the pre-start window with the drum held, recording its ticks."""
         for t, vector in run_prestart(layer, self.plant, self.sensors, self.seed, self.faults, prestart,
-                                      self.sample_time_s, self.prestart_window_s, self.compiled_code):
+                                      self.sample_time_s, self.prestart_window_s, self.compiled_code,
+                                      self.wind_log_s):
             self._record(t, vector, vector, 0.0, 0.0, 0.0)
 
     def _record(self, t: float, vector: np.ndarray, supervised: np.ndarray, command: float, safe: float,

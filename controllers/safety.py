@@ -38,6 +38,7 @@ import casadi as ca
 import numpy as np
 
 from dynamics import compiled
+from dynamics.wind import Turbulence, window_mean_std_m_s
 
 from .errors import DesignError, check_number
 from .faults import FROZEN_SAMPLES, INDEX_TOLERANCE_COUNTS, NO_READING, SPIKE_N, TURNING_RAD_S, FaultEvent
@@ -45,11 +46,11 @@ from .instruments import Sensor
 from .redundancy import (CALIBRATION, MODES, REDUNDANCY_FIELDS, RedundancyConfig, calibration_update,
                          initial_calibration, landing_sigma_rad, substitute_angle_rad)
 
-__all__ = ["CONFIG_FIELDS", "COVERAGE_FACTOR", "INTERLOCK_RULES", "MEMORY_FIELDS", "MODE_EVENTS",
-           "PRESTART_INSTRUMENTS",
-           "PRESTART_WINDOW_S", "READING_INSTRUMENTS", "STOP_CHECKS", "STOP_EVENTS",
-           "SUPERVISED", "InterlockDecision", "OperatingRange", "SafetyConfig", "SafetyLayer", "measurement_uncertainty",
-           "no_reading_timeout_s", "reading_vector", "safety_function", "split_readings", "supervisor_function"]
+__all__ = ["CONFIG_FIELDS", "COVERAGE_FACTOR", "INTERLOCK_RULES", "INTERLOCK_TURBULENCE", "MEMORY_FIELDS",
+           "MODE_EVENTS", "PRESTART_INSTRUMENTS", "PRESTART_WINDOW_S", "READING_INSTRUMENTS", "STOP_CHECKS",
+           "STOP_EVENTS", "SUPERVISED", "WIND_LOG_S", "InterlockDecision", "OperatingRange", "SafetyConfig",
+           "SafetyLayer", "measurement_uncertainty", "no_reading_timeout_s", "reading_vector", "safety_function",
+           "split_readings", "supervisor_function", "wind_mean_uncertainty_m_s"]
 
 #: The readings every controller tick carries, by the instrument that gives them (each: value, valid, fresh).
 READING_INSTRUMENTS: dict[str, str] = {
@@ -60,6 +61,13 @@ PRESTART_INSTRUMENTS = ("span_inclinometer", "load_pin", "drum_encoder", "chassi
 #: How long the brake stays set after the start command while the interlock reads its instruments [s]: ten of the
 #: anemometer's 1-s samples for its mean (a crane's wind-speed limiter averages over seconds, EN 13000: assumed).
 PRESTART_WINDOW_S = 10.0
+#: How long before the start the interlock's wind mean reaches [s]: the anemometer logged from power-on, while the
+#: bridge is set up (docs/rare_failures.md, "The interlock's 10-s wind mean": a 10-s mean misjudges the site's mean
+#: wind by 0.68 m/s at 4 m/s, a 300-s one by 0.18 m/s; 300 s is the longest the 600-s synthesised record can judge).
+WIND_LOG_S = 300.0
+#: The gusts the interlock's wind mean is judged in: the site class's, EN 1991-1-4 terrain category II at 5 m
+#: (`dynamics.wind.Turbulence`'s defaults, the turbulence every closed-loop study draws its gusts with).
+INTERLOCK_TURBULENCE = Turbulence()
 #: The expanded uncertainty's coverage factor (GUM, JCGM 100:2008 §6.3: k = 2, about 95 %).
 COVERAGE_FACTOR = 2.0
 #: The faults the checks flag, in the order of their flags in the state: an instrument's own faults, then, for
@@ -141,6 +149,37 @@ def measurement_uncertainty(sensor: Sensor, window_s: float) -> float:
     """
     n = max(1, int(window_s / sensor.sample_time_s + 1e-9))
     return COVERAGE_FACTOR * math.sqrt(sensor.accuracy ** 2 / 3 + sensor.noise_std ** 2 / n + sensor.resolution ** 2 / 12)
+
+
+def wind_mean_uncertainty_m_s(sensor: Sensor, window_s: float, operating_range: "OperatingRange",
+                              turbulence: Turbulence = INTERLOCK_TURBULENCE) -> float:
+    """The expanded uncertainty [m/s] of the anemometer's mean over a window as the site's mean wind.
+
+    The instrument's (`measurement_uncertainty`) and the gusts' sampling error of a window's mean
+    (`dynamics.wind.window_mean_std_m_s`) at the range's strongest finite wind limit, where the rules decide, in
+    quadrature, both with `COVERAGE_FACTOR`. A range without a finite wind limit has no sampling term.
+
+    Parameters
+    ----------
+    sensor : Sensor
+        The anemometer.
+    window_s : float
+        The mean's window [s], in (0, 600].
+    operating_range : OperatingRange
+        The wind limits the mean is judged against.
+    turbulence : Turbulence
+        The gusts' intensity and length scale.
+
+    Returns
+    -------
+    float
+        The uncertainty [m/s].
+    """
+    check_number("window_s", "s", window_s, 0.0, 600.0, low_open=True)
+    limits = [abs(v) for v in (operating_range.head_wind_max_m_s, operating_range.tail_wind_max_m_s)
+              if math.isfinite(v)]
+    sampling = COVERAGE_FACTOR * window_mean_std_m_s(max(limits), turbulence, window_s) if limits else 0.0
+    return math.hypot(measurement_uncertainty(sensor, window_s), sampling)
 
 
 def no_reading_timeout_s(sensor: Sensor, tick_s: float) -> float:
@@ -296,8 +335,13 @@ class SafetyConfig:
         values.update(zip(REDUNDANCY_FIELDS, self.redundancy.vector()))
         return np.array([float(values[name]) for name in CONFIG_FIELDS])
 
-    def with_instruments(self, sensors: dict[str, Sensor], window_s: float = PRESTART_WINDOW_S) -> "SafetyConfig":
-        """The same, with the interlock's uncertainties from the instruments averaged over the pre-start window.
+    def with_instruments(self, sensors: dict[str, Sensor], window_s: float = PRESTART_WINDOW_S,
+                         wind_log_s: float = WIND_LOG_S,
+                         turbulence: Turbulence = INTERLOCK_TURBULENCE) -> "SafetyConfig":
+        """The same, with the interlock's uncertainties from the instruments and the gusts.
+
+        The tension's and the slope's means are over the pre-start window, the wind's over the anemometer's log
+        with the gusts' sampling error (`wind_mean_uncertainty_m_s`).
 
         Parameters
         ----------
@@ -305,14 +349,19 @@ class SafetyConfig:
             The instruments (load_pin, anemometer, chassis_level).
         window_s : float
             The pre-start window [s].
+        wind_log_s : float
+            How far back before the start the wind mean reaches [s] (`WIND_LOG_S`).
+        turbulence : Turbulence
+            The gusts the wind mean is judged in.
 
         Returns
         -------
         SafetyConfig
             The configuration with its uncertainties.
         """
+        wind = wind_mean_uncertainty_m_s(sensors["anemometer"], wind_log_s, self.operating_range, turbulence)
         return replace(self, tension_uncertainty_N=measurement_uncertainty(sensors["load_pin"], window_s),
-                       wind_uncertainty_m_s=measurement_uncertainty(sensors["anemometer"], window_s),
+                       wind_uncertainty_m_s=wind,
                        slope_uncertainty_rad=measurement_uncertainty(sensors["chassis_level"], window_s))
 
     def with_reading_timeouts(self, sensors: dict[str, Sensor], read: tuple[str, ...], tick_s: float) -> "SafetyConfig":
@@ -740,6 +789,24 @@ class SafetyLayer:
         self._log(t_s, out[1:])
         self.memory = out[1:]
         return float(out[0])
+
+    def log_wind(self, readings_m_s) -> None:
+        """Sum the anemometer logger's readings before the pre-start window into the interlock's wind mean.
+
+        Parameters
+        ----------
+        readings_m_s : sequence of float
+            The logged readings [m/s], in time order.
+        """
+        readings = np.asarray(readings_m_s, dtype=float).ravel()
+        if readings.size == 0:
+            return
+        if not np.all(np.isfinite(readings)):
+            raise DesignError("readings_m_s: the logger's anemometer readings [m/s] must be finite")
+        if self.memory[_INDEX["decided"]] > 0.5 or self.memory[_INDEX["n_wind"]] > 0:
+            raise DesignError("log_wind: the logger's readings come before the pre-start window, at power-on")
+        self.memory[_INDEX["sum_wind"]] += float(np.sum(readings))
+        self.memory[_INDEX["n_wind"]] += readings.size
 
     def supervise(self, t_s: float, readings: np.ndarray) -> np.ndarray:
         """The readings the controller gets this tick, in the mode the last tick left (`supervisor_function`).

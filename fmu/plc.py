@@ -33,6 +33,7 @@ from dynamics.equilibrium import start_state
 from dynamics.model import DEFAULT_VARIANT, STATE_NAMES, model_for
 from dynamics.parameters import Parameters
 from dynamics.simulate import Trajectory
+from dynamics.wind import WIND_SPEED_LIMIT_M_S
 from ocp.evaluation import ScheduleRun
 
 from .bridge import INSTRUMENT_OUTPUTS
@@ -43,6 +44,8 @@ __all__ = ["MODEL_IDENTIFIER", "TABLE_PREFIX", "build_plc", "co_simulated_loop",
            "reading_names"]
 
 MODEL_IDENTIFIER = "tmm3m_plc"
+#: The most readings the logger's mean may be of: a 1-Hz anemometer over the longest window the safety layer takes.
+WIND_LOG_SAMPLES_MAX = 600
 _UNIT_SUFFIX = {"rad": "rad", "N": "N", "rad/s": "rad_s", "m/s": "m_s"}
 #: Units and allowed ranges of the configuration's numbers (as `controllers.SafetyConfig` checks them).
 _CONFIG = {
@@ -110,7 +113,8 @@ def loop_connections(bridge: str = "bridge", plc: str = "plc") -> list[tuple[str
 
 
 def co_simulated_loop(bridge_fmu: Path, plc_fmu: Path, params: Parameters, actuator: Actuator, horizon_s: float,
-                      tick_s: float, signals: dict | None = None) -> tuple[ScheduleRun, dict[str, np.ndarray]]:
+                      tick_s: float, signals: dict | None = None,
+                      wind_log_m_s: np.ndarray | None = None) -> tuple[ScheduleRun, dict[str, np.ndarray]]:
     """The bridge FMU and the PLC FMU in a loop, and the run as the Python loop's (an `ocp.ScheduleRun`).
 
     `fmu.cosim.co_simulate` from the pre-start window to horizon_s, the PLC stepped first; the run is made of the
@@ -130,6 +134,9 @@ def co_simulated_loop(bridge_fmu: Path, plc_fmu: Path, params: Parameters, actua
         The communication step, the PLC's tick [s].
     signals : dict or None
         Inputs set from outside (`co_simulate`), e.g. a reading's valid flag for a dropout.
+    wind_log_m_s : ndarray or None
+        The anemometer logger's readings before the pre-start window [m/s] (`controllers.loop.log_wind`), the
+        PLC's wind_log_mean_m_s and wind_log_samples; None: none.
 
     Returns
     -------
@@ -141,9 +148,11 @@ def co_simulated_loop(bridge_fmu: Path, plc_fmu: Path, params: Parameters, actua
     record = {"bridge": list(STATE_NAMES) + ["centroid_angle_rad", "drum_acceleration_rad_s2"],
               "plc": ["drum_speed_command_rad_s", "engine_rpm_command", "landing_tolerance_rad"]
               + [name for name, _, _ in _flags()]}
+    logged = np.zeros(0) if wind_log_m_s is None else np.asarray(wind_log_m_s, dtype=float)
+    plc = {"wind_log_samples": logged.size, "wind_log_mean_m_s": float(np.mean(logged)) if logged.size else 0.0}
     out = co_simulate({"plc": plc_fmu, "bridge": bridge_fmu}, loop_connections(),
                       loop_ticks(tick_s, PRESTART_WINDOW_S, horizon_s),
-                      {"bridge": start_values(params, actuator)}, record, signals)
+                      {"bridge": start_values(params, actuator), "plc": plc}, record, signals)
     after = out["time"] >= 0.0
     states = np.column_stack([out[f"bridge.{name}"][after] for name in STATE_NAMES])
     trajectory = Trajectory(out["time"][after], states, out["bridge.drum_acceleration_rad_s2"][after],
@@ -226,6 +235,12 @@ def plc_spec(drive: AutomationDrive) -> Spec:
                                "engine_rpm_command never above it by more than its round-off allowance "
                                "(controllers.ClosedLoop.engine_rpm_max, SETPOINT_ALLOWANCE)", "rpm",
                                drive.limits.engine_rpm_max, 0.0, math.inf, True, True))
+    parameters += [Variable("wind_log_mean_m_s", "Real", "parameter", "fixed", "the mean of the anemometer "
+                            "logger's readings before the start window (controllers.loop.log_wind): the interlock's "
+                            "wind mean sums them with the window's", "m/s", 0.0, -WIND_SPEED_LIMIT_M_S,
+                            WIND_SPEED_LIMIT_M_S),
+                   Variable("wind_log_samples", "Integer", "parameter", "fixed", "how many readings the logger's "
+                            "mean is of (0: the window's mean alone)", None, 0, 0, WIND_LOG_SAMPLES_MAX)]
     inputs = []
     for tag, (value, valid, fresh) in reading_names().items():
         instrument = READING_INSTRUMENTS[tag]
@@ -254,6 +269,8 @@ def plc_spec(drive: AutomationDrive) -> Spec:
         _c_array("int", "FLAG_VR", [vr[n] for n, _, _ in flags]),
         _c_array("int", "FLAG_MEMORY", [str(len(LAW_MEMORY) + MEMORY_FIELDS.index(m)) for _, m, _ in flags]),
         _c_array("int", "TOLERANCE_MEMORY", [str(len(LAW_MEMORY) + MEMORY_FIELDS.index("landing_tolerance_rad"))]),
+        _c_array("int", "WIND_LOG_MEMORY", [str(len(LAW_MEMORY) + MEMORY_FIELDS.index(m)) for m in ("sum_wind",
+                                                                                                "n_wind")]),
         *(_c_array("int", f"{kind}_VR", [vr[names[i]] for names in readings])
           for i, kind in enumerate(("READING", "VALID", "FRESH"))),
         _c_array("int", "GRID_FIRST", [vr[f"{TABLE_PREFIX}{g}[1]"] for g in grids]),

@@ -21,11 +21,11 @@ import numpy as np
 from analysis import Runner, run_batch
 from controllers import OperatingRange
 from dynamics.drive import SpeedTable
-from dynamics.errors import InputError
+from dynamics.errors import InputError, WindError
 from dynamics.ground import GROUNDS
 from dynamics.parameters import Parameters
 from dynamics.simulate import Simulator, Trajectory
-from dynamics.wind import Turbulence, WindSeries, turbulent_wind
+from dynamics.wind import RECORD_S, Turbulence, WindSeries, turbulent_wind
 from ocp import VERIFY_TOLERANCE, Limits, MinimumTimeLowering, SolveFailed
 from ocp.constraints import ConstraintReport
 from ocp.robust import RobustLowering, RobustSolution, TriggeredSchedule, verify_triggered
@@ -202,12 +202,17 @@ def gusty_start(simulator: Simulator, mean_wind_m_s: float, turbulence: Turbulen
     Returns
     -------
     tuple of Trajectory, WindSeries, WindSeries
-        The held run (its last state the lowering's start), the wind from the lowering's start on, and the whole
-        record (the held run's wind on its own time).
+        The held run (its last state the lowering's start), the wind from the lowering's start over duration_s,
+        and the whole record (`RECORD_S` long, periodic: the held run's wind on its own time, and what the
+        anemometer's logger read before it).
     """
-    record = turbulent_wind(mean_wind_m_s, turbulence, GUST_SPIN_UP_S + duration_s, seed=seed)
-    held = simulator.run(SpeedTable.constant(0.0), t_max_s=GUST_SPIN_UP_S, events=(), wind=record)
-    return held, record.after(GUST_SPIN_UP_S), record
+    if not 0.0 < duration_s <= RECORD_S - GUST_SPIN_UP_S:
+        raise WindError(f"duration_s [s], allowed (0, {RECORD_S - GUST_SPIN_UP_S:g}] (the record's {RECORD_S:g} s "
+                        f"less the held {GUST_SPIN_UP_S:g} s): got {duration_s!r}")
+    record = turbulent_wind(mean_wind_m_s, turbulence, RECORD_S, seed=seed)
+    run_in = record.until(GUST_SPIN_UP_S + duration_s)
+    held = simulator.run(SpeedTable.constant(0.0), t_max_s=GUST_SPIN_UP_S, events=(), wind=run_in)
+    return held, run_in.after(GUST_SPIN_UP_S), record
 
 
 def held_reports(lowering: MinimumTimeLowering, held: Trajectory) -> dict[str, ConstraintReport]:

@@ -45,6 +45,9 @@ static fmi2Status model_initialise(component *c) {
             }
     for (int i = 0; i < N_CONFIG_VR; i++) c->d.m.config[i] = c->d.real[CONFIG_VR[i]];
     memcpy(c->d.m.memory, MEMORY_START, sizeof MEMORY_START);
+    /* the anemometer logger's readings before the window: the interlock's wind mean sums them with the window's */
+    c->d.m.memory[WIND_LOG_MEMORY[0]] = c->d.real[VR_wind_log_mean_m_s] * c->d.integer[VR_wind_log_samples];
+    c->d.m.memory[WIND_LOG_MEMORY[1]] = c->d.integer[VR_wind_log_samples];
     update_outputs(c, 0.0);
     return fmi2OK;
 }

@@ -18,9 +18,10 @@ from controllers.damping import GainSchedule
 from controllers.errors import DesignError
 from controllers.faults import Fault
 from controllers.instruments import SENSORS
-from controllers.loop import SETPOINT_ALLOWANCE
+from controllers.loop import SETPOINT_ALLOWANCE, run_prestart
 from controllers.plc import angle_law_function, angle_law_table_function, law_table_config, law_table_sizes
 from controllers.redundancy import RedundancyConfig
+from controllers.safety import OperatingRange, SafetyLayer
 from dynamics import DEFAULT, Simulator, compiled
 from dynamics.drive import RPM_TO_RAD_S, drum_speed_from_engine_rpm
 from ocp import Limits
@@ -114,6 +115,24 @@ def test_a_load_pin_dropout_degrades_both_loops_alike(bridge_fmu, tmp_path):
     assert python.mode == "load_pin_lost" and record["plc.landed"][-1] and not record["plc.tripped"][-1]
     entered = record["time"][np.argmax(record["plc.mode_load_pin_lost"] > 0.5)]
     assert record["plc.fault_load_pin_dropout"][-1] and entered == pytest.approx(python.log[1].t_s + TICK_S)
+
+
+@needs_c
+@pytest.mark.parametrize("logged_m_s, refused", [(-20.0, True), (-5.0, False)], ids=["over-the-limit", "under-it"])
+def test_the_wind_log_as_parameters_decides_the_start_as_the_python_layer(bridge_fmu, tmp_path, logged_m_s, refused):
+    """The logger's readings before the window, given the PLC as their mean and count, are summed with the
+    window's as `SafetyLayer.log_wind` sums them: the same decision by the head-wind rule. (The noise-free
+    anemometer samples every tick: the window's 2000 readings of no wind are averaged with 600 logged ones.)"""
+    drive = dataclasses.replace(_drive(ENGINE, None), operating_range=OperatingRange(4.0, 1.5, source="test"))
+    logged = np.full(600, logged_m_s) + 0.1 * np.sin(np.arange(600))
+    layer = SafetyLayer(drive.safety())
+    layer.log_wind(logged)
+    run_prestart(layer, drive.simulator, PERFECT, 0, (), None, TICK_S, log_s=0.0)
+    layer.step(0.0, np.zeros(24), 0.0)
+    assert layer.decision.refused is refused and set(layer.decision.reasons) == ({"head_wind"} if refused else set())
+    _, record = co_simulated_loop(bridge_fmu, build_plc(drive, tmp_path), ODD, ENGINE, 1.0, TICK_S,
+                                  wind_log_m_s=logged)
+    assert bool(record["plc.refused"][-1]) is refused and bool(record["plc.interlock_head_wind"][-1]) is refused
 
 
 @pytest.mark.slow  # the FMU path of a mode is the load pin's test; chassis_lost in C against Python is test_compiled_loop's
