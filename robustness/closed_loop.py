@@ -19,7 +19,7 @@ from controllers.redundancy import INCLINOMETER_LOST_LANDING_RAD
 from dynamics.parameters import Parameters
 from dynamics.simulate import Simulator
 from dynamics.streams import check_noise_seed, is_stream
-from dynamics.wind import Turbulence
+from dynamics.wind import RECORD_S, Turbulence
 from ocp import (SWAY_WINDOW_S, EngineRpmSchedule, InfeasibleLimits, LoweringSolution, MinimumTimeLowering, RunCheck,
                  ScheduleRun, SolveFailed, Verification, run_figures, run_schedule)
 
@@ -79,7 +79,8 @@ class ClosedLoopTask:
     latched), landed (within it with the drum stopped), end_error_rad, stopped, lowering_time_s (None if not
     landed), residual_sway_rad, sway_ok, slack, overload_ok, tension_ok, peak_tension_N, overload_N
     (`ocp.run_figures`: T_static at the mean wind), braking_ok, log (the faults the safety layer saw: t_s, sensor,
-    fault), failed (the limits broken), refused, margin, margins and binding (`robustness.margins.run_margins`);
+    fault), failed (the limits broken), refused, stopped_at_start, margin, margins and binding
+    (`robustness.margins.run_margins`);
     for the NMPC also own_optimum_s (the OCP on the bridge's true parameters; None if it has none, the start
     was refused or `own_optimum` is False), replans,
     replans_dropped, replan_median_s, replan_max_s and factors (the EKF's at its last re-plan).
@@ -142,7 +143,7 @@ class ClosedLoopTask:
         if site is not None:  # held in its gusts first: the lowering starts where they put the bridge
             held, wind, record = gusty_start(sim, site["wind_speed_m_s"], self.turbulence, _seed(site["seed"]),
                                              float(self.angle.start_t_s[-1]) + 120.0)
-            start, prestart = held.states[-1], Prestart.held(held, record)
+            start, prestart = held.states[-1], Prestart.held(held, record, RECORD_S)
         if self.case == "time_schedule":
             table = self.schedule(params)
             run = run_schedule(sim, table, float(table.t_s[-1]) + SWAY_WINDOW_S, start, wind)
@@ -176,7 +177,7 @@ class ClosedLoopTask:
         return {**run_figures(run, verification, landing_rad), "log": log, "mode": mode,
                 "landing_tolerance_rad": landing_rad,
                 **run_margins(run, verification, self.angle.limits if drive is None else drive.limits,
-                              landing_rad, own, refused),
+                              landing_rad, own, refused, mode == "stopped"),
                 "interlock_refused": refused,
                 "interlock_reason": "" if decision is None else decision.describe(),
                 **(_nmpc_figures(drive, run.trajectory.params, self.angle.limits, self.own_optimum and not refused)

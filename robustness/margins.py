@@ -3,9 +3,14 @@
 Each margin is (allowed − value) / scale from the figures the run's check already has (`ocp.RunCheck`'s
 reports, the run's landing and drum), ≥ 0 exactly when that requirement holds; the run's margin is the least,
 so an optimiser can minimise it and a rare-event method threshold it at 0. A start the pre-start interlock
-refuses has no margin: it is a refusal, not a failure. docs/rare_failures.md gives each definition and why.
+refuses has no margin: it is a refusal, not a failure. A controlled stop before the span has left its start
+(`STOPPED_AT_START_RAD`) leaves the bridge where the interlock held it, as a refusal does: its landing and
+residual-sway requirements become that of staying there, its cable and drive requirements still hold.
+docs/rare_failures.md gives each definition and why.
 """
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -15,7 +20,7 @@ from ocp import ScheduleRun, Verification
 from ocp.limits import Limits
 from ocp.run_check import DRIVE_TOLERANCE, drive_limits_rpm
 
-__all__ = ["MARGIN_REQUIREMENTS", "SLACK_SCALE_MIN_N", "engine_margin", "run_margins"]
+__all__ = ["MARGIN_REQUIREMENTS", "SLACK_SCALE_MIN_N", "STOPPED_AT_START_RAD", "engine_margin", "run_margins"]
 
 #: Each requirement: what it compares (value against allowed) and the scale its margin is divided by.
 MARGIN_REQUIREMENTS = {
@@ -33,6 +38,10 @@ MARGIN_REQUIREMENTS = {
               "DRIVE_TOLERANCE), as the run check allows them, scale the tolerance's band (limit · DRIVE_TOLERANCE): "
               "1 at the limit, where the drive runs by design",
 }
+#: How far from its start [rad] the span may be when a controlled stop has it at rest for the stop to leave the
+#: bridge at its start: 0.2°, above the 0.17° the stops of a span inclinometer stuck from the release reached
+#: (docs/rare_failures.md, "The faults' share of the probability") and far below a lowering's 80°.
+STOPPED_AT_START_RAD = math.radians(0.2)
 #: The least scale [N] of the slack margin: a zero slack threshold (which Limits allows) would divide by zero;
 #: the load pin's accuracy (0.5 % of its 250 kN full scale, `controllers.instruments.SENSORS`, docs/automation.md)
 #: is the smallest tension that means anything.
@@ -67,7 +76,8 @@ def engine_margin(run: ScheduleRun, limits: Limits, drive_limits: tuple[float, f
 
 
 def run_margins(run: ScheduleRun, verification: Verification, limits: Limits, landing_rad: float,
-                drive_limits: tuple[float, float] | None = None, refused: bool = False) -> dict:
+                drive_limits: tuple[float, float] | None = None, refused: bool = False,
+                stopped: bool = False) -> dict:
     """Every requirement's margin on a run (`MARGIN_REQUIREMENTS`), the least and which one it is.
 
     Parameters
@@ -85,20 +95,30 @@ def run_margins(run: ScheduleRun, verification: Verification, limits: Limits, la
         None: the engine's.
     refused : bool
         The pre-start interlock refused the start: no margin.
+    stopped : bool
+        The safety layer ended the run in its controlled stop: if the drum stopped with the span within
+        `STOPPED_AT_START_RAD` of its start, the landing's and the residual sway's margins are its distance to that
+        bound, (bound − |moved|) / bound.
 
     Returns
     -------
     dict
-        refused; margins (by requirement, [-]), margin (the least) and binding (its requirement's name); the
-        three None for a refused start.
+        refused, stopped_at_start; margins (by requirement, [-]), margin (the least) and binding (its requirement's
+        name); the three None for a refused start.
     """
     if not landing_rad > 0.0:
         raise InputError(f"landing_rad [rad], allowed (0, inf): got {landing_rad!r}")
     if refused:
-        return {"refused": True, "margin": None, "margins": None, "binding": None}
+        return {"refused": True, "stopped_at_start": False, "margin": None, "margins": None, "binding": None}
     worst = verification.worst
     trajectory = run.trajectory
-    if run.end_error_rad is None:  # never stopped: short of a landing by at least a whole tolerance
+    angle_rad = trajectory["centroid_angle_rad"]
+    moved = None if not stopped or run.stop_time_s is None else abs(
+        float(np.interp(run.stop_time_s, trajectory.t_s, angle_rad)) - float(angle_rad[0]))
+    at_start = moved is not None and moved <= STOPPED_AT_START_RAD
+    if at_start:  # the bridge left where the interlock held it
+        landing = sway = (STOPPED_AT_START_RAD - moved) / STOPPED_AT_START_RAD
+    elif run.end_error_rad is None:  # never stopped: short of a landing by at least a whole tolerance
         above = float(trajectory["centroid_angle_rad"][-1] - trajectory.params.end_centroid_angle_rad)
         landing = -1.0 - abs(above) / landing_rad
         sway = landing
@@ -117,4 +137,5 @@ def run_margins(run: ScheduleRun, verification: Verification, limits: Limits, la
         "engine": engine_margin(run, limits, drive_limits),
     }
     binding = min(margins, key=margins.get)
-    return {"refused": False, "margin": margins[binding], "margins": margins, "binding": binding}
+    return {"refused": False, "stopped_at_start": at_start, "margin": margins[binding], "margins": margins,
+            "binding": binding}

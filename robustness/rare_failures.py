@@ -4,10 +4,11 @@ searches and estimates of `analysis` (`falsify`, `subset_simulation`), and what 
 A point u in [0, 1]^d is one closed-loop run (`RareFailureSpace.item`): the bridge factors of `FACTORS` (uniform
 over their ranges, as the closed-loop study draws them), the site of `CLOSED_LOOP_SITES` (mean wind and slope
 uniform, the ground one of the class's, the gusts' seed), the instruments' noise seed and, for the search, one
-fault (an instrument and kind of `FAULT_KINDS`, uniform, at an instant uniform over `FAULT_WINDOW_S`). Discrete
-inputs (seeds, ground, fault kind) are a coordinate's floor: any u is a valid run, and a small move of u either
+fault (an instrument and kind of `FAULT_KINDS`, uniform, at an instant uniform over `SEARCH_FAULT_WINDOW_S`).
+Discrete inputs (seeds, ground, fault kind) are a coordinate's floor: any u is a valid run, and a small move of u either
 keeps the choice or draws another one. The run's figure is its robustness margin (`robustness.margins`): < 0 is a
-failure, None a start the interlock refused (a refusal, not a failure).
+failure, None a start the interlock refused (a refusal, not a failure); a controlled stop at the start is counted
+apart too (`robustness.margins.STOPPED_AT_START_RAD`).
 """
 from __future__ import annotations
 
@@ -28,7 +29,8 @@ from .ranges import FACTORS, Factor, item_maker
 from .replay import REPLAY_BUDGET
 from .site_class import SiteClass
 
-__all__ = ["HELD_BY_THE_DRIVE", "REQUIREMENT_MARGIN", "SEED_SPAN", "SINGLE_FAULTS", "STREAMS", "TWO_FAULTS",
+__all__ = ["HELD_BY_THE_DRIVE", "REQUIREMENT_MARGIN", "SEARCH_FAULT_WINDOW_S", "SEED_SPAN", "SINGLE_FAULTS", "STREAMS",
+           "TWO_FAULTS",
            "RareFailureSpace", "RequirementMargin", "degraded_items", "degraded_rows", "estimate_inputs",
            "estimate_item", "replayable"]
 
@@ -45,6 +47,9 @@ HELD_BY_THE_DRIVE = {"angle_engine": ("engine",), "angle_hydraulic": ("engine",)
 
 #: The output `RequirementMargin` adds to a run's record: one requirement's margin, None for a refused start.
 REQUIREMENT_MARGIN = "requirement_margin"
+#: When the search's and the degraded matrix's faults begin [s]: from the brake's release (a latent fault, there
+#: before the start, is seen once the span moves) to the closed-loop study's last instant (`FAULT_WINDOW_S`).
+SEARCH_FAULT_WINDOW_S = (0.0, FAULT_WINDOW_S[1])
 #: Seeds are drawn from 0 to this (numpy's and the gusts' generators take any of them).
 SEED_SPAN = 2 ** 31 - 1
 #: Every single fault the instruments can have: (instrument, kind), in `FAULT_KINDS` order.
@@ -132,7 +137,7 @@ class RareFailureSpace:
         if self.fault:
             kind, start = u[n + len(_SITE):]
             sensor, name = SINGLE_FAULTS[_choice(kind, len(SINGLE_FAULTS))]
-            first, last = FAULT_WINDOW_S
+            first, last = SEARCH_FAULT_WINDOW_S
             item["fault"] = {"sensor": sensor, "kind": name, "start_s": float(first + start * (last - first)),
                              "magnitude": FAULT_MAGNITUDES.get(name, 0.0)}
         return item
@@ -187,7 +192,8 @@ class RareFailureSpace:
                 {"name": "noise_seed", "maps_to": f"the instruments' noise seed, 0 to {SEED_SPAN - 1}"}]
         if self.fault:
             out += [{"name": "fault_kind", "maps_to": "one of " + ", ".join(f"{a} {b}" for a, b in SINGLE_FAULTS)},
-                    {"name": "fault_start", "maps_to": f"{FAULT_WINDOW_S[0]:g} to {FAULT_WINDOW_S[1]:g} s"}]
+                    {"name": "fault_start",
+                     "maps_to": f"{SEARCH_FAULT_WINDOW_S[0]:g} to {SEARCH_FAULT_WINDOW_S[1]:g} s"}]
         return out
 
 
@@ -276,7 +282,7 @@ class RequirementMargin:
 
 def degraded_items(space: RareFailureSpace, bridges: int, instants: int, seed: int) -> list[dict]:
     """The degraded-mode matrix's runs: drawn bridges and sites, each single fault and each pair of `TWO_FAULTS`
-    (both at once) at instants evenly over `FAULT_WINDOW_S`.
+    (both at once) at instants evenly over `SEARCH_FAULT_WINDOW_S`.
 
     Parameters
     ----------
@@ -300,7 +306,7 @@ def degraded_items(space: RareFailureSpace, bridges: int, instants: int, seed: i
 
     def fault(sensor: str, kind: str, t_s: float) -> dict:
         return {"sensor": sensor, "kind": kind, "start_s": float(t_s), "magnitude": FAULT_MAGNITUDES.get(kind, 0.0)}
-    times = np.linspace(*FAULT_WINDOW_S, instants) if instants > 1 else np.array(FAULT_WINDOW_S[:1])
+    times = np.linspace(*SEARCH_FAULT_WINDOW_S, instants) if instants > 1 else np.array(SEARCH_FAULT_WINDOW_S[:1])
     return [{**b, "fault": fault(s, k, t)} for b in drawn for s, k in SINGLE_FAULTS for t in times] + [
         {**b, "faults": [fault(s, k, t) for s, k in pair]} for b in drawn for pair in TWO_FAULTS for t in times]
 
@@ -317,29 +323,35 @@ def degraded_rows(records: list[dict]) -> list[dict]:
     Returns
     -------
     list of dict
-        {fault, controller, drive, runs, refused, landed_fraction, slack_runs, over_limit_runs, mode, worst_margin}:
-        controller "angle" or "nmpc", drive "engine" or "hydraulic" (the record's case); runs the
-        started runs (a start the interlock refused never met its fault: counted in refused, apart); mode the mode
-        most of them ended in; slack runs went slack or below the slack threshold; over-limit runs have a margin
-        other than the landing's and the slack's < 0 (of a stop, nor its residual sway's).
+        {fault, controller, drive, runs, refused, stopped_at_start, landed_fraction, slack_runs, over_limit_runs,
+        mode, worst_margin}: controller "angle" or "nmpc", drive "engine" or "hydraulic" (the record's case); runs
+        the started runs that left their start (a start the interlock refused never met its fault: counted in
+        refused, apart; a controlled stop before the span left its start in stopped_at_start, apart); mode the
+        mode most of them ended in; slack runs went slack or below the slack threshold; over-limit runs have a
+        margin other than the landing's and the slack's < 0 (of a stop, nor its residual sway's); worst_margin
+        the least of every started run's.
     """
     groups: dict[tuple[str, str], list[dict]] = {}
     refused: dict[tuple[str, str], int] = {}
+    at_start: dict[tuple[str, str], list[dict]] = {}
     for r in records:
         faults = r.get("faults") or [r["fault"]]
         name = " + ".join(f"{f['sensor']} {f['kind']}" for f in faults)
         key = (name, r["case"])
         refused[key] = refused.get(key, 0) + bool(r.get("refused"))
         groups.setdefault(key, [])
-        if not r.get("refused"):
+        at_start.setdefault(key, [])
+        if r.get("stopped_at_start"):
+            at_start[key].append(r)
+        elif not r.get("refused"):
             groups[key].append(r)
     rows = []
     for (fault, case), runs in groups.items():
         modes = [str(r.get("mode")) for r in runs] or ["refused"]
-        margins = [r["margin"] for r in runs if r.get("margin") is not None]
+        margins = [r["margin"] for r in runs + at_start[(fault, case)] if r.get("margin") is not None]
         controller, drive = case.split("_", 1)
         rows.append({"fault": fault, "controller": controller, "drive": drive, "runs": len(runs),
-                     "refused": refused[(fault, case)],
+                     "refused": refused[(fault, case)], "stopped_at_start": len(at_start[(fault, case)]),
                      "landed_fraction": sum(bool(r["landed"]) for r in runs) / len(runs) if runs else math.nan,
                      "slack_runs": sum(bool(r["slack"]) or (r.get("margins") or {}).get("slack", 0.0) < 0.0
                                        for r in runs),

@@ -127,11 +127,15 @@ def report(summary: dict, figures: list[str]) -> str:
               "Every single instrument fault at instants over the lowering on both drives (the angle schedule's, and "
               "the NMPC's where it is studied), and two faults at once. "
               "A single fault must land (within ±0.1°, or the degraded mode's tolerance) within every limit; two "
-              "faults must stop safely (never slack, within every limit).", ""]
+              "faults must stop safely (never slack, within every limit). A controlled stop before the span has "
+              "left its start (a fault there at the release) leaves the bridge where the interlock held it: "
+              "counted apart, as the refusals are; \"runs started\" are the others.", ""]
     lines.append(markdown_table(
-        ["fault", "controller", "drive", "runs started", "refused", "landed", "slack runs", "over-limit runs", "mode",
-         "least margin"],
-        [[d["fault"], d.get("controller", "—"), d["drive"], d.get("runs", "—"), d.get("refused", "—"), "—" if d.get("landed_fraction") is None else f"{100 * d['landed_fraction']:.0f} %",
+        ["fault", "controller", "drive", "runs started", "refused", "stopped at the start", "landed", "slack runs",
+         "over-limit runs", "mode", "least margin"],
+        [[d["fault"], d.get("controller", "—"), d["drive"], d.get("runs", "—"), d.get("refused", "—"),
+          d.get("stopped_at_start", "—"),
+          "—" if d.get("landed_fraction") is None else f"{100 * d['landed_fraction']:.0f} %",
           d.get("slack_runs", "—"), d.get("over_limit_runs", "—"), d.get("mode", d.get("error", "—")),
           _num(d.get("worst_margin"), "+.3f")]
          for d in summary["degraded"]]))

@@ -23,11 +23,12 @@ from controllers.safety import (CONFIG_FIELDS, MEMORY_FIELDS, MODE_EVENTS, MODES
 from dynamics import compiled
 from dynamics.parameters import DEFAULT
 from dynamics.simulate import Simulator
+from dynamics.wind import RECORD_S
 from robustness import FACTORS, item_maker
 from ocp import run_figures
 from robustness.closed_loop import CLOSED_LOOP_SITES, FAULT_MAGNITUDES, LANDING_RAD, run_landing_rad
 from robustness.envelope import site_parameters
-from robustness.margins import run_margins
+from robustness.margins import STOPPED_AT_START_RAD, run_margins
 from robustness.site_class import gusty_start
 
 pytestmark = pytest.mark.skipif(not compiled.available(), reason="the runs tick in C (a C compiler)")
@@ -120,7 +121,8 @@ def test_one_lost_instrument_lands_in_its_mode_within_every_limit(tasks, case, s
 def test_a_latent_fault_from_the_release_lands_or_stops_the_span_at_its_start(tasks, case):
     """Faults already there when the brake releases (as a latent one is): a frozen load pin and a stuck chassis
     inclinometer land in their modes; a stuck span inclinometer, seen before the span has moved, stops with the
-    span within 0.1° of its start and every safe-stop requirement held."""
+    span within 0.1° of its start and every safe-stop requirement held: a stop at the start, whose landing and
+    residual-sway margins are its distance to `STOPPED_AT_START_RAD`."""
     task = tasks[case]
     item = _started(task)
     for sensor, kind in (("load_pin", "freeze"), ("chassis_level", "stuck")):
@@ -130,7 +132,10 @@ def test_a_latent_fault_from_the_release_lands_or_stops_the_span_at_its_start(ta
     assert record["mode"] == "stopped" and all(record["margins"][m] >= 0.0 for m in SAFE_STOP), record["margins"]
     run, _, _ = task.simulate(stuck)
     angle_rad = run.trajectory["centroid_angle_rad"]
-    assert abs(angle_rad[run.stop_index] - angle_rad[0]) < math.radians(0.1)
+    moved = abs(angle_rad[run.stop_index] - angle_rad[0])
+    assert moved < math.radians(0.1) and record["stopped_at_start"] and record["margin"] >= 0.0
+    assert record["margins"]["landing"] == record["margins"]["residual_sway"] == pytest.approx(
+        1.0 - moved / STOPPED_AT_START_RAD, abs=1e-3)  # the stop's sample against the record's interpolation
 
 
 @pytest.mark.parametrize("case", ["angle_engine", "angle_hydraulic"])
@@ -143,10 +148,11 @@ def test_two_lost_instruments_stop_safely(tasks, case):
     run, verification = verify_automation(drive, *_site_start(tasks[case], item))
     assert not drive.result.refused and drive.result.mode == "stopped", [(e.sensor, e.fault) for e in drive.log]
     assert ("safety_layer", "controlled stop") in [(e.sensor, e.fault) for e in drive.log]
-    margins = run_margins(run, verification, drive.limits, INCLINOMETER_LOST_LANDING_RAD,
-                          None if drive.actuator.engine_path else
-                          drive.actuator.drum_limits(run.trajectory.params.transmission_ratio))["margins"]
-    assert margins["landing"] < 0.0  # short of horizontal: a stop, not a landing
+    judged = run_margins(run, verification, drive.limits, INCLINOMETER_LOST_LANDING_RAD,
+                         None if drive.actuator.engine_path else
+                         drive.actuator.drum_limits(run.trajectory.params.transmission_ratio), stopped=True)
+    margins = judged["margins"]
+    assert margins["landing"] < 0.0 and not judged["stopped_at_start"]  # short of horizontal, in mid-air
     assert all(margins[name] >= 0.0 for name in SAFE_STOP), margins
 
 
@@ -157,7 +163,7 @@ def _site_start(task, item):
                              site["ground"])
     held, wind, record = gusty_start(Simulator(params), site["wind_speed_m_s"], task.turbulence, int(site["seed"]),
                                      float(task.angle.start_t_s[-1]) + 120.0)
-    return wind, held.states[-1], Prestart.held(held, record)
+    return wind, held.states[-1], Prestart.held(held, record, RECORD_S)
 
 
 @pytest.fixture(scope="module")

@@ -110,7 +110,7 @@ def test_a_refused_start_has_no_margin_and_a_bad_tolerance_is_refused(runs, task
     run, own = runs[0]
     verification = RunCheck(run.trajectory.params, tasks["angle_engine"].angle.limits).verify(run, 1.0, [], own)
     assert run_margins(run, verification, tasks["angle_engine"].angle.limits, LANDING_RAD, own, refused=True) == {
-        "refused": True, "margin": None, "margins": None, "binding": None}
+        "refused": True, "stopped_at_start": False, "margin": None, "margins": None, "binding": None}
     with pytest.raises(ValueError, match=r"landing_rad \[rad\], allowed \(0, inf\)"):
         run_margins(run, verification, tasks["angle_engine"].angle.limits, 0.0)
 

@@ -8,10 +8,10 @@ import pytest
 from controllers import FAULT_KINDS, DesignError
 from dynamics.parameters import DEFAULT
 from robustness import FACTORS, item_maker
-from robustness.closed_loop import CLOSED_LOOP_SITES, FAULT_MAGNITUDES, FAULT_WINDOW_S
+from robustness.closed_loop import CLOSED_LOOP_SITES, FAULT_MAGNITUDES
 from robustness.margins import MARGIN_REQUIREMENTS
-from robustness.rare_failures import (REQUIREMENT_MARGIN, SINGLE_FAULTS, TWO_FAULTS, RareFailureSpace,
-                                      RequirementMargin, degraded_items, degraded_rows, replayable)
+from robustness.rare_failures import (REQUIREMENT_MARGIN, SEARCH_FAULT_WINDOW_S, SINGLE_FAULTS, TWO_FAULTS,
+                                      RareFailureSpace, RequirementMargin, degraded_items, degraded_rows, replayable)
 from robustness.replay import REPLAY_BUDGET, read_case, write_case
 
 
@@ -25,7 +25,7 @@ def test_the_corners_of_the_cube_are_the_ends_of_every_range():
                                                                                               s.tail_wind_m_s))
     assert (low["site"]["slope_deg"], high["site"]["slope_deg"]) == pytest.approx((s.slope_min_deg, s.slope_max_deg))
     assert (low["site"]["ground"], high["site"]["ground"]) == (s.grounds[0], s.grounds[-1])
-    assert (low["fault"]["start_s"], high["fault"]["start_s"]) == FAULT_WINDOW_S
+    assert (low["fault"]["start_s"], high["fault"]["start_s"]) == SEARCH_FAULT_WINDOW_S == (0.0, 56.0)
     assert (low["fault"]["sensor"], low["fault"]["kind"]) == SINGLE_FAULTS[0]
     assert (high["fault"]["sensor"], high["fault"]["kind"]) == SINGLE_FAULTS[-1]
 
@@ -87,7 +87,9 @@ def test_the_degraded_matrix_counts_by_hand():
         {**record("angle_hydraulic", None, False, False, {"landing": -3.0, "slack": 0.3, "tension": 0.2,
                                                          "residual_sway": -0.2}, "stopped"),
          "faults": [pin, {"sensor": "span_inclinometer", "kind": "dropout", "start_s": 10.0}]},
-        record("nmpc_engine", pin, True, False, {"landing": 0.9, "slack": 0.3, "tension": 0.2}, "load_pin_lost")])
+        record("nmpc_engine", pin, True, False, {"landing": 0.9, "slack": 0.3, "tension": 0.2}, "load_pin_lost"),
+        {**record("angle_hydraulic", pin, False, False, {"landing": 0.6, "slack": 0.05, "tension": 0.2}, "stopped"),
+         "stopped_at_start": True}])  # left where it was: apart, its margin still the least if it is
     by = {(r["fault"], r["drive"]): r for r in rows if r["controller"] == "angle"}
     (nmpc,) = [r for r in rows if r["controller"] == "nmpc"]  # the NMPC's runs apart from the angle law's
     assert (nmpc["drive"], nmpc["runs"], nmpc["landed_fraction"], nmpc["worst_margin"]) == ("engine", 1, 1.0, 0.2)
@@ -97,6 +99,7 @@ def test_the_degraded_matrix_counts_by_hand():
     assert engine["worst_margin"] == -1.0
     hydraulic = by[("load_pin dropout", "hydraulic")]
     assert (hydraulic["runs"], hydraulic["refused"], hydraulic["landed_fraction"]) == (1, 1, 1.0)
+    assert (hydraulic["stopped_at_start"], hydraulic["worst_margin"], engine["stopped_at_start"]) == (1, 0.05, 0)
     assert engine["refused"] == 0
     two = by[("load_pin dropout + span_inclinometer dropout", "hydraulic")]
     assert (two["landed_fraction"], two["mode"], two["over_limit_runs"]) == (0.0, "stopped", 0)
@@ -107,13 +110,13 @@ def test_the_degraded_matrix_has_every_fault_and_pair_at_every_instant():
     singles = [i for i in items if "fault" in i]
     pairs = [i for i in items if "faults" in i]
     assert len(singles) == 2 * len(SINGLE_FAULTS) * 3 and len(pairs) == 2 * len(TWO_FAULTS) * 3
-    assert {i["fault"]["start_s"] for i in singles} == {1.0, 28.5, 56.0} == set(np.linspace(*FAULT_WINDOW_S, 3))
+    assert {i["fault"]["start_s"] for i in singles} == {0.0, 28.0, 56.0} == set(np.linspace(*SEARCH_FAULT_WINDOW_S, 3))
     assert {(i["fault"]["sensor"], i["fault"]["kind"]) for i in singles} == set(SINGLE_FAULTS)
     for item in pairs:
         a, b = item["faults"]
         assert a["start_s"] == b["start_s"] and a["sensor"] != b["sensor"]
     assert len({json.dumps(i["site"], sort_keys=True) for i in items}) == 2  # two bridges, each on its own site
-    assert degraded_items(RareFailureSpace(), 1, 1, seed=5)[0]["fault"]["start_s"] == FAULT_WINDOW_S[0]
+    assert degraded_items(RareFailureSpace(), 1, 1, seed=5)[0]["fault"]["start_s"] == SEARCH_FAULT_WINDOW_S[0]
 
 
 def test_a_requirement_s_margin_is_the_run_s_own_and_none_for_a_refused_start(tasks):
