@@ -508,8 +508,8 @@ class CompiledLoop:
             wind = None if prestart.wind_m_s is None else np.interp(t, prestart.t_s, prestart.wind_m_s)
         p = np.ascontiguousarray(plant.start.parameter_vector, dtype=float)
         config = self.layer.config.vector()
-        self.layer.log_wind(log_wind(plant, loop.sensors, loop.seed, loop.faults, prestart, loop.wind_log_s,
-                                     loop.prestart_window_s, loop.compiled_code))
+        self.layer.log_wind(log_wind(plant, loop.sensors, loop.seed, prestart, loop.wind_log_s, loop.prestart_window_s,
+                                     loop.compiled_code))
         memory = self.layer.memory.copy()
         c = _Prestart(signals.part, _pointer(p), _pointer(states), stride, None if wind is None else _pointer(wind),
                       PRESTART_INSTRUMENTS.index("anemometer"), safety.part, _pointer(config), memory.size, n, h)

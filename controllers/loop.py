@@ -112,9 +112,12 @@ class Prestart:
     def __post_init__(self) -> None:
         if self.period_s is not None:
             check_number("period_s", "s", self.period_s, 0.0, math.inf, low_open=True, high_open=True)
-            if self.record is None or self.record.duration_s < self.period_s - float(np.diff(self.record.t_s[:2])[0]):
-                raise DesignError(f"period_s: a record that covers its period of {self.period_s:g} s, got "
-                                  f"{'none' if self.record is None else f'{self.record.duration_s:g} s'}")
+            record = self.record
+            spacing = None if record is None or record.t_s.size < 2 else float(record.t_s[1] - record.t_s[0])
+            if spacing is None or not self.period_s - spacing <= record.duration_s < self.period_s:
+                raise DesignError(f"period_s [s]: the period of a record that covers it once (its samples to one "
+                                  f"spacing short of {self.period_s:g} s), got "
+                                  f"{'none' if record is None else f'{record.t_s.size} samples to {record.duration_s:g} s'}")
 
     @classmethod
     def held(cls, trajectory: Trajectory, wind: WindSeries | None = None, period_s: float | None = None) -> "Prestart":
@@ -267,14 +270,15 @@ def check_loop_inputs(plant: Simulator, sensors: dict[str, Sensor], read: tuple[
     return fault_tuple(faults)
 
 
-def log_wind(plant: Simulator, sensors: dict[str, Sensor], seed: int | tuple, faults=(),
-             prestart: Prestart | None = None, log_s: float = WIND_LOG_S, window_s: float = PRESTART_WINDOW_S,
+def log_wind(plant: Simulator, sensors: dict[str, Sensor], seed: int | tuple, prestart: Prestart | None = None,
+             log_s: float = WIND_LOG_S, window_s: float = PRESTART_WINDOW_S,
              compiled_code: bool | None = None) -> np.ndarray:
-    """The anemometer logger's readings from log_s before the start to the pre-start window, at its sample rate.
+    """The anemometer logger's readings of its samples from log_s before the start to the pre-start window.
 
     The logger reads the anemometer from power-on while the bridge is set up; the interlock's wind mean sums its
     readings with the window's (`SafetyLayer.log_wind`). Their noise is drawn from its own stream (seed, 2), so
-    the window's and the run's are the same with or without it; a fault at power-on (start_s 0) is there already.
+    the window's and the run's are the same with or without it. The anemometer is outside the fault space
+    (`controllers.FAULT_KINDS`): the log is a healthy one's.
 
     Parameters
     ----------
@@ -284,38 +288,40 @@ def log_wind(plant: Simulator, sensors: dict[str, Sensor], seed: int | tuple, fa
         The instruments (the anemometer among them).
     seed : int or stream
         The run's noise seed, or a Gaussian stream (`dynamics.streams`).
-    faults : iterable of Fault
-        The run's faults.
     prestart : Prestart or None
         The held bridge and its wind record (`Prestart.past_wind_m_s`; None: the steady wind).
     log_s, window_s : float
-        How far before the start the log begins, and the pre-start window it ends at [s].
+        How far before the start the log begins [s], in [0, WIND_LOG_S] (the past a gust record holds beside its
+        lowering), and the pre-start window it ends at [s].
     compiled_code : bool or None
         `dynamics.compiled.function`'s choice for the steady wind's signal.
 
     Returns
     -------
     ndarray
-        The readings delivered [m/s], in time order (none if log_s ≤ window_s).
+        The samples taken before the window [m/s], each delivered after the instrument's delay, in time order
+        (none if log_s ≤ window_s).
     """
-    check_number("log_s", "s", log_s, 0.0, 600.0)
+    check_number("log_s", "s", log_s, 0.0, WIND_LOG_S)
     sensor = sensors["anemometer"]
-    n = int(round((log_s - window_s) / sensor.sample_time_s))
+    dt = sensor.sample_time_s
+    n = int(round((log_s - window_s) / dt))
     if n <= 0:
         return np.zeros(0)
-    t = -log_s + sensor.sample_time_s * np.arange(n)
+    reads = n + math.ceil(sensor.delay_s / dt - 1e-9)  # until the last sample before the window is delivered
+    t = -log_s + dt * np.arange(reads)
     truth = None if prestart is None else prestart.past_wind_m_s(t)
     if truth is None:
         steady = signal_function(plant.variant, (sensor.signal,), compiled_code)(plant.start.state,
                                                                                  plant.start.parameter_vector)
-        truth = np.full(n, float(np.asarray(steady).ravel()[0]))
-    logger = Instruments(sensors, ("anemometer",), seed, [f for f in faults if f.start_s == 0.0], key=(2,))
+        truth = np.full(reads, float(np.asarray(steady).ravel()[0]))
+    logger = Instruments(sensors, ("anemometer",), seed, key=(2,))
     readings = []
-    for k in range(n):  # the instrument's clock from the log's start
-        value, fresh = logger.read(k * sensor.sample_time_s, truth[k:k + 1])["anemometer"]
+    for k in range(reads):  # the instrument's clock from the log's start
+        value, fresh = logger.read(k * dt, truth[k:k + 1])["anemometer"]
         if fresh and value is not None and math.isfinite(value):
             readings.append(value)
-    return np.array(readings)
+    return np.array(readings[:n])
 
 
 def run_prestart(layer: SafetyLayer, plant: Simulator, sensors: dict[str, Sensor], seed: int | tuple,
@@ -354,7 +360,7 @@ def run_prestart(layer: SafetyLayer, plant: Simulator, sensors: dict[str, Sensor
     list of (float, ndarray)
         Each tick's time [s] (< 0) and readings (`reading_vector`).
     """
-    layer.log_wind(log_wind(plant, sensors, seed, faults, prestart, log_s, window_s, compiled_code))
+    layer.log_wind(log_wind(plant, sensors, seed, prestart, log_s, window_s, compiled_code))
     p = plant.start.parameter_vector
     instruments = Instruments(sensors, PRESTART_INSTRUMENTS, seed, [f for f in faults if f.start_s == 0.0], key=(1,))
     signals = signal_function(plant.variant, instruments.signals, compiled_code)
@@ -487,7 +493,8 @@ class ClosedLoop:
     prestart_window_s : float
         How long the interlock reads at rest [s].
     wind_log_s : float
-        How far before the start the anemometer's log begins [s] (`log_wind`; at most prestart_window_s: none).
+        How far before the start the anemometer's log begins [s], at most WIND_LOG_S (`log_wind`; at most
+        prestart_window_s: none).
     compiled_code : bool or None
         `dynamics.compiled.function`'s choice for the signals and the safety layer.
     engine_rpm_max : float
@@ -520,7 +527,7 @@ class ClosedLoop:
     def __post_init__(self) -> None:
         check_number("sample_time_s", "s", self.sample_time_s, 0.0, 1.0, low_open=True)
         check_number("prestart_window_s", "s", self.prestart_window_s, 0.0, 600.0, low_open=True)
-        check_number("wind_log_s", "s", self.wind_log_s, 0.0, 600.0)
+        check_number("wind_log_s", "s", self.wind_log_s, 0.0, WIND_LOG_S)
         check_number("engine_rpm_max", "rpm", self.engine_rpm_max, 0.0, math.inf, low_open=True, high_open=False)
         if self.runner is not None and not callable(self.runner):
             raise DesignError(f"runner: None (the Python ticks) or a callable runner of the loop (controllers."

@@ -38,7 +38,7 @@ import casadi as ca
 import numpy as np
 
 from dynamics import compiled
-from dynamics.wind import Turbulence, window_mean_std_m_s
+from dynamics.wind import WIND_SPEED_LIMIT_M_S, Turbulence, window_mean_std_m_s
 
 from .errors import DesignError, check_number
 from .faults import FROZEN_SAMPLES, INDEX_TOLERANCE_COUNTS, NO_READING, SPIKE_N, TURNING_RAD_S, FaultEvent
@@ -62,8 +62,8 @@ PRESTART_INSTRUMENTS = ("span_inclinometer", "load_pin", "drum_encoder", "chassi
 #: anemometer's 1-s samples for its mean (a crane's wind-speed limiter averages over seconds, EN 13000: assumed).
 PRESTART_WINDOW_S = 10.0
 #: How long before the start the interlock's wind mean reaches [s]: the anemometer logged from power-on, while the
-#: bridge is set up (docs/rare_failures.md, "The interlock's 10-s wind mean": a 10-s mean misjudges the site's mean
-#: wind by 0.68 m/s at 4 m/s, a 300-s one by 0.18 m/s; 300 s is the longest the 600-s synthesised record can judge).
+#: bridge is set up, since a mean over seconds misjudges the site's mean wind in gusts (docs/rare_failures.md, "The
+#: interlock's 10-s wind mean"); half the synthesised record (`dynamics.wind.RECORD_S`), which holds the lowering too.
 WIND_LOG_S = 300.0
 #: The gusts the interlock's wind mean is judged in: the site class's, EN 1991-1-4 terrain category II at 5 m
 #: (`dynamics.wind.Turbulence`'s defaults, the turbulence every closed-loop study draws its gusts with).
@@ -157,7 +157,9 @@ def wind_mean_uncertainty_m_s(sensor: Sensor, window_s: float, operating_range: 
 
     The instrument's (`measurement_uncertainty`) and the gusts' sampling error of a window's mean
     (`dynamics.wind.window_mean_std_m_s`) at the range's strongest finite wind limit, where the rules decide, in
-    quadrature, both with `COVERAGE_FACTOR`. A range without a finite wind limit has no sampling term.
+    quadrature, both with `COVERAGE_FACTOR`. One uncertainty serves the head-wind and the tail-wind rule (one
+    config field): at the weaker limit it is larger than its own, on the safe side. A range without a finite wind
+    limit has no sampling term.
 
     Parameters
     ----------
@@ -176,8 +178,8 @@ def wind_mean_uncertainty_m_s(sensor: Sensor, window_s: float, operating_range: 
         The uncertainty [m/s].
     """
     check_number("window_s", "s", window_s, 0.0, 600.0, low_open=True)
-    limits = [abs(v) for v in (operating_range.head_wind_max_m_s, operating_range.tail_wind_max_m_s)
-              if math.isfinite(v)]
+    limits = [min(abs(v), WIND_SPEED_LIMIT_M_S) for v in (operating_range.head_wind_max_m_s,
+                                                          operating_range.tail_wind_max_m_s) if math.isfinite(v)]
     sampling = COVERAGE_FACTOR * window_mean_std_m_s(max(limits), turbulence, window_s) if limits else 0.0
     return math.hypot(measurement_uncertainty(sensor, window_s), sampling)
 
@@ -350,7 +352,7 @@ class SafetyConfig:
         window_s : float
             The pre-start window [s].
         wind_log_s : float
-            How far back before the start the wind mean reaches [s] (`WIND_LOG_S`).
+            How far back before the start the wind mean reaches [s] (`WIND_LOG_S`; at most window_s: the window's).
         turbulence : Turbulence
             The gusts the wind mean is judged in.
 
@@ -359,7 +361,8 @@ class SafetyConfig:
         SafetyConfig
             The configuration with its uncertainties.
         """
-        wind = wind_mean_uncertainty_m_s(sensors["anemometer"], wind_log_s, self.operating_range, turbulence)
+        wind = wind_mean_uncertainty_m_s(sensors["anemometer"], max(wind_log_s, window_s), self.operating_range,
+                                         turbulence)
         return replace(self, tension_uncertainty_N=measurement_uncertainty(sensors["load_pin"], window_s),
                        wind_uncertainty_m_s=wind,
                        slope_uncertainty_rad=measurement_uncertainty(sensors["chassis_level"], window_s))
@@ -765,6 +768,7 @@ class SafetyLayer:
         self._config = config.vector()
         self.memory = initial_memory()
         self.log: list[FaultEvent] = []
+        self._stepped = False
 
     def step(self, t_s: float, readings: np.ndarray, command_rad_s: float, done: bool = False) -> float:
         """The command passed on to the drive [rad/s] for one tick (the log gets what the tick first flags).
@@ -786,6 +790,7 @@ class SafetyLayer:
             The drum-speed command [rad/s].
         """
         out = self._call(t_s, readings, command_rad_s, float(done), self.memory, self._config)
+        self._stepped = True
         self._log(t_s, out[1:])
         self.memory = out[1:]
         return float(out[0])
@@ -803,8 +808,10 @@ class SafetyLayer:
             return
         if not np.all(np.isfinite(readings)):
             raise DesignError("readings_m_s: the logger's anemometer readings [m/s] must be finite")
-        if self.memory[_INDEX["decided"]] > 0.5 or self.memory[_INDEX["n_wind"]] > 0:
-            raise DesignError("log_wind: the logger's readings come before the pre-start window, at power-on")
+        if self._stepped or self.memory[_INDEX["n_wind"]] > 0:
+            raise DesignError(f"readings_m_s: the logger's readings come once, before the layer's first step (at "
+                              f"power-on); it has {'stepped' if self._stepped else 'not stepped'}, with "
+                              f"{self.memory[_INDEX['n_wind']]:g} wind readings summed")
         self.memory[_INDEX["sum_wind"]] += float(np.sum(readings))
         self.memory[_INDEX["n_wind"]] += readings.size
 

@@ -178,24 +178,6 @@ class WindSeries:
         return WindSeries(np.concatenate([[0.0], self.t_s[later] - t0_s]),
                           np.concatenate([[float(self(t0_s))], self.speed_m_s[later]]))
 
-    def until(self, t_end_s: float) -> "WindSeries":
-        """The series' samples up to t_end_s (held after it, as every series is after its last sample).
-
-        Parameters
-        ----------
-        t_end_s : float
-            The last time kept [s], ≥ 0.
-
-        Returns
-        -------
-        WindSeries
-            The samples at t ≤ t_end_s.
-        """
-        if not 0.0 <= t_end_s < math.inf:
-            raise WindError(f"t_end_s [s], allowed [0, inf): got {t_end_s!r}")
-        keep = self.t_s <= t_end_s + 1e-9
-        return WindSeries(self.t_s[keep], self.speed_m_s[keep])
-
 
 def steady_wind(speed_m_s: float) -> WindSeries:
     """A constant wind [m/s] (signed: + from behind), held for ever.

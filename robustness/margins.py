@@ -25,12 +25,13 @@ __all__ = ["MARGIN_REQUIREMENTS", "SLACK_SCALE_MIN_N", "STOPPED_AT_START_RAD", "
 #: Each requirement: what it compares (value against allowed) and the scale its margin is divided by.
 MARGIN_REQUIREMENTS = {
     "landing": "|span above horizontal| when the drum stops against the landing tolerance (0.1°), scale the "
-               "tolerance; a drum that never stops: −1 − |span above horizontal at the run's end| / tolerance",
+               "tolerance; a drum that never stops: −1 − |span above horizontal at the run's end| / tolerance; a "
+               "controlled stop: the better of that and |span moved from its start| against STOPPED_AT_START_RAD",
     "slack": "least cable tension above slack_threshold_N, scale the threshold (at least SLACK_SCALE_MIN_N)",
     "overload": "largest |T − T_static| against overload_max_N, scale the limit",
     "braking": "largest tension of an instantaneous drum stop against the brake's holding limit, scale that limit",
     "residual_sway": "span sway left after the drum stops against residual_sway_max_rad, scale the limit; a drum "
-                     "that never stops has no sway window: the landing's margin",
+                     "that never stops has no sway window, a stop at the start no landing: the landing's margin",
     "tension": "peak tension against the larger of tension_max_N and the tension at rest at the start, scale "
                "tension_max_N",
     "engine": "the drum's largest speed and acceleration against the drive's limits (engine_rpm_max and "
@@ -39,8 +40,8 @@ MARGIN_REQUIREMENTS = {
               "1 at the limit, where the drive runs by design",
 }
 #: How far from its start [rad] the span may be when a controlled stop has it at rest for the stop to leave the
-#: bridge at its start: 0.2°, above the 0.17° the stops of a span inclinometer stuck from the release reached
-#: (docs/rare_failures.md, "The faults' share of the probability") and far below a lowering's 80°.
+#: bridge at its start, as a refusal does: above the stops of a span inclinometer stuck from the release, far
+#: below a lowering's turn (docs/rare_failures.md, "The faults' share of the probability").
 STOPPED_AT_START_RAD = math.radians(0.2)
 #: The least scale [N] of the slack margin: a zero slack threshold (which Limits allows) would divide by zero;
 #: the load pin's accuracy (0.5 % of its 250 kN full scale, `controllers.instruments.SENSORS`, docs/automation.md)
@@ -96,9 +97,10 @@ def run_margins(run: ScheduleRun, verification: Verification, limits: Limits, la
     refused : bool
         The pre-start interlock refused the start: no margin.
     stopped : bool
-        The safety layer ended the run in its controlled stop: if the drum stopped with the span within
-        `STOPPED_AT_START_RAD` of its start, the landing's and the residual sway's margins are its distance to that
-        bound, (bound − |moved|) / bound.
+        The safety layer ended the run in its controlled stop, whose landing requirement is met at its start
+        (within `STOPPED_AT_START_RAD` when the drum stops) or at horizontal: its landing margin is the better of
+        (bound − |moved|) / bound and the landing's own. Stopped at its start, its residual sway's margin is that
+        distance too.
 
     Returns
     -------
@@ -113,18 +115,21 @@ def run_margins(run: ScheduleRun, verification: Verification, limits: Limits, la
     worst = verification.worst
     trajectory = run.trajectory
     angle_rad = trajectory["centroid_angle_rad"]
-    moved = None if not stopped or run.stop_time_s is None else abs(
-        float(np.interp(run.stop_time_s, trajectory.t_s, angle_rad)) - float(angle_rad[0]))
-    at_start = moved is not None and moved <= STOPPED_AT_START_RAD
-    if at_start:  # the bridge left where the interlock held it
-        landing = sway = (STOPPED_AT_START_RAD - moved) / STOPPED_AT_START_RAD
-    elif run.end_error_rad is None:  # never stopped: short of a landing by at least a whole tolerance
-        above = float(trajectory["centroid_angle_rad"][-1] - trajectory.params.end_centroid_angle_rad)
+    if run.end_error_rad is None:  # never stopped: short of a landing by at least a whole tolerance
+        above = float(angle_rad[-1] - trajectory.params.end_centroid_angle_rad)
         landing = -1.0 - abs(above) / landing_rad
         sway = landing
     else:
         landing = (landing_rad - abs(run.end_error_rad)) / landing_rad
         sway = worst["residual_sway"].margin_min / worst["residual_sway"].upper
+    # a controlled stop meets the landing requirement at its start or at horizontal: the better of the two
+    at_start_margin = -math.inf if not stopped or run.stop_index is None else (
+        STOPPED_AT_START_RAD - abs(float(angle_rad[run.stop_index] - angle_rad[0]))) / STOPPED_AT_START_RAD
+    at_start = at_start_margin >= 0.0
+    if at_start:  # the bridge left where the interlock held it: its sway is a held span's, not a landing's
+        landing = sway = at_start_margin
+    else:
+        landing = max(landing, at_start_margin)
     tension = worst["tension"]
     allowed_N = max(tension.upper, float(trajectory.tension_N[0]))
     margins = {

@@ -7,8 +7,8 @@ uniform, the ground one of the class's, the gusts' seed), the instruments' noise
 fault (an instrument and kind of `FAULT_KINDS`, uniform, at an instant uniform over `SEARCH_FAULT_WINDOW_S`).
 Discrete inputs (seeds, ground, fault kind) are a coordinate's floor: any u is a valid run, and a small move of u either
 keeps the choice or draws another one. The run's figure is its robustness margin (`robustness.margins`): < 0 is a
-failure, None a start the interlock refused (a refusal, not a failure); a controlled stop at the start is counted
-apart too (`robustness.margins.STOPPED_AT_START_RAD`).
+failure, None a start the interlock refused (a refusal, not a failure). A controlled stop at the start meets its
+landing requirement there (`robustness.margins.STOPPED_AT_START_RAD`); the degraded matrix counts such stops apart.
 """
 from __future__ import annotations
 
@@ -29,8 +29,8 @@ from .ranges import FACTORS, Factor, item_maker
 from .replay import REPLAY_BUDGET
 from .site_class import SiteClass
 
-__all__ = ["HELD_BY_THE_DRIVE", "REQUIREMENT_MARGIN", "SEARCH_FAULT_WINDOW_S", "SEED_SPAN", "SINGLE_FAULTS", "STREAMS",
-           "TWO_FAULTS",
+__all__ = ["HELD_BY_THE_DRIVE", "REQUIREMENT_MARGIN", "SEARCH_FAULT_WINDOW_S", "SEED_SPAN", "SINGLE_FAULTS",
+           "STREAMS", "TWO_FAULTS",
            "RareFailureSpace", "RequirementMargin", "degraded_items", "degraded_rows", "estimate_inputs",
            "estimate_item", "replayable"]
 
@@ -327,9 +327,9 @@ def degraded_rows(records: list[dict]) -> list[dict]:
         mode, worst_margin}: controller "angle" or "nmpc", drive "engine" or "hydraulic" (the record's case); runs
         the started runs that left their start (a start the interlock refused never met its fault: counted in
         refused, apart; a controlled stop before the span left its start in stopped_at_start, apart); mode the
-        mode most of them ended in; slack runs went slack or below the slack threshold; over-limit runs have a
-        margin other than the landing's and the slack's < 0 (of a stop, nor its residual sway's); worst_margin
-        the least of every started run's.
+        mode most of them ended in ("stopped" if all stopped at the start); slack runs went slack or below the
+        slack threshold; over-limit runs have a margin other than the landing's and the slack's < 0 (of a stop,
+        nor its residual sway's); slack runs, over-limit runs and worst_margin count the stops at the start too.
     """
     groups: dict[tuple[str, str], list[dict]] = {}
     refused: dict[tuple[str, str], int] = {}
@@ -347,17 +347,19 @@ def degraded_rows(records: list[dict]) -> list[dict]:
             groups[key].append(r)
     rows = []
     for (fault, case), runs in groups.items():
-        modes = [str(r.get("mode")) for r in runs] or ["refused"]
-        margins = [r["margin"] for r in runs + at_start[(fault, case)] if r.get("margin") is not None]
+        stops = at_start[(fault, case)]
+        started = runs + stops  # the limits hold in every started run, a stop at the start too
+        modes = [str(r.get("mode")) for r in runs] or (["stopped"] if stops else ["refused"])
+        margins = [r["margin"] for r in started if r.get("margin") is not None]
         controller, drive = case.split("_", 1)
         rows.append({"fault": fault, "controller": controller, "drive": drive, "runs": len(runs),
-                     "refused": refused[(fault, case)], "stopped_at_start": len(at_start[(fault, case)]),
+                     "refused": refused[(fault, case)], "stopped_at_start": len(stops),
                      "landed_fraction": sum(bool(r["landed"]) for r in runs) / len(runs) if runs else math.nan,
                      "slack_runs": sum(bool(r["slack"]) or (r.get("margins") or {}).get("slack", 0.0) < 0.0
-                                       for r in runs),
+                                       for r in started),
                      "over_limit_runs": sum(any(m < 0.0 for name, m in (r.get("margins") or {}).items() if name
                                                 not in (_NOT_STOP_LIMITS if r.get("mode") == "stopped" else _NOT_LIMITS))
-                                            for r in runs),
+                                            for r in started),
                      "mode": max(set(modes), key=modes.count),
                      "worst_margin": min(margins) if margins else math.nan})
     return rows

@@ -20,6 +20,7 @@ import numpy as np
 
 from analysis import Runner, run_batch
 from controllers import OperatingRange
+from controllers.safety import WIND_LOG_S
 from dynamics.drive import SpeedTable
 from dynamics.errors import InputError, WindError
 from dynamics.ground import GROUNDS
@@ -206,13 +207,13 @@ def gusty_start(simulator: Simulator, mean_wind_m_s: float, turbulence: Turbulen
         and the whole record (`RECORD_S` long, periodic: the held run's wind on its own time, and what the
         anemometer's logger read before it).
     """
-    if not 0.0 < duration_s <= RECORD_S - GUST_SPIN_UP_S:
-        raise WindError(f"duration_s [s], allowed (0, {RECORD_S - GUST_SPIN_UP_S:g}] (the record's {RECORD_S:g} s "
-                        f"less the held {GUST_SPIN_UP_S:g} s): got {duration_s!r}")
-    record = turbulent_wind(mean_wind_m_s, turbulence, RECORD_S, seed=seed)
-    run_in = record.until(GUST_SPIN_UP_S + duration_s)
+    longest_s = RECORD_S - WIND_LOG_S
+    if not 0.0 < duration_s <= longest_s:
+        raise WindError(f"duration_s [s], allowed (0, {longest_s:g}]: the record's {RECORD_S:g} s less the "
+                        f"anemometer's log of {WIND_LOG_S:g} s before the start, which is its end: got {duration_s!r}")
+    run_in = turbulent_wind(mean_wind_m_s, turbulence, GUST_SPIN_UP_S + duration_s, seed=seed)
     held = simulator.run(SpeedTable.constant(0.0), t_max_s=GUST_SPIN_UP_S, events=(), wind=run_in)
-    return held, run_in.after(GUST_SPIN_UP_S), record
+    return held, run_in.after(GUST_SPIN_UP_S), turbulent_wind(mean_wind_m_s, turbulence, RECORD_S, seed=seed)
 
 
 def held_reports(lowering: MinimumTimeLowering, held: Trajectory) -> dict[str, ConstraintReport]:

@@ -135,7 +135,7 @@ def test_a_latent_fault_from_the_release_lands_or_stops_the_span_at_its_start(ta
     moved = abs(angle_rad[run.stop_index] - angle_rad[0])
     assert moved < math.radians(0.1) and record["stopped_at_start"] and record["margin"] >= 0.0
     assert record["margins"]["landing"] == record["margins"]["residual_sway"] == pytest.approx(
-        1.0 - moved / STOPPED_AT_START_RAD, abs=1e-3)  # the stop's sample against the record's interpolation
+        1.0 - moved / STOPPED_AT_START_RAD, rel=1e-12)
 
 
 @pytest.mark.parametrize("case", ["angle_engine", "angle_hydraulic"])
@@ -153,6 +153,10 @@ def test_two_lost_instruments_stop_safely(tasks, case):
                          drive.actuator.drum_limits(run.trajectory.params.transmission_ratio), stopped=True)
     margins = judged["margins"]
     assert margins["landing"] < 0.0 and not judged["stopped_at_start"]  # short of horizontal, in mid-air
+    angle_rad = run.trajectory["centroid_angle_rad"]
+    from_start = 1.0 - abs(angle_rad[run.stop_index] - angle_rad[0]) / STOPPED_AT_START_RAD
+    short = 1.0 - abs(run.end_error_rad) / INCLINOMETER_LOST_LANDING_RAD
+    assert margins["landing"] == pytest.approx(max(from_start, short), rel=1e-12)  # the nearer of its two ends
     assert all(margins[name] >= 0.0 for name in SAFE_STOP), margins
 
 

@@ -8,13 +8,13 @@ import numpy as np
 import pytest
 from scipy.stats import binom, norm
 
-from controllers import SENSORS, AngleSchedule, AutomationDrive, ENGINE, Prestart
+from controllers import SENSORS, AngleSchedule, AutomationDrive, DesignError, ENGINE, Prestart
 from controllers.loop import log_wind, run_prestart
-from controllers.safety import (INTERLOCK_TURBULENCE, PRESTART_WINDOW_S, WIND_LOG_S, SafetyLayer,
+from controllers.safety import (INTERLOCK_TURBULENCE, PRESTART_WINDOW_S, READING_INSTRUMENTS, WIND_LOG_S, SafetyLayer,
                                 measurement_uncertainty, wind_mean_uncertainty_m_s)
 from dynamics.parameters import DEFAULT
 from dynamics.simulate import Simulator
-from dynamics.wind import RECORD_S, turbulent_wind, window_mean_std_m_s
+from dynamics.wind import RECORD_S, steady_wind, turbulent_wind, window_mean_std_m_s
 from robustness.closed_loop import CLOSED_LOOP_RANGE
 from robustness.envelope import site_parameters
 from robustness.site_class import GUST_SPIN_UP_S
@@ -61,9 +61,9 @@ def test_the_past_before_the_held_run_is_the_records_end():
 def test_the_interlocks_wind_mean_is_the_logs_readings_and_the_windows(config):
     plant = Simulator(site_parameters(DEFAULT, -3.0, 0.0, "rigid"))
     prestart = _held_in(plant, -3.0, 5)
-    logged = log_wind(plant, SENSORS, 3, (), prestart)
+    logged = log_wind(plant, SENSORS, 3, prestart)
     dt = ANEMOMETER.sample_time_s
-    assert logged.size == round((WIND_LOG_S - PRESTART_WINDOW_S - ANEMOMETER.delay_s) / dt)
+    assert logged.size == round((WIND_LOG_S - PRESTART_WINDOW_S) / dt)  # every sample before the window
     truth = prestart.past_wind_m_s(-WIND_LOG_S + dt * np.arange(logged.size))
     error = logged - truth  # each reading is its instant's wind, its noise and its rounding
     assert abs(np.mean(error)) < 4 * 0.1 / math.sqrt(logged.size)
@@ -72,12 +72,24 @@ def test_the_interlocks_wind_mean_is_the_logs_readings_and_the_windows(config):
     layer = SafetyLayer(config)
     ticks = run_prestart(layer, plant, SENSORS, 3, (), prestart)
     layer.step(0.0, np.zeros(24), 0.0)
-    window = [v[18] for _, v in ticks if v[19] > 0.5 and v[20] > 0.5]  # the anemometer's value, valid, fresh
+    at = 3 * list(READING_INSTRUMENTS).index("wind")  # the anemometer's value, then its valid and fresh flags
+    window = [v[at] for _, v in ticks if v[at + 1] > 0.5 and v[at + 2] > 0.5]
     assert len(window) >= PRESTART_WINDOW_S / dt - 2
     want = (np.sum(logged) + np.sum(window)) / (logged.size + len(window))
     assert layer.decision.measured["wind_m_s"] == pytest.approx(want, rel=1e-12)
-    with pytest.raises(Exception, match="before the pre-start window"):
+    with pytest.raises(DesignError, match="before the layer's first step"):
         layer.log_wind(logged)
+    with pytest.raises(DesignError, match=r"log_s \[s\], allowed \[0, 300\]"):
+        log_wind(plant, SENSORS, 3, prestart, 400.0)
+
+
+def test_a_record_shorter_or_longer_than_its_period_is_refused():
+    plant = Simulator(DEFAULT)
+    held = _held_in(plant, -3.0, 5)
+    for record in (held.record.after(300.0), steady_wind(-3.0),
+                   turbulent_wind(-3.0, INTERLOCK_TURBULENCE, RECORD_S, seed=5, record_s=2 * RECORD_S)):
+        with pytest.raises(DesignError, match=r"period_s \[s\]: the period of a record that covers it once"):
+            replace(held, record=record)
 
 
 def _starts(config, mean_m_s: float, log_s: float, draws: int) -> int:

@@ -68,13 +68,6 @@ def test_a_windows_mean_error_runs_from_the_records_variance_to_nothing_over_the
         window_mean_std_m_s(4.0, t, 601.0)
 
 
-def test_until_keeps_the_first_samples():
-    record = turbulent_wind(4.0, Turbulence(), RECORD_S, seed=3)
-    short = record.until(150.0)
-    assert short.duration_s == pytest.approx(150.0)
-    np.testing.assert_array_equal(short.speed_m_s, turbulent_wind(4.0, Turbulence(), 150.0, seed=3).speed_m_s)
-
-
 def test_welch_spectrum_of_many_records_matches_the_target():
     """Averaged over 20 seeds (≈ 400 Welch segments) the estimate's sampling error is ~ 5 %; allow 12 %."""
     t, speed, dt = Turbulence(), -10.0, 0.05

@@ -89,7 +89,10 @@ def test_the_degraded_matrix_counts_by_hand():
          "faults": [pin, {"sensor": "span_inclinometer", "kind": "dropout", "start_s": 10.0}]},
         record("nmpc_engine", pin, True, False, {"landing": 0.9, "slack": 0.3, "tension": 0.2}, "load_pin_lost"),
         {**record("angle_hydraulic", pin, False, False, {"landing": 0.6, "slack": 0.05, "tension": 0.2}, "stopped"),
-         "stopped_at_start": True}])  # left where it was: apart, its margin still the least if it is
+         "stopped_at_start": True},  # left where it was: apart, its margin still the least if it is
+        {**record("angle_engine", dict(pin, kind="freeze"), False, False, {"landing": 0.6, "slack": -0.05,
+                                                                           "tension": -0.1}, "stopped"),
+         "stopped_at_start": True}])  # its cable's limits still count
     by = {(r["fault"], r["drive"]): r for r in rows if r["controller"] == "angle"}
     (nmpc,) = [r for r in rows if r["controller"] == "nmpc"]  # the NMPC's runs apart from the angle law's
     assert (nmpc["drive"], nmpc["runs"], nmpc["landed_fraction"], nmpc["worst_margin"]) == ("engine", 1, 1.0, 0.2)
@@ -100,6 +103,9 @@ def test_the_degraded_matrix_counts_by_hand():
     hydraulic = by[("load_pin dropout", "hydraulic")]
     assert (hydraulic["runs"], hydraulic["refused"], hydraulic["landed_fraction"]) == (1, 1, 1.0)
     assert (hydraulic["stopped_at_start"], hydraulic["worst_margin"], engine["stopped_at_start"]) == (1, 0.05, 0)
+    frozen = by[("load_pin freeze", "engine")]
+    assert (frozen["runs"], frozen["stopped_at_start"], frozen["mode"]) == (0, 1, "stopped")
+    assert (frozen["slack_runs"], frozen["over_limit_runs"], frozen["worst_margin"]) == (1, 1, -0.1)
     assert engine["refused"] == 0
     two = by[("load_pin dropout + span_inclinometer dropout", "hydraulic")]
     assert (two["landed_fraction"], two["mode"], two["over_limit_runs"]) == (0.0, "stopped", 0)
