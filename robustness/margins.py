@@ -40,9 +40,10 @@ MARGIN_REQUIREMENTS = {
               "1 at the limit, where the drive runs by design",
 }
 #: How far from its start [rad] the span may be when a controlled stop has it at rest for the stop to leave the
-#: bridge at its start, as a refusal does: above the stops of a span inclinometer stuck from the release, far
-#: below a lowering's turn (docs/rare_failures.md, "The faults' share of the probability").
-STOPPED_AT_START_RAD = math.radians(0.2)
+#: bridge at its start, as a refusal does: 1°, the tip of the 10.5-m span within a fifth of a metre of where the
+#: interlock held it, 1/80 of the lowering's turn, and beyond the furthest stop of an inclinometer lost before
+#: its substitute can land (docs/rare_failures.md, "The 300-s wind log and the stop at the start, built").
+STOPPED_AT_START_RAD = math.radians(1.0)
 #: The least scale [N] of the slack margin: a zero slack threshold (which Limits allows) would divide by zero;
 #: the load pin's accuracy (0.5 % of its 250 kN full scale, `controllers.instruments.SENSORS`, docs/automation.md)
 #: is the smallest tension that means anything.
