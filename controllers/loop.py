@@ -115,9 +115,9 @@ class Prestart:
             record = self.record
             spacing = None if record is None or record.t_s.size < 2 else float(record.t_s[1] - record.t_s[0])
             if spacing is None or not self.period_s - spacing <= record.duration_s < self.period_s:
+                got = "none" if record is None else f"{record.t_s.size} samples to {record.duration_s:g} s"
                 raise DesignError(f"period_s [s]: the period of a record that covers it once (its samples to one "
-                                  f"spacing short of {self.period_s:g} s), got "
-                                  f"{'none' if record is None else f'{record.t_s.size} samples to {record.duration_s:g} s'}")
+                                  f"spacing short of {self.period_s:g} s), got {got}")
 
     @classmethod
     def held(cls, trajectory: Trajectory, wind: WindSeries | None = None, period_s: float | None = None) -> "Prestart":
