@@ -65,8 +65,9 @@ from .redundancy import INCLINOMETER_LOST_SPEED_FRACTION, RedundancyConfig
 from .replan import NMPC_INTERVALS, NMPC_MAX_ITERATIONS, ShrinkingHorizonPlanner
 from .safety import READING_INSTRUMENTS, OperatingRange, SafetyLayer, split_readings
 
-__all__ = ["CREEP_RAD_S", "HANDOVER_MODES", "LAST_REPLAN_S", "NMPC_INTERVALS", "NMPC_MAX_ITERATIONS", "NMPC_PERIOD_S",
-           "REPLAN_BUDGETS", "TRACKING_CONFIG", "TRACKING_GAIN_PER_S", "FilterInTheLoop", "NmpcController", "NmpcDrive",
+__all__ = ["APPROACH_DECEL_FRACTION", "CREEP_RAD_S", "HANDOVER_MODES", "LAST_REPLAN_S", "NMPC_INTERVALS", "NMPC_MAX_ITERATIONS", "NMPC_PERIOD_S",
+           "REPLAN_BUDGETS", "TRACKING_CONFIG", "TRACKING_GAIN_PER_S", "FilterInTheLoop", "LandingApproach",
+           "NmpcController", "NmpcDrive",
            "NmpcState", "Plan", "Replan", "ShrinkingHorizonPlanner", "estimator_for", "tracking_law_function"]
 
 #: The re-plan period [s]: the issue asks ≥ 1 Hz; a re-plan is solved during the period it is made for.
@@ -78,6 +79,11 @@ LAST_REPLAN_S = 4.0
 #: The tracking loop's gain [1/s] on the drum encoder's error against the plan's drum angle (a third of the
 #: engine lag's corner, 1/0.35 s: the loop stays well inside the drive's bandwidth).
 TRACKING_GAIN_PER_S = 1.0
+#: The deceleration the landing's approach on the span angle allows at most [-], as a fraction of the drive's own
+#: limit (`LandingApproach`): the rest is the authority that brings a drum running ahead of the bound back onto it
+#: (a drum at its limit could not be). On the engine path the plans decelerate at that limit, so the approach, a
+#: little gentler, sets the last seconds of every landing; the hydraulic winch has authority to spare.
+APPROACH_DECEL_FRACTION = 0.8
 #: The creep [rad/s at the drum] to horizontal of a plan that ends short: below the holding brake's 0.02 rad/s,
 #: so the brake sets as soon as the span is horizontal. On the engine path it is ~22 engine rpm, far below idle:
 #: the creep needs the clutch slipping (as the paper's start does) or the hydraulic drive.
@@ -93,7 +99,8 @@ REPLAN_BUDGETS = {
 #: The tracking law's config at a tick (`NmpcController.law_config`, `tracking_law_function`): how far ahead the plan
 #: is read (the drive's lag) [s], the plan's end [s], its drum speed that far ahead [rad/s], its drum angle [rad], the
 #: top drum speed the command may ask [rad/s] (`NmpcController.top_speed_rad_s`).
-TRACKING_CONFIG = ("lead_s", "plan_end_s", "speed_ahead_rad_s", "angle_rad", "top_speed_rad_s")
+TRACKING_CONFIG = ("lead_s", "plan_end_s", "speed_ahead_rad_s", "angle_rad", "top_speed_rad_s") + (
+    "end_angle_rad", "span_per_drum_rad_rad", "approach_decel_rad_s2", "approach_latency_s")
 #: The degraded modes (`controllers.MODES`) in which a fail-operational NMPC hands over to its fallback, the angle law
 #: on its design's angle-indexed schedule: those that lose an instrument its filter or its tracking law reads (the
 #: filter has taken the failed instrument's samples by the time the fault is named, and its estimate starts every
@@ -348,6 +355,50 @@ class NmpcState:
     handed_over_s: float = math.inf
 
 
+@dataclass(frozen=True)
+class LandingApproach:
+    """How the tracking law approaches horizontal on the measured span angle (the tracking config's last four).
+
+    The drum, from speed v, turns v·δ over the inclinometer's delay δ and v²/(2a) at the deceleration a; the
+    speed from which it just stops at horizontal is a(√(δ² + 2d/a) − δ), with d the drum's turn left (the span's
+    measured height above horizontal over its turn per drum turn). A drum decelerating at a lags its command by
+    a·τ (the drive's lag τ), so the law asks for that much less. a is below the drive's own limit
+    (`APPROACH_DECEL_FRACTION`): a drum that has run ahead of the bound is brought back onto it with the rest.
+
+    Parameters
+    ----------
+    end_angle_rad : float
+        Horizontal on the design bridge, as the span inclinometer reads it [rad] (the landing latch's).
+    span_per_drum_rad_rad : float
+        The span's turn per drum turn near the end [rad/rad], > 0.
+    decel_rad_s2 : float
+        The approach's deceleration a [rad/s²], > 0.
+    latency_s : float
+        The inclinometer's delay δ [s], ≥ 0.
+    """
+
+    end_angle_rad: float
+    span_per_drum_rad_rad: float
+    decel_rad_s2: float
+    latency_s: float
+
+    def __post_init__(self) -> None:
+        check_number("end_angle_rad", "rad", self.end_angle_rad, -0.5, 0.5)
+        check_number("span_per_drum_rad_rad", "rad/rad", self.span_per_drum_rad_rad, 0.0, 1.0, low_open=True)
+        check_number("decel_rad_s2", "rad/s²", self.decel_rad_s2, 0.0, math.inf, low_open=True, high_open=True)
+        check_number("latency_s", "s", self.latency_s, 0.0, 10.0)
+
+    def vector(self) -> tuple[float, float, float, float]:
+        """The four numbers in `TRACKING_CONFIG` order.
+
+        Returns
+        -------
+        tuple of float
+            end_angle_rad, span_per_drum_rad_rad, decel_rad_s2, latency_s.
+        """
+        return self.end_angle_rad, self.span_per_drum_rad_rad, self.decel_rad_s2, self.latency_s
+
+
 def tracking_law_function() -> ca.Function:
     """The tracking loop's law as one CasADi function (t, readings, memory, config) -> (command, done, memory'),
     the signature of the angle law (`controllers.plc.angle_law_function`): the one law both runners tick, the
@@ -358,9 +409,12 @@ def tracking_law_function() -> ca.Function:
     `TRACKING_GAIN_PER_S` times the drum encoder's error against the planned angle where the encoder reads and the
     plan asks for speed, the catch-up cut at the top speed (a drum behind a plan at its top speed is not run past the
     engine's limit; a plan's own speed above it, made on another ratio, is followed), floored at the creep within a
-    lag of the plan's end, else at zero. Never done (the landing is the safety layer's latch). Its memory is the angle
-    law's (`controllers.plc.LAW_MEMORY`), passed on unchanged: the plan is the controller's state, and the fallback
-    takes over the law's slot with the same memory.
+    lag of the plan's end, else at zero. Where the span inclinometer reads, the command is at most the speed from
+    which the drum still stops before the span is horizontal (`LandingApproach`), and no less than the creep: the
+    landing is read on the span's angle, so a drum angle that is wrong (counts lost and not yet seen at an index
+    mark) cannot carry the span past horizontal. Never done (the landing is the safety layer's latch). Its memory is
+    the angle law's (`controllers.plc.LAW_MEMORY`), passed on unchanged: the plan is the controller's state, and
+    the fallback takes over the law's slot with the same memory.
 
     Returns
     -------
@@ -369,12 +423,18 @@ def tracking_law_function() -> ca.Function:
     """
     t, readings = ca.SX.sym("t"), ca.SX.sym("readings", 3 * len(READING_INSTRUMENTS))
     memory, config = ca.SX.sym("memory", len(LAW_MEMORY)), ca.SX.sym("config", len(TRACKING_CONFIG))
-    lead_s, end_s, speed_ahead, angle, top = ca.vertsplit(config)
-    encoder, valid, _ = split_readings(readings)["encoder"]
+    lead_s, end_s, speed_ahead, angle, top, end_angle, span_per_drum, decel, latency = ca.vertsplit(config)
+    by_tag = split_readings(readings)
+    encoder, valid, _ = by_tag["encoder"]
     tracked = ca.if_else(ca.logic_and(valid > 0.5, speed_ahead > 0.0),
                          speed_ahead + TRACKING_GAIN_PER_S * (angle - encoder), speed_ahead)
     floor = ca.if_else(end_s - t < lead_s, CREEP_RAD_S, 0.0)
     command = ca.if_else(t >= end_s, CREEP_RAD_S, ca.fmax(ca.fmin(tracked, ca.fmax(top, speed_ahead)), floor))
+    # the approach on the span's own angle: no faster than the drum can stop from before the span is horizontal
+    span, span_valid, _ = by_tag["angle"]
+    drum_left = ca.fmax(span - end_angle, 0.0) / span_per_drum
+    stoppable = decel * (ca.sqrt(latency ** 2 + 2.0 * drum_left / decel) - latency - lead_s)
+    command = ca.if_else(span_valid > 0.5, ca.fmin(command, ca.fmax(stoppable, CREEP_RAD_S)), command)
     return ca.Function("tmm3m_nmpc_tracking_law", [t, readings, memory, config], [command, ca.SX(0.0), memory],
                        ["t", "readings", "memory", "config"], ["command", "done", "memory_next"])
 
@@ -429,13 +489,15 @@ class NmpcController:
     fallback : AngleScheduleController or None
         Fail-operational: the law that takes over once the safety layer enters one of `HANDOVER_MODES` (no re-plan
         after); its instruments are read too. None: a fault's mode changes nothing here (the safety layer stops).
+    approach : LandingApproach
+        How the tracking law approaches horizontal on the measured span angle.
     """
 
     def __init__(self, design: LoweringSolution, planner: ShrinkingHorizonPlanner, actuator: Actuator,
                  period_s: float, variant, design_transmission_ratio: float,
-                 fallback: AngleScheduleController | None = None) -> None:
+                 fallback: AngleScheduleController | None, approach: LandingApproach) -> None:
         self.design, self.planner, self.actuator, self.period_s = design, planner, actuator, period_s
-        self.design_transmission_ratio, self.fallback = design_transmission_ratio, fallback
+        self.design_transmission_ratio, self.fallback, self.approach = design_transmission_ratio, fallback, approach
         self.instruments = _instruments_read(() if fallback is None else fallback.instruments)
         self.steps = round(period_s / SAMPLE_TIME_S)
         self.predict = _prediction(variant, self.steps)
@@ -568,13 +630,15 @@ class NmpcController:
         Returns
         -------
         ndarray
-            One row a tick: the drive's lag, the plan's end, its speed a lag ahead, its drum angle, the top speed.
+            One row a tick: the drive's lag, the plan's end, its speed a lag ahead, its drum angle, the top speed,
+            then the approach's four (`LandingApproach.vector`).
         """
         s, lead_s = self.state, self.actuator.time_constant_s
         t = np.asarray(t_s, dtype=float)
         top = np.where(_reached(t, s.top_from_s), s.next_top_speed_rad_s, s.top_speed_rad_s)
         return np.column_stack([np.full(t.size, lead_s), np.full(t.size, s.plan.end_s),
-                                s.plan.drum_speed_rad_s(t + lead_s), s.plan.drum_angle_rad(t), top])
+                                s.plan.drum_speed_rad_s(t + lead_s), s.plan.drum_angle_rad(t), top]
+                               + [np.full(t.size, value) for value in self.approach.vector()])
 
     def replan(self, t_s: float, estimator: FilterInTheLoop) -> None:
         """Make the re-plan due at a tick, from the estimate after the tick's update: pending if used, logged.
@@ -694,7 +758,7 @@ class NmpcDrive:
         self.angle_schedule = AngleSchedule.from_solution(self.design)
         self.controller = NmpcController(self.design, self.planner, self.actuator, self.period_s,
                                          self.simulator.variant, schedule.params.transmission_ratio,
-                                         self.fallback() if self.fail_operational else None)
+                                         self.fallback() if self.fail_operational else None, self.approach())
         self.result: LoopResult | None = None
 
     def fallback(self) -> AngleScheduleController:
@@ -711,6 +775,22 @@ class NmpcDrive:
         """
         lag_s = self.actuator.time_constant_s + self.sensors["span_inclinometer"].delay_s
         return AngleScheduleController(self.angle_schedule, None, lag_s, SAMPLE_TIME_S, tables_in_config=True)
+
+    def approach(self) -> LandingApproach:
+        """The tracking law's approach to horizontal: the safety layer's horizontal, a gentle deceleration.
+
+        The deceleration is the plans' or `APPROACH_DECEL_FRACTION` of the drive's own limit, whichever is gentler.
+
+        Returns
+        -------
+        LandingApproach
+            On the design bridge, its angle schedule's span turn per drum turn.
+        """
+        design = self.design.schedule.params
+        decel = min(drum_limits(self.limits, design)[1],
+                    APPROACH_DECEL_FRACTION * self.actuator.accel_limit_rad_s2(design))
+        return LandingApproach(design.end_centroid_angle_rad, self.angle_schedule.span_per_drum_rad_rad, decel,
+                               self.sensors["span_inclinometer"].delay_s)
 
     def _check(self) -> None:
         """Refuse bad parts before the planner is built, each named with what is allowed."""

@@ -32,7 +32,8 @@ def _law_command(speed_ahead_rad_s: float, angle_error_rad: float, top_rad_s: fl
     k = list(READING_INSTRUMENTS).index("encoder")
     readings[3 * k:3 * k + 3] = (100.0 - angle_error_rad, 1.0, 1.0)
     config = {"lead_s": 0.35, "plan_end_s": 55.0, "speed_ahead_rad_s": speed_ahead_rad_s, "angle_rad": 100.0,
-              "top_speed_rad_s": top_rad_s}
+              "top_speed_rad_s": top_rad_s, "end_angle_rad": 0.0, "span_per_drum_rad_rad": 0.02,
+              "approach_decel_rad_s2": 0.28, "approach_latency_s": 0.01}  # no span reading: no approach bound
     out = tracking_law_function()(t_s, readings, np.zeros(len(LAW_MEMORY)), [config[name] for name in TRACKING_CONFIG])
     return float(out[0])
 
@@ -60,7 +61,7 @@ def test_the_top_speed_is_engine_rpm_max_through_the_ratio_believed_at_the_last_
     ratio = rpm_max * RPM_TO_RAD_S / believed  # the ratio believed at 1 s: the EKF's, already above the design's
     assert 1.0 < ratio / DEFAULT.transmission_ratio < 1.01
     hydraulic = NmpcDrive(Simulator(RATIO_UP), design, HYDRAULIC, seed=25)
-    assert hydraulic.controller.law_config(np.array([1.0]))[0, -1] == math.inf
+    assert hydraulic.controller.law_config(np.array([1.0]))[0, TRACKING_CONFIG.index("top_speed_rad_s")] == math.inf
 
 
 def test_a_plan_followed_past_failed_re_plans_keeps_the_engine_limit(design):
