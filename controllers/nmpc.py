@@ -12,10 +12,10 @@ A re-plan that does not converge, or not within its period, is dropped: the cont
 lag, plus the drum encoder's error against the plan's drum angle (`TRACKING_GAIN_PER_S`), that catch-up never past
 the engine's top speed through the ratio believed at the last re-plan; on the engine path the command is an engine
 rpm through the estimated ratio. On a surveyed site (`NmpcDrive.site`) the design bridge placed on it is the
-filter's and the re-plans' model. The end is the span angle's: once the measured span is
-horizontal the command is zero and the holding brake sets (the latch reads ahead by the inclinometer's delay
-only: a plan that still asks for speed at horizontal would coast on the drive's lag until the brake sets); a plan
-that ends short is followed by a creep to horizontal (`CREEP_RAD_S`).
+filter's and the re-plans' model. The end is the span angle's: the command is at most the speed from which the drum
+still stops before the measured span is horizontal (`LandingApproach`), so a wrong drum angle cannot carry the span
+past it; once the measured span is horizontal the command is zero and the holding brake sets (the latch reads
+ahead by the inclinometer's delay); a plan that ends short is followed by a creep to horizontal (`CREEP_RAD_S`).
 
 Fail-operational (`NmpcDrive.fail_operational`), a lost instrument that the filter or the tracking law reads hands the
 lowering over to the angle law on the design's angle-indexed schedule (`NmpcDrive.fallback`, `HANDOVER_MODES`), in
@@ -65,7 +65,8 @@ from .redundancy import INCLINOMETER_LOST_SPEED_FRACTION, RedundancyConfig
 from .replan import NMPC_INTERVALS, NMPC_MAX_ITERATIONS, ShrinkingHorizonPlanner
 from .safety import READING_INSTRUMENTS, OperatingRange, SafetyLayer, split_readings
 
-__all__ = ["APPROACH_DECEL_FRACTION", "CREEP_RAD_S", "HANDOVER_MODES", "LAST_REPLAN_S", "NMPC_INTERVALS", "NMPC_MAX_ITERATIONS", "NMPC_PERIOD_S",
+__all__ = ["APPROACH_DECEL_FRACTION", "CREEP_RAD_S", "HANDOVER_MODES", "LAST_REPLAN_S", "NMPC_INTERVALS",
+           "NMPC_MAX_ITERATIONS", "NMPC_PERIOD_S",
            "REPLAN_BUDGETS", "TRACKING_CONFIG", "TRACKING_GAIN_PER_S", "FilterInTheLoop", "LandingApproach",
            "NmpcController", "NmpcDrive",
            "NmpcState", "Plan", "Replan", "ShrinkingHorizonPlanner", "estimator_for", "tracking_law_function"]
@@ -98,9 +99,11 @@ REPLAN_BUDGETS = {
 }
 #: The tracking law's config at a tick (`NmpcController.law_config`, `tracking_law_function`): how far ahead the plan
 #: is read (the drive's lag) [s], the plan's end [s], its drum speed that far ahead [rad/s], its drum angle [rad], the
-#: top drum speed the command may ask [rad/s] (`NmpcController.top_speed_rad_s`).
-TRACKING_CONFIG = ("lead_s", "plan_end_s", "speed_ahead_rad_s", "angle_rad", "top_speed_rad_s") + (
-    "end_angle_rad", "span_per_drum_rad_rad", "approach_decel_rad_s2", "approach_latency_s")
+#: top drum speed the command may ask [rad/s] (`NmpcController.top_speed_rad_s`), then the approach to horizontal
+#: (`LandingApproach`): horizontal as the inclinometer reads it [rad], the span's turn per drum turn [rad/rad], the
+#: approach's deceleration [rad/s²] and the inclinometer's delay [s].
+TRACKING_CONFIG = ("lead_s", "plan_end_s", "speed_ahead_rad_s", "angle_rad", "top_speed_rad_s", "end_angle_rad",
+                   "span_per_drum_rad_rad", "approach_decel_rad_s2", "approach_latency_s")
 #: The degraded modes (`controllers.MODES`) in which a fail-operational NMPC hands over to its fallback, the angle law
 #: on its design's angle-indexed schedule: those that lose an instrument its filter or its tracking law reads (the
 #: filter has taken the failed instrument's samples by the time the fault is named, and its estimate starts every
@@ -362,7 +365,7 @@ class LandingApproach:
     The drum, from speed v, turns v·δ over the inclinometer's delay δ and v²/(2a) at the deceleration a; the
     speed from which it just stops at horizontal is a(√(δ² + 2d/a) − δ), with d the drum's turn left (the span's
     measured height above horizontal over its turn per drum turn). A drum decelerating at a lags its command by
-    a·τ (the drive's lag τ), so the law asks for that much less. a is below the drive's own limit
+    a·τ (the drive's lag τ, the config's lead_s), so the law asks for that much less. a is below the drive's own limit
     (`APPROACH_DECEL_FRACTION`): a drum that has run ahead of the bound is brought back onto it with the rest.
 
     Parameters
@@ -384,7 +387,8 @@ class LandingApproach:
 
     def __post_init__(self) -> None:
         check_number("end_angle_rad", "rad", self.end_angle_rad, -0.5, 0.5)
-        check_number("span_per_drum_rad_rad", "rad/rad", self.span_per_drum_rad_rad, 0.0, 1.0, low_open=True)
+        check_number("span_per_drum_rad_rad", "rad/rad", self.span_per_drum_rad_rad, 0.0, 1.0, low_open=True,
+                     high_open=True)
         check_number("decel_rad_s2", "rad/s²", self.decel_rad_s2, 0.0, math.inf, low_open=True, high_open=True)
         check_number("latency_s", "s", self.latency_s, 0.0, 10.0)
 
@@ -410,8 +414,8 @@ def tracking_law_function() -> ca.Function:
     plan asks for speed, the catch-up cut at the top speed (a drum behind a plan at its top speed is not run past the
     engine's limit; a plan's own speed above it, made on another ratio, is followed), floored at the creep within a
     lag of the plan's end, else at zero. Where the span inclinometer reads, the command is at most the speed from
-    which the drum still stops before the span is horizontal (`LandingApproach`), and no less than the creep: the
-    landing is read on the span's angle, so a drum angle that is wrong (counts lost and not yet seen at an index
+    which the drum still stops before the span is horizontal (`LandingApproach`), that bound floored at the creep:
+    the landing is read on the span's angle, so a drum angle that is wrong (counts lost and not yet seen at an index
     mark) cannot carry the span past horizontal. Never done (the landing is the safety layer's latch). Its memory is
     the angle law's (`controllers.plc.LAW_MEMORY`), passed on unchanged: the plan is the controller's state, and
     the fallback takes over the law's slot with the same memory.
@@ -852,8 +856,8 @@ class NmpcDrive:
     def closed_loop(self) -> ClosedLoop:
         """The loop's parts: the bridge, instruments, filter, NMPC, safety layer, drive and runner.
 
-        The safety layer latches the landing read ahead by the inclinometer's delay (a plan that still asks for
-        speed at horizontal would coast on the drive's lag until the brake sets), and stops at the design's
+        The safety layer latches the landing read ahead by the inclinometer's delay (the tracking law's approach
+        keeps the drum slow enough there, `LandingApproach`), and stops at the design's
         ramp limit; fail-operational, its degraded modes' speed limits are fractions of the angle schedule's top
         speed (`AutomationDrive.safety`'s, without a damping loop: none without the load pin).
 
