@@ -365,8 +365,8 @@ class LandingApproach:
     The drum, from speed v, turns v·δ over the inclinometer's delay δ and v²/(2a) at the deceleration a; the
     speed from which it just stops at horizontal is a(√(δ² + 2d/a) − δ), with d the drum's turn left (the span's
     measured height above horizontal over its turn per drum turn). A drum decelerating at a lags its command by
-    a·τ (the drive's lag τ, the config's lead_s), so the law asks for that much less. a is below the drive's own limit
-    (`APPROACH_DECEL_FRACTION`): a drum that has run ahead of the bound is brought back onto it with the rest.
+    a·τ (the drive's lag τ, the config's lead_s), so the law asks for that much less. a is below the drive's own
+    limit (`APPROACH_DECEL_FRACTION`): a drum that has run ahead of the bound is brought back onto it with the rest.
 
     Parameters
     ----------
